@@ -1,0 +1,103 @@
+//! Per-tet P1 kernels (solver.md §3). Each fills a caller-provided buffer from the
+//! cached cut geometry of one active tet T; integrals are over Γ_h ∩ T unless marked
+//! band (over T itself).
+//!
+//! P1 gradients are constant on T, so every surface stiffness-type form is a triple
+//! product ∇λ_iᵀ W ∇λ_j with a 3×3 moment W, and costs 16 small dot products once W is
+//! known. Only forms whose coefficient varies (the mobility) sum W over quadrature
+//! points at assembly time.
+
+use crate::cut::CutMesh;
+use nalgebra::{Matrix3, Vector3};
+
+/// local[i][j] = ∇λ_iᵀ W ∇λ_j.
+#[inline]
+fn triple(grad: &[Vector3<f64>; 4], w: &Matrix3<f64>, local: &mut [[f64; 4]; 4]) {
+    let wg = grad.map(|g| w * g);
+    for i in 0..4 {
+        for j in 0..4 {
+            local[i][j] = grad[i].dot(&wg[j]);
+        }
+    }
+}
+
+/// Mass (u, v)_{Γ_h}: Σ_q w_q λ_i λ_j (degree-5 rule, exact for P1·P1).
+pub fn mass(cut: &CutMesh, t: usize, local: &mut [[f64; 4]; 4]) {
+    *local = [[0.0; 4]; 4];
+    for q in cut.quad.range(t) {
+        let (w, l) = (cut.quad.weight[q], &cut.quad.lambda[q]);
+        for i in 0..4 {
+            for j in 0..4 {
+                local[i][j] += w * l[i] * l[j];
+            }
+        }
+    }
+}
+
+/// Stiffness (∇_Γu, ∇_Γv)_{Γ_h} with ∇_Γ = P∇, P = I − n nᵀ: ∇λ_iᵀ S_T ∇λ_j.
+pub fn stiffness(cut: &CutMesh, t: usize, local: &mut [[f64; 4]; 4]) {
+    triple(&cut.grad[t], &cut.tangential_moment[t], local);
+}
+
+/// Weighted stiffness (a ∇_Γu, ∇_Γv)_{Γ_h} with a coefficient known at the quadrature
+/// points, e.g. the degenerate mobility a = D̂ m(c*): ∇λ_iᵀ (Σ_q w_q a_q P_q) ∇λ_j.
+pub fn weighted_stiffness(cut: &CutMesh, t: usize, coefficient: impl Fn(usize) -> f64, local: &mut [[f64; 4]; 4]) {
+    let mut w = Matrix3::zeros();
+    for q in cut.quad.range(t) {
+        let a = coefficient(q) * cut.quad.weight[q];
+        if a != 0.0 {
+            let n = &cut.quad.normal[q];
+            w += a * (Matrix3::identity() - n * n.transpose());
+        }
+    }
+    triple(&cut.grad[t], &w, local);
+}
+
+/// Normal-gradient volume stabilization ∫_T (n·∇u)(n·∇v) dx: ∇λ_iᵀ N_T ∇λ_j.
+/// Consistent for solutions extended constantly along normals (Grande, Lehrenfeld,
+/// Reusken, SINUM 56 (2018)); the caller applies the weight ρ ~ h.
+pub fn normal_gradient(cut: &CutMesh, t: usize, local: &mut [[f64; 4]; 4]) {
+    triple(&cut.grad[t], &cut.normal_moment[t], local);
+}
+
+/// Load (f, v)_{Γ_h} for f known at the quadrature points.
+pub fn load(cut: &CutMesh, t: usize, f: impl Fn(usize) -> f64, local: &mut [f64; 4]) {
+    *local = [0.0; 4];
+    for q in cut.quad.range(t) {
+        let wf = cut.quad.weight[q] * f(q);
+        for (i, li) in cut.quad.lambda[q].iter().enumerate() {
+            local[i] += wf * li;
+        }
+    }
+}
+
+/// Conservative transport, weak form (c u, ∇_Γv)_{Γ_h} = −(div_Γ(c u), v) for a closed
+/// Γ_h; `flux(q)` returns c u at quadrature point q. Testing with v = 1 gives 0, so
+/// the total ∫c is conserved for any discrete c and u.
+pub fn transport(cut: &CutMesh, t: usize, flux: impl Fn(usize) -> Vector3<f64>, local: &mut [f64; 4]) {
+    let grad = &cut.grad[t];
+    *local = [0.0; 4];
+    for q in cut.quad.range(t) {
+        let n = &cut.quad.normal[q];
+        let f = flux(q) * cut.quad.weight[q];
+        // (c u)·P∇λ_i = (P c u)·∇λ_i
+        let pf = f - n * n.dot(&f);
+        for i in 0..4 {
+            local[i] += pf.dot(&grad[i]);
+        }
+    }
+}
+
+/// Value of a P1 field at surface quadrature point q of tet t.
+#[inline]
+pub fn interpolate(cut: &CutMesh, dofs: &[u32; 4], q: usize, u: &[f64]) -> f64 {
+    let l = &cut.quad.lambda[q];
+    l[0] * u[dofs[0] as usize] + l[1] * u[dofs[1] as usize] + l[2] * u[dofs[2] as usize] + l[3] * u[dofs[3] as usize]
+}
+
+/// ∇ of a P1 field on tet t (constant).
+#[inline]
+pub fn gradient(cut: &CutMesh, dofs: &[u32; 4], t: usize, u: &[f64]) -> Vector3<f64> {
+    let g = &cut.grad[t];
+    g[0] * u[dofs[0] as usize] + g[1] * u[dofs[1] as usize] + g[2] * u[dofs[2] as usize] + g[3] * u[dofs[3] as usize]
+}

@@ -1,0 +1,13 @@
+//! raftsweep-solver: trace finite elements for lipid-domain coarsening on vesicles.
+//!
+//! The numerical specification is `shared/design/solver.md`; module names follow it.
+
+pub mod cut;
+pub mod levelset;
+pub mod mesh;
+pub mod quadrature;
+pub mod assembly;
+pub mod linalg;
+pub mod space;
+pub mod discretization;
+pub mod verify;

@@ -1,0 +1,418 @@
+//! Sparse linear algebra on fixed patterns (solver.md §7).
+//!
+//! - [`SymmetricFactor`]: faer's supernodal Cholesky machinery with the symbolic
+//!   analysis (ordering, elimination tree, supernodes) done once per pattern and numeric
+//!   refactorization ($LL^\top$ or $LDL^\top$) whenever the values change. Workspace is
+//!   sized at construction: solves and refactorizations never allocate.
+//! - [`Gmres`]: restarted, right-preconditioned GMRES with preallocated Krylov basis, used
+//!   with a stale factorization as preconditioner.
+//! - deterministic reductions: every dot product sums in fixed chunks, so results do not
+//!   depend on the number of threads (solver.md §8, determinism).
+
+use crate::assembly::SparseMatrix;
+use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+use faer::linalg::cholesky::ldlt::factor::LdltRegularization;
+use faer::linalg::cholesky::llt::factor::LltRegularization;
+use faer::sparse::linalg::cholesky::{
+    factorize_symbolic_cholesky, CholeskySymbolicParams, LdltRef, LltRef, SymbolicCholesky, SymmetricOrdering,
+};
+use faer::sparse::SymbolicSparseColMatRef;
+use faer::{Conj, MatMut, Par, Side};
+use rayon::prelude::*;
+
+const CHUNK: usize = 4096;
+
+/// Σ_{i<n} f(i), summed in fixed chunks (parallel over chunks, sequential inside and
+/// across them), so the rounding does not depend on the thread count.
+pub fn deterministic_sum(n: usize, f: impl Fn(usize) -> f64 + Sync) -> f64 {
+    if n <= CHUNK {
+        return (0..n).map(f).sum();
+    }
+    let n_chunks = n.div_ceil(CHUNK);
+    let partial: Vec<f64> = (0..n_chunks)
+        .into_par_iter()
+        .map(|c| (c * CHUNK..((c + 1) * CHUNK).min(n)).map(&f).sum())
+        .collect();
+    partial.iter().sum()
+}
+
+pub fn dot(a: &[f64], b: &[f64]) -> f64 {
+    debug_assert_eq!(a.len(), b.len());
+    deterministic_sum(a.len(), |i| a[i] * b[i])
+}
+
+pub fn norm(a: &[f64]) -> f64 {
+    dot(a, a).sqrt()
+}
+
+/// y ← y + a x
+pub fn axpy(a: f64, x: &[f64], y: &mut [f64]) {
+    y.par_iter_mut().with_min_len(CHUNK).zip(x).for_each(|(y, x)| *y += a * x);
+}
+
+/// Why a factorization failed, and where.
+#[derive(Debug, thiserror::Error)]
+pub enum FactorError {
+    #[error("matrix is not positive definite (pivot {index})")]
+    NotPositive { index: usize },
+    #[error("zero pivot at {index} in LDLᵀ")]
+    ZeroPivot { index: usize },
+    #[error("symbolic analysis failed: {0}")]
+    Symbolic(String),
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Kind {
+    None,
+    Llt,
+    Ldlt,
+}
+
+/// A symbolic Cholesky analysis of one pattern plus the numeric values of its latest
+/// factorization.
+pub struct SymmetricFactor {
+    symbolic: SymbolicCholesky<u32>,
+    values: Vec<f64>,
+    kind: Kind,
+    /// Expected pivot signs for LDLᵀ of quasi-definite matrices (faer's dynamic
+    /// regularization replaces a pivot of the wrong sign or tiny size).
+    signs: Option<Vec<i8>>,
+    buffer: MemBuffer,
+    par: Par,
+    /// Columns of the right-hand side the solve workspace is sized for.
+    rhs_cols: usize,
+    rhs: Vec<f64>,
+    pub n_factorizations: usize,
+}
+
+impl SymmetricFactor {
+    /// Symbolic analysis with faer's AMD ordering, or a caller-supplied permutation
+    /// (`perm[new] = old`).
+    pub fn new(pattern: SymbolicSparseColMatRef<'_, u32>, perm: Option<&[u32]>, par: Par) -> Result<Self, FactorError> {
+        let n = pattern.nrows();
+        let inv: Vec<u32>;
+        let ordering = match perm {
+            None => SymmetricOrdering::Amd,
+            Some(p) => {
+                let mut v = vec![0u32; n];
+                for (new, &old) in p.iter().enumerate() {
+                    v[old as usize] = new as u32;
+                }
+                inv = v;
+                SymmetricOrdering::Custom(faer::perm::PermRef::new_checked(p, &inv, n))
+            }
+        };
+        let symbolic = factorize_symbolic_cholesky(pattern, Side::Lower, ordering, CholeskySymbolicParams::default())
+            .map_err(|e| FactorError::Symbolic(format!("{e:?}")))?;
+        let rhs_cols = 2;
+        let req = StackReq::any_of(&[
+            symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()),
+            symbolic.factorize_numeric_ldlt_scratch::<f64>(par, Default::default()),
+            symbolic.solve_in_place_scratch::<f64>(rhs_cols, par),
+        ]);
+        let values = vec![0.0; symbolic.len_val()];
+        Ok(Self {
+            symbolic,
+            values,
+            kind: Kind::None,
+            signs: None,
+            buffer: MemBuffer::new(req),
+            par,
+            rhs_cols,
+            rhs: Vec::new(),
+            n_factorizations: 0,
+        })
+    }
+
+    pub fn n(&self) -> usize {
+        self.symbolic.nrows()
+    }
+
+    /// Nonzeros of the factor L.
+    pub fn factor_nnz(&self) -> usize {
+        self.values.len()
+    }
+
+    /// Numeric $A = LL^\top$ (A symmetric positive definite; lower triangle read).
+    pub fn refactor_llt(&mut self, a: &SparseMatrix) -> Result<(), FactorError> {
+        self.kind = Kind::None;
+        self.symbolic
+            .factorize_numeric_llt::<f64>(
+                &mut self.values,
+                a.as_faer(),
+                Side::Lower,
+                LltRegularization { dynamic_regularization_delta: 0.0, dynamic_regularization_epsilon: 0.0 },
+                self.par,
+                MemStack::new(&mut self.buffer),
+                Default::default(),
+            )
+            .map_err(|e| match e {
+                faer::linalg::cholesky::llt::factor::LltError::NonPositivePivot { index } => {
+                    FactorError::NotPositive { index }
+                }
+            })?;
+        self.kind = Kind::Llt;
+        self.n_factorizations += 1;
+        Ok(())
+    }
+
+    /// Numeric $A = LDL^\top$ without pivoting. `signs[i]` (in the original numbering)
+    /// gives the expected sign of pivot i for a quasi-definite A; pivots of the wrong sign
+    /// or below `epsilon` in magnitude are replaced by ±`delta`.
+    pub fn refactor_ldlt(&mut self, a: &SparseMatrix, signs: Option<&[i8]>, epsilon: f64, delta: f64) -> Result<usize, FactorError> {
+        self.kind = Kind::None;
+        if let Some(s) = signs {
+            // faer expects the signs in the permuted order.
+            let perm = self.symbolic.perm().map(|p| p.arrays().0.to_vec());
+            let permuted: Vec<i8> = match perm {
+                Some(p) => p.iter().map(|&old| s[old as usize]).collect(),
+                None => s.to_vec(),
+            };
+            self.signs = Some(permuted);
+        } else {
+            self.signs = None;
+        }
+        let info = self
+            .symbolic
+            .factorize_numeric_ldlt::<f64>(
+                &mut self.values,
+                a.as_faer(),
+                Side::Lower,
+                LdltRegularization {
+                    dynamic_regularization_signs: self.signs.as_deref(),
+                    dynamic_regularization_delta: delta,
+                    dynamic_regularization_epsilon: epsilon,
+                },
+                self.par,
+                MemStack::new(&mut self.buffer),
+                Default::default(),
+            )
+            .map_err(|e| match e {
+                faer::linalg::cholesky::ldlt::factor::LdltError::ZeroPivot { index } => FactorError::ZeroPivot { index },
+            })?;
+        self.kind = Kind::Ldlt;
+        self.n_factorizations += 1;
+        let _ = info;
+        Ok(0)
+    }
+
+    /// x ← A⁻¹ x with the latest factorization.
+    ///
+    /// # Panics
+    /// If nothing has been factorized yet or `x` has the wrong length.
+    pub fn solve_in_place(&mut self, x: &mut [f64]) {
+        assert_eq!(x.len(), self.n());
+        let n = self.n();
+        let rhs = MatMut::from_column_major_slice_mut(x, n, 1);
+        let stack = MemStack::new(&mut self.buffer);
+        match self.kind {
+            Kind::Llt => LltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(Conj::No, rhs, self.par, stack),
+            Kind::Ldlt => LdltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(Conj::No, rhs, self.par, stack),
+            Kind::None => panic!("solve before a successful factorization"),
+        }
+    }
+
+    /// Solves for two right-hand sides at once (one pass over the factor).
+    pub fn solve_two_in_place(&mut self, x: &mut [f64], y: &mut [f64]) {
+        let n = self.n();
+        assert!(x.len() == n && y.len() == n && self.rhs_cols >= 2);
+        self.rhs.resize(2 * n, 0.0);
+        self.rhs[..n].copy_from_slice(x);
+        self.rhs[n..].copy_from_slice(y);
+        let rhs = MatMut::from_column_major_slice_mut(&mut self.rhs, n, 2);
+        let stack = MemStack::new(&mut self.buffer);
+        match self.kind {
+            Kind::Llt => LltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(Conj::No, rhs, self.par, stack),
+            Kind::Ldlt => LdltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(Conj::No, rhs, self.par, stack),
+            Kind::None => panic!("solve before a successful factorization"),
+        }
+        x.copy_from_slice(&self.rhs[..n]);
+        y.copy_from_slice(&self.rhs[n..]);
+    }
+}
+
+/// Outcome of an iterative solve.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct SolveStats {
+    pub iterations: usize,
+    pub relative_residual: f64,
+    pub converged: bool,
+}
+
+/// Restarted GMRES(m), right preconditioned: solves A x = b via A P⁻¹ y = b, x = P⁻¹ y,
+/// so the residual it minimises is the true one. Storage for the Krylov basis is
+/// allocated once.
+pub struct Gmres {
+    restart: usize,
+    basis: Vec<Vec<f64>>,
+    z: Vec<Vec<f64>>,
+    h: Vec<Vec<f64>>,
+    cs: Vec<f64>,
+    sn: Vec<f64>,
+    g: Vec<f64>,
+    r: Vec<f64>,
+}
+
+impl Gmres {
+    pub fn new(n: usize, restart: usize) -> Self {
+        Self {
+            restart,
+            basis: vec![vec![0.0; n]; restart + 1],
+            z: vec![vec![0.0; n]; restart],
+            h: vec![vec![0.0; restart]; restart + 1],
+            cs: vec![0.0; restart],
+            sn: vec![0.0; restart],
+            g: vec![0.0; restart + 1],
+            r: vec![0.0; n],
+        }
+    }
+
+    /// Solves `apply(x) = b` starting from the given `x`, with `precondition(v)`
+    /// replacing v by P⁻¹ v, to ‖b − A x‖ ≤ rtol ‖b‖ (or `max_iter` iterations).
+    pub fn solve(
+        &mut self,
+        mut apply: impl FnMut(&[f64], &mut [f64]),
+        mut precondition: impl FnMut(&mut [f64]),
+        b: &[f64],
+        x: &mut [f64],
+        rtol: f64,
+        max_iter: usize,
+    ) -> SolveStats {
+        let bnorm = norm(b).max(f64::MIN_POSITIVE);
+        let mut total = 0;
+        loop {
+            // r = b − A x
+            apply(x, &mut self.r);
+            self.r.par_iter_mut().zip(b).for_each(|(r, b)| *r = b - *r);
+            let beta = norm(&self.r);
+            if beta <= rtol * bnorm || total >= max_iter {
+                return SolveStats { iterations: total, relative_residual: beta / bnorm, converged: beta <= rtol * bnorm };
+            }
+            self.basis[0].par_iter_mut().zip(&self.r).for_each(|(v, r)| *v = r / beta);
+            self.g.iter_mut().for_each(|g| *g = 0.0);
+            self.g[0] = beta;
+            let mut k_done = 0;
+            let mut residual = beta;
+            for k in 0..self.restart {
+                if total >= max_iter {
+                    break;
+                }
+                total += 1;
+                // z_k = P⁻¹ v_k ; w = A z_k
+                let (head, tail) = self.basis.split_at_mut(k + 1);
+                self.z[k].copy_from_slice(&head[k]);
+                precondition(&mut self.z[k]);
+                let w = &mut tail[0];
+                apply(&self.z[k], w);
+                // Modified Gram–Schmidt.
+                for (i, vi) in head.iter().enumerate() {
+                    let hik = dot(w, vi);
+                    self.h[i][k] = hik;
+                    axpy(-hik, vi, w);
+                }
+                let hk1 = norm(w);
+                self.h[k + 1][k] = hk1;
+                if hk1 > 0.0 {
+                    w.par_iter_mut().for_each(|v| *v /= hk1);
+                }
+                // Apply previous Givens rotations, then a new one.
+                for i in 0..k {
+                    let t = self.cs[i] * self.h[i][k] + self.sn[i] * self.h[i + 1][k];
+                    self.h[i + 1][k] = -self.sn[i] * self.h[i][k] + self.cs[i] * self.h[i + 1][k];
+                    self.h[i][k] = t;
+                }
+                let (a, bb) = (self.h[k][k], self.h[k + 1][k]);
+                let rho = a.hypot(bb);
+                self.cs[k] = a / rho;
+                self.sn[k] = bb / rho;
+                self.h[k][k] = rho;
+                self.h[k + 1][k] = 0.0;
+                self.g[k + 1] = -self.sn[k] * self.g[k];
+                self.g[k] *= self.cs[k];
+                residual = self.g[k + 1].abs();
+                k_done = k + 1;
+                if residual <= rtol * bnorm {
+                    break;
+                }
+            }
+            // Back substitution for y, then x += Σ y_i z_i.
+            let mut y = vec![0.0; k_done];
+            for i in (0..k_done).rev() {
+                let mut s = self.g[i];
+                for j in i + 1..k_done {
+                    s -= self.h[i][j] * y[j];
+                }
+                y[i] = s / self.h[i][i];
+            }
+            for (i, yi) in y.iter().enumerate() {
+                axpy(*yi, &self.z[i], x);
+            }
+            let _ = residual;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::assembly::{Pattern, SparseMatrix};
+    use std::sync::Arc;
+
+    /// The 1D Laplacian plus identity on a path graph, as a pattern.
+    fn path_matrix(n: usize, diag: f64) -> SparseMatrix {
+        let mut col_ptr = vec![0u32];
+        let mut row_idx = vec![];
+        let mut values = vec![];
+        for j in 0..n {
+            for i in j.saturating_sub(1)..(j + 2).min(n) {
+                row_idx.push(i as u32);
+                values.push(if i == j { diag } else { -1.0 });
+            }
+            col_ptr.push(row_idx.len() as u32);
+        }
+        let pattern = Arc::new(Pattern { n, col_ptr, row_idx, scatter: vec![] });
+        SparseMatrix { pattern, values }
+    }
+
+    #[test]
+    fn cholesky_solves_and_refactors_on_the_same_symbolic_analysis() {
+        let n = 50;
+        let mut a = path_matrix(n, 3.0);
+        let mut f = SymmetricFactor::new(a.pattern.symbolic(), None, Par::Seq).unwrap();
+        for diag in [3.0, 5.0] {
+            a.values.iter_mut().zip(path_matrix(n, diag).values).for_each(|(v, w)| *v = w);
+            f.refactor_llt(&a).unwrap();
+            let x_true: Vec<f64> = (0..n).map(|i| (i as f64).sin()).collect();
+            let mut b = vec![0.0; n];
+            a.mul_symmetric(&x_true, &mut b);
+            f.solve_in_place(&mut b);
+            let err = b.iter().zip(&x_true).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            assert!(err < 1e-12, "{err}");
+        }
+        assert_eq!(f.n_factorizations, 2);
+    }
+
+    #[test]
+    fn a_matrix_that_is_not_positive_definite_is_reported() {
+        let a = path_matrix(10, 1.0); // eigenvalues 1 − 2cos(kπ/11) < 0 for some k
+        let mut f = SymmetricFactor::new(a.pattern.symbolic(), None, Par::Seq).unwrap();
+        assert!(matches!(f.refactor_llt(&a), Err(FactorError::NotPositive { .. })));
+    }
+
+    #[test]
+    fn gmres_with_a_stale_factorization_converges_to_the_true_solution() {
+        let n = 200;
+        let a = path_matrix(n, 2.5);
+        let mut p = SymmetricFactor::new(a.pattern.symbolic(), None, Par::Seq).unwrap();
+        p.refactor_llt(&path_matrix(n, 3.0)).unwrap();
+        let x_true: Vec<f64> = (0..n).map(|i| (0.1 * i as f64).cos()).collect();
+        let mut b = vec![0.0; n];
+        a.mul_symmetric(&x_true, &mut b);
+        let mut x = vec![0.0; n];
+        let mut g = Gmres::new(n, 20);
+        let stats = g.solve(|v, w| a.mul_symmetric(v, w), |v| p.solve_in_place(v), &b, &mut x, 1e-12, 100);
+        assert!(stats.converged && stats.iterations < 20, "{stats:?}");
+        let err = x.iter().zip(&x_true).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        assert!(err < 1e-9, "{err}");
+    }
+}

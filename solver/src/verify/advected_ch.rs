@@ -1,0 +1,1 @@
+//! Advected Cahn–Hilliard verification (placeholder module filled in below).

@@ -1,0 +1,9 @@
+//! Verification cases of solver.md §8: exact solutions, convergence tables and the
+//! observed rates, shared by the tests and by `raftsweep-sim verify`.
+
+pub mod advected_ch;
+pub mod exact;
+pub mod lb;
+pub mod table;
+
+pub use table::{ConvergenceTable, Row};
