@@ -73,6 +73,8 @@ pub struct CutMesh {
     pub volume: Vec<f64>,
     /// |Γ_h ∩ T|.
     pub area: Vec<f64>,
+    /// Discrete normal n_h = ∇φ_h/|∇φ_h| (Γ_h ∩ T is planar).
+    pub normal_h: Vec<Vector3<f64>>,
     /// S_T = Σ_q w_q (I − n nᵀ)(x_q) over the surface quadrature of T.
     pub tangential_moment: Vec<Matrix3<f64>>,
     /// N_T = ∫_T n nᵀ dx (degree-2 rule in the band).
@@ -85,6 +87,7 @@ pub struct CutMesh {
 /// What one tet contributes before cut points are shared.
 struct LocalCut {
     grad: [Vector3<f64>; 4],
+    normal_h: Vector3<f64>,
     volume: f64,
     area: f64,
     tangential: Matrix3<f64>,
@@ -105,6 +108,7 @@ impl CutMesh {
         let mut grad = Vec::with_capacity(n);
         let mut volume = Vec::with_capacity(n);
         let mut area = Vec::with_capacity(n);
+        let mut normal_h = Vec::with_capacity(n);
         let mut tangential_moment = Vec::with_capacity(n);
         let mut normal_moment = Vec::with_capacity(n);
         let mut quad = SurfaceQuadrature { offsets: vec![0], ..Default::default() };
@@ -113,6 +117,7 @@ impl CutMesh {
         let mut facets = Vec::new();
         for (t, lc) in local.into_iter().enumerate() {
             grad.push(lc.grad);
+            normal_h.push(lc.normal_h);
             volume.push(lc.volume);
             area.push(lc.area);
             tangential_moment.push(lc.tangential);
@@ -154,7 +159,7 @@ impl CutMesh {
                 facets.push(Facet { tet: t as u32, points: ids, area: 0.5 * cross.norm() });
             }
         }
-        Self { sphere: *sphere, grad, volume, area, tangential_moment, normal_moment, quad, points, facets }
+        Self { sphere: *sphere, grad, volume, area, normal_h, tangential_moment, normal_moment, quad, points, facets }
     }
 
     pub fn n_tets(&self) -> usize {
@@ -177,6 +182,8 @@ fn cut_tet(mesh: &BandMesh, sphere: &Sphere, t: usize) -> LocalCut {
     let g2 = jinv.row(1).transpose();
     let g3 = jinv.row(2).transpose();
     let grad = [-(g1 + g2 + g3), g1, g2, g3];
+    let grad_phi: Vector3<f64> = (0..4).map(|i| grad[i] * phi[i]).sum();
+    let normal_h = grad_phi.normalize();
 
     // Cut points on the edges joining negative to non-negative vertices.
     let neg: Vec<usize> = (0..4).filter(|&i| is_negative(phi[i])).collect();
@@ -234,7 +241,7 @@ fn cut_tet(mesh: &BandMesh, sphere: &Sphere, t: usize) -> LocalCut {
         let n = sphere.normal(&xq);
         normal += (w * volume) * (n * n.transpose());
     }
-    LocalCut { grad, volume, area, tangential, normal, qp, tris }
+    LocalCut { grad, normal_h, volume, area, tangential, normal, qp, tris }
 }
 
 #[cfg(test)]

@@ -11,3 +11,6 @@ pub mod linalg;
 pub mod space;
 pub mod discretization;
 pub mod verify;
+pub mod model;
+pub mod observables;
+pub mod timestep;

@@ -71,14 +71,20 @@ pub fn load(cut: &CutMesh, t: usize, f: impl Fn(usize) -> f64, local: &mut [f64;
     }
 }
 
-/// Conservative transport, weak form (c u, ∇_Γv)_{Γ_h} = −(div_Γ(c u), v) for a closed
-/// Γ_h; `flux(q)` returns c u at quadrature point q. Testing with v = 1 gives 0, so
-/// the total ∫c is conserved for any discrete c and u.
+/// Conservative transport, weak form (c P_h u, ∇_{Γ_h} v)_{Γ_h} = −(div_{Γ_h}(c P_h u), v);
+/// `flux(q)` returns c u at quadrature point q. Testing with v = 1 gives 0, so the total
+/// ∫c is conserved for any discrete c and u.
+///
+/// The projection uses the discrete normal n_h of the facet, not the exact one: a
+/// velocity tangent to Γ but not to Γ_h would otherwise pick up the derivative of the
+/// test function across the band, (u·n_h)(n_h·∇v) = O(1) for band functions, which the
+/// ~h-weighted normal-gradient stabilization cannot control (observed: an O(h) error
+/// floor in the advected verification case).
 pub fn transport(cut: &CutMesh, t: usize, flux: impl Fn(usize) -> Vector3<f64>, local: &mut [f64; 4]) {
     let grad = &cut.grad[t];
+    let n = &cut.normal_h[t];
     *local = [0.0; 4];
     for q in cut.quad.range(t) {
-        let n = &cut.quad.normal[q];
         let f = flux(q) * cut.quad.weight[q];
         // (c u)·P∇λ_i = (P c u)·∇λ_i
         let pf = f - n * n.dot(&f);
