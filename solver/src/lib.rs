@@ -14,3 +14,8 @@ pub mod verify;
 pub mod model;
 pub mod observables;
 pub mod timestep;
+pub mod ic;
+pub mod units;
+pub mod config;
+pub mod io;
+pub mod run;

@@ -1,0 +1,66 @@
+//! Time-series CSV (RFC 4180; header = field names with units; shortest round-trip
+//! numbers), written row by row and flushed so a running job can be followed.
+
+use crate::observables::Sample;
+use std::io::Write;
+
+/// Shortest representation that parses back to the same f64 (Rust's `{:?}`).
+pub fn number(x: f64) -> String {
+    if x.is_finite() && x == x.trunc() && x.abs() < 1e15 { format!("{}", x as i64) } else { format!("{x:?}") }
+}
+
+pub struct TimeSeriesWriter<W: Write> {
+    out: W,
+}
+
+impl<W: Write> TimeSeriesWriter<W> {
+    pub fn new(mut out: W) -> std::io::Result<Self> {
+        writeln!(out, "{}", Sample::COLUMNS.join(","))?;
+        Ok(Self { out })
+    }
+
+    pub fn write(&mut self, s: &Sample) -> std::io::Result<()> {
+        let row = [
+            number(s.t_s),
+            number(s.dt_s),
+            s.step.to_string(),
+            s.rejected_steps.to_string(),
+            number(s.area_fraction),
+            number(s.perimeter_r),
+            number(s.isoline_length_r),
+            s.domains_lo.to_string(),
+            s.domains_ld.to_string(),
+            s.domain_count.to_string(),
+            number(s.energy_ch),
+            s.krylov_iters.to_string(),
+            number(s.wall_s),
+        ];
+        writeln!(self.out, "{}", row.join(","))?;
+        self.out.flush()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn numbers_round_trip_and_integers_stay_plain() {
+        for x in [0.1, 1e-7, 4000.0, 0.29, 1.0 / 3.0, 12345678.9] {
+            assert_eq!(number(x).parse::<f64>().unwrap(), x);
+        }
+        assert_eq!(number(4000.0), "4000");
+        assert_eq!(number(1e-7), "1e-7");
+    }
+
+    #[test]
+    fn header_and_row_have_the_same_number_of_columns() {
+        let mut buf = vec![];
+        let mut w = TimeSeriesWriter::new(&mut buf).unwrap();
+        w.write(&Sample::default()).unwrap();
+        let text = String::from_utf8(buf).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines[0].split(',').count(), lines[1].split(',').count());
+        assert!(lines[0].starts_with("t_s,dt_s,step"));
+    }
+}
