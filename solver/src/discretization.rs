@@ -23,11 +23,14 @@ pub struct Discretization {
     pub krylov_rtol: f64,
     /// Krylov iterations after which the stale preconditioner is refactorized.
     pub krylov_refactor_after: usize,
+    /// Fill-reducing ordering of the factorizations (nested dissection: less fill on
+    /// band matrices than AMD, see `raftsweep-sim bench`).
+    pub ordering: crate::ordering::Ordering,
 }
 
 impl Default for Discretization {
     fn default() -> Self {
-        Self { stab_p1: 1.0, beta: 1.0, krylov_rtol: 1e-10, krylov_refactor_after: 8 }
+        Self { stab_p1: 1.0, beta: 1.0, krylov_rtol: 1e-8, krylov_refactor_after: 8, ordering: crate::ordering::Ordering::NestedDissection }
     }
 }
 

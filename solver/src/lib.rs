@@ -19,3 +19,5 @@ pub mod units;
 pub mod config;
 pub mod io;
 pub mod run;
+pub mod bench;
+pub mod ordering;

@@ -79,9 +79,6 @@ pub struct SymmetricFactor {
     signs: Option<Vec<i8>>,
     buffer: MemBuffer,
     par: Par,
-    /// Columns of the right-hand side the solve workspace is sized for.
-    rhs_cols: usize,
-    rhs: Vec<f64>,
     pub n_factorizations: usize,
 }
 
@@ -104,11 +101,10 @@ impl SymmetricFactor {
         };
         let symbolic = factorize_symbolic_cholesky(pattern, Side::Lower, ordering, CholeskySymbolicParams::default())
             .map_err(|e| FactorError::Symbolic(format!("{e:?}")))?;
-        let rhs_cols = 2;
         let req = StackReq::any_of(&[
             symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()),
             symbolic.factorize_numeric_ldlt_scratch::<f64>(par, Default::default()),
-            symbolic.solve_in_place_scratch::<f64>(rhs_cols, par),
+            symbolic.solve_in_place_scratch::<f64>(1, par),
         ]);
         let values = vec![0.0; symbolic.len_val()];
         Ok(Self {
@@ -118,8 +114,6 @@ impl SymmetricFactor {
             signs: None,
             buffer: MemBuffer::new(req),
             par,
-            rhs_cols,
-            rhs: Vec::new(),
             n_factorizations: 0,
         })
     }
@@ -212,24 +206,31 @@ impl SymmetricFactor {
         }
     }
 
-    /// Solves for two right-hand sides at once (one pass over the factor).
-    pub fn solve_two_in_place(&mut self, x: &mut [f64], y: &mut [f64]) {
+    /// Workspace for [`Self::solve_with`], so that several threads can solve with one
+    /// factorization at the same time.
+    pub fn new_scratch(&self) -> SolveScratch {
+        SolveScratch(MemBuffer::new(self.symbolic.solve_in_place_scratch::<f64>(1, self.par)))
+    }
+
+    /// x ← A⁻¹ x with caller-owned workspace (shared factor, read-only).
+    ///
+    /// # Panics
+    /// If nothing has been factorized yet or `x` has the wrong length.
+    pub fn solve_with(&self, x: &mut [f64], scratch: &mut SolveScratch) {
+        assert_eq!(x.len(), self.n());
         let n = self.n();
-        assert!(x.len() == n && y.len() == n && self.rhs_cols >= 2);
-        self.rhs.resize(2 * n, 0.0);
-        self.rhs[..n].copy_from_slice(x);
-        self.rhs[n..].copy_from_slice(y);
-        let rhs = MatMut::from_column_major_slice_mut(&mut self.rhs, n, 2);
-        let stack = MemStack::new(&mut self.buffer);
+        let rhs = MatMut::from_column_major_slice_mut(x, n, 1);
+        let stack = MemStack::new(&mut scratch.0);
         match self.kind {
             Kind::Llt => LltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(Conj::No, rhs, self.par, stack),
             Kind::Ldlt => LdltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(Conj::No, rhs, self.par, stack),
             Kind::None => panic!("solve before a successful factorization"),
         }
-        x.copy_from_slice(&self.rhs[..n]);
-        y.copy_from_slice(&self.rhs[n..]);
     }
 }
+
+/// Solve workspace of one thread.
+pub struct SolveScratch(MemBuffer);
 
 /// Outcome of an iterative solve.
 #[derive(Clone, Copy, Debug, Default)]

@@ -188,7 +188,7 @@ fn run_on_pool(config: &RunConfig, observer: &mut dyn RunObserver) -> Result<Run
                 domains_ld: counts.ld,
                 domain_count: if minority_is_lo { counts.lo } else { counts.ld },
                 energy_ch: crate::observables::energy(&fe, &state.c, scaled.eps),
-                krylov_iters: model.linear.krylov_iterations,
+                krylov_iters: model.linear().krylov_iterations,
                 wall_s: start.elapsed().as_secs_f64(),
             };
             if !af.is_finite() || !sample.energy_ch.is_finite() {
@@ -202,7 +202,8 @@ fn run_on_pool(config: &RunConfig, observer: &mut dyn RunObserver) -> Result<Run
             observer.snapshot(stop, &fe.cut, &state.c, &state.mu).map_err(RunError::Output)?;
         }
     }
-    model.timers.observe_s = observe_s;
+    let mut timers = model.timers();
+    timers.observe_s = observe_s;
     let (block_nnz, factor_nnz) = model.sizes();
     Ok(RunSummary {
         solver_version: SOLVER_VERSION,
@@ -225,8 +226,8 @@ fn run_on_pool(config: &RunConfig, observer: &mut dyn RunObserver) -> Result<Run
         outputs: n_out,
         setup_s,
         wall_s: start.elapsed().as_secs_f64(),
-        timers: model.timers,
-        linear: model.linear,
+        timers,
+        linear: model.linear(),
         threads: rayon::current_num_threads(),
         final_t_s: state.t,
         area_fraction_drift: (obs.area_fraction(&fe, &state.c) - a0).abs(),

@@ -207,6 +207,36 @@ impl Assembler {
         });
     }
 
+    /// A ← Σ_T and b ← Σ_T in one pass over the tets, for kernels that share their
+    /// quadrature-point work (e.g. the mobility matrix and the f0' load both need c*).
+    pub fn assemble_matrix_and_vector(
+        &self,
+        a: &mut SparseMatrix,
+        b: &mut [f64],
+        kernel: impl Fn(usize, &mut [[f64; 4]; 4], &mut [f64; 4]) + Sync,
+    ) {
+        assert!(Arc::ptr_eq(&a.pattern, &self.pattern), "matrix from another pattern");
+        assert_eq!(b.len(), self.n_dofs());
+        a.values.par_iter_mut().for_each(|v| *v = 0.0);
+        b.par_iter_mut().for_each(|v| *v = 0.0);
+        let pa = SharedMut(a.values.as_mut_ptr());
+        let pb = SharedMut(b.as_mut_ptr());
+        let pattern = &*self.pattern;
+        self.for_each_tet_coloured(|t| {
+            let (mut la, mut lb) = ([[0.0; 4]; 4], [0.0; 4]);
+            kernel(t, &mut la, &mut lb);
+            let s = &pattern.scatter[t];
+            let (pa, pb) = (pa, pb);
+            for i in 0..4 {
+                // SAFETY: as in `assemble_matrix`.
+                unsafe { *pb.0.add(self.dofs[t][i] as usize) += lb[i] };
+                for j in 0..4 {
+                    unsafe { *pa.0.add(s[4 * i + j] as usize) += la[i][j] };
+                }
+            }
+        });
+    }
+
     /// b ← Σ_T kernel(T), where `kernel(t, &mut local)` fills the 4 local entries.
     pub fn assemble_vector(&self, b: &mut [f64], kernel: impl Fn(usize, &mut [f64; 4]) + Sync) {
         assert_eq!(b.len(), self.n_dofs());

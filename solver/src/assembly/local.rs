@@ -53,6 +53,56 @@ pub fn weighted_stiffness(cut: &CutMesh, t: usize, coefficient: impl Fn(usize) -
     triple(&cut.grad[t], &w, local);
 }
 
+/// The two c*-dependent terms of a Cahn–Hilliard step in one pass over the quadrature
+/// points: the degenerate stiffness (D̂ m(c*) ∇_Γμ, ∇_Γv) into `local` and the load
+/// (f0'(c*), v) into `load`, with c* the P1 field `c_star` (degree-5 rule).
+pub fn mobility_and_potential(
+    cut: &CutMesh,
+    t: usize,
+    dofs: &[u32; 4],
+    c_star: &[f64],
+    d_hat: f64,
+    local: &mut [[f64; 4]; 4],
+    load: &mut [f64; 4],
+) {
+    let cs = dofs.map(|d| c_star[d as usize]);
+    // W = Σ_q w_q a_q (I − n nᵀ), accumulated as trace part and symmetric n nᵀ part.
+    let (mut trace, mut nn) = (0.0, [0.0; 6]);
+    *load = [0.0; 4];
+    for q in cut.quad.range(t) {
+        let l = &cut.quad.lambda[q];
+        let w = cut.quad.weight[q];
+        let c = l[0] * cs[0] + l[1] * cs[1] + l[2] * cs[2] + l[3] * cs[3];
+        let a = w * d_hat * crate::observables::mobility(c);
+        let f = w * crate::observables::f0_prime(c);
+        for i in 0..4 {
+            load[i] += f * l[i];
+        }
+        if a != 0.0 {
+            let n = &cut.quad.normal[q];
+            trace += a;
+            nn[0] += a * n.x * n.x;
+            nn[1] += a * n.x * n.y;
+            nn[2] += a * n.x * n.z;
+            nn[3] += a * n.y * n.y;
+            nn[4] += a * n.y * n.z;
+            nn[5] += a * n.z * n.z;
+        }
+    }
+    let w = Matrix3::new(
+        trace - nn[0],
+        -nn[1],
+        -nn[2],
+        -nn[1],
+        trace - nn[3],
+        -nn[4],
+        -nn[2],
+        -nn[4],
+        trace - nn[5],
+    );
+    triple(&cut.grad[t], &w, local);
+}
+
 /// Normal-gradient volume stabilization ∫_T (n·∇u)(n·∇v) dx: ∇λ_iᵀ N_T ∇λ_j.
 /// Consistent for solutions extended constantly along normals (Grande, Lehrenfeld,
 /// Reusken, SINUM 56 (2018)); the caller applies the weight ρ ~ h.

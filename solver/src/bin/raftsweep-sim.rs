@@ -1,1 +1,158 @@
-fn main(){}
+//! `raftsweep-sim`: run one simulation from a JSON config, run the verification
+//! cases, or benchmark the parts of a Cahn–Hilliard step.
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use raftsweep_solver::config::RunConfig;
+use raftsweep_solver::cut::CutMesh;
+use raftsweep_solver::io::{csv::TimeSeriesWriter, vtk};
+use raftsweep_solver::observables::Sample;
+use raftsweep_solver::run::{run, RunObserver};
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(name = "raftsweep-sim", version, about = "TraceFEM simulations of lipid-domain coarsening on a vesicle")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run the job described by CONFIG (JSON, physical units; `{}` = published defaults).
+    Run {
+        config: PathBuf,
+        /// Output directory (created): timeseries.csv, run.json, snapshots/.
+        #[arg(long)]
+        out: PathBuf,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Run the verification cases and print convergence tables; exits 1 when a rate
+    /// falls short of its expected value.
+    Verify {
+        /// Which case: lb, advected-ch, or all.
+        #[arg(long, default_value = "all")]
+        case: String,
+        /// Finest mesh level of the space studies (2 is the coarsest).
+        #[arg(long, default_value_t = 5)]
+        max_level: u32,
+        /// Also write the tables as JSON to this file.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
+    /// Time the parts of a Cahn–Hilliard step per mesh level (release builds only).
+    Bench {
+        /// Mesh levels to time, e.g. 3..6 or 5.
+        #[arg(long, default_value = "3..6")]
+        levels: String,
+        /// Step attempts to average over per level.
+        #[arg(long, default_value_t = 20)]
+        attempts: usize,
+    },
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()))
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Run { config, out, quiet } => cmd_run(&config, &out, quiet),
+        Command::Verify { case, max_level, json } => raftsweep_solver::verify::cli::verify(&case, max_level, json.as_deref()),
+        Command::Bench { levels, attempts } => raftsweep_solver::bench::cli(&levels, attempts),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+/// Writes the CSV row by row, VTK snapshots and a ParaView collection, and drives the
+/// progress bar (log-scaled in time: coarsening spans seven decades).
+struct FileObserver {
+    csv: TimeSeriesWriter<BufWriter<File>>,
+    dir: PathBuf,
+    snapshots: Vec<(f64, String)>,
+    bar: ProgressBar,
+    t_final: f64,
+}
+
+impl FileObserver {
+    fn log_progress(&self, t: f64) -> u64 {
+        let t0 = 1e-4;
+        ((1.0 + t / t0).ln() / (1.0 + self.t_final / t0).ln() * 1000.0) as u64
+    }
+}
+
+impl RunObserver for FileObserver {
+    fn sample(&mut self, s: &Sample) -> anyhow::Result<()> {
+        self.csv.write(s).context("writing timeseries.csv")
+    }
+
+    fn snapshot(&mut self, t_s: f64, cut: &CutMesh, c: &[f64], mu: &[f64]) -> anyhow::Result<()> {
+        let name = format!("snapshots/c_t{t_s}s.vtu");
+        let mut f = BufWriter::new(File::create(self.dir.join(&name)).with_context(|| format!("creating {name}"))?);
+        vtk::write_surface(&mut f, cut, &[("c", c), ("mu", mu)])?;
+        f.flush()?;
+        self.snapshots.push((t_s, name));
+        let mut pvd = String::from("<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"0.1\">\n<Collection>\n");
+        for (t, n) in &self.snapshots {
+            pvd.push_str(&format!("<DataSet timestep=\"{t}\" file=\"{n}\"/>\n"));
+        }
+        pvd.push_str("</Collection>\n</VTKFile>\n");
+        std::fs::write(self.dir.join("snapshots.pvd"), pvd).context("writing snapshots.pvd")
+    }
+
+    fn progress(&mut self, t_s: f64, dt_s: f64, steps: u64) -> ControlFlow<()> {
+        if steps % 16 == 0 || t_s >= self.t_final {
+            self.bar.set_position(self.log_progress(t_s));
+            self.bar.set_message(format!("t = {t_s:.4e} s  Δt = {dt_s:.2e} s  steps {steps}"));
+        }
+        ControlFlow::Continue(())
+    }
+}
+
+fn cmd_run(config_path: &Path, out: &Path, quiet: bool) -> anyhow::Result<ExitCode> {
+    let text = std::fs::read_to_string(config_path).with_context(|| format!("reading {}", config_path.display()))?;
+    let config = RunConfig::from_json(&text).map_err(|e| anyhow::anyhow!("{}: {e}", config_path.display()))?;
+    if let Err(errors) = config.validate() {
+        let list: Vec<String> = errors.iter().map(|e| e.to_string()).collect();
+        anyhow::bail!("{}: invalid configuration: {}", config_path.display(), list.join("; "));
+    }
+    std::fs::create_dir_all(out.join("snapshots")).with_context(|| format!("creating {}", out.display()))?;
+    let csv_path = out.join("timeseries.csv");
+    let csv = TimeSeriesWriter::new(BufWriter::new(File::create(&csv_path).with_context(|| format!("creating {}", csv_path.display()))?))?;
+    let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(1000) };
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {msg}").expect("static template").progress_chars("=> "),
+    );
+    let mut observer = FileObserver { csv, dir: out.to_path_buf(), snapshots: vec![], bar, t_final: config.t_final_s };
+    let summary = run(&config, &mut observer)?;
+    observer.bar.finish_and_clear();
+    let json = serde_json::to_string_pretty(&summary)?;
+    std::fs::write(out.join("run.json"), json + "\n").context("writing run.json")?;
+    eprintln!(
+        "done: {} steps ({} rejected), {} outputs, wall {:.1} s (assemble {:.1} s, factor {:.1} s, solve {:.1} s, observe {:.1} s) -> {}",
+        summary.steps,
+        summary.rejected_steps,
+        summary.outputs,
+        summary.wall_s,
+        summary.timers.assemble_s,
+        summary.timers.factor_s,
+        summary.timers.solve_s,
+        summary.timers.observe_s,
+        out.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}

@@ -27,14 +27,16 @@
 //!   [ M_s  τ_e K_m] [μ] = [h]
 //!
 //! so an LDLᵀ without pivoting exists for an ordering that eliminates c_i before μ_i
-//! (AMD on the P1 graph, expanded per node). Only τ_e K_m changes between solves, so
-//! the factorization of an earlier matrix preconditions GMRES; it is refactored when
-//! GMRES needs more than `krylov_refactor_after` iterations (solver.md §7).
+//! (nested dissection of the P1 graph, expanded per node). Only τ_e K_m changes
+//! between solves, so the factorization of an earlier matrix preconditions GMRES; it is
+//! refactored when GMRES needs more than `krylov_refactor_after` iterations
+//! (solver.md §7). The BDF1 and BDF2 systems of a step depend only on old data, so they
+//! are assembled and solved side by side on two threads, sharing the factorization
+//! (each triangular solve is memory-bound and single-threaded).
 
 use crate::assembly::{local, Pattern, SparseMatrix};
 use crate::discretization::{Discretization, SurfaceP1};
-use crate::linalg::{norm, Gmres, SolveStats, SymmetricFactor};
-use crate::observables::{f0_prime, mobility};
+use crate::linalg::{Gmres, SolveScratch, SolveStats, SymmetricFactor};
 use faer::Par;
 use nalgebra::Vector3;
 use serde::Serialize;
@@ -68,13 +70,15 @@ pub struct ChState {
     pub previous: Option<(Vec<f64>, f64)>,
 }
 
-/// Time spent per phase (seconds), matching the bench rows.
+/// Time spent per phase (seconds), matching the bench rows. Assembly and solve are
+/// summed over the two concurrent systems of a step; `step_s` is wall time.
 #[derive(Clone, Copy, Debug, Default, Serialize)]
 pub struct Timers {
     pub assemble_s: f64,
     pub factor_s: f64,
     pub solve_s: f64,
     pub observe_s: f64,
+    pub step_s: f64,
 }
 
 /// Counters of the linear algebra.
@@ -90,38 +94,56 @@ pub struct LinearStats {
 
 type SourceFn = dyn Fn(&Vector3<f64>, f64) -> f64 + Send + Sync;
 
-/// The Cahn–Hilliard stepper on a fixed P1 trace space.
-pub struct ChModel<'a> {
-    pub fe: &'a SurfaceP1,
-    pub params: ChParams,
-    pub disc: Discretization,
+/// What is fixed for a run and shared by both systems of a step.
+struct Shared<'a> {
+    fe: &'a SurfaceP1,
+    params: ChParams,
+    disc: Discretization,
+    /// M_s = M + ρS.
     ms: SparseMatrix,
-    mobility: SparseMatrix,
     /// ∫_{Γ_h} φ_i (row sums of M and of M_s).
     lumped: Vec<f64>,
-    block: SparseMatrix,
     /// For P1 entry k: block entries [cc, μc, cμ, μμ].
     block_map: Vec<[u32; 4]>,
-    signs: Vec<i8>,
-    factor: SymmetricFactor,
-    factor_ready: bool,
-    gmres: Gmres,
     /// Velocity at the surface quadrature points (None: u = 0).
     velocity: Option<Vec<Vector3<f64>>>,
     source: Option<Box<SourceFn>>,
-    // Work vectors, allocated once.
+}
+
+/// One linear system of a step (BDF1 or BDF2) with its own workspace.
+struct Slot {
+    block: SparseMatrix,
+    mobility: SparseMatrix,
+    rhs: Vec<f64>,
+    z: Vec<f64>,
     c_star: Vec<f64>,
     c_hist: Vec<f64>,
+    load: Vec<f64>,
+    work: Vec<f64>,
+    gmres: Gmres,
+    scratch: SolveScratch,
+    assemble_s: f64,
+    solve_s: f64,
+    iterations: u64,
+    solves: u64,
+    max_shift: f64,
+}
+
+/// The Cahn–Hilliard stepper on a fixed P1 trace space.
+pub struct ChModel<'a> {
+    shared: Shared<'a>,
+    signs: Vec<i8>,
+    factor: SymmetricFactor,
+    factor_ready: bool,
+    slots: [Slot; 2],
+    c_guess: Vec<f64>,
     c1: Vec<f64>,
     mu1: Vec<f64>,
     c2: Vec<f64>,
     mu2: Vec<f64>,
-    work: Vec<f64>,
-    load: Vec<f64>,
-    rhs: Vec<f64>,
-    z: Vec<f64>,
-    pub timers: Timers,
-    pub linear: LinearStats,
+    factor_s: f64,
+    factorizations: u64,
+    step_s: f64,
 }
 
 /// Interleaved (c, μ) pattern of a P1 pattern, and where each P1 entry's four copies go.
@@ -133,7 +155,8 @@ fn block_pattern(p: &Pattern) -> (Pattern, Vec<[u32; 4]>) {
     col_ptr.push(0u32);
     for j in 0..n {
         let (s, e) = (p.col_ptr[j] as usize, p.col_ptr[j + 1] as usize);
-        for (half, which) in [(0usize, 0usize), (1, 2)] {
+        // Column 2j holds the (·, c_j) entries, column 2j+1 the (·, μ_j) entries.
+        for which in [0usize, 2] {
             for k in s..e {
                 let i = p.row_idx[k];
                 map[k][which] = row_idx.len() as u32;
@@ -141,23 +164,122 @@ fn block_pattern(p: &Pattern) -> (Pattern, Vec<[u32; 4]>) {
                 map[k][which + 1] = row_idx.len() as u32;
                 row_idx.push(2 * i + 1);
             }
-            let _ = half;
             col_ptr.push(row_idx.len() as u32);
         }
     }
     (Pattern { n: 2 * n, col_ptr, row_idx, scatter: vec![] }, map)
 }
 
-/// AMD on the P1 graph, expanded so that c_i precedes μ_i.
-fn node_ordering(p: &Pattern) -> Vec<u32> {
-    use faer::dyn_stack::{MemBuffer, MemStack};
-    use faer::sparse::linalg::amd;
-    let n = p.n;
-    let mut perm = vec![0u32; n];
-    let mut inv = vec![0u32; n];
-    let mut buf = MemBuffer::new(amd::order_scratch::<u32>(n, p.nnz()));
-    amd::order(&mut perm, &mut inv, p.symbolic(), amd::Control::default(), MemStack::new(&mut buf)).expect("AMD ordering");
-    perm.iter().flat_map(|&i| [2 * i, 2 * i + 1]).collect()
+/// A fill-reducing ordering of the P1 graph, expanded so that c_i precedes μ_i.
+fn node_ordering(p: &Pattern, method: crate::ordering::Ordering) -> Vec<u32> {
+    crate::ordering::order(p, method).iter().flat_map(|&i| [2 * i, 2 * i + 1]).collect()
+}
+
+impl Shared<'_> {
+    /// Assembles `slot`'s matrix and right-hand side for `scheme` from `state`:
+    /// K_m(c*), the block μμ entries τ_e K_m, and rhs = [g; h] interleaved.
+    fn assemble(&self, slot: &mut Slot, scheme: Scheme, tau: f64, state: &ChState) {
+        let t0 = Instant::now();
+        let n = self.fe.n_dofs();
+        let tau_e = match (scheme, &state.previous) {
+            (Scheme::Bdf1, _) | (_, None) => {
+                slot.c_star.copy_from_slice(&state.c);
+                slot.c_hist.copy_from_slice(&state.c);
+                tau
+            }
+            (Scheme::Bdf2 { r }, Some((c_prev, _))) => {
+                let alpha = (1.0 + 2.0 * r) / (1.0 + r);
+                for i in 0..n {
+                    slot.c_star[i] = (1.0 + r) * state.c[i] - r * c_prev[i];
+                    slot.c_hist[i] = ((1.0 + r) * state.c[i] - r * r / (1.0 + r) * c_prev[i]) / alpha;
+                }
+                tau / alpha
+            }
+        };
+        let fe = self.fe;
+        let cut = &fe.cut;
+        let asm = &fe.assembler;
+        let d_hat = self.params.diffusivity;
+        let c_star = &slot.c_star;
+        // K_m(c*) and (f0'(c*), v) in one pass.
+        asm.assemble_matrix_and_vector(&mut slot.mobility, &mut slot.load, |t, l, b| {
+            let d = asm.tet_dofs(t);
+            local::mobility_and_potential(cut, t, &d, c_star, d_hat, l, b)
+        });
+        for (k, m) in self.block_map.iter().enumerate() {
+            slot.block.values[m[3] as usize] = tau_e * slot.mobility.values[k];
+        }
+        // g = (f0'(c*), v) − β M_s c*
+        self.ms.mul_symmetric(c_star, &mut slot.work);
+        for i in 0..n {
+            slot.rhs[2 * i] = slot.load[i] - self.disc.beta * slot.work[i];
+        }
+        // h = M_s c_hist + τ_e [(c* u, ∇v) + (f, v)]
+        self.ms.mul_symmetric(&slot.c_hist, &mut slot.work);
+        for i in 0..n {
+            slot.rhs[2 * i + 1] = slot.work[i];
+        }
+        if let Some(u) = &self.velocity {
+            asm.assemble_vector(&mut slot.load, |t, l| {
+                let d = asm.tet_dofs(t);
+                local::transport(cut, t, |q| u[q] * local::interpolate(cut, &d, q, c_star), l)
+            });
+            for i in 0..n {
+                slot.rhs[2 * i + 1] += tau_e * slot.load[i];
+            }
+        }
+        if let Some(f) = &self.source {
+            let t_new = state.t + tau;
+            asm.assemble_vector(&mut slot.load, |t, l| local::load(cut, t, |q| f(&cut.quad.x[q], t_new), l));
+            for i in 0..n {
+                slot.rhs[2 * i + 1] += tau_e * slot.load[i];
+            }
+        }
+        slot.assemble_s += t0.elapsed().as_secs_f64();
+    }
+
+    /// GMRES on `slot`'s system from (c_guess, μ_guess), preconditioned by `factor`, at
+    /// most `max_iter` iterations; the solution stays in `slot.z`.
+    fn solve(&self, slot: &mut Slot, factor: &SymmetricFactor, guess: Option<(&[f64], &[f64])>, max_iter: usize) -> SolveStats {
+        let t0 = Instant::now();
+        if let Some((c, mu)) = guess {
+            for i in 0..c.len() {
+                slot.z[2 * i] = c[i];
+                slot.z[2 * i + 1] = mu[i];
+            }
+        }
+        let block = &slot.block;
+        let scratch = &mut slot.scratch;
+        let stats = slot.gmres.solve(
+            |x, y| block.mul_symmetric(x, y),
+            |v| factor.solve_with(v, scratch),
+            &slot.rhs,
+            &mut slot.z,
+            self.disc.krylov_rtol,
+            max_iter,
+        );
+        slot.iterations += stats.iterations as u64;
+        slot.solve_s += t0.elapsed().as_secs_f64();
+        stats
+    }
+
+    /// Copies the solution out, restoring ∫c exactly: the exact solution satisfies
+    /// ∫c^{n+1} = Σ_i h_i (row sums of K_m vanish), so the Krylov residual's share of
+    /// that defect is removed with a constant shift (recorded; at tolerance level).
+    fn extract(&self, slot: &mut Slot, c: &mut [f64], mu: &mut [f64]) {
+        let n = c.len();
+        for i in 0..n {
+            c[i] = slot.z[2 * i];
+            mu[i] = slot.z[2 * i + 1];
+        }
+        let target: f64 = (0..n).map(|i| slot.rhs[2 * i + 1]).sum();
+        let have: f64 = c.iter().zip(&self.lumped).map(|(c, w)| c * w).sum();
+        let area: f64 = self.lumped.iter().sum();
+        let shift = (target - have) / area;
+        c.iter_mut().for_each(|c| *c += shift);
+        slot.max_shift = slot.max_shift.max(shift.abs());
+        slot.solves += 1;
+    }
 }
 
 impl<'a> ChModel<'a> {
@@ -177,58 +299,92 @@ impl<'a> ChModel<'a> {
             block.values[m[1] as usize] = ms.values[k];
             block.values[m[2] as usize] = ms.values[k];
         }
-        let perm = node_ordering(&fe.assembler.pattern);
+        let perm = node_ordering(&fe.assembler.pattern, disc.ordering);
         let factor = SymmetricFactor::new(bp.symbolic(), Some(&perm), Par::Seq).expect("symbolic analysis of the CH block");
         let signs = (0..2 * n).map(|i| if i % 2 == 0 { -1 } else { 1 }).collect();
-        Self {
-            fe,
-            params,
-            disc,
+        let slot = || Slot {
+            block: block.clone(),
             mobility: fe.assembler.new_matrix(),
-            ms,
-            lumped,
-            block,
-            block_map,
+            rhs: vec![0.0; 2 * n],
+            z: vec![0.0; 2 * n],
+            c_star: vec![0.0; n],
+            c_hist: vec![0.0; n],
+            load: vec![0.0; n],
+            work: vec![0.0; n],
+            gmres: Gmres::new(2 * n, 40),
+            scratch: factor.new_scratch(),
+            assemble_s: 0.0,
+            solve_s: 0.0,
+            iterations: 0,
+            solves: 0,
+            max_shift: 0.0,
+        };
+        let slots = [slot(), slot()];
+        Self {
+            shared: Shared { fe, params, disc, ms, lumped, block_map, velocity: None, source: None },
             signs,
             factor,
             factor_ready: false,
-            gmres: Gmres::new(2 * n, 40),
-            velocity: None,
-            source: None,
-            c_star: vec![0.0; n],
-            c_hist: vec![0.0; n],
+            slots,
+            c_guess: vec![0.0; n],
             c1: vec![0.0; n],
             mu1: vec![0.0; n],
             c2: vec![0.0; n],
             mu2: vec![0.0; n],
-            work: vec![0.0; n],
-            load: vec![0.0; n],
-            rhs: vec![0.0; 2 * n],
-            z: vec![0.0; 2 * n],
-            timers: Timers::default(),
-            linear: LinearStats::default(),
+            factor_s: 0.0,
+            factorizations: 0,
+            step_s: 0.0,
         }
     }
 
     /// A prescribed velocity u(x) (evaluated once at the surface quadrature points).
     pub fn with_velocity(mut self, u: impl Fn(&Vector3<f64>) -> Vector3<f64>) -> Self {
-        self.velocity = Some(self.fe.cut.quad.x.iter().map(u).collect());
+        self.shared.velocity = Some(self.shared.fe.cut.quad.x.iter().map(u).collect());
         self
     }
 
     /// A source term f(x, t) on the right-hand side of the c equation.
     pub fn with_source(mut self, f: impl Fn(&Vector3<f64>, f64) -> f64 + Send + Sync + 'static) -> Self {
-        self.source = Some(Box::new(f));
+        self.shared.source = Some(Box::new(f));
         self
     }
 
+    pub fn fe(&self) -> &'a SurfaceP1 {
+        self.shared.fe
+    }
+
+    pub fn params(&self) -> ChParams {
+        self.shared.params
+    }
+
     pub fn n_dofs(&self) -> usize {
-        self.fe.n_dofs()
+        self.shared.fe.n_dofs()
     }
 
     /// Nonzeros of the block matrix and of its factor.
     pub fn sizes(&self) -> (usize, usize) {
-        (self.block.pattern.nnz(), self.factor.factor_nnz())
+        (self.slots[0].block.pattern.nnz(), self.factor.factor_nnz())
+    }
+
+    /// Time per phase so far.
+    pub fn timers(&self) -> Timers {
+        Timers {
+            assemble_s: self.slots.iter().map(|s| s.assemble_s).sum(),
+            factor_s: self.factor_s,
+            solve_s: self.slots.iter().map(|s| s.solve_s).sum(),
+            observe_s: 0.0,
+            step_s: self.step_s,
+        }
+    }
+
+    /// Linear-algebra counters so far.
+    pub fn linear(&self) -> LinearStats {
+        LinearStats {
+            solves: self.slots.iter().map(|s| s.solves).sum(),
+            krylov_iterations: self.slots.iter().map(|s| s.iterations).sum(),
+            factorizations: self.factorizations,
+            max_conservation_correction: self.slots.iter().map(|s| s.max_shift).fold(0.0, f64::max),
+        }
     }
 
     /// Initial state with c0 and μ0 = 0 at t = 0.
@@ -236,190 +392,122 @@ impl<'a> ChModel<'a> {
         ChState { t: 0.0, mu: vec![0.0; c0.len()], c: c0, previous: None }
     }
 
-    /// Assembles the step's matrix and right-hand side for `scheme` from `state`:
-    /// K_m(c*), the block μμ entries τ_e K_m, and rhs = [g; h] interleaved.
-    pub fn assemble_step(&mut self, scheme: Scheme, tau: f64, state: &ChState) {
+    /// Refactors the preconditioner from slot `k`'s block matrix.
+    fn refactor(&mut self, k: usize) {
         let t0 = Instant::now();
-        let n = self.n_dofs();
-        let (tau_e, alpha) = match (scheme, &state.previous) {
-            (Scheme::Bdf1, _) | (_, None) => {
-                self.c_star.copy_from_slice(&state.c);
-                self.c_hist.copy_from_slice(&state.c);
-                (tau, 1.0)
-            }
-            (Scheme::Bdf2 { r }, Some((c_prev, _))) => {
-                let alpha = (1.0 + 2.0 * r) / (1.0 + r);
-                for i in 0..n {
-                    self.c_star[i] = (1.0 + r) * state.c[i] - r * c_prev[i];
-                    self.c_hist[i] = ((1.0 + r) * state.c[i] - r * r / (1.0 + r) * c_prev[i]) / alpha;
-                }
-                (tau / alpha, alpha)
-            }
-        };
-        let _ = alpha;
-        let fe = self.fe;
-        let cut = &fe.cut;
-        let asm = &fe.assembler;
-        let d_hat = self.params.diffusivity;
-        let c_star = &self.c_star;
-        asm.assemble_matrix(&mut self.mobility, |t, l| {
-            let d = asm.tet_dofs(t);
-            local::weighted_stiffness(cut, t, |q| d_hat * mobility(local::interpolate(cut, &d, q, c_star)), l)
-        });
-        for (k, m) in self.block_map.iter().enumerate() {
-            self.block.values[m[3] as usize] = tau_e * self.mobility.values[k];
-        }
-
-        // g = (f0'(c*), v) − β M_s c*
-        asm.assemble_vector(&mut self.load, |t, l| {
-            let d = asm.tet_dofs(t);
-            local::load(cut, t, |q| f0_prime(local::interpolate(cut, &d, q, c_star)), l)
-        });
-        self.ms.mul_symmetric(c_star, &mut self.work);
-        for i in 0..n {
-            self.rhs[2 * i] = self.load[i] - self.disc.beta * self.work[i];
-        }
-        // h = M_s c_hist + τ_e [(c* u, ∇v) + (f, v)]
-        self.ms.mul_symmetric(&self.c_hist, &mut self.work);
-        for i in 0..n {
-            self.rhs[2 * i + 1] = self.work[i];
-        }
-        if let Some(u) = &self.velocity {
-            asm.assemble_vector(&mut self.load, |t, l| {
-                let d = asm.tet_dofs(t);
-                local::transport(cut, t, |q| u[q] * local::interpolate(cut, &d, q, c_star), l)
-            });
-            for i in 0..n {
-                self.rhs[2 * i + 1] += tau_e * self.load[i];
-            }
-        }
-        if let Some(f) = &self.source {
-            let t_new = state.t + tau;
-            asm.assemble_vector(&mut self.load, |t, l| local::load(cut, t, |q| f(&cut.quad.x[q], t_new), l));
-            for i in 0..n {
-                self.rhs[2 * i + 1] += tau_e * self.load[i];
-            }
-        }
-        self.timers.assemble_s += t0.elapsed().as_secs_f64();
-    }
-
-    fn refactor(&mut self) {
-        let t0 = Instant::now();
-        let scale = self.block.values.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let block = &self.slots[k].block;
+        let scale = block.values.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         self.factor
-            .refactor_ldlt(&self.block, Some(&self.signs), 1e-14 * scale, 1e-10 * scale)
+            .refactor_ldlt(block, Some(&self.signs), 1e-14 * scale, 1e-10 * scale)
             .expect("quasi-definite CH block has an LDLᵀ factorization");
         self.factor_ready = true;
-        self.linear.factorizations += 1;
-        self.timers.factor_s += t0.elapsed().as_secs_f64();
+        self.factorizations += 1;
+        self.factor_s += t0.elapsed().as_secs_f64();
     }
 
-    /// Solves the assembled system, starting from (c_guess, μ_guess), into (c, μ).
-    pub fn solve_step(&mut self, c_guess: &[f64], mu_guess: &[f64], c: &mut [f64], mu: &mut [f64]) -> SolveStats {
-        if !self.factor_ready {
-            self.refactor();
-        }
+    /// Refactors the preconditioner from the last assembled BDF1 system now.
+    pub fn force_refactor(&mut self) {
+        self.refactor(0);
+    }
+
+    /// Times one preconditioner application and one block mat-vec (ms), averaged.
+    pub fn time_kernels(&mut self, reps: usize) -> (f64, f64) {
+        let slot = &mut self.slots[0];
+        let mut v = slot.rhs.clone();
         let t0 = Instant::now();
-        let n = self.n_dofs();
-        for i in 0..n {
-            self.z[2 * i] = c_guess[i];
-            self.z[2 * i + 1] = mu_guess[i];
+        for _ in 0..reps {
+            self.factor.solve_with(&mut v, &mut slot.scratch);
         }
-        let rtol = self.disc.krylov_rtol;
-        let cap = self.disc.krylov_refactor_after;
-        let block = &self.block;
-        let factor = &mut self.factor;
-        let mut stats =
-            self.gmres.solve(|x, y| block.mul_symmetric(x, y), |v| factor.solve_in_place(v), &self.rhs, &mut self.z, rtol, cap);
-        let mut iterations = stats.iterations;
-        if !stats.converged {
-            self.timers.solve_s += t0.elapsed().as_secs_f64();
-            self.refactor();
-            let t1 = Instant::now();
-            let block = &self.block;
-            let factor = &mut self.factor;
-            stats = self.gmres.solve(
-                |x, y| block.mul_symmetric(x, y),
-                |v| factor.solve_in_place(v),
-                &self.rhs,
-                &mut self.z,
-                rtol,
-                200,
-            );
-            iterations += stats.iterations;
-            self.timers.solve_s += t1.elapsed().as_secs_f64();
-        } else {
-            self.timers.solve_s += t0.elapsed().as_secs_f64();
+        let solve = t0.elapsed().as_secs_f64() * 1e3 / reps as f64;
+        let mut y = vec![0.0; v.len()];
+        let t1 = Instant::now();
+        for _ in 0..reps {
+            slot.block.mul_symmetric(&slot.rhs, &mut y);
         }
-        for i in 0..n {
-            c[i] = self.z[2 * i];
-            mu[i] = self.z[2 * i + 1];
-        }
-        // The exact solution satisfies ∫c^{n+1} = Σ_i h_i (row sums of K_m vanish);
-        // remove the Krylov residual's share of that defect with a constant shift.
-        let target: f64 = (0..n).map(|i| self.rhs[2 * i + 1]).sum();
-        let have: f64 = c.iter().zip(&self.lumped).map(|(c, w)| c * w).sum();
-        let area: f64 = self.lumped.iter().sum();
-        let shift = (target - have) / area;
-        c.iter_mut().for_each(|c| *c += shift);
-        self.linear.max_conservation_correction = self.linear.max_conservation_correction.max(shift.abs());
-        self.linear.solves += 1;
-        self.linear.krylov_iterations += iterations as u64;
-        SolveStats { iterations, ..stats }
+        (solve, t1.elapsed().as_secs_f64() * 1e3 / reps as f64)
     }
 
-    /// Relative difference ‖a − b‖_M / ‖a‖_M in the Γ_h mass norm.
-    pub fn estimate_error(&mut self, bdf2: &[f64], bdf1: &[f64]) -> f64 {
-        for i in 0..self.work.len() {
-            self.work[i] = bdf2[i] - bdf1[i];
+    /// Solves the systems of the slots in `which` (assembled already, guesses in their
+    /// `z`), refactoring once if one of them exceeds the iteration cap.
+    fn solve_slots(&mut self, both: bool) {
+        if !self.factor_ready {
+            self.refactor(if both { 1 } else { 0 });
         }
-        let num = self.fe.l2_norm(&self.work);
-        num / self.fe.l2_norm(bdf2).max(f64::MIN_POSITIVE)
-    }
-
-    /// Residual norm of the last assembled system at (c, μ), relative to the rhs.
-    pub fn residual(&mut self, c: &[f64], mu: &[f64]) -> f64 {
-        let n = self.n_dofs();
-        let mut x = vec![0.0; 2 * n];
-        for i in 0..n {
-            x[2 * i] = c[i];
-            x[2 * i + 1] = mu[i];
+        let cap = self.shared.disc.krylov_refactor_after;
+        for attempt in 0..2 {
+            let max_iter = if attempt == 0 { cap } else { 400 };
+            let (shared, factor) = (&self.shared, &self.factor);
+            let [s0, s1] = &mut self.slots;
+            let (r0, r1) = if both {
+                rayon::join(|| shared.solve(s0, factor, None, max_iter), || shared.solve(s1, factor, None, max_iter))
+            } else {
+                (shared.solve(s0, factor, None, max_iter), SolveStats { converged: true, ..Default::default() })
+            };
+            if r0.converged && r1.converged {
+                return;
+            }
+            assert!(attempt == 0, "GMRES did not converge with a fresh factorization: {r0:?} {r1:?}");
+            self.refactor(if both && !r1.converged { 1 } else { 0 });
         }
-        let mut y = vec![0.0; 2 * n];
-        self.block.mul_symmetric(&x, &mut y);
-        y.iter_mut().zip(&self.rhs).for_each(|(y, b)| *y -= b);
-        norm(&y) / norm(&self.rhs)
-    }
-
-    /// The Cahn–Hilliard energy of a state.
-    pub fn energy(&self, c: &[f64]) -> f64 {
-        crate::observables::energy(self.fe, c, self.params.eps)
     }
 
     /// One step attempt of size `tau` from `state`: the BDF1 solution into (c1, μ1) and,
-    /// once a previous step exists, the BDF2 solution into (c2, μ2). Returns the error
-    /// estimate (0 for the very first step, which is BDF1 only).
+    /// once a previous step exists, the BDF2 solution into (c2, μ2), side by side.
+    /// Returns the error estimate (0 for the very first step, which is BDF1 only).
     pub fn attempt(&mut self, state: &ChState, tau: f64) -> f64 {
-        let mut c1 = std::mem::take(&mut self.c1);
-        let mut mu1 = std::mem::take(&mut self.mu1);
-        let mut c2 = std::mem::take(&mut self.c2);
-        let mut mu2 = std::mem::take(&mut self.mu2);
-        self.assemble_step(Scheme::Bdf1, tau, state);
-        self.solve_step(&state.c, &state.mu, &mut c1, &mut mu1);
-        let err = match &state.previous {
-            Some((_, tau_prev)) => {
-                self.assemble_step(Scheme::Bdf2 { r: tau / tau_prev }, tau, state);
-                self.solve_step(&c1, &mu1, &mut c2, &mut mu2);
-                self.estimate_error(&c2, &c1)
+        let t0 = Instant::now();
+        let n = self.n_dofs();
+        // Initial guesses: c linearly extrapolated (O(τ²) away), μ from the last step.
+        match &state.previous {
+            Some((c_prev, tau_prev)) => {
+                let r = tau / tau_prev;
+                for i in 0..n {
+                    self.c_guess[i] = (1.0 + r) * state.c[i] - r * c_prev[i];
+                }
             }
-            None => {
-                c2.copy_from_slice(&c1);
-                mu2.copy_from_slice(&mu1);
-                0.0
+            None => self.c_guess.copy_from_slice(&state.c),
+        }
+        for slot in &mut self.slots {
+            for i in 0..n {
+                slot.z[2 * i] = self.c_guess[i];
+                slot.z[2 * i + 1] = state.mu[i];
             }
+        }
+        let both = state.previous.is_some();
+        {
+            let shared = &self.shared;
+            let [s0, s1] = &mut self.slots;
+            match &state.previous {
+                Some((_, tau_prev)) => {
+                    let r = tau / tau_prev;
+                    rayon::join(|| shared.assemble(s0, Scheme::Bdf1, tau, state), || shared.assemble(s1, Scheme::Bdf2 { r }, tau, state));
+                }
+                None => shared.assemble(s0, Scheme::Bdf1, tau, state),
+            }
+        }
+        self.solve_slots(both);
+        let (shared, [s0, s1]) = (&self.shared, &mut self.slots);
+        shared.extract(s0, &mut self.c1, &mut self.mu1);
+        let err = if both {
+            shared.extract(s1, &mut self.c2, &mut self.mu2);
+            self.estimate_error()
+        } else {
+            self.c2.copy_from_slice(&self.c1);
+            self.mu2.copy_from_slice(&self.mu1);
+            0.0
         };
-        (self.c1, self.mu1, self.c2, self.mu2) = (c1, mu1, c2, mu2);
+        self.step_s += t0.elapsed().as_secs_f64();
         err
+    }
+
+    /// e = ‖c_BDF2 − c_BDF1‖_M / ‖c_BDF2‖_M in the Γ_h mass norm.
+    fn estimate_error(&mut self) -> f64 {
+        let work = &mut self.slots[0].work;
+        for i in 0..work.len() {
+            work[i] = self.c2[i] - self.c1[i];
+        }
+        let fe = self.shared.fe;
+        fe.l2_norm(work) / fe.l2_norm(&self.c2).max(f64::MIN_POSITIVE)
     }
 
     /// Solves one step with a fixed scheme and size (no adaptivity): used by the
@@ -429,12 +517,19 @@ impl<'a> ChModel<'a> {
             (Scheme::Bdf2 { .. }, Some((_, tau_prev))) => Scheme::Bdf2 { r: tau / tau_prev },
             _ => Scheme::Bdf1,
         };
+        let n = self.n_dofs();
+        let slot = &mut self.slots[0];
+        for i in 0..n {
+            slot.z[2 * i] = state.c[i];
+            slot.z[2 * i + 1] = state.mu[i];
+        }
+        self.shared.assemble(&mut self.slots[0], scheme, tau, state);
+        self.solve_slots(false);
         let mut c = std::mem::take(&mut self.c1);
         let mut mu = std::mem::take(&mut self.mu1);
-        self.assemble_step(scheme, tau, state);
-        self.solve_step(&state.c, &state.mu, &mut c, &mut mu);
+        self.shared.extract(&mut self.slots[0], &mut c, &mut mu);
         let old = std::mem::replace(&mut state.c, c);
-        self.c1 = state.previous.take().map(|(p, _)| p).unwrap_or_else(|| vec![0.0; old.len()]);
+        self.c1 = state.previous.take().map(|(p, _)| p).unwrap_or_else(|| vec![0.0; n]);
         state.previous = Some((old, tau));
         self.mu1 = std::mem::replace(&mut state.mu, mu);
         state.t += tau;
@@ -448,5 +543,10 @@ impl<'a> ChModel<'a> {
         state.previous = Some((old, tau));
         std::mem::swap(&mut state.mu, &mut self.mu2);
         state.t += tau;
+    }
+
+    /// The Cahn–Hilliard energy of a state.
+    pub fn energy(&self, c: &[f64]) -> f64 {
+        crate::observables::energy(self.shared.fe, c, self.shared.params.eps)
     }
 }

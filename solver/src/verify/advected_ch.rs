@@ -113,7 +113,7 @@ pub fn run(exact: &RotatingTanh, level: u32, t_final: f64, n_steps: usize, schem
         dofs: fe.n_dofs(),
         l2,
         steps: n_steps,
-        krylov_iterations: model.linear.krylov_iterations,
+        krylov_iterations: model.linear().krylov_iterations,
         t_ms: t0.elapsed().as_secs_f64() * 1e3,
     }
 }
@@ -198,7 +198,7 @@ fn solve_fixed(fe: &SurfaceP1, exact: &RotatingTanh, t_final: f64, n: usize, sch
     for _ in 0..n {
         model.fixed_step(&mut state, tau, scheme);
     }
-    (state.c, model.linear.krylov_iterations)
+    (state.c, model.linear().krylov_iterations)
 }
 
 #[cfg(test)]

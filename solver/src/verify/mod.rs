@@ -2,6 +2,7 @@
 //! observed rates, shared by the tests and by `raftsweep-sim verify`.
 
 pub mod advected_ch;
+pub mod cli;
 pub mod exact;
 pub mod lb;
 pub mod table;

@@ -1,0 +1,196 @@
+//! `raftsweep-sim bench`: times the parts of a Cahn–Hilliard step per mesh level.
+//!
+//! Each level starts from the published random initial data (a = 0.29, seed 1), runs
+//! the adaptive stepper for a warm-up (the first steps of spinodal decomposition),
+//! then averages `attempts` step attempts (each = BDF1 + BDF2 solve) split into
+//! assembly, factorization, Krylov solve and observables. A Laplace–Beltrami assembly
+//! is timed for comparison with the reference library.
+
+use crate::assembly::local;
+use crate::discretization::{Discretization, SurfaceP1};
+use crate::levelset::Sphere;
+use crate::model::ch::{ChModel, ChParams};
+use crate::observables::Observer;
+use crate::timestep::{Controller, Decision};
+use crate::units::{Physical, Scaled};
+use std::process::ExitCode;
+use std::time::Instant;
+
+/// One row of the benchmark table (times in ms).
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct BenchRow {
+    pub level: u32,
+    pub dofs: usize,
+    pub setup_ms: f64,
+    pub lb_assembly_ms: f64,
+    pub one_factorization_ms: f64,
+    pub assemble_ms: f64,
+    pub factor_ms: f64,
+    pub solve_ms: f64,
+    pub attempt_ms: f64,
+    pub krylov_per_solve: f64,
+    pub refactors_per_attempt: f64,
+    pub observe_ms: f64,
+    pub precond_ms: f64,
+    pub matvec_ms: f64,
+    pub block_nnz: usize,
+    pub factor_nnz: usize,
+}
+
+fn parse_levels(s: &str) -> anyhow::Result<Vec<u32>> {
+    let bad = || anyhow::anyhow!("--levels: expected N or A..B with levels in 1..=7, got `{s}`");
+    let levels: Vec<u32> = if let Some((a, b)) = s.split_once("..") {
+        let (a, b): (u32, u32) = (a.parse().map_err(|_| bad())?, b.trim_start_matches('=').parse().map_err(|_| bad())?);
+        (a..=b).collect()
+    } else {
+        vec![s.parse().map_err(|_| bad())?]
+    };
+    if levels.is_empty() || levels.iter().any(|l| !(1..=7).contains(l)) {
+        return Err(bad());
+    }
+    Ok(levels)
+}
+
+/// Benchmarks one level.
+pub fn bench_level(level: u32, attempts: usize) -> BenchRow {
+    let t0 = Instant::now();
+    let fe = SurfaceP1::new(level, Sphere::unit());
+    let setup_ms = t0.elapsed().as_secs_f64() * 1e3;
+
+    // Laplace–Beltrami system assembly: mass, stiffness, stabilization, load.
+    let t1 = Instant::now();
+    let reps = 5;
+    for _ in 0..reps {
+        let mut a = fe.assembler.new_matrix();
+        fe.assembler.assemble_matrix(&mut a, |t, l| {
+            let (mut m, mut k, mut s) = ([[0.0; 4]; 4], [[0.0; 4]; 4], [[0.0; 4]; 4]);
+            local::mass(&fe.cut, t, &mut m);
+            local::stiffness(&fe.cut, t, &mut k);
+            local::normal_gradient(&fe.cut, t, &mut s);
+            for i in 0..4 {
+                for j in 0..4 {
+                    l[i][j] = m[i][j] + k[i][j] + fe.h() * s[i][j];
+                }
+            }
+        });
+        let mut b = vec![0.0; fe.n_dofs()];
+        fe.assembler.assemble_vector(&mut b, |t, l| local::load(&fe.cut, t, |q| 7.0 * fe.cut.quad.x[q].x * fe.cut.quad.x[q].y, l));
+        std::hint::black_box((&a, &b));
+    }
+    let lb_assembly_ms = t1.elapsed().as_secs_f64() * 1e3 / reps as f64;
+
+    let scaled = Scaled::from_physical(&Physical { diameter_um: 10.0, epsilon_um: 0.1, diffusivity_cm2_s: 1e-5 });
+    let params = ChParams { eps: scaled.eps, diffusivity: scaled.diffusivity };
+    let mut model = ChModel::new(&fe, params, Discretization::default());
+    let (c0, _) = crate::ic::random(&fe, 0.29, 1, 1e-3).expect("initial draw");
+    let mut state = model.initial_state(c0);
+    let controller = Controller::default();
+    let mut dt = 1e-6;
+    // Warm-up: 30 accepted steps of the adaptive stepper.
+    let mut accepted = 0;
+    while accepted < 30 {
+        let err = model.attempt(&state, dt);
+        match controller.decide(dt, err) {
+            Decision::Accept { dt_next } => {
+                let first = state.previous.is_none();
+                model.accept(&mut state, dt);
+                dt = if first { dt } else { dt_next };
+                accepted += 1;
+            }
+            Decision::Reject { dt_retry } => dt = dt_retry,
+        }
+    }
+    let t_one = Instant::now();
+    let factorizations_before = model.linear().factorizations;
+    model.force_refactor();
+    let one_factorization_ms = t_one.elapsed().as_secs_f64() * 1e3;
+    let _ = factorizations_before;
+    let (precond_ms, matvec_ms) = model.time_kernels(20);
+    let (block_nnz, factor_nnz) = model.sizes();
+
+    let timers0 = model.timers();
+    let linear0 = model.linear();
+    let t2 = Instant::now();
+    for _ in 0..attempts {
+        let err = model.attempt(&state, dt);
+        match controller.decide(dt, err) {
+            Decision::Accept { dt_next } => {
+                model.accept(&mut state, dt);
+                dt = dt_next;
+            }
+            Decision::Reject { dt_retry } => dt = dt_retry,
+        }
+    }
+    let attempt_ms = t2.elapsed().as_secs_f64() * 1e3 / attempts as f64;
+    let per = |a: f64, b: f64| (a - b) * 1e3 / attempts as f64;
+    let (timers, linear) = (model.timers(), model.linear());
+    let solves = (linear.solves - linear0.solves) as f64;
+    let obs = Observer::new(&fe, 0.0);
+    let t3 = Instant::now();
+    let reps_obs = 5;
+    for _ in 0..reps_obs {
+        std::hint::black_box((
+            obs.area_fraction(&fe, &state.c),
+            obs.perimeter(&fe, &state.c, scaled.eps),
+            obs.isoline_length(&fe, &state.c),
+            obs.domains(&fe, &state.c),
+            crate::observables::energy(&fe, &state.c, scaled.eps),
+        ));
+    }
+    let observe_ms = t3.elapsed().as_secs_f64() * 1e3 / reps_obs as f64;
+    BenchRow {
+        level,
+        dofs: fe.n_dofs(),
+        setup_ms,
+        lb_assembly_ms,
+        one_factorization_ms,
+        assemble_ms: per(timers.assemble_s, timers0.assemble_s),
+        factor_ms: per(timers.factor_s, timers0.factor_s),
+        solve_ms: per(timers.solve_s, timers0.solve_s),
+        attempt_ms,
+        krylov_per_solve: (linear.krylov_iterations - linear0.krylov_iterations) as f64 / solves,
+        refactors_per_attempt: (linear.factorizations - linear0.factorizations) as f64 / attempts as f64,
+        observe_ms,
+        precond_ms,
+        matvec_ms,
+        block_nnz,
+        factor_nnz,
+    }
+}
+
+pub fn cli(levels: &str, attempts: usize) -> anyhow::Result<ExitCode> {
+    let levels = parse_levels(levels)?;
+    if attempts == 0 {
+        anyhow::bail!("--attempts: must be at least 1");
+    }
+    if cfg!(debug_assertions) {
+        eprintln!("warning: debug build; build with --release for meaningful timings");
+    }
+    println!("Cahn–Hilliard step attempt (BDF1 + BDF2 solves), a = 0.29, ε = 0.1 µm, D = 1e-5 cm²/s, {} threads", rayon::current_num_threads());
+    println!("times in ms, averaged over {attempts} attempts after 30 warm-up steps\n");
+    println!("| level | P1 dofs | block nnz | factor nnz | setup | LB assembly | one LDLᵀ | precond apply | mat-vec | assemble | factor (amortized) | solve | Krylov its/solve | refactors/attempt | attempt total | observables |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    for level in levels {
+        let r = bench_level(level, attempts);
+        println!(
+            "| {} | {} | {} | {} | {:.1} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.1} | {:.2} | {:.2} | {:.2} |",
+            r.level,
+            r.dofs,
+            r.block_nnz,
+            r.factor_nnz,
+            r.setup_ms,
+            r.lb_assembly_ms,
+            r.one_factorization_ms,
+            r.precond_ms,
+            r.matvec_ms,
+            r.assemble_ms,
+            r.factor_ms,
+            r.solve_ms,
+            r.krylov_per_solve,
+            r.refactors_per_attempt,
+            r.attempt_ms,
+            r.observe_ms
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
