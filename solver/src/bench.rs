@@ -40,7 +40,10 @@ pub struct BenchRow {
 fn parse_levels(s: &str) -> anyhow::Result<Vec<u32>> {
     let bad = || anyhow::anyhow!("--levels: expected N or A..B with levels in 1..=7, got `{s}`");
     let levels: Vec<u32> = if let Some((a, b)) = s.split_once("..") {
-        let (a, b): (u32, u32) = (a.parse().map_err(|_| bad())?, b.trim_start_matches('=').parse().map_err(|_| bad())?);
+        let (a, b): (u32, u32) = (
+            a.parse().map_err(|_| bad())?,
+            b.trim_start_matches('=').parse().map_err(|_| bad())?,
+        );
         (a..=b).collect()
     } else {
         vec![s.parse().map_err(|_| bad())?]
@@ -74,13 +77,27 @@ pub fn bench_level(level: u32, attempts: usize) -> BenchRow {
             }
         });
         let mut b = vec![0.0; fe.n_dofs()];
-        fe.assembler.assemble_vector(&mut b, |t, l| local::load(&fe.cut, t, |q| 7.0 * fe.cut.quad.x[q].x * fe.cut.quad.x[q].y, l));
+        fe.assembler.assemble_vector(&mut b, |t, l| {
+            local::load(
+                &fe.cut,
+                t,
+                |q| 7.0 * fe.cut.quad.x[q].x * fe.cut.quad.x[q].y,
+                l,
+            )
+        });
         std::hint::black_box((&a, &b));
     }
     let lb_assembly_ms = t1.elapsed().as_secs_f64() * 1e3 / reps as f64;
 
-    let scaled = Scaled::from_physical(&Physical { diameter_um: 10.0, epsilon_um: 0.1, diffusivity_cm2_s: 1e-5 });
-    let params = ChParams { eps: scaled.eps, diffusivity: scaled.diffusivity };
+    let scaled = Scaled::from_physical(&Physical {
+        diameter_um: 10.0,
+        epsilon_um: 0.1,
+        diffusivity_cm2_s: 1e-5,
+    });
+    let params = ChParams {
+        eps: scaled.eps,
+        diffusivity: scaled.diffusivity,
+    };
     let mut model = ChModel::new(&fe, params, Discretization::default());
     let (c0, _) = crate::ic::random(&fe, 0.29, 1, 1e-3).expect("initial draw");
     let mut state = model.initial_state(c0);
@@ -149,7 +166,8 @@ pub fn bench_level(level: u32, attempts: usize) -> BenchRow {
         solve_ms: per(timers.solve_s, timers0.solve_s),
         attempt_ms,
         krylov_per_solve: (linear.krylov_iterations - linear0.krylov_iterations) as f64 / solves,
-        refactors_per_attempt: (linear.factorizations - linear0.factorizations) as f64 / attempts as f64,
+        refactors_per_attempt: (linear.factorizations - linear0.factorizations) as f64
+            / attempts as f64,
         observe_ms,
         precond_ms,
         matvec_ms,
@@ -166,9 +184,14 @@ pub fn cli(levels: &str, attempts: usize) -> anyhow::Result<ExitCode> {
     if cfg!(debug_assertions) {
         eprintln!("warning: debug build; build with --release for meaningful timings");
     }
-    println!("Cahn–Hilliard step attempt (BDF1 + BDF2 solves), a = 0.29, ε = 0.1 µm, D = 1e-5 cm²/s, {} threads", rayon::current_num_threads());
+    println!(
+        "Cahn–Hilliard step attempt (BDF1 + BDF2 solves), a = 0.29, ε = 0.1 µm, D = 1e-5 cm²/s, {} threads",
+        rayon::current_num_threads()
+    );
     println!("times in ms, averaged over {attempts} attempts after 30 warm-up steps\n");
-    println!("| level | P1 dofs | block nnz | factor nnz | setup | LB assembly | one LDLᵀ | precond apply | mat-vec | assemble | factor (amortized) | solve | Krylov its/solve | refactors/attempt | attempt total | observables |");
+    println!(
+        "| level | P1 dofs | block nnz | factor nnz | setup | LB assembly | one LDLᵀ | precond apply | mat-vec | assemble | factor (amortized) | solve | Krylov its/solve | refactors/attempt | attempt total | observables |"
+    );
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for level in levels {
         let r = bench_level(level, attempts);

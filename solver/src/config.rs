@@ -110,7 +110,10 @@ pub struct FieldError {
 }
 
 fn err(field: &str, reason: impl Into<String>) -> FieldError {
-    FieldError { field: field.into(), reason: reason.into() }
+    FieldError {
+        field: field.into(),
+        reason: reason.into(),
+    }
 }
 
 impl RunConfig {
@@ -128,10 +131,16 @@ impl RunConfig {
             }
         };
         if self.model == Model::Nsch {
-            e.push(err("model", "`nsch` needs the flow solver, which is not implemented yet; use `ch`"));
+            e.push(err(
+                "model",
+                "`nsch` needs the flow solver, which is not implemented yet; use `ch`",
+            ));
         }
         if !(1..=7).contains(&self.level) {
-            e.push(err("level", format!("must be in 1..=7, got {}", self.level)));
+            e.push(err(
+                "level",
+                format!("must be in 1..=7, got {}", self.level),
+            ));
         }
         positive(&mut e, "diameter_um", self.diameter_um);
         positive(&mut e, "epsilon_um", self.epsilon_um);
@@ -142,7 +151,10 @@ impl RunConfig {
         positive(&mut e, "dt_min_s", self.dt_min_s);
         positive(&mut e, "dt_max_s", self.dt_max_s);
         if !(self.area_fraction > 0.0 && self.area_fraction < 1.0) {
-            e.push(err("area_fraction", format!("must be in (0, 1), got {}", self.area_fraction)));
+            e.push(err(
+                "area_fraction",
+                format!("must be in (0, 1), got {}", self.area_fraction),
+            ));
         }
         if !(self.tol > 0.0 && self.tol < 1.0) {
             e.push(err("tol", format!("must be in (0, 1), got {}", self.tol)));
@@ -154,17 +166,33 @@ impl RunConfig {
             e.push(err("dt_initial_s", "must lie in [dt_min_s, dt_max_s]"));
         }
         if self.epsilon_um >= 0.5 * self.diameter_um {
-            e.push(err("epsilon_um", "must be much smaller than the vesicle radius"));
+            e.push(err(
+                "epsilon_um",
+                "must be much smaller than the vesicle radius",
+            ));
         }
         if let Some(times) = &self.output_times_s {
-            if times.iter().any(|t| !(t.is_finite() && *t >= 0.0 && *t <= self.t_final_s)) {
-                e.push(err("output_times_s", "every time must lie in [0, t_final_s]"));
+            if times
+                .iter()
+                .any(|t| !(t.is_finite() && *t >= 0.0 && *t <= self.t_final_s))
+            {
+                e.push(err(
+                    "output_times_s",
+                    "every time must lie in [0, t_final_s]",
+                ));
             } else if times.windows(2).any(|w| w[1] <= w[0]) {
                 e.push(err("output_times_s", "times must be strictly increasing"));
             }
         }
-        if self.snapshot_times_s.iter().any(|t| !(t.is_finite() && *t >= 0.0 && *t <= self.t_final_s)) {
-            e.push(err("snapshot_times_s", "every time must lie in [0, t_final_s]"));
+        if self
+            .snapshot_times_s
+            .iter()
+            .any(|t| !(t.is_finite() && *t >= 0.0 && *t <= self.t_final_s))
+        {
+            e.push(err(
+                "snapshot_times_s",
+                "every time must lie in [0, t_final_s]",
+            ));
         }
         if !(self.min_domain_area_um2 >= 0.0) {
             e.push(err("min_domain_area_um2", "must be non-negative"));
@@ -176,7 +204,10 @@ impl RunConfig {
             e.push(err("discretization.stab_p1", "must be positive"));
         }
         if !(self.discretization.beta >= 0.125) {
-            e.push(err("discretization.beta", "must be at least 1/8 for energy stability"));
+            e.push(err(
+                "discretization.beta",
+                "must be at least 1/8 for energy stability",
+            ));
         }
         if e.is_empty() { Ok(()) } else { Err(e) }
     }
@@ -190,7 +221,12 @@ impl RunConfig {
     }
 
     pub fn controller(&self) -> Controller {
-        Controller { tol: self.tol, dt_min: self.dt_min_s, dt_max: self.dt_max_s, ..Controller::default() }
+        Controller {
+            tol: self.tol,
+            dt_min: self.dt_min_s,
+            dt_max: self.dt_max_s,
+            ..Controller::default()
+        }
     }
 
     /// Output times (t = 0 and t_final always included).
@@ -198,7 +234,10 @@ impl RunConfig {
         match &self.output_times_s {
             None => OutputSchedule::uniform(self.t_final_s, self.output_every_s),
             Some(times) => {
-                let mut t: Vec<f64> = std::iter::once(0.0).chain(times.iter().copied()).chain([self.t_final_s]).collect();
+                let mut t: Vec<f64> = std::iter::once(0.0)
+                    .chain(times.iter().copied())
+                    .chain([self.t_final_s])
+                    .collect();
                 t.sort_by(f64::total_cmp);
                 t.dedup();
                 OutputSchedule { times: t }
@@ -226,8 +265,18 @@ mod tests {
 
     #[test]
     fn every_bad_value_is_reported_with_its_field() {
-        let c = RunConfig { level: 9, area_fraction: 1.5, dt_min_s: 10.0, ..RunConfig::default() };
-        let fields: Vec<String> = c.validate().unwrap_err().into_iter().map(|e| e.field).collect();
+        let c = RunConfig {
+            level: 9,
+            area_fraction: 1.5,
+            dt_min_s: 10.0,
+            ..RunConfig::default()
+        };
+        let fields: Vec<String> = c
+            .validate()
+            .unwrap_err()
+            .into_iter()
+            .map(|e| e.field)
+            .collect();
         assert!(fields.contains(&"level".to_string()));
         assert!(fields.contains(&"area_fraction".to_string()));
         assert!(fields.contains(&"dt_min_s".to_string()));

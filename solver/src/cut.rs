@@ -15,7 +15,7 @@
 //!   S_T = Σ_q w_q P(x_q) (P = I − n nᵀ) and N_T = ∫_T n nᵀ dx (band, degree 2).
 
 use crate::levelset::Sphere;
-use crate::mesh::{is_negative, BandMesh};
+use crate::mesh::{BandMesh, is_negative};
 use crate::quadrature::{TET_DEGREE_2, TRI_DEGREE_5};
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
@@ -84,6 +84,9 @@ pub struct CutMesh {
     pub facets: Vec<Facet>,
 }
 
+/// A surface quadrature point: position, weight, barycentric coordinates, exact normal.
+type QuadPoint = (Vector3<f64>, f64, [f64; 4], Vector3<f64>);
+
 /// What one tet contributes before cut points are shared.
 struct LocalCut {
     grad: [Vector3<f64>; 4],
@@ -92,7 +95,7 @@ struct LocalCut {
     area: f64,
     tangential: Matrix3<f64>,
     normal: Matrix3<f64>,
-    qp: Vec<(Vector3<f64>, f64, [f64; 4], Vector3<f64>)>,
+    qp: Vec<QuadPoint>,
     /// Triangles as ((a, b, t) cut points) in tet-local vertex numbering.
     tris: Vec<[(usize, usize, f64); 3]>,
 }
@@ -111,7 +114,10 @@ impl CutMesh {
         let mut normal_h = Vec::with_capacity(n);
         let mut tangential_moment = Vec::with_capacity(n);
         let mut normal_moment = Vec::with_capacity(n);
-        let mut quad = SurfaceQuadrature { offsets: vec![0], ..Default::default() };
+        let mut quad = SurfaceQuadrature {
+            offsets: vec![0],
+            ..Default::default()
+        };
         let mut points = Vec::new();
         let mut key_to_point: HashMap<(u32, u32), u32> = HashMap::new();
         let mut facets = Vec::new();
@@ -135,13 +141,42 @@ impl CutMesh {
                     let (ga, gb) = (verts[a], verts[b]);
                     // Key a vertex point by the vertex, an interior edge point by the edge.
                     let (key, cp) = if s == 0.0 {
-                        ((ga, ga), CutPoint { x: mesh.vertices[ga as usize], a: ga, b: ga, t: 0.0 })
+                        (
+                            (ga, ga),
+                            CutPoint {
+                                x: mesh.vertices[ga as usize],
+                                a: ga,
+                                b: ga,
+                                t: 0.0,
+                            },
+                        )
                     } else if s == 1.0 {
-                        ((gb, gb), CutPoint { x: mesh.vertices[gb as usize], a: gb, b: gb, t: 0.0 })
+                        (
+                            (gb, gb),
+                            CutPoint {
+                                x: mesh.vertices[gb as usize],
+                                a: gb,
+                                b: gb,
+                                t: 0.0,
+                            },
+                        )
                     } else {
-                        let x = mesh.vertices[ga as usize] * (1.0 - s) + mesh.vertices[gb as usize] * s;
-                        let (lo, hi, ts) = if ga < gb { (ga, gb, s) } else { (gb, ga, 1.0 - s) };
-                        ((lo, hi), CutPoint { x, a: lo, b: hi, t: ts })
+                        let x =
+                            mesh.vertices[ga as usize] * (1.0 - s) + mesh.vertices[gb as usize] * s;
+                        let (lo, hi, ts) = if ga < gb {
+                            (ga, gb, s)
+                        } else {
+                            (gb, ga, 1.0 - s)
+                        };
+                        (
+                            (lo, hi),
+                            CutPoint {
+                                x,
+                                a: lo,
+                                b: hi,
+                                t: ts,
+                            },
+                        )
                     };
                     *key_to_point.entry(key).or_insert_with(|| {
                         points.push(cp);
@@ -151,15 +186,38 @@ impl CutMesh {
                 if ids[0] == ids[1] || ids[1] == ids[2] || ids[0] == ids[2] {
                     continue; // a quad corner collapsed onto a zero vertex
                 }
-                let (p0, p1, p2) = (points[ids[0] as usize].x, points[ids[1] as usize].x, points[ids[2] as usize].x);
+                let (p0, p1, p2) = (
+                    points[ids[0] as usize].x,
+                    points[ids[1] as usize].x,
+                    points[ids[2] as usize].x,
+                );
                 let cross = (p1 - p0).cross(&(p2 - p0));
                 let centroid = (p0 + p1 + p2) / 3.0;
                 let outward = cross.dot(&sphere.normal(&centroid)) >= 0.0;
-                let ids = if outward { ids } else { [ids[0], ids[2], ids[1]] };
-                facets.push(Facet { tet: t as u32, points: ids, area: 0.5 * cross.norm() });
+                let ids = if outward {
+                    ids
+                } else {
+                    [ids[0], ids[2], ids[1]]
+                };
+                facets.push(Facet {
+                    tet: t as u32,
+                    points: ids,
+                    area: 0.5 * cross.norm(),
+                });
             }
         }
-        Self { sphere: *sphere, grad, volume, area, normal_h, tangential_moment, normal_moment, quad, points, facets }
+        Self {
+            sphere: *sphere,
+            grad,
+            volume,
+            area,
+            normal_h,
+            tangential_moment,
+            normal_moment,
+            quad,
+            points,
+            facets,
+        }
     }
 
     pub fn n_tets(&self) -> usize {
@@ -177,7 +235,9 @@ fn cut_tet(mesh: &BandMesh, sphere: &Sphere, t: usize) -> LocalCut {
     let phi = mesh.tets[t].map(|v| mesh.phi[v as usize]);
     let jac = Matrix3::from_columns(&[x[1] - x[0], x[2] - x[0], x[3] - x[0]]);
     let volume = jac.determinant().abs() / 6.0;
-    let jinv = jac.try_inverse().expect("Kuhn tetrahedra are non-degenerate");
+    let jinv = jac
+        .try_inverse()
+        .expect("Kuhn tetrahedra are non-degenerate");
     let g1 = jinv.row(0).transpose();
     let g2 = jinv.row(1).transpose();
     let g3 = jinv.row(2).transpose();
@@ -190,8 +250,16 @@ fn cut_tet(mesh: &BandMesh, sphere: &Sphere, t: usize) -> LocalCut {
     let pos: Vec<usize> = (0..4).filter(|&i| !is_negative(phi[i])).collect();
     let edge_point = |a: usize, b: usize| (a, b, phi[a] / (phi[a] - phi[b]));
     let tris: Vec<[(usize, usize, f64); 3]> = match (neg.len(), pos.len()) {
-        (1, 3) => vec![[edge_point(neg[0], pos[0]), edge_point(neg[0], pos[1]), edge_point(neg[0], pos[2])]],
-        (3, 1) => vec![[edge_point(neg[0], pos[0]), edge_point(neg[1], pos[0]), edge_point(neg[2], pos[0])]],
+        (1, 3) => vec![[
+            edge_point(neg[0], pos[0]),
+            edge_point(neg[0], pos[1]),
+            edge_point(neg[0], pos[2]),
+        ]],
+        (3, 1) => vec![[
+            edge_point(neg[0], pos[0]),
+            edge_point(neg[1], pos[0]),
+            edge_point(neg[2], pos[0]),
+        ]],
         (2, 2) => {
             // Cycle a–c, a–d, b–d, b–c around the planar quad; split along its first diagonal.
             let q = [
@@ -241,7 +309,16 @@ fn cut_tet(mesh: &BandMesh, sphere: &Sphere, t: usize) -> LocalCut {
         let n = sphere.normal(&xq);
         normal += (w * volume) * (n * n.transpose());
     }
-    LocalCut { grad, normal_h, volume, area, tangential, normal, qp, tris }
+    LocalCut {
+        grad,
+        normal_h,
+        volume,
+        area,
+        tangential,
+        normal,
+        qp,
+        tris,
+    }
 }
 
 #[cfg(test)]
@@ -267,7 +344,10 @@ mod tests {
         let mut errs = vec![];
         for level in 2..=5 {
             let (mesh, cut) = build(level, Sphere::unit());
-            errs.push((mesh.h, (cut.surface_area() - 4.0 * std::f64::consts::PI).abs()));
+            errs.push((
+                mesh.h,
+                (cut.surface_area() - 4.0 * std::f64::consts::PI).abs(),
+            ));
         }
         for w in errs.windows(2) {
             let rate = (w[0].1 / w[1].1).ln() / (w[0].0 / w[1].0).ln();
@@ -298,7 +378,10 @@ mod tests {
         // Centre on a grid vertex, radius an exact multiple of h: the six axis points
         // of the sphere are grid vertices with φ = 0.
         let c = -5.0 / 3.0 + 8.0 * h;
-        let sphere = Sphere { centre: [c, c, c], radius: 5.0 * h };
+        let sphere = Sphere {
+            centre: [c, c, c],
+            radius: 5.0 * h,
+        };
         let (mesh, cut) = build(level, sphere);
         let zeros = mesh.phi.iter().filter(|p| **p == 0.0).count();
         assert!(zeros >= 6, "test needs vertices on Γ, found {zeros}");
@@ -325,7 +408,10 @@ mod tests {
 
     #[test]
     fn surface_is_closed_for_an_off_grid_centre() {
-        let sphere = Sphere { centre: [0.0123, -0.0311, 0.0277], radius: 1.0 };
+        let sphere = Sphere {
+            centre: [0.0123, -0.0311, 0.0277],
+            radius: 1.0,
+        };
         let (_, cut) = build(3, sphere);
         let mut edges: HashMap<(u32, u32), usize> = HashMap::new();
         for f in &cut.facets {

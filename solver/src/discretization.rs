@@ -1,7 +1,7 @@
 //! Every numerical constant of the discretization in one documented struct
 //! (solver.md §3), plus the P1 trace-FE setup shared by all models.
 
-use crate::assembly::{local, Assembler, SparseMatrix};
+use crate::assembly::{Assembler, SparseMatrix, local};
 use crate::cut::CutMesh;
 use crate::levelset::Sphere;
 use crate::mesh::BandMesh;
@@ -30,7 +30,13 @@ pub struct Discretization {
 
 impl Default for Discretization {
     fn default() -> Self {
-        Self { stab_p1: 1.0, beta: 1.0, krylov_rtol: 1e-8, krylov_refactor_after: 8, ordering: crate::ordering::Ordering::NestedDissection }
+        Self {
+            stab_p1: 1.0,
+            beta: 1.0,
+            krylov_rtol: 1e-8,
+            krylov_refactor_after: 8,
+            ordering: crate::ordering::Ordering::NestedDissection,
+        }
     }
 }
 
@@ -59,7 +65,16 @@ impl SurfaceP1 {
         assembler.assemble_matrix(&mut mass, |t, l| local::mass(&cut, t, l));
         assembler.assemble_matrix(&mut stiffness, |t, l| local::stiffness(&cut, t, l));
         assembler.assemble_matrix(&mut normal_stab, |t, l| local::normal_gradient(&cut, t, l));
-        Self { sphere, mesh, cut, space, assembler, mass, stiffness, normal_stab }
+        Self {
+            sphere,
+            mesh,
+            cut,
+            space,
+            assembler,
+            mass,
+            stiffness,
+            normal_stab,
+        }
     }
 
     pub fn n_dofs(&self) -> usize {
@@ -91,7 +106,11 @@ impl SurfaceP1 {
         let a = &self.assembler;
         a.integrate(|t| {
             let d = a.tet_dofs(t);
-            self.cut.quad.range(t).map(|q| self.cut.quad.weight[q] * local::interpolate(&self.cut, &d, q, u)).sum()
+            self.cut
+                .quad
+                .range(t)
+                .map(|q| self.cut.quad.weight[q] * local::interpolate(&self.cut, &d, q, u))
+                .sum()
         })
     }
 }

@@ -8,7 +8,9 @@ use rand_chacha::ChaCha8Rng;
 pub const MAX_REDRAWS: usize = 100_000;
 
 #[derive(Debug, thiserror::Error)]
-#[error("no Bernoulli draw within {tolerance} of area fraction {target} after {draws} tries (mesh too coarse?)")]
+#[error(
+    "no Bernoulli draw within {tolerance} of area fraction {target} after {draws} tries (mesh too coarse?)"
+)]
 pub struct IcError {
     pub target: f64,
     pub tolerance: f64,
@@ -19,7 +21,12 @@ pub struct IcError {
 /// seeded with `seed` (the same stream on every platform), redrawn until the discrete
 /// area fraction ∫c0/|Γ_h| is within `tolerance` (1e-3) of `a`. Returns c0 and the
 /// number of draws.
-pub fn random(fe: &SurfaceP1, a: f64, seed: u64, tolerance: f64) -> Result<(Vec<f64>, usize), IcError> {
+pub fn random(
+    fe: &SurfaceP1,
+    a: f64,
+    seed: u64,
+    tolerance: f64,
+) -> Result<(Vec<f64>, usize), IcError> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let area = fe.cut.surface_area();
     let mut c = vec![0.0; fe.n_dofs()];
@@ -31,7 +38,11 @@ pub fn random(fe: &SurfaceP1, a: f64, seed: u64, tolerance: f64) -> Result<(Vec<
             return Ok((c, draw));
         }
     }
-    Err(IcError { target: a, tolerance, draws: MAX_REDRAWS })
+    Err(IcError {
+        target: a,
+        tolerance,
+        draws: MAX_REDRAWS,
+    })
 }
 
 #[cfg(test)]
@@ -56,11 +67,19 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let first: Vec<u64> = (0..2).map(|_| rng.random::<u64>()).collect();
         let mut again = ChaCha8Rng::seed_from_u64(1);
-        assert_eq!(first, (0..2).map(|_| again.random::<u64>()).collect::<Vec<_>>());
+        assert_eq!(
+            first,
+            (0..2).map(|_| again.random::<u64>()).collect::<Vec<_>>()
+        );
         let fe = SurfaceP1::new(3, Sphere::unit());
         let (c, _) = random(&fe, 0.5, 1, 1e-3).unwrap();
         let ones = c.iter().filter(|&&v| v == 1.0).count();
-        let checksum: usize = c.iter().enumerate().filter(|(_, v)| **v == 1.0).map(|(i, _)| i).sum();
+        let checksum: usize = c
+            .iter()
+            .enumerate()
+            .filter(|(_, v)| **v == 1.0)
+            .map(|(i, _)| i)
+            .sum();
         // Recorded from the first implementation (x86_64); any platform must reproduce it.
         assert_eq!((ones, checksum), EXPECTED_L3_A05_SEED1, "draw changed");
     }

@@ -13,10 +13,11 @@ use crate::assembly::SparseMatrix;
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::linalg::cholesky::ldlt::factor::LdltRegularization;
 use faer::linalg::cholesky::llt::factor::LltRegularization;
-use faer::sparse::linalg::cholesky::{
-    factorize_symbolic_cholesky, CholeskySymbolicParams, LdltRef, LltRef, SymbolicCholesky, SymmetricOrdering,
-};
 use faer::sparse::SymbolicSparseColMatRef;
+use faer::sparse::linalg::cholesky::{
+    CholeskySymbolicParams, LdltRef, LltRef, SymbolicCholesky, SymmetricOrdering,
+    factorize_symbolic_cholesky,
+};
 use faer::{Conj, MatMut, Par, Side};
 use rayon::prelude::*;
 
@@ -47,7 +48,10 @@ pub fn norm(a: &[f64]) -> f64 {
 
 /// y ← y + a x
 pub fn axpy(a: f64, x: &[f64], y: &mut [f64]) {
-    y.par_iter_mut().with_min_len(CHUNK).zip(x).for_each(|(y, x)| *y += a * x);
+    y.par_iter_mut()
+        .with_min_len(CHUNK)
+        .zip(x)
+        .for_each(|(y, x)| *y += a * x);
 }
 
 /// Why a factorization failed, and where.
@@ -85,7 +89,11 @@ pub struct SymmetricFactor {
 impl SymmetricFactor {
     /// Symbolic analysis with faer's AMD ordering, or a caller-supplied permutation
     /// (`perm[new] = old`).
-    pub fn new(pattern: SymbolicSparseColMatRef<'_, u32>, perm: Option<&[u32]>, par: Par) -> Result<Self, FactorError> {
+    pub fn new(
+        pattern: SymbolicSparseColMatRef<'_, u32>,
+        perm: Option<&[u32]>,
+        par: Par,
+    ) -> Result<Self, FactorError> {
         let n = pattern.nrows();
         let inv: Vec<u32>;
         let ordering = match perm {
@@ -99,8 +107,13 @@ impl SymmetricFactor {
                 SymmetricOrdering::Custom(faer::perm::PermRef::new_checked(p, &inv, n))
             }
         };
-        let symbolic = factorize_symbolic_cholesky(pattern, Side::Lower, ordering, CholeskySymbolicParams::default())
-            .map_err(|e| FactorError::Symbolic(format!("{e:?}")))?;
+        let symbolic = factorize_symbolic_cholesky(
+            pattern,
+            Side::Lower,
+            ordering,
+            CholeskySymbolicParams::default(),
+        )
+        .map_err(|e| FactorError::Symbolic(format!("{e:?}")))?;
         let req = StackReq::any_of(&[
             symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()),
             symbolic.factorize_numeric_ldlt_scratch::<f64>(par, Default::default()),
@@ -135,7 +148,10 @@ impl SymmetricFactor {
                 &mut self.values,
                 a.as_faer(),
                 Side::Lower,
-                LltRegularization { dynamic_regularization_delta: 0.0, dynamic_regularization_epsilon: 0.0 },
+                LltRegularization {
+                    dynamic_regularization_delta: 0.0,
+                    dynamic_regularization_epsilon: 0.0,
+                },
                 self.par,
                 MemStack::new(&mut self.buffer),
                 Default::default(),
@@ -153,7 +169,13 @@ impl SymmetricFactor {
     /// Numeric $A = LDL^\top$ without pivoting. `signs[i]` (in the original numbering)
     /// gives the expected sign of pivot i for a quasi-definite A; pivots of the wrong sign
     /// or below `epsilon` in magnitude are replaced by ±`delta`.
-    pub fn refactor_ldlt(&mut self, a: &SparseMatrix, signs: Option<&[i8]>, epsilon: f64, delta: f64) -> Result<usize, FactorError> {
+    pub fn refactor_ldlt(
+        &mut self,
+        a: &SparseMatrix,
+        signs: Option<&[i8]>,
+        epsilon: f64,
+        delta: f64,
+    ) -> Result<usize, FactorError> {
         self.kind = Kind::None;
         if let Some(s) = signs {
             // faer expects the signs in the permuted order.
@@ -182,7 +204,9 @@ impl SymmetricFactor {
                 Default::default(),
             )
             .map_err(|e| match e {
-                faer::linalg::cholesky::ldlt::factor::LdltError::ZeroPivot { index } => FactorError::ZeroPivot { index },
+                faer::linalg::cholesky::ldlt::factor::LdltError::ZeroPivot { index } => {
+                    FactorError::ZeroPivot { index }
+                }
             })?;
         self.kind = Kind::Ldlt;
         self.n_factorizations += 1;
@@ -200,8 +224,18 @@ impl SymmetricFactor {
         let rhs = MatMut::from_column_major_slice_mut(x, n, 1);
         let stack = MemStack::new(&mut self.buffer);
         match self.kind {
-            Kind::Llt => LltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(Conj::No, rhs, self.par, stack),
-            Kind::Ldlt => LdltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(Conj::No, rhs, self.par, stack),
+            Kind::Llt => LltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(
+                Conj::No,
+                rhs,
+                self.par,
+                stack,
+            ),
+            Kind::Ldlt => LdltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(
+                Conj::No,
+                rhs,
+                self.par,
+                stack,
+            ),
             Kind::None => panic!("solve before a successful factorization"),
         }
     }
@@ -209,7 +243,9 @@ impl SymmetricFactor {
     /// Workspace for [`Self::solve_with`], so that several threads can solve with one
     /// factorization at the same time.
     pub fn new_scratch(&self) -> SolveScratch {
-        SolveScratch(MemBuffer::new(self.symbolic.solve_in_place_scratch::<f64>(1, self.par)))
+        SolveScratch(MemBuffer::new(
+            self.symbolic.solve_in_place_scratch::<f64>(1, self.par),
+        ))
     }
 
     /// x ← A⁻¹ x with caller-owned workspace (shared factor, read-only).
@@ -222,8 +258,18 @@ impl SymmetricFactor {
         let rhs = MatMut::from_column_major_slice_mut(x, n, 1);
         let stack = MemStack::new(&mut scratch.0);
         match self.kind {
-            Kind::Llt => LltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(Conj::No, rhs, self.par, stack),
-            Kind::Ldlt => LdltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(Conj::No, rhs, self.par, stack),
+            Kind::Llt => LltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(
+                Conj::No,
+                rhs,
+                self.par,
+                stack,
+            ),
+            Kind::Ldlt => LdltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(
+                Conj::No,
+                rhs,
+                self.par,
+                stack,
+            ),
             Kind::None => panic!("solve before a successful factorization"),
         }
     }
@@ -287,9 +333,16 @@ impl Gmres {
             self.r.par_iter_mut().zip(b).for_each(|(r, b)| *r = b - *r);
             let beta = norm(&self.r);
             if beta <= rtol * bnorm || total >= max_iter {
-                return SolveStats { iterations: total, relative_residual: beta / bnorm, converged: beta <= rtol * bnorm };
+                return SolveStats {
+                    iterations: total,
+                    relative_residual: beta / bnorm,
+                    converged: beta <= rtol * bnorm,
+                };
             }
-            self.basis[0].par_iter_mut().zip(&self.r).for_each(|(v, r)| *v = r / beta);
+            self.basis[0]
+                .par_iter_mut()
+                .zip(&self.r)
+                .for_each(|(v, r)| *v = r / beta);
             self.g.iter_mut().for_each(|g| *g = 0.0);
             self.g[0] = beta;
             let mut k_done = 0;
@@ -371,7 +424,12 @@ mod tests {
             }
             col_ptr.push(row_idx.len() as u32);
         }
-        let pattern = Arc::new(Pattern { n, col_ptr, row_idx, scatter: vec![] });
+        let pattern = Arc::new(Pattern {
+            n,
+            col_ptr,
+            row_idx,
+            scatter: vec![],
+        });
         SparseMatrix { pattern, values }
     }
 
@@ -381,13 +439,20 @@ mod tests {
         let mut a = path_matrix(n, 3.0);
         let mut f = SymmetricFactor::new(a.pattern.symbolic(), None, Par::Seq).unwrap();
         for diag in [3.0, 5.0] {
-            a.values.iter_mut().zip(path_matrix(n, diag).values).for_each(|(v, w)| *v = w);
+            a.values
+                .iter_mut()
+                .zip(path_matrix(n, diag).values)
+                .for_each(|(v, w)| *v = w);
             f.refactor_llt(&a).unwrap();
             let x_true: Vec<f64> = (0..n).map(|i| (i as f64).sin()).collect();
             let mut b = vec![0.0; n];
             a.mul_symmetric(&x_true, &mut b);
             f.solve_in_place(&mut b);
-            let err = b.iter().zip(&x_true).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            let err = b
+                .iter()
+                .zip(&x_true)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
             assert!(err < 1e-12, "{err}");
         }
         assert_eq!(f.n_factorizations, 2);
@@ -397,7 +462,10 @@ mod tests {
     fn a_matrix_that_is_not_positive_definite_is_reported() {
         let a = path_matrix(10, 1.0); // eigenvalues 1 − 2cos(kπ/11) < 0 for some k
         let mut f = SymmetricFactor::new(a.pattern.symbolic(), None, Par::Seq).unwrap();
-        assert!(matches!(f.refactor_llt(&a), Err(FactorError::NotPositive { .. })));
+        assert!(matches!(
+            f.refactor_llt(&a),
+            Err(FactorError::NotPositive { .. })
+        ));
     }
 
     #[test]
@@ -411,9 +479,20 @@ mod tests {
         a.mul_symmetric(&x_true, &mut b);
         let mut x = vec![0.0; n];
         let mut g = Gmres::new(n, 20);
-        let stats = g.solve(|v, w| a.mul_symmetric(v, w), |v| p.solve_in_place(v), &b, &mut x, 1e-12, 100);
+        let stats = g.solve(
+            |v, w| a.mul_symmetric(v, w),
+            |v| p.solve_in_place(v),
+            &b,
+            &mut x,
+            1e-12,
+            100,
+        );
         assert!(stats.converged && stats.iterations < 20, "{stats:?}");
-        let err = x.iter().zip(&x_true).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        let err = x
+            .iter()
+            .zip(&x_true)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
         assert!(err < 1e-9, "{err}");
     }
 }

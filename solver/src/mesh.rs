@@ -78,16 +78,21 @@ impl BandMesh {
         let coord = |i: usize| -HALF_WIDTH + i as f64 * h;
         let c = sphere.centre();
         let r = sphere.radius;
-        let grid_phi = |i: usize, j: usize, k: usize| {
-            sphere.phi(&Vector3::new(coord(i), coord(j), coord(k)))
-        };
+        let grid_phi =
+            |i: usize, j: usize, k: usize| sphere.phi(&Vector3::new(coord(i), coord(j), coord(k)));
 
         // Pass 1: cells whose box meets the sphere, then their cut tets (global ids).
         let mut tets_global: Vec<[usize; 4]> = Vec::new();
         let mut colour = Vec::new();
         let mut cell_start = Vec::new();
         let dist_range = |lo: f64, hi: f64, x: f64| {
-            let near = if x < lo { lo - x } else if x > hi { x - hi } else { 0.0 };
+            let near = if x < lo {
+                lo - x
+            } else if x > hi {
+                x - hi
+            } else {
+                0.0
+            };
             let far = (x - lo).abs().max((x - hi).abs());
             (near, far)
         };
@@ -142,7 +147,16 @@ impl BandMesh {
             .collect();
         let phi = vertices.iter().map(|x| sphere.phi(x)).collect();
         cell_start.push(tets_global.len() as u32);
-        Self { level, cells_per_side: n, h, vertices, phi, tets, colour, cell_start }
+        Self {
+            level,
+            cells_per_side: n,
+            h,
+            vertices,
+            phi,
+            tets,
+            colour,
+            cell_start,
+        }
     }
 
     pub fn n_vertices(&self) -> usize {

@@ -84,7 +84,10 @@ impl Observer {
                 }
             }
         }
-        Self { neighbours, min_domain_area }
+        Self {
+            neighbours,
+            min_domain_area,
+        }
     }
 
     /// ∫c / ∫1 over Γ_h.
@@ -114,7 +117,11 @@ impl Observer {
                     n += 1;
                 }
             }
-            if n == 2 { (crossings[0] - crossings[1]).norm() } else { 0.0 }
+            if n == 2 {
+                (crossings[0] - crossings[1]).norm()
+            } else {
+                0.0
+            }
         })
     }
 
@@ -125,7 +132,14 @@ impl Observer {
         let phase: Vec<bool> = cut
             .facets
             .iter()
-            .map(|f| f.points.iter().map(|&i| cut.points[i as usize].interpolate(c)).sum::<f64>() / 3.0 > 0.5)
+            .map(|f| {
+                f.points
+                    .iter()
+                    .map(|&i| cut.points[i as usize].interpolate(c))
+                    .sum::<f64>()
+                    / 3.0
+                    > 0.5
+            })
             .collect();
         let mut uf = UnionFind::new(n);
         for &(a, b) in &self.neighbours {
@@ -150,7 +164,6 @@ impl Observer {
         }
         counts
     }
-
 }
 
 /// E_CH = ∫ f0(c) + ε̂²/2 |∇_Γ c|² with f0 extended convexly outside [0, 1].
@@ -158,7 +171,11 @@ pub fn energy(fe: &SurfaceP1, c: &[f64], eps: f64) -> f64 {
     let a = &fe.assembler;
     let bulk = a.integrate(|t| {
         let d = a.tet_dofs(t);
-        fe.cut.quad.range(t).map(|q| fe.cut.quad.weight[q] * f0(local::interpolate(&fe.cut, &d, q, c))).sum()
+        fe.cut
+            .quad
+            .range(t)
+            .map(|q| fe.cut.quad.weight[q] * f0(local::interpolate(&fe.cut, &d, q, c)))
+            .sum()
     });
     bulk + 0.5 * eps * eps * fe.stiffness.quadratic_form(c)
 }
@@ -200,7 +217,9 @@ struct UnionFind {
 
 impl UnionFind {
     fn new(n: usize) -> Self {
-        Self { parent: (0..n as u32).collect() }
+        Self {
+            parent: (0..n as u32).collect(),
+        }
     }
     fn find(&mut self, mut x: usize) -> usize {
         while self.parent[x] as usize != x {
@@ -233,27 +252,52 @@ mod tests {
         let fe = fe();
         let obs = Observer::new(&fe, 0.0);
         // c = 1 above z = 0.5: a cap of area 2π(1 − 0.5) = π, rim length 2π·sin(60°).
-        let c: Vec<f64> = fe.mesh.vertices.iter().map(|x| if x.z / x.norm() > 0.5 { 1.0 } else { 0.0 }).collect();
+        let c: Vec<f64> = fe
+            .mesh
+            .vertices
+            .iter()
+            .map(|x| if x.z / x.norm() > 0.5 { 1.0 } else { 0.0 })
+            .collect();
         assert_eq!(obs.domains(&fe, &c), DomainCounts { lo: 1, ld: 1 });
-        let smooth: Vec<f64> = fe.mesh.vertices.iter().map(|x| 0.5 + (x.z / x.norm() - 0.5)).collect();
+        let smooth: Vec<f64> = fe
+            .mesh
+            .vertices
+            .iter()
+            .map(|x| 0.5 + (x.z / x.norm() - 0.5))
+            .collect();
         let len = obs.isoline_length(&fe, &smooth);
         let exact = 2.0 * PI * (3f64.sqrt() / 2.0);
         assert!((len - exact).abs() / exact < 0.01, "{len} vs {exact}");
-        let af = obs.area_fraction(&fe, &smooth.iter().map(|&v| if v > 0.5 { 1.0 } else { 0.0 }).collect::<Vec<_>>());
+        let af = obs.area_fraction(
+            &fe,
+            &smooth
+                .iter()
+                .map(|&v| if v > 0.5 { 1.0 } else { 0.0 })
+                .collect::<Vec<_>>(),
+        );
         assert!((af - 0.25).abs() < 0.05, "{af}");
     }
 
     #[test]
     fn six_caps_count_as_six_lo_domains_and_one_ld_domain() {
         let fe = fe();
-        let dirs = [[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]];
+        let dirs = [
+            [1.0, 0.0, 0.0],
+            [-1.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+            [0.0, -1.0, 0.0],
+            [0.0, 0.0, 1.0],
+            [0.0, 0.0, -1.0],
+        ];
         let c: Vec<f64> = fe
             .mesh
             .vertices
             .iter()
             .map(|x| {
                 let y = x / x.norm();
-                let near = dirs.iter().any(|d| y.x * d[0] + y.y * d[1] + y.z * d[2] > 0.9);
+                let near = dirs
+                    .iter()
+                    .any(|d| y.x * d[0] + y.y * d[1] + y.z * d[2] > 0.9);
                 if near { 1.0 } else { 0.0 }
             })
             .collect();

@@ -53,7 +53,11 @@ pub fn nested_dissection(p: &Pattern) -> Vec<u32> {
             iperm.as_mut_ptr(),
         )
     };
-    assert_eq!(status, metis_sys::rstatus_et_METIS_OK, "METIS_NodeND failed");
+    assert_eq!(
+        status,
+        metis_sys::rstatus_et_METIS_OK,
+        "METIS_NodeND failed"
+    );
     perm.into_iter().map(|v| v as u32).collect()
 }
 
@@ -64,8 +68,14 @@ pub fn amd(p: &Pattern) -> Vec<u32> {
     let mut perm = vec![0u32; n];
     let mut inv = vec![0u32; n];
     let mut buf = MemBuffer::new(faer::sparse::linalg::amd::order_scratch::<u32>(n, p.nnz()));
-    faer::sparse::linalg::amd::order(&mut perm, &mut inv, p.symbolic(), Default::default(), MemStack::new(&mut buf))
-        .expect("AMD ordering");
+    faer::sparse::linalg::amd::order(
+        &mut perm,
+        &mut inv,
+        p.symbolic(),
+        Default::default(),
+        MemStack::new(&mut buf),
+    )
+    .expect("AMD ordering");
     perm
 }
 

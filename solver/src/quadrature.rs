@@ -67,10 +67,15 @@ mod tests {
                         .points
                         .iter()
                         .zip(TRI_DEGREE_5.weights)
-                        .map(|(p, w)| w * p[0].powi(a as i32) * p[1].powi(b as i32) * p[2].powi(c as i32))
+                        .map(|(p, w)| {
+                            w * p[0].powi(a as i32) * p[1].powi(b as i32) * p[2].powi(c as i32)
+                        })
                         .sum();
                     // Reference measure is 1/2 in the formula's normalisation.
-                    assert!((q - exact_tri(a, b, c) / exact_tri(0, 0, 0)).abs() < 1e-13, "{a}{b}{c}");
+                    assert!(
+                        (q - exact_tri(a, b, c) / exact_tri(0, 0, 0)).abs() < 1e-13,
+                        "{a}{b}{c}"
+                    );
                 }
             }
         }
@@ -79,8 +84,18 @@ mod tests {
     #[test]
     fn tetrahedron_rule_integrates_degree_2_exactly() {
         // ∫ λ_i² = 2·3!/5! |T| = |T|/10, ∫ λ_i λ_j = |T|/20.
-        let sq: f64 = TET_DEGREE_2.points.iter().zip(TET_DEGREE_2.weights).map(|(p, w)| w * p[0] * p[0]).sum();
-        let mix: f64 = TET_DEGREE_2.points.iter().zip(TET_DEGREE_2.weights).map(|(p, w)| w * p[0] * p[1]).sum();
+        let sq: f64 = TET_DEGREE_2
+            .points
+            .iter()
+            .zip(TET_DEGREE_2.weights)
+            .map(|(p, w)| w * p[0] * p[0])
+            .sum();
+        let mix: f64 = TET_DEGREE_2
+            .points
+            .iter()
+            .zip(TET_DEGREE_2.weights)
+            .map(|(p, w)| w * p[0] * p[1])
+            .sum();
         assert!((sq - 0.1).abs() < 1e-14 && (mix - 0.05).abs() < 1e-14);
     }
 }

@@ -21,7 +21,13 @@ pub trait RunObserver: Send {
     /// One row of the time series, at each output time.
     fn sample(&mut self, sample: &Sample) -> anyhow::Result<()>;
     /// A snapshot of c and μ on Γ_h at a requested time.
-    fn snapshot(&mut self, _t_s: f64, _cut: &CutMesh, _c: &[f64], _mu: &[f64]) -> anyhow::Result<()> {
+    fn snapshot(
+        &mut self,
+        _t_s: f64,
+        _cut: &CutMesh,
+        _c: &[f64],
+        _mu: &[f64],
+    ) -> anyhow::Result<()> {
         Ok(())
     }
     /// Called after every accepted step; `Break` stops the run (cooperative cancel).
@@ -120,18 +126,25 @@ fn run_on_pool(config: &RunConfig, observer: &mut dyn RunObserver) -> Result<Run
     let fe = SurfaceP1::new(config.level, Sphere::unit());
     let InitialCondition::Random = config.initial_condition;
     let (c0, draws) = crate::ic::random(&fe, config.area_fraction, config.seed, 1e-3)?;
-    let params = ChParams { eps: scaled.eps, diffusivity: scaled.diffusivity };
+    let params = ChParams {
+        eps: scaled.eps,
+        diffusivity: scaled.diffusivity,
+    };
     let mut model = ChModel::new(&fe, params, config.discretization);
     let obs = Observer::new(&fe, scaled.area_from_um2(config.min_domain_area_um2));
     let mut state = model.initial_state(c0);
     let setup_s = start.elapsed().as_secs_f64();
 
     let outputs = config.output_schedule().times;
-    let mut stops: Vec<f64> = outputs.iter().chain(&config.snapshot_times_s).copied().collect();
+    let mut stops: Vec<f64> = outputs
+        .iter()
+        .chain(&config.snapshot_times_s)
+        .copied()
+        .collect();
     stops.sort_by(f64::total_cmp);
     stops.dedup();
-    let is_output = |t: f64| outputs.iter().any(|&o| o == t);
-    let is_snapshot = |t: f64| config.snapshot_times_s.iter().any(|&o| o == t);
+    let is_output = |t: f64| outputs.contains(&t);
+    let is_snapshot = |t: f64| config.snapshot_times_s.contains(&t);
     let controller = config.controller();
     let minority_is_lo = config.area_fraction < 0.5;
 
@@ -147,7 +160,10 @@ fn run_on_pool(config: &RunConfig, observer: &mut dyn RunObserver) -> Result<Run
             let (tau, lands) = OutputSchedule::clip_step(state.t, dt, stop);
             let err = model.attempt(&state, tau);
             if !err.is_finite() {
-                return Err(RunError::Diverged { t_s: state.t, reason: format!("error estimate {err} at Δt = {tau} s") });
+                return Err(RunError::Diverged {
+                    t_s: state.t,
+                    reason: format!("error estimate {err} at Δt = {tau} s"),
+                });
             }
             match controller.decide(tau, err) {
                 Decision::Reject { dt_retry } => {
@@ -192,14 +208,19 @@ fn run_on_pool(config: &RunConfig, observer: &mut dyn RunObserver) -> Result<Run
                 wall_s: start.elapsed().as_secs_f64(),
             };
             if !af.is_finite() || !sample.energy_ch.is_finite() {
-                return Err(RunError::Diverged { t_s: stop, reason: "non-finite observables".into() });
+                return Err(RunError::Diverged {
+                    t_s: stop,
+                    reason: "non-finite observables".into(),
+                });
             }
             observe_s += t0.elapsed().as_secs_f64();
             observer.sample(&sample).map_err(RunError::Output)?;
             n_out += 1;
         }
         if is_snapshot(stop) {
-            observer.snapshot(stop, &fe.cut, &state.c, &state.mu).map_err(RunError::Output)?;
+            observer
+                .snapshot(stop, &fe.cut, &state.c, &state.mu)
+                .map_err(RunError::Output)?;
         }
     }
     let mut timers = model.timers();
@@ -241,7 +262,13 @@ mod tests {
     use super::*;
 
     fn small() -> RunConfig {
-        RunConfig { level: 3, t_final_s: 0.2, output_every_s: 0.02, seed: 3, ..RunConfig::default() }
+        RunConfig {
+            level: 3,
+            t_final_s: 0.2,
+            output_every_s: 0.02,
+            seed: 3,
+            ..RunConfig::default()
+        }
     }
 
     #[test]
@@ -251,13 +278,26 @@ mod tests {
         assert_eq!(out.samples.len(), 11);
         let a0 = out.samples[0].area_fraction;
         for w in out.samples.windows(2) {
-            assert!((w[1].area_fraction - a0).abs() < 1e-10, "drift {}", w[1].area_fraction - a0);
-            assert!(w[1].energy_ch <= w[0].energy_ch * (1.0 + 1e-12), "energy rose: {} -> {}", w[0].energy_ch, w[1].energy_ch);
+            assert!(
+                (w[1].area_fraction - a0).abs() < 1e-10,
+                "drift {}",
+                w[1].area_fraction - a0
+            );
+            assert!(
+                w[1].energy_ch <= w[0].energy_ch * (1.0 + 1e-12),
+                "energy rose: {} -> {}",
+                w[0].energy_ch,
+                w[1].energy_ch
+            );
         }
         assert!(s.area_fraction_drift < 1e-10);
         assert!(s.steps > 10 && s.final_t_s == 0.2);
         // The scheme itself conserves: the correcting shift is at solver-tolerance level.
-        assert!(s.linear.max_conservation_correction < 1e-8, "{}", s.linear.max_conservation_correction);
+        assert!(
+            s.linear.max_conservation_correction < 1e-8,
+            "{}",
+            s.linear.max_conservation_correction
+        );
         // Coarsening: fewer domains at the end than right after the quench.
         assert!(out.samples.last().unwrap().domain_count <= out.samples[1].domain_count);
     }
@@ -266,8 +306,18 @@ mod tests {
     fn the_same_seed_gives_identical_output_with_one_and_two_threads() {
         let run_with = |threads| {
             let mut out = Collect::default();
-            run(&RunConfig { threads: Some(threads), ..small() }, &mut out).unwrap();
-            out.samples.into_iter().map(|s| Sample { wall_s: 0.0, ..s }).collect::<Vec<_>>()
+            run(
+                &RunConfig {
+                    threads: Some(threads),
+                    ..small()
+                },
+                &mut out,
+            )
+            .unwrap();
+            out.samples
+                .into_iter()
+                .map(|s| Sample { wall_s: 0.0, ..s })
+                .collect::<Vec<_>>()
         };
         assert_eq!(run_with(1), run_with(2));
     }
@@ -275,7 +325,15 @@ mod tests {
     #[test]
     fn outputs_land_exactly_on_the_grid() {
         let mut out = Collect::default();
-        run(&RunConfig { output_times_s: Some(vec![0.013, 0.1]), t_final_s: 0.15, ..small() }, &mut out).unwrap();
+        run(
+            &RunConfig {
+                output_times_s: Some(vec![0.013, 0.1]),
+                t_final_s: 0.15,
+                ..small()
+            },
+            &mut out,
+        )
+        .unwrap();
         let t: Vec<f64> = out.samples.iter().map(|s| s.t_s).collect();
         assert_eq!(t, vec![0.0, 0.013, 0.1, 0.15]);
     }
@@ -288,9 +346,16 @@ mod tests {
                 Ok(())
             }
             fn progress(&mut self, _: f64, _: f64, steps: u64) -> ControlFlow<()> {
-                if steps >= self.0 { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
+                if steps >= self.0 {
+                    ControlFlow::Break(())
+                } else {
+                    ControlFlow::Continue(())
+                }
             }
         }
-        assert!(matches!(run(&small(), &mut StopAt(5)), Err(RunError::Cancelled { .. })));
+        assert!(matches!(
+            run(&small(), &mut StopAt(5)),
+            Err(RunError::Cancelled { .. })
+        ));
     }
 }

@@ -22,7 +22,10 @@ pub struct P1 {
 
 impl P1 {
     pub fn new(mesh: &BandMesh) -> Self {
-        Self { tets: mesh.tets.clone(), n_dofs: mesh.n_vertices() }
+        Self {
+            tets: mesh.tets.clone(),
+            n_dofs: mesh.n_vertices(),
+        }
     }
 }
 

@@ -23,7 +23,13 @@ pub struct Controller {
 
 impl Default for Controller {
     fn default() -> Self {
-        Self { tol: 1e-3, dt_min: 1e-7, dt_max: 4.0, safety: 0.9, max_growth: 2.0 }
+        Self {
+            tol: 1e-3,
+            dt_min: 1e-7,
+            dt_max: 4.0,
+            safety: 0.9,
+            max_growth: 2.0,
+        }
     }
 }
 
@@ -37,7 +43,11 @@ pub enum Decision {
 impl Controller {
     /// Decision for a step of size `dt` with error estimate `err`.
     pub fn decide(&self, dt: f64, err: f64) -> Decision {
-        let factor = if err > 0.0 { self.safety * (self.tol / err).sqrt() } else { self.max_growth };
+        let factor = if err > 0.0 {
+            self.safety * (self.tol / err).sqrt()
+        } else {
+            self.max_growth
+        };
         let proposed = (factor.min(self.max_growth) * dt).clamp(self.dt_min, self.dt_max);
         if err > self.tol && dt > self.dt_min * (1.0 + 1e-12) {
             Decision::Reject { dt_retry: proposed }
@@ -89,8 +99,12 @@ mod tests {
     #[test]
     fn a_large_error_rejects_and_a_small_one_grows_the_step() {
         let c = Controller::default();
-        assert!(matches!(c.decide(1e-3, 4e-3), Decision::Reject { dt_retry } if (dt_retry - 0.45e-3).abs() < 1e-12));
-        assert!(matches!(c.decide(1e-3, 4e-4), Decision::Accept { dt_next } if (dt_next - 0.9 * 2.5f64.sqrt() * 1e-3).abs() < 1e-15));
+        assert!(
+            matches!(c.decide(1e-3, 4e-3), Decision::Reject { dt_retry } if (dt_retry - 0.45e-3).abs() < 1e-12)
+        );
+        assert!(
+            matches!(c.decide(1e-3, 4e-4), Decision::Accept { dt_next } if (dt_next - 0.9 * 2.5f64.sqrt() * 1e-3).abs() < 1e-15)
+        );
         assert!(matches!(c.decide(1e-3, 1e-6), Decision::Accept { dt_next } if dt_next == 2e-3));
         // At Δt_min a step is accepted whatever the error.
         assert!(matches!(c.decide(1e-7, 1.0), Decision::Accept { .. }));
@@ -100,7 +114,10 @@ mod tests {
 
     #[test]
     fn uniform_schedule_ends_exactly_at_t_final() {
-        assert_eq!(OutputSchedule::uniform(1.0, 0.25).times, vec![0.0, 0.25, 0.5, 0.75, 1.0]);
+        assert_eq!(
+            OutputSchedule::uniform(1.0, 0.25).times,
+            vec![0.0, 0.25, 0.5, 0.75, 1.0]
+        );
         assert_eq!(OutputSchedule::uniform(1.0, 0.3).times.last(), Some(&1.0));
         assert_eq!(OutputSchedule::clip_step(0.0, 0.3, 0.25), (0.25, true));
         assert_eq!(OutputSchedule::clip_step(0.0, 0.2, 0.25), (0.125, false));

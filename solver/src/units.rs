@@ -29,7 +29,11 @@ impl Scaled {
         let radius_m = 0.5 * p.diameter_um * 1e-6;
         let eps = p.epsilon_um * 1e-6 / radius_m;
         let diffusivity = p.diffusivity_cm2_s * 1e-4 / (radius_m * radius_m);
-        Self { radius_m, eps, diffusivity }
+        Self {
+            radius_m,
+            eps,
+            diffusivity,
+        }
     }
 
     /// An area in µm² as a scaled area (units of R²).
@@ -49,7 +53,11 @@ mod tests {
 
     #[test]
     fn published_defaults_scale_to_the_spec_numbers() {
-        let s = Scaled::from_physical(&Physical { diameter_um: 10.0, epsilon_um: 0.1, diffusivity_cm2_s: 1e-5 });
+        let s = Scaled::from_physical(&Physical {
+            diameter_um: 10.0,
+            epsilon_um: 0.1,
+            diffusivity_cm2_s: 1e-5,
+        });
         assert!((s.eps - 0.02).abs() < 1e-15);
         assert!((s.diffusivity - 40.0).abs() < 1e-12);
         assert!((s.area_from_um2(25.0) - 1.0).abs() < 1e-12);

@@ -48,7 +48,8 @@ impl Pattern {
                 let mut s = [0u32; 16];
                 for (a, &i) in d.iter().enumerate() {
                     for (b, &j) in d.iter().enumerate() {
-                        let col = &row_idx[col_ptr[j as usize] as usize..col_ptr[j as usize + 1] as usize];
+                        let col = &row_idx
+                            [col_ptr[j as usize] as usize..col_ptr[j as usize + 1] as usize];
                         let k = col.binary_search(&i).expect("entry in pattern");
                         s[4 * a + b] = col_ptr[j as usize] + k as u32;
                     }
@@ -56,7 +57,12 @@ impl Pattern {
                 s
             })
             .collect();
-        Self { n, col_ptr, row_idx, scatter }
+        Self {
+            n,
+            col_ptr,
+            row_idx,
+            scatter,
+        }
     }
 
     pub fn nnz(&self) -> usize {
@@ -66,7 +72,10 @@ impl Pattern {
     /// Index of entry (i, j) in the values, if present.
     pub fn find(&self, i: usize, j: usize) -> Option<usize> {
         let (s, e) = (self.col_ptr[j] as usize, self.col_ptr[j + 1] as usize);
-        self.row_idx[s..e].binary_search(&(i as u32)).ok().map(|k| s + k)
+        self.row_idx[s..e]
+            .binary_search(&(i as u32))
+            .ok()
+            .map(|k| s + k)
     }
 
     pub fn symbolic(&self) -> SymbolicSparseColMatRef<'_, u32> {
@@ -99,25 +108,28 @@ impl SparseMatrix {
     /// entry is an independent dot product (parallel, no write conflicts).
     pub fn mul_symmetric(&self, x: &[f64], y: &mut [f64]) {
         let p = &*self.pattern;
-        y.par_iter_mut().with_min_len(1024).enumerate().for_each(|(j, yj)| {
-            let (s, e) = (p.col_ptr[j] as usize, p.col_ptr[j + 1] as usize);
-            let mut acc = 0.0;
-            for k in s..e {
-                acc += self.values[k] * x[p.row_idx[k] as usize];
-            }
-            *yj = acc;
-        });
+        y.par_iter_mut()
+            .with_min_len(1024)
+            .enumerate()
+            .for_each(|(j, yj)| {
+                let (s, e) = (p.col_ptr[j] as usize, p.col_ptr[j + 1] as usize);
+                let mut acc = 0.0;
+                for k in s..e {
+                    acc += self.values[k] * x[p.row_idx[k] as usize];
+                }
+                *yj = acc;
+            });
     }
 
     /// xᵀ A x for symmetric A.
     pub fn quadratic_form(&self, x: &[f64]) -> f64 {
         let p = &*self.pattern;
         crate::linalg::deterministic_sum(p.n, |j| {
-                let (s, e) = (p.col_ptr[j] as usize, p.col_ptr[j + 1] as usize);
-                let mut acc = 0.0;
-                for k in s..e {
-                    acc += self.values[k] * x[p.row_idx[k] as usize];
-                }
+            let (s, e) = (p.col_ptr[j] as usize, p.col_ptr[j + 1] as usize);
+            let mut acc = 0.0;
+            for k in s..e {
+                acc += self.values[k] * x[p.row_idx[k] as usize];
+            }
             acc * x[j]
         })
     }
@@ -125,7 +137,10 @@ impl SparseMatrix {
     /// self ← a·self + b·other (same pattern).
     pub fn axpby(&mut self, a: f64, b: f64, other: &SparseMatrix) {
         assert!(Arc::ptr_eq(&self.pattern, &other.pattern));
-        self.values.par_iter_mut().zip(&other.values).for_each(|(v, o)| *v = a * *v + b * o);
+        self.values
+            .par_iter_mut()
+            .zip(&other.values)
+            .for_each(|(v, o)| *v = a * *v + b * o);
     }
 
     /// Entry (i, j), zero outside the pattern.
@@ -153,7 +168,12 @@ impl Assembler {
     pub fn new<D: DofMap<4>>(mesh: &BandMesh, space: &D) -> Self {
         let pattern = Arc::new(Pattern::new(space, mesh.n_tets()));
         let dofs = (0..mesh.n_tets()).map(|t| space.tet_dofs(t)).collect();
-        Self { pattern, dofs, cell_start: mesh.cell_start.clone(), colours: mesh.cells_by_colour() }
+        Self {
+            pattern,
+            dofs,
+            cell_start: mesh.cell_start.clone(),
+            colours: mesh.cells_by_colour(),
+        }
     }
 
     pub fn n_dofs(&self) -> usize {
@@ -187,8 +207,15 @@ impl Assembler {
 
     /// A ← Σ_T kernel(T), where `kernel(t, &mut local)` fills the 4×4 element matrix
     /// `local[i][j]` (row i = test function, column j = trial function).
-    pub fn assemble_matrix(&self, a: &mut SparseMatrix, kernel: impl Fn(usize, &mut [[f64; 4]; 4]) + Sync) {
-        assert!(Arc::ptr_eq(&a.pattern, &self.pattern), "matrix from another pattern");
+    pub fn assemble_matrix(
+        &self,
+        a: &mut SparseMatrix,
+        kernel: impl Fn(usize, &mut [[f64; 4]; 4]) + Sync,
+    ) {
+        assert!(
+            Arc::ptr_eq(&a.pattern, &self.pattern),
+            "matrix from another pattern"
+        );
         a.values.par_iter_mut().for_each(|v| *v = 0.0);
         let ptr = SharedMut(a.values.as_mut_ptr());
         let pattern = &*self.pattern;
@@ -215,7 +242,10 @@ impl Assembler {
         b: &mut [f64],
         kernel: impl Fn(usize, &mut [[f64; 4]; 4], &mut [f64; 4]) + Sync,
     ) {
-        assert!(Arc::ptr_eq(&a.pattern, &self.pattern), "matrix from another pattern");
+        assert!(
+            Arc::ptr_eq(&a.pattern, &self.pattern),
+            "matrix from another pattern"
+        );
         assert_eq!(b.len(), self.n_dofs());
         a.values.par_iter_mut().for_each(|v| *v = 0.0);
         b.par_iter_mut().for_each(|v| *v = 0.0);

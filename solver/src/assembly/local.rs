@@ -41,7 +41,12 @@ pub fn stiffness(cut: &CutMesh, t: usize, local: &mut [[f64; 4]; 4]) {
 
 /// Weighted stiffness (a ∇_Γu, ∇_Γv)_{Γ_h} with a coefficient known at the quadrature
 /// points, e.g. the degenerate mobility a = D̂ m(c*): ∇λ_iᵀ (Σ_q w_q a_q P_q) ∇λ_j.
-pub fn weighted_stiffness(cut: &CutMesh, t: usize, coefficient: impl Fn(usize) -> f64, local: &mut [[f64; 4]; 4]) {
+pub fn weighted_stiffness(
+    cut: &CutMesh,
+    t: usize,
+    coefficient: impl Fn(usize) -> f64,
+    local: &mut [[f64; 4]; 4],
+) {
     let mut w = Matrix3::zeros();
     for q in cut.quad.range(t) {
         let a = coefficient(q) * cut.quad.weight[q];
@@ -130,7 +135,12 @@ pub fn load(cut: &CutMesh, t: usize, f: impl Fn(usize) -> f64, local: &mut [f64;
 /// test function across the band, (u·n_h)(n_h·∇v) = O(1) for band functions, which the
 /// ~h-weighted normal-gradient stabilization cannot control (observed: an O(h) error
 /// floor in the advected verification case).
-pub fn transport(cut: &CutMesh, t: usize, flux: impl Fn(usize) -> Vector3<f64>, local: &mut [f64; 4]) {
+pub fn transport(
+    cut: &CutMesh,
+    t: usize,
+    flux: impl Fn(usize) -> Vector3<f64>,
+    local: &mut [f64; 4],
+) {
     let grad = &cut.grad[t];
     let n = &cut.normal_h[t];
     *local = [0.0; 4];
@@ -148,12 +158,18 @@ pub fn transport(cut: &CutMesh, t: usize, flux: impl Fn(usize) -> Vector3<f64>, 
 #[inline]
 pub fn interpolate(cut: &CutMesh, dofs: &[u32; 4], q: usize, u: &[f64]) -> f64 {
     let l = &cut.quad.lambda[q];
-    l[0] * u[dofs[0] as usize] + l[1] * u[dofs[1] as usize] + l[2] * u[dofs[2] as usize] + l[3] * u[dofs[3] as usize]
+    l[0] * u[dofs[0] as usize]
+        + l[1] * u[dofs[1] as usize]
+        + l[2] * u[dofs[2] as usize]
+        + l[3] * u[dofs[3] as usize]
 }
 
 /// ∇ of a P1 field on tet t (constant).
 #[inline]
 pub fn gradient(cut: &CutMesh, dofs: &[u32; 4], t: usize, u: &[f64]) -> Vector3<f64> {
     let g = &cut.grad[t];
-    g[0] * u[dofs[0] as usize] + g[1] * u[dofs[1] as usize] + g[2] * u[dofs[2] as usize] + g[3] * u[dofs[3] as usize]
+    g[0] * u[dofs[0] as usize]
+        + g[1] * u[dofs[1] as usize]
+        + g[2] * u[dofs[2] as usize]
+        + g[3] * u[dofs[3] as usize]
 }

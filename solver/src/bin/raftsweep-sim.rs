@@ -8,7 +8,7 @@ use raftsweep_solver::config::RunConfig;
 use raftsweep_solver::cut::CutMesh;
 use raftsweep_solver::io::{csv::TimeSeriesWriter, vtk};
 use raftsweep_solver::observables::Sample;
-use raftsweep_solver::run::{run, RunObserver};
+use raftsweep_solver::run::{RunObserver, run};
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::ops::ControlFlow;
@@ -16,7 +16,11 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "raftsweep-sim", version, about = "TraceFEM simulations of lipid-domain coarsening on a vesicle")]
+#[command(
+    name = "raftsweep-sim",
+    version,
+    about = "TraceFEM simulations of lipid-domain coarsening on a vesicle"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -60,13 +64,19 @@ enum Command {
 
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()))
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
+        )
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Run { config, out, quiet } => cmd_run(&config, &out, quiet),
-        Command::Verify { case, max_level, json } => raftsweep_solver::verify::cli::verify(&case, max_level, json.as_deref()),
+        Command::Verify {
+            case,
+            max_level,
+            json,
+        } => raftsweep_solver::verify::cli::verify(&case, max_level, json.as_deref()),
         Command::Bench { levels, attempts } => raftsweep_solver::bench::cli(&levels, attempts),
     };
     match result {
@@ -102,11 +112,15 @@ impl RunObserver for FileObserver {
 
     fn snapshot(&mut self, t_s: f64, cut: &CutMesh, c: &[f64], mu: &[f64]) -> anyhow::Result<()> {
         let name = format!("snapshots/c_t{t_s}s.vtu");
-        let mut f = BufWriter::new(File::create(self.dir.join(&name)).with_context(|| format!("creating {name}"))?);
+        let mut f = BufWriter::new(
+            File::create(self.dir.join(&name)).with_context(|| format!("creating {name}"))?,
+        );
         vtk::write_surface(&mut f, cut, &[("c", c), ("mu", mu)])?;
         f.flush()?;
         self.snapshots.push((t_s, name));
-        let mut pvd = String::from("<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"0.1\">\n<Collection>\n");
+        let mut pvd = String::from(
+            "<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"0.1\">\n<Collection>\n",
+        );
         for (t, n) in &self.snapshots {
             pvd.push_str(&format!("<DataSet timestep=\"{t}\" file=\"{n}\"/>\n"));
         }
@@ -117,27 +131,49 @@ impl RunObserver for FileObserver {
     fn progress(&mut self, t_s: f64, dt_s: f64, steps: u64) -> ControlFlow<()> {
         if steps % 16 == 0 || t_s >= self.t_final {
             self.bar.set_position(self.log_progress(t_s));
-            self.bar.set_message(format!("t = {t_s:.4e} s  Δt = {dt_s:.2e} s  steps {steps}"));
+            self.bar
+                .set_message(format!("t = {t_s:.4e} s  Δt = {dt_s:.2e} s  steps {steps}"));
         }
         ControlFlow::Continue(())
     }
 }
 
 fn cmd_run(config_path: &Path, out: &Path, quiet: bool) -> anyhow::Result<ExitCode> {
-    let text = std::fs::read_to_string(config_path).with_context(|| format!("reading {}", config_path.display()))?;
-    let config = RunConfig::from_json(&text).map_err(|e| anyhow::anyhow!("{}: {e}", config_path.display()))?;
+    let text = std::fs::read_to_string(config_path)
+        .with_context(|| format!("reading {}", config_path.display()))?;
+    let config = RunConfig::from_json(&text)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", config_path.display()))?;
     if let Err(errors) = config.validate() {
         let list: Vec<String> = errors.iter().map(|e| e.to_string()).collect();
-        anyhow::bail!("{}: invalid configuration: {}", config_path.display(), list.join("; "));
+        anyhow::bail!(
+            "{}: invalid configuration: {}",
+            config_path.display(),
+            list.join("; ")
+        );
     }
-    std::fs::create_dir_all(out.join("snapshots")).with_context(|| format!("creating {}", out.display()))?;
+    std::fs::create_dir_all(out.join("snapshots"))
+        .with_context(|| format!("creating {}", out.display()))?;
     let csv_path = out.join("timeseries.csv");
-    let csv = TimeSeriesWriter::new(BufWriter::new(File::create(&csv_path).with_context(|| format!("creating {}", csv_path.display()))?))?;
-    let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(1000) };
+    let csv = TimeSeriesWriter::new(BufWriter::new(
+        File::create(&csv_path).with_context(|| format!("creating {}", csv_path.display()))?,
+    ))?;
+    let bar = if quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(1000)
+    };
     bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {msg}").expect("static template").progress_chars("=> "),
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {msg}")
+            .expect("static template")
+            .progress_chars("=> "),
     );
-    let mut observer = FileObserver { csv, dir: out.to_path_buf(), snapshots: vec![], bar, t_final: config.t_final_s };
+    let mut observer = FileObserver {
+        csv,
+        dir: out.to_path_buf(),
+        snapshots: vec![],
+        bar,
+        t_final: config.t_final_s,
+    };
     let summary = run(&config, &mut observer)?;
     observer.bar.finish_and_clear();
     let json = serde_json::to_string_pretty(&summary)?;

@@ -6,7 +6,11 @@ use std::io::Write;
 
 /// Shortest representation that parses back to the same f64 (Rust's `{:?}`).
 pub fn number(x: f64) -> String {
-    if x.is_finite() && x == x.trunc() && x.abs() < 1e15 { format!("{}", x as i64) } else { format!("{x:?}") }
+    if x.is_finite() && x == x.trunc() && x.abs() < 1e15 {
+        format!("{}", x as i64)
+    } else {
+        format!("{x:?}")
+    }
 }
 
 pub struct TimeSeriesWriter<W: Write> {

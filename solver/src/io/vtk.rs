@@ -7,7 +7,11 @@ use std::fmt::Write as _;
 use std::io::Write;
 
 /// Writes the Γ_h triangulation with named nodal P1 fields.
-pub fn write_surface(out: &mut impl Write, cut: &CutMesh, fields: &[(&str, &[f64])]) -> std::io::Result<()> {
+pub fn write_surface(
+    out: &mut impl Write,
+    cut: &CutMesh,
+    fields: &[(&str, &[f64])],
+) -> std::io::Result<()> {
     let np = cut.points.len();
     let nc = cut.facets.len();
     let mut s = String::with_capacity(64 * np);
@@ -15,7 +19,10 @@ pub fn write_surface(out: &mut impl Write, cut: &CutMesh, fields: &[(&str, &[f64
     let _ = writeln!(s, "<Piece NumberOfPoints=\"{np}\" NumberOfCells=\"{nc}\">");
     s.push_str("<PointData>\n");
     for (name, u) in fields {
-        let _ = writeln!(s, "<DataArray type=\"Float64\" Name=\"{name}\" format=\"ascii\">");
+        let _ = writeln!(
+            s,
+            "<DataArray type=\"Float64\" Name=\"{name}\" format=\"ascii\">"
+        );
         for p in &cut.points {
             let _ = writeln!(s, "{:?}", p.interpolate(u));
         }
@@ -57,16 +64,33 @@ mod tests {
         let (np, nc) = (fe.cut.points.len(), fe.cut.facets.len());
         assert!(text.contains(&format!("NumberOfPoints=\"{np}\" NumberOfCells=\"{nc}\"")));
         let section = |name: &str| {
-            let start = text.split(&format!("Name=\"{name}\" format=\"ascii\">\n")).nth(1).unwrap();
-            start.split("</DataArray>").next().unwrap().lines().map(str::to_owned).collect::<Vec<_>>()
+            let start = text
+                .split(&format!("Name=\"{name}\" format=\"ascii\">\n"))
+                .nth(1)
+                .unwrap();
+            start
+                .split("</DataArray>")
+                .next()
+                .unwrap()
+                .lines()
+                .map(str::to_owned)
+                .collect::<Vec<_>>()
         };
         assert_eq!(section("types").len(), nc);
         let conn = section("connectivity");
         assert_eq!(conn.len(), nc);
-        assert!(conn.iter().flat_map(|l| l.split(' ')).all(|i| i.parse::<usize>().unwrap() < np));
+        assert!(
+            conn.iter()
+                .flat_map(|l| l.split(' '))
+                .all(|i| i.parse::<usize>().unwrap() < np)
+        );
         // c = z interpolated at the cut points stays within [-1, 1].
         let c_vals = section("c");
         assert_eq!(c_vals.len(), np);
-        assert!(c_vals.iter().all(|v| v.parse::<f64>().unwrap().abs() <= 1.0));
+        assert!(
+            c_vals
+                .iter()
+                .all(|v| v.parse::<f64>().unwrap().abs() <= 1.0)
+        );
     }
 }

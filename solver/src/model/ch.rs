@@ -34,7 +34,7 @@
 //! are assembled and solved side by side on two threads, sharing the factorization
 //! (each triangular solve is memory-bound and single-threaded).
 
-use crate::assembly::{local, Pattern, SparseMatrix};
+use crate::assembly::{Pattern, SparseMatrix, local};
 use crate::discretization::{Discretization, SurfaceP1};
 use crate::linalg::{Gmres, SolveScratch, SolveStats, SymmetricFactor};
 use faer::Par;
@@ -57,7 +57,9 @@ pub struct ChParams {
 pub enum Scheme {
     Bdf1,
     /// Variable-step BDF2 with step ratio r = τ_n/τ_{n−1}.
-    Bdf2 { r: f64 },
+    Bdf2 {
+        r: f64,
+    },
 }
 
 /// The time-discrete state.
@@ -167,12 +169,23 @@ fn block_pattern(p: &Pattern) -> (Pattern, Vec<[u32; 4]>) {
             col_ptr.push(row_idx.len() as u32);
         }
     }
-    (Pattern { n: 2 * n, col_ptr, row_idx, scatter: vec![] }, map)
+    (
+        Pattern {
+            n: 2 * n,
+            col_ptr,
+            row_idx,
+            scatter: vec![],
+        },
+        map,
+    )
 }
 
 /// A fill-reducing ordering of the P1 graph, expanded so that c_i precedes μ_i.
 fn node_ordering(p: &Pattern, method: crate::ordering::Ordering) -> Vec<u32> {
-    crate::ordering::order(p, method).iter().flat_map(|&i| [2 * i, 2 * i + 1]).collect()
+    crate::ordering::order(p, method)
+        .iter()
+        .flat_map(|&i| [2 * i, 2 * i + 1])
+        .collect()
 }
 
 impl Shared<'_> {
@@ -191,7 +204,8 @@ impl Shared<'_> {
                 let alpha = (1.0 + 2.0 * r) / (1.0 + r);
                 for i in 0..n {
                     slot.c_star[i] = (1.0 + r) * state.c[i] - r * c_prev[i];
-                    slot.c_hist[i] = ((1.0 + r) * state.c[i] - r * r / (1.0 + r) * c_prev[i]) / alpha;
+                    slot.c_hist[i] =
+                        ((1.0 + r) * state.c[i] - r * r / (1.0 + r) * c_prev[i]) / alpha;
                 }
                 tau / alpha
             }
@@ -230,7 +244,9 @@ impl Shared<'_> {
         }
         if let Some(f) = &self.source {
             let t_new = state.t + tau;
-            asm.assemble_vector(&mut slot.load, |t, l| local::load(cut, t, |q| f(&cut.quad.x[q], t_new), l));
+            asm.assemble_vector(&mut slot.load, |t, l| {
+                local::load(cut, t, |q| f(&cut.quad.x[q], t_new), l)
+            });
             for i in 0..n {
                 slot.rhs[2 * i + 1] += tau_e * slot.load[i];
             }
@@ -240,7 +256,13 @@ impl Shared<'_> {
 
     /// GMRES on `slot`'s system from (c_guess, μ_guess), preconditioned by `factor`, at
     /// most `max_iter` iterations; the solution stays in `slot.z`.
-    fn solve(&self, slot: &mut Slot, factor: &SymmetricFactor, guess: Option<(&[f64], &[f64])>, max_iter: usize) -> SolveStats {
+    fn solve(
+        &self,
+        slot: &mut Slot,
+        factor: &SymmetricFactor,
+        guess: Option<(&[f64], &[f64])>,
+        max_iter: usize,
+    ) -> SolveStats {
         let t0 = Instant::now();
         if let Some((c, mu)) = guess {
             for i in 0..c.len() {
@@ -300,8 +322,11 @@ impl<'a> ChModel<'a> {
             block.values[m[2] as usize] = ms.values[k];
         }
         let perm = node_ordering(&fe.assembler.pattern, disc.ordering);
-        let factor = SymmetricFactor::new(bp.symbolic(), Some(&perm), Par::Seq).expect("symbolic analysis of the CH block");
-        let signs = (0..2 * n).map(|i| if i % 2 == 0 { -1 } else { 1 }).collect();
+        let factor = SymmetricFactor::new(bp.symbolic(), Some(&perm), Par::Seq)
+            .expect("symbolic analysis of the CH block");
+        let signs = (0..2 * n)
+            .map(|i| if i % 2 == 0 { -1 } else { 1 })
+            .collect();
         let slot = || Slot {
             block: block.clone(),
             mobility: fe.assembler.new_matrix(),
@@ -321,7 +346,16 @@ impl<'a> ChModel<'a> {
         };
         let slots = [slot(), slot()];
         Self {
-            shared: Shared { fe, params, disc, ms, lumped, block_map, velocity: None, source: None },
+            shared: Shared {
+                fe,
+                params,
+                disc,
+                ms,
+                lumped,
+                block_map,
+                velocity: None,
+                source: None,
+            },
             signs,
             factor,
             factor_ready: false,
@@ -344,7 +378,10 @@ impl<'a> ChModel<'a> {
     }
 
     /// A source term f(x, t) on the right-hand side of the c equation.
-    pub fn with_source(mut self, f: impl Fn(&Vector3<f64>, f64) -> f64 + Send + Sync + 'static) -> Self {
+    pub fn with_source(
+        mut self,
+        f: impl Fn(&Vector3<f64>, f64) -> f64 + Send + Sync + 'static,
+    ) -> Self {
         self.shared.source = Some(Box::new(f));
         self
     }
@@ -389,7 +426,12 @@ impl<'a> ChModel<'a> {
 
     /// Initial state with c0 and μ0 = 0 at t = 0.
     pub fn initial_state(&self, c0: Vec<f64>) -> ChState {
-        ChState { t: 0.0, mu: vec![0.0; c0.len()], c: c0, previous: None }
+        ChState {
+            t: 0.0,
+            mu: vec![0.0; c0.len()],
+            c: c0,
+            previous: None,
+        }
     }
 
     /// Refactors the preconditioner from slot `k`'s block matrix.
@@ -439,14 +481,26 @@ impl<'a> ChModel<'a> {
             let (shared, factor) = (&self.shared, &self.factor);
             let [s0, s1] = &mut self.slots;
             let (r0, r1) = if both {
-                rayon::join(|| shared.solve(s0, factor, None, max_iter), || shared.solve(s1, factor, None, max_iter))
+                rayon::join(
+                    || shared.solve(s0, factor, None, max_iter),
+                    || shared.solve(s1, factor, None, max_iter),
+                )
             } else {
-                (shared.solve(s0, factor, None, max_iter), SolveStats { converged: true, ..Default::default() })
+                (
+                    shared.solve(s0, factor, None, max_iter),
+                    SolveStats {
+                        converged: true,
+                        ..Default::default()
+                    },
+                )
             };
             if r0.converged && r1.converged {
                 return;
             }
-            assert!(attempt == 0, "GMRES did not converge with a fresh factorization: {r0:?} {r1:?}");
+            assert!(
+                attempt == 0,
+                "GMRES did not converge with a fresh factorization: {r0:?} {r1:?}"
+            );
             self.refactor(if both && !r1.converged { 1 } else { 0 });
         }
     }
@@ -480,7 +534,10 @@ impl<'a> ChModel<'a> {
             match &state.previous {
                 Some((_, tau_prev)) => {
                     let r = tau / tau_prev;
-                    rayon::join(|| shared.assemble(s0, Scheme::Bdf1, tau, state), || shared.assemble(s1, Scheme::Bdf2 { r }, tau, state));
+                    rayon::join(
+                        || shared.assemble(s0, Scheme::Bdf1, tau, state),
+                        || shared.assemble(s1, Scheme::Bdf2 { r }, tau, state),
+                    );
                 }
                 None => shared.assemble(s0, Scheme::Bdf1, tau, state),
             }
@@ -529,7 +586,11 @@ impl<'a> ChModel<'a> {
         let mut mu = std::mem::take(&mut self.mu1);
         self.shared.extract(&mut self.slots[0], &mut c, &mut mu);
         let old = std::mem::replace(&mut state.c, c);
-        self.c1 = state.previous.take().map(|(p, _)| p).unwrap_or_else(|| vec![0.0; n]);
+        self.c1 = state
+            .previous
+            .take()
+            .map(|(p, _)| p)
+            .unwrap_or_else(|| vec![0.0; n]);
         state.previous = Some((old, tau));
         self.mu1 = std::mem::replace(&mut state.mu, mu);
         state.t += tau;
@@ -539,7 +600,11 @@ impl<'a> ChModel<'a> {
     pub fn accept(&mut self, state: &mut ChState, tau: f64) {
         let c_new = std::mem::take(&mut self.c2);
         let old = std::mem::replace(&mut state.c, c_new);
-        self.c2 = state.previous.take().map(|(p, _)| p).unwrap_or_else(|| vec![0.0; old.len()]);
+        self.c2 = state
+            .previous
+            .take()
+            .map(|(p, _)| p)
+            .unwrap_or_else(|| vec![0.0; old.len()]);
         state.previous = Some((old, tau));
         std::mem::swap(&mut state.mu, &mut self.mu2);
         state.t += tau;

@@ -39,7 +39,13 @@ impl RotatingTanh {
         let g = 0.5 * (1.0 + (zeta * k / 2.0).tanh());
         let q = g * (1.0 - g);
         let s = 1.0 - 2.0 * g;
-        [g, k * q, k * k * q * s, k.powi(3) * q * (s * s - 2.0 * q), k.powi(4) * q * s * (s * s - 8.0 * q)]
+        [
+            g,
+            k * q,
+            k * k * q * s,
+            k.powi(3) * q * (s * s - 2.0 * q),
+            k.powi(4) * q * s * (s * s - 8.0 * q),
+        ]
     }
 
     /// c(y, t) for y on the unit sphere.
@@ -76,7 +82,11 @@ impl Default for RotatingTanh {
     /// ε̂ = 0.15 resolves the interface from level 3 on; D̂ = 0.1 and ω = 1 make the
     /// rotation and the Cahn–Hilliard flux both visible over t ∈ [0, 0.5].
     fn default() -> Self {
-        Self { eps: 0.15, diffusivity: 0.1, omega: 1.0 }
+        Self {
+            eps: 0.15,
+            diffusivity: 0.1,
+            omega: 1.0,
+        }
     }
 }
 
@@ -92,17 +102,36 @@ pub struct AdvectedResult {
 
 /// Runs to `t_final` with `n_steps` fixed steps of `scheme` at `level`; returns the
 /// L2(Γ_h) error of c against the exact solution.
-pub fn run(exact: &RotatingTanh, level: u32, t_final: f64, n_steps: usize, scheme: Scheme) -> AdvectedResult {
+pub fn run(
+    exact: &RotatingTanh,
+    level: u32,
+    t_final: f64,
+    n_steps: usize,
+    scheme: Scheme,
+) -> AdvectedResult {
     let t0 = Instant::now();
     let fe = SurfaceP1::new(level, Sphere::unit());
     let ex = *exact;
-    let params = ChParams { eps: exact.eps, diffusivity: exact.diffusivity };
+    let params = ChParams {
+        eps: exact.eps,
+        diffusivity: exact.diffusivity,
+    };
     let mut model = ChModel::new(&fe, params, Discretization::default())
         .with_velocity(|x| ex.velocity(x))
         .with_source(move |x, t| ex.source(&x.normalize(), t));
-    let c0: Vec<f64> = fe.mesh.vertices.iter().map(|x| exact.value(&x.normalize(), 0.0)).collect();
+    let c0: Vec<f64> = fe
+        .mesh
+        .vertices
+        .iter()
+        .map(|x| exact.value(&x.normalize(), 0.0))
+        .collect();
     let mut state: ChState = model.initial_state(c0);
-    state.mu = fe.mesh.vertices.iter().map(|x| exact.mu(&x.normalize(), 0.0)).collect();
+    state.mu = fe
+        .mesh
+        .vertices
+        .iter()
+        .map(|x| exact.mu(&x.normalize(), 0.0))
+        .collect();
     let tau = t_final / n_steps as f64;
     for _ in 0..n_steps {
         model.fixed_step(&mut state, tau, scheme);
@@ -127,7 +156,8 @@ pub fn error_l2(fe: &SurfaceP1, u: &[f64], exact: impl Fn(&Vector3<f64>) -> f64 
         cut.quad
             .range(t)
             .map(|q| {
-                let e = crate::assembly::local::interpolate(cut, &d, q, u) - exact(&cut.quad.x[q].normalize());
+                let e = crate::assembly::local::interpolate(cut, &d, q, u)
+                    - exact(&cut.quad.x[q].normalize());
                 cut.quad.weight[q] * e * e
             })
             .sum()
@@ -136,7 +166,12 @@ pub fn error_l2(fe: &SurfaceP1, u: &[f64], exact: impl Fn(&Vector3<f64>) -> f64 
 }
 
 /// Space convergence: BDF2 with a step small enough for the time error to be negligible.
-pub fn space_table(exact: &RotatingTanh, levels: std::ops::RangeInclusive<u32>, t_final: f64, n_steps: usize) -> ConvergenceTable {
+pub fn space_table(
+    exact: &RotatingTanh,
+    levels: std::ops::RangeInclusive<u32>,
+    t_final: f64,
+    n_steps: usize,
+) -> ConvergenceTable {
     let mut table = ConvergenceTable::new("advected-ch-space", "h", &[("L2", 1.8, 2.3)]);
     for level in levels {
         let r = run(exact, level, t_final, n_steps, Scheme::Bdf2 { r: 1.0 });
@@ -155,7 +190,13 @@ pub fn space_table(exact: &RotatingTanh, levels: std::ops::RangeInclusive<u32>, 
 /// Time convergence at a fixed level: the error against a reference solution with 8×
 /// more steps on the same mesh isolates the time discretization (the exact solution
 /// would add the fixed spatial error).
-pub fn time_table(exact: &RotatingTanh, level: u32, t_final: f64, steps: &[usize], scheme: Scheme) -> ConvergenceTable {
+pub fn time_table(
+    exact: &RotatingTanh,
+    level: u32,
+    t_final: f64,
+    steps: &[usize],
+    scheme: Scheme,
+) -> ConvergenceTable {
     let name = match scheme {
         Scheme::Bdf1 => "advected-ch-time-bdf1",
         Scheme::Bdf2 { .. } => "advected-ch-time-bdf2",
@@ -185,15 +226,34 @@ pub fn time_table(exact: &RotatingTanh, level: u32, t_final: f64, steps: &[usize
     table
 }
 
-fn solve_fixed(fe: &SurfaceP1, exact: &RotatingTanh, t_final: f64, n: usize, scheme: Scheme) -> (Vec<f64>, u64) {
+fn solve_fixed(
+    fe: &SurfaceP1,
+    exact: &RotatingTanh,
+    t_final: f64,
+    n: usize,
+    scheme: Scheme,
+) -> (Vec<f64>, u64) {
     let ex = *exact;
-    let params = ChParams { eps: exact.eps, diffusivity: exact.diffusivity };
+    let params = ChParams {
+        eps: exact.eps,
+        diffusivity: exact.diffusivity,
+    };
     let mut model = ChModel::new(fe, params, Discretization::default())
         .with_velocity(|x| ex.velocity(x))
         .with_source(move |x, t| ex.source(&x.normalize(), t));
-    let c0: Vec<f64> = fe.mesh.vertices.iter().map(|x| exact.value(&x.normalize(), 0.0)).collect();
+    let c0: Vec<f64> = fe
+        .mesh
+        .vertices
+        .iter()
+        .map(|x| exact.value(&x.normalize(), 0.0))
+        .collect();
     let mut state = model.initial_state(c0);
-    state.mu = fe.mesh.vertices.iter().map(|x| exact.mu(&x.normalize(), 0.0)).collect();
+    state.mu = fe
+        .mesh
+        .vertices
+        .iter()
+        .map(|x| exact.mu(&x.normalize(), 0.0))
+        .collect();
     let tau = t_final / n as f64;
     for _ in 0..n {
         model.fixed_step(&mut state, tau, scheme);
@@ -213,7 +273,11 @@ mod tests {
         let flux = |y: Vector3<f64>| {
             // D̂ m(c) ∇_Γ μ with ∇_Γ μ by tangential central differences.
             let d = 1e-5;
-            let a = if y.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() };
+            let a = if y.x.abs() < 0.9 {
+                Vector3::x()
+            } else {
+                Vector3::y()
+            };
             let t1 = (a - y * y.dot(&a)).normalize();
             let t2 = y.cross(&t1);
             let mut g = Vector3::zeros();
@@ -225,9 +289,17 @@ mod tests {
             let c = ex.value(&y, t);
             g * ex.diffusivity * c * (1.0 - c)
         };
-        for y in [Vector3::new(0.2f64, 0.3, 0.5), Vector3::new(-0.7, 0.1, -0.2), Vector3::new(0.1, -0.6, 0.3)] {
+        for y in [
+            Vector3::new(0.2f64, 0.3, 0.5),
+            Vector3::new(-0.7, 0.1, -0.2),
+            Vector3::new(0.1, -0.6, 0.3),
+        ] {
             let y = y.normalize();
-            let a = if y.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() };
+            let a = if y.x.abs() < 0.9 {
+                Vector3::x()
+            } else {
+                Vector3::y()
+            };
             let t1 = (a - y * y.dot(&a)).normalize();
             let t2 = y.cross(&t1);
             let d = 1e-4;
@@ -252,7 +324,10 @@ mod tests {
 
     #[test]
     fn bdf1_is_first_and_bdf2_second_order_in_time() {
-        for (scheme, lo, hi) in [(Scheme::Bdf1, 0.9, 1.2), (Scheme::Bdf2 { r: 1.0 }, 1.8, 2.3)] {
+        for (scheme, lo, hi) in [
+            (Scheme::Bdf1, 0.9, 1.2),
+            (Scheme::Bdf2 { r: 1.0 }, 1.8, 2.3),
+        ] {
             let t = time_table(&RotatingTanh::default(), 3, 0.5, &[4, 8, 16, 32], scheme);
             println!("{}", t.to_markdown());
             let r = *t.rates(0).last().unwrap();

@@ -59,6 +59,17 @@ pub fn verify(case: &str, max_level: u32, json: Option<&Path>) -> anyhow::Result
         let all: Vec<&ConvergenceTable> = tables.iter().map(|(_, t)| t).collect();
         std::fs::write(path, serde_json::to_string_pretty(&all)?)?;
     }
-    println!("{}", if failed { "verification FAILED" } else { "all observed rates meet their expected values" });
-    Ok(if failed { ExitCode::FAILURE } else { ExitCode::SUCCESS })
+    println!(
+        "{}",
+        if failed {
+            "verification FAILED"
+        } else {
+            "all observed rates meet their expected values"
+        }
+    );
+    Ok(if failed {
+        ExitCode::FAILURE
+    } else {
+        ExitCode::SUCCESS
+    })
 }

@@ -75,7 +75,11 @@ mod tests {
     /// −Δ_Γ u = −div_Γ ∇_Γ u checked by central differences of the surface gradient
     /// along tangent directions (div_Γ v = Σ_i t_i·∂_{t_i} v for an orthonormal tangent basis).
     fn laplacian_fd(u: &dyn SurfaceSolution, y: Vector3<f64>) -> f64 {
-        let a = if y.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() };
+        let a = if y.x.abs() < 0.9 {
+            Vector3::x()
+        } else {
+            Vector3::y()
+        };
         let t1 = (a - y * y.dot(&a)).normalize();
         let t2 = y.cross(&t1);
         let d = 1e-5;
@@ -91,7 +95,11 @@ mod tests {
     #[test]
     fn right_hand_sides_match_the_surface_laplacian() {
         let y = Vector3::new(0.3, -0.5, 0.7).normalize();
-        for u in [&LbXy as &dyn SurfaceSolution, &LbHarmonic { l: 3 }, &LbHarmonic { l: 5 }] {
+        for u in [
+            &LbXy as &dyn SurfaceSolution,
+            &LbHarmonic { l: 3 },
+            &LbHarmonic { l: 5 },
+        ] {
             let f = -laplacian_fd(u, y) + u.value(&y);
             assert!((f - u.rhs(&y)).abs() < 1e-6, "{f} vs {}", u.rhs(&y));
         }

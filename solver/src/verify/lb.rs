@@ -27,7 +27,10 @@ pub struct LbResult {
 /// Solves the Laplace–Beltrami problem at `level` on `sphere` (radius 1) and measures
 /// the errors against `exact` extended along normals.
 pub fn solve(level: u32, sphere: Sphere, exact: &dyn SurfaceSolution) -> LbResult {
-    assert!((sphere.radius - 1.0).abs() < 1e-14, "exact solutions live on the unit sphere");
+    assert!(
+        (sphere.radius - 1.0).abs() < 1e-14,
+        "exact solutions live on the unit sphere"
+    );
     let t0 = Instant::now();
     let fe = SurfaceP1::new(level, sphere);
     let centre = sphere.centre();
@@ -35,11 +38,16 @@ pub fn solve(level: u32, sphere: Sphere, exact: &dyn SurfaceSolution) -> LbResul
     let a = fe.combine(1.0, 1.0, fe.h());
     let mut b = vec![0.0; fe.n_dofs()];
     let asm = &fe.assembler;
-    asm.assemble_vector(&mut b, |t, l| local::load(&fe.cut, t, |q| exact.rhs(&unit(&fe.cut.quad.x[q])), l));
+    asm.assemble_vector(&mut b, |t, l| {
+        local::load(&fe.cut, t, |q| exact.rhs(&unit(&fe.cut.quad.x[q])), l)
+    });
     let assemble_ms = t0.elapsed().as_secs_f64() * 1e3;
     let t1 = Instant::now();
-    let mut factor = SymmetricFactor::new(a.pattern.symbolic(), None, Par::Seq).expect("symbolic analysis");
-    factor.refactor_llt(&a).expect("Laplace–Beltrami matrix is SPD");
+    let mut factor =
+        SymmetricFactor::new(a.pattern.symbolic(), None, Par::Seq).expect("symbolic analysis");
+    factor
+        .refactor_llt(&a)
+        .expect("Laplace–Beltrami matrix is SPD");
     factor.solve_in_place(&mut b);
     let solve_ms = t1.elapsed().as_secs_f64() * 1e3;
     let u = b;
@@ -73,11 +81,23 @@ pub fn solve(level: u32, sphere: Sphere, exact: &dyn SurfaceSolution) -> LbResul
                 .sum()
         })
         .sqrt();
-    LbResult { h: fe.h(), dofs: fe.n_dofs(), l2, h1, assemble_ms, solve_ms }
+    LbResult {
+        h: fe.h(),
+        dofs: fe.n_dofs(),
+        l2,
+        h1,
+        assemble_ms,
+        solve_ms,
+    }
 }
 
 /// The convergence table over `levels`.
-pub fn table(levels: std::ops::RangeInclusive<u32>, sphere: Sphere, exact: &dyn SurfaceSolution, name: &str) -> ConvergenceTable {
+pub fn table(
+    levels: std::ops::RangeInclusive<u32>,
+    sphere: Sphere,
+    exact: &dyn SurfaceSolution,
+    name: &str,
+) -> ConvergenceTable {
     let mut table = ConvergenceTable::new(name, "h", &[("L2", 1.8, 2.2), ("H1", 0.9, 1.3)]);
     for level in levels {
         let r = solve(level, sphere, exact);
@@ -114,7 +134,15 @@ mod tests {
 
     #[test]
     fn rates_hold_with_the_centre_moved_off_the_grid_lines() {
-        let sphere = Sphere { centre: [0.0731, -0.0459, 0.0267], radius: 1.0 };
-        check(&table(2..=5, sphere, &LbHarmonic { l: 3 }, "lb-harmonic3-shifted"));
+        let sphere = Sphere {
+            centre: [0.0731, -0.0459, 0.0267],
+            radius: 1.0,
+        };
+        check(&table(
+            2..=5,
+            sphere,
+            &LbHarmonic { l: 3 },
+            "lb-harmonic3-shifted",
+        ));
     }
 }

@@ -31,7 +31,10 @@ impl ConvergenceTable {
             case: case.into(),
             abscissa: abscissa.into(),
             rows: vec![],
-            expected: expected.iter().map(|(n, lo, hi)| (n.to_string(), *lo, *hi)).collect(),
+            expected: expected
+                .iter()
+                .map(|(n, lo, hi)| (n.to_string(), *lo, *hi))
+                .collect(),
         }
     }
 
@@ -45,8 +48,16 @@ impl ConvergenceTable {
 
     /// The last observed rate of each error column (the asymptotic one).
     pub fn final_rates(&self) -> Vec<(String, f64)> {
-        let names = self.rows.first().map(|r| r.errors.iter().map(|e| e.0.clone()).collect::<Vec<_>>()).unwrap_or_default();
-        names.iter().enumerate().map(|(k, n)| (n.clone(), *self.rates(k).last().unwrap_or(&f64::NAN))).collect()
+        let names = self
+            .rows
+            .first()
+            .map(|r| r.errors.iter().map(|e| e.0.clone()).collect::<Vec<_>>())
+            .unwrap_or_default();
+        names
+            .iter()
+            .enumerate()
+            .map(|(k, n)| (n.clone(), *self.rates(k).last().unwrap_or(&f64::NAN)))
+            .collect()
     }
 
     /// Columns whose final rate falls outside its expected band, with the rate.
@@ -64,7 +75,11 @@ impl ConvergenceTable {
 
     pub fn to_markdown(&self) -> String {
         let mut s = String::new();
-        let names: Vec<String> = self.rows.first().map(|r| r.errors.iter().map(|e| e.0.clone()).collect()).unwrap_or_default();
+        let names: Vec<String> = self
+            .rows
+            .first()
+            .map(|r| r.errors.iter().map(|e| e.0.clone()).collect())
+            .unwrap_or_default();
         let absc = if self.abscissa == "h" { "h" } else { "dt" };
         let _ = write!(s, "| level | {absc} | dofs |");
         for n in &names {
@@ -80,13 +95,20 @@ impl ConvergenceTable {
         for (i, r) in self.rows.iter().enumerate() {
             let _ = write!(s, "| {} | {:.4e} | {} |", r.level, r.h, r.dofs);
             for (k, (_, e)) in r.errors.iter().enumerate() {
-                let rate = if i == 0 { "-".to_string() } else { format!("{:.2}", rates[k][i - 1]) };
+                let rate = if i == 0 {
+                    "-".to_string()
+                } else {
+                    format!("{:.2}", rates[k][i - 1])
+                };
                 let _ = write!(s, " {e:.4e} | {rate} |");
             }
             let _ = writeln!(s, " {} | {:.1} |", r.iterations, r.t_ms);
         }
         for (name, lo, hi) in &self.expected {
-            let _ = writeln!(s, "expected {name} rate in [{lo:.2}, {hi:.2}] (fails below {lo:.2})");
+            let _ = writeln!(
+                s,
+                "expected {name} rate in [{lo:.2}, {hi:.2}] (fails below {lo:.2})"
+            );
         }
         s
     }
