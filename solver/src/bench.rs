@@ -55,7 +55,7 @@ fn parse_levels(s: &str) -> anyhow::Result<Vec<u32>> {
 }
 
 /// Benchmarks one level.
-pub fn bench_level(level: u32, attempts: usize) -> BenchRow {
+pub fn bench_level(level: u32, attempts: usize, disc: Discretization) -> BenchRow {
     let t0 = Instant::now();
     let fe = SurfaceP1::new(level, Sphere::unit());
     let setup_ms = t0.elapsed().as_secs_f64() * 1e3;
@@ -98,7 +98,7 @@ pub fn bench_level(level: u32, attempts: usize) -> BenchRow {
         eps: scaled.eps,
         diffusivity: scaled.diffusivity,
     };
-    let mut model = ChModel::new(&fe, params, Discretization::default());
+    let mut model = ChModel::new(&fe, params, disc);
     let (c0, _) = crate::ic::random(&fe, 0.29, 1, 1e-3).expect("initial draw");
     let mut state = model.initial_state(c0);
     let controller = Controller::default();
@@ -176,7 +176,16 @@ pub fn bench_level(level: u32, attempts: usize) -> BenchRow {
     }
 }
 
-pub fn cli(levels: &str, attempts: usize) -> anyhow::Result<ExitCode> {
+pub fn cli(levels: &str, attempts: usize, precision: &str) -> anyhow::Result<ExitCode> {
+    let preconditioner = match precision {
+        "single" => crate::linalg::Precision::Single,
+        "double" => crate::linalg::Precision::Double,
+        other => anyhow::bail!("--precision: expected single or double, got `{other}`"),
+    };
+    let disc = Discretization {
+        preconditioner,
+        ..Discretization::default()
+    };
     let levels = parse_levels(levels)?;
     if attempts == 0 {
         anyhow::bail!("--attempts: must be at least 1");
@@ -188,13 +197,15 @@ pub fn cli(levels: &str, attempts: usize) -> anyhow::Result<ExitCode> {
         "Cahn–Hilliard step attempt (BDF1 + BDF2 solves), a = 0.29, ε = 0.1 µm, D = 1e-5 cm²/s, {} threads",
         rayon::current_num_threads()
     );
-    println!("times in ms, averaged over {attempts} attempts after 30 warm-up steps\n");
+    println!(
+        "times in ms, averaged over {attempts} attempts after 30 warm-up steps; preconditioner solves in {precision} precision\n"
+    );
     println!(
         "| level | P1 dofs | block nnz | factor nnz | setup | LB assembly | one LDLᵀ | precond apply | mat-vec | assemble | factor (amortized) | solve | Krylov its/solve | refactors/attempt | attempt total | observables |"
     );
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for level in levels {
-        let r = bench_level(level, attempts);
+        let r = bench_level(level, attempts, disc);
         println!(
             "| {} | {} | {} | {} | {:.1} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.1} | {:.2} | {:.2} | {:.2} |",
             r.level,

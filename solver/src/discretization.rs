@@ -26,6 +26,9 @@ pub struct Discretization {
     /// Fill-reducing ordering of the factorizations (nested dissection: less fill on
     /// band matrices than AMD, see `raftsweep-sim bench`).
     pub ordering: crate::ordering::Ordering,
+    /// Storage precision of the preconditioner factorization (single: half the memory
+    /// traffic per triangular solve; GMRES keeps the solution in double precision).
+    pub preconditioner: crate::linalg::Precision,
 }
 
 impl Default for Discretization {
@@ -36,6 +39,7 @@ impl Default for Discretization {
             krylov_rtol: 1e-8,
             krylov_refactor_after: 8,
             ordering: crate::ordering::Ordering::NestedDissection,
+            preconditioner: crate::linalg::Precision::Single,
         }
     }
 }

@@ -72,27 +72,53 @@ enum Kind {
     Ldlt,
 }
 
+/// Storage precision of a factorization's solves. The numeric factorization always
+/// runs in f64 (faer's f32 sparse kernels measured 5–10× slower here); `Single` then
+/// keeps an f32 copy of the factor for the triangular solves, which stream the whole
+/// factor from memory, so fewer bytes is less time. Used for preconditioners: the
+/// outer Krylov method restores full accuracy.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    Single,
+    Double,
+}
+
 /// A symbolic Cholesky analysis of one pattern plus the numeric values of its latest
 /// factorization.
 pub struct SymmetricFactor {
     symbolic: SymbolicCholesky<u32>,
     values: Vec<f64>,
+    /// f32 copy of `values` when solving in single precision.
+    values32: Vec<f32>,
+    precision: Precision,
     kind: Kind,
-    /// Expected pivot signs for LDLᵀ of quasi-definite matrices (faer's dynamic
-    /// regularization replaces a pivot of the wrong sign or tiny size).
+    /// Expected pivot signs, in the permuted order, for LDLᵀ of quasi-definite
+    /// matrices (faer's dynamic regularization fixes a pivot of the wrong sign or size).
     signs: Option<Vec<i8>>,
     buffer: MemBuffer,
+    own_scratch: Option<SolveScratch>,
     par: Par,
     pub n_factorizations: usize,
 }
 
 impl SymmetricFactor {
     /// Symbolic analysis with faer's AMD ordering, or a caller-supplied permutation
-    /// (`perm[new] = old`).
+    /// (`perm[new] = old`); solves in f64.
     pub fn new(
         pattern: SymbolicSparseColMatRef<'_, u32>,
         perm: Option<&[u32]>,
         par: Par,
+    ) -> Result<Self, FactorError> {
+        Self::with_precision(pattern, perm, par, Precision::Double)
+    }
+
+    /// As [`Self::new`], solving in the given precision.
+    pub fn with_precision(
+        pattern: SymbolicSparseColMatRef<'_, u32>,
+        perm: Option<&[u32]>,
+        par: Par,
+        precision: Precision,
     ) -> Result<Self, FactorError> {
         let n = pattern.nrows();
         let inv: Vec<u32>;
@@ -117,18 +143,26 @@ impl SymmetricFactor {
         let req = StackReq::any_of(&[
             symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()),
             symbolic.factorize_numeric_ldlt_scratch::<f64>(par, Default::default()),
-            symbolic.solve_in_place_scratch::<f64>(1, par),
         ]);
-        let values = vec![0.0; symbolic.len_val()];
-        Ok(Self {
+        let len = symbolic.len_val();
+        let mut this = Self {
             symbolic,
-            values,
+            values: vec![0.0; len],
+            values32: if precision == Precision::Single {
+                vec![0.0; len]
+            } else {
+                vec![]
+            },
+            precision,
             kind: Kind::None,
             signs: None,
             buffer: MemBuffer::new(req),
+            own_scratch: None,
             par,
             n_factorizations: 0,
-        })
+        };
+        this.own_scratch = Some(this.new_scratch());
+        Ok(this)
     }
 
     pub fn n(&self) -> usize {
@@ -138,6 +172,16 @@ impl SymmetricFactor {
     /// Nonzeros of the factor L.
     pub fn factor_nnz(&self) -> usize {
         self.values.len()
+    }
+
+    fn finish(&mut self, kind: Kind) {
+        if self.precision == Precision::Single {
+            for (d, s) in self.values32.iter_mut().zip(&self.values) {
+                *d = *s as f32;
+            }
+        }
+        self.kind = kind;
+        self.n_factorizations += 1;
     }
 
     /// Numeric $A = LL^\top$ (A symmetric positive definite; lower triangle read).
@@ -161,8 +205,7 @@ impl SymmetricFactor {
                     FactorError::NotPositive { index }
                 }
             })?;
-        self.kind = Kind::Llt;
-        self.n_factorizations += 1;
+        self.finish(Kind::Llt);
         Ok(())
     }
 
@@ -175,21 +218,13 @@ impl SymmetricFactor {
         signs: Option<&[i8]>,
         epsilon: f64,
         delta: f64,
-    ) -> Result<usize, FactorError> {
+    ) -> Result<(), FactorError> {
         self.kind = Kind::None;
-        if let Some(s) = signs {
-            // faer expects the signs in the permuted order.
-            let perm = self.symbolic.perm().map(|p| p.arrays().0.to_vec());
-            let permuted: Vec<i8> = match perm {
-                Some(p) => p.iter().map(|&old| s[old as usize]).collect(),
-                None => s.to_vec(),
-            };
-            self.signs = Some(permuted);
-        } else {
-            self.signs = None;
-        }
-        let info = self
-            .symbolic
+        self.signs = signs.map(|s| match self.symbolic.perm() {
+            Some(p) => p.arrays().0.iter().map(|&old| s[old as usize]).collect(),
+            None => s.to_vec(),
+        });
+        self.symbolic
             .factorize_numeric_ldlt::<f64>(
                 &mut self.values,
                 a.as_faer(),
@@ -208,44 +243,26 @@ impl SymmetricFactor {
                     FactorError::ZeroPivot { index }
                 }
             })?;
-        self.kind = Kind::Ldlt;
-        self.n_factorizations += 1;
-        let _ = info;
-        Ok(0)
-    }
-
-    /// x ← A⁻¹ x with the latest factorization.
-    ///
-    /// # Panics
-    /// If nothing has been factorized yet or `x` has the wrong length.
-    pub fn solve_in_place(&mut self, x: &mut [f64]) {
-        assert_eq!(x.len(), self.n());
-        let n = self.n();
-        let rhs = MatMut::from_column_major_slice_mut(x, n, 1);
-        let stack = MemStack::new(&mut self.buffer);
-        match self.kind {
-            Kind::Llt => LltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(
-                Conj::No,
-                rhs,
-                self.par,
-                stack,
-            ),
-            Kind::Ldlt => LdltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(
-                Conj::No,
-                rhs,
-                self.par,
-                stack,
-            ),
-            Kind::None => panic!("solve before a successful factorization"),
-        }
+        self.finish(Kind::Ldlt);
+        Ok(())
     }
 
     /// Workspace for [`Self::solve_with`], so that several threads can solve with one
     /// factorization at the same time.
     pub fn new_scratch(&self) -> SolveScratch {
-        SolveScratch(MemBuffer::new(
-            self.symbolic.solve_in_place_scratch::<f64>(1, self.par),
-        ))
+        let buffer = match self.precision {
+            Precision::Single => self.symbolic.solve_in_place_scratch::<f32>(1, self.par),
+            Precision::Double => self.symbolic.solve_in_place_scratch::<f64>(1, self.par),
+        };
+        let x32 = if self.precision == Precision::Single {
+            vec![0.0; self.n()]
+        } else {
+            vec![]
+        };
+        SolveScratch {
+            buffer: MemBuffer::new(buffer),
+            x32,
+        }
     }
 
     /// x ← A⁻¹ x with caller-owned workspace (shared factor, read-only).
@@ -255,28 +272,50 @@ impl SymmetricFactor {
     pub fn solve_with(&self, x: &mut [f64], scratch: &mut SolveScratch) {
         assert_eq!(x.len(), self.n());
         let n = self.n();
-        let rhs = MatMut::from_column_major_slice_mut(x, n, 1);
-        let stack = MemStack::new(&mut scratch.0);
-        match self.kind {
-            Kind::Llt => LltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(
-                Conj::No,
-                rhs,
-                self.par,
-                stack,
-            ),
-            Kind::Ldlt => LdltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(
-                Conj::No,
-                rhs,
-                self.par,
-                stack,
-            ),
-            Kind::None => panic!("solve before a successful factorization"),
+        let stack = MemStack::new(&mut scratch.buffer);
+        match self.precision {
+            Precision::Double => {
+                let rhs = MatMut::from_column_major_slice_mut(x, n, 1);
+                match self.kind {
+                    Kind::Llt => LltRef::new(&self.symbolic, &self.values)
+                        .solve_in_place_with_conj(Conj::No, rhs, self.par, stack),
+                    Kind::Ldlt => LdltRef::new(&self.symbolic, &self.values)
+                        .solve_in_place_with_conj(Conj::No, rhs, self.par, stack),
+                    Kind::None => panic!("solve before a successful factorization"),
+                }
+            }
+            Precision::Single => {
+                for (d, s) in scratch.x32.iter_mut().zip(x.iter()) {
+                    *d = *s as f32;
+                }
+                let rhs = MatMut::from_column_major_slice_mut(&mut scratch.x32, n, 1);
+                match self.kind {
+                    Kind::Llt => LltRef::new(&self.symbolic, &self.values32)
+                        .solve_in_place_with_conj(Conj::No, rhs, self.par, stack),
+                    Kind::Ldlt => LdltRef::new(&self.symbolic, &self.values32)
+                        .solve_in_place_with_conj(Conj::No, rhs, self.par, stack),
+                    Kind::None => panic!("solve before a successful factorization"),
+                }
+                for (d, s) in x.iter_mut().zip(&scratch.x32) {
+                    *d = f64::from(*s);
+                }
+            }
         }
+    }
+
+    /// x ← A⁻¹ x with the factor's own workspace.
+    pub fn solve_in_place(&mut self, x: &mut [f64]) {
+        let mut scratch = self.own_scratch.take().expect("own scratch present");
+        self.solve_with(x, &mut scratch);
+        self.own_scratch = Some(scratch);
     }
 }
 
 /// Solve workspace of one thread.
-pub struct SolveScratch(MemBuffer);
+pub struct SolveScratch {
+    buffer: MemBuffer,
+    x32: Vec<f32>,
+}
 
 /// Outcome of an iterative solve.
 #[derive(Clone, Copy, Debug, Default)]

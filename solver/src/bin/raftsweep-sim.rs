@@ -59,6 +59,9 @@ enum Command {
         /// Step attempts to average over per level.
         #[arg(long, default_value_t = 20)]
         attempts: usize,
+        /// Precision of the preconditioner's triangular solves: single or double.
+        #[arg(long, default_value = "single")]
+        precision: String,
     },
 }
 
@@ -77,7 +80,11 @@ fn main() -> ExitCode {
             max_level,
             json,
         } => raftsweep_solver::verify::cli::verify(&case, max_level, json.as_deref()),
-        Command::Bench { levels, attempts } => raftsweep_solver::bench::cli(&levels, attempts),
+        Command::Bench {
+            levels,
+            attempts,
+            precision,
+        } => raftsweep_solver::bench::cli(&levels, attempts, &precision),
     };
     match result {
         Ok(code) => code,

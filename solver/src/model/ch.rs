@@ -322,8 +322,13 @@ impl<'a> ChModel<'a> {
             block.values[m[2] as usize] = ms.values[k];
         }
         let perm = node_ordering(&fe.assembler.pattern, disc.ordering);
-        let factor = SymmetricFactor::new(bp.symbolic(), Some(&perm), Par::Seq)
-            .expect("symbolic analysis of the CH block");
+        let factor = SymmetricFactor::with_precision(
+            bp.symbolic(),
+            Some(&perm),
+            Par::Seq,
+            disc.preconditioner,
+        )
+        .expect("symbolic analysis of the CH block");
         let signs = (0..2 * n)
             .map(|i| if i % 2 == 0 { -1 } else { 1 })
             .collect();
