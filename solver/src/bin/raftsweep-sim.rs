@@ -28,9 +28,10 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Run the job described by CONFIG (JSON, physical units; `{}` = published defaults).
+    /// Run the job described by CONFIG (JSON, physical units). Without CONFIG, the
+    /// embedded defaults: the published 1:1:15 Cahn–Hilliard problem (level 5, 4000 s).
     Run {
-        config: PathBuf,
+        config: Option<PathBuf>,
         /// Output directory (created): timeseries.csv, run.json, snapshots/.
         #[arg(long)]
         out: PathBuf,
@@ -74,7 +75,7 @@ fn main() -> ExitCode {
         .init();
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Run { config, out, quiet } => cmd_run(&config, &out, quiet),
+        Command::Run { config, out, quiet } => cmd_run(config.as_deref(), &out, quiet),
         Command::Verify {
             case,
             max_level,
@@ -145,18 +146,20 @@ impl RunObserver for FileObserver {
     }
 }
 
-fn cmd_run(config_path: &Path, out: &Path, quiet: bool) -> anyhow::Result<ExitCode> {
-    let text = std::fs::read_to_string(config_path)
-        .with_context(|| format!("reading {}", config_path.display()))?;
-    let config = RunConfig::from_json(&text)
-        .map_err(|e| anyhow::anyhow!("{}: {e}", config_path.display()))?;
+fn cmd_run(config_path: Option<&Path>, out: &Path, quiet: bool) -> anyhow::Result<ExitCode> {
+    let (config, name) = match config_path {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            let config = RunConfig::from_json(&text)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+            (config, path.display().to_string())
+        }
+        None => (RunConfig::default(), "embedded defaults".to_string()),
+    };
     if let Err(errors) = config.validate() {
         let list: Vec<String> = errors.iter().map(|e| e.to_string()).collect();
-        anyhow::bail!(
-            "{}: invalid configuration: {}",
-            config_path.display(),
-            list.join("; ")
-        );
+        anyhow::bail!("{name}: invalid configuration: {}", list.join("; "));
     }
     std::fs::create_dir_all(out.join("snapshots"))
         .with_context(|| format!("creating {}", out.display()))?;

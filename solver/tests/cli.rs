@@ -1,0 +1,125 @@
+//! The `raftsweep-sim` binary as a user runs it: real process, real files.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn sim(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_raftsweep-sim"))
+        .args(args)
+        .output()
+        .expect("run raftsweep-sim")
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> String {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p.to_str().unwrap().to_owned()
+}
+
+#[test]
+fn run_writes_the_time_series_run_metadata_and_snapshots() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = write(
+        dir.path(),
+        "small.json",
+        r#"{"model": "ch", "level": 3, "t_final_s": 0.05, "output_every_s": 0.01,
+            "area_fraction": 0.71, "seed": 4, "snapshot_times_s": [0.05]}"#,
+    );
+    let out = dir.path().join("out");
+    let o = sim(&["run", &cfg, "--out", out.to_str().unwrap(), "--quiet"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+
+    let csv = std::fs::read_to_string(out.join("timeseries.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    for col in [
+        "t_s",
+        "dt_s",
+        "area_fraction",
+        "perimeter_R",
+        "isoline_length_R",
+        "domains_lo",
+        "domains_ld",
+        "domain_count",
+        "energy_ch",
+        "wall_s",
+    ] {
+        assert!(header.contains(&col), "missing column {col}");
+    }
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), 6, "t = 0, 0.01, …, 0.05");
+    assert_eq!(rows.last().unwrap()[0], 0.05);
+    let af = header.iter().position(|c| *c == "area_fraction").unwrap();
+    assert!(rows.iter().all(|r| (r[af] - rows[0][af]).abs() < 1e-10));
+    // a = 0.71: the minority phase is l_d, so domain_count follows domains_ld.
+    let (ld, dc) = (
+        header.iter().position(|c| *c == "domains_ld").unwrap(),
+        header.iter().position(|c| *c == "domain_count").unwrap(),
+    );
+    assert!(rows.iter().all(|r| r[ld] == r[dc]));
+
+    let run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
+    assert_eq!(run["dofs"], 664);
+    assert!(run["steps"].as_u64().unwrap() > 0);
+    assert!(run["rejected_steps"].is_u64());
+    assert!(run["wall_s"].as_f64().unwrap() > 0.0);
+    assert_eq!(run["config"]["level"], 3);
+    assert_eq!(run["config"]["area_fraction"], 0.71);
+    assert!((run["scaled"]["eps"].as_f64().unwrap() - 0.02).abs() < 1e-15);
+    assert!(run["solver_version"].is_string());
+
+    let vtu = std::fs::read_to_string(out.join("snapshots/c_t0.05s.vtu")).unwrap();
+    assert!(vtu.contains("<VTKFile type=\"UnstructuredGrid\"") && vtu.contains("Name=\"c\""));
+    assert!(
+        std::fs::read_to_string(out.join("snapshots.pvd"))
+            .unwrap()
+            .contains("c_t0.05s.vtu")
+    );
+}
+
+#[test]
+fn a_bad_config_exits_non_zero_with_one_line_naming_the_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = write(
+        dir.path(),
+        "bad.json",
+        r#"{"level": 12, "area_fraction": 0.29}"#,
+    );
+    let o = sim(&["run", &bad, "--out", dir.path().join("o").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("level: must be in 1..=7, got 12"), "{err}");
+
+    let unknown = write(dir.path(), "unknown.json", r#"{"levle": 3}"#);
+    let o = sim(&[
+        "run",
+        &unknown,
+        "--out",
+        dir.path().join("o").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("unknown field `levle`"));
+
+    let nsch = write(dir.path(), "nsch.json", r#"{"model": "nsch"}"#);
+    let o = sim(&[
+        "run",
+        &nsch,
+        "--out",
+        dir.path().join("o").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("model: `nsch` needs the flow solver"));
+}
+
+#[test]
+fn verify_prints_rate_tables_and_passes() {
+    let o = sim(&["verify", "--max-level", "3"]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{text}");
+    assert!(text.contains("| level | h | dofs | L2 err | rate | H1 err | rate |"));
+    assert!(text.contains("all observed rates meet their expected values"));
+}
