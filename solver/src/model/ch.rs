@@ -139,6 +139,10 @@ pub struct ChModel<'a> {
     factor_ready: bool,
     slots: [Slot; 2],
     c_guess: Vec<f64>,
+    /// μ^{n−1} (for the extrapolated guess) and the number of accepted steps: μ⁰ = 0
+    /// is not consistent with c⁰, so μ is extrapolated only from the second step on.
+    mu_prev: Vec<f64>,
+    accepted: u64,
     c1: Vec<f64>,
     mu1: Vec<f64>,
     c2: Vec<f64>,
@@ -366,6 +370,8 @@ impl<'a> ChModel<'a> {
             factor_ready: false,
             slots,
             c_guess: vec![0.0; n],
+            mu_prev: vec![0.0; n],
+            accepted: 0,
             c1: vec![0.0; n],
             mu1: vec![0.0; n],
             c2: vec![0.0; n],
@@ -516,20 +522,25 @@ impl<'a> ChModel<'a> {
     pub fn attempt(&mut self, state: &ChState, tau: f64) -> f64 {
         let t0 = Instant::now();
         let n = self.n_dofs();
-        // Initial guesses: c linearly extrapolated (O(τ²) away), μ from the last step.
-        match &state.previous {
+        // Initial guesses: c and μ linearly extrapolated (O(τ²) away instead of O(τ)).
+        let r = match &state.previous {
             Some((c_prev, tau_prev)) => {
                 let r = tau / tau_prev;
                 for i in 0..n {
                     self.c_guess[i] = (1.0 + r) * state.c[i] - r * c_prev[i];
                 }
+                r
             }
-            None => self.c_guess.copy_from_slice(&state.c),
-        }
+            None => {
+                self.c_guess.copy_from_slice(&state.c);
+                0.0
+            }
+        };
+        let r_mu = if self.accepted >= 2 { r } else { 0.0 };
         for slot in &mut self.slots {
             for i in 0..n {
                 slot.z[2 * i] = self.c_guess[i];
-                slot.z[2 * i + 1] = state.mu[i];
+                slot.z[2 * i + 1] = (1.0 + r_mu) * state.mu[i] - r_mu * self.mu_prev[i];
             }
         }
         let both = state.previous.is_some();
@@ -611,6 +622,8 @@ impl<'a> ChModel<'a> {
             .map(|(p, _)| p)
             .unwrap_or_else(|| vec![0.0; old.len()]);
         state.previous = Some((old, tau));
+        self.mu_prev.copy_from_slice(&state.mu);
+        self.accepted += 1;
         std::mem::swap(&mut state.mu, &mut self.mu2);
         state.t += tau;
     }
