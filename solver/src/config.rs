@@ -24,6 +24,9 @@ pub enum Model {
 pub enum InitialCondition {
     /// Independent Bernoulli(area_fraction) draws per node from the seeded ChaCha8 stream.
     Random,
+    /// `k` preformed l_o domains (6, 9 or 12) placed symmetrically, with tanh profiles,
+    /// of total area fraction `area_fraction` (solver.md §5).
+    Rafts { k: u32 },
 }
 
 fn d<T: Default>() -> T {
@@ -196,6 +199,14 @@ impl RunConfig {
         }
         if !(self.min_domain_area_um2 >= 0.0) {
             e.push(err("min_domain_area_um2", "must be non-negative"));
+        }
+        if let InitialCondition::Rafts { k } = self.initial_condition {
+            if ![6, 9, 12].contains(&k) {
+                e.push(err(
+                    "initial_condition.k",
+                    format!("must be 6, 9 or 12, got {k}"),
+                ));
+            }
         }
         if self.threads == Some(0) {
             e.push(err("threads", "must be at least 1"));

@@ -124,8 +124,20 @@ fn run_on_pool(config: &RunConfig, observer: &mut dyn RunObserver) -> Result<Run
     let start = Instant::now();
     let scaled = config.scaled();
     let fe = SurfaceP1::new(config.level, Sphere::unit());
-    let InitialCondition::Random = config.initial_condition;
-    let (c0, draws) = crate::ic::random(&fe, config.area_fraction, config.seed, 1e-3)?;
+    let (c0, draws) = match config.initial_condition {
+        InitialCondition::Random => {
+            crate::ic::random(&fe, config.area_fraction, config.seed, 1e-3)?
+        }
+        InitialCondition::Rafts { k } => {
+            let c = crate::ic::rafts(&fe, k, config.area_fraction, scaled.eps).map_err(|e| {
+                RunError::Config(vec![FieldError {
+                    field: "initial_condition".into(),
+                    reason: e.to_string(),
+                }])
+            })?;
+            (c, 0)
+        }
+    };
     let params = ChParams {
         eps: scaled.eps,
         diffusivity: scaled.diffusivity,
@@ -320,6 +332,23 @@ mod tests {
                 .collect::<Vec<_>>()
         };
         assert_eq!(run_with(1), run_with(2));
+    }
+
+    #[test]
+    fn a_rafts_run_starts_from_k_domains_at_the_requested_fraction() {
+        let cfg = RunConfig {
+            initial_condition: InitialCondition::Rafts { k: 12 },
+            area_fraction: 0.64,
+            level: 4,
+            t_final_s: 0.01,
+            output_every_s: 0.01,
+            ..small()
+        };
+        let mut out = Collect::default();
+        run(&cfg, &mut out).unwrap();
+        assert_eq!(out.samples[0].domains_lo, 12);
+        assert!((out.samples[0].area_fraction - 0.64).abs() < 1e-8);
+        assert!((out.samples[1].area_fraction - 0.64).abs() < 1e-8);
     }
 
     #[test]
