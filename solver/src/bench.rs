@@ -176,16 +176,27 @@ pub fn bench_level(level: u32, attempts: usize, disc: Discretization) -> BenchRo
     }
 }
 
-pub fn cli(levels: &str, attempts: usize, precision: &str) -> anyhow::Result<ExitCode> {
+pub fn cli(
+    levels: &str,
+    attempts: usize,
+    precision: &str,
+    refactor_after: Option<usize>,
+) -> anyhow::Result<ExitCode> {
     let preconditioner = match precision {
         "single" => crate::linalg::Precision::Single,
         "double" => crate::linalg::Precision::Double,
         other => anyhow::bail!("--precision: expected single or double, got `{other}`"),
     };
-    let disc = Discretization {
+    let mut disc = Discretization {
         preconditioner,
         ..Discretization::default()
     };
+    if let Some(k) = refactor_after {
+        if k == 0 {
+            anyhow::bail!("--refactor-after: must be at least 1");
+        }
+        disc.krylov_refactor_after = k;
+    }
     let levels = parse_levels(levels)?;
     if attempts == 0 {
         anyhow::bail!("--attempts: must be at least 1");
@@ -198,7 +209,8 @@ pub fn cli(levels: &str, attempts: usize, precision: &str) -> anyhow::Result<Exi
         rayon::current_num_threads()
     );
     println!(
-        "times in ms, averaged over {attempts} attempts after 30 warm-up steps; preconditioner solves in {precision} precision\n"
+        "times in ms, averaged over {attempts} attempts after 30 warm-up steps; preconditioner solves in {precision} precision; refactor after {} Krylov iterations\n",
+        disc.krylov_refactor_after
     );
     println!(
         "| level | P1 dofs | block nnz | factor nnz | setup | LB assembly | one LDLᵀ | precond apply | mat-vec | assemble | factor (amortized) | solve | Krylov its/solve | refactors/attempt | attempt total | observables |"

@@ -63,6 +63,10 @@ enum Command {
         /// Precision of the preconditioner's triangular solves: single or double.
         #[arg(long, default_value = "single")]
         precision: String,
+        /// Refactor the preconditioner when GMRES needs more than this many iterations
+        /// (default: the discretization's value).
+        #[arg(long)]
+        refactor_after: Option<usize>,
     },
 }
 
@@ -85,7 +89,8 @@ fn main() -> ExitCode {
             levels,
             attempts,
             precision,
-        } => raftsweep_solver::bench::cli(&levels, attempts, &precision),
+            refactor_after,
+        } => raftsweep_solver::bench::cli(&levels, attempts, &precision, refactor_after),
     };
     match result {
         Ok(code) => code,
