@@ -468,6 +468,7 @@ mod tests {
             col_ptr,
             row_idx,
             scatter: vec![],
+            stride: 0,
         });
         SparseMatrix { pattern, values }
     }

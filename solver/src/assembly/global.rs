@@ -13,15 +13,17 @@ pub struct Pattern {
     pub n: usize,
     pub col_ptr: Vec<u32>,
     pub row_idx: Vec<u32>,
-    /// `scatter[t][4 i + j]` = index into the values of entry (dof_i, dof_j) of tet t.
-    pub scatter: Vec<[u32; 16]>,
+    /// `scatter[stride t + N i + j]` = index into the values of entry (dof_i, dof_j) of
+    /// tet t, for N DOFs per tet and stride = N² (empty for patterns built otherwise).
+    pub scatter: Vec<u32>,
+    pub stride: usize,
 }
 
 impl Pattern {
     /// The coupling pattern of a P1 space: (i, j) is present iff some active tet holds both.
-    pub fn new<D: DofMap<4>>(space: &D, n_tets: usize) -> Self {
+    pub fn new<const N: usize, D: DofMap<N>>(space: &D, n_tets: usize) -> Self {
         let n = space.n_dofs();
-        let mut pairs: Vec<u64> = Vec::with_capacity(16 * n_tets);
+        let mut pairs: Vec<u64> = Vec::with_capacity(N * N * n_tets);
         for t in 0..n_tets {
             let d = space.tet_dofs(t);
             for &j in &d {
@@ -41,17 +43,17 @@ impl Pattern {
         for j in 0..n {
             col_ptr[j + 1] += col_ptr[j];
         }
-        let scatter = (0..n_tets)
+        let scatter: Vec<u32> = (0..n_tets)
             .into_par_iter()
-            .map(|t| {
+            .flat_map_iter(|t| {
                 let d = space.tet_dofs(t);
-                let mut s = [0u32; 16];
+                let mut s = vec![0u32; N * N];
                 for (a, &i) in d.iter().enumerate() {
                     for (b, &j) in d.iter().enumerate() {
                         let col = &row_idx
                             [col_ptr[j as usize] as usize..col_ptr[j as usize + 1] as usize];
                         let k = col.binary_search(&i).expect("entry in pattern");
-                        s[4 * a + b] = col_ptr[j as usize] + k as u32;
+                        s[N * a + b] = col_ptr[j as usize] + k as u32;
                     }
                 }
                 s
@@ -62,6 +64,7 @@ impl Pattern {
             col_ptr,
             row_idx,
             scatter,
+            stride: N * N,
         }
     }
 
@@ -150,9 +153,9 @@ impl SparseMatrix {
 }
 
 /// Parallel, colour-by-colour scatter of per-tet kernels into a fixed pattern.
-pub struct Assembler {
+pub struct Assembler<const N: usize = 4> {
     pub pattern: Arc<Pattern>,
-    dofs: Vec<[u32; 4]>,
+    dofs: Vec<[u32; N]>,
     cell_start: Vec<u32>,
     colours: [Vec<u32>; 8],
 }
@@ -164,8 +167,8 @@ struct SharedMut(*mut f64);
 unsafe impl Send for SharedMut {}
 unsafe impl Sync for SharedMut {}
 
-impl Assembler {
-    pub fn new<D: DofMap<4>>(mesh: &BandMesh, space: &D) -> Self {
+impl<const N: usize> Assembler<N> {
+    pub fn new<D: DofMap<N>>(mesh: &BandMesh, space: &D) -> Self {
         let pattern = Arc::new(Pattern::new(space, mesh.n_tets()));
         let dofs = (0..mesh.n_tets()).map(|t| space.tet_dofs(t)).collect();
         Self {
@@ -184,7 +187,7 @@ impl Assembler {
         self.dofs.len()
     }
 
-    pub fn tet_dofs(&self, t: usize) -> [u32; 4] {
+    pub fn tet_dofs(&self, t: usize) -> [u32; N] {
         self.dofs[t]
     }
 
@@ -210,7 +213,7 @@ impl Assembler {
     pub fn assemble_matrix(
         &self,
         a: &mut SparseMatrix,
-        kernel: impl Fn(usize, &mut [[f64; 4]; 4]) + Sync,
+        kernel: impl Fn(usize, &mut [[f64; N]; N]) + Sync,
     ) {
         assert!(
             Arc::ptr_eq(&a.pattern, &self.pattern),
@@ -220,15 +223,15 @@ impl Assembler {
         let ptr = SharedMut(a.values.as_mut_ptr());
         let pattern = &*self.pattern;
         self.for_each_tet_coloured(|t| {
-            let mut local = [[0.0; 4]; 4];
+            let mut local = [[0.0; N]; N];
             kernel(t, &mut local);
-            let s = &pattern.scatter[t];
+            let s = &pattern.scatter[t * N * N..(t + 1) * N * N];
             let p = ptr;
-            for i in 0..4 {
-                for j in 0..4 {
+            for i in 0..N {
+                for j in 0..N {
                     // SAFETY: within one colour no two tasks touch a common DOF, hence no
                     // common (i, j) entry; `s` indexes inside `a.values` by construction.
-                    unsafe { *p.0.add(s[4 * i + j] as usize) += local[i][j] };
+                    unsafe { *p.0.add(s[N * i + j] as usize) += local[i][j] };
                 }
             }
         });
@@ -240,7 +243,7 @@ impl Assembler {
         &self,
         a: &mut SparseMatrix,
         b: &mut [f64],
-        kernel: impl Fn(usize, &mut [[f64; 4]; 4], &mut [f64; 4]) + Sync,
+        kernel: impl Fn(usize, &mut [[f64; N]; N], &mut [f64; N]) + Sync,
     ) {
         assert!(
             Arc::ptr_eq(&a.pattern, &self.pattern),
@@ -253,27 +256,27 @@ impl Assembler {
         let pb = SharedMut(b.as_mut_ptr());
         let pattern = &*self.pattern;
         self.for_each_tet_coloured(|t| {
-            let (mut la, mut lb) = ([[0.0; 4]; 4], [0.0; 4]);
+            let (mut la, mut lb) = ([[0.0; N]; N], [0.0; N]);
             kernel(t, &mut la, &mut lb);
-            let s = &pattern.scatter[t];
+            let s = &pattern.scatter[t * N * N..(t + 1) * N * N];
             let (pa, pb) = (pa, pb);
-            for i in 0..4 {
+            for i in 0..N {
                 // SAFETY: as in `assemble_matrix`.
                 unsafe { *pb.0.add(self.dofs[t][i] as usize) += lb[i] };
-                for j in 0..4 {
-                    unsafe { *pa.0.add(s[4 * i + j] as usize) += la[i][j] };
+                for j in 0..N {
+                    unsafe { *pa.0.add(s[N * i + j] as usize) += la[i][j] };
                 }
             }
         });
     }
 
     /// b ← Σ_T kernel(T), where `kernel(t, &mut local)` fills the 4 local entries.
-    pub fn assemble_vector(&self, b: &mut [f64], kernel: impl Fn(usize, &mut [f64; 4]) + Sync) {
+    pub fn assemble_vector(&self, b: &mut [f64], kernel: impl Fn(usize, &mut [f64; N]) + Sync) {
         assert_eq!(b.len(), self.n_dofs());
         b.par_iter_mut().for_each(|v| *v = 0.0);
         let ptr = SharedMut(b.as_mut_ptr());
         self.for_each_tet_coloured(|t| {
-            let mut local = [0.0; 4];
+            let mut local = [0.0; N];
             kernel(t, &mut local);
             let p = ptr;
             for (i, d) in self.dofs[t].iter().enumerate() {

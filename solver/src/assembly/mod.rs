@@ -7,5 +7,6 @@
 
 pub mod global;
 pub mod local;
+pub mod p2;
 
 pub use global::{Assembler, Pattern, SparseMatrix};

@@ -179,6 +179,7 @@ fn block_pattern(p: &Pattern) -> (Pattern, Vec<[u32; 4]>) {
             col_ptr,
             row_idx,
             scatter: vec![],
+            stride: 0,
         },
         map,
     )

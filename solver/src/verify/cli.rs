@@ -31,6 +31,12 @@ pub fn verify(case: &str, max_level: u32, json: Option<&Path>) -> anyhow::Result
             lb::table(2..=max_level, Sphere { centre: SHIFTED_CENTRE, radius: 1.0 }, &LbHarmonic { l: 3 }, "lb-harmonic3-shifted"),
         ));
     }
+    if case == "lb" || case == "all" {
+        tables.push((
+            "Laplace–Beltrami in the P2 trace space (velocity-space building block), u = Re((x+iy)^3); H1 error ‖∇_{Γ_h}(u_h − u^e)‖".into(),
+            lb::table_p2(2..=max_level.min(5), Sphere::unit(), &LbHarmonic { l: 3 }, "lb-p2-harmonic3"),
+        ));
+    }
     if case == "advected-ch" || case == "all" {
         let ex = RotatingTanh::default();
         tables.push((
