@@ -42,7 +42,7 @@ enum Command {
     /// Run the verification cases and print convergence tables; exits 1 when a rate
     /// falls short of its expected value.
     Verify {
-        /// Which case: lb, advected-ch, or all.
+        /// Which case: lb, advected-ch, stokes, or all.
         #[arg(long, default_value = "all")]
         case: String,
         /// Finest mesh level of the space studies (2 is the coarsest).

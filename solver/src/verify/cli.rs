@@ -14,8 +14,8 @@ pub const SHIFTED_CENTRE: [f64; 3] = [0.0731, -0.0459, 0.0267];
 
 /// Runs the selected cases (`lb`, `advected-ch`, `all`) and prints their tables.
 pub fn verify(case: &str, max_level: u32, json: Option<&Path>) -> anyhow::Result<ExitCode> {
-    if !["lb", "advected-ch", "all"].contains(&case) {
-        anyhow::bail!("--case: unknown case `{case}` (expected lb, advected-ch or all)");
+    if !["lb", "advected-ch", "stokes", "all"].contains(&case) {
+        anyhow::bail!("--case: unknown case `{case}` (expected lb, advected-ch, stokes or all)");
     }
     if !(3..=7).contains(&max_level) {
         anyhow::bail!("--max-level: must be in 3..=7, got {max_level}");
@@ -52,6 +52,16 @@ pub fn verify(case: &str, max_level: u32, json: Option<&Path>) -> anyhow::Result
                 advected_ch::time_table(&ex, 3, 0.5, &[4, 8, 16, 32], scheme),
             ));
         }
+    }
+    if case == "stokes" || case == "all" {
+        let c = super::stokes::StokesConstants::default();
+        tables.push((
+            format!(
+                "Surface Stokes, P2–P1 TraceFEM, u = P(−z² + z/2, y, x/2), p = xy³ + z, α = {}, c_τ = {}",
+                c.alpha, c.c_tau
+            ),
+            super::stokes::table(2..=max_level.min(5), c),
+        ));
     }
     let mut failed = false;
     for (title, t) in &tables {

@@ -5,6 +5,8 @@ pub mod advected_ch;
 pub mod cli;
 pub mod exact;
 pub mod lb;
+pub mod stokes;
+mod stokes_data;
 pub mod table;
 
 pub use table::{ConvergenceTable, Row};
