@@ -15,7 +15,7 @@
 use super::table::{ConvergenceTable, Row};
 use crate::discretization::{Discretization, SurfaceP1};
 use crate::levelset::Sphere;
-use crate::model::ch::{ChModel, ChParams, ChState, Scheme};
+use crate::model::ch::{ChModel, ChParams, Scheme};
 use nalgebra::Vector3;
 use std::time::Instant;
 
@@ -111,38 +111,13 @@ pub fn run(
 ) -> AdvectedResult {
     let t0 = Instant::now();
     let fe = SurfaceP1::new(level, Sphere::unit());
-    let ex = *exact;
-    let params = ChParams {
-        eps: exact.eps,
-        diffusivity: exact.diffusivity,
-    };
-    let mut model = ChModel::new(&fe, params, Discretization::default())
-        .with_velocity(|x| ex.velocity(x))
-        .with_source(move |x, t| ex.source(&x.normalize(), t));
-    let c0: Vec<f64> = fe
-        .mesh
-        .vertices
-        .iter()
-        .map(|x| exact.value(&x.normalize(), 0.0))
-        .collect();
-    let mut state: ChState = model.initial_state(c0);
-    state.mu = fe
-        .mesh
-        .vertices
-        .iter()
-        .map(|x| exact.mu(&x.normalize(), 0.0))
-        .collect();
-    let tau = t_final / n_steps as f64;
-    for _ in 0..n_steps {
-        model.fixed_step(&mut state, tau, scheme);
-    }
-    let l2 = error_l2(&fe, &state.c, |y| exact.value(y, t_final));
+    let (c, krylov_iterations) = solve_fixed(&fe, exact, t_final, n_steps, scheme);
     AdvectedResult {
         h: fe.h(),
         dofs: fe.n_dofs(),
-        l2,
+        l2: error_l2(&fe, &c, |y| exact.value(y, t_final)),
         steps: n_steps,
-        krylov_iterations: model.linear().krylov_iterations,
+        krylov_iterations,
         t_ms: t0.elapsed().as_secs_f64() * 1e3,
     }
 }
@@ -273,13 +248,7 @@ mod tests {
         let flux = |y: Vector3<f64>| {
             // D̂ m(c) ∇_Γ μ with ∇_Γ μ by tangential central differences.
             let d = 1e-5;
-            let a = if y.x.abs() < 0.9 {
-                Vector3::x()
-            } else {
-                Vector3::y()
-            };
-            let t1 = (a - y * y.dot(&a)).normalize();
-            let t2 = y.cross(&t1);
+            let (t1, t2) = crate::verify::exact::tangent_basis(&y);
             let mut g = Vector3::zeros();
             for tt in [t1, t2] {
                 let p = (y + tt * d).normalize();
@@ -295,13 +264,7 @@ mod tests {
             Vector3::new(0.1, -0.6, 0.3),
         ] {
             let y = y.normalize();
-            let a = if y.x.abs() < 0.9 {
-                Vector3::x()
-            } else {
-                Vector3::y()
-            };
-            let t1 = (a - y * y.dot(&a)).normalize();
-            let t2 = y.cross(&t1);
+            let (t1, t2) = crate::verify::exact::tangent_basis(&y);
             let d = 1e-4;
             let mut div = 0.0;
             for tt in [t1, t2] {

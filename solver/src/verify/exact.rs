@@ -68,6 +68,19 @@ impl SurfaceSolution for LbHarmonic {
     }
 }
 
+/// An orthonormal tangent basis (t₁, t₂) of the unit sphere at y, for the
+/// finite-difference checks of the exact data.
+#[cfg(test)]
+pub(crate) fn tangent_basis(y: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+    let a = if y.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    let t1 = (a - y * y.dot(&a)).normalize();
+    (t1, y.cross(&t1))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -75,13 +88,7 @@ mod tests {
     /// −Δ_Γ u = −div_Γ ∇_Γ u checked by central differences of the surface gradient
     /// along tangent directions (div_Γ v = Σ_i t_i·∂_{t_i} v for an orthonormal tangent basis).
     fn laplacian_fd(u: &dyn SurfaceSolution, y: Vector3<f64>) -> f64 {
-        let a = if y.x.abs() < 0.9 {
-            Vector3::x()
-        } else {
-            Vector3::y()
-        };
-        let t1 = (a - y * y.dot(&a)).normalize();
-        let t2 = y.cross(&t1);
+        let (t1, t2) = crate::verify::exact::tangent_basis(&y);
         let d = 1e-5;
         let mut div = 0.0;
         for t in [t1, t2] {

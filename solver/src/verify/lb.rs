@@ -98,9 +98,22 @@ pub fn table(
     exact: &dyn SurfaceSolution,
     name: &str,
 ) -> ConvergenceTable {
-    let mut table = ConvergenceTable::new(name, "h", &[("L2", 1.8, 2.2), ("H1", 0.9, 1.3)]);
-    for level in levels {
-        let r = solve(level, sphere, exact);
+    let expected = [("L2", 1.8, 2.2), ("H1", 0.9, 1.3)];
+    tabulate(
+        name,
+        &expected,
+        levels.map(|level| (level, solve(level, sphere, exact))),
+    )
+}
+
+/// One table row per (level, result).
+fn tabulate(
+    name: &str,
+    expected: &[(&str, f64, f64)],
+    results: impl Iterator<Item = (u32, LbResult)>,
+) -> ConvergenceTable {
+    let mut table = ConvergenceTable::new(name, "h", expected);
+    for (level, r) in results {
         table.rows.push(Row {
             level,
             h: r.h,
@@ -202,19 +215,12 @@ pub fn table_p2(
     exact: &dyn SurfaceSolution,
     name: &str,
 ) -> ConvergenceTable {
-    let mut table = ConvergenceTable::new(name, "h", &[("L2", 1.8, 2.3), ("H1", 1.8, 2.3)]);
-    for level in levels {
-        let r = solve_p2(level, sphere, exact);
-        table.rows.push(Row {
-            level,
-            h: r.h,
-            dofs: r.dofs,
-            errors: vec![("L2".into(), r.l2), ("H1".into(), r.h1)],
-            iterations: 1,
-            t_ms: r.assemble_ms + r.solve_ms,
-        });
-    }
-    table
+    let expected = [("L2", 1.8, 2.3), ("H1", 1.8, 2.3)];
+    tabulate(
+        name,
+        &expected,
+        levels.map(|level| (level, solve_p2(level, sphere, exact))),
+    )
 }
 
 #[cfg(test)]

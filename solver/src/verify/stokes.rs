@@ -357,15 +357,7 @@ mod tests {
     fn generated_data_is_consistent_with_finite_differences() {
         let y = Vector3::new(0.3f64, -0.5, 0.7).normalize();
         let d = 1e-5;
-        let basis = |y: Vector3<f64>| {
-            let a = if y.x.abs() < 0.9 {
-                Vector3::x()
-            } else {
-                Vector3::y()
-            };
-            let t1 = (a - y * y.dot(&a)).normalize();
-            (t1, y.cross(&t1))
-        };
+        let basis = |y: Vector3<f64>| crate::verify::exact::tangent_basis(&y);
         let sg =
             |y: Vector3<f64>| Matrix3::from(exact::surface_gradient(y.x, y.y, y.z)).transpose();
         let strain = |y: Vector3<f64>| {
