@@ -90,6 +90,8 @@ pub struct StokesResult {
     pub u_h1: f64,
     pub p_l2: f64,
     pub un_l2: f64,
+    pub assemble_ms: f64,
+    pub factor_ms: f64,
     pub t_ms: f64,
 }
 
@@ -112,6 +114,7 @@ pub fn solve(level: u32, constants: StokesConstants) -> StokesResult {
 
     let mut a = asm.new_matrix();
     let mut b = vec![0.0; th.n_dofs()];
+    let t_asm = Instant::now();
     asm.assemble_matrix_and_vector(&mut a, &mut b, |t, l, rhs| {
         *l = [[0.0; 34]; 34];
         *rhs = [0.0; 34];
@@ -201,6 +204,8 @@ pub fn solve(level: u32, constants: StokesConstants) -> StokesResult {
         a.values[k] -= shift * lumped[i] / area;
     }
 
+    let assemble_ms = t_asm.elapsed().as_secs_f64() * 1e3;
+    let t_factor = Instant::now();
     let signs: Vec<i8> = (0..th.n_dofs())
         .map(|i| if i < n_vel { 1 } else { -1 })
         .collect();
@@ -213,13 +218,15 @@ pub fn solve(level: u32, constants: StokesConstants) -> StokesResult {
     let mut x = b.clone();
     factor.solve_in_place(&mut x);
     refine(&a, &b, &mut x, &mut factor, 3);
+    let factor_ms = t_factor.elapsed().as_secs_f64() * 1e3;
     if std::env::var_os("RAFTSWEEP_DEBUG_STOKES").is_some() {
         let mut r = vec![0.0; b.len()];
         a.mul_symmetric(&x, &mut r);
         r.iter_mut().zip(&b).for_each(|(r, b)| *r -= b);
         eprintln!(
-            "level {level}: relative residual {:.3e}",
-            crate::linalg::norm(&r) / crate::linalg::norm(&b)
+            "level {level}: relative residual {:.3e}, factor nnz {}, assemble {assemble_ms:.0} ms, order + factor + solve {factor_ms:.0} ms",
+            crate::linalg::norm(&r) / crate::linalg::norm(&b),
+            factor.factor_nnz()
         );
     }
 
@@ -232,6 +239,8 @@ pub fn solve(level: u32, constants: StokesConstants) -> StokesResult {
         u_h1: err.1,
         p_l2: err.2,
         un_l2: err.3,
+        assemble_ms,
+        factor_ms,
         t_ms: t0.elapsed().as_secs_f64() * 1e3,
     }
 }
