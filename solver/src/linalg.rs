@@ -169,6 +169,11 @@ impl SymmetricFactor {
         self.symbolic.nrows()
     }
 
+    /// The fill-reducing permutation (`perm[new] = old`), if any.
+    pub fn permutation(&self) -> Option<Vec<u32>> {
+        self.symbolic.perm().map(|p| p.arrays().0.to_vec())
+    }
+
     /// Nonzeros of the factor L.
     pub fn factor_nnz(&self) -> usize {
         self.values.len()

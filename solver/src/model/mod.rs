@@ -2,3 +2,4 @@
 //! The coupled `nsch` model arrives with the flow solver.
 
 pub mod ch;
+pub mod stokes;

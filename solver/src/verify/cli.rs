@@ -57,7 +57,7 @@ pub fn verify(case: &str, max_level: u32, json: Option<&Path>) -> anyhow::Result
         let c = super::stokes::StokesConstants::default();
         tables.push((
             format!(
-                "Surface Stokes, P2–P1 TraceFEM, u = P(−z² + z/2, y, x/2), p = xy³ + z, α = {}, c_τ = {}",
+                "Surface Stokes, P2–P1 TraceFEM, u = P(−z² + z/2, y, x/2), p = xy³ + z, α = {}, c_τ = {}, rotations and pressure mean fixed by multipliers",
                 c.alpha, c.c_tau
             ),
             super::stokes::table(2..=max_level.min(5), c),

@@ -1,0 +1,398 @@
+//! Quasi-static surface Stokes, P2–P1 TraceFEM (solver.md §3):
+//!
+//!   −P div_Γ(2ν E_s(u)) + α u + ∇_Γ p = f,   div_Γ u = g   on Γ,
+//!
+//! discretized with u_h ∈ (P2)³ on the active tets (no tangency built in), p_h ∈ P1:
+//!
+//!   a(u, v) = (2ν E_h(u), E_h(v)) + α(u, v) + τ(u·n, v·n) + ρ_u Σ_i s(u_i, v_i),
+//!   b(v, q) = (v, ∇_{Γ_h} q),
+//!   a(u, v) + b(v, p) = (f, v),   b(u, q) − ρ_p s(p, q) = −(g, q),
+//!
+//! E_h(u) = P_h sym(∇u) P_h with the discrete facet normal (forms then depend on traces
+//! only; see `assembly::p2::stiffness`), the tangential penalty with the exact normal
+//! (the exact solution has u·n_h = O(h), so penalizing that would be inconsistent),
+//! τ = c_τ h⁻², ρ_u = h⁻¹, ρ_p = h (s = normal-gradient band form).
+//!
+//! Null modes (solver.md §3): with α = 0 the constant pressure and the three rigid
+//! rotations e_i × x (Killing fields, E_s = 0, tangential) are in the kernel. They are
+//! fixed by four Lagrange multipliers: ∫_{Γ_h} u·(e_i × n) = 0 and ∫_{Γ_h} p = 0. The
+//! multiplier rows are dense; ordered after the METIS-ordered FE unknowns they add four
+//! dense rows to the LDLᵀ factor and keep the matrix symmetric quasi-definite. Three
+//! steps of iterative refinement follow the factorization.
+
+use crate::assembly::{Assembler, Pattern, SparseMatrix, p2 as k2};
+use crate::cut::CutMesh;
+use crate::linalg::SymmetricFactor;
+use crate::mesh::BandMesh;
+use crate::space::{DofMap, P2, p2};
+use faer::Par;
+use nalgebra::{Matrix3, Vector3};
+use std::sync::Arc;
+use std::time::Instant;
+
+/// Constants of the Stokes discretization.
+#[derive(Clone, Copy, Debug)]
+pub struct StokesConstants {
+    /// τ = c_τ h⁻². Scanned at levels 3–4 over c_τ = 10…2560 (verification case): the
+    /// velocity error is flat, the pressure error falls until c_τ ≈ 100 and is flat
+    /// (±10 %) beyond, while ‖u·n‖ keeps falling like 1/c_τ; 100 is the top of the range
+    /// solver.md gives.
+    pub c_tau: f64,
+    /// Zeroth-order coefficient α (0 for the model; the verification case may use 1).
+    pub alpha: f64,
+}
+
+impl Default for StokesConstants {
+    fn default() -> Self {
+        Self {
+            c_tau: 100.0,
+            alpha: 0.0,
+        }
+    }
+}
+
+/// Taylor–Hood DOFs of a tet: 3 velocity components per P2 DOF (index 3a + k), then the
+/// P1 pressure DOFs after all velocity DOFs.
+pub struct TaylorHood {
+    pub p2: P2,
+    tets: Vec<[u32; 4]>,
+}
+
+impl DofMap<34> for TaylorHood {
+    fn n_dofs(&self) -> usize {
+        3 * self.p2.n_dofs() + self.p2.n_vertices()
+    }
+    fn tet_dofs(&self, t: usize) -> [u32; 34] {
+        let v = self.p2.tet_dofs(t);
+        let offset = 3 * self.p2.n_dofs() as u32;
+        let mut d = [0u32; 34];
+        for a in 0..10 {
+            for k in 0..3 {
+                d[3 * a + k] = 3 * v[a] + k as u32;
+            }
+        }
+        for i in 0..4 {
+            d[30 + i] = offset + self.tets[t][i];
+        }
+        d
+    }
+}
+
+/// The assembled Stokes system with its null-mode multipliers and factorization.
+pub struct StokesSystem<'a> {
+    mesh: &'a BandMesh,
+    cut: &'a CutMesh,
+    pub space: TaylorHood,
+    asm: Assembler<34>,
+    pub constants: StokesConstants,
+    /// Element-pattern matrix (FE unknowns only).
+    element: SparseMatrix,
+    /// Extended matrix: FE unknowns, then 3 rotation and 1 pressure-mean multiplier.
+    matrix: SparseMatrix,
+    /// Position in `matrix` of every entry of `element`.
+    element_to_matrix: Vec<u32>,
+    /// Constraint rows: ∫ φ_j e_k · (e_i × n) over Γ_h (velocity) and ∫ ψ_j (pressure).
+    constraints: [Vec<f64>; 4],
+    rhs: Vec<f64>,
+    signs: Vec<i8>,
+    factor: SymmetricFactor,
+    pub assemble_ms: f64,
+    pub factor_ms: f64,
+}
+
+/// A solution: velocity (3 components per P2 DOF, interleaved) and pressure.
+pub struct StokesSolution {
+    pub velocity: Vec<f64>,
+    pub pressure: Vec<f64>,
+    /// ∫_{Γ_h} u·(e_i × n), i = 1..3 (zero up to round-off when the constraint holds).
+    pub rotation_moments: [f64; 3],
+    /// ‖A x − b‖/‖b‖ after refinement.
+    pub relative_residual: f64,
+}
+
+impl<'a> StokesSystem<'a> {
+    /// Builds the space, patterns, constraint rows and the symbolic factorization.
+    pub fn new(mesh: &'a BandMesh, cut: &'a CutMesh, constants: StokesConstants) -> Self {
+        let space = TaylorHood {
+            p2: P2::new(mesh),
+            tets: mesh.tets.clone(),
+        };
+        let asm: Assembler<34> = Assembler::new(mesh, &space);
+        let element = asm.new_matrix();
+        let n_vel = 3 * space.p2.n_dofs();
+        let n_fe = space.n_dofs();
+
+        // Constraint rows.
+        let mut constraints: [Vec<f64>; 4] = std::array::from_fn(|_| vec![0.0; n_fe]);
+        for t in 0..mesh.n_tets() {
+            let d = space.tet_dofs(t);
+            for q in cut.quad.range(t) {
+                let w = cut.quad.weight[q];
+                let n = cut.quad.normal[q];
+                let v = p2::values(&cut.quad.lambda[q]);
+                for m in 0..3 {
+                    let k = Vector3::ith(m, 1.0).cross(&n);
+                    for a in 0..10 {
+                        for c in 0..3 {
+                            constraints[m][d[3 * a + c] as usize] += w * v[a] * k[c];
+                        }
+                    }
+                }
+                for i in 0..4 {
+                    constraints[3][d[30 + i] as usize] += w * cut.quad.lambda[q][i];
+                }
+            }
+        }
+
+        // Extended pattern: element columns get the multiplier rows appended (dense in
+        // the velocity or pressure block), multiplier columns are dense with a diagonal.
+        let ep = &element.pattern;
+        let n = n_fe + 4;
+        let mut col_ptr = Vec::with_capacity(n + 1);
+        let mut row_idx = Vec::with_capacity(ep.nnz() + 8 * n_fe);
+        let mut element_to_matrix = vec![0u32; ep.nnz()];
+        col_ptr.push(0u32);
+        for j in 0..n_fe {
+            for k in ep.col_ptr[j] as usize..ep.col_ptr[j + 1] as usize {
+                element_to_matrix[k] = row_idx.len() as u32;
+                row_idx.push(ep.row_idx[k]);
+            }
+            if j < n_vel {
+                row_idx.extend((0..3).map(|m| (n_fe + m) as u32));
+            } else {
+                row_idx.push((n_fe + 3) as u32);
+            }
+            col_ptr.push(row_idx.len() as u32);
+        }
+        for m in 0..4 {
+            let range = if m < 3 { 0..n_vel } else { n_vel..n_fe };
+            row_idx.extend(range.map(|i| i as u32));
+            row_idx.push((n_fe + m) as u32);
+            col_ptr.push(row_idx.len() as u32);
+        }
+        let pattern = Arc::new(Pattern {
+            n,
+            col_ptr,
+            row_idx,
+            scatter: vec![],
+            stride: 0,
+        });
+        let matrix = SparseMatrix::zeros(pattern.clone());
+        let mut perm = crate::ordering::nested_dissection(ep);
+        perm.extend((n_fe..n).map(|i| i as u32));
+        let factor = SymmetricFactor::new(pattern.symbolic(), Some(&perm), Par::Seq)
+            .expect("symbolic analysis of the Stokes system");
+        let signs = (0..n).map(|i| if i < n_vel { 1 } else { -1 }).collect();
+        Self {
+            mesh,
+            cut,
+            space,
+            asm,
+            constants,
+            element,
+            matrix,
+            element_to_matrix,
+            constraints,
+            rhs: vec![0.0; n],
+            signs,
+            factor,
+            assemble_ms: 0.0,
+            factor_ms: 0.0,
+        }
+    }
+
+    pub fn n_velocity(&self) -> usize {
+        3 * self.space.p2.n_dofs()
+    }
+
+    pub fn n_pressure(&self) -> usize {
+        self.space.p2.n_vertices()
+    }
+
+    /// Assembles matrix and right-hand side with viscosity ν, force f and divergence g
+    /// given at the surface quadrature points (by index).
+    pub fn assemble(
+        &mut self,
+        viscosity: impl Fn(usize) -> f64 + Sync,
+        force: impl Fn(usize) -> Vector3<f64> + Sync,
+        divergence: impl Fn(usize) -> f64 + Sync,
+    ) {
+        let t0 = Instant::now();
+        let (mesh, cut) = (self.mesh, self.cut);
+        let h = mesh.h;
+        let tau = self.constants.c_tau / (h * h);
+        let (rho_u, rho_p) = (1.0 / h, h);
+        let alpha = self.constants.alpha;
+        let mut b = vec![0.0; self.space.n_dofs()];
+        self.asm
+            .assemble_matrix_and_vector(&mut self.element, &mut b, |t, l, rhs| {
+                *l = [[0.0; 34]; 34];
+                *rhs = [0.0; 34];
+                let nh = cut.normal_h[t];
+                let ph = Matrix3::identity() - nh * nh.transpose();
+                let g1 = &cut.grad[t];
+                let grad_q: [Vector3<f64>; 4] = g1.map(|g| ph * g);
+                for q in cut.quad.range(t) {
+                    let w = cut.quad.weight[q];
+                    let lam = &cut.quad.lambda[q];
+                    let n = cut.quad.normal[q];
+                    let nv = p2::values(lam);
+                    let qa: [Vector3<f64>; 10] = p2::gradients(lam, g1).map(|g| ph * g);
+                    let nu = viscosity(q);
+                    let f = force(q);
+                    let g = divergence(q);
+                    for ai in 0..10 {
+                        for k in 0..3 {
+                            let r = 3 * ai + k;
+                            rhs[r] += w * nv[ai] * f[k];
+                            for bi in 0..10 {
+                                let qq = qa[ai].dot(&qa[bi]);
+                                for m in 0..3 {
+                                    // 2(E_h(φ_a e_k), E_h(φ_b e_m)) = (P_h)_km (q_a·q_b) + (q_b)_k (q_a)_m
+                                    let visc = ph[(k, m)] * qq + qa[bi][k] * qa[ai][m];
+                                    let mass = if k == m { alpha * nv[ai] * nv[bi] } else { 0.0 };
+                                    let pen = tau * nv[ai] * n[k] * nv[bi] * n[m];
+                                    l[r][3 * bi + m] += w * (nu * visc + mass + pen);
+                                }
+                            }
+                            // b(v, p) = (v, ∇_{Γ_h} p)
+                            for i in 0..4 {
+                                let bval = w * nv[ai] * grad_q[i][k];
+                                l[r][30 + i] += bval;
+                                l[30 + i][r] += bval;
+                            }
+                        }
+                    }
+                    for i in 0..4 {
+                        rhs[30 + i] -= w * g * lam[i];
+                    }
+                }
+                // Velocity band stabilization, componentwise.
+                let mut s2 = [[0.0; 10]; 10];
+                k2::normal_gradient(mesh, cut, t, &mut s2);
+                for ai in 0..10 {
+                    for bi in 0..10 {
+                        for k in 0..3 {
+                            l[3 * ai + k][3 * bi + k] += rho_u * s2[ai][bi];
+                        }
+                    }
+                }
+                // Pressure band stabilization −ρ_p ∫_T (n·∇p)(n·∇q).
+                let nt = &cut.normal_moment[t];
+                for i in 0..4 {
+                    for j in 0..4 {
+                        l[30 + i][30 + j] -= rho_p * g1[i].dot(&(nt * g1[j]));
+                    }
+                }
+            });
+        // Scatter into the extended matrix and fill the constraint rows and columns.
+        let n_fe = self.space.n_dofs();
+        let n_vel = self.n_velocity();
+        let m = &mut self.matrix;
+        for (k, &e) in self.element_to_matrix.iter().enumerate() {
+            m.values[e as usize] = self.element.values[k];
+        }
+        let p = &*m.pattern;
+        for j in 0..n_fe {
+            let end = p.col_ptr[j + 1] as usize;
+            if j < n_vel {
+                for c in 0..3 {
+                    m.values[end - 3 + c] = self.constraints[c][j];
+                }
+            } else {
+                m.values[end - 1] = self.constraints[3][j];
+            }
+        }
+        for c in 0..4 {
+            let col = n_fe + c;
+            let (s, e) = (p.col_ptr[col] as usize, p.col_ptr[col + 1] as usize);
+            let range = if c < 3 { 0..n_vel } else { n_vel..n_fe };
+            for (slot, i) in (s..e - 1).zip(range) {
+                m.values[slot] = self.constraints[c][i];
+            }
+            m.values[e - 1] = 0.0;
+        }
+        // The pressure Schur complement is singular along constants until the mean
+        // multiplier (eliminated last) enters; a shift of 1e-10 relative on the pressure
+        // diagonal keeps every pivot of the elimination away from zero.
+        let scale = m.values.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        let area: f64 = self.constraints[3].iter().sum();
+        for i in n_vel..n_fe {
+            let k = p.find(i, i).expect("pressure diagonal");
+            m.values[k] -= 1e-10 * scale * self.constraints[3][i] / area;
+        }
+        self.rhs[..n_fe].copy_from_slice(&b);
+        self.rhs[n_fe..].iter_mut().for_each(|r| *r = 0.0);
+        self.assemble_ms += t0.elapsed().as_secs_f64() * 1e3;
+    }
+
+    /// Factorizes (LDLᵀ, quasi-definite, multipliers last) and solves, with three steps
+    /// of iterative refinement against the exact matrix.
+    pub fn solve(&mut self) -> StokesSolution {
+        let t0 = Instant::now();
+        let scale = self
+            .matrix
+            .values
+            .iter()
+            .fold(0.0f64, |m, v| m.max(v.abs()));
+        if std::env::var_os("RAFTSWEEP_DEBUG_STOKES").is_some() {
+            let nan = self.matrix.values.iter().filter(|v| !v.is_finite()).count();
+            let zero_diag = (0..self.matrix.n())
+                .filter(|&i| self.matrix.get(i, i) == 0.0)
+                .count();
+            eprintln!(
+                "scale {scale:e}, non-finite {nan}, zero diagonals {zero_diag}, n {}",
+                self.matrix.n()
+            );
+        }
+        if let Err(e) = self.factor.refactor_ldlt(&self.matrix, None, 0.0, 0.0) {
+            if let (crate::linalg::FactorError::ZeroPivot { index }, Some(p)) =
+                (&e, self.factor.permutation())
+            {
+                let old = p[*index] as usize;
+                panic!(
+                    "{e}: original {old} of {} (velocity {}), diag {}, sign {}",
+                    self.matrix.n(),
+                    self.n_velocity(),
+                    self.matrix.get(old, old),
+                    self.signs[old]
+                );
+            }
+            panic!("{e}");
+        }
+        let mut x = self.rhs.clone();
+        self.factor.solve_in_place(&mut x);
+        let mut r = vec![0.0; x.len()];
+        for _ in 0..3 {
+            self.matrix.mul_symmetric(&x, &mut r);
+            r.iter_mut().zip(&self.rhs).for_each(|(r, b)| *r = b - *r);
+            self.factor.solve_in_place(&mut r);
+            x.iter_mut().zip(&r).for_each(|(x, d)| *x += d);
+        }
+        self.matrix.mul_symmetric(&x, &mut r);
+        r.iter_mut().zip(&self.rhs).for_each(|(r, b)| *r -= b);
+        let relative_residual =
+            crate::linalg::norm(&r) / crate::linalg::norm(&self.rhs).max(f64::MIN_POSITIVE);
+        self.factor_ms += t0.elapsed().as_secs_f64() * 1e3;
+        let n_vel = self.n_velocity();
+        let n_fe = self.space.n_dofs();
+        let velocity = x[..n_vel].to_vec();
+        let rotation_moments =
+            std::array::from_fn(|m| crate::linalg::dot(&self.constraints[m][..n_vel], &velocity));
+        StokesSolution {
+            velocity,
+            pressure: x[n_vel..n_fe].to_vec(),
+            rotation_moments,
+            relative_residual,
+        }
+    }
+
+    /// Nonzeros of the LDLᵀ factor.
+    pub fn factor_nnz(&self) -> usize {
+        self.factor.factor_nnz()
+    }
+
+    pub fn assembler(&self) -> &Assembler<34> {
+        &self.asm
+    }
+}
