@@ -118,10 +118,8 @@ pub fn bench_level(level: u32, attempts: usize, disc: Discretization) -> BenchRo
         }
     }
     let t_one = Instant::now();
-    let factorizations_before = model.linear().factorizations;
     model.force_refactor();
     let one_factorization_ms = t_one.elapsed().as_secs_f64() * 1e3;
-    let _ = factorizations_before;
     let (precond_ms, matvec_ms) = model.time_kernels(20);
     let (block_nnz, factor_nnz) = model.sizes();
 

@@ -341,6 +341,7 @@ pub struct Gmres {
     cs: Vec<f64>,
     sn: Vec<f64>,
     g: Vec<f64>,
+    y: Vec<f64>,
     r: Vec<f64>,
 }
 
@@ -354,6 +355,7 @@ impl Gmres {
             cs: vec![0.0; restart],
             sn: vec![0.0; restart],
             g: vec![0.0; restart + 1],
+            y: vec![0.0; restart],
             r: vec![0.0; n],
         }
     }
@@ -390,7 +392,6 @@ impl Gmres {
             self.g.iter_mut().for_each(|g| *g = 0.0);
             self.g[0] = beta;
             let mut k_done = 0;
-            let mut residual = beta;
             for k in 0..self.restart {
                 if total >= max_iter {
                     break;
@@ -427,14 +428,14 @@ impl Gmres {
                 self.h[k + 1][k] = 0.0;
                 self.g[k + 1] = -self.sn[k] * self.g[k];
                 self.g[k] *= self.cs[k];
-                residual = self.g[k + 1].abs();
+                let residual = self.g[k + 1].abs();
                 k_done = k + 1;
                 if residual <= rtol * bnorm {
                     break;
                 }
             }
             // Back substitution for y, then x += Σ y_i z_i.
-            let mut y = vec![0.0; k_done];
+            let y = &mut self.y[..k_done];
             for i in (0..k_done).rev() {
                 let mut s = self.g[i];
                 for j in i + 1..k_done {
@@ -445,7 +446,6 @@ impl Gmres {
             for (i, yi) in y.iter().enumerate() {
                 axpy(*yi, &self.z[i], x);
             }
-            let _ = residual;
         }
     }
 }
