@@ -29,10 +29,6 @@ pub enum InitialCondition {
     Rafts { k: u32 },
 }
 
-fn d<T: Default>() -> T {
-    T::default()
-}
-
 /// A run configuration. Defaults are the published 1:1:15 Cahn–Hilliard problem.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -99,7 +95,7 @@ impl Default for RunConfig {
             snapshot_times_s: vec![],
             min_domain_area_um2: 0.0,
             threads: None,
-            discretization: d(),
+            discretization: Discretization::default(),
         }
     }
 }

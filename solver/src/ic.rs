@@ -66,13 +66,6 @@ mod tests {
     /// Pins the ChaCha8 stream: a change of RNG or of draw order shows up here.
     #[test]
     fn the_draw_is_platform_independent() {
-        let mut rng = ChaCha8Rng::seed_from_u64(1);
-        let first: Vec<u64> = (0..2).map(|_| rng.random::<u64>()).collect();
-        let mut again = ChaCha8Rng::seed_from_u64(1);
-        assert_eq!(
-            first,
-            (0..2).map(|_| again.random::<u64>()).collect::<Vec<_>>()
-        );
         let fe = SurfaceP1::new(3, Sphere::unit());
         let (c, _) = random(&fe, 0.5, 1, 1e-3).unwrap();
         let ones = c.iter().filter(|&&v| v == 1.0).count();

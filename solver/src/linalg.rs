@@ -169,11 +169,6 @@ impl SymmetricFactor {
         self.symbolic.nrows()
     }
 
-    /// The fill-reducing permutation (`perm[new] = old`), if any.
-    pub fn permutation(&self) -> Option<Vec<u32>> {
-        self.symbolic.perm().map(|p| p.arrays().0.to_vec())
-    }
-
     /// Nonzeros of the factor L.
     pub fn factor_nnz(&self) -> usize {
         self.values.len()
@@ -468,13 +463,7 @@ mod tests {
             }
             col_ptr.push(row_idx.len() as u32);
         }
-        let pattern = Arc::new(Pattern {
-            n,
-            col_ptr,
-            row_idx,
-            scatter: vec![],
-            stride: 0,
-        });
+        let pattern = Arc::new(Pattern::from_csc(n, col_ptr, row_idx));
         SparseMatrix { pattern, values }
     }
 

@@ -281,23 +281,14 @@ mod tests {
     #[test]
     fn six_caps_count_as_six_lo_domains_and_one_ld_domain() {
         let fe = fe();
-        let dirs = [
-            [1.0, 0.0, 0.0],
-            [-1.0, 0.0, 0.0],
-            [0.0, 1.0, 0.0],
-            [0.0, -1.0, 0.0],
-            [0.0, 0.0, 1.0],
-            [0.0, 0.0, -1.0],
-        ];
+        let dirs = crate::ic::raft_centres(6).unwrap();
         let c: Vec<f64> = fe
             .mesh
             .vertices
             .iter()
             .map(|x| {
                 let y = x / x.norm();
-                let near = dirs
-                    .iter()
-                    .any(|d| y.x * d[0] + y.y * d[1] + y.z * d[2] > 0.9);
+                let near = dirs.iter().any(|d| y.dot(d) > 0.9);
                 if near { 1.0 } else { 0.0 }
             })
             .collect();

@@ -68,6 +68,18 @@ impl Pattern {
         }
     }
 
+    /// A pattern given directly as CSC arrays (no per-tet scatter), e.g. block or
+    /// extended systems built from an element pattern.
+    pub fn from_csc(n: usize, col_ptr: Vec<u32>, row_idx: Vec<u32>) -> Self {
+        Self {
+            n,
+            col_ptr,
+            row_idx,
+            scatter: vec![],
+            stride: 0,
+        }
+    }
+
     pub fn nnz(&self) -> usize {
         self.row_idx.len()
     }
@@ -135,15 +147,6 @@ impl SparseMatrix {
             }
             acc * x[j]
         })
-    }
-
-    /// self ← a·self + b·other (same pattern).
-    pub fn axpby(&mut self, a: f64, b: f64, other: &SparseMatrix) {
-        assert!(Arc::ptr_eq(&self.pattern, &other.pattern));
-        self.values
-            .par_iter_mut()
-            .zip(&other.values)
-            .for_each(|(v, o)| *v = a * *v + b * o);
     }
 
     /// Entry (i, j), zero outside the pattern.

@@ -103,8 +103,9 @@ struct Shared<'a> {
     disc: Discretization,
     /// M_s = M + ρS.
     ms: SparseMatrix,
-    /// ∫_{Γ_h} φ_i (row sums of M and of M_s).
+    /// ∫_{Γ_h} φ_i (row sums of M and of M_s), and their sum |Γ_h|.
     lumped: Vec<f64>,
+    area: f64,
     /// For P1 entry k: block entries [cc, μc, cμ, μμ].
     block_map: Vec<[u32; 4]>,
     /// Velocity at the surface quadrature points (None: u = 0).
@@ -173,16 +174,7 @@ fn block_pattern(p: &Pattern) -> (Pattern, Vec<[u32; 4]>) {
             col_ptr.push(row_idx.len() as u32);
         }
     }
-    (
-        Pattern {
-            n: 2 * n,
-            col_ptr,
-            row_idx,
-            scatter: vec![],
-            stride: 0,
-        },
-        map,
-    )
+    (Pattern::from_csc(2 * n, col_ptr, row_idx), map)
 }
 
 /// A fill-reducing ordering of the P1 graph, expanded so that c_i precedes μ_i.
@@ -259,22 +251,10 @@ impl Shared<'_> {
         slot.assemble_s += t0.elapsed().as_secs_f64();
     }
 
-    /// GMRES on `slot`'s system from (c_guess, μ_guess), preconditioned by `factor`, at
-    /// most `max_iter` iterations; the solution stays in `slot.z`.
-    fn solve(
-        &self,
-        slot: &mut Slot,
-        factor: &SymmetricFactor,
-        guess: Option<(&[f64], &[f64])>,
-        max_iter: usize,
-    ) -> SolveStats {
+    /// GMRES on `slot`'s system from the guess in `slot.z`, preconditioned by `factor`,
+    /// at most `max_iter` iterations; the solution stays in `slot.z`.
+    fn solve(&self, slot: &mut Slot, factor: &SymmetricFactor, max_iter: usize) -> SolveStats {
         let t0 = Instant::now();
-        if let Some((c, mu)) = guess {
-            for i in 0..c.len() {
-                slot.z[2 * i] = c[i];
-                slot.z[2 * i + 1] = mu[i];
-            }
-        }
         let block = &slot.block;
         let scratch = &mut slot.scratch;
         let stats = slot.gmres.solve(
@@ -301,8 +281,7 @@ impl Shared<'_> {
         }
         let target: f64 = (0..n).map(|i| slot.rhs[2 * i + 1]).sum();
         let have: f64 = c.iter().zip(&self.lumped).map(|(c, w)| c * w).sum();
-        let area: f64 = self.lumped.iter().sum();
-        let shift = (target - have) / area;
+        let shift = (target - have) / self.area;
         c.iter_mut().for_each(|c| *c += shift);
         slot.max_shift = slot.max_shift.max(shift.abs());
         slot.solves += 1;
@@ -361,6 +340,7 @@ impl<'a> ChModel<'a> {
                 params,
                 disc,
                 ms,
+                area: lumped.iter().sum(),
                 lumped,
                 block_map,
                 velocity: None,
@@ -396,14 +376,6 @@ impl<'a> ChModel<'a> {
     ) -> Self {
         self.shared.source = Some(Box::new(f));
         self
-    }
-
-    pub fn fe(&self) -> &'a SurfaceP1 {
-        self.shared.fe
-    }
-
-    pub fn params(&self) -> ChParams {
-        self.shared.params
     }
 
     pub fn n_dofs(&self) -> usize {
@@ -494,12 +466,12 @@ impl<'a> ChModel<'a> {
             let [s0, s1] = &mut self.slots;
             let (r0, r1) = if both {
                 rayon::join(
-                    || shared.solve(s0, factor, None, max_iter),
-                    || shared.solve(s1, factor, None, max_iter),
+                    || shared.solve(s0, factor, max_iter),
+                    || shared.solve(s1, factor, max_iter),
                 )
             } else {
                 (
-                    shared.solve(s0, factor, None, max_iter),
+                    shared.solve(s0, factor, max_iter),
                     SolveStats {
                         converged: true,
                         ..Default::default()
@@ -627,10 +599,5 @@ impl<'a> ChModel<'a> {
         self.accepted += 1;
         std::mem::swap(&mut state.mu, &mut self.mu2);
         state.t += tau;
-    }
-
-    /// The Cahn–Hilliard energy of a state.
-    pub fn energy(&self, c: &[f64]) -> f64 {
-        crate::observables::energy(self.shared.fe, c, self.shared.params.eps)
     }
 }

@@ -94,7 +94,6 @@ pub struct StokesSystem<'a> {
     /// Constraint rows: ∫ φ_j e_k · (e_i × n) over Γ_h (velocity) and ∫ ψ_j (pressure).
     constraints: [Vec<f64>; 4],
     rhs: Vec<f64>,
-    signs: Vec<i8>,
     factor: SymmetricFactor,
     pub assemble_ms: f64,
     pub factor_ms: f64,
@@ -170,19 +169,12 @@ impl<'a> StokesSystem<'a> {
             row_idx.push((n_fe + m) as u32);
             col_ptr.push(row_idx.len() as u32);
         }
-        let pattern = Arc::new(Pattern {
-            n,
-            col_ptr,
-            row_idx,
-            scatter: vec![],
-            stride: 0,
-        });
+        let pattern = Arc::new(Pattern::from_csc(n, col_ptr, row_idx));
         let matrix = SparseMatrix::zeros(pattern.clone());
         let mut perm = crate::ordering::nested_dissection(ep);
         perm.extend((n_fe..n).map(|i| i as u32));
         let factor = SymmetricFactor::new(pattern.symbolic(), Some(&perm), Par::Seq)
             .expect("symbolic analysis of the Stokes system");
-        let signs = (0..n).map(|i| if i < n_vel { 1 } else { -1 }).collect();
         Self {
             mesh,
             cut,
@@ -194,7 +186,6 @@ impl<'a> StokesSystem<'a> {
             element_to_matrix,
             constraints,
             rhs: vec![0.0; n],
-            signs,
             factor,
             assemble_ms: 0.0,
             factor_ms: 0.0,
@@ -330,36 +321,12 @@ impl<'a> StokesSystem<'a> {
     /// of iterative refinement against the exact matrix.
     pub fn solve(&mut self) -> StokesSolution {
         let t0 = Instant::now();
-        let scale = self
-            .matrix
-            .values
-            .iter()
-            .fold(0.0f64, |m, v| m.max(v.abs()));
-        if std::env::var_os("RAFTSWEEP_DEBUG_STOKES").is_some() {
-            let nan = self.matrix.values.iter().filter(|v| !v.is_finite()).count();
-            let zero_diag = (0..self.matrix.n())
-                .filter(|&i| self.matrix.get(i, i) == 0.0)
-                .count();
-            eprintln!(
-                "scale {scale:e}, non-finite {nan}, zero diagonals {zero_diag}, n {}",
-                self.matrix.n()
-            );
-        }
-        if let Err(e) = self.factor.refactor_ldlt(&self.matrix, None, 0.0, 0.0) {
-            if let (crate::linalg::FactorError::ZeroPivot { index }, Some(p)) =
-                (&e, self.factor.permutation())
-            {
-                let old = p[*index] as usize;
-                panic!(
-                    "{e}: original {old} of {} (velocity {}), diag {}, sign {}",
-                    self.matrix.n(),
-                    self.n_velocity(),
-                    self.matrix.get(old, old),
-                    self.signs[old]
-                );
-            }
-            panic!("{e}");
-        }
+        // No dynamic regularization: with expected signs and ε/δ set, faer reported a zero
+        // pivot at a pressure row of this matrix; the pressure shift of `assemble` and the
+        // multipliers ordered last make every pivot well defined without it.
+        self.factor
+            .refactor_ldlt(&self.matrix, None, 0.0, 0.0)
+            .expect("the Stokes system with its multipliers has an LDLᵀ factorization");
         let mut x = self.rhs.clone();
         self.factor.solve_in_place(&mut x);
         let mut r = vec![0.0; x.len()];
@@ -374,6 +341,15 @@ impl<'a> StokesSystem<'a> {
         let relative_residual =
             crate::linalg::norm(&r) / crate::linalg::norm(&self.rhs).max(f64::MIN_POSITIVE);
         self.factor_ms += t0.elapsed().as_secs_f64() * 1e3;
+        if std::env::var_os("RAFTSWEEP_DEBUG_STOKES").is_some() {
+            eprintln!(
+                "stokes: {} unknowns, factor nnz {}, assembly {:.0} ms, factorization + solve {:.0} ms, relative residual {relative_residual:.1e}",
+                self.matrix.n(),
+                self.factor.factor_nnz(),
+                self.assemble_ms,
+                self.factor_ms
+            );
+        }
         let n_vel = self.n_velocity();
         let n_fe = self.space.n_dofs();
         let velocity = x[..n_vel].to_vec();
