@@ -63,9 +63,13 @@ mod tests {
         assert!((fe.integral(&a) / fe.cut.surface_area() - 0.29).abs() <= 1e-3);
     }
 
-    /// Pins the ChaCha8 stream: a change of RNG or of draw order shows up here.
+    /// Pins the ChaCha8 stream and the draw (values recorded on x86_64): a change of
+    /// RNG, of its version or of the draw order shows up here.
     #[test]
     fn the_draw_is_platform_independent() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let first = rng.random::<u64>();
+        assert_eq!(first, EXPECTED_FIRST_U64_SEED1, "ChaCha8 stream changed");
         let fe = SurfaceP1::new(3, Sphere::unit());
         let (c, _) = random(&fe, 0.5, 1, 1e-3).unwrap();
         let ones = c.iter().filter(|&&v| v == 1.0).count();
@@ -79,6 +83,7 @@ mod tests {
         assert_eq!((ones, checksum), EXPECTED_L3_A05_SEED1, "draw changed");
     }
 
+    const EXPECTED_FIRST_U64_SEED1: u64 = 7424550030962593201;
     const EXPECTED_L3_A05_SEED1: (usize, usize) = (332, 110148);
 }
 
