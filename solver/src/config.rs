@@ -60,6 +60,17 @@ pub struct RunConfig {
     pub dt_max_s: f64,
     /// Tolerance of the BDF1/BDF2 error estimate (1e-3).
     pub tol: f64,
+    /// l_o surface viscosity η_lo in Pa·s·m (3.065e-8: midpoint of the 1:1:15 range).
+    /// Used by `nsch`; `ch` has no flow and only records it.
+    pub eta_lo_pa_s_m: f64,
+    /// l_d surface viscosity η_ld in Pa·s·m (3e-9). Used by `nsch` only.
+    pub eta_ld_pa_s_m: f64,
+    /// Line tension σ_γ in pN (1.4). Used by `nsch` only (solver.md §1).
+    pub line_tension_pn: f64,
+    /// l_o density ρ_lo in g/(mol·Å²) (13.69: 1:1:15 at 25 °C). Used by `nsch` only.
+    pub rho_lo_g_mol_a2: f64,
+    /// l_d density ρ_ld in g/(mol·Å²) (11.84). Used by `nsch` only.
+    pub rho_ld_g_mol_a2: f64,
     /// Seed of the initial draw (1).
     pub seed: u64,
     /// Initial condition ({"kind": "random"}).
@@ -90,6 +101,11 @@ impl Default for RunConfig {
             dt_min_s: 1e-7,
             dt_max_s: 4.0,
             tol: 1e-3,
+            eta_lo_pa_s_m: 3.065e-8,
+            eta_ld_pa_s_m: 3e-9,
+            line_tension_pn: 1.4,
+            rho_lo_g_mol_a2: 13.69,
+            rho_ld_g_mol_a2: 11.84,
             seed: 1,
             initial_condition: InitialCondition::Random,
             snapshot_times_s: vec![],
@@ -149,6 +165,11 @@ impl RunConfig {
         positive(&mut e, "dt_initial_s", self.dt_initial_s);
         positive(&mut e, "dt_min_s", self.dt_min_s);
         positive(&mut e, "dt_max_s", self.dt_max_s);
+        positive(&mut e, "eta_lo_pa_s_m", self.eta_lo_pa_s_m);
+        positive(&mut e, "eta_ld_pa_s_m", self.eta_ld_pa_s_m);
+        positive(&mut e, "line_tension_pn", self.line_tension_pn);
+        positive(&mut e, "rho_lo_g_mol_a2", self.rho_lo_g_mol_a2);
+        positive(&mut e, "rho_ld_g_mol_a2", self.rho_ld_g_mol_a2);
         if !(self.area_fraction > 0.0 && self.area_fraction < 1.0) {
             e.push(err(
                 "area_fraction",

@@ -12,11 +12,11 @@
 
 use crate::assembly::local;
 use crate::discretization::SurfaceP1;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 
 /// One row of the time series, in the units of its field names (the CSV header).
-#[derive(Clone, Debug, Default, Serialize, PartialEq)]
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct Sample {
     pub t_s: f64,
     pub dt_s: f64,

@@ -1,0 +1,337 @@
+//! A typed async client for `/api/v1`, used by the worker, the `raftsweep` CLI and the
+//! end-to-end tests. Error replies decode into [`Problem`], so callers can match on
+//! status and field names.
+
+use crate::API_PREFIX;
+use crate::problem::Problem;
+use crate::types::*;
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+use std::time::Duration;
+
+/// What a call can fail with.
+#[derive(Debug, thiserror::Error)]
+pub enum ClientError {
+    /// The server answered with a problem document.
+    #[error("{0}")]
+    Problem(Problem),
+    /// The server answered with an unexpected status and a body that is not a problem.
+    #[error("HTTP {status}: {body}")]
+    Status { status: u16, body: String },
+    /// No answer (connection refused, timeout) or an undecodable body.
+    #[error("{0}")]
+    Transport(#[from] reqwest::Error),
+    #[error("invalid server URL: {0}")]
+    Url(String),
+}
+
+impl ClientError {
+    /// The HTTP status, when the server answered.
+    pub fn status(&self) -> Option<u16> {
+        match self {
+            ClientError::Problem(p) => Some(p.status),
+            ClientError::Status { status, .. } => Some(*status),
+            ClientError::Transport(e) => e.status().map(|s| s.as_u16()),
+            ClientError::Url(_) => None,
+        }
+    }
+
+    /// A 409: the lease token is no longer the run's (fencing).
+    pub fn is_stale_lease(&self) -> bool {
+        self.status() == Some(409)
+    }
+
+    /// The server could not be reached or did not answer in time (worth retrying).
+    pub fn is_transient(&self) -> bool {
+        match self {
+            ClientError::Transport(e) => !e.is_decode() && !e.is_builder(),
+            ClientError::Problem(p) => p.status >= 500 || p.status == 429,
+            ClientError::Status { status, .. } => *status >= 500 || *status == 429,
+            ClientError::Url(_) => false,
+        }
+    }
+}
+
+/// The client. Cheap to clone (it shares one connection pool).
+#[derive(Clone, Debug)]
+pub struct Client {
+    http: reqwest::Client,
+    base: String,
+}
+
+/// Which CSV download.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Download {
+    Results,
+    Timeseries,
+    Stats,
+}
+
+impl Download {
+    pub fn file_name(self) -> &'static str {
+        match self {
+            Download::Results => "results.csv",
+            Download::Timeseries => "timeseries.csv",
+            Download::Stats => "stats.csv",
+        }
+    }
+}
+
+impl Client {
+    /// A client for the server at `base` (`http://127.0.0.1:8080`).
+    pub fn new(base: &str) -> Result<Self, ClientError> {
+        let url = url::Url::parse(base).map_err(|e| ClientError::Url(format!("{base}: {e}")))?;
+        if !matches!(url.scheme(), "http" | "https") {
+            return Err(ClientError::Url(format!(
+                "{base}: scheme must be http or https"
+            )));
+        }
+        let http = reqwest::Client::builder()
+            .connect_timeout(Duration::from_secs(5))
+            .timeout(Duration::from_secs(60))
+            .build()?;
+        Ok(Self {
+            http,
+            base: base.trim_end_matches('/').to_string(),
+        })
+    }
+
+    /// The server's base URL.
+    pub fn base(&self) -> &str {
+        &self.base
+    }
+
+    fn url(&self, path: &str) -> String {
+        format!("{}{API_PREFIX}{path}", self.base)
+    }
+
+    async fn decode<T: DeserializeOwned>(resp: reqwest::Response) -> Result<T, ClientError> {
+        let resp = Self::check(resp).await?;
+        Ok(resp.json().await?)
+    }
+
+    /// Turns a non-2xx reply into an error, decoding problem documents.
+    async fn check(resp: reqwest::Response) -> Result<reqwest::Response, ClientError> {
+        if resp.status().is_success() {
+            return Ok(resp);
+        }
+        let status = resp.status().as_u16();
+        let body = resp.text().await.unwrap_or_default();
+        match serde_json::from_str::<Problem>(&body) {
+            Ok(p) => Err(ClientError::Problem(p)),
+            Err(_) => Err(ClientError::Status { status, body }),
+        }
+    }
+
+    async fn get<T: DeserializeOwned>(&self, path: &str) -> Result<T, ClientError> {
+        Self::decode(self.http.get(self.url(path)).send().await?).await
+    }
+
+    async fn post<B: Serialize + ?Sized, T: DeserializeOwned>(
+        &self,
+        path: &str,
+        body: &B,
+    ) -> Result<T, ClientError> {
+        Self::decode(self.http.post(self.url(path)).json(body).send().await?).await
+    }
+
+    // ---- ops ----
+
+    /// `GET /healthz`: the process is up.
+    pub async fn health(&self) -> Result<Health, ClientError> {
+        let resp = self
+            .http
+            .get(format!("{}/healthz", self.base))
+            .send()
+            .await?;
+        Self::decode(resp).await
+    }
+
+    /// `GET /readyz`: the database answers.
+    pub async fn ready(&self) -> Result<Health, ClientError> {
+        let resp = self
+            .http
+            .get(format!("{}/readyz", self.base))
+            .send()
+            .await?;
+        Self::decode(resp).await
+    }
+
+    // ---- sweeps ----
+
+    /// `POST /sweeps` with a raw JSON document (so a file is submitted exactly as
+    /// written); `idempotency_key` makes a retried submit return the same sweep.
+    pub async fn create_sweep(
+        &self,
+        spec: &serde_json::Value,
+        idempotency_key: Option<&str>,
+    ) -> Result<SweepView, ClientError> {
+        let mut req = self.http.post(self.url("/sweeps")).json(spec);
+        if let Some(k) = idempotency_key {
+            req = req.header("Idempotency-Key", k);
+        }
+        Self::decode(req.send().await?).await
+    }
+
+    /// `GET /sweeps`, newest first.
+    pub async fn list_sweeps(
+        &self,
+        cursor: Option<&str>,
+        limit: u32,
+    ) -> Result<Page<SweepSummary>, ClientError> {
+        let mut req = self
+            .http
+            .get(self.url("/sweeps"))
+            .query(&[("limit", limit.to_string())]);
+        if let Some(c) = cursor {
+            req = req.query(&[("cursor", c)]);
+        }
+        Self::decode(req.send().await?).await
+    }
+
+    pub async fn sweep(&self, id: i64) -> Result<SweepView, ClientError> {
+        self.get(&format!("/sweeps/{id}")).await
+    }
+
+    /// `POST /sweeps/{id}/{action}` for `cancel`, `pause`, `resume`, `retry`.
+    pub async fn sweep_action(&self, id: i64, action: &str) -> Result<ActionReply, ClientError> {
+        self.post(&format!("/sweeps/{id}/{action}"), &serde_json::json!({}))
+            .await
+    }
+
+    /// `GET /sweeps/{id}/runs` (one page; `state` filters).
+    pub async fn sweep_runs(
+        &self,
+        id: i64,
+        state: Option<RunState>,
+        cursor: Option<&str>,
+        limit: u32,
+    ) -> Result<Page<RunSummaryView>, ClientError> {
+        let mut req = self
+            .http
+            .get(self.url(&format!("/sweeps/{id}/runs")))
+            .query(&[("limit", limit.to_string())]);
+        if let Some(s) = state {
+            req = req.query(&[("state", s.as_str())]);
+        }
+        if let Some(c) = cursor {
+            req = req.query(&[("cursor", c)]);
+        }
+        Self::decode(req.send().await?).await
+    }
+
+    /// Every run of a sweep (all pages).
+    pub async fn all_runs(&self, id: i64) -> Result<Vec<RunSummaryView>, ClientError> {
+        let mut out = Vec::new();
+        let mut cursor: Option<String> = None;
+        loop {
+            let page = self.sweep_runs(id, None, cursor.as_deref(), 500).await?;
+            out.extend(page.items);
+            match page.next_cursor {
+                Some(c) => cursor = Some(c),
+                None => return Ok(out),
+            }
+        }
+    }
+
+    pub async fn stats(&self, id: i64) -> Result<SweepStats, ClientError> {
+        self.get(&format!("/sweeps/{id}/stats")).await
+    }
+
+    /// A CSV download as a streaming response (read it with `chunk()`).
+    pub async fn download(
+        &self,
+        id: i64,
+        what: Download,
+    ) -> Result<reqwest::Response, ClientError> {
+        let resp = self
+            .http
+            .get(self.url(&format!("/sweeps/{id}/{}", what.file_name())))
+            .timeout(Duration::from_secs(24 * 3600))
+            .send()
+            .await?;
+        Self::check(resp).await
+    }
+
+    /// A CSV download read whole into a string (small sweeps, tests).
+    pub async fn download_text(&self, id: i64, what: Download) -> Result<String, ClientError> {
+        Ok(self.download(id, what).await?.text().await?)
+    }
+
+    // ---- runs ----
+
+    pub async fn run(&self, id: i64) -> Result<RunView, ClientError> {
+        self.get(&format!("/runs/{id}")).await
+    }
+
+    pub async fn timeseries(&self, id: i64) -> Result<TimeSeries, ClientError> {
+        self.get(&format!("/runs/{id}/timeseries")).await
+    }
+
+    pub async fn timeseries_csv(&self, id: i64) -> Result<String, ClientError> {
+        let resp = self
+            .http
+            .get(self.url(&format!("/runs/{id}/timeseries")))
+            .header("Accept", "text/csv")
+            .send()
+            .await?;
+        Ok(Self::check(resp).await?.text().await?)
+    }
+
+    // ---- worker protocol ----
+
+    pub async fn register(&self, req: &RegisterWorker) -> Result<WorkerRegistered, ClientError> {
+        self.post("/workers/register", req).await
+    }
+
+    /// Long-polls for a run: `None` when nothing came within `wait_s`.
+    pub async fn claim(&self, worker_id: i64, wait_s: f64) -> Result<Option<Lease>, ClientError> {
+        let resp = self
+            .http
+            .post(self.url(&format!("/workers/{worker_id}/claim")))
+            .json(&ClaimRequest { wait_s })
+            .timeout(Duration::from_secs_f64(wait_s.max(0.0) + 30.0))
+            .send()
+            .await?;
+        if resp.status() == reqwest::StatusCode::NO_CONTENT {
+            return Ok(None);
+        }
+        Ok(Some(Self::decode(resp).await?))
+    }
+
+    pub async fn heartbeat(
+        &self,
+        run_id: i64,
+        hb: &Heartbeat,
+    ) -> Result<HeartbeatReply, ClientError> {
+        self.post(&format!("/runs/{run_id}/heartbeat"), hb).await
+    }
+
+    pub async fn upload_samples(
+        &self,
+        run_id: i64,
+        batch: &SampleBatch,
+    ) -> Result<SamplesAccepted, ClientError> {
+        self.post(&format!("/runs/{run_id}/samples"), batch).await
+    }
+
+    pub async fn complete(
+        &self,
+        run_id: i64,
+        req: &CompleteRun,
+    ) -> Result<RunStateReply, ClientError> {
+        self.post(&format!("/runs/{run_id}/complete"), req).await
+    }
+
+    pub async fn fail(&self, run_id: i64, req: &FailRun) -> Result<RunStateReply, ClientError> {
+        self.post(&format!("/runs/{run_id}/fail"), req).await
+    }
+
+    pub async fn release(
+        &self,
+        run_id: i64,
+        req: &ReleaseRun,
+    ) -> Result<RunStateReply, ClientError> {
+        self.post(&format!("/runs/{run_id}/release"), req).await
+    }
+}

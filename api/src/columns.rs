@@ -1,0 +1,133 @@
+//! Column orders of the CSV downloads (service.md, "CSV"): RFC 4180, a header row,
+//! units in the names, the JSON field names, parameters first, one stable order.
+//! Numbers use [`number`] (shortest round-trip).
+
+use raftsweep_solver::observables::Sample;
+
+pub use raftsweep_solver::io::csv::number;
+
+/// Parameters of a run, first in `results.csv` and `timeseries.csv`.
+pub const RUN_PARAMS: [&str; 13] = [
+    "sweep_id",
+    "run_id",
+    "cell_id",
+    "seed",
+    "composition",
+    "temperature_c",
+    "initial_area_fraction",
+    "rho_lo_g_mol_a2",
+    "rho_ld_g_mol_a2",
+    "eta_lo_pa_s_m",
+    "eta_ld_pa_s_m",
+    "line_tension_pn",
+    "model",
+];
+
+/// Parameters of a cell, first in `stats.csv` (RUN_PARAMS without run and seed).
+pub const CELL_PARAMS: [&str; 11] = [
+    "sweep_id",
+    "cell_id",
+    "composition",
+    "temperature_c",
+    "initial_area_fraction",
+    "rho_lo_g_mol_a2",
+    "rho_ld_g_mol_a2",
+    "eta_lo_pa_s_m",
+    "eta_ld_pa_s_m",
+    "line_tension_pn",
+    "model",
+];
+
+/// The mesh level follows the parameters in every file.
+pub const LEVEL: &str = "level";
+
+/// Outcome columns of `results.csv`, after the parameters and `level`; the final
+/// sample's metrics follow them (prefixed `final_`).
+pub const RESULT_OUTCOME: [&str; 5] = ["state", "attempts_used", "outputs", "wall_s", "error"];
+
+/// Metrics summarized across seeds: every time-series column except `t_s`.
+pub fn metrics() -> Vec<&'static str> {
+    Sample::COLUMNS
+        .iter()
+        .copied()
+        .filter(|c| *c != "t_s")
+        .collect()
+}
+
+/// Statistics per metric in `stats.csv`, in this order: `{metric}_{stat}`.
+pub const STATS: [&str; 4] = ["mean", "min", "max", "std"];
+
+/// The full header of `timeseries.csv`.
+pub fn timeseries_header() -> Vec<String> {
+    RUN_PARAMS
+        .iter()
+        .chain([LEVEL, "output_index"].iter())
+        .chain(Sample::COLUMNS.iter())
+        .map(|s| s.to_string())
+        .collect()
+}
+
+/// The full header of `results.csv`.
+pub fn results_header() -> Vec<String> {
+    RUN_PARAMS
+        .iter()
+        .chain([LEVEL].iter())
+        .chain(RESULT_OUTCOME.iter())
+        .map(|s| s.to_string())
+        .chain(metrics().into_iter().map(|m| format!("final_{m}")))
+        .collect()
+}
+
+/// The full header of `stats.csv`.
+pub fn stats_header() -> Vec<String> {
+    let mut h: Vec<String> = CELL_PARAMS
+        .iter()
+        .chain([LEVEL, "output_index", "t_s", "n_seeds"].iter())
+        .map(|s| s.to_string())
+        .collect();
+    for m in metrics() {
+        for s in STATS {
+            h.push(format!("{m}_{s}"));
+        }
+    }
+    h
+}
+
+/// The value of metric `name` in `sample` (`None` for an unknown name).
+pub fn metric(sample: &Sample, name: &str) -> Option<f64> {
+    Some(match name {
+        "t_s" => sample.t_s,
+        "dt_s" => sample.dt_s,
+        "step" => sample.step as f64,
+        "rejected_steps" => sample.rejected_steps as f64,
+        "area_fraction" => sample.area_fraction,
+        "perimeter_R" => sample.perimeter_r,
+        "isoline_length_R" => sample.isoline_length_r,
+        "domains_lo" => sample.domains_lo as f64,
+        "domains_ld" => sample.domains_ld as f64,
+        "domain_count" => sample.domain_count as f64,
+        "energy_ch" => sample.energy_ch,
+        "krylov_iters" => sample.krylov_iters as f64,
+        "wall_s" => sample.wall_s,
+        _ => return None,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_metric_has_an_accessor_and_headers_are_unique() {
+        let s = Sample::default();
+        for m in Sample::COLUMNS {
+            assert!(metric(&s, m).is_some(), "{m}");
+        }
+        for h in [timeseries_header(), results_header(), stats_header()] {
+            let mut sorted = h.clone();
+            sorted.sort();
+            sorted.dedup();
+            assert_eq!(sorted.len(), h.len());
+        }
+    }
+}

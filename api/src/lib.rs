@@ -1,0 +1,26 @@
+//! The raftsweep wire contract, shared by the server, the workers, the CLI and the
+//! end-to-end tests (service.md).
+//!
+//! - [`spec`]: the sweep specification as a user writes it, its validation into a
+//!   [`spec::Sweep`] with field-level errors, and its expansion into cells × seeds.
+//! - [`composition`]: the published composition presets (Tables 1–2) and temperature
+//!   interpolation.
+//! - [`types`]: every request and response body of `/api/v1`.
+//! - [`columns`]: the CSV column orders of `results.csv`, `timeseries.csv`, `stats.csv`.
+//! - [`problem`]: `application/problem+json` errors and [`FieldError`].
+//! - [`client`]: a typed async HTTP client (used by the worker, the CLI and tests).
+
+pub mod client;
+pub mod columns;
+pub mod composition;
+pub mod problem;
+pub mod spec;
+pub mod types;
+
+pub use client::{Client, ClientError};
+pub use problem::{FieldError, Problem};
+pub use raftsweep_solver::config::RunConfig;
+pub use raftsweep_solver::observables::Sample;
+
+/// The path prefix of every endpoint.
+pub const API_PREFIX: &str = "/api/v1";

@@ -1,0 +1,922 @@
+//! The sweep specification (service.md, "Sweep specification").
+//!
+//! A user writes a [`SweepSpec`]; the server parses the raw JSON with [`Sweep::parse`],
+//! which checks every field, collects *all* problems as [`FieldError`]s named by JSON
+//! pointer, fills in defaults (preset densities at the temperature, the midpoints of the
+//! published ranges, the solver's own defaults) and returns the normalized [`Sweep`].
+//! [`Sweep::cells`] is the Cartesian product η_lo × η_ld × σ_γ; each [`Cell`] times each
+//! seed is one run, whose solver configuration is [`Cell::run_config`].
+//!
+//! Parsing walks the JSON by hand instead of deriving `Deserialize`, because serde stops
+//! at the first error and does not say where it was; a user fixing a spec wants every
+//! bad field at once.
+
+use crate::composition::{self, Preset};
+use crate::problem::FieldError;
+use raftsweep_solver::config::RunConfig;
+use serde::{Deserialize, Serialize};
+use serde_json::{Map, Value};
+use sha2::{Digest, Sha256};
+
+/// Server-side limits a spec is checked against.
+#[derive(Clone, Copy, Debug)]
+pub struct Limits {
+    /// Most runs (cells × seeds) one sweep may expand to.
+    pub max_runs: usize,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self { max_runs: 10_000 }
+    }
+}
+
+/// Spacing of an axis given as a range.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum Scale {
+    #[default]
+    Linear,
+    Log,
+}
+
+/// A parameter axis: explicit values, or `steps` points from `min` to `max`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(untagged)]
+pub enum Axis {
+    Values(Vec<f64>),
+    Range {
+        min: f64,
+        max: f64,
+        steps: u32,
+        #[serde(default)]
+        scale: Scale,
+    },
+}
+
+/// Seeds: explicit values, or `count` consecutive seeds from `start`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(untagged)]
+pub enum Seeds {
+    Values(Vec<u64>),
+    Range { count: u32, start: u64 },
+}
+
+/// A composition as written: a preset name or explicit numbers.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(untagged)]
+pub enum CompositionSpec {
+    /// `1:2:25` or `1:1:15`.
+    Preset(String),
+    Explicit {
+        area_fraction: f64,
+        rho_lo_g_mol_a2: f64,
+        rho_ld_g_mol_a2: f64,
+    },
+}
+
+/// A sweep specification as a user writes it (all but `composition` optional).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SweepSpec {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    pub composition: CompositionSpec,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub temperature_c: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eta_lo_pa_s_m: Option<Axis>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eta_ld_pa_s_m: Option<Axis>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub line_tension_pn: Option<Axis>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seeds: Option<Seeds>,
+    /// The solver's own configuration (the keys of `raftsweep-sim run`), minus the keys
+    /// the sweep sets itself (`seed`, `area_fraction`, viscosities, line tension,
+    /// densities).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Object)]
+    pub solver: Option<Value>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_attempts: Option<u32>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub priority: Option<i32>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_runs: Option<u32>,
+}
+
+/// A composition with every number resolved.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct Composition {
+    /// The preset name, or `explicit`.
+    pub name: String,
+    /// Temperature in °C (for presets, the one the densities were taken at).
+    pub temperature_c: Option<f64>,
+    pub area_fraction: f64,
+    pub rho_lo_g_mol_a2: f64,
+    pub rho_ld_g_mol_a2: f64,
+}
+
+/// A validated, normalized sweep: every default filled in, every axis expanded.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct Sweep {
+    pub name: String,
+    pub composition: Composition,
+    pub eta_lo_pa_s_m: Vec<f64>,
+    pub eta_ld_pa_s_m: Vec<f64>,
+    pub line_tension_pn: Vec<f64>,
+    pub seeds: Vec<u64>,
+    /// The solver configuration shared by all runs (sweep-set keys at their defaults).
+    #[schema(value_type = Object)]
+    pub solver: RunConfig,
+    pub max_attempts: u32,
+    pub priority: i32,
+    /// Things that are allowed but probably not meant (values outside the published
+    /// ranges; axes the chosen model ignores).
+    pub warnings: Vec<String>,
+}
+
+/// One parameter combination without the seed.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct Cell {
+    pub composition: Composition,
+    pub eta_lo_pa_s_m: f64,
+    pub eta_ld_pa_s_m: f64,
+    pub line_tension_pn: f64,
+    /// The solver configuration of this cell's runs (its `seed` is the run's).
+    #[schema(value_type = Object)]
+    pub solver: RunConfig,
+}
+
+/// Default number of seeds when a spec gives none (the published studies used 10).
+pub const DEFAULT_SEEDS: u32 = 10;
+/// Default attempts per run before it is failed.
+pub const DEFAULT_MAX_ATTEMPTS: u32 = 3;
+/// Longest axis a range may expand to.
+pub const MAX_AXIS_STEPS: u32 = 1000;
+/// Solver keys the sweep sets from its own fields.
+pub const SWEEP_SET_SOLVER_KEYS: [(&str, &str); 7] = [
+    ("seed", "seeds"),
+    ("area_fraction", "composition"),
+    ("eta_lo_pa_s_m", "eta_lo_pa_s_m"),
+    ("eta_ld_pa_s_m", "eta_ld_pa_s_m"),
+    ("line_tension_pn", "line_tension_pn"),
+    ("rho_lo_g_mol_a2", "composition"),
+    ("rho_ld_g_mol_a2", "composition"),
+];
+
+const TOP_LEVEL_KEYS: [&str; 11] = [
+    "name",
+    "composition",
+    "temperature_c",
+    "eta_lo_pa_s_m",
+    "eta_ld_pa_s_m",
+    "line_tension_pn",
+    "seeds",
+    "solver",
+    "max_attempts",
+    "priority",
+    "max_runs",
+];
+
+struct Errors(Vec<FieldError>);
+
+impl Errors {
+    fn push(&mut self, field: impl Into<String>, reason: impl Into<String>) {
+        self.0.push(FieldError::new(field, reason));
+    }
+}
+
+fn type_name(v: &Value) -> &'static str {
+    match v {
+        Value::Null => "null",
+        Value::Bool(_) => "a boolean",
+        Value::Number(_) => "a number",
+        Value::String(_) => "a string",
+        Value::Array(_) => "an array",
+        Value::Object(_) => "an object",
+    }
+}
+
+fn number(e: &mut Errors, field: &str, v: &Value) -> Option<f64> {
+    match v.as_f64() {
+        Some(x) if x.is_finite() => Some(x),
+        _ => {
+            e.push(field, format!("must be a number, got {}", type_name(v)));
+            None
+        }
+    }
+}
+
+fn positive(e: &mut Errors, field: &str, v: &Value) -> Option<f64> {
+    let x = number(e, field, v)?;
+    if x > 0.0 {
+        Some(x)
+    } else {
+        e.push(field, format!("must be positive, got {x}"));
+        None
+    }
+}
+
+fn integer(e: &mut Errors, field: &str, v: &Value, lo: i64, hi: i64) -> Option<i64> {
+    match v.as_i64() {
+        Some(x) if (lo..=hi).contains(&x) => Some(x),
+        Some(x) => {
+            e.push(field, format!("must be in {lo}..={hi}, got {x}"));
+            None
+        }
+        None => {
+            e.push(
+                field,
+                format!("must be an integer in {lo}..={hi}, got {}", describe(v)),
+            );
+            None
+        }
+    }
+}
+
+fn describe(v: &Value) -> String {
+    match v {
+        Value::Number(n) => n.to_string(),
+        other => type_name(other).to_string(),
+    }
+}
+
+/// Parses an axis at `/key`: a non-empty list of positive numbers, or a range.
+fn axis(e: &mut Errors, key: &str, v: &Value) -> Option<Vec<f64>> {
+    let field = format!("/{key}");
+    match v {
+        Value::Array(items) => {
+            if items.is_empty() {
+                e.push(&field, "must not be empty");
+                return None;
+            }
+            if items.len() > MAX_AXIS_STEPS as usize {
+                e.push(&field, format!("at most {MAX_AXIS_STEPS} values"));
+                return None;
+            }
+            let n = e.0.len();
+            let values: Vec<f64> = items
+                .iter()
+                .enumerate()
+                .filter_map(|(i, x)| positive(e, &format!("{field}/{i}"), x))
+                .collect();
+            (e.0.len() == n).then_some(values)
+        }
+        Value::Object(map) => {
+            let n = e.0.len();
+            for k in map.keys() {
+                if !["min", "max", "steps", "scale"].contains(&k.as_str()) {
+                    e.push(
+                        format!("{field}/{k}"),
+                        "unknown field; a range has min, max, steps and scale",
+                    );
+                }
+            }
+            let get = |e: &mut Errors, k: &str| {
+                let v = map.get(k);
+                if v.is_none() {
+                    e.push(format!("{field}/{k}"), "is required in a range");
+                }
+                v
+            };
+            let min = get(e, "min").and_then(|v| positive(e, &format!("{field}/min"), v));
+            let max = get(e, "max").and_then(|v| positive(e, &format!("{field}/max"), v));
+            let steps = get(e, "steps")
+                .and_then(|v| integer(e, &format!("{field}/steps"), v, 1, MAX_AXIS_STEPS as i64));
+            let scale = match map.get("scale") {
+                None => Some(Scale::Linear),
+                Some(v) => match serde_json::from_value::<Scale>(v.clone()) {
+                    Ok(s) => Some(s),
+                    Err(_) => {
+                        e.push(
+                            format!("{field}/scale"),
+                            format!("must be \"linear\" or \"log\", got {v}"),
+                        );
+                        None
+                    }
+                },
+            };
+            if let (Some(min), Some(max)) = (min, max)
+                && max < min
+            {
+                e.push(
+                    format!("{field}/max"),
+                    format!("must be at least min ({min}), got {max}"),
+                );
+            }
+            if e.0.len() != n {
+                return None;
+            }
+            let (min, max, steps, scale) = (min?, max?, steps? as usize, scale?);
+            if steps == 1 {
+                if min != max {
+                    e.push(
+                        format!("{field}/steps"),
+                        "must be at least 2 when min and max differ",
+                    );
+                    return None;
+                }
+                return Some(vec![min]);
+            }
+            let point = |i: usize| {
+                if i == 0 {
+                    return min;
+                }
+                if i == steps - 1 {
+                    return max;
+                }
+                let s = i as f64 / (steps - 1) as f64;
+                match scale {
+                    Scale::Linear => min + s * (max - min),
+                    Scale::Log => (min.ln() + s * (max.ln() - min.ln())).exp(),
+                }
+            };
+            Some((0..steps).map(point).collect())
+        }
+        other => {
+            e.push(
+                &field,
+                format!(
+                    "must be a list of numbers or {{min, max, steps, scale}}, got {}",
+                    type_name(other)
+                ),
+            );
+            None
+        }
+    }
+}
+
+fn seeds(e: &mut Errors, v: &Value) -> Option<Vec<u64>> {
+    match v {
+        Value::Array(items) => {
+            if items.is_empty() {
+                e.push("/seeds", "must not be empty");
+                return None;
+            }
+            let n = e.0.len();
+            let mut out = Vec::with_capacity(items.len());
+            for (i, x) in items.iter().enumerate() {
+                match x.as_u64() {
+                    Some(s) if out.contains(&s) => {
+                        e.push(format!("/seeds/{i}"), format!("seed {s} is listed twice"))
+                    }
+                    Some(s) => out.push(s),
+                    None => e.push(
+                        format!("/seeds/{i}"),
+                        format!("must be a non-negative integer, got {}", describe(x)),
+                    ),
+                }
+            }
+            (e.0.len() == n).then_some(out)
+        }
+        Value::Object(map) => {
+            let n = e.0.len();
+            for k in map.keys() {
+                if k != "count" && k != "start" {
+                    e.push(
+                        format!("/seeds/{k}"),
+                        "unknown field; seeds as an object has count and start",
+                    );
+                }
+            }
+            let count = match map.get("count") {
+                Some(v) => integer(e, "/seeds/count", v, 1, 1_000_000),
+                None => {
+                    e.push("/seeds/count", "is required");
+                    None
+                }
+            };
+            let start = match map.get("start") {
+                Some(v) => match v.as_u64() {
+                    Some(s) => Some(s),
+                    None => {
+                        e.push(
+                            "/seeds/start",
+                            format!("must be a non-negative integer, got {}", describe(v)),
+                        );
+                        None
+                    }
+                },
+                None => Some(1),
+            };
+            if e.0.len() != n {
+                return None;
+            }
+            let (count, start) = (count? as u64, start?);
+            if start.checked_add(count).is_none() {
+                e.push("/seeds/start", "start + count overflows a 64-bit seed");
+                return None;
+            }
+            Some((start..start + count).collect())
+        }
+        other => {
+            e.push(
+                "/seeds",
+                format!(
+                    "must be a list of integers or {{count, start}}, got {}",
+                    type_name(other)
+                ),
+            );
+            None
+        }
+    }
+}
+
+/// The solver object: every key checked on its own (so each bad key is named), then
+/// the whole configuration validated by the solver.
+fn solver(e: &mut Errors, v: Option<&Value>) -> Option<RunConfig> {
+    let map = match v {
+        None => return Some(RunConfig::default()),
+        Some(Value::Object(map)) => map,
+        Some(other) => {
+            e.push(
+                "/solver",
+                format!("must be an object, got {}", type_name(other)),
+            );
+            return None;
+        }
+    };
+    let n = e.0.len();
+    for (k, v) in map {
+        let field = format!("/solver/{k}");
+        if let Some((_, owner)) = SWEEP_SET_SOLVER_KEYS.iter().find(|(s, _)| s == k) {
+            e.push(field, format!("is set by the sweep's `{owner}`, not here"));
+            continue;
+        }
+        if k == "snapshot_times_s" && v.as_array().is_some_and(|a| !a.is_empty()) {
+            e.push(
+                field,
+                "the service does not collect VTK snapshots; use `raftsweep-sim run`",
+            );
+            continue;
+        }
+        let single = Value::Object(Map::from_iter([(k.clone(), v.clone())]));
+        if let Err(err) = serde_json::from_value::<RunConfig>(single) {
+            let msg = err.to_string();
+            let msg = msg.split(" at line").next().unwrap_or(&msg).to_string();
+            e.push(field, msg);
+        }
+    }
+    if e.0.len() != n {
+        return None;
+    }
+    let config: RunConfig = match serde_json::from_value(Value::Object(map.clone())) {
+        Ok(c) => c,
+        Err(err) => {
+            e.push("/solver", err.to_string());
+            return None;
+        }
+    };
+    if let Err(errs) = config.validate() {
+        for fe in errs {
+            e.push(format!("/solver/{}", fe.field), fe.reason);
+        }
+        return None;
+    }
+    Some(config)
+}
+
+impl Sweep {
+    /// Parses and validates a submitted document. `Err` lists every problem found.
+    pub fn parse(doc: &Value, limits: &Limits) -> Result<Sweep, Vec<FieldError>> {
+        let mut e = Errors(Vec::new());
+        let Some(map) = doc.as_object() else {
+            e.push(
+                "/",
+                format!("must be a JSON object, got {}", type_name(doc)),
+            );
+            return Err(e.0);
+        };
+        for k in map.keys() {
+            if !TOP_LEVEL_KEYS.contains(&k.as_str()) {
+                e.push(
+                    format!("/{k}"),
+                    format!(
+                        "unknown field; expected one of {}",
+                        TOP_LEVEL_KEYS.join(", ")
+                    ),
+                );
+            }
+        }
+        let name = match map.get("name") {
+            None => "unnamed".to_string(),
+            Some(Value::String(s)) if !s.trim().is_empty() && s.chars().count() <= 200 => s.clone(),
+            Some(v) => {
+                e.push(
+                    "/name",
+                    format!(
+                        "must be a non-empty string of at most 200 characters, got {}",
+                        type_name(v)
+                    ),
+                );
+                String::new()
+            }
+        };
+        let temperature_c = map
+            .get("temperature_c")
+            .and_then(|v| number(&mut e, "/temperature_c", v));
+        let (composition, preset) = composition_of(&mut e, map.get("composition"), temperature_c);
+
+        let mut warnings = Vec::new();
+        let mut axis_or_default =
+            |e: &mut Errors, key: &str, pick: fn(&Preset) -> composition::Range| match (
+                map.get(key),
+                preset,
+            ) {
+                (Some(v), _) => {
+                    let values = axis(e, key, v)?;
+                    if let Some(p) = preset {
+                        let r = pick(p);
+                        if values
+                            .iter()
+                            .any(|x| *x < r.lo * (1.0 - 1e-9) || *x > r.hi * (1.0 + 1e-9))
+                        {
+                            warnings.push(format!(
+                                "{key}: some values lie outside the published {} range {}–{}",
+                                p.name, r.lo, r.hi
+                            ));
+                        }
+                    }
+                    Some(values)
+                }
+                (None, Some(p)) => Some(vec![pick(p).midpoint()]),
+                (None, None) => {
+                    if map.contains_key("composition") {
+                        e.push(format!("/{key}"), "is required when the composition is explicit (there is no published range to default to)");
+                    }
+                    None
+                }
+            };
+        let eta_lo = axis_or_default(&mut e, "eta_lo_pa_s_m", |p| p.eta_lo_pa_s_m);
+        let eta_ld = axis_or_default(&mut e, "eta_ld_pa_s_m", |p| p.eta_ld_pa_s_m);
+        let sigma = axis_or_default(&mut e, "line_tension_pn", |p| p.line_tension_pn);
+        let seeds = match map.get("seeds") {
+            Some(v) => seeds(&mut e, v),
+            None => Some((1..=DEFAULT_SEEDS as u64).collect()),
+        };
+        let solver = solver(&mut e, map.get("solver"));
+        let max_attempts = match map.get("max_attempts") {
+            Some(v) => integer(&mut e, "/max_attempts", v, 1, 20).map(|x| x as u32),
+            None => Some(DEFAULT_MAX_ATTEMPTS),
+        };
+        let priority = match map.get("priority") {
+            Some(v) => integer(&mut e, "/priority", v, -1000, 1000).map(|x| x as i32),
+            None => Some(0),
+        };
+        let max_runs = match map.get("max_runs") {
+            Some(v) => {
+                integer(&mut e, "/max_runs", v, 1, limits.max_runs as i64).map(|x| x as usize)
+            }
+            None => Some(limits.max_runs),
+        };
+        if !e.0.is_empty() {
+            return Err(e.0);
+        }
+        let (
+            Some(composition),
+            Some(eta_lo),
+            Some(eta_ld),
+            Some(sigma),
+            Some(seeds),
+            Some(solver),
+            Some(max_attempts),
+            Some(priority),
+            Some(max_runs),
+        ) = (
+            composition,
+            eta_lo,
+            eta_ld,
+            sigma,
+            seeds,
+            solver,
+            max_attempts,
+            priority,
+            max_runs,
+        )
+        else {
+            e.push("/", "incomplete specification");
+            return Err(e.0);
+        };
+        let cells = eta_lo.len() * eta_ld.len() * sigma.len();
+        let runs = cells * seeds.len();
+        if runs > max_runs {
+            let which = if map.contains_key("max_runs") {
+                "max_runs"
+            } else {
+                "the server's limit"
+            };
+            e.push(
+                "/",
+                format!(
+                    "expands to {runs} runs ({} η_lo × {} η_ld × {} σ_γ × {} seeds); {which} is {max_runs}",
+                    eta_lo.len(),
+                    eta_ld.len(),
+                    sigma.len(),
+                    seeds.len()
+                ),
+            );
+            return Err(e.0);
+        }
+        if solver.model == raftsweep_solver::config::Model::Ch
+            && (eta_lo.len() > 1 || eta_ld.len() > 1 || sigma.len() > 1)
+        {
+            warnings.push("model `ch` has no flow: η_lo, η_ld and σ_γ do not change its results, so cells that differ only in them give identical time series per seed".into());
+        }
+        Ok(Sweep {
+            name,
+            composition,
+            eta_lo_pa_s_m: eta_lo,
+            eta_ld_pa_s_m: eta_ld,
+            line_tension_pn: sigma,
+            seeds,
+            solver,
+            max_attempts,
+            priority,
+            warnings,
+        })
+    }
+
+    /// The cells, η_lo outermost, then η_ld, then σ_γ.
+    pub fn cells(&self) -> Vec<Cell> {
+        let mut out = Vec::new();
+        for &eta_lo in &self.eta_lo_pa_s_m {
+            for &eta_ld in &self.eta_ld_pa_s_m {
+                for &sigma in &self.line_tension_pn {
+                    let mut solver = self.solver.clone();
+                    solver.area_fraction = self.composition.area_fraction;
+                    solver.rho_lo_g_mol_a2 = self.composition.rho_lo_g_mol_a2;
+                    solver.rho_ld_g_mol_a2 = self.composition.rho_ld_g_mol_a2;
+                    solver.eta_lo_pa_s_m = eta_lo;
+                    solver.eta_ld_pa_s_m = eta_ld;
+                    solver.line_tension_pn = sigma;
+                    solver.seed = 0;
+                    out.push(Cell {
+                        composition: self.composition.clone(),
+                        eta_lo_pa_s_m: eta_lo,
+                        eta_ld_pa_s_m: eta_ld,
+                        line_tension_pn: sigma,
+                        solver,
+                    });
+                }
+            }
+        }
+        out
+    }
+
+    /// Number of runs the sweep expands to.
+    pub fn run_count(&self) -> usize {
+        self.eta_lo_pa_s_m.len()
+            * self.eta_ld_pa_s_m.len()
+            * self.line_tension_pn.len()
+            * self.seeds.len()
+    }
+}
+
+fn composition_of(
+    e: &mut Errors,
+    v: Option<&Value>,
+    temperature_c: Option<f64>,
+) -> (Option<Composition>, Option<&'static Preset>) {
+    let names = || {
+        composition::PRESETS
+            .iter()
+            .map(|p| format!("\"{}\"", p.name))
+            .collect::<Vec<_>>()
+            .join(" or ")
+    };
+    match v {
+        None => {
+            e.push(
+                "/composition",
+                format!(
+                    "is required: {} or {{area_fraction, rho_lo_g_mol_a2, rho_ld_g_mol_a2}}",
+                    names()
+                ),
+            );
+            (None, None)
+        }
+        Some(Value::String(s)) => match composition::preset(s) {
+            Some(p) => {
+                let t = temperature_c.unwrap_or_else(|| p.default_temperature_c());
+                match p.densities_at(t) {
+                    Ok((rho_lo, rho_ld)) => (
+                        Some(Composition {
+                            name: p.name.to_string(),
+                            temperature_c: Some(t),
+                            area_fraction: p.area_fraction,
+                            rho_lo_g_mol_a2: rho_lo,
+                            rho_ld_g_mol_a2: rho_ld,
+                        }),
+                        Some(p),
+                    ),
+                    Err(reason) => {
+                        e.push("/temperature_c", reason);
+                        (None, Some(p))
+                    }
+                }
+            }
+            None => {
+                e.push(
+                    "/composition",
+                    format!("unknown preset \"{s}\"; expected {}", names()),
+                );
+                (None, None)
+            }
+        },
+        Some(Value::Object(map)) => {
+            let n = e.0.len();
+            for k in map.keys() {
+                if !["area_fraction", "rho_lo_g_mol_a2", "rho_ld_g_mol_a2"].contains(&k.as_str()) {
+                    e.push(
+                        format!("/composition/{k}"),
+                        "unknown field; expected area_fraction, rho_lo_g_mol_a2, rho_ld_g_mol_a2",
+                    );
+                }
+            }
+            let mut get = |k: &str| match map.get(k) {
+                Some(v) => positive(e, &format!("/composition/{k}"), v),
+                None => {
+                    e.push(format!("/composition/{k}"), "is required");
+                    None
+                }
+            };
+            let a = get("area_fraction");
+            let lo = get("rho_lo_g_mol_a2");
+            let ld = get("rho_ld_g_mol_a2");
+            if let Some(a) = a
+                && a >= 1.0
+            {
+                e.push(
+                    "/composition/area_fraction",
+                    format!("must be in (0, 1), got {a}"),
+                );
+            }
+            if e.0.len() != n {
+                return (None, None);
+            }
+            (
+                Some(Composition {
+                    name: "explicit".into(),
+                    temperature_c,
+                    area_fraction: a.unwrap_or_default(),
+                    rho_lo_g_mol_a2: lo.unwrap_or_default(),
+                    rho_ld_g_mol_a2: ld.unwrap_or_default(),
+                }),
+                None,
+            )
+        }
+        Some(other) => {
+            e.push(
+                "/composition",
+                format!("must be {} or an object, got {}", names(), type_name(other)),
+            );
+            (None, None)
+        }
+    }
+}
+
+impl Cell {
+    /// The identity of a cell: the first 16 hex digits of SHA-256 over its canonical
+    /// JSON (keys sorted, shortest round-trip floats, seed excluded).
+    pub fn key(&self) -> String {
+        let mut v = serde_json::to_value(self).unwrap_or(Value::Null);
+        if let Some(solver) = v.get_mut("solver").and_then(Value::as_object_mut) {
+            solver.remove("seed");
+        }
+        // serde_json's Map is a BTreeMap (no `preserve_order`): keys serialize sorted.
+        let canonical = v.to_string();
+        let digest = Sha256::digest(canonical.as_bytes());
+        digest.iter().take(8).map(|b| format!("{b:02x}")).collect()
+    }
+
+    /// The solver configuration of the run with `seed`.
+    pub fn run_config(&self, seed: u64) -> RunConfig {
+        let mut c = self.solver.clone();
+        c.seed = seed;
+        c
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    fn quick() -> Value {
+        json!({"name": "quick", "composition": "1:1:15", "temperature_c": 25,
+               "eta_lo_pa_s_m": {"min": 1e-8, "max": 5e-8, "steps": 2}, "eta_ld_pa_s_m": [3e-9],
+               "line_tension_pn": [1.4], "seeds": {"count": 3, "start": 1},
+               "solver": {"model": "ch", "level": 3, "t_final_s": 1, "output_every_s": 0.25}})
+    }
+
+    #[test]
+    fn the_issue_example_expands_to_two_cells_of_three_seeds() {
+        let s = Sweep::parse(&quick(), &Limits::default()).unwrap();
+        assert_eq!(s.eta_lo_pa_s_m, vec![1e-8, 5e-8]);
+        assert_eq!(s.seeds, vec![1, 2, 3]);
+        assert_eq!(s.run_count(), 6);
+        let cells = s.cells();
+        assert_eq!(cells.len(), 2);
+        let c = cells[1].run_config(2);
+        assert_eq!((c.level, c.seed, c.area_fraction), (3, 2, 0.29));
+        assert_eq!((c.eta_lo_pa_s_m, c.rho_lo_g_mol_a2), (5e-8, 13.69));
+        assert_ne!(cells[0].key(), cells[1].key());
+        assert_eq!(cells[0].key(), s.cells()[0].key());
+        assert_eq!(cells[0].key().len(), 16);
+    }
+
+    #[test]
+    fn defaults_are_the_preset_midpoints_and_ten_seeds() {
+        let s = Sweep::parse(&json!({"composition": "1:2:25"}), &Limits::default()).unwrap();
+        assert_eq!(s.composition.temperature_c, Some(15.0));
+        assert_eq!(s.composition.area_fraction, 0.71);
+        assert!((s.eta_lo_pa_s_m[0] - 6.5e-8).abs() < 1e-20);
+        assert!((s.line_tension_pn[0] - 1.5).abs() < 1e-12);
+        assert_eq!(s.seeds.len(), 10);
+        assert_eq!(s.solver, RunConfig::default());
+    }
+
+    #[test]
+    fn log_axes_end_exactly_on_their_bounds() {
+        let mut doc = quick();
+        doc["eta_lo_pa_s_m"] = json!({"min": 1e-9, "max": 1e-7, "steps": 3, "scale": "log"});
+        let s = Sweep::parse(&doc, &Limits::default()).unwrap();
+        assert_eq!(s.eta_lo_pa_s_m[0], 1e-9);
+        assert!((s.eta_lo_pa_s_m[1] - 1e-8).abs() < 1e-20);
+        assert_eq!(s.eta_lo_pa_s_m[2], 1e-7);
+    }
+
+    #[test]
+    fn every_bad_field_is_named_at_once() {
+        let doc = json!({"composition": "1:1:15", "temperature_c": 40,
+            "eta_lo_pa_s_m": {"min": -1, "max": 5e-8, "steps": 2},
+            "line_tension_pn": [], "seeds": [1, 1], "colour": "red",
+            "solver": {"level": 12, "seed": 3, "levle": 2}});
+        let errs = Sweep::parse(&doc, &Limits::default()).unwrap_err();
+        let fields: Vec<&str> = errs.iter().map(|e| e.field.as_str()).collect();
+        for f in [
+            "/temperature_c",
+            "/eta_lo_pa_s_m/min",
+            "/line_tension_pn",
+            "/seeds/1",
+            "/colour",
+            "/solver/seed",
+            "/solver/levle",
+        ] {
+            assert!(fields.contains(&f), "{f} missing from {fields:?}");
+        }
+        let level = Sweep::parse(
+            &json!({"composition": "1:1:15", "solver": {"level": 12}}),
+            &Limits::default(),
+        )
+        .unwrap_err();
+        assert_eq!(level[0].field, "/solver/level");
+        assert!(level[0].reason.contains("1..=7"), "{}", level[0].reason);
+    }
+
+    #[test]
+    fn a_sweep_over_the_limit_is_refused_whole() {
+        let mut doc = quick();
+        doc["seeds"] = json!({"count": 6, "start": 1});
+        let errs = Sweep::parse(&doc, &Limits { max_runs: 10 }).unwrap_err();
+        assert_eq!(errs.len(), 1);
+        assert_eq!(errs[0].field, "/");
+        assert!(errs[0].reason.contains("12 runs"), "{}", errs[0].reason);
+    }
+
+    #[test]
+    fn explicit_compositions_need_their_axes() {
+        let doc = json!({"composition": {"area_fraction": 0.5, "rho_lo_g_mol_a2": 14.0, "rho_ld_g_mol_a2": 12.0}});
+        let errs = Sweep::parse(&doc, &Limits::default()).unwrap_err();
+        assert_eq!(errs.len(), 3, "{errs:?}");
+    }
+
+    #[test]
+    fn the_typed_spec_serializes_to_what_parse_accepts() {
+        let spec = SweepSpec {
+            name: Some("t".into()),
+            composition: CompositionSpec::Preset("1:1:15".into()),
+            temperature_c: None,
+            eta_lo_pa_s_m: Some(Axis::Range {
+                min: 1e-8,
+                max: 2e-8,
+                steps: 2,
+                scale: Scale::Linear,
+            }),
+            eta_ld_pa_s_m: Some(Axis::Values(vec![3e-9])),
+            line_tension_pn: None,
+            seeds: Some(Seeds::Range { count: 2, start: 5 }),
+            solver: Some(json!({"level": 2})),
+            max_attempts: Some(2),
+            priority: None,
+            max_runs: None,
+        };
+        let s = Sweep::parse(&serde_json::to_value(&spec).unwrap(), &Limits::default()).unwrap();
+        assert_eq!(
+            (s.run_count(), s.seeds.clone(), s.max_attempts),
+            (4, vec![5, 6], 2)
+        );
+    }
+}

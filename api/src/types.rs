@@ -1,0 +1,450 @@
+//! Request and response bodies of `/api/v1` (service.md, "REST").
+//!
+//! Times on the wire are RFC 3339 strings in UTC; durations carry their unit in the
+//! name (`lease_ttl_s`). Ids are integers.
+
+use crate::problem::FieldError;
+use crate::spec::{Cell, Sweep};
+use raftsweep_solver::config::RunConfig;
+use raftsweep_solver::observables::Sample;
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+/// Sweep states (service.md, "Runs and workers").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum SweepState {
+    Active,
+    Paused,
+    Cancelled,
+    Completed,
+}
+
+/// Run states: `queued → running → succeeded | failed | cancelled`,
+/// `running → retry_wait → running`, `running → queued` on release.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum RunState {
+    Queued,
+    Running,
+    RetryWait,
+    Succeeded,
+    Failed,
+    Cancelled,
+}
+
+impl RunState {
+    pub const ALL: [RunState; 6] = [
+        RunState::Queued,
+        RunState::Running,
+        RunState::RetryWait,
+        RunState::Succeeded,
+        RunState::Failed,
+        RunState::Cancelled,
+    ];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            RunState::Queued => "queued",
+            RunState::Running => "running",
+            RunState::RetryWait => "retry_wait",
+            RunState::Succeeded => "succeeded",
+            RunState::Failed => "failed",
+            RunState::Cancelled => "cancelled",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|r| r.as_str() == s)
+    }
+
+    /// Succeeded, failed or cancelled.
+    pub fn is_terminal(self) -> bool {
+        matches!(
+            self,
+            RunState::Succeeded | RunState::Failed | RunState::Cancelled
+        )
+    }
+}
+
+impl SweepState {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SweepState::Active => "active",
+            SweepState::Paused => "paused",
+            SweepState::Cancelled => "cancelled",
+            SweepState::Completed => "completed",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Self> {
+        [
+            SweepState::Active,
+            SweepState::Paused,
+            SweepState::Cancelled,
+            SweepState::Completed,
+        ]
+        .into_iter()
+        .find(|r| r.as_str() == s)
+    }
+}
+
+/// Runs per state.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct StateCounts {
+    pub queued: u64,
+    pub running: u64,
+    pub retry_wait: u64,
+    pub succeeded: u64,
+    pub failed: u64,
+    pub cancelled: u64,
+}
+
+impl StateCounts {
+    pub fn total(&self) -> u64 {
+        self.queued + self.running + self.retry_wait + self.succeeded + self.failed + self.cancelled
+    }
+
+    pub fn add(&mut self, state: RunState, n: u64) {
+        match state {
+            RunState::Queued => self.queued += n,
+            RunState::Running => self.running += n,
+            RunState::RetryWait => self.retry_wait += n,
+            RunState::Succeeded => self.succeeded += n,
+            RunState::Failed => self.failed += n,
+            RunState::Cancelled => self.cancelled += n,
+        }
+    }
+}
+
+/// `GET /sweeps/{id}` and the body of a `201` from `POST /sweeps`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct SweepView {
+    pub id: i64,
+    pub name: String,
+    pub state: SweepState,
+    pub created_at: String,
+    pub updated_at: String,
+    /// The document as submitted.
+    #[schema(value_type = Object)]
+    pub spec: Value,
+    /// The normalized sweep (defaults filled in, axes expanded).
+    pub normalized: Sweep,
+    pub cells: u64,
+    pub runs: u64,
+    pub counts: StateCounts,
+    /// Fraction of the sweep's simulated time done, in [0, 1] (running runs count with
+    /// t_s / t_final_s).
+    pub progress: f64,
+    /// Estimated seconds to completion from the mean wall time of finished runs and the
+    /// number of runs in flight; `null` until a run has finished.
+    pub eta_s: Option<f64>,
+    pub warnings: Vec<String>,
+}
+
+/// One row of `GET /sweeps`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct SweepSummary {
+    pub id: i64,
+    pub name: String,
+    pub state: SweepState,
+    pub created_at: String,
+    pub runs: u64,
+    pub counts: StateCounts,
+    pub progress: f64,
+}
+
+/// A page of a listing; pass `next_cursor` as `?cursor=` for the next page.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct Page<T> {
+    pub items: Vec<T>,
+    pub next_cursor: Option<String>,
+}
+
+/// Reply to cancel, pause, resume and retry.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct ActionReply {
+    pub sweep: SweepView,
+    /// Runs whose state this action changed now (running runs follow at their next
+    /// heartbeat).
+    pub runs_changed: u64,
+}
+
+/// How a run's progress looks from the server.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct Progress {
+    pub t_s: f64,
+    pub t_final_s: f64,
+    pub steps: u64,
+    pub wall_s: f64,
+}
+
+/// Failure classes: only infrastructure failures are retried.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum FailureClass {
+    /// The solver diverged (Δt below its minimum, non-finite values). Not retried.
+    Divergence,
+    /// The configuration was refused by the solver. Not retried.
+    InvalidInput,
+    /// Anything else (I/O, panics, lost leases). Retried up to `max_attempts`.
+    Infrastructure,
+}
+
+impl FailureClass {
+    pub fn is_retried(self) -> bool {
+        self == FailureClass::Infrastructure
+    }
+}
+
+/// How an attempt ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum AttemptOutcome {
+    Running,
+    Succeeded,
+    Failed,
+    /// The lease ran out (worker crashed or lost contact).
+    Expired,
+    /// The worker gave the run back (shutdown, pause); no attempt is spent.
+    Released,
+    Cancelled,
+}
+
+/// One lease of a run by a worker.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct AttemptView {
+    pub attempt: u32,
+    pub worker_id: i64,
+    pub worker_name: String,
+    pub started_at: String,
+    pub ended_at: Option<String>,
+    pub outcome: AttemptOutcome,
+    pub error_class: Option<FailureClass>,
+    pub error: Option<String>,
+    /// Samples this attempt uploaded.
+    pub samples: u64,
+}
+
+/// `GET /runs/{id}`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct RunView {
+    pub id: i64,
+    pub sweep_id: i64,
+    pub cell_id: String,
+    pub seed: u64,
+    pub state: RunState,
+    pub cell: Cell,
+    /// The solver configuration the run executes.
+    #[schema(value_type = Object)]
+    pub config: RunConfig,
+    pub progress: Progress,
+    /// Attempts spent (released attempts do not count).
+    pub attempts_used: u32,
+    pub max_attempts: u32,
+    pub attempts: Vec<AttemptView>,
+    /// The attempt whose samples the time series shows.
+    pub current_attempt: Option<u32>,
+    pub samples: u64,
+    /// The solver's run summary (`run.json`) once succeeded: versions, mesh, timings.
+    #[schema(value_type = Object)]
+    pub provenance: Option<Value>,
+    pub error: Option<String>,
+    pub created_at: String,
+    pub finished_at: Option<String>,
+}
+
+/// One row of `GET /sweeps/{id}/runs`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct RunSummaryView {
+    pub id: i64,
+    pub cell_id: String,
+    pub seed: u64,
+    pub state: RunState,
+    pub eta_lo_pa_s_m: f64,
+    pub eta_ld_pa_s_m: f64,
+    pub line_tension_pn: f64,
+    pub progress: Progress,
+    pub attempts_used: u32,
+    pub error: Option<String>,
+}
+
+/// One output of a run: its index in the output schedule and the solver's sample.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct SampleRecord {
+    pub output_index: u32,
+    #[serde(flatten)]
+    #[schema(value_type = Object)]
+    pub sample: Sample,
+}
+
+/// `GET /runs/{id}/timeseries` as JSON.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct TimeSeries {
+    pub run_id: i64,
+    pub state: RunState,
+    pub attempt: Option<u32>,
+    pub samples: Vec<SampleRecord>,
+}
+
+/// Cross-seed statistics of one metric at one output time.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct Summary {
+    pub mean: f64,
+    pub min: f64,
+    pub max: f64,
+    /// Sample standard deviation (n − 1 in the denominator); `null` for one seed.
+    pub std: Option<f64>,
+}
+
+/// Statistics of a cell at one output time.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct StatsPoint {
+    pub output_index: u32,
+    pub t_s: f64,
+    pub n_seeds: u64,
+    /// Metric name (the time-series column) → summary across seeds.
+    pub metrics: std::collections::BTreeMap<String, Summary>,
+}
+
+/// Statistics of one cell.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct CellStats {
+    pub cell_id: String,
+    pub eta_lo_pa_s_m: f64,
+    pub eta_ld_pa_s_m: f64,
+    pub line_tension_pn: f64,
+    pub seeds_total: u64,
+    pub seeds_succeeded: u64,
+    pub points: Vec<StatsPoint>,
+}
+
+/// `GET /sweeps/{id}/stats`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct SweepStats {
+    pub sweep_id: i64,
+    pub metrics: Vec<String>,
+    pub cells: Vec<CellStats>,
+}
+
+// ---- worker protocol ----
+
+/// `POST /workers/register`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct RegisterWorker {
+    pub name: String,
+    pub host: String,
+    pub concurrency: u32,
+    pub version: String,
+}
+
+/// Reply to register: the worker's id and the timing it must keep.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct WorkerRegistered {
+    pub worker_id: i64,
+    pub lease_ttl_s: f64,
+    pub heartbeat_every_s: f64,
+    pub max_poll_s: f64,
+}
+
+/// `POST /workers/{id}/claim`: wait up to `wait_s` for a run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct ClaimRequest {
+    pub wait_s: f64,
+}
+
+/// A claimed run (200); 204 means nothing became available within `wait_s`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct Lease {
+    pub run_id: i64,
+    pub sweep_id: i64,
+    pub attempt: u32,
+    /// Fencing token: every later write about this run must carry it.
+    pub lease_token: String,
+    pub lease_ttl_s: f64,
+    #[schema(value_type = Object)]
+    pub config: RunConfig,
+}
+
+/// `POST /runs/{id}/heartbeat`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct Heartbeat {
+    pub lease_token: String,
+    pub progress: Progress,
+}
+
+/// What the server wants the worker to do next.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Command {
+    Continue,
+    /// The sweep was cancelled: stop and release.
+    Cancel,
+    /// The sweep was paused: stop and release (the run goes back to the queue).
+    Pause,
+}
+
+/// Reply to a heartbeat.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct HeartbeatReply {
+    pub command: Command,
+    pub lease_ttl_s: f64,
+}
+
+/// `POST /runs/{id}/samples`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct SampleBatch {
+    pub lease_token: String,
+    pub attempt: u32,
+    pub samples: Vec<SampleRecord>,
+}
+
+/// Reply to a sample batch: new rows and rows already stored (a retried upload).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct SamplesAccepted {
+    pub inserted: u64,
+    pub duplicates: u64,
+}
+
+/// `POST /runs/{id}/complete`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct CompleteRun {
+    pub lease_token: String,
+    /// Outputs the run produced; the server checks it holds all of them.
+    pub outputs: u32,
+    /// The solver's `RunSummary` (run.json).
+    #[schema(value_type = Object)]
+    pub summary: Value,
+}
+
+/// `POST /runs/{id}/fail`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct FailRun {
+    pub lease_token: String,
+    pub class: FailureClass,
+    pub error: String,
+}
+
+/// `POST /runs/{id}/release`: give the run back without spending an attempt.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct ReleaseRun {
+    pub lease_token: String,
+    pub reason: String,
+}
+
+/// Reply to complete, fail and release: the run's state afterwards.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct RunStateReply {
+    pub run_id: i64,
+    pub state: RunState,
+}
+
+/// `GET /readyz` and `/healthz`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct Health {
+    pub status: String,
+    pub version: String,
+}
+
+/// Validation errors as returned inside a 422 problem.
+pub type ValidationErrors = Vec<FieldError>;
