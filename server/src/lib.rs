@@ -1,0 +1,1 @@
+//! raftsweep-server (being written).

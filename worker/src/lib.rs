@@ -1,0 +1,1 @@
+//! raftsweep-worker (being written).
