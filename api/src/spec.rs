@@ -919,4 +919,22 @@ mod tests {
             (4, vec![5, 6], 2)
         );
     }
+
+    #[test]
+    fn every_example_sweep_is_valid() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
+        let mut n = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "json") {
+                let doc: Value =
+                    serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+                let s = Sweep::parse(&doc, &Limits::default())
+                    .unwrap_or_else(|e| panic!("{}: {e:?}", path.display()));
+                assert!(s.run_count() >= 6, "{}", path.display());
+                n += 1;
+            }
+        }
+        assert_eq!(n, 3);
+    }
 }
