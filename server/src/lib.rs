@@ -1,1 +1,28 @@
-//! raftsweep-server (being written).
+//! raftsweep-server: the sweep service (service.md).
+//!
+//! - [`config`]: the CLI / environment configuration.
+//! - [`startup`]: [`startup::Application`] (bind, migrate, serve) and the router.
+//! - [`routes`]: one module per resource (`sweeps`, `runs`, `workers`, `exports`, `ops`).
+//! - [`domain`]: the rules (lease tokens, state transitions, backoff, progress,
+//!   statistics) without HTTP or SQL.
+//! - [`store`]: one function per SQL statement; the caller owns the transaction.
+//! - [`error`]: [`error::ApiError`] → `application/problem+json`.
+//! - [`reaper`]: takes back expired leases.
+//! - [`metrics`]: Prometheus counters and gauges.
+//! - [`local_workers`]: the in-process worker of the one-command local setup.
+
+pub mod config;
+pub mod csv_out;
+pub mod domain;
+pub mod error;
+pub mod extract;
+pub mod local_workers;
+pub mod metrics;
+pub mod openapi;
+pub mod reaper;
+pub mod routes;
+pub mod startup;
+pub mod store;
+
+pub use config::ServerConfig;
+pub use startup::{AppState, Application};

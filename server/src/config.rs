@@ -1,0 +1,193 @@
+//! The server's configuration: a documented CLI (`raftsweep-server --help` is the
+//! reference), each flag also readable from a `RAFTSWEEP_…` environment variable.
+//!
+//! Durations are `*_s` numbers (fractions allowed, so tests can use short leases) behind
+//! `Duration` accessors.
+
+use anyhow::{Context, bail};
+use clap::Parser;
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// Longest backoff before a retry, whatever the attempt number.
+pub const MAX_RETRY_BACKOFF_S: f64 = 300.0;
+
+/// `raftsweep-server`: the sweep service with an embedded SQLite store and in-process
+/// workers.
+#[derive(Clone, Debug, Parser)]
+#[command(name = "raftsweep-server", version, about, long_about = None)]
+pub struct ServerConfig {
+    /// SQLite database file (created, with its schema, if missing).
+    #[arg(long, env = "RAFTSWEEP_DB", default_value = "./raftsweep.db")]
+    pub db: PathBuf,
+
+    /// Address to listen on (`HOST:PORT`; port 0 picks a free port).
+    #[arg(long, env = "RAFTSWEEP_LISTEN", default_value = "127.0.0.1:8080")]
+    pub listen: String,
+
+    /// Runs executed in this process at once (one in-process worker with this
+    /// concurrency); default: the number of cores; 0 runs none.
+    #[arg(long, env = "RAFTSWEEP_LOCAL_WORKERS")]
+    pub local_workers: Option<usize>,
+
+    /// Lease length in seconds: a run whose worker has not sent a heartbeat for this
+    /// long is taken back by the reaper.
+    #[arg(long, env = "RAFTSWEEP_LEASE_TTL_S", default_value_t = 30.0)]
+    pub lease_ttl_s: f64,
+
+    /// Heartbeat interval in seconds told to workers at registration (must be below
+    /// the lease TTL).
+    #[arg(long, env = "RAFTSWEEP_HEARTBEAT_EVERY_S", default_value_t = 10.0)]
+    pub heartbeat_every_s: f64,
+
+    /// Longest a claim long-poll waits, in seconds, whatever the worker asks for.
+    #[arg(long, env = "RAFTSWEEP_MAX_POLL_S", default_value_t = 20.0)]
+    pub max_poll_s: f64,
+
+    /// How often the reaper looks for expired leases, in seconds.
+    #[arg(long, env = "RAFTSWEEP_REAPER_EVERY_S", default_value_t = 1.0)]
+    pub reaper_every_s: f64,
+
+    /// Base of the retry backoff in seconds: retry k waits base·2^(k−1), at most 300 s.
+    #[arg(long, env = "RAFTSWEEP_RETRY_BACKOFF_S", default_value_t = 5.0)]
+    pub retry_backoff_s: f64,
+
+    /// Most runs (cells × seeds) one sweep may expand to.
+    #[arg(long, env = "RAFTSWEEP_MAX_RUNS_PER_SWEEP", default_value_t = 10_000)]
+    pub max_runs_per_sweep: usize,
+}
+
+impl ServerConfig {
+    /// The defaults with `db` as the database and port 0 on loopback, no local workers
+    /// (for tests and embedding).
+    pub fn for_tests(db: impl Into<PathBuf>) -> Self {
+        Self {
+            db: db.into(),
+            listen: "127.0.0.1:0".into(),
+            local_workers: Some(0),
+            lease_ttl_s: 30.0,
+            heartbeat_every_s: 10.0,
+            max_poll_s: 20.0,
+            reaper_every_s: 1.0,
+            retry_backoff_s: 5.0,
+            max_runs_per_sweep: 10_000,
+        }
+    }
+
+    /// Checks the numbers hang together.
+    pub fn validate(&self) -> anyhow::Result<()> {
+        let positive = |name: &str, v: f64| {
+            if !(v > 0.0) || !v.is_finite() {
+                bail!("--{name} must be a positive number of seconds, got {v}");
+            }
+            Ok(())
+        };
+        positive("lease-ttl-s", self.lease_ttl_s)?;
+        positive("heartbeat-every-s", self.heartbeat_every_s)?;
+        positive("reaper-every-s", self.reaper_every_s)?;
+        if self.heartbeat_every_s >= self.lease_ttl_s {
+            bail!(
+                "--heartbeat-every-s ({}) must be below --lease-ttl-s ({})",
+                self.heartbeat_every_s,
+                self.lease_ttl_s
+            );
+        }
+        if !(self.max_poll_s >= 0.0) || !self.max_poll_s.is_finite() {
+            bail!(
+                "--max-poll-s must be a non-negative number, got {}",
+                self.max_poll_s
+            );
+        }
+        if !(self.retry_backoff_s >= 0.0) || !self.retry_backoff_s.is_finite() {
+            bail!(
+                "--retry-backoff-s must be a non-negative number, got {}",
+                self.retry_backoff_s
+            );
+        }
+        if self.max_runs_per_sweep == 0 {
+            bail!("--max-runs-per-sweep must be at least 1");
+        }
+        Ok(())
+    }
+
+    /// Local worker slots: the flag, or the number of cores.
+    pub fn local_workers(&self) -> usize {
+        self.local_workers.unwrap_or_else(cores)
+    }
+
+    pub fn lease_ttl(&self) -> Duration {
+        Duration::from_secs_f64(self.lease_ttl_s)
+    }
+
+    pub fn heartbeat_every(&self) -> Duration {
+        Duration::from_secs_f64(self.heartbeat_every_s)
+    }
+
+    pub fn max_poll(&self) -> Duration {
+        Duration::from_secs_f64(self.max_poll_s)
+    }
+
+    pub fn reaper_every(&self) -> Duration {
+        Duration::from_secs_f64(self.reaper_every_s)
+    }
+
+    pub fn retry_backoff(&self) -> Duration {
+        Duration::from_secs_f64(self.retry_backoff_s)
+    }
+
+    /// The database path as a string for log lines.
+    pub fn db_display(&self) -> String {
+        self.db.display().to_string()
+    }
+
+    /// Parses `--listen` early so a typo fails with the flag's name.
+    pub fn listen_addr(&self) -> anyhow::Result<String> {
+        if self.listen.trim().is_empty() {
+            bail!("--listen must be HOST:PORT");
+        }
+        let (_, port) = self
+            .listen
+            .rsplit_once(':')
+            .context("--listen must be HOST:PORT")?;
+        port.parse::<u16>()
+            .with_context(|| format!("--listen {}: bad port", self.listen))?;
+        Ok(self.listen.clone())
+    }
+}
+
+/// Number of cores this process may use (1 if unknown).
+pub fn cores() -> usize {
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_defaults_are_those_documented() {
+        let c = ServerConfig::parse_from(["raftsweep-server"]);
+        assert_eq!(c.db, PathBuf::from("./raftsweep.db"));
+        assert_eq!(c.listen, "127.0.0.1:8080");
+        assert_eq!(
+            (c.lease_ttl_s, c.heartbeat_every_s, c.max_poll_s),
+            (30.0, 10.0, 20.0)
+        );
+        assert_eq!((c.reaper_every_s, c.retry_backoff_s), (1.0, 5.0));
+        assert_eq!(c.max_runs_per_sweep, 10_000);
+        assert_eq!(c.local_workers(), cores());
+        c.validate().unwrap();
+    }
+
+    #[test]
+    fn a_heartbeat_slower_than_the_lease_is_refused() {
+        let mut c = ServerConfig::for_tests("x.db");
+        c.heartbeat_every_s = 30.0;
+        assert!(c.validate().is_err());
+        c.heartbeat_every_s = 0.5;
+        c.lease_ttl_s = 1.0;
+        c.validate().unwrap();
+    }
+}

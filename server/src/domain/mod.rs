@@ -1,0 +1,14 @@
+//! The service's rules, free of HTTP and SQL: lease tokens, state transitions, retry
+//! backoff, progress and ETA, cross-seed statistics, listing cursors, idempotency.
+//!
+//! Routes convert requests into these types and ask these functions what should
+//! happen; the store then writes it.
+
+pub mod backoff;
+pub mod lease;
+pub mod page;
+pub mod progress;
+pub mod states;
+pub mod stats;
+pub mod sweep;
+pub mod time;

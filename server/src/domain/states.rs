@@ -1,0 +1,215 @@
+//! State rules (service.md, "Runs and workers").
+//!
+//! Runs: `queued → running → succeeded | failed | cancelled`, `running → retry_wait →
+//! running`, `running → queued` on release. Sweeps: `active | paused | cancelled |
+//! completed`. Users act on sweeps; workers learn of it through heartbeat replies.
+
+use raftsweep_api::types::{Command, FailureClass, RunState, SweepState};
+use std::fmt;
+
+/// What a user can do to a sweep.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SweepAction {
+    /// Stop for good: pending runs are cancelled now, running runs at their next
+    /// heartbeat.
+    Cancel,
+    /// Hold: queued runs stay queued but are not handed out; running runs are released.
+    Pause,
+    /// Undo a pause.
+    Resume,
+    /// Put failed runs back in the queue with a fresh attempt budget.
+    Retry,
+}
+
+impl SweepAction {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SweepAction::Cancel => "cancel",
+            SweepAction::Pause => "pause",
+            SweepAction::Resume => "resume",
+            SweepAction::Retry => "retry",
+        }
+    }
+}
+
+/// An action the sweep's state does not allow (409).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct IllegalTransition {
+    pub action: SweepAction,
+    pub from: SweepState,
+}
+
+impl fmt::Display for IllegalTransition {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "cannot {} a sweep that is {}",
+            self.action.as_str(),
+            self.from.as_str()
+        )
+    }
+}
+
+/// The sweep state after `action` on a sweep in state `from`.
+///
+/// Repeating an action (pausing a paused sweep, cancelling a cancelled one, resuming an
+/// active one) is allowed and changes nothing. A completed sweep can only be retried
+/// (it becomes active again if failed runs were re-queued); a cancelled one nothing.
+/// Retry keeps a paused sweep paused: its re-queued runs wait for the resume.
+pub fn next_sweep_state(
+    action: SweepAction,
+    from: SweepState,
+) -> Result<SweepState, IllegalTransition> {
+    use SweepAction as A;
+    use SweepState as S;
+    let illegal = Err(IllegalTransition { action, from });
+    match (action, from) {
+        (A::Cancel, S::Active | S::Paused | S::Cancelled) => Ok(S::Cancelled),
+        (A::Cancel, S::Completed) => illegal,
+        (A::Pause, S::Active | S::Paused) => Ok(S::Paused),
+        (A::Pause, S::Cancelled | S::Completed) => illegal,
+        (A::Resume, S::Active | S::Paused) => Ok(S::Active),
+        (A::Resume, S::Cancelled | S::Completed) => illegal,
+        (A::Retry, S::Active | S::Completed) => Ok(S::Active),
+        (A::Retry, S::Paused) => Ok(S::Paused),
+        (A::Retry, S::Cancelled) => illegal,
+    }
+}
+
+/// What a heartbeat reply tells the worker of a run in a sweep in state `sweep`.
+pub fn command_for(sweep: SweepState) -> Command {
+    match sweep {
+        SweepState::Cancelled => Command::Cancel,
+        SweepState::Paused => Command::Pause,
+        SweepState::Active | SweepState::Completed => Command::Continue,
+    }
+}
+
+/// The state of a run its worker released (no attempt spent).
+pub fn after_release(sweep: SweepState) -> RunState {
+    match sweep {
+        SweepState::Cancelled => RunState::Cancelled,
+        _ => RunState::Queued,
+    }
+}
+
+/// Why an attempt ended without success.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum AttemptFailure {
+    /// The worker reported a failure of this class.
+    Reported(FailureClass),
+    /// The lease ran out (the reaper found it).
+    LeaseExpired,
+}
+
+impl AttemptFailure {
+    /// Worth another attempt: infrastructure failures and lost leases.
+    pub fn is_retried(self) -> bool {
+        match self {
+            AttemptFailure::Reported(c) => c.is_retried(),
+            AttemptFailure::LeaseExpired => true,
+        }
+    }
+}
+
+/// The state of a run after a failed attempt, with `attempts_used` attempts spent
+/// (including this one) of `max_attempts`.
+///
+/// Divergence and invalid input fail the run at once. Retried failures go to
+/// `retry_wait` while attempts remain, else fail the run. In a cancelled sweep a
+/// retried failure cancels the run instead (it would never be handed out again).
+pub fn after_failure(
+    failure: AttemptFailure,
+    attempts_used: u32,
+    max_attempts: u32,
+    sweep: SweepState,
+) -> RunState {
+    if !failure.is_retried() {
+        return RunState::Failed;
+    }
+    if sweep == SweepState::Cancelled {
+        return RunState::Cancelled;
+    }
+    if attempts_used < max_attempts {
+        RunState::RetryWait
+    } else {
+        RunState::Failed
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use raftsweep_api::types::FailureClass as F;
+
+    #[test]
+    fn a_cancelled_sweep_can_be_neither_resumed_nor_retried() {
+        for action in [SweepAction::Resume, SweepAction::Retry, SweepAction::Pause] {
+            assert!(next_sweep_state(action, SweepState::Cancelled).is_err());
+        }
+        assert_eq!(
+            next_sweep_state(SweepAction::Cancel, SweepState::Cancelled),
+            Ok(SweepState::Cancelled)
+        );
+    }
+
+    #[test]
+    fn pause_and_resume_round_trip_and_repeat_harmlessly() {
+        let s = next_sweep_state(SweepAction::Pause, SweepState::Active).unwrap();
+        assert_eq!(s, SweepState::Paused);
+        assert_eq!(
+            next_sweep_state(SweepAction::Pause, s),
+            Ok(SweepState::Paused)
+        );
+        assert_eq!(
+            next_sweep_state(SweepAction::Resume, s),
+            Ok(SweepState::Active)
+        );
+        assert!(next_sweep_state(SweepAction::Cancel, SweepState::Completed).is_err());
+        assert_eq!(
+            next_sweep_state(SweepAction::Retry, SweepState::Completed),
+            Ok(SweepState::Active)
+        );
+    }
+
+    #[test]
+    fn heartbeat_commands_follow_the_sweep() {
+        assert_eq!(command_for(SweepState::Active), Command::Continue);
+        assert_eq!(command_for(SweepState::Paused), Command::Pause);
+        assert_eq!(command_for(SweepState::Cancelled), Command::Cancel);
+        assert_eq!(after_release(SweepState::Paused), RunState::Queued);
+        assert_eq!(after_release(SweepState::Cancelled), RunState::Cancelled);
+    }
+
+    #[test]
+    fn only_infrastructure_failures_and_lost_leases_are_retried() {
+        let a = SweepState::Active;
+        let r = AttemptFailure::Reported;
+        assert_eq!(after_failure(r(F::Divergence), 1, 3, a), RunState::Failed);
+        assert_eq!(after_failure(r(F::InvalidInput), 1, 3, a), RunState::Failed);
+        assert_eq!(
+            after_failure(r(F::Infrastructure), 1, 3, a),
+            RunState::RetryWait
+        );
+        assert_eq!(
+            after_failure(r(F::Infrastructure), 3, 3, a),
+            RunState::Failed
+        );
+        assert_eq!(
+            after_failure(AttemptFailure::LeaseExpired, 2, 3, a),
+            RunState::RetryWait
+        );
+        assert_eq!(
+            after_failure(AttemptFailure::LeaseExpired, 3, 3, a),
+            RunState::Failed
+        );
+        assert_eq!(
+            after_failure(AttemptFailure::LeaseExpired, 1, 3, SweepState::Cancelled),
+            RunState::Cancelled
+        );
+        assert_eq!(
+            after_failure(r(F::Divergence), 1, 3, SweepState::Cancelled),
+            RunState::Failed
+        );
+    }
+}

@@ -1,0 +1,169 @@
+//! `ApiError`: every error a handler returns, as an `application/problem+json` reply
+//! (RFC 9457) in the shape of [`raftsweep_api::Problem`].
+//!
+//! Each variant's doc names its status and problem `type`. A 500 logs its cause chain
+//! and answers generically.
+
+use axum::http::{HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use raftsweep_api::problem::{FieldError, PROBLEM_JSON, Problem};
+
+/// Problem type of a stale lease (fencing).
+pub const STALE_LEASE: &str = "/problems/stale-lease";
+
+#[derive(Debug, thiserror::Error)]
+pub enum ApiError {
+    /// 422 `/problems/validation`: the request is well-formed but some fields are wrong;
+    /// `errors` names each.
+    #[error("validation failed: {0:?}")]
+    Validation(Vec<FieldError>),
+    /// 400 `/problems/bad-request`: the body is not JSON, or not sent as JSON.
+    #[error("bad request: {0}")]
+    BadRequest(String),
+    /// 404 `/problems/not-found`.
+    #[error("not found: {0}")]
+    NotFound(String),
+    /// 409 `/problems/stale-lease`: the lease token is not the run's current one, or the
+    /// run is no longer running; nothing was changed.
+    #[error("stale lease on run {run_id}")]
+    StaleLease { run_id: i64 },
+    /// 409 `/problems/conflict`: the resource's state does not allow the action.
+    #[error("conflict: {0}")]
+    Conflict(String),
+    /// 413 `/problems/payload-too-large`.
+    #[error("payload too large: {0}")]
+    PayloadTooLarge(String),
+    /// 503 `/problems/unavailable`: a dependency (the database) does not answer.
+    #[error("unavailable: {0}")]
+    Unavailable(String),
+    /// 500 `/problems/internal`: a bug or an I/O failure; logged with its causes.
+    #[error(transparent)]
+    Internal(#[from] anyhow::Error),
+}
+
+impl From<sqlx::Error> for ApiError {
+    fn from(e: sqlx::Error) -> Self {
+        ApiError::Internal(anyhow::Error::new(e).context("database"))
+    }
+}
+
+impl ApiError {
+    /// A 422 about one field.
+    pub fn field(field: impl Into<String>, reason: impl Into<String>) -> Self {
+        ApiError::Validation(vec![FieldError::new(field, reason)])
+    }
+
+    pub fn status(&self) -> StatusCode {
+        match self {
+            ApiError::Validation(_) => StatusCode::UNPROCESSABLE_ENTITY,
+            ApiError::BadRequest(_) => StatusCode::BAD_REQUEST,
+            ApiError::NotFound(_) => StatusCode::NOT_FOUND,
+            ApiError::StaleLease { .. } | ApiError::Conflict(_) => StatusCode::CONFLICT,
+            ApiError::PayloadTooLarge(_) => StatusCode::PAYLOAD_TOO_LARGE,
+            ApiError::Unavailable(_) => StatusCode::SERVICE_UNAVAILABLE,
+            ApiError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
+        }
+    }
+
+    /// The problem document.
+    pub fn problem(&self) -> Problem {
+        let (kind, title, detail, errors) = match self {
+            ApiError::Validation(errors) => (
+                "/problems/validation",
+                "Invalid request",
+                Some(format!(
+                    "{} field{} failed validation",
+                    errors.len(),
+                    if errors.len() == 1 { "" } else { "s" }
+                )),
+                errors.clone(),
+            ),
+            ApiError::BadRequest(d) => (
+                "/problems/bad-request",
+                "Bad request",
+                Some(d.clone()),
+                vec![],
+            ),
+            ApiError::NotFound(d) => ("/problems/not-found", "Not found", Some(d.clone()), vec![]),
+            ApiError::StaleLease { run_id } => (
+                STALE_LEASE,
+                "Stale lease",
+                Some(format!(
+                    "the lease token is not the current lease of run {run_id} (expired, \
+                     taken back or ended); nothing was changed"
+                )),
+                vec![],
+            ),
+            ApiError::Conflict(d) => ("/problems/conflict", "Conflict", Some(d.clone()), vec![]),
+            ApiError::PayloadTooLarge(d) => (
+                "/problems/payload-too-large",
+                "Payload too large",
+                Some(d.clone()),
+                vec![],
+            ),
+            ApiError::Unavailable(d) => (
+                "/problems/unavailable",
+                "Unavailable",
+                Some(d.clone()),
+                vec![],
+            ),
+            ApiError::Internal(_) => (
+                "/problems/internal",
+                "Internal server error",
+                Some("the server failed to handle the request; see its log".into()),
+                vec![],
+            ),
+        };
+        Problem {
+            kind: kind.into(),
+            title: title.into(),
+            status: self.status().as_u16(),
+            detail,
+            errors,
+        }
+    }
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        match &self {
+            ApiError::Internal(e) => tracing::error!(error = ?e, "request failed"),
+            ApiError::Unavailable(d) => tracing::warn!(detail = %d, "unavailable"),
+            _ => tracing::debug!(error = %self, "request refused"),
+        }
+        problem_response(&self.problem())
+    }
+}
+
+/// A problem document as a response with its status and media type.
+pub fn problem_response(p: &Problem) -> Response {
+    let status = StatusCode::from_u16(p.status).unwrap_or(StatusCode::INTERNAL_SERVER_ERROR);
+    let body = serde_json::to_vec(p).unwrap_or_else(|_| b"{}".to_vec());
+    let mut resp = (status, body).into_response();
+    resp.headers_mut()
+        .insert(header::CONTENT_TYPE, HeaderValue::from_static(PROBLEM_JSON));
+    resp
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn validation_problems_carry_their_fields() {
+        let e = ApiError::field("/solver/level", "must be in 1..=7, got 12");
+        let p = e.problem();
+        assert_eq!((p.status, p.kind.as_str()), (422, "/problems/validation"));
+        assert_eq!(p.errors[0].field, "/solver/level");
+        let p = ApiError::StaleLease { run_id: 3 }.problem();
+        assert_eq!((p.status, p.kind.as_str()), (409, STALE_LEASE));
+    }
+
+    #[test]
+    fn internal_errors_do_not_leak_their_cause() {
+        let e = ApiError::Internal(anyhow::anyhow!("secret path /etc/x"));
+        let p = e.problem();
+        assert_eq!(p.status, 500);
+        assert!(!p.detail.unwrap().contains("secret"));
+    }
+}

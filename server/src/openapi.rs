@@ -1,0 +1,87 @@
+//! The OpenAPI description served at `/api/v1/openapi.json`, generated from the
+//! handlers' `#[utoipa::path]` annotations and the `raftsweep-api` types' schemas.
+
+use crate::routes::{exports, ops, runs, sweeps, workers};
+use raftsweep_api::problem::{FieldError, Problem};
+use raftsweep_api::spec::{
+    Axis, Cell, Composition, CompositionSpec, Scale, Seeds, Sweep, SweepSpec,
+};
+use raftsweep_api::types::*;
+
+#[derive(utoipa::OpenApi)]
+#[openapi(
+    info(
+        title = "raftsweep",
+        description = "Parameter sweeps of a lipid-domain phase-field solver: sweeps, runs, \
+                       workers, statistics and CSV exports. Errors are application/problem+json."
+    ),
+    paths(
+        sweeps::create_sweep,
+        sweeps::list_sweeps,
+        sweeps::get_sweep,
+        sweeps::cancel_sweep,
+        sweeps::pause_sweep,
+        sweeps::resume_sweep,
+        sweeps::retry_sweep,
+        sweeps::list_sweep_runs,
+        runs::get_run,
+        runs::get_timeseries,
+        exports::get_stats,
+        exports::results_csv,
+        exports::timeseries_csv,
+        exports::stats_csv,
+        workers::register,
+        workers::claim,
+        workers::heartbeat,
+        workers::upload_samples,
+        workers::complete,
+        workers::fail,
+        workers::release,
+        ops::healthz,
+        ops::readyz,
+        ops::metrics,
+        ops::openapi,
+    ),
+    components(schemas(
+        Problem, FieldError, SweepSpec, Axis, Seeds, Scale, CompositionSpec, Composition, Sweep,
+        Cell, SweepState, RunState, StateCounts, SweepView, SweepSummary, ActionReply, Progress,
+        FailureClass, AttemptOutcome, AttemptView, RunView, RunSummaryView, SampleRecord,
+        TimeSeries, Summary, StatsPoint, CellStats, SweepStats, RegisterWorker, WorkerRegistered,
+        ClaimRequest, Lease, Heartbeat, Command, HeartbeatReply, SampleBatch, SamplesAccepted,
+        CompleteRun, FailRun, ReleaseRun, RunStateReply, Health,
+    )),
+    tags(
+        (name = "sweeps", description = "Submit, follow and steer sweeps"),
+        (name = "runs", description = "One run and its time series"),
+        (name = "exports", description = "Cross-seed statistics and CSV downloads"),
+        (name = "workers", description = "The worker protocol (lease-fenced)"),
+        (name = "ops", description = "Health, readiness, metrics, this document"),
+    )
+)]
+pub struct ApiDoc;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use utoipa::OpenApi;
+
+    #[test]
+    fn the_document_lists_every_route() {
+        let doc = ApiDoc::openapi();
+        let paths: Vec<&str> = doc.paths.paths.keys().map(String::as_str).collect();
+        for p in [
+            "/api/v1/sweeps",
+            "/api/v1/sweeps/{id}",
+            "/api/v1/sweeps/{id}/cancel",
+            "/api/v1/sweeps/{id}/runs",
+            "/api/v1/sweeps/{id}/timeseries.csv",
+            "/api/v1/runs/{id}/heartbeat",
+            "/api/v1/workers/{id}/claim",
+            "/readyz",
+            "/api/v1/openapi.json",
+        ] {
+            assert!(paths.contains(&p), "{p} missing from {paths:?}");
+        }
+        assert!(doc.components.unwrap().schemas.contains_key("SweepView"));
+    }
+}

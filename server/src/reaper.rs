@@ -1,0 +1,115 @@
+//! The reaper: takes back runs whose lease expired (the worker crashed or lost
+//! contact). Each expired attempt is kept with outcome `expired`; the run waits for a
+//! retry with backoff while attempts remain, fails once they are spent (its error names
+//! the expired attempts), and is cancelled if its sweep was.
+
+use crate::domain::backoff::retry_backoff_ms;
+use crate::domain::states::{AttemptFailure, after_failure};
+use crate::domain::time::now_ms;
+use crate::metrics::Metrics;
+use crate::routes::sweep_state;
+use crate::startup::AppState;
+use crate::store;
+use crate::store::attempts::AttemptEnd;
+use crate::store::runs::LeaseEnd;
+use anyhow::Context;
+use raftsweep_api::types::RunState;
+use tokio::time::MissedTickBehavior;
+use tokio_util::sync::CancellationToken;
+
+/// Runs a reaper pass every `reaper_every_s` until `shutdown` is cancelled.
+pub async fn run_until_stopped(state: AppState, shutdown: CancellationToken) -> anyhow::Result<()> {
+    let mut tick = tokio::time::interval(state.config.reaper_every());
+    tick.set_missed_tick_behavior(MissedTickBehavior::Delay);
+    loop {
+        tokio::select! {
+            _ = shutdown.cancelled() => return Ok(()),
+            _ = tick.tick() => {}
+        }
+        if let Err(e) = reap_expired_leases(&state).await {
+            tracing::error!(error = ?e, "reaper pass failed");
+        }
+    }
+}
+
+/// One pass, in one write transaction; how many leases it took back.
+pub async fn reap_expired_leases(state: &AppState) -> anyhow::Result<usize> {
+    let now = now_ms();
+    let mut tx = state.db.writer.begin().await.context("reaper: begin")?;
+    let expired = store::runs::find_expired_runs(&mut tx, now).await?;
+    if expired.is_empty() {
+        return Ok(0);
+    }
+    let mut requeued = false;
+    for run in &expired {
+        let used = run.attempts_used.max(0) as u32;
+        let sweep = sweep_state(&run.sweep_state).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let next = after_failure(
+            AttemptFailure::LeaseExpired,
+            used,
+            run.max_attempts.max(0) as u32,
+            sweep,
+        );
+        store::attempts::end_attempt(
+            &mut tx,
+            run.id,
+            run.current_attempt,
+            &AttemptEnd {
+                outcome: "expired",
+                error_class: None,
+                error: Some("lease expired"),
+                now_ms: now,
+            },
+        )
+        .await?;
+        let error = match next {
+            RunState::Failed => {
+                let lost = store::attempts::expired_attempts(&mut tx, run.id).await?;
+                let list: Vec<String> = lost.iter().map(i64::to_string).collect();
+                Some(format!(
+                    "lease expired on attempt{} {} of {}; giving up",
+                    if lost.len() == 1 { "" } else { "s" },
+                    list.join(", "),
+                    run.max_attempts
+                ))
+            }
+            RunState::RetryWait => Some(format!("attempt {}: lease expired", run.current_attempt)),
+            _ => None,
+        };
+        let not_before = (next == RunState::RetryWait)
+            .then(|| now + retry_backoff_ms(state.config.retry_backoff(), used));
+        store::runs::end_lease(
+            &mut tx,
+            run.id,
+            &run.lease_token,
+            &LeaseEnd {
+                state: next.as_str(),
+                not_before_ms: not_before,
+                error: error.as_deref(),
+                refund_attempt: false,
+                now_ms: now,
+            },
+        )
+        .await?;
+        if next.is_terminal()
+            && store::sweeps::complete_sweep_if_done(&mut tx, run.sweep_id, now).await?
+        {
+            tracing::info!(sweep_id = run.sweep_id, "sweep completed");
+        }
+        requeued |= next == RunState::RetryWait;
+        tracing::info!(
+            run_id = run.id,
+            sweep_id = run.sweep_id,
+            attempt = run.current_attempt,
+            worker_id = run.worker_id,
+            next = next.as_str(),
+            "lease expired"
+        );
+    }
+    tx.commit().await.context("reaper: commit")?;
+    Metrics::inc(&state.metrics.reaped_leases, expired.len() as u64);
+    if requeued {
+        state.wake_claimers();
+    }
+    Ok(expired.len())
+}

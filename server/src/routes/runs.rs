@@ -1,0 +1,169 @@
+//! `/runs/{id}`: one run with its attempts and provenance, and its time series (JSON,
+//! or CSV for `Accept: text/csv` / `?format=csv`), readable while it runs.
+
+use super::{attempt_outcome, failure_class, from_json, run_state};
+use crate::csv_out::{self, TEXT_CSV};
+use crate::domain::time::rfc3339;
+use crate::error::ApiError;
+use crate::extract::{AppPath, AppQuery};
+use crate::routes::exports::CellColumns;
+use crate::startup::AppState;
+use crate::store;
+use axum::Router;
+use axum::extract::State;
+use axum::http::{HeaderMap, HeaderValue, header};
+use axum::response::{IntoResponse, Response};
+use axum::routing::get;
+use raftsweep_api::types::{AttemptView, Progress, RunView, TimeSeries};
+use raftsweep_api::{Problem, RunConfig, columns};
+use serde::Deserialize;
+use serde_json::Value;
+
+pub fn router() -> Router<AppState> {
+    Router::new()
+        .route("/runs/{id}", get(get_run))
+        .route("/runs/{id}/timeseries", get(get_timeseries))
+}
+
+/// A run: cell, solver configuration, progress, attempts (with their sample counts),
+/// provenance and error.
+#[utoipa::path(
+    get, path = "/api/v1/runs/{id}", tag = "runs",
+    params(("id" = i64, Path, description = "Run id")),
+    responses(
+        (status = 200, body = RunView),
+        (status = 404, body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn get_run(
+    State(state): State<AppState>,
+    AppPath(id): AppPath<i64>,
+) -> Result<axum::Json<RunView>, ApiError> {
+    let mut tx = state.db.reader.begin().await?;
+    let row = store::runs::get_run(&mut tx, id)
+        .await?
+        .ok_or_else(|| ApiError::NotFound(format!("no run {id}")))?;
+    let attempts = store::attempts::list_attempts(&mut tx, id).await?;
+    tx.commit().await?;
+    let config: RunConfig = from_json("run config", &row.config_json)?;
+    let provenance: Option<Value> = row
+        .summary_json
+        .as_deref()
+        .map(|s| from_json("run summary", s))
+        .transpose()?;
+    let samples = attempts
+        .iter()
+        .find(|a| Some(a.attempt) == row.current_attempt)
+        .map_or(0, |a| a.samples.max(0) as u64);
+    let attempts = attempts
+        .into_iter()
+        .map(|a| {
+            Ok(AttemptView {
+                attempt: a.attempt.max(0) as u32,
+                worker_id: a.worker_id,
+                worker_name: a.worker_name,
+                started_at: rfc3339(a.started_at_ms),
+                ended_at: a.ended_at_ms.map(rfc3339),
+                outcome: attempt_outcome(&a.outcome)?,
+                error_class: a.error_class.as_deref().and_then(failure_class),
+                error: a.error,
+                samples: a.samples.max(0) as u64,
+            })
+        })
+        .collect::<Result<Vec<_>, ApiError>>()?;
+    Ok(axum::Json(RunView {
+        id: row.id,
+        sweep_id: row.sweep_id,
+        cell_id: row.cell_key,
+        seed: store::from_db(row.seed),
+        state: run_state(&row.state)?,
+        cell: from_json("cell", &row.cell_json)?,
+        config,
+        progress: Progress {
+            t_s: row.t_s,
+            t_final_s: row.t_final_s,
+            steps: store::from_db(row.steps),
+            wall_s: row.wall_s,
+        },
+        attempts_used: row.attempts_used.max(0) as u32,
+        max_attempts: row.max_attempts.max(0) as u32,
+        attempts,
+        current_attempt: row.current_attempt.map(|a| a.max(0) as u32),
+        samples,
+        provenance,
+        error: row.error,
+        created_at: rfc3339(row.created_at_ms),
+        finished_at: row.finished_at_ms.map(rfc3339),
+    }))
+}
+
+/// `?format=` of the time series.
+#[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+pub struct FormatQuery {
+    /// `json` (default) or `csv`; without it, `Accept: text/csv` asks for CSV.
+    pub format: Option<String>,
+}
+
+/// The samples of the run's current attempt by output index.
+#[utoipa::path(
+    get, path = "/api/v1/runs/{id}/timeseries", tag = "runs",
+    params(("id" = i64, Path, description = "Run id"), FormatQuery),
+    responses(
+        (status = 200, body = TimeSeries, description = "JSON, or text/csv with the timeseries.csv header"),
+        (status = 404, body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Unknown format", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn get_timeseries(
+    State(state): State<AppState>,
+    AppPath(id): AppPath<i64>,
+    AppQuery(q): AppQuery<FormatQuery>,
+    headers: HeaderMap,
+) -> Result<Response, ApiError> {
+    let csv = match q.format.as_deref() {
+        Some("csv") => true,
+        Some("json") => false,
+        Some(other) => {
+            return Err(ApiError::field(
+                "format",
+                format!("must be \"json\" or \"csv\", got {other:?}"),
+            ));
+        }
+        None => headers
+            .get(header::ACCEPT)
+            .and_then(|v| v.to_str().ok())
+            .is_some_and(|a| a.contains("text/csv")),
+    };
+    let mut tx = state.db.reader.begin().await?;
+    let row = store::runs::get_run(&mut tx, id)
+        .await?
+        .ok_or_else(|| ApiError::NotFound(format!("no run {id}")))?;
+    let samples = match row.current_attempt {
+        Some(attempt) => store::samples::list_samples(&mut tx, id, attempt).await?,
+        None => Vec::new(),
+    };
+    tx.commit().await?;
+    if !csv {
+        return Ok(axum::Json(TimeSeries {
+            run_id: id,
+            state: run_state(&row.state)?,
+            attempt: row.current_attempt.map(|a| a.max(0) as u32),
+            samples,
+        })
+        .into_response());
+    }
+    let cell = CellColumns::from_json(row.cell_key.clone(), &row.cell_json)?;
+    let prefix = cell.run_prefix(row.sweep_id, id, store::from_db(row.seed));
+    let mut buf = Vec::with_capacity(256 * (samples.len() + 1));
+    csv_out::push_header(&mut buf, &columns::timeseries_header());
+    for rec in &samples {
+        buf.extend_from_slice(&prefix);
+        csv_out::push_int(&mut buf, rec.output_index);
+        csv_out::push_sample(&mut buf, &rec.sample);
+        csv_out::end_row(&mut buf);
+    }
+    let mut resp = buf.into_response();
+    resp.headers_mut()
+        .insert(header::CONTENT_TYPE, HeaderValue::from_static(TEXT_CSV));
+    Ok(resp)
+}

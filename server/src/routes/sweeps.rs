@@ -1,0 +1,508 @@
+//! `/sweeps`: create, list, show, act on (cancel, pause, resume, retry) and list the
+//! runs of a sweep.
+
+use super::{from_json, run_state, sweep_state, to_json};
+use crate::domain::page::{PageRequest, encode_cursor};
+use crate::domain::progress::RunTally;
+use crate::domain::states::{SweepAction, next_sweep_state};
+use crate::domain::sweep::{IDEMPOTENCY_KEY, IdempotencyKey, distinct_cells, request_hash};
+use crate::domain::time::{now_ms, rfc3339};
+use crate::error::ApiError;
+use crate::extract::{AppJson, AppPath, AppQuery};
+use crate::startup::AppState;
+use crate::store;
+use axum::Router;
+use axum::extract::{DefaultBodyLimit, State};
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use raftsweep_api::Problem;
+use raftsweep_api::spec::{Limits, Sweep};
+use raftsweep_api::types::{
+    ActionReply, Page, Progress, RunState, RunSummaryView, SweepSummary, SweepView,
+};
+use serde::Deserialize;
+use serde_json::Value;
+use sqlx::SqliteConnection;
+
+/// Largest sweep specification accepted.
+pub const SWEEP_BODY_LIMIT: usize = 1024 * 1024;
+
+pub fn router() -> Router<AppState> {
+    Router::new()
+        .route(
+            "/sweeps",
+            post(create_sweep)
+                .layer(DefaultBodyLimit::max(SWEEP_BODY_LIMIT))
+                .get(list_sweeps),
+        )
+        .route("/sweeps/{id}", get(get_sweep))
+        .route("/sweeps/{id}/cancel", post(cancel_sweep))
+        .route("/sweeps/{id}/pause", post(pause_sweep))
+        .route("/sweeps/{id}/resume", post(resume_sweep))
+        .route("/sweeps/{id}/retry", post(retry_sweep))
+        .route("/sweeps/{id}/runs", get(list_sweep_runs))
+}
+
+/// Submit a sweep specification (`api::spec::SweepSpec` as JSON). Returns 201 with the
+/// new sweep; with an `Idempotency-Key` already used for the same document, 200 with
+/// the sweep it created; for a different document, 422.
+#[utoipa::path(
+    post, path = "/api/v1/sweeps", tag = "sweeps",
+    request_body(content = raftsweep_api::spec::SweepSpec, description = "The sweep specification"),
+    params(("Idempotency-Key" = Option<String>, Header, description = "Makes a retried submit return the first sweep")),
+    responses(
+        (status = 201, description = "Created", body = SweepView,
+         headers(("Location" = String, description = "/api/v1/sweeps/{id}"))),
+        (status = 200, description = "The sweep this Idempotency-Key created", body = SweepView),
+        (status = 400, description = "Not JSON", body = Problem, content_type = "application/problem+json"),
+        (status = 413, description = "Over 1 MiB", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Invalid fields", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn create_sweep(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    AppJson(doc): AppJson<Value>,
+) -> Result<Response, ApiError> {
+    let key = headers
+        .get(IDEMPOTENCY_KEY)
+        .map(|v| IdempotencyKey::parse(v.as_bytes()))
+        .transpose()
+        .map_err(|e| ApiError::Validation(vec![e]))?;
+    let limits = Limits {
+        max_runs: state.config.max_runs_per_sweep,
+    };
+    let sweep = Sweep::parse(&doc, &limits).map_err(ApiError::Validation)?;
+    let cells = distinct_cells(&sweep, &doc).map_err(ApiError::Validation)?;
+    let hash = request_hash(&doc);
+
+    // Encode everything before taking the writer, so the write transaction only writes.
+    let spec_json = to_json("spec", &doc)?;
+    let normalized_json = to_json("normalized sweep", &sweep)?;
+    let mut prepared = Vec::with_capacity(cells.len());
+    for (cell_key, cell) in &cells {
+        let cell_json = to_json("cell", cell)?;
+        let mut runs = Vec::with_capacity(sweep.seeds.len());
+        for &seed in &sweep.seeds {
+            let config = cell.run_config(seed);
+            runs.push((seed, to_json("run config", &config)?, config.t_final_s));
+        }
+        prepared.push((cell_key, cell, cell_json, runs));
+    }
+
+    let now = now_ms();
+    let mut tx = state.db.writer.begin().await?;
+    if let Some(key) = &key
+        && let Some((id, stored_hash)) =
+            store::sweeps::find_sweep_by_idempotency_key(&mut tx, key.as_str()).await?
+    {
+        tx.rollback().await?;
+        if stored_hash != hash {
+            return Err(ApiError::field(
+                IDEMPOTENCY_KEY,
+                format!("was used for sweep {id} with a different document"),
+            ));
+        }
+        let view = read_sweep_view(&state, id).await?;
+        return Ok(created(StatusCode::OK, view));
+    }
+    let sweep_id = store::sweeps::insert_sweep(
+        &mut tx,
+        &store::sweeps::NewSweep {
+            name: &sweep.name,
+            spec_json: &spec_json,
+            normalized_json: &normalized_json,
+            idempotency_key: key.as_ref().map(|k| k.as_str()),
+            request_hash: &hash,
+            priority: sweep.priority,
+            max_attempts: sweep.max_attempts,
+            now_ms: now,
+        },
+    )
+    .await?;
+    for (position, (cell_key, cell, cell_json, runs)) in prepared.iter().enumerate() {
+        let cell_id = store::cells::insert_cell(
+            &mut tx,
+            &store::cells::NewCell {
+                sweep_id,
+                cell_key,
+                position: position as i64,
+                eta_lo_pa_s_m: cell.eta_lo_pa_s_m,
+                eta_ld_pa_s_m: cell.eta_ld_pa_s_m,
+                line_tension_pn: cell.line_tension_pn,
+                cell_json,
+            },
+        )
+        .await?;
+        for (seed, config_json, t_final_s) in runs {
+            store::runs::insert_run(
+                &mut tx,
+                &store::runs::NewRun {
+                    sweep_id,
+                    cell_id,
+                    seed: *seed,
+                    priority: sweep.priority,
+                    config_json,
+                    max_attempts: sweep.max_attempts,
+                    t_final_s: *t_final_s,
+                    now_ms: now,
+                },
+            )
+            .await?;
+        }
+    }
+    tx.commit().await?;
+    state.wake_claimers();
+    tracing::info!(
+        sweep_id,
+        name = %sweep.name,
+        cells = cells.len(),
+        runs = sweep.run_count(),
+        "sweep created"
+    );
+    let view = read_sweep_view(&state, sweep_id).await?;
+    Ok(created(StatusCode::CREATED, view))
+}
+
+fn created(status: StatusCode, view: SweepView) -> Response {
+    let location = format!("{}/sweeps/{}", raftsweep_api::API_PREFIX, view.id);
+    let mut resp = (status, axum::Json(view)).into_response();
+    if let Ok(v) = HeaderValue::from_str(&location) {
+        resp.headers_mut().insert(header::LOCATION, v);
+    }
+    resp
+}
+
+/// `?limit=&cursor=` of a listing.
+#[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+pub struct ListQuery {
+    /// Items per page, 1–500 (default 50).
+    pub limit: Option<String>,
+    /// `next_cursor` of the previous page.
+    pub cursor: Option<String>,
+}
+
+/// Sweeps, newest first.
+#[utoipa::path(
+    get, path = "/api/v1/sweeps", tag = "sweeps", params(ListQuery),
+    responses(
+        (status = 200, body = Page<SweepSummary>),
+        (status = 422, description = "Bad limit or cursor", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn list_sweeps(
+    State(state): State<AppState>,
+    AppQuery(q): AppQuery<ListQuery>,
+) -> Result<axum::Json<Page<SweepSummary>>, ApiError> {
+    let page = PageRequest::parse(q.limit.as_deref(), q.cursor.as_deref())
+        .map_err(ApiError::Validation)?;
+    let mut tx = state.db.reader.begin().await?;
+    let mut heads = store::sweeps::list_sweeps(&mut tx, page.after, page.limit + 1).await?;
+    let next_cursor = if heads.len() > page.limit as usize {
+        heads.truncate(page.limit as usize);
+        heads.last().map(|h| encode_cursor(h.id))
+    } else {
+        None
+    };
+    let mut items = Vec::with_capacity(heads.len());
+    for h in heads {
+        let tally = read_tally(&mut tx, h.id, false).await?;
+        items.push(SweepSummary {
+            id: h.id,
+            name: h.name,
+            state: sweep_state(&h.state)?,
+            created_at: rfc3339(h.created_at_ms),
+            runs: tally.counts.total(),
+            progress: tally.progress(),
+            counts: tally.counts,
+        });
+    }
+    tx.commit().await?;
+    Ok(axum::Json(Page { items, next_cursor }))
+}
+
+/// A sweep: its spec, counts per run state, progress and ETA.
+#[utoipa::path(
+    get, path = "/api/v1/sweeps/{id}", tag = "sweeps",
+    params(("id" = i64, Path, description = "Sweep id")),
+    responses(
+        (status = 200, body = SweepView),
+        (status = 404, body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn get_sweep(
+    State(state): State<AppState>,
+    AppPath(id): AppPath<i64>,
+) -> Result<axum::Json<SweepView>, ApiError> {
+    Ok(axum::Json(read_sweep_view(&state, id).await?))
+}
+
+/// Tallies the runs of a sweep (with the mean succeeded wall time if `with_wall`).
+pub(crate) async fn read_tally(
+    conn: &mut SqliteConnection,
+    sweep_id: i64,
+    with_wall: bool,
+) -> Result<RunTally, ApiError> {
+    let mut tally = RunTally::default();
+    for (state, n, fraction) in store::runs::tally_runs(conn, sweep_id).await? {
+        tally.counts.add(run_state(&state)?, n.max(0) as u64);
+        tally.running_fraction += fraction;
+    }
+    if with_wall {
+        tally.mean_succeeded_wall_s = store::runs::mean_succeeded_wall_s(conn, sweep_id).await?;
+    }
+    Ok(tally)
+}
+
+/// The view of sweep `id` in one read transaction; 404 if there is none.
+pub(crate) async fn read_sweep_view(state: &AppState, id: i64) -> Result<SweepView, ApiError> {
+    let mut tx = state.db.reader.begin().await?;
+    let view = load_sweep_view(&mut tx, id).await?;
+    tx.commit().await?;
+    view.ok_or_else(|| ApiError::NotFound(format!("no sweep {id}")))
+}
+
+pub(crate) async fn load_sweep_view(
+    conn: &mut SqliteConnection,
+    id: i64,
+) -> Result<Option<SweepView>, ApiError> {
+    let Some(row) = store::sweeps::get_sweep(conn, id).await? else {
+        return Ok(None);
+    };
+    let spec: Value = from_json("spec", &row.spec_json)?;
+    let normalized: Sweep = from_json("normalized sweep", &row.normalized_json)?;
+    let cells = store::cells::count_cells(conn, id).await?;
+    let tally = read_tally(conn, id, true).await?;
+    Ok(Some(SweepView {
+        id: row.id,
+        name: row.name,
+        state: sweep_state(&row.state)?,
+        created_at: rfc3339(row.created_at_ms),
+        updated_at: rfc3339(row.updated_at_ms),
+        spec,
+        warnings: normalized.warnings.clone(),
+        normalized,
+        cells: cells.max(0) as u64,
+        runs: tally.counts.total(),
+        progress: tally.progress(),
+        eta_s: tally.eta_s(),
+        counts: tally.counts,
+    }))
+}
+
+/// Cancel: pending runs are cancelled now; running runs are told to stop at their
+/// next heartbeat. 409 on a completed sweep.
+#[utoipa::path(
+    post, path = "/api/v1/sweeps/{id}/cancel", tag = "sweeps",
+    params(("id" = i64, Path, description = "Sweep id")),
+    responses(
+        (status = 200, body = ActionReply),
+        (status = 404, body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "Not allowed in the sweep's state", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn cancel_sweep(
+    State(state): State<AppState>,
+    AppPath(id): AppPath<i64>,
+) -> Result<axum::Json<ActionReply>, ApiError> {
+    act_on_sweep(&state, id, SweepAction::Cancel).await
+}
+
+/// Pause: queued runs wait; running runs are released at their next heartbeat.
+#[utoipa::path(
+    post, path = "/api/v1/sweeps/{id}/pause", tag = "sweeps",
+    params(("id" = i64, Path, description = "Sweep id")),
+    responses(
+        (status = 200, body = ActionReply),
+        (status = 404, body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "Not allowed in the sweep's state", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn pause_sweep(
+    State(state): State<AppState>,
+    AppPath(id): AppPath<i64>,
+) -> Result<axum::Json<ActionReply>, ApiError> {
+    act_on_sweep(&state, id, SweepAction::Pause).await
+}
+
+/// Resume a paused sweep.
+#[utoipa::path(
+    post, path = "/api/v1/sweeps/{id}/resume", tag = "sweeps",
+    params(("id" = i64, Path, description = "Sweep id")),
+    responses(
+        (status = 200, body = ActionReply),
+        (status = 404, body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "Not allowed in the sweep's state", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn resume_sweep(
+    State(state): State<AppState>,
+    AppPath(id): AppPath<i64>,
+) -> Result<axum::Json<ActionReply>, ApiError> {
+    act_on_sweep(&state, id, SweepAction::Resume).await
+}
+
+/// Retry: failed runs go back to the queue with a fresh attempt budget (their attempts
+/// stay in the history); a completed sweep becomes active again.
+#[utoipa::path(
+    post, path = "/api/v1/sweeps/{id}/retry", tag = "sweeps",
+    params(("id" = i64, Path, description = "Sweep id")),
+    responses(
+        (status = 200, body = ActionReply),
+        (status = 404, body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "Not allowed in the sweep's state", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn retry_sweep(
+    State(state): State<AppState>,
+    AppPath(id): AppPath<i64>,
+) -> Result<axum::Json<ActionReply>, ApiError> {
+    act_on_sweep(&state, id, SweepAction::Retry).await
+}
+
+async fn act_on_sweep(
+    state: &AppState,
+    id: i64,
+    action: SweepAction,
+) -> Result<axum::Json<ActionReply>, ApiError> {
+    let now = now_ms();
+    let mut tx = state.db.writer.begin().await?;
+    let from = store::sweeps::get_sweep_state(&mut tx, id)
+        .await?
+        .ok_or_else(|| ApiError::NotFound(format!("no sweep {id}")))?;
+    let from = sweep_state(&from)?;
+    let to = next_sweep_state(action, from).map_err(|e| ApiError::Conflict(e.to_string()))?;
+    let mut runs_changed = 0;
+    let mut wake = false;
+    match action {
+        SweepAction::Cancel => {
+            store::sweeps::set_sweep_state(&mut tx, id, to.as_str(), now).await?;
+            runs_changed = store::runs::cancel_pending_runs(&mut tx, id, now).await?;
+        }
+        SweepAction::Pause => {
+            store::sweeps::set_sweep_state(&mut tx, id, to.as_str(), now).await?;
+        }
+        SweepAction::Resume => {
+            wake = store::sweeps::set_sweep_state(&mut tx, id, to.as_str(), now).await? > 0;
+        }
+        SweepAction::Retry => {
+            runs_changed = store::runs::requeue_failed_runs(&mut tx, id).await?;
+            if runs_changed > 0 {
+                store::sweeps::set_sweep_state(&mut tx, id, to.as_str(), now).await?;
+                wake = true;
+            }
+        }
+    }
+    tx.commit().await?;
+    if wake {
+        state.wake_claimers();
+    }
+    tracing::info!(
+        sweep_id = id,
+        action = action.as_str(),
+        from = from.as_str(),
+        runs_changed,
+        "sweep action"
+    );
+    let sweep = read_sweep_view(state, id).await?;
+    Ok(axum::Json(ActionReply {
+        sweep,
+        runs_changed,
+    }))
+}
+
+/// `?state=&limit=&cursor=` of the runs listing.
+#[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+pub struct RunsQuery {
+    /// Only runs in this state (`queued`, `running`, `retry_wait`, `succeeded`,
+    /// `failed`, `cancelled`).
+    pub state: Option<String>,
+    /// Items per page, 1–500 (default 50).
+    pub limit: Option<String>,
+    /// `next_cursor` of the previous page.
+    pub cursor: Option<String>,
+}
+
+/// The runs of a sweep, by id.
+#[utoipa::path(
+    get, path = "/api/v1/sweeps/{id}/runs", tag = "sweeps",
+    params(("id" = i64, Path, description = "Sweep id"), RunsQuery),
+    responses(
+        (status = 200, body = Page<RunSummaryView>),
+        (status = 404, body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Bad state, limit or cursor", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn list_sweep_runs(
+    State(state): State<AppState>,
+    AppPath(id): AppPath<i64>,
+    AppQuery(q): AppQuery<RunsQuery>,
+) -> Result<axum::Json<Page<RunSummaryView>>, ApiError> {
+    let mut errors = Vec::new();
+    let page = PageRequest::parse(q.limit.as_deref(), q.cursor.as_deref())
+        .map_err(|e| errors.extend(e))
+        .ok();
+    let filter = match q.state.as_deref().filter(|s| !s.is_empty()) {
+        None => None,
+        Some(s) => match RunState::parse(s) {
+            Some(st) => Some(st),
+            None => {
+                let all: Vec<&str> = RunState::ALL.iter().map(|s| s.as_str()).collect();
+                errors.push(raftsweep_api::FieldError::new(
+                    "state",
+                    format!(
+                        "unknown run state {s:?}; expected one of {}",
+                        all.join(", ")
+                    ),
+                ));
+                None
+            }
+        },
+    };
+    let Some(page) = page.filter(|_| errors.is_empty()) else {
+        return Err(ApiError::Validation(errors));
+    };
+    let mut tx = state.db.reader.begin().await?;
+    if store::sweeps::get_sweep_state(&mut tx, id).await?.is_none() {
+        return Err(ApiError::NotFound(format!("no sweep {id}")));
+    }
+    let mut rows = store::runs::list_runs(
+        &mut tx,
+        id,
+        filter.map(|s| s.as_str()),
+        page.after,
+        page.limit + 1,
+    )
+    .await?;
+    tx.commit().await?;
+    let next_cursor = if rows.len() > page.limit as usize {
+        rows.truncate(page.limit as usize);
+        rows.last().map(|r| encode_cursor(r.id))
+    } else {
+        None
+    };
+    let items = rows
+        .into_iter()
+        .map(|r| {
+            Ok(RunSummaryView {
+                id: r.id,
+                cell_id: r.cell_key,
+                seed: store::from_db(r.seed),
+                state: run_state(&r.state)?,
+                eta_lo_pa_s_m: r.eta_lo_pa_s_m,
+                eta_ld_pa_s_m: r.eta_ld_pa_s_m,
+                line_tension_pn: r.line_tension_pn,
+                progress: Progress {
+                    t_s: r.t_s,
+                    t_final_s: r.t_final_s,
+                    steps: store::from_db(r.steps),
+                    wall_s: r.wall_s,
+                },
+                attempts_used: r.attempts_used.max(0) as u32,
+                error: r.error,
+            })
+        })
+        .collect::<Result<Vec<_>, ApiError>>()?;
+    Ok(axum::Json(Page { items, next_cursor }))
+}

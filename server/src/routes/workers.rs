@@ -1,0 +1,533 @@
+//! The worker protocol: register, claim (long-poll), and the lease-fenced writes
+//! heartbeat, samples, complete, fail and release.
+//!
+//! Fencing: each write checks `state = 'running' AND lease_token = ?` and writes in the
+//! same transaction on the single writer connection; a stale token gets a 409
+//! `/problems/stale-lease` and changes nothing.
+
+use super::{failure_class_str, from_json, sweep_state};
+use crate::domain::backoff::retry_backoff_ms;
+use crate::domain::lease::LeaseToken;
+use crate::domain::states::{AttemptFailure, after_failure, after_release, command_for};
+use crate::domain::time::{millis, now_ms};
+use crate::error::ApiError;
+use crate::extract::{AppJson, AppPath};
+use crate::metrics::Metrics;
+use crate::startup::AppState;
+use crate::store;
+use crate::store::attempts::AttemptEnd;
+use crate::store::runs::{LeaseEnd, LeasedRun, ProgressUpdate};
+use axum::Router;
+use axum::extract::{DefaultBodyLimit, State};
+use axum::http::StatusCode;
+use axum::response::{IntoResponse, Response};
+use axum::routing::post;
+use raftsweep_api::types::{
+    ClaimRequest, CompleteRun, FailRun, Heartbeat, HeartbeatReply, Lease, RegisterWorker,
+    ReleaseRun, RunState, RunStateReply, SampleBatch, SamplesAccepted, WorkerRegistered,
+};
+use raftsweep_api::{Problem, RunConfig};
+use sqlx::SqliteConnection;
+use std::time::Duration;
+use tokio::time::Instant;
+
+/// Largest sample batch accepted.
+pub const SAMPLES_BODY_LIMIT: usize = 16 * 1024 * 1024;
+
+/// Longest error text stored from a worker.
+const MAX_ERROR_CHARS: usize = 8000;
+
+/// Longest a claim waits between looks at the queue when nobody wakes it: retry_wait
+/// backoffs end without a notification.
+const CLAIM_TICK: Duration = Duration::from_secs(1);
+
+pub fn router() -> Router<AppState> {
+    Router::new()
+        .route("/workers/register", post(register))
+        .route("/workers/{id}/claim", post(claim))
+        .route("/runs/{id}/heartbeat", post(heartbeat))
+        .route(
+            "/runs/{id}/samples",
+            post(upload_samples).layer(DefaultBodyLimit::max(SAMPLES_BODY_LIMIT)),
+        )
+        .route("/runs/{id}/complete", post(complete))
+        .route("/runs/{id}/fail", post(fail))
+        .route("/runs/{id}/release", post(release))
+}
+
+/// Register a worker; the reply carries its id and the timing it must keep.
+#[utoipa::path(
+    post, path = "/api/v1/workers/register", tag = "workers",
+    request_body = RegisterWorker,
+    responses(
+        (status = 200, body = WorkerRegistered),
+        (status = 422, body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn register(
+    State(state): State<AppState>,
+    AppJson(req): AppJson<RegisterWorker>,
+) -> Result<axum::Json<WorkerRegistered>, ApiError> {
+    if req.name.trim().is_empty() || req.name.len() > 200 {
+        return Err(ApiError::field("/name", "must be 1 to 200 characters"));
+    }
+    let mut conn = state.db.writer.acquire().await?;
+    let worker_id = store::workers::insert_worker(&mut conn, &req, now_ms()).await?;
+    drop(conn);
+    tracing::info!(
+        worker_id,
+        name = %req.name,
+        host = %req.host,
+        concurrency = req.concurrency,
+        version = %req.version,
+        "worker registered"
+    );
+    let c = &state.config;
+    Ok(axum::Json(WorkerRegistered {
+        worker_id,
+        lease_ttl_s: c.lease_ttl_s,
+        heartbeat_every_s: c.heartbeat_every_s,
+        max_poll_s: c.max_poll_s,
+    }))
+}
+
+/// Claim the next run: 200 with a lease, or 204 if none became claimable within
+/// min(`wait_s`, max_poll_s).
+#[utoipa::path(
+    post, path = "/api/v1/workers/{id}/claim", tag = "workers",
+    params(("id" = i64, Path, description = "Worker id")),
+    request_body = ClaimRequest,
+    responses(
+        (status = 200, body = Lease),
+        (status = 204, description = "Nothing to do within the wait"),
+        (status = 404, description = "Unknown worker", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn claim(
+    State(state): State<AppState>,
+    AppPath(worker_id): AppPath<i64>,
+    AppJson(req): AppJson<ClaimRequest>,
+) -> Result<Response, ApiError> {
+    if !(req.wait_s >= 0.0) || !req.wait_s.is_finite() {
+        return Err(ApiError::field(
+            "/wait_s",
+            format!(
+                "must be a non-negative number of seconds, got {}",
+                req.wait_s
+            ),
+        ));
+    }
+    let wait = Duration::from_secs_f64(req.wait_s.min(state.config.max_poll_s));
+    let deadline = Instant::now() + wait;
+    {
+        let mut conn = state.db.writer.acquire().await?;
+        if !store::workers::touch_worker(&mut conn, worker_id, now_ms()).await? {
+            return Err(ApiError::NotFound(format!(
+                "no worker {worker_id}; register first"
+            )));
+        }
+    }
+    loop {
+        // Listen before looking, so a wake-up between the look and the wait is not lost.
+        let notified = state.claimable.notified();
+        tokio::pin!(notified);
+        notified.as_mut().enable();
+        if let Some(lease) = try_claim(&state, worker_id).await? {
+            return Ok(axum::Json(lease).into_response());
+        }
+        let now = Instant::now();
+        if now >= deadline || state.shutdown.is_cancelled() {
+            return Ok(StatusCode::NO_CONTENT.into_response());
+        }
+        tokio::select! {
+            _ = &mut notified => {}
+            _ = tokio::time::sleep(CLAIM_TICK.min(deadline - now)) => {}
+            _ = state.shutdown.cancelled() => {}
+        }
+    }
+}
+
+/// One claim attempt: lease the next run and open its attempt, in one transaction.
+async fn try_claim(state: &AppState, worker_id: i64) -> Result<Option<Lease>, ApiError> {
+    let token = LeaseToken::generate();
+    let now = now_ms();
+    let ttl = state.config.lease_ttl();
+    let mut tx = state.db.writer.begin().await?;
+    let Some(run) =
+        store::runs::claim_next_run(&mut tx, worker_id, token.as_str(), now, now + millis(ttl))
+            .await?
+    else {
+        return Ok(None);
+    };
+    store::attempts::insert_attempt(&mut tx, run.id, run.current_attempt, worker_id, now).await?;
+    let config: RunConfig = from_json("run config", &run.config_json)?;
+    tx.commit().await?;
+    Metrics::inc(&state.metrics.claims, 1);
+    tracing::info!(
+        run_id = run.id,
+        sweep_id = run.sweep_id,
+        attempt = run.current_attempt,
+        worker_id,
+        "run claimed"
+    );
+    Ok(Some(Lease {
+        run_id: run.id,
+        sweep_id: run.sweep_id,
+        attempt: run.current_attempt.max(0) as u32,
+        lease_token: token.to_string(),
+        lease_ttl_s: state.config.lease_ttl_s,
+        config,
+    }))
+}
+
+/// The 409 (or 404 for an unknown run) of a write whose token is not current.
+async fn refuse(
+    state: &AppState,
+    conn: &mut SqliteConnection,
+    run_id: i64,
+    what: &str,
+) -> ApiError {
+    match store::runs::run_exists(conn, run_id).await {
+        Ok(false) => ApiError::NotFound(format!("no run {run_id}")),
+        Ok(true) => {
+            Metrics::inc(&state.metrics.stale_lease_rejections, 1);
+            tracing::info!(run_id, what, "stale lease refused");
+            ApiError::StaleLease { run_id }
+        }
+        Err(e) => e.into(),
+    }
+}
+
+/// The run under `token`, or the refusal.
+async fn leased(
+    state: &AppState,
+    conn: &mut SqliteConnection,
+    run_id: i64,
+    token: &str,
+    what: &str,
+) -> Result<LeasedRun, ApiError> {
+    match store::runs::find_leased_run(conn, run_id, token).await? {
+        Some(run) => Ok(run),
+        None => Err(refuse(state, conn, run_id, what).await),
+    }
+}
+
+fn check_finite(field: &str, x: f64) -> Result<(), ApiError> {
+    if x.is_finite() && x >= 0.0 {
+        Ok(())
+    } else {
+        Err(ApiError::field(
+            field,
+            format!("must be a non-negative number, got {x}"),
+        ))
+    }
+}
+
+/// Renew the lease and report progress; the reply says whether to go on.
+#[utoipa::path(
+    post, path = "/api/v1/runs/{id}/heartbeat", tag = "workers",
+    params(("id" = i64, Path, description = "Run id")),
+    request_body = Heartbeat,
+    responses(
+        (status = 200, body = HeartbeatReply),
+        (status = 409, description = "Stale lease", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn heartbeat(
+    State(state): State<AppState>,
+    AppPath(run_id): AppPath<i64>,
+    AppJson(hb): AppJson<Heartbeat>,
+) -> Result<axum::Json<HeartbeatReply>, ApiError> {
+    let p = &hb.progress;
+    check_finite("/progress/t_s", p.t_s)?;
+    check_finite("/progress/t_final_s", p.t_final_s)?;
+    check_finite("/progress/wall_s", p.wall_s)?;
+    let now = now_ms();
+    let expires = now + millis(state.config.lease_ttl());
+    let mut tx = state.db.writer.begin().await?;
+    let update = ProgressUpdate {
+        t_s: p.t_s,
+        t_final_s: p.t_final_s,
+        steps: p.steps,
+        wall_s: p.wall_s,
+    };
+    let Some((_sweep_id, worker_id, sweep)) =
+        store::runs::heartbeat_run(&mut tx, run_id, &hb.lease_token, expires, update).await?
+    else {
+        return Err(refuse(&state, &mut tx, run_id, "heartbeat").await);
+    };
+    store::workers::touch_worker(&mut tx, worker_id, now).await?;
+    tx.commit().await?;
+    Metrics::inc(&state.metrics.heartbeats, 1);
+    Ok(axum::Json(HeartbeatReply {
+        command: command_for(sweep_state(&sweep)?),
+        lease_ttl_s: state.config.lease_ttl_s,
+    }))
+}
+
+/// Store a batch of samples of the current attempt; samples already stored (same
+/// output index) are counted as duplicates and left as they are.
+#[utoipa::path(
+    post, path = "/api/v1/runs/{id}/samples", tag = "workers",
+    params(("id" = i64, Path, description = "Run id")),
+    request_body = SampleBatch,
+    responses(
+        (status = 200, body = SamplesAccepted),
+        (status = 409, description = "Stale lease", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Not the lease's attempt", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn upload_samples(
+    State(state): State<AppState>,
+    AppPath(run_id): AppPath<i64>,
+    AppJson(batch): AppJson<SampleBatch>,
+) -> Result<axum::Json<SamplesAccepted>, ApiError> {
+    let mut tx = state.db.writer.begin().await?;
+    let run = leased(&state, &mut tx, run_id, &batch.lease_token, "samples").await?;
+    if batch.attempt as i64 != run.current_attempt {
+        return Err(ApiError::field(
+            "/attempt",
+            format!(
+                "the lease is for attempt {}, the batch says {}",
+                run.current_attempt, batch.attempt
+            ),
+        ));
+    }
+    let (mut inserted, mut duplicates) = (0u64, 0u64);
+    for rec in &batch.samples {
+        if store::samples::insert_sample(&mut tx, run_id, run.current_attempt, rec).await? {
+            inserted += 1;
+        } else {
+            duplicates += 1;
+        }
+    }
+    tx.commit().await?;
+    Metrics::inc(&state.metrics.samples_inserted, inserted);
+    Metrics::inc(&state.metrics.samples_duplicate, duplicates);
+    tracing::debug!(
+        run_id,
+        attempt = run.current_attempt,
+        inserted,
+        duplicates,
+        "samples stored"
+    );
+    Ok(axum::Json(SamplesAccepted {
+        inserted,
+        duplicates,
+    }))
+}
+
+/// Finish a run: succeeds only if the attempt's stored samples number `outputs`.
+#[utoipa::path(
+    post, path = "/api/v1/runs/{id}/complete", tag = "workers",
+    params(("id" = i64, Path, description = "Run id")),
+    request_body = CompleteRun,
+    responses(
+        (status = 200, body = RunStateReply),
+        (status = 409, description = "Stale lease", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Samples missing", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn complete(
+    State(state): State<AppState>,
+    AppPath(run_id): AppPath<i64>,
+    AppJson(req): AppJson<CompleteRun>,
+) -> Result<axum::Json<RunStateReply>, ApiError> {
+    let now = now_ms();
+    let summary_json = super::to_json("run summary", &req.summary)?;
+    let mut tx = state.db.writer.begin().await?;
+    let run = leased(&state, &mut tx, run_id, &req.lease_token, "complete").await?;
+    let attempt = run.current_attempt;
+    let stored = store::samples::count_samples(&mut tx, run_id, attempt).await?;
+    if stored != req.outputs as i64 {
+        return Err(ApiError::field(
+            "/outputs",
+            format!(
+                "attempt {attempt} has {stored} samples stored, the run reports {} outputs; \
+                 upload the missing samples first",
+                req.outputs
+            ),
+        ));
+    }
+    let wall_s = store::samples::last_sample_wall_s(&mut tx, run_id, attempt).await?;
+    if !store::runs::succeed_run(
+        &mut tx,
+        run_id,
+        &req.lease_token,
+        &summary_json,
+        wall_s,
+        now,
+    )
+    .await?
+    {
+        return Err(refuse(&state, &mut tx, run_id, "complete").await);
+    }
+    store::attempts::end_attempt(
+        &mut tx,
+        run_id,
+        attempt,
+        &AttemptEnd {
+            outcome: "succeeded",
+            error_class: None,
+            error: None,
+            now_ms: now,
+        },
+    )
+    .await?;
+    let sweep_done = store::sweeps::complete_sweep_if_done(&mut tx, run.sweep_id, now).await?;
+    tx.commit().await?;
+    tracing::info!(run_id, attempt, outputs = req.outputs, "run succeeded");
+    if sweep_done {
+        tracing::info!(sweep_id = run.sweep_id, "sweep completed");
+    }
+    Ok(axum::Json(RunStateReply {
+        run_id,
+        state: RunState::Succeeded,
+    }))
+}
+
+fn clip(s: &str) -> String {
+    let s = s.trim();
+    match s.char_indices().nth(MAX_ERROR_CHARS) {
+        Some((i, _)) => format!("{}…", &s[..i]),
+        None => s.to_string(),
+    }
+}
+
+/// Report a failed attempt. Infrastructure failures are retried after a backoff while
+/// attempts remain; divergence and invalid input fail the run.
+#[utoipa::path(
+    post, path = "/api/v1/runs/{id}/fail", tag = "workers",
+    params(("id" = i64, Path, description = "Run id")),
+    request_body = FailRun,
+    responses(
+        (status = 200, body = RunStateReply),
+        (status = 409, description = "Stale lease", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn fail(
+    State(state): State<AppState>,
+    AppPath(run_id): AppPath<i64>,
+    AppJson(req): AppJson<FailRun>,
+) -> Result<axum::Json<RunStateReply>, ApiError> {
+    let now = now_ms();
+    let error = clip(&req.error);
+    let class = failure_class_str(req.class);
+    let mut tx = state.db.writer.begin().await?;
+    let run = leased(&state, &mut tx, run_id, &req.lease_token, "fail").await?;
+    let used = run.attempts_used.max(0) as u32;
+    let next = after_failure(
+        AttemptFailure::Reported(req.class),
+        used,
+        run.max_attempts.max(0) as u32,
+        sweep_state(&run.sweep_state)?,
+    );
+    let not_before = (next == RunState::RetryWait)
+        .then(|| now + retry_backoff_ms(state.config.retry_backoff(), used));
+    store::attempts::end_attempt(
+        &mut tx,
+        run_id,
+        run.current_attempt,
+        &AttemptEnd {
+            outcome: "failed",
+            error_class: Some(class),
+            error: Some(&error),
+            now_ms: now,
+        },
+    )
+    .await?;
+    let run_error = format!("attempt {} ({class}): {error}", run.current_attempt);
+    let end = LeaseEnd {
+        state: next.as_str(),
+        not_before_ms: not_before,
+        error: Some(&run_error),
+        refund_attempt: false,
+        now_ms: now,
+    };
+    if !store::runs::end_lease(&mut tx, run_id, &req.lease_token, &end).await? {
+        return Err(refuse(&state, &mut tx, run_id, "fail").await);
+    }
+    let sweep_done = next.is_terminal()
+        && store::sweeps::complete_sweep_if_done(&mut tx, run.sweep_id, now).await?;
+    tx.commit().await?;
+    tracing::info!(
+        run_id,
+        attempt = run.current_attempt,
+        class,
+        next = next.as_str(),
+        error = %error,
+        "run attempt failed"
+    );
+    if sweep_done {
+        tracing::info!(sweep_id = run.sweep_id, "sweep completed");
+    }
+    Ok(axum::Json(RunStateReply {
+        run_id,
+        state: next,
+    }))
+}
+
+/// Give the run back without spending an attempt (worker shutdown, pause, cancel): it
+/// is queued again, or cancelled if its sweep was cancelled.
+#[utoipa::path(
+    post, path = "/api/v1/runs/{id}/release", tag = "workers",
+    params(("id" = i64, Path, description = "Run id")),
+    request_body = ReleaseRun,
+    responses(
+        (status = 200, body = RunStateReply),
+        (status = 409, description = "Stale lease", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn release(
+    State(state): State<AppState>,
+    AppPath(run_id): AppPath<i64>,
+    AppJson(req): AppJson<ReleaseRun>,
+) -> Result<axum::Json<RunStateReply>, ApiError> {
+    let now = now_ms();
+    let reason = clip(&req.reason);
+    let mut tx = state.db.writer.begin().await?;
+    let run = leased(&state, &mut tx, run_id, &req.lease_token, "release").await?;
+    let next = after_release(sweep_state(&run.sweep_state)?);
+    let outcome = if next == RunState::Cancelled {
+        "cancelled"
+    } else {
+        "released"
+    };
+    store::attempts::end_attempt(
+        &mut tx,
+        run_id,
+        run.current_attempt,
+        &AttemptEnd {
+            outcome,
+            error_class: None,
+            error: (!reason.is_empty()).then_some(reason.as_str()),
+            now_ms: now,
+        },
+    )
+    .await?;
+    let end = LeaseEnd {
+        state: next.as_str(),
+        not_before_ms: None,
+        error: None,
+        refund_attempt: true,
+        now_ms: now,
+    };
+    if !store::runs::end_lease(&mut tx, run_id, &req.lease_token, &end).await? {
+        return Err(refuse(&state, &mut tx, run_id, "release").await);
+    }
+    tx.commit().await?;
+    if next == RunState::Queued {
+        state.wake_claimers();
+    }
+    tracing::info!(
+        run_id,
+        attempt = run.current_attempt,
+        next = next.as_str(),
+        reason = %reason,
+        "run released"
+    );
+    Ok(axum::Json(RunStateReply {
+        run_id,
+        state: next,
+    }))
+}

@@ -1,0 +1,172 @@
+//! Building and serving the application: `Application::build` opens and migrates the
+//! database and binds the listener (port 0 picks a free one, see [`Application::port`]);
+//! [`Application::run_until_stopped`] serves until the shutdown token is cancelled.
+
+use crate::config::ServerConfig;
+use crate::error::{ApiError, problem_response};
+use crate::metrics::Metrics;
+use crate::routes;
+use crate::store::Db;
+use anyhow::Context;
+use axum::Router;
+use axum::extract::{Request, State};
+use axum::middleware::{self, Next};
+use axum::response::{IntoResponse, Response};
+use std::net::SocketAddr;
+use std::sync::Arc;
+use tokio::net::TcpListener;
+use tokio::sync::Notify;
+use tokio_util::sync::CancellationToken;
+use tower_http::trace::TraceLayer;
+
+/// What every handler shares.
+#[derive(Clone, Debug)]
+pub struct AppState {
+    pub db: Db,
+    pub config: Arc<ServerConfig>,
+    /// Woken whenever runs may have become claimable (new sweep, release, requeue,
+    /// resume, retry); claim long-polls wait on it.
+    pub claimable: Arc<Notify>,
+    pub metrics: Arc<Metrics>,
+    /// Cancelled when the server stops serving: long-polls return early.
+    pub shutdown: CancellationToken,
+}
+
+impl AppState {
+    /// Wakes every waiting claim.
+    pub fn wake_claimers(&self) {
+        self.claimable.notify_waiters();
+    }
+}
+
+/// A bound, migrated server that has not started serving yet.
+pub struct Application {
+    listener: TcpListener,
+    address: SocketAddr,
+    state: AppState,
+}
+
+impl Application {
+    /// Validates the configuration, opens (creating and migrating) the database and
+    /// binds the listen address.
+    pub async fn build(config: ServerConfig) -> anyhow::Result<Self> {
+        config.validate()?;
+        let listen = config.listen_addr()?;
+        let db = Db::open(&config.db).await?;
+        let listener = TcpListener::bind(&listen)
+            .await
+            .with_context(|| format!("binding {listen}"))?;
+        let address = listener.local_addr().context("reading the bound address")?;
+        tracing::info!(db = %config.db_display(), %address, "database ready");
+        let state = AppState {
+            db,
+            config: Arc::new(config),
+            claimable: Arc::new(Notify::new()),
+            metrics: Arc::new(Metrics::default()),
+            shutdown: CancellationToken::new(),
+        };
+        Ok(Self {
+            listener,
+            address,
+            state,
+        })
+    }
+
+    /// The bound port (the real one when `--listen` asked for port 0).
+    pub fn port(&self) -> u16 {
+        self.address.port()
+    }
+
+    /// The bound socket address.
+    pub fn local_addr(&self) -> SocketAddr {
+        self.address
+    }
+
+    /// `http://HOST:PORT` of the bound address.
+    pub fn url(&self) -> String {
+        format!("http://{}", self.address)
+    }
+
+    /// The URL a client on this machine reaches the server at: the bound address, with
+    /// an unspecified host (`0.0.0.0`, `::`) replaced by loopback.
+    pub fn local_url(&self) -> String {
+        let mut a = self.address;
+        if a.ip().is_unspecified() {
+            a.set_ip(match a.ip() {
+                std::net::IpAddr::V4(_) => std::net::Ipv4Addr::LOCALHOST.into(),
+                std::net::IpAddr::V6(_) => std::net::Ipv6Addr::LOCALHOST.into(),
+            });
+        }
+        format!("http://{a}")
+    }
+
+    /// The shared state (for the reaper and tests).
+    pub fn state(&self) -> AppState {
+        self.state.clone()
+    }
+
+    /// Cancel to stop serving (in-flight requests finish; long-polls return 204).
+    pub fn shutdown_token(&self) -> CancellationToken {
+        self.state.shutdown.clone()
+    }
+
+    /// Serves the API until the shutdown token is cancelled, then drains in-flight
+    /// requests.
+    pub async fn run_until_stopped(self) -> anyhow::Result<()> {
+        let shutdown = self.state.shutdown.clone();
+        let router = api_router(self.state.clone());
+        axum::serve(self.listener, router)
+            .with_graceful_shutdown(shutdown.cancelled_owned())
+            .await
+            .context("serving HTTP")?;
+        tracing::info!("stopped serving");
+        Ok(())
+    }
+}
+
+/// Every route, with request tracing, status counting and problem+json fallbacks.
+pub fn api_router(state: AppState) -> Router {
+    let api = Router::new()
+        .merge(routes::sweeps::router())
+        .merge(routes::runs::router())
+        .merge(routes::workers::router())
+        .merge(routes::exports::router())
+        .merge(routes::ops::api_router());
+    Router::new()
+        .nest(raftsweep_api::API_PREFIX, api)
+        .merge(routes::ops::router())
+        .fallback(not_found)
+        .method_not_allowed_fallback(method_not_allowed)
+        .layer(middleware::from_fn_with_state(state.clone(), count_replies))
+        .layer(TraceLayer::new_for_http())
+        .with_state(state)
+}
+
+async fn not_found(req: Request) -> Response {
+    ApiError::NotFound(format!(
+        "no route for {} {}",
+        req.method(),
+        req.uri().path()
+    ))
+    .into_response()
+}
+
+async fn method_not_allowed(req: Request) -> Response {
+    problem_response(&raftsweep_api::Problem {
+        kind: "/problems/method-not-allowed".into(),
+        title: "Method not allowed".into(),
+        status: 405,
+        detail: Some(format!(
+            "{} is not allowed on {}",
+            req.method(),
+            req.uri().path()
+        )),
+        errors: vec![],
+    })
+}
+
+async fn count_replies(State(state): State<AppState>, req: Request, next: Next) -> Response {
+    let resp = next.run(req).await;
+    state.metrics.count_http(resp.status().as_u16());
+    resp
+}

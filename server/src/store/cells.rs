@@ -1,0 +1,78 @@
+//! `cells`: the parameter combinations of a sweep, in Cartesian-product order.
+
+use sqlx::SqliteConnection;
+
+/// A stored cell.
+#[derive(Clone, Debug, sqlx::FromRow)]
+pub struct CellRow {
+    pub id: i64,
+    pub cell_key: String,
+    pub position: i64,
+    pub eta_lo_pa_s_m: f64,
+    pub eta_ld_pa_s_m: f64,
+    pub line_tension_pn: f64,
+    pub cell_json: String,
+}
+
+/// A cell to insert.
+#[derive(Debug)]
+pub struct NewCell<'a> {
+    pub sweep_id: i64,
+    pub cell_key: &'a str,
+    pub position: i64,
+    pub eta_lo_pa_s_m: f64,
+    pub eta_ld_pa_s_m: f64,
+    pub line_tension_pn: f64,
+    pub cell_json: &'a str,
+}
+
+/// Inserts a cell; its id.
+pub async fn insert_cell(conn: &mut SqliteConnection, c: &NewCell<'_>) -> sqlx::Result<i64> {
+    sqlx::query_scalar(
+        "INSERT INTO cells (sweep_id, cell_key, position, eta_lo_pa_s_m, eta_ld_pa_s_m,
+                            line_tension_pn, cell_json)
+         VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)
+         RETURNING id",
+    )
+    .bind(c.sweep_id)
+    .bind(c.cell_key)
+    .bind(c.position)
+    .bind(c.eta_lo_pa_s_m)
+    .bind(c.eta_ld_pa_s_m)
+    .bind(c.line_tension_pn)
+    .bind(c.cell_json)
+    .fetch_one(conn)
+    .await
+}
+
+/// The cells of a sweep by position.
+pub async fn list_cells(conn: &mut SqliteConnection, sweep_id: i64) -> sqlx::Result<Vec<CellRow>> {
+    sqlx::query_as(
+        "SELECT id, cell_key, position, eta_lo_pa_s_m, eta_ld_pa_s_m, line_tension_pn, cell_json
+         FROM cells WHERE sweep_id = ?1 ORDER BY position",
+    )
+    .bind(sweep_id)
+    .fetch_all(conn)
+    .await
+}
+
+pub async fn count_cells(conn: &mut SqliteConnection, sweep_id: i64) -> sqlx::Result<i64> {
+    sqlx::query_scalar("SELECT COUNT(*) FROM cells WHERE sweep_id = ?1")
+        .bind(sweep_id)
+        .fetch_one(conn)
+        .await
+}
+
+/// Per cell: runs in total and runs succeeded.
+pub async fn cell_run_counts(
+    conn: &mut SqliteConnection,
+    sweep_id: i64,
+) -> sqlx::Result<Vec<(i64, i64, i64)>> {
+    sqlx::query_as(
+        "SELECT cell_id, COUNT(*), SUM(CASE WHEN state = 'succeeded' THEN 1 ELSE 0 END)
+         FROM runs WHERE sweep_id = ?1 GROUP BY cell_id",
+    )
+    .bind(sweep_id)
+    .fetch_all(conn)
+    .await
+}

@@ -1,0 +1,110 @@
+//! The SQLite store: one named function per SQL statement, each taking
+//! `&mut SqliteConnection` so the caller decides the transaction.
+//!
+//! Every write goes through [`Db::writer`], a pool of exactly one connection, so writes
+//! are serialized and a check-then-write inside one transaction cannot race. Reads use
+//! [`Db::reader`], read-only connections that WAL lets proceed while the writer
+//! commits.
+//!
+//! Integers SQLite cannot hold as u64 (seeds, step counters) are stored as i64 by bit
+//! reinterpretation ([`to_db`], [`from_db`]), so every u64 round-trips.
+
+pub mod attempts;
+pub mod cells;
+pub mod raw;
+pub mod runs;
+pub mod samples;
+pub mod sweeps;
+pub mod workers;
+
+use anyhow::Context;
+use sqlx::ConnectOptions;
+use sqlx::sqlite::{
+    SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous,
+};
+use std::path::Path;
+use std::time::Duration;
+
+/// The schema, embedded at build time from `migrations/`.
+pub static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("../migrations");
+
+/// How long a connection waits on a locked database before giving up.
+pub const BUSY_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// Read-only connections in the reader pool.
+pub const READERS: u32 = 4;
+
+/// The two pools over one database file.
+#[derive(Clone, Debug)]
+pub struct Db {
+    /// The single writer connection: every INSERT, UPDATE and DELETE.
+    pub writer: SqlitePool,
+    /// Read-only connections for listings, views and exports.
+    pub reader: SqlitePool,
+}
+
+impl Db {
+    /// Opens (creating if missing) the database at `path`, applies the migrations and
+    /// opens the reader pool. WAL, synchronous=NORMAL, busy_timeout 5 s, foreign keys.
+    pub async fn open(path: &Path) -> anyhow::Result<Self> {
+        let base = SqliteConnectOptions::new()
+            .filename(path)
+            .busy_timeout(BUSY_TIMEOUT)
+            .foreign_keys(true)
+            .synchronous(SqliteSynchronous::Normal)
+            .log_slow_statements(log::LevelFilter::Warn, Duration::from_secs(5));
+        let writer = SqlitePoolOptions::new()
+            .max_connections(1)
+            .min_connections(1)
+            .acquire_timeout(Duration::from_secs(60))
+            .connect_with(
+                base.clone()
+                    .create_if_missing(true)
+                    .journal_mode(SqliteJournalMode::Wal),
+            )
+            .await
+            .with_context(|| format!("opening database {}", path.display()))?;
+        MIGRATOR
+            .run(&writer)
+            .await
+            .with_context(|| format!("migrating database {}", path.display()))?;
+        // Exports hold a reader for the length of a download: log them at debug only.
+        let reader = SqlitePoolOptions::new()
+            .max_connections(READERS)
+            .acquire_timeout(Duration::from_secs(30))
+            .connect_with(
+                base.read_only(true)
+                    .row_buffer_size(4096)
+                    .log_slow_statements(log::LevelFilter::Debug, Duration::from_secs(5)),
+            )
+            .await
+            .with_context(|| format!("opening readers of {}", path.display()))?;
+        Ok(Self { writer, reader })
+    }
+
+    /// Closes both pools (after the last write has committed).
+    pub async fn close(&self) {
+        self.reader.close().await;
+        self.writer.close().await;
+    }
+}
+
+/// `SELECT 1`: the database answers.
+pub async fn ping(conn: &mut sqlx::SqliteConnection) -> sqlx::Result<()> {
+    let one: i64 = sqlx::query_scalar("SELECT 1").fetch_one(conn).await?;
+    if one == 1 {
+        Ok(())
+    } else {
+        Err(sqlx::Error::Protocol(format!("SELECT 1 returned {one}")))
+    }
+}
+
+/// A u64 as SQLite stores it (bit-reinterpreted).
+pub fn to_db(x: u64) -> i64 {
+    x as i64
+}
+
+/// A u64 back from SQLite.
+pub fn from_db(x: i64) -> u64 {
+    x as u64
+}

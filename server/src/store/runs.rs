@@ -1,0 +1,411 @@
+//! `runs`: cell × seed, the unit of work, with its lease.
+//!
+//! Every statement a worker's write leads to is conditional on
+//! `state = 'running' AND lease_token = ?` (fencing): a stale token matches no row.
+
+use sqlx::SqliteConnection;
+
+/// A run to insert (queued).
+#[derive(Debug)]
+pub struct NewRun<'a> {
+    pub sweep_id: i64,
+    pub cell_id: i64,
+    pub seed: u64,
+    pub priority: i32,
+    pub config_json: &'a str,
+    pub max_attempts: u32,
+    pub t_final_s: f64,
+    pub now_ms: i64,
+}
+
+pub async fn insert_run(conn: &mut SqliteConnection, r: &NewRun<'_>) -> sqlx::Result<()> {
+    sqlx::query(
+        "INSERT INTO runs (sweep_id, cell_id, seed, state, priority, config_json, max_attempts,
+                           t_final_s, created_at_ms)
+         VALUES (?1, ?2, ?3, 'queued', ?4, ?5, ?6, ?7, ?8)",
+    )
+    .bind(r.sweep_id)
+    .bind(r.cell_id)
+    .bind(super::to_db(r.seed))
+    .bind(r.priority)
+    .bind(r.config_json)
+    .bind(r.max_attempts as i64)
+    .bind(r.t_final_s)
+    .bind(r.now_ms)
+    .execute(conn)
+    .await?;
+    Ok(())
+}
+
+/// Runs per state of a sweep, with Σ min(1, t_s / t_final_s) over the running ones.
+pub async fn tally_runs(
+    conn: &mut SqliteConnection,
+    sweep_id: i64,
+) -> sqlx::Result<Vec<(String, i64, f64)>> {
+    sqlx::query_as(
+        "SELECT state, COUNT(*),
+                TOTAL(CASE WHEN state = 'running' AND t_final_s > 0
+                           THEN MIN(1.0, MAX(0.0, t_s / t_final_s)) ELSE 0.0 END)
+         FROM runs WHERE sweep_id = ?1 GROUP BY state",
+    )
+    .bind(sweep_id)
+    .fetch_all(conn)
+    .await
+}
+
+/// Mean wall time in s of a sweep's succeeded runs (the solver's, else the lease's).
+pub async fn mean_succeeded_wall_s(
+    conn: &mut SqliteConnection,
+    sweep_id: i64,
+) -> sqlx::Result<Option<f64>> {
+    sqlx::query_scalar(
+        "SELECT AVG(CASE WHEN wall_s > 0 THEN wall_s
+                         ELSE (finished_at_ms - started_at_ms) / 1000.0 END)
+         FROM runs WHERE sweep_id = ?1 AND state = 'succeeded'",
+    )
+    .bind(sweep_id)
+    .fetch_one(conn)
+    .await
+}
+
+/// Runs per state over all sweeps (for `/metrics`).
+pub async fn count_runs_by_state(conn: &mut SqliteConnection) -> sqlx::Result<Vec<(String, i64)>> {
+    sqlx::query_as("SELECT state, COUNT(*) FROM runs GROUP BY state")
+        .fetch_all(conn)
+        .await
+}
+
+/// A run just leased.
+#[derive(Clone, Debug, sqlx::FromRow)]
+pub struct ClaimedRun {
+    pub id: i64,
+    pub sweep_id: i64,
+    pub current_attempt: i64,
+    pub config_json: String,
+}
+
+/// Leases the next claimable run to `worker_id`, in one statement: the highest
+/// priority, then lowest id, among queued runs and waiting runs whose backoff is over,
+/// of active sweeps. The attempt number goes up by one and one attempt is spent.
+///
+/// `INDEXED BY runs_claimable` walks the claimable runs in (priority, id) order and
+/// stops at the first of an active sweep; left to itself (no ANALYZE statistics) the
+/// planner would gather every queued run of the active sweeps and sort them.
+pub async fn claim_next_run(
+    conn: &mut SqliteConnection,
+    worker_id: i64,
+    token: &str,
+    now_ms: i64,
+    expires_at_ms: i64,
+) -> sqlx::Result<Option<ClaimedRun>> {
+    sqlx::query_as(
+        "UPDATE runs
+         SET state = 'running', lease_token = ?2, lease_expires_at_ms = ?4, worker_id = ?1,
+             current_attempt = COALESCE(current_attempt, 0) + 1,
+             attempts_used = attempts_used + 1, started_at_ms = ?3, not_before_ms = NULL,
+             t_s = 0, steps = 0, wall_s = 0, error = NULL
+         WHERE id = (SELECT r.id FROM runs r INDEXED BY runs_claimable
+                     WHERE r.state IN ('queued', 'retry_wait')
+                       AND (r.state = 'queued' OR r.not_before_ms <= ?3)
+                       AND r.sweep_id IN (SELECT s.id FROM sweeps s WHERE s.state = 'active')
+                     ORDER BY r.priority DESC, r.id
+                     LIMIT 1)
+         RETURNING id, sweep_id, current_attempt, config_json",
+    )
+    .bind(worker_id)
+    .bind(token)
+    .bind(now_ms)
+    .bind(expires_at_ms)
+    .fetch_optional(conn)
+    .await
+}
+
+/// A run whose lease `token` is current, with what a worker's write needs to decide.
+#[derive(Clone, Debug, sqlx::FromRow)]
+pub struct LeasedRun {
+    pub sweep_id: i64,
+    pub sweep_state: String,
+    pub current_attempt: i64,
+    pub attempts_used: i64,
+    pub max_attempts: i64,
+    pub worker_id: i64,
+}
+
+/// Run `id` if it is running under lease `token`.
+pub async fn find_leased_run(
+    conn: &mut SqliteConnection,
+    id: i64,
+    token: &str,
+) -> sqlx::Result<Option<LeasedRun>> {
+    sqlx::query_as(
+        "SELECT r.sweep_id, s.state AS sweep_state, r.current_attempt, r.attempts_used,
+                r.max_attempts, r.worker_id
+         FROM runs r JOIN sweeps s ON s.id = r.sweep_id
+         WHERE r.id = ?1 AND r.state = 'running' AND r.lease_token = ?2",
+    )
+    .bind(id)
+    .bind(token)
+    .fetch_optional(conn)
+    .await
+}
+
+pub async fn run_exists(conn: &mut SqliteConnection, id: i64) -> sqlx::Result<bool> {
+    let n: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM runs WHERE id = ?1")
+        .bind(id)
+        .fetch_one(conn)
+        .await?;
+    Ok(n > 0)
+}
+
+/// Progress reported by a heartbeat.
+#[derive(Clone, Copy, Debug)]
+pub struct ProgressUpdate {
+    pub t_s: f64,
+    pub t_final_s: f64,
+    pub steps: u64,
+    pub wall_s: f64,
+}
+
+/// Extends the lease of run `id` to `expires_at_ms` and stores its progress, if `token`
+/// is current; the sweep id and state.
+pub async fn heartbeat_run(
+    conn: &mut SqliteConnection,
+    id: i64,
+    token: &str,
+    expires_at_ms: i64,
+    p: ProgressUpdate,
+) -> sqlx::Result<Option<(i64, i64, String)>> {
+    sqlx::query_as(
+        "UPDATE runs
+         SET lease_expires_at_ms = ?3, t_s = ?4, t_final_s = ?5, steps = ?6, wall_s = ?7
+         WHERE id = ?1 AND state = 'running' AND lease_token = ?2
+         RETURNING sweep_id, worker_id,
+                   (SELECT s.state FROM sweeps s WHERE s.id = runs.sweep_id)",
+    )
+    .bind(id)
+    .bind(token)
+    .bind(expires_at_ms)
+    .bind(p.t_s)
+    .bind(p.t_final_s)
+    .bind(super::to_db(p.steps))
+    .bind(p.wall_s)
+    .fetch_optional(conn)
+    .await
+}
+
+/// Marks run `id` succeeded under lease `token`; whether it matched.
+pub async fn succeed_run(
+    conn: &mut SqliteConnection,
+    id: i64,
+    token: &str,
+    summary_json: &str,
+    wall_s: Option<f64>,
+    now_ms: i64,
+) -> sqlx::Result<bool> {
+    let r = sqlx::query(
+        "UPDATE runs
+         SET state = 'succeeded', lease_token = NULL, lease_expires_at_ms = NULL,
+             summary_json = ?3, finished_at_ms = ?5, error = NULL,
+             t_s = CASE WHEN t_final_s > 0 THEN t_final_s ELSE t_s END,
+             wall_s = COALESCE(?4, wall_s)
+         WHERE id = ?1 AND state = 'running' AND lease_token = ?2",
+    )
+    .bind(id)
+    .bind(token)
+    .bind(summary_json)
+    .bind(wall_s)
+    .bind(now_ms)
+    .execute(conn)
+    .await?;
+    Ok(r.rows_affected() == 1)
+}
+
+/// Where a lease that did not succeed leaves its run.
+#[derive(Clone, Debug)]
+pub struct LeaseEnd<'a> {
+    /// `queued`, `retry_wait`, `failed` or `cancelled`.
+    pub state: &'a str,
+    pub not_before_ms: Option<i64>,
+    pub error: Option<&'a str>,
+    /// Give the attempt back (a release).
+    pub refund_attempt: bool,
+    pub now_ms: i64,
+}
+
+/// Ends the lease `token` of run `id` without success; whether it matched.
+pub async fn end_lease(
+    conn: &mut SqliteConnection,
+    id: i64,
+    token: &str,
+    end: &LeaseEnd<'_>,
+) -> sqlx::Result<bool> {
+    let r = sqlx::query(
+        "UPDATE runs
+         SET state = ?3, lease_token = NULL, lease_expires_at_ms = NULL, not_before_ms = ?4,
+             error = COALESCE(?5, error),
+             attempts_used = attempts_used - ?6,
+             finished_at_ms = CASE WHEN ?3 IN ('failed', 'cancelled') THEN ?7 ELSE NULL END
+         WHERE id = ?1 AND state = 'running' AND lease_token = ?2",
+    )
+    .bind(id)
+    .bind(token)
+    .bind(end.state)
+    .bind(end.not_before_ms)
+    .bind(end.error)
+    .bind(if end.refund_attempt { 1i64 } else { 0 })
+    .bind(end.now_ms)
+    .execute(conn)
+    .await?;
+    Ok(r.rows_affected() == 1)
+}
+
+/// Cancels the queued and waiting runs of a sweep; how many.
+pub async fn cancel_pending_runs(
+    conn: &mut SqliteConnection,
+    sweep_id: i64,
+    now_ms: i64,
+) -> sqlx::Result<u64> {
+    let r = sqlx::query(
+        "UPDATE runs SET state = 'cancelled', not_before_ms = NULL, finished_at_ms = ?2
+         WHERE sweep_id = ?1 AND state IN ('queued', 'retry_wait')",
+    )
+    .bind(sweep_id)
+    .bind(now_ms)
+    .execute(conn)
+    .await?;
+    Ok(r.rows_affected())
+}
+
+/// Puts the failed runs of a sweep back in the queue with a fresh attempt budget
+/// (their attempts stay in the history); how many.
+pub async fn requeue_failed_runs(conn: &mut SqliteConnection, sweep_id: i64) -> sqlx::Result<u64> {
+    let r = sqlx::query(
+        "UPDATE runs SET state = 'queued', attempts_used = 0, error = NULL,
+                         finished_at_ms = NULL, not_before_ms = NULL
+         WHERE sweep_id = ?1 AND state = 'failed'",
+    )
+    .bind(sweep_id)
+    .execute(conn)
+    .await?;
+    Ok(r.rows_affected())
+}
+
+/// A running run whose lease ran out.
+#[derive(Clone, Debug, sqlx::FromRow)]
+pub struct ExpiredRun {
+    pub id: i64,
+    pub sweep_id: i64,
+    pub sweep_state: String,
+    pub lease_token: String,
+    pub current_attempt: i64,
+    pub attempts_used: i64,
+    pub max_attempts: i64,
+    pub worker_id: Option<i64>,
+}
+
+/// Running runs whose lease expired before `now_ms` (through the partial index of
+/// leases, not a scan of all runs).
+pub async fn find_expired_runs(
+    conn: &mut SqliteConnection,
+    now_ms: i64,
+) -> sqlx::Result<Vec<ExpiredRun>> {
+    sqlx::query_as(
+        "SELECT r.id, r.sweep_id, s.state AS sweep_state, r.lease_token, r.current_attempt,
+                r.attempts_used, r.max_attempts, r.worker_id
+         FROM runs r INDEXED BY runs_leased JOIN sweeps s ON s.id = r.sweep_id
+         WHERE r.state = 'running' AND r.lease_expires_at_ms < ?1
+         ORDER BY r.id",
+    )
+    .bind(now_ms)
+    .fetch_all(conn)
+    .await
+}
+
+/// The columns of a run a listing shows.
+#[derive(Clone, Debug, sqlx::FromRow)]
+pub struct RunListRow {
+    pub id: i64,
+    pub cell_key: String,
+    pub seed: i64,
+    pub state: String,
+    pub eta_lo_pa_s_m: f64,
+    pub eta_ld_pa_s_m: f64,
+    pub line_tension_pn: f64,
+    pub t_s: f64,
+    pub t_final_s: f64,
+    pub steps: i64,
+    pub wall_s: f64,
+    pub attempts_used: i64,
+    pub error: Option<String>,
+}
+
+/// Runs of a sweep by id after `after`, optionally of one state.
+pub async fn list_runs(
+    conn: &mut SqliteConnection,
+    sweep_id: i64,
+    state: Option<&str>,
+    after: Option<i64>,
+    limit: u32,
+) -> sqlx::Result<Vec<RunListRow>> {
+    sqlx::query_as(
+        "SELECT r.id, c.cell_key, r.seed, r.state, c.eta_lo_pa_s_m, c.eta_ld_pa_s_m,
+                c.line_tension_pn, r.t_s, r.t_final_s, r.steps, r.wall_s, r.attempts_used,
+                r.error
+         FROM runs r JOIN cells c ON c.id = r.cell_id
+         WHERE r.sweep_id = ?1 AND (?2 IS NULL OR r.state = ?2) AND r.id > ?3
+         ORDER BY r.id LIMIT ?4",
+    )
+    .bind(sweep_id)
+    .bind(state)
+    .bind(after.unwrap_or(0))
+    .bind(limit as i64)
+    .fetch_all(conn)
+    .await
+}
+
+/// A stored run with its cell.
+#[derive(Clone, Debug, sqlx::FromRow)]
+pub struct RunRow {
+    pub id: i64,
+    pub sweep_id: i64,
+    pub cell_key: String,
+    pub cell_json: String,
+    pub seed: i64,
+    pub state: String,
+    pub config_json: String,
+    pub attempts_used: i64,
+    pub max_attempts: i64,
+    pub current_attempt: Option<i64>,
+    pub t_s: f64,
+    pub t_final_s: f64,
+    pub steps: i64,
+    pub wall_s: f64,
+    pub error: Option<String>,
+    pub summary_json: Option<String>,
+    pub created_at_ms: i64,
+    pub finished_at_ms: Option<i64>,
+}
+
+pub async fn get_run(conn: &mut SqliteConnection, id: i64) -> sqlx::Result<Option<RunRow>> {
+    sqlx::query_as(
+        "SELECT r.id, r.sweep_id, c.cell_key, c.cell_json, r.seed, r.state, r.config_json,
+                r.attempts_used, r.max_attempts, r.current_attempt, r.t_s, r.t_final_s,
+                r.steps, r.wall_s, r.error, r.summary_json, r.created_at_ms, r.finished_at_ms
+         FROM runs r JOIN cells c ON c.id = r.cell_id
+         WHERE r.id = ?1",
+    )
+    .bind(id)
+    .fetch_optional(conn)
+    .await
+}
+
+/// The state and current attempt of run `id`.
+pub async fn get_run_attempt(
+    conn: &mut SqliteConnection,
+    id: i64,
+) -> sqlx::Result<Option<(String, Option<i64>)>> {
+    sqlx::query_as("SELECT state, current_attempt FROM runs WHERE id = ?1")
+        .bind(id)
+        .fetch_optional(conn)
+        .await
+}

@@ -1,0 +1,258 @@
+//! Statistics across seeds and the CSV downloads.
+
+use crate::helpers::*;
+use raftsweep_api::client::Download;
+use raftsweep_api::columns;
+use raftsweep_api::types::{CompleteRun, Lease};
+use serde_json::json;
+
+/// Creates the 2-cell × 3-seed sweep and feeds cell 0's seeds the energies
+/// `[3,2,1]`, `[5,4,3]`, `[7,6,5]` (completing the first two), leaving cell 1 empty.
+async fn fed_sweep(app: &TestApp) -> (i64, Vec<Lease>) {
+    let sweep = app.create(&spec(3)).await;
+    let worker = app.register("w").await;
+    let mut leases = Vec::new();
+    for (k, e) in [[3.0, 2.0, 1.0], [5.0, 4.0, 3.0], [7.0, 6.0, 5.0]]
+        .iter()
+        .enumerate()
+    {
+        let lease = app.claim(worker).await.unwrap();
+        app.upload(&lease, three_samples(*e)).await.unwrap();
+        if k < 2 {
+            app.client
+                .complete(
+                    lease.run_id,
+                    &CompleteRun {
+                        lease_token: lease.lease_token.clone(),
+                        outputs: 3,
+                        summary: json!({}),
+                    },
+                )
+                .await
+                .unwrap();
+        }
+        leases.push(lease);
+    }
+    (sweep.id, leases)
+}
+
+#[tokio::test]
+async fn stats_are_mean_min_max_and_sample_std_across_seeds_live() {
+    let app = spawn_app().await;
+    let (id, _) = fed_sweep(&app).await;
+    let stats = app.client.stats(id).await.unwrap();
+    assert_eq!(stats.metrics, columns::metrics());
+    assert_eq!(stats.cells.len(), 2);
+    let c0 = &stats.cells[0];
+    assert_eq!((c0.seeds_total, c0.seeds_succeeded), (3, 2));
+    assert_eq!(c0.eta_lo_pa_s_m, 1e-8);
+    assert_eq!(c0.points.len(), 3);
+    // Output 1 (t = 0.5): energies 2, 4, 6 over two succeeded runs and one running.
+    let p = &c0.points[1];
+    assert_eq!((p.output_index, p.t_s, p.n_seeds), (1, 0.5, 3));
+    let e = p.metrics["energy_ch"];
+    assert_eq!((e.mean, e.min, e.max), (4.0, 2.0, 6.0));
+    assert!((e.std.unwrap() - 2.0).abs() < 1e-12);
+    assert_eq!(p.metrics["domains_lo"].mean, 5.0);
+    assert_eq!(p.metrics["domains_lo"].std, Some(0.0));
+    assert!(stats.cells[1].points.is_empty());
+    assert_eq!(stats.cells[1].seeds_total, 3);
+
+    let csv = app.client.download_text(id, Download::Stats).await.unwrap();
+    let mut r = csv::Reader::from_reader(csv.as_bytes());
+    let header: Vec<String> = r.headers().unwrap().iter().map(String::from).collect();
+    assert_eq!(header, columns::stats_header());
+    let rows: Vec<csv::StringRecord> = r.records().map(Result::unwrap).collect();
+    assert_eq!(rows.len(), 3, "one row per cell per output index");
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+    assert_eq!(&rows[1][col("energy_ch_mean")], "4");
+    assert_eq!(&rows[1][col("energy_ch_std")], "2");
+    assert_eq!(&rows[1][col("n_seeds")], "3");
+    assert_eq!(&rows[1][col("composition")], "1:1:15");
+    assert_eq!(&rows[1][col("eta_lo_pa_s_m")], "1e-8");
+    assert_eq!(&rows[1][col("level")], "2");
+    assert_eq!(&rows[0][col("model")], "ch");
+}
+
+#[tokio::test]
+async fn a_new_attempt_replaces_the_old_one_in_the_stats() {
+    let app = spawn_app().await;
+    let sweep = app.create(&one_run_spec()).await;
+    let worker = app.register("w").await;
+    let a = app.claim(worker).await.unwrap();
+    app.upload(&a, three_samples([9.0; 3])).await.unwrap();
+    app.client
+        .release(
+            a.run_id,
+            &raftsweep_api::types::ReleaseRun {
+                lease_token: a.lease_token.clone(),
+                reason: "shutdown".into(),
+            },
+        )
+        .await
+        .unwrap();
+    // A queued run's old samples do not count.
+    let stats = app.client.stats(sweep.id).await.unwrap();
+    assert!(stats.cells[0].points.is_empty());
+    let b = app.claim(worker).await.unwrap();
+    app.upload(&b, three_samples([1.0; 3])[..1].to_vec())
+        .await
+        .unwrap();
+    let stats = app.client.stats(sweep.id).await.unwrap();
+    let points = &stats.cells[0].points;
+    assert_eq!(points.len(), 1);
+    assert_eq!(
+        (points[0].n_seeds, points[0].metrics["energy_ch"].mean),
+        (1, 1.0)
+    );
+    assert_eq!(points[0].metrics["energy_ch"].std, None);
+}
+
+#[tokio::test]
+async fn timeseries_csv_has_the_header_and_one_row_per_run_and_output() {
+    let app = spawn_app().await;
+    let (id, leases) = fed_sweep(&app).await;
+    let text = app
+        .client
+        .download_text(id, Download::Timeseries)
+        .await
+        .unwrap();
+    assert!(text.ends_with("\r\n"));
+    let mut r = csv::Reader::from_reader(text.as_bytes());
+    let header: Vec<String> = r.headers().unwrap().iter().map(String::from).collect();
+    assert_eq!(header, columns::timeseries_header());
+    let rows: Vec<csv::StringRecord> = r.records().map(Result::unwrap).collect();
+    assert_eq!(rows.len(), 9);
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+    assert_eq!(&rows[0][col("run_id")], leases[0].run_id.to_string());
+    assert_eq!(&rows[0][col("seed")], "1");
+    assert_eq!(&rows[0][col("output_index")], "0");
+    assert_eq!(&rows[2][col("t_s")], "1");
+    assert_eq!(&rows[2][col("energy_ch")], "1");
+    assert_eq!(&rows[3][col("energy_ch")], "5");
+    assert_eq!(&rows[0][col("dt_s")], "0.001");
+    assert_eq!(&rows[0][col("temperature_c")], "25");
+
+    let resp = app.client.download(id, Download::Timeseries).await.unwrap();
+    assert_eq!(resp.headers()["content-type"], "text/csv; charset=utf-8");
+    let disposition = resp.headers()["content-disposition"].to_str().unwrap();
+    assert!(disposition.starts_with("attachment"), "{disposition}");
+
+    // One run's time series as CSV, with the same header, while it is running.
+    let running = &leases[2];
+    let csv1 = app.client.timeseries_csv(running.run_id).await.unwrap();
+    let lines: Vec<&str> = csv1.lines().collect();
+    assert_eq!(lines[0], columns::timeseries_header().join(","));
+    assert_eq!(lines.len(), 4);
+    let (status, _) = app
+        .get_json(&format!("/runs/{}/timeseries?format=xml", running.run_id))
+        .await;
+    assert_eq!(status, 422);
+}
+
+#[tokio::test]
+async fn results_csv_has_one_row_per_run_with_the_final_sample() {
+    let app = spawn_app().await;
+    let (id, leases) = fed_sweep(&app).await;
+    let text = app
+        .client
+        .download_text(id, Download::Results)
+        .await
+        .unwrap();
+    let mut r = csv::Reader::from_reader(text.as_bytes());
+    let header: Vec<String> = r.headers().unwrap().iter().map(String::from).collect();
+    assert_eq!(header, columns::results_header());
+    let rows: Vec<csv::StringRecord> = r.records().map(Result::unwrap).collect();
+    assert_eq!(rows.len(), 6);
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+    assert_eq!(&rows[0][col("run_id")], leases[0].run_id.to_string());
+    assert_eq!(&rows[0][col("state")], "succeeded");
+    assert_eq!(&rows[0][col("outputs")], "3");
+    assert_eq!(&rows[0][col("final_energy_ch")], "1");
+    assert_eq!(&rows[0][col("wall_s")], "0.30000000000000004");
+    assert_eq!(&rows[2][col("state")], "running");
+    assert_eq!(&rows[5][col("state")], "queued");
+    assert_eq!(&rows[5][col("final_energy_ch")], "");
+    assert_eq!(&rows[5][col("outputs")], "0");
+}
+
+/// The timeseries.csv throughput target: 1,000,000 rows at ≥ 50 MB/s, streamed.
+/// Run with `cargo test -p raftsweep-server --test api -- --ignored` (about 10 s).
+#[tokio::test]
+#[ignore = "benchmark: a million rows"]
+async fn timeseries_csv_streams_a_million_rows_at_50_mb_per_s() {
+    let app = spawn_app().await;
+    let doc = json!({
+        "composition": "1:1:15",
+        "eta_lo_pa_s_m": {"min": 1e-8, "max": 5e-8, "steps": 10},
+        "seeds": {"count": 100, "start": 1},
+        "solver": {"level": 2, "t_final_s": 1, "output_every_s": 0.5}
+    });
+    let id = app.create(&doc).await.id;
+    let w = &app.state.db.writer;
+    let t0 = std::time::Instant::now();
+    sqlx::query(
+        "INSERT INTO workers (id, name, host, concurrency, version, registered_at_ms, last_seen_at_ms)
+         VALUES (1000, 'bench', 'h', 1, 'v', 0, 0)",
+    )
+    .execute(w)
+    .await
+    .unwrap();
+    sqlx::query(
+        "INSERT INTO attempts (run_id, attempt, worker_id, started_at_ms, outcome)
+         SELECT id, 1, 1000, 0, 'succeeded' FROM runs WHERE sweep_id = ?1",
+    )
+    .bind(id)
+    .execute(w)
+    .await
+    .unwrap();
+    sqlx::query(
+        "UPDATE runs SET current_attempt = 1, attempts_used = 1, state = 'succeeded'
+         WHERE sweep_id = ?1",
+    )
+    .bind(id)
+    .execute(w)
+    .await
+    .unwrap();
+    sqlx::query(
+        "WITH RECURSIVE k(i) AS (SELECT 0 UNION ALL SELECT i + 1 FROM k WHERE i < 999)
+         INSERT INTO samples
+         SELECT r.id, 1, k.i, k.i * 0.5, 1e-3 * k.i + 1e-7, k.i * 10, 0, 0.29 + k.i * 1e-9,
+                30.1 + k.i * 1e-3, 30.2 / (k.i + 1), 5, 1, 5, 0.123456789 * k.i, 1234,
+                0.01 * k.i
+         FROM runs r, k WHERE r.sweep_id = ?1",
+    )
+    .bind(id)
+    .execute(w)
+    .await
+    .unwrap();
+    eprintln!("filled 1,000,000 samples in {:?}", t0.elapsed());
+
+    let t0 = std::time::Instant::now();
+    let mut resp = app.client.download(id, Download::Timeseries).await.unwrap();
+    let (mut bytes, mut lines, mut largest) = (0usize, 0usize, 0usize);
+    while let Some(chunk) = resp.chunk().await.unwrap() {
+        bytes += chunk.len();
+        largest = largest.max(chunk.len());
+        lines += chunk.iter().filter(|b| **b == b'\n').count();
+    }
+    let secs = t0.elapsed().as_secs_f64();
+    let mb_s = bytes as f64 / 1e6 / secs;
+    eprintln!(
+        "timeseries.csv: {lines} lines, {:.1} MB in {secs:.2} s = {mb_s:.0} MB/s (largest chunk {largest} B)",
+        bytes as f64 / 1e6
+    );
+    assert_eq!(lines, 1_000_001);
+    assert!(mb_s >= 50.0, "{mb_s:.1} MB/s");
+    let peak = std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| s.lines().find(|l| l.starts_with("VmHWM")).map(String::from));
+    eprintln!("peak memory: {peak:?}");
+
+    let t0 = std::time::Instant::now();
+    let stats = app.client.stats(id).await.unwrap();
+    eprintln!("stats over 1,000,000 samples: {:?}", t0.elapsed());
+    assert_eq!(stats.cells.len(), 10);
+    assert_eq!(stats.cells[0].points.len(), 1000);
+    assert_eq!(stats.cells[0].points[0].n_seeds, 100);
+}

@@ -1,0 +1,11 @@
+//! Integration tests of the server: the real `Application` on port 0 with a fresh
+//! SQLite file, driven over HTTP with `raftsweep_api::Client` (no solver: tests act as
+//! the worker). One test binary (style.md §3).
+
+mod binary;
+mod exports;
+mod helpers;
+mod lifecycle;
+mod ops;
+mod sweeps;
+mod worker_protocol;
