@@ -1,0 +1,120 @@
+//! `raftsweep-worker`: a remote worker for a raftsweep server. Claims runs over HTTP,
+//! runs the solver, streams samples; SIGTERM or SIGINT stops running runs between time
+//! steps and releases them (no attempt spent), then exits 0.
+
+use clap::Parser;
+use raftsweep_worker::{WorkerConfig, run_until_stopped};
+use std::io::IsTerminal;
+use std::process::ExitCode;
+use tokio::signal::unix::{SignalKind, signal};
+use tokio_util::sync::CancellationToken;
+use tracing::{info, warn};
+
+/// Executes raftsweep runs claimed from a server.
+#[derive(Parser, Debug)]
+#[command(name = "raftsweep-worker", version, about)]
+struct Args {
+    /// Base URL of the raftsweep server, e.g. http://127.0.0.1:8080.
+    #[arg(long, env = "RAFTSWEEP_SERVER")]
+    server: String,
+    /// Name to register under (shown in run attempts) [default: HOSTNAME-PID].
+    #[arg(long, env = "RAFTSWEEP_WORKER_NAME")]
+    name: Option<String>,
+    /// Runs to execute at once.
+    #[arg(long, env = "RAFTSWEEP_WORKER_CONCURRENCY", default_value_t = 1,
+          value_parser = clap::value_parser!(u32).range(1..=1024))]
+    concurrency: u32,
+    /// Solver threads per run, for runs whose configuration sets none [default: all cores].
+    #[arg(long, env = "RAFTSWEEP_SOLVER_THREADS",
+          value_parser = clap::value_parser!(u32).range(1..=4096))]
+    solver_threads: Option<u32>,
+    /// Longest a claim waits for work, in seconds (the server may cap it).
+    #[arg(long, env = "RAFTSWEEP_POLL_WAIT_S", default_value_t = 20.0, value_parser = parse_wait_s)]
+    poll_wait_s: f64,
+}
+
+fn parse_wait_s(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+        Ok(v) => Err(format!("must be a non-negative number of seconds, got {v}")),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
+        .init();
+    let args = Args::parse();
+    // A bad URL is a usage error: say so in one line before starting anything.
+    if let Err(e) = raftsweep_api::Client::new(&args.server) {
+        eprintln!("error: {e}");
+        return ExitCode::from(2);
+    }
+    let cfg = WorkerConfig {
+        server: args.server,
+        name: args
+            .name
+            .unwrap_or_else(|| format!("{}-{}", raftsweep_worker::hostname(), std::process::id())),
+        concurrency: args.concurrency as usize,
+        solver_threads: args.solver_threads.map(|n| n as usize),
+        poll_wait_s: args.poll_wait_s,
+    };
+    let runtime = match tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("error: cannot start the async runtime: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    runtime.block_on(serve(cfg))
+}
+
+async fn serve(cfg: WorkerConfig) -> ExitCode {
+    let shutdown = CancellationToken::new();
+    let (mut term, mut int) = match (
+        signal(SignalKind::terminate()),
+        signal(SignalKind::interrupt()),
+    ) {
+        (Ok(t), Ok(i)) => (t, i),
+        (Err(e), _) | (_, Err(e)) => {
+            eprintln!("error: cannot install signal handlers: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let stopper = shutdown.clone();
+    tokio::spawn(async move {
+        let name = tokio::select! {
+            _ = term.recv() => "SIGTERM",
+            _ = int.recv() => "SIGINT",
+        };
+        info!(
+            signal = name,
+            "shutting down: stopping and releasing running runs (signal again to exit at once)"
+        );
+        stopper.cancel();
+        tokio::select! {
+            _ = term.recv() => {}
+            _ = int.recv() => {}
+        }
+        warn!("second signal: exiting without releasing");
+        std::process::exit(130);
+    });
+    match run_until_stopped(cfg, shutdown).await {
+        Ok(()) => {
+            info!("stopped");
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

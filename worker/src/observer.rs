@@ -1,0 +1,171 @@
+//! The bridge between the solver thread and the async side of a run.
+//!
+//! The solver runs on a blocking thread and calls [`ChannelObserver`]: each sample goes
+//! into a channel, numbered 0, 1, 2, … in call order (its `output_index`); after each
+//! accepted time step the observer records progress in [`RunShared`] and returns
+//! `Break` once the async side has asked the run to stop, so cancellation is
+//! cooperative and happens between time steps.
+
+use raftsweep_api::types::{Progress, SampleRecord};
+use raftsweep_solver::observables::Sample;
+use raftsweep_solver::run::RunObserver;
+use std::ops::ControlFlow;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::Instant;
+use tokio::sync::mpsc::UnboundedSender;
+
+/// State shared by the solver thread and the async side of one run.
+#[derive(Debug, Default)]
+pub struct RunShared {
+    stop: AtomicBool,
+    /// Simulated time reached, as `f64::to_bits`.
+    t_s_bits: AtomicU64,
+    steps: AtomicU64,
+}
+
+impl RunShared {
+    /// Asks the solver to stop after its current time step.
+    pub fn request_stop(&self) {
+        self.stop.store(true, Ordering::SeqCst);
+    }
+
+    pub fn is_stop_requested(&self) -> bool {
+        self.stop.load(Ordering::SeqCst)
+    }
+
+    /// Simulated time reached so far (s).
+    pub fn t_s(&self) -> f64 {
+        f64::from_bits(self.t_s_bits.load(Ordering::Relaxed))
+    }
+
+    /// Accepted time steps so far.
+    pub fn steps(&self) -> u64 {
+        self.steps.load(Ordering::Relaxed)
+    }
+
+    fn record(&self, t_s: f64, steps: u64) {
+        self.t_s_bits.store(t_s.to_bits(), Ordering::Relaxed);
+        self.steps.store(steps, Ordering::Relaxed);
+    }
+
+    /// Progress as a heartbeat carries it; `started` is when the lease was taken.
+    pub fn progress(&self, t_final_s: f64, started: Instant) -> Progress {
+        Progress {
+            t_s: self.t_s(),
+            t_final_s,
+            steps: self.steps(),
+            wall_s: started.elapsed().as_secs_f64(),
+        }
+    }
+}
+
+/// A [`RunObserver`] that forwards samples to a channel and watches a stop flag.
+pub struct ChannelObserver {
+    samples: UnboundedSender<SampleRecord>,
+    shared: Arc<RunShared>,
+    next_index: u32,
+}
+
+impl ChannelObserver {
+    pub fn new(samples: UnboundedSender<SampleRecord>, shared: Arc<RunShared>) -> Self {
+        Self {
+            samples,
+            shared,
+            next_index: 0,
+        }
+    }
+}
+
+impl RunObserver for ChannelObserver {
+    fn sample(&mut self, sample: &Sample) -> anyhow::Result<()> {
+        let record = SampleRecord {
+            output_index: self.next_index,
+            sample: sample.clone(),
+        };
+        self.samples
+            .send(record)
+            .map_err(|_| anyhow::anyhow!("the sample channel is closed (run abandoned)"))?;
+        self.next_index += 1;
+        Ok(())
+    }
+
+    fn progress(&mut self, t_s: f64, _dt_s: f64, steps: u64) -> ControlFlow<()> {
+        self.shared.record(t_s, steps);
+        if self.shared.is_stop_requested() {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use raftsweep_solver::config::RunConfig;
+    use raftsweep_solver::run::{RunError, run};
+    use tokio::sync::mpsc;
+
+    fn tiny() -> RunConfig {
+        RunConfig {
+            level: 3,
+            t_final_s: 0.05,
+            output_every_s: 0.01,
+            seed: 7,
+            threads: Some(1),
+            ..RunConfig::default()
+        }
+    }
+
+    #[test]
+    fn samples_are_numbered_in_call_order_and_progress_is_recorded() {
+        let (tx, mut rx) = mpsc::unbounded_channel();
+        let shared = Arc::new(RunShared::default());
+        let mut obs = ChannelObserver::new(tx, shared.clone());
+        let summary = run(&tiny(), &mut obs).unwrap();
+        drop(obs);
+        let mut records = Vec::new();
+        while let Ok(r) = rx.try_recv() {
+            records.push(r);
+        }
+        assert_eq!(records.len(), summary.outputs);
+        assert_eq!(records.len(), 6);
+        for (i, r) in records.iter().enumerate() {
+            assert_eq!(r.output_index as usize, i);
+        }
+        assert_eq!(records.last().unwrap().sample.t_s, 0.05);
+        assert_eq!(shared.t_s(), 0.05);
+        assert_eq!(shared.steps(), summary.steps);
+    }
+
+    #[test]
+    fn a_stop_request_cancels_the_run_between_time_steps() {
+        let (tx, _rx) = mpsc::unbounded_channel();
+        let shared = Arc::new(RunShared::default());
+        shared.request_stop();
+        let mut obs = ChannelObserver::new(tx, shared.clone());
+        let err = run(&tiny(), &mut obs).unwrap_err();
+        assert!(matches!(err, RunError::Cancelled { .. }), "{err:?}");
+        // The flag is read after the first accepted step.
+        assert_eq!(shared.steps(), 1);
+    }
+
+    #[test]
+    fn a_closed_channel_is_an_output_error() {
+        let (tx, rx) = mpsc::unbounded_channel();
+        drop(rx);
+        let mut obs = ChannelObserver::new(tx, Arc::new(RunShared::default()));
+        let err = run(&tiny(), &mut obs).unwrap_err();
+        assert!(matches!(err, RunError::Output(_)), "{err:?}");
+    }
+
+    #[test]
+    fn progress_carries_the_final_time_and_wall_clock() {
+        let shared = RunShared::default();
+        shared.record(1.5, 42);
+        let p = shared.progress(10.0, Instant::now());
+        assert_eq!((p.t_s, p.t_final_s, p.steps), (1.5, 10.0, 42));
+        assert!(p.wall_s >= 0.0);
+    }
+}
