@@ -1,1 +1,162 @@
-fn main() {}
+//! `raftsweep`: submit parameter sweeps to a raftsweep server, follow them, and
+//! download their results.
+
+mod commands;
+mod error;
+mod format;
+
+use clap::{Parser, Subcommand, ValueEnum};
+use commands::{Action, Ctx};
+use error::CliError;
+use raftsweep_api::client::Download;
+use raftsweep_api::types::RunState;
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Parameter sweeps of the raftsweep lipid-domain solver.
+#[derive(Parser, Debug)]
+#[command(name = "raftsweep", version, about)]
+struct Cli {
+    /// Base URL of the raftsweep server.
+    #[arg(long, global = true, env = "RAFTSWEEP_SERVER", default_value = commands::DEFAULT_SERVER)]
+    server: String,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Submit a sweep specification (a JSON file), exactly as written.
+    Submit {
+        /// The sweep specification.
+        file: PathBuf,
+        /// Make repeated submissions return the same sweep [default: a new UUID per
+        /// invocation, reused when the CLI retries a lost reply].
+        #[arg(long)]
+        idempotency_key: Option<String>,
+    },
+    /// Show a sweep's runs per state, progress and ETA.
+    Status {
+        id: i64,
+        /// Follow with a progress bar (polling every 2 s) until the sweep is completed
+        /// or cancelled, then print the final status.
+        #[arg(long)]
+        watch: bool,
+    },
+    /// List sweeps, newest first.
+    List {
+        /// Show at most this many.
+        #[arg(long, default_value_t = 50)]
+        limit: u32,
+    },
+    /// List a sweep's runs: parameters, state, progress, attempts, error.
+    Runs {
+        id: i64,
+        /// Only runs in this state (queued, running, retry_wait, succeeded, failed,
+        /// cancelled).
+        #[arg(long, value_parser = parse_run_state)]
+        state: Option<RunState>,
+    },
+    /// Download a CSV export to a file (streamed; written to FILE.part, then renamed).
+    Download {
+        id: i64,
+        /// Which export.
+        #[arg(long, value_enum)]
+        what: What,
+        /// Where to write it.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Cancel a sweep: queued runs are cancelled, running ones stop at their next
+    /// heartbeat.
+    Cancel { id: i64 },
+    /// Pause a sweep: running runs are stopped and requeued, nothing new starts.
+    Pause { id: i64 },
+    /// Resume a paused sweep.
+    Resume { id: i64 },
+    /// Requeue a sweep's failed runs.
+    Retry { id: i64 },
+}
+
+/// The CSV exports.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum What {
+    /// results.csv: one row per run.
+    Results,
+    /// timeseries.csv: one row per run per output time.
+    Timeseries,
+    /// stats.csv: one row per cell per output time.
+    Stats,
+}
+
+impl From<What> for Download {
+    fn from(w: What) -> Self {
+        match w {
+            What::Results => Download::Results,
+            What::Timeseries => Download::Timeseries,
+            What::Stats => Download::Stats,
+        }
+    }
+}
+
+fn parse_run_state(s: &str) -> Result<RunState, String> {
+    RunState::parse(s).ok_or_else(|| {
+        let all: Vec<&str> = RunState::ALL.iter().map(|r| r.as_str()).collect();
+        format!("unknown state {s:?}; one of {}", all.join(", "))
+    })
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
+        )
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
+        .init();
+    let cli = Cli::parse();
+    let runtime = match tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("error: cannot start the async runtime: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    match runtime.block_on(dispatch(cli)) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            for line in &e.lines {
+                eprintln!("{line}");
+            }
+            ExitCode::from(e.code)
+        }
+    }
+}
+
+async fn dispatch(cli: Cli) -> Result<(), CliError> {
+    let ctx = Ctx::new(&cli.server)?;
+    let stdout = std::io::stdout();
+    let mut out = stdout.lock();
+    match cli.command {
+        Command::Submit {
+            file,
+            idempotency_key,
+        } => commands::submit(&ctx, &file, idempotency_key, &mut out).await,
+        Command::Status { id, watch } => commands::status(&ctx, id, watch, &mut out).await,
+        Command::List { limit } => commands::list(&ctx, limit, &mut out).await,
+        Command::Runs { id, state } => commands::runs(&ctx, id, state, &mut out).await,
+        Command::Download {
+            id,
+            what,
+            out: path,
+        } => commands::download(&ctx, id, what.into(), &path, &mut out).await,
+        Command::Cancel { id } => commands::action(&ctx, id, Action::Cancel, &mut out).await,
+        Command::Pause { id } => commands::action(&ctx, id, Action::Pause, &mut out).await,
+        Command::Resume { id } => commands::action(&ctx, id, Action::Resume, &mut out).await,
+        Command::Retry { id } => commands::action(&ctx, id, Action::Retry, &mut out).await,
+    }
+}

@@ -1,0 +1,867 @@
+//! The subcommands. Each writes its normal output to `out` (stdout) and returns a
+//! [`CliError`] for `main` to print; progress bars draw on stderr.
+
+use crate::error::CliError;
+use crate::format::{self, Align, CsvCounter, Table};
+use indicatif::{ProgressBar, ProgressStyle};
+use raftsweep_api::client::Download;
+use raftsweep_api::types::{RunState, RunSummaryView, SweepState, SweepSummary, SweepView};
+use raftsweep_api::{Client, ClientError};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+use tokio::io::AsyncWriteExt;
+
+/// The server URL used when none is given.
+pub const DEFAULT_SERVER: &str = "http://127.0.0.1:8080";
+
+/// What every command needs: the client and how to spell the server in hints.
+pub struct Ctx {
+    pub client: Client,
+    /// `--server URL ` when the server is not the default, for the hints we print.
+    pub server_flag: String,
+}
+
+impl Ctx {
+    pub fn new(server: &str) -> Result<Self, CliError> {
+        let client = Client::new(server).map_err(|e| CliError::from_client(&e, server))?;
+        let server_flag = if server.trim_end_matches('/') == DEFAULT_SERVER {
+            String::new()
+        } else {
+            format!("--server {server} ")
+        };
+        Ok(Self {
+            client,
+            server_flag,
+        })
+    }
+
+    fn err(&self, e: &ClientError) -> CliError {
+        CliError::from_client(e, self.client.base())
+    }
+}
+
+fn emit(out: &mut dyn Write, text: &str) -> Result<(), CliError> {
+    out.write_all(text.as_bytes())
+        .and_then(|()| out.flush())
+        .map_err(|e| CliError::failure(format!("writing output: {e}")))
+}
+
+/// `submit FILE`: POST the file as written.
+///
+/// The idempotency key defaults to a fresh UUID v4 per invocation, and the CLI itself
+/// retries the POST with that same key when the reply is lost (a timeout, a dropped
+/// connection, a 5xx), so one `submit` never creates two sweeps. A key derived from the
+/// file's content would also dedupe deliberate re-submissions of the same file, which
+/// a user may want (say, after deleting results); pass `--idempotency-key` to make
+/// repeated invocations return the same sweep.
+pub async fn submit(
+    ctx: &Ctx,
+    file: &Path,
+    idempotency_key: Option<String>,
+    out: &mut dyn Write,
+) -> Result<(), CliError> {
+    let shown = file.display();
+    let text =
+        std::fs::read_to_string(file).map_err(|e| CliError::usage(format!("{shown}: {e}")))?;
+    let spec: serde_json::Value = serde_json::from_str(&text)
+        .map_err(|e| CliError::usage(format!("{shown}: invalid JSON: {e}")))?;
+    let key = idempotency_key.unwrap_or_else(|| uuid::Uuid::new_v4().to_string());
+    let mut delay = Duration::from_secs(1);
+    const TRIES: u32 = 4;
+    let sweep = 'submit: {
+        for attempt in 1..=TRIES {
+            match ctx.client.create_sweep(&spec, Some(&key)).await {
+                Ok(sweep) => break 'submit sweep,
+                Err(e) if attempt < TRIES && may_have_arrived(&e) => {
+                    tracing::warn!(error = %e, ?delay, "submit: no reply; retrying with the same idempotency key");
+                    tokio::time::sleep(delay).await;
+                    delay *= 2;
+                }
+                Err(e) => return Err(ctx.err(&e)),
+            }
+        }
+        return Err(CliError::failure("submit: no reply from the server"));
+    };
+    let mut text = format!(
+        "sweep {} created: {} runs in {} cells\n",
+        sweep.id, sweep.runs, sweep.cells
+    );
+    for w in &sweep.warnings {
+        text += &format!("warning: {w}\n");
+    }
+    let s = &ctx.server_flag;
+    text += &format!(
+        "watch it:     raftsweep {s}status {id} --watch\n\
+         results:      raftsweep {s}download {id} --what results --out results.csv\n",
+        id = sweep.id
+    );
+    emit(out, &text)
+}
+
+/// A failure after which the server may still have processed the request: worth
+/// retrying with the same idempotency key. A refused connection never arrived.
+fn may_have_arrived(e: &ClientError) -> bool {
+    match e {
+        ClientError::Transport(t) => !t.is_connect() && e.is_transient(),
+        _ => e.is_transient(),
+    }
+}
+
+/// `status ID [--watch]`.
+pub async fn status(ctx: &Ctx, id: i64, watch: bool, out: &mut dyn Write) -> Result<(), CliError> {
+    let sweep = if watch {
+        watch_sweep(ctx, id, out).await?
+    } else {
+        ctx.client.sweep(id).await.map_err(|e| ctx.err(&e))?
+    };
+    emit(out, &format::status(&sweep))
+}
+
+/// Sum of t_s / t_final_s over the sweep's running runs.
+async fn running_fraction(ctx: &Ctx, sweep: &SweepView) -> Result<f64, ClientError> {
+    if sweep.counts.running == 0 {
+        return Ok(0.0);
+    }
+    let page = ctx
+        .client
+        .sweep_runs(sweep.id, Some(RunState::Running), None, 500)
+        .await?;
+    Ok(page
+        .items
+        .iter()
+        .map(|r| {
+            let f = r.progress.t_s / r.progress.t_final_s;
+            if f.is_finite() {
+                f.clamp(0.0, 1.0)
+            } else {
+                0.0
+            }
+        })
+        .sum())
+}
+
+/// Polls every 2 s with a progress bar until the sweep is completed or cancelled.
+/// Position: finished runs plus the fractional progress of running ones. While the
+/// server is unreachable the bar says so and polling goes on.
+async fn watch_sweep(ctx: &Ctx, id: i64, out: &mut dyn Write) -> Result<SweepView, CliError> {
+    const SCALE: u64 = 1000;
+    let bar = ProgressBar::new(SCALE);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{spinner} [{elapsed_precise}] {wide_bar} {percent:>3}% {msg}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar.enable_steady_tick(Duration::from_millis(200));
+    let mut last_line = String::new();
+    loop {
+        let polled = match ctx.client.sweep(id).await {
+            Ok(sweep) => running_fraction(ctx, &sweep).await.map(|f| (sweep, f)),
+            Err(e) => Err(e),
+        };
+        match polled {
+            Ok((sweep, fraction)) => {
+                let len = sweep.runs.max(1) * SCALE;
+                let done = format::finished(&sweep.counts) as f64 + fraction;
+                bar.set_length(len);
+                bar.set_position(((done * SCALE as f64).round() as u64).min(len));
+                let line = watch_line(&sweep, done);
+                if bar.is_hidden() && line != last_line {
+                    emit(out, &format!("{line}\n"))?;
+                }
+                bar.set_message(line.clone());
+                last_line = line;
+                if matches!(sweep.state, SweepState::Completed | SweepState::Cancelled) {
+                    bar.finish_and_clear();
+                    return Ok(sweep);
+                }
+            }
+            Err(e) if e.is_transient() => {
+                let why = ctx.err(&e).lines.join("; ");
+                bar.set_message(format!("{} (retrying)", why.trim_start_matches("error: ")));
+            }
+            Err(e) => {
+                bar.abandon();
+                return Err(ctx.err(&e));
+            }
+        }
+        tokio::time::sleep(Duration::from_secs(2)).await;
+    }
+}
+
+/// One line of `--watch`: `12.4/40 runs · 12 succeeded, 2 running, 26 queued · eta 3m 20s`.
+pub fn watch_line(sweep: &SweepView, done: f64) -> String {
+    format!(
+        "{}: {:.1}/{} runs · {} · eta {}",
+        sweep.state.as_str(),
+        done,
+        sweep.runs,
+        format::counts_short(&sweep.counts),
+        format::eta(sweep)
+    )
+}
+
+/// `list`: sweeps newest first, one line each.
+pub async fn list(ctx: &Ctx, limit: u32, out: &mut dyn Write) -> Result<(), CliError> {
+    let mut items: Vec<SweepSummary> = Vec::new();
+    let mut cursor: Option<String> = None;
+    while items.len() < limit as usize {
+        let want = (limit as usize - items.len()).min(100) as u32;
+        let page = ctx
+            .client
+            .list_sweeps(cursor.as_deref(), want)
+            .await
+            .map_err(|e| ctx.err(&e))?;
+        let empty = page.items.is_empty();
+        items.extend(page.items);
+        match page.next_cursor {
+            Some(c) if !empty => cursor = Some(c),
+            _ => break,
+        }
+    }
+    items.truncate(limit as usize);
+    if items.is_empty() {
+        return emit(out, "no sweeps\n");
+    }
+    emit(out, &sweeps_table(&items).render())
+}
+
+/// The table of `list`.
+pub fn sweeps_table(items: &[SweepSummary]) -> Table {
+    let mut t = Table::new(&[
+        ("id", Align::Right),
+        ("state", Align::Left),
+        ("runs", Align::Right),
+        ("done", Align::Right),
+        ("failed", Align::Right),
+        ("progress", Align::Right),
+        ("created", Align::Left),
+        ("name", Align::Left),
+    ]);
+    for s in items {
+        t.row(vec![
+            s.id.to_string(),
+            s.state.as_str().to_string(),
+            s.runs.to_string(),
+            format::finished(&s.counts).to_string(),
+            s.counts.failed.to_string(),
+            format::percent(s.progress),
+            s.created_at.clone(),
+            s.name.clone(),
+        ]);
+    }
+    t
+}
+
+/// `runs ID [--state S]`: every run of the sweep (all pages) as a table.
+pub async fn runs(
+    ctx: &Ctx,
+    id: i64,
+    state: Option<RunState>,
+    out: &mut dyn Write,
+) -> Result<(), CliError> {
+    let mut items = Vec::new();
+    let mut cursor: Option<String> = None;
+    loop {
+        let page = ctx
+            .client
+            .sweep_runs(id, state, cursor.as_deref(), 500)
+            .await
+            .map_err(|e| ctx.err(&e))?;
+        let empty = page.items.is_empty();
+        items.extend(page.items);
+        match page.next_cursor {
+            Some(c) if !empty => cursor = Some(c),
+            _ => break,
+        }
+    }
+    if items.is_empty() {
+        let what = state.map_or(String::new(), |s| format!("{} ", s.as_str()));
+        return emit(out, &format!("sweep {id} has no {what}runs\n"));
+    }
+    emit(out, &runs_table(&items).render())
+}
+
+/// The table of `runs`.
+pub fn runs_table(items: &[RunSummaryView]) -> Table {
+    let mut t = Table::new(&[
+        ("run", Align::Right),
+        ("seed", Align::Right),
+        ("η_lo (Pa·s·m)", Align::Right),
+        ("η_ld (Pa·s·m)", Align::Right),
+        ("σ_γ (pN)", Align::Right),
+        ("state", Align::Left),
+        ("t_s/t_final", Align::Right),
+        ("attempts", Align::Right),
+        ("error", Align::Left),
+    ]);
+    for r in items {
+        t.row(vec![
+            r.id.to_string(),
+            r.seed.to_string(),
+            format::number(r.eta_lo_pa_s_m),
+            format::number(r.eta_ld_pa_s_m),
+            format::number(r.line_tension_pn),
+            r.state.as_str().to_string(),
+            format!(
+                "{}/{}",
+                format::time_s(r.progress.t_s),
+                format::time_s(r.progress.t_final_s)
+            ),
+            r.attempts_used.to_string(),
+            r.error
+                .as_deref()
+                .map_or(String::new(), |e| format::truncate(e, 80)),
+        ]);
+    }
+    t
+}
+
+/// `download ID --what W --out FILE`: streams the CSV into `FILE.part`, then renames
+/// it to FILE, so FILE is never half-written.
+pub async fn download(
+    ctx: &Ctx,
+    id: i64,
+    what: Download,
+    path: &Path,
+    out: &mut dyn Write,
+) -> Result<(), CliError> {
+    let resp = ctx
+        .client
+        .download(id, what)
+        .await
+        .map_err(|e| ctx.err(&e))?;
+    let part = part_path(path);
+    let result = stream_to(resp, &part).await;
+    let counter = match result {
+        Ok(c) => c,
+        Err(e) => {
+            let _ = tokio::fs::remove_file(&part).await;
+            return Err(e);
+        }
+    };
+    if let Err(e) = tokio::fs::rename(&part, path).await {
+        let _ = tokio::fs::remove_file(&part).await;
+        return Err(CliError::failure(format!("{}: {e}", path.display())));
+    }
+    emit(
+        out,
+        &format!(
+            "wrote {} bytes, {} rows to {}\n",
+            counter.bytes(),
+            counter.rows(),
+            path.display()
+        ),
+    )
+}
+
+/// `FILE.part` beside FILE.
+pub fn part_path(path: &Path) -> PathBuf {
+    let mut name = path
+        .file_name()
+        .map(|n| n.to_os_string())
+        .unwrap_or_default();
+    name.push(".part");
+    path.with_file_name(name)
+}
+
+async fn stream_to(mut resp: reqwest::Response, part: &Path) -> Result<CsvCounter, CliError> {
+    let io = |e: std::io::Error| CliError::failure(format!("{}: {e}", part.display()));
+    let mut file = tokio::fs::File::create(part).await.map_err(io)?;
+    let mut counter = CsvCounter::default();
+    loop {
+        let chunk = resp.chunk().await.map_err(|e| {
+            CliError::failure(format!(
+                "download interrupted: {}",
+                crate::error::root_cause(&e)
+            ))
+        })?;
+        let Some(chunk) = chunk else { break };
+        counter.feed(&chunk);
+        file.write_all(&chunk).await.map_err(io)?;
+    }
+    file.flush().await.map_err(io)?;
+    file.sync_all().await.map_err(io)?;
+    Ok(counter)
+}
+
+/// The sweep actions.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Action {
+    Cancel,
+    Pause,
+    Resume,
+    Retry,
+}
+
+impl Action {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Action::Cancel => "cancel",
+            Action::Pause => "pause",
+            Action::Resume => "resume",
+            Action::Retry => "retry",
+        }
+    }
+}
+
+/// `cancel|pause|resume|retry ID`: prints the new state and the runs changed.
+pub async fn action(
+    ctx: &Ctx,
+    id: i64,
+    action: Action,
+    out: &mut dyn Write,
+) -> Result<(), CliError> {
+    let reply = ctx
+        .client
+        .sweep_action(id, action.as_str())
+        .await
+        .map_err(|e| ctx.err(&e))?;
+    let mut text = format!(
+        "sweep {id} is now {}; {} runs changed\n",
+        reply.sweep.state.as_str(),
+        reply.runs_changed
+    );
+    let running = reply.sweep.counts.running;
+    if matches!(action, Action::Cancel | Action::Pause) && running > 0 {
+        text += &format!("{running} running runs stop at their next heartbeat\n");
+    }
+    emit(out, &text)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use axum::Json;
+    use axum::extract::{Path as UrlPath, Query, State};
+    use axum::http::{HeaderMap, StatusCode};
+    use axum::response::{IntoResponse, Response};
+    use axum::routing::{get, post};
+    use raftsweep_api::spec::{Limits, Sweep};
+    use raftsweep_api::types::{ActionReply, Page, Progress, StateCounts};
+    use raftsweep_api::{FieldError, Problem};
+    use serde_json::{Value, json};
+    use std::sync::{Arc, Mutex};
+
+    #[derive(Default)]
+    struct Seen {
+        idempotency_keys: Vec<String>,
+        sweep_polls: u32,
+    }
+    type Shared = Arc<Mutex<Seen>>;
+
+    fn spec() -> Value {
+        json!({
+            "name": "quick",
+            "composition": "1:1:15",
+            "temperature_c": 25,
+            "eta_lo_pa_s_m": {"min": 1e-8, "max": 5e-8, "steps": 2},
+            "eta_ld_pa_s_m": [3e-9],
+            "line_tension_pn": [1.4],
+            "seeds": {"count": 3, "start": 1},
+            "solver": {"model": "ch", "level": 3, "t_final_s": 10, "output_every_s": 0.5}
+        })
+    }
+
+    fn view(state: SweepState, counts: StateCounts) -> SweepView {
+        let normalized = Sweep::parse(&spec(), &Limits::default()).unwrap();
+        SweepView {
+            id: 3,
+            name: "quick".into(),
+            state,
+            created_at: "2026-12-01T10:00:00Z".into(),
+            updated_at: "2026-12-01T10:05:00Z".into(),
+            spec: spec(),
+            normalized,
+            cells: 2,
+            runs: 6,
+            counts,
+            progress: 0.5,
+            eta_s: Some(200.0),
+            warnings: vec!["η_lo 1e-8 is below the published range".into()],
+        }
+    }
+
+    async fn create(
+        State(s): State<Shared>,
+        headers: HeaderMap,
+        Json(body): Json<Value>,
+    ) -> Response {
+        if let Some(k) = headers.get("idempotency-key").and_then(|v| v.to_str().ok()) {
+            s.lock().unwrap().idempotency_keys.push(k.to_string());
+        }
+        if body.get("eta_lo_pa_s_m").and_then(|v| v.get("min")) == Some(&json!(-1)) {
+            let p = Problem {
+                kind: "/problems/validation".into(),
+                title: "Validation failed".into(),
+                status: 422,
+                detail: None,
+                errors: vec![FieldError::new(
+                    "/eta_lo_pa_s_m/min",
+                    "must be positive, got -1",
+                )],
+            };
+            return (StatusCode::UNPROCESSABLE_ENTITY, Json(p)).into_response();
+        }
+        let v = view(
+            SweepState::Active,
+            StateCounts {
+                queued: 6,
+                ..Default::default()
+            },
+        );
+        (StatusCode::CREATED, Json(v)).into_response()
+    }
+
+    async fn sweep(State(s): State<Shared>, UrlPath(id): UrlPath<i64>) -> Response {
+        if id != 3 {
+            let p = Problem {
+                kind: "/problems/not-found".into(),
+                title: "Not Found".into(),
+                status: 404,
+                detail: Some(format!("no sweep {id}")),
+                errors: vec![],
+            };
+            return (StatusCode::NOT_FOUND, Json(p)).into_response();
+        }
+        let polls = {
+            let mut seen = s.lock().unwrap();
+            seen.sweep_polls += 1;
+            seen.sweep_polls
+        };
+        let v = if polls == 1 {
+            view(
+                SweepState::Active,
+                StateCounts {
+                    queued: 3,
+                    running: 1,
+                    succeeded: 2,
+                    ..Default::default()
+                },
+            )
+        } else {
+            let mut v = view(
+                SweepState::Completed,
+                StateCounts {
+                    succeeded: 5,
+                    failed: 1,
+                    ..Default::default()
+                },
+            );
+            v.progress = 1.0;
+            v.eta_s = None;
+            v
+        };
+        Json(v).into_response()
+    }
+
+    fn run_row(id: i64, state: RunState, error: Option<&str>) -> RunSummaryView {
+        RunSummaryView {
+            id,
+            cell_id: "c1".into(),
+            seed: id as u64,
+            state,
+            eta_lo_pa_s_m: 1e-8,
+            eta_ld_pa_s_m: 3e-9,
+            line_tension_pn: 1.4,
+            progress: Progress {
+                t_s: 2.5,
+                t_final_s: 10.0,
+                steps: 100,
+                wall_s: 1.0,
+            },
+            attempts_used: 1,
+            error: error.map(String::from),
+        }
+    }
+
+    async fn runs_page(
+        Query(q): Query<std::collections::HashMap<String, String>>,
+    ) -> Json<Page<RunSummaryView>> {
+        let all = vec![
+            run_row(11, RunState::Running, None),
+            run_row(
+                12,
+                RunState::Failed,
+                Some("solver diverged at t = 0.1 s: NaN"),
+            ),
+        ];
+        let wanted = q.get("state").and_then(|s| RunState::parse(s));
+        Json(Page {
+            items: all
+                .into_iter()
+                .filter(|r| wanted.is_none_or(|w| r.state == w))
+                .collect(),
+            next_cursor: None,
+        })
+    }
+
+    async fn list_page() -> Json<Page<SweepSummary>> {
+        let v = view(
+            SweepState::Active,
+            StateCounts {
+                succeeded: 2,
+                queued: 4,
+                ..Default::default()
+            },
+        );
+        Json(Page {
+            items: vec![SweepSummary {
+                id: v.id,
+                name: v.name,
+                state: v.state,
+                created_at: v.created_at,
+                runs: v.runs,
+                counts: v.counts,
+                progress: 0.3333,
+            }],
+            next_cursor: None,
+        })
+    }
+
+    const CSV: &str = "run_id,seed,error\n11,1,\n12,2,\"diverged\nat t = 0.1\"\n";
+
+    async fn results_csv() -> Response {
+        ([("content-type", "text/csv")], CSV).into_response()
+    }
+
+    async fn pause() -> Json<ActionReply> {
+        let v = view(
+            SweepState::Paused,
+            StateCounts {
+                queued: 3,
+                running: 1,
+                succeeded: 2,
+                ..Default::default()
+            },
+        );
+        Json(ActionReply {
+            sweep: v,
+            runs_changed: 3,
+        })
+    }
+
+    async fn fake() -> (Ctx, Shared) {
+        let seen: Shared = Arc::default();
+        let app = axum::Router::new()
+            .route("/api/v1/sweeps", post(create).get(list_page))
+            .route("/api/v1/sweeps/{id}", get(sweep))
+            .route("/api/v1/sweeps/{id}/runs", get(runs_page))
+            .route("/api/v1/sweeps/{id}/results.csv", get(results_csv))
+            .route("/api/v1/sweeps/{id}/pause", post(pause))
+            .with_state(seen.clone());
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        tokio::spawn(async move { axum::serve(listener, app).await.unwrap() });
+        (Ctx::new(&format!("http://{addr}")).unwrap(), seen)
+    }
+
+    fn write_spec(dir: &tempfile::TempDir, doc: &str) -> PathBuf {
+        let p = dir.path().join("sweep.json");
+        std::fs::write(&p, doc).unwrap();
+        p
+    }
+
+    #[tokio::test]
+    async fn submit_prints_the_sweep_its_warnings_and_what_to_do_next() {
+        let (ctx, seen) = fake().await;
+        let dir = tempfile::tempdir().unwrap();
+        let file = write_spec(&dir, &spec().to_string());
+        let mut out = Vec::new();
+        submit(&ctx, &file, None, &mut out).await.unwrap();
+        let text = String::from_utf8(out).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines[0], "sweep 3 created: 6 runs in 2 cells");
+        assert_eq!(lines[1], "warning: η_lo 1e-8 is below the published range");
+        assert!(lines[2].contains("status 3 --watch"), "{text}");
+        assert!(
+            lines[3].contains("download 3 --what results --out results.csv"),
+            "{text}"
+        );
+        // Not the default server: the hints carry --server.
+        assert!(lines[2].contains("--server http://127.0.0.1:"), "{text}");
+        let keys = &seen.lock().unwrap().idempotency_keys;
+        assert_eq!(keys.len(), 1);
+        assert!(uuid::Uuid::parse_str(&keys[0]).is_ok(), "{keys:?}");
+    }
+
+    #[tokio::test]
+    async fn submit_sends_the_given_idempotency_key() {
+        let (ctx, seen) = fake().await;
+        let dir = tempfile::tempdir().unwrap();
+        let file = write_spec(&dir, &spec().to_string());
+        submit(&ctx, &file, Some("my-key".into()), &mut Vec::new())
+            .await
+            .unwrap();
+        assert_eq!(seen.lock().unwrap().idempotency_keys, vec!["my-key"]);
+    }
+
+    #[tokio::test]
+    async fn a_rejected_spec_prints_one_line_per_field_and_exits_2() {
+        let (ctx, _) = fake().await;
+        let dir = tempfile::tempdir().unwrap();
+        let mut doc = spec();
+        doc["eta_lo_pa_s_m"]["min"] = json!(-1);
+        let file = write_spec(&dir, &doc.to_string());
+        let e = submit(&ctx, &file, None, &mut Vec::new())
+            .await
+            .unwrap_err();
+        assert_eq!(
+            e.lines,
+            vec!["error: /eta_lo_pa_s_m/min: must be positive, got -1"]
+        );
+        assert_eq!(e.code, 2);
+    }
+
+    #[tokio::test]
+    async fn a_file_that_is_not_json_is_named_and_exits_2() {
+        let (ctx, _) = fake().await;
+        let dir = tempfile::tempdir().unwrap();
+        let file = write_spec(&dir, "{\"name\": ");
+        let e = submit(&ctx, &file, None, &mut Vec::new())
+            .await
+            .unwrap_err();
+        assert_eq!(e.code, 2);
+        assert_eq!(e.lines.len(), 1);
+        assert!(
+            e.lines[0].starts_with(&format!("error: {}: invalid JSON: ", file.display())),
+            "{:?}",
+            e.lines
+        );
+        let missing = dir.path().join("nope.json");
+        let e = submit(&ctx, &missing, None, &mut Vec::new())
+            .await
+            .unwrap_err();
+        assert_eq!(e.code, 2);
+        assert!(e.lines[0].starts_with(&format!("error: {}: ", missing.display())));
+    }
+
+    #[tokio::test]
+    async fn status_prints_counts_progress_and_eta() {
+        let (ctx, _) = fake().await;
+        let mut out = Vec::new();
+        status(&ctx, 3, false, &mut out).await.unwrap();
+        let text = String::from_utf8(out).unwrap();
+        assert!(text.starts_with("sweep 3 (quick): active\n"), "{text}");
+        assert!(text.contains("runs:     6 in 2 cells\n"), "{text}");
+        assert!(
+            text.contains("states:   queued 3 · running 1 · retry_wait 0 · succeeded 2 · failed 0 · cancelled 0\n"),
+            "{text}"
+        );
+        assert!(text.contains("progress: 50.0 %\n"), "{text}");
+        assert!(text.contains("eta:      3m 20s\n"), "{text}");
+    }
+
+    #[tokio::test]
+    async fn an_unknown_sweep_is_a_404_and_exits_1() {
+        let (ctx, _) = fake().await;
+        let e = status(&ctx, 99, false, &mut Vec::new()).await.unwrap_err();
+        assert_eq!(e.lines, vec!["error: 404 Not Found: no sweep 99"]);
+        assert_eq!(e.code, 1);
+    }
+
+    #[tokio::test]
+    async fn watch_polls_until_the_sweep_is_completed_then_prints_the_final_status() {
+        let (ctx, seen) = fake().await;
+        let mut out = Vec::new();
+        status(&ctx, 3, true, &mut out).await.unwrap();
+        let text = String::from_utf8(out).unwrap();
+        assert_eq!(seen.lock().unwrap().sweep_polls, 2);
+        // Without a terminal the bar is hidden and each new state is printed as a line:
+        // 2 finished + the running run at 2.5 s of 10 s.
+        assert!(text.contains("active: 2.2/6 runs"), "{text}");
+        assert!(text.contains("sweep 3 (quick): completed\n"), "{text}");
+        assert!(text.contains("eta:      -\n"), "{text}");
+    }
+
+    #[tokio::test]
+    async fn runs_prints_a_table_with_parameters_progress_and_errors() {
+        let (ctx, _) = fake().await;
+        let mut out = Vec::new();
+        runs(&ctx, 3, None, &mut out).await.unwrap();
+        let text = String::from_utf8(out).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines.len(), 3, "{text}");
+        assert_eq!(
+            lines[0],
+            "run  seed  η_lo (Pa·s·m)  η_ld (Pa·s·m)  σ_γ (pN)  state    t_s/t_final  attempts  error"
+        );
+        assert_eq!(
+            lines[2],
+            " 12    12           1e-8           3e-9       1.4  failed        2.5/10         1  solver diverged at t = 0.1 s: NaN"
+        );
+    }
+
+    #[tokio::test]
+    async fn list_prints_one_line_per_sweep() {
+        let (ctx, _) = fake().await;
+        let mut out = Vec::new();
+        list(&ctx, 50, &mut out).await.unwrap();
+        let text = String::from_utf8(out).unwrap();
+        assert_eq!(
+            text,
+            "id  state   runs  done  failed  progress  created               name\n \
+             3  active     6     2       0    33.3 %  2026-12-01T10:00:00Z  quick\n"
+        );
+    }
+
+    #[tokio::test]
+    async fn download_streams_into_a_part_file_and_renames_it() {
+        let (ctx, _) = fake().await;
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("results.csv");
+        let mut out = Vec::new();
+        download(&ctx, 3, Download::Results, &path, &mut out)
+            .await
+            .unwrap();
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), CSV);
+        assert!(!part_path(&path).exists());
+        let text = String::from_utf8(out).unwrap();
+        assert_eq!(
+            text,
+            format!("wrote {} bytes, 2 rows to {}\n", CSV.len(), path.display())
+        );
+    }
+
+    #[tokio::test]
+    async fn a_failed_download_leaves_no_file_behind() {
+        let (ctx, _) = fake().await;
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("stats.csv");
+        // The fake has no stats route: a 404 before anything is written.
+        let e = download(&ctx, 3, Download::Stats, &path, &mut Vec::new())
+            .await
+            .unwrap_err();
+        assert_eq!(e.code, 1);
+        assert!(!path.exists() && !part_path(&path).exists());
+    }
+
+    #[tokio::test]
+    async fn pause_prints_the_new_state_and_runs_changed() {
+        let (ctx, _) = fake().await;
+        let mut out = Vec::new();
+        action(&ctx, 3, Action::Pause, &mut out).await.unwrap();
+        assert_eq!(
+            String::from_utf8(out).unwrap(),
+            "sweep 3 is now paused; 3 runs changed\n1 running runs stop at their next heartbeat\n"
+        );
+    }
+
+    #[test]
+    fn the_part_file_sits_beside_the_target() {
+        assert_eq!(
+            part_path(Path::new("out/results.csv")),
+            Path::new("out/results.csv.part")
+        );
+    }
+
+    #[test]
+    fn the_default_server_needs_no_flag_in_hints() {
+        assert_eq!(Ctx::new(DEFAULT_SERVER).unwrap().server_flag, "");
+        assert_eq!(
+            Ctx::new("http://h:1").unwrap().server_flag,
+            "--server http://h:1 "
+        );
+    }
+}
