@@ -1,1 +1,2 @@
 //! End-to-end tests and the load generator (being written).
+pub mod loadgen;

@@ -1,0 +1,188 @@
+//! Crashes: a worker or the server killed with SIGKILL mid-run.
+
+use crate::helpers::*;
+use raftsweep_api::types::{AttemptOutcome, RunState, SweepState};
+use std::collections::HashSet;
+use std::time::Duration;
+
+/// Short leases so a dead worker is noticed within seconds.
+const FAST_LEASES: [&str; 8] = [
+    "--lease-ttl-s",
+    "2",
+    "--heartbeat-every-s",
+    "0.5",
+    "--retry-backoff-s",
+    "0.2",
+    "--reaper-every-s",
+    "0.2",
+];
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_worker_killed_mid_run_is_reclaimed_and_finished_by_another_without_duplicate_samples() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = spawn_server(
+        dir.path(),
+        ServerOptions {
+            extra: &FAST_LEASES,
+            ..Default::default()
+        },
+    );
+    let c = &server.client;
+    // One run of a few seconds with many outputs.
+    let sweep = c
+        .create_sweep(&small_sweep(1, 1, 3, 20.0, 0.25), None)
+        .await
+        .unwrap();
+    let mut a = spawn_worker(dir.path(), &server.address, "doomed", &[]);
+    let run_id = c.all_runs(sweep.id).await.unwrap()[0].id;
+
+    // Kill the worker once some samples have arrived but the run is not done.
+    wait_for(
+        "the first worker to upload samples",
+        Duration::from_secs(120),
+        || async {
+            let r = c.run(run_id).await.ok()?;
+            (r.state == RunState::Running && r.samples >= 3).then_some(())
+        },
+        || format!("{}\n{}", server.logs(), a.logs()),
+    )
+    .await;
+    a.kill9();
+    let b = spawn_worker(dir.path(), &server.address, "rescuer", &[]);
+
+    let done = wait_for(
+        "the run to be finished by the second worker",
+        Duration::from_secs(180),
+        || async {
+            let s = c.sweep(sweep.id).await.ok()?;
+            (s.state == SweepState::Completed).then_some(s)
+        },
+        || format!("{}\n{}", server.logs(), b.logs()),
+    )
+    .await;
+    assert_eq!(done.counts.succeeded, 1);
+
+    let run = c.run(run_id).await.unwrap();
+    assert_eq!(run.attempts.len(), 2, "{:?}", run.attempts);
+    let (lost, won) = (&run.attempts[0], &run.attempts[1]);
+    assert_eq!(
+        (lost.worker_name.as_str(), lost.outcome),
+        ("doomed", AttemptOutcome::Expired)
+    );
+    assert!(lost.samples >= 3);
+    assert_eq!(
+        (won.worker_name.as_str(), won.outcome),
+        ("rescuer", AttemptOutcome::Succeeded)
+    );
+    assert_eq!(run.attempts_used, 2);
+
+    // The time series is the winning attempt's: every output exactly once, in order.
+    let ts = c.timeseries(run_id).await.unwrap();
+    assert_eq!(ts.attempt, Some(2));
+    assert_eq!(ts.samples.len(), 81);
+    let idx: Vec<u32> = ts.samples.iter().map(|s| s.output_index).collect();
+    assert_eq!(idx, (0..81).collect::<Vec<u32>>());
+    let csv = c.timeseries_csv(run_id).await.unwrap();
+    assert_eq!(csv.lines().count(), 82);
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn the_server_killed_mid_sweep_and_restarted_loses_nothing_and_the_sweep_completes() {
+    let dir = tempfile::tempdir().unwrap();
+    let listen = format!("127.0.0.1:{}", free_port());
+    let opts = || ServerOptions {
+        listen: listen.clone(),
+        extra: &["--lease-ttl-s", "20", "--heartbeat-every-s", "0.5"],
+        ..Default::default()
+    };
+    let mut server = spawn_server(dir.path(), opts());
+    let c = server.client.clone();
+    let sweep = c
+        .create_sweep(&small_sweep(2, 3, 3, 6.0, 0.25), None)
+        .await
+        .unwrap();
+    let w1 = spawn_worker(dir.path(), &server.address, "w1", &[]);
+    let w2 = spawn_worker(dir.path(), &server.address, "w2", &[]);
+
+    // Wait until at least one run has finished and another is part-way.
+    let acknowledged = wait_for(
+        "a finished run and samples of a running one",
+        Duration::from_secs(180),
+        || async {
+            let runs = c.all_runs(sweep.id).await.ok()?;
+            let done: Vec<i64> = runs
+                .iter()
+                .filter(|r| r.state == RunState::Succeeded)
+                .map(|r| r.id)
+                .collect();
+            let running = runs
+                .iter()
+                .any(|r| r.state == RunState::Running && r.progress.t_s > 0.0);
+            (!done.is_empty() && running).then_some(done)
+        },
+        || format!("{}\n{}\n{}", server.logs(), w1.logs(), w2.logs()),
+    )
+    .await;
+    let mut before = Vec::new();
+    for id in &acknowledged {
+        before.push((c.run(*id).await.unwrap(), c.timeseries(*id).await.unwrap()));
+    }
+    server.kill9();
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let server = spawn_server(dir.path(), opts());
+
+    let done = wait_for(
+        "the sweep to complete after the restart",
+        Duration::from_secs(240),
+        || async {
+            let s = c.sweep(sweep.id).await.ok()?;
+            (s.state == SweepState::Completed).then_some(s)
+        },
+        || format!("{}\n{}\n{}", server.logs(), w1.logs(), w2.logs()),
+    )
+    .await;
+    assert_eq!(done.counts.succeeded, 6, "{:?}", done.counts);
+    assert_eq!(done.runs, 6);
+    // What was acknowledged before the crash is unchanged.
+    for (run, ts) in before {
+        assert_eq!(c.run(run.id).await.unwrap(), run);
+        assert_eq!(c.timeseries(run.id).await.unwrap(), ts);
+    }
+    // Every run's series is complete and free of duplicates.
+    for r in c.all_runs(sweep.id).await.unwrap() {
+        let ts = c.timeseries(r.id).await.unwrap();
+        let idx: HashSet<u32> = ts.samples.iter().map(|s| s.output_index).collect();
+        assert_eq!((ts.samples.len(), idx.len()), (25, 25), "run {}", r.id);
+    }
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_worker_stopped_with_sigterm_releases_its_run_without_spending_an_attempt() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = spawn_server(dir.path(), ServerOptions::default());
+    let c = &server.client;
+    let sweep = c
+        .create_sweep(&small_sweep(1, 1, 3, 20.0, 0.25), None)
+        .await
+        .unwrap();
+    let mut w = spawn_worker(dir.path(), &server.address, "leaving", &[]);
+    let run_id = c.all_runs(sweep.id).await.unwrap()[0].id;
+    wait_for(
+        "the worker to be part-way through the run",
+        Duration::from_secs(120),
+        || async {
+            let r = c.run(run_id).await.ok()?;
+            (r.state == RunState::Running && r.samples >= 1).then_some(())
+        },
+        || format!("{}\n{}", server.logs(), w.logs()),
+    )
+    .await;
+    let status = w.terminate();
+    assert!(status.success(), "worker exit {status:?}\n{}", w.logs());
+    // The release happened before the worker exited.
+    let run = c.run(run_id).await.unwrap();
+    assert_eq!(run.state, RunState::Queued, "{}", w.logs());
+    assert_eq!(run.attempts_used, 0);
+    assert_eq!(run.attempts.len(), 1);
+    assert_eq!(run.attempts[0].outcome, AttemptOutcome::Released);
+}

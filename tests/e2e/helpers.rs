@@ -1,0 +1,231 @@
+//! Spawning real server and worker processes (style.md §12).
+//!
+//! Binaries are found beside the test executable (`target/<profile>/`), where
+//! `cargo test --workspace` builds them; `CARGO_BIN_EXE_*` exists only inside the
+//! owning package. Every child writes its stderr to a log file in the test's temporary
+//! directory, and [`TestServer::logs`] / [`TestWorker::logs`] put it into failure
+//! messages.
+
+use raftsweep_api::Client;
+use std::future::Future;
+use std::io::{BufRead, BufReader};
+use std::net::TcpListener;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+/// A binary of this workspace, built beside the test executable.
+pub fn bin(name: &str) -> PathBuf {
+    let mut dir = std::env::current_exe().expect("test executable path");
+    dir.pop();
+    if dir.ends_with("deps") {
+        dir.pop();
+    }
+    let path = dir.join(name);
+    assert!(
+        path.exists(),
+        "{} is missing: run the tests with `cargo test --workspace` (it builds every binary)",
+        path.display()
+    );
+    path
+}
+
+/// A free loopback port (for a server that must come back on the same address).
+pub fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free port")
+}
+
+/// A running `raftsweep-server`.
+pub struct TestServer {
+    pub address: String,
+    pub client: Client,
+    pub db_path: PathBuf,
+    log: PathBuf,
+    child: Child,
+}
+
+/// Options of a test server; `extra` are further flags.
+pub struct ServerOptions<'a> {
+    pub listen: String,
+    pub local_workers: u32,
+    pub extra: &'a [&'a str],
+}
+
+impl Default for ServerOptions<'_> {
+    fn default() -> Self {
+        Self {
+            listen: "127.0.0.1:0".into(),
+            local_workers: 0,
+            extra: &[],
+        }
+    }
+}
+
+/// Starts the server on `dir/raftsweep.db` and waits for its `listening on URL` line.
+pub fn spawn_server(dir: &Path, opts: ServerOptions<'_>) -> TestServer {
+    let db_path = dir.join("raftsweep.db");
+    let n = std::fs::read_dir(dir).map(|d| d.count()).unwrap_or(0);
+    let log = dir.join(format!("server-{n}.log"));
+    let stderr = std::fs::File::create(&log).expect("server log file");
+    let mut child = Command::new(bin("raftsweep-server"))
+        .arg("--db")
+        .arg(&db_path)
+        .args(["--listen", &opts.listen])
+        .args(["--local-workers", &opts.local_workers.to_string()])
+        .args(opts.extra)
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::piped())
+        .stderr(stderr)
+        .spawn()
+        .expect("start raftsweep-server");
+    let stdout = child.stdout.take().expect("server stdout");
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        let mut lines = BufReader::new(stdout).lines();
+        if let Some(Ok(line)) = lines.next() {
+            let _ = tx.send(line);
+        }
+        // Keep draining so the child never blocks on a full pipe.
+        for _ in lines {}
+    });
+    let line = match rx.recv_timeout(Duration::from_secs(60)) {
+        Ok(line) => line,
+        Err(_) => {
+            let _ = child.kill();
+            panic!(
+                "server printed no `listening on` line within 60 s; log:\n{}",
+                std::fs::read_to_string(&log).unwrap_or_default()
+            );
+        }
+    };
+    let address = line
+        .strip_prefix("listening on ")
+        .unwrap_or_else(|| panic!("unexpected first stdout line {line:?}"))
+        .to_string();
+    let client = Client::new(&address).expect("client");
+    TestServer {
+        address,
+        client,
+        db_path,
+        log,
+        child,
+    }
+}
+
+impl TestServer {
+    /// The server's log so far.
+    pub fn logs(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+
+    /// SIGKILL: no shutdown handler runs.
+    pub fn kill9(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Drop for TestServer {
+    fn drop(&mut self) {
+        self.kill9();
+    }
+}
+
+/// A running `raftsweep-worker`.
+pub struct TestWorker {
+    log: PathBuf,
+    child: Child,
+}
+
+/// Starts a worker named `name` against `server_url`.
+pub fn spawn_worker(dir: &Path, server_url: &str, name: &str, extra: &[&str]) -> TestWorker {
+    let log = dir.join(format!("worker-{name}.log"));
+    let stderr = std::fs::File::create(&log).expect("worker log file");
+    let child = Command::new(bin("raftsweep-worker"))
+        .args(["--server", server_url, "--name", name])
+        .args(extra)
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::null())
+        .stderr(stderr)
+        .spawn()
+        .expect("start raftsweep-worker");
+    TestWorker { log, child }
+}
+
+impl TestWorker {
+    pub fn logs(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+
+    /// SIGKILL: the worker cannot release its runs.
+    pub fn kill9(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+
+    /// SIGTERM, then waits for the process to exit; returns its exit status.
+    pub fn terminate(&mut self) -> std::process::ExitStatus {
+        let _ = Command::new("kill")
+            .args(["-TERM", &self.child.id().to_string()])
+            .status();
+        self.child.wait().expect("worker exit status")
+    }
+}
+
+impl Drop for TestWorker {
+    fn drop(&mut self) {
+        self.kill9();
+    }
+}
+
+/// Polls `probe` every 100 ms until it returns `Some`, or panics after `timeout` with
+/// `what` and the output of `context`.
+pub async fn wait_for<T, F, Fut>(
+    what: &str,
+    timeout: Duration,
+    mut probe: F,
+    context: impl Fn() -> String,
+) -> T
+where
+    F: FnMut() -> Fut,
+    Fut: Future<Output = Option<T>>,
+{
+    let start = Instant::now();
+    loop {
+        if let Some(v) = probe().await {
+            return v;
+        }
+        if start.elapsed() > timeout {
+            panic!(
+                "timed out after {timeout:?} waiting for {what}\n{}",
+                context()
+            );
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+/// A sweep document on the smallest mesh with a short final time.
+pub fn small_sweep(
+    cells: u32,
+    seeds: u32,
+    level: u32,
+    t_final_s: f64,
+    every_s: f64,
+) -> serde_json::Value {
+    let eta: Vec<f64> = (0..cells).map(|i| 1e-8 * f64::from(i + 1)).collect();
+    serde_json::json!({
+        "name": "e2e",
+        "composition": "1:1:15",
+        "temperature_c": 25,
+        "eta_lo_pa_s_m": eta,
+        "eta_ld_pa_s_m": [3e-9],
+        "line_tension_pn": [1.4],
+        "seeds": {"count": seeds, "start": 1},
+        "solver": {"model": "ch", "level": level, "t_final_s": t_final_s, "output_every_s": every_s}
+    })
+}

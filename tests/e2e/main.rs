@@ -1,0 +1,9 @@
+//! End-to-end tests: real `raftsweep-server` and `raftsweep-worker` processes, a real
+//! SQLite file in a temporary directory, real HTTP on 127.0.0.1 (style.md §12).
+
+mod cli;
+mod faults;
+mod fencing;
+mod helpers;
+mod sweep;
+mod validation;
