@@ -438,11 +438,15 @@ fn solver(e: &mut Errors, v: Option<&Value>) -> Option<RunConfig> {
             return None;
         }
     };
-    let n = e.0.len();
+    // Keys that are fine on their own; the solver validates them together, so a bad
+    // key does not hide problems with the others.
+    let mut good = Map::new();
+    let mut bad_keys = false;
     for (k, v) in map {
         let field = format!("/solver/{k}");
         if let Some((_, owner)) = SWEEP_SET_SOLVER_KEYS.iter().find(|(s, _)| s == k) {
             e.push(field, format!("is set by the sweep's `{owner}`, not here"));
+            bad_keys = true;
             continue;
         }
         if k == "snapshot_times_s" && v.as_array().is_some_and(|a| !a.is_empty()) {
@@ -450,19 +454,23 @@ fn solver(e: &mut Errors, v: Option<&Value>) -> Option<RunConfig> {
                 field,
                 "the service does not collect VTK snapshots; use `raftsweep-sim run`",
             );
+            bad_keys = true;
             continue;
         }
         let single = Value::Object(Map::from_iter([(k.clone(), v.clone())]));
-        if let Err(err) = serde_json::from_value::<RunConfig>(single) {
-            let msg = err.to_string();
-            let msg = msg.split(" at line").next().unwrap_or(&msg).to_string();
-            e.push(field, msg);
+        match serde_json::from_value::<RunConfig>(single) {
+            Ok(_) => {
+                good.insert(k.clone(), v.clone());
+            }
+            Err(err) => {
+                let msg = err.to_string();
+                let msg = msg.split(" at line").next().unwrap_or(&msg).to_string();
+                e.push(field, msg);
+                bad_keys = true;
+            }
         }
     }
-    if e.0.len() != n {
-        return None;
-    }
-    let config: RunConfig = match serde_json::from_value(Value::Object(map.clone())) {
+    let config: RunConfig = match serde_json::from_value(Value::Object(good)) {
         Ok(c) => c,
         Err(err) => {
             e.push("/solver", err.to_string());
@@ -473,6 +481,9 @@ fn solver(e: &mut Errors, v: Option<&Value>) -> Option<RunConfig> {
         for fe in errs {
             e.push(format!("/solver/{}", fe.field), fe.reason);
         }
+        return None;
+    }
+    if bad_keys {
         return None;
     }
     Some(config)
