@@ -133,8 +133,8 @@ pub struct SweepView {
     pub cells: u64,
     pub runs: u64,
     pub counts: StateCounts,
-    /// Fraction of the sweep's simulated time done, in [0, 1] (running runs count with
-    /// t_s / t_final_s).
+    /// Fraction of the sweep done, in [0, 1]: finished runs count 1, running runs
+    /// [`Progress::fraction`].
     pub progress: f64,
     /// Estimated seconds to completion from the mean wall time of finished runs and the
     /// number of runs in flight; `null` until a run has finished.
@@ -177,6 +177,26 @@ pub struct Progress {
     pub t_final_s: f64,
     pub steps: u64,
     pub wall_s: f64,
+}
+
+impl Progress {
+    /// Time constant of [`Progress::fraction`], in s.
+    pub const KNEE_S: f64 = 1.0;
+
+    /// Fraction of the run's work done, in [0, 1]: ln(1 + t/1 s) / ln(1 + t_final/1 s).
+    ///
+    /// The adaptive step grows as domains coarsen, so steps (and wall time) pile up at
+    /// early times and t_s / t_final_s would say "0 %" for most of a run. On the published
+    /// level-5 run (8,899 steps) this log measure stays within 0.1 of the fraction of
+    /// steps taken at every decade of t (0.08 vs 0.17 at 1 s, 0.56 vs 0.55 at 100 s).
+    pub fn fraction(&self) -> f64 {
+        if !(self.t_final_s > 0.0 && self.t_s.is_finite()) {
+            return 0.0;
+        }
+        let f =
+            (self.t_s.max(0.0) / Self::KNEE_S).ln_1p() / (self.t_final_s / Self::KNEE_S).ln_1p();
+        f.clamp(0.0, 1.0)
+    }
 }
 
 /// Failure classes: only infrastructure failures are retried.
@@ -448,3 +468,25 @@ pub struct Health {
 
 /// Validation errors as returned inside a 422 problem.
 pub type ValidationErrors = Vec<FieldError>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn progress_is_log_scaled_and_bounded() {
+        let p = |t_s: f64| {
+            Progress {
+                t_s,
+                t_final_s: 4000.0,
+                ..Default::default()
+            }
+            .fraction()
+        };
+        assert_eq!(p(0.0), 0.0);
+        assert_eq!(p(4000.0), 1.0);
+        assert_eq!(p(5000.0), 1.0);
+        assert!((p(100.0) - 101f64.ln() / 4001f64.ln()).abs() < 1e-15);
+        assert_eq!(Progress::default().fraction(), 0.0);
+    }
+}

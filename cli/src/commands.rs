@@ -118,31 +118,9 @@ pub async fn status(ctx: &Ctx, id: i64, watch: bool, out: &mut dyn Write) -> Res
     emit(out, &format::status(&sweep))
 }
 
-/// Sum of t_s / t_final_s over the sweep's running runs.
-async fn running_fraction(ctx: &Ctx, sweep: &SweepView) -> Result<f64, ClientError> {
-    if sweep.counts.running == 0 {
-        return Ok(0.0);
-    }
-    let page = ctx
-        .client
-        .sweep_runs(sweep.id, Some(RunState::Running), None, 500)
-        .await?;
-    Ok(page
-        .items
-        .iter()
-        .map(|r| {
-            let f = r.progress.t_s / r.progress.t_final_s;
-            if f.is_finite() {
-                f.clamp(0.0, 1.0)
-            } else {
-                0.0
-            }
-        })
-        .sum())
-}
-
 /// Polls every 2 s with a progress bar until the sweep is completed or cancelled.
-/// Position: finished runs plus the fractional progress of running ones. While the
+/// Position: the server's `progress` (finished runs plus the log-time fraction of running
+/// ones, `Progress::fraction`) in runs. While the
 /// server is unreachable the bar says so and polling goes on.
 async fn watch_sweep(ctx: &Ctx, id: i64, out: &mut dyn Write) -> Result<SweepView, CliError> {
     const SCALE: u64 = 1000;
@@ -156,14 +134,11 @@ async fn watch_sweep(ctx: &Ctx, id: i64, out: &mut dyn Write) -> Result<SweepVie
     bar.enable_steady_tick(Duration::from_millis(200));
     let mut last_line = String::new();
     loop {
-        let polled = match ctx.client.sweep(id).await {
-            Ok(sweep) => running_fraction(ctx, &sweep).await.map(|f| (sweep, f)),
-            Err(e) => Err(e),
-        };
+        let polled = ctx.client.sweep(id).await;
         match polled {
-            Ok((sweep, fraction)) => {
+            Ok(sweep) => {
                 let len = sweep.runs.max(1) * SCALE;
-                let done = format::finished(&sweep.counts) as f64 + fraction;
+                let done = sweep.progress * sweep.runs as f64;
                 bar.set_length(len);
                 bar.set_position(((done * SCALE as f64).round() as u64).min(len));
                 let line = watch_line(&sweep, done);
@@ -768,9 +743,9 @@ mod tests {
         status(&ctx, 3, true, &mut out).await.unwrap();
         let text = String::from_utf8(out).unwrap();
         assert_eq!(seen.lock().unwrap().sweep_polls, 2);
-        // Without a terminal the bar is hidden and each new state is printed as a line:
-        // 2 finished + the running run at 2.5 s of 10 s.
-        assert!(text.contains("active: 2.2/6 runs"), "{text}");
+        // Without a terminal the bar is hidden and each new state is printed as a line;
+        // the position is the server's progress (0.5) of the 6 runs.
+        assert!(text.contains("active: 3.0/6 runs"), "{text}");
         assert!(text.contains("sweep 3 (quick): completed\n"), "{text}");
         assert!(text.contains("eta:      -\n"), "{text}");
     }

@@ -6,7 +6,7 @@ use raftsweep_api::types::StateCounts;
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct RunTally {
     pub counts: StateCounts,
-    /// Σ over running runs of min(1, t_s / t_final_s).
+    /// Σ over running runs of `api::types::Progress::fraction` (log-scaled time).
     pub running_fraction: f64,
     /// Mean wall time of the succeeded runs, in s (`None` before the first success).
     pub mean_succeeded_wall_s: Option<f64>,
@@ -18,7 +18,7 @@ impl RunTally {
         c.succeeded + c.failed + c.cancelled
     }
 
-    /// Fraction done in [0, 1]: terminal runs count 1, running runs t_s / t_final_s,
+    /// Fraction done in [0, 1]: terminal runs count 1, running runs their fraction,
     /// queued and waiting runs 0.
     pub fn progress(&self) -> f64 {
         let total = self.counts.total();

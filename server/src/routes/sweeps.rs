@@ -245,9 +245,18 @@ pub(crate) async fn read_tally(
     with_wall: bool,
 ) -> Result<RunTally, ApiError> {
     let mut tally = RunTally::default();
-    for (state, n, fraction) in store::runs::tally_runs(conn, sweep_id).await? {
+    for (state, n) in store::runs::tally_runs(conn, sweep_id).await? {
         tally.counts.add(run_state(&state)?, n.max(0) as u64);
-        tally.running_fraction += fraction;
+    }
+    if tally.counts.running > 0 {
+        for (t_s, t_final_s) in store::runs::running_progress(conn, sweep_id).await? {
+            let p = Progress {
+                t_s,
+                t_final_s,
+                ..Default::default()
+            };
+            tally.running_fraction += p.fraction();
+        }
     }
     if with_wall {
         tally.mean_succeeded_wall_s = store::runs::mean_succeeded_wall_s(conn, sweep_id).await?;

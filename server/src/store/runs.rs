@@ -37,20 +37,26 @@ pub async fn insert_run(conn: &mut SqliteConnection, r: &NewRun<'_>) -> sqlx::Re
     Ok(())
 }
 
-/// Runs per state of a sweep, with Σ min(1, t_s / t_final_s) over the running ones.
+/// Runs per state of a sweep.
 pub async fn tally_runs(
     conn: &mut SqliteConnection,
     sweep_id: i64,
-) -> sqlx::Result<Vec<(String, i64, f64)>> {
-    sqlx::query_as(
-        "SELECT state, COUNT(*),
-                TOTAL(CASE WHEN state = 'running' AND t_final_s > 0
-                           THEN MIN(1.0, MAX(0.0, t_s / t_final_s)) ELSE 0.0 END)
-         FROM runs WHERE sweep_id = ?1 GROUP BY state",
-    )
-    .bind(sweep_id)
-    .fetch_all(conn)
-    .await
+) -> sqlx::Result<Vec<(String, i64)>> {
+    sqlx::query_as("SELECT state, COUNT(*) FROM runs WHERE sweep_id = ?1 GROUP BY state")
+        .bind(sweep_id)
+        .fetch_all(conn)
+        .await
+}
+
+/// (t_s, t_final_s) of a sweep's running runs (few: at most one per worker slot).
+pub async fn running_progress(
+    conn: &mut SqliteConnection,
+    sweep_id: i64,
+) -> sqlx::Result<Vec<(f64, f64)>> {
+    sqlx::query_as("SELECT t_s, t_final_s FROM runs WHERE sweep_id = ?1 AND state = 'running'")
+        .bind(sweep_id)
+        .fetch_all(conn)
+        .await
 }
 
 /// Mean wall time in s of a sweep's succeeded runs (the solver's, else the lease's).
