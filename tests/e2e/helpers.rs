@@ -229,3 +229,45 @@ pub fn small_sweep(
         "solver": {"model": "ch", "level": level, "t_final_s": t_final_s, "output_every_s": every_s}
     })
 }
+
+/// One raw HTTP/1.1 request (so a test sees exactly what goes over the wire): returns the
+/// status, the Content-Type and the body.
+pub async fn raw_http(base: &str, method: &str, path: &str, body: &str) -> (u16, String, String) {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let addr = base.trim_start_matches("http://");
+    let mut s = tokio::net::TcpStream::connect(addr).await.expect("connect");
+    let req = format!(
+        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+        body.len()
+    );
+    s.write_all(req.as_bytes()).await.expect("send");
+    let mut out = String::new();
+    s.read_to_string(&mut out).await.expect("read");
+    let status = out[9..12].parse().expect("status code");
+    let (head, body) = out.split_once("\r\n\r\n").unwrap_or((&out, ""));
+    let ctype = head
+        .lines()
+        .find_map(|l| {
+            let (k, v) = l.split_once(':')?;
+            k.eq_ignore_ascii_case("content-type")
+                .then(|| v.trim().to_string())
+        })
+        .unwrap_or_default();
+    (status, ctype, body.to_string())
+}
+
+/// Waits until the server has heard from `n` workers (its `raftsweep_workers` gauge), so
+/// a test's work is offered to all of them.
+pub async fn wait_for_workers(server: &TestServer, n: usize) {
+    let want = format!("raftsweep_workers {n}\n");
+    wait_for(
+        &format!("{n} workers to register"),
+        Duration::from_secs(60),
+        || async {
+            let (_, _, body) = raw_http(&server.address, "GET", "/metrics", "").await;
+            body.contains(&want).then_some(())
+        },
+        || server.logs(),
+    )
+    .await;
+}

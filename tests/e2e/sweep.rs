@@ -36,6 +36,7 @@ async fn a_sweep_of_two_cells_by_three_seeds_completes_on_two_remote_workers_and
     let w1 = spawn_worker(dir.path(), &server.address, "w1", &[]);
     let w2 = spawn_worker(dir.path(), &server.address, "w2", &[]);
     let c = &server.client;
+    wait_for_workers(&server, 2).await;
 
     let sweep = c
         .create_sweep(&small_sweep(2, 3, 1, 2.0, 0.25), None)

@@ -31,40 +31,22 @@ async fn an_invalid_spec_gets_422_naming_each_bad_field_and_creates_nothing() {
     assert!(page.items.is_empty());
 
     // The raw reply really is application/problem+json.
-    let resp = reqwest_post(&server.address, "{\"composition\": 7}").await;
+    let resp = raw_http(
+        &server.address,
+        "POST",
+        "/api/v1/sweeps",
+        "{\"composition\": 7}",
+    )
+    .await;
     assert_eq!(resp.0, 422);
     assert!(resp.1.starts_with("application/problem+json"), "{}", resp.1);
-    let malformed = reqwest_post(&server.address, "{not json").await;
+    let malformed = raw_http(&server.address, "POST", "/api/v1/sweeps", "{not json").await;
     assert!(matches!(malformed.0, 400 | 422), "{malformed:?}");
     assert!(
         malformed.1.starts_with("application/problem+json"),
         "{}",
         malformed.1
     );
-}
-
-async fn reqwest_post(base: &str, body: &str) -> (u16, String) {
-    // A hand-written request, so the test sees exactly what goes over the wire.
-    use tokio::io::{AsyncReadExt, AsyncWriteExt};
-    let addr = base.trim_start_matches("http://");
-    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
-    let req = format!(
-        "POST /api/v1/sweeps HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
-        body.len()
-    );
-    s.write_all(req.as_bytes()).await.unwrap();
-    let mut out = String::new();
-    s.read_to_string(&mut out).await.unwrap();
-    let status = out[9..12].parse().unwrap();
-    let ctype = out
-        .lines()
-        .find_map(|l| {
-            let (k, v) = l.split_once(':')?;
-            k.eq_ignore_ascii_case("content-type")
-                .then(|| v.trim().to_string())
-        })
-        .unwrap_or_default();
-    (status, ctype)
 }
 
 #[tokio::test]

@@ -53,7 +53,13 @@ async fn a_run_is_claimed_heartbeated_filled_with_samples_and_completed() {
     );
     let view = app.client.sweep(sweep.id).await.unwrap();
     assert_eq!(view.counts.running, 1);
-    assert!((view.progress - 0.5).abs() < 1e-12);
+    // One run of one: its log-scaled time fraction at t = 0.5 s.
+    let expected = 1.5f64.ln() / (1.0 + lease.config.t_final_s).ln();
+    assert!(
+        (view.progress - expected).abs() < 1e-12,
+        "{}",
+        view.progress
+    );
 
     let samples = three_samples([3.0, 2.0, 1.0]);
     let first = app.upload(&lease, samples[..2].to_vec()).await.unwrap();
