@@ -6,6 +6,7 @@ use anyhow::Context;
 use clap::Parser;
 use raftsweep_server::{Application, ServerConfig, local_workers, reaper};
 use std::io::{IsTerminal, Write};
+use std::process::ExitCode;
 use std::time::Duration;
 use tokio::task::JoinHandle;
 use tokio_util::sync::CancellationToken;
@@ -16,8 +17,10 @@ const WORKER_GRACE: Duration = Duration::from_secs(30);
 /// How long in-flight requests get to finish at shutdown.
 const SERVE_GRACE: Duration = Duration::from_secs(30);
 
+/// Bad flags exit 2 and anything that stops the server from starting exits 1, each with
+/// one line on stderr (`error: --listen must be HOST:PORT`).
 #[tokio::main]
-async fn main() -> anyhow::Result<()> {
+async fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
             EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")),
@@ -26,6 +29,23 @@ async fn main() -> anyhow::Result<()> {
         .with_ansi(std::io::stderr().is_terminal())
         .init();
     let config = ServerConfig::parse();
+    if let Err(e) = config
+        .validate()
+        .and_then(|()| config.listen_addr().map(|_| ()))
+    {
+        eprintln!("error: {e:#}");
+        return ExitCode::from(2);
+    }
+    match serve(config).await {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+async fn serve(config: ServerConfig) -> anyhow::Result<()> {
     let slots = config.local_workers();
     let app = Application::build(config).await?;
     {

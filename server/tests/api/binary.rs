@@ -49,3 +49,28 @@ async fn the_binary_prints_its_address_once_and_stops_cleanly_on_sigterm() {
     std::io::Read::read_to_string(&mut out, &mut rest).unwrap();
     assert_eq!(rest, "", "exactly one line on stdout");
 }
+
+#[test]
+fn bad_flags_exit_2_with_one_line_naming_the_flag() {
+    let dir = tempfile::tempdir().unwrap();
+    for (flags, needle) in [
+        (&["--listen", "nonsense"][..], "--listen"),
+        (&["--heartbeat-every-s", "40"][..], "--heartbeat-every-s"),
+    ] {
+        let out = Command::new(env!("CARGO_BIN_EXE_raftsweep-server"))
+            .args(flags)
+            .arg("--db")
+            .arg(dir.path().join("x.db"))
+            .env("RUST_BACKTRACE", "1")
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{flags:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+        assert!(err.starts_with("error: ") && err.contains(needle), "{err}");
+        assert!(
+            !dir.path().join("x.db").exists(),
+            "nothing is created for bad flags"
+        );
+    }
+}
