@@ -118,7 +118,13 @@ fn command_line() -> String {
             }
         })
         .collect();
-    let mut s = "cargo run --release -p raftsweep-e2e --bin raftsweep-loadgen --".to_string();
+    // The profile this binary was built with, so the line is what really ran.
+    let release = if cfg!(debug_assertions) {
+        ""
+    } else {
+        " --release"
+    };
+    let mut s = format!("cargo run{release} -p raftsweep-e2e --bin raftsweep-loadgen --");
     for a in args {
         s.push(' ');
         s.push_str(&a);
