@@ -4,7 +4,7 @@
 
 use raftsweep_solver::observables::Sample;
 
-pub use raftsweep_solver::io::csv::number;
+pub use raftsweep_solver::io::csv::{number, write_number};
 
 /// Parameters of a run, first in `results.csv` and `timeseries.csv`.
 pub const RUN_PARAMS: [&str; 13] = [
@@ -95,27 +95,35 @@ pub fn stats_header() -> Vec<String> {
 
 /// The value of metric `name` in `sample` (`None` for an unknown name).
 pub fn metric(sample: &Sample, name: &str) -> Option<f64> {
-    Some(match name {
-        "t_s" => sample.t_s,
-        "dt_s" => sample.dt_s,
-        "step" => sample.step as f64,
-        "rejected_steps" => sample.rejected_steps as f64,
-        "area_fraction" => sample.area_fraction,
-        "perimeter_R" => sample.perimeter_r,
-        "isoline_length_R" => sample.isoline_length_r,
-        "domains_lo" => sample.domains_lo as f64,
-        "domains_ld" => sample.domains_ld as f64,
-        "domain_count" => sample.domain_count as f64,
-        "energy_ch" => sample.energy_ch,
-        "krylov_iters" => sample.krylov_iters as f64,
-        "wall_s" => sample.wall_s,
-        _ => return None,
-    })
+    let i = Sample::COLUMNS.iter().position(|c| *c == name)?;
+    Some(sample.values()[i])
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn cell_parameters_are_the_run_parameters_without_run_and_seed() {
+        let derived: Vec<&str> = RUN_PARAMS
+            .iter()
+            .copied()
+            .filter(|c| !matches!(*c, "run_id" | "seed"))
+            .collect();
+        assert_eq!(derived, CELL_PARAMS);
+    }
+
+    #[test]
+    fn metric_reads_the_named_field() {
+        let s = Sample {
+            perimeter_r: 2.5,
+            domains_ld: 7,
+            ..Default::default()
+        };
+        assert_eq!(metric(&s, "perimeter_R"), Some(2.5));
+        assert_eq!(metric(&s, "domains_ld"), Some(7.0));
+        assert_eq!(metric(&s, "nope"), None);
+    }
 
     #[test]
     fn every_metric_has_an_accessor_and_headers_are_unique() {

@@ -3,7 +3,6 @@
 //! Times on the wire are RFC 3339 strings in UTC; durations carry their unit in the
 //! name (`lease_ttl_s`). Ids are integers.
 
-use crate::problem::FieldError;
 use crate::spec::{Cell, Sweep};
 use raftsweep_solver::config::RunConfig;
 use raftsweep_solver::observables::Sample;
@@ -465,9 +464,6 @@ pub struct Health {
     pub status: String,
     pub version: String,
 }
-
-/// Validation errors as returned inside a 422 problem.
-pub type ValidationErrors = Vec<FieldError>;
 
 #[cfg(test)]
 mod tests {

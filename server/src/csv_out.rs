@@ -16,11 +16,8 @@ pub const TEXT_CSV: &str = "text/csv; charset=utf-8";
 
 /// Appends `x` as `columns::number` formats it, without allocating.
 pub fn push_number(buf: &mut Vec<u8>, x: f64) {
-    if x.is_finite() && x == x.trunc() && x.abs() < 1e15 {
-        let _ = write!(buf, "{}", x as i64);
-    } else {
-        let _ = write!(buf, "{x:?}");
-    }
+    // Writing into a Vec cannot fail.
+    let _ = raftsweep_api::columns::write_number(buf, x);
 }
 
 /// Appends a text field, quoted if RFC 4180 requires it.
@@ -62,27 +59,10 @@ pub fn push_header(buf: &mut Vec<u8>, names: &[String]) {
 
 /// Appends the 13 sample columns (in `Sample::COLUMNS` order), each preceded by a comma.
 pub fn push_sample(buf: &mut Vec<u8>, s: &Sample) {
-    let num = |buf: &mut Vec<u8>, x: f64| {
+    for v in s.values() {
         buf.push(b',');
-        push_number(buf, x);
-    };
-    let int = |buf: &mut Vec<u8>, x: u64| {
-        buf.push(b',');
-        push_int(buf, x);
-    };
-    num(buf, s.t_s);
-    num(buf, s.dt_s);
-    int(buf, s.step);
-    int(buf, s.rejected_steps);
-    num(buf, s.area_fraction);
-    num(buf, s.perimeter_r);
-    num(buf, s.isoline_length_r);
-    int(buf, s.domains_lo as u64);
-    int(buf, s.domains_ld as u64);
-    int(buf, s.domain_count as u64);
-    num(buf, s.energy_ch);
-    int(buf, s.krylov_iters);
-    num(buf, s.wall_s);
+        push_number(buf, v);
+    }
 }
 
 /// Fills a buffer and sends it down a channel every [`CHUNK_BYTES`]; the receiving end

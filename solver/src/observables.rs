@@ -52,6 +52,26 @@ impl Sample {
         "krylov_iters",
         "wall_s",
     ];
+
+    /// The fields in [`Sample::COLUMNS`] order (counts as exact floats), so every writer
+    /// and accessor shares one field order.
+    pub fn values(&self) -> [f64; 13] {
+        [
+            self.t_s,
+            self.dt_s,
+            self.step as f64,
+            self.rejected_steps as f64,
+            self.area_fraction,
+            self.perimeter_r,
+            self.isoline_length_r,
+            f64::from(self.domains_lo),
+            f64::from(self.domains_ld),
+            f64::from(self.domain_count),
+            self.energy_ch,
+            self.krylov_iters as f64,
+            self.wall_s,
+        ]
+    }
 }
 
 /// Domain-count results.

@@ -1,7 +1,7 @@
 //! Crashes: a worker or the server killed with SIGKILL mid-run.
 
 use crate::helpers::*;
-use raftsweep_api::types::{AttemptOutcome, RunState, SweepState};
+use raftsweep_api::types::{AttemptOutcome, RunState};
 use std::collections::HashSet;
 use std::time::Duration;
 
@@ -50,13 +50,11 @@ async fn a_worker_killed_mid_run_is_reclaimed_and_finished_by_another_without_du
     a.kill9();
     let b = spawn_worker(dir.path(), &server.address, "rescuer", &[]);
 
-    let done = wait_for(
+    let done = wait_for_completion(
         "the run to be finished by the second worker",
+        c,
+        sweep.id,
         Duration::from_secs(180),
-        || async {
-            let s = c.sweep(sweep.id).await.ok()?;
-            (s.state == SweepState::Completed).then_some(s)
-        },
         || format!("{}\n{}", server.logs(), b.logs()),
     )
     .await;
@@ -131,13 +129,11 @@ async fn the_server_killed_mid_sweep_and_restarted_loses_nothing_and_the_sweep_c
     tokio::time::sleep(Duration::from_millis(500)).await;
     let server = spawn_server(dir.path(), opts());
 
-    let done = wait_for(
+    let done = wait_for_completion(
         "the sweep to complete after the restart",
+        &c,
+        sweep.id,
         Duration::from_secs(240),
-        || async {
-            let s = c.sweep(sweep.id).await.ok()?;
-            (s.state == SweepState::Completed).then_some(s)
-        },
         || format!("{}\n{}\n{}", server.logs(), w1.logs(), w2.logs()),
     )
     .await;

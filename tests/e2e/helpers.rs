@@ -209,6 +209,26 @@ where
     }
 }
 
+/// Waits until sweep `id` is completed and returns its final view.
+pub async fn wait_for_completion(
+    what: &str,
+    client: &Client,
+    id: i64,
+    timeout: Duration,
+    context: impl Fn() -> String,
+) -> raftsweep_api::types::SweepView {
+    wait_for(
+        what,
+        timeout,
+        || async {
+            let s = client.sweep(id).await.ok()?;
+            (s.state == raftsweep_api::types::SweepState::Completed).then_some(s)
+        },
+        context,
+    )
+    .await
+}
+
 /// A sweep document on the smallest mesh with a short final time.
 pub fn small_sweep(
     cells: u32,

@@ -3,7 +3,7 @@
 use crate::helpers::*;
 use raftsweep_api::client::Download;
 use raftsweep_api::columns;
-use raftsweep_api::types::{RunState, SweepState};
+use raftsweep_api::types::RunState;
 use std::collections::{BTreeMap, HashSet};
 use std::time::Duration;
 
@@ -50,13 +50,11 @@ async fn a_sweep_of_two_cells_by_three_seeds_completes_on_two_remote_workers_and
         sweep.warnings
     );
 
-    let done = wait_for(
+    let done = wait_for_completion(
         "the sweep to complete",
+        c,
+        sweep.id,
         Duration::from_secs(180),
-        || async {
-            let s = c.sweep(sweep.id).await.ok()?;
-            (s.state == SweepState::Completed).then_some(s)
-        },
         || format!("{}\n{}\n{}", server.logs(), w1.logs(), w2.logs()),
     )
     .await;

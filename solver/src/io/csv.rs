@@ -4,13 +4,21 @@
 use crate::observables::Sample;
 use std::io::Write;
 
-/// Shortest representation that parses back to the same f64 (Rust's `{:?}`).
-pub fn number(x: f64) -> String {
+/// Writes the shortest representation that parses back to the same f64 (Rust's
+/// `{:?}`), integers without a fraction; allocation-free for bulk exports.
+pub fn write_number(out: &mut impl Write, x: f64) -> std::io::Result<()> {
     if x.is_finite() && x == x.trunc() && x.abs() < 1e15 {
-        format!("{}", x as i64)
+        write!(out, "{}", x as i64)
     } else {
-        format!("{x:?}")
+        write!(out, "{x:?}")
     }
+}
+
+/// [`write_number`] into a new string.
+pub fn number(x: f64) -> String {
+    let mut buf = Vec::new();
+    let _ = write_number(&mut buf, x);
+    String::from_utf8(buf).unwrap_or_default()
 }
 
 pub struct TimeSeriesWriter<W: Write> {
@@ -24,22 +32,16 @@ impl<W: Write> TimeSeriesWriter<W> {
     }
 
     pub fn write(&mut self, s: &Sample) -> std::io::Result<()> {
-        let row = [
-            number(s.t_s),
-            number(s.dt_s),
-            s.step.to_string(),
-            s.rejected_steps.to_string(),
-            number(s.area_fraction),
-            number(s.perimeter_r),
-            number(s.isoline_length_r),
-            s.domains_lo.to_string(),
-            s.domains_ld.to_string(),
-            s.domain_count.to_string(),
-            number(s.energy_ch),
-            s.krylov_iters.to_string(),
-            number(s.wall_s),
-        ];
-        writeln!(self.out, "{}", row.join(","))?;
+        for (i, v) in s.values().into_iter().enumerate() {
+            if i > 0 {
+                self.out.write_all(b",")?;
+            }
+            write_number(&mut self.out, v)?;
+        }
+        self.out.write_all(
+            b"
+",
+        )?;
         self.out.flush()
     }
 }
