@@ -220,16 +220,21 @@ impl Client {
         Self::decode(req.send().await?).await
     }
 
-    /// Every run of a sweep (all pages).
-    pub async fn all_runs(&self, id: i64) -> Result<Vec<RunSummaryView>, ClientError> {
+    /// Every run of a sweep (all pages), optionally only those in `state`.
+    pub async fn all_runs(
+        &self,
+        id: i64,
+        state: Option<RunState>,
+    ) -> Result<Vec<RunSummaryView>, ClientError> {
         let mut out = Vec::new();
         let mut cursor: Option<String> = None;
         loop {
-            let page = self.sweep_runs(id, None, cursor.as_deref(), 500).await?;
+            let page = self.sweep_runs(id, state, cursor.as_deref(), 500).await?;
+            let empty = page.items.is_empty();
             out.extend(page.items);
             match page.next_cursor {
-                Some(c) => cursor = Some(c),
-                None => return Ok(out),
+                Some(c) if !empty => cursor = Some(c),
+                _ => return Ok(out),
             }
         }
     }

@@ -236,21 +236,11 @@ pub async fn runs(
     state: Option<RunState>,
     out: &mut dyn Write,
 ) -> Result<(), CliError> {
-    let mut items = Vec::new();
-    let mut cursor: Option<String> = None;
-    loop {
-        let page = ctx
-            .client
-            .sweep_runs(id, state, cursor.as_deref(), 500)
-            .await
-            .map_err(|e| ctx.err(&e))?;
-        let empty = page.items.is_empty();
-        items.extend(page.items);
-        match page.next_cursor {
-            Some(c) if !empty => cursor = Some(c),
-            _ => break,
-        }
-    }
+    let items = ctx
+        .client
+        .all_runs(id, state)
+        .await
+        .map_err(|e| ctx.err(&e))?;
     if items.is_empty() {
         let what = state.map_or(String::new(), |s| format!("{} ", s.as_str()));
         return emit(out, &format!("sweep {id} has no {what}runs\n"));

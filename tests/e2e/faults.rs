@@ -34,7 +34,7 @@ async fn a_worker_killed_mid_run_is_reclaimed_and_finished_by_another_without_du
         .await
         .unwrap();
     let mut a = spawn_worker(dir.path(), &server.address, "doomed", &[]);
-    let run_id = c.all_runs(sweep.id).await.unwrap()[0].id;
+    let run_id = c.all_runs(sweep.id, None).await.unwrap()[0].id;
 
     // Kill the worker once some samples have arrived but the run is not done.
     wait_for(
@@ -107,7 +107,7 @@ async fn the_server_killed_mid_sweep_and_restarted_loses_nothing_and_the_sweep_c
         "a finished run and samples of a running one",
         Duration::from_secs(180),
         || async {
-            let runs = c.all_runs(sweep.id).await.ok()?;
+            let runs = c.all_runs(sweep.id, None).await.ok()?;
             let done: Vec<i64> = runs
                 .iter()
                 .filter(|r| r.state == RunState::Succeeded)
@@ -145,7 +145,7 @@ async fn the_server_killed_mid_sweep_and_restarted_loses_nothing_and_the_sweep_c
         assert_eq!(c.timeseries(run.id).await.unwrap(), ts);
     }
     // Every run's series is complete and free of duplicates.
-    for r in c.all_runs(sweep.id).await.unwrap() {
+    for r in c.all_runs(sweep.id, None).await.unwrap() {
         let ts = c.timeseries(r.id).await.unwrap();
         let idx: HashSet<u32> = ts.samples.iter().map(|s| s.output_index).collect();
         assert_eq!((ts.samples.len(), idx.len()), (25, 25), "run {}", r.id);
@@ -162,7 +162,7 @@ async fn a_worker_stopped_with_sigterm_releases_its_run_without_spending_an_atte
         .await
         .unwrap();
     let mut w = spawn_worker(dir.path(), &server.address, "leaving", &[]);
-    let run_id = c.all_runs(sweep.id).await.unwrap()[0].id;
+    let run_id = c.all_runs(sweep.id, None).await.unwrap()[0].id;
     wait_for(
         "the worker to be part-way through the run",
         Duration::from_secs(120),

@@ -64,7 +64,7 @@ async fn a_sweep_of_two_cells_by_three_seeds_completes_on_two_remote_workers_and
     assert!(std::fs::metadata(&server.db_path).unwrap().len() > 0);
 
     // Both workers took part, and each run needed exactly one attempt.
-    let runs = c.all_runs(sweep.id).await.unwrap();
+    let runs = c.all_runs(sweep.id, None).await.unwrap();
     let mut workers = HashSet::new();
     for r in &runs {
         assert_eq!(r.state, RunState::Succeeded);

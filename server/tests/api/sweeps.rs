@@ -28,7 +28,7 @@ async fn creating_a_sweep_returns_201_with_its_location_and_queued_runs() {
 
     let again = app.client.sweep(view.id).await.unwrap();
     assert_eq!(again, view);
-    let runs = app.client.all_runs(view.id).await.unwrap();
+    let runs = app.client.all_runs(view.id, None).await.unwrap();
     assert_eq!(runs.len(), 6);
     assert!(runs.windows(2).all(|w| w[0].id < w[1].id));
     assert!(runs.iter().all(|r| r.state == RunState::Queued));
