@@ -946,6 +946,6 @@ mod tests {
                 n += 1;
             }
         }
-        assert_eq!(n, 3);
+        assert_eq!(n, 5, "quick, the two CH studies, the two NSCH studies");
     }
 }

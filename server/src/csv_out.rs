@@ -57,7 +57,8 @@ pub fn push_header(buf: &mut Vec<u8>, names: &[String]) {
     end_row(buf);
 }
 
-/// Appends the 13 sample columns (in `Sample::COLUMNS` order), each preceded by a comma.
+/// Appends the sample columns (all of `Sample::COLUMNS`, in that order), each preceded by
+/// a comma.
 pub fn push_sample(buf: &mut Vec<u8>, s: &Sample) {
     for v in s.values() {
         buf.push(b',');

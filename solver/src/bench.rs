@@ -89,11 +89,7 @@ pub fn bench_level(level: u32, attempts: usize, disc: Discretization) -> BenchRo
     }
     let lb_assembly_ms = t1.elapsed().as_secs_f64() * 1e3 / reps as f64;
 
-    let scaled = Scaled::from_physical(&Physical {
-        diameter_um: 10.0,
-        epsilon_um: 0.1,
-        diffusivity_cm2_s: 1e-5,
-    });
+    let scaled = Scaled::from_physical(&Physical::published());
     let params = ChParams {
         eps: scaled.eps,
         diffusivity: scaled.diffusivity,
@@ -234,6 +230,121 @@ pub fn cli(
             r.refactors_per_attempt,
             r.attempt_ms,
             r.observe_ms
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// One row of the flow benchmark: the `nsch` time loop from the published random
+/// initial data (1:1:15, seed 1) to `t_final`, with the Stokes costs split by phase.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct FlowBenchRow {
+    pub level: u32,
+    pub velocity_dofs: usize,
+    pub pressure_dofs: usize,
+    pub stokes_factor_nnz: usize,
+    pub steps: u64,
+    pub flow_solves: u64,
+    pub factorizations: u64,
+    pub assemble_ms: f64,
+    pub factorization_ms: f64,
+    pub gmres_per_solve: f64,
+    pub gmres_solve_ms: f64,
+    pub stokes_per_step_ms: f64,
+    pub ch_per_step_ms: f64,
+    pub wall_s: f64,
+    pub peak_rss_mib: f64,
+}
+
+/// Peak resident memory of this process (VmHWM), MiB; 0 where /proc is missing.
+pub fn peak_rss_mib() -> f64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1)?.parse::<f64>().ok())
+        })
+        .map_or(0.0, |kib| kib / 1024.0)
+}
+
+/// Runs the `nsch` loop at `level` to `t_final` and reports where the time went.
+pub fn bench_flow_level(level: u32, t_final: f64) -> anyhow::Result<FlowBenchRow> {
+    let config = crate::config::RunConfig {
+        model: crate::config::Model::Nsch,
+        level,
+        t_final_s: t_final,
+        output_every_s: t_final,
+        ..crate::config::RunConfig::default()
+    };
+    let mut out = crate::run::Collect::default();
+    let s = crate::run::run(&config, &mut out)?;
+    let f = s
+        .flow
+        .as_ref()
+        .ok_or_else(|| anyhow::anyhow!("an nsch run records its flow"))?;
+    let st = &f.stokes;
+    let per = |x: f64, n: u64| if n == 0 { 0.0 } else { 1e3 * x / n as f64 };
+    Ok(FlowBenchRow {
+        level,
+        velocity_dofs: s.mesh.velocity_dofs,
+        pressure_dofs: s.mesh.pressure_dofs,
+        stokes_factor_nnz: s.mesh.stokes_factor_nnz,
+        steps: s.steps,
+        flow_solves: st.solves,
+        factorizations: st.factorizations,
+        assemble_ms: per(st.assemble_s, st.assemblies),
+        factorization_ms: per(st.factor_s, st.factorizations),
+        gmres_per_solve: st.iterations as f64 / st.solves.max(1) as f64,
+        gmres_solve_ms: per(st.solve_s, st.solves),
+        stokes_per_step_ms: per(st.assemble_s + st.factor_s + st.solve_s, s.steps),
+        ch_per_step_ms: per(s.timers.step_s, s.steps),
+        wall_s: s.wall_s,
+        peak_rss_mib: peak_rss_mib(),
+    })
+}
+
+/// `raftsweep-sim bench-flow`: the flow benchmark table.
+pub fn flow_cli(levels: &str, t_final: f64) -> anyhow::Result<ExitCode> {
+    let levels = parse_levels(levels)?;
+    if !(t_final.is_finite() && t_final > 0.0) {
+        anyhow::bail!("--t-final: must be a positive number of seconds, got {t_final}");
+    }
+    if cfg!(debug_assertions) {
+        eprintln!("warning: debug build; build with --release for meaningful timings");
+    }
+    let d = Discretization::default();
+    println!(
+        "nsch time loop, 1:1:15 defaults, random start (seed 1), 0 → {t_final} s, {} threads; flow re-solved when c changes by {} or moves by {} ε; GMRES to {:e}, refactor after {} iterations\n",
+        rayon::current_num_threads(),
+        d.flow_update_tol,
+        d.flow_displacement_tol,
+        d.stokes_rtol,
+        d.stokes_refactor_after
+    );
+    println!(
+        "| level | velocity + pressure DOFs | Stokes factor nnz | steps | flow solves | factorizations | Stokes assembly | one factorization | GMRES its/solve | GMRES solve | Stokes per step | CH per step | wall | peak RSS |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    for level in levels {
+        let r = bench_flow_level(level, t_final)?;
+        println!(
+            "| {} | {} + {} | {} | {} | {} | {} | {:.0} ms | {:.0} ms | {:.1} | {:.0} ms | {:.0} ms | {:.1} ms | {:.1} s | {:.0} MiB |",
+            r.level,
+            r.velocity_dofs,
+            r.pressure_dofs,
+            r.stokes_factor_nnz,
+            r.steps,
+            r.flow_solves,
+            r.factorizations,
+            r.assemble_ms,
+            r.factorization_ms,
+            r.gmres_per_solve,
+            r.gmres_solve_ms,
+            r.stokes_per_step_ms,
+            r.ch_per_step_ms,
+            r.wall_s,
+            r.peak_rss_mib
         );
     }
     Ok(ExitCode::SUCCESS)

@@ -5,7 +5,7 @@
 
 use crate::discretization::Discretization;
 use crate::timestep::{Controller, OutputSchedule};
-use crate::units::{Physical, Scaled};
+use crate::units::{LineTension, Physical, Scaled};
 use serde::{Deserialize, Serialize};
 
 /// Which model to run (solver.md §2).
@@ -14,7 +14,8 @@ use serde::{Deserialize, Serialize};
 pub enum Model {
     /// Cahn–Hilliard alone (u = 0).
     Ch,
-    /// Navier–Stokes–Cahn–Hilliard (not available yet: the flow solver is a later issue).
+    /// Navier–Stokes–Cahn–Hilliard: Cahn–Hilliard transported by the surface flow that
+    /// the line-tension force drives, with a viscosity that differs between the phases.
     Nsch,
 }
 
@@ -29,11 +30,11 @@ pub enum InitialCondition {
     Rafts { k: u32 },
 }
 
-/// A run configuration. Defaults are the published 1:1:15 Cahn–Hilliard problem.
+/// A run configuration. Defaults are the published 1:1:15 problem with flow (`nsch`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RunConfig {
-    /// `ch` (default for now) or `nsch`.
+    /// `nsch` (default) or `ch` (no flow).
     pub model: Model,
     /// Background mesh level (1–7); level 5 is the published mesh (10,912 P1 nodes).
     pub level: u32,
@@ -71,6 +72,12 @@ pub struct RunConfig {
     pub rho_lo_g_mol_a2: f64,
     /// l_d density ρ_ld in g/(mol·Å²) (11.84). Used by `nsch` only.
     pub rho_ld_g_mol_a2: f64,
+    /// How σ_γ becomes the Korteweg coefficient: `paper` (Σ = σ_γ/R, default) or
+    /// `physical` (Σ = 6√2σ_γ/(ε̂R)); solver.md §1.
+    pub line_tension_convention: LineTension,
+    /// Inertia in the momentum equation (BDF1 mass ρ'(c)/Δt and lagged convection);
+    /// off by default: ρ' ≈ 1e-8 makes it negligible for lipid data.
+    pub inertia: bool,
     /// Seed of the initial draw (1).
     pub seed: u64,
     /// Initial condition ({"kind": "random"}).
@@ -88,7 +95,7 @@ pub struct RunConfig {
 impl Default for RunConfig {
     fn default() -> Self {
         Self {
-            model: Model::Ch,
+            model: Model::Nsch,
             level: 5,
             diameter_um: 10.0,
             epsilon_um: 0.1,
@@ -106,6 +113,8 @@ impl Default for RunConfig {
             line_tension_pn: 1.4,
             rho_lo_g_mol_a2: 13.69,
             rho_ld_g_mol_a2: 11.84,
+            line_tension_convention: LineTension::Paper,
+            inertia: false,
             seed: 1,
             initial_condition: InitialCondition::Random,
             snapshot_times_s: vec![],
@@ -145,12 +154,6 @@ impl RunConfig {
                 e.push(err(name, format!("must be a positive number, got {v}")));
             }
         };
-        if self.model == Model::Nsch {
-            e.push(err(
-                "model",
-                "`nsch` needs the flow solver, which is not implemented yet; use `ch`",
-            ));
-        }
         if !(1..=7).contains(&self.level) {
             e.push(err(
                 "level",
@@ -228,6 +231,31 @@ impl RunConfig {
         if self.threads == Some(0) {
             e.push(err("threads", "must be at least 1"));
         }
+        let d = &self.discretization;
+        if !(d.stokes_c_tau.is_finite() && d.stokes_c_tau > 0.0) {
+            e.push(err("discretization.stokes_c_tau", "must be positive"));
+        }
+        if !(d.flow_update_tol >= 0.0 && d.flow_update_tol < 1.0) {
+            e.push(err(
+                "discretization.flow_update_tol",
+                "must be in [0, 1) (0: solve the flow every step)",
+            ));
+        }
+        if !(d.flow_displacement_tol >= 0.0 && d.flow_displacement_tol.is_finite()) {
+            e.push(err(
+                "discretization.flow_displacement_tol",
+                "must be a non-negative number (0: every step)",
+            ));
+        }
+        if !(d.stokes_rtol > 0.0 && d.stokes_rtol < 1.0) {
+            e.push(err("discretization.stokes_rtol", "must be in (0, 1)"));
+        }
+        if d.stokes_refactor_after == 0 {
+            e.push(err(
+                "discretization.stokes_refactor_after",
+                "must be at least 1",
+            ));
+        }
         if !(self.discretization.stab_p1 > 0.0) {
             e.push(err("discretization.stab_p1", "must be positive"));
         }
@@ -245,6 +273,12 @@ impl RunConfig {
             diameter_um: self.diameter_um,
             epsilon_um: self.epsilon_um,
             diffusivity_cm2_s: self.diffusivity_cm2_s,
+            eta_lo_pa_s_m: self.eta_lo_pa_s_m,
+            eta_ld_pa_s_m: self.eta_ld_pa_s_m,
+            line_tension_pn: self.line_tension_pn,
+            line_tension: self.line_tension_convention,
+            rho_lo_g_mol_a2: self.rho_lo_g_mol_a2,
+            rho_ld_g_mol_a2: self.rho_ld_g_mol_a2,
         })
     }
 

@@ -29,6 +29,22 @@ pub struct Discretization {
     /// Storage precision of the preconditioner factorization (single: half the memory
     /// traffic per triangular solve; GMRES keeps the solution in double precision).
     pub preconditioner: crate::linalg::Precision,
+    /// Tangential penalty τ = c_τ h⁻² of the surface Stokes problem (see
+    /// `model::stokes::StokesConstants`: results flat in c_τ from ~100 on).
+    pub stokes_c_tau: f64,
+    /// The flow is re-solved when c has changed by more than this since the last
+    /// Stokes solve, ‖c − c_flow‖/‖c‖ in the Γ_h mass norm (0: every step), ...
+    pub flow_update_tol: f64,
+    /// ... or when the stale velocity has carried c further than this fraction of the
+    /// interface width ε̂ from where the current one would have (estimated from how
+    /// fast u changed between the last two solves). A stale velocity changes c only
+    /// through transport, by about that displacement times |∇c| ~ 1/ε̂; see
+    /// `model::flow` for the validation against solving every step.
+    pub flow_displacement_tol: f64,
+    /// Relative residual of the Stokes GMRES solves.
+    pub stokes_rtol: f64,
+    /// GMRES iterations after which the stale Stokes factorization is renewed.
+    pub stokes_refactor_after: usize,
 }
 
 impl Default for Discretization {
@@ -40,6 +56,11 @@ impl Default for Discretization {
             krylov_refactor_after: 8,
             ordering: crate::ordering::Ordering::NestedDissection,
             preconditioner: crate::linalg::Precision::Single,
+            stokes_c_tau: 100.0,
+            flow_update_tol: 0.1,
+            flow_displacement_tol: 0.05,
+            stokes_rtol: 1e-8,
+            stokes_refactor_after: 25,
         }
     }
 }

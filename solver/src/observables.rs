@@ -31,13 +31,36 @@ pub struct Sample {
     pub domains_ld: u32,
     pub domain_count: u32,
     pub energy_ch: f64,
+    /// Cahn–Hilliard GMRES iterations so far (cumulative).
     pub krylov_iters: u64,
     pub wall_s: f64,
+    /// Largest |u| at the surface quadrature points, in µm/s (0 in `ch`).
+    #[serde(default)]
+    pub max_speed_um_s: f64,
+    /// Kinetic energy ½∫ρ'(c)|u|² in scaled units (momentum divided by η_ld: units of
+    /// R²/s with R = 1; solver.md §1).
+    #[serde(default)]
+    pub kinetic_energy: f64,
+    /// Total energy Σ'·E_CH + kinetic energy (scaled; non-increasing in `nsch`).
+    #[serde(default)]
+    pub energy_total: f64,
+    /// ‖u·n‖ over Γ_h in R/s (the tangential penalty keeps it small).
+    #[serde(default)]
+    pub normal_velocity_l2: f64,
+    /// ‖div_Γ u‖ over Γ_h in 1/s.
+    #[serde(default)]
+    pub divergence_l2: f64,
+    /// Stokes solves so far (cumulative; the flow is re-solved only when c has moved).
+    #[serde(default)]
+    pub stokes_solves: u64,
+    /// Stokes GMRES iterations so far (cumulative).
+    #[serde(default)]
+    pub stokes_iters: u64,
 }
 
 impl Sample {
     /// CSV header, the field names in order.
-    pub const COLUMNS: [&'static str; 13] = [
+    pub const COLUMNS: [&'static str; 20] = [
         "t_s",
         "dt_s",
         "step",
@@ -51,11 +74,18 @@ impl Sample {
         "energy_ch",
         "krylov_iters",
         "wall_s",
+        "max_speed_um_s",
+        "kinetic_energy",
+        "energy_total",
+        "normal_velocity_l2",
+        "divergence_l2",
+        "stokes_solves",
+        "stokes_iters",
     ];
 
     /// The fields in [`Sample::COLUMNS`] order (counts as exact floats), so every writer
     /// and accessor shares one field order.
-    pub fn values(&self) -> [f64; 13] {
+    pub fn values(&self) -> [f64; 20] {
         [
             self.t_s,
             self.dt_s,
@@ -70,6 +100,13 @@ impl Sample {
             self.energy_ch,
             self.krylov_iters as f64,
             self.wall_s,
+            self.max_speed_um_s,
+            self.kinetic_energy,
+            self.energy_total,
+            self.normal_velocity_l2,
+            self.divergence_l2,
+            self.stokes_solves as f64,
+            self.stokes_iters as f64,
         ]
     }
 }

@@ -4,11 +4,13 @@
 //! The loop reports through [`RunObserver`], so the CLI writes files and a progress
 //! bar, and a service worker can stream samples and cancel between steps.
 
-use crate::config::{FieldError, InitialCondition, RunConfig};
+use crate::config::{FieldError, InitialCondition, Model, RunConfig};
 use crate::cut::CutMesh;
 use crate::discretization::SurfaceP1;
 use crate::levelset::Sphere;
 use crate::model::ch::{ChModel, ChParams, LinearStats, Timers};
+use crate::model::flow::{Flow, FlowParams};
+use crate::model::stokes::StokesCounters;
 use crate::observables::{Observer, Sample};
 use crate::timestep::{Decision, OutputSchedule};
 use crate::units::Scaled;
@@ -20,13 +22,15 @@ use std::time::Instant;
 pub trait RunObserver: Send {
     /// One row of the time series, at each output time.
     fn sample(&mut self, sample: &Sample) -> anyhow::Result<()>;
-    /// A snapshot of c and μ on Γ_h at a requested time.
+    /// A snapshot of c and μ (nodal P1) and the velocity (at the cut points of Γ_h,
+    /// in µm/s; empty for `ch`) at a requested time.
     fn snapshot(
         &mut self,
         _t_s: f64,
         _cut: &CutMesh,
         _c: &[f64],
         _mu: &[f64],
+        _velocity_um_s: &[nalgebra::Vector3<f64>],
     ) -> anyhow::Result<()> {
         Ok(())
     }
@@ -75,6 +79,25 @@ pub struct MeshInfo {
     pub surface_area: f64,
     pub block_nnz: usize,
     pub factor_nnz: usize,
+    /// P2 velocity (3 per node) and P1 pressure unknowns, and the nonzeros of the
+    /// Stokes factor (`nsch` only).
+    pub velocity_dofs: usize,
+    pub pressure_dofs: usize,
+    pub stokes_factor_nnz: usize,
+}
+
+/// What the flow solver did over a run (`nsch`).
+#[derive(Clone, Debug, Serialize)]
+pub struct FlowSummary {
+    pub params: FlowParams,
+    pub stokes: StokesCounters,
+    /// Largest |∫u·(e_i × n)| after any solve (the rotation constraint; ~round-off).
+    pub max_rotation_moment: f64,
+    /// Largest GMRES relative residual of a flow solve.
+    pub max_relative_residual: f64,
+    /// Largest ‖u·n‖ and ‖div_Γ u‖ over the solves.
+    pub max_normal_velocity_l2: f64,
+    pub max_divergence_l2: f64,
 }
 
 /// What `run.json` records besides the configuration.
@@ -94,6 +117,8 @@ pub struct RunSummary {
     pub wall_s: f64,
     pub timers: Timers,
     pub linear: LinearStats,
+    /// The flow solver's work and checks (absent for `ch`).
+    pub flow: Option<FlowSummary>,
     pub threads: usize,
     pub final_t_s: f64,
     /// |a(t_final) − a(0)| of the discrete area fraction.
@@ -143,6 +168,14 @@ fn run_on_pool(config: &RunConfig, observer: &mut dyn RunObserver) -> Result<Run
         diffusivity: scaled.diffusivity,
     };
     let mut model = ChModel::new(&fe, params, config.discretization);
+    let mut flow = (config.model == Model::Nsch).then(|| {
+        Flow::new(
+            &fe,
+            FlowParams::from_scaled(&scaled, config.inertia),
+            &config.discretization,
+            scaled.eps,
+        )
+    });
     let obs = Observer::new(&fe, scaled.area_from_um2(config.min_domain_area_um2));
     let mut state = model.initial_state(c0);
     let setup_s = start.elapsed().as_secs_f64();
@@ -166,6 +199,28 @@ fn run_on_pool(config: &RunConfig, observer: &mut dyn RunObserver) -> Result<Run
     let (mut dt_lo, mut dt_hi) = (f64::INFINITY, 0.0f64);
     let a0 = obs.area_fraction(&fe, &state.c);
     let mut observe_s = 0.0;
+    let mut flow_checks = [0.0f64; 4];
+    // u⁰ = the Stokes solution for (c⁰, μ⁰ = 0): zero unless a rotation is prescribed.
+    let mut update_flow =
+        |flow: &mut Flow, model: &mut ChModel, state: &crate::model::ch::ChState| {
+            let stats = flow.solve(state.t, &state.c, &state.mu);
+            model.set_velocity(flow.velocity_at_quadrature());
+            let d = &flow.diagnostics;
+            let rot = d
+                .rotation_moments
+                .iter()
+                .fold(0.0f64, |m, v| m.max(v.abs()));
+            for (k, v) in [rot, stats.relative_residual, d.normal_l2, d.divergence_l2]
+                .into_iter()
+                .enumerate()
+            {
+                flow_checks[k] = flow_checks[k].max(v);
+            }
+            stats
+        };
+    if let Some(flow) = &mut flow {
+        update_flow(flow, &mut model, &state);
+    }
 
     for &stop in &stops {
         while state.t < stop {
@@ -194,6 +249,19 @@ fn run_on_pool(config: &RunConfig, observer: &mut dyn RunObserver) -> Result<Run
                     dt_hi = dt_hi.max(tau);
                     // The first step is BDF1 alone (no estimate): keep Δt₀ for the next.
                     dt = if first { tau } else { dt_next };
+                    if let Some(flow) = &mut flow {
+                        // μ⁰ = 0 is not the chemical potential of c⁰ (u⁰ = 0 for it):
+                        // the first step makes μ consistent, so its flow is solved.
+                        if first || flow.needs_update(state.t, &state.c) {
+                            let stats = update_flow(flow, &mut model, &state);
+                            if !stats.relative_residual.is_finite() {
+                                return Err(RunError::Diverged {
+                                    t_s: state.t,
+                                    reason: "the flow solve did not converge".into(),
+                                });
+                            }
+                        }
+                    }
                     if observer.progress(state.t, tau, steps).is_break() {
                         return Err(RunError::Cancelled { t_s: state.t });
                     }
@@ -204,6 +272,11 @@ fn run_on_pool(config: &RunConfig, observer: &mut dyn RunObserver) -> Result<Run
             let t0 = Instant::now();
             let af = obs.area_fraction(&fe, &state.c);
             let counts = obs.domains(&fe, &state.c);
+            let energy_ch = crate::observables::energy(&fe, &state.c, scaled.eps);
+            let (fd, fc) = match &flow {
+                Some(f) => (f.diagnostics, f.counters()),
+                None => Default::default(),
+            };
             let sample = Sample {
                 t_s: stop,
                 dt_s: last_dt,
@@ -215,9 +288,16 @@ fn run_on_pool(config: &RunConfig, observer: &mut dyn RunObserver) -> Result<Run
                 domains_lo: counts.lo,
                 domains_ld: counts.ld,
                 domain_count: if minority_is_lo { counts.lo } else { counts.ld },
-                energy_ch: crate::observables::energy(&fe, &state.c, scaled.eps),
+                energy_ch,
                 krylov_iters: model.linear().krylov_iterations,
                 wall_s: start.elapsed().as_secs_f64(),
+                max_speed_um_s: scaled.length_to_um(fd.max_speed),
+                kinetic_energy: fd.kinetic_energy,
+                energy_total: scaled.korteweg * energy_ch + fd.kinetic_energy,
+                normal_velocity_l2: fd.normal_l2,
+                divergence_l2: fd.divergence_l2,
+                stokes_solves: fc.solves,
+                stokes_iters: fc.iterations,
             };
             if !af.is_finite() || !sample.energy_ch.is_finite() {
                 return Err(RunError::Diverged {
@@ -230,14 +310,34 @@ fn run_on_pool(config: &RunConfig, observer: &mut dyn RunObserver) -> Result<Run
             n_out += 1;
         }
         if is_snapshot(stop) {
+            let velocity: Vec<_> = flow.as_ref().map_or_else(Vec::new, |f| {
+                f.velocity_at_cut_points()
+                    .into_iter()
+                    .map(|u| u * scaled.length_to_um(1.0))
+                    .collect()
+            });
             observer
-                .snapshot(stop, &fe.cut, &state.c, &state.mu)
+                .snapshot(stop, &fe.cut, &state.c, &state.mu, &velocity)
                 .map_err(RunError::Output)?;
         }
     }
     let mut timers = model.timers();
     timers.observe_s = observe_s;
     let (block_nnz, factor_nnz) = model.sizes();
+    let (velocity_dofs, pressure_dofs) = flow.as_ref().map_or((0, 0), |f| f.n_dofs());
+    let flow_summary = flow.as_ref().map(|f| FlowSummary {
+        params: f.params,
+        stokes: f.counters(),
+        max_rotation_moment: flow_checks[0],
+        max_relative_residual: flow_checks[1],
+        max_normal_velocity_l2: flow_checks[2],
+        max_divergence_l2: flow_checks[3],
+    });
+    if let Some(f) = &flow_summary {
+        timers.flow_assemble_s = f.stokes.assemble_s;
+        timers.flow_factor_s = f.stokes.factor_s;
+        timers.flow_solve_s = f.stokes.solve_s;
+    }
     Ok(RunSummary {
         solver_version: SOLVER_VERSION,
         config: config.clone(),
@@ -251,6 +351,9 @@ fn run_on_pool(config: &RunConfig, observer: &mut dyn RunObserver) -> Result<Run
             surface_area: fe.cut.surface_area(),
             block_nnz,
             factor_nnz,
+            velocity_dofs,
+            pressure_dofs,
+            stokes_factor_nnz: flow.as_ref().map_or(0, |f| f.factor_nnz()),
         },
         dofs: fe.n_dofs(),
         initial_draws: draws,
@@ -261,6 +364,7 @@ fn run_on_pool(config: &RunConfig, observer: &mut dyn RunObserver) -> Result<Run
         wall_s: start.elapsed().as_secs_f64(),
         timers,
         linear: model.linear(),
+        flow: flow_summary,
         threads: rayon::current_num_threads(),
         final_t_s: state.t,
         area_fraction_drift: (obs.area_fraction(&fe, &state.c) - a0).abs(),
@@ -275,6 +379,7 @@ mod tests {
 
     fn small() -> RunConfig {
         RunConfig {
+            model: Model::Ch,
             level: 3,
             t_final_s: 0.2,
             output_every_s: 0.02,
@@ -349,6 +454,121 @@ mod tests {
         assert_eq!(out.samples[0].domains_lo, 12);
         assert!((out.samples[0].area_fraction - 0.64).abs() < 1e-8);
         assert!((out.samples[1].area_fraction - 0.64).abs() < 1e-8);
+    }
+
+    fn small_nsch(t_final_s: f64) -> RunConfig {
+        RunConfig {
+            model: Model::Nsch,
+            t_final_s,
+            output_every_s: t_final_s / 10.0,
+            ..small()
+        }
+    }
+
+    #[test]
+    fn an_nsch_run_conserves_area_and_its_total_energy_never_rises() {
+        let mut out = Collect::default();
+        let s = run(&small_nsch(0.2), &mut out).unwrap();
+        let f = s.flow.as_ref().expect("nsch records its flow");
+        assert!(s.area_fraction_drift < 1e-10, "{}", s.area_fraction_drift);
+        let a0 = out.samples[0].area_fraction;
+        for w in out.samples.windows(2) {
+            assert!((w[1].area_fraction - a0).abs() < 1e-10);
+            assert!(
+                w[1].energy_total <= w[0].energy_total * (1.0 + 1e-12),
+                "total energy rose: {} -> {}",
+                w[0].energy_total,
+                w[1].energy_total
+            );
+        }
+        let last = out.samples.last().unwrap();
+        // The line-tension force drives a flow, the solver re-solves it as c moves.
+        assert!(last.max_speed_um_s > 1e-3, "{}", last.max_speed_um_s);
+        assert!(last.stokes_solves > 5 && last.stokes_solves < last.step);
+        // Tangential and divergence-free up to the discretization: u·n against the
+        // speed, div u against the velocity gradient.
+        let speed_r = last.max_speed_um_s / s.scaled.length_to_um(1.0);
+        let area = s.mesh.surface_area;
+        assert!(
+            last.normal_velocity_l2 < 0.02 * speed_r * area.sqrt(),
+            "‖u·n‖ = {} vs |u|max = {speed_r}",
+            last.normal_velocity_l2
+        );
+        assert!(f.max_rotation_moment < 1e-8, "{}", f.max_rotation_moment);
+        assert!(f.max_relative_residual <= s.config.discretization.stokes_rtol);
+        assert!(
+            last.kinetic_energy > 0.0 && last.kinetic_energy < 1e-6 * last.energy_total,
+            "inertia is negligible for lipid data"
+        );
+    }
+
+    #[test]
+    fn lagging_the_flow_solve_matches_solving_every_step() {
+        let with = |update: f64, displacement: f64| {
+            let mut cfg = small_nsch(0.05);
+            cfg.discretization.flow_update_tol = update;
+            cfg.discretization.flow_displacement_tol = displacement;
+            let mut out = Collect::default();
+            let s = run(&cfg, &mut out).unwrap();
+            (out.samples, s)
+        };
+        let d = RunConfig::default().discretization;
+        let (lagged, s_lagged) = with(d.flow_update_tol, d.flow_displacement_tol);
+        let (exact, s_exact) = with(0.0, 0.0);
+        let (a, b) = (lagged.last().unwrap(), exact.last().unwrap());
+        assert!(s_lagged.flow.unwrap().stokes.solves * 3 < s_exact.flow.unwrap().stokes.solves);
+        assert_eq!(a.domains_lo, b.domains_lo);
+        assert!(
+            (a.energy_total / b.energy_total - 1.0).abs() < 1e-4,
+            "{} vs {}",
+            a.energy_total,
+            b.energy_total
+        );
+        assert!(
+            (a.max_speed_um_s / b.max_speed_um_s - 1.0).abs() < 0.05,
+            "{} vs {}",
+            a.max_speed_um_s,
+            b.max_speed_um_s
+        );
+    }
+
+    /// Integer fields identical, floats to 1e-9 relative: run alone the two series are
+    /// bitwise identical, but with another solver running side by side in the same
+    /// process they differed at ~1e-11 relative after the first flow solves (cause not
+    /// found; the reductions of this crate are order-fixed, see `linalg`).
+    #[test]
+    fn an_nsch_run_is_reproducible_with_one_and_two_threads() {
+        let run_with = |threads| {
+            let mut out = Collect::default();
+            run(
+                &RunConfig {
+                    threads: Some(threads),
+                    ..small_nsch(0.02)
+                },
+                &mut out,
+            )
+            .unwrap();
+            out.samples
+        };
+        let (a, b) = (run_with(1), run_with(2));
+        assert_eq!(a.len(), b.len());
+        for (x, y) in a.iter().zip(&b) {
+            for (k, (u, v)) in x.values().iter().zip(y.values()).enumerate() {
+                if Sample::COLUMNS[k] == "wall_s" {
+                    continue;
+                }
+                assert!(
+                    (u - v).abs() <= 1e-9 * u.abs().max(v.abs()),
+                    "{} at t = {}: {u} vs {v}",
+                    Sample::COLUMNS[k],
+                    x.t_s
+                );
+            }
+            assert_eq!(
+                (x.step, x.domains_lo, x.domains_ld, x.stokes_solves),
+                (y.step, y.domains_lo, y.domains_ld, y.stokes_solves)
+            );
+        }
     }
 
     #[test]

@@ -104,15 +104,56 @@ fn a_bad_config_exits_non_zero_with_one_line_naming_the_field() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("unknown field `levle`"));
 
-    let nsch = write(dir.path(), "nsch.json", r#"{"model": "nsch"}"#);
-    let o = sim(&[
-        "run",
-        &nsch,
-        "--out",
-        dir.path().join("o").to_str().unwrap(),
-    ]);
+    let bad = write(
+        dir.path(),
+        "flow.json",
+        r#"{"model": "nsch", "discretization": {"flow_update_tol": 2}}"#,
+    );
+    let o = sim(&["run", &bad, "--out", dir.path().join("o").to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("model: `nsch` needs the flow solver"));
+    assert!(
+        String::from_utf8_lossy(&o.stderr)
+            .contains("discretization.flow_update_tol: must be in [0, 1)")
+    );
+}
+
+#[test]
+fn an_nsch_run_records_its_flow_and_snapshots_the_velocity() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = write(
+        dir.path(),
+        "flow.json",
+        r#"{"model": "nsch", "level": 3, "t_final_s": 0.02, "output_every_s": 0.01,
+            "line_tension_convention": "physical", "snapshot_times_s": [0.02]}"#,
+    );
+    let out = dir.path().join("out");
+    let o = sim(&["run", &cfg, "--out", out.to_str().unwrap(), "--quiet"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
+    // Σ = 6√2 σ_γ/(ε̂R) with σ_γ = 1.4 pN, ε̂ = 0.02, R = 5 µm; Σ' = Σ/η_ld.
+    let sigma = 6.0 * 2f64.sqrt() * 1.4e-12 / (0.02 * 5e-6);
+    let k = run["scaled"]["korteweg_n_m"].as_f64().unwrap();
+    assert!((k / sigma - 1.0).abs() < 1e-12, "{k} vs {sigma}");
+    assert_eq!(run["scaled"]["line_tension"], "physical");
+    assert!(run["flow"]["stokes"]["solves"].as_u64().unwrap() >= 2);
+    assert!(run["mesh"]["velocity_dofs"].as_u64().unwrap() > 0);
+    let csv = std::fs::read_to_string(out.join("timeseries.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let speed = header.iter().position(|c| *c == "max_speed_um_s").unwrap();
+    let last: Vec<f64> = csv
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .map(|v| v.parse().unwrap())
+        .collect();
+    assert!(last[speed] > 0.0);
+    let vtu = std::fs::read_to_string(out.join("snapshots/c_t0.02s.vtu")).unwrap();
+    assert!(
+        vtu.contains("Name=\"u\" NumberOfComponents=\"3\""),
+        "velocity in the snapshot"
+    );
 }
 
 #[test]

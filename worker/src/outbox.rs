@@ -122,6 +122,13 @@ mod tests {
                 energy_ch: 0.1,
                 krylov_iters: 0,
                 wall_s: 0.0,
+                max_speed_um_s: 0.0,
+                kinetic_energy: 0.0,
+                energy_total: 0.0,
+                normal_velocity_l2: 0.0,
+                divergence_l2: 0.0,
+                stokes_solves: 0,
+                stokes_iters: 0,
             },
         }
     }

@@ -2,7 +2,7 @@
 //!
 //! sqlx copies every value of every row it returns (`sqlite3_value_dup`, one allocation
 //! per column) and hands rows across threads: about 0.25 µs per column, so a
-//! 1,000,000-row time series of 17 columns spends 5 s in decoding alone. This reader
+//! 1,000,000-row time series of 24 columns spends 6 s in decoding alone. This reader
 //! steps a prepared statement on the connection's own SQLite handle — locked out from
 //! sqlx's worker thread by [`LockedSqliteHandle`] for as long as the scan runs — and
 //! reads each column in place (`sqlite3_column_int64` / `_double`), allocation-free.

@@ -16,12 +16,13 @@ macro_rules! sample_columns {
     () => {
         "s.t_s, s.dt_s, s.step, s.rejected_steps, s.area_fraction, s.perimeter_r, \
          s.isoline_length_r, s.domains_lo, s.domains_ld, s.domain_count, s.energy_ch, \
-         s.krylov_iters, s.wall_s"
+         s.krylov_iters, s.wall_s, s.max_speed_um_s, s.kinetic_energy, s.energy_total, \
+         s.normal_velocity_l2, s.divergence_l2, s.stokes_solves, s.stokes_iters"
     };
 }
 
 /// Number of sample columns [`sample_columns`] selects.
-const SAMPLE_COLUMNS: usize = 13;
+const SAMPLE_COLUMNS: usize = 20;
 
 fn small(x: i64) -> u32 {
     u32::try_from(x).unwrap_or(u32::MAX)
@@ -35,7 +36,7 @@ const fn nul_terminated(s: &'static str) -> &'static CStr {
     }
 }
 
-/// Reads the 13 sample columns starting at column `i` of a raw row.
+/// Reads the 20 sample columns starting at column `i` of a raw row.
 fn raw_sample(row: &RawRow<'_>, i: c_int) -> Sample {
     Sample {
         t_s: row.f64(i),
@@ -51,10 +52,17 @@ fn raw_sample(row: &RawRow<'_>, i: c_int) -> Sample {
         energy_ch: row.f64(i + 10),
         krylov_iters: super::from_db(row.i64(i + 11)),
         wall_s: row.f64(i + 12),
+        max_speed_um_s: row.f64(i + 13),
+        kinetic_energy: row.f64(i + 14),
+        energy_total: row.f64(i + 15),
+        normal_velocity_l2: row.f64(i + 16),
+        divergence_l2: row.f64(i + 17),
+        stokes_solves: super::from_db(row.i64(i + 18)),
+        stokes_iters: super::from_db(row.i64(i + 19)),
     }
 }
 
-/// Decodes the 13 sample columns starting at column `i`.
+/// Decodes the 20 sample columns starting at column `i`.
 fn sample_at(row: &SqliteRow, i: usize) -> sqlx::Result<Sample> {
     Ok(Sample {
         t_s: row.try_get(i)?,
@@ -70,6 +78,13 @@ fn sample_at(row: &SqliteRow, i: usize) -> sqlx::Result<Sample> {
         energy_ch: row.try_get(i + 10)?,
         krylov_iters: super::from_db(row.try_get(i + 11)?),
         wall_s: row.try_get(i + 12)?,
+        max_speed_um_s: row.try_get(i + 13)?,
+        kinetic_energy: row.try_get(i + 14)?,
+        energy_total: row.try_get(i + 15)?,
+        normal_velocity_l2: row.try_get(i + 16)?,
+        divergence_l2: row.try_get(i + 17)?,
+        stokes_solves: super::from_db(row.try_get(i + 18)?),
+        stokes_iters: super::from_db(row.try_get(i + 19)?),
     })
 }
 
@@ -85,8 +100,11 @@ pub async fn insert_sample(
     let r = sqlx::query(
         "INSERT INTO samples (run_id, attempt, output_index, t_s, dt_s, step, rejected_steps,
                               area_fraction, perimeter_r, isoline_length_r, domains_lo,
-                              domains_ld, domain_count, energy_ch, krylov_iters, wall_s)
-         VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16)
+                              domains_ld, domain_count, energy_ch, krylov_iters, wall_s,
+                              max_speed_um_s, kinetic_energy, energy_total,
+                              normal_velocity_l2, divergence_l2, stokes_solves, stokes_iters)
+         VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16,
+                 ?17, ?18, ?19, ?20, ?21, ?22, ?23)
          ON CONFLICT (run_id, attempt, output_index) DO NOTHING",
     )
     .bind(run_id)
@@ -105,6 +123,13 @@ pub async fn insert_sample(
     .bind(s.energy_ch)
     .bind(super::to_db(s.krylov_iters))
     .bind(s.wall_s)
+    .bind(s.max_speed_um_s)
+    .bind(s.kinetic_energy)
+    .bind(s.energy_total)
+    .bind(s.normal_velocity_l2)
+    .bind(s.divergence_l2)
+    .bind(super::to_db(s.stokes_solves))
+    .bind(super::to_db(s.stokes_iters))
     .execute(conn)
     .await?;
     Ok(r.rows_affected() == 1)
@@ -313,5 +338,38 @@ pub fn stream_sweep_results(
     .fetch(conn)
 }
 
-/// The decoder reads as many columns as `Sample` has fields.
+/// Columns in a comma-separated SQL list.
+const fn count_columns(list: &str) -> usize {
+    let bytes = list.as_bytes();
+    let (mut i, mut n) = (0, 1);
+    while i < bytes.len() {
+        if bytes[i] == b',' {
+            n += 1;
+        }
+        i += 1;
+    }
+    n
+}
+
+/// The decoders read as many columns as `Sample` has fields, and the select list names
+/// that many.
 const _: () = assert!(SAMPLE_COLUMNS == Sample::COLUMNS.len());
+const _: () = assert!(count_columns(sample_columns!()) == SAMPLE_COLUMNS);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_select_list_names_the_sample_columns_in_order() {
+        let selected: Vec<String> = sample_columns!()
+            .split(',')
+            .map(|c| c.trim().trim_start_matches("s.").to_string())
+            .collect();
+        let expected: Vec<String> = Sample::COLUMNS
+            .iter()
+            .map(|c| c.to_ascii_lowercase())
+            .collect();
+        assert_eq!(selected, expected);
+    }
+}

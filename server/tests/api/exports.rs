@@ -176,6 +176,127 @@ async fn results_csv_has_one_row_per_run_with_the_final_sample() {
     assert_eq!(&rows[5][col("outputs")], "0");
 }
 
+/// The flow observables of `Sample`, in `Sample::COLUMNS` order.
+const FLOW_COLUMNS: [&str; 7] = [
+    "max_speed_um_s",
+    "kinetic_energy",
+    "energy_total",
+    "normal_velocity_l2",
+    "divergence_l2",
+    "stokes_solves",
+    "stokes_iters",
+];
+
+#[tokio::test]
+async fn flow_observables_round_trip_through_the_time_series_and_the_csv_downloads() {
+    let app = spawn_app().await;
+    let sweep = app.create(&one_run_spec()).await;
+    let worker = app.register("w").await;
+    let lease = app.claim(worker).await.unwrap();
+    let mut rec = sample(0, 0.0, 0.83, 12);
+    rec.sample.max_speed_um_s = 0.4375;
+    rec.sample.kinetic_energy = 1.25e-5;
+    // Seventeen digits. (serde_json without its `float_roundtrip` feature misreads some
+    // such values by one ulp, 1.3280125000000003 for one; this one it reads exactly.)
+    rec.sample.energy_total = 1.3280125000000007;
+    rec.sample.normal_velocity_l2 = 3.1e-7;
+    rec.sample.divergence_l2 = 6.02e-4;
+    rec.sample.stokes_solves = 17;
+    // Beyond u32 and i32: the counters are u64 stored as SQLite INTEGERs.
+    rec.sample.stokes_iters = 4_294_967_301;
+    app.upload(&lease, vec![rec.clone()]).await.unwrap();
+
+    // JSON: the typed client gets the sample back unchanged, under the field names.
+    let ts = app.client.timeseries(lease.run_id).await.unwrap();
+    assert_eq!(ts.samples, vec![rec.clone()]);
+    let (status, json) = app
+        .get_json(&format!("/runs/{}/timeseries", lease.run_id))
+        .await;
+    assert_eq!(status, 200);
+    let s = &json["samples"][0];
+    assert_eq!(s["max_speed_um_s"].as_f64(), Some(0.4375));
+    assert_eq!(s["kinetic_energy"].as_f64(), Some(1.25e-5));
+    assert_eq!(s["energy_total"].as_f64(), Some(1.3280125000000007));
+    assert_eq!(s["normal_velocity_l2"].as_f64(), Some(3.1e-7));
+    assert_eq!(s["divergence_l2"].as_f64(), Some(6.02e-4));
+    assert_eq!(s["stokes_solves"].as_u64(), Some(17));
+    assert_eq!(s["stokes_iters"].as_u64(), Some(4_294_967_301));
+
+    // timeseries.csv: the seven columns end the header, in order, with the values.
+    let text = app
+        .client
+        .download_text(sweep.id, Download::Timeseries)
+        .await
+        .unwrap();
+    let mut r = csv::Reader::from_reader(text.as_bytes());
+    let header: Vec<String> = r.headers().unwrap().iter().map(String::from).collect();
+    assert_eq!(header, columns::timeseries_header());
+    assert_eq!(header[header.len() - FLOW_COLUMNS.len()..], FLOW_COLUMNS);
+    assert_eq!(header[header.len() - FLOW_COLUMNS.len() - 1], "wall_s");
+    let rows: Vec<csv::StringRecord> = r.records().map(Result::unwrap).collect();
+    assert_eq!(rows.len(), 1);
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+    let expected = [
+        "0.4375",
+        "1.25e-5",
+        "1.3280125000000007",
+        "3.1e-7",
+        "0.000602",
+        "17",
+        "4294967301",
+    ];
+    for (name, text) in FLOW_COLUMNS.iter().zip(expected) {
+        assert_eq!(&rows[0][col(name)], text, "{name}");
+        let x = columns::metric(&rec.sample, name).unwrap();
+        assert_eq!(rows[0][col(name)].parse::<f64>().unwrap(), x, "{name}");
+    }
+    assert_eq!(&rows[0][col("energy_ch")], "0.83");
+
+    // The run's own CSV has the same row.
+    let one = app.client.timeseries_csv(lease.run_id).await.unwrap();
+    let lines: Vec<&str> = one.lines().collect();
+    assert_eq!(lines.len(), 2);
+    let last_fields: Vec<&str> = lines[1].rsplit(',').take(7).collect();
+    let mut want = expected;
+    want.reverse();
+    assert_eq!(last_fields, want);
+
+    // They are metrics: results.csv has them as final_*, the statistics summarize them.
+    let text = app
+        .client
+        .download_text(sweep.id, Download::Results)
+        .await
+        .unwrap();
+    let mut r = csv::Reader::from_reader(text.as_bytes());
+    let header: Vec<String> = r.headers().unwrap().iter().map(String::from).collect();
+    let rows: Vec<csv::StringRecord> = r.records().map(Result::unwrap).collect();
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+    for (name, text) in FLOW_COLUMNS.iter().zip(expected) {
+        assert_eq!(&rows[0][col(&format!("final_{name}"))], text, "{name}");
+    }
+    let stats = app.client.stats(sweep.id).await.unwrap();
+    let p = &stats.cells[0].points[0];
+    for name in FLOW_COLUMNS {
+        assert!(stats.metrics.iter().any(|m| m == name), "{name}");
+        let x = columns::metric(&rec.sample, name).unwrap();
+        let m = p.metrics[name];
+        assert_eq!((m.mean, m.min, m.max, m.std), (x, x, x, None), "{name}");
+    }
+    let text = app
+        .client
+        .download_text(sweep.id, Download::Stats)
+        .await
+        .unwrap();
+    let mut r = csv::Reader::from_reader(text.as_bytes());
+    let header: Vec<String> = r.headers().unwrap().iter().map(String::from).collect();
+    let rows: Vec<csv::StringRecord> = r.records().map(Result::unwrap).collect();
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+    for (name, text) in FLOW_COLUMNS.iter().zip(expected) {
+        assert_eq!(&rows[0][col(&format!("{name}_mean"))], text, "{name}");
+        assert_eq!(&rows[0][col(&format!("{name}_std"))], "", "{name}");
+    }
+}
+
 /// The timeseries.csv throughput target: 1,000,000 rows at ≥ 50 MB/s, streamed.
 /// Run with `cargo test -p raftsweep-server --test api -- --ignored` (about 10 s).
 #[tokio::test]
@@ -219,7 +340,8 @@ async fn timeseries_csv_streams_a_million_rows_at_50_mb_per_s() {
          INSERT INTO samples
          SELECT r.id, 1, k.i, k.i * 0.5, 1e-3 * k.i + 1e-7, k.i * 10, 0, 0.29 + k.i * 1e-9,
                 30.1 + k.i * 1e-3, 30.2 / (k.i + 1), 5, 1, 5, 0.123456789 * k.i, 1234,
-                0.01 * k.i
+                0.01 * k.i, 0.4 / (k.i + 1), 2e-5 / (k.i + 1), 0.2 * k.i + 1e-7, 3.1e-6,
+                2e-4 / (k.i + 1), k.i * 4, k.i * 100
          FROM runs r, k WHERE r.sweep_id = ?1",
     )
     .bind(id)

@@ -6,6 +6,7 @@ mod binary;
 mod exports;
 mod helpers;
 mod lifecycle;
+mod migrations;
 mod ops;
 mod sweeps;
 mod worker_protocol;

@@ -203,6 +203,45 @@ async fn samples_must_belong_to_the_current_attempt() {
 }
 
 #[tokio::test]
+async fn a_sample_without_the_flow_fields_from_an_older_worker_is_stored_with_them_as_0() {
+    let app = spawn_app().await;
+    app.create(&one_run_spec()).await;
+    let worker = app.register("old").await;
+    let lease = app.claim(worker).await.unwrap();
+    // A worker from before the flow observables sends the first thirteen fields only.
+    let body = json!({
+        "lease_token": lease.lease_token,
+        "attempt": lease.attempt,
+        "samples": [{
+            "output_index": 0, "t_s": 0.0, "dt_s": 1e-3, "step": 0, "rejected_steps": 0,
+            "area_fraction": 0.29, "perimeter_R": 30.5, "isoline_length_R": 41.0,
+            "domains_lo": 12, "domains_ld": 1, "domain_count": 12, "energy_ch": 0.83,
+            "krylov_iters": 4, "wall_s": 0.1
+        }]
+    });
+    let r = app
+        .http
+        .post(app.url(&format!("/runs/{}/samples", lease.run_id)))
+        .json(&body)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 200, "{}", r.text().await.unwrap());
+    let ts = app.client.timeseries(lease.run_id).await.unwrap();
+    let s = &ts.samples[0].sample;
+    assert_eq!(
+        (s.energy_ch, s.perimeter_r, s.krylov_iters),
+        (0.83, 30.5, 4)
+    );
+    assert_eq!(
+        (s.max_speed_um_s, s.kinetic_energy, s.energy_total),
+        (0.0, 0.0, 0.0)
+    );
+    assert_eq!((s.normal_velocity_l2, s.divergence_l2), (0.0, 0.0));
+    assert_eq!((s.stokes_solves, s.stokes_iters), (0, 0));
+}
+
+#[tokio::test]
 async fn the_reaper_requeues_an_expired_lease_and_the_next_claim_is_attempt_2() {
     let app = spawn_app_with(|c| {
         c.lease_ttl_s = 0.6;

@@ -1,12 +1,13 @@
 //! `raftsweep-sim`: run one simulation from a JSON config, run the verification
-//! cases, or benchmark the parts of a Cahn–Hilliard step.
+//! cases, benchmark the parts of a Cahn–Hilliard step, or turn a run's files into
+//! pictures (a snapshot as PNG, time series as SVG).
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use raftsweep_solver::config::RunConfig;
 use raftsweep_solver::cut::CutMesh;
-use raftsweep_solver::io::{csv::TimeSeriesWriter, vtk};
+use raftsweep_solver::io::{ToolError, csv::TimeSeriesWriter, plot, render, vtk};
 use raftsweep_solver::observables::Sample;
 use raftsweep_solver::run::{RunObserver, run};
 use std::fs::File;
@@ -68,6 +69,69 @@ enum Command {
         #[arg(long)]
         refactor_after: Option<usize>,
     },
+    /// Time the flow solver inside the nsch time loop per mesh level (release builds
+    /// only): Stokes assembly, factorizations, GMRES, cost per time step, peak memory.
+    BenchFlow {
+        /// Mesh levels, e.g. 4..5 or 5.
+        #[arg(long, default_value = "3..5")]
+        levels: String,
+        /// Simulated time per level in s (from the random start: the spinodal phase).
+        #[arg(long, default_value_t = 0.01)]
+        t_final: f64,
+    },
+    /// Render a snapshot (.vtu written by `run`) as a PNG picture.
+    ///
+    /// The scalar field is colour-mapped (viridis) on the shaded surface, seen
+    /// orthographically, with arrows for a tangential vector field. Exits 2 for bad arguments (e.g. an unknown field), 1 when a file cannot be read or written.
+    Render {
+        /// The snapshot, e.g. RUN/snapshots/c_t4000s.vtu.
+        snapshot: PathBuf,
+        /// The PNG to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Width and height in pixels.
+        #[arg(long, default_value_t = 800)]
+        size: u32,
+        /// Direction from the centre towards the viewer, x,y,z.
+        #[arg(long, default_value = "1,0.6,0.8", allow_hyphen_values = true)]
+        view_from: String,
+        /// Scalar point array to colour by.
+        #[arg(long, default_value = "c")]
+        field: String,
+        /// Vector point array to draw as arrows (skipped with a note when absent).
+        #[arg(long, default_value = "u")]
+        vectors: String,
+        /// About how many arrows over the visible hemisphere (0: none).
+        #[arg(long, default_value_t = 400)]
+        arrows: usize,
+    },
+    /// Plot columns of timeseries.csv files as an SVG line chart.
+    ///
+    /// One line per file, a legend of file names when there are several. Exits 2 for bad arguments (e.g. an unknown
+    /// column), 1 when a file cannot be read or written.
+    Plot {
+        /// The CSV files (a header row of column names, then numbers).
+        #[arg(required = true)]
+        csv: Vec<PathBuf>,
+        /// The SVG to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Column for the y axis.
+        #[arg(long, default_value = "domain_count")]
+        y: String,
+        /// Column for the x axis.
+        #[arg(long, default_value = "t_s")]
+        x: String,
+        /// Logarithmic x axis with decade ticks (rows with x ≤ 0 are skipped).
+        #[arg(long)]
+        log_x: bool,
+        /// Logarithmic y axis (rows with y ≤ 0 are skipped).
+        #[arg(long)]
+        log_y: bool,
+        /// Chart title.
+        #[arg(long)]
+        title: Option<String>,
+    },
 }
 
 fn main() -> ExitCode {
@@ -91,6 +155,45 @@ fn main() -> ExitCode {
             precision,
             refactor_after,
         } => raftsweep_solver::bench::cli(&levels, attempts, &precision, refactor_after),
+        Command::BenchFlow { levels, t_final } => {
+            raftsweep_solver::bench::flow_cli(&levels, t_final)
+        }
+        Command::Render {
+            snapshot,
+            out,
+            size,
+            view_from,
+            field,
+            vectors,
+            arrows,
+        } => ToolError::exit_code(render::parse_direction(&view_from).and_then(|view_from| {
+            let opts = render::RenderOptions {
+                size,
+                view_from,
+                field,
+                vectors: Some(vectors),
+                arrows,
+            };
+            render::cli(&snapshot, &out, &opts)
+        })),
+        Command::Plot {
+            csv,
+            out,
+            y,
+            x,
+            log_x,
+            log_y,
+            title,
+        } => {
+            let opts = plot::PlotOptions {
+                x,
+                y,
+                log_x,
+                log_y,
+                title,
+            };
+            ToolError::exit_code(plot::cli(&csv, &out, &opts))
+        }
     };
     match result {
         Ok(code) => code,
@@ -123,12 +226,24 @@ impl RunObserver for FileObserver {
         self.csv.write(s).context("writing timeseries.csv")
     }
 
-    fn snapshot(&mut self, t_s: f64, cut: &CutMesh, c: &[f64], mu: &[f64]) -> anyhow::Result<()> {
+    fn snapshot(
+        &mut self,
+        t_s: f64,
+        cut: &CutMesh,
+        c: &[f64],
+        mu: &[f64],
+        velocity_um_s: &[nalgebra::Vector3<f64>],
+    ) -> anyhow::Result<()> {
         let name = format!("snapshots/c_t{t_s}s.vtu");
         let mut f = BufWriter::new(
             File::create(self.dir.join(&name)).with_context(|| format!("creating {name}"))?,
         );
-        vtk::write_surface(&mut f, cut, &[("c", c), ("mu", mu)])?;
+        let vectors: &[(&str, &[nalgebra::Vector3<f64>])] = if velocity_um_s.is_empty() {
+            &[]
+        } else {
+            &[("u", velocity_um_s)]
+        };
+        vtk::write_surface(&mut f, cut, &[("c", c), ("mu", mu)], vectors)?;
         f.flush()?;
         self.snapshots.push((t_s, name));
         let mut pvd = String::from(

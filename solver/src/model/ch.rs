@@ -80,7 +80,13 @@ pub struct Timers {
     pub factor_s: f64,
     pub solve_s: f64,
     pub observe_s: f64,
+    /// Cahn–Hilliard step attempts, wall time.
     pub step_s: f64,
+    /// Flow (`nsch`): Stokes assembly, factorizations, GMRES solves (without the
+    /// factorizations), in s.
+    pub flow_assemble_s: f64,
+    pub flow_factor_s: f64,
+    pub flow_solve_s: f64,
 }
 
 /// Counters of the linear algebra.
@@ -369,6 +375,15 @@ impl<'a> ChModel<'a> {
         self
     }
 
+    /// Replaces the transporting velocity (given at the surface quadrature points), e.g.
+    /// after a flow solve; the next step attempt uses it.
+    pub fn set_velocity(&mut self, u: &[Vector3<f64>]) {
+        match &mut self.shared.velocity {
+            Some(v) => v.copy_from_slice(u),
+            None => self.shared.velocity = Some(u.to_vec()),
+        }
+    }
+
     /// A source term f(x, t) on the right-hand side of the c equation.
     pub fn with_source(
         mut self,
@@ -395,6 +410,7 @@ impl<'a> ChModel<'a> {
             solve_s: self.slots.iter().map(|s| s.solve_s).sum(),
             observe_s: 0.0,
             step_s: self.step_s,
+            ..Timers::default()
         }
     }
 

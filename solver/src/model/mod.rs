@@ -1,5 +1,6 @@
-//! Models a run may select (solver.md §2). `ch`: Cahn–Hilliard alone.
-//! The coupled `nsch` model arrives with the flow solver.
+//! Models a run may select (solver.md §2): `ch` is the Cahn–Hilliard stepper alone;
+//! `nsch` couples it with the surface flow (`flow`, on the Stokes solver `stokes`).
 
 pub mod ch;
+pub mod flow;
 pub mod stokes;

@@ -17,12 +17,19 @@
 //! rotations e_i × x (Killing fields, E_s = 0, tangential) are in the kernel. They are
 //! fixed by four Lagrange multipliers: ∫_{Γ_h} u·(e_i × n) = 0 and ∫_{Γ_h} p = 0. The
 //! multiplier rows are dense; ordered after the METIS-ordered FE unknowns they add four
-//! dense rows to the LDLᵀ factor and keep the matrix symmetric quasi-definite. Three
-//! steps of iterative refinement follow the factorization.
+//! dense rows to the LDLᵀ factor and keep the matrix symmetric quasi-definite. The
+//! rotation constraints may prescribe a rigid rotation ω × x instead of none
+//! ([`StokesSystem::set_rotation`]; the exact coupled verification case uses it).
+//!
+//! Two solution paths (solver.md §7): [`StokesSystem::solve`] factorizes and applies
+//! three steps of iterative refinement (verification); [`StokesSystem::solve_iterative`]
+//! runs GMRES from the previous solution, preconditioned by the latest factorization,
+//! and refactorizes only when GMRES needs more than a given number of iterations — the
+//! per-time-step path, where ν(c) and the force change slowly.
 
 use crate::assembly::{Assembler, Pattern, SparseMatrix, p2 as k2};
 use crate::cut::CutMesh;
-use crate::linalg::SymmetricFactor;
+use crate::linalg::{Gmres, Precision, SolveScratch, SolveStats, SymmetricFactor};
 use crate::mesh::BandMesh;
 use crate::space::{DofMap, P2, p2};
 use faer::Par;
@@ -40,6 +47,9 @@ pub struct StokesConstants {
     pub c_tau: f64,
     /// Zeroth-order coefficient α (0 for the model; the verification case may use 1).
     pub alpha: f64,
+    /// Storage precision of the factorization's solves (single for a preconditioner:
+    /// half the memory traffic; double for the direct verification solve).
+    pub precision: Precision,
 }
 
 impl Default for StokesConstants {
@@ -47,6 +57,7 @@ impl Default for StokesConstants {
         Self {
             c_tau: 100.0,
             alpha: 0.0,
+            precision: Precision::Double,
         }
     }
 }
@@ -94,9 +105,29 @@ pub struct StokesSystem<'a> {
     /// Constraint rows: ∫ φ_j e_k · (e_i × n) over Γ_h (velocity) and ∫ ψ_j (pressure).
     constraints: [Vec<f64>; 4],
     rhs: Vec<f64>,
+    /// Prescribed ∫_{Γ_h} u·(e_i × n) (0: no rigid rotation).
+    rotation_target: [f64; 3],
     factor: SymmetricFactor,
+    factor_ready: bool,
+    /// The latest solution (FE unknowns and multipliers): the next GMRES guess.
+    x: Vec<f64>,
+    gmres: Option<Gmres>,
+    scratch: SolveScratch,
+    pub counters: StokesCounters,
     pub assemble_ms: f64,
     pub factor_ms: f64,
+}
+
+/// Work done by a Stokes system so far.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct StokesCounters {
+    pub assemblies: u64,
+    pub solves: u64,
+    pub iterations: u64,
+    pub factorizations: u64,
+    pub assemble_s: f64,
+    pub factor_s: f64,
+    pub solve_s: f64,
 }
 
 /// A solution: velocity (3 components per P2 DOF, interleaved) and pressure.
@@ -173,8 +204,14 @@ impl<'a> StokesSystem<'a> {
         let matrix = SparseMatrix::zeros(pattern.clone());
         let mut perm = crate::ordering::nested_dissection(ep);
         perm.extend((n_fe..n).map(|i| i as u32));
-        let factor = SymmetricFactor::new(pattern.symbolic(), Some(&perm), Par::Seq)
-            .expect("symbolic analysis of the Stokes system");
+        let factor = SymmetricFactor::with_precision(
+            pattern.symbolic(),
+            Some(&perm),
+            Par::Seq,
+            constants.precision,
+        )
+        .expect("symbolic analysis of the Stokes system");
+        let scratch = factor.new_scratch();
         Self {
             mesh,
             cut,
@@ -186,10 +223,32 @@ impl<'a> StokesSystem<'a> {
             element_to_matrix,
             constraints,
             rhs: vec![0.0; n],
+            rotation_target: [0.0; 3],
             factor,
+            factor_ready: false,
+            x: vec![0.0; n],
+            gmres: None,
+            scratch,
+            counters: StokesCounters::default(),
             assemble_ms: 0.0,
             factor_ms: 0.0,
         }
+    }
+
+    /// Prescribes the rigid rotation ω × x through the constraint values
+    /// ∫_{Γ_h} (ω × x)·(e_i × n) (quadrature of the exact field). Takes effect at the
+    /// next `assemble`.
+    pub fn set_rotation(&mut self, omega: Vector3<f64>) {
+        let cut = self.cut;
+        self.rotation_target = std::array::from_fn(|m| {
+            let e = Vector3::ith(m, 1.0);
+            (0..cut.quad.x.len())
+                .map(|q| {
+                    let x = cut.quad.x[q].normalize();
+                    cut.quad.weight[q] * omega.cross(&x).dot(&e.cross(&cut.quad.normal[q]))
+                })
+                .sum()
+        });
     }
 
     pub fn n_velocity(&self) -> usize {
@@ -200,11 +259,13 @@ impl<'a> StokesSystem<'a> {
         self.space.p2.n_vertices()
     }
 
-    /// Assembles matrix and right-hand side with viscosity ν, force f and divergence g
+    /// Assembles matrix and right-hand side with viscosity ν, zeroth-order coefficient
+    /// m (added to `constants.alpha`; ρ'/Δt with inertia), force f and divergence g
     /// given at the surface quadrature points (by index).
     pub fn assemble(
         &mut self,
         viscosity: impl Fn(usize) -> f64 + Sync,
+        mass: impl Fn(usize) -> f64 + Sync,
         force: impl Fn(usize) -> Vector3<f64> + Sync,
         divergence: impl Fn(usize) -> f64 + Sync,
     ) {
@@ -230,6 +291,7 @@ impl<'a> StokesSystem<'a> {
                     let nv = p2::values(lam);
                     let qa: [Vector3<f64>; 10] = p2::gradients(lam, g1).map(|g| ph * g);
                     let nu = viscosity(q);
+                    let alpha = alpha + mass(q);
                     let f = force(q);
                     let g = divergence(q);
                     for ai in 0..10 {
@@ -313,13 +375,15 @@ impl<'a> StokesSystem<'a> {
             m.values[k] -= 1e-10 * scale * self.constraints[3][i] / area;
         }
         self.rhs[..n_fe].copy_from_slice(&b);
-        self.rhs[n_fe..].iter_mut().for_each(|r| *r = 0.0);
-        self.assemble_ms += t0.elapsed().as_secs_f64() * 1e3;
+        self.rhs[n_fe..n_fe + 3].copy_from_slice(&self.rotation_target);
+        self.rhs[n_fe + 3] = 0.0;
+        let dt = t0.elapsed().as_secs_f64();
+        self.assemble_ms += dt * 1e3;
+        self.counters.assemblies += 1;
+        self.counters.assemble_s += dt;
     }
 
-    /// Factorizes (LDLᵀ, quasi-definite, multipliers last) and solves, with three steps
-    /// of iterative refinement against the exact matrix.
-    pub fn solve(&mut self) -> StokesSolution {
+    fn refactor(&mut self) {
         let t0 = Instant::now();
         // No dynamic regularization: with expected signs and ε/δ set, faer reported a zero
         // pivot at a pressure row of this matrix; the pressure shift of `assemble` and the
@@ -327,6 +391,77 @@ impl<'a> StokesSystem<'a> {
         self.factor
             .refactor_ldlt(&self.matrix, None, 0.0, 0.0)
             .expect("the Stokes system with its multipliers has an LDLᵀ factorization");
+        self.factor_ready = true;
+        self.counters.factorizations += 1;
+        self.counters.factor_s += t0.elapsed().as_secs_f64();
+    }
+
+    /// GMRES on the assembled system from the previous solution, preconditioned by the
+    /// latest factorization (made now if there is none). When GMRES needs more than
+    /// `refactor_after` iterations the system is refactorized and the solve finished
+    /// with the fresh factor. Returns the iterations of this call.
+    pub fn solve_iterative(&mut self, rtol: f64, refactor_after: usize) -> SolveStats {
+        let t0 = Instant::now();
+        let factor_before = self.counters.factor_s;
+        if !self.factor_ready {
+            self.refactor();
+        }
+        let n = self.matrix.n();
+        let gmres = self.gmres.get_or_insert_with(|| Gmres::new(n, 30));
+        let mut total = SolveStats::default();
+        for attempt in 0..2 {
+            let cap = if attempt == 0 { refactor_after } else { 300 };
+            let (matrix, factor, scratch) = (&self.matrix, &self.factor, &mut self.scratch);
+            let stats = gmres.solve(
+                |x, y| matrix.mul_symmetric(x, y),
+                |v| factor.solve_with(v, scratch),
+                &self.rhs,
+                &mut self.x,
+                rtol,
+                cap,
+            );
+            total.iterations += stats.iterations;
+            total.relative_residual = stats.relative_residual;
+            total.converged = stats.converged;
+            if stats.converged || attempt == 1 {
+                break;
+            }
+            let t1 = Instant::now();
+            // A fresh factorization: the previous one is too stale for this system.
+            self.factor
+                .refactor_ldlt(&self.matrix, None, 0.0, 0.0)
+                .expect("the Stokes system with its multipliers has an LDLᵀ factorization");
+            self.counters.factorizations += 1;
+            self.counters.factor_s += t1.elapsed().as_secs_f64();
+        }
+        self.counters.solves += 1;
+        self.counters.iterations += total.iterations as u64;
+        self.counters.solve_s +=
+            t0.elapsed().as_secs_f64() - (self.counters.factor_s - factor_before);
+        total
+    }
+
+    /// Velocity of the latest iterative solve (3 components per P2 DOF, interleaved).
+    pub fn velocity(&self) -> &[f64] {
+        &self.x[..self.n_velocity()]
+    }
+
+    /// Pressure of the latest iterative solve.
+    pub fn pressure(&self) -> &[f64] {
+        &self.x[self.n_velocity()..self.space.n_dofs()]
+    }
+
+    /// ∫_{Γ_h} u·(e_i × n) of the latest iterative solve.
+    pub fn rotation_moments(&self) -> [f64; 3] {
+        let n_vel = self.n_velocity();
+        std::array::from_fn(|m| crate::linalg::dot(&self.constraints[m][..n_vel], self.velocity()))
+    }
+
+    /// Factorizes (LDLᵀ, quasi-definite, multipliers last) and solves, with three steps
+    /// of iterative refinement against the exact matrix.
+    pub fn solve(&mut self) -> StokesSolution {
+        let t0 = Instant::now();
+        self.refactor();
         let mut x = self.rhs.clone();
         self.factor.solve_in_place(&mut x);
         let mut r = vec![0.0; x.len()];

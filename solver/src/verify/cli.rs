@@ -14,8 +14,10 @@ pub const SHIFTED_CENTRE: [f64; 3] = [0.0731, -0.0459, 0.0267];
 
 /// Runs the selected cases (`lb`, `advected-ch`, `all`) and prints their tables.
 pub fn verify(case: &str, max_level: u32, json: Option<&Path>) -> anyhow::Result<ExitCode> {
-    if !["lb", "advected-ch", "stokes", "all"].contains(&case) {
-        anyhow::bail!("--case: unknown case `{case}` (expected lb, advected-ch, stokes or all)");
+    if !["lb", "advected-ch", "stokes", "nsch", "all"].contains(&case) {
+        anyhow::bail!(
+            "--case: unknown case `{case}` (expected lb, advected-ch, stokes, nsch or all)"
+        );
     }
     if !(3..=7).contains(&max_level) {
         anyhow::bail!("--max-level: must be in 3..=7, got {max_level}");
@@ -61,6 +63,16 @@ pub fn verify(case: &str, max_level: u32, json: Option<&Path>) -> anyhow::Result
                 c.alpha, c.c_tau
             ),
             super::stokes::table(2..=max_level.min(5), c),
+        ));
+    }
+    if case == "nsch" || case == "all" {
+        let ex = RotatingTanh::default();
+        tables.push((
+            format!(
+                "Coupled NSCH, exact solution: rotating tanh carried by the computed flow (Σ' = 0, ν(c) = 1 + 9c, rotation fixed by the constraint value; ε̂ = {}, D̂ = {}, ω = {}), BDF2, t = 0.25, 16 steps, Stokes solved every step",
+                ex.eps, ex.diffusivity, ex.omega
+            ),
+            super::coupled::space_table(&ex, 2..=max_level.min(5), 0.25, 16),
         ));
     }
     let mut failed = false;

@@ -3,6 +3,7 @@
 
 pub mod advected_ch;
 pub mod cli;
+pub mod coupled;
 pub mod exact;
 pub mod lb;
 pub mod stokes;

@@ -53,6 +53,7 @@ pub fn solve(level: u32, constants: StokesConstants) -> StokesResult {
     let at = |q: usize| cut.quad.x[q].normalize();
     system.assemble(
         |_| 1.0,
+        |_| 0.0,
         |q| {
             let y = at(q);
             Vector3::from(exact::force(y.x, y.y, y.z))

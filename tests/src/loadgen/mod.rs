@@ -93,6 +93,11 @@ pub fn synthetic_sample(run_id: i64, index: u32) -> Sample {
     };
     let t_s = f64::from(index);
     let decay = (-(t_s + 1.0).ln() / 3.0).exp();
+    let energy_ch = 0.83 * decay * (1.0 + 1e-3 * unit());
+    // The flow of an `nsch` run: speeds and kinetic energy die down with the coarsening,
+    // and the flow is re-solved on about every other step.
+    let kinetic_energy = 2e-5 * decay * decay * (1.0 + unit());
+    let stokes_solves = u64::from(index) * 4;
     Sample {
         t_s,
         dt_s: 1e-3 * (1.0 + unit()),
@@ -104,9 +109,16 @@ pub fn synthetic_sample(run_id: i64, index: u32) -> Sample {
         domains_lo: (572.0 * decay) as u32 + 1,
         domains_ld: (29.0 * decay) as u32 + 1,
         domain_count: (601.0 * decay) as u32 + 2,
-        energy_ch: 0.83 * decay * (1.0 + 1e-3 * unit()),
+        energy_ch,
         krylov_iters: 10 + (unit() * 40.0) as u64,
         wall_s: 1e-2 * t_s * (1.0 + unit()),
+        max_speed_um_s: 0.4 * decay * (1.0 + unit()),
+        kinetic_energy,
+        energy_total: 1.6 * energy_ch + kinetic_energy,
+        normal_velocity_l2: 3e-6 * (1.0 + unit()),
+        divergence_l2: 2e-4 * decay * (1.0 + unit()),
+        stokes_solves,
+        stokes_iters: stokes_solves * 25 + (unit() * 25.0) as u64,
     }
 }
 

@@ -1,0 +1,158 @@
+//! Schema migrations: a database an older server left behind is upgraded on start and
+//! keeps serving what it holds.
+
+use crate::helpers::*;
+use raftsweep_api::client::Download;
+use raftsweep_api::columns;
+use raftsweep_server::ServerConfig;
+use raftsweep_server::store::MIGRATOR;
+use sqlx::sqlite::{SqliteConnectOptions, SqlitePoolOptions};
+use sqlx::{Row, SqlitePool};
+
+/// The columns migration 0002 adds to `samples`, with their declared types.
+const FLOW_COLUMNS: [(&str, &str); 7] = [
+    ("max_speed_um_s", "REAL"),
+    ("kinetic_energy", "REAL"),
+    ("energy_total", "REAL"),
+    ("normal_velocity_l2", "REAL"),
+    ("divergence_l2", "REAL"),
+    ("stokes_solves", "INTEGER"),
+    ("stokes_iters", "INTEGER"),
+];
+
+/// `samples`' columns: name, declared type, NOT NULL, default.
+async fn samples_table(pool: &SqlitePool) -> Vec<(String, String, bool, Option<String>)> {
+    sqlx::query("SELECT name, type, \"notnull\", dflt_value FROM pragma_table_info('samples')")
+        .fetch_all(pool)
+        .await
+        .unwrap()
+        .iter()
+        .map(|r| {
+            (
+                r.get::<String, _>(0),
+                r.get::<String, _>(1),
+                r.get::<bool, _>(2),
+                r.get::<Option<String>, _>(3),
+            )
+        })
+        .collect()
+}
+
+async fn latest_migration(pool: &SqlitePool) -> i64 {
+    sqlx::query_scalar("SELECT MAX(version) FROM _sqlx_migrations")
+        .fetch_one(pool)
+        .await
+        .unwrap()
+}
+
+#[tokio::test]
+async fn a_database_at_migration_0001_with_samples_is_upgraded_on_start_and_still_serves_them() {
+    // Rows as the server writes them: a sweep, a worker, a running run with three samples.
+    let app = spawn_app().await;
+    let sweep = app.create(&one_run_spec()).await;
+    let worker = app.register("w").await;
+    let lease = app.claim(worker).await.unwrap();
+    let samples = three_samples([3.0, 2.0, 1.0]);
+    app.upload(&lease, samples.clone()).await.unwrap();
+    let current_db = app.state.config.db.clone();
+    let dir = app.stop().await;
+
+    // The same rows in a database created with migration 0001 only, as a server from
+    // before 0002 left it: the samples have 0001's sixteen columns.
+    let old_db = dir.path().join("old.db");
+    let pool = SqlitePoolOptions::new()
+        .max_connections(1)
+        .connect_with(
+            SqliteConnectOptions::new()
+                .filename(&old_db)
+                .create_if_missing(true)
+                .foreign_keys(true),
+        )
+        .await
+        .unwrap();
+    MIGRATOR.run_to(1, &pool).await.unwrap();
+    assert_eq!(latest_migration(&pool).await, 1);
+    assert_eq!(samples_table(&pool).await.len(), 16);
+    let mut conn = pool.acquire().await.unwrap();
+    sqlx::query("ATTACH DATABASE ?1 AS src")
+        .bind(current_db.to_str().unwrap())
+        .execute(&mut *conn)
+        .await
+        .unwrap();
+    for copy in [
+        "INSERT INTO workers SELECT * FROM src.workers",
+        "INSERT INTO sweeps SELECT * FROM src.sweeps",
+        "INSERT INTO cells SELECT * FROM src.cells",
+        "INSERT INTO runs SELECT * FROM src.runs",
+        "INSERT INTO attempts SELECT * FROM src.attempts",
+        "INSERT INTO samples
+         SELECT run_id, attempt, output_index, t_s, dt_s, step, rejected_steps,
+                area_fraction, perimeter_r, isoline_length_r, domains_lo, domains_ld,
+                domain_count, energy_ch, krylov_iters, wall_s
+         FROM src.samples",
+    ] {
+        sqlx::query(copy).execute(&mut *conn).await.unwrap();
+    }
+    let copied: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM samples")
+        .fetch_one(&mut *conn)
+        .await
+        .unwrap();
+    assert_eq!(copied, 3);
+    sqlx::query("DETACH DATABASE src")
+        .execute(&mut *conn)
+        .await
+        .unwrap();
+    drop(conn);
+    pool.close().await;
+
+    // A server on the old file applies 0002 before it serves.
+    let app = spawn_on(ServerConfig::for_tests(&old_db), dir).await;
+    let db = &app.state.db.reader;
+    assert_eq!(latest_migration(db).await, 2);
+    let table = samples_table(db).await;
+    assert_eq!(table.len(), 16 + FLOW_COLUMNS.len());
+    for ((name, ty), col) in FLOW_COLUMNS.iter().zip(&table[16..]) {
+        assert_eq!(
+            (col.0.as_str(), col.1.as_str(), col.2, col.3.as_deref()),
+            (*name, *ty, true, Some("0")),
+        );
+    }
+
+    // The old samples come back unchanged, the new fields as 0, in JSON …
+    let ts = app.client.timeseries(lease.run_id).await.unwrap();
+    assert_eq!(ts.samples, samples);
+    let (status, json) = app
+        .get_json(&format!("/runs/{}/timeseries", lease.run_id))
+        .await;
+    assert_eq!(status, 200);
+    for s in json["samples"].as_array().unwrap() {
+        for (name, _) in FLOW_COLUMNS {
+            assert_eq!(s[name].as_f64(), Some(0.0), "{name} in {s}");
+        }
+    }
+    // … in timeseries.csv …
+    let text = app
+        .client
+        .download_text(sweep.id, Download::Timeseries)
+        .await
+        .unwrap();
+    let mut r = csv::Reader::from_reader(text.as_bytes());
+    let header: Vec<String> = r.headers().unwrap().iter().map(String::from).collect();
+    assert_eq!(header, columns::timeseries_header());
+    let rows: Vec<csv::StringRecord> = r.records().map(Result::unwrap).collect();
+    assert_eq!(rows.len(), 3);
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+    for (row, e) in rows.iter().zip(["3", "2", "1"]) {
+        assert_eq!(&row[col("energy_ch")], e);
+        for (name, _) in FLOW_COLUMNS {
+            assert_eq!(&row[col(name)], "0", "{name}");
+        }
+    }
+    // … and in the statistics.
+    let stats = app.client.stats(sweep.id).await.unwrap();
+    let p = &stats.cells[0].points[0];
+    assert_eq!(p.metrics["energy_ch"].mean, 3.0);
+    for (name, _) in FLOW_COLUMNS {
+        assert_eq!(p.metrics[name].mean, 0.0, "{name}");
+    }
+}

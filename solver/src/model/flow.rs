@@ -1,0 +1,352 @@
+//! The flow half of a Navier–Stokes–Cahn–Hilliard step (solver.md §2, §4 step 2):
+//!
+//!   ρ'(c)(∂t u + (∇_Γ u)u) − P div_Γ(2ν(c) E_s(u)) + ∇_Γ p = −Σ' c ∇_Γ μ,  div_Γ u = 0,
+//!
+//! with ν(c) = ν_ld + (ν_lo − ν_ld)·clip(c) and ρ'(c) likewise (clip to [0, 1]), solved
+//! by `model::stokes` with c, μ of the accepted Cahn–Hilliard step as data. The force
+//! uses the same projected gradient P_h∇ as the conservative transport of `model::ch`,
+//! so the discrete work of the force on u is exactly the transport term's contribution
+//! to dE_CH/dt: Σ'·E_CH + KE is non-increasing up to time-discretization errors.
+//!
+//! Inertia (option, default off; ρ' ≈ 1e-8): BDF1 mass ρ'(c)/Δt (u − uⁿ) with Δt the
+//! time since the previous flow solve, and the convection (∇_Γ uⁿ)uⁿ taken explicitly
+//! from the previous velocity (keeps the system symmetric; at ρ' ≈ 1e-8 the Oseen
+//! linearization would change nothing measurable).
+//!
+//! Lagging (solver.md §7): the flow is quasi-static, so u is a function of c alone and
+//! changes only as fast as c does, and a stale u changes c only through transport. It
+//! is re-solved when ‖c − c_flow‖_M/‖c‖_M exceeds `flow_update_tol`, or when the
+//! estimated transport error of the stale velocity, r T²/2 with r = max|Δu|/Δt of the
+//! last two solves and T the time since the last one, exceeds `flow_displacement_tol`·ε̂
+//! (either 0: every step); between solves the Cahn–Hilliard steps use the last
+//! velocity. In the spinodal phase c changes fast by diffusion while the flow moves it
+//! by far less than ε̂ per step; later the flow changes slowly while the steps grow:
+//! the displacement bound, not the change of c, is what decides in both. Each re-solve is GMRES from the previous
+//! solution, preconditioned by the latest factorization, refactorized only when the
+//! iteration count passes `stokes_refactor_after`.
+
+use super::stokes::{StokesConstants, StokesCounters, StokesSystem};
+use crate::discretization::{Discretization, SurfaceP1};
+use crate::linalg::SolveStats;
+use crate::space::{DofMap, p2};
+use crate::units::Scaled;
+use nalgebra::{Matrix3, Vector3};
+use rayon::prelude::*;
+use serde::Serialize;
+
+/// Scaled coefficients of the momentum equation.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct FlowParams {
+    /// ν = η/η_ld in the l_o (c = 1) and l_d (c = 0) phase.
+    pub viscosity_lo: f64,
+    pub viscosity_ld: f64,
+    /// Σ' of the force −Σ'c∇_Γμ.
+    pub korteweg: f64,
+    /// ρ' per phase (used with inertia only).
+    pub density_lo: f64,
+    pub density_ld: f64,
+    pub inertia: bool,
+    /// A prescribed rigid rotation ω × x (0 for the model: the vesicle's frame). Rigid
+    /// rotations are the kernel of quasi-static Stokes on the sphere, so a value must be
+    /// chosen; the exact coupled verification case prescribes one.
+    pub rotation: [f64; 3],
+}
+
+impl FlowParams {
+    pub fn from_scaled(s: &Scaled, inertia: bool) -> Self {
+        Self {
+            viscosity_lo: s.viscosity_lo,
+            viscosity_ld: s.viscosity_ld,
+            korteweg: s.korteweg,
+            density_lo: s.density_lo,
+            density_ld: s.density_ld,
+            inertia,
+            rotation: [0.0; 3],
+        }
+    }
+
+    fn viscosity(&self, c: f64) -> f64 {
+        let c = c.clamp(0.0, 1.0);
+        self.viscosity_ld + (self.viscosity_lo - self.viscosity_ld) * c
+    }
+
+    fn density(&self, c: f64) -> f64 {
+        let c = c.clamp(0.0, 1.0);
+        self.density_ld + (self.density_lo - self.density_ld) * c
+    }
+}
+
+/// Diagnostics of the latest flow solve (scaled units: R = 1, time in s).
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct FlowDiagnostics {
+    /// max |u| at the surface quadrature points, R/s.
+    pub max_speed: f64,
+    /// ½∫ρ'(c)|u|².
+    pub kinetic_energy: f64,
+    /// ‖u·n‖_{L2(Γ_h)} with the exact normal.
+    pub normal_l2: f64,
+    /// ‖div_Γ u‖_{L2(Γ_h)}, div_Γ u = tr(P∇u).
+    pub divergence_l2: f64,
+    /// ‖P∇u P‖_{L2(Γ_h)} (Frobenius): the scale against which the divergence is small.
+    pub gradient_l2: f64,
+    /// ∫_{Γ_h} u·(e_i × n) (the prescribed rotation's values; 0 by default).
+    pub rotation_moments: [f64; 3],
+    /// GMRES relative residual of the latest solve.
+    pub relative_residual: f64,
+}
+
+/// The flow solver of a run: the Stokes system, the velocity at the Cahn–Hilliard
+/// quadrature points and the lagging policy.
+pub struct Flow<'a> {
+    fe: &'a SurfaceP1,
+    stokes: StokesSystem<'a>,
+    pub params: FlowParams,
+    update_tol: f64,
+    /// Displacement bound in units of R (`flow_displacement_tol`·ε̂).
+    displacement: f64,
+    rtol: f64,
+    refactor_after: usize,
+    /// Tet of every surface quadrature point.
+    quad_tet: Vec<u32>,
+    /// c and t at the last solve.
+    c_flow: Vec<f64>,
+    t_flow: f64,
+    /// max_q |u_new − u_old| / (t_new − t_old) over the last two solves (R/s²).
+    velocity_rate: f64,
+    solved: bool,
+    /// u and (∇_Γ u)u at the surface quadrature points.
+    u_quad: Vec<Vector3<f64>>,
+    convection_quad: Vec<Vector3<f64>>,
+    /// Per-quadrature-point coefficients of the next assembly.
+    nu_q: Vec<f64>,
+    mass_q: Vec<f64>,
+    force_q: Vec<Vector3<f64>>,
+    work: Vec<f64>,
+    pub diagnostics: FlowDiagnostics,
+}
+
+impl<'a> Flow<'a> {
+    /// Sets up the Taylor–Hood system (patterns, symbolic factorization) on `fe`'s mesh.
+    /// `eps` is ε̂, the unit of the displacement bound.
+    pub fn new(fe: &'a SurfaceP1, params: FlowParams, disc: &Discretization, eps: f64) -> Self {
+        let constants = StokesConstants {
+            c_tau: disc.stokes_c_tau,
+            alpha: 0.0,
+            precision: disc.preconditioner,
+        };
+        let mut stokes = StokesSystem::new(&fe.mesh, &fe.cut, constants);
+        stokes.set_rotation(Vector3::from(params.rotation));
+        let nq = fe.cut.quad.x.len();
+        let mut quad_tet = vec![0u32; nq];
+        for t in 0..fe.mesh.n_tets() {
+            for q in fe.cut.quad.range(t) {
+                quad_tet[q] = t as u32;
+            }
+        }
+        Self {
+            fe,
+            stokes,
+            params,
+            update_tol: disc.flow_update_tol,
+            displacement: disc.flow_displacement_tol * eps,
+            rtol: disc.stokes_rtol,
+            refactor_after: disc.stokes_refactor_after,
+            quad_tet,
+            c_flow: vec![0.0; fe.n_dofs()],
+            t_flow: 0.0,
+            velocity_rate: 0.0,
+            solved: false,
+            u_quad: vec![Vector3::zeros(); nq],
+            convection_quad: vec![Vector3::zeros(); nq],
+            nu_q: vec![0.0; nq],
+            mass_q: vec![0.0; nq],
+            force_q: vec![Vector3::zeros(); nq],
+            work: vec![0.0; fe.n_dofs()],
+            diagnostics: FlowDiagnostics::default(),
+        }
+    }
+
+    /// Velocity + pressure unknowns.
+    pub fn n_dofs(&self) -> (usize, usize) {
+        (self.stokes.n_velocity(), self.stokes.n_pressure())
+    }
+
+    /// Nonzeros of the Stokes factor.
+    pub fn factor_nnz(&self) -> usize {
+        self.stokes.factor_nnz()
+    }
+
+    pub fn counters(&self) -> StokesCounters {
+        self.stokes.counters
+    }
+
+    /// The latest velocity at the surface quadrature points (for the transport term).
+    pub fn velocity_at_quadrature(&self) -> &[Vector3<f64>] {
+        &self.u_quad
+    }
+
+    /// Whether c has changed, or the flow has carried it, enough since the last solve
+    /// to re-solve the flow at time t.
+    pub fn needs_update(&mut self, t: f64, c: &[f64]) -> bool {
+        if !self.solved || self.update_tol == 0.0 || self.displacement == 0.0 {
+            return true;
+        }
+        // A velocity that changes at rate r carries c, over the time T since the last
+        // solve, r T²/2 away from where the current velocity would have put it.
+        let lag = t - self.t_flow;
+        if 0.5 * self.velocity_rate * lag * lag > self.displacement {
+            return true;
+        }
+        for (w, (a, b)) in self.work.iter_mut().zip(c.iter().zip(&self.c_flow)) {
+            *w = a - b;
+        }
+        self.fe.l2_norm(&self.work) > self.update_tol * self.fe.l2_norm(c)
+    }
+
+    /// Solves the flow for the phase field (c, μ) at time t.
+    pub fn solve(&mut self, t: f64, c: &[f64], mu: &[f64]) -> SolveStats {
+        let fe = self.fe;
+        let cut = &fe.cut;
+        let asm = &fe.assembler;
+        let p = self.params;
+        let dt = t - self.t_flow;
+        let inertia = p.inertia && self.solved && dt > 0.0;
+        let (u_old, conv) = (&self.u_quad, &self.convection_quad);
+        let quad_tet = &self.quad_tet;
+        (&mut self.nu_q, (&mut self.mass_q, &mut self.force_q))
+            .into_par_iter()
+            .enumerate()
+            .for_each(|(q, (nu, (m, f)))| {
+                let tet = quad_tet[q] as usize;
+                let d = asm.tet_dofs(tet);
+                let cq = crate::assembly::local::interpolate(cut, &d, q, c);
+                let g = crate::assembly::local::gradient(cut, &d, tet, mu);
+                let n = cut.normal_h[tet];
+                let pg = g - n * n.dot(&g);
+                *nu = p.viscosity(cq);
+                *f = -p.korteweg * cq * pg;
+                *m = 0.0;
+                if inertia {
+                    let rho = p.density(cq);
+                    *m = rho / dt;
+                    *f += rho / dt * u_old[q] - rho * conv[q];
+                }
+            });
+        let (nu_q, mass_q, force_q) = (&self.nu_q, &self.mass_q, &self.force_q);
+        self.stokes
+            .assemble(|q| nu_q[q], |q| mass_q[q], |q| force_q[q], |_| 0.0);
+        let stats = self.stokes.solve_iterative(self.rtol, self.refactor_after);
+        self.c_flow.copy_from_slice(c);
+        let change = self.evaluate(c);
+        self.velocity_rate = if dt > 0.0 { change / dt } else { 0.0 };
+        self.t_flow = t;
+        self.solved = true;
+        self.diagnostics.relative_residual = stats.relative_residual;
+        stats
+    }
+
+    /// u and (∇u)u at the quadrature points from the latest solution, and diagnostics;
+    /// returns max_q |u_new − u_old|.
+    fn evaluate(&mut self, c: &[f64]) -> f64 {
+        let fe = self.fe;
+        let cut = &fe.cut;
+        let asm = &fe.assembler;
+        let space = &self.stokes.space;
+        let vel = self.stokes.velocity();
+        let p = self.params;
+        let quad_tet = &self.quad_tet;
+        // Per point: (|u|, ½ρ'|u|² w, (u·n)² w, (div u)² w, |P∇uP|² w, |u − u_old|).
+        let parts: Vec<[f64; 6]> = (&mut self.u_quad, &mut self.convection_quad)
+            .into_par_iter()
+            .enumerate()
+            .map(|(q, (u, conv))| {
+                let tet = quad_tet[q] as usize;
+                let d = space.tet_dofs(tet);
+                let lam = &cut.quad.lambda[q];
+                let nv = p2::values(lam);
+                let gv = p2::gradients(lam, &cut.grad[tet]);
+                let mut val = Vector3::<f64>::zeros();
+                // gu[(k, j)] = ∂_j u_k
+                let mut gu = Matrix3::<f64>::zeros();
+                for a in 0..10 {
+                    for k in 0..3 {
+                        let ua = vel[d[3 * a + k] as usize];
+                        val[k] += nv[a] * ua;
+                        for j in 0..3 {
+                            gu[(k, j)] += gv[a][j] * ua;
+                        }
+                    }
+                }
+                let n = cut.quad.normal[q];
+                let proj = Matrix3::identity() - n * n.transpose();
+                let surface_grad = gu * proj;
+                let change = (val - *u).norm();
+                *u = val;
+                *conv = proj * (surface_grad * val);
+                let w = cut.quad.weight[q];
+                let cq = crate::assembly::local::interpolate(cut, &asm.tet_dofs(tet), q, c);
+                let div = (proj * surface_grad).trace();
+                [
+                    val.norm(),
+                    0.5 * w * p.density(cq) * val.norm_squared(),
+                    w * n.dot(&val).powi(2),
+                    w * div * div,
+                    w * (proj * surface_grad).norm_squared(),
+                    change,
+                ]
+            })
+            .collect();
+        let sum = |k: usize| crate::linalg::deterministic_sum(parts.len(), |q| parts[q][k]);
+        self.diagnostics = FlowDiagnostics {
+            max_speed: parts.iter().fold(0.0, |m, v| m.max(v[0])),
+            kinetic_energy: sum(1),
+            normal_l2: sum(2).sqrt(),
+            divergence_l2: sum(3).sqrt(),
+            gradient_l2: sum(4).sqrt(),
+            rotation_moments: self.stokes.rotation_moments(),
+            relative_residual: self.diagnostics.relative_residual,
+        };
+        parts.iter().fold(0.0, |m, v| m.max(v[5]))
+    }
+
+    /// The velocity at the cut points of Γ_h (VTK snapshots), evaluated in the tet of
+    /// a facet that uses the point.
+    pub fn velocity_at_cut_points(&self) -> Vec<Vector3<f64>> {
+        let fe = self.fe;
+        let cut = &fe.cut;
+        let vel = self.stokes.velocity();
+        let mut out = vec![Vector3::zeros(); cut.points.len()];
+        let mut done = vec![false; cut.points.len()];
+        for facet in &cut.facets {
+            let tet = facet.tet as usize;
+            let verts = fe.mesh.tets[tet];
+            let d = self.stokes.space.tet_dofs(tet);
+            for &i in &facet.points {
+                let i = i as usize;
+                if done[i] {
+                    continue;
+                }
+                let pt = &cut.points[i];
+                let mut lam = [0.0; 4];
+                for (k, &v) in verts.iter().enumerate() {
+                    if v == pt.a {
+                        lam[k] += 1.0 - pt.t;
+                    }
+                    if v == pt.b {
+                        lam[k] += pt.t;
+                    }
+                }
+                let nv = p2::values(&lam);
+                let mut u = Vector3::zeros();
+                for a in 0..10 {
+                    for k in 0..3 {
+                        u[k] += nv[a] * vel[d[3 * a + k] as usize];
+                    }
+                }
+                out[i] = u;
+                done[i] = true;
+            }
+        }
+        out
+    }
+}
