@@ -8,6 +8,13 @@
 //! so the discrete work of the force on u is exactly the transport term's contribution
 //! to dE_CH/dt: Σ'·E_CH + KE is non-increasing up to time-discretization errors.
 //!
+//! The chemical potential in the force is μ(c) = f0'(c) − ε̂²Δ_Γc of the accepted c,
+//! recomputed by an L2 projection (M_s μ = (f0'(c), v) + ε̂²(∇_Γc, ∇_Γv), one Cholesky
+//! factorization per run), not the μ of the stabilized step, which carries the
+//! O(Δt) term β(c − c*): near equilibrium, with Δt ~ 1 s, that term alone drove a flow
+//! 20× faster than with Δt ≤ 0.25 s (level 3, t = 300–500 s), an artefact of the
+//! step size rather than physics. The quasi-static velocity is then a function of c alone.
+//!
 //! Inertia (option, default off; ρ' ≈ 1e-8): BDF1 mass ρ'(c)/Δt (u − uⁿ) with Δt the
 //! time since the previous flow solve, and the convection (∇_Γ uⁿ)uⁿ taken explicitly
 //! from the previous velocity (keeps the system symmetric; at ρ' ≈ 1e-8 the Oseen
@@ -27,7 +34,7 @@
 
 use super::stokes::{StokesConstants, StokesCounters, StokesSystem};
 use crate::discretization::{Discretization, SurfaceP1};
-use crate::linalg::SolveStats;
+use crate::linalg::{SolveStats, SymmetricFactor};
 use crate::space::{DofMap, p2};
 use crate::units::Scaled;
 use nalgebra::{Matrix3, Vector3};
@@ -122,6 +129,10 @@ pub struct Flow<'a> {
     mass_q: Vec<f64>,
     force_q: Vec<Vector3<f64>>,
     work: Vec<f64>,
+    /// LLᵀ of the stabilized P1 mass M_s and ε̂², for the projection of μ(c).
+    mass_factor: SymmetricFactor,
+    eps2: f64,
+    mu_c: Vec<f64>,
     pub diagnostics: FlowDiagnostics,
 }
 
@@ -136,6 +147,12 @@ impl<'a> Flow<'a> {
         };
         let mut stokes = StokesSystem::new(&fe.mesh, &fe.cut, constants);
         stokes.set_rotation(Vector3::from(params.rotation));
+        let ms = fe.combine(1.0, 0.0, disc.stab_p1 * fe.h());
+        let mut mass_factor = SymmetricFactor::new(ms.pattern.symbolic(), None, faer::Par::Seq)
+            .expect("symbolic analysis of the P1 mass");
+        mass_factor
+            .refactor_llt(&ms)
+            .expect("the stabilized mass matrix is positive definite");
         let nq = fe.cut.quad.x.len();
         let mut quad_tet = vec![0u32; nq];
         for t in 0..fe.mesh.n_tets() {
@@ -162,6 +179,9 @@ impl<'a> Flow<'a> {
             mass_q: vec![0.0; nq],
             force_q: vec![Vector3::zeros(); nq],
             work: vec![0.0; fe.n_dofs()],
+            mass_factor,
+            eps2: eps * eps,
+            mu_c: vec![0.0; fe.n_dofs()],
             diagnostics: FlowDiagnostics::default(),
         }
     }
@@ -203,8 +223,34 @@ impl<'a> Flow<'a> {
         self.fe.l2_norm(&self.work) > self.update_tol * self.fe.l2_norm(c)
     }
 
-    /// Solves the flow for the phase field (c, μ) at time t.
-    pub fn solve(&mut self, t: f64, c: &[f64], mu: &[f64]) -> SolveStats {
+    /// μ(c) = f0'(c) − ε̂²Δc by L2 projection onto P1 (with the stabilized mass).
+    fn project_mu(&mut self, c: &[f64]) {
+        let fe = self.fe;
+        let cut = &fe.cut;
+        let asm = &fe.assembler;
+        asm.assemble_vector(&mut self.mu_c, |t, l| {
+            let d = asm.tet_dofs(t);
+            crate::assembly::local::load(
+                cut,
+                t,
+                |q| {
+                    crate::observables::f0_prime(crate::assembly::local::interpolate(cut, &d, q, c))
+                },
+                l,
+            )
+        });
+        fe.stiffness.mul_symmetric(c, &mut self.work);
+        for (m, k) in self.mu_c.iter_mut().zip(&self.work) {
+            *m += self.eps2 * k;
+        }
+        self.mass_factor.solve_in_place(&mut self.mu_c);
+    }
+
+    /// Solves the flow for the phase field c at time t. The force uses μ(c) (see the
+    /// module docs), not the step's μ; the argument is kept for callers that have it.
+    pub fn solve(&mut self, t: f64, c: &[f64], _mu: &[f64]) -> SolveStats {
+        self.project_mu(c);
+        let mu = &self.mu_c;
         let fe = self.fe;
         let cut = &fe.cut;
         let asm = &fe.assembler;
