@@ -309,7 +309,7 @@ fn cmd_run(config_path: Option<&Path>, out: &Path, quiet: bool) -> anyhow::Resul
     let json = serde_json::to_string_pretty(&summary)?;
     std::fs::write(out.join("run.json"), json + "\n").context("writing run.json")?;
     eprintln!(
-        "done: {} steps ({} rejected), {} outputs, wall {:.1} s (assemble {:.1} s, factor {:.1} s, solve {:.1} s, observe {:.1} s) -> {}",
+        "done: {} steps ({} rejected), {} outputs, wall {:.1} s (CH: assemble {:.1} s, factor {:.1} s, solve {:.1} s; {}observe {:.1} s) -> {}",
         summary.steps,
         summary.rejected_steps,
         summary.outputs,
@@ -317,6 +317,10 @@ fn cmd_run(config_path: Option<&Path>, out: &Path, quiet: bool) -> anyhow::Resul
         summary.timers.assemble_s,
         summary.timers.factor_s,
         summary.timers.solve_s,
+        summary.flow.as_ref().map_or_else(String::new, |f| format!(
+            "flow: {} solves, assemble {:.1} s, factor {:.1} s, GMRES {:.1} s; ",
+            f.stokes.solves, f.stokes.assemble_s, f.stokes.factor_s, f.stokes.solve_s
+        )),
         summary.timers.observe_s,
         out.display()
     );
