@@ -23,37 +23,6 @@ use rayon::prelude::*;
 
 const CHUNK: usize = 4096;
 
-/// A buffer whose usable slice starts on a 128-byte boundary. faer's SIMD kernels
-/// peel a head up to the next vector-aligned address, so the rounding of their
-/// reductions depends on where a buffer starts; with every factor value and solve
-/// vector aligned alike, results are bitwise reproducible whatever the allocator did
-/// (observed: two identical runs diverging in the 12th digit when tests ran side by side).
-struct Aligned<T> {
-    storage: Vec<T>,
-    offset: usize,
-    len: usize,
-}
-
-impl<T: Copy + Default> Aligned<T> {
-    fn new(len: usize) -> Self {
-        let pad = 128 / std::mem::size_of::<T>();
-        let storage = vec![T::default(); len + pad];
-        let addr = storage.as_ptr() as usize;
-        let offset = (addr.next_multiple_of(128) - addr) / std::mem::size_of::<T>();
-        Self {
-            storage,
-            offset,
-            len,
-        }
-    }
-    fn as_slice(&self) -> &[T] {
-        &self.storage[self.offset..self.offset + self.len]
-    }
-    fn as_mut_slice(&mut self) -> &mut [T] {
-        &mut self.storage[self.offset..self.offset + self.len]
-    }
-}
-
 /// Σ_{i<n} f(i), summed in fixed chunks (parallel over chunks, sequential inside and
 /// across them), so the rounding does not depend on the thread count.
 pub fn deterministic_sum(n: usize, f: impl Fn(usize) -> f64 + Sync) -> f64 {
@@ -119,9 +88,9 @@ pub enum Precision {
 /// factorization.
 pub struct SymmetricFactor {
     symbolic: SymbolicCholesky<u32>,
-    values: Aligned<f64>,
+    values: Vec<f64>,
     /// f32 copy of `values` when solving in single precision.
-    values32: Aligned<f32>,
+    values32: Vec<f32>,
     precision: Precision,
     kind: Kind,
     /// Expected pivot signs, in the permuted order, for LDLᵀ of quasi-definite
@@ -178,12 +147,12 @@ impl SymmetricFactor {
         let len = symbolic.len_val();
         let mut this = Self {
             symbolic,
-            values: Aligned::new(len),
-            values32: Aligned::new(if precision == Precision::Single {
-                len
+            values: vec![0.0; len],
+            values32: if precision == Precision::Single {
+                vec![0.0; len]
             } else {
-                0
-            }),
+                vec![]
+            },
             precision,
             kind: Kind::None,
             signs: None,
@@ -202,17 +171,12 @@ impl SymmetricFactor {
 
     /// Nonzeros of the factor L.
     pub fn factor_nnz(&self) -> usize {
-        self.values.len
+        self.values.len()
     }
 
     fn finish(&mut self, kind: Kind) {
         if self.precision == Precision::Single {
-            for (d, s) in self
-                .values32
-                .as_mut_slice()
-                .iter_mut()
-                .zip(self.values.as_slice())
-            {
+            for (d, s) in self.values32.iter_mut().zip(&self.values) {
                 *d = *s as f32;
             }
         }
@@ -225,7 +189,7 @@ impl SymmetricFactor {
         self.kind = Kind::None;
         self.symbolic
             .factorize_numeric_llt::<f64>(
-                self.values.as_mut_slice(),
+                &mut self.values,
                 a.as_faer(),
                 Side::Lower,
                 LltRegularization {
@@ -262,7 +226,7 @@ impl SymmetricFactor {
         });
         self.symbolic
             .factorize_numeric_ldlt::<f64>(
-                self.values.as_mut_slice(),
+                &mut self.values,
                 a.as_faer(),
                 Side::Lower,
                 LdltRegularization {
@@ -290,20 +254,14 @@ impl SymmetricFactor {
             Precision::Single => self.symbolic.solve_in_place_scratch::<f32>(1, self.par),
             Precision::Double => self.symbolic.solve_in_place_scratch::<f64>(1, self.par),
         };
-        let x32 = Aligned::new(if self.precision == Precision::Single {
-            self.n()
+        let x32 = if self.precision == Precision::Single {
+            vec![0.0; self.n()]
         } else {
-            0
-        });
-        let x64 = Aligned::new(if self.precision == Precision::Double {
-            self.n()
-        } else {
-            0
-        });
+            vec![]
+        };
         SolveScratch {
             buffer: MemBuffer::new(buffer),
             x32,
-            x64,
         }
     }
 
@@ -317,49 +275,28 @@ impl SymmetricFactor {
         let stack = MemStack::new(&mut scratch.buffer);
         match self.precision {
             Precision::Double => {
-                let buf = scratch.x64.as_mut_slice();
-                buf.copy_from_slice(x);
-                let rhs = MatMut::from_column_major_slice_mut(buf, n, 1);
-                let values = self.values.as_slice();
+                let rhs = MatMut::from_column_major_slice_mut(x, n, 1);
                 match self.kind {
-                    Kind::Llt => LltRef::new(&self.symbolic, values).solve_in_place_with_conj(
-                        Conj::No,
-                        rhs,
-                        self.par,
-                        stack,
-                    ),
-                    Kind::Ldlt => LdltRef::new(&self.symbolic, values).solve_in_place_with_conj(
-                        Conj::No,
-                        rhs,
-                        self.par,
-                        stack,
-                    ),
+                    Kind::Llt => LltRef::new(&self.symbolic, &self.values)
+                        .solve_in_place_with_conj(Conj::No, rhs, self.par, stack),
+                    Kind::Ldlt => LdltRef::new(&self.symbolic, &self.values)
+                        .solve_in_place_with_conj(Conj::No, rhs, self.par, stack),
                     Kind::None => panic!("solve before a successful factorization"),
                 }
-                x.copy_from_slice(scratch.x64.as_slice());
             }
             Precision::Single => {
-                for (d, s) in scratch.x32.as_mut_slice().iter_mut().zip(x.iter()) {
+                for (d, s) in scratch.x32.iter_mut().zip(x.iter()) {
                     *d = *s as f32;
                 }
-                let rhs = MatMut::from_column_major_slice_mut(scratch.x32.as_mut_slice(), n, 1);
-                let values32 = self.values32.as_slice();
+                let rhs = MatMut::from_column_major_slice_mut(&mut scratch.x32, n, 1);
                 match self.kind {
-                    Kind::Llt => LltRef::new(&self.symbolic, values32).solve_in_place_with_conj(
-                        Conj::No,
-                        rhs,
-                        self.par,
-                        stack,
-                    ),
-                    Kind::Ldlt => LdltRef::new(&self.symbolic, values32).solve_in_place_with_conj(
-                        Conj::No,
-                        rhs,
-                        self.par,
-                        stack,
-                    ),
+                    Kind::Llt => LltRef::new(&self.symbolic, &self.values32)
+                        .solve_in_place_with_conj(Conj::No, rhs, self.par, stack),
+                    Kind::Ldlt => LdltRef::new(&self.symbolic, &self.values32)
+                        .solve_in_place_with_conj(Conj::No, rhs, self.par, stack),
                     Kind::None => panic!("solve before a successful factorization"),
                 }
-                for (d, s) in x.iter_mut().zip(scratch.x32.as_slice()) {
+                for (d, s) in x.iter_mut().zip(&scratch.x32) {
                     *d = f64::from(*s);
                 }
             }
@@ -377,8 +314,7 @@ impl SymmetricFactor {
 /// Solve workspace of one thread.
 pub struct SolveScratch {
     buffer: MemBuffer,
-    x32: Aligned<f32>,
-    x64: Aligned<f64>,
+    x32: Vec<f32>,
 }
 
 /// Outcome of an iterative solve.

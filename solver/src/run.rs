@@ -203,7 +203,7 @@ fn run_on_pool(config: &RunConfig, observer: &mut dyn RunObserver) -> Result<Run
     // u⁰ = the Stokes solution for (c⁰, μ⁰ = 0): zero unless a rotation is prescribed.
     let mut update_flow =
         |flow: &mut Flow, model: &mut ChModel, state: &crate::model::ch::ChState| {
-            let stats = flow.solve(state.t, &state.c, &state.mu);
+            let stats = flow.solve(state.t, &state.c);
             model.set_velocity(flow.velocity_at_quadrature());
             let d = &flow.diagnostics;
             let rot = d
@@ -333,11 +333,6 @@ fn run_on_pool(config: &RunConfig, observer: &mut dyn RunObserver) -> Result<Run
         max_normal_velocity_l2: flow_checks[2],
         max_divergence_l2: flow_checks[3],
     });
-    if let Some(f) = &flow_summary {
-        timers.flow_assemble_s = f.stokes.assemble_s;
-        timers.flow_factor_s = f.stokes.factor_s;
-        timers.flow_solve_s = f.stokes.solve_s;
-    }
     Ok(RunSummary {
         solver_version: SOLVER_VERSION,
         config: config.clone(),
@@ -535,7 +530,8 @@ mod tests {
     /// Integer fields identical, floats to 1e-9 relative: run alone the two series are
     /// bitwise identical, but with another solver running side by side in the same
     /// process they differed at ~1e-11 relative after the first flow solves (cause not
-    /// found; the reductions of this crate are order-fixed, see `linalg`).
+    /// found; the reductions of this crate are order-fixed, see `linalg`, and aligning
+    /// faer's buffers did not change it).
     #[test]
     fn an_nsch_run_is_reproducible_with_one_and_two_threads() {
         let run_with = |threads| {

@@ -80,13 +80,9 @@ pub struct Timers {
     pub factor_s: f64,
     pub solve_s: f64,
     pub observe_s: f64,
-    /// Cahn–Hilliard step attempts, wall time.
+    /// Cahn–Hilliard step attempts, wall time (the flow's split is in
+    /// `RunSummary::flow`).
     pub step_s: f64,
-    /// Flow (`nsch`): Stokes assembly, factorizations, GMRES solves (without the
-    /// factorizations), in s.
-    pub flow_assemble_s: f64,
-    pub flow_factor_s: f64,
-    pub flow_solve_s: f64,
 }
 
 /// Counters of the linear algebra.
@@ -410,7 +406,6 @@ impl<'a> ChModel<'a> {
             solve_s: self.slots.iter().map(|s| s.solve_s).sum(),
             observe_s: 0.0,
             step_s: self.step_s,
-            ..Timers::default()
         }
     }
 

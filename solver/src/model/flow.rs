@@ -246,9 +246,9 @@ impl<'a> Flow<'a> {
         self.mass_factor.solve_in_place(&mut self.mu_c);
     }
 
-    /// Solves the flow for the phase field c at time t. The force uses μ(c) (see the
-    /// module docs), not the step's μ; the argument is kept for callers that have it.
-    pub fn solve(&mut self, t: f64, c: &[f64], _mu: &[f64]) -> SolveStats {
+    /// Solves the flow for the phase field c at time t; the force uses μ(c) (see the
+    /// module docs), not the step's μ.
+    pub fn solve(&mut self, t: f64, c: &[f64]) -> SolveStats {
         self.project_mu(c);
         let mu = &self.mu_c;
         let fe = self.fe;

@@ -114,7 +114,7 @@ pub struct StokesSystem<'a> {
     gmres: Option<Gmres>,
     scratch: SolveScratch,
     pub counters: StokesCounters,
-    pub assemble_ms: f64,
+    /// Factorization + solve time of the direct path ([`Self::solve`]), ms.
     pub factor_ms: f64,
 }
 
@@ -230,7 +230,6 @@ impl<'a> StokesSystem<'a> {
             gmres: None,
             scratch,
             counters: StokesCounters::default(),
-            assemble_ms: 0.0,
             factor_ms: 0.0,
         }
     }
@@ -378,7 +377,6 @@ impl<'a> StokesSystem<'a> {
         self.rhs[n_fe..n_fe + 3].copy_from_slice(&self.rotation_target);
         self.rhs[n_fe + 3] = 0.0;
         let dt = t0.elapsed().as_secs_f64();
-        self.assemble_ms += dt * 1e3;
         self.counters.assemblies += 1;
         self.counters.assemble_s += dt;
     }
@@ -407,7 +405,7 @@ impl<'a> StokesSystem<'a> {
             self.refactor();
         }
         let n = self.matrix.n();
-        let gmres = self.gmres.get_or_insert_with(|| Gmres::new(n, 30));
+        let mut gmres = self.gmres.take().unwrap_or_else(|| Gmres::new(n, 30));
         let mut total = SolveStats::default();
         for attempt in 0..2 {
             let cap = if attempt == 0 { refactor_after } else { 300 };
@@ -426,14 +424,10 @@ impl<'a> StokesSystem<'a> {
             if stats.converged || attempt == 1 {
                 break;
             }
-            let t1 = Instant::now();
-            // A fresh factorization: the previous one is too stale for this system.
-            self.factor
-                .refactor_ldlt(&self.matrix, None, 0.0, 0.0)
-                .expect("the Stokes system with its multipliers has an LDLᵀ factorization");
-            self.counters.factorizations += 1;
-            self.counters.factor_s += t1.elapsed().as_secs_f64();
+            // The previous factorization is too stale for this system.
+            self.refactor();
         }
+        self.gmres = Some(gmres);
         self.counters.solves += 1;
         self.counters.iterations += total.iterations as u64;
         self.counters.solve_s +=
@@ -481,7 +475,7 @@ impl<'a> StokesSystem<'a> {
                 "stokes: {} unknowns, factor nnz {}, assembly {:.0} ms, factorization + solve {:.0} ms, relative residual {relative_residual:.1e}",
                 self.matrix.n(),
                 self.factor.factor_nnz(),
-                self.assemble_ms,
+                self.counters.assemble_s * 1e3,
                 self.factor_ms
             );
         }

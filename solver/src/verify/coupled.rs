@@ -72,11 +72,11 @@ pub fn run(exact: &RotatingTanh, level: u32, t_final: f64, n_steps: usize) -> Co
     state.mu = nodal(&|y| exact.mu(y, 0.0));
     let tau = t_final / n_steps as f64;
     for _ in 0..n_steps {
-        flow.solve(state.t, &state.c, &state.mu);
+        flow.solve(state.t, &state.c);
         model.set_velocity(flow.velocity_at_quadrature());
         model.fixed_step(&mut state, tau, Scheme::Bdf2 { r: 1.0 });
     }
-    flow.solve(state.t, &state.c, &state.mu);
+    flow.solve(state.t, &state.c);
     let cut = &fe.cut;
     let u = flow.velocity_at_quadrature();
     let u_l2 = crate::linalg::deterministic_sum(u.len(), |q| {

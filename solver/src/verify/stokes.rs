@@ -80,7 +80,7 @@ pub fn solve(level: u32, constants: StokesConstants) -> StokesResult {
             .fold(0.0f64, |m, v| m.max(v.abs())),
         relative_residual: solution.relative_residual,
         factor_nnz: system.factor_nnz(),
-        assemble_ms: system.assemble_ms,
+        assemble_ms: system.counters.assemble_s * 1e3,
         factor_ms: system.factor_ms,
         t_ms: t0.elapsed().as_secs_f64() * 1e3,
     }
