@@ -247,6 +247,12 @@ impl RunConfig {
                 "must be a non-negative number (0: every step)",
             ));
         }
+        if !(d.flow_lag_step_limit >= 0.0 && d.flow_lag_step_limit.is_finite()) {
+            e.push(err(
+                "discretization.flow_lag_step_limit",
+                "must be a non-negative number (0: every step)",
+            ));
+        }
         if !(d.stokes_rtol > 0.0 && d.stokes_rtol < 1.0) {
             e.push(err("discretization.stokes_rtol", "must be in (0, 1)"));
         }

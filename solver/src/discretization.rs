@@ -41,6 +41,10 @@ pub struct Discretization {
     /// through transport, by about that displacement times |∇c| ~ 1/ε̂; see
     /// `model::flow` for the validation against solving every step.
     pub flow_displacement_tol: f64,
+    /// ... and after every step of at least this multiple of the coupling time
+    /// τ_B = ν_ld h²/(Σ'ε̂²) (`model::flow::coupling_time`): a velocity held over such
+    /// steps oscillates.
+    pub flow_lag_step_limit: f64,
     /// Relative residual of the Stokes GMRES solves.
     pub stokes_rtol: f64,
     /// GMRES iterations after which the stale Stokes factorization is renewed.
@@ -59,7 +63,8 @@ impl Default for Discretization {
             stokes_c_tau: 100.0,
             flow_update_tol: 0.1,
             flow_displacement_tol: 0.05,
-            stokes_rtol: 1e-8,
+            flow_lag_step_limit: 0.5,
+            stokes_rtol: 1e-6,
             stokes_refactor_after: 25,
         }
     }

@@ -235,6 +235,7 @@ fn run_on_pool(config: &RunConfig, observer: &mut dyn RunObserver) -> Result<Run
             match controller.decide(tau, err) {
                 Decision::Reject { dt_retry } => {
                     rejected += 1;
+                    tracing::debug!(t = state.t, tau, err, "step rejected");
                     dt = dt_retry;
                 }
                 Decision::Accept { dt_next } => {
@@ -252,8 +253,14 @@ fn run_on_pool(config: &RunConfig, observer: &mut dyn RunObserver) -> Result<Run
                     if let Some(flow) = &mut flow {
                         // μ⁰ = 0 is not the chemical potential of c⁰ (u⁰ = 0 for it):
                         // the first step makes μ consistent, so its flow is solved.
-                        if first || flow.needs_update(state.t, &state.c) {
+                        if first || flow.needs_update(state.t, tau, &state.c) {
                             let stats = update_flow(flow, &mut model, &state);
+                            tracing::debug!(
+                                t = state.t,
+                                tau,
+                                its = stats.iterations,
+                                "flow solved"
+                            );
                             if !stats.relative_residual.is_finite() {
                                 return Err(RunError::Diverged {
                                     t_s: state.t,
@@ -489,7 +496,13 @@ mod tests {
             "‖u·n‖ = {} vs |u|max = {speed_r}",
             last.normal_velocity_l2
         );
-        assert!(f.max_rotation_moment < 1e-8, "{}", f.max_rotation_moment);
+        // No rigid rotation, to the GMRES tolerance (1e-6 of the data).
+        assert!(
+            f.max_rotation_moment < 1e-6 * speed_r * area,
+            "{} vs |u|max·|Γ| = {}",
+            f.max_rotation_moment,
+            speed_r * area
+        );
         assert!(f.max_relative_residual <= s.config.discretization.stokes_rtol);
         assert!(
             last.kinetic_energy > 0.0 && last.kinetic_energy < 1e-6 * last.energy_total,

@@ -22,15 +22,25 @@
 //!
 //! Lagging (solver.md §7): the flow is quasi-static, so u is a function of c alone and
 //! changes only as fast as c does, and a stale u changes c only through transport. It
-//! is re-solved when ‖c − c_flow‖_M/‖c‖_M exceeds `flow_update_tol`, or when the
-//! estimated transport error of the stale velocity, r T²/2 with r = max|Δu|/Δt of the
-//! last two solves and T the time since the last one, exceeds `flow_displacement_tol`·ε̂
-//! (either 0: every step); between solves the Cahn–Hilliard steps use the last
-//! velocity. In the spinodal phase c changes fast by diffusion while the flow moves it
-//! by far less than ε̂ per step; later the flow changes slowly while the steps grow:
-//! the displacement bound, not the change of c, is what decides in both. Each re-solve is GMRES from the previous
-//! solution, preconditioned by the latest factorization, refactorized only when the
-//! iteration count passes `stokes_refactor_after`.
+//! is re-solved after an accepted step when ‖c − c_flow‖_M/‖c‖_M exceeds
+//! `flow_update_tol`, when the estimated transport error of the stale velocity,
+//! r T²/2 with r = max|Δu|/Δt of the last two solves and T the time since the last one,
+//! exceeds `flow_displacement_tol`·ε̂ (either 0: every step), or after every step of at
+//! least `flow_lag_step_limit`·τ_B ([`coupling_time`]). In the spinodal and coarsening
+//! phases c changes fast by diffusion while the flow moves it by far less than ε̂ per
+//! step, and the displacement bound decides; near equilibrium the steps grow past τ_B
+//! and the flow is solved every step. Without that bound the velocity, held over 2–3
+//! steps of ~1–2 τ_B, oscillated (level 3, 1:1:15, t > 500 s): max|u| stayed at
+//! 0.003 µm/s where solving every step lets it decay to 0.0002 µm/s, nearly every
+//! re-solve was followed by a rejected step (1,559 rejections by 4000 s; 26 by 1500 s
+//! with the bound) and Δt stalled at 1–2 s instead of 4 s; at level 4 at 0.3–0.5 s
+//! (2–3 s with the bound). Holding it over many short steps is harmless: at level 4 the
+//! velocity is kept ~3 τ_B over steps of 0.05–0.5 τ_B (t = 20–100 s) with 7 rejections,
+//! and a bound on its age instead (0.25 τ_B) needed 6× the solves there (1,082 instead
+//! of 177 by t = 100 s).
+//! Each re-solve is GMRES from the better of the previous solution and its linear
+//! extrapolation in time, preconditioned by the latest factorization, refactorized only
+//! when the iteration count passes `stokes_refactor_after`.
 
 use super::stokes::{StokesConstants, StokesCounters, StokesSystem};
 use crate::discretization::{Discretization, SurfaceP1};
@@ -102,6 +112,19 @@ pub struct FlowDiagnostics {
     pub relative_residual: f64,
 }
 
+/// τ_B = ν_ld h²/(Σ'ε̂²): the time in which the flow's feedback on c acts across one
+/// element. The transport by u = S(−Σ'c∇μ) is, on the scale h, a diffusion of c with
+/// coefficient ~Σ'ε̂²c²/ν; a velocity held over steps of this length is a delayed
+/// explicit treatment of it (see the module docs for what that did).
+pub fn coupling_time(params: &FlowParams, h: f64, eps: f64) -> f64 {
+    let nu = params.viscosity_lo.min(params.viscosity_ld);
+    if params.korteweg > 0.0 {
+        nu * h * h / (params.korteweg * eps * eps)
+    } else {
+        f64::INFINITY
+    }
+}
+
 /// The flow solver of a run: the Stokes system, the velocity at the Cahn–Hilliard
 /// quadrature points and the lagging policy.
 pub struct Flow<'a> {
@@ -111,6 +134,9 @@ pub struct Flow<'a> {
     update_tol: f64,
     /// Displacement bound in units of R (`flow_displacement_tol`·ε̂).
     displacement: f64,
+    /// Steps at least this long re-solve the flow every step (`flow_lag_step_limit`·τ_B,
+    /// see `coupling_time`).
+    step_limit: f64,
     rtol: f64,
     refactor_after: usize,
     /// Tet of every surface quadrature point.
@@ -118,6 +144,8 @@ pub struct Flow<'a> {
     /// c and t at the last solve.
     c_flow: Vec<f64>,
     t_flow: f64,
+    /// Time between the last two solves.
+    lag_prev: f64,
     /// max_q |u_new − u_old| / (t_new − t_old) over the last two solves (R/s²).
     velocity_rate: f64,
     solved: bool,
@@ -145,6 +173,7 @@ impl<'a> Flow<'a> {
             alpha: 0.0,
             precision: disc.preconditioner,
         };
+        let step_limit = disc.flow_lag_step_limit * coupling_time(&params, fe.h(), eps);
         let mut stokes = StokesSystem::new(&fe.mesh, &fe.cut, constants);
         stokes.set_rotation(Vector3::from(params.rotation));
         let ms = fe.combine(1.0, 0.0, disc.stab_p1 * fe.h());
@@ -165,12 +194,14 @@ impl<'a> Flow<'a> {
             stokes,
             params,
             update_tol: disc.flow_update_tol,
+            step_limit,
             displacement: disc.flow_displacement_tol * eps,
             rtol: disc.stokes_rtol,
             refactor_after: disc.stokes_refactor_after,
             quad_tet,
             c_flow: vec![0.0; fe.n_dofs()],
             t_flow: 0.0,
+            lag_prev: 0.0,
             velocity_rate: 0.0,
             solved: false,
             u_quad: vec![Vector3::zeros(); nq],
@@ -205,15 +236,19 @@ impl<'a> Flow<'a> {
         &self.u_quad
     }
 
-    /// Whether c has changed, or the flow has carried it, enough since the last solve
-    /// to re-solve the flow at time t.
-    pub fn needs_update(&mut self, t: f64, c: &[f64]) -> bool {
+    /// Whether to re-solve the flow at time t, after an accepted step of length tau:
+    /// c has changed, or the flow has carried it, enough since the last solve, or the
+    /// step is too long to hold the velocity over the next one.
+    pub fn needs_update(&mut self, t: f64, tau: f64, c: &[f64]) -> bool {
         if !self.solved || self.update_tol == 0.0 || self.displacement == 0.0 {
             return true;
         }
+        if tau >= self.step_limit {
+            return true;
+        }
+        let lag = t - self.t_flow;
         // A velocity that changes at rate r carries c, over the time T since the last
         // solve, r T²/2 away from where the current velocity would have put it.
-        let lag = t - self.t_flow;
         if 0.5 * self.velocity_rate * lag * lag > self.displacement {
             return true;
         }
@@ -281,7 +316,15 @@ impl<'a> Flow<'a> {
         let (nu_q, mass_q, force_q) = (&self.nu_q, &self.mass_q, &self.force_q);
         self.stokes
             .assemble(|q| nu_q[q], |q| mass_q[q], |q| force_q[q], |_| 0.0);
-        let stats = self.stokes.solve_iterative(self.rtol, self.refactor_after);
+        let extrapolate = if self.lag_prev > 0.0 && dt > 0.0 {
+            (dt / self.lag_prev).min(4.0)
+        } else {
+            0.0
+        };
+        let stats = self
+            .stokes
+            .solve_iterative(self.rtol, self.refactor_after, extrapolate);
+        self.lag_prev = dt;
         self.c_flow.copy_from_slice(c);
         let change = self.evaluate(c);
         self.velocity_rate = if dt > 0.0 { change / dt } else { 0.0 };
@@ -394,5 +437,44 @@ impl<'a> Flow<'a> {
             }
         }
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{Model, RunConfig};
+    use crate::levelset::Sphere;
+
+    /// The step-length bound alone: with c unchanged and no velocity history, only a
+    /// step of at least `flow_lag_step_limit`·τ_B asks for a new solve.
+    #[test]
+    fn steps_longer_than_the_coupling_time_re_solve_the_flow() {
+        let cfg = RunConfig {
+            model: Model::Nsch,
+            level: 2,
+            ..RunConfig::default()
+        };
+        let scaled = cfg.scaled();
+        let fe = SurfaceP1::new(cfg.level, Sphere::unit());
+        let c: Vec<f64> = (0..fe.n_dofs())
+            .map(|i| ((i * 7919) % 13) as f64 / 12.0)
+            .collect();
+        let params = FlowParams::from_scaled(&scaled, false);
+        let mut flow = Flow::new(&fe, params, &cfg.discretization, scaled.eps);
+        flow.solve(0.0, &c);
+        assert!(flow.diagnostics.max_speed > 0.0);
+        let tau_b = coupling_time(&params, fe.h(), scaled.eps);
+        // ν_ld h²/(Σ'ε̂²) with the published 1:1:15 numbers.
+        let expected =
+            scaled.viscosity_ld * fe.h().powi(2) / (scaled.korteweg * scaled.eps.powi(2));
+        assert!(
+            (tau_b / expected - 1.0).abs() < 1e-12,
+            "{tau_b} vs {expected}"
+        );
+        let limit = cfg.discretization.flow_lag_step_limit * tau_b;
+        assert!(!flow.needs_update(0.5 * limit, 0.5 * limit, &c));
+        assert!(!flow.needs_update(3.0 * limit, 0.99 * limit, &c));
+        assert!(flow.needs_update(limit, limit, &c));
     }
 }

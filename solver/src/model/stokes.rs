@@ -111,6 +111,9 @@ pub struct StokesSystem<'a> {
     factor_ready: bool,
     /// The latest solution (FE unknowns and multipliers): the next GMRES guess.
     x: Vec<f64>,
+    /// The solution before `x` and the extrapolated initial guess from both.
+    x_prev: Vec<f64>,
+    guess: Vec<f64>,
     gmres: Option<Gmres>,
     scratch: SolveScratch,
     pub counters: StokesCounters,
@@ -227,6 +230,8 @@ impl<'a> StokesSystem<'a> {
             factor,
             factor_ready: false,
             x: vec![0.0; n],
+            x_prev: vec![0.0; n],
+            guess: vec![0.0; n],
             gmres: None,
             scratch,
             counters: StokesCounters::default(),
@@ -398,13 +403,42 @@ impl<'a> StokesSystem<'a> {
     /// latest factorization (made now if there is none). When GMRES needs more than
     /// `refactor_after` iterations the system is refactorized and the solve finished
     /// with the fresh factor. Returns the iterations of this call.
-    pub fn solve_iterative(&mut self, rtol: f64, refactor_after: usize) -> SolveStats {
+    ///
+    /// The initial guess is the previous solution x_k or, with `extrapolate` = s > 0, the
+    /// linear extrapolation x_k + s(x_k − x_{k−1}) (s = Δt_new/Δt_old when the data move
+    /// smoothly in time), whichever has the smaller residual: one product with the
+    /// matrix, a tenth of a preconditioner application.
+    pub fn solve_iterative(
+        &mut self,
+        rtol: f64,
+        refactor_after: usize,
+        extrapolate: f64,
+    ) -> SolveStats {
         let t0 = Instant::now();
         let factor_before = self.counters.factor_s;
         if !self.factor_ready {
             self.refactor();
         }
         let n = self.matrix.n();
+        if extrapolate > 0.0 && self.counters.solves >= 2 {
+            let residual = |m: &SparseMatrix, x: &[f64], r: &mut [f64], b: &[f64]| {
+                m.mul_symmetric(x, r);
+                r.iter_mut().zip(b).for_each(|(r, b)| *r -= b);
+                crate::linalg::norm(r)
+            };
+            for ((g, x), p) in self.guess.iter_mut().zip(&self.x).zip(&self.x_prev) {
+                *g = x + extrapolate * (x - p);
+            }
+            // x_prev ← x_k; it is free meanwhile, so it holds the residuals.
+            let r_extra = residual(&self.matrix, &self.guess, &mut self.x_prev, &self.rhs);
+            let r_keep = residual(&self.matrix, &self.x, &mut self.x_prev, &self.rhs);
+            self.x_prev.copy_from_slice(&self.x);
+            if r_extra < r_keep {
+                self.x.copy_from_slice(&self.guess);
+            }
+        } else {
+            self.x_prev.copy_from_slice(&self.x);
+        }
         let mut gmres = self.gmres.take().unwrap_or_else(|| Gmres::new(n, 30));
         let mut total = SolveStats::default();
         for attempt in 0..2 {
