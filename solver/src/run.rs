@@ -259,7 +259,7 @@ fn run_on_pool(config: &RunConfig, observer: &mut dyn RunObserver) -> Result<Run
                                 t = state.t,
                                 tau,
                                 its = stats.iterations,
-                                max_speed = flow.diagnostics.max_speed,
+                                max_speed_r_per_s = flow.diagnostics.max_speed,
                                 "flow solved"
                             );
                             if !stats.relative_residual.is_finite() {
