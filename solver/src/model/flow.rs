@@ -37,7 +37,10 @@
 //! (2–3 s with the bound). Holding it over many short steps is harmless: at level 4 the
 //! velocity is kept ~3 τ_B over steps of 0.05–0.5 τ_B (t = 20–100 s) with 7 rejections,
 //! and a bound on its age instead (0.25 τ_B) needed 6× the solves there (1,082 instead
-//! of 177 by t = 100 s).
+//! of 177 by t = 100 s). Solving every step does not make the coupling implicit: the
+//! step still moves c with the velocity of the c before it, and at level 4 (t > 1500 s)
+//! steps beyond ~8–10 τ_B amplified max|u| (×1.25 per step at 3–3.5 s, ×1.6 at 4 s;
+//! ×0.8 at 1.5–2 s), so Δt cycles around that bound with rejections.
 //! Each re-solve is GMRES from the better of the previous solution and its linear
 //! extrapolation in time, preconditioned by the latest factorization, refactorized only
 //! when the iteration count passes `stokes_refactor_after`.
