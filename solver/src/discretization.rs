@@ -42,7 +42,7 @@ pub struct Discretization {
     /// `model::flow` for the validation against solving every step.
     pub flow_displacement_tol: f64,
     /// ... and after every step of at least this multiple of the coupling time
-    /// τ_B = ν_ld h²/(Σ'ε̂²) (`model::flow::coupling_time`): a velocity held over such
+    /// τ_B = ν h²/(Σ'ε̂²), ν the smaller viscosity (`model::flow::coupling_time`): a velocity held over such
     /// steps oscillates.
     pub flow_lag_step_limit: f64,
     /// Relative residual of the Stokes GMRES solves.

@@ -497,9 +497,10 @@ mod tests {
             "‖u·n‖ = {} vs |u|max = {speed_r}",
             last.normal_velocity_l2
         );
-        // No rigid rotation, to the GMRES tolerance (1e-6 of the data).
+        // No rigid rotation, to the GMRES tolerance relative to the data.
+        let rtol = s.config.discretization.stokes_rtol;
         assert!(
-            f.max_rotation_moment < 1e-6 * speed_r * area,
+            f.max_rotation_moment < rtol * speed_r * area,
             "{} vs |u|max·|Γ| = {}",
             f.max_rotation_moment,
             speed_r * area

@@ -115,10 +115,11 @@ pub struct FlowDiagnostics {
     pub relative_residual: f64,
 }
 
-/// τ_B = ν_ld h²/(Σ'ε̂²): the time in which the flow's feedback on c acts across one
-/// element. The transport by u = S(−Σ'c∇μ) is, on the scale h, a diffusion of c with
-/// coefficient ~Σ'ε̂²c²/ν; a velocity held over steps of this length is a delayed
-/// explicit treatment of it (see the module docs for what that did).
+/// τ_B = ν h²/(Σ'ε̂²) with ν the smaller phase viscosity (ν_ld in the published
+/// problems): the time in which the flow's feedback on c acts across one element. On the
+/// scale h the transport by u = S(−Σ'c∇μ) acts like a diffusion of c with coefficient
+/// ~Σ'ε̂²/ν (a heuristic scaling; the module docs give the measured bounds), so a
+/// velocity held over steps of this length is a delayed explicit treatment of it.
 pub fn coupling_time(params: &FlowParams, h: f64, eps: f64) -> f64 {
     let nu = params.viscosity_lo.min(params.viscosity_ld);
     if params.korteweg > 0.0 {
@@ -319,6 +320,8 @@ impl<'a> Flow<'a> {
         let (nu_q, mass_q, force_q) = (&self.nu_q, &self.mass_q, &self.force_q);
         self.stokes
             .assemble(|q| nu_q[q], |q| mass_q[q], |q| force_q[q], |_| 0.0);
+        // Δt_new/Δt_old, capped as a guard against a long gap after short ones; the
+        // residual comparison in `solve_iterative` falls back to x_k if it is worse.
         let extrapolate = if self.lag_prev > 0.0 && dt > 0.0 {
             (dt / self.lag_prev).min(4.0)
         } else {

@@ -406,8 +406,8 @@ impl<'a> StokesSystem<'a> {
     ///
     /// The initial guess is the previous solution x_k or, with `extrapolate` = s > 0, the
     /// linear extrapolation x_k + s(x_k − x_{k−1}) (s = Δt_new/Δt_old when the data move
-    /// smoothly in time), whichever has the smaller residual: one product with the
-    /// matrix, a tenth of a preconditioner application.
+    /// smoothly in time), whichever has the smaller residual: two products with the
+    /// matrix, together about a fifth of a preconditioner application.
     pub fn solve_iterative(
         &mut self,
         rtol: f64,
