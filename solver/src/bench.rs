@@ -246,7 +246,10 @@ pub struct FlowBenchRow {
     pub steps: u64,
     pub flow_solves: u64,
     pub factorizations: u64,
+    /// Per assembly, without the one-time setup.
     pub assemble_ms: f64,
+    /// The one-time cache of the assembly.
+    pub assemble_setup_ms: f64,
     pub factorization_ms: f64,
     pub gmres_per_solve: f64,
     pub gmres_solve_ms: f64,
@@ -293,7 +296,8 @@ pub fn bench_flow_level(level: u32, t_final: f64) -> anyhow::Result<FlowBenchRow
         steps: s.steps,
         flow_solves: st.solves,
         factorizations: st.factorizations,
-        assemble_ms: per(st.assemble_s, st.assemblies),
+        assemble_ms: per(st.assemble_s - st.assemble_setup_s, st.assemblies),
+        assemble_setup_ms: 1e3 * st.assemble_setup_s,
         factorization_ms: per(st.factor_s, st.factorizations),
         gmres_per_solve: st.iterations as f64 / st.solves.max(1) as f64,
         gmres_solve_ms: per(st.solve_s, st.solves),
@@ -315,7 +319,7 @@ pub fn flow_cli(levels: &str, t_final: f64) -> anyhow::Result<ExitCode> {
     }
     let d = Discretization::default();
     println!(
-        "nsch time loop, 1:1:15 defaults, random start (seed 1), 0 → {t_final} s, {} threads; flow re-solved when c changes by {} or moves by {} ε; GMRES to {:e}, refactor after {} iterations\n",
+        "nsch time loop, 1:1:15 defaults, random start (seed 1), 0 → {t_final} s, {} threads; flow re-solved when c changes by {} or moves by {} ε; GMRES to {:e}, refactor before the next solve after {} iterations\n",
         rayon::current_num_threads(),
         d.flow_update_tol,
         d.flow_displacement_tol,
@@ -323,13 +327,13 @@ pub fn flow_cli(levels: &str, t_final: f64) -> anyhow::Result<ExitCode> {
         d.stokes_refactor_after
     );
     println!(
-        "| level | velocity + pressure DOFs | Stokes factor nnz | steps | flow solves | factorizations | Stokes assembly | one factorization | GMRES its/solve | GMRES solve | Stokes per step | CH per step | wall | peak RSS |"
+        "| level | velocity + pressure DOFs | Stokes factor nnz | steps | flow solves | factorizations | Stokes assembly (setup) | one factorization | GMRES its/solve | GMRES solve | Stokes per step | CH per step | wall | peak RSS |"
     );
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for level in levels {
         let r = bench_flow_level(level, t_final)?;
         println!(
-            "| {} | {} + {} | {} | {} | {} | {} | {:.0} ms | {:.0} ms | {:.1} | {:.0} ms | {:.0} ms | {:.1} ms | {:.1} s | {:.0} MiB |",
+            "| {} | {} + {} | {} | {} | {} | {} | {:.0} ms ({:.0} ms) | {:.0} ms | {:.1} | {:.0} ms | {:.0} ms | {:.1} ms | {:.1} s | {:.0} MiB |",
             r.level,
             r.velocity_dofs,
             r.pressure_dofs,
@@ -338,6 +342,7 @@ pub fn flow_cli(levels: &str, t_final: f64) -> anyhow::Result<ExitCode> {
             r.flow_solves,
             r.factorizations,
             r.assemble_ms,
+            r.assemble_setup_ms,
             r.factorization_ms,
             r.gmres_per_solve,
             r.gmres_solve_ms,

@@ -45,9 +45,14 @@ pub struct Discretization {
     /// τ_B = ν h²/(Σ'ε̂²), ν the smaller viscosity (`model::flow::coupling_time`): a velocity held over such
     /// steps oscillates.
     pub flow_lag_step_limit: f64,
-    /// Relative residual of the Stokes GMRES solves.
+    /// Relative residual of the Stokes GMRES solves. 1e-4 is two orders below the
+    /// velocity change the lagging above tolerates; at level 4 (0 → 300 s) it gave the
+    /// same steps and energies to 7 digits at t ≤ 100 s as 1e-6, with 29 % fewer
+    /// iterations.
     pub stokes_rtol: f64,
-    /// GMRES iterations after which the stale Stokes factorization is renewed.
+    /// A Stokes solve needing more GMRES iterations than this renews the factorization
+    /// before the next solve (one factorization costs about 20 iterations at level 4,
+    /// 45 at level 5).
     pub stokes_refactor_after: usize,
 }
 
@@ -64,8 +69,8 @@ impl Default for Discretization {
             flow_update_tol: 0.1,
             flow_displacement_tol: 0.05,
             flow_lag_step_limit: 0.5,
-            stokes_rtol: 1e-6,
-            stokes_refactor_after: 25,
+            stokes_rtol: 1e-4,
+            stokes_refactor_after: 20,
         }
     }
 }

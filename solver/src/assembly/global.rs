@@ -252,19 +252,42 @@ impl<const N: usize> Assembler<N> {
             Arc::ptr_eq(&a.pattern, &self.pattern),
             "matrix from another pattern"
         );
-        assert_eq!(b.len(), self.n_dofs());
         a.values.par_iter_mut().for_each(|v| *v = 0.0);
         b.par_iter_mut().for_each(|v| *v = 0.0);
-        let pa = SharedMut(a.values.as_mut_ptr());
+        // SAFETY: the pattern's scatter indexes its own values, one entry per DOF pair.
+        unsafe { self.add_matrix_and_vector(&mut a.values, &self.pattern.scatter, b, kernel) };
+    }
+
+    /// values += Σ_T kernel(T) and b += Σ_T, entry (i, j) of tet t going to
+    /// `values[scatter[N² t + N i + j]]`: the pattern's own scatter, or a map into a
+    /// larger matrix that contains this pattern (so that no copy is needed).
+    ///
+    /// # Panics
+    /// If `scatter` or `b` has the wrong length.
+    ///
+    /// # Safety
+    /// Every scatter index must lie inside `values` (checked in debug builds), and
+    /// entries of two tets may share an index only if they couple the same DOF pair.
+    pub unsafe fn add_matrix_and_vector(
+        &self,
+        values: &mut [f64],
+        scatter: &[u32],
+        b: &mut [f64],
+        kernel: impl Fn(usize, &mut [[f64; N]; N], &mut [f64; N]) + Sync,
+    ) {
+        assert_eq!(b.len(), self.n_dofs());
+        assert_eq!(scatter.len(), N * N * self.n_tets());
+        debug_assert!(scatter.iter().all(|&k| (k as usize) < values.len()));
+        let pa = SharedMut(values.as_mut_ptr());
         let pb = SharedMut(b.as_mut_ptr());
-        let pattern = &*self.pattern;
         self.for_each_tet_coloured(|t| {
             let (mut la, mut lb) = ([[0.0; N]; N], [0.0; N]);
             kernel(t, &mut la, &mut lb);
-            let s = &pattern.scatter[t * N * N..(t + 1) * N * N];
+            let s = &scatter[t * N * N..(t + 1) * N * N];
             let (pa, pb) = (pa, pb);
             for i in 0..N {
-                // SAFETY: as in `assemble_matrix`.
+                // SAFETY: as in `assemble_matrix`; the scatter maps distinct DOF pairs to
+                // distinct entries, so the colouring keeps the writes disjoint.
                 unsafe { *pb.0.add(self.dofs[t][i] as usize) += lb[i] };
                 for j in 0..N {
                     unsafe { *pa.0.add(s[N * i + j] as usize) += la[i][j] };

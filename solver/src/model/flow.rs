@@ -42,8 +42,8 @@
 //! steps beyond ~8–10 τ_B amplified max|u| (×1.25 per step at 3–3.5 s, ×1.6 at 4 s;
 //! ×0.8 at 1.5–2 s), so Δt cycles around that bound with rejections.
 //! Each re-solve is GMRES from the better of the previous solution and its linear
-//! extrapolation in time, preconditioned by the latest factorization, refactorized only
-//! when the iteration count passes `stokes_refactor_after`.
+//! extrapolation in time, preconditioned by the latest factorization, refactorized
+//! before the next solve when the iteration count passes `stokes_refactor_after`.
 
 use super::stokes::{StokesConstants, StokesCounters, StokesSystem};
 use crate::discretization::{Discretization, SurfaceP1};
@@ -318,8 +318,27 @@ impl<'a> Flow<'a> {
                 }
             });
         let (nu_q, mass_q, force_q) = (&self.nu_q, &self.mass_q, &self.force_q);
-        self.stokes
-            .assemble(|q| nu_q[q], |q| mass_q[q], |q| force_q[q], |_| 0.0);
+        if inertia {
+            self.stokes
+                .assemble(|q| nu_q[q], |q| mass_q[q], |q| force_q[q], |_| 0.0);
+        } else {
+            // ν(c) is linear in c where c stays inside [0, 1] on the whole tet (and
+            // constant where it stays outside on one side): there ν(c_h) at every point
+            // is the P1 interpolant of the vertex values, the cached-moment path.
+            self.stokes.assemble_nodal(
+                |t| {
+                    let d = asm.tet_dofs(t);
+                    let cs = d.map(|i| c[i as usize]);
+                    let inside = cs.iter().all(|c| (0.0..=1.0).contains(c));
+                    let above = cs.iter().all(|&c| c >= 1.0);
+                    let below = cs.iter().all(|&c| c <= 0.0);
+                    (inside || above || below).then(|| cs.map(|c| p.viscosity(c)))
+                },
+                |q| nu_q[q],
+                |q| force_q[q],
+                |_| 0.0,
+            );
+        }
         // Δt_new/Δt_old, capped as a guard against a long gap after short ones; the
         // residual comparison in `solve_iterative` falls back to x_k if it is worse.
         let extrapolate = if self.lag_prev > 0.0 && dt > 0.0 {

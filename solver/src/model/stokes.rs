@@ -24,8 +24,11 @@
 //! Two solution paths (solver.md §7): [`StokesSystem::solve`] factorizes and applies
 //! three steps of iterative refinement (verification); [`StokesSystem::solve_iterative`]
 //! runs GMRES from the previous solution, preconditioned by the latest factorization,
-//! and refactorizes only when GMRES needs more than a given number of iterations — the
-//! per-time-step path, where ν(c) and the force change slowly.
+//! and refactorizes (before the next solve) only when GMRES needed more than a given
+//! number of iterations — the per-time-step path, where ν(c) and the force change
+//! slowly. Its assembly ([`StokesSystem::assemble_nodal`]) keeps the data-independent
+//! forms and the viscous moments of every tet, so that a new ν(c) costs a weighted sum
+//! of four element matrices instead of a quadrature.
 
 use crate::assembly::{Assembler, Pattern, SparseMatrix, p2 as k2};
 use crate::cut::CutMesh;
@@ -34,6 +37,7 @@ use crate::mesh::BandMesh;
 use crate::space::{DofMap, P2, p2};
 use faer::Par;
 use nalgebra::{Matrix3, Vector3};
+use rayon::prelude::*;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -89,6 +93,178 @@ impl DofMap<34> for TaylorHood {
     }
 }
 
+/// Upper-triangle entries of the 30×30 velocity block, times the four vertex weights.
+const MOMENTS: usize = 4 * 465;
+
+/// The data-independent element forms and the viscous moments, computed at the first
+/// [`StokesSystem::assemble_nodal`].
+struct FormCache {
+    /// Extended-matrix values of penalty, α-mass, divergence coupling, the band
+    /// stabilizations and the multiplier rows.
+    fixed: Vec<f64>,
+    /// Per tet, the extended-matrix position of each local (i, j) entry.
+    scatter: Vec<u32>,
+    /// Per tet, for r ≤ s < 30 (row-major) and vertex i: W_i[r][s] at `4k + i`.
+    moments: Vec<f64>,
+}
+
+/// The element forms of the module docs on one tet (row = test, column = trial).
+#[derive(Clone, Copy)]
+struct Forms<'a> {
+    mesh: &'a BandMesh,
+    cut: &'a CutMesh,
+    tau: f64,
+    rho_u: f64,
+    rho_p: f64,
+    alpha: f64,
+}
+
+impl Forms<'_> {
+    /// P_h = I − n_h n_hᵀ with the tet's discrete facet normal.
+    fn projector(&self, t: usize) -> Matrix3<f64> {
+        let nh = self.cut.normal_h[t];
+        Matrix3::identity() - nh * nh.transpose()
+    }
+
+    /// τ(u·n, v·n) + α(u, v) + b(v, p) + b(u, q) and the velocity and pressure band
+    /// stabilizations: everything that does not depend on c.
+    fn fixed(&self, t: usize, l: &mut [[f64; 34]; 34]) {
+        let cut = self.cut;
+        let ph = self.projector(t);
+        let g1 = &cut.grad[t];
+        let grad_q: [Vector3<f64>; 4] = g1.map(|g| ph * g);
+        for q in cut.quad.range(t) {
+            let w = cut.quad.weight[q];
+            let n = cut.quad.normal[q];
+            let nv = p2::values(&cut.quad.lambda[q]);
+            for ai in 0..10 {
+                for k in 0..3 {
+                    let r = 3 * ai + k;
+                    for bi in 0..10 {
+                        let vv = w * nv[ai] * nv[bi];
+                        for m in 0..3 {
+                            let mass = if k == m { self.alpha } else { 0.0 };
+                            l[r][3 * bi + m] += vv * (mass + self.tau * n[k] * n[m]);
+                        }
+                    }
+                    // b(v, p) = (v, ∇_{Γ_h} p)
+                    for i in 0..4 {
+                        let bval = w * nv[ai] * grad_q[i][k];
+                        l[r][30 + i] += bval;
+                        l[30 + i][r] += bval;
+                    }
+                }
+            }
+        }
+        // Velocity band stabilization, componentwise.
+        let mut s2 = [[0.0; 10]; 10];
+        k2::normal_gradient(self.mesh, cut, t, &mut s2);
+        for ai in 0..10 {
+            for bi in 0..10 {
+                for k in 0..3 {
+                    l[3 * ai + k][3 * bi + k] += self.rho_u * s2[ai][bi];
+                }
+            }
+        }
+        // Pressure band stabilization −ρ_p ∫_T (n·∇p)(n·∇q).
+        let nt = &cut.normal_moment[t];
+        for i in 0..4 {
+            for j in 0..4 {
+                l[30 + i][30 + j] -= self.rho_p * g1[i].dot(&(nt * g1[j]));
+            }
+        }
+    }
+
+    /// 2(E_h φ_a e_k, E_h φ_b e_m) = (P_h)_km (q_a·q_b) + (q_b)_k (q_a)_m at point q,
+    /// q_a = P_h ∇φ_a, for the 30 velocity functions, passed to `visit(r, s, value)`.
+    fn strain_products(&self, t: usize, q: usize, mut visit: impl FnMut(usize, usize, f64)) {
+        let ph = self.projector(t);
+        let qa: [Vector3<f64>; 10] =
+            p2::gradients(&self.cut.quad.lambda[q], &self.cut.grad[t]).map(|g| ph * g);
+        for ai in 0..10 {
+            for k in 0..3 {
+                for bi in 0..10 {
+                    let qq = qa[ai].dot(&qa[bi]);
+                    for m in 0..3 {
+                        visit(
+                            3 * ai + k,
+                            3 * bi + m,
+                            ph[(k, m)] * qq + qa[bi][k] * qa[ai][m],
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    /// (2ν E_h(u), E_h(v)) + (m u, v) with ν and m given at the quadrature points.
+    fn viscous(
+        &self,
+        t: usize,
+        viscosity: &impl Fn(usize) -> f64,
+        mass: &impl Fn(usize) -> f64,
+        l: &mut [[f64; 34]; 34],
+    ) {
+        for q in self.cut.quad.range(t) {
+            let w = self.cut.quad.weight[q];
+            let wn = w * viscosity(q);
+            self.strain_products(t, q, |r, s, v| l[r][s] += wn * v);
+            let m = mass(q);
+            if m != 0.0 {
+                let nv = p2::values(&self.cut.quad.lambda[q]);
+                for ai in 0..10 {
+                    for bi in 0..10 {
+                        for k in 0..3 {
+                            l[3 * ai + k][3 * bi + k] += w * m * nv[ai] * nv[bi];
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// The moments W_i of [`StokesSystem::assemble_nodal`] (layout of [`FormCache`]).
+    fn viscous_moments(&self, t: usize, moments: &mut [f64]) {
+        for q in self.cut.quad.range(t) {
+            let w = self.cut.quad.weight[q];
+            let lam = self.cut.quad.lambda[q];
+            self.strain_products(t, q, |r, s, v| {
+                if s >= r {
+                    let k = r * 30 - r * (r + 1) / 2 + s;
+                    for i in 0..4 {
+                        moments[4 * k + i] += w * lam[i] * v;
+                    }
+                }
+            });
+        }
+    }
+
+    /// (f, v) − (g, q).
+    fn load(
+        &self,
+        t: usize,
+        force: &impl Fn(usize) -> Vector3<f64>,
+        divergence: &impl Fn(usize) -> f64,
+        rhs: &mut [f64; 34],
+    ) {
+        for q in self.cut.quad.range(t) {
+            let w = self.cut.quad.weight[q];
+            let lam = &self.cut.quad.lambda[q];
+            let nv = p2::values(lam);
+            let f = force(q);
+            let g = divergence(q);
+            for ai in 0..10 {
+                for k in 0..3 {
+                    rhs[3 * ai + k] += w * nv[ai] * f[k];
+                }
+            }
+            for i in 0..4 {
+                rhs[30 + i] -= w * g * lam[i];
+            }
+        }
+    }
+}
+
 /// The assembled Stokes system with its null-mode multipliers and factorization.
 pub struct StokesSystem<'a> {
     mesh: &'a BandMesh,
@@ -96,8 +272,8 @@ pub struct StokesSystem<'a> {
     pub space: TaylorHood,
     asm: Assembler<34>,
     pub constants: StokesConstants,
-    /// Element-pattern matrix (FE unknowns only).
-    element: SparseMatrix,
+    /// Element-pattern matrix (FE unknowns only), made by the first [`Self::assemble`].
+    element: Option<SparseMatrix>,
     /// Extended matrix: FE unknowns, then 3 rotation and 1 pressure-mean multiplier.
     matrix: SparseMatrix,
     /// Position in `matrix` of every entry of `element`.
@@ -109,6 +285,9 @@ pub struct StokesSystem<'a> {
     rotation_target: [f64; 3],
     factor: SymmetricFactor,
     factor_ready: bool,
+    /// The latest solve needed more than `refactor_after` iterations.
+    factor_stale: bool,
+    cache: Option<FormCache>,
     /// The latest solution (FE unknowns and multipliers): the next GMRES guess.
     x: Vec<f64>,
     /// The solution before `x` and the extrapolated initial guess from both.
@@ -128,7 +307,10 @@ pub struct StokesCounters {
     pub solves: u64,
     pub iterations: u64,
     pub factorizations: u64,
+    /// Wall time of all assemblies, including `assemble_setup_s`.
     pub assemble_s: f64,
+    /// One-time part of it: the cached forms and moments of [`StokesSystem::assemble_nodal`].
+    pub assemble_setup_s: f64,
     pub factor_s: f64,
     pub solve_s: f64,
 }
@@ -151,7 +333,6 @@ impl<'a> StokesSystem<'a> {
             tets: mesh.tets.clone(),
         };
         let asm: Assembler<34> = Assembler::new(mesh, &space);
-        let element = asm.new_matrix();
         let n_vel = 3 * space.p2.n_dofs();
         let n_fe = space.n_dofs();
 
@@ -179,7 +360,7 @@ impl<'a> StokesSystem<'a> {
 
         // Extended pattern: element columns get the multiplier rows appended (dense in
         // the velocity or pressure block), multiplier columns are dense with a diagonal.
-        let ep = &element.pattern;
+        let ep = &asm.pattern;
         let n = n_fe + 4;
         let mut col_ptr = Vec::with_capacity(n + 1);
         let mut row_idx = Vec::with_capacity(ep.nnz() + 8 * n_fe);
@@ -221,7 +402,7 @@ impl<'a> StokesSystem<'a> {
             space,
             asm,
             constants,
-            element,
+            element: None,
             matrix,
             element_to_matrix,
             constraints,
@@ -229,6 +410,8 @@ impl<'a> StokesSystem<'a> {
             rotation_target: [0.0; 3],
             factor,
             factor_ready: false,
+            factor_stale: false,
+            cache: None,
             x: vec![0.0; n],
             x_prev: vec![0.0; n],
             guess: vec![0.0; n],
@@ -263,6 +446,18 @@ impl<'a> StokesSystem<'a> {
         self.space.p2.n_vertices()
     }
 
+    fn forms(&self) -> Forms<'a> {
+        let h = self.mesh.h;
+        Forms {
+            mesh: self.mesh,
+            cut: self.cut,
+            tau: self.constants.c_tau / (h * h),
+            rho_u: 1.0 / h,
+            rho_p: h,
+            alpha: self.constants.alpha,
+        }
+    }
+
     /// Assembles matrix and right-hand side with viscosity ν, zeroth-order coefficient
     /// m (added to `constants.alpha`; ρ'/Δt with inertia), force f and divergence g
     /// given at the surface quadrature points (by index).
@@ -274,90 +469,123 @@ impl<'a> StokesSystem<'a> {
         divergence: impl Fn(usize) -> f64 + Sync,
     ) {
         let t0 = Instant::now();
-        let (mesh, cut) = (self.mesh, self.cut);
-        let h = mesh.h;
-        let tau = self.constants.c_tau / (h * h);
-        let (rho_u, rho_p) = (1.0 / h, h);
-        let alpha = self.constants.alpha;
+        let forms = self.forms();
         let mut b = vec![0.0; self.space.n_dofs()];
+        let element = self.element.get_or_insert_with(|| self.asm.new_matrix());
         self.asm
-            .assemble_matrix_and_vector(&mut self.element, &mut b, |t, l, rhs| {
+            .assemble_matrix_and_vector(element, &mut b, |t, l, rhs| {
                 *l = [[0.0; 34]; 34];
                 *rhs = [0.0; 34];
-                let nh = cut.normal_h[t];
-                let ph = Matrix3::identity() - nh * nh.transpose();
-                let g1 = &cut.grad[t];
-                let grad_q: [Vector3<f64>; 4] = g1.map(|g| ph * g);
-                for q in cut.quad.range(t) {
-                    let w = cut.quad.weight[q];
-                    let lam = &cut.quad.lambda[q];
-                    let n = cut.quad.normal[q];
-                    let nv = p2::values(lam);
-                    let qa: [Vector3<f64>; 10] = p2::gradients(lam, g1).map(|g| ph * g);
-                    let nu = viscosity(q);
-                    let alpha = alpha + mass(q);
-                    let f = force(q);
-                    let g = divergence(q);
-                    for ai in 0..10 {
-                        for k in 0..3 {
-                            let r = 3 * ai + k;
-                            rhs[r] += w * nv[ai] * f[k];
-                            for bi in 0..10 {
-                                let qq = qa[ai].dot(&qa[bi]);
-                                for m in 0..3 {
-                                    // 2(E_h(φ_a e_k), E_h(φ_b e_m)) = (P_h)_km (q_a·q_b) + (q_b)_k (q_a)_m
-                                    let visc = ph[(k, m)] * qq + qa[bi][k] * qa[ai][m];
-                                    let mass = if k == m { alpha * nv[ai] * nv[bi] } else { 0.0 };
-                                    let pen = tau * nv[ai] * n[k] * nv[bi] * n[m];
-                                    l[r][3 * bi + m] += w * (nu * visc + mass + pen);
-                                }
-                            }
-                            // b(v, p) = (v, ∇_{Γ_h} p)
-                            for i in 0..4 {
-                                let bval = w * nv[ai] * grad_q[i][k];
-                                l[r][30 + i] += bval;
-                                l[30 + i][r] += bval;
-                            }
-                        }
-                    }
-                    for i in 0..4 {
-                        rhs[30 + i] -= w * g * lam[i];
-                    }
-                }
-                // Velocity band stabilization, componentwise.
-                let mut s2 = [[0.0; 10]; 10];
-                k2::normal_gradient(mesh, cut, t, &mut s2);
-                for ai in 0..10 {
-                    for bi in 0..10 {
-                        for k in 0..3 {
-                            l[3 * ai + k][3 * bi + k] += rho_u * s2[ai][bi];
-                        }
-                    }
-                }
-                // Pressure band stabilization −ρ_p ∫_T (n·∇p)(n·∇q).
-                let nt = &cut.normal_moment[t];
-                for i in 0..4 {
-                    for j in 0..4 {
-                        l[30 + i][30 + j] -= rho_p * g1[i].dot(&(nt * g1[j]));
-                    }
-                }
+                forms.fixed(t, l);
+                forms.viscous(t, &viscosity, &mass, l);
+                forms.load(t, &force, &divergence, rhs);
             });
-        // Scatter into the extended matrix and fill the constraint rows and columns.
+        let m = &mut self.matrix.values;
+        for (k, &e) in self.element_to_matrix.iter().enumerate() {
+            m[e as usize] = element.values[k];
+        }
+        self.fill_constraints_and_rhs(&b);
+        self.counters.assemblies += 1;
+        self.counters.assemble_s += t0.elapsed().as_secs_f64();
+    }
+
+    /// As [`Self::assemble`] without a mass coefficient, for a viscosity that is linear
+    /// on most tets: where `nodal_viscosity(t)` gives the values ν_i at the tet's four
+    /// vertices with ν(x) = Σ_i λ_i(x) ν_i at its quadrature points, the viscous element
+    /// matrix is Σ_i ν_i W_i with the moments W_i = Σ_q w_q λ_i(x_q) 2(E_h φ, E_h φ)(x_q),
+    /// computed once; elsewhere (`None`, e.g. where a clamp bends ν(c)) it is integrated
+    /// point by point with `viscosity`. The data-independent forms and the multiplier
+    /// rows are kept assembled, and the tets scatter straight into the extended matrix.
+    /// Same matrix as [`Self::assemble`] up to round-off; the cache holds 4 × 465
+    /// doubles per tet, a copy of the matrix values and a scatter map (≈ 0.2 GB at
+    /// level 4, ≈ 0.9 GB at level 5).
+    pub fn assemble_nodal(
+        &mut self,
+        nodal_viscosity: impl Fn(usize) -> Option<[f64; 4]> + Sync,
+        viscosity: impl Fn(usize) -> f64 + Sync,
+        force: impl Fn(usize) -> Vector3<f64> + Sync,
+        divergence: impl Fn(usize) -> f64 + Sync,
+    ) {
+        let t0 = Instant::now();
+        let forms = self.forms();
+        if self.cache.is_none() {
+            let mut fixed = self.asm.new_matrix();
+            self.asm.assemble_matrix(&mut fixed, |t, l| {
+                *l = [[0.0; 34]; 34];
+                forms.fixed(t, l);
+            });
+            let mut extended = vec![0.0; self.matrix.values.len()];
+            for (k, &e) in self.element_to_matrix.iter().enumerate() {
+                extended[e as usize] = fixed.values[k];
+            }
+            drop(fixed);
+            self.fill_constraints(&mut extended);
+            let to_matrix = &self.element_to_matrix;
+            let scatter = (self.asm.pattern.scatter.par_iter())
+                .map(|&k| to_matrix[k as usize])
+                .collect();
+            let mut moments = vec![0.0; self.mesh.n_tets() * MOMENTS];
+            moments
+                .par_chunks_mut(MOMENTS)
+                .enumerate()
+                .for_each(|(t, w)| forms.viscous_moments(t, w));
+            self.cache = Some(FormCache {
+                fixed: extended,
+                scatter,
+                moments,
+            });
+            self.counters.assemble_setup_s = t0.elapsed().as_secs_f64();
+        }
+        let cache = self.cache.as_ref().expect("cache built above");
+        (self.matrix.values.par_iter_mut())
+            .zip(&cache.fixed)
+            .for_each(|(v, f)| *v = *f);
+        let mut b = vec![0.0; self.space.n_dofs()];
+        let zero = |_: usize| 0.0;
+        let kernel = |t: usize, l: &mut [[f64; 34]; 34], rhs: &mut [f64; 34]| {
+            match nodal_viscosity(t) {
+                Some(nu) => {
+                    let w = &cache.moments[t * MOMENTS..(t + 1) * MOMENTS];
+                    let mut k = 0;
+                    for r in 0..30 {
+                        for s in r..30 {
+                            let m = &w[4 * k..4 * k + 4];
+                            let v = nu[0] * m[0] + nu[1] * m[1] + nu[2] * m[2] + nu[3] * m[3];
+                            l[r][s] = v;
+                            l[s][r] = v;
+                            k += 1;
+                        }
+                    }
+                }
+                None => forms.viscous(t, &viscosity, &zero, l),
+            }
+            forms.load(t, &force, &divergence, rhs);
+        };
+        // SAFETY: `scatter` composes the element pattern's scatter with the injective
+        // map of element entries into the extended matrix.
+        unsafe {
+            self.asm
+                .add_matrix_and_vector(&mut self.matrix.values, &cache.scatter, &mut b, kernel)
+        };
+        self.shift_pressure_and_set_rhs(&b);
+        self.counters.assemblies += 1;
+        self.counters.assemble_s += t0.elapsed().as_secs_f64();
+    }
+
+    /// The multiplier rows and columns of the extended matrix: the constraint values
+    /// in the FE columns and rows, zero on the multipliers' diagonal.
+    fn fill_constraints(&self, values: &mut [f64]) {
         let n_fe = self.space.n_dofs();
         let n_vel = self.n_velocity();
-        let m = &mut self.matrix;
-        for (k, &e) in self.element_to_matrix.iter().enumerate() {
-            m.values[e as usize] = self.element.values[k];
-        }
-        let p = &*m.pattern;
+        let p = &*self.matrix.pattern;
         for j in 0..n_fe {
             let end = p.col_ptr[j + 1] as usize;
             if j < n_vel {
                 for c in 0..3 {
-                    m.values[end - 3 + c] = self.constraints[c][j];
+                    values[end - 3 + c] = self.constraints[c][j];
                 }
             } else {
-                m.values[end - 1] = self.constraints[3][j];
+                values[end - 1] = self.constraints[3][j];
             }
         }
         for c in 0..4 {
@@ -365,25 +593,41 @@ impl<'a> StokesSystem<'a> {
             let (s, e) = (p.col_ptr[col] as usize, p.col_ptr[col + 1] as usize);
             let range = if c < 3 { 0..n_vel } else { n_vel..n_fe };
             for (slot, i) in (s..e - 1).zip(range) {
-                m.values[slot] = self.constraints[c][i];
+                values[slot] = self.constraints[c][i];
             }
-            m.values[e - 1] = 0.0;
+            values[e - 1] = 0.0;
         }
-        // The pressure Schur complement is singular along constants until the mean
-        // multiplier (eliminated last) enters; a shift of 1e-10 relative on the pressure
-        // diagonal keeps every pivot of the elimination away from zero.
-        let scale = m.values.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    }
+
+    fn fill_constraints_and_rhs(&mut self, b: &[f64]) {
+        let mut values = std::mem::take(&mut self.matrix.values);
+        self.fill_constraints(&mut values);
+        self.matrix.values = values;
+        self.shift_pressure_and_set_rhs(b);
+    }
+
+    /// The pressure Schur complement is singular along constants until the mean
+    /// multiplier (eliminated last) enters; a shift of 1e-10 relative on the pressure
+    /// diagonal keeps every pivot of the elimination away from zero. Then the
+    /// right-hand side from the element load `b` and the constraint targets.
+    fn shift_pressure_and_set_rhs(&mut self, b: &[f64]) {
+        let n_fe = self.space.n_dofs();
+        let n_vel = self.n_velocity();
+        let m = &mut self.matrix;
+        let p = &*m.pattern;
+        let scale = m
+            .values
+            .par_iter()
+            .map(|v| v.abs())
+            .reduce(|| 0.0, f64::max);
         let area: f64 = self.constraints[3].iter().sum();
         for i in n_vel..n_fe {
             let k = p.find(i, i).expect("pressure diagonal");
             m.values[k] -= 1e-10 * scale * self.constraints[3][i] / area;
         }
-        self.rhs[..n_fe].copy_from_slice(&b);
+        self.rhs[..n_fe].copy_from_slice(b);
         self.rhs[n_fe..n_fe + 3].copy_from_slice(&self.rotation_target);
         self.rhs[n_fe + 3] = 0.0;
-        let dt = t0.elapsed().as_secs_f64();
-        self.counters.assemblies += 1;
-        self.counters.assemble_s += dt;
     }
 
     fn refactor(&mut self) {
@@ -395,14 +639,19 @@ impl<'a> StokesSystem<'a> {
             .refactor_ldlt(&self.matrix, None, 0.0, 0.0)
             .expect("the Stokes system with its multipliers has an LDLᵀ factorization");
         self.factor_ready = true;
+        self.factor_stale = false;
         self.counters.factorizations += 1;
         self.counters.factor_s += t0.elapsed().as_secs_f64();
     }
 
     /// GMRES on the assembled system from the previous solution, preconditioned by the
-    /// latest factorization (made now if there is none). When GMRES needs more than
-    /// `refactor_after` iterations the system is refactorized and the solve finished
-    /// with the fresh factor. Returns the iterations of this call.
+    /// latest factorization (made now if there is none). A solve that needs more than
+    /// `refactor_after` iterations marks the factor stale, and the next solve starts by
+    /// refactorizing its own matrix; a solve that exceeds 3 × `refactor_after` (a sudden
+    /// change) is finished with a fresh factor. Renewing before the solve rather than
+    /// inside it saves the iterations spent on the stale factor: at level 4 that
+    /// was 25 of every ~200 (one refactorization per 4–100 solves). Returns the
+    /// iterations of this call.
     ///
     /// The initial guess is the previous solution x_k or, with `extrapolate` = s > 0, the
     /// linear extrapolation x_k + s(x_k − x_{k−1}) (s = Δt_new/Δt_old when the data move
@@ -416,7 +665,7 @@ impl<'a> StokesSystem<'a> {
     ) -> SolveStats {
         let t0 = Instant::now();
         let factor_before = self.counters.factor_s;
-        if !self.factor_ready {
+        if !self.factor_ready || self.factor_stale {
             self.refactor();
         }
         let n = self.matrix.n();
@@ -442,7 +691,11 @@ impl<'a> StokesSystem<'a> {
         let mut gmres = self.gmres.take().unwrap_or_else(|| Gmres::new(n, 30));
         let mut total = SolveStats::default();
         for attempt in 0..2 {
-            let cap = if attempt == 0 { refactor_after } else { 300 };
+            let cap = if attempt == 0 {
+                3 * refactor_after
+            } else {
+                300
+            };
             let (matrix, factor, scratch) = (&self.matrix, &self.factor, &mut self.scratch);
             let stats = gmres.solve(
                 |x, y| matrix.mul_symmetric(x, y),
@@ -455,6 +708,7 @@ impl<'a> StokesSystem<'a> {
             total.iterations += stats.iterations;
             total.relative_residual = stats.relative_residual;
             total.converged = stats.converged;
+            self.factor_stale = stats.iterations > refactor_after;
             if stats.converged || attempt == 1 {
                 break;
             }
@@ -533,5 +787,80 @@ impl<'a> StokesSystem<'a> {
 
     pub fn assembler(&self) -> &Assembler<34> {
         &self.asm
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::levelset::Sphere;
+
+    /// The cached-moment assembly reproduces the point-by-point one, with a viscosity
+    /// that is linear on every tet and handed over as vertex values on two thirds of
+    /// them (the rest take the quadrature path inside `assemble_nodal`).
+    #[test]
+    fn cached_moments_reproduce_the_quadrature_assembly() {
+        let sphere = Sphere::unit();
+        let mesh = BandMesh::new(2, &sphere);
+        let cut = CutMesh::new(&mesh, &sphere);
+        let vertex_nu = |v: u32| 1.0 + 0.9 * (0.37 * f64::from(v)).sin();
+        let mut nu_q = vec![0.0; cut.quad.x.len()];
+        for t in 0..mesh.n_tets() {
+            let v = mesh.tets[t];
+            for q in cut.quad.range(t) {
+                let lam = cut.quad.lambda[q];
+                nu_q[q] = (0..4).map(|i| lam[i] * vertex_nu(v[i])).sum();
+            }
+        }
+        let force = |q: usize| {
+            let x = cut.quad.x[q];
+            Vector3::new(x.y, -x.z * x.x, 1.0)
+        };
+        let mut reference = StokesSystem::new(&mesh, &cut, StokesConstants::default());
+        reference.assemble(|q| nu_q[q], |_| 0.0, force, |q| cut.quad.x[q].x);
+        let mut cached = StokesSystem::new(&mesh, &cut, StokesConstants::default());
+        for _ in 0..2 {
+            cached.assemble_nodal(
+                |t| (t % 3 != 0).then(|| mesh.tets[t].map(vertex_nu)),
+                |q| nu_q[q],
+                force,
+                |q| cut.quad.x[q].x,
+            );
+        }
+        let scale = reference
+            .matrix
+            .values
+            .iter()
+            .fold(0.0f64, |a, v| a.max(v.abs()));
+        let worst = reference
+            .matrix
+            .values
+            .iter()
+            .zip(&cached.matrix.values)
+            .fold(0.0f64, |a, (r, c)| a.max((r - c).abs()));
+        assert!(
+            worst <= 1e-13 * scale,
+            "matrix differs by {worst:e} (scale {scale:e})"
+        );
+        let rhs_diff = reference
+            .rhs
+            .iter()
+            .zip(&cached.rhs)
+            .fold(0.0f64, |a, (r, c)| a.max((r - c).abs()));
+        assert!(rhs_diff <= 1e-14, "right-hand side differs by {rhs_diff:e}");
+        // The viscous part is not trivially zero: a different viscosity changes it.
+        cached.assemble_nodal(
+            |t| Some(mesh.tets[t].map(|v| 2.0 * vertex_nu(v))),
+            |q| 2.0 * nu_q[q],
+            force,
+            |q| cut.quad.x[q].x,
+        );
+        let changed = reference
+            .matrix
+            .values
+            .iter()
+            .zip(&cached.matrix.values)
+            .fold(0.0f64, |a, (r, c)| a.max((r - c).abs()));
+        assert!(changed > 1e-3 * scale, "{changed:e}");
     }
 }
