@@ -359,10 +359,26 @@ impl Gmres {
     /// replacing v by P⁻¹ v, to ‖b − A x‖ ≤ rtol ‖b‖ (or `max_iter` iterations).
     pub fn solve(
         &mut self,
+        apply: impl FnMut(&[f64], &mut [f64]),
+        precondition: impl FnMut(&mut [f64]),
+        b: &[f64],
+        x: &mut [f64],
+        rtol: f64,
+        max_iter: usize,
+    ) -> SolveStats {
+        self.solve_from(apply, precondition, b, x, None, rtol, max_iter)
+    }
+
+    /// As [`Self::solve`], given the initial residual b − A x when the caller has it
+    /// (it saves one product with A).
+    #[allow(clippy::too_many_arguments)]
+    pub fn solve_from(
+        &mut self,
         mut apply: impl FnMut(&[f64], &mut [f64]),
         mut precondition: impl FnMut(&mut [f64]),
         b: &[f64],
         x: &mut [f64],
+        mut initial_residual: Option<&[f64]>,
         rtol: f64,
         max_iter: usize,
     ) -> SolveStats {
@@ -370,8 +386,13 @@ impl Gmres {
         let mut total = 0;
         loop {
             // r = b − A x
-            apply(x, &mut self.r);
-            self.r.par_iter_mut().zip(b).for_each(|(r, b)| *r = b - *r);
+            match initial_residual.take() {
+                Some(r0) => self.r.copy_from_slice(r0),
+                None => {
+                    apply(x, &mut self.r);
+                    self.r.par_iter_mut().zip(b).for_each(|(r, b)| *r = b - *r);
+                }
+            }
             let beta = norm(&self.r);
             if beta <= rtol * bnorm || total >= max_iter {
                 return SolveStats {
@@ -528,5 +549,42 @@ mod tests {
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f64::max);
         assert!(err < 1e-9, "{err}");
+    }
+
+    /// Given the initial residual, GMRES takes the same path with one product fewer.
+    #[test]
+    fn gmres_from_a_given_residual_saves_one_product() {
+        let n = 120;
+        let a = path_matrix(n, 2.5);
+        let mut p = SymmetricFactor::new(a.pattern.symbolic(), None, Par::Seq).unwrap();
+        p.refactor_llt(&path_matrix(n, 3.0)).unwrap();
+        let b: Vec<f64> = (0..n).map(|i| (0.3 * i as f64).sin()).collect();
+        let x0: Vec<f64> = (0..n).map(|i| 0.01 * i as f64).collect();
+        let mut r0 = vec![0.0; n];
+        a.mul_symmetric(&x0, &mut r0);
+        r0.iter_mut().zip(&b).for_each(|(r, b)| *r = b - *r);
+        let mut run = |given: Option<&[f64]>| {
+            let (mut x, mut products) = (x0.clone(), 0);
+            let mut g = Gmres::new(n, 20);
+            let stats = g.solve_from(
+                |v, w| {
+                    products += 1;
+                    a.mul_symmetric(v, w)
+                },
+                |v| p.solve_in_place(v),
+                &b,
+                &mut x,
+                given,
+                1e-10,
+                100,
+            );
+            (x, products, stats)
+        };
+        let (x1, n1, s1) = run(None);
+        let (x2, n2, s2) = run(Some(&r0));
+        assert!(s1.converged && s2.converged);
+        assert_eq!(s1.iterations, s2.iterations);
+        assert_eq!(n2 + 1, n1);
+        assert_eq!(x1, x2);
     }
 }

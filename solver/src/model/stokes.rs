@@ -293,6 +293,9 @@ pub struct StokesSystem<'a> {
     /// The solution before `x` and the extrapolated initial guess from both.
     x_prev: Vec<f64>,
     guess: Vec<f64>,
+    /// b − A x for the previous solution and for the extrapolated guess.
+    residual_keep: Vec<f64>,
+    residual_guess: Vec<f64>,
     gmres: Option<Gmres>,
     scratch: SolveScratch,
     pub counters: StokesCounters,
@@ -415,6 +418,8 @@ impl<'a> StokesSystem<'a> {
             x: vec![0.0; n],
             x_prev: vec![0.0; n],
             guess: vec![0.0; n],
+            residual_keep: vec![0.0; n],
+            residual_guess: vec![0.0; n],
             gmres: None,
             scratch,
             counters: StokesCounters::default(),
@@ -655,8 +660,9 @@ impl<'a> StokesSystem<'a> {
     ///
     /// The initial guess is the previous solution x_k or, with `extrapolate` = s > 0, the
     /// linear extrapolation x_k + s(x_k − x_{k−1}) (s = Δt_new/Δt_old when the data move
-    /// smoothly in time), whichever has the smaller residual: two products with the
-    /// matrix, together about a fifth of a preconditioner application.
+    /// smoothly in time), whichever has the smaller residual; GMRES starts from that
+    /// residual, so the choice costs one product with the matrix (a third of an
+    /// iteration).
     pub fn solve_iterative(
         &mut self,
         rtol: f64,
@@ -669,24 +675,29 @@ impl<'a> StokesSystem<'a> {
             self.refactor();
         }
         let n = self.matrix.n();
+        let residual = |m: &SparseMatrix, x: &[f64], r: &mut [f64], b: &[f64]| {
+            m.mul_symmetric(x, r);
+            r.iter_mut().zip(b).for_each(|(r, b)| *r = b - *r);
+            crate::linalg::norm(r)
+        };
+        // The residuals of both guesses are kept: GMRES starts from the chosen one's.
+        let r_keep = residual(&self.matrix, &self.x, &mut self.residual_keep, &self.rhs);
+        let mut use_guess = false;
         if extrapolate > 0.0 && self.counters.solves >= 2 {
-            let residual = |m: &SparseMatrix, x: &[f64], r: &mut [f64], b: &[f64]| {
-                m.mul_symmetric(x, r);
-                r.iter_mut().zip(b).for_each(|(r, b)| *r -= b);
-                crate::linalg::norm(r)
-            };
             for ((g, x), p) in self.guess.iter_mut().zip(&self.x).zip(&self.x_prev) {
                 *g = x + extrapolate * (x - p);
             }
-            // x_prev ← x_k; it is free meanwhile, so it holds the residuals.
-            let r_extra = residual(&self.matrix, &self.guess, &mut self.x_prev, &self.rhs);
-            let r_keep = residual(&self.matrix, &self.x, &mut self.x_prev, &self.rhs);
-            self.x_prev.copy_from_slice(&self.x);
-            if r_extra < r_keep {
-                self.x.copy_from_slice(&self.guess);
-            }
-        } else {
-            self.x_prev.copy_from_slice(&self.x);
+            let r_extra = residual(
+                &self.matrix,
+                &self.guess,
+                &mut self.residual_guess,
+                &self.rhs,
+            );
+            use_guess = r_extra < r_keep;
+        }
+        self.x_prev.copy_from_slice(&self.x);
+        if use_guess {
+            self.x.copy_from_slice(&self.guess);
         }
         let mut gmres = self.gmres.take().unwrap_or_else(|| Gmres::new(n, 30));
         let mut total = SolveStats::default();
@@ -697,11 +708,16 @@ impl<'a> StokesSystem<'a> {
                 300
             };
             let (matrix, factor, scratch) = (&self.matrix, &self.factor, &mut self.scratch);
-            let stats = gmres.solve(
+            let stats = gmres.solve_from(
                 |x, y| matrix.mul_symmetric(x, y),
                 |v| factor.solve_with(v, scratch),
                 &self.rhs,
                 &mut self.x,
+                (attempt == 0).then_some(if use_guess {
+                    &self.residual_guess
+                } else {
+                    &self.residual_keep
+                }),
                 rtol,
                 cap,
             );
