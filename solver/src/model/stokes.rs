@@ -848,21 +848,14 @@ mod tests {
             .values
             .iter()
             .fold(0.0f64, |a, v| a.max(v.abs()));
-        let worst = reference
-            .matrix
-            .values
-            .iter()
-            .zip(&cached.matrix.values)
-            .fold(0.0f64, |a, (r, c)| a.max((r - c).abs()));
+        let max_diff =
+            |a: &[f64], b: &[f64]| (a.iter().zip(b)).fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
+        let worst = max_diff(&reference.matrix.values, &cached.matrix.values);
         assert!(
             worst <= 1e-13 * scale,
             "matrix differs by {worst:e} (scale {scale:e})"
         );
-        let rhs_diff = reference
-            .rhs
-            .iter()
-            .zip(&cached.rhs)
-            .fold(0.0f64, |a, (r, c)| a.max((r - c).abs()));
+        let rhs_diff = max_diff(&reference.rhs, &cached.rhs);
         assert!(rhs_diff <= 1e-14, "right-hand side differs by {rhs_diff:e}");
         // The viscous part is not trivially zero: a different viscosity changes it.
         cached.assemble_nodal(
@@ -871,12 +864,7 @@ mod tests {
             force,
             |q| cut.quad.x[q].x,
         );
-        let changed = reference
-            .matrix
-            .values
-            .iter()
-            .zip(&cached.matrix.values)
-            .fold(0.0f64, |a, (r, c)| a.max((r - c).abs()));
+        let changed = max_diff(&reference.matrix.values, &cached.matrix.values);
         assert!(changed > 1e-3 * scale, "{changed:e}");
     }
 }
