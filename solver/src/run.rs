@@ -472,7 +472,11 @@ mod tests {
     #[test]
     fn an_nsch_run_conserves_area_and_its_total_energy_never_rises() {
         let mut out = Collect::default();
-        let s = run(&small_nsch(0.2), &mut out).unwrap();
+        // GMRES to 1e-6, so that the rotation moments are checked against a tolerance
+        // far below the flow (at the default 1e-4 they measure 1.6·rtol·|u|max·|Γ|).
+        let mut cfg = small_nsch(0.2);
+        cfg.discretization.stokes_rtol = 1e-6;
+        let s = run(&cfg, &mut out).unwrap();
         let f = s.flow.as_ref().expect("nsch records its flow");
         assert!(s.area_fraction_drift < 1e-10, "{}", s.area_fraction_drift);
         let a0 = out.samples[0].area_fraction;
@@ -498,12 +502,10 @@ mod tests {
             "‖u·n‖ = {} vs |u|max = {speed_r}",
             last.normal_velocity_l2
         );
-        // No rigid rotation beyond the GMRES tolerance: the multiplier rows are part of
-        // the residual GMRES reduces to rtol‖b‖. Measured 1.6·rtol·|u|max·|Γ| at the
-        // default rtol = 1e-4, a rigid rotation of ~0.02 % of the flow speed.
+        // No rigid rotation, to the GMRES tolerance relative to the data.
         let rtol = s.config.discretization.stokes_rtol;
         assert!(
-            f.max_rotation_moment < 10.0 * rtol * speed_r * area,
+            f.max_rotation_moment < rtol * speed_r * area,
             "{} vs |u|max·|Γ| = {}",
             f.max_rotation_moment,
             speed_r * area

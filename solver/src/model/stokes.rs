@@ -475,10 +475,10 @@ impl<'a> StokesSystem<'a> {
     ) {
         let t0 = Instant::now();
         let forms = self.forms();
-        let mut b = vec![0.0; self.space.n_dofs()];
+        let n_fe = self.space.n_dofs();
         let element = self.element.get_or_insert_with(|| self.asm.new_matrix());
         self.asm
-            .assemble_matrix_and_vector(element, &mut b, |t, l, rhs| {
+            .assemble_matrix_and_vector(element, &mut self.rhs[..n_fe], |t, l, rhs| {
                 *l = [[0.0; 34]; 34];
                 *rhs = [0.0; 34];
                 forms.fixed(t, l);
@@ -489,7 +489,7 @@ impl<'a> StokesSystem<'a> {
         for (k, &e) in self.element_to_matrix.iter().enumerate() {
             m[e as usize] = element.values[k];
         }
-        self.fill_constraints_and_rhs(&b);
+        self.fill_constraints_and_targets();
         self.counters.assemblies += 1;
         self.counters.assemble_s += t0.elapsed().as_secs_f64();
     }
@@ -545,7 +545,8 @@ impl<'a> StokesSystem<'a> {
         (self.matrix.values.par_iter_mut())
             .zip(&cache.fixed)
             .for_each(|(v, f)| *v = *f);
-        let mut b = vec![0.0; self.space.n_dofs()];
+        let n_fe = self.space.n_dofs();
+        self.rhs[..n_fe].iter_mut().for_each(|v| *v = 0.0);
         let zero = |_: usize| 0.0;
         let kernel = |t: usize, l: &mut [[f64; 34]; 34], rhs: &mut [f64; 34]| {
             match nodal_viscosity(t) {
@@ -569,10 +570,14 @@ impl<'a> StokesSystem<'a> {
         // SAFETY: `scatter` composes the element pattern's scatter with the injective
         // map of element entries into the extended matrix.
         unsafe {
-            self.asm
-                .add_matrix_and_vector(&mut self.matrix.values, &cache.scatter, &mut b, kernel)
+            self.asm.add_matrix_and_vector(
+                &mut self.matrix.values,
+                &cache.scatter,
+                &mut self.rhs[..n_fe],
+                kernel,
+            )
         };
-        self.shift_pressure_and_set_rhs(&b);
+        self.shift_pressure_and_set_targets();
         self.counters.assemblies += 1;
         self.counters.assemble_s += t0.elapsed().as_secs_f64();
     }
@@ -604,18 +609,18 @@ impl<'a> StokesSystem<'a> {
         }
     }
 
-    fn fill_constraints_and_rhs(&mut self, b: &[f64]) {
+    fn fill_constraints_and_targets(&mut self) {
         let mut values = std::mem::take(&mut self.matrix.values);
         self.fill_constraints(&mut values);
         self.matrix.values = values;
-        self.shift_pressure_and_set_rhs(b);
+        self.shift_pressure_and_set_targets();
     }
 
     /// The pressure Schur complement is singular along constants until the mean
     /// multiplier (eliminated last) enters; a shift of 1e-10 relative on the pressure
     /// diagonal keeps every pivot of the elimination away from zero. Then the
-    /// right-hand side from the element load `b` and the constraint targets.
-    fn shift_pressure_and_set_rhs(&mut self, b: &[f64]) {
+    /// multiplier rows of the right-hand side (the FE rows hold the element load).
+    fn shift_pressure_and_set_targets(&mut self) {
         let n_fe = self.space.n_dofs();
         let n_vel = self.n_velocity();
         let m = &mut self.matrix;
@@ -630,7 +635,6 @@ impl<'a> StokesSystem<'a> {
             let k = p.find(i, i).expect("pressure diagonal");
             m.values[k] -= 1e-10 * scale * self.constraints[3][i] / area;
         }
-        self.rhs[..n_fe].copy_from_slice(b);
         self.rhs[n_fe..n_fe + 3].copy_from_slice(&self.rotation_target);
         self.rhs[n_fe + 3] = 0.0;
     }
