@@ -253,6 +253,12 @@ impl RunConfig {
                 "must be a non-negative number (0: every step)",
             ));
         }
+        if !(d.flow_stabilization >= 0.0 && d.flow_stabilization.is_finite()) {
+            e.push(err(
+                "discretization.flow_stabilization",
+                "must be a non-negative number (0: explicit coupling)",
+            ));
+        }
         if !(d.stokes_rtol > 0.0 && d.stokes_rtol < 1.0) {
             e.push(err("discretization.stokes_rtol", "must be in (0, 1)"));
         }
@@ -333,12 +339,13 @@ mod tests {
 
     #[test]
     fn every_bad_value_is_reported_with_its_field() {
-        let c = RunConfig {
+        let mut c = RunConfig {
             level: 9,
             area_fraction: 1.5,
             dt_min_s: 10.0,
             ..RunConfig::default()
         };
+        c.discretization.flow_stabilization = -1.0;
         let fields: Vec<String> = c
             .validate()
             .unwrap_err()
@@ -348,5 +355,6 @@ mod tests {
         assert!(fields.contains(&"level".to_string()));
         assert!(fields.contains(&"area_fraction".to_string()));
         assert!(fields.contains(&"dt_min_s".to_string()));
+        assert!(fields.contains(&"discretization.flow_stabilization".to_string()));
     }
 }

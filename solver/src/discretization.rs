@@ -45,6 +45,12 @@ pub struct Discretization {
     /// τ_B = ν h²/(Σ'ε̂²), ν the smaller viscosity (`model::flow::coupling_time`): a velocity held over such
     /// steps oscillates.
     pub flow_lag_step_limit: f64,
+    /// Multiple A of the semi-implicit flow coupling γ = A·Σ'/(4ν_min) in the
+    /// Cahn–Hilliard step (`model::ch`, "Flow coupling"): A ≥ 1 bounds the flow's
+    /// transport operator, which makes the lagged-velocity step energy-stable at any
+    /// Δt; 0 is the plain explicit coupling, stable only for steps ≲ 8 τ_B. Steps
+    /// below 4 τ_B, where that coupling is stable alone, get it scaled by τ/(4 τ_B).
+    pub flow_stabilization: f64,
     /// Relative residual of the Stokes GMRES solves. 1e-4 is two orders below the
     /// velocity change the lagging above tolerates; at level 4 (0 → 300 s) it gave the
     /// same steps and energies to 7 digits at t ≤ 100 s as 1e-6, with 29 % fewer
@@ -69,6 +75,7 @@ impl Default for Discretization {
             flow_update_tol: 0.1,
             flow_displacement_tol: 0.05,
             flow_lag_step_limit: 0.5,
+            flow_stabilization: 1.0,
             stokes_rtol: 1e-4,
             stokes_refactor_after: 20,
         }

@@ -176,6 +176,10 @@ fn run_on_pool(config: &RunConfig, observer: &mut dyn RunObserver) -> Result<Run
             scaled.eps,
         )
     });
+    if let Some(flow) = &flow {
+        let (gamma, tau_full) = flow.coupling();
+        model.set_flow_coupling(gamma, tau_full);
+    }
     let obs = Observer::new(&fe, scaled.area_from_um2(config.min_domain_area_um2));
     let mut state = model.initial_state(c0);
     let setup_s = start.elapsed().as_secs_f64();
@@ -227,9 +231,14 @@ fn run_on_pool(config: &RunConfig, observer: &mut dyn RunObserver) -> Result<Run
             let (tau, lands) = OutputSchedule::clip_step(state.t, dt, stop);
             let err = model.attempt(&state, tau);
             if !err.is_finite() {
+                let reason = if err.is_nan() {
+                    format!("the Cahn–Hilliard solve did not converge at Δt = {tau} s")
+                } else {
+                    format!("error estimate {err} at Δt = {tau} s")
+                };
                 return Err(RunError::Diverged {
                     t_s: state.t,
-                    reason: format!("error estimate {err} at Δt = {tau} s"),
+                    reason,
                 });
             }
             match controller.decide(tau, err) {
@@ -545,6 +554,59 @@ mod tests {
             a.max_speed_um_s,
             b.max_speed_um_s
         );
+    }
+
+    /// Fixed steps of 10 s from six rafts at level 3 (8.6 τ_B, beyond the ~8 τ_B the
+    /// explicit coupling tolerates), the flow solved every step: with the coupling
+    /// explicit (A = 0) the total energy rises within ten steps (measured: from the
+    /// fifth on); the semi-implicit coupling (`model::ch`, "Flow coupling") lets it
+    /// fall at every step and keeps ∫c exact.
+    #[test]
+    fn the_semi_implicit_coupling_keeps_steps_beyond_the_coupling_time_stable() {
+        let with = |a: f64| {
+            let mut cfg = RunConfig {
+                model: Model::Nsch,
+                level: 3,
+                initial_condition: InitialCondition::Rafts { k: 6 },
+                t_final_s: 100.0,
+                output_every_s: 10.0,
+                dt_initial_s: 10.0,
+                dt_min_s: 10.0,
+                dt_max_s: 10.0,
+                ..RunConfig::default()
+            };
+            cfg.discretization.flow_update_tol = 0.0;
+            cfg.discretization.flow_stabilization = a;
+            let mut out = Collect::default();
+            let s = run(&cfg, &mut out).unwrap();
+            (cfg, out.samples, s)
+        };
+        let rises = |samples: &[Sample]| {
+            samples
+                .windows(2)
+                .filter(|w| w[1].energy_total > w[0].energy_total)
+                .count()
+        };
+        let (cfg, explicit, s) = with(0.0);
+        let scaled = cfg.scaled();
+        let params = FlowParams::from_scaled(&scaled, false);
+        let tau_b = crate::model::flow::coupling_time(&params, s.mesh.h, scaled.eps);
+        assert!(
+            cfg.dt_min_s > 8.0 * tau_b,
+            "Δt = {} s, τ_B = {tau_b} s",
+            cfg.dt_min_s
+        );
+        assert_eq!(s.steps, 10);
+        assert!(rises(&explicit) > 0, "the explicit coupling stayed stable");
+        let (_, semi, s) = with(RunConfig::default().discretization.flow_stabilization);
+        assert_eq!(
+            rises(&semi),
+            0,
+            "{:?}",
+            semi.iter().map(|s| s.energy_total).collect::<Vec<_>>()
+        );
+        assert!(semi.last().unwrap().energy_total < semi[0].energy_total);
+        assert!(s.area_fraction_drift < 1e-10, "{}", s.area_fraction_drift);
     }
 
     /// Integer fields identical, floats to 1e-9 relative: run alone the two series are

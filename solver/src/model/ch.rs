@@ -33,6 +33,35 @@
 //! (solver.md §7). The BDF1 and BDF2 systems of a step depend only on old data, so they
 //! are assembled and solved side by side on two threads, sharing the factorization
 //! (each triangular solve is memory-bound and single-threaded).
+//!
+//! Flow coupling (`nsch`): the transport (c* u, ∇v) uses the velocity of the last flow
+//! solve, a delayed explicit treatment of the flow's feedback on c. On its own it is
+//! stable only for steps up to ~8–10 τ_B (`model::flow::coupling_time`; at level 4
+//! max|u| grew ×1.25 per step at 3–3.5 s, and Δt cycled around 2–3 s with rejections
+//! where the published runs take 4 s). The step therefore adds the semi-implicit term
+//!
+//!   τ_e γ (|P∇c*|² (μ − μⁿ − mean_w(μ − μⁿ)), v),   γ = A·Σ'/(4ν_min),
+//!
+//! to the c equation (μ at the new level, μⁿ of the current state, mean_w the
+//! |P∇c*|²-weighted mean). Why it works: the quasi-static velocity is u = −Σ'S⁻¹(c∇μ),
+//! so the transport acts on μ as the operator F: μ ↦ Σ'⟨S⁻¹(c∇μ), c∇·⟩. Only the
+//! solenoidal part of the force drives u and c∇μ = ∇(c(μ − m)) − (μ − m)∇c, and on the
+//! unit sphere 2‖E(u)‖² ≥ 4‖u‖² for solenoidal u without rigid rotation (the ℓ = 2
+//! Stokes eigenvalue), so ⟨Fμ, μ⟩ ≤ Σ'/(4ν_min)·∫|P∇c|²(μ − m)² for every constant m:
+//! the added term B with A ≥ 1 bounds F. The step then treats F(μⁿ) explicitly and the
+//! increment B(μ − μⁿ) implicitly, the classical stabilized semi-implicit splitting, and
+//! the energy plus τ/2·⟨(B − F)μ, μ⟩ does not grow for any Δt (as for the β term). The
+//! added term is O(τ) and vanishes as the step shrinks. Below 4 τ_B the explicit
+//! coupling is stable on its own and the term only adds error (the step control sees
+//! it: with γ in full at every step, level 5 needed 22 % more steps to t = 20 s), so
+//! there γ is scaled by τ/(4 τ_B); the term is then O(τ²), and the proof above covers
+//! steps from 4 τ_B on (shorter ones rest on the measured bound). The weighted mean is removed
+//! so that B annihilates constants and ∫c stays exactly conserved. That mean is a
+//! rank-one term −u uᵀ/(1ᵀu), u = γM_w 1: it is applied in GMRES's matrix–vector
+//! product and left out of the factorization (one Krylov vector at most). Measured at
+//! level 3 from six rafts with fixed steps of 10 s (8.6 τ_B), flow solved every step:
+//! with A = 0 the total energy rose from the fifth step on (4.60 → 8.73 by step 9), and
+//! with 20 s steps the run diverged; with A = 1 it fell at every step.
 
 use crate::assembly::{Pattern, SparseMatrix, local};
 use crate::discretization::{Discretization, SurfaceP1};
@@ -112,6 +141,9 @@ struct Shared<'a> {
     block_map: Vec<[u32; 4]>,
     /// Velocity at the surface quadrature points (None: u = 0).
     velocity: Option<Vec<Vector3<f64>>>,
+    /// γ of the semi-implicit flow coupling γ|P∇c*|²(μ − μⁿ) (module docs; 0: off)
+    /// and the step from which it acts in full (below it is scaled by τ/τ_full).
+    coupling: (f64, f64),
     source: Option<Box<SourceFn>>,
 }
 
@@ -127,6 +159,9 @@ struct Slot {
     work: Vec<f64>,
     gmres: Gmres,
     scratch: SolveScratch,
+    /// u = γ M_w 1 and τ_e/(1ᵀu) of the coupling's rank-one part (0: none).
+    rank_one: Vec<f64>,
+    rank_one_scale: f64,
     assemble_s: f64,
     solve_s: f64,
     iterations: u64,
@@ -153,6 +188,18 @@ pub struct ChModel<'a> {
     factor_s: f64,
     factorizations: u64,
     step_s: f64,
+}
+
+/// |P_h∇c|² on tet t (P1: constant per tet; P_h from the facet normal).
+fn surface_gradient_squared(
+    cut: &crate::cut::CutMesh,
+    dofs: &[u32; 4],
+    t: usize,
+    c: &[f64],
+) -> f64 {
+    let g = local::gradient(cut, dofs, t, c);
+    let n = cut.normal_h[t];
+    (g - n * n.dot(&g)).norm_squared()
 }
 
 /// Interleaved (c, μ) pattern of a P1 pattern, and where each P1 entry's four copies go.
@@ -214,11 +261,47 @@ impl Shared<'_> {
         let asm = &fe.assembler;
         let d_hat = self.params.diffusivity;
         let c_star = &slot.c_star;
-        // K_m(c*) and (f0'(c*), v) in one pass.
+        let (gamma_full, tau_full) = self.coupling;
+        let gamma = gamma_full * (tau / tau_full).min(1.0);
+        // K_m(c*) (+ γ M_{|P∇c*|²}) and (f0'(c*), v) in one pass.
         asm.assemble_matrix_and_vector(&mut slot.mobility, &mut slot.load, |t, l, b| {
             let d = asm.tet_dofs(t);
-            local::mobility_and_potential(cut, t, &d, c_star, d_hat, l, b)
+            local::mobility_and_potential(cut, t, &d, c_star, d_hat, l, b);
+            if gamma > 0.0 {
+                let w = gamma * surface_gradient_squared(cut, &d, t, c_star);
+                if w > 0.0 {
+                    let mut m = [[0.0; 4]; 4];
+                    local::mass(cut, t, &mut m);
+                    for (li, mi) in l.iter_mut().zip(&m) {
+                        for (a, b) in li.iter_mut().zip(mi) {
+                            *a += w * b;
+                        }
+                    }
+                }
+            }
         });
+        slot.rank_one_scale = 0.0;
+        if gamma > 0.0 {
+            // u = γ M_w 1 and the rank-one part −τ_e u uᵀ/(1ᵀu) of the coupling block,
+            // applied in the matrix–vector product (`solve`).
+            asm.assemble_vector(&mut slot.rank_one, |t, l| {
+                let d = asm.tet_dofs(t);
+                let w = gamma * surface_gradient_squared(cut, &d, t, c_star);
+                *l = [0.0; 4];
+                if w > 0.0 {
+                    for q in cut.quad.range(t) {
+                        let (wq, lam) = (cut.quad.weight[q], &cut.quad.lambda[q]);
+                        for i in 0..4 {
+                            l[i] += w * wq * lam[i];
+                        }
+                    }
+                }
+            });
+            let total: f64 = slot.rank_one.iter().sum();
+            if total > 0.0 {
+                slot.rank_one_scale = tau_e / total;
+            }
+        }
         for (k, m) in self.block_map.iter().enumerate() {
             slot.block.values[m[3] as usize] = tau_e * slot.mobility.values[k];
         }
@@ -232,13 +315,37 @@ impl Shared<'_> {
         for i in 0..n {
             slot.rhs[2 * i + 1] = slot.work[i];
         }
-        if let Some(u) = &self.velocity {
+        if self.velocity.is_some() || gamma > 0.0 {
+            // (c* u, ∇v) + γ(|P∇c*|² μⁿ, v): the stale velocity's transport and the
+            // explicit half of the semi-implicit coupling.
+            let u = self.velocity.as_deref();
             asm.assemble_vector(&mut slot.load, |t, l| {
                 let d = asm.tet_dofs(t);
-                local::transport(cut, t, |q| u[q] * local::interpolate(cut, &d, q, c_star), l)
+                *l = [0.0; 4];
+                if let Some(u) = u {
+                    let flux = |q| u[q] * local::interpolate(cut, &d, q, c_star);
+                    local::transport(cut, t, flux, l);
+                }
+                if gamma > 0.0 {
+                    let w = gamma * surface_gradient_squared(cut, &d, t, c_star);
+                    if w > 0.0 {
+                        let mut m = [[0.0; 4]; 4];
+                        local::mass(cut, t, &mut m);
+                        let mu = d.map(|i| state.mu[i as usize]);
+                        for (li, mi) in l.iter_mut().zip(&m) {
+                            *li += w * (0..4).map(|j| mi[j] * mu[j]).sum::<f64>();
+                        }
+                    }
+                }
             });
             for i in 0..n {
                 slot.rhs[2 * i + 1] += tau_e * slot.load[i];
+            }
+            if slot.rank_one_scale > 0.0 {
+                let um = crate::linalg::dot(&slot.rank_one, &state.mu);
+                for i in 0..n {
+                    slot.rhs[2 * i + 1] -= slot.rank_one_scale * um * slot.rank_one[i];
+                }
             }
         }
         if let Some(f) = &self.source {
@@ -259,8 +366,19 @@ impl Shared<'_> {
         let t0 = Instant::now();
         let block = &slot.block;
         let scratch = &mut slot.scratch;
+        let (u, kappa) = (&slot.rank_one, slot.rank_one_scale);
         let stats = slot.gmres.solve(
-            |x, y| block.mul_symmetric(x, y),
+            |x, y| {
+                block.mul_symmetric(x, y);
+                if kappa > 0.0 {
+                    // The coupling's rank-one part on the (c-equation, μ) block; the
+                    // factorization leaves it out (one extra Krylov vector at most).
+                    let ux: f64 = u.iter().enumerate().map(|(i, u)| u * x[2 * i + 1]).sum();
+                    for (i, u) in u.iter().enumerate() {
+                        y[2 * i + 1] -= kappa * ux * u;
+                    }
+                }
+            },
             |v| factor.solve_with(v, scratch),
             &slot.rhs,
             &mut slot.z,
@@ -329,6 +447,8 @@ impl<'a> ChModel<'a> {
             work: vec![0.0; n],
             gmres: Gmres::new(2 * n, 40),
             scratch: factor.new_scratch(),
+            rank_one: vec![0.0; n],
+            rank_one_scale: 0.0,
             assemble_s: 0.0,
             solve_s: 0.0,
             iterations: 0,
@@ -346,6 +466,7 @@ impl<'a> ChModel<'a> {
                 lumped,
                 block_map,
                 velocity: None,
+                coupling: (0.0, 1.0),
                 source: None,
             },
             signs,
@@ -378,6 +499,13 @@ impl<'a> ChModel<'a> {
             Some(v) => v.copy_from_slice(u),
             None => self.shared.velocity = Some(u.to_vec()),
         }
+    }
+
+    /// Makes the flow coupling semi-implicit with stiffness γ in full from steps of
+    /// `tau_full` on, scaled by τ/τ_full below (module docs, "Flow coupling"; γ = 0
+    /// switches it off). Takes effect from the next attempt.
+    pub fn set_flow_coupling(&mut self, gamma: f64, tau_full: f64) {
+        self.shared.coupling = (gamma.max(0.0), tau_full.max(f64::MIN_POSITIVE));
     }
 
     /// A source term f(x, t) on the right-hand side of the c equation.
@@ -465,8 +593,9 @@ impl<'a> ChModel<'a> {
     }
 
     /// Solves the systems of the slots in `which` (assembled already, guesses in their
-    /// `z`), refactoring once if one of them exceeds the iteration cap.
-    fn solve_slots(&mut self, both: bool) {
+    /// `z`), refactoring once if one of them exceeds the iteration cap. False when
+    /// GMRES fails even with a fresh factorization (a diverging run).
+    fn solve_slots(&mut self, both: bool) -> bool {
         if !self.factor_ready {
             self.refactor(if both { 1 } else { 0 });
         }
@@ -490,19 +619,21 @@ impl<'a> ChModel<'a> {
                 )
             };
             if r0.converged && r1.converged {
-                return;
+                return true;
             }
-            assert!(
-                attempt == 0,
-                "GMRES did not converge with a fresh factorization: {r0:?} {r1:?}"
-            );
+            if attempt == 1 {
+                tracing::debug!(?r0, ?r1, "CH GMRES failed with a fresh factorization");
+                return false;
+            }
             self.refactor(if both && !r1.converged { 1 } else { 0 });
         }
+        false
     }
 
     /// One step attempt of size `tau` from `state`: the BDF1 solution into (c1, μ1) and,
     /// once a previous step exists, the BDF2 solution into (c2, μ2), side by side.
-    /// Returns the error estimate (0 for the very first step, which is BDF1 only).
+    /// Returns the error estimate (0 for the very first step, which is BDF1 only), NaN
+    /// when the linear solve failed.
     pub fn attempt(&mut self, state: &ChState, tau: f64) -> f64 {
         let t0 = Instant::now();
         let n = self.n_dofs();
@@ -542,7 +673,10 @@ impl<'a> ChModel<'a> {
                 None => shared.assemble(s0, Scheme::Bdf1, tau, state),
             }
         }
-        self.solve_slots(both);
+        if !self.solve_slots(both) {
+            self.step_s += t0.elapsed().as_secs_f64();
+            return f64::NAN;
+        }
         let (shared, [s0, s1]) = (&self.shared, &mut self.slots);
         shared.extract(s0, &mut self.c1, &mut self.mu1);
         let err = if both {
@@ -581,7 +715,10 @@ impl<'a> ChModel<'a> {
             slot.z[2 * i + 1] = state.mu[i];
         }
         self.shared.assemble(&mut self.slots[0], scheme, tau, state);
-        self.solve_slots(false);
+        assert!(
+            self.solve_slots(false),
+            "GMRES did not converge with a fresh factorization"
+        );
         let mut c = std::mem::take(&mut self.c1);
         let mut mu = std::mem::take(&mut self.mu1);
         self.shared.extract(&mut self.slots[0], &mut c, &mut mu);

@@ -40,7 +40,12 @@
 //! of 177 by t = 100 s). Solving every step does not make the coupling implicit: the
 //! step still moves c with the velocity of the c before it, and at level 4 (t > 1500 s)
 //! steps beyond ~8–10 τ_B amplified max|u| (×1.25 per step at 3–3.5 s, ×1.6 at 4 s;
-//! ×0.8 at 1.5–2 s), so Δt cycles around that bound with rejections.
+//! ×0.8 at 1.5–2 s), so Δt cycled around that bound with rejections. The semi-implicit
+//! term of `model::ch` ("Flow coupling", `flow_stabilization`) removes that bound for
+//! steps that re-solve the flow: level 4 to 4000 s then takes 4 s steps from t ≈ 500 s
+//! on, with 85 rejections instead of 638. It does not make holding the velocity over
+//! long steps safe (its explicit part is the held velocity): with the step rule off,
+//! level 3 to 4000 s rejected 1,731 steps (A = 1) and 1,851 (A = 0), against 24.
 //! Each re-solve is GMRES from the better of the previous solution and its linear
 //! extrapolation in time, preconditioned by the latest factorization, refactorized
 //! before the next solve when the iteration count passes `stokes_refactor_after`.
@@ -129,6 +134,10 @@ pub fn coupling_time(params: &FlowParams, h: f64, eps: f64) -> f64 {
     }
 }
 
+/// Steps, in units of τ_B, from which the semi-implicit coupling acts in full: the
+/// explicit coupling alone amplified the velocity from 8–10 τ_B on (module docs).
+pub const FULL_COUPLING: f64 = 4.0;
+
 /// The flow solver of a run: the Stokes system, the velocity at the Cahn–Hilliard
 /// quadrature points and the lagging policy.
 pub struct Flow<'a> {
@@ -143,6 +152,10 @@ pub struct Flow<'a> {
     step_limit: f64,
     rtol: f64,
     refactor_after: usize,
+    /// γ of the semi-implicit coupling and the step from which it acts in full
+    /// (`coupling`).
+    coupling: f64,
+    coupling_full_step: f64,
     /// Tet of every surface quadrature point.
     quad_tet: Vec<u32>,
     /// c and t at the last solve.
@@ -202,6 +215,9 @@ impl<'a> Flow<'a> {
             displacement: disc.flow_displacement_tol * eps,
             rtol: disc.stokes_rtol,
             refactor_after: disc.stokes_refactor_after,
+            coupling: disc.flow_stabilization * params.korteweg
+                / (4.0 * params.viscosity_lo.min(params.viscosity_ld)),
+            coupling_full_step: FULL_COUPLING * coupling_time(&params, fe.h(), eps),
             quad_tet,
             c_flow: vec![0.0; fe.n_dofs()],
             t_flow: 0.0,
@@ -233,6 +249,15 @@ impl<'a> Flow<'a> {
 
     pub fn counters(&self) -> StokesCounters {
         self.stokes.counters
+    }
+
+    /// γ = A·Σ'/(4ν_min) of the semi-implicit coupling (`model::ch`, "Flow coupling"),
+    /// and the step FULL_COUPLING·τ_B from which it acts in full. On the unit sphere
+    /// 2‖E(u)‖² ≥ 4‖u‖² for divergence-free u without rigid rotation (the ℓ = 2 Stokes
+    /// eigenvalue), so the flow's transport operator μ ↦ Σ'⟨S⁻¹(c∇μ), c∇μ⟩ is at most
+    /// Σ'/(4ν_min)·∫|P∇c|²(μ − μ̄)².
+    pub fn coupling(&self) -> (f64, f64) {
+        (self.coupling, self.coupling_full_step)
     }
 
     /// The latest velocity at the surface quadrature points (for the transport term).
