@@ -159,6 +159,8 @@ struct Slot {
     work: Vec<f64>,
     gmres: Gmres,
     scratch: SolveScratch,
+    /// γ|P∇c*|² per tet of the latest assembly (the coupling's weight w).
+    weight: Vec<f64>,
     /// u = γ M_w 1 and τ_e/(1ᵀu) of the coupling's rank-one part (0: none).
     rank_one: Vec<f64>,
     rank_one_scale: f64,
@@ -263,12 +265,19 @@ impl Shared<'_> {
         let c_star = &slot.c_star;
         let (gamma_full, tau_full) = self.coupling;
         let gamma = gamma_full * (tau / tau_full).min(1.0);
+        // γ|P∇c*|² per tet, computed once for the three passes below.
+        if gamma > 0.0 {
+            for (t, w) in slot.weight.iter_mut().enumerate() {
+                *w = gamma * surface_gradient_squared(cut, &asm.tet_dofs(t), t, c_star);
+            }
+        }
+        let weight = &slot.weight;
         // K_m(c*) (+ γ M_{|P∇c*|²}) and (f0'(c*), v) in one pass.
         asm.assemble_matrix_and_vector(&mut slot.mobility, &mut slot.load, |t, l, b| {
             let d = asm.tet_dofs(t);
             local::mobility_and_potential(cut, t, &d, c_star, d_hat, l, b);
             if gamma > 0.0 {
-                let w = gamma * surface_gradient_squared(cut, &d, t, c_star);
+                let w = weight[t];
                 if w > 0.0 {
                     let mut m = [[0.0; 4]; 4];
                     local::mass(cut, t, &mut m);
@@ -285,8 +294,7 @@ impl Shared<'_> {
             // u = γ M_w 1 and the rank-one part −τ_e u uᵀ/(1ᵀu) of the coupling block,
             // applied in the matrix–vector product (`solve`).
             asm.assemble_vector(&mut slot.rank_one, |t, l| {
-                let d = asm.tet_dofs(t);
-                let w = gamma * surface_gradient_squared(cut, &d, t, c_star);
+                let w = weight[t];
                 *l = [0.0; 4];
                 if w > 0.0 {
                     for q in cut.quad.range(t) {
@@ -327,7 +335,7 @@ impl Shared<'_> {
                     local::transport(cut, t, flux, l);
                 }
                 if gamma > 0.0 {
-                    let w = gamma * surface_gradient_squared(cut, &d, t, c_star);
+                    let w = weight[t];
                     if w > 0.0 {
                         let mut m = [[0.0; 4]; 4];
                         local::mass(cut, t, &mut m);
@@ -447,6 +455,7 @@ impl<'a> ChModel<'a> {
             work: vec![0.0; n],
             gmres: Gmres::new(2 * n, 40),
             scratch: factor.new_scratch(),
+            weight: vec![0.0; fe.mesh.n_tets()],
             rank_one: vec![0.0; n],
             rank_one_scale: 0.0,
             assemble_s: 0.0,

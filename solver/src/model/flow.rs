@@ -42,10 +42,11 @@
 //! steps beyond ~8–10 τ_B amplified max|u| (×1.25 per step at 3–3.5 s, ×1.6 at 4 s;
 //! ×0.8 at 1.5–2 s), so Δt cycled around that bound with rejections. The semi-implicit
 //! term of `model::ch` ("Flow coupling", `flow_stabilization`) removes that bound for
-//! steps that re-solve the flow: level 4 to 4000 s then takes 4 s steps from t ≈ 500 s
-//! on, with 85 rejections instead of 638. It does not make holding the velocity over
-//! long steps safe (its explicit part is the held velocity): with the step rule off,
-//! level 3 to 4000 s rejected 1,731 steps (A = 1) and 1,851 (A = 0), against 24.
+//! steps that re-solve the flow: level 4 to 4000 s then takes steps of up to 4 s from
+//! t ≈ 500 s on, with 51 rejections instead of 638. It does not make holding the
+//! velocity over long steps safe (its explicit part is the held velocity): with the step
+//! rule off, level 3 to 4000 s rejected 1,731 steps (A = 1) and 1,851 (A = 0), against
+//! 21 with it.
 //! Each re-solve is GMRES from the better of the previous solution and its linear
 //! extrapolation in time, preconditioned by the latest factorization, refactorized
 //! before the next solve when the iteration count passes `stokes_refactor_after`.
