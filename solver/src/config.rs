@@ -259,6 +259,15 @@ impl RunConfig {
                 "must be a non-negative number (0: explicit coupling)",
             ));
         }
+        if !(d.krylov_rtol > 0.0 && d.krylov_rtol < 1.0) {
+            e.push(err("discretization.krylov_rtol", "must be in (0, 1)"));
+        }
+        if d.krylov_refactor_after == 0 {
+            e.push(err(
+                "discretization.krylov_refactor_after",
+                "must be at least 1",
+            ));
+        }
         if !(d.stokes_rtol > 0.0 && d.stokes_rtol < 1.0) {
             e.push(err("discretization.stokes_rtol", "must be in (0, 1)"));
         }
@@ -346,6 +355,8 @@ mod tests {
             ..RunConfig::default()
         };
         c.discretization.flow_stabilization = -1.0;
+        c.discretization.krylov_rtol = 0.0;
+        c.discretization.krylov_refactor_after = 0;
         let fields: Vec<String> = c
             .validate()
             .unwrap_err()
@@ -355,6 +366,8 @@ mod tests {
         assert!(fields.contains(&"level".to_string()));
         assert!(fields.contains(&"area_fraction".to_string()));
         assert!(fields.contains(&"dt_min_s".to_string()));
-        assert!(fields.contains(&"discretization.flow_stabilization".to_string()));
+        for f in ["flow_stabilization", "krylov_rtol", "krylov_refactor_after"] {
+            assert!(fields.contains(&format!("discretization.{f}")), "{f}");
+        }
     }
 }

@@ -112,6 +112,9 @@ pub struct RunSummary {
     pub initial_draws: usize,
     pub steps: u64,
     pub rejected_steps: u64,
+    /// Attempts whose Cahn–Hilliard solve failed and were redone at a quarter of the
+    /// step (counted in `rejected_steps` too).
+    pub failed_steps: u64,
     pub outputs: usize,
     pub setup_s: f64,
     pub wall_s: f64,
@@ -198,7 +201,7 @@ fn run_on_pool(config: &RunConfig, observer: &mut dyn RunObserver) -> Result<Run
     let minority_is_lo = config.area_fraction < 0.5;
 
     let mut dt = config.dt_initial_s;
-    let (mut steps, mut rejected, mut n_out) = (0u64, 0u64, 0usize);
+    let (mut steps, mut rejected, mut failed, mut n_out) = (0u64, 0u64, 0u64, 0usize);
     let mut last_dt = 0.0;
     let (mut dt_lo, mut dt_hi) = (f64::INFINITY, 0.0f64);
     let a0 = obs.area_fraction(&fe, &state.c);
@@ -231,6 +234,15 @@ fn run_on_pool(config: &RunConfig, observer: &mut dyn RunObserver) -> Result<Run
             let (tau, lands) = OutputSchedule::clip_step(state.t, dt, stop);
             let err = model.attempt(&state, tau);
             if !err.is_finite() {
+                // A failed solve (NaN) or a blown-up solution has no error estimate:
+                // redo the step shorter, as for a rejection, and give up only at Δt_min.
+                if let Some(dt_retry) = controller.after_failure(tau) {
+                    rejected += 1;
+                    failed += 1;
+                    tracing::debug!(t = state.t, tau, err, dt_retry, "step failed, retrying");
+                    dt = dt_retry;
+                    continue;
+                }
                 let reason = if err.is_nan() {
                     format!("the Cahn–Hilliard solve did not converge at Δt = {tau} s")
                 } else {
@@ -372,6 +384,7 @@ fn run_on_pool(config: &RunConfig, observer: &mut dyn RunObserver) -> Result<Run
         initial_draws: draws,
         steps,
         rejected_steps: rejected,
+        failed_steps: failed,
         outputs: n_out,
         setup_s,
         wall_s: start.elapsed().as_secs_f64(),
@@ -467,6 +480,30 @@ mod tests {
         assert_eq!(out.samples[0].domains_lo, 12);
         assert!((out.samples[0].area_fraction - 0.64).abs() < 1e-8);
         assert!((out.samples[1].area_fraction - 0.64).abs() < 1e-8);
+    }
+
+    /// A step whose linear solve fails has no error estimate. It is redone at a quarter
+    /// of Δt, down to Δt_min, and only then reported as diverged. Here a GMRES tolerance
+    /// below round-off makes every solve fail.
+    #[test]
+    fn a_failed_solve_is_retried_at_quarter_steps_down_to_dt_min() {
+        let mut cfg = RunConfig {
+            dt_initial_s: 1.6e-3,
+            dt_min_s: 1e-4,
+            ..small()
+        };
+        cfg.discretization.krylov_rtol = 1e-30;
+        match run(&cfg, &mut Collect::default()) {
+            Err(RunError::Diverged { t_s, reason }) => {
+                assert_eq!(t_s, 0.0);
+                // 1.6e-3 → 4e-4 → 1e-4 = Δt_min, where it gives up.
+                assert_eq!(
+                    reason,
+                    "the Cahn–Hilliard solve did not converge at Δt = 0.0001 s"
+                );
+            }
+            other => panic!("{other:?}"),
+        }
     }
 
     fn small_nsch(t_final_s: f64) -> RunConfig {

@@ -57,6 +57,14 @@ impl Controller {
     }
 }
 
+impl Controller {
+    /// The step to retry with after a step whose linear solve failed (no error estimate
+    /// exists): a quarter of it, at least Δt_min. None at Δt_min: the run cannot go on.
+    pub fn after_failure(&self, dt: f64) -> Option<f64> {
+        (dt > self.dt_min * (1.0 + 1e-12)).then(|| (dt / 4.0).max(self.dt_min))
+    }
+}
+
 /// The output grid: observables are emitted exactly at these times (the stepper
 /// shortens steps to land on them, never interpolates).
 #[derive(Clone, Debug)]
@@ -110,6 +118,14 @@ mod tests {
         assert!(matches!(c.decide(1e-7, 1.0), Decision::Accept { .. }));
         // Never beyond Δt_max.
         assert!(matches!(c.decide(3.9, 1e-12), Decision::Accept { dt_next } if dt_next == 4.0));
+    }
+
+    #[test]
+    fn a_failed_solve_retries_a_quarter_step_down_to_dt_min() {
+        let c = Controller::default();
+        assert_eq!(c.after_failure(4.0), Some(1.0));
+        assert_eq!(c.after_failure(2e-7), Some(1e-7));
+        assert_eq!(c.after_failure(1e-7), None);
     }
 
     #[test]

@@ -65,6 +65,7 @@ fn run_writes_the_time_series_run_metadata_and_snapshots() {
     assert_eq!(run["dofs"], 664);
     assert!(run["steps"].as_u64().unwrap() > 0);
     assert!(run["rejected_steps"].is_u64());
+    assert!(run["failed_steps"].is_u64());
     assert!(run["wall_s"].as_f64().unwrap() > 0.0);
     assert_eq!(run["config"]["level"], 3);
     assert_eq!(run["config"]["area_fraction"], 0.71);

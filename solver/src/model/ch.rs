@@ -31,8 +31,9 @@
 //! between solves, so the factorization of an earlier matrix preconditions GMRES; it is
 //! refactored when GMRES needs more than `krylov_refactor_after` iterations
 //! (solver.md §7). The BDF1 and BDF2 systems of a step depend only on old data, so they
-//! are assembled and solved side by side on two threads, sharing the factorization
-//! (each triangular solve is memory-bound and single-threaded).
+//! are assembled and solved side by side on two threads (each triangular solve is
+//! memory-bound and single-threaded), each with the factorization of its own scheme's
+//! matrix (`Slot`).
 //!
 //! Flow coupling (`nsch`): the transport (c* u, ∇v) uses the velocity of the last flow
 //! solve, a delayed explicit treatment of the flow's feedback on c. On its own it is
@@ -147,9 +148,18 @@ struct Shared<'a> {
     source: Option<Box<SourceFn>>,
 }
 
-/// One linear system of a step (BDF1 or BDF2) with its own workspace.
+/// One linear system of a step (BDF1 or BDF2) with its own workspace and preconditioner.
+///
+/// Each scheme keeps its own factorization: the two matrices differ in τ_e (τ against
+/// τ/α) on the whole μμ block, and with the flow coupling γ|P∇c*|² that block dominates,
+/// so a factor of one system is a poor preconditioner for the other (level 5 with 4-s
+/// steps: GMRES stalled at a relative residual of 2e-3 with the other scheme's factor).
 struct Slot {
     block: SparseMatrix,
+    factor: SymmetricFactor,
+    factor_ready: bool,
+    factor_s: f64,
+    factorizations: u64,
     mobility: SparseMatrix,
     rhs: Vec<f64>,
     z: Vec<f64>,
@@ -175,8 +185,6 @@ struct Slot {
 pub struct ChModel<'a> {
     shared: Shared<'a>,
     signs: Vec<i8>,
-    factor: SymmetricFactor,
-    factor_ready: bool,
     slots: [Slot; 2],
     c_guess: Vec<f64>,
     /// μ^{n−1} (for the extrapolated guess) and the number of accepted steps: μ⁰ = 0
@@ -187,8 +195,6 @@ pub struct ChModel<'a> {
     mu1: Vec<f64>,
     c2: Vec<f64>,
     mu2: Vec<f64>,
-    factor_s: f64,
-    factorizations: u64,
     step_s: f64,
 }
 
@@ -234,6 +240,27 @@ fn node_ordering(p: &Pattern, method: crate::ordering::Ordering) -> Vec<u32> {
         .iter()
         .flat_map(|&i| [2 * i, 2 * i + 1])
         .collect()
+}
+
+/// The outcome reported for a slot that is not solved (already converged or unused).
+const SKIPPED: SolveStats = SolveStats {
+    iterations: 0,
+    relative_residual: 0.0,
+    converged: true,
+};
+
+impl Slot {
+    /// Refactors this slot's preconditioner from its own block matrix.
+    fn refactor(&mut self, signs: &[i8]) {
+        let t0 = Instant::now();
+        let scale = self.block.values.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        self.factor
+            .refactor_ldlt(&self.block, Some(signs), 1e-14 * scale, 1e-10 * scale)
+            .expect("quasi-definite CH block has an LDLᵀ factorization");
+        self.factor_ready = true;
+        self.factorizations += 1;
+        self.factor_s += t0.elapsed().as_secs_f64();
+    }
 }
 
 impl Shared<'_> {
@@ -370,9 +397,9 @@ impl Shared<'_> {
 
     /// GMRES on `slot`'s system from the guess in `slot.z`, preconditioned by `factor`,
     /// at most `max_iter` iterations; the solution stays in `slot.z`.
-    fn solve(&self, slot: &mut Slot, factor: &SymmetricFactor, max_iter: usize) -> SolveStats {
+    fn solve(&self, slot: &mut Slot, max_iter: usize) -> SolveStats {
         let t0 = Instant::now();
-        let block = &slot.block;
+        let (block, factor) = (&slot.block, &slot.factor);
         let scratch = &mut slot.scratch;
         let (u, kappa) = (&slot.rank_one, slot.rank_one_scale);
         let stats = slot.gmres.solve(
@@ -434,35 +461,44 @@ impl<'a> ChModel<'a> {
             block.values[m[2] as usize] = ms.values[k];
         }
         let perm = node_ordering(&fe.assembler.pattern, disc.ordering);
-        let factor = SymmetricFactor::with_precision(
-            bp.symbolic(),
-            Some(&perm),
-            Par::Seq,
-            disc.preconditioner,
-        )
-        .expect("symbolic analysis of the CH block");
+        let new_factor = || {
+            SymmetricFactor::with_precision(
+                bp.symbolic(),
+                Some(&perm),
+                Par::Seq,
+                disc.preconditioner,
+            )
+            .expect("symbolic analysis of the CH block")
+        };
         let signs = (0..2 * n)
             .map(|i| if i % 2 == 0 { -1 } else { 1 })
             .collect();
-        let slot = || Slot {
-            block: block.clone(),
-            mobility: fe.assembler.new_matrix(),
-            rhs: vec![0.0; 2 * n],
-            z: vec![0.0; 2 * n],
-            c_star: vec![0.0; n],
-            c_hist: vec![0.0; n],
-            load: vec![0.0; n],
-            work: vec![0.0; n],
-            gmres: Gmres::new(2 * n, 40),
-            scratch: factor.new_scratch(),
-            weight: vec![0.0; fe.mesh.n_tets()],
-            rank_one: vec![0.0; n],
-            rank_one_scale: 0.0,
-            assemble_s: 0.0,
-            solve_s: 0.0,
-            iterations: 0,
-            solves: 0,
-            max_shift: 0.0,
+        let slot = || {
+            let factor = new_factor();
+            Slot {
+                block: block.clone(),
+                mobility: fe.assembler.new_matrix(),
+                rhs: vec![0.0; 2 * n],
+                z: vec![0.0; 2 * n],
+                c_star: vec![0.0; n],
+                c_hist: vec![0.0; n],
+                load: vec![0.0; n],
+                work: vec![0.0; n],
+                gmres: Gmres::new(2 * n, 40),
+                scratch: factor.new_scratch(),
+                factor,
+                factor_ready: false,
+                factor_s: 0.0,
+                factorizations: 0,
+                weight: vec![0.0; fe.mesh.n_tets()],
+                rank_one: vec![0.0; n],
+                rank_one_scale: 0.0,
+                assemble_s: 0.0,
+                solve_s: 0.0,
+                iterations: 0,
+                solves: 0,
+                max_shift: 0.0,
+            }
         };
         let slots = [slot(), slot()];
         Self {
@@ -479,8 +515,6 @@ impl<'a> ChModel<'a> {
                 source: None,
             },
             signs,
-            factor,
-            factor_ready: false,
             slots,
             c_guess: vec![0.0; n],
             mu_prev: vec![0.0; n],
@@ -489,8 +523,6 @@ impl<'a> ChModel<'a> {
             mu1: vec![0.0; n],
             c2: vec![0.0; n],
             mu2: vec![0.0; n],
-            factor_s: 0.0,
-            factorizations: 0,
             step_s: 0.0,
         }
     }
@@ -532,14 +564,17 @@ impl<'a> ChModel<'a> {
 
     /// Nonzeros of the block matrix and of its factor.
     pub fn sizes(&self) -> (usize, usize) {
-        (self.slots[0].block.pattern.nnz(), self.factor.factor_nnz())
+        (
+            self.slots[0].block.pattern.nnz(),
+            self.slots[0].factor.factor_nnz(),
+        )
     }
 
     /// Time per phase so far.
     pub fn timers(&self) -> Timers {
         Timers {
             assemble_s: self.slots.iter().map(|s| s.assemble_s).sum(),
-            factor_s: self.factor_s,
+            factor_s: self.slots.iter().map(|s| s.factor_s).sum(),
             solve_s: self.slots.iter().map(|s| s.solve_s).sum(),
             observe_s: 0.0,
             step_s: self.step_s,
@@ -551,7 +586,7 @@ impl<'a> ChModel<'a> {
         LinearStats {
             solves: self.slots.iter().map(|s| s.solves).sum(),
             krylov_iterations: self.slots.iter().map(|s| s.iterations).sum(),
-            factorizations: self.factorizations,
+            factorizations: self.slots.iter().map(|s| s.factorizations).sum(),
             max_conservation_correction: self.slots.iter().map(|s| s.max_shift).fold(0.0, f64::max),
         }
     }
@@ -566,22 +601,24 @@ impl<'a> ChModel<'a> {
         }
     }
 
-    /// Refactors the preconditioner from slot `k`'s block matrix.
-    fn refactor(&mut self, k: usize) {
-        let t0 = Instant::now();
-        let block = &self.slots[k].block;
-        let scale = block.values.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        self.factor
-            .refactor_ldlt(block, Some(&self.signs), 1e-14 * scale, 1e-10 * scale)
-            .expect("quasi-definite CH block has an LDLᵀ factorization");
-        self.factor_ready = true;
-        self.factorizations += 1;
-        self.factor_s += t0.elapsed().as_secs_f64();
+    /// Refactors the preconditioner of the slots in `which` from their own matrices
+    /// (side by side when both are).
+    fn refactor(&mut self, which: [bool; 2]) {
+        let signs = &self.signs;
+        let [s0, s1] = &mut self.slots;
+        match which {
+            [true, true] => {
+                rayon::join(|| s0.refactor(signs), || s1.refactor(signs));
+            }
+            [true, false] => s0.refactor(signs),
+            [false, true] => s1.refactor(signs),
+            [false, false] => {}
+        }
     }
 
-    /// Refactors the preconditioner from the last assembled BDF1 system now.
+    /// Refactors the BDF1 system's preconditioner from its last assembled matrix now.
     pub fn force_refactor(&mut self) {
-        self.refactor(0);
+        self.refactor([true, false]);
     }
 
     /// Times one preconditioner application and one block mat-vec (ms), averaged.
@@ -590,7 +627,7 @@ impl<'a> ChModel<'a> {
         let mut v = slot.rhs.clone();
         let t0 = Instant::now();
         for _ in 0..reps {
-            self.factor.solve_with(&mut v, &mut slot.scratch);
+            slot.factor.solve_with(&mut v, &mut slot.scratch);
         }
         let solve = t0.elapsed().as_secs_f64() * 1e3 / reps as f64;
         let mut y = vec![0.0; v.len()];
@@ -601,40 +638,37 @@ impl<'a> ChModel<'a> {
         (solve, t1.elapsed().as_secs_f64() * 1e3 / reps as f64)
     }
 
-    /// Solves the systems of the slots in `which` (assembled already, guesses in their
-    /// `z`), refactoring once if one of them exceeds the iteration cap. False when
-    /// GMRES fails even with a fresh factorization (a diverging run).
+    /// Solves the slots' systems (BDF1, and BDF2 when `both`; assembled already,
+    /// guesses in their `z`), each with its own preconditioner. A slot that exceeds the
+    /// iteration cap is refactored from its own matrix and solved again. False when GMRES
+    /// fails even with a fresh factorization.
     fn solve_slots(&mut self, both: bool) -> bool {
-        if !self.factor_ready {
-            self.refactor(if both { 1 } else { 0 });
-        }
+        let used = [true, both];
+        let stale = [0, 1].map(|k| used[k] && !self.slots[k].factor_ready);
+        self.refactor(stale);
         let cap = self.shared.disc.krylov_refactor_after;
+        let mut pending = used;
         for attempt in 0..2 {
             let max_iter = if attempt == 0 { cap } else { 400 };
-            let (shared, factor) = (&self.shared, &self.factor);
+            let shared = &self.shared;
             let [s0, s1] = &mut self.slots;
-            let (r0, r1) = if both {
-                rayon::join(
-                    || shared.solve(s0, factor, max_iter),
-                    || shared.solve(s1, factor, max_iter),
-                )
-            } else {
-                (
-                    shared.solve(s0, factor, max_iter),
-                    SolveStats {
-                        converged: true,
-                        ..Default::default()
-                    },
-                )
+            let (r0, r1) = match pending {
+                [true, true] => {
+                    rayon::join(|| shared.solve(s0, max_iter), || shared.solve(s1, max_iter))
+                }
+                [true, false] => (shared.solve(s0, max_iter), SKIPPED),
+                [false, true] => (SKIPPED, shared.solve(s1, max_iter)),
+                [false, false] => return true,
             };
-            if r0.converged && r1.converged {
+            pending = [!r0.converged, !r1.converged];
+            if pending == [false, false] {
                 return true;
             }
             if attempt == 1 {
                 tracing::debug!(?r0, ?r1, "CH GMRES failed with a fresh factorization");
                 return false;
             }
-            self.refactor(if both && !r1.converged { 1 } else { 0 });
+            self.refactor(pending);
         }
         false
     }
@@ -756,5 +790,73 @@ impl<'a> ChModel<'a> {
         self.accepted += 1;
         std::mem::swap(&mut state.mu, &mut self.mu2);
         state.t += tau;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::RunConfig;
+    use crate::levelset::Sphere;
+    use crate::model::flow::{Flow, FlowParams};
+
+    /// GMRES iterations from a zero guess for each slot's assembled system with the
+    /// factors the slots hold now.
+    fn iterations_from_zero(model: &mut ChModel) -> [usize; 2] {
+        let shared = &model.shared;
+        model.slots.each_mut().map(|slot| {
+            slot.z.iter_mut().for_each(|z| *z = 0.0);
+            let stats = shared.solve(slot, 400);
+            assert!(stats.converged, "{stats:?}");
+            stats.iterations
+        })
+    }
+
+    /// Why each scheme keeps its own factorization (`Slot`). With the flow coupling at
+    /// long steps the μμ block τ_e(K_m + γM_{|P∇c*|²}) dominates, and the BDF1 and BDF2
+    /// matrices differ there in τ_e and in c* (cⁿ against the extrapolation) wherever
+    /// the interface moved. A fresh factor of the system's own matrix leaves only the
+    /// rank-one part of the coupling to GMRES; the other scheme's factor (what both
+    /// shared before) needs several times more iterations. At level 5 with 4-s steps it
+    /// stalled at a relative residual of 2e-3 and ended the run.
+    #[test]
+    fn each_scheme_converges_in_a_few_iterations_with_its_own_factor() {
+        let config = RunConfig::default();
+        let scaled = config.scaled();
+        let fe = SurfaceP1::new(4, Sphere::unit());
+        let params = ChParams {
+            eps: scaled.eps,
+            diffusivity: scaled.diffusivity,
+        };
+        let disc = config.discretization;
+        let (gamma, _) = Flow::new(
+            &fe,
+            FlowParams::from_scaled(&scaled, false),
+            &disc,
+            scaled.eps,
+        )
+        .coupling();
+        assert!(gamma > 0.0);
+        let mut model = ChModel::new(&fe, params, disc);
+        model.set_flow_coupling(gamma, 1e-9);
+        let c0 = crate::ic::rafts(&fe, 6, 0.29, scaled.eps).unwrap();
+        let mut state = model.initial_state(c0);
+        let tau = 4.0;
+        for _ in 0..3 {
+            assert!(model.attempt(&state, tau).is_finite());
+            model.accept(&mut state, tau);
+        }
+        assert!(model.attempt(&state, tau).is_finite());
+        model.refactor([true, true]);
+        let own = iterations_from_zero(&mut model);
+        let [s0, s1] = &mut model.slots;
+        std::mem::swap(&mut s0.factor, &mut s1.factor);
+        let crossed = iterations_from_zero(&mut model);
+        // Measured: own [3, 3], crossed [19, 18].
+        assert!(own.iter().all(|&i| i <= 4), "own factors: {own:?}");
+        assert!(
+            crossed.iter().all(|&i| i >= 3 * own.iter().max().unwrap()),
+            "own {own:?}, crossed {crossed:?}"
+        );
     }
 }
