@@ -30,7 +30,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Run the job described by CONFIG (JSON, physical units). Without CONFIG, the
-    /// embedded defaults: the published 1:1:15 Cahn–Hilliard problem (level 5, 4000 s).
+    /// embedded defaults: the published 1:1:15 problem with flow (nsch, level 5, 4000 s).
     Run {
         config: Option<PathBuf>,
         /// Output directory (created): timeseries.csv, run.json, snapshots/.
