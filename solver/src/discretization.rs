@@ -58,7 +58,11 @@ pub struct Discretization {
     pub stokes_rtol: f64,
     /// A Stokes solve needing more GMRES iterations than this renews the factorization
     /// before the next solve (one factorization costs about 20 iterations at level 4,
-    /// 45 at level 5).
+    /// 30–45 at level 5). Level 4, published 1:1:15 run, 0 → 4000 s: 371 s with 20,
+    /// 301 s with 10, 256 s with 6 (0 → 500 s, where the three runs take identical
+    /// steps: 165 / 128 / 132 s). 10, because at level 5 (4,580 solves, 4.2 iterations
+    /// each with 20) about 140 solves need more than 10 iterations but about 560 more
+    /// than 6, at ~3.4 s per factorization.
     pub stokes_refactor_after: usize,
 }
 
@@ -77,7 +81,7 @@ impl Default for Discretization {
             flow_lag_step_limit: 0.5,
             flow_stabilization: 1.0,
             stokes_rtol: 1e-4,
-            stokes_refactor_after: 20,
+            stokes_refactor_after: 10,
         }
     }
 }
