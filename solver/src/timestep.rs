@@ -49,19 +49,22 @@ impl Controller {
             self.max_growth
         };
         let proposed = (factor.min(self.max_growth) * dt).clamp(self.dt_min, self.dt_max);
-        if err > self.tol && dt > self.dt_min * (1.0 + 1e-12) {
+        if err > self.tol && self.above_min(dt) {
             Decision::Reject { dt_retry: proposed }
         } else {
             Decision::Accept { dt_next: proposed }
         }
     }
-}
 
-impl Controller {
     /// The step to retry with after a step whose linear solve failed (no error estimate
     /// exists): a quarter of it, at least Δt_min. None at Δt_min: the run cannot go on.
     pub fn after_failure(&self, dt: f64) -> Option<f64> {
-        (dt > self.dt_min * (1.0 + 1e-12)).then(|| (dt / 4.0).max(self.dt_min))
+        self.above_min(dt).then(|| (dt / 4.0).max(self.dt_min))
+    }
+
+    /// Whether a step of `dt` can still be shortened (not at Δt_min up to round-off).
+    fn above_min(&self, dt: f64) -> bool {
+        dt > self.dt_min * (1.0 + 1e-12)
     }
 }
 

@@ -646,31 +646,34 @@ impl<'a> ChModel<'a> {
         let used = [true, both];
         let stale = [0, 1].map(|k| used[k] && !self.slots[k].factor_ready);
         self.refactor(stale);
-        let cap = self.shared.disc.krylov_refactor_after;
-        let mut pending = used;
-        for attempt in 0..2 {
-            let max_iter = if attempt == 0 { cap } else { 400 };
-            let shared = &self.shared;
-            let [s0, s1] = &mut self.slots;
-            let (r0, r1) = match pending {
-                [true, true] => {
-                    rayon::join(|| shared.solve(s0, max_iter), || shared.solve(s1, max_iter))
-                }
-                [true, false] => (shared.solve(s0, max_iter), SKIPPED),
-                [false, true] => (SKIPPED, shared.solve(s1, max_iter)),
-                [false, false] => return true,
-            };
-            pending = [!r0.converged, !r1.converged];
-            if pending == [false, false] {
-                return true;
-            }
-            if attempt == 1 {
-                tracing::debug!(?r0, ?r1, "CH GMRES failed with a fresh factorization");
-                return false;
-            }
-            self.refactor(pending);
+        let first = self.solve_some(used, self.shared.disc.krylov_refactor_after);
+        let pending = first.map(|r| !r.converged);
+        if pending == [false, false] {
+            return true;
         }
-        false
+        self.refactor(pending);
+        let second = self.solve_some(pending, 400);
+        let converged = second.iter().all(|r| r.converged);
+        if !converged {
+            tracing::debug!(?second, "CH GMRES failed with a fresh factorization");
+        }
+        converged
+    }
+
+    /// GMRES on the slots in `which` (side by side when both), at most `max_iter`
+    /// iterations each; a slot left out reports converged.
+    fn solve_some(&mut self, which: [bool; 2], max_iter: usize) -> [SolveStats; 2] {
+        let shared = &self.shared;
+        let [s0, s1] = &mut self.slots;
+        let (r0, r1) = match which {
+            [true, true] => {
+                rayon::join(|| shared.solve(s0, max_iter), || shared.solve(s1, max_iter))
+            }
+            [true, false] => (shared.solve(s0, max_iter), SKIPPED),
+            [false, true] => (SKIPPED, shared.solve(s1, max_iter)),
+            [false, false] => (SKIPPED, SKIPPED),
+        };
+        [r0, r1]
     }
 
     /// One step attempt of size `tau` from `state`: the BDF1 solution into (c1, μ1) and,
