@@ -319,7 +319,7 @@ pub fn flow_cli(levels: &str, t_final: f64) -> anyhow::Result<ExitCode> {
     }
     let d = Discretization::default();
     println!(
-        "nsch time loop, 1:1:15 defaults, random start (seed 1), 0 → {t_final} s, {} threads; flow re-solved when c changes by {} or moves by {} ε; GMRES to {:e}, refactor before the next solve after {} iterations\n",
+        "nsch time loop, 1:1:15 defaults, random start (seed 1), 0 → {t_final} s, {} threads; flow re-solved when c changes by {} or moves by {} ε; GMRES to {:e}, factor renewed once the iterations beyond a fresh factor's pay for one factorization, or after a solve of more than {} iterations\n",
         rayon::current_num_threads(),
         d.flow_update_tol,
         d.flow_displacement_tol,

@@ -48,8 +48,10 @@
 //! rule off, level 3 to 4000 s rejected 1,731 steps (A = 1) and 1,851 (A = 0), against
 //! 21 with it.
 //! Each re-solve is GMRES from the better of the previous solution and its linear
-//! extrapolation in time, preconditioned by the latest factorization, refactorized
-//! before the next solve when the iteration count passes `stokes_refactor_after`.
+//! extrapolation in time, preconditioned by the latest factorization, renewed before
+//! the next solve once the iterations it has cost beyond a fresh factor's pay for a
+//! factorization, or after a solve of more than `stokes_refactor_after` iterations
+//! ([`StokesSystem::solve_iterative`]).
 
 use super::stokes::{StokesConstants, StokesCounters, StokesSystem};
 use crate::discretization::{Discretization, SurfaceP1};

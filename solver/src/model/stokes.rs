@@ -285,8 +285,12 @@ pub struct StokesSystem<'a> {
     rotation_target: [f64; 3],
     factor: SymmetricFactor,
     factor_ready: bool,
-    /// The latest solve needed more than `refactor_after` iterations.
+    /// Renew the factorization before the next solve (see [`Self::solve_iterative`]).
     factor_stale: bool,
+    renewal: Renewal,
+    /// Wall time and iterations of GMRES alone, for the cost of one iteration.
+    gmres_s: f64,
+    gmres_iterations: u64,
     cache: Option<FormCache>,
     /// The latest solution (FE unknowns and multipliers): the next GMRES guess.
     x: Vec<f64>,
@@ -326,6 +330,40 @@ pub struct StokesSolution {
     pub rotation_moments: [f64; 3],
     /// ‖A x − b‖/‖b‖ after refinement.
     pub relative_residual: f64,
+}
+
+/// Rent-or-buy bookkeeping for one factorization: keeping it costs, per solve, the
+/// iterations beyond a fresh factor's; renewing it costs one factorization.
+///
+/// The first solve after a factorization is not booked: it is made from that solve's
+/// own matrix, so its 1–2 iterations are no factor's cost on the next system. In the
+/// spinodal phase (level 4, t < 10 s) a factor from the previous solve already needs
+/// ~7 iterations however fresh it is. Counted against the exact solve, that reads as
+/// staleness: level 4, 0 → 10 s then made 15 factorizations instead of 13 for the
+/// same iterations (386 against 387).
+#[derive(Clone, Copy, Debug, Default)]
+struct Renewal {
+    /// Solves booked against the factor, the exact first one included.
+    solves: usize,
+    /// The fewest iterations of a later solve (a fresh factor's cost).
+    fresh: Option<usize>,
+    /// Iterations spent above `fresh` by the later solves.
+    excess: usize,
+}
+
+impl Renewal {
+    /// Books one solve; true once the excess has reached `price`, the cost of a
+    /// factorization in iterations.
+    fn book(&mut self, iterations: usize, price: f64) -> bool {
+        self.solves += 1;
+        if self.solves == 1 {
+            return false;
+        }
+        let fresh = self.fresh.map_or(iterations, |f| f.min(iterations));
+        self.fresh = Some(fresh);
+        self.excess += iterations - fresh;
+        self.excess as f64 >= price
+    }
 }
 
 impl<'a> StokesSystem<'a> {
@@ -414,6 +452,9 @@ impl<'a> StokesSystem<'a> {
             factor,
             factor_ready: false,
             factor_stale: false,
+            renewal: Renewal::default(),
+            gmres_s: 0.0,
+            gmres_iterations: 0,
             cache: None,
             x: vec![0.0; n],
             x_prev: vec![0.0; n],
@@ -649,18 +690,24 @@ impl<'a> StokesSystem<'a> {
             .expect("the Stokes system with its multipliers has an LDLᵀ factorization");
         self.factor_ready = true;
         self.factor_stale = false;
+        self.renewal = Renewal::default();
         self.counters.factorizations += 1;
         self.counters.factor_s += t0.elapsed().as_secs_f64();
     }
 
     /// GMRES on the assembled system from the previous solution, preconditioned by the
-    /// latest factorization (made now if there is none). A solve that needs more than
-    /// `refactor_after` iterations marks the factor stale, and the next solve starts by
-    /// refactorizing its own matrix; a solve that exceeds 3 × `refactor_after` (a sudden
-    /// change) is finished with a fresh factor. Renewing before the solve rather than
-    /// inside it saves the iterations spent on the stale factor: at level 4 that
-    /// was 25 of every ~200 (one refactorization per 4–100 solves). Returns the
-    /// iterations of this call.
+    /// latest factorization (made now if there is none). The factor is renewed before
+    /// the next solve when the iterations it has cost beyond a fresh factor's add up to
+    /// what one factorization costs: the excess is counted against the fewest
+    /// iterations of a solve since the factorization, and the price in iterations is
+    /// the mean factorization time over the mean time of one GMRES iteration (about 16
+    /// at level 4, 28 at level 5). That is the balance of the rent-or-buy problem: the
+    /// iterations lost to a stale factor never exceed what renewing it costs, at any
+    /// level, without a per-level threshold. A single solve of more than `refactor_after` iterations renews it too,
+    /// and one that exceeds 3 × `refactor_after` (a sudden change) is finished with a
+    /// fresh factor. Renewing before the solve rather than inside it saves the
+    /// iterations spent on the stale factor: at level 4 that was 25 of every ~200.
+    /// Returns the iterations of this call.
     ///
     /// The initial guess is the previous solution x_k or, with `extrapolate` = s > 0, the
     /// linear extrapolation x_k + s(x_k − x_{k−1}) (s = Δt_new/Δt_old when the data move
@@ -712,6 +759,7 @@ impl<'a> StokesSystem<'a> {
                 300
             };
             let (matrix, factor, scratch) = (&self.matrix, &self.factor, &mut self.scratch);
+            let t_gmres = Instant::now();
             let stats = gmres.solve_from(
                 |x, y| matrix.mul_symmetric(x, y),
                 |v| factor.solve_with(v, scratch),
@@ -725,11 +773,13 @@ impl<'a> StokesSystem<'a> {
                 rtol,
                 cap,
             );
+            self.gmres_s += t_gmres.elapsed().as_secs_f64();
+            self.gmres_iterations += stats.iterations as u64;
             total.iterations += stats.iterations;
             total.relative_residual = stats.relative_residual;
             total.converged = stats.converged;
-            self.factor_stale = stats.iterations > refactor_after;
             if stats.converged || attempt == 1 {
+                self.factor_stale = self.account(stats.iterations, refactor_after);
                 break;
             }
             // The previous factorization is too stale for this system.
@@ -741,6 +791,15 @@ impl<'a> StokesSystem<'a> {
         self.counters.solve_s +=
             t0.elapsed().as_secs_f64() - (self.counters.factor_s - factor_before);
         total
+    }
+
+    /// Books a solve of `iterations` against the current factor; true when the factor
+    /// should be renewed before the next solve (the rule of [`Self::solve_iterative`]).
+    fn account(&mut self, iterations: usize, refactor_after: usize) -> bool {
+        let per_iteration = self.gmres_s / self.gmres_iterations.max(1) as f64;
+        let per_factorization = self.counters.factor_s / self.counters.factorizations.max(1) as f64;
+        let price = per_factorization / per_iteration.max(f64::MIN_POSITIVE);
+        self.renewal.book(iterations, price) || iterations > refactor_after
     }
 
     /// Velocity of the latest iterative solve (3 components per P2 DOF, interleaved).
@@ -814,6 +873,36 @@ impl<'a> StokesSystem<'a> {
 mod tests {
     use super::*;
     use crate::levelset::Sphere;
+
+    /// The factor is renewed once the iterations beyond a fresh factor's reach the
+    /// price of a factorization, counted against the fewest seen since it was made,
+    /// the first solve (on the factor's own matrix) aside.
+    #[test]
+    fn renewal_waits_until_the_excess_iterations_pay_for_a_factorization() {
+        let mut r = Renewal::default();
+        // Exact first solve (1), fresh 2; then 5 each (3 in excess): 3, 6, 9 < 10, 12 ≥ 10.
+        let due: Vec<bool> = [1, 2, 5, 5, 5, 5]
+            .iter()
+            .map(|&i| r.book(i, 10.0))
+            .collect();
+        assert_eq!(due, [false, false, false, false, false, true]);
+        // The exact first solve is no baseline, however low: steady 7s never renew.
+        let mut r = Renewal::default();
+        assert!(!r.book(1, 10.0));
+        assert!((0..100).all(|_| !r.book(7, 10.0)));
+        // A later solve below the fresh count lowers it for what follows.
+        let mut r = Renewal::default();
+        assert!(!r.book(1, 10.0));
+        assert!(!r.book(4, 10.0));
+        assert!(!r.book(2, 10.0));
+        assert_eq!((r.fresh, r.excess), (Some(2), 0));
+        assert!(r.book(12, 10.0));
+        // A price below one iteration renews at the first booked excess.
+        let mut r = Renewal::default();
+        assert!(!r.book(1, 0.5));
+        assert!(!r.book(3, 0.5));
+        assert!(r.book(4, 0.5));
+    }
 
     /// The cached-moment assembly reproduces the point-by-point one, with a viscosity
     /// that is linear on every tet and handed over as vertex values on two thirds of
