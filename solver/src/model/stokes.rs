@@ -698,14 +698,14 @@ impl<'a> StokesSystem<'a> {
     /// GMRES on the assembled system from the previous solution, preconditioned by the
     /// latest factorization (made now if there is none). The factor is renewed before
     /// the next solve when the iterations it has cost beyond a fresh factor's add up to
-    /// what one factorization costs: the excess is counted against the fewest
-    /// iterations of a solve since the factorization, and the price in iterations is
-    /// the mean factorization time over the mean time of one GMRES iteration (about 16
-    /// at level 4, 28 at level 5). That is the balance of the rent-or-buy problem: the
-    /// iterations lost to a stale factor never exceed what renewing it costs, at any
-    /// level, without a per-level threshold. A single solve of more than `refactor_after` iterations renews it too,
-    /// and one that exceeds 3 × `refactor_after` (a sudden change) is finished with a
-    /// fresh factor. Renewing before the solve rather than inside it saves the
+    /// what one factorization costs (`Renewal`): the excess is counted against the
+    /// fewest iterations of a solve since the factorization, and the price in
+    /// iterations is the mean factorization time over the mean time of one GMRES
+    /// iteration (about 16 at level 4, 28 at level 5). That is the balance of the
+    /// rent-or-buy problem: the iterations lost to a stale factor do not exceed what
+    /// renewing it costs, at any level, without a per-level threshold. A single solve
+    /// of more than `refactor_after` iterations renews it too, and one that exceeds
+    /// 3 × `refactor_after` (a sudden change) is finished with a fresh factor. Renewing before the solve rather than inside it saves the
     /// iterations spent on the stale factor: at level 4 that was 25 of every ~200.
     /// Returns the iterations of this call.
     ///
