@@ -15,8 +15,8 @@ use faer::linalg::cholesky::ldlt::factor::LdltRegularization;
 use faer::linalg::cholesky::llt::factor::LltRegularization;
 use faer::sparse::SymbolicSparseColMatRef;
 use faer::sparse::linalg::cholesky::{
-    CholeskySymbolicParams, LdltRef, LltRef, SymbolicCholesky, SymmetricOrdering,
-    factorize_symbolic_cholesky,
+    CholeskySymbolicParams, LdltRef, LltRef, SymbolicCholesky, SymbolicCholeskyRaw,
+    SymmetricOrdering, factorize_symbolic_cholesky,
 };
 use faer::{Conj, MatMut, Par, Side};
 use rayon::prelude::*;
@@ -172,6 +172,40 @@ impl SymmetricFactor {
     /// Nonzeros of the factor L.
     pub fn factor_nnz(&self) -> usize {
         self.values.len()
+    }
+
+    /// Floating-point operations of one numeric factorization and of one solve, from
+    /// the symbolic structure alone: per supernode of w columns with r rows below its
+    /// diagonal block, w³/3 + r w² + r² w to factor it and update its ancestors, and
+    /// 2 w² + 4 r w to apply it forward and backward (simplicial: c² and 4c per
+    /// column of c nonzeros). Deterministic, unlike timers, so decisions taken from
+    /// them do not depend on the machine's load.
+    pub fn flops(&self) -> (f64, f64) {
+        let (mut factor, mut solve) = (0.0, 0.0);
+        match self.symbolic.raw() {
+            SymbolicCholeskyRaw::Supernodal(sn) => {
+                let rows = sn.col_ptr_for_row_idx();
+                for (s, (b, e)) in sn
+                    .supernode_begin()
+                    .iter()
+                    .zip(sn.supernode_end())
+                    .enumerate()
+                {
+                    let w = (e - b) as f64;
+                    let r = (rows[s + 1] - rows[s]) as f64;
+                    factor += w * w * w / 3.0 + r * w * w + r * r * w;
+                    solve += 2.0 * w * w + 4.0 * r * w;
+                }
+            }
+            SymbolicCholeskyRaw::Simplicial(sp) => {
+                for c in sp.col_ptr().windows(2) {
+                    let c = (c[1] - c[0]) as f64;
+                    factor += c * c;
+                    solve += 4.0 * c;
+                }
+            }
+        }
+        (factor, solve)
     }
 
     fn finish(&mut self, kind: Kind) {
@@ -486,6 +520,28 @@ mod tests {
         }
         let pattern = Arc::new(Pattern::from_csc(n, col_ptr, row_idx));
         SparseMatrix { pattern, values }
+    }
+
+    /// A dense pattern costs n³/3 flops to factor and 2n² to solve; a path, O(n).
+    #[test]
+    fn flops_follow_the_factor_structure() {
+        let n = 60;
+        let col_ptr: Vec<u32> = (0..=n).map(|j| (j * n) as u32).collect();
+        let row_idx: Vec<u32> = (0..n * n).map(|k| (k % n) as u32).collect();
+        let dense = Pattern::from_csc(n, col_ptr, row_idx);
+        let f = SymmetricFactor::new(dense.symbolic(), None, Par::Seq).unwrap();
+        let (factor, solve) = f.flops();
+        let nf = n as f64;
+        assert!(
+            (factor / (nf * nf * nf / 3.0) - 1.0).abs() < 0.05,
+            "{factor}"
+        );
+        assert!((solve / (2.0 * nf * nf) - 1.0).abs() < 0.05, "{solve}");
+        let path = path_matrix(1000, 3.0);
+        let f = SymmetricFactor::new(path.pattern.symbolic(), None, Par::Seq).unwrap();
+        let (factor, solve) = f.flops();
+        assert!(factor > 1000.0 && factor < 10_000.0, "{factor}");
+        assert!(solve > 4000.0 && solve < 20_000.0, "{solve}");
     }
 
     #[test]

@@ -288,9 +288,6 @@ pub struct StokesSystem<'a> {
     /// Renew the factorization before the next solve (see [`Self::solve_iterative`]).
     factor_stale: bool,
     renewal: Renewal,
-    /// Wall time and iterations of GMRES alone, for the cost of one iteration.
-    gmres_s: f64,
-    gmres_iterations: u64,
     cache: Option<FormCache>,
     /// The latest solution (FE unknowns and multipliers): the next GMRES guess.
     x: Vec<f64>,
@@ -310,6 +307,9 @@ pub struct StokesSystem<'a> {
 /// Work done by a Stokes system so far.
 #[derive(Clone, Copy, Debug, Default, serde::Serialize)]
 pub struct StokesCounters {
+    /// The price of a factorization in GMRES iterations used by the renewal rule
+    /// ([`StokesSystem::solve_iterative`], [`renewal_price`]).
+    pub renewal_price: f64,
     pub assemblies: u64,
     pub solves: u64,
     pub iterations: u64,
@@ -330,6 +330,23 @@ pub struct StokesSolution {
     pub rotation_moments: [f64; 3],
     /// ‖A x − b‖/‖b‖ after refinement.
     pub relative_residual: f64,
+}
+
+/// Flops per factorization flop-equivalent of a preconditioned GMRES iteration: the
+/// numeric factorization (dense supernodal blocks) runs about 9× faster per flop than
+/// the single-precision triangular solves and matrix products of an iteration, which
+/// are bound by memory. Measured here from the timers of the published runs: price
+/// 16–19 iterations at level 4 (146 by flops), 25–28 at level 5 (273 by flops).
+const FACTOR_SPEEDUP: f64 = 0.11;
+
+/// The cost of one factorization of `factor` in GMRES iterations on a matrix of `nnz`
+/// stored entries (lower half): flops of the factorization over those of one iteration
+/// (a solve with the factor and a symmetric product, 4 flops per stored entry), scaled
+/// by [`FACTOR_SPEEDUP`]. From the symbolic structure, not from timers, so the renewal
+/// schedule, and with it every result, does not depend on the machine's load.
+pub fn renewal_price(factor: &SymmetricFactor, nnz: usize) -> f64 {
+    let (factorization, solve) = factor.flops();
+    FACTOR_SPEEDUP * factorization / (solve + 4.0 * nnz as f64)
 }
 
 /// Rent-or-buy bookkeeping for one factorization: keeping it costs, per solve, the
@@ -437,6 +454,10 @@ impl<'a> StokesSystem<'a> {
         )
         .expect("symbolic analysis of the Stokes system");
         let scratch = factor.new_scratch();
+        let counters = StokesCounters {
+            renewal_price: renewal_price(&factor, matrix.values.len()),
+            ..StokesCounters::default()
+        };
         Self {
             mesh,
             cut,
@@ -453,8 +474,6 @@ impl<'a> StokesSystem<'a> {
             factor_ready: false,
             factor_stale: false,
             renewal: Renewal::default(),
-            gmres_s: 0.0,
-            gmres_iterations: 0,
             cache: None,
             x: vec![0.0; n],
             x_prev: vec![0.0; n],
@@ -463,7 +482,7 @@ impl<'a> StokesSystem<'a> {
             residual_guess: vec![0.0; n],
             gmres: None,
             scratch,
-            counters: StokesCounters::default(),
+            counters,
             factor_ms: 0.0,
         }
     }
@@ -700,8 +719,8 @@ impl<'a> StokesSystem<'a> {
     /// the next solve when the iterations it has cost beyond a fresh factor's add up to
     /// what one factorization costs (`Renewal`): the excess is counted against the
     /// fewest iterations of a solve since the factorization, and the price in
-    /// iterations is the mean factorization time over the mean time of one GMRES
-    /// iteration (about 16 at level 4, 28 at level 5). That is the balance of the
+    /// iterations is [`renewal_price`], from the factor's flops (16 at level 4, 30 at
+    /// level 5; the timers of the runs gave 16–19 and 25–28). That is the balance of the
     /// rent-or-buy problem: the iterations lost to a stale factor do not exceed what
     /// renewing it costs, at any level, without a per-level threshold. A single solve
     /// of more than `refactor_after` iterations renews it too, and one that exceeds
@@ -759,7 +778,6 @@ impl<'a> StokesSystem<'a> {
                 300
             };
             let (matrix, factor, scratch) = (&self.matrix, &self.factor, &mut self.scratch);
-            let t_gmres = Instant::now();
             let stats = gmres.solve_from(
                 |x, y| matrix.mul_symmetric(x, y),
                 |v| factor.solve_with(v, scratch),
@@ -773,8 +791,6 @@ impl<'a> StokesSystem<'a> {
                 rtol,
                 cap,
             );
-            self.gmres_s += t_gmres.elapsed().as_secs_f64();
-            self.gmres_iterations += stats.iterations as u64;
             total.iterations += stats.iterations;
             total.relative_residual = stats.relative_residual;
             total.converged = stats.converged;
@@ -796,10 +812,7 @@ impl<'a> StokesSystem<'a> {
     /// Books a solve of `iterations` against the current factor; true when the factor
     /// should be renewed before the next solve (the rule of [`Self::solve_iterative`]).
     fn account(&mut self, iterations: usize, refactor_after: usize) -> bool {
-        let per_iteration = self.gmres_s / self.gmres_iterations.max(1) as f64;
-        let per_factorization = self.counters.factor_s / self.counters.factorizations.max(1) as f64;
-        let price = per_factorization / per_iteration.max(f64::MIN_POSITIVE);
-        self.renewal.book(iterations, price) || iterations > refactor_after
+        self.renewal.book(iterations, self.counters.renewal_price) || iterations > refactor_after
     }
 
     /// Velocity of the latest iterative solve (3 components per P2 DOF, interleaved).
