@@ -59,14 +59,14 @@ pub struct Discretization {
     /// A Stokes solve needing more GMRES iterations than this renews the factorization
     /// before the next solve. Between such solves the factor is renewed once the
     /// iterations it cost beyond a fresh factor's pay for one factorization (priced from
-    /// its flops: 16 iterations at level 4, 30 at level 5; `model::stokes::renewal_price`).
+    /// its flops: 16 iterations at level 4, 30 at level 5; `model::stokes::factorization_price`).
     /// Level 4, published 1:1:15 run, 0 → 4000 s, with this count alone: 371 s with 20,
     /// 301 s with 10, 256 s with 6 (0 → 500 s, where the three runs take identical
-    /// steps: 165 / 128 / 132 s); with 10 and the rent-or-buy rule, in another session
-    /// where 10 alone took 341 s: 251 s, 3,568 GMRES iterations instead of 7,066. 10,
-    /// because at level 5 (4,580 solves, 4.2 iterations each with
-    /// 20) about 140 solves need more than 10 iterations but about 560 more than 6, at
-    /// ~3.4 s per factorization.
+    /// steps: 165 / 128 / 132 s); with 10 and the rent-or-buy rule 251 s and 3,568 GMRES
+    /// iterations, where 10 alone took 341 s and 7,066 iterations the same day. 10,
+    /// because at level 5 (4,580 solves, 4.2 iterations each with 20) about 140 solves
+    /// need more than 10 iterations but about 560 more than 6, at ~3.4 s per
+    /// factorization.
     pub stokes_refactor_after: usize,
 }
 

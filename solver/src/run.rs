@@ -91,6 +91,8 @@ pub struct MeshInfo {
 pub struct FlowSummary {
     pub params: FlowParams,
     pub stokes: StokesCounters,
+    /// The price of a Stokes factorization in GMRES iterations that renews the factor.
+    pub stokes_renewal_price: f64,
     /// Largest |∫u·(e_i × n)| after any solve (the rotation constraint; ~round-off).
     pub max_rotation_moment: f64,
     /// Largest GMRES relative residual of a flow solve.
@@ -358,6 +360,7 @@ fn run_on_pool(config: &RunConfig, observer: &mut dyn RunObserver) -> Result<Run
     let flow_summary = flow.as_ref().map(|f| FlowSummary {
         params: f.params,
         stokes: f.counters(),
+        stokes_renewal_price: f.renewal_price(),
         max_rotation_moment: flow_checks[0],
         max_relative_residual: flow_checks[1],
         max_normal_velocity_l2: flow_checks[2],

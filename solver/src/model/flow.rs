@@ -254,6 +254,11 @@ impl<'a> Flow<'a> {
         self.stokes.counters
     }
 
+    /// The Stokes factorization's price in GMRES iterations (`StokesSystem::solve_iterative`).
+    pub fn renewal_price(&self) -> f64 {
+        self.stokes.renewal_price()
+    }
+
     /// γ = A·Σ'/(4ν_min) of the semi-implicit coupling (`model::ch`, "Flow coupling"),
     /// and the step FULL_COUPLING·τ_B from which it acts in full. On the unit sphere
     /// 2‖E(u)‖² ≥ 4‖u‖² for divergence-free u without rigid rotation (the ℓ = 2 Stokes

@@ -288,6 +288,8 @@ pub struct StokesSystem<'a> {
     /// Renew the factorization before the next solve (see [`Self::solve_iterative`]).
     factor_stale: bool,
     renewal: Renewal,
+    /// The price of a factorization in GMRES iterations ([`factorization_price`]).
+    renewal_price: f64,
     cache: Option<FormCache>,
     /// The latest solution (FE unknowns and multipliers): the next GMRES guess.
     x: Vec<f64>,
@@ -307,9 +309,6 @@ pub struct StokesSystem<'a> {
 /// Work done by a Stokes system so far.
 #[derive(Clone, Copy, Debug, Default, serde::Serialize)]
 pub struct StokesCounters {
-    /// The price of a factorization in GMRES iterations used by the renewal rule
-    /// ([`StokesSystem::solve_iterative`], [`renewal_price`]).
-    pub renewal_price: f64,
     pub assemblies: u64,
     pub solves: u64,
     pub iterations: u64,
@@ -332,21 +331,21 @@ pub struct StokesSolution {
     pub relative_residual: f64,
 }
 
-/// Flops per factorization flop-equivalent of a preconditioned GMRES iteration: the
-/// numeric factorization (dense supernodal blocks) runs about 9× faster per flop than
-/// the single-precision triangular solves and matrix products of an iteration, which
-/// are bound by memory. Measured here from the timers of the published runs: price
-/// 16–19 iterations at level 4 (146 by flops), 25–28 at level 5 (273 by flops).
-const FACTOR_SPEEDUP: f64 = 0.11;
+/// Time per flop of the numeric factorization relative to that of a GMRES iteration:
+/// the factorization works on dense supernodal blocks and runs about 9× faster per flop
+/// than the memory-bound single-precision triangular solves and matrix products of an
+/// iteration. Measured on this machine kind from the timers of the published runs:
+/// prices of 16–19 iterations at level 4 (flop ratio 146) and 25–28 at level 5 (273).
+const FACTOR_FLOP_TIME: f64 = 0.11;
 
 /// The cost of one factorization of `factor` in GMRES iterations on a matrix of `nnz`
 /// stored entries (lower half): flops of the factorization over those of one iteration
 /// (a solve with the factor and a symmetric product, 4 flops per stored entry), scaled
-/// by [`FACTOR_SPEEDUP`]. From the symbolic structure, not from timers, so the renewal
+/// by [`FACTOR_FLOP_TIME`]. From the symbolic structure, not from timers, so the renewal
 /// schedule, and with it every result, does not depend on the machine's load.
-pub fn renewal_price(factor: &SymmetricFactor, nnz: usize) -> f64 {
+pub fn factorization_price(factor: &SymmetricFactor, nnz: usize) -> f64 {
     let (factorization, solve) = factor.flops();
-    FACTOR_SPEEDUP * factorization / (solve + 4.0 * nnz as f64)
+    FACTOR_FLOP_TIME * factorization / (solve + 4.0 * nnz as f64)
 }
 
 /// Rent-or-buy bookkeeping for one factorization: keeping it costs, per solve, the
@@ -360,8 +359,8 @@ pub fn renewal_price(factor: &SymmetricFactor, nnz: usize) -> f64 {
 /// same iterations (386 against 387).
 #[derive(Clone, Copy, Debug, Default)]
 struct Renewal {
-    /// Solves booked against the factor, the exact first one included.
-    solves: usize,
+    /// The exact first solve has been booked.
+    exact_done: bool,
     /// The fewest iterations of a later solve (a fresh factor's cost).
     fresh: Option<usize>,
     /// Iterations spent above `fresh` by the later solves.
@@ -372,8 +371,8 @@ impl Renewal {
     /// Books one solve; true once the excess has reached `price`, the cost of a
     /// factorization in iterations.
     fn book(&mut self, iterations: usize, price: f64) -> bool {
-        self.solves += 1;
-        if self.solves == 1 {
+        if !self.exact_done {
+            self.exact_done = true;
             return false;
         }
         let fresh = self.fresh.map_or(iterations, |f| f.min(iterations));
@@ -454,10 +453,7 @@ impl<'a> StokesSystem<'a> {
         )
         .expect("symbolic analysis of the Stokes system");
         let scratch = factor.new_scratch();
-        let counters = StokesCounters {
-            renewal_price: renewal_price(&factor, matrix.values.len()),
-            ..StokesCounters::default()
-        };
+        let renewal_price = factorization_price(&factor, matrix.values.len());
         Self {
             mesh,
             cut,
@@ -474,6 +470,7 @@ impl<'a> StokesSystem<'a> {
             factor_ready: false,
             factor_stale: false,
             renewal: Renewal::default(),
+            renewal_price,
             cache: None,
             x: vec![0.0; n],
             x_prev: vec![0.0; n],
@@ -482,7 +479,7 @@ impl<'a> StokesSystem<'a> {
             residual_guess: vec![0.0; n],
             gmres: None,
             scratch,
-            counters,
+            counters: StokesCounters::default(),
             factor_ms: 0.0,
         }
     }
@@ -719,13 +716,14 @@ impl<'a> StokesSystem<'a> {
     /// the next solve when the iterations it has cost beyond a fresh factor's add up to
     /// what one factorization costs (`Renewal`): the excess is counted against the
     /// fewest iterations of a solve since the factorization, and the price in
-    /// iterations is [`renewal_price`], from the factor's flops (16 at level 4, 30 at
-    /// level 5; the timers of the runs gave 16–19 and 25–28). That is the balance of the
-    /// rent-or-buy problem: the iterations lost to a stale factor do not exceed what
-    /// renewing it costs, at any level, without a per-level threshold. A single solve
-    /// of more than `refactor_after` iterations renews it too, and one that exceeds
-    /// 3 × `refactor_after` (a sudden change) is finished with a fresh factor. Renewing before the solve rather than inside it saves the
-    /// iterations spent on the stale factor: at level 4 that was 25 of every ~200.
+    /// iterations is [`factorization_price`], from the factor's flops (16 at level 4,
+    /// 30 at level 5; the timers of the runs gave 16–19 and 25–28). That is the balance
+    /// of the rent-or-buy problem: the iterations lost to a stale factor do not exceed
+    /// what renewing it costs, at any level, without a per-level threshold. A single
+    /// solve of more than `refactor_after` iterations renews it too, and one that
+    /// exceeds 3 × `refactor_after` (a sudden change) is finished with a fresh factor.
+    /// Renewing before the solve rather than inside it saves the iterations spent on the
+    /// stale factor: at level 4 that was 25 of every ~200.
     /// Returns the iterations of this call.
     ///
     /// The initial guess is the previous solution x_k or, with `extrapolate` = s > 0, the
@@ -812,7 +810,12 @@ impl<'a> StokesSystem<'a> {
     /// Books a solve of `iterations` against the current factor; true when the factor
     /// should be renewed before the next solve (the rule of [`Self::solve_iterative`]).
     fn account(&mut self, iterations: usize, refactor_after: usize) -> bool {
-        self.renewal.book(iterations, self.counters.renewal_price) || iterations > refactor_after
+        self.renewal.book(iterations, self.renewal_price) || iterations > refactor_after
+    }
+
+    /// The price of a factorization in GMRES iterations used by the renewal rule.
+    pub fn renewal_price(&self) -> f64 {
+        self.renewal_price
     }
 
     /// Velocity of the latest iterative solve (3 components per P2 DOF, interleaved).
