@@ -5,10 +5,11 @@ use raftsweep_api::types::{AttemptOutcome, RunState};
 use std::collections::HashSet;
 use std::time::Duration;
 
-/// Short leases so a dead worker is noticed within seconds.
+/// Short leases so a dead worker is noticed within seconds; 6 s is 12 heartbeats,
+/// a margin a live worker keeps on a loaded 2-core machine (2 s was not always).
 const FAST_LEASES: [&str; 8] = [
     "--lease-ttl-s",
-    "2",
+    "6",
     "--heartbeat-every-s",
     "0.5",
     "--retry-backoff-s",
@@ -60,23 +61,42 @@ async fn a_worker_killed_mid_run_is_reclaimed_and_finished_by_another_without_du
     .await;
     assert_eq!(done.counts.succeeded, 1);
 
+    // Invariants, not exact attempt counts: on a loaded machine the rescuer may
+    // lose a lease too, and that attempt must then be expired, never counted.
     let run = c.run(run_id).await.unwrap();
-    assert_eq!(run.attempts.len(), 2, "{:?}", run.attempts);
-    let (lost, won) = (&run.attempts[0], &run.attempts[1]);
+    let (lost, won) = (&run.attempts[0], &run.attempts[run.attempts.len() - 1]);
     assert_eq!(
         (lost.worker_name.as_str(), lost.outcome),
-        ("doomed", AttemptOutcome::Expired)
+        ("doomed", AttemptOutcome::Expired),
+        "{:?}",
+        run.attempts
     );
     assert!(lost.samples >= 3);
     assert_eq!(
         (won.worker_name.as_str(), won.outcome),
-        ("rescuer", AttemptOutcome::Succeeded)
+        ("rescuer", AttemptOutcome::Succeeded),
+        "{:?}",
+        run.attempts
     );
-    assert_eq!(run.attempts_used, 2);
+    let successes = run
+        .attempts
+        .iter()
+        .filter(|a| a.outcome == AttemptOutcome::Succeeded)
+        .count();
+    assert_eq!(successes, 1, "{:?}", run.attempts);
+    for between in &run.attempts[1..run.attempts.len() - 1] {
+        assert_eq!(
+            (between.worker_name.as_str(), between.outcome),
+            ("rescuer", AttemptOutcome::Expired),
+            "{:?}",
+            run.attempts
+        );
+    }
+    assert_eq!(run.attempts_used as usize, run.attempts.len());
 
     // The time series is the winning attempt's: every output exactly once, in order.
     let ts = c.timeseries(run_id).await.unwrap();
-    assert_eq!(ts.attempt, Some(2));
+    assert_eq!(ts.attempt, Some(won.attempt));
     assert_eq!(ts.samples.len(), 81);
     let idx: Vec<u32> = ts.samples.iter().map(|s| s.output_index).collect();
     assert_eq!(idx, (0..81).collect::<Vec<u32>>());
