@@ -2,9 +2,9 @@
 //! units in the names, the JSON field names, parameters first, one stable order.
 //! Numbers use [`number`] (shortest round-trip).
 
-use raftsweep_solver::observables::Sample;
+use raftsweep_contract::Sample;
 
-pub use raftsweep_solver::io::csv::{number, write_number};
+pub use raftsweep_contract::number::{number, write_number};
 
 /// Parameters of a run, first in `results.csv` and `timeseries.csv`.
 pub const RUN_PARAMS: [&str; 13] = [

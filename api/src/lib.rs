@@ -19,8 +19,8 @@ pub mod types;
 
 pub use client::{Client, ClientError};
 pub use problem::{FieldError, Problem};
-pub use raftsweep_solver::config::RunConfig;
-pub use raftsweep_solver::observables::Sample;
+pub use raftsweep_contract::Sample;
+pub use raftsweep_contract::config::RunConfig;
 
 /// The path prefix of every endpoint.
 pub const API_PREFIX: &str = "/api/v1";

@@ -13,7 +13,7 @@
 
 use crate::composition::{self, Preset};
 use crate::problem::FieldError;
-use raftsweep_solver::config::RunConfig;
+use raftsweep_contract::config::RunConfig;
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
 use sha2::{Digest, Sha256};
@@ -630,7 +630,7 @@ impl Sweep {
             );
             return Err(e.0);
         }
-        if solver.model == raftsweep_solver::config::Model::Ch
+        if solver.model == raftsweep_contract::config::Model::Ch
             && (eta_lo.len() > 1 || eta_ld.len() > 1 || sigma.len() > 1)
         {
             warnings.push("model `ch` has no flow: η_lo, η_ld and σ_γ do not change its results, so cells that differ only in them give identical time series per seed".into());

@@ -4,8 +4,8 @@
 //! name (`lease_ttl_s`). Ids are integers.
 
 use crate::spec::{Cell, Sweep};
-use raftsweep_solver::config::RunConfig;
-use raftsweep_solver::observables::Sample;
+use raftsweep_contract::Sample;
+use raftsweep_contract::config::RunConfig;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 

@@ -1,295 +1,23 @@
-//! The run configuration: a JSON document in physical units (solver.md §1).
-//!
-//! Every field has a documented default; unknown fields are rejected. The same keys
-//! are the `solver` object of a sweep specification.
+//! The run configuration (solver.md §1): the data and its validation live in
+//! `raftsweep-contract`, shared with the service; here is what the solver derives
+//! from it.
 
-use crate::discretization::Discretization;
 use crate::timestep::{Controller, OutputSchedule};
-use crate::units::{LineTension, Physical, Scaled};
-use serde::{Deserialize, Serialize};
+use crate::units::{Physical, Scaled};
+pub use raftsweep_contract::config::*;
 
-/// Which model to run (solver.md §2).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Model {
-    /// Cahn–Hilliard alone (u = 0).
-    Ch,
-    /// Navier–Stokes–Cahn–Hilliard: Cahn–Hilliard transported by the surface flow that
-    /// the line-tension force drives, with a viscosity that differs between the phases.
-    Nsch,
+/// What the solver derives from a [`RunConfig`]: the scaled numbers, the step
+/// controller and the output grid. (A trait because the config type is the
+/// contract crate's, which has no numerics to build these from.)
+pub trait Derived {
+    fn scaled(&self) -> Scaled;
+    fn controller(&self) -> Controller;
+    /// Output times (t = 0 and t_final always included).
+    fn output_schedule(&self) -> OutputSchedule;
 }
 
-/// Initial condition (solver.md §5).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
-pub enum InitialCondition {
-    /// Independent Bernoulli(area_fraction) draws per node from the seeded ChaCha8 stream.
-    Random,
-    /// `k` preformed l_o domains (6, 9 or 12) placed symmetrically, with tanh profiles,
-    /// of total area fraction `area_fraction` (solver.md §5).
-    Rafts { k: u32 },
-}
-
-/// A run configuration. Defaults are the published 1:1:15 problem with flow (`nsch`).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct RunConfig {
-    /// `nsch` (default) or `ch` (no flow).
-    pub model: Model,
-    /// Background mesh level (1–7); level 5 is the published mesh (10,912 P1 nodes).
-    pub level: u32,
-    /// Vesicle diameter in µm (10).
-    pub diameter_um: f64,
-    /// Interface width ε in µm (0.1).
-    pub epsilon_um: f64,
-    /// Lateral diffusivity D in cm²/s (1e-5).
-    pub diffusivity_cm2_s: f64,
-    /// l_o area fraction a of the initial draw (0.29: composition 1:1:15).
-    pub area_fraction: f64,
-    /// Final time in s (4000).
-    pub t_final_s: f64,
-    /// Output grid spacing in s (10); ignored when `output_times_s` is given.
-    pub output_every_s: f64,
-    /// Explicit output times in s (increasing, within [0, t_final_s]); t = 0 and
-    /// t_final_s are always included.
-    pub output_times_s: Option<Vec<f64>>,
-    /// Initial step Δt₀ in s (1e-6).
-    pub dt_initial_s: f64,
-    /// Smallest step in s (1e-7).
-    pub dt_min_s: f64,
-    /// Largest step in s (4).
-    pub dt_max_s: f64,
-    /// Tolerance of the BDF1/BDF2 error estimate (1e-3).
-    pub tol: f64,
-    /// l_o surface viscosity η_lo in Pa·s·m (3.065e-8: midpoint of the 1:1:15 range).
-    /// Used by `nsch`; `ch` has no flow and only records it.
-    pub eta_lo_pa_s_m: f64,
-    /// l_d surface viscosity η_ld in Pa·s·m (3e-9). Used by `nsch` only.
-    pub eta_ld_pa_s_m: f64,
-    /// Line tension σ_γ in pN (1.4). Used by `nsch` only (solver.md §1).
-    pub line_tension_pn: f64,
-    /// l_o density ρ_lo in g/(mol·Å²) (13.69: 1:1:15 at 25 °C). Used by `nsch` only.
-    pub rho_lo_g_mol_a2: f64,
-    /// l_d density ρ_ld in g/(mol·Å²) (11.84). Used by `nsch` only.
-    pub rho_ld_g_mol_a2: f64,
-    /// How σ_γ becomes the Korteweg coefficient: `paper` (Σ = σ_γ/R, default) or
-    /// `physical` (Σ = 6√2σ_γ/(ε̂R)); solver.md §1.
-    pub line_tension_convention: LineTension,
-    /// Inertia in the momentum equation (BDF1 mass ρ'(c)/Δt and lagged convection);
-    /// off by default: ρ' ≈ 1e-8 makes it negligible for lipid data.
-    pub inertia: bool,
-    /// Seed of the initial draw (1).
-    pub seed: u64,
-    /// Initial condition ({"kind": "random"}).
-    pub initial_condition: InitialCondition,
-    /// Times in s at which VTK snapshots of c and μ on Γ_h are written ([]).
-    pub snapshot_times_s: Vec<f64>,
-    /// Domains smaller than this area in µm² are not counted (0).
-    pub min_domain_area_um2: f64,
-    /// Worker threads for assembly and vector work (default: all cores).
-    pub threads: Option<usize>,
-    /// Numerical constants (see `Discretization`).
-    pub discretization: Discretization,
-}
-
-impl Default for RunConfig {
-    fn default() -> Self {
-        Self {
-            model: Model::Nsch,
-            level: 5,
-            diameter_um: 10.0,
-            epsilon_um: 0.1,
-            diffusivity_cm2_s: 1e-5,
-            area_fraction: 0.29,
-            t_final_s: 4000.0,
-            output_every_s: 10.0,
-            output_times_s: None,
-            dt_initial_s: 1e-6,
-            dt_min_s: 1e-7,
-            dt_max_s: 4.0,
-            tol: 1e-3,
-            eta_lo_pa_s_m: 3.065e-8,
-            eta_ld_pa_s_m: 3e-9,
-            line_tension_pn: 1.4,
-            rho_lo_g_mol_a2: 13.69,
-            rho_ld_g_mol_a2: 11.84,
-            line_tension_convention: LineTension::Paper,
-            inertia: false,
-            seed: 1,
-            initial_condition: InitialCondition::Random,
-            snapshot_times_s: vec![],
-            min_domain_area_um2: 0.0,
-            threads: None,
-            discretization: Discretization::default(),
-        }
-    }
-}
-
-/// A configuration problem, naming the field.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, thiserror::Error)]
-#[error("{field}: {reason}")]
-pub struct FieldError {
-    pub field: String,
-    pub reason: String,
-}
-
-fn err(field: &str, reason: impl Into<String>) -> FieldError {
-    FieldError {
-        field: field.into(),
-        reason: reason.into(),
-    }
-}
-
-impl RunConfig {
-    /// Parses a JSON document (unknown fields are an error).
-    pub fn from_json(text: &str) -> Result<Self, String> {
-        serde_json::from_str(text).map_err(|e| e.to_string())
-    }
-
-    /// All problems with the values, each naming its field.
-    pub fn validate(&self) -> Result<(), Vec<FieldError>> {
-        let mut e = Vec::new();
-        let positive = |e: &mut Vec<FieldError>, name: &str, v: f64| {
-            if !(v.is_finite() && v > 0.0) {
-                e.push(err(name, format!("must be a positive number, got {v}")));
-            }
-        };
-        if !(1..=7).contains(&self.level) {
-            e.push(err(
-                "level",
-                format!("must be in 1..=7, got {}", self.level),
-            ));
-        }
-        positive(&mut e, "diameter_um", self.diameter_um);
-        positive(&mut e, "epsilon_um", self.epsilon_um);
-        positive(&mut e, "diffusivity_cm2_s", self.diffusivity_cm2_s);
-        positive(&mut e, "t_final_s", self.t_final_s);
-        positive(&mut e, "output_every_s", self.output_every_s);
-        positive(&mut e, "dt_initial_s", self.dt_initial_s);
-        positive(&mut e, "dt_min_s", self.dt_min_s);
-        positive(&mut e, "dt_max_s", self.dt_max_s);
-        positive(&mut e, "eta_lo_pa_s_m", self.eta_lo_pa_s_m);
-        positive(&mut e, "eta_ld_pa_s_m", self.eta_ld_pa_s_m);
-        positive(&mut e, "line_tension_pn", self.line_tension_pn);
-        positive(&mut e, "rho_lo_g_mol_a2", self.rho_lo_g_mol_a2);
-        positive(&mut e, "rho_ld_g_mol_a2", self.rho_ld_g_mol_a2);
-        if !(self.area_fraction > 0.0 && self.area_fraction < 1.0) {
-            e.push(err(
-                "area_fraction",
-                format!("must be in (0, 1), got {}", self.area_fraction),
-            ));
-        }
-        if !(self.tol > 0.0 && self.tol < 1.0) {
-            e.push(err("tol", format!("must be in (0, 1), got {}", self.tol)));
-        }
-        if self.dt_min_s > self.dt_max_s {
-            e.push(err("dt_min_s", "must not exceed dt_max_s"));
-        }
-        if !(self.dt_min_s..=self.dt_max_s).contains(&self.dt_initial_s) {
-            e.push(err("dt_initial_s", "must lie in [dt_min_s, dt_max_s]"));
-        }
-        if self.epsilon_um >= 0.5 * self.diameter_um {
-            e.push(err(
-                "epsilon_um",
-                "must be much smaller than the vesicle radius",
-            ));
-        }
-        if let Some(times) = &self.output_times_s {
-            if times
-                .iter()
-                .any(|t| !(t.is_finite() && *t >= 0.0 && *t <= self.t_final_s))
-            {
-                e.push(err(
-                    "output_times_s",
-                    "every time must lie in [0, t_final_s]",
-                ));
-            } else if times.windows(2).any(|w| w[1] <= w[0]) {
-                e.push(err("output_times_s", "times must be strictly increasing"));
-            }
-        }
-        if self
-            .snapshot_times_s
-            .iter()
-            .any(|t| !(t.is_finite() && *t >= 0.0 && *t <= self.t_final_s))
-        {
-            e.push(err(
-                "snapshot_times_s",
-                "every time must lie in [0, t_final_s]",
-            ));
-        }
-        if !(self.min_domain_area_um2 >= 0.0) {
-            e.push(err("min_domain_area_um2", "must be non-negative"));
-        }
-        if let InitialCondition::Rafts { k } = self.initial_condition {
-            if ![6, 9, 12].contains(&k) {
-                e.push(err(
-                    "initial_condition.k",
-                    format!("must be 6, 9 or 12, got {k}"),
-                ));
-            }
-        }
-        if self.threads == Some(0) {
-            e.push(err("threads", "must be at least 1"));
-        }
-        let d = &self.discretization;
-        if !(d.stokes_c_tau.is_finite() && d.stokes_c_tau > 0.0) {
-            e.push(err("discretization.stokes_c_tau", "must be positive"));
-        }
-        if !(d.flow_update_tol >= 0.0 && d.flow_update_tol < 1.0) {
-            e.push(err(
-                "discretization.flow_update_tol",
-                "must be in [0, 1) (0: solve the flow every step)",
-            ));
-        }
-        if !(d.flow_displacement_tol >= 0.0 && d.flow_displacement_tol.is_finite()) {
-            e.push(err(
-                "discretization.flow_displacement_tol",
-                "must be a non-negative number (0: every step)",
-            ));
-        }
-        if !(d.flow_lag_step_limit >= 0.0 && d.flow_lag_step_limit.is_finite()) {
-            e.push(err(
-                "discretization.flow_lag_step_limit",
-                "must be a non-negative number (0: every step)",
-            ));
-        }
-        if !(d.flow_stabilization >= 0.0 && d.flow_stabilization.is_finite()) {
-            e.push(err(
-                "discretization.flow_stabilization",
-                "must be a non-negative number (0: explicit coupling)",
-            ));
-        }
-        if !(d.krylov_rtol > 0.0 && d.krylov_rtol < 1.0) {
-            e.push(err("discretization.krylov_rtol", "must be in (0, 1)"));
-        }
-        if d.krylov_refactor_after == 0 {
-            e.push(err(
-                "discretization.krylov_refactor_after",
-                "must be at least 1",
-            ));
-        }
-        if !(d.stokes_rtol > 0.0 && d.stokes_rtol < 1.0) {
-            e.push(err("discretization.stokes_rtol", "must be in (0, 1)"));
-        }
-        if d.stokes_refactor_after == 0 {
-            e.push(err(
-                "discretization.stokes_refactor_after",
-                "must be at least 1",
-            ));
-        }
-        if !(self.discretization.stab_p1 > 0.0) {
-            e.push(err("discretization.stab_p1", "must be positive"));
-        }
-        if !(self.discretization.beta >= 0.125) {
-            e.push(err(
-                "discretization.beta",
-                "must be at least 1/8 for energy stability",
-            ));
-        }
-        if e.is_empty() { Ok(()) } else { Err(e) }
-    }
-
-    pub fn scaled(&self) -> Scaled {
+impl Derived for RunConfig {
+    fn scaled(&self) -> Scaled {
         Scaled::from_physical(&Physical {
             diameter_um: self.diameter_um,
             epsilon_um: self.epsilon_um,
@@ -303,7 +31,7 @@ impl RunConfig {
         })
     }
 
-    pub fn controller(&self) -> Controller {
+    fn controller(&self) -> Controller {
         Controller {
             tol: self.tol,
             dt_min: self.dt_min_s,
@@ -312,19 +40,9 @@ impl RunConfig {
         }
     }
 
-    /// Output times (t = 0 and t_final always included).
-    pub fn output_schedule(&self) -> OutputSchedule {
-        match &self.output_times_s {
-            None => OutputSchedule::uniform(self.t_final_s, self.output_every_s),
-            Some(times) => {
-                let mut t: Vec<f64> = std::iter::once(0.0)
-                    .chain(times.iter().copied())
-                    .chain([self.t_final_s])
-                    .collect();
-                t.sort_by(f64::total_cmp);
-                t.dedup();
-                OutputSchedule { times: t }
-            }
+    fn output_schedule(&self) -> OutputSchedule {
+        OutputSchedule {
+            times: self.output_times(),
         }
     }
 }
@@ -334,40 +52,15 @@ mod tests {
     use super::*;
 
     #[test]
-    fn an_empty_document_gives_the_documented_defaults() {
-        let c = RunConfig::from_json("{}").unwrap();
-        assert_eq!(c, RunConfig::default());
-        assert!(c.validate().is_ok());
-    }
-
-    #[test]
-    fn unknown_fields_are_rejected_by_name() {
-        let e = RunConfig::from_json(r#"{"levle": 3}"#).unwrap_err();
-        assert!(e.contains("unknown field `levle`"), "{e}");
-    }
-
-    #[test]
-    fn every_bad_value_is_reported_with_its_field() {
-        let mut c = RunConfig {
-            level: 9,
-            area_fraction: 1.5,
-            dt_min_s: 10.0,
+    fn the_uniform_grid_is_the_output_schedule_of_the_stepper() {
+        let c = RunConfig {
+            t_final_s: 7.3,
+            output_every_s: 0.25,
             ..RunConfig::default()
         };
-        c.discretization.flow_stabilization = -1.0;
-        c.discretization.krylov_rtol = 0.0;
-        c.discretization.krylov_refactor_after = 0;
-        let fields: Vec<String> = c
-            .validate()
-            .unwrap_err()
-            .into_iter()
-            .map(|e| e.field)
-            .collect();
-        assert!(fields.contains(&"level".to_string()));
-        assert!(fields.contains(&"area_fraction".to_string()));
-        assert!(fields.contains(&"dt_min_s".to_string()));
-        for f in ["flow_stabilization", "krylov_rtol", "krylov_refactor_after"] {
-            assert!(fields.contains(&format!("discretization.{f}")), "{f}");
-        }
+        assert_eq!(
+            c.output_schedule().times,
+            OutputSchedule::uniform(7.3, 0.25).times
+        );
     }
 }

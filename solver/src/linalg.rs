@@ -72,17 +72,7 @@ enum Kind {
     Ldlt,
 }
 
-/// Storage precision of a factorization's solves. The numeric factorization always
-/// runs in f64 (faer's f32 sparse kernels measured 5–10× slower here); `Single` then
-/// keeps an f32 copy of the factor for the triangular solves, which stream the whole
-/// factor from memory, so fewer bytes is less time. Used for preconditioners: the
-/// outer Krylov method restores full accuracy.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Precision {
-    Single,
-    Double,
-}
+pub use raftsweep_contract::discretization::Precision;
 
 /// A symbolic Cholesky analysis of one pattern plus the numeric values of its latest
 /// factorization.

@@ -6,15 +6,7 @@
 
 use crate::assembly::Pattern;
 
-/// Which fill-reducing ordering a factorization uses.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Ordering {
-    /// Approximate minimum degree (faer).
-    Amd,
-    /// METIS multilevel nested dissection.
-    NestedDissection,
-}
+pub use raftsweep_contract::discretization::Ordering;
 
 /// METIS_NodeND on the graph of a symmetric pattern (diagonal ignored); returns
 /// `perm` with `perm[new] = old`. The seed is fixed, so the ordering (and with it every

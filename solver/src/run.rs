@@ -4,7 +4,7 @@
 //! The loop reports through [`RunObserver`], so the CLI writes files and a progress
 //! bar, and a service worker can stream samples and cancel between steps.
 
-use crate::config::{FieldError, InitialCondition, Model, RunConfig};
+use crate::config::{Derived, FieldError, InitialCondition, Model, RunConfig};
 use crate::cut::CutMesh;
 use crate::discretization::SurfaceP1;
 use crate::levelset::Sphere;

@@ -5,20 +5,9 @@
 //! Momentum is divided by η_ld, so viscosities become the ratio ν = η/η_ld, the
 //! Korteweg coefficient Σ' = Σ·(1 s)/η_ld (1/s) and densities ρ' = ρR²/(η_ld·1 s).
 
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
-/// How the line tension σ_γ becomes the Korteweg coefficient Σ (N/m) of the momentum
-/// equation (solver.md §1).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum LineTension {
-    /// Σ = σ_γ/R: the scaling the published simulations used.
-    #[default]
-    Paper,
-    /// Σ = 6√2 σ_γ/(ε̂R): the diffuse interface of f0 then carries line energy σ_γ
-    /// (∫ε̂|c'|² across a flat interface is √2/12 for f0 = c²(1−c)²/4).
-    Physical,
-}
+pub use raftsweep_contract::config::LineTension;
 
 /// Physical inputs.
 #[derive(Clone, Copy, Debug)]

@@ -4,22 +4,7 @@
 use crate::observables::Sample;
 use std::io::Write;
 
-/// Writes the shortest representation that parses back to the same f64 (Rust's
-/// `{:?}`), integers without a fraction; allocation-free for bulk exports.
-pub fn write_number(out: &mut impl Write, x: f64) -> std::io::Result<()> {
-    if x.is_finite() && x == x.trunc() && x.abs() < 1e15 {
-        write!(out, "{}", x as i64)
-    } else {
-        write!(out, "{x:?}")
-    }
-}
-
-/// [`write_number`] into a new string.
-pub fn number(x: f64) -> String {
-    let mut buf = Vec::new();
-    let _ = write_number(&mut buf, x);
-    String::from_utf8(buf).unwrap_or_default()
-}
+pub use raftsweep_contract::number::{number, write_number};
 
 pub struct TimeSeriesWriter<W: Write> {
     out: W,

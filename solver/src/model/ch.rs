@@ -799,7 +799,7 @@ impl<'a> ChModel<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::RunConfig;
+    use crate::config::{Derived, RunConfig};
     use crate::levelset::Sphere;
     use crate::model::flow::{Flow, FlowParams};
 

@@ -501,7 +501,7 @@ impl<'a> Flow<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::{Model, RunConfig};
+    use crate::config::{Derived, Model, RunConfig};
     use crate::levelset::Sphere;
 
     /// The step-length bound alone: with c unchanged and no velocity history, only a

@@ -156,6 +156,6 @@ mod tests {
         let doc = sweep_spec("t", 3, 1000);
         let s = raftsweep_api::spec::Sweep::parse(&doc, &Default::default()).unwrap();
         assert_eq!(s.seeds.len(), 3);
-        assert_eq!(s.solver.output_schedule().times.len(), 1000);
+        assert_eq!(s.solver.output_times().len(), 1000);
     }
 }
