@@ -9,7 +9,7 @@
 use crate::assembly::local;
 use crate::discretization::{Discretization, SurfaceP1};
 use crate::levelset::Sphere;
-use crate::model::ch::{ChModel, ChParams};
+use crate::model::ch::{ChModel, ChParams, ErrorEstimate, SolveFailed};
 use crate::observables::Observer;
 use crate::timestep::{Controller, Decision};
 use crate::units::{Physical, Scaled};
@@ -101,8 +101,14 @@ pub fn bench_level(level: u32, attempts: usize, disc: Discretization) -> BenchRo
     let mut dt = 1e-6;
     // Warm-up: 30 accepted steps of the adaptive stepper.
     let mut accepted = 0;
+    // The controller's number for an attempt: 0 without an estimate, NaN after a failure.
+    let error_of = |attempt: Result<ErrorEstimate, SolveFailed>| match attempt {
+        Ok(ErrorEstimate::Relative(e)) => e,
+        Ok(ErrorEstimate::FirstStep) => 0.0,
+        Err(_) => f64::NAN,
+    };
     while accepted < 30 {
-        let err = model.attempt(&state, dt);
+        let err = error_of(model.attempt(&state, dt));
         match controller.decide(dt, err) {
             Decision::Accept { dt_next } => {
                 let first = state.previous.is_none();
@@ -123,7 +129,7 @@ pub fn bench_level(level: u32, attempts: usize, disc: Discretization) -> BenchRo
     let linear0 = model.linear();
     let t2 = Instant::now();
     for _ in 0..attempts {
-        let err = model.attempt(&state, dt);
+        let err = error_of(model.attempt(&state, dt));
         match controller.decide(dt, err) {
             Decision::Accept { dt_next } => {
                 model.accept(&mut state, dt);

@@ -21,6 +21,19 @@ use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 use std::collections::HashMap;
 
+/// The tangential part P g = g − n (n·g) of `g` for a unit normal `n`: surface
+/// gradients ∇_Γ = P∇ and tangential velocities.
+#[inline]
+pub fn tangential(n: &Vector3<f64>, g: &Vector3<f64>) -> Vector3<f64> {
+    g - n * n.dot(g)
+}
+
+/// The tangential projector P = I − n nᵀ for a unit normal `n`.
+#[inline]
+pub fn tangential_projector(n: &Vector3<f64>) -> Matrix3<f64> {
+    Matrix3::identity() - n * n.transpose()
+}
+
 /// A point of Γ_h on a mesh edge: x = (1 − t) x_a + t x_b (t = 0 when it sits on vertex a).
 #[derive(Clone, Copy, Debug)]
 pub struct CutPoint {
@@ -298,7 +311,7 @@ fn cut_tet(mesh: &BandMesh, sphere: &Sphere, t: usize) -> LocalCut {
             let xq = p[0] * b[0] + p[1] * b[1] + p[2] * b[2];
             let n = sphere.normal(&xq);
             let wq = w * a;
-            tangential += wq * (Matrix3::identity() - n * n.transpose());
+            tangential += wq * tangential_projector(&n);
             qp.push((xq, wq, lq, n));
         }
     }

@@ -1,9 +1,10 @@
 //! Every numerical constant of the discretization in one documented struct
 //! (solver.md §3), plus the P1 trace-FE setup shared by all models.
 
-use crate::assembly::{Assembler, SparseMatrix, local};
+use crate::assembly::{Assembler, local};
 use crate::cut::CutMesh;
 use crate::levelset::Sphere;
+use crate::linalg::SparseMatrix;
 use crate::mesh::BandMesh;
 use crate::space::P1;
 use serde::{Deserialize, Serialize};

@@ -12,6 +12,7 @@
 
 use crate::assembly::local;
 use crate::discretization::SurfaceP1;
+use crate::model::constitutive::f0;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 
@@ -237,37 +238,6 @@ pub fn energy(fe: &SurfaceP1, c: &[f64], eps: f64) -> f64 {
     bulk + 0.5 * eps * eps * fe.stiffness.quadratic_form(c)
 }
 
-/// Double-well f0(c) = c²(1−c)²/4 on [0, 1], extended outside by the C¹ convex
-/// quadratics c²/4 (c < 0) and (c−1)²/4 (c > 1), matching f0'' = ½ at both wells.
-#[inline]
-pub fn f0(c: f64) -> f64 {
-    if c < 0.0 {
-        0.25 * c * c
-    } else if c > 1.0 {
-        0.25 * (c - 1.0) * (c - 1.0)
-    } else {
-        0.25 * c * c * (1.0 - c) * (1.0 - c)
-    }
-}
-
-/// f0'(c) = c(1−c)(1−2c)/2 on [0, 1], linear outside (the derivative of [`f0`]).
-#[inline]
-pub fn f0_prime(c: f64) -> f64 {
-    if c < 0.0 {
-        0.5 * c
-    } else if c > 1.0 {
-        0.5 * (c - 1.0)
-    } else {
-        0.5 * c * (1.0 - c) * (1.0 - 2.0 * c)
-    }
-}
-
-/// Degenerate mobility m(c) = max(c(1−c), 0).
-#[inline]
-pub fn mobility(c: f64) -> f64 {
-    (c * (1.0 - c)).max(0.0)
-}
-
 struct UnionFind {
     parent: Vec<u32>,
 }
@@ -354,14 +324,5 @@ mod tests {
         // A minimum area larger than a cap (2π(1−0.9) ≈ 0.63) hides them all.
         let big = Observer::new(&fe, 1.0);
         assert_eq!(big.domains(&fe, &c).lo, 0);
-    }
-
-    #[test]
-    fn double_well_extension_is_c1_and_its_derivative_matches() {
-        for c in [-0.3, 0.0, 0.2, 0.5, 0.9, 1.0, 1.4] {
-            let d = 1e-6;
-            let fd = (f0(c + d) - f0(c - d)) / (2.0 * d);
-            assert!((fd - f0_prime(c)).abs() < 1e-8, "{c}");
-        }
     }
 }

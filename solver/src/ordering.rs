@@ -4,7 +4,7 @@
 //! `metis-sys`) cuts the fill of band matrices, which are thin 3D shells with 2D-like
 //! separators, and with it the cost of every factorization and preconditioner solve.
 
-use crate::assembly::Pattern;
+use crate::linalg::Pattern;
 
 /// Which fill-reducing ordering a factorization uses.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]

@@ -1,18 +1,23 @@
 //! Running a configured job: setup, the adaptive time loop of solver.md §4 with
 //! outputs on a fixed grid, and the summary that goes into `run.json`.
 //!
-//! The loop reports through [`RunObserver`], so the CLI writes files and a progress
-//! bar, and a service worker can stream samples and cancel between steps.
+//! A `Simulation` holds one run: `new` sets it up, `step` makes one attempt, `observe`
+//! samples at an output time, `summary` closes it; [`run`] is the loop over those. The
+//! loop reports through [`RunObserver`], so the CLI writes files and a progress bar,
+//! and a service worker can stream samples and cancel between steps.
 
 use crate::config::{FieldError, InitialCondition, Model, RunConfig};
 use crate::cut::CutMesh;
 use crate::discretization::SurfaceP1;
 use crate::levelset::Sphere;
-use crate::model::ch::{ChModel, ChParams, LinearStats, Timers};
-use crate::model::flow::{Flow, FlowParams};
+use crate::linalg::SolveStats;
+use crate::model::ch::{
+    ChModel, ChParams, ChState, ErrorEstimate, LinearStats, SolveFailed, Timers,
+};
+use crate::model::flow::{Flow, FlowDiagnostics, FlowParams};
 use crate::model::stokes::StokesCounters;
 use crate::observables::{Observer, Sample};
-use crate::timestep::{Decision, OutputSchedule};
+use crate::timestep::{Controller, Decision, OutputSchedule};
 use crate::units::Scaled;
 use serde::Serialize;
 use std::ops::ControlFlow;
@@ -150,256 +155,441 @@ pub fn run(config: &RunConfig, observer: &mut dyn RunObserver) -> Result<RunSumm
     }
 }
 
+/// The time loop of solver.md §4: step onto every output and snapshot time, observe
+/// there, summarize at the end.
 fn run_on_pool(config: &RunConfig, observer: &mut dyn RunObserver) -> Result<RunSummary, RunError> {
     let start = Instant::now();
-    let scaled = config.scaled();
     let fe = SurfaceP1::new(config.level, Sphere::unit());
-    let (c0, draws) = match config.initial_condition {
-        InitialCondition::Random => {
-            crate::ic::random(&fe, config.area_fraction, config.seed, 1e-3)?
+    let mut sim = Simulation::new(config, &fe, start)?;
+    for stop in sim.stop_times() {
+        while sim.state.t < stop {
+            sim.step(stop, observer)?;
         }
+        sim.observe(stop, observer)?;
+    }
+    Ok(sim.summary())
+}
+
+/// One run in progress: the Cahn–Hilliard stepper and the flow (`nsch`) on one space,
+/// the state, the step control and what the summary records.
+struct Simulation<'a> {
+    config: &'a RunConfig,
+    scaled: Scaled,
+    fe: &'a SurfaceP1,
+    model: ChModel<'a>,
+    flow: Option<Flow<'a>>,
+    observables: Observer,
+    state: ChState,
+    controller: Controller,
+    /// The output grid (samples) and the snapshot times, in seconds.
+    output_times: Vec<f64>,
+    snapshot_times: Vec<f64>,
+    /// Δt of the next attempt.
+    dt: f64,
+    steps: StepCounts,
+    flow_checks: FlowChecks,
+    start: Instant,
+    setup_s: f64,
+    observe_s: f64,
+    initial_draws: usize,
+    initial_area_fraction: f64,
+    outputs_written: usize,
+}
+
+/// Accepted, rejected and failed steps, and the step sizes taken.
+#[derive(Clone, Copy, Debug)]
+struct StepCounts {
+    accepted: u64,
+    rejected: u64,
+    failed: u64,
+    last_dt: f64,
+    dt_min: f64,
+    dt_max: f64,
+}
+
+impl StepCounts {
+    fn new() -> Self {
+        Self {
+            accepted: 0,
+            rejected: 0,
+            failed: 0,
+            last_dt: 0.0,
+            dt_min: f64::INFINITY,
+            dt_max: 0.0,
+        }
+    }
+
+    fn record_accepted(&mut self, tau: f64) {
+        self.accepted += 1;
+        self.last_dt = tau;
+        self.dt_min = self.dt_min.min(tau);
+        self.dt_max = self.dt_max.max(tau);
+    }
+}
+
+/// The largest value of each flow check over the solves of a run.
+#[derive(Clone, Copy, Debug, Default)]
+struct FlowChecks {
+    rotation_moment: f64,
+    relative_residual: f64,
+    normal_velocity_l2: f64,
+    divergence_l2: f64,
+}
+
+impl FlowChecks {
+    fn record(&mut self, d: &FlowDiagnostics, stats: &SolveStats) {
+        let rotation = d
+            .rotation_moments
+            .iter()
+            .fold(0.0f64, |m, v| m.max(v.abs()));
+        self.rotation_moment = self.rotation_moment.max(rotation);
+        self.relative_residual = self.relative_residual.max(stats.relative_residual);
+        self.normal_velocity_l2 = self.normal_velocity_l2.max(d.normal_l2);
+        self.divergence_l2 = self.divergence_l2.max(d.divergence_l2);
+    }
+}
+
+/// c⁰ of the configured initial condition and the number of random draws it took.
+fn initial_condition(
+    config: &RunConfig,
+    fe: &SurfaceP1,
+    scaled: &Scaled,
+) -> Result<(Vec<f64>, usize), RunError> {
+    match config.initial_condition {
+        InitialCondition::Random => Ok(crate::ic::random(
+            fe,
+            config.area_fraction,
+            config.seed,
+            1e-3,
+        )?),
         InitialCondition::Rafts { k } => {
-            let c = crate::ic::rafts(&fe, k, config.area_fraction, scaled.eps).map_err(|e| {
+            let c = crate::ic::rafts(fe, k, config.area_fraction, scaled.eps).map_err(|e| {
                 RunError::Config(vec![FieldError {
                     field: "initial_condition".into(),
                     reason: e.to_string(),
                 }])
             })?;
-            (c, 0)
+            Ok((c, 0))
         }
-    };
-    let params = ChParams {
-        eps: scaled.eps,
-        diffusivity: scaled.diffusivity,
-    };
-    let mut model = ChModel::new(&fe, params, config.discretization);
-    let mut flow = (config.model == Model::Nsch).then(|| {
-        Flow::new(
-            &fe,
-            FlowParams::from_scaled(&scaled, config.inertia),
-            &config.discretization,
-            scaled.eps,
-        )
-    });
-    if let Some(flow) = &flow {
-        let (gamma, tau_full) = flow.coupling();
-        model.set_flow_coupling(gamma, tau_full);
     }
-    let obs = Observer::new(&fe, scaled.area_from_um2(config.min_domain_area_um2));
-    let mut state = model.initial_state(c0);
-    let setup_s = start.elapsed().as_secs_f64();
+}
 
-    let outputs = config.output_schedule().times;
-    let mut stops: Vec<f64> = outputs
-        .iter()
-        .chain(&config.snapshot_times_s)
-        .copied()
-        .collect();
-    stops.sort_by(f64::total_cmp);
-    stops.dedup();
-    let is_output = |t: f64| outputs.contains(&t);
-    let is_snapshot = |t: f64| config.snapshot_times_s.contains(&t);
-    let controller = config.controller();
-    let minority_is_lo = config.area_fraction < 0.5;
+/// Solves the flow for the phase field of `state` and hands the velocity to the
+/// Cahn–Hilliard step.
+fn update_flow(
+    flow: &mut Flow,
+    model: &mut ChModel,
+    state: &ChState,
+    checks: &mut FlowChecks,
+) -> SolveStats {
+    let stats = flow.solve(state.t, &state.c);
+    model.set_velocity(flow.velocity_at_quadrature());
+    checks.record(&flow.diagnostics, &stats);
+    stats
+}
 
-    let mut dt = config.dt_initial_s;
-    let (mut steps, mut rejected, mut failed, mut n_out) = (0u64, 0u64, 0u64, 0usize);
-    let mut last_dt = 0.0;
-    let (mut dt_lo, mut dt_hi) = (f64::INFINITY, 0.0f64);
-    let a0 = obs.area_fraction(&fe, &state.c);
-    let mut observe_s = 0.0;
-    let mut flow_checks = [0.0f64; 4];
-    // u⁰ = the Stokes solution for (c⁰, μ⁰ = 0): zero unless a rotation is prescribed.
-    let mut update_flow =
-        |flow: &mut Flow, model: &mut ChModel, state: &crate::model::ch::ChState| {
-            let stats = flow.solve(state.t, &state.c);
-            model.set_velocity(flow.velocity_at_quadrature());
-            let d = &flow.diagnostics;
-            let rot = d
-                .rotation_moments
-                .iter()
-                .fold(0.0f64, |m, v| m.max(v.abs()));
-            for (k, v) in [rot, stats.relative_residual, d.normal_l2, d.divergence_l2]
-                .into_iter()
-                .enumerate()
-            {
-                flow_checks[k] = flow_checks[k].max(v);
-            }
-            stats
+impl<'a> Simulation<'a> {
+    /// Sets up the models on `fe`, the initial state and, for `nsch`, the initial flow
+    /// u⁰: the Stokes solution for (c⁰, μ(c⁰)), zero unless a rotation is prescribed.
+    fn new(config: &'a RunConfig, fe: &'a SurfaceP1, start: Instant) -> Result<Self, RunError> {
+        let scaled = config.scaled();
+        let (c0, initial_draws) = initial_condition(config, fe, &scaled)?;
+        let params = ChParams {
+            eps: scaled.eps,
+            diffusivity: scaled.diffusivity,
         };
-    if let Some(flow) = &mut flow {
-        update_flow(flow, &mut model, &state);
+        let mut model = ChModel::new(fe, params, config.discretization);
+        let mut flow = (config.model == Model::Nsch).then(|| {
+            Flow::new(
+                fe,
+                FlowParams::from_scaled(&scaled, config.inertia),
+                &config.discretization,
+                scaled.eps,
+            )
+        });
+        if let Some(flow) = &flow {
+            model.set_flow_coupling(flow.coupling());
+        }
+        let observables = Observer::new(fe, scaled.area_from_um2(config.min_domain_area_um2));
+        let state = model.initial_state(c0);
+        let setup_s = start.elapsed().as_secs_f64();
+        let initial_area_fraction = observables.area_fraction(fe, &state.c);
+        let mut flow_checks = FlowChecks::default();
+        if let Some(flow) = &mut flow {
+            update_flow(flow, &mut model, &state, &mut flow_checks);
+        }
+        Ok(Self {
+            config,
+            scaled,
+            fe,
+            model,
+            flow,
+            observables,
+            state,
+            controller: config.controller(),
+            output_times: config.output_schedule().times,
+            snapshot_times: config.snapshot_times_s.clone(),
+            dt: config.dt_initial_s,
+            steps: StepCounts::new(),
+            flow_checks,
+            start,
+            setup_s,
+            observe_s: 0.0,
+            initial_draws,
+            initial_area_fraction,
+            outputs_written: 0,
+        })
     }
 
-    for &stop in &stops {
-        while state.t < stop {
-            let (tau, lands) = OutputSchedule::clip_step(state.t, dt, stop);
-            let err = model.attempt(&state, tau);
-            if !err.is_finite() {
-                // A failed solve (NaN) or a blown-up solution has no error estimate:
-                // redo the step shorter, as for a rejection, and give up only at Δt_min.
-                if let Some(dt_retry) = controller.after_failure(tau) {
-                    rejected += 1;
-                    failed += 1;
-                    tracing::debug!(t = state.t, tau, err, dt_retry, "step failed, retrying");
-                    dt = dt_retry;
-                    continue;
-                }
-                let reason = if err.is_nan() {
-                    format!("the Cahn–Hilliard solve did not converge at Δt = {tau} s")
-                } else {
-                    format!("error estimate {err} at Δt = {tau} s")
-                };
-                return Err(RunError::Diverged {
-                    t_s: state.t,
-                    reason,
-                });
-            }
-            match controller.decide(tau, err) {
-                Decision::Reject { dt_retry } => {
-                    rejected += 1;
-                    tracing::debug!(t = state.t, tau, err, "step rejected");
-                    dt = dt_retry;
-                }
-                Decision::Accept { dt_next } => {
-                    let first = state.previous.is_none();
-                    model.accept(&mut state, tau);
-                    if lands {
-                        state.t = stop;
-                    }
-                    steps += 1;
-                    last_dt = tau;
-                    dt_lo = dt_lo.min(tau);
-                    dt_hi = dt_hi.max(tau);
-                    // The first step is BDF1 alone (no estimate): keep Δt₀ for the next.
-                    dt = if first { tau } else { dt_next };
-                    if let Some(flow) = &mut flow {
-                        // μ⁰ = 0 is not the chemical potential of c⁰ (u⁰ = 0 for it):
-                        // the first step makes μ consistent, so its flow is solved.
-                        if first || flow.needs_update(state.t, tau, &state.c) {
-                            let stats = update_flow(flow, &mut model, &state);
-                            tracing::debug!(
-                                t = state.t,
-                                tau,
-                                its = stats.iterations,
-                                factorizations = flow.counters().factorizations,
-                                max_speed_r_per_s = flow.diagnostics.max_speed,
-                                "flow solved"
-                            );
-                            if !stats.relative_residual.is_finite() {
-                                return Err(RunError::Diverged {
-                                    t_s: state.t,
-                                    reason: "the flow solve did not converge".into(),
-                                });
-                            }
-                        }
-                    }
-                    if observer.progress(state.t, tau, steps).is_break() {
-                        return Err(RunError::Cancelled { t_s: state.t });
+    /// The times the loop steps onto exactly: outputs and snapshots, in order.
+    fn stop_times(&self) -> Vec<f64> {
+        let mut stops: Vec<f64> = self
+            .output_times
+            .iter()
+            .chain(&self.snapshot_times)
+            .copied()
+            .collect();
+        stops.sort_by(f64::total_cmp);
+        stops.dedup();
+        stops
+    }
+
+    /// One attempt toward `stop` (solver.md §4): BDF1 and BDF2 from the same data, then
+    /// accepted, or rejected and retried with the controller's Δt, or, without an error
+    /// estimate, retried at a quarter of Δt.
+    fn step(&mut self, stop: f64, observer: &mut dyn RunObserver) -> Result<(), RunError> {
+        let (tau, lands) = OutputSchedule::clip_step(self.state.t, self.dt, stop);
+        let landing = lands.then_some(stop);
+        match self.model.attempt(&self.state, tau) {
+            // The first step is BDF1 alone (no estimate): keep Δt₀ for the next.
+            Ok(ErrorEstimate::FirstStep) => self.accept(tau, landing, tau, observer),
+            Ok(ErrorEstimate::Relative(err)) if err.is_finite() => {
+                match self.controller.decide(tau, err) {
+                    Decision::Accept { dt_next } => self.accept(tau, landing, dt_next, observer),
+                    Decision::Reject { dt_retry } => {
+                        self.steps.rejected += 1;
+                        tracing::debug!(t = self.state.t, tau, err, "step rejected");
+                        self.dt = dt_retry;
+                        Ok(())
                     }
                 }
             }
+            Ok(ErrorEstimate::Relative(err)) => {
+                self.retry_or_diverge(tau, || format!("error estimate {err} at Δt = {tau} s"))
+            }
+            Err(SolveFailed) => self.retry_or_diverge(tau, || {
+                format!("the Cahn–Hilliard solve did not converge at Δt = {tau} s")
+            }),
         }
-        if is_output(stop) {
+    }
+
+    /// A failed attempt (no error estimate) is redone shorter, counted as a rejection;
+    /// at Δt_min the run has diverged.
+    fn retry_or_diverge(
+        &mut self,
+        tau: f64,
+        reason: impl FnOnce() -> String,
+    ) -> Result<(), RunError> {
+        match self.controller.after_failure(tau) {
+            Some(dt_retry) => {
+                self.steps.rejected += 1;
+                self.steps.failed += 1;
+                tracing::debug!(t = self.state.t, tau, dt_retry, "step failed, retrying");
+                self.dt = dt_retry;
+                Ok(())
+            }
+            None => Err(RunError::Diverged {
+                t_s: self.state.t,
+                reason: reason(),
+            }),
+        }
+    }
+
+    /// Accepts the attempt of length `tau` (landing exactly on `landing` when given),
+    /// re-solves the flow when it is due and reports progress.
+    fn accept(
+        &mut self,
+        tau: f64,
+        landing: Option<f64>,
+        dt_next: f64,
+        observer: &mut dyn RunObserver,
+    ) -> Result<(), RunError> {
+        let first = self.state.previous.is_none();
+        self.model.accept(&mut self.state, tau);
+        if let Some(stop) = landing {
+            self.state.t = stop;
+        }
+        self.steps.record_accepted(tau);
+        self.dt = dt_next;
+        // μ⁰ = 0 is not the chemical potential of c⁰: the first step makes μ
+        // consistent, so its flow is solved.
+        let flow_due = match &mut self.flow {
+            Some(flow) => first || flow.needs_update(self.state.t, tau, &self.state.c),
+            None => false,
+        };
+        if flow_due {
+            self.solve_flow(tau)?;
+        }
+        if observer
+            .progress(self.state.t, tau, self.steps.accepted)
+            .is_break()
+        {
+            return Err(RunError::Cancelled { t_s: self.state.t });
+        }
+        Ok(())
+    }
+
+    /// Re-solves the flow after an accepted step of length `tau`.
+    fn solve_flow(&mut self, tau: f64) -> Result<(), RunError> {
+        let Self {
+            flow: Some(flow),
+            model,
+            state,
+            flow_checks,
+            ..
+        } = self
+        else {
+            return Ok(());
+        };
+        let stats = update_flow(flow, model, state, flow_checks);
+        tracing::debug!(
+            t = state.t,
+            tau,
+            its = stats.iterations,
+            factorizations = flow.counters().factorizations,
+            max_speed_r_per_s = flow.diagnostics.max_speed,
+            "flow solved"
+        );
+        if !stats.relative_residual.is_finite() {
+            return Err(RunError::Diverged {
+                t_s: state.t,
+                reason: "the flow solve did not converge".into(),
+            });
+        }
+        Ok(())
+    }
+
+    /// At a stop time: the sample when it is an output time, the snapshot when one is
+    /// requested.
+    fn observe(&mut self, t_s: f64, observer: &mut dyn RunObserver) -> Result<(), RunError> {
+        if self.output_times.contains(&t_s) {
             let t0 = Instant::now();
-            let af = obs.area_fraction(&fe, &state.c);
-            let counts = obs.domains(&fe, &state.c);
-            let energy_ch = crate::observables::energy(&fe, &state.c, scaled.eps);
-            let (fd, fc) = match &flow {
-                Some(f) => (f.diagnostics, f.counters()),
-                None => Default::default(),
-            };
-            let sample = Sample {
-                t_s: stop,
-                dt_s: last_dt,
-                step: steps,
-                rejected_steps: rejected,
-                area_fraction: af,
-                perimeter_r: obs.perimeter(&fe, &state.c, scaled.eps),
-                isoline_length_r: obs.isoline_length(&fe, &state.c),
-                domains_lo: counts.lo,
-                domains_ld: counts.ld,
-                domain_count: if minority_is_lo { counts.lo } else { counts.ld },
-                energy_ch,
-                krylov_iters: model.linear().krylov_iterations,
-                wall_s: start.elapsed().as_secs_f64(),
-                max_speed_um_s: scaled.length_to_um(fd.max_speed),
-                kinetic_energy: fd.kinetic_energy,
-                energy_total: scaled.korteweg * energy_ch + fd.kinetic_energy,
-                normal_velocity_l2: fd.normal_l2,
-                divergence_l2: fd.divergence_l2,
-                stokes_solves: fc.solves,
-                stokes_iters: fc.iterations,
-            };
-            if !af.is_finite() || !sample.energy_ch.is_finite() {
+            let sample = self.sample(t_s);
+            if !sample.area_fraction.is_finite() || !sample.energy_ch.is_finite() {
                 return Err(RunError::Diverged {
-                    t_s: stop,
+                    t_s,
                     reason: "non-finite observables".into(),
                 });
             }
-            observe_s += t0.elapsed().as_secs_f64();
+            self.observe_s += t0.elapsed().as_secs_f64();
             observer.sample(&sample).map_err(RunError::Output)?;
-            n_out += 1;
+            self.outputs_written += 1;
         }
-        if is_snapshot(stop) {
-            let velocity: Vec<_> = flow.as_ref().map_or_else(Vec::new, |f| {
+        if self.snapshot_times.contains(&t_s) {
+            let um = self.scaled.length_to_um(1.0);
+            let velocity: Vec<_> = self.flow.as_ref().map_or_else(Vec::new, |f| {
                 f.velocity_at_cut_points()
                     .into_iter()
-                    .map(|u| u * scaled.length_to_um(1.0))
+                    .map(|u| u * um)
                     .collect()
             });
             observer
-                .snapshot(stop, &fe.cut, &state.c, &state.mu, &velocity)
+                .snapshot(t_s, &self.fe.cut, &self.state.c, &self.state.mu, &velocity)
                 .map_err(RunError::Output)?;
         }
+        Ok(())
     }
-    let mut timers = model.timers();
-    timers.observe_s = observe_s;
-    let (block_nnz, factor_nnz) = model.sizes();
-    let (velocity_dofs, pressure_dofs) = flow.as_ref().map_or((0, 0), |f| f.n_dofs());
-    let flow_summary = flow.as_ref().map(|f| FlowSummary {
-        params: f.params,
-        stokes: f.counters(),
-        stokes_renewal_price: f.renewal_price(),
-        max_rotation_moment: flow_checks[0],
-        max_relative_residual: flow_checks[1],
-        max_normal_velocity_l2: flow_checks[2],
-        max_divergence_l2: flow_checks[3],
-    });
-    Ok(RunSummary {
-        solver_version: SOLVER_VERSION,
-        config: config.clone(),
-        scaled,
-        mesh: MeshInfo {
-            level: config.level,
-            h: fe.h(),
+
+    /// The row of the time series at `t_s` (solver.md §6).
+    fn sample(&self, t_s: f64) -> Sample {
+        let (fe, c, eps) = (self.fe, &self.state.c, self.scaled.eps);
+        let obs = &self.observables;
+        let area_fraction = obs.area_fraction(fe, c);
+        let counts = obs.domains(fe, c);
+        let energy_ch = crate::observables::energy(fe, c, eps);
+        let (fd, fc) = match &self.flow {
+            Some(f) => (f.diagnostics, f.counters()),
+            None => Default::default(),
+        };
+        let minority_is_lo = self.config.area_fraction < 0.5;
+        Sample {
+            t_s,
+            dt_s: self.steps.last_dt,
+            step: self.steps.accepted,
+            rejected_steps: self.steps.rejected,
+            area_fraction,
+            perimeter_r: obs.perimeter(fe, c, eps),
+            isoline_length_r: obs.isoline_length(fe, c),
+            domains_lo: counts.lo,
+            domains_ld: counts.ld,
+            domain_count: if minority_is_lo { counts.lo } else { counts.ld },
+            energy_ch,
+            krylov_iters: self.model.linear().krylov_iterations,
+            wall_s: self.start.elapsed().as_secs_f64(),
+            max_speed_um_s: self.scaled.length_to_um(fd.max_speed),
+            kinetic_energy: fd.kinetic_energy,
+            energy_total: self.scaled.korteweg * energy_ch + fd.kinetic_energy,
+            normal_velocity_l2: fd.normal_l2,
+            divergence_l2: fd.divergence_l2,
+            stokes_solves: fc.solves,
+            stokes_iters: fc.iterations,
+        }
+    }
+
+    /// What `run.json` records besides the time series.
+    fn summary(self) -> RunSummary {
+        let (fe, config) = (self.fe, self.config);
+        let mut timers = self.model.timers();
+        timers.observe_s = self.observe_s;
+        let (block_nnz, factor_nnz) = self.model.sizes();
+        let flow = self.flow.as_ref();
+        let (velocity_dofs, pressure_dofs) = flow.map_or((0, 0), |f| f.n_dofs());
+        let checks = self.flow_checks;
+        let flow_summary = flow.map(|f| FlowSummary {
+            params: f.params,
+            stokes: f.counters(),
+            stokes_renewal_price: f.renewal_price(),
+            max_rotation_moment: checks.rotation_moment,
+            max_relative_residual: checks.relative_residual,
+            max_normal_velocity_l2: checks.normal_velocity_l2,
+            max_divergence_l2: checks.divergence_l2,
+        });
+        let final_area_fraction = self.observables.area_fraction(fe, &self.state.c);
+        RunSummary {
+            solver_version: SOLVER_VERSION,
+            config: config.clone(),
+            scaled: self.scaled,
+            mesh: MeshInfo {
+                level: config.level,
+                h: fe.h(),
+                dofs: fe.n_dofs(),
+                active_tets: fe.mesh.n_tets(),
+                facets: fe.cut.facets.len(),
+                surface_area: fe.cut.surface_area(),
+                block_nnz,
+                factor_nnz,
+                velocity_dofs,
+                pressure_dofs,
+                stokes_factor_nnz: flow.map_or(0, |f| f.factor_nnz()),
+            },
             dofs: fe.n_dofs(),
-            active_tets: fe.mesh.n_tets(),
-            facets: fe.cut.facets.len(),
-            surface_area: fe.cut.surface_area(),
-            block_nnz,
-            factor_nnz,
-            velocity_dofs,
-            pressure_dofs,
-            stokes_factor_nnz: flow.as_ref().map_or(0, |f| f.factor_nnz()),
-        },
-        dofs: fe.n_dofs(),
-        initial_draws: draws,
-        steps,
-        rejected_steps: rejected,
-        failed_steps: failed,
-        outputs: n_out,
-        setup_s,
-        wall_s: start.elapsed().as_secs_f64(),
-        timers,
-        linear: model.linear(),
-        flow: flow_summary,
-        threads: rayon::current_num_threads(),
-        final_t_s: state.t,
-        area_fraction_drift: (obs.area_fraction(&fe, &state.c) - a0).abs(),
-        dt_min_used_s: dt_lo,
-        dt_max_used_s: dt_hi,
-    })
+            initial_draws: self.initial_draws,
+            steps: self.steps.accepted,
+            rejected_steps: self.steps.rejected,
+            failed_steps: self.steps.failed,
+            outputs: self.outputs_written,
+            setup_s: self.setup_s,
+            wall_s: self.start.elapsed().as_secs_f64(),
+            timers,
+            linear: self.model.linear(),
+            flow: flow_summary,
+            threads: rayon::current_num_threads(),
+            final_t_s: self.state.t,
+            area_fraction_drift: (final_area_fraction - self.initial_area_fraction).abs(),
+            dt_min_used_s: self.steps.dt_min,
+            dt_max_used_s: self.steps.dt_max,
+        }
+    }
 }
 
 #[cfg(test)]
@@ -596,11 +786,11 @@ mod tests {
         );
     }
 
-    /// Fixed steps of 10 s from six rafts at level 3 (8.6 τ_B, beyond the ~8 τ_B the
-    /// explicit coupling tolerates), the flow solved every step: with the coupling
-    /// explicit (A = 0) the total energy rises within ten steps (measured: from the
-    /// fifth on); the semi-implicit coupling (`model::ch`, "Flow coupling") lets it
-    /// fall at every step and keeps ∫c exact.
+    /// Fixed steps of 10 s from six rafts at level 3 (more than 8 τ_B), the flow solved
+    /// every step: with the coupling explicit (A = 0) the total energy rises within ten
+    /// steps; the semi-implicit coupling (`model::ch`, "Flow coupling") lets it fall at
+    /// every step and keeps ∫c exact (docs/numerics.md, section “Flow coupling
+    /// stabilization”).
     #[test]
     fn the_semi_implicit_coupling_keeps_steps_beyond_the_coupling_time_stable() {
         let with = |a: f64| {
@@ -649,11 +839,12 @@ mod tests {
         assert!(s.area_fraction_drift < 1e-10, "{}", s.area_fraction_drift);
     }
 
-    /// Integer fields identical, floats to 1e-9 relative: run alone the two series are
-    /// bitwise identical, but with another solver running side by side in the same
-    /// process they differed at ~1e-11 relative after the first flow solves (cause not
-    /// found; the reductions of this crate are order-fixed, see `linalg`, and aligning
-    /// faer's buffers did not change it).
+    /// Integer fields identical, floats to 1e-9 relative. A run alone is bitwise
+    /// reproducible across thread counts (the reductions of this crate are order-fixed,
+    /// `linalg::reduce`), but with another solver running in the same process the
+    /// series can differ at round-off level after the first flow solves, so bitwise
+    /// equality would make this test depend on what else the test binary runs. See
+    /// docs/numerics.md, section “Determinism and threads”.
     #[test]
     fn an_nsch_run_is_reproducible_with_one_and_two_threads() {
         let run_with = |threads| {

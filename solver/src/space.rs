@@ -2,8 +2,9 @@
 //!
 //! The P1 trace space is the restriction of continuous piecewise linears on the active
 //! tets; its degrees of freedom are exactly the band mesh's vertices, which are already
-//! numbered compactly in grid order. The P2 velocity space (issue: flow) adds one DOF per
-//! active edge on top of these and reuses the same tets, colours and quadrature.
+//! numbered compactly in grid order. The P2 space adds one DOF per active edge on top
+//! of these and reuses the same tets, colours and quadrature; the Taylor–Hood space of
+//! the flow solver takes it once per Cartesian velocity component, with P1 pressure.
 
 use crate::mesh::BandMesh;
 
@@ -110,6 +111,53 @@ impl DofMap<10> for P2 {
     #[inline]
     fn tet_dofs(&self, t: usize) -> [u32; 10] {
         self.tets[t]
+    }
+}
+
+/// Taylor–Hood DOFs of a tet for the surface Stokes problem: 3 velocity components per
+/// P2 DOF (local index 3a + k, global 3·dof + k), then the 4 P1 pressure DOFs (local
+/// 30 + i), numbered after all velocity DOFs.
+pub struct TaylorHood {
+    pub p2: P2,
+    tets: Vec<[u32; 4]>,
+}
+
+impl TaylorHood {
+    pub fn new(mesh: &BandMesh) -> Self {
+        Self {
+            p2: P2::new(mesh),
+            tets: mesh.tets.clone(),
+        }
+    }
+
+    /// Velocity unknowns, 3 per P2 DOF.
+    pub fn n_velocity(&self) -> usize {
+        3 * self.p2.n_dofs()
+    }
+
+    /// Pressure unknowns, one per vertex.
+    pub fn n_pressure(&self) -> usize {
+        self.p2.n_vertices()
+    }
+}
+
+impl DofMap<34> for TaylorHood {
+    fn n_dofs(&self) -> usize {
+        3 * self.p2.n_dofs() + self.p2.n_vertices()
+    }
+    fn tet_dofs(&self, t: usize) -> [u32; 34] {
+        let v = self.p2.tet_dofs(t);
+        let offset = 3 * self.p2.n_dofs() as u32;
+        let mut d = [0u32; 34];
+        for a in 0..10 {
+            for k in 0..3 {
+                d[3 * a + k] = 3 * v[a] + k as u32;
+            }
+        }
+        for i in 0..4 {
+            d[30 + i] = offset + self.tets[t][i];
+        }
+        d
     }
 }
 

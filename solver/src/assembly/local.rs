@@ -7,7 +7,7 @@
 //! known. Only forms whose coefficient varies (the mobility) sum W over quadrature
 //! points at assembly time.
 
-use crate::cut::CutMesh;
+use crate::cut::{CutMesh, tangential, tangential_projector};
 use nalgebra::{Matrix3, Vector3};
 
 /// local[i][j] = ∇λ_iᵀ W ∇λ_j.
@@ -51,11 +51,19 @@ pub fn weighted_stiffness(
     for q in cut.quad.range(t) {
         let a = coefficient(q) * cut.quad.weight[q];
         if a != 0.0 {
-            let n = &cut.quad.normal[q];
-            w += a * (Matrix3::identity() - n * n.transpose());
+            w += a * tangential_projector(&cut.quad.normal[q]);
         }
     }
     triple(&cut.grad[t], &w, local);
+}
+
+/// The coefficients of the c*-dependent Cahn–Hilliard forms: D̂ and the constitutive
+/// functions m(c) and f0'(c) (`model::constitutive`), passed as functions so that the
+/// kernel is monomorphized around them.
+pub struct ChCoefficients<M, F> {
+    pub diffusivity: f64,
+    pub mobility: M,
+    pub f0_prime: F,
 }
 
 /// The two c*-dependent terms of a Cahn–Hilliard step in one pass over the quadrature
@@ -66,10 +74,12 @@ pub fn mobility_and_potential(
     t: usize,
     dofs: &[u32; 4],
     c_star: &[f64],
-    d_hat: f64,
+    coefficients: &ChCoefficients<impl Fn(f64) -> f64, impl Fn(f64) -> f64>,
     local: &mut [[f64; 4]; 4],
     load: &mut [f64; 4],
 ) {
+    let d_hat = coefficients.diffusivity;
+    let (mobility, f0_prime) = (&coefficients.mobility, &coefficients.f0_prime);
     let cs = dofs.map(|d| c_star[d as usize]);
     // W = Σ_q w_q a_q (I − n nᵀ), accumulated as trace part and symmetric n nᵀ part.
     let (mut trace, mut nn) = (0.0, [0.0; 6]);
@@ -78,8 +88,8 @@ pub fn mobility_and_potential(
         let l = &cut.quad.lambda[q];
         let w = cut.quad.weight[q];
         let c = l[0] * cs[0] + l[1] * cs[1] + l[2] * cs[2] + l[3] * cs[3];
-        let a = w * d_hat * crate::observables::mobility(c);
-        let f = w * crate::observables::f0_prime(c);
+        let a = w * d_hat * mobility(c);
+        let f = w * f0_prime(c);
         for i in 0..4 {
             load[i] += f * l[i];
         }
@@ -106,6 +116,34 @@ pub fn mobility_and_potential(
         trace - nn[5],
     );
     triple(&cut.grad[t], &w, local);
+}
+
+/// Adds w·(u, v)_{Γ_h ∩ T} for a weight w constant on T (the |P∇c*|²-weighted mass of
+/// the semi-implicit flow coupling).
+pub fn add_weighted_mass(cut: &CutMesh, t: usize, w: f64, local: &mut [[f64; 4]; 4]) {
+    let mut m = [[0.0; 4]; 4];
+    mass(cut, t, &mut m);
+    for (li, mi) in local.iter_mut().zip(&m) {
+        for (a, b) in li.iter_mut().zip(mi) {
+            *a += w * b;
+        }
+    }
+}
+
+/// Adds w·(u_h, v)_{Γ_h ∩ T} for a weight w constant on T and the P1 field with nodal
+/// values `u` on T (the explicit half of the semi-implicit flow coupling).
+pub fn add_weighted_mass_action(
+    cut: &CutMesh,
+    t: usize,
+    w: f64,
+    u: &[f64; 4],
+    local: &mut [f64; 4],
+) {
+    let mut m = [[0.0; 4]; 4];
+    mass(cut, t, &mut m);
+    for (li, mi) in local.iter_mut().zip(&m) {
+        *li += w * (0..4).map(|j| mi[j] * u[j]).sum::<f64>();
+    }
 }
 
 /// Normal-gradient volume stabilization ∫_T (n·∇u)(n·∇v) dx: ∇λ_iᵀ N_T ∇λ_j.
@@ -147,7 +185,7 @@ pub fn transport(
     for q in cut.quad.range(t) {
         let f = flux(q) * cut.quad.weight[q];
         // (c u)·P∇λ_i = (P c u)·∇λ_i
-        let pf = f - n * n.dot(&f);
+        let pf = tangential(n, &f);
         for i in 0..4 {
             local[i] += pf.dot(&grad[i]);
         }
@@ -172,4 +210,11 @@ pub fn gradient(cut: &CutMesh, dofs: &[u32; 4], t: usize, u: &[f64]) -> Vector3<
         + g[1] * u[dofs[1] as usize]
         + g[2] * u[dofs[2] as usize]
         + g[3] * u[dofs[3] as usize]
+}
+
+/// The surface gradient P_h∇u of a P1 field on tet t (constant; P_h from the facet
+/// normal).
+#[inline]
+pub fn surface_gradient(cut: &CutMesh, dofs: &[u32; 4], t: usize, u: &[f64]) -> Vector3<f64> {
+    tangential(&cut.normal_h[t], &gradient(cut, dofs, t, u))
 }

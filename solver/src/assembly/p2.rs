@@ -6,10 +6,11 @@
 //! stabilization uses the degree-2 tet rule, exact for (n·∇φ_a)(n·∇φ_b) up to the
 //! variation of n.
 
-use crate::cut::CutMesh;
+use crate::cut::{CutMesh, tangential};
 use crate::mesh::BandMesh;
 use crate::quadrature::TET_DEGREE_2;
 use crate::space::p2;
+use nalgebra::{Matrix3, Vector3};
 
 /// Mass (u, v)_{Γ_h}.
 pub fn mass(cut: &CutMesh, t: usize, local: &mut [[f64; 10]; 10]) {
@@ -38,7 +39,7 @@ pub fn stiffness(cut: &CutMesh, t: usize, local: &mut [[f64; 10]; 10]) {
     for q in cut.quad.range(t) {
         let w = cut.quad.weight[q];
         let g = p2::gradients(&cut.quad.lambda[q], &cut.grad[t]);
-        let pg = g.map(|g| g - n * n.dot(&g));
+        let pg = g.map(|g| tangential(n, &g));
         for a in 0..10 {
             for b in 0..10 {
                 local[a][b] += w * pg[a].dot(&pg[b]);
@@ -83,16 +84,43 @@ pub fn evaluate(
     t: usize,
     q: usize,
     u: &[f64],
-) -> (f64, nalgebra::Vector3<f64>) {
+) -> (f64, Vector3<f64>) {
     let l = &cut.quad.lambda[q];
     let v = p2::values(l);
     let g = p2::gradients(l, &cut.grad[t]);
     let mut val = 0.0;
-    let mut grad = nalgebra::Vector3::zeros();
+    let mut grad = Vector3::zeros();
     for a in 0..10 {
         let ua = u[dofs[a] as usize];
         val += v[a] * ua;
         grad += g[a] * ua;
     }
     (val, grad)
+}
+
+/// Value u and gradient ∇u (entry (k, j) = ∂_j u_k) of a P2 vector field stored with
+/// three components per P2 DOF, component k of DOF a at `dofs[3a + k]` (the velocity
+/// layout of a Taylor–Hood tet), at barycentric coordinates `lambda` of a tet with
+/// barycentric gradients `grad`.
+#[inline]
+pub fn evaluate_vector<const N: usize>(
+    dofs: &[u32; N],
+    lambda: &[f64; 4],
+    grad: &[Vector3<f64>; 4],
+    u: &[f64],
+) -> (Vector3<f64>, Matrix3<f64>) {
+    let nv = p2::values(lambda);
+    let gv = p2::gradients(lambda, grad);
+    let mut val = Vector3::<f64>::zeros();
+    let mut gu = Matrix3::<f64>::zeros();
+    for a in 0..10 {
+        for k in 0..3 {
+            let ua = u[dofs[3 * a + k] as usize];
+            val[k] += nv[a] * ua;
+            for j in 0..3 {
+                gu[(k, j)] += gv[a][j] * ua;
+            }
+        }
+    }
+    (val, gu)
 }

@@ -5,8 +5,8 @@
 //!
 //!   ∂t c + div_Γ(c u) − div_Γ(D̂ m(c) ∇_Γ μ) = f,   μ = f0'(c) − ε̂² Δ_Γ c,
 //!
-//! with m(c) = max(c(1−c), 0) and f0(c) = c²(1−c)²/4 (u = 0 and f = 0 in the `ch`
-//! model; a given u and f serve the advected verification case).
+//! with m(c) = max(c(1−c), 0) and f0(c) = c²(1−c)²/4 (`model::constitutive`; u = 0 and
+//! f = 0 in the `ch` model; a given u and f serve the advected verification case).
 //!
 //! Discrete step t_n → t_{n+1} = t_n + τ, P1 trace FE for (c, μ), stabilized mass
 //! M_s = M + ρS (S the normal-gradient form, ρ = `stab_p1`·h), L = βM_s + ε̂²K:
@@ -19,6 +19,7 @@
 //! τ_e = τ/α. K_m(c*) is the degenerate stiffness (D̂ m(c*)∇_Γμ, ∇_Γv). Transport is
 //! explicit in c* with the lagged velocity: it keeps the matrix symmetric, costs one
 //! order of accuracy in neither scheme, and conserves ∫c exactly (v = 1 kills it).
+//! See docs/numerics.md, section “Cahn-Hilliard step”.
 //!
 //! With the μ-equation first and unknowns (c, μ) interleaved per node, the matrix is
 //! symmetric and quasi-definite:
@@ -33,13 +34,12 @@
 //! (solver.md §7). The BDF1 and BDF2 systems of a step depend only on old data, so they
 //! are assembled and solved side by side on two threads (each triangular solve is
 //! memory-bound and single-threaded), each with the factorization of its own scheme's
-//! matrix (`Slot`).
+//! matrix ([`SchemeSystem`]). See docs/numerics.md, section “Preconditioning and solves”.
 //!
 //! Flow coupling (`nsch`): the transport (c* u, ∇v) uses the velocity of the last flow
-//! solve, a delayed explicit treatment of the flow's feedback on c. On its own it is
-//! stable only for steps up to ~8–10 τ_B (`model::flow::coupling_time`; at level 4
-//! max|u| grew ×1.25 per step at 3–3.5 s, and Δt cycled around 2–3 s with rejections
-//! where the published runs take 4 s). The step therefore adds the semi-implicit term
+//! solve, a delayed explicit treatment of the flow's feedback on c, stable on its own
+//! only for steps up to a few coupling times τ_B (`model::flow::coupling_time`). The
+//! step therefore adds the semi-implicit term
 //!
 //!   τ_e γ (|P∇c*|² (μ − μⁿ − mean_w(μ − μⁿ)), v),   γ = A·Σ'/(4ν_min),
 //!
@@ -52,21 +52,22 @@
 //! the added term B with A ≥ 1 bounds F. The step then treats F(μⁿ) explicitly and the
 //! increment B(μ − μⁿ) implicitly, the classical stabilized semi-implicit splitting, and
 //! the energy plus τ/2·⟨(B − F)μ, μ⟩ does not grow for any Δt (as for the β term). The
-//! added term is O(τ) and vanishes as the step shrinks. Below 4 τ_B the explicit
-//! coupling is stable on its own and the term only adds error (the step control sees
-//! it: with γ in full at every step, level 5 needed 22 % more steps to t = 20 s), so
-//! there γ is scaled by τ/(4 τ_B); the term is then O(τ²), and the proof above covers
-//! steps from 4 τ_B on (shorter ones rest on the measured bound). The weighted mean is removed
-//! so that B annihilates constants and ∫c stays exactly conserved. That mean is a
-//! rank-one term −u uᵀ/(1ᵀu), u = γM_w 1: it is applied in GMRES's matrix–vector
-//! product and left out of the factorization (one Krylov vector at most). Measured at
-//! level 3 from six rafts with fixed steps of 10 s (8.6 τ_B), flow solved every step:
-//! with A = 0 the total energy rose from the fifth step on (4.60 → 8.73 by step 9), and
-//! with 20 s steps the run diverged; with A = 1 it fell at every step.
+//! added term is O(τ) and vanishes as the step shrinks. Below 4 τ_B, where the explicit
+//! coupling is stable on its own and the term would only add error, γ is scaled by
+//! τ/(4 τ_B), which makes the term O(τ²); the proof covers steps from 4 τ_B on. The
+//! weighted mean is removed so that B annihilates constants and ∫c stays exactly
+//! conserved. That mean is a rank-one term −u uᵀ/(1ᵀu), u = γM_w 1: it is applied in
+//! GMRES's matrix–vector product and left out of the factorization (one Krylov vector
+//! at most). Rejected: the explicit coupling alone (A = 0), whose total energy rises at
+//! steps beyond the coupling time. See docs/numerics.md, section “Flow coupling
+//! stabilization”.
 
-use crate::assembly::{Pattern, SparseMatrix, local};
+use crate::assembly::local::{self, ChCoefficients};
 use crate::discretization::{Discretization, SurfaceP1};
-use crate::linalg::{Gmres, SolveScratch, SolveStats, SymmetricFactor};
+use crate::linalg::{
+    BlockPattern, Gmres, Pattern, SolveScratch, SolveStats, SparseMatrix, SymmetricFactor,
+};
+use crate::model::constitutive;
 use faer::Par;
 use nalgebra::Vector3;
 use serde::Serialize;
@@ -102,6 +103,44 @@ pub struct ChState {
     pub previous: Option<(Vec<f64>, f64)>,
 }
 
+/// What a step attempt whose solves converged knows about its error.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ErrorEstimate {
+    /// The first step of a run is BDF1 alone: without a previous step there is no BDF2
+    /// solution to compare with (solver.md §4: keep Δt₀ for the next step).
+    FirstStep,
+    /// e = ‖c_BDF2 − c_BDF1‖_M / ‖c_BDF2‖_M in the Γ_h mass norm; not finite when the
+    /// solution blew up.
+    Relative(f64),
+}
+
+/// A step attempt whose GMRES solve failed even with a fresh factorization: it has no
+/// error estimate.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("the Cahn–Hilliard GMRES did not converge with a fresh factorization")]
+pub struct SolveFailed;
+
+/// The semi-implicit flow coupling of the module docs: stiffness γ = A·Σ'/(4ν_min),
+/// in full for steps of at least `full_step` (4 τ_B), scaled by τ/`full_step` below.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FlowCoupling {
+    pub gamma: f64,
+    pub full_step: f64,
+}
+
+impl FlowCoupling {
+    /// No coupling term (the `ch` model, or A = 0).
+    pub const OFF: Self = Self {
+        gamma: 0.0,
+        full_step: 1.0,
+    };
+
+    /// γ for a step of length τ.
+    fn gamma_at(&self, tau: f64) -> f64 {
+        self.gamma * (tau / self.full_step).min(1.0)
+    }
+}
+
 /// Time spent per phase (seconds), matching the bench rows. Assembly and solve are
 /// summed over the two concurrent systems of a step; `step_s` is wall time.
 #[derive(Clone, Copy, Debug, Default, Serialize)]
@@ -128,8 +167,9 @@ pub struct LinearStats {
 
 type SourceFn = dyn Fn(&Vector3<f64>, f64) -> f64 + Send + Sync;
 
-/// What is fixed for a run and shared by both systems of a step.
-struct Shared<'a> {
+/// The discrete problem both systems of a step share: the space and its fixed
+/// matrices, the block layout, and the data (transport velocity, flow coupling, source).
+struct ChProblem<'a> {
     fe: &'a SurfaceP1,
     params: ChParams,
     disc: Discretization,
@@ -138,23 +178,23 @@ struct Shared<'a> {
     /// ∫_{Γ_h} φ_i (row sums of M and of M_s), and their sum |Γ_h|.
     lumped: Vec<f64>,
     area: f64,
-    /// For P1 entry k: block entries [cc, μc, cμ, μμ].
-    block_map: Vec<[u32; 4]>,
+    /// For P1 entry k, at 4k..4k+4: block entries [cc, μc, cμ, μμ] (`BlockPattern`).
+    block_map: Vec<u32>,
     /// Velocity at the surface quadrature points (None: u = 0).
     velocity: Option<Vec<Vector3<f64>>>,
-    /// γ of the semi-implicit flow coupling γ|P∇c*|²(μ − μⁿ) (module docs; 0: off)
-    /// and the step from which it acts in full (below it is scaled by τ/τ_full).
-    coupling: (f64, f64),
+    coupling: FlowCoupling,
     source: Option<Box<SourceFn>>,
 }
 
-/// One linear system of a step (BDF1 or BDF2) with its own workspace and preconditioner.
+/// The linear system of one scheme (BDF1 or BDF2) with its own workspace and
+/// preconditioner.
 ///
 /// Each scheme keeps its own factorization: the two matrices differ in τ_e (τ against
-/// τ/α) on the whole μμ block, and with the flow coupling γ|P∇c*|² that block dominates,
-/// so a factor of one system is a poor preconditioner for the other (level 5 with 4-s
-/// steps: GMRES stalled at a relative residual of 2e-3 with the other scheme's factor).
-struct Slot {
+/// τ/α) on the whole μμ block, and with the flow coupling γ|P∇c*|² that block
+/// dominates, so a factor of one system is a poor preconditioner for the other.
+/// Rejected: one factor shared by both, which at long coupled steps stalls GMRES. See
+/// docs/numerics.md, section “Preconditioning and solves”.
+struct SchemeSystem {
     block: SparseMatrix,
     factor: SymmetricFactor,
     factor_ready: bool,
@@ -181,11 +221,42 @@ struct Slot {
     max_shift: f64,
 }
 
+/// Which of the two systems of a step an operation acts on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Systems {
+    bdf1: bool,
+    bdf2: bool,
+}
+
+impl Systems {
+    const BDF1: Self = Self {
+        bdf1: true,
+        bdf2: false,
+    };
+    const BOTH: Self = Self {
+        bdf1: true,
+        bdf2: true,
+    };
+
+    /// The systems for which `f(index)` holds (index 0: BDF1, 1: BDF2).
+    fn filter(f: impl Fn(usize) -> bool) -> Self {
+        Self {
+            bdf1: f(0),
+            bdf2: f(1),
+        }
+    }
+
+    fn is_empty(&self) -> bool {
+        !self.bdf1 && !self.bdf2
+    }
+}
+
 /// The Cahn–Hilliard stepper on a fixed P1 trace space.
 pub struct ChModel<'a> {
-    shared: Shared<'a>,
+    problem: ChProblem<'a>,
     signs: Vec<i8>,
-    slots: [Slot; 2],
+    /// The BDF1 system (index 0) and the BDF2 system (index 1).
+    systems: [SchemeSystem; 2],
     c_guess: Vec<f64>,
     /// μ^{n−1} (for the extrapolated guess) and the number of accepted steps: μ⁰ = 0
     /// is not consistent with c⁰, so μ is extrapolated only from the second step on.
@@ -198,42 +269,6 @@ pub struct ChModel<'a> {
     step_s: f64,
 }
 
-/// |P_h∇c|² on tet t (P1: constant per tet; P_h from the facet normal).
-fn surface_gradient_squared(
-    cut: &crate::cut::CutMesh,
-    dofs: &[u32; 4],
-    t: usize,
-    c: &[f64],
-) -> f64 {
-    let g = local::gradient(cut, dofs, t, c);
-    let n = cut.normal_h[t];
-    (g - n * n.dot(&g)).norm_squared()
-}
-
-/// Interleaved (c, μ) pattern of a P1 pattern, and where each P1 entry's four copies go.
-fn block_pattern(p: &Pattern) -> (Pattern, Vec<[u32; 4]>) {
-    let n = p.n;
-    let mut col_ptr = Vec::with_capacity(2 * n + 1);
-    let mut row_idx = Vec::with_capacity(4 * p.nnz());
-    let mut map = vec![[0u32; 4]; p.nnz()];
-    col_ptr.push(0u32);
-    for j in 0..n {
-        let (s, e) = (p.col_ptr[j] as usize, p.col_ptr[j + 1] as usize);
-        // Column 2j holds the (·, c_j) entries, column 2j+1 the (·, μ_j) entries.
-        for which in [0usize, 2] {
-            for k in s..e {
-                let i = p.row_idx[k];
-                map[k][which] = row_idx.len() as u32;
-                row_idx.push(2 * i);
-                map[k][which + 1] = row_idx.len() as u32;
-                row_idx.push(2 * i + 1);
-            }
-            col_ptr.push(row_idx.len() as u32);
-        }
-    }
-    (Pattern::from_csc(2 * n, col_ptr, row_idx), map)
-}
-
 /// A fill-reducing ordering of the P1 graph, expanded so that c_i precedes μ_i.
 fn node_ordering(p: &Pattern, method: crate::ordering::Ordering) -> Vec<u32> {
     crate::ordering::order(p, method)
@@ -242,15 +277,15 @@ fn node_ordering(p: &Pattern, method: crate::ordering::Ordering) -> Vec<u32> {
         .collect()
 }
 
-/// The outcome reported for a slot that is not solved (already converged or unused).
+/// The outcome reported for a system that is not solved (already converged or unused).
 const SKIPPED: SolveStats = SolveStats {
     iterations: 0,
     relative_residual: 0.0,
     converged: true,
 };
 
-impl Slot {
-    /// Refactors this slot's preconditioner from its own block matrix.
+impl SchemeSystem {
+    /// Refactors this system's preconditioner from its own block matrix.
     fn refactor(&mut self, signs: &[i8]) {
         let t0 = Instant::now();
         let scale = self.block.values.iter().fold(0.0f64, |m, v| m.max(v.abs()));
@@ -261,100 +296,128 @@ impl Slot {
         self.factorizations += 1;
         self.factor_s += t0.elapsed().as_secs_f64();
     }
-}
 
-impl Shared<'_> {
-    /// Assembles `slot`'s matrix and right-hand side for `scheme` from `state`:
-    /// K_m(c*), the block μμ entries τ_e K_m, and rhs = [g; h] interleaved.
-    fn assemble(&self, slot: &mut Slot, scheme: Scheme, tau: f64, state: &ChState) {
-        let t0 = Instant::now();
-        let n = self.fe.n_dofs();
-        let tau_e = match (scheme, &state.previous) {
+    /// c* and c_hist of `scheme` from `state` (module docs); returns τ_e.
+    fn extrapolate(&mut self, scheme: Scheme, tau: f64, state: &ChState) -> f64 {
+        match (scheme, &state.previous) {
             (Scheme::Bdf1, _) | (_, None) => {
-                slot.c_star.copy_from_slice(&state.c);
-                slot.c_hist.copy_from_slice(&state.c);
+                self.c_star.copy_from_slice(&state.c);
+                self.c_hist.copy_from_slice(&state.c);
                 tau
             }
             (Scheme::Bdf2 { r }, Some((c_prev, _))) => {
                 let alpha = (1.0 + 2.0 * r) / (1.0 + r);
-                for i in 0..n {
-                    slot.c_star[i] = (1.0 + r) * state.c[i] - r * c_prev[i];
-                    slot.c_hist[i] =
+                for i in 0..state.c.len() {
+                    self.c_star[i] = (1.0 + r) * state.c[i] - r * c_prev[i];
+                    self.c_hist[i] =
                         ((1.0 + r) * state.c[i] - r * r / (1.0 + r) * c_prev[i]) / alpha;
                 }
                 tau / alpha
             }
-        };
-        let fe = self.fe;
-        let cut = &fe.cut;
-        let asm = &fe.assembler;
-        let d_hat = self.params.diffusivity;
-        let c_star = &slot.c_star;
-        let (gamma_full, tau_full) = self.coupling;
-        let gamma = gamma_full * (tau / tau_full).min(1.0);
-        // γ|P∇c*|² per tet, computed once for the three passes below.
-        if gamma > 0.0 {
-            for (t, w) in slot.weight.iter_mut().enumerate() {
-                *w = gamma * surface_gradient_squared(cut, &asm.tet_dofs(t), t, c_star);
-            }
         }
-        let weight = &slot.weight;
-        // K_m(c*) (+ γ M_{|P∇c*|²}) and (f0'(c*), v) in one pass.
-        asm.assemble_matrix_and_vector(&mut slot.mobility, &mut slot.load, |t, l, b| {
+    }
+}
+
+impl ChProblem<'_> {
+    /// Assembles `system`'s matrix and right-hand side for `scheme` from `state`:
+    /// K_m(c*), the block μμ entries τ_e K_m, and rhs = [g; h] interleaved.
+    fn assemble(&self, system: &mut SchemeSystem, scheme: Scheme, tau: f64, state: &ChState) {
+        let t0 = Instant::now();
+        let tau_e = system.extrapolate(scheme, tau, state);
+        let gamma = self.coupling.gamma_at(tau);
+        if gamma > 0.0 {
+            self.coupling_weights(system, gamma);
+        }
+        self.assemble_matrix(system, gamma, tau_e);
+        self.assemble_rhs(system, gamma, tau, tau_e, state);
+        system.assemble_s += t0.elapsed().as_secs_f64();
+    }
+
+    /// γ|P∇c*|² per tet, computed once for the passes of [`Self::assemble_matrix`] and
+    /// [`Self::assemble_rhs`].
+    fn coupling_weights(&self, system: &mut SchemeSystem, gamma: f64) {
+        let cut = &self.fe.cut;
+        let asm = &self.fe.assembler;
+        let c_star = &system.c_star;
+        for (t, w) in system.weight.iter_mut().enumerate() {
+            *w = gamma * local::surface_gradient(cut, &asm.tet_dofs(t), t, c_star).norm_squared();
+        }
+    }
+
+    /// K_m(c*) (+ γ M_{|P∇c*|²}) and (f0'(c*), v) in one pass, the block's μμ entries
+    /// τ_e K_m, and the coupling's rank-one part (applied in [`Self::solve`]).
+    fn assemble_matrix(&self, system: &mut SchemeSystem, gamma: f64, tau_e: f64) {
+        let cut = &self.fe.cut;
+        let asm = &self.fe.assembler;
+        let coefficients = ChCoefficients {
+            diffusivity: self.params.diffusivity,
+            mobility: constitutive::mobility,
+            f0_prime: constitutive::f0_prime,
+        };
+        let c_star = &system.c_star;
+        let weight = &system.weight;
+        asm.assemble_matrix_and_vector(&mut system.mobility, &mut system.load, |t, l, b| {
             let d = asm.tet_dofs(t);
-            local::mobility_and_potential(cut, t, &d, c_star, d_hat, l, b);
+            local::mobility_and_potential(cut, t, &d, c_star, &coefficients, l, b);
             if gamma > 0.0 {
                 let w = weight[t];
                 if w > 0.0 {
-                    let mut m = [[0.0; 4]; 4];
-                    local::mass(cut, t, &mut m);
-                    for (li, mi) in l.iter_mut().zip(&m) {
-                        for (a, b) in li.iter_mut().zip(mi) {
-                            *a += w * b;
-                        }
-                    }
+                    local::add_weighted_mass(cut, t, w, l);
                 }
             }
         });
-        slot.rank_one_scale = 0.0;
+        system.rank_one_scale = 0.0;
         if gamma > 0.0 {
-            // u = γ M_w 1 and the rank-one part −τ_e u uᵀ/(1ᵀu) of the coupling block,
-            // applied in the matrix–vector product (`solve`).
-            asm.assemble_vector(&mut slot.rank_one, |t, l| {
+            // u = γ M_w 1 and the rank-one part −τ_e u uᵀ/(1ᵀu) of the coupling block.
+            asm.assemble_vector(&mut system.rank_one, |t, l| {
                 let w = weight[t];
-                *l = [0.0; 4];
                 if w > 0.0 {
-                    for q in cut.quad.range(t) {
-                        let (wq, lam) = (cut.quad.weight[q], &cut.quad.lambda[q]);
-                        for i in 0..4 {
-                            l[i] += w * wq * lam[i];
-                        }
-                    }
+                    local::load(cut, t, |_| w, l);
+                } else {
+                    *l = [0.0; 4];
                 }
             });
-            let total: f64 = slot.rank_one.iter().sum();
+            let total: f64 = system.rank_one.iter().sum();
             if total > 0.0 {
-                slot.rank_one_scale = tau_e / total;
+                system.rank_one_scale = tau_e / total;
             }
         }
-        for (k, m) in self.block_map.iter().enumerate() {
-            slot.block.values[m[3] as usize] = tau_e * slot.mobility.values[k];
+        for (k, m) in self.block_map.chunks_exact(4).enumerate() {
+            system.block.values[m[3] as usize] = tau_e * system.mobility.values[k];
         }
+    }
+
+    /// rhs = [g; h] interleaved, with `system.load` holding (f0'(c*), v) on entry:
+    /// g = (f0'(c*), v) − β M_s c*, h = M_s c_hist + τ_e [(c* u, ∇v) + (f, v)] plus the
+    /// explicit half of the flow coupling.
+    fn assemble_rhs(
+        &self,
+        system: &mut SchemeSystem,
+        gamma: f64,
+        tau: f64,
+        tau_e: f64,
+        state: &ChState,
+    ) {
+        let n = self.fe.n_dofs();
+        let cut = &self.fe.cut;
+        let asm = &self.fe.assembler;
+        let c_star = &system.c_star;
         // g = (f0'(c*), v) − β M_s c*
-        self.ms.mul_symmetric(c_star, &mut slot.work);
+        self.ms.mul_symmetric(c_star, &mut system.work);
         for i in 0..n {
-            slot.rhs[2 * i] = slot.load[i] - self.disc.beta * slot.work[i];
+            system.rhs[2 * i] = system.load[i] - self.disc.beta * system.work[i];
         }
         // h = M_s c_hist + τ_e [(c* u, ∇v) + (f, v)]
-        self.ms.mul_symmetric(&slot.c_hist, &mut slot.work);
+        self.ms.mul_symmetric(&system.c_hist, &mut system.work);
         for i in 0..n {
-            slot.rhs[2 * i + 1] = slot.work[i];
+            system.rhs[2 * i + 1] = system.work[i];
         }
         if self.velocity.is_some() || gamma > 0.0 {
             // (c* u, ∇v) + γ(|P∇c*|² μⁿ, v): the stale velocity's transport and the
             // explicit half of the semi-implicit coupling.
             let u = self.velocity.as_deref();
-            asm.assemble_vector(&mut slot.load, |t, l| {
+            let weight = &system.weight;
+            asm.assemble_vector(&mut system.load, |t, l| {
                 let d = asm.tet_dofs(t);
                 *l = [0.0; 4];
                 if let Some(u) = u {
@@ -364,45 +427,40 @@ impl Shared<'_> {
                 if gamma > 0.0 {
                     let w = weight[t];
                     if w > 0.0 {
-                        let mut m = [[0.0; 4]; 4];
-                        local::mass(cut, t, &mut m);
                         let mu = d.map(|i| state.mu[i as usize]);
-                        for (li, mi) in l.iter_mut().zip(&m) {
-                            *li += w * (0..4).map(|j| mi[j] * mu[j]).sum::<f64>();
-                        }
+                        local::add_weighted_mass_action(cut, t, w, &mu, l);
                     }
                 }
             });
             for i in 0..n {
-                slot.rhs[2 * i + 1] += tau_e * slot.load[i];
+                system.rhs[2 * i + 1] += tau_e * system.load[i];
             }
-            if slot.rank_one_scale > 0.0 {
-                let um = crate::linalg::dot(&slot.rank_one, &state.mu);
+            if system.rank_one_scale > 0.0 {
+                let um = crate::linalg::dot(&system.rank_one, &state.mu);
                 for i in 0..n {
-                    slot.rhs[2 * i + 1] -= slot.rank_one_scale * um * slot.rank_one[i];
+                    system.rhs[2 * i + 1] -= system.rank_one_scale * um * system.rank_one[i];
                 }
             }
         }
         if let Some(f) = &self.source {
             let t_new = state.t + tau;
-            asm.assemble_vector(&mut slot.load, |t, l| {
+            asm.assemble_vector(&mut system.load, |t, l| {
                 local::load(cut, t, |q| f(&cut.quad.x[q], t_new), l)
             });
             for i in 0..n {
-                slot.rhs[2 * i + 1] += tau_e * slot.load[i];
+                system.rhs[2 * i + 1] += tau_e * system.load[i];
             }
         }
-        slot.assemble_s += t0.elapsed().as_secs_f64();
     }
 
-    /// GMRES on `slot`'s system from the guess in `slot.z`, preconditioned by `factor`,
-    /// at most `max_iter` iterations; the solution stays in `slot.z`.
-    fn solve(&self, slot: &mut Slot, max_iter: usize) -> SolveStats {
+    /// GMRES on `system` from the guess in `system.z`, preconditioned by its factor, at
+    /// most `max_iter` iterations; the solution stays in `system.z`.
+    fn solve(&self, system: &mut SchemeSystem, max_iter: usize) -> SolveStats {
         let t0 = Instant::now();
-        let (block, factor) = (&slot.block, &slot.factor);
-        let scratch = &mut slot.scratch;
-        let (u, kappa) = (&slot.rank_one, slot.rank_one_scale);
-        let stats = slot.gmres.solve(
+        let (block, factor) = (&system.block, &system.factor);
+        let scratch = &mut system.scratch;
+        let (u, kappa) = (&system.rank_one, system.rank_one_scale);
+        let stats = system.gmres.solve(
             |x, y| {
                 block.mul_symmetric(x, y);
                 if kappa > 0.0 {
@@ -415,31 +473,31 @@ impl Shared<'_> {
                 }
             },
             |v| factor.solve_with(v, scratch),
-            &slot.rhs,
-            &mut slot.z,
+            &system.rhs,
+            &mut system.z,
             self.disc.krylov_rtol,
             max_iter,
         );
-        slot.iterations += stats.iterations as u64;
-        slot.solve_s += t0.elapsed().as_secs_f64();
+        system.iterations += stats.iterations as u64;
+        system.solve_s += t0.elapsed().as_secs_f64();
         stats
     }
 
     /// Copies the solution out, restoring ∫c exactly: the exact solution satisfies
     /// ∫c^{n+1} = Σ_i h_i (row sums of K_m vanish), so the Krylov residual's share of
     /// that defect is removed with a constant shift (recorded; at tolerance level).
-    fn extract(&self, slot: &mut Slot, c: &mut [f64], mu: &mut [f64]) {
+    fn extract(&self, system: &mut SchemeSystem, c: &mut [f64], mu: &mut [f64]) {
         let n = c.len();
         for i in 0..n {
-            c[i] = slot.z[2 * i];
-            mu[i] = slot.z[2 * i + 1];
+            c[i] = system.z[2 * i];
+            mu[i] = system.z[2 * i + 1];
         }
-        let target: f64 = (0..n).map(|i| slot.rhs[2 * i + 1]).sum();
+        let target: f64 = (0..n).map(|i| system.rhs[2 * i + 1]).sum();
         let have: f64 = c.iter().zip(&self.lumped).map(|(c, w)| c * w).sum();
         let shift = (target - have) / self.area;
         c.iter_mut().for_each(|c| *c += shift);
-        slot.max_shift = slot.max_shift.max(shift.abs());
-        slot.solves += 1;
+        system.max_shift = system.max_shift.max(shift.abs());
+        system.solves += 1;
     }
 }
 
@@ -452,10 +510,15 @@ impl<'a> ChModel<'a> {
         let n = fe.n_dofs();
         let mut lumped = vec![0.0; n];
         fe.mass.mul_symmetric(&vec![1.0; n], &mut lumped);
-        let (bp, block_map) = block_pattern(&fe.assembler.pattern);
+        // Column 2j holds the (·, c_j) entries, column 2j+1 the (·, μ_j) entries.
+        let BlockPattern {
+            pattern: bp,
+            block_entry: block_map,
+            ..
+        } = BlockPattern::new(&fe.assembler.pattern, 2, &[]);
         let bp = Arc::new(bp);
         let mut block = SparseMatrix::zeros(bp.clone());
-        for (k, m) in block_map.iter().enumerate() {
+        for (k, m) in block_map.chunks_exact(4).enumerate() {
             block.values[m[0] as usize] = -l.values[k];
             block.values[m[1] as usize] = ms.values[k];
             block.values[m[2] as usize] = ms.values[k];
@@ -473,9 +536,9 @@ impl<'a> ChModel<'a> {
         let signs = (0..2 * n)
             .map(|i| if i % 2 == 0 { -1 } else { 1 })
             .collect();
-        let slot = || {
+        let system = || {
             let factor = new_factor();
-            Slot {
+            SchemeSystem {
                 block: block.clone(),
                 mobility: fe.assembler.new_matrix(),
                 rhs: vec![0.0; 2 * n],
@@ -500,9 +563,9 @@ impl<'a> ChModel<'a> {
                 max_shift: 0.0,
             }
         };
-        let slots = [slot(), slot()];
+        let systems = [system(), system()];
         Self {
-            shared: Shared {
+            problem: ChProblem {
                 fe,
                 params,
                 disc,
@@ -511,11 +574,11 @@ impl<'a> ChModel<'a> {
                 lumped,
                 block_map,
                 velocity: None,
-                coupling: (0.0, 1.0),
+                coupling: FlowCoupling::OFF,
                 source: None,
             },
             signs,
-            slots,
+            systems,
             c_guess: vec![0.0; n],
             mu_prev: vec![0.0; n],
             accepted: 0,
@@ -529,24 +592,26 @@ impl<'a> ChModel<'a> {
 
     /// A prescribed velocity u(x) (evaluated once at the surface quadrature points).
     pub fn with_velocity(mut self, u: impl Fn(&Vector3<f64>) -> Vector3<f64>) -> Self {
-        self.shared.velocity = Some(self.shared.fe.cut.quad.x.iter().map(u).collect());
+        self.problem.velocity = Some(self.problem.fe.cut.quad.x.iter().map(u).collect());
         self
     }
 
     /// Replaces the transporting velocity (given at the surface quadrature points), e.g.
     /// after a flow solve; the next step attempt uses it.
     pub fn set_velocity(&mut self, u: &[Vector3<f64>]) {
-        match &mut self.shared.velocity {
+        match &mut self.problem.velocity {
             Some(v) => v.copy_from_slice(u),
-            None => self.shared.velocity = Some(u.to_vec()),
+            None => self.problem.velocity = Some(u.to_vec()),
         }
     }
 
-    /// Makes the flow coupling semi-implicit with stiffness γ in full from steps of
-    /// `tau_full` on, scaled by τ/τ_full below (module docs, "Flow coupling"; γ = 0
+    /// Makes the flow coupling semi-implicit (module docs, "Flow coupling"; γ = 0
     /// switches it off). Takes effect from the next attempt.
-    pub fn set_flow_coupling(&mut self, gamma: f64, tau_full: f64) {
-        self.shared.coupling = (gamma.max(0.0), tau_full.max(f64::MIN_POSITIVE));
+    pub fn set_flow_coupling(&mut self, coupling: FlowCoupling) {
+        self.problem.coupling = FlowCoupling {
+            gamma: coupling.gamma.max(0.0),
+            full_step: coupling.full_step.max(f64::MIN_POSITIVE),
+        };
     }
 
     /// A source term f(x, t) on the right-hand side of the c equation.
@@ -554,28 +619,28 @@ impl<'a> ChModel<'a> {
         mut self,
         f: impl Fn(&Vector3<f64>, f64) -> f64 + Send + Sync + 'static,
     ) -> Self {
-        self.shared.source = Some(Box::new(f));
+        self.problem.source = Some(Box::new(f));
         self
     }
 
     pub fn n_dofs(&self) -> usize {
-        self.shared.fe.n_dofs()
+        self.problem.fe.n_dofs()
     }
 
     /// Nonzeros of the block matrix and of its factor.
     pub fn sizes(&self) -> (usize, usize) {
         (
-            self.slots[0].block.pattern.nnz(),
-            self.slots[0].factor.factor_nnz(),
+            self.systems[0].block.pattern.nnz(),
+            self.systems[0].factor.factor_nnz(),
         )
     }
 
     /// Time per phase so far.
     pub fn timers(&self) -> Timers {
         Timers {
-            assemble_s: self.slots.iter().map(|s| s.assemble_s).sum(),
-            factor_s: self.slots.iter().map(|s| s.factor_s).sum(),
-            solve_s: self.slots.iter().map(|s| s.solve_s).sum(),
+            assemble_s: self.systems.iter().map(|s| s.assemble_s).sum(),
+            factor_s: self.systems.iter().map(|s| s.factor_s).sum(),
+            solve_s: self.systems.iter().map(|s| s.solve_s).sum(),
             observe_s: 0.0,
             step_s: self.step_s,
         }
@@ -584,10 +649,14 @@ impl<'a> ChModel<'a> {
     /// Linear-algebra counters so far.
     pub fn linear(&self) -> LinearStats {
         LinearStats {
-            solves: self.slots.iter().map(|s| s.solves).sum(),
-            krylov_iterations: self.slots.iter().map(|s| s.iterations).sum(),
-            factorizations: self.slots.iter().map(|s| s.factorizations).sum(),
-            max_conservation_correction: self.slots.iter().map(|s| s.max_shift).fold(0.0, f64::max),
+            solves: self.systems.iter().map(|s| s.solves).sum(),
+            krylov_iterations: self.systems.iter().map(|s| s.iterations).sum(),
+            factorizations: self.systems.iter().map(|s| s.factorizations).sum(),
+            max_conservation_correction: self
+                .systems
+                .iter()
+                .map(|s| s.max_shift)
+                .fold(0.0, f64::max),
         }
     }
 
@@ -601,89 +670,85 @@ impl<'a> ChModel<'a> {
         }
     }
 
-    /// Refactors the preconditioner of the slots in `which` from their own matrices
-    /// (side by side when both are).
-    fn refactor(&mut self, which: [bool; 2]) {
+    /// Refactors the preconditioners of `which` from their own matrices (side by side
+    /// when both).
+    fn refactor(&mut self, which: Systems) {
         let signs = &self.signs;
-        let [s0, s1] = &mut self.slots;
-        match which {
-            [true, true] => {
-                rayon::join(|| s0.refactor(signs), || s1.refactor(signs));
+        let [s1, s2] = &mut self.systems;
+        match (which.bdf1, which.bdf2) {
+            (true, true) => {
+                rayon::join(|| s1.refactor(signs), || s2.refactor(signs));
             }
-            [true, false] => s0.refactor(signs),
-            [false, true] => s1.refactor(signs),
-            [false, false] => {}
+            (true, false) => s1.refactor(signs),
+            (false, true) => s2.refactor(signs),
+            (false, false) => {}
         }
     }
 
     /// Refactors the BDF1 system's preconditioner from its last assembled matrix now.
     pub fn force_refactor(&mut self) {
-        self.refactor([true, false]);
+        self.refactor(Systems::BDF1);
     }
 
     /// Times one preconditioner application and one block mat-vec (ms), averaged.
     pub fn time_kernels(&mut self, reps: usize) -> (f64, f64) {
-        let slot = &mut self.slots[0];
-        let mut v = slot.rhs.clone();
+        let system = &mut self.systems[0];
+        let mut v = system.rhs.clone();
         let t0 = Instant::now();
         for _ in 0..reps {
-            slot.factor.solve_with(&mut v, &mut slot.scratch);
+            system.factor.solve_with(&mut v, &mut system.scratch);
         }
         let solve = t0.elapsed().as_secs_f64() * 1e3 / reps as f64;
         let mut y = vec![0.0; v.len()];
         let t1 = Instant::now();
         for _ in 0..reps {
-            slot.block.mul_symmetric(&slot.rhs, &mut y);
+            system.block.mul_symmetric(&system.rhs, &mut y);
         }
         (solve, t1.elapsed().as_secs_f64() * 1e3 / reps as f64)
     }
 
-    /// Solves the slots' systems (BDF1, and BDF2 when `both`; assembled already,
-    /// guesses in their `z`), each with its own preconditioner. A slot that exceeds the
-    /// iteration cap is refactored from its own matrix and solved again. False when GMRES
-    /// fails even with a fresh factorization.
-    fn solve_slots(&mut self, both: bool) -> bool {
-        let used = [true, both];
-        let stale = [0, 1].map(|k| used[k] && !self.slots[k].factor_ready);
+    /// Solves the systems in `used` (assembled already, guesses in their `z`), each
+    /// with its own preconditioner. A system that exceeds the iteration cap is
+    /// refactored from its own matrix and solved again.
+    fn solve_systems(&mut self, used: Systems) -> Result<(), SolveFailed> {
+        let stale = Systems::filter(|k| [used.bdf1, used.bdf2][k] && !self.systems[k].factor_ready);
         self.refactor(stale);
-        let first = self.solve_some(used, self.shared.disc.krylov_refactor_after);
-        let pending = first.map(|r| !r.converged);
-        if pending == [false, false] {
-            return true;
+        let first = self.run_gmres(used, self.problem.disc.krylov_refactor_after);
+        let pending = Systems::filter(|k| !first[k].converged);
+        if pending.is_empty() {
+            return Ok(());
         }
         self.refactor(pending);
-        let second = self.solve_some(pending, 400);
-        let converged = second.iter().all(|r| r.converged);
-        if !converged {
+        let second = self.run_gmres(pending, 400);
+        if second.iter().all(|r| r.converged) {
+            Ok(())
+        } else {
             tracing::debug!(?second, "CH GMRES failed with a fresh factorization");
+            Err(SolveFailed)
         }
-        converged
     }
 
-    /// GMRES on the slots in `which` (side by side when both), at most `max_iter`
-    /// iterations each; a slot left out reports converged.
-    fn solve_some(&mut self, which: [bool; 2], max_iter: usize) -> [SolveStats; 2] {
-        let shared = &self.shared;
-        let [s0, s1] = &mut self.slots;
-        let (r0, r1) = match which {
-            [true, true] => {
-                rayon::join(|| shared.solve(s0, max_iter), || shared.solve(s1, max_iter))
-            }
-            [true, false] => (shared.solve(s0, max_iter), SKIPPED),
-            [false, true] => (SKIPPED, shared.solve(s1, max_iter)),
-            [false, false] => (SKIPPED, SKIPPED),
+    /// GMRES on the systems in `which` (side by side when both), at most `max_iter`
+    /// iterations each; a system left out reports converged.
+    fn run_gmres(&mut self, which: Systems, max_iter: usize) -> [SolveStats; 2] {
+        let problem = &self.problem;
+        let [s1, s2] = &mut self.systems;
+        let (r1, r2) = match (which.bdf1, which.bdf2) {
+            (true, true) => rayon::join(
+                || problem.solve(s1, max_iter),
+                || problem.solve(s2, max_iter),
+            ),
+            (true, false) => (problem.solve(s1, max_iter), SKIPPED),
+            (false, true) => (SKIPPED, problem.solve(s2, max_iter)),
+            (false, false) => (SKIPPED, SKIPPED),
         };
-        [r0, r1]
+        [r1, r2]
     }
 
-    /// One step attempt of size `tau` from `state`: the BDF1 solution into (c1, μ1) and,
-    /// once a previous step exists, the BDF2 solution into (c2, μ2), side by side.
-    /// Returns the error estimate (0 for the very first step, which is BDF1 only), NaN
-    /// when the linear solve failed.
-    pub fn attempt(&mut self, state: &ChState, tau: f64) -> f64 {
-        let t0 = Instant::now();
+    /// The initial guesses of both systems: c and μ linearly extrapolated (O(τ²) away
+    /// instead of O(τ)); μ only from the second accepted step on.
+    fn set_guesses(&mut self, state: &ChState, tau: f64) {
         let n = self.n_dofs();
-        // Initial guesses: c and μ linearly extrapolated (O(τ²) away instead of O(τ)).
         let r = match &state.previous {
             Some((c_prev, tau_prev)) => {
                 let r = tau / tau_prev;
@@ -698,76 +763,86 @@ impl<'a> ChModel<'a> {
             }
         };
         let r_mu = if self.accepted >= 2 { r } else { 0.0 };
-        for slot in &mut self.slots {
+        for system in &mut self.systems {
             for i in 0..n {
-                slot.z[2 * i] = self.c_guess[i];
-                slot.z[2 * i + 1] = (1.0 + r_mu) * state.mu[i] - r_mu * self.mu_prev[i];
+                system.z[2 * i] = self.c_guess[i];
+                system.z[2 * i + 1] = (1.0 + r_mu) * state.mu[i] - r_mu * self.mu_prev[i];
             }
         }
-        let both = state.previous.is_some();
-        {
-            let shared = &self.shared;
-            let [s0, s1] = &mut self.slots;
-            match &state.previous {
-                Some((_, tau_prev)) => {
-                    let r = tau / tau_prev;
-                    rayon::join(
-                        || shared.assemble(s0, Scheme::Bdf1, tau, state),
-                        || shared.assemble(s1, Scheme::Bdf2 { r }, tau, state),
-                    );
-                }
-                None => shared.assemble(s0, Scheme::Bdf1, tau, state),
+    }
+
+    /// One step attempt of size `tau` from `state`: the BDF1 solution into (c1, μ1) and,
+    /// once a previous step exists, the BDF2 solution into (c2, μ2), side by side.
+    pub fn attempt(&mut self, state: &ChState, tau: f64) -> Result<ErrorEstimate, SolveFailed> {
+        let t0 = Instant::now();
+        self.set_guesses(state, tau);
+        let used = match &state.previous {
+            Some((_, tau_prev)) => {
+                let r = tau / tau_prev;
+                let problem = &self.problem;
+                let [s1, s2] = &mut self.systems;
+                rayon::join(
+                    || problem.assemble(s1, Scheme::Bdf1, tau, state),
+                    || problem.assemble(s2, Scheme::Bdf2 { r }, tau, state),
+                );
+                Systems::BOTH
             }
-        }
-        if !self.solve_slots(both) {
-            self.step_s += t0.elapsed().as_secs_f64();
-            return f64::NAN;
-        }
-        let (shared, [s0, s1]) = (&self.shared, &mut self.slots);
-        shared.extract(s0, &mut self.c1, &mut self.mu1);
-        let err = if both {
-            shared.extract(s1, &mut self.c2, &mut self.mu2);
-            self.estimate_error()
-        } else {
-            self.c2.copy_from_slice(&self.c1);
-            self.mu2.copy_from_slice(&self.mu1);
-            0.0
+            None => {
+                self.problem
+                    .assemble(&mut self.systems[0], Scheme::Bdf1, tau, state);
+                Systems::BDF1
+            }
         };
+        let estimate = self.solve_systems(used).map(|()| {
+            let (problem, [s1, s2]) = (&self.problem, &mut self.systems);
+            problem.extract(s1, &mut self.c1, &mut self.mu1);
+            if used.bdf2 {
+                problem.extract(s2, &mut self.c2, &mut self.mu2);
+                ErrorEstimate::Relative(self.estimate_error())
+            } else {
+                self.c2.copy_from_slice(&self.c1);
+                self.mu2.copy_from_slice(&self.mu1);
+                ErrorEstimate::FirstStep
+            }
+        });
         self.step_s += t0.elapsed().as_secs_f64();
-        err
+        estimate
     }
 
     /// e = ‖c_BDF2 − c_BDF1‖_M / ‖c_BDF2‖_M in the Γ_h mass norm.
     fn estimate_error(&mut self) -> f64 {
-        let work = &mut self.slots[0].work;
+        let work = &mut self.systems[0].work;
         for i in 0..work.len() {
             work[i] = self.c2[i] - self.c1[i];
         }
-        let fe = self.shared.fe;
+        let fe = self.problem.fe;
         fe.l2_norm(work) / fe.l2_norm(&self.c2).max(f64::MIN_POSITIVE)
     }
 
     /// Solves one step with a fixed scheme and size (no adaptivity): used by the
     /// convergence studies in time.
+    ///
+    /// # Panics
+    /// If GMRES does not converge even with a fresh factorization.
     pub fn fixed_step(&mut self, state: &mut ChState, tau: f64, scheme: Scheme) {
         let scheme = match (scheme, &state.previous) {
             (Scheme::Bdf2 { .. }, Some((_, tau_prev))) => Scheme::Bdf2 { r: tau / tau_prev },
             _ => Scheme::Bdf1,
         };
         let n = self.n_dofs();
-        let slot = &mut self.slots[0];
+        let system = &mut self.systems[0];
         for i in 0..n {
-            slot.z[2 * i] = state.c[i];
-            slot.z[2 * i + 1] = state.mu[i];
+            system.z[2 * i] = state.c[i];
+            system.z[2 * i + 1] = state.mu[i];
         }
-        self.shared.assemble(&mut self.slots[0], scheme, tau, state);
-        assert!(
-            self.solve_slots(false),
-            "GMRES did not converge with a fresh factorization"
-        );
+        self.problem
+            .assemble(&mut self.systems[0], scheme, tau, state);
+        if let Err(e) = self.solve_systems(Systems::BDF1) {
+            panic!("{e}");
+        }
         let mut c = std::mem::take(&mut self.c1);
         let mut mu = std::mem::take(&mut self.mu1);
-        self.shared.extract(&mut self.slots[0], &mut c, &mut mu);
+        self.problem.extract(&mut self.systems[0], &mut c, &mut mu);
         let old = std::mem::replace(&mut state.c, c);
         self.c1 = state
             .previous
@@ -803,25 +878,25 @@ mod tests {
     use crate::levelset::Sphere;
     use crate::model::flow::{Flow, FlowParams};
 
-    /// GMRES iterations from a zero guess for each slot's assembled system with the
-    /// factors the slots hold now.
+    /// GMRES iterations from a zero guess for each system's assembled matrix with the
+    /// factors the systems hold now.
     fn iterations_from_zero(model: &mut ChModel) -> [usize; 2] {
-        let shared = &model.shared;
-        model.slots.each_mut().map(|slot| {
-            slot.z.iter_mut().for_each(|z| *z = 0.0);
-            let stats = shared.solve(slot, 400);
+        let problem = &model.problem;
+        model.systems.each_mut().map(|system| {
+            system.z.iter_mut().for_each(|z| *z = 0.0);
+            let stats = problem.solve(system, 400);
             assert!(stats.converged, "{stats:?}");
             stats.iterations
         })
     }
 
-    /// Why each scheme keeps its own factorization (`Slot`). With the flow coupling at
-    /// long steps the μμ block τ_e(K_m + γM_{|P∇c*|²}) dominates, and the BDF1 and BDF2
-    /// matrices differ there in τ_e and in c* (cⁿ against the extrapolation) wherever
-    /// the interface moved. A fresh factor of the system's own matrix leaves only the
-    /// rank-one part of the coupling to GMRES; the other scheme's factor (what both
-    /// shared before) needs several times more iterations. At level 5 with 4-s steps it
-    /// stalled at a relative residual of 2e-3 and ended the run.
+    /// Why each scheme keeps its own factorization (`SchemeSystem`). With the flow
+    /// coupling at long steps the μμ block τ_e(K_m + γM_{|P∇c*|²}) dominates, and the
+    /// BDF1 and BDF2 matrices differ there in τ_e and in c* (cⁿ against the
+    /// extrapolation) wherever the interface moved. A fresh factor of the system's own
+    /// matrix leaves only the rank-one part of the coupling to GMRES; the other scheme's
+    /// factor needs several times more iterations (docs/numerics.md, section
+    /// “Preconditioning and solves”).
     #[test]
     fn each_scheme_converges_in_a_few_iterations_with_its_own_factor() {
         let config = RunConfig::default();
@@ -832,34 +907,61 @@ mod tests {
             diffusivity: scaled.diffusivity,
         };
         let disc = config.discretization;
-        let (gamma, _) = Flow::new(
+        let coupling = Flow::new(
             &fe,
             FlowParams::from_scaled(&scaled, false),
             &disc,
             scaled.eps,
         )
         .coupling();
-        assert!(gamma > 0.0);
+        assert!(coupling.gamma > 0.0);
         let mut model = ChModel::new(&fe, params, disc);
-        model.set_flow_coupling(gamma, 1e-9);
+        model.set_flow_coupling(FlowCoupling {
+            gamma: coupling.gamma,
+            full_step: 1e-9,
+        });
         let c0 = crate::ic::rafts(&fe, 6, 0.29, scaled.eps).unwrap();
         let mut state = model.initial_state(c0);
         let tau = 4.0;
+        let converges = |estimate: Result<ErrorEstimate, SolveFailed>| match estimate {
+            Ok(ErrorEstimate::FirstStep) => true,
+            Ok(ErrorEstimate::Relative(e)) => e.is_finite(),
+            Err(SolveFailed) => false,
+        };
         for _ in 0..3 {
-            assert!(model.attempt(&state, tau).is_finite());
+            assert!(converges(model.attempt(&state, tau)));
             model.accept(&mut state, tau);
         }
-        assert!(model.attempt(&state, tau).is_finite());
-        model.refactor([true, true]);
+        assert!(converges(model.attempt(&state, tau)));
+        model.refactor(Systems::BOTH);
         let own = iterations_from_zero(&mut model);
-        let [s0, s1] = &mut model.slots;
-        std::mem::swap(&mut s0.factor, &mut s1.factor);
+        let [s1, s2] = &mut model.systems;
+        std::mem::swap(&mut s1.factor, &mut s2.factor);
         let crossed = iterations_from_zero(&mut model);
-        // Measured: own [3, 3], crossed [19, 18].
         assert!(own.iter().all(|&i| i <= 4), "own factors: {own:?}");
         assert!(
             crossed.iter().all(|&i| i >= 3 * own.iter().max().unwrap()),
             "own {own:?}, crossed {crossed:?}"
         );
+    }
+
+    /// The first attempt of a run has no BDF2 partner; later ones carry an estimate.
+    #[test]
+    fn the_first_attempt_reports_no_estimate_and_later_ones_a_relative_error() {
+        let fe = SurfaceP1::new(2, Sphere::unit());
+        let scaled = RunConfig::default().scaled();
+        let params = ChParams {
+            eps: scaled.eps,
+            diffusivity: scaled.diffusivity,
+        };
+        let mut model = ChModel::new(&fe, params, Discretization::default());
+        let c0 = crate::ic::rafts(&fe, 6, 0.29, 0.1).unwrap();
+        let mut state = model.initial_state(c0);
+        assert_eq!(model.attempt(&state, 1e-4), Ok(ErrorEstimate::FirstStep));
+        model.accept(&mut state, 1e-4);
+        match model.attempt(&state, 1e-4) {
+            Ok(ErrorEstimate::Relative(e)) => assert!(e.is_finite() && e > 0.0, "{e}"),
+            other => panic!("{other:?}"),
+        }
     }
 }

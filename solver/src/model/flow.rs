@@ -10,10 +10,10 @@
 //!
 //! The chemical potential in the force is μ(c) = f0'(c) − ε̂²Δ_Γc of the accepted c,
 //! recomputed by an L2 projection (M_s μ = (f0'(c), v) + ε̂²(∇_Γc, ∇_Γv), one Cholesky
-//! factorization per run), not the μ of the stabilized step, which carries the
-//! O(Δt) term β(c − c*): near equilibrium, with Δt ~ 1 s, that term alone drove a flow
-//! 20× faster than with Δt ≤ 0.25 s (level 3, t = 300–500 s), an artefact of the
-//! step size rather than physics. The quasi-static velocity is then a function of c alone.
+//! factorization per run), so that the quasi-static velocity is a function of c alone.
+//! Rejected: the μ of the stabilized step, whose O(Δt) term β(c − c*) drives a flow that
+//! is an artefact of the step size near equilibrium. See docs/numerics.md, section
+//! “Flow step”.
 //!
 //! Inertia (option, default off; ρ' ≈ 1e-8): BDF1 mass ρ'(c)/Δt (u − uⁿ) with Δt the
 //! time since the previous flow solve, and the convection (∇_Γ uⁿ)uⁿ taken explicitly
@@ -29,36 +29,35 @@
 //! least `flow_lag_step_limit`·τ_B ([`coupling_time`]). In the spinodal and coarsening
 //! phases c changes fast by diffusion while the flow moves it by far less than ε̂ per
 //! step, and the displacement bound decides; near equilibrium the steps grow past τ_B
-//! and the flow is solved every step. Without that bound the velocity, held over 2–3
-//! steps of ~1–2 τ_B, oscillated (level 3, 1:1:15, t > 500 s): max|u| stayed at
-//! 0.003 µm/s where solving every step lets it decay to 0.0002 µm/s, nearly every
-//! re-solve was followed by a rejected step (1,559 rejections by 4000 s; 26 by 1500 s
-//! with the bound) and Δt stalled at 1–2 s instead of 4 s; at level 4 at 0.3–0.5 s
-//! (2–3 s with the bound). Holding it over many short steps is harmless: at level 4 the
-//! velocity is kept ~3 τ_B over steps of 0.05–0.5 τ_B (t = 20–100 s) with 7 rejections,
-//! and a bound on its age instead (0.25 τ_B) needed 6× the solves there (1,082 instead
-//! of 177 by t = 100 s). Solving every step does not make the coupling implicit: the
-//! step still moves c with the velocity of the c before it, and at level 4 (t > 1500 s)
-//! steps beyond ~8–10 τ_B amplified max|u| (×1.25 per step at 3–3.5 s, ×1.6 at 4 s;
-//! ×0.8 at 1.5–2 s), so Δt cycled around that bound with rejections. The semi-implicit
-//! term of `model::ch` ("Flow coupling", `flow_stabilization`) removes that bound for
-//! steps that re-solve the flow: level 4 to 4000 s then takes steps of up to 4 s from
-//! t ≈ 500 s on, with 51 rejections instead of 638. It does not make holding the
-//! velocity over long steps safe (its explicit part is the held velocity): with the step
-//! rule off, level 3 to 4000 s rejected 1,731 steps (A = 1) and 1,851 (A = 0), against
-//! 21 with it.
+//! and the flow is solved every step, because a velocity held over steps of the order
+//! of τ_B oscillates. Holding it over many short steps is harmless. Rejected: a bound on
+//! the velocity's age instead of its displacement, which re-solves far more often for
+//! the same results. See docs/numerics.md, section “Lagging the flow”.
+//!
+//! Solving every step does not make the coupling implicit: the step still moves c with
+//! the velocity of the c before it, which amplifies the velocity at steps well beyond
+//! τ_B. The semi-implicit term of `model::ch` ("Flow coupling", `flow_stabilization`)
+//! removes that bound for steps that re-solve the flow; it does not make holding the
+//! velocity over long steps safe (its explicit part is the held velocity), which is why
+//! the step-length rule stays. See docs/numerics.md, section “Flow coupling
+//! stabilization”.
+//!
 //! Each re-solve is GMRES from the better of the previous solution and its linear
 //! extrapolation in time, preconditioned by the latest factorization, renewed before
 //! the next solve once the iterations it has cost beyond a fresh factor's pay for a
 //! factorization, or after a solve of more than `stokes_refactor_after` iterations
 //! ([`StokesSystem::solve_iterative`]).
 
+use super::ch::FlowCoupling;
+use super::constitutive::f0_prime;
 use super::stokes::{StokesConstants, StokesCounters, StokesSystem};
+use crate::assembly::{local, p2::evaluate_vector};
+use crate::cut::tangential_projector;
 use crate::discretization::{Discretization, SurfaceP1};
-use crate::linalg::{SolveStats, SymmetricFactor};
-use crate::space::{DofMap, p2};
+use crate::linalg::{SolveStats, SymmetricFactor, deterministic_sum};
+use crate::space::DofMap;
 use crate::units::Scaled;
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::Vector3;
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -126,8 +125,9 @@ pub struct FlowDiagnostics {
 /// τ_B = ν h²/(Σ'ε̂²) with ν the smaller phase viscosity (ν_ld in the published
 /// problems): the time in which the flow's feedback on c acts across one element. On the
 /// scale h the transport by u = S(−Σ'c∇μ) acts like a diffusion of c with coefficient
-/// ~Σ'ε̂²/ν (a heuristic scaling; the module docs give the measured bounds), so a
-/// velocity held over steps of this length is a delayed explicit treatment of it.
+/// ~Σ'ε̂²/ν (a heuristic scaling; the measured stability bounds in units of τ_B are in
+/// docs/numerics.md, section “Lagging the flow”), so a velocity held over steps of this
+/// length is a delayed explicit treatment of it.
 pub fn coupling_time(params: &FlowParams, h: f64, eps: f64) -> f64 {
     let nu = params.viscosity_lo.min(params.viscosity_ld);
     if params.korteweg > 0.0 {
@@ -137,9 +137,21 @@ pub fn coupling_time(params: &FlowParams, h: f64, eps: f64) -> f64 {
     }
 }
 
-/// Steps, in units of τ_B, from which the semi-implicit coupling acts in full: the
-/// explicit coupling alone amplified the velocity from 8–10 τ_B on (module docs).
+/// Steps, in units of τ_B, from which the semi-implicit coupling acts in full; below,
+/// the explicit coupling is stable on its own and the term is scaled down (`model::ch`,
+/// "Flow coupling"). See docs/numerics.md, section “Flow coupling stabilization”.
 pub const FULL_COUPLING: f64 = 4.0;
+
+/// What one surface quadrature point contributes to [`FlowDiagnostics`]: |u|, the
+/// weighted ½ρ'|u|², (u·n)², (div_Γ u)², |P∇u P|², and |u − u_old|.
+struct PointDiagnostics {
+    speed: f64,
+    kinetic_energy: f64,
+    normal_squared: f64,
+    divergence_squared: f64,
+    gradient_squared: f64,
+    change: f64,
+}
 
 /// The flow solver of a run: the Stokes system, the velocity at the Cahn–Hilliard
 /// quadrature points and the lagging policy.
@@ -155,10 +167,8 @@ pub struct Flow<'a> {
     step_limit: f64,
     rtol: f64,
     refactor_after: usize,
-    /// γ of the semi-implicit coupling and the step from which it acts in full
-    /// (`coupling`).
-    coupling: f64,
-    coupling_full_step: f64,
+    /// The semi-implicit coupling term of the Cahn–Hilliard step ([`Self::coupling`]).
+    coupling: FlowCoupling,
     /// Tet of every surface quadrature point.
     quad_tet: Vec<u32>,
     /// c and t at the last solve.
@@ -218,9 +228,11 @@ impl<'a> Flow<'a> {
             displacement: disc.flow_displacement_tol * eps,
             rtol: disc.stokes_rtol,
             refactor_after: disc.stokes_refactor_after,
-            coupling: disc.flow_stabilization * params.korteweg
-                / (4.0 * params.viscosity_lo.min(params.viscosity_ld)),
-            coupling_full_step: FULL_COUPLING * coupling_time(&params, fe.h(), eps),
+            coupling: FlowCoupling {
+                gamma: disc.flow_stabilization * params.korteweg
+                    / (4.0 * params.viscosity_lo.min(params.viscosity_ld)),
+                full_step: FULL_COUPLING * coupling_time(&params, fe.h(), eps),
+            },
             quad_tet,
             c_flow: vec![0.0; fe.n_dofs()],
             t_flow: 0.0,
@@ -264,8 +276,8 @@ impl<'a> Flow<'a> {
     /// 2‖E(u)‖² ≥ 4‖u‖² for divergence-free u without rigid rotation (the ℓ = 2 Stokes
     /// eigenvalue), so the flow's transport operator μ ↦ Σ'⟨S⁻¹(c∇μ), c∇μ⟩ is at most
     /// Σ'/(4ν_min)·∫|P∇c|²(μ − μ̄)².
-    pub fn coupling(&self) -> (f64, f64) {
-        (self.coupling, self.coupling_full_step)
+    pub fn coupling(&self) -> FlowCoupling {
+        self.coupling
     }
 
     /// The latest velocity at the surface quadrature points (for the transport term).
@@ -302,14 +314,7 @@ impl<'a> Flow<'a> {
         let asm = &fe.assembler;
         asm.assemble_vector(&mut self.mu_c, |t, l| {
             let d = asm.tet_dofs(t);
-            crate::assembly::local::load(
-                cut,
-                t,
-                |q| {
-                    crate::observables::f0_prime(crate::assembly::local::interpolate(cut, &d, q, c))
-                },
-                l,
-            )
+            local::load(cut, t, |q| f0_prime(local::interpolate(cut, &d, q, c)), l)
         });
         fe.stiffness.mul_symmetric(c, &mut self.work);
         for (m, k) in self.mu_c.iter_mut().zip(&self.work) {
@@ -337,10 +342,8 @@ impl<'a> Flow<'a> {
             .for_each(|(q, (nu, (m, f)))| {
                 let tet = quad_tet[q] as usize;
                 let d = asm.tet_dofs(tet);
-                let cq = crate::assembly::local::interpolate(cut, &d, q, c);
-                let g = crate::assembly::local::gradient(cut, &d, tet, mu);
-                let n = cut.normal_h[tet];
-                let pg = g - n * n.dot(&g);
+                let cq = local::interpolate(cut, &d, q, c);
+                let pg = local::surface_gradient(cut, &d, tet, mu);
                 *nu = p.viscosity(cq);
                 *f = -p.korteweg * cq * pg;
                 *m = 0.0;
@@ -402,58 +405,44 @@ impl<'a> Flow<'a> {
         let vel = self.stokes.velocity();
         let p = self.params;
         let quad_tet = &self.quad_tet;
-        // Per point: (|u|, ½ρ'|u|² w, (u·n)² w, (div u)² w, |P∇uP|² w, |u − u_old|).
-        let parts: Vec<[f64; 6]> = (&mut self.u_quad, &mut self.convection_quad)
+        let points: Vec<PointDiagnostics> = (&mut self.u_quad, &mut self.convection_quad)
             .into_par_iter()
             .enumerate()
             .map(|(q, (u, conv))| {
                 let tet = quad_tet[q] as usize;
                 let d = space.tet_dofs(tet);
-                let lam = &cut.quad.lambda[q];
-                let nv = p2::values(lam);
-                let gv = p2::gradients(lam, &cut.grad[tet]);
-                let mut val = Vector3::<f64>::zeros();
-                // gu[(k, j)] = ∂_j u_k
-                let mut gu = Matrix3::<f64>::zeros();
-                for a in 0..10 {
-                    for k in 0..3 {
-                        let ua = vel[d[3 * a + k] as usize];
-                        val[k] += nv[a] * ua;
-                        for j in 0..3 {
-                            gu[(k, j)] += gv[a][j] * ua;
-                        }
-                    }
-                }
+                let (val, gu) = evaluate_vector(&d, &cut.quad.lambda[q], &cut.grad[tet], vel);
                 let n = cut.quad.normal[q];
-                let proj = Matrix3::identity() - n * n.transpose();
+                let proj = tangential_projector(&n);
                 let surface_grad = gu * proj;
                 let change = (val - *u).norm();
                 *u = val;
                 *conv = proj * (surface_grad * val);
                 let w = cut.quad.weight[q];
-                let cq = crate::assembly::local::interpolate(cut, &asm.tet_dofs(tet), q, c);
+                let cq = local::interpolate(cut, &asm.tet_dofs(tet), q, c);
                 let div = (proj * surface_grad).trace();
-                [
-                    val.norm(),
-                    0.5 * w * p.density(cq) * val.norm_squared(),
-                    w * n.dot(&val).powi(2),
-                    w * div * div,
-                    w * (proj * surface_grad).norm_squared(),
+                PointDiagnostics {
+                    speed: val.norm(),
+                    kinetic_energy: 0.5 * w * p.density(cq) * val.norm_squared(),
+                    normal_squared: w * n.dot(&val).powi(2),
+                    divergence_squared: w * div * div,
+                    gradient_squared: w * (proj * surface_grad).norm_squared(),
                     change,
-                ]
+                }
             })
             .collect();
-        let sum = |k: usize| crate::linalg::deterministic_sum(parts.len(), |q| parts[q][k]);
+        let sum =
+            |f: fn(&PointDiagnostics) -> f64| deterministic_sum(points.len(), |q| f(&points[q]));
         self.diagnostics = FlowDiagnostics {
-            max_speed: parts.iter().fold(0.0, |m, v| m.max(v[0])),
-            kinetic_energy: sum(1),
-            normal_l2: sum(2).sqrt(),
-            divergence_l2: sum(3).sqrt(),
-            gradient_l2: sum(4).sqrt(),
+            max_speed: points.iter().fold(0.0, |m, v| m.max(v.speed)),
+            kinetic_energy: sum(|v| v.kinetic_energy),
+            normal_l2: sum(|v| v.normal_squared).sqrt(),
+            divergence_l2: sum(|v| v.divergence_squared).sqrt(),
+            gradient_l2: sum(|v| v.gradient_squared).sqrt(),
             rotation_moments: self.stokes.rotation_moments(),
             relative_residual: self.diagnostics.relative_residual,
         };
-        parts.iter().fold(0.0, |m, v| m.max(v[5]))
+        points.iter().fold(0.0, |m, v| m.max(v.change))
     }
 
     /// The velocity at the cut points of Γ_h (VTK snapshots), evaluated in the tet of
@@ -483,14 +472,7 @@ impl<'a> Flow<'a> {
                         lam[k] += pt.t;
                     }
                 }
-                let nv = p2::values(&lam);
-                let mut u = Vector3::zeros();
-                for a in 0..10 {
-                    for k in 0..3 {
-                        u[k] += nv[a] * vel[d[3 * a + k] as usize];
-                    }
-                }
-                out[i] = u;
+                out[i] = evaluate_vector(&d, &lam, &cut.grad[tet], vel).0;
                 done[i] = true;
             }
         }

@@ -2,5 +2,6 @@
 //! `nsch` couples it with the surface flow (`flow`, on the Stokes solver `stokes`).
 
 pub mod ch;
+pub mod constitutive;
 pub mod flow;
 pub mod stokes;

@@ -14,12 +14,12 @@
 
 use super::stokes_data as exact;
 use super::table::{ConvergenceTable, Row};
+use crate::assembly::p2::evaluate_vector;
 use crate::cut::CutMesh;
 use crate::levelset::Sphere;
 use crate::mesh::BandMesh;
 pub use crate::model::stokes::StokesConstants;
 use crate::model::stokes::{StokesSolution, StokesSystem};
-use crate::space::p2;
 use nalgebra::{Matrix3, Vector3};
 use std::time::Instant;
 
@@ -122,19 +122,7 @@ fn errors(cut: &CutMesh, system: &StokesSystem, s: &StokesSolution) -> [f64; 4] 
             let y = xq.normalize();
             let n = cut.quad.normal[q];
             let pn = Matrix3::identity() - n * n.transpose();
-            let nv = p2::values(lam);
-            let gv = p2::gradients(lam, &cut.grad[t]);
-            let mut u = Vector3::zeros();
-            let mut gu = Matrix3::zeros();
-            for a in 0..10 {
-                for k in 0..3 {
-                    let val = s.velocity[d[3 * a + k] as usize];
-                    u[k] += nv[a] * val;
-                    for j in 0..3 {
-                        gu[(k, j)] += gv[a][j] * val;
-                    }
-                }
-            }
+            let (u, gu) = evaluate_vector(&d, lam, &cut.grad[t], &s.velocity);
             let ue = Vector3::from(exact::velocity(y.x, y.y, y.z));
             let ge = Matrix3::from(exact::surface_gradient(y.x, y.y, y.z)).transpose() / xq.norm();
             let pe = pe_at(t, q);
