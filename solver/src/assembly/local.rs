@@ -168,11 +168,12 @@ pub fn load(cut: &CutMesh, t: usize, f: impl Fn(usize) -> f64, local: &mut [f64;
 /// `flux(q)` returns c u at quadrature point q. Testing with v = 1 gives 0, so the total
 /// ∫c is conserved for any discrete c and u.
 ///
-/// The projection uses the discrete normal n_h of the facet, not the exact one: a
-/// velocity tangent to Γ but not to Γ_h would otherwise pick up the derivative of the
-/// test function across the band, (u·n_h)(n_h·∇v) = O(1) for band functions, which the
-/// ~h-weighted normal-gradient stabilization cannot control (observed: an O(h) error
-/// floor in the advected verification case).
+/// The projection uses the discrete normal n_h of the facet. Rejected: the exact
+/// normal, with which a velocity tangent to Γ but not to Γ_h picks up the derivative of
+/// the test function across the band, (u·n_h)(n_h·∇v) = O(1) for band functions, which
+/// the ~h-weighted normal-gradient stabilization cannot control: the advected
+/// verification case then stops converging at O(h). See docs/numerics.md, section
+/// “Mesh, level set and cut”.
 pub fn transport(
     cut: &CutMesh,
     t: usize,

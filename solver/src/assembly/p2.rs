@@ -29,10 +29,11 @@ pub fn mass(cut: &CutMesh, t: usize, local: &mut [[f64; 10]; 10]) {
 
 /// Stiffness (∇_{Γ_h}u, ∇_{Γ_h}v)_{Γ_h} with ∇_{Γ_h} = P_h∇, P_h = I − n_h n_hᵀ.
 ///
-/// The discrete normal makes the form depend on traces on Γ_h only. With the exact
-/// normal, P∇u_h picks up (P n_h)(n_h·∇u_h): the O(h) tilt of Γ_h times the band
-/// derivative of a P2 function, which left an O(h) H1 error (rates 1.9, 1.2 over levels
-/// 2–4); P1 fields, whose H1 error is O(h) anyway, still use the exact normal.
+/// The discrete normal makes the form depend on traces on Γ_h only. Rejected: the
+/// exact normal, with which P∇u_h picks up (P n_h)(n_h·∇u_h), the O(h) tilt of Γ_h
+/// times the band derivative of a P2 function, and the H1 error stops falling faster
+/// than O(h). P1 fields, whose H1 error is O(h) anyway, still use the exact normal. See
+/// docs/numerics.md, section “Mesh, level set and cut”.
 pub fn stiffness(cut: &CutMesh, t: usize, local: &mut [[f64; 10]; 10]) {
     *local = [[0.0; 10]; 10];
     let n = &cut.normal_h[t];

@@ -33,10 +33,11 @@ enum Kind {
 }
 
 /// Storage precision of a factorization's solves. The numeric factorization always
-/// runs in f64 (faer's f32 sparse kernels measured 5–10× slower here); `Single` then
-/// keeps an f32 copy of the factor for the triangular solves, which stream the whole
-/// factor from memory, so fewer bytes is less time. Used for preconditioners: the
-/// outer Krylov method restores full accuracy.
+/// runs in f64; `Single` then keeps an f32 copy of the factor for the triangular solves,
+/// which stream the whole factor from memory, so fewer bytes is less time. Used for
+/// preconditioners: the outer Krylov method restores full accuracy. Rejected: faer's
+/// f32 sparse factorization, slower than the f64 one. See docs/numerics.md, section
+/// “Preconditioning and solves”.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Precision {
