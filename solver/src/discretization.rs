@@ -53,21 +53,17 @@ pub struct Discretization {
     /// below 4 τ_B, where that coupling is stable alone, get it scaled by τ/(4 τ_B).
     pub flow_stabilization: f64,
     /// Relative residual of the Stokes GMRES solves. 1e-4 is two orders below the
-    /// velocity change the lagging above tolerates; at level 4 (0 → 300 s) it gave the
-    /// same steps and energies to 7 digits at t ≤ 100 s as 1e-6, with 29 % fewer
-    /// iterations.
+    /// velocity change the lagging above tolerates. Rejected: 1e-6, which gives the same
+    /// steps and energies for more iterations. See docs/numerics.md, section
+    /// “Preconditioning and solves”.
     pub stokes_rtol: f64,
     /// A Stokes solve needing more GMRES iterations than this renews the factorization
     /// before the next solve. Between such solves the factor is renewed once the
     /// iterations it cost beyond a fresh factor's pay for one factorization (priced from
-    /// its flops: 16 iterations at level 4, 30 at level 5; `model::stokes::factorization_price`).
-    /// Level 4, published 1:1:15 run, 0 → 4000 s, with this count alone: 371 s with 20,
-    /// 301 s with 10, 256 s with 6 (0 → 500 s, where the three runs take identical
-    /// steps: 165 / 128 / 132 s); with 10 and the rent-or-buy rule 251 s and 3,568 GMRES
-    /// iterations, where 10 alone took 341 s and 7,066 iterations the same day. 10,
-    /// because at level 5 (4,580 solves, 4.2 iterations each with 20) about 140 solves
-    /// need more than 10 iterations but about 560 more than 6, at ~3.4 s per
-    /// factorization.
+    /// its flops, `linalg::renewal::factorization_price`). 10 keeps the solves that
+    /// exceed the count rare at level 5, where a factorization is expensive. Rejected:
+    /// 20 (slower at level 4) and 6 (about four times as many renewals at level 5). See
+    /// docs/numerics.md, section “Stokes factor renewal”.
     pub stokes_refactor_after: usize,
 }
 
