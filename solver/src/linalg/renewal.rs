@@ -14,8 +14,8 @@ use super::factor::SymmetricFactor;
 /// Time per flop of a numeric factorization relative to that of a GMRES iteration: the
 /// factorization works on dense supernodal blocks, the iteration (single-precision
 /// triangular solves, a symmetric product) is memory-bound, so a factorization flop
-/// costs about a ninth of an iteration flop. Calibrated against the phase timers of
-/// long runs; see docs/numerics.md, section “Stokes factor renewal”.
+/// costs about a ninth of an iteration flop. Measured from the phase timers of long
+/// runs; see docs/numerics.md, section “Stokes factor renewal”.
 pub const FACTOR_FLOP_TIME: f64 = 0.11;
 
 /// The cost of one factorization of `factor` in GMRES iterations on a matrix of `nnz`
