@@ -290,7 +290,7 @@ fn update_flow(
 
 impl<'a> Simulation<'a> {
     /// Sets up the models on `fe`, the initial state and, for `nsch`, the initial flow
-    /// u⁰: the Stokes solution for (c⁰, μ(c⁰)), zero unless a rotation is prescribed.
+    /// u⁰: the Stokes solution for c⁰ (its force uses μ(c⁰), `model::flow`).
     fn new(config: &'a RunConfig, fe: &'a SurfaceP1, start: Instant) -> Result<Self, RunError> {
         let scaled = config.scaled();
         let (c0, initial_draws) = initial_condition(config, fe, &scaled)?;

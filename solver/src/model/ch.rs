@@ -34,7 +34,7 @@
 //! (solver.md §7). The BDF1 and BDF2 systems of a step depend only on old data, so they
 //! are assembled and solved side by side on two threads (each triangular solve is
 //! memory-bound and single-threaded), each with the factorization of its own scheme's
-//! matrix ([`SchemeSystem`]). See docs/numerics.md, section “Preconditioning and solves”.
+//! matrix (`SchemeSystem`). See docs/numerics.md, section “Preconditioning and solves”.
 //!
 //! Flow coupling (`nsch`): the transport (c* u, ∇v) uses the velocity of the last flow
 //! solve, a delayed explicit treatment of the flow's feedback on c, stable on its own

@@ -376,8 +376,8 @@ impl<'a> StokesSystem<'a> {
             let col = n_fe + c;
             let (s, e) = (p.col_ptr[col] as usize, p.col_ptr[col + 1] as usize);
             let range = if c < 3 { 0..n_vel } else { n_vel..n_fe };
-            for (slot, i) in (s..e - 1).zip(range) {
-                values[slot] = self.constraints[c][i];
+            for (pos, i) in (s..e - 1).zip(range) {
+                values[pos] = self.constraints[c][i];
             }
             values[e - 1] = 0.0;
         }
@@ -457,30 +457,7 @@ impl<'a> StokesSystem<'a> {
             self.refactor();
         }
         let n = self.matrix.n();
-        let residual = |m: &SparseMatrix, x: &[f64], r: &mut [f64], b: &[f64]| {
-            m.mul_symmetric(x, r);
-            r.iter_mut().zip(b).for_each(|(r, b)| *r = b - *r);
-            crate::linalg::norm(r)
-        };
-        // The residuals of both guesses are kept: GMRES starts from the chosen one's.
-        let r_keep = residual(&self.matrix, &self.x, &mut self.residual_keep, &self.rhs);
-        let mut use_guess = false;
-        if extrapolate > 0.0 && self.counters.solves >= 2 {
-            for ((g, x), p) in self.guess.iter_mut().zip(&self.x).zip(&self.x_prev) {
-                *g = x + extrapolate * (x - p);
-            }
-            let r_extra = residual(
-                &self.matrix,
-                &self.guess,
-                &mut self.residual_guess,
-                &self.rhs,
-            );
-            use_guess = r_extra < r_keep;
-        }
-        self.x_prev.copy_from_slice(&self.x);
-        if use_guess {
-            self.x.copy_from_slice(&self.guess);
-        }
+        let use_guess = self.choose_initial_guess(extrapolate);
         let mut gmres = self.gmres.take().unwrap_or_else(|| Gmres::new(n, 30));
         let mut total = SolveStats::default();
         for attempt in 0..2 {
@@ -507,7 +484,7 @@ impl<'a> StokesSystem<'a> {
             total.relative_residual = stats.relative_residual;
             total.converged = stats.converged;
             if stats.converged || attempt == 1 {
-                self.factor_stale = self.account(stats.iterations, refactor_after);
+                self.factor_stale = self.charge_solve(stats.iterations, refactor_after);
                 break;
             }
             // The previous factorization is too stale for this system.
@@ -521,9 +498,40 @@ impl<'a> StokesSystem<'a> {
         total
     }
 
-    /// Books a solve of `iterations` against the current factor; true when the factor
+    /// Puts the initial guess of [`Self::solve_iterative`] into `x`: the previous
+    /// solution, or its extrapolation by `extrapolate` when that has the smaller
+    /// residual (true then). The residuals of both guesses are kept, so GMRES starts
+    /// from the chosen one's.
+    fn choose_initial_guess(&mut self, extrapolate: f64) -> bool {
+        let residual = |m: &SparseMatrix, x: &[f64], r: &mut [f64], b: &[f64]| {
+            m.mul_symmetric(x, r);
+            r.iter_mut().zip(b).for_each(|(r, b)| *r = b - *r);
+            crate::linalg::norm(r)
+        };
+        let r_keep = residual(&self.matrix, &self.x, &mut self.residual_keep, &self.rhs);
+        let mut use_guess = false;
+        if extrapolate > 0.0 && self.counters.solves >= 2 {
+            for ((g, x), p) in self.guess.iter_mut().zip(&self.x).zip(&self.x_prev) {
+                *g = x + extrapolate * (x - p);
+            }
+            let r_extra = residual(
+                &self.matrix,
+                &self.guess,
+                &mut self.residual_guess,
+                &self.rhs,
+            );
+            use_guess = r_extra < r_keep;
+        }
+        self.x_prev.copy_from_slice(&self.x);
+        if use_guess {
+            self.x.copy_from_slice(&self.guess);
+        }
+        use_guess
+    }
+
+    /// Charges a solve of `iterations` to the current factor; true when the factor
     /// should be renewed before the next solve (the rule of [`Self::solve_iterative`]).
-    fn account(&mut self, iterations: usize, refactor_after: usize) -> bool {
+    fn charge_solve(&mut self, iterations: usize, refactor_after: usize) -> bool {
         self.renewal.charge(iterations) || iterations > refactor_after
     }
 
