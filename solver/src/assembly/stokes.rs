@@ -137,7 +137,7 @@ impl StokesForms<'_> {
     /// The viscous moments W_i = Σ_q w_q λ_i(x_q) 2(E_h φ, E_h φ)(x_q) of tet t, so that
     /// for ν = Σ_i λ_i ν_i the viscous element matrix is Σ_i ν_i W_i
     /// ([`viscous_from_moments`]). Layout: for r ≤ s < 30 (row-major, k-th such pair)
-    /// and vertex i, W_i[r][s] at `4k + i`.
+    /// and vertex i, `W_i[r][s]` at `4k + i`.
     ///
     /// # Panics
     /// If `moments` is shorter than [`MOMENTS`].

@@ -24,8 +24,10 @@
 //! With the μ-equation first and unknowns (c, μ) interleaved per node, the matrix is
 //! symmetric and quasi-definite:
 //!
+//! ```text
 //!   [ −L    M_s  ] [c]   [g]
 //!   [ M_s  τ_e K_m] [μ] = [h]
+//! ```
 //!
 //! so an LDLᵀ without pivoting exists for an ordering that eliminates c_i before μ_i
 //! (nested dissection of the P1 graph, expanded per node). Only τ_e K_m changes
