@@ -76,9 +76,11 @@ pub struct Discretization {
     /// for more iterations; docs/numerics.md, “Lagging the flow”.)
     pub stokes_rtol: f64,
     /// A Stokes solve needing more GMRES iterations than this renews the factorization
-    /// before the next solve; between such solves the rent-or-buy rule renews it once
-    /// the iterations a stale factor cost pay for one factorization (docs/numerics.md,
-    /// “Stokes factor renewal”, for the measured choice of 10).
+    /// before the next solve. Between such solves the factor is renewed once the
+    /// iterations it cost beyond a fresh factor's pay for one factorization (priced from
+    /// its flops). 10 keeps the solves that exceed the count rare at level 5, where a
+    /// factorization is expensive. Rejected: 20 (slower at level 4) and 6 (about four
+    /// times as many renewals at level 5); docs/numerics.md, “Stokes factor renewal”.
     pub stokes_refactor_after: usize,
 }
 
