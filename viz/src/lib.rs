@@ -1,0 +1,24 @@
+//! raftsweep-viz: pictures of a run for people — a snapshot as a PNG of the shaded
+//! vesicle with velocity arrows (`raftsweep-sim render`) and columns of
+//! `timeseries.csv` as an SVG line chart (`raftsweep-sim plot`).
+//!
+//! The crate reads the files a run leaves behind and knows nothing of the numerics:
+//! [`vtu`] reads a snapshot, [`render`] lays out the picture (camera, colours,
+//! arrows), [`raster`] draws it into pixels, [`plot`] draws the charts.
+
+pub mod plot;
+pub mod raster;
+pub mod render;
+pub mod vtu;
+
+/// Why a tool (`render`, `plot`) failed. The two kinds get different exit codes so a
+/// script can tell "fix the command line" from "the file is missing or broken".
+#[derive(Debug, thiserror::Error)]
+pub enum ToolError {
+    /// The arguments are wrong: an unknown field or column, a bad option value.
+    #[error("{0}")]
+    Usage(String),
+    /// An input could not be read or understood, or the output could not be written.
+    #[error("{0}")]
+    Io(String),
+}

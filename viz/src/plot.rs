@@ -1,0 +1,640 @@
+//! `raftsweep-sim plot`: an SVG line chart of one column of `timeseries.csv` against
+//! another, one line per file, for the README and for comparing runs.
+//!
+//! SVG rather than PNG because the chart is mostly text and thin lines: it stays sharp
+//! at any zoom, diffs as text and needs no font rasteriser. Drawn with `plotters`'
+//! SVG backend; this module only chooses the ticks — round 1-2-5 steps with the
+//! range widened to whole steps, whole decades on a log axis — and the colours. The
+//! chart has a white background so it reads on dark pages too.
+
+use crate::ToolError;
+use plotters::coord::combinators::LogCoord;
+use plotters::coord::ranged1d::{DefaultFormatting, KeyPointHint, Ranged};
+use plotters::coord::types::RangedCoordf64;
+use plotters::prelude::*;
+use std::path::{Path, PathBuf};
+
+/// What to plot.
+#[derive(Clone, Debug)]
+pub struct PlotOptions {
+    pub x: String,
+    pub y: String,
+    pub log_x: bool,
+    pub log_y: bool,
+    pub title: Option<String>,
+}
+
+impl Default for PlotOptions {
+    fn default() -> Self {
+        Self {
+            x: "t_s".into(),
+            y: "domain_count".into(),
+            log_x: false,
+            log_y: false,
+            title: None,
+        }
+    }
+}
+
+/// One line of the chart.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Series {
+    pub label: String,
+    pub points: Vec<(f64, f64)>,
+}
+
+const WIDTH: u32 = 720;
+const HEIGHT: u32 = 440;
+const FONT: &str = "sans-serif";
+/// A font of `px` pixels: plotters' SVG backend writes `font-size` as the requested
+/// size divided by 1.24 (its em-to-line-height factor).
+fn font(px: f64) -> FontDesc<'static> {
+    (FONT, 1.24 * px).into_font()
+}
+/// Colour-blind-safe line colours (Okabe–Ito), cycled.
+const COLOURS: [RGBColor; 7] = [
+    RGBColor(0x00, 0x72, 0xb2),
+    RGBColor(0xd5, 0x5e, 0x00),
+    RGBColor(0x00, 0x9e, 0x73),
+    RGBColor(0xcc, 0x79, 0xa7),
+    RGBColor(0xe6, 0x9f, 0x00),
+    RGBColor(0x56, 0xb4, 0xe9),
+    RGBColor(0x00, 0x00, 0x00),
+];
+const INK: RGBColor = RGBColor(0x33, 0x33, 0x33);
+const GRID: RGBColor = RGBColor(0xe5, 0xe5, 0xe5);
+const MINOR_GRID: RGBColor = RGBColor(0xf2, 0xf2, 0xf2);
+/// Share of the data's span left free above and below it on the y axis.
+const Y_MARGIN: f64 = 0.05;
+/// Series with at most this many points also get a marker per point: a coarse output
+/// schedule (one row per decade) otherwise hides where the samples are.
+const MARKERS_UP_TO: usize = 60;
+
+/// Reads columns `x` and `y` of a CSV file with a header row. Rows where either cell is
+/// not a finite number are skipped, and so are rows with x ≤ 0 (y ≤ 0) on a log axis.
+pub fn read_series(path: &Path, opts: &PlotOptions) -> Result<Vec<(f64, f64)>, ToolError> {
+    let io = |e: &dyn std::fmt::Display| ToolError::Io(format!("{}: {e}", path.display()));
+    let file = std::fs::File::open(path)
+        .map_err(|e| ToolError::Io(format!("reading {}: {e}", path.display())))?;
+    let mut reader = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .from_reader(std::io::BufReader::new(file));
+    let headers = reader.headers().map_err(|e| io(&e))?.clone();
+    let column = |name: &str| {
+        headers.iter().position(|h| h == name).ok_or_else(|| {
+            let available: Vec<&str> = headers.iter().collect();
+            ToolError::Usage(format!(
+                "{} has no column '{name}'; available: {}",
+                path.display(),
+                available.join(", ")
+            ))
+        })
+    };
+    let (ix, iy) = (column(&opts.x)?, column(&opts.y)?);
+    let mut points = Vec::new();
+    for record in reader.records() {
+        let record = record.map_err(|e| io(&e))?;
+        let cell = |i: usize| {
+            record
+                .get(i)
+                .and_then(|s| s.parse::<f64>().ok())
+                .filter(|v| v.is_finite())
+        };
+        let (Some(x), Some(y)) = (cell(ix), cell(iy)) else {
+            continue;
+        };
+        if (opts.log_x && x <= 0.0) || (opts.log_y && y <= 0.0) {
+            continue;
+        }
+        points.push((x, y));
+    }
+    Ok(points)
+}
+
+/// Legend labels: the file stems, or `parent/stem` where stems collide (every run
+/// directory holds a `timeseries.csv`).
+pub fn labels(paths: &[PathBuf]) -> Vec<String> {
+    let stem = |p: &Path| {
+        p.file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| p.display().to_string())
+    };
+    let stems: Vec<String> = paths.iter().map(|p| stem(p)).collect();
+    paths
+        .iter()
+        .zip(&stems)
+        .map(|(p, s)| {
+            if stems.iter().filter(|t| *t == s).count() > 1 {
+                let parent = p
+                    .parent()
+                    .and_then(|d| d.file_name())
+                    .map(|d| d.to_string_lossy().into_owned());
+                match parent {
+                    Some(d) => format!("{d}/{s}"),
+                    None => s.clone(),
+                }
+            } else {
+                s.clone()
+            }
+        })
+        .collect()
+}
+
+/// An axis's range and ticks.
+#[derive(Clone, Debug, PartialEq)]
+struct Axis {
+    lo: f64,
+    hi: f64,
+    log: bool,
+    /// Labelled ticks with grid lines.
+    major: Vec<f64>,
+    /// Grid lines without labels (2, …, 9 × 10^k on a log axis).
+    minor: Vec<f64>,
+}
+
+/// 1, 2 or 5 × 10^k nearest above `x`.
+fn nice_step(x: f64) -> f64 {
+    let e = x.log10().floor();
+    let f = x / 10f64.powf(e);
+    let m = if f <= 1.0 {
+        1.0
+    } else if f <= 2.0 {
+        2.0
+    } else if f <= 5.0 {
+        5.0
+    } else {
+        10.0
+    };
+    m * 10f64.powf(e)
+}
+
+impl Axis {
+    /// Ticks for data in [min, max]: on a log axis whole decades (at most 8 labelled,
+    /// the rest minor); otherwise the range widened by `margin` × the span at each end,
+    /// then to whole 1-2-5 steps, about five of them. The y axis takes a margin so that
+    /// a line along its extreme value stays off the frame; the x axis none, so a run
+    /// starting at t = 0 starts at the frame. A log axis takes none either: a margin
+    /// there would add a whole decade.
+    fn new(min: f64, max: f64, log: bool, margin: f64) -> Self {
+        if log {
+            // The tolerance keeps 10^k itself from opening a decade of its own.
+            let e0 = (min.log10() + 1e-9).floor() as i32;
+            let e1 = ((max.log10() - 1e-9).ceil() as i32).max(e0 + 1);
+            let decades = (e1 - e0) as usize;
+            let stride = decades.div_ceil(8).max(1);
+            let labelled = |e: &i32| (e - e0) as usize % stride == 0;
+            let major = (e0..=e1).filter(labelled).map(|e| 10f64.powi(e)).collect();
+            let minor = if decades <= 8 {
+                (e0..e1)
+                    .flat_map(|e| (2..10).map(move |m| f64::from(m) * 10f64.powi(e)))
+                    .collect()
+            } else {
+                (e0..e1)
+                    .filter(|e| !labelled(e))
+                    .map(|e| 10f64.powi(e))
+                    .collect()
+            };
+            return Self {
+                lo: 10f64.powi(e0),
+                hi: 10f64.powi(e1),
+                log,
+                major,
+                minor,
+            };
+        }
+        let (min, max) = if max > min {
+            let pad = margin * (max - min);
+            (min - pad, max + pad)
+        } else {
+            let pad = if min == 0.0 { 1.0 } else { 0.1 * min.abs() };
+            (min - pad, max + pad)
+        };
+        let step = nice_step((max - min) / 5.0);
+        // The tolerance keeps a minimum or maximum on a tick from opening a step of its own.
+        let k0 = (min / step + 1e-9).floor() as i64;
+        let k1 = (max / step - 1e-9).ceil() as i64;
+        Self {
+            lo: k0 as f64 * step,
+            hi: k1 as f64 * step,
+            log,
+            major: (k0..=k1).map(|k| k as f64 * step).collect(),
+            minor: vec![],
+        }
+    }
+
+    /// The label of tick `v`: 10 with a superscript exponent on a log axis, otherwise
+    /// as many decimals as the step needs, with a true minus sign.
+    fn label(&self, v: f64) -> String {
+        if self.log {
+            let e = v.log10().round() as i32;
+            return format!("10{}", superscript(e));
+        }
+        let step = if self.major.len() > 1 {
+            self.major[1] - self.major[0]
+        } else {
+            1.0
+        };
+        let decimals = (-(step.log10() + 1e-9).floor()).max(0.0) as usize;
+        if v.abs() >= 1e6 || decimals > 6 {
+            return format!("{v:e}");
+        }
+        let s = format!("{v:.decimals$}");
+        if s.trim_start_matches('-')
+            .chars()
+            .all(|c| c == '0' || c == '.')
+        {
+            "0".to_string()
+        } else {
+            s.replace('-', "−")
+        }
+    }
+}
+
+/// An integer in Unicode superscript digits, e.g. −3 → "⁻³".
+fn superscript(e: i32) -> String {
+    const DIGITS: [char; 10] = ['⁰', '¹', '²', '³', '⁴', '⁵', '⁶', '⁷', '⁸', '⁹'];
+    let digits = e.unsigned_abs().to_string();
+    let mut s = String::from(if e < 0 { "⁻" } else { "" });
+    s.extend(digits.bytes().map(|b| DIGITS[usize::from(b - b'0')]));
+    s
+}
+
+/// The chart as an SVG document. Fails when no series has a point to draw.
+pub fn svg(series: &[Series], opts: &PlotOptions) -> Result<String, ToolError> {
+    let (mut x0, mut x1, mut y0, mut y1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
+    for &(x, y) in series.iter().flat_map(|s| s.points.iter()) {
+        (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
+    }
+    if !x0.is_finite() {
+        let log = if opts.log_x || opts.log_y {
+            " (a log axis skips values ≤ 0)"
+        } else {
+            ""
+        };
+        return Err(ToolError::Io(format!(
+            "no rows with numeric {} and {} to plot{log}",
+            opts.x, opts.y
+        )));
+    }
+    let ax = Axis::new(x0, x1, opts.log_x, 0.0);
+    let ay = Axis::new(y0, y1, opts.log_y, Y_MARGIN);
+    let mut text = String::new();
+    {
+        let chart = Chart {
+            series,
+            opts,
+            ax: &ax,
+            ay: &ay,
+        };
+        let root = SVGBackend::with_string(&mut text, (WIDTH, HEIGHT)).into_drawing_area();
+        // Each axis is linear or logarithmic: four coordinate types, one drawing routine.
+        let linear = |a: &Axis| Ticked::new(RangedCoordf64::from(a.lo..a.hi), a);
+        let log = |a: &Axis| Ticked::new(LogCoord::from((a.lo..a.hi).log_scale()), a);
+        let drawn = match (ax.log, ay.log) {
+            (false, false) => chart.draw(&root, linear(&ax), linear(&ay)),
+            (true, false) => chart.draw(&root, log(&ax), linear(&ay)),
+            (false, true) => chart.draw(&root, linear(&ax), log(&ay)),
+            (true, true) => chart.draw(&root, log(&ax), log(&ay)),
+        };
+        drawn.map_err(|e| ToolError::Io(format!("drawing the chart: {e}")))?;
+    }
+    Ok(text)
+}
+
+/// A plotters coordinate (linear or logarithmic) with the ticks of an [`Axis`]: major
+/// ticks are labelled and get grid lines, minor ones only light grid lines. (plotters'
+/// own `WithKeyPoints` does the same but drops the label formatting of a linear f64
+/// axis.)
+struct Ticked<R> {
+    inner: R,
+    major: Vec<f64>,
+    minor: Vec<f64>,
+}
+
+impl<R> Ticked<R> {
+    fn new(inner: R, axis: &Axis) -> Self {
+        Self {
+            inner,
+            major: axis.major.clone(),
+            minor: axis.minor.clone(),
+        }
+    }
+}
+
+impl<R: Ranged<ValueType = f64>> Ranged for Ticked<R> {
+    type FormatOption = DefaultFormatting;
+    type ValueType = f64;
+
+    fn map(&self, value: &f64, limit: (i32, i32)) -> i32 {
+        self.inner.map(value, limit)
+    }
+
+    fn key_points<H: KeyPointHint>(&self, hint: H) -> Vec<f64> {
+        if hint.weight().allow_light_points() {
+            self.minor.clone()
+        } else {
+            self.major.clone()
+        }
+    }
+
+    fn range(&self) -> std::ops::Range<f64> {
+        self.inner.range()
+    }
+}
+
+/// Everything the drawing needs besides the coordinate system.
+struct Chart<'a> {
+    series: &'a [Series],
+    opts: &'a PlotOptions,
+    ax: &'a Axis,
+    ay: &'a Axis,
+}
+
+type DrawResult = Result<(), DrawingAreaErrorKind<std::io::Error>>;
+
+impl Chart<'_> {
+    fn draw<X, Y>(
+        &self,
+        root: &DrawingArea<SVGBackend, plotters::coord::Shift>,
+        x: X,
+        y: Y,
+    ) -> DrawResult
+    where
+        X: Ranged<ValueType = f64, FormatOption = DefaultFormatting>,
+        Y: Ranged<ValueType = f64, FormatOption = DefaultFormatting>,
+    {
+        root.fill(&WHITE)?;
+        let mut builder = ChartBuilder::on(root);
+        builder
+            .margin_top(if self.opts.title.is_some() { 8 } else { 22 })
+            .margin_right(36)
+            .margin_left(12)
+            .margin_bottom(8)
+            .x_label_area_size(48)
+            .y_label_area_size(68);
+        if let Some(title) = &self.opts.title {
+            builder.caption(title, font(16.0).style(FontStyle::Bold));
+        }
+        let mut chart = builder.build_cartesian_2d(x, y)?;
+        let x_label = |v: &f64| self.ax.label(*v);
+        let y_label = |v: &f64| self.ay.label(*v);
+        chart
+            .configure_mesh()
+            .bold_line_style(GRID)
+            .light_line_style(MINOR_GRID)
+            .axis_style(INK)
+            .label_style(font(13.0).color(&INK))
+            .axis_desc_style(font(14.0).color(&INK))
+            .x_desc(self.opts.x.as_str())
+            .y_desc(self.opts.y.as_str())
+            .x_label_formatter(&x_label)
+            .y_label_formatter(&y_label)
+            .draw()?;
+        for (k, series) in self.series.iter().enumerate() {
+            if series.points.is_empty() {
+                continue;
+            }
+            let colour = COLOURS[k % COLOURS.len()];
+            let line = chart.draw_series(LineSeries::new(
+                series.points.iter().copied(),
+                colour.stroke_width(2),
+            ))?;
+            line.label(series.label.as_str()).legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 22, y)], colour.stroke_width(2))
+            });
+            // Markers go on the whole picture, not the clipped plotting area, so a
+            // point on the frame shows whole.
+            if series.points.len() <= MARKERS_UP_TO {
+                for p in &series.points {
+                    root.draw(&Circle::new(chart.backend_coord(p), 3, colour.filled()))?;
+                }
+            }
+        }
+        // A legend when there is more than one line to tell apart.
+        if self.series.len() > 1 {
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
+                .margin(10)
+                .background_style(WHITE.mix(0.85))
+                .border_style(RGBColor(0xcc, 0xcc, 0xcc))
+                .label_font(font(13.0).color(&INK))
+                .draw()?;
+        }
+        root.present()
+    }
+}
+
+/// `raftsweep-sim plot`: reads every file, writes the chart, and warns about files
+/// that contribute no line.
+pub fn cli(files: &[PathBuf], out: &Path, opts: &PlotOptions) -> Result<(), ToolError> {
+    let mut series = Vec::new();
+    for (path, label) in files.iter().zip(labels(files)) {
+        let points = read_series(path, opts)?;
+        if points.is_empty() {
+            eprintln!(
+                "note: {}: no rows with numeric {} and {}{}",
+                path.display(),
+                opts.x,
+                opts.y,
+                if opts.log_x || opts.log_y {
+                    " (a log axis skips values ≤ 0)"
+                } else {
+                    ""
+                }
+            );
+        }
+        series.push(Series { label, points });
+    }
+    let text = svg(&series, opts)?;
+    std::fs::write(out, text)
+        .map_err(|e| ToolError::Io(format!("writing {}: {e}", out.display())))?;
+    let rows: usize = series.iter().map(|s| s.points.len()).sum();
+    eprintln!(
+        "wrote {} ({} line{}, {rows} points)",
+        out.display(),
+        series.len(),
+        if series.len() == 1 { "" } else { "s" }
+    );
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Vertex counts of the first `n` data lines: plotters draws a line series as one
+    /// `<polyline>` with a stroke width of 2 (axes and ticks are 1 wide), in series
+    /// order and before the legend's two-point samples.
+    fn data_polylines(svg: &str, n: usize) -> Vec<usize> {
+        svg.split("<polyline")
+            .skip(1)
+            .filter(|l| l.contains("stroke-width=\"2\""))
+            .take(n)
+            .map(|l| {
+                let pts = l
+                    .split("points=\"")
+                    .nth(1)
+                    .unwrap()
+                    .split('"')
+                    .next()
+                    .unwrap();
+                pts.split_whitespace().filter(|p| p.contains(',')).count()
+            })
+            .collect()
+    }
+
+    fn write_csv(dir: &Path, name: &str, rows: &[(f64, u32)]) -> PathBuf {
+        let mut text = String::from("t_s,dt_s,domain_count\n");
+        for (t, n) in rows {
+            text.push_str(&format!("{t},0.001,{n}\n"));
+        }
+        let path = dir.join(name);
+        std::fs::write(&path, text).unwrap();
+        path
+    }
+
+    #[test]
+    fn one_polyline_vertex_per_valid_row_and_log_x_skips_t_zero() {
+        let dir = tempfile::tempdir().unwrap();
+        let rows = [
+            (0.0, 40),
+            (0.001, 38),
+            (0.01, 30),
+            (0.1, 21),
+            (1.0, 12),
+            (10.0, 7),
+        ];
+        let a = write_csv(dir.path(), "a.csv", &rows);
+        // A second file with an unparsable cell: that row is skipped.
+        let b = dir.path().join("b & c.csv");
+        std::fs::write(&b, "t_s,domain_count\n0,10\n0.5,\n1,8\n2,5\n").unwrap();
+        let out = dir.path().join("curve.svg");
+        let mut opts = PlotOptions {
+            title: Some("Coarsening <1:1:15>".into()),
+            ..Default::default()
+        };
+        cli(&[a.clone(), b.clone()], &out, &opts).unwrap();
+        let text = std::fs::read_to_string(&out).unwrap();
+        assert!(text.starts_with("<svg"), "{}", &text[..100]);
+        assert_eq!(data_polylines(&text, 2), vec![6, 3]);
+        assert!(text.contains("Coarsening &lt;1:1:15&gt;"));
+        assert!(text.contains(">\na\n</text>"), "legend entry a");
+        assert!(text.contains("b &amp; c"));
+        assert!(text.contains("t_s") && text.contains("domain_count"));
+
+        opts.log_x = true;
+        cli(&[a, b], &out, &opts).unwrap();
+        let text = std::fs::read_to_string(&out).unwrap();
+        assert_eq!(data_polylines(&text, 2), vec![5, 2]);
+        // Decade ticks 10^-3 … 10^1 with superscript exponents.
+        for label in ["10⁻³", "10⁻²", "10⁻¹", "10⁰", "10¹"] {
+            assert!(text.contains(label), "missing decade {label}");
+        }
+    }
+
+    #[test]
+    fn a_single_file_has_no_legend_and_linear_ticks_are_round_numbers() {
+        let dir = tempfile::tempdir().unwrap();
+        let a = write_csv(
+            dir.path(),
+            "timeseries.csv",
+            &[(0.0, 3), (5.0, 17), (10.0, 9)],
+        );
+        let series = vec![Series {
+            label: "timeseries".into(),
+            points: read_series(&a, &PlotOptions::default()).unwrap(),
+        }];
+        let text = svg(&series, &PlotOptions::default()).unwrap();
+        assert_eq!(data_polylines(&text, 2), vec![3]);
+        assert!(!text.contains("timeseries"));
+        let axis = Axis::new(3.0, 17.0, false, Y_MARGIN);
+        assert_eq!((axis.lo, axis.hi), (0.0, 20.0));
+        assert_eq!(axis.major, [0.0, 5.0, 10.0, 15.0, 20.0]);
+        for tick in [">0<", ">5<", ">10<", ">20<"] {
+            assert!(text.replace('\n', "").contains(tick), "missing tick {tick}");
+        }
+    }
+
+    #[test]
+    fn tick_labels_are_round_signed_and_superscripted() {
+        let axis = Axis::new(-0.3, 0.25, false, 0.0);
+        let labels: Vec<String> = axis.major.iter().map(|&v| axis.label(v)).collect();
+        assert_eq!(labels, ["−0.4", "−0.2", "0", "0.2", "0.4"]);
+        let axis = Axis::new(2e-4, 3e3, true, 0.0);
+        assert_eq!((axis.lo, axis.hi), (1e-4, 1e4));
+        assert_eq!(axis.major.len(), 9);
+        assert_eq!(axis.minor.len(), 8 * 8);
+        assert_eq!(axis.label(1e-4), "10⁻⁴");
+        assert_eq!(axis.label(1e3), "10³");
+        // Over 18 decades every third is labelled and the others are minor.
+        let axis = Axis::new(1e-9, 1e9, true, 0.0);
+        assert_eq!((axis.major.len(), axis.minor.len()), (7, 12));
+    }
+
+    #[test]
+    fn the_y_margin_keeps_extreme_values_off_the_frame_and_x_starts_at_the_data() {
+        let y = Axis::new(7.0, 9.0, false, Y_MARGIN);
+        assert_eq!((y.lo, y.hi), (6.5, 9.5));
+        let x = Axis::new(0.0, 5.0, false, 0.0);
+        assert_eq!((x.lo, x.hi), (0.0, 5.0));
+        // A log axis spans the data's decades, no more.
+        let y = Axis::new(1.0, 40.0, true, Y_MARGIN);
+        assert_eq!((y.lo, y.hi), (1.0, 100.0));
+        // A constant series gets a range around it.
+        let y = Axis::new(3.0, 3.0, false, Y_MARGIN);
+        assert!(y.lo < 3.0 && y.hi > 3.0, "{y:?}");
+    }
+
+    #[test]
+    fn colliding_stems_are_labelled_by_their_directory() {
+        let paths = [
+            PathBuf::from("runs/ch-1-1-15/timeseries.csv"),
+            PathBuf::from("runs/ch-1-2-25/timeseries.csv"),
+            PathBuf::from("other.csv"),
+        ];
+        assert_eq!(
+            labels(&paths),
+            ["ch-1-1-15/timeseries", "ch-1-2-25/timeseries", "other"]
+        );
+    }
+
+    #[test]
+    fn missing_files_unknown_columns_and_empty_data_are_reported() {
+        let dir = tempfile::tempdir().unwrap();
+        let a = write_csv(dir.path(), "a.csv", &[(0.0, 3)]);
+        let out = dir.path().join("x.svg");
+        let missing = dir.path().join("nope.csv");
+        match cli(&[missing], &out, &PlotOptions::default()) {
+            Err(ToolError::Io(m)) => assert!(m.contains("nope.csv"), "{m}"),
+            other => panic!("{other:?}"),
+        }
+        let opts = PlotOptions {
+            y: "domains".into(),
+            ..Default::default()
+        };
+        match cli(std::slice::from_ref(&a), &out, &opts) {
+            Err(ToolError::Usage(m)) => {
+                assert!(
+                    m.contains("'domains'") && m.contains("t_s, dt_s, domain_count"),
+                    "{m}"
+                )
+            }
+            other => panic!("{other:?}"),
+        }
+        let opts = PlotOptions {
+            log_x: true,
+            ..Default::default()
+        };
+        match cli(&[a], &out, &opts) {
+            Err(ToolError::Io(m)) => assert!(m.contains("log axis"), "{m}"),
+            other => panic!("{other:?}"),
+        }
+        assert!(!out.exists());
+    }
+}
