@@ -3,7 +3,6 @@
 //! The numerical specification is `shared/design/solver.md`; module names follow it.
 
 pub mod assembly;
-pub mod bench;
 pub mod config;
 pub mod cut;
 pub mod discretization;

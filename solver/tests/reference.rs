@@ -1,28 +1,20 @@
-//! Convergence regression: `raftsweep-sim verify --max-level 4` must reproduce the
-//! committed errors (solver/tests/reference/verify-max-level-4.json) to 1 %, so a change
-//! that moves any error of any verification case shows up even while its rate still
-//! passes. Regenerate the file with the same command and `--json` after an intended
-//! change, and say why in the commit.
+//! Convergence regression: the verification suite at max level 4 (what
+//! `raftsweep-sim verify --max-level 4` prints) must reproduce the committed errors
+//! (solver/tests/reference/verify-max-level-4.json) to 1 %, so a change that moves any
+//! error of any verification case shows up even while its rate still passes.
+//! Regenerate the file with `raftsweep-sim verify --max-level 4 --json FILE` after an
+//! intended change, and say why in the commit.
 
+use raftsweep_solver::verify::suite::{self, Case};
 use serde_json::Value;
-use std::process::Command;
 
 #[test]
 fn verification_errors_match_the_committed_reference_to_one_percent() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("verify.json");
-    let o = Command::new(env!("CARGO_BIN_EXE_raftsweep-sim"))
-        .args([
-            "verify",
-            "--max-level",
-            "4",
-            "--json",
-            out.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
-    let now: Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let tables: Vec<_> = suite::run(Case::All, 4)
+        .into_iter()
+        .map(|t| t.table)
+        .collect();
+    let now = serde_json::to_value(&tables).unwrap();
     let reference: Value =
         serde_json::from_str(include_str!("reference/verify-max-level-4.json")).unwrap();
     let (now, reference) = (now.as_array().unwrap(), reference.as_array().unwrap());

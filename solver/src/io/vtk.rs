@@ -1,5 +1,5 @@
 //! VTK UnstructuredGrid (.vtu, ASCII) snapshots of P1 fields on Γ_h for ParaView and
-//! for `raftsweep-sim render` (`io::render` reads exactly this layout back): points
+//! for `raftsweep-sim render` (raftsweep-viz's `vtu` module reads it back): points
 //! are the cut points, cells the facets (triangles), point data the scalar fields
 //! interpolated at the cut points and vector fields given per cut point.
 

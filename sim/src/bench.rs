@@ -1,18 +1,18 @@
-//! `raftsweep-sim bench`: times the parts of a Cahn–Hilliard step per mesh level.
+//! `raftsweep-sim bench` and `bench-flow`: timing tables, one row per mesh level.
 //!
-//! Each level starts from the published random initial data (a = 0.29, seed 1), runs
+//! `bench` times the parts of a Cahn–Hilliard step. Each level starts from the published random initial data (a = 0.29, seed 1), runs
 //! the adaptive stepper for a warm-up (the first steps of spinodal decomposition),
 //! then averages `attempts` step attempts (each = BDF1 + BDF2 solve) split into
 //! assembly, factorization, Krylov solve and observables. A Laplace–Beltrami assembly
 //! is timed for comparison with the reference library.
 
-use crate::assembly::local;
-use crate::discretization::{Discretization, SurfaceP1};
-use crate::levelset::Sphere;
-use crate::model::ch::{ChModel, ChParams};
-use crate::observables::Observer;
-use crate::timestep::{Controller, Decision};
-use crate::units::{Physical, Scaled};
+use raftsweep_solver::assembly::local;
+use raftsweep_solver::discretization::{Discretization, SurfaceP1};
+use raftsweep_solver::levelset::Sphere;
+use raftsweep_solver::model::ch::{ChModel, ChParams};
+use raftsweep_solver::observables::Observer;
+use raftsweep_solver::timestep::{Controller, Decision};
+use raftsweep_solver::units::{Physical, Scaled};
 use std::process::ExitCode;
 use std::time::Instant;
 
@@ -95,7 +95,7 @@ pub fn bench_level(level: u32, attempts: usize, disc: Discretization) -> BenchRo
         diffusivity: scaled.diffusivity,
     };
     let mut model = ChModel::new(&fe, params, disc);
-    let (c0, _) = crate::ic::random(&fe, 0.29, 1, 1e-3).expect("initial draw");
+    let (c0, _) = raftsweep_solver::ic::random(&fe, 0.29, 1, 1e-3).expect("initial draw");
     let mut state = model.initial_state(c0);
     let controller = Controller::default();
     let mut dt = 1e-6;
@@ -145,7 +145,7 @@ pub fn bench_level(level: u32, attempts: usize, disc: Discretization) -> BenchRo
             obs.perimeter(&fe, &state.c, scaled.eps),
             obs.isoline_length(&fe, &state.c),
             obs.domains(&fe, &state.c),
-            crate::observables::energy(&fe, &state.c, scaled.eps),
+            raftsweep_solver::observables::energy(&fe, &state.c, scaled.eps),
         ));
     }
     let observe_ms = t3.elapsed().as_secs_f64() * 1e3 / reps_obs as f64;
@@ -170,15 +170,16 @@ pub fn bench_level(level: u32, attempts: usize, disc: Discretization) -> BenchRo
     }
 }
 
-pub fn cli(
+/// `raftsweep-sim bench`: the step benchmark table, one row per level.
+pub fn cmd_bench(
     levels: &str,
     attempts: usize,
     precision: &str,
     refactor_after: Option<usize>,
 ) -> anyhow::Result<ExitCode> {
     let preconditioner = match precision {
-        "single" => crate::linalg::Precision::Single,
-        "double" => crate::linalg::Precision::Double,
+        "single" => raftsweep_solver::linalg::Precision::Single,
+        "double" => raftsweep_solver::linalg::Precision::Double,
         other => anyhow::bail!("--precision: expected single or double, got `{other}`"),
     };
     let mut disc = Discretization {
@@ -273,15 +274,15 @@ pub fn peak_rss_mib() -> f64 {
 
 /// Runs the `nsch` loop at `level` to `t_final` and reports where the time went.
 pub fn bench_flow_level(level: u32, t_final: f64) -> anyhow::Result<FlowBenchRow> {
-    let config = crate::config::RunConfig {
-        model: crate::config::Model::Nsch,
+    let config = raftsweep_solver::config::RunConfig {
+        model: raftsweep_solver::config::Model::Nsch,
         level,
         t_final_s: t_final,
         output_every_s: t_final,
-        ..crate::config::RunConfig::default()
+        ..raftsweep_solver::config::RunConfig::default()
     };
-    let mut out = crate::run::Collect::default();
-    let s = crate::run::run(&config, &mut out)?;
+    let mut out = raftsweep_solver::run::Collect::default();
+    let s = raftsweep_solver::run::run(&config, &mut out)?;
     let f = s
         .flow
         .as_ref()
@@ -309,7 +310,7 @@ pub fn bench_flow_level(level: u32, t_final: f64) -> anyhow::Result<FlowBenchRow
 }
 
 /// `raftsweep-sim bench-flow`: the flow benchmark table.
-pub fn flow_cli(levels: &str, t_final: f64) -> anyhow::Result<ExitCode> {
+pub fn cmd_bench_flow(levels: &str, t_final: f64) -> anyhow::Result<ExitCode> {
     let levels = parse_levels(levels)?;
     if !(t_final.is_finite() && t_final > 0.0) {
         anyhow::bail!("--t-final: must be a positive number of seconds, got {t_final}");

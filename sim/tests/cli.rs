@@ -155,6 +155,54 @@ fn an_nsch_run_records_its_flow_and_snapshots_the_velocity() {
         vtu.contains("Name=\"u\" NumberOfComponents=\"3\""),
         "velocity in the snapshot"
     );
+
+    // The run's files as pictures: exit 0 and the files; 2 for a bad argument, 1 for a
+    // file that is not there.
+    let snapshot = out.join("snapshots/c_t0.02s.vtu");
+    let png = dir.path().join("c.png");
+    let o = sim(&[
+        "render",
+        snapshot.to_str().unwrap(),
+        "--out",
+        png.to_str().unwrap(),
+        "--size",
+        "64",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("arrows)"), "{err}");
+    assert!(std::fs::read(&png).unwrap().starts_with(b"\x89PNG"));
+    let o = sim(&[
+        "render",
+        snapshot.to_str().unwrap(),
+        "--out",
+        png.to_str().unwrap(),
+        "--field",
+        "phi",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no scalar point array 'phi'"));
+    let missing = dir.path().join("missing.vtu");
+    let o = sim(&[
+        "render",
+        missing.to_str().unwrap(),
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+
+    let svg = dir.path().join("speed.svg");
+    let o = sim(&[
+        "plot",
+        out.join("timeseries.csv").to_str().unwrap(),
+        "--out",
+        svg.to_str().unwrap(),
+        "--y",
+        "max_speed_um_s",
+        "--log-y",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(std::fs::read_to_string(&svg).unwrap().starts_with("<svg"));
 }
 
 #[test]

@@ -1,19 +1,18 @@
 //! `raftsweep-sim`: run one simulation from a JSON config, run the verification
 //! cases, benchmark the parts of a Cahn–Hilliard step, or turn a run's files into
 //! pictures (a snapshot as PNG, time series as SVG).
+//!
+//! The binary is the command line only: the numerics are raftsweep-solver's, the
+//! pictures raftsweep-viz's. Exit codes: 0 success, 1 a failed verification or an
+//! unreadable/unwritable file of `render`/`plot`, 2 bad arguments or configuration.
 
-use anyhow::Context;
+mod bench;
+mod run;
+mod verify;
+
 use clap::{Parser, Subcommand};
-use indicatif::{ProgressBar, ProgressStyle};
-use raftsweep_solver::config::RunConfig;
-use raftsweep_solver::cut::CutMesh;
-use raftsweep_solver::io::{ToolError, csv::TimeSeriesWriter, plot, render, vtk};
-use raftsweep_solver::observables::Sample;
-use raftsweep_solver::run::{RunObserver, run};
-use std::fs::File;
-use std::io::{BufWriter, Write};
-use std::ops::ControlFlow;
-use std::path::{Path, PathBuf};
+use raftsweep_viz::{ToolError, plot, render};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -43,7 +42,7 @@ enum Command {
     /// Run the verification cases and print convergence tables; exits 1 when a rate
     /// falls short of its expected value.
     Verify {
-        /// Which case: lb, advected-ch, stokes, or all.
+        /// Which case: lb, advected-ch, stokes, nsch, or all.
         #[arg(long, default_value = "all")]
         case: String,
         /// Finest mesh level of the space studies (2 is the coarsest).
@@ -143,21 +142,19 @@ fn main() -> ExitCode {
         .init();
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Run { config, out, quiet } => cmd_run(config.as_deref(), &out, quiet),
+        Command::Run { config, out, quiet } => run::cmd_run(config.as_deref(), &out, quiet),
         Command::Verify {
             case,
             max_level,
             json,
-        } => raftsweep_solver::verify::cli::verify(&case, max_level, json.as_deref()),
+        } => verify::cmd_verify(&case, max_level, json.as_deref()),
         Command::Bench {
             levels,
             attempts,
             precision,
             refactor_after,
-        } => raftsweep_solver::bench::cli(&levels, attempts, &precision, refactor_after),
-        Command::BenchFlow { levels, t_final } => {
-            raftsweep_solver::bench::flow_cli(&levels, t_final)
-        }
+        } => bench::cmd_bench(&levels, attempts, &precision, refactor_after),
+        Command::BenchFlow { levels, t_final } => bench::cmd_bench_flow(&levels, t_final),
         Command::Render {
             snapshot,
             out,
@@ -166,7 +163,7 @@ fn main() -> ExitCode {
             field,
             vectors,
             arrows,
-        } => ToolError::exit_code(render::parse_direction(&view_from).and_then(|view_from| {
+        } => tool_exit_code(render::parse_direction(&view_from).and_then(|view_from| {
             let opts = render::RenderOptions {
                 size,
                 view_from,
@@ -192,7 +189,7 @@ fn main() -> ExitCode {
                 log_y,
                 title,
             };
-            ToolError::exit_code(plot::cli(&csv, &out, &opts))
+            tool_exit_code(plot::cli(&csv, &out, &opts))
         }
     };
     match result {
@@ -204,125 +201,16 @@ fn main() -> ExitCode {
     }
 }
 
-/// Writes the CSV row by row, VTK snapshots and a ParaView collection, and drives the
-/// progress bar (log-scaled in time: coarsening spans seven decades).
-struct FileObserver {
-    csv: TimeSeriesWriter<BufWriter<File>>,
-    dir: PathBuf,
-    snapshots: Vec<(f64, String)>,
-    bar: ProgressBar,
-    t_final: f64,
-}
-
-impl FileObserver {
-    fn log_progress(&self, t: f64) -> u64 {
-        let t0 = 1e-4;
-        ((1.0 + t / t0).ln() / (1.0 + self.t_final / t0).ln() * 1000.0) as u64
-    }
-}
-
-impl RunObserver for FileObserver {
-    fn sample(&mut self, s: &Sample) -> anyhow::Result<()> {
-        self.csv.write(s).context("writing timeseries.csv")
-    }
-
-    fn snapshot(
-        &mut self,
-        t_s: f64,
-        cut: &CutMesh,
-        c: &[f64],
-        mu: &[f64],
-        velocity_um_s: &[nalgebra::Vector3<f64>],
-    ) -> anyhow::Result<()> {
-        let name = format!("snapshots/c_t{t_s}s.vtu");
-        let mut f = BufWriter::new(
-            File::create(self.dir.join(&name)).with_context(|| format!("creating {name}"))?,
-        );
-        let vectors: &[(&str, &[nalgebra::Vector3<f64>])] = if velocity_um_s.is_empty() {
-            &[]
-        } else {
-            &[("u", velocity_um_s)]
-        };
-        vtk::write_surface(&mut f, cut, &[("c", c), ("mu", mu)], vectors)?;
-        f.flush()?;
-        self.snapshots.push((t_s, name));
-        let mut pvd = String::from(
-            "<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"0.1\">\n<Collection>\n",
-        );
-        for (t, n) in &self.snapshots {
-            pvd.push_str(&format!("<DataSet timestep=\"{t}\" file=\"{n}\"/>\n"));
+/// Maps a picture tool's result onto the binary's conventions: usage errors come back
+/// as `Err` (printed as `error: …`, exit 2, like every other bad-argument error);
+/// input/output errors are printed the same way here and exit 1.
+fn tool_exit_code(result: Result<(), ToolError>) -> anyhow::Result<ExitCode> {
+    match result {
+        Ok(()) => Ok(ExitCode::SUCCESS),
+        Err(ToolError::Usage(msg)) => Err(anyhow::anyhow!(msg)),
+        Err(ToolError::Io(msg)) => {
+            eprintln!("error: {msg}");
+            Ok(ExitCode::from(1))
         }
-        pvd.push_str("</Collection>\n</VTKFile>\n");
-        std::fs::write(self.dir.join("snapshots.pvd"), pvd).context("writing snapshots.pvd")
     }
-
-    fn progress(&mut self, t_s: f64, dt_s: f64, steps: u64) -> ControlFlow<()> {
-        if steps % 16 == 0 || t_s >= self.t_final {
-            self.bar.set_position(self.log_progress(t_s));
-            self.bar
-                .set_message(format!("t = {t_s:.4e} s  Δt = {dt_s:.2e} s  steps {steps}"));
-        }
-        ControlFlow::Continue(())
-    }
-}
-
-fn cmd_run(config_path: Option<&Path>, out: &Path, quiet: bool) -> anyhow::Result<ExitCode> {
-    let (config, name) = match config_path {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("reading {}", path.display()))?;
-            let config = RunConfig::from_json(&text)
-                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-            (config, path.display().to_string())
-        }
-        None => (RunConfig::default(), "embedded defaults".to_string()),
-    };
-    if let Err(errors) = config.validate() {
-        let list: Vec<String> = errors.iter().map(|e| e.to_string()).collect();
-        anyhow::bail!("{name}: invalid configuration: {}", list.join("; "));
-    }
-    std::fs::create_dir_all(out.join("snapshots"))
-        .with_context(|| format!("creating {}", out.display()))?;
-    let csv_path = out.join("timeseries.csv");
-    let csv = TimeSeriesWriter::new(BufWriter::new(
-        File::create(&csv_path).with_context(|| format!("creating {}", csv_path.display()))?,
-    ))?;
-    let bar = if quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(1000)
-    };
-    bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {msg}")
-            .expect("static template")
-            .progress_chars("=> "),
-    );
-    let mut observer = FileObserver {
-        csv,
-        dir: out.to_path_buf(),
-        snapshots: vec![],
-        bar,
-        t_final: config.t_final_s,
-    };
-    let summary = run(&config, &mut observer)?;
-    observer.bar.finish_and_clear();
-    let json = serde_json::to_string_pretty(&summary)?;
-    std::fs::write(out.join("run.json"), json + "\n").context("writing run.json")?;
-    eprintln!(
-        "done: {} steps ({} rejected), {} outputs, wall {:.1} s (CH: assemble {:.1} s, factor {:.1} s, solve {:.1} s; {}observe {:.1} s) -> {}",
-        summary.steps,
-        summary.rejected_steps,
-        summary.outputs,
-        summary.wall_s,
-        summary.timers.assemble_s,
-        summary.timers.factor_s,
-        summary.timers.solve_s,
-        summary.flow.as_ref().map_or_else(String::new, |f| format!(
-            "flow: {} solves, assemble {:.1} s, factor {:.1} s, GMRES {:.1} s; ",
-            f.stokes.solves, f.stokes.assemble_s, f.stokes.factor_s, f.stokes.solve_s
-        )),
-        summary.timers.observe_s,
-        out.display()
-    );
-    Ok(ExitCode::SUCCESS)
 }
