@@ -3,8 +3,9 @@
 //! pictures (a snapshot as PNG, time series as SVG).
 //!
 //! The binary is the command line only: the numerics are raftsweep-solver's, the
-//! pictures raftsweep-viz's. Exit codes: 0 success, 1 a failed verification or an
-//! unreadable/unwritable file of `render`/`plot`, 2 bad arguments or configuration.
+//! pictures raftsweep-viz's. Exit codes: 0 success; 1 a failed verification or an
+//! unreadable/unwritable file of `render`/`plot`; 2 any other error (bad arguments or
+//! configuration, a failed run).
 
 mod bench;
 mod run;

@@ -3,9 +3,11 @@
 //!
 //! SVG rather than PNG because the chart is mostly text and thin lines: it stays sharp
 //! at any zoom, diffs as text and needs no font rasteriser. Drawn with `plotters`'
-//! SVG backend; this module only chooses the ticks — round 1-2-5 steps with the
-//! range widened to whole steps, whole decades on a log axis — and the colours. The
-//! chart has a white background so it reads on dark pages too.
+//! SVG backend; this module chooses the colours and the ticks: round 1-2-5 steps with
+//! the range widened to whole steps, whole decades labelled 10ⁿ on a log axis.
+//! The ticks stay here because plotters places its own inside the data range without
+//! widening it, and labels decades in decimals (0.001). The chart has a white
+//! background so it reads on dark pages too.
 
 use crate::ToolError;
 use plotters::coord::combinators::LogCoord;

@@ -2,9 +2,8 @@
 //! already projected to the screen, flat shapes (arrows) painted over it, and a box
 //! filter down to an RGBA picture, encoded as PNG.
 //!
-//! Hand-written: a z-buffered triangle fill, signed-distance strokes and a box filter
-//! are about 200 lines, while the drawing crates either draw 2-D shapes without a
-//! depth buffer (tiny-skia, plotters' bitmap backend) or are GPU pipelines.
+//! Hand-written because no crate does this job: the 2-D drawing crates (tiny-skia,
+//! plotters' bitmap backend) have no depth buffer, the 3-D ones are GPU pipelines.
 //!
 //! Coordinates are in supersampled pixels, x to the right and y down; sample (i, j)
 //! sits at (i + ½, j + ½).

@@ -9,8 +9,8 @@
 //! visible at both ends of the colour map. Everything is drawn at [`supersample`]×
 //! and box-filtered down, which anti-aliases the silhouette and the arrows; the
 //! background is transparent so the picture sits on light and dark pages.
-//! Rejected alternative: a perspective view, which shrinks the limb where the
-//! domains of interest sit as often as at the centre.
+//! Orthographic rather than perspective: the whole vesicle is in view either way, and
+//! a parallel projection needs no camera distance option.
 
 use crate::ToolError;
 use crate::raster::{Arrow, Frame, barycentric};
