@@ -1,11 +1,11 @@
 //! Reads a snapshot: a VTK UnstructuredGrid (.vtu) of triangles with named point
 //! arrays, as the solver's `io::vtk::write_surface` writes it.
 //!
-//! The XML is parsed by `vtkio`, so ASCII, base64 and appended, compressed or not
-//! (a file re-saved by ParaView) all load; this module only checks that the grid is
-//! a triangle surface and sorts the point arrays into scalars (1 component) and
-//! vectors (3 components). Rejected alternative: a parser of the one ASCII layout
-//! the solver writes, which failed on any file ParaView had touched.
+//! The XML is parsed by `vtkio`, so ASCII and binary (base64) data, uncompressed or
+//! zlib-compressed (as VTK's and ParaView's writers can write them) all load; this
+//! module only checks that the grid is a triangle surface and sorts the point arrays
+//! into scalars (1 component) and vectors (3 components). Rejected alternative: a
+//! parser of the one ASCII layout the solver writes, which rejected any other file.
 //! vtkio leaves out a point array whose values do not parse or do not match the
 //! point count instead of failing, so such an array shows up as missing.
 
@@ -267,6 +267,21 @@ pub(crate) mod tests {
             assert_eq!(*v, Vector3::z().cross(&p.x));
         }
         assert_eq!(snap.array_names(), "c, mu (scalars); u (vectors)");
+    }
+
+    #[test]
+    fn a_compressed_binary_file_reads_the_same_as_the_ascii_one() {
+        let (_, text) = synthetic(true);
+        let ascii = parse(&text).unwrap();
+        // Binary, zlib-compressed: a layout VTK's writers produce.
+        let binary = vtkio::Vtk::parse_xml(text.as_bytes())
+            .unwrap()
+            .try_into_xml_format(vtkio::xml::Compressor::ZLib, 6)
+            .unwrap()
+            .to_string();
+        assert!(binary.contains("vtkZLibDataCompressor"));
+        assert!(!binary.contains("format=\"ascii\""));
+        assert_eq!(parse(&binary).unwrap(), ascii);
     }
 
     #[test]
