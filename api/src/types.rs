@@ -32,59 +32,88 @@ pub enum RunState {
     Cancelled,
 }
 
-impl RunState {
-    pub const ALL: [RunState; 6] = [
-        RunState::Queued,
-        RunState::Running,
-        RunState::RetryWait,
-        RunState::Succeeded,
-        RunState::Failed,
-        RunState::Cancelled,
-    ];
+/// The wire name of every variant, written once per enum: `ALL`, `as_str`, `Display`,
+/// `FromStr` and `TryFrom<String>` (for database columns) all read this table, and a
+/// test checks it against the serde names (`rename_all = "snake_case"`). Rejected: a
+/// `match` per direction in each crate, whose copies can disagree unnoticed.
+macro_rules! wire_names {
+    ($ty:ident, $what:literal, { $($variant:ident => $name:literal),+ $(,)? }) => {
+        impl $ty {
+            /// Every variant, in declaration order.
+            pub const ALL: [$ty; [$($name),+].len()] = [$($ty::$variant),+];
 
-    pub fn as_str(self) -> &'static str {
-        match self {
-            RunState::Queued => "queued",
-            RunState::Running => "running",
-            RunState::RetryWait => "retry_wait",
-            RunState::Succeeded => "succeeded",
-            RunState::Failed => "failed",
-            RunState::Cancelled => "cancelled",
+            /// The name on the wire, in the database and in CSV files.
+            pub const fn as_str(self) -> &'static str {
+                match self {
+                    $($ty::$variant => $name),+
+                }
+            }
         }
-    }
 
-    pub fn parse(s: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|r| r.as_str() == s)
-    }
+        impl std::fmt::Display for $ty {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str(self.as_str())
+            }
+        }
 
+        impl std::str::FromStr for $ty {
+            type Err = UnknownName;
+
+            fn from_str(s: &str) -> Result<Self, UnknownName> {
+                match s {
+                    $($name => Ok($ty::$variant),)+
+                    _ => Err(UnknownName {
+                        what: $what,
+                        name: s.to_string(),
+                        expected: &[$($name),+],
+                    }),
+                }
+            }
+        }
+
+        impl TryFrom<String> for $ty {
+            type Error = UnknownName;
+
+            fn try_from(s: String) -> Result<Self, UnknownName> {
+                s.parse()
+            }
+        }
+    };
+}
+
+/// A name that is not one of an enum's wire names.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("unknown {what} {name:?}; expected one of {}", .expected.join(", "))]
+pub struct UnknownName {
+    /// What was being named (`run state`).
+    pub what: &'static str,
+    pub name: String,
+    pub expected: &'static [&'static str],
+}
+
+wire_names!(SweepState, "sweep state", {
+    Active => "active",
+    Paused => "paused",
+    Cancelled => "cancelled",
+    Completed => "completed",
+});
+
+wire_names!(RunState, "run state", {
+    Queued => "queued",
+    Running => "running",
+    RetryWait => "retry_wait",
+    Succeeded => "succeeded",
+    Failed => "failed",
+    Cancelled => "cancelled",
+});
+
+impl RunState {
     /// Succeeded, failed or cancelled.
     pub fn is_terminal(self) -> bool {
         matches!(
             self,
             RunState::Succeeded | RunState::Failed | RunState::Cancelled
         )
-    }
-}
-
-impl SweepState {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            SweepState::Active => "active",
-            SweepState::Paused => "paused",
-            SweepState::Cancelled => "cancelled",
-            SweepState::Completed => "completed",
-        }
-    }
-
-    pub fn parse(s: &str) -> Option<Self> {
-        [
-            SweepState::Active,
-            SweepState::Paused,
-            SweepState::Cancelled,
-            SweepState::Completed,
-        ]
-        .into_iter()
-        .find(|r| r.as_str() == s)
     }
 }
 
@@ -112,6 +141,18 @@ impl StateCounts {
             RunState::Succeeded => self.succeeded += n,
             RunState::Failed => self.failed += n,
             RunState::Cancelled => self.cancelled += n,
+        }
+    }
+
+    /// The count of one state.
+    pub fn get(&self, state: RunState) -> u64 {
+        match state {
+            RunState::Queued => self.queued,
+            RunState::Running => self.running,
+            RunState::RetryWait => self.retry_wait,
+            RunState::Succeeded => self.succeeded,
+            RunState::Failed => self.failed,
+            RunState::Cancelled => self.cancelled,
         }
     }
 }
@@ -210,6 +251,12 @@ pub enum FailureClass {
     Infrastructure,
 }
 
+wire_names!(FailureClass, "failure class", {
+    Divergence => "divergence",
+    InvalidInput => "invalid_input",
+    Infrastructure => "infrastructure",
+});
+
 impl FailureClass {
     pub fn is_retried(self) -> bool {
         self == FailureClass::Infrastructure
@@ -229,6 +276,15 @@ pub enum AttemptOutcome {
     Released,
     Cancelled,
 }
+
+wire_names!(AttemptOutcome, "attempt outcome", {
+    Running => "running",
+    Succeeded => "succeeded",
+    Failed => "failed",
+    Expired => "expired",
+    Released => "released",
+    Cancelled => "cancelled",
+});
 
 /// One lease of a run by a worker.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -484,5 +540,61 @@ mod tests {
         assert_eq!(p(5000.0), 1.0);
         assert!((p(100.0) - 101f64.ln() / 4001f64.ln()).abs() < 1e-15);
         assert_eq!(Progress::default().fraction(), 0.0);
+    }
+
+    /// `as_str` and `FromStr` agree with serde for every variant, both ways.
+    fn names_agree_with_serde<T>(all: &[T])
+    where
+        T: Copy + PartialEq + std::fmt::Debug + Serialize + serde::de::DeserializeOwned,
+        T: std::fmt::Display + std::str::FromStr<Err = UnknownName>,
+    {
+        for &v in all {
+            let name = v.to_string();
+            assert_eq!(
+                serde_json::to_value(v).unwrap(),
+                Value::String(name.clone())
+            );
+            assert_eq!(
+                serde_json::from_value::<T>(Value::String(name.clone())).unwrap(),
+                v
+            );
+            assert_eq!(name.parse::<T>(), Ok(v));
+        }
+    }
+
+    #[test]
+    fn every_wire_name_is_the_serde_name() {
+        names_agree_with_serde(&RunState::ALL);
+        names_agree_with_serde(&SweepState::ALL);
+        names_agree_with_serde(&AttemptOutcome::ALL);
+        names_agree_with_serde(&FailureClass::ALL);
+        assert_eq!(RunState::RetryWait.as_str(), "retry_wait");
+        assert_eq!(FailureClass::InvalidInput.as_str(), "invalid_input");
+    }
+
+    #[test]
+    fn an_unknown_name_is_refused_with_the_names_expected() {
+        let e = "done".parse::<SweepState>().unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "unknown sweep state \"done\"; expected one of active, paused, cancelled, completed"
+        );
+        assert!(RunState::try_from("Queued".to_string()).is_err());
+        assert_eq!(
+            RunState::try_from("queued".to_string()),
+            Ok(RunState::Queued)
+        );
+    }
+
+    #[test]
+    fn state_counts_read_back_what_was_added() {
+        let mut c = StateCounts::default();
+        for (i, s) in RunState::ALL.into_iter().enumerate() {
+            c.add(s, i as u64 + 1);
+        }
+        for (i, s) in RunState::ALL.into_iter().enumerate() {
+            assert_eq!(c.get(s), i as u64 + 1, "{s}");
+        }
+        assert_eq!(c.total(), 21);
     }
 }

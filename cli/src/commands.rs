@@ -552,7 +552,7 @@ mod tests {
                 Some("solver diverged at t = 0.1 s: NaN"),
             ),
         ];
-        let wanted = q.get("state").and_then(|s| RunState::parse(s));
+        let wanted = q.get("state").and_then(|s| s.parse::<RunState>().ok());
         Json(Page {
             items: all
                 .into_iter()

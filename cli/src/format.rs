@@ -71,7 +71,7 @@ pub fn time_s(x: f64) -> String {
 pub fn counts_full(c: &StateCounts) -> String {
     RunState::ALL
         .iter()
-        .map(|s| format!("{} {}", s.as_str(), count_of(c, *s)))
+        .map(|s| format!("{s} {}", c.get(*s)))
         .collect::<Vec<_>>()
         .join(" · ")
 }
@@ -88,25 +88,13 @@ pub fn counts_short(c: &StateCounts) -> String {
     ];
     let parts: Vec<String> = order
         .iter()
-        .filter(|s| count_of(c, **s) > 0)
-        .map(|s| format!("{} {}", count_of(c, *s), s.as_str()))
+        .filter(|s| c.get(**s) > 0)
+        .map(|s| format!("{} {s}", c.get(*s)))
         .collect();
     if parts.is_empty() {
         "no runs".to_string()
     } else {
         parts.join(", ")
-    }
-}
-
-/// The count of one state.
-pub fn count_of(c: &StateCounts, s: RunState) -> u64 {
-    match s {
-        RunState::Queued => c.queued,
-        RunState::Running => c.running,
-        RunState::RetryWait => c.retry_wait,
-        RunState::Succeeded => c.succeeded,
-        RunState::Failed => c.failed,
-        RunState::Cancelled => c.cancelled,
     }
 }
 

@@ -55,7 +55,7 @@ enum Command {
         id: i64,
         /// Only runs in this state (queued, running, retry_wait, succeeded, failed,
         /// cancelled).
-        #[arg(long, value_parser = parse_run_state)]
+        #[arg(long, value_parser = |s: &str| s.parse::<RunState>())]
         state: Option<RunState>,
     },
     /// Download a CSV export to a file (streamed; written to FILE.part, then renamed).
@@ -98,13 +98,6 @@ impl From<What> for Download {
             What::Stats => Download::Stats,
         }
     }
-}
-
-fn parse_run_state(s: &str) -> Result<RunState, String> {
-    RunState::parse(s).ok_or_else(|| {
-        let all: Vec<&str> = RunState::ALL.iter().map(|r| r.as_str()).collect();
-        format!("unknown state {s:?}; one of {}", all.join(", "))
-    })
 }
 
 fn main() -> ExitCode {

@@ -6,11 +6,9 @@
 
 use anyhow::{Context, bail};
 use clap::Parser;
+use raftsweep_api::spec::Limits;
 use std::path::PathBuf;
 use std::time::Duration;
-
-/// Longest backoff before a retry, whatever the attempt number.
-pub const MAX_RETRY_BACKOFF_S: f64 = 300.0;
 
 /// `raftsweep-server`: the sweep service with an embedded SQLite store and in-process
 /// workers.
@@ -108,6 +106,13 @@ impl ServerConfig {
             bail!("--max-runs-per-sweep must be at least 1");
         }
         Ok(())
+    }
+
+    /// What one sweep may ask for.
+    pub fn sweep_limits(&self) -> Limits {
+        Limits {
+            max_runs: self.max_runs_per_sweep,
+        }
     }
 
     /// Local worker slots: the flag, or the number of cores.

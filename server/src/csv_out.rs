@@ -1,10 +1,12 @@
 //! CSV output (service.md, "CSV"): RFC 4180 (CRLF line ends, fields quoted only when
 //! they hold a comma, quote or line break, quotes doubled), numbers exactly as
-//! [`raftsweep_api::columns::number`] prints them (shortest round-trip), and a writer
-//! that hands out ~64 KiB chunks so downloads stream with flat memory.
+//! [`raftsweep_api::columns::number`] prints them (shortest round-trip), the parameter
+//! columns of a cell formatted once ([`CellColumns`]), and a writer that hands out
+//! ~64 KiB chunks so downloads stream with flat memory.
 
 use bytes::Bytes;
 use raftsweep_api::Sample;
+use raftsweep_api::spec::Cell;
 use std::io::Write;
 use tokio::sync::mpsc;
 
@@ -138,6 +140,75 @@ impl ChunkWriter {
         let _ = self
             .tx
             .blocking_send(Err(std::io::Error::other(format!("{error:#}"))));
+    }
+}
+
+/// The CSV columns a cell contributes, pre-formatted once per cell.
+#[derive(Clone, Debug)]
+pub struct CellColumns {
+    /// The cell id on the wire (its key).
+    pub key: String,
+    /// `composition,temperature_c,initial_area_fraction,rho_lo_g_mol_a2,rho_ld_g_mol_a2,
+    /// eta_lo_pa_s_m,eta_ld_pa_s_m,line_tension_pn,model,level` with a trailing comma.
+    pub tail: Vec<u8>,
+}
+
+impl CellColumns {
+    pub fn new(key: String, cell: &Cell) -> Self {
+        let mut t = Vec::with_capacity(128);
+        let c = &cell.composition;
+        push_text(&mut t, &c.name);
+        t.push(b',');
+        if let Some(temp) = c.temperature_c {
+            push_number(&mut t, temp);
+        }
+        for x in [
+            c.area_fraction,
+            c.rho_lo_g_mol_a2,
+            c.rho_ld_g_mol_a2,
+            cell.eta_lo_pa_s_m,
+            cell.eta_ld_pa_s_m,
+            cell.line_tension_pn,
+        ] {
+            t.push(b',');
+            push_number(&mut t, x);
+        }
+        t.push(b',');
+        let model = serde_json::to_value(cell.solver.model)
+            .ok()
+            .and_then(|v| v.as_str().map(str::to_string))
+            .unwrap_or_default();
+        push_text(&mut t, &model);
+        t.push(b',');
+        push_int(&mut t, cell.solver.level);
+        t.push(b',');
+        Self { key, tail: t }
+    }
+
+    /// `sweep_id,run_id,cell_id,seed,…,level,` (RUN_PARAMS then level) of one run.
+    pub fn run_prefix(&self, sweep_id: i64, run_id: i64, seed: u64) -> Vec<u8> {
+        let mut p = Vec::with_capacity(self.tail.len() + 48);
+        push_int(&mut p, sweep_id);
+        p.push(b',');
+        push_int(&mut p, run_id);
+        p.push(b',');
+        push_text(&mut p, &self.key);
+        p.push(b',');
+        push_int(&mut p, seed);
+        p.push(b',');
+        p.extend_from_slice(&self.tail);
+        p
+    }
+
+    /// `sweep_id,cell_id,…,level,` (CELL_PARAMS then level).
+    pub fn cell_prefix(&self, sweep_id: i64) -> Vec<u8> {
+        let mut p = Vec::with_capacity(self.tail.len() + 32);
+        push_int(&mut p, sweep_id);
+        p.push(b',');
+        push_text(&mut p, &self.key);
+        p.push(b',');
+        p.extend_from_slice(&self.tail);
+        p
     }
 }
 

@@ -10,6 +10,7 @@
 //! - [`reaper`]: takes back expired leases.
 //! - [`metrics`]: Prometheus counters and gauges.
 //! - [`local_workers`]: the in-process worker of the one-command local setup.
+//! - [`state`]: [`AppState`], what handlers, the reaper and startup share.
 
 pub mod config;
 pub mod csv_out;
@@ -22,7 +23,9 @@ pub mod openapi;
 pub mod reaper;
 pub mod routes;
 pub mod startup;
+pub mod state;
 pub mod store;
 
 pub use config::ServerConfig;
-pub use startup::{AppState, Application};
+pub use startup::Application;
+pub use state::AppState;

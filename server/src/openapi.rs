@@ -1,7 +1,13 @@
 //! The OpenAPI description served at `/api/v1/openapi.json`, generated from the
 //! handlers' `#[utoipa::path]` annotations and the `raftsweep-api` types' schemas.
+//!
+//! Its route lives here rather than in `routes::ops`: the document reads every route
+//! module, so a route module serving it would make the two depend on each other.
 
 use crate::routes::{exports, ops, runs, sweeps, workers};
+use crate::state::AppState;
+use axum::Router;
+use axum::routing::get;
 use raftsweep_api::problem::{FieldError, Problem};
 use raftsweep_api::spec::{
     Axis, Cell, Composition, CompositionSpec, Scale, Seeds, Sweep, SweepSpec,
@@ -40,7 +46,7 @@ use raftsweep_api::types::*;
         ops::healthz,
         ops::readyz,
         ops::metrics,
-        ops::openapi,
+        openapi_json,
     ),
     components(schemas(
         Problem, FieldError, SweepSpec, Axis, Seeds, Scale, CompositionSpec, Composition, Sweep,
@@ -59,6 +65,20 @@ use raftsweep_api::types::*;
     )
 )]
 pub struct ApiDoc;
+
+/// `/openapi.json`, to be nested under `/api/v1`.
+pub fn router() -> Router<AppState> {
+    Router::new().route("/openapi.json", get(openapi_json))
+}
+
+/// This document.
+#[utoipa::path(
+    get, path = "/api/v1/openapi.json", tag = "ops",
+    responses((status = 200, description = "The OpenAPI 3.1 description of this API", content_type = "application/json"))
+)]
+pub async fn openapi_json() -> axum::Json<utoipa::openapi::OpenApi> {
+    axum::Json(<ApiDoc as utoipa::OpenApi>::openapi())
+}
 
 #[cfg(test)]
 mod tests {

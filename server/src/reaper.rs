@@ -7,13 +7,12 @@ use crate::domain::backoff::retry_backoff_ms;
 use crate::domain::states::{AttemptFailure, after_failure};
 use crate::domain::time::now_ms;
 use crate::metrics::Metrics;
-use crate::routes::sweep_state;
-use crate::startup::AppState;
+use crate::state::AppState;
 use crate::store;
 use crate::store::attempts::AttemptEnd;
 use crate::store::runs::LeaseEnd;
 use anyhow::Context;
-use raftsweep_api::types::RunState;
+use raftsweep_api::types::{AttemptOutcome, RunState};
 use tokio::time::MissedTickBehavior;
 use tokio_util::sync::CancellationToken;
 
@@ -43,19 +42,18 @@ pub async fn reap_expired_leases(state: &AppState) -> anyhow::Result<usize> {
     let mut requeued = false;
     for run in &expired {
         let used = run.attempts_used.max(0) as u32;
-        let sweep = sweep_state(&run.sweep_state).map_err(|e| anyhow::anyhow!("{e}"))?;
         let next = after_failure(
             AttemptFailure::LeaseExpired,
             used,
             run.max_attempts.max(0) as u32,
-            sweep,
+            run.sweep_state,
         );
         store::attempts::end_attempt(
             &mut tx,
             run.id,
             run.current_attempt,
             &AttemptEnd {
-                outcome: "expired",
+                outcome: AttemptOutcome::Expired,
                 error_class: None,
                 error: Some("lease expired"),
                 now_ms: now,
@@ -83,7 +81,7 @@ pub async fn reap_expired_leases(state: &AppState) -> anyhow::Result<usize> {
             run.id,
             &run.lease_token,
             &LeaseEnd {
-                state: next.as_str(),
+                state: next,
                 not_before_ms: not_before,
                 error: error.as_deref(),
                 refund_attempt: false,

@@ -4,8 +4,9 @@
 
 use crate::config::ServerConfig;
 use crate::error::{ApiError, problem_response};
-use crate::metrics::Metrics;
+use crate::openapi;
 use crate::routes;
+use crate::state::AppState;
 use crate::store::Db;
 use anyhow::Context;
 use axum::Router;
@@ -13,31 +14,9 @@ use axum::extract::{Request, State};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use std::net::SocketAddr;
-use std::sync::Arc;
 use tokio::net::TcpListener;
-use tokio::sync::Notify;
 use tokio_util::sync::CancellationToken;
 use tower_http::trace::TraceLayer;
-
-/// What every handler shares.
-#[derive(Clone, Debug)]
-pub struct AppState {
-    pub db: Db,
-    pub config: Arc<ServerConfig>,
-    /// Woken whenever runs may have become claimable (new sweep, release, requeue,
-    /// resume, retry); claim long-polls wait on it.
-    pub claimable: Arc<Notify>,
-    pub metrics: Arc<Metrics>,
-    /// Cancelled when the server stops serving: long-polls return early.
-    pub shutdown: CancellationToken,
-}
-
-impl AppState {
-    /// Wakes every waiting claim.
-    pub fn wake_claimers(&self) {
-        self.claimable.notify_waiters();
-    }
-}
 
 /// A bound, migrated server that has not started serving yet.
 pub struct Application {
@@ -58,13 +37,7 @@ impl Application {
             .with_context(|| format!("binding {listen}"))?;
         let address = listener.local_addr().context("reading the bound address")?;
         tracing::info!(db = %config.db_display(), %address, "database ready");
-        let state = AppState {
-            db,
-            config: Arc::new(config),
-            claimable: Arc::new(Notify::new()),
-            metrics: Arc::new(Metrics::default()),
-            shutdown: CancellationToken::new(),
-        };
+        let state = AppState::new(db, config);
         Ok(Self {
             listener,
             address,
@@ -131,7 +104,7 @@ pub fn api_router(state: AppState) -> Router {
         .merge(routes::runs::router())
         .merge(routes::workers::router())
         .merge(routes::exports::router())
-        .merge(routes::ops::api_router());
+        .merge(openapi::router());
     Router::new()
         .nest(raftsweep_api::API_PREFIX, api)
         .merge(routes::ops::router())

@@ -1,7 +1,9 @@
 //! Retry backoff: exponential in the retry number, capped.
 
-use crate::config::MAX_RETRY_BACKOFF_S;
 use std::time::Duration;
+
+/// Longest backoff before a retry, whatever the attempt number.
+pub const MAX_RETRY_BACKOFF_S: f64 = 300.0;
 
 /// The wait before retry `k` (k = 1 after the first failed attempt):
 /// base · 2^(k−1), at most [`MAX_RETRY_BACKOFF_S`]. `k = 0` is treated as 1.

@@ -2,13 +2,16 @@
 //! distinct cells.
 
 use raftsweep_api::FieldError;
-use raftsweep_api::spec::{Cell, Sweep};
+use raftsweep_api::spec::{Cell, Limits, Sweep};
 use serde_json::Value;
 use sha2::{Digest, Sha256};
 use std::collections::HashMap;
 
 /// The request header that makes a retried `POST /sweeps` return the first sweep.
 pub const IDEMPOTENCY_KEY: &str = "Idempotency-Key";
+
+/// Largest sweep specification accepted, as a request body or a `--submit` file.
+pub const MAX_SPEC_BYTES: usize = 1024 * 1024;
 
 /// Longest idempotency key accepted.
 pub const MAX_IDEMPOTENCY_KEY_LEN: usize = 200;
@@ -41,6 +44,24 @@ impl IdempotencyKey {
 pub fn request_hash(doc: &Value) -> String {
     let digest = Sha256::digest(doc.to_string().as_bytes());
     digest.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// A submitted document that passed every check.
+#[derive(Clone, Debug)]
+pub struct ValidSweep {
+    /// The normalized sweep.
+    pub sweep: Sweep,
+    /// Its cells with their keys, all distinct.
+    pub cells: Vec<(String, Cell)>,
+}
+
+/// A submitted document checked whole, or every field error. `POST /sweeps` and
+/// `raftsweep-server --submit` both call this, so a spec file is refused at startup
+/// exactly as the API would refuse it.
+pub fn validate_sweep(doc: &Value, limits: &Limits) -> Result<ValidSweep, Vec<FieldError>> {
+    let sweep = Sweep::parse(doc, limits)?;
+    let cells = distinct_cells(&sweep, doc)?;
+    Ok(ValidSweep { sweep, cells })
 }
 
 /// The cells of a sweep with their keys, refusing a sweep with two identical cells
@@ -87,7 +108,6 @@ pub fn distinct_cells(sweep: &Sweep, doc: &Value) -> Result<Vec<(String, Cell)>,
 #[cfg(test)]
 mod tests {
     use super::*;
-    use raftsweep_api::spec::Limits;
     use serde_json::json;
 
     #[test]

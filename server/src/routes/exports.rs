@@ -7,11 +7,11 @@
 //! (see [`crate::domain::stats`] for why they are not stored).
 
 use super::from_json;
-use crate::csv_out::{self, ChunkWriter, Disconnected, TEXT_CSV};
+use crate::csv_out::{self, CellColumns, ChunkWriter, Disconnected, TEXT_CSV};
 use crate::domain::stats::StatsFold;
 use crate::error::ApiError;
 use crate::extract::AppPath;
-use crate::startup::AppState;
+use crate::state::AppState;
 use crate::store;
 use crate::store::cells::CellRow;
 use axum::Router;
@@ -38,80 +38,6 @@ pub fn router() -> Router<AppState> {
         .route("/sweeps/{id}/stats.csv", get(stats_csv))
 }
 
-/// The CSV columns a cell contributes, pre-formatted once per cell.
-#[derive(Clone, Debug)]
-pub struct CellColumns {
-    /// The cell id on the wire (its key).
-    pub key: String,
-    /// `composition,temperature_c,initial_area_fraction,rho_lo_g_mol_a2,rho_ld_g_mol_a2,
-    /// eta_lo_pa_s_m,eta_ld_pa_s_m,line_tension_pn,model,level` with a trailing comma.
-    pub tail: Vec<u8>,
-}
-
-impl CellColumns {
-    pub fn from_json(key: String, cell_json: &str) -> Result<Self, ApiError> {
-        let cell: Cell = from_json("cell", cell_json)?;
-        Ok(Self::new(key, &cell))
-    }
-
-    pub fn new(key: String, cell: &Cell) -> Self {
-        let mut t = Vec::with_capacity(128);
-        let c = &cell.composition;
-        csv_out::push_text(&mut t, &c.name);
-        t.push(b',');
-        if let Some(temp) = c.temperature_c {
-            csv_out::push_number(&mut t, temp);
-        }
-        for x in [
-            c.area_fraction,
-            c.rho_lo_g_mol_a2,
-            c.rho_ld_g_mol_a2,
-            cell.eta_lo_pa_s_m,
-            cell.eta_ld_pa_s_m,
-            cell.line_tension_pn,
-        ] {
-            t.push(b',');
-            csv_out::push_number(&mut t, x);
-        }
-        t.push(b',');
-        let model = serde_json::to_value(cell.solver.model)
-            .ok()
-            .and_then(|v| v.as_str().map(str::to_string))
-            .unwrap_or_default();
-        csv_out::push_text(&mut t, &model);
-        t.push(b',');
-        csv_out::push_int(&mut t, cell.solver.level);
-        t.push(b',');
-        Self { key, tail: t }
-    }
-
-    /// `sweep_id,run_id,cell_id,seed,…,level,` (RUN_PARAMS then level) of one run.
-    pub fn run_prefix(&self, sweep_id: i64, run_id: i64, seed: u64) -> Vec<u8> {
-        let mut p = Vec::with_capacity(self.tail.len() + 48);
-        csv_out::push_int(&mut p, sweep_id);
-        p.push(b',');
-        csv_out::push_int(&mut p, run_id);
-        p.push(b',');
-        csv_out::push_text(&mut p, &self.key);
-        p.push(b',');
-        csv_out::push_int(&mut p, seed);
-        p.push(b',');
-        p.extend_from_slice(&self.tail);
-        p
-    }
-
-    /// `sweep_id,cell_id,…,level,` (CELL_PARAMS then level).
-    pub fn cell_prefix(&self, sweep_id: i64) -> Vec<u8> {
-        let mut p = Vec::with_capacity(self.tail.len() + 32);
-        csv_out::push_int(&mut p, sweep_id);
-        p.push(b',');
-        csv_out::push_text(&mut p, &self.key);
-        p.push(b',');
-        p.extend_from_slice(&self.tail);
-        p
-    }
-}
-
 /// The cells of sweep `id` by position, or 404.
 async fn sweep_cells(conn: &mut SqliteConnection, id: i64) -> Result<Vec<CellRow>, ApiError> {
     if store::sweeps::get_sweep_state(conn, id).await?.is_none() {
@@ -120,14 +46,13 @@ async fn sweep_cells(conn: &mut SqliteConnection, id: i64) -> Result<Vec<CellRow
     Ok(store::cells::list_cells(conn, id).await?)
 }
 
+/// The CSV columns of each cell by cell id.
 fn cell_columns(cells: &[CellRow]) -> Result<HashMap<i64, CellColumns>, ApiError> {
     cells
         .iter()
         .map(|c| {
-            Ok((
-                c.id,
-                CellColumns::from_json(c.cell_key.clone(), &c.cell_json)?,
-            ))
+            let cell: Cell = from_json("cell", &c.cell_json)?;
+            Ok((c.id, CellColumns::new(c.cell_key.clone(), &cell)))
         })
         .collect()
 }
@@ -388,7 +313,7 @@ async fn write_results(
         })?;
         let b = &mut w.buf;
         b.extend_from_slice(&cell.run_prefix(sweep_id, row.run_id, row.seed));
-        csv_out::push_text(b, &row.state);
+        csv_out::push_text(b, row.state.as_str());
         b.push(b',');
         csv_out::push_int(b, row.attempts_used);
         b.push(b',');

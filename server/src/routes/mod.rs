@@ -1,5 +1,5 @@
-//! HTTP routes, one module per resource, each with its `router()` (merged in
-//! [`crate::startup::api_router`]). Handlers extract and check the request, ask
+//! HTTP routes, one module per resource, each with its `router()` (the application
+//! merges them into one router). Handlers extract and check the request, ask
 //! [`crate::domain`] what should happen, call [`crate::store`] inside one transaction
 //! and map the rows to [`raftsweep_api::types`].
 
@@ -10,54 +10,6 @@ pub mod sweeps;
 pub mod workers;
 
 use crate::error::ApiError;
-use raftsweep_api::types::{AttemptOutcome, FailureClass, RunState, SweepState};
-
-/// A state column read back (the schema's CHECK constraints keep them valid).
-pub(crate) fn run_state(s: &str) -> Result<RunState, ApiError> {
-    RunState::parse(s).ok_or_else(|| {
-        ApiError::Internal(anyhow::anyhow!("unknown run state {s:?} in the database"))
-    })
-}
-
-pub(crate) fn sweep_state(s: &str) -> Result<SweepState, ApiError> {
-    SweepState::parse(s).ok_or_else(|| {
-        ApiError::Internal(anyhow::anyhow!("unknown sweep state {s:?} in the database"))
-    })
-}
-
-pub(crate) fn attempt_outcome(s: &str) -> Result<AttemptOutcome, ApiError> {
-    Ok(match s {
-        "running" => AttemptOutcome::Running,
-        "succeeded" => AttemptOutcome::Succeeded,
-        "failed" => AttemptOutcome::Failed,
-        "expired" => AttemptOutcome::Expired,
-        "released" => AttemptOutcome::Released,
-        "cancelled" => AttemptOutcome::Cancelled,
-        other => {
-            return Err(ApiError::Internal(anyhow::anyhow!(
-                "unknown attempt outcome {other:?} in the database"
-            )));
-        }
-    })
-}
-
-pub(crate) fn failure_class_str(c: FailureClass) -> &'static str {
-    match c {
-        FailureClass::Divergence => "divergence",
-        FailureClass::InvalidInput => "invalid_input",
-        FailureClass::Infrastructure => "infrastructure",
-    }
-}
-
-pub(crate) fn failure_class(s: &str) -> Option<FailureClass> {
-    [
-        FailureClass::Divergence,
-        FailureClass::InvalidInput,
-        FailureClass::Infrastructure,
-    ]
-    .into_iter()
-    .find(|c| failure_class_str(*c) == s)
-}
 
 /// Decodes a JSON column written by this server.
 pub(crate) fn from_json<T: serde::de::DeserializeOwned>(

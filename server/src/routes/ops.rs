@@ -1,11 +1,11 @@
 //! Operations: `/healthz` (the process answers), `/readyz` (the database answers),
-//! `/metrics` (Prometheus text) and `/api/v1/openapi.json`.
+//! `/metrics` (Prometheus text). `/api/v1/openapi.json` is served by
+//! [`crate::openapi`], which reads every route's annotations.
 
 use crate::domain::time::now_ms;
 use crate::error::ApiError;
 use crate::metrics::Gauges;
-use crate::openapi::ApiDoc;
-use crate::startup::AppState;
+use crate::state::AppState;
 use crate::store;
 use axum::Router;
 use axum::extract::State;
@@ -13,9 +13,8 @@ use axum::http::{HeaderValue, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use raftsweep_api::Problem;
-use raftsweep_api::types::{Health, RunState};
+use raftsweep_api::types::Health;
 use std::time::Duration;
-use utoipa::OpenApi;
 
 /// How long `/readyz` waits for the database.
 const READY_TIMEOUT: Duration = Duration::from_secs(2);
@@ -26,11 +25,6 @@ pub fn router() -> Router<AppState> {
         .route("/healthz", get(healthz))
         .route("/readyz", get(readyz))
         .route("/metrics", get(metrics))
-}
-
-/// Routes inside `/api/v1`.
-pub fn api_router() -> Router<AppState> {
-    Router::new().route("/openapi.json", get(openapi))
 }
 
 fn health(status: &str) -> Health {
@@ -77,9 +71,7 @@ pub async fn metrics(State(state): State<AppState>) -> Result<Response, ApiError
     let mut conn = state.db.reader.acquire().await?;
     let mut gauges = Gauges::default();
     for (s, n) in store::runs::count_runs_by_state(&mut conn).await? {
-        if let Some(s) = RunState::parse(&s) {
-            gauges.runs_by_state.push((s, n.max(0) as u64));
-        }
+        gauges.runs_by_state.push((s, n.max(0) as u64));
     }
     let seen_since = now_ms() - 3 * crate::domain::time::millis(state.config.lease_ttl());
     gauges.workers = store::workers::count_workers_seen_since(&mut conn, seen_since)
@@ -93,13 +85,4 @@ pub async fn metrics(State(state): State<AppState>) -> Result<Response, ApiError
         HeaderValue::from_static("text/plain; version=0.0.4; charset=utf-8"),
     );
     Ok(resp)
-}
-
-/// This document.
-#[utoipa::path(
-    get, path = "/api/v1/openapi.json", tag = "ops",
-    responses((status = 200, description = "The OpenAPI 3.1 description of this API", content_type = "application/json"))
-)]
-pub async fn openapi() -> axum::Json<utoipa::openapi::OpenApi> {
-    axum::Json(ApiDoc::openapi())
 }

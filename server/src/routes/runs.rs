@@ -1,19 +1,19 @@
 //! `/runs/{id}`: one run with its attempts and provenance, and its time series (JSON,
 //! or CSV for `Accept: text/csv` / `?format=csv`), readable while it runs.
 
-use super::{attempt_outcome, failure_class, from_json, run_state};
-use crate::csv_out::{self, TEXT_CSV};
+use super::from_json;
+use crate::csv_out::{self, CellColumns, TEXT_CSV};
 use crate::domain::time::rfc3339;
 use crate::error::ApiError;
 use crate::extract::{AppPath, AppQuery};
-use crate::routes::exports::CellColumns;
-use crate::startup::AppState;
+use crate::state::AppState;
 use crate::store;
 use axum::Router;
 use axum::extract::State;
 use axum::http::{HeaderMap, HeaderValue, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
+use raftsweep_api::spec::Cell;
 use raftsweep_api::types::{AttemptView, Progress, RunView, TimeSeries};
 use raftsweep_api::{Problem, RunConfig, columns};
 use serde::Deserialize;
@@ -64,8 +64,12 @@ pub async fn get_run(
                 worker_name: a.worker_name,
                 started_at: rfc3339(a.started_at_ms),
                 ended_at: a.ended_at_ms.map(rfc3339),
-                outcome: attempt_outcome(&a.outcome)?,
-                error_class: a.error_class.as_deref().and_then(failure_class),
+                outcome: a.outcome,
+                error_class: a
+                    .error_class
+                    .as_deref()
+                    .map(store::decode_name)
+                    .transpose()?,
                 error: a.error,
                 samples: a.samples.max(0) as u64,
             })
@@ -76,7 +80,7 @@ pub async fn get_run(
         sweep_id: row.sweep_id,
         cell_id: row.cell_key,
         seed: store::from_db(row.seed),
-        state: run_state(&row.state)?,
+        state: row.state,
         cell: from_json("cell", &row.cell_json)?,
         config,
         progress: Progress {
@@ -146,13 +150,14 @@ pub async fn get_timeseries(
     if !csv {
         return Ok(axum::Json(TimeSeries {
             run_id: id,
-            state: run_state(&row.state)?,
+            state: row.state,
             attempt: row.current_attempt.map(|a| a.max(0) as u32),
             samples,
         })
         .into_response());
     }
-    let cell = CellColumns::from_json(row.cell_key.clone(), &row.cell_json)?;
+    let cell: Cell = from_json("cell", &row.cell_json)?;
+    let cell = CellColumns::new(row.cell_key.clone(), &cell);
     let prefix = cell.run_prefix(row.sweep_id, id, store::from_db(row.seed));
     let mut buf = Vec::with_capacity(256 * (samples.len() + 1));
     csv_out::push_header(&mut buf, &columns::timeseries_header());

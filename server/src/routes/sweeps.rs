@@ -1,15 +1,17 @@
 //! `/sweeps`: create, list, show, act on (cancel, pause, resume, retry) and list the
 //! runs of a sweep.
 
-use super::{from_json, run_state, sweep_state, to_json};
+use super::{from_json, to_json};
 use crate::domain::page::{PageRequest, encode_cursor};
 use crate::domain::progress::RunTally;
 use crate::domain::states::{SweepAction, next_sweep_state};
-use crate::domain::sweep::{IDEMPOTENCY_KEY, IdempotencyKey, distinct_cells, request_hash};
+use crate::domain::sweep::{
+    IDEMPOTENCY_KEY, IdempotencyKey, MAX_SPEC_BYTES, ValidSweep, request_hash, validate_sweep,
+};
 use crate::domain::time::{now_ms, rfc3339};
 use crate::error::ApiError;
 use crate::extract::{AppJson, AppPath, AppQuery};
-use crate::startup::AppState;
+use crate::state::AppState;
 use crate::store;
 use axum::Router;
 use axum::extract::{DefaultBodyLimit, State};
@@ -17,7 +19,7 @@ use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use raftsweep_api::Problem;
-use raftsweep_api::spec::{Limits, Sweep};
+use raftsweep_api::spec::Sweep;
 use raftsweep_api::types::{
     ActionReply, Page, Progress, RunState, RunSummaryView, SweepSummary, SweepView,
 };
@@ -25,15 +27,12 @@ use serde::Deserialize;
 use serde_json::Value;
 use sqlx::SqliteConnection;
 
-/// Largest sweep specification accepted.
-pub const SWEEP_BODY_LIMIT: usize = 1024 * 1024;
-
 pub fn router() -> Router<AppState> {
     Router::new()
         .route(
             "/sweeps",
             post(create_sweep)
-                .layer(DefaultBodyLimit::max(SWEEP_BODY_LIMIT))
+                .layer(DefaultBodyLimit::max(MAX_SPEC_BYTES))
                 .get(list_sweeps),
         )
         .route("/sweeps/{id}", get(get_sweep))
@@ -70,11 +69,8 @@ pub async fn create_sweep(
         .map(|v| IdempotencyKey::parse(v.as_bytes()))
         .transpose()
         .map_err(|e| ApiError::Validation(vec![e]))?;
-    let limits = Limits {
-        max_runs: state.config.max_runs_per_sweep,
-    };
-    let sweep = Sweep::parse(&doc, &limits).map_err(ApiError::Validation)?;
-    let cells = distinct_cells(&sweep, &doc).map_err(ApiError::Validation)?;
+    let ValidSweep { sweep, cells } =
+        validate_sweep(&doc, &state.config.sweep_limits()).map_err(ApiError::Validation)?;
     let hash = request_hash(&doc);
 
     // Encode everything before taking the writer, so the write transaction only writes.
@@ -211,7 +207,7 @@ pub async fn list_sweeps(
         items.push(SweepSummary {
             id: h.id,
             name: h.name,
-            state: sweep_state(&h.state)?,
+            state: h.state,
             created_at: rfc3339(h.created_at_ms),
             runs: tally.counts.total(),
             progress: tally.progress(),
@@ -246,7 +242,7 @@ pub(crate) async fn read_tally(
 ) -> Result<RunTally, ApiError> {
     let mut tally = RunTally::default();
     for (state, n) in store::runs::tally_runs(conn, sweep_id).await? {
-        tally.counts.add(run_state(&state)?, n.max(0) as u64);
+        tally.counts.add(state, n.max(0) as u64);
     }
     if tally.counts.running > 0 {
         for (t_s, t_final_s) in store::runs::running_progress(conn, sweep_id).await? {
@@ -286,7 +282,7 @@ pub(crate) async fn load_sweep_view(
     Ok(Some(SweepView {
         id: row.id,
         name: row.name,
-        state: sweep_state(&row.state)?,
+        state: row.state,
         created_at: rfc3339(row.created_at_ms),
         updated_at: rfc3339(row.updated_at_ms),
         spec,
@@ -380,25 +376,24 @@ async fn act_on_sweep(
     let from = store::sweeps::get_sweep_state(&mut tx, id)
         .await?
         .ok_or_else(|| ApiError::NotFound(format!("no sweep {id}")))?;
-    let from = sweep_state(&from)?;
     let to = next_sweep_state(action, from).map_err(|e| ApiError::Conflict(e.to_string()))?;
     let mut runs_changed = 0;
     let mut wake = false;
     match action {
         SweepAction::Cancel => {
-            store::sweeps::set_sweep_state(&mut tx, id, to.as_str(), now).await?;
+            store::sweeps::set_sweep_state(&mut tx, id, to, now).await?;
             runs_changed = store::runs::cancel_pending_runs(&mut tx, id, now).await?;
         }
         SweepAction::Pause => {
-            store::sweeps::set_sweep_state(&mut tx, id, to.as_str(), now).await?;
+            store::sweeps::set_sweep_state(&mut tx, id, to, now).await?;
         }
         SweepAction::Resume => {
-            wake = store::sweeps::set_sweep_state(&mut tx, id, to.as_str(), now).await? > 0;
+            wake = store::sweeps::set_sweep_state(&mut tx, id, to, now).await? > 0;
         }
         SweepAction::Retry => {
             runs_changed = store::runs::requeue_failed_runs(&mut tx, id).await?;
             if runs_changed > 0 {
-                store::sweeps::set_sweep_state(&mut tx, id, to.as_str(), now).await?;
+                store::sweeps::set_sweep_state(&mut tx, id, to, now).await?;
                 wake = true;
             }
         }
@@ -454,17 +449,10 @@ pub async fn list_sweep_runs(
         .ok();
     let filter = match q.state.as_deref().filter(|s| !s.is_empty()) {
         None => None,
-        Some(s) => match RunState::parse(s) {
-            Some(st) => Some(st),
-            None => {
-                let all: Vec<&str> = RunState::ALL.iter().map(|s| s.as_str()).collect();
-                errors.push(raftsweep_api::FieldError::new(
-                    "state",
-                    format!(
-                        "unknown run state {s:?}; expected one of {}",
-                        all.join(", ")
-                    ),
-                ));
+        Some(s) => match s.parse::<RunState>() {
+            Ok(st) => Some(st),
+            Err(e) => {
+                errors.push(raftsweep_api::FieldError::new("state", e.to_string()));
                 None
             }
         },
@@ -476,14 +464,7 @@ pub async fn list_sweep_runs(
     if store::sweeps::get_sweep_state(&mut tx, id).await?.is_none() {
         return Err(ApiError::NotFound(format!("no sweep {id}")));
     }
-    let mut rows = store::runs::list_runs(
-        &mut tx,
-        id,
-        filter.map(|s| s.as_str()),
-        page.after,
-        page.limit + 1,
-    )
-    .await?;
+    let mut rows = store::runs::list_runs(&mut tx, id, filter, page.after, page.limit + 1).await?;
     tx.commit().await?;
     let next_cursor = if rows.len() > page.limit as usize {
         rows.truncate(page.limit as usize);
@@ -498,7 +479,7 @@ pub async fn list_sweep_runs(
                 id: r.id,
                 cell_id: r.cell_key,
                 seed: store::from_db(r.seed),
-                state: run_state(&r.state)?,
+                state: r.state,
                 eta_lo_pa_s_m: r.eta_lo_pa_s_m,
                 eta_ld_pa_s_m: r.eta_ld_pa_s_m,
                 line_tension_pn: r.line_tension_pn,

@@ -5,7 +5,7 @@
 //! same transaction on the single writer connection; a stale token gets a 409
 //! `/problems/stale-lease` and changes nothing.
 
-use super::{failure_class_str, from_json, sweep_state};
+use super::from_json;
 use crate::domain::backoff::retry_backoff_ms;
 use crate::domain::lease::LeaseToken;
 use crate::domain::states::{AttemptFailure, after_failure, after_release, command_for};
@@ -13,7 +13,7 @@ use crate::domain::time::{millis, now_ms};
 use crate::error::ApiError;
 use crate::extract::{AppJson, AppPath};
 use crate::metrics::Metrics;
-use crate::startup::AppState;
+use crate::state::AppState;
 use crate::store;
 use crate::store::attempts::AttemptEnd;
 use crate::store::runs::{LeaseEnd, LeasedRun, ProgressUpdate};
@@ -23,8 +23,9 @@ use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use axum::routing::post;
 use raftsweep_api::types::{
-    ClaimRequest, CompleteRun, FailRun, Heartbeat, HeartbeatReply, Lease, RegisterWorker,
-    ReleaseRun, RunState, RunStateReply, SampleBatch, SamplesAccepted, WorkerRegistered,
+    AttemptOutcome, ClaimRequest, CompleteRun, FailRun, Heartbeat, HeartbeatReply, Lease,
+    RegisterWorker, ReleaseRun, RunState, RunStateReply, SampleBatch, SamplesAccepted,
+    WorkerRegistered,
 };
 use raftsweep_api::{Problem, RunConfig};
 use sqlx::SqliteConnection;
@@ -251,16 +252,16 @@ pub async fn heartbeat(
         steps: p.steps,
         wall_s: p.wall_s,
     };
-    let Some((_sweep_id, worker_id, sweep)) =
+    let Some(renewed) =
         store::runs::heartbeat_run(&mut tx, run_id, &hb.lease_token, expires, update).await?
     else {
         return Err(refuse(&state, &mut tx, run_id, "heartbeat").await);
     };
-    store::workers::touch_worker(&mut tx, worker_id, now).await?;
+    store::workers::touch_worker(&mut tx, renewed.worker_id, now).await?;
     tx.commit().await?;
     Metrics::inc(&state.metrics.heartbeats, 1);
     Ok(axum::Json(HeartbeatReply {
-        command: command_for(sweep_state(&sweep)?),
+        command: command_for(renewed.sweep_state),
         lease_ttl_s: state.config.lease_ttl_s,
     }))
 }
@@ -367,7 +368,7 @@ pub async fn complete(
         run_id,
         attempt,
         &AttemptEnd {
-            outcome: "succeeded",
+            outcome: AttemptOutcome::Succeeded,
             error_class: None,
             error: None,
             now_ms: now,
@@ -412,7 +413,7 @@ pub async fn fail(
 ) -> Result<axum::Json<RunStateReply>, ApiError> {
     let now = now_ms();
     let error = clip(&req.error);
-    let class = failure_class_str(req.class);
+    let class = req.class;
     let mut tx = state.db.writer.begin().await?;
     let run = leased(&state, &mut tx, run_id, &req.lease_token, "fail").await?;
     let used = run.attempts_used.max(0) as u32;
@@ -420,7 +421,7 @@ pub async fn fail(
         AttemptFailure::Reported(req.class),
         used,
         run.max_attempts.max(0) as u32,
-        sweep_state(&run.sweep_state)?,
+        run.sweep_state,
     );
     let not_before = (next == RunState::RetryWait)
         .then(|| now + retry_backoff_ms(state.config.retry_backoff(), used));
@@ -429,7 +430,7 @@ pub async fn fail(
         run_id,
         run.current_attempt,
         &AttemptEnd {
-            outcome: "failed",
+            outcome: AttemptOutcome::Failed,
             error_class: Some(class),
             error: Some(&error),
             now_ms: now,
@@ -438,7 +439,7 @@ pub async fn fail(
     .await?;
     let run_error = format!("attempt {} ({class}): {error}", run.current_attempt);
     let end = LeaseEnd {
-        state: next.as_str(),
+        state: next,
         not_before_ms: not_before,
         error: Some(&run_error),
         refund_attempt: false,
@@ -453,7 +454,7 @@ pub async fn fail(
     tracing::info!(
         run_id,
         attempt = run.current_attempt,
-        class,
+        class = class.as_str(),
         next = next.as_str(),
         error = %error,
         "run attempt failed"
@@ -487,11 +488,11 @@ pub async fn release(
     let reason = clip(&req.reason);
     let mut tx = state.db.writer.begin().await?;
     let run = leased(&state, &mut tx, run_id, &req.lease_token, "release").await?;
-    let next = after_release(sweep_state(&run.sweep_state)?);
+    let next = after_release(run.sweep_state);
     let outcome = if next == RunState::Cancelled {
-        "cancelled"
+        AttemptOutcome::Cancelled
     } else {
-        "released"
+        AttemptOutcome::Released
     };
     store::attempts::end_attempt(
         &mut tx,
@@ -506,7 +507,7 @@ pub async fn release(
     )
     .await?;
     let end = LeaseEnd {
-        state: next.as_str(),
+        state: next,
         not_before_ms: None,
         error: None,
         refund_attempt: true,

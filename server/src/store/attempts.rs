@@ -1,5 +1,6 @@
 //! `attempts`: one row per lease of a run, kept with its outcome and error.
 
+use raftsweep_api::types::{AttemptOutcome, FailureClass};
 use sqlx::SqliteConnection;
 
 pub async fn insert_attempt(
@@ -25,9 +26,9 @@ pub async fn insert_attempt(
 /// How an attempt ended.
 #[derive(Clone, Debug)]
 pub struct AttemptEnd<'a> {
-    /// `succeeded`, `failed`, `expired`, `released` or `cancelled`.
-    pub outcome: &'a str,
-    pub error_class: Option<&'a str>,
+    /// Any outcome but `running`.
+    pub outcome: AttemptOutcome,
+    pub error_class: Option<FailureClass>,
     pub error: Option<&'a str>,
     pub now_ms: i64,
 }
@@ -45,8 +46,8 @@ pub async fn end_attempt(
     )
     .bind(run_id)
     .bind(attempt)
-    .bind(end.outcome)
-    .bind(end.error_class)
+    .bind(end.outcome.as_str())
+    .bind(end.error_class.map(FailureClass::as_str))
     .bind(end.error)
     .bind(end.now_ms)
     .execute(conn)
@@ -62,7 +63,9 @@ pub struct AttemptRow {
     pub worker_name: String,
     pub started_at_ms: i64,
     pub ended_at_ms: Option<i64>,
-    pub outcome: String,
+    #[sqlx(try_from = "String")]
+    pub outcome: AttemptOutcome,
+    /// Decode with [`super::decode_name`].
     pub error_class: Option<String>,
     pub error: Option<String>,
     pub samples: i64,

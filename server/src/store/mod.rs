@@ -18,6 +18,7 @@ pub mod sweeps;
 pub mod workers;
 
 use anyhow::Context;
+use raftsweep_api::types::UnknownName;
 use sqlx::ConnectOptions;
 use sqlx::sqlite::{
     SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous,
@@ -97,6 +98,14 @@ pub async fn ping(conn: &mut sqlx::SqliteConnection) -> sqlx::Result<()> {
     } else {
         Err(sqlx::Error::Protocol(format!("SELECT 1 returned {one}")))
     }
+}
+
+/// A state, outcome or class column read back, through the wire names of
+/// [`raftsweep_api::types`] (the schema's CHECK constraints allow no others). Row types
+/// decode their required name columns the same way, with `#[sqlx(try_from = "String")]`.
+pub fn decode_name<T: std::str::FromStr<Err = UnknownName>>(s: &str) -> sqlx::Result<T> {
+    s.parse()
+        .map_err(|e: UnknownName| sqlx::Error::Decode(Box::new(e)))
 }
 
 /// A u64 as SQLite stores it (bit-reinterpreted).

@@ -3,6 +3,7 @@
 //! Every statement a worker's write leads to is conditional on
 //! `state = 'running' AND lease_token = ?` (fencing): a stale token matches no row.
 
+use raftsweep_api::types::{RunState, SweepState};
 use sqlx::SqliteConnection;
 
 /// A run to insert (queued).
@@ -41,11 +42,19 @@ pub async fn insert_run(conn: &mut SqliteConnection, r: &NewRun<'_>) -> sqlx::Re
 pub async fn tally_runs(
     conn: &mut SqliteConnection,
     sweep_id: i64,
-) -> sqlx::Result<Vec<(String, i64)>> {
-    sqlx::query_as("SELECT state, COUNT(*) FROM runs WHERE sweep_id = ?1 GROUP BY state")
-        .bind(sweep_id)
-        .fetch_all(conn)
-        .await
+) -> sqlx::Result<Vec<(RunState, i64)>> {
+    let rows: Vec<(String, i64)> =
+        sqlx::query_as("SELECT state, COUNT(*) FROM runs WHERE sweep_id = ?1 GROUP BY state")
+            .bind(sweep_id)
+            .fetch_all(conn)
+            .await?;
+    decode_counts(rows)
+}
+
+fn decode_counts(rows: Vec<(String, i64)>) -> sqlx::Result<Vec<(RunState, i64)>> {
+    rows.into_iter()
+        .map(|(state, n)| Ok((super::decode_name(&state)?, n)))
+        .collect()
 }
 
 /// (t_s, t_final_s) of a sweep's running runs (few: at most one per worker slot).
@@ -75,10 +84,14 @@ pub async fn mean_succeeded_wall_s(
 }
 
 /// Runs per state over all sweeps (for `/metrics`).
-pub async fn count_runs_by_state(conn: &mut SqliteConnection) -> sqlx::Result<Vec<(String, i64)>> {
-    sqlx::query_as("SELECT state, COUNT(*) FROM runs GROUP BY state")
-        .fetch_all(conn)
-        .await
+pub async fn count_runs_by_state(
+    conn: &mut SqliteConnection,
+) -> sqlx::Result<Vec<(RunState, i64)>> {
+    let rows: Vec<(String, i64)> =
+        sqlx::query_as("SELECT state, COUNT(*) FROM runs GROUP BY state")
+            .fetch_all(conn)
+            .await?;
+    decode_counts(rows)
 }
 
 /// A run just leased.
@@ -130,7 +143,8 @@ pub async fn claim_next_run(
 #[derive(Clone, Debug, sqlx::FromRow)]
 pub struct LeasedRun {
     pub sweep_id: i64,
-    pub sweep_state: String,
+    #[sqlx(try_from = "String")]
+    pub sweep_state: SweepState,
     pub current_attempt: i64,
     pub attempts_used: i64,
     pub max_attempts: i64,
@@ -172,21 +186,30 @@ pub struct ProgressUpdate {
     pub wall_s: f64,
 }
 
+/// The run a heartbeat renewed.
+#[derive(Clone, Debug, sqlx::FromRow)]
+pub struct RenewedLease {
+    pub sweep_id: i64,
+    pub worker_id: i64,
+    #[sqlx(try_from = "String")]
+    pub sweep_state: SweepState,
+}
+
 /// Extends the lease of run `id` to `expires_at_ms` and stores its progress, if `token`
-/// is current; the sweep id and state.
+/// is current.
 pub async fn heartbeat_run(
     conn: &mut SqliteConnection,
     id: i64,
     token: &str,
     expires_at_ms: i64,
     p: ProgressUpdate,
-) -> sqlx::Result<Option<(i64, i64, String)>> {
+) -> sqlx::Result<Option<RenewedLease>> {
     sqlx::query_as(
         "UPDATE runs
          SET lease_expires_at_ms = ?3, t_s = ?4, t_final_s = ?5, steps = ?6, wall_s = ?7
          WHERE id = ?1 AND state = 'running' AND lease_token = ?2
          RETURNING sweep_id, worker_id,
-                   (SELECT s.state FROM sweeps s WHERE s.id = runs.sweep_id)",
+                   (SELECT s.state FROM sweeps s WHERE s.id = runs.sweep_id) AS sweep_state",
     )
     .bind(id)
     .bind(token)
@@ -230,7 +253,7 @@ pub async fn succeed_run(
 #[derive(Clone, Debug)]
 pub struct LeaseEnd<'a> {
     /// `queued`, `retry_wait`, `failed` or `cancelled`.
-    pub state: &'a str,
+    pub state: RunState,
     pub not_before_ms: Option<i64>,
     pub error: Option<&'a str>,
     /// Give the attempt back (a release).
@@ -255,7 +278,7 @@ pub async fn end_lease(
     )
     .bind(id)
     .bind(token)
-    .bind(end.state)
+    .bind(end.state.as_str())
     .bind(end.not_before_ms)
     .bind(end.error)
     .bind(if end.refund_attempt { 1i64 } else { 0 })
@@ -301,7 +324,8 @@ pub async fn requeue_failed_runs(conn: &mut SqliteConnection, sweep_id: i64) -> 
 pub struct ExpiredRun {
     pub id: i64,
     pub sweep_id: i64,
-    pub sweep_state: String,
+    #[sqlx(try_from = "String")]
+    pub sweep_state: SweepState,
     pub lease_token: String,
     pub current_attempt: i64,
     pub attempts_used: i64,
@@ -333,7 +357,8 @@ pub struct RunListRow {
     pub id: i64,
     pub cell_key: String,
     pub seed: i64,
-    pub state: String,
+    #[sqlx(try_from = "String")]
+    pub state: RunState,
     pub eta_lo_pa_s_m: f64,
     pub eta_ld_pa_s_m: f64,
     pub line_tension_pn: f64,
@@ -349,7 +374,7 @@ pub struct RunListRow {
 pub async fn list_runs(
     conn: &mut SqliteConnection,
     sweep_id: i64,
-    state: Option<&str>,
+    state: Option<RunState>,
     after: Option<i64>,
     limit: u32,
 ) -> sqlx::Result<Vec<RunListRow>> {
@@ -362,7 +387,7 @@ pub async fn list_runs(
          ORDER BY r.id LIMIT ?4",
     )
     .bind(sweep_id)
-    .bind(state)
+    .bind(state.map(RunState::as_str))
     .bind(after.unwrap_or(0))
     .bind(limit as i64)
     .fetch_all(conn)
@@ -377,7 +402,8 @@ pub struct RunRow {
     pub cell_key: String,
     pub cell_json: String,
     pub seed: i64,
-    pub state: String,
+    #[sqlx(try_from = "String")]
+    pub state: RunState,
     pub config_json: String,
     pub attempts_used: i64,
     pub max_attempts: i64,
@@ -403,15 +429,4 @@ pub async fn get_run(conn: &mut SqliteConnection, id: i64) -> sqlx::Result<Optio
     .bind(id)
     .fetch_optional(conn)
     .await
-}
-
-/// The state and current attempt of run `id`.
-pub async fn get_run_attempt(
-    conn: &mut SqliteConnection,
-    id: i64,
-) -> sqlx::Result<Option<(String, Option<i64>)>> {
-    sqlx::query_as("SELECT state, current_attempt FROM runs WHERE id = ?1")
-        .bind(id)
-        .fetch_optional(conn)
-        .await
 }

@@ -6,7 +6,7 @@
 use super::raw::{RawQuery, RawRow};
 use futures_util::stream::BoxStream;
 use raftsweep_api::Sample;
-use raftsweep_api::types::SampleRecord;
+use raftsweep_api::types::{RunState, SampleRecord};
 use sqlx::sqlite::{LockedSqliteHandle, SqliteRow};
 use sqlx::{FromRow, Row, SqliteConnection};
 use std::ffi::{CStr, c_int};
@@ -284,7 +284,7 @@ pub struct ResultRow {
     pub run_id: i64,
     pub cell_id: i64,
     pub seed: u64,
-    pub state: String,
+    pub state: RunState,
     pub attempts_used: i64,
     pub wall_s: f64,
     pub error: Option<String>,
@@ -301,7 +301,7 @@ impl<'r> FromRow<'r, SqliteRow> for ResultRow {
             run_id: row.try_get(0)?,
             cell_id: row.try_get(1)?,
             seed: super::from_db(row.try_get(2)?),
-            state: row.try_get(3)?,
+            state: super::decode_name(row.try_get(3)?)?,
             attempts_used: row.try_get(4)?,
             wall_s: row.try_get(5)?,
             error: row.try_get(6)?,

@@ -1,5 +1,6 @@
 //! `sweeps`: one row per submitted sweep.
 
+use raftsweep_api::types::SweepState;
 use sqlx::SqliteConnection;
 
 /// A sweep to insert.
@@ -20,7 +21,8 @@ pub struct NewSweep<'a> {
 pub struct SweepRow {
     pub id: i64,
     pub name: String,
-    pub state: String,
+    #[sqlx(try_from = "String")]
+    pub state: SweepState,
     pub spec_json: String,
     pub normalized_json: String,
     pub created_at_ms: i64,
@@ -32,7 +34,8 @@ pub struct SweepRow {
 pub struct SweepHead {
     pub id: i64,
     pub name: String,
-    pub state: String,
+    #[sqlx(try_from = "String")]
+    pub state: SweepState,
     pub created_at_ms: i64,
 }
 
@@ -78,11 +81,15 @@ pub async fn get_sweep(conn: &mut SqliteConnection, id: i64) -> sqlx::Result<Opt
 }
 
 /// The state of sweep `id`.
-pub async fn get_sweep_state(conn: &mut SqliteConnection, id: i64) -> sqlx::Result<Option<String>> {
-    sqlx::query_scalar("SELECT state FROM sweeps WHERE id = ?1")
+pub async fn get_sweep_state(
+    conn: &mut SqliteConnection,
+    id: i64,
+) -> sqlx::Result<Option<SweepState>> {
+    let state: Option<String> = sqlx::query_scalar("SELECT state FROM sweeps WHERE id = ?1")
         .bind(id)
         .fetch_optional(conn)
-        .await
+        .await?;
+    state.as_deref().map(super::decode_name).transpose()
 }
 
 /// Sweeps newest first, starting below id `before`.
@@ -106,14 +113,14 @@ pub async fn list_sweeps(
 pub async fn set_sweep_state(
     conn: &mut SqliteConnection,
     id: i64,
-    state: &str,
+    state: SweepState,
     now_ms: i64,
 ) -> sqlx::Result<u64> {
     let r = sqlx::query(
         "UPDATE sweeps SET state = ?2, updated_at_ms = ?3 WHERE id = ?1 AND state <> ?2",
     )
     .bind(id)
-    .bind(state)
+    .bind(state.as_str())
     .bind(now_ms)
     .execute(conn)
     .await?;
