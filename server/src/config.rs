@@ -1,11 +1,15 @@
 //! The server's configuration: a documented CLI (`raftsweep-server --help` is the
-//! reference), each flag also readable from a `RAFTSWEEP_…` environment variable.
+//! reference), each setting also readable from a `RAFTSWEEP_…` environment variable.
 //!
 //! Durations are `*_s` numbers (fractions allowed, so tests can use short leases) behind
 //! `Duration` accessors.
+//!
+//! [`Cli`] is the whole command line: the [`ServerConfig`] every part of the server
+//! shares, plus `--submit`, a job for this one invocation (no environment variable:
+//! a stray `RAFTSWEEP_SUBMIT` would resubmit a sweep at every restart).
 
 use anyhow::{Context, bail};
-use clap::Parser;
+use clap::{Args, Parser};
 use raftsweep_api::spec::Limits;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -14,6 +18,19 @@ use std::time::Duration;
 /// workers.
 #[derive(Clone, Debug, Parser)]
 #[command(name = "raftsweep-server", version, about, long_about = None)]
+pub struct Cli {
+    #[command(flatten)]
+    pub server: ServerConfig,
+
+    /// Submit this sweep specification (JSON, checked as `POST /api/v1/sweeps` checks
+    /// it) once the server is up, show its progress, print where its results are when
+    /// it finishes, and keep serving until Ctrl-C or SIGTERM.
+    #[arg(long, value_name = "SPEC.json")]
+    pub submit: Option<PathBuf>,
+}
+
+/// The server's settings, shared by every handler.
+#[derive(Clone, Debug, Args)]
 pub struct ServerConfig {
     /// SQLite database file (created, with its schema, if missing).
     #[arg(long, env = "RAFTSWEEP_DB", default_value = "./raftsweep.db")]
@@ -173,7 +190,9 @@ mod tests {
 
     #[test]
     fn the_defaults_are_those_documented() {
-        let c = ServerConfig::parse_from(["raftsweep-server"]);
+        let cli = Cli::parse_from(["raftsweep-server"]);
+        assert_eq!(cli.submit, None);
+        let c = cli.server;
         assert_eq!(c.db, PathBuf::from("./raftsweep.db"));
         assert_eq!(c.listen, "127.0.0.1:8080");
         assert_eq!(
@@ -194,5 +213,21 @@ mod tests {
         c.heartbeat_every_s = 0.5;
         c.lease_ttl_s = 1.0;
         c.validate().unwrap();
+    }
+
+    #[test]
+    fn submit_goes_with_the_other_flags() {
+        let cli = Cli::parse_from([
+            "raftsweep-server",
+            "--submit",
+            "quick.json",
+            "--db",
+            "x.db",
+            "--local-workers",
+            "2",
+        ]);
+        assert_eq!(cli.submit, Some(PathBuf::from("quick.json")));
+        assert_eq!(cli.server.db, PathBuf::from("x.db"));
+        assert_eq!(cli.server.local_workers(), 2);
     }
 }

@@ -10,9 +10,12 @@
 //! - [`reaper`]: takes back expired leases.
 //! - [`metrics`]: Prometheus counters and gauges.
 //! - [`local_workers`]: the in-process worker of the one-command local setup.
+//! - [`submit`]: `--submit SPEC.json`, the main job in one command.
+//! - [`console`]: stderr shared by the log and the progress bar.
 //! - [`state`]: [`AppState`], what handlers, the reaper and startup share.
 
 pub mod config;
+pub mod console;
 pub mod csv_out;
 pub mod domain;
 pub mod error;
@@ -25,6 +28,7 @@ pub mod routes;
 pub mod startup;
 pub mod state;
 pub mod store;
+pub mod submit;
 
 pub use config::ServerConfig;
 pub use startup::Application;

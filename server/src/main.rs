@@ -1,12 +1,17 @@
 //! `raftsweep-server`: serves the API, runs the reaper and the in-process workers
 //! until SIGTERM or SIGINT, then shuts down in order: local workers first (they release
-//! their runs through the still-running API), then the API and the reaper.
+//! their runs through the still-running API), then the API and the reaper. With
+//! `--submit SPEC.json` it also submits that sweep and follows it (see
+//! [`raftsweep_server::submit`]).
 
 use anyhow::Context;
 use clap::Parser;
-use raftsweep_server::{Application, ServerConfig, local_workers, reaper};
+use raftsweep_server::config::Cli;
+use raftsweep_server::submit::{self, SpecFile, report};
+use raftsweep_server::{Application, ServerConfig, console, local_workers, reaper};
 use std::io::{IsTerminal, Write};
 use std::process::ExitCode;
+use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 use tokio::task::JoinHandle;
 use tokio_util::sync::CancellationToken;
@@ -17,18 +22,22 @@ const WORKER_GRACE: Duration = Duration::from_secs(30);
 /// How long in-flight requests get to finish at shutdown.
 const SERVE_GRACE: Duration = Duration::from_secs(30);
 
-/// Bad flags exit 2 and anything that stops the server from starting exits 1, each with
-/// one line on stderr (`error: --listen must be HOST:PORT`).
+/// Bad flags and a bad `--submit` file exit 2 before anything is created, anything that
+/// stops the server from starting (or the submission) exits 1; each problem is one
+/// line on stderr (`error: --listen must be HOST:PORT`).
 #[tokio::main]
 async fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
             EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")),
         )
-        .with_writer(std::io::stderr)
+        .with_writer(console::LogWriter)
         .with_ansi(std::io::stderr().is_terminal())
         .init();
-    let config = ServerConfig::parse();
+    let Cli {
+        server: config,
+        submit,
+    } = Cli::parse();
     if let Err(e) = config
         .validate()
         .and_then(|()| config.listen_addr().map(|_| ()))
@@ -36,23 +45,50 @@ async fn main() -> ExitCode {
         eprintln!("error: {e:#}");
         return ExitCode::from(2);
     }
-    match serve(config).await {
-        Ok(()) => ExitCode::SUCCESS,
+    let spec = match submit
+        .map(|path| SpecFile::load(&path, &config.sweep_limits()))
+        .transpose()
+    {
+        Ok(spec) => spec,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            for line in e.lines() {
+                eprintln!("{line}");
+            }
+            return ExitCode::from(2);
+        }
+    };
+    match serve(config, spec).await {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(lines) => {
+            for line in lines {
+                eprintln!("{line}");
+            }
             ExitCode::FAILURE
         }
     }
 }
 
-async fn serve(config: ServerConfig) -> anyhow::Result<()> {
+/// Serves until stopped; the error lines if the server or the submission failed.
+async fn serve(config: ServerConfig, spec: Option<SpecFile>) -> Result<(), Vec<String>> {
+    let one_line = |e: anyhow::Error| vec![format!("error: {e:#}")];
     let slots = config.local_workers();
-    let app = Application::build(config).await?;
+    let db = config.db_display();
+    let app = Application::build(config).await.map_err(one_line)?;
     {
         let mut out = std::io::stdout().lock();
-        writeln!(out, "listening on {}", app.url()).context("writing to stdout")?;
-        out.flush().context("flushing stdout")?;
+        writeln!(out, "listening on {}", app.url())
+            .and_then(|()| out.flush())
+            .context("writing to stdout")
+            .map_err(one_line)?;
     }
+    tracing::info!(
+        version = env!("CARGO_PKG_VERSION"),
+        url = %app.url(),
+        db = %db,
+        local_workers = slots,
+        "raftsweep-server listening on {}",
+        app.url()
+    );
     let state = app.state();
     let stop_serving = app.shutdown_token();
     let stop_workers = CancellationToken::new();
@@ -65,21 +101,54 @@ async fn serve(config: ServerConfig) -> anyhow::Result<()> {
     ));
     let mut workers: JoinHandle<anyhow::Result<()>> = if slots > 0 {
         tokio::spawn(local_workers::run_until_stopped(
-            local_url,
+            local_url.clone(),
             slots,
             stop_workers.clone(),
         ))
     } else {
         tokio::spawn(async { std::future::pending().await })
     };
+    let submitted = Arc::new(OnceLock::new());
+    let mut job: JoinHandle<Result<(), submit::SubmitError>> = match spec {
+        Some(spec) => tokio::spawn(submit::submit_and_follow(
+            spec,
+            local_url,
+            slots,
+            submitted.clone(),
+            std::io::stdout(),
+        )),
+        None => tokio::spawn(async { std::future::pending().await }),
+    };
 
     let mut api_done = false;
     let mut workers_done = false;
-    tokio::select! {
-        r = &mut api => { api_done = true; report("API", r) }
-        r = &mut reaper => report("reaper", r),
-        r = &mut workers => { workers_done = true; report("in-process workers", r) }
-        _ = shutdown_signal() => tracing::info!("shutdown signal received"),
+    let mut job_done = false;
+    let mut failure: Option<Vec<String>> = None;
+    let signal = shutdown_signal();
+    tokio::pin!(signal);
+    loop {
+        tokio::select! {
+            r = &mut api => { api_done = true; log_stopped("API", r); break }
+            r = &mut reaper => { log_stopped("reaper", r); break }
+            r = &mut workers => { workers_done = true; log_stopped("in-process workers", r); break }
+            r = &mut job, if !job_done => {
+                job_done = true;
+                match r {
+                    Ok(Ok(())) => continue,
+                    Ok(Err(e)) => failure = Some(e.lines()),
+                    Err(e) => failure = Some(vec![format!("error: the submission stopped: {e}")]),
+                }
+                break;
+            }
+            _ = &mut signal => { tracing::info!("shutdown signal received"); break }
+        }
+    }
+    if !job_done {
+        job.abort();
+        console::clear_bar();
+        if let Some(id) = submitted.get() {
+            let _ = write!(std::io::stdout(), "{}", report::interrupted(*id));
+        }
     }
 
     stop_workers.cancel();
@@ -88,7 +157,7 @@ async fn serve(config: ServerConfig) -> anyhow::Result<()> {
             workers.abort();
         } else {
             match tokio::time::timeout(WORKER_GRACE, &mut workers).await {
-                Ok(r) => report("in-process workers", r),
+                Ok(r) => log_stopped("in-process workers", r),
                 Err(_) => {
                     tracing::warn!(
                         "in-process workers did not stop in time; their leases will expire"
@@ -101,7 +170,7 @@ async fn serve(config: ServerConfig) -> anyhow::Result<()> {
     stop_serving.cancel();
     if !api_done {
         match tokio::time::timeout(SERVE_GRACE, &mut api).await {
-            Ok(r) => report("API", r),
+            Ok(r) => log_stopped("API", r),
             Err(_) => {
                 tracing::warn!("in-flight requests did not finish in time");
                 api.abort();
@@ -111,10 +180,10 @@ async fn serve(config: ServerConfig) -> anyhow::Result<()> {
     reaper.abort();
     state.db.close().await;
     tracing::info!("stopped");
-    Ok(())
+    failure.map_or(Ok(()), Err)
 }
 
-fn report(task: &str, r: Result<anyhow::Result<()>, tokio::task::JoinError>) {
+fn log_stopped(task: &str, r: Result<anyhow::Result<()>, tokio::task::JoinError>) {
     match r {
         Ok(Ok(())) => tracing::info!("{task} stopped"),
         Ok(Err(e)) => tracing::error!(error = ?e, "{task} failed"),

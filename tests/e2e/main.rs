@@ -5,5 +5,6 @@ mod cli;
 mod faults;
 mod fencing;
 mod helpers;
+mod submit;
 mod sweep;
 mod validation;
