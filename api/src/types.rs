@@ -144,6 +144,34 @@ impl StateCounts {
         }
     }
 
+    /// Runs in a terminal state (succeeded, failed or cancelled).
+    pub fn finished(&self) -> u64 {
+        self.succeeded + self.failed + self.cancelled
+    }
+
+    /// The non-zero states, finished ones first: `30 succeeded, 2 running, 8 queued`
+    /// (`no runs` if none): the one line the CLI and the server's console print.
+    pub fn summary(&self) -> String {
+        const ORDER: [RunState; 6] = [
+            RunState::Succeeded,
+            RunState::Failed,
+            RunState::Cancelled,
+            RunState::Running,
+            RunState::RetryWait,
+            RunState::Queued,
+        ];
+        let parts: Vec<String> = ORDER
+            .iter()
+            .filter(|s| self.get(**s) > 0)
+            .map(|s| format!("{} {s}", self.get(*s)))
+            .collect();
+        if parts.is_empty() {
+            "no runs".into()
+        } else {
+            parts.join(", ")
+        }
+    }
+
     /// The count of one state.
     pub fn get(&self, state: RunState) -> u64 {
         match state {

@@ -172,7 +172,7 @@ pub fn watch_line(sweep: &SweepView, done: f64) -> String {
         sweep.state.as_str(),
         done,
         sweep.runs,
-        format::counts_short(&sweep.counts),
+        sweep.counts.summary(),
         format::eta(sweep)
     )
 }
@@ -219,7 +219,7 @@ pub fn sweeps_table(items: &[SweepSummary]) -> Table {
             s.id.to_string(),
             s.state.as_str().to_string(),
             s.runs.to_string(),
-            format::finished(&s.counts).to_string(),
+            s.counts.finished().to_string(),
             s.counts.failed.to_string(),
             format::percent(s.progress),
             s.created_at.clone(),

@@ -76,33 +76,6 @@ pub fn counts_full(c: &StateCounts) -> String {
         .join(" · ")
 }
 
-/// The non-zero states only: `30 succeeded, 2 running, 8 queued` (`no runs` if none).
-pub fn counts_short(c: &StateCounts) -> String {
-    let order = [
-        RunState::Succeeded,
-        RunState::Failed,
-        RunState::Cancelled,
-        RunState::Running,
-        RunState::RetryWait,
-        RunState::Queued,
-    ];
-    let parts: Vec<String> = order
-        .iter()
-        .filter(|s| c.get(**s) > 0)
-        .map(|s| format!("{} {s}", c.get(*s)))
-        .collect();
-    if parts.is_empty() {
-        "no runs".to_string()
-    } else {
-        parts.join(", ")
-    }
-}
-
-/// Runs in a terminal state.
-pub fn finished(c: &StateCounts) -> u64 {
-    c.succeeded + c.failed + c.cancelled
-}
-
 /// The ETA as shown in `status`.
 pub fn eta(sweep: &SweepView) -> String {
     match (sweep.state, sweep.eta_s) {
@@ -313,9 +286,9 @@ mod tests {
             counts_full(&c),
             "queued 8 · running 2 · retry_wait 0 · succeeded 30 · failed 0 · cancelled 0"
         );
-        assert_eq!(counts_short(&c), "30 succeeded, 2 running, 8 queued");
-        assert_eq!(counts_short(&StateCounts::default()), "no runs");
-        assert_eq!(finished(&c), 30);
+        assert_eq!(c.summary(), "30 succeeded, 2 running, 8 queued");
+        assert_eq!(StateCounts::default().summary(), "no runs");
+        assert_eq!(c.finished(), 30);
     }
 
     #[test]

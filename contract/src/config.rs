@@ -304,18 +304,7 @@ impl RunConfig {
     /// uniform grid 0, every, 2·every, …, and t_final_s itself, always.
     pub fn output_times(&self) -> Vec<f64> {
         match &self.output_times_s {
-            None => {
-                let (t_final, every) = (self.t_final_s, self.output_every_s);
-                let mut times = vec![0.0];
-                let n = (t_final / every - 1e-9).floor() as usize;
-                for k in 1..=n {
-                    times.push(k as f64 * every);
-                }
-                if times.last().is_none_or(|&t| t < t_final) {
-                    times.push(t_final);
-                }
-                times
-            }
+            None => uniform_output_times(self.t_final_s, self.output_every_s),
             Some(times) => {
                 let mut t: Vec<f64> = std::iter::once(0.0)
                     .chain(times.iter().copied())
@@ -327,6 +316,19 @@ impl RunConfig {
             }
         }
     }
+}
+
+/// t = 0, every, 2·every, …, plus t_final itself (no sliver output just before it).
+pub fn uniform_output_times(t_final: f64, every: f64) -> Vec<f64> {
+    let mut times = vec![0.0];
+    let n = (t_final / every - 1e-9).floor() as usize;
+    for k in 1..=n {
+        times.push(k as f64 * every);
+    }
+    if times.last().is_none_or(|&t| t < t_final) {
+        times.push(t_final);
+    }
+    times
 }
 
 #[cfg(test)]

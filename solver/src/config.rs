@@ -52,15 +52,15 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_uniform_grid_is_the_output_schedule_of_the_stepper() {
+    fn the_output_schedule_is_the_uniform_grid_ending_at_t_final() {
         let c = RunConfig {
             t_final_s: 7.3,
             output_every_s: 0.25,
             ..RunConfig::default()
         };
-        assert_eq!(
-            c.output_schedule().times,
-            OutputSchedule::uniform(7.3, 0.25).times
-        );
+        let times = c.output_schedule().times;
+        assert_eq!(times.len(), 31);
+        assert_eq!(times[..2], [0.0, 0.25]);
+        assert_eq!(times[29..], [7.25, 7.3]);
     }
 }

@@ -78,15 +78,9 @@ pub struct OutputSchedule {
 impl OutputSchedule {
     /// t = 0, every, 2·every, …, plus t_final itself.
     pub fn uniform(t_final: f64, every: f64) -> Self {
-        let mut times = vec![0.0];
-        let n = (t_final / every - 1e-9).floor() as usize;
-        for k in 1..=n {
-            times.push(k as f64 * every);
+        Self {
+            times: raftsweep_contract::config::uniform_output_times(t_final, every),
         }
-        if times.last().is_none_or(|&t| t < t_final) {
-            times.push(t_final);
-        }
-        Self { times }
     }
 
     /// Chooses the step toward the next output time `t_out` from `t`: lands exactly on

@@ -52,7 +52,7 @@ pub async fn follow(client: &Client, id: i64, runs: u64) -> SweepView {
             }
         } else {
             bar.set_length(sweep.runs);
-            bar.set_position(report::runs_done(&sweep.counts));
+            bar.set_position(sweep.counts.finished());
             bar.set_message(report::progress_message(&sweep));
         }
         if done {

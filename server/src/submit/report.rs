@@ -3,7 +3,7 @@
 
 use raftsweep_api::API_PREFIX;
 use raftsweep_api::client::Download;
-use raftsweep_api::types::{RunState, StateCounts, SweepState, SweepView};
+use raftsweep_api::types::{SweepState, SweepView};
 use std::time::Duration;
 
 /// The CLI's server when `--server` is not given: its commands need no flag for it.
@@ -31,33 +31,6 @@ pub fn duration(d: Duration) -> String {
     humantime::format_duration(Duration::from_secs(d.as_secs_f64().round() as u64)).to_string()
 }
 
-/// Runs done (terminal) out of all.
-pub fn runs_done(c: &StateCounts) -> u64 {
-    c.succeeded + c.failed + c.cancelled
-}
-
-/// The non-zero states, finished ones first: `3 succeeded, 2 running, 1 queued`.
-pub fn state_counts(c: &StateCounts) -> String {
-    let order = [
-        RunState::Succeeded,
-        RunState::Failed,
-        RunState::Cancelled,
-        RunState::Running,
-        RunState::RetryWait,
-        RunState::Queued,
-    ];
-    let parts: Vec<String> = order
-        .iter()
-        .filter(|s| c.get(**s) > 0)
-        .map(|s| format!("{} {s}", c.get(*s)))
-        .collect();
-    if parts.is_empty() {
-        "no runs".into()
-    } else {
-        parts.join(", ")
-    }
-}
-
 /// The server's estimate of the time left, as the progress line shows it.
 pub fn eta(sweep: &SweepView) -> String {
     match (sweep.state, sweep.eta_s) {
@@ -69,7 +42,7 @@ pub fn eta(sweep: &SweepView) -> String {
 
 /// The progress bar's message: `3 succeeded, 2 running, 1 queued · eta 40s`.
 pub fn progress_message(sweep: &SweepView) -> String {
-    format!("{} · eta {}", state_counts(&sweep.counts), eta(sweep))
+    format!("{} · eta {}", sweep.counts.summary(), eta(sweep))
 }
 
 /// A progress log line (when stderr is not a terminal):
@@ -78,7 +51,7 @@ pub fn progress_line(sweep: &SweepView) -> String {
     format!(
         "sweep {}: {}/{} runs done · {}",
         sweep.id,
-        runs_done(&sweep.counts),
+        sweep.counts.finished(),
         sweep.runs,
         progress_message(sweep)
     )
@@ -117,7 +90,7 @@ pub fn finished(sweep: &SweepView, base: &str, took: Duration) -> String {
         "sweep {id} ({}) {how} after {}: {}\n",
         sweep.name,
         duration(took),
-        state_counts(&sweep.counts)
+        sweep.counts.summary()
     );
     let cli = cli(base);
     if sweep.counts.failed > 0 {
@@ -163,6 +136,7 @@ pub fn interrupted(id: i64) -> String {
 mod tests {
     use super::*;
     use raftsweep_api::spec::{Limits, Sweep};
+    use raftsweep_api::types::StateCounts;
 
     fn view(state: SweepState, counts: StateCounts) -> SweepView {
         let spec = serde_json::json!({"name": "quick", "composition": "1:1:15",
