@@ -39,6 +39,9 @@ enum Command {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+        /// Solver threads, overriding the configuration's `threads` (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
     },
     /// Run the verification cases and print convergence tables; exits 1 when a rate
     /// falls short of its expected value.
@@ -143,7 +146,12 @@ fn main() -> ExitCode {
         .init();
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Run { config, out, quiet } => run::cmd_run(config.as_deref(), &out, quiet),
+        Command::Run {
+            config,
+            out,
+            quiet,
+            threads,
+        } => run::cmd_run(config.as_deref(), &out, quiet, threads),
         Command::Verify {
             case,
             max_level,

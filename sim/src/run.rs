@@ -79,8 +79,13 @@ impl RunObserver for FileObserver {
 
 /// Validates the config (errors name the field; exit 2), runs it and writes the
 /// output directory.
-pub fn cmd_run(config_path: Option<&Path>, out: &Path, quiet: bool) -> anyhow::Result<ExitCode> {
-    let (config, name) = match config_path {
+pub fn cmd_run(
+    config_path: Option<&Path>,
+    out: &Path,
+    quiet: bool,
+    threads: Option<usize>,
+) -> anyhow::Result<ExitCode> {
+    let (mut config, name) = match config_path {
         Some(path) => {
             let text = std::fs::read_to_string(path)
                 .with_context(|| format!("reading {}", path.display()))?;
@@ -90,6 +95,9 @@ pub fn cmd_run(config_path: Option<&Path>, out: &Path, quiet: bool) -> anyhow::R
         }
         None => (RunConfig::default(), "embedded defaults".to_string()),
     };
+    if threads.is_some() {
+        config.threads = threads;
+    }
     if let Err(errors) = config.validate() {
         let list: Vec<String> = errors.iter().map(|e| e.to_string()).collect();
         anyhow::bail!("{name}: invalid configuration: {}", list.join("; "));

@@ -10,7 +10,8 @@ pub use raftsweep_contract::discretization::Ordering;
 
 /// METIS_NodeND on the graph of a symmetric pattern (diagonal ignored); returns
 /// `perm` with `perm[new] = old`. The seed is fixed, so the ordering (and with it every
-/// result) is reproducible.
+/// result) is reproducible. Calls are serialized and keep the process's signal
+/// handlers (see [`MetisCall`]).
 pub fn nested_dissection(p: &Pattern) -> Vec<u32> {
     let n = p.n;
     let mut xadj: Vec<i32> = Vec::with_capacity(n + 1);
@@ -29,6 +30,7 @@ pub fn nested_dissection(p: &Pattern) -> Vec<u32> {
     let mut options = [0i32; metis_sys::METIS_NOPTIONS as usize];
     let mut perm = vec![0i32; n];
     let mut iperm = vec![0i32; n];
+    let call = MetisCall::enter();
     // SAFETY: METIS reads the CSR graph (xadj of length n+1, adjncy of length xadj[n])
     // and writes n entries into perm and iperm; all buffers have those sizes.
     let status = unsafe {
@@ -45,12 +47,76 @@ pub fn nested_dissection(p: &Pattern) -> Vec<u32> {
             iperm.as_mut_ptr(),
         )
     };
+    drop(call);
     assert_eq!(
         status,
         metis_sys::rstatus_et_METIS_OK,
         "METIS_NodeND failed"
     );
     perm.into_iter().map(|v| v as u32).collect()
+}
+
+/// One METIS call at a time, with the process's SIGTERM and SIGABRT handlers as they
+/// were before it.
+///
+/// Every METIS API function runs GKlib's `gk_sigtrap`: it installs a process-wide
+/// handler for SIGTERM and SIGABRT that `longjmp`s to a jump buffer of the calling
+/// thread, and on return restores the handler it saved in a *thread-local*. Two calls
+/// on two threads (two runs of one worker, or the server's in-process workers)
+/// interleave those saves, leave GKlib's handler installed for good, and the next
+/// SIGTERM (a graceful shutdown) jumps through another thread's stale buffer: a
+/// segmentation fault instead of a release of the runs. Concurrent calls also share
+/// METIS's process-global random generator, so the same graph got different orderings
+/// (and a run different round-off) depending on what ran beside it. Hence a
+/// process-wide lock, and
+/// the dispositions saved and restored with `sigaction` (flags and mask included, which
+/// GKlib's `signal` calls drop). A SIGTERM that arrives during the call itself (tens of
+/// milliseconds, once per pattern at a run's start) still meets GKlib's handler; that
+/// window is left. Rejected: AMD only, which costs the factorizations the fill that
+/// nested dissection saves (docs/numerics.md, "Preconditioning and solves").
+struct MetisCall {
+    _lock: std::sync::MutexGuard<'static, ()>,
+    #[cfg(unix)]
+    saved: [(libc::c_int, libc::sigaction); 2],
+}
+
+static METIS_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+impl MetisCall {
+    fn enter() -> Self {
+        // A panic inside a previous call poisons nothing that matters: the lock guards
+        // no data, only the order of calls.
+        let lock = METIS_LOCK.lock().unwrap_or_else(|e| e.into_inner());
+        Self {
+            _lock: lock,
+            #[cfg(unix)]
+            saved: [libc::SIGTERM, libc::SIGABRT].map(|sig| (sig, current_action(sig))),
+        }
+    }
+}
+
+/// The disposition of `sig`, read without changing it.
+#[cfg(unix)]
+fn current_action(sig: libc::c_int) -> libc::sigaction {
+    // SAFETY: a zeroed sigaction is a valid out-parameter; a null `act` only reads.
+    unsafe {
+        let mut old: libc::sigaction = std::mem::zeroed();
+        libc::sigaction(sig, std::ptr::null(), &mut old);
+        old
+    }
+}
+
+impl Drop for MetisCall {
+    fn drop(&mut self) {
+        #[cfg(unix)]
+        for (sig, action) in &self.saved {
+            // SAFETY: `action` was read by sigaction for this signal and is reinstated
+            // unchanged.
+            unsafe {
+                libc::sigaction(*sig, action, std::ptr::null_mut());
+            }
+        }
+    }
 }
 
 /// AMD (faer) on a symmetric pattern; `perm[new] = old`.
@@ -92,6 +158,40 @@ mod tests {
             let mut p = order(&fe.assembler.pattern, m);
             p.sort_unstable();
             assert!(p.iter().enumerate().all(|(i, &v)| v as usize == i), "{m:?}");
+        }
+    }
+
+    extern "C" fn on_term(_: libc::c_int) {}
+
+    /// Concurrent METIS calls give the ordering of a lone call and leave the SIGTERM
+    /// handler that was installed before them (without the lock, both failed within a
+    /// few rounds).
+    #[test]
+    fn concurrent_nested_dissections_keep_the_sigterm_handler() {
+        let fe = SurfaceP1::new(3, Sphere::unit());
+        let pattern = &fe.assembler.pattern;
+        // SAFETY: installs a handler that does nothing; the test process is not sent
+        // SIGTERM.
+        unsafe {
+            let mut act: libc::sigaction = std::mem::zeroed();
+            act.sa_sigaction = on_term as extern "C" fn(libc::c_int) as usize;
+            libc::sigaction(libc::SIGTERM, &act, std::ptr::null_mut());
+        }
+        let expected = nested_dissection(pattern);
+        for _ in 0..20 {
+            std::thread::scope(|s| {
+                let runs: Vec<_> = (0..4)
+                    .map(|_| s.spawn(|| nested_dissection(pattern)))
+                    .collect();
+                for r in runs {
+                    assert_eq!(r.join().expect("METIS thread"), expected);
+                }
+            });
+            assert_eq!(
+                current_action(libc::SIGTERM).sa_sigaction,
+                on_term as extern "C" fn(libc::c_int) as usize,
+                "the SIGTERM handler was replaced"
+            );
         }
     }
 }

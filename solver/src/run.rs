@@ -839,12 +839,10 @@ mod tests {
         assert!(s.area_fraction_drift < 1e-10, "{}", s.area_fraction_drift);
     }
 
-    /// Integer fields identical, floats to 1e-9 relative. A run alone is bitwise
-    /// reproducible across thread counts (the reductions of this crate are order-fixed,
-    /// `linalg::reduce`), but with another solver running in the same process the
-    /// series can differ at round-off level after the first flow solves, so bitwise
-    /// equality would make this test depend on what else the test binary runs. See
-    /// docs/numerics.md, section “Determinism and threads”.
+    /// Bitwise the same series (but the wall time) with one and two threads, while the
+    /// other tests of this binary run solvers beside it: the reductions are
+    /// order-fixed (`linalg::reduce`) and METIS calls are serialized
+    /// (`ordering::MetisCall`). See docs/numerics.md, section “Determinism and threads”.
     #[test]
     fn an_nsch_run_is_reproducible_with_one_and_two_threads() {
         let run_with = |threads| {
@@ -867,7 +865,7 @@ mod tests {
                     continue;
                 }
                 assert!(
-                    (u - v).abs() <= 1e-9 * u.abs().max(v.abs()),
+                    u.to_bits() == v.to_bits(),
                     "{} at t = {}: {u} vs {v}",
                     Sample::COLUMNS[k],
                     x.t_s

@@ -176,7 +176,11 @@ async fn submit_runs_the_sweep_to_the_end_says_where_the_results_are_and_keeps_s
     }
 
     let status = server.terminate();
-    assert!(status.success(), "{status:?}");
+    assert!(
+        status.success(),
+        "{status:?}\nlog:\n{}",
+        std::fs::read_to_string(&server.log).unwrap_or_default()
+    );
 }
 
 #[test]
