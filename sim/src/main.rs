@@ -134,6 +134,11 @@ enum Command {
         /// Chart title.
         #[arg(long)]
         title: Option<String>,
+        /// One line per value of this column (`run_id` for a sweep's timeseries.csv,
+        /// `cell_id` for its stats.csv); files holding several series are refused
+        /// without it.
+        #[arg(long)]
+        group_by: Option<String>,
     },
 }
 
@@ -190,6 +195,7 @@ fn main() -> ExitCode {
             log_x,
             log_y,
             title,
+            group_by,
         } => {
             let opts = plot::PlotOptions {
                 x,
@@ -197,6 +203,7 @@ fn main() -> ExitCode {
                 log_x,
                 log_y,
                 title,
+                group_by,
             };
             tool_exit_code(plot::cli(&csv, &out, &opts))
         }

@@ -4,11 +4,17 @@
 //!
 //! The crate reads the files a run leaves behind and knows nothing of the numerics:
 //! [`vtu`] reads a snapshot, [`render`] lays out the picture (camera, colours,
-//! arrows), [`raster`] draws it into pixels, [`plot`] draws the charts.
+//! arrows), [`raster`] draws it into pixels (these three with the default feature
+//! `snapshots`), [`plot`] draws the charts of CSV columns and [`envelope`] the cross-seed
+//! envelope figure of a sweep (`raftsweep plot`).
 
+pub mod envelope;
 pub mod plot;
+#[cfg(feature = "snapshots")]
 pub mod raster;
+#[cfg(feature = "snapshots")]
 pub mod render;
+#[cfg(feature = "snapshots")]
 pub mod vtu;
 
 /// Why a tool (`render`, `plot`) failed. The two kinds get different exit codes so a

@@ -8,6 +8,11 @@
 //! The ticks stay here because plotters places its own inside the data range without
 //! widening it, and labels decades in decimals (0.001). The chart has a white
 //! background so it reads on dark pages too.
+//!
+//! A file that holds several series (a sweep's `timeseries.csv` with many `run_id`s, a
+//! `stats.csv` with many `cell_id`s) is refused unless `--group-by` names the column
+//! that tells them apart: one line through all of them would jump from the last time
+//! back to t = 0. Count columns get whole-number ticks.
 
 use crate::ToolError;
 use plotters::coord::combinators::LogCoord;
@@ -24,6 +29,8 @@ pub struct PlotOptions {
     pub log_x: bool,
     pub log_y: bool,
     pub title: Option<String>,
+    /// One line per value of this column (`run_id`, `cell_id`).
+    pub group_by: Option<String>,
 }
 
 impl Default for PlotOptions {
@@ -34,8 +41,66 @@ impl Default for PlotOptions {
             log_x: false,
             log_y: false,
             title: None,
+            group_by: None,
         }
     }
+}
+
+/// Columns whose values are counts (and the statistics of counts, `domain_count_max`):
+/// their axis gets whole-number ticks.
+const COUNT_COLUMNS: [&str; 8] = [
+    "step",
+    "rejected_steps",
+    "domains_lo",
+    "domains_ld",
+    "domain_count",
+    "krylov_iters",
+    "stokes_solves",
+    "stokes_iters",
+];
+
+/// The column a statistic is of: `domain_count_mean` → `domain_count`.
+fn base_column(name: &str) -> &str {
+    ["_mean", "_min", "_max", "_std"]
+        .iter()
+        .find_map(|s| name.strip_suffix(s))
+        .unwrap_or(name)
+}
+
+pub(crate) fn is_count(name: &str) -> bool {
+    COUNT_COLUMNS.contains(&base_column(name))
+}
+
+/// An axis title with the unit of the column: `t_s` → `t (s)`.
+pub fn axis_title(name: &str) -> String {
+    let unit = match base_column(name) {
+        "t_s" | "dt_s" | "wall_s" => Some("s"),
+        "perimeter_R" | "isoline_length_R" => Some("R"),
+        "max_speed_um_s" => Some("µm/s"),
+        "eta_lo_pa_s_m" | "eta_ld_pa_s_m" => Some("Pa·s·m"),
+        "line_tension_pn" => Some("pN"),
+        _ => None,
+    };
+    let stem = match name {
+        "t_s" => "t",
+        "dt_s" => "Δt",
+        _ => name,
+    };
+    match unit {
+        Some(u) => format!("{stem} ({u})"),
+        None => stem.to_string(),
+    }
+}
+
+/// Columns that tell series apart in the service's CSV files.
+const SERIES_KEYS: [&str; 2] = ["run_id", "cell_id"];
+
+/// What [`read_series`] found: the lines, and the rows a log axis left out.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Read {
+    /// `(group value, points)`; one entry with an empty group without `--group-by`.
+    pub groups: Vec<(String, Vec<(f64, f64)>)>,
+    pub skipped_nonpositive: usize,
 }
 
 /// One line of the chart.
@@ -45,16 +110,16 @@ pub struct Series {
     pub points: Vec<(f64, f64)>,
 }
 
-const WIDTH: u32 = 720;
-const HEIGHT: u32 = 440;
+pub(crate) const WIDTH: u32 = 720;
+pub(crate) const HEIGHT: u32 = 440;
 const FONT: &str = "sans-serif";
 /// A font of `px` pixels: plotters' SVG backend writes `font-size` as the requested
 /// size divided by 1.24 (its em-to-line-height factor).
-fn font(px: f64) -> FontDesc<'static> {
+pub(crate) fn font(px: f64) -> FontDesc<'static> {
     (FONT, 1.24 * px).into_font()
 }
 /// Colour-blind-safe line colours (Okabe–Ito), cycled.
-const COLOURS: [RGBColor; 7] = [
+pub(crate) const COLOURS: [RGBColor; 7] = [
     RGBColor(0x00, 0x72, 0xb2),
     RGBColor(0xd5, 0x5e, 0x00),
     RGBColor(0x00, 0x9e, 0x73),
@@ -63,18 +128,21 @@ const COLOURS: [RGBColor; 7] = [
     RGBColor(0x56, 0xb4, 0xe9),
     RGBColor(0x00, 0x00, 0x00),
 ];
-const INK: RGBColor = RGBColor(0x33, 0x33, 0x33);
-const GRID: RGBColor = RGBColor(0xe5, 0xe5, 0xe5);
-const MINOR_GRID: RGBColor = RGBColor(0xf2, 0xf2, 0xf2);
+pub(crate) const INK: RGBColor = RGBColor(0x33, 0x33, 0x33);
+pub(crate) const GRID: RGBColor = RGBColor(0xe5, 0xe5, 0xe5);
+pub(crate) const MINOR_GRID: RGBColor = RGBColor(0xf2, 0xf2, 0xf2);
 /// Share of the data's span left free above and below it on the y axis.
-const Y_MARGIN: f64 = 0.05;
+pub(crate) const Y_MARGIN: f64 = 0.05;
 /// Series with at most this many points also get a marker per point: a coarse output
 /// schedule (one row per decade) otherwise hides where the samples are.
 const MARKERS_UP_TO: usize = 60;
 
-/// Reads columns `x` and `y` of a CSV file with a header row. Rows where either cell is
-/// not a finite number are skipped, and so are rows with x ≤ 0 (y ≤ 0) on a log axis.
-pub fn read_series(path: &Path, opts: &PlotOptions) -> Result<Vec<(f64, f64)>, ToolError> {
+/// Reads columns `x` and `y` of a CSV file with a header row, one line per value of
+/// `opts.group_by` when given. Rows where either cell is not a finite number are skipped,
+/// and so are rows with x ≤ 0 (y ≤ 0) on a log axis (counted in
+/// [`Read::skipped_nonpositive`]). Without `group_by`, a file whose `run_id` or
+/// `cell_id` column holds several values, or whose x goes backwards, is a usage error.
+pub fn read_series(path: &Path, opts: &PlotOptions) -> Result<Read, ToolError> {
     let io = |e: &dyn std::fmt::Display| ToolError::Io(format!("{}: {e}", path.display()));
     let file = std::fs::File::open(path)
         .map_err(|e| ToolError::Io(format!("reading {}: {e}", path.display())))?;
@@ -93,9 +161,33 @@ pub fn read_series(path: &Path, opts: &PlotOptions) -> Result<Vec<(f64, f64)>, T
         })
     };
     let (ix, iy) = (column(&opts.x)?, column(&opts.y)?);
-    let mut points = Vec::new();
+    let group = opts.group_by.as_deref().map(column).transpose()?;
+    let keys: Vec<(usize, &str)> = SERIES_KEYS
+        .iter()
+        .filter_map(|k| headers.iter().position(|h| h == *k).map(|i| (i, *k)))
+        .collect();
+    let mut out = Read::default();
+    let mut first_key: Vec<Option<String>> = vec![None; keys.len()];
+    let mut last_x: Option<(f64, u64)> = None;
     for record in reader.records() {
         let record = record.map_err(|e| io(&e))?;
+        let line = record.position().map_or(0, |p| p.line());
+        if group.is_none() {
+            for (k, &(i, name)) in keys.iter().enumerate() {
+                let v = record.get(i).unwrap_or_default();
+                match &first_key[k] {
+                    None => first_key[k] = Some(v.to_string()),
+                    Some(first) if first != v => {
+                        return Err(ToolError::Usage(format!(
+                            "{} holds several series ({name} {first} and {v}, line {line}); \
+                             add --group-by {name} for one line each",
+                            path.display()
+                        )));
+                    }
+                    Some(_) => {}
+                }
+            }
+        }
         let cell = |i: usize| {
             record
                 .get(i)
@@ -105,12 +197,36 @@ pub fn read_series(path: &Path, opts: &PlotOptions) -> Result<Vec<(f64, f64)>, T
         let (Some(x), Some(y)) = (cell(ix), cell(iy)) else {
             continue;
         };
+        if group.is_none() {
+            if let Some((px, pline)) = last_x
+                && x < px
+            {
+                return Err(ToolError::Usage(format!(
+                    "{}: {} goes backwards ({px} on line {pline}, {x} on line {line}), so the \
+                     file holds several series; add --group-by COLUMN for one line each",
+                    path.display(),
+                    opts.x
+                )));
+            }
+            last_x = Some((x, line));
+        }
         if (opts.log_x && x <= 0.0) || (opts.log_y && y <= 0.0) {
+            out.skipped_nonpositive += 1;
             continue;
         }
-        points.push((x, y));
+        let key = group
+            .and_then(|g| record.get(g))
+            .unwrap_or_default()
+            .to_string();
+        match out.groups.iter_mut().find(|(k, _)| *k == key) {
+            Some((_, points)) => points.push((x, y)),
+            None => out.groups.push((key, vec![(x, y)])),
+        }
     }
-    Ok(points)
+    if out.groups.is_empty() {
+        out.groups.push((String::new(), Vec::new()));
+    }
+    Ok(out)
 }
 
 /// Legend labels: the file stems, or `parent/stem` where stems collide (every run
@@ -144,14 +260,14 @@ pub fn labels(paths: &[PathBuf]) -> Vec<String> {
 
 /// An axis's range and ticks.
 #[derive(Clone, Debug, PartialEq)]
-struct Axis {
-    lo: f64,
-    hi: f64,
-    log: bool,
+pub(crate) struct Axis {
+    pub(crate) lo: f64,
+    pub(crate) hi: f64,
+    pub(crate) log: bool,
     /// Labelled ticks with grid lines.
-    major: Vec<f64>,
+    pub(crate) major: Vec<f64>,
     /// Grid lines without labels (2, …, 9 × 10^k on a log axis).
-    minor: Vec<f64>,
+    pub(crate) minor: Vec<f64>,
 }
 
 /// 1, 2 or 5 × 10^k nearest above `x`.
@@ -176,8 +292,9 @@ impl Axis {
     /// then to whole 1-2-5 steps, about five of them. The y axis takes a margin so that
     /// a line along its extreme value stays off the frame; the x axis none, so a run
     /// starting at t = 0 starts at the frame. A log axis takes none either: a margin
-    /// there would add a whole decade.
-    fn new(min: f64, max: f64, log: bool, margin: f64) -> Self {
+    /// there would add a whole decade. Steps are whole numbers when `integer` (a count
+    /// axis), so a count never gets a tick at 6.5.
+    pub(crate) fn with_steps(min: f64, max: f64, log: bool, margin: f64, integer: bool) -> Self {
         if log {
             // The tolerance keeps 10^k itself from opening a decade of its own.
             let e0 = (min.log10() + 1e-9).floor() as i32;
@@ -212,6 +329,7 @@ impl Axis {
             (min - pad, max + pad)
         };
         let step = nice_step((max - min) / 5.0);
+        let step = if integer { step.max(1.0) } else { step };
         // The tolerance keeps a minimum or maximum on a tick from opening a step of its own.
         let k0 = (min / step + 1e-9).floor() as i64;
         let k1 = (max / step - 1e-9).ceil() as i64;
@@ -226,7 +344,7 @@ impl Axis {
 
     /// The label of tick `v`: 10 with a superscript exponent on a log axis, otherwise
     /// as many decimals as the step needs, with a true minus sign.
-    fn label(&self, v: f64) -> String {
+    pub(crate) fn label(&self, v: f64) -> String {
         if self.log {
             let e = v.log10().round() as i32;
             return format!("10{}", superscript(e));
@@ -253,7 +371,7 @@ impl Axis {
 }
 
 /// An integer in Unicode superscript digits, e.g. −3 → "⁻³".
-fn superscript(e: i32) -> String {
+pub(crate) fn superscript(e: i32) -> String {
     const DIGITS: [char; 10] = ['⁰', '¹', '²', '³', '⁴', '⁵', '⁶', '⁷', '⁸', '⁹'];
     let digits = e.unsigned_abs().to_string();
     let mut s = String::from(if e < 0 { "⁻" } else { "" });
@@ -283,8 +401,8 @@ pub fn svg(series: &[Series], opts: &PlotOptions) -> Result<String, ToolError> {
             opts.x, opts.y
         )));
     }
-    let ax = Axis::new(x0, x1, opts.log_x, 0.0);
-    let ay = Axis::new(y0, y1, opts.log_y, Y_MARGIN);
+    let ax = Axis::with_steps(x0, x1, opts.log_x, 0.0, is_count(&opts.x));
+    let ay = Axis::with_steps(y0, y1, opts.log_y, Y_MARGIN, is_count(&opts.y));
     let mut text = String::new();
     {
         let chart = Chart {
@@ -312,14 +430,14 @@ pub fn svg(series: &[Series], opts: &PlotOptions) -> Result<String, ToolError> {
 /// ticks are labelled and get grid lines, minor ones only light grid lines. (plotters'
 /// own `WithKeyPoints` does the same but drops the label formatting of a linear f64
 /// axis.)
-struct Ticked<R> {
+pub(crate) struct Ticked<R> {
     inner: R,
     major: Vec<f64>,
     minor: Vec<f64>,
 }
 
 impl<R> Ticked<R> {
-    fn new(inner: R, axis: &Axis) -> Self {
+    pub(crate) fn new(inner: R, axis: &Axis) -> Self {
         Self {
             inner,
             major: axis.major.clone(),
@@ -392,8 +510,8 @@ impl Chart<'_> {
             .axis_style(INK)
             .label_style(font(13.0).color(&INK))
             .axis_desc_style(font(14.0).color(&INK))
-            .x_desc(self.opts.x.as_str())
-            .y_desc(self.opts.y.as_str())
+            .x_desc(axis_title(&self.opts.x))
+            .y_desc(axis_title(&self.opts.y))
             .x_label_formatter(&x_label)
             .y_label_formatter(&y_label)
             .draw()?;
@@ -432,13 +550,15 @@ impl Chart<'_> {
     }
 }
 
-/// `raftsweep-sim plot`: reads every file, writes the chart, and warns about files
-/// that contribute no line.
+/// `raftsweep-sim plot`: reads every file, writes the chart, and says what it left
+/// out (files that contribute no line, rows a log axis cannot show).
 pub fn cli(files: &[PathBuf], out: &Path, opts: &PlotOptions) -> Result<(), ToolError> {
     let mut series = Vec::new();
+    let mut skipped = 0;
     for (path, label) in files.iter().zip(labels(files)) {
-        let points = read_series(path, opts)?;
-        if points.is_empty() {
+        let read = read_series(path, opts)?;
+        skipped += read.skipped_nonpositive;
+        if read.groups.iter().all(|(_, p)| p.is_empty()) {
             eprintln!(
                 "note: {}: no rows with numeric {} and {}{}",
                 path.display(),
@@ -451,7 +571,21 @@ pub fn cli(files: &[PathBuf], out: &Path, opts: &PlotOptions) -> Result<(), Tool
                 }
             );
         }
-        series.push(Series { label, points });
+        let grouped = opts.group_by.as_deref();
+        for (key, points) in read.groups {
+            let label = match grouped {
+                Some(col) if files.len() > 1 => format!("{label} {col} {key}"),
+                Some(col) => format!("{col} {key}"),
+                None => label.clone(),
+            };
+            series.push(Series { label, points });
+        }
+    }
+    if skipped > 0 {
+        eprintln!(
+            "note: the log axis leaves out {skipped} row{} with a value ≤ 0 (t = 0 among them)",
+            if skipped == 1 { "" } else { "s" }
+        );
     }
     let text = svg(&series, opts)?;
     std::fs::write(out, text)
@@ -528,7 +662,7 @@ mod tests {
         assert!(text.contains("Coarsening &lt;1:1:15&gt;"));
         assert!(text.contains(">\na\n</text>"), "legend entry a");
         assert!(text.contains("b &amp; c"));
-        assert!(text.contains("t_s") && text.contains("domain_count"));
+        assert!(text.contains("t (s)") && text.contains("domain_count"));
 
         opts.log_x = true;
         cli(&[a, b], &out, &opts).unwrap();
@@ -550,12 +684,14 @@ mod tests {
         );
         let series = vec![Series {
             label: "timeseries".into(),
-            points: read_series(&a, &PlotOptions::default()).unwrap(),
+            points: read_series(&a, &PlotOptions::default()).unwrap().groups[0]
+                .1
+                .clone(),
         }];
         let text = svg(&series, &PlotOptions::default()).unwrap();
         assert_eq!(data_polylines(&text, 2), vec![3]);
         assert!(!text.contains("timeseries"));
-        let axis = Axis::new(3.0, 17.0, false, Y_MARGIN);
+        let axis = Axis::with_steps(3.0, 17.0, false, Y_MARGIN, false);
         assert_eq!((axis.lo, axis.hi), (0.0, 20.0));
         assert_eq!(axis.major, [0.0, 5.0, 10.0, 15.0, 20.0]);
         for tick in [">0<", ">5<", ">10<", ">20<"] {
@@ -565,32 +701,89 @@ mod tests {
 
     #[test]
     fn tick_labels_are_round_signed_and_superscripted() {
-        let axis = Axis::new(-0.3, 0.25, false, 0.0);
+        let axis = Axis::with_steps(-0.3, 0.25, false, 0.0, false);
         let labels: Vec<String> = axis.major.iter().map(|&v| axis.label(v)).collect();
         assert_eq!(labels, ["−0.4", "−0.2", "0", "0.2", "0.4"]);
-        let axis = Axis::new(2e-4, 3e3, true, 0.0);
+        let axis = Axis::with_steps(2e-4, 3e3, true, 0.0, false);
         assert_eq!((axis.lo, axis.hi), (1e-4, 1e4));
         assert_eq!(axis.major.len(), 9);
         assert_eq!(axis.minor.len(), 8 * 8);
         assert_eq!(axis.label(1e-4), "10⁻⁴");
         assert_eq!(axis.label(1e3), "10³");
         // Over 18 decades every third is labelled and the others are minor.
-        let axis = Axis::new(1e-9, 1e9, true, 0.0);
+        let axis = Axis::with_steps(1e-9, 1e9, true, 0.0, false);
         assert_eq!((axis.major.len(), axis.minor.len()), (7, 12));
     }
 
     #[test]
     fn the_y_margin_keeps_extreme_values_off_the_frame_and_x_starts_at_the_data() {
-        let y = Axis::new(7.0, 9.0, false, Y_MARGIN);
+        let y = Axis::with_steps(7.0, 9.0, false, Y_MARGIN, false);
         assert_eq!((y.lo, y.hi), (6.5, 9.5));
-        let x = Axis::new(0.0, 5.0, false, 0.0);
+        let x = Axis::with_steps(0.0, 5.0, false, 0.0, false);
         assert_eq!((x.lo, x.hi), (0.0, 5.0));
         // A log axis spans the data's decades, no more.
-        let y = Axis::new(1.0, 40.0, true, Y_MARGIN);
+        let y = Axis::with_steps(1.0, 40.0, true, Y_MARGIN, false);
         assert_eq!((y.lo, y.hi), (1.0, 100.0));
         // A constant series gets a range around it.
-        let y = Axis::new(3.0, 3.0, false, Y_MARGIN);
+        let y = Axis::with_steps(3.0, 3.0, false, Y_MARGIN, false);
         assert!(y.lo < 3.0 && y.hi > 3.0, "{y:?}");
+    }
+
+    #[test]
+    fn a_file_of_several_runs_is_refused_unless_grouped_and_counts_get_whole_ticks() {
+        let dir = tempfile::tempdir().unwrap();
+        let ts = dir.path().join("timeseries.csv");
+        std::fs::write(
+            &ts,
+            "run_id,t_s,domain_count\n1,0,9\n1,1,7\n1,2,6\n2,0,8\n2,1,7\n2,2,5\n",
+        )
+        .unwrap();
+        let out = dir.path().join("x.svg");
+        match cli(std::slice::from_ref(&ts), &out, &PlotOptions::default()) {
+            Err(ToolError::Usage(m)) => {
+                assert!(
+                    m.contains("--group-by run_id") && m.contains("line 5"),
+                    "{m}"
+                )
+            }
+            other => panic!("{other:?}"),
+        }
+        // Without an id column, x going backwards gives it away.
+        let mixed = dir.path().join("mixed.csv");
+        std::fs::write(&mixed, "t_s,domain_count\n0,9\n1,7\n0,8\n").unwrap();
+        match cli(std::slice::from_ref(&mixed), &out, &PlotOptions::default()) {
+            Err(ToolError::Usage(m)) => assert!(m.contains("goes backwards"), "{m}"),
+            other => panic!("{other:?}"),
+        }
+        let opts = PlotOptions {
+            group_by: Some("run_id".into()),
+            ..Default::default()
+        };
+        let read = read_series(&ts, &opts).unwrap();
+        assert_eq!(read.groups.len(), 2);
+        assert_eq!(
+            read.groups[1],
+            ("2".to_string(), vec![(0.0, 8.0), (1.0, 7.0), (2.0, 5.0)])
+        );
+        cli(std::slice::from_ref(&ts), &out, &opts).unwrap();
+        let text = std::fs::read_to_string(&out).unwrap();
+        assert_eq!(data_polylines(&text, 3), vec![3, 3]);
+        assert!(text.contains("run_id 2"), "legend");
+        // Counts 5 … 9: whole-number ticks, never 6.5.
+        let axis = Axis::with_steps(5.0, 9.0, false, Y_MARGIN, is_count("domain_count_mean"));
+        assert!(
+            axis.major.iter().all(|v| v.fract() == 0.0),
+            "{:?}",
+            axis.major
+        );
+        let plain = Axis::with_steps(5.0, 9.0, false, Y_MARGIN, false);
+        assert!(
+            plain.major.iter().any(|v| v.fract() != 0.0),
+            "{:?}",
+            plain.major
+        );
+        assert_eq!(axis_title("t_s"), "t (s)");
+        assert_eq!(axis_title("perimeter_R_mean"), "perimeter_R_mean (R)");
     }
 
     #[test]

@@ -1,0 +1,321 @@
+//! The envelope figure of a sweep as an SVG file (`raftsweep plot`), the dashboard's
+//! figure for papers: per cell the mean of a metric across seeds with a shaded band
+//! (min–max, or mean ± std) over time, and measured values as markers.
+//!
+//! The time axis is linear or "symlog": u = asinh(t / t₁) with t₁ the first positive
+//! time, linear below t₁ and logarithmic above, so t = 0 stays on the axis (a log axis
+//! would drop it). Ticks at 0 and whole decades. Rejected: a plain log axis with t = 0
+//! moved to the first output time, which draws a point where nothing was computed.
+
+use crate::ToolError;
+use crate::plot::{
+    Axis, COLOURS, GRID, HEIGHT, INK, MINOR_GRID, Ticked, WIDTH, Y_MARGIN, axis_title, font,
+    is_count, superscript,
+};
+use plotters::coord::types::RangedCoordf64;
+use plotters::prelude::*;
+
+/// One cell: its legend label and, per output time, the mean and the band.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CellBand {
+    pub label: String,
+    pub t_s: Vec<f64>,
+    pub mean: Vec<f64>,
+    pub low: Vec<f64>,
+    pub high: Vec<f64>,
+}
+
+/// Measured values with one legend entry.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Markers {
+    pub label: String,
+    pub points: Vec<(f64, f64)>,
+}
+
+/// What to draw.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Figure {
+    /// The metric (a time-series column): the y axis's title and unit, and whether its
+    /// ticks are whole numbers.
+    pub metric: String,
+    /// What the band is, for the legend: `min–max` or `mean ± std`.
+    pub band: String,
+    pub symlog_t: bool,
+    pub title: Option<String>,
+    pub cells: Vec<CellBand>,
+    pub markers: Vec<Markers>,
+}
+
+/// The symlog time axis: u = asinh(t / t₁).
+#[derive(Clone, Copy, Debug)]
+struct Symlog {
+    t1: f64,
+}
+
+impl Symlog {
+    fn fwd(self, t: f64) -> f64 {
+        (t / self.t1).asinh()
+    }
+
+    fn inv(self, u: f64) -> f64 {
+        self.t1 * u.sinh()
+    }
+
+    /// The axis over [0 or t_min, t_max] in u, ticks at 0 and at whole decades.
+    fn axis(self, t_min: f64, t_max: f64) -> Axis {
+        let e0 = (self.t1.log10() - 1e-9).floor() as i32;
+        let e1 = (t_max.log10() - 1e-9).ceil() as i32;
+        let mut major: Vec<f64> = Vec::new();
+        if t_min <= 0.0 {
+            major.push(0.0);
+        }
+        major.extend((e0..=e1).map(|e| self.fwd(10f64.powi(e))));
+        Axis {
+            lo: self.fwd(t_min.min(0.0)),
+            hi: self.fwd(10f64.powi(e1)),
+            log: false,
+            major,
+            minor: (e0..e1)
+                .flat_map(|e| (2..10).map(move |m| self.fwd(f64::from(m) * 10f64.powi(e))))
+                .collect(),
+        }
+    }
+
+    fn label(self, u: f64) -> String {
+        let t = self.inv(u);
+        if t.abs() < self.t1 * 1e-6 {
+            "0".into()
+        } else {
+            format!("10{}", superscript(t.log10().round() as i32))
+        }
+    }
+}
+
+/// The figure as an SVG document. Fails when no cell has a point to draw.
+pub fn svg(fig: &Figure) -> Result<String, ToolError> {
+    let all_t = fig.cells.iter().flat_map(|c| c.t_s.iter().copied()).chain(
+        fig.markers
+            .iter()
+            .flat_map(|m| m.points.iter().map(|p| p.0)),
+    );
+    let (t0, t1) = all_t.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), t| {
+        (a.min(t), b.max(t))
+    });
+    if !t0.is_finite() {
+        return Err(ToolError::Io(format!(
+            "no statistics of {} to plot yet (no run has reported an output)",
+            fig.metric
+        )));
+    }
+    let ys = fig
+        .cells
+        .iter()
+        .flat_map(|c| c.low.iter().chain(&c.high).chain(&c.mean).copied())
+        .chain(
+            fig.markers
+                .iter()
+                .flat_map(|m| m.points.iter().map(|p| p.1)),
+        )
+        .filter(|y| y.is_finite());
+    let (y0, y1) = ys.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), y| {
+        (a.min(y), b.max(y))
+    });
+    let integer = is_count(&fig.metric);
+    let ay = Axis::with_steps(
+        y0.min(if integer { 0.0 } else { y0 }),
+        y1,
+        false,
+        Y_MARGIN,
+        integer,
+    );
+    let first_positive = fig
+        .cells
+        .iter()
+        .flat_map(|c| c.t_s.iter().copied())
+        .filter(|t| *t > 0.0)
+        .fold(f64::INFINITY, f64::min);
+    let symlog =
+        (fig.symlog_t && first_positive.is_finite()).then_some(Symlog { t1: first_positive });
+    let (ax, xt): (Axis, Box<dyn Fn(f64) -> f64>) = match symlog {
+        Some(s) => (s.axis(t0, t1), Box::new(move |t| s.fwd(t))),
+        None => (Axis::with_steps(t0, t1, false, 0.0, false), Box::new(|t| t)),
+    };
+    let x_label = |u: &f64| match symlog {
+        Some(s) => s.label(*u),
+        None => ax.label(*u),
+    };
+    let y_label = |v: &f64| ay.label(*v);
+    let mut text = String::new();
+    {
+        let root = SVGBackend::with_string(&mut text, (WIDTH, HEIGHT)).into_drawing_area();
+        let err = |e: DrawingAreaErrorKind<std::io::Error>| {
+            ToolError::Io(format!("drawing the figure: {e}"))
+        };
+        root.fill(&WHITE).map_err(err)?;
+        let mut builder = ChartBuilder::on(&root);
+        builder
+            .margin_top(if fig.title.is_some() { 8 } else { 22 })
+            .margin_right(36)
+            .margin_left(12)
+            .margin_bottom(8)
+            .x_label_area_size(48)
+            .y_label_area_size(68);
+        if let Some(title) = &fig.title {
+            builder.caption(title, font(16.0).style(FontStyle::Bold));
+        }
+        let mut chart = builder
+            .build_cartesian_2d(
+                Ticked::new(RangedCoordf64::from(ax.lo..ax.hi), &ax),
+                Ticked::new(RangedCoordf64::from(ay.lo..ay.hi), &ay),
+            )
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .bold_line_style(GRID)
+            .light_line_style(MINOR_GRID)
+            .axis_style(INK)
+            .label_style(font(13.0).color(&INK))
+            .axis_desc_style(font(14.0).color(&INK))
+            .x_desc(if symlog.is_some() {
+                "t (s), linear below the first output time, logarithmic above"
+            } else {
+                "t (s)"
+            })
+            .y_desc(axis_title(&fig.metric))
+            .x_label_formatter(&x_label)
+            .y_label_formatter(&y_label)
+            .draw()
+            .map_err(err)?;
+        for (k, cell) in fig.cells.iter().enumerate() {
+            let colour = COLOURS[k % COLOURS.len()];
+            let n = cell.t_s.len();
+            if n == 0 {
+                continue;
+            }
+            let outline: Vec<(f64, f64)> = (0..n)
+                .map(|i| (xt(cell.t_s[i]), cell.high[i]))
+                .chain((0..n).rev().map(|i| (xt(cell.t_s[i]), cell.low[i])))
+                .collect();
+            chart
+                .draw_series(std::iter::once(Polygon::new(
+                    outline,
+                    colour.mix(0.18).filled(),
+                )))
+                .map_err(err)?;
+            let line = chart
+                .draw_series(LineSeries::new(
+                    (0..n).map(|i| (xt(cell.t_s[i]), cell.mean[i])),
+                    colour.stroke_width(2),
+                ))
+                .map_err(err)?;
+            let label = format!("{} (mean, {} band)", cell.label, fig.band);
+            line.label(label).legend(move |(x, y)| {
+                Rectangle::new([(x, y - 5), (x + 22, y + 5)], colour.mix(0.18).filled())
+            });
+        }
+        for (k, m) in fig.markers.iter().enumerate() {
+            let colour = [
+                BLACK,
+                RGBColor(0x6a, 0x1b, 0x9a),
+                RGBColor(0x00, 0x69, 0x5c),
+            ][k % 3];
+            let points = chart
+                .draw_series(
+                    m.points
+                        .iter()
+                        .map(|&(t, v)| Circle::new((xt(t), v), 4, colour.stroke_width(2))),
+                )
+                .map_err(err)?;
+            points
+                .label(m.label.as_str())
+                .legend(move |(x, y)| Circle::new((x + 11, y), 4, colour.stroke_width(2)));
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .margin(10)
+            .background_style(WHITE.mix(0.85))
+            .border_style(RGBColor(0xcc, 0xcc, 0xcc))
+            .label_font(font(13.0).color(&INK))
+            .draw()
+            .map_err(err)?;
+        root.present().map_err(err)?;
+    }
+    Ok(text)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn figure(symlog: bool) -> Figure {
+        Figure {
+            metric: "domain_count".into(),
+            band: "min–max".into(),
+            symlog_t: symlog,
+            title: None,
+            cells: vec![
+                CellBand {
+                    label: "η_lo = 1e-8 Pa·s·m".into(),
+                    t_s: vec![0.0, 0.001, 0.01, 0.1, 1.0],
+                    mean: vec![40.0, 30.0, 20.5, 10.0, 6.5],
+                    low: vec![38.0, 28.0, 19.0, 9.0, 5.0],
+                    high: vec![42.0, 33.0, 22.0, 11.0, 8.0],
+                },
+                CellBand {
+                    label: "η_lo = 5e-8 Pa·s·m".into(),
+                    t_s: vec![0.0, 0.001, 0.01, 0.1, 1.0],
+                    mean: vec![41.0, 29.0, 18.0, 9.0, 5.5],
+                    low: vec![40.0, 27.0, 17.0, 8.0, 5.0],
+                    high: vec![43.0, 31.0, 20.0, 10.0, 6.0],
+                },
+            ],
+            markers: vec![Markers {
+                label: "observed: vesicle 1".into(),
+                points: vec![(0.01, 21.0), (1.0, 9.0)],
+            }],
+        }
+    }
+
+    #[test]
+    fn a_band_and_a_mean_per_cell_markers_per_label_and_t_zero_on_the_symlog_axis() {
+        let text = svg(&figure(true)).unwrap();
+        assert!(text.starts_with("<svg"));
+        // One filled polygon per cell (the band) and the legend's entries.
+        assert_eq!(text.matches("<polygon").count(), 2, "bands");
+        assert!(text.contains("η_lo = 5e-8 Pa·s·m (mean, min–max band)"));
+        assert!(text.contains("observed: vesicle 1"));
+        // t = 0 is labelled, and decades 10⁻³ … 10⁰.
+        for label in [">0<", "10⁻³", "10⁻²", "10⁻¹", "10⁰"] {
+            assert!(text.replace('\n', "").contains(label), "missing {label}");
+        }
+        // Counts get whole-number ticks only.
+        assert!(!text.contains(">2.5<") && !text.contains(">7.5<"));
+    }
+
+    #[test]
+    fn the_symlog_axis_is_linear_below_the_first_time_and_logarithmic_above() {
+        let s = Symlog { t1: 1e-3 };
+        assert_eq!(s.fwd(0.0), 0.0);
+        assert!((s.inv(s.fwd(0.37)) - 0.37).abs() < 1e-12);
+        // Above t₁ a decade is a fixed step of u (ln 10), below it u is about t/t₁.
+        let step = s.fwd(1.0) - s.fwd(0.1);
+        assert!((step - 10f64.ln()).abs() < 1e-3, "{step}");
+        assert!((s.fwd(1e-5) - 1e-2).abs() < 1e-6);
+        let axis = s.axis(0.0, 4000.0);
+        assert_eq!(axis.major[0], 0.0);
+        assert_eq!(s.label(axis.major[0]), "0");
+        assert_eq!(s.label(*axis.major.last().unwrap()), "10⁴");
+    }
+
+    #[test]
+    fn nothing_to_draw_is_an_error_naming_the_metric() {
+        let mut f = figure(false);
+        f.cells.clear();
+        f.markers.clear();
+        match svg(&f) {
+            Err(ToolError::Io(m)) => assert!(m.contains("domain_count"), "{m}"),
+            other => panic!("{other:?}"),
+        }
+    }
+}
