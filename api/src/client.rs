@@ -243,6 +243,81 @@ impl Client {
         self.get(&format!("/sweeps/{id}/stats")).await
     }
 
+    /// The statistics of `metrics` only (comma-joined into `?metric=`).
+    pub async fn stats_of(&self, id: i64, metrics: &[&str]) -> Result<SweepStats, ClientError> {
+        let resp = self
+            .http
+            .get(self.url(&format!("/sweeps/{id}/stats")))
+            .query(&[("metric", metrics.join(","))])
+            .send()
+            .await?;
+        Self::decode(resp).await
+    }
+
+    // ---- observations ----
+
+    /// Posts measured values: `body` is CSV (`csv = true`) or a JSON array; with
+    /// `replace`, the sweep's observations are deleted first.
+    pub async fn post_observations(
+        &self,
+        id: i64,
+        body: String,
+        csv: bool,
+        replace: bool,
+    ) -> Result<ObservationsChanged, ClientError> {
+        let resp = self
+            .http
+            .post(self.url(&format!("/sweeps/{id}/observations")))
+            .query(&[("replace", replace)])
+            .header(
+                "Content-Type",
+                if csv { "text/csv" } else { "application/json" },
+            )
+            .body(body)
+            .send()
+            .await?;
+        Self::decode(resp).await
+    }
+
+    pub async fn observations(&self, id: i64) -> Result<ObservationList, ClientError> {
+        self.get(&format!("/sweeps/{id}/observations")).await
+    }
+
+    /// Deletes the sweep's observations (only `label`'s, if given).
+    pub async fn delete_observations(
+        &self,
+        id: i64,
+        label: Option<&str>,
+    ) -> Result<ObservationsChanged, ClientError> {
+        let mut req = self
+            .http
+            .delete(self.url(&format!("/sweeps/{id}/observations")));
+        if let Some(l) = label {
+            req = req.query(&[("label", l)]);
+        }
+        Self::decode(req.send().await?).await
+    }
+
+    /// The observations of `metric` against the envelope (of `cell` only, if given).
+    pub async fn envelope(
+        &self,
+        id: i64,
+        metric: &str,
+        cell: Option<&str>,
+    ) -> Result<Envelope, ClientError> {
+        let mut q = vec![("metric", metric)];
+        if let Some(c) = cell {
+            q.push(("cell_id", c));
+        }
+        let resp = self
+            .http
+            .get(self.url(&format!("/sweeps/{id}/envelope")))
+            .query(&q)
+            .send()
+            .await?;
+        Self::decode(resp).await
+    }
+
     /// A CSV download as a streaming response (read it with `chunk()`).
     pub async fn download(
         &self,

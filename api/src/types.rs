@@ -5,7 +5,7 @@
 
 use crate::spec::{Cell, Sweep};
 use raftsweep_contract::Sample;
-use raftsweep_contract::config::RunConfig;
+use raftsweep_contract::config::{Model, RunConfig};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
@@ -217,9 +217,18 @@ pub struct SweepSummary {
     pub name: String,
     pub state: SweepState,
     pub created_at: String,
+    /// The composition's preset name (`1:1:15`, `1:2:25`) or `explicit`.
+    pub composition: String,
+    /// `nsch` or `ch`.
+    #[schema(value_type = String)]
+    pub model: Model,
+    /// Background mesh level of the sweep's runs.
+    pub level: u32,
     pub runs: u64,
     pub counts: StateCounts,
     pub progress: f64,
+    /// As in [`SweepView::eta_s`].
+    pub eta_s: Option<f64>,
 }
 
 /// A page of a listing; pass `next_cursor` as `?cursor=` for the next page.
@@ -369,6 +378,9 @@ pub struct RunSummaryView {
     pub line_tension_pn: f64,
     pub progress: Progress,
     pub attempts_used: u32,
+    /// The domain count (l_o + l_d) of the current attempt's latest output; `null`
+    /// before its first.
+    pub domain_count: Option<u64>,
     pub error: Option<String>,
 }
 
@@ -428,6 +440,97 @@ pub struct SweepStats {
     pub sweep_id: i64,
     pub metrics: Vec<String>,
     pub cells: Vec<CellStats>,
+}
+
+// ---- observations and the envelope ----
+
+/// One measured value, as posted to `POST /sweeps/{id}/observations` (a JSON array of
+/// these, or CSV with the same column names).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct NewObservation {
+    /// Time since the quench, in s.
+    pub t_s: f64,
+    /// A time-series metric (`domain_count`, `perimeter_R`, …).
+    pub metric: String,
+    pub value: f64,
+    /// The cell the measurement belongs to; without it, it is compared with every cell.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cell_id: Option<String>,
+    /// A free label, e.g. one per vesicle.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub label: Option<String>,
+}
+
+/// A stored observation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct Observation {
+    pub id: i64,
+    pub t_s: f64,
+    pub metric: String,
+    pub value: f64,
+    pub cell_id: Option<String>,
+    pub label: Option<String>,
+}
+
+/// `GET /sweeps/{id}/observations`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct ObservationList {
+    pub sweep_id: i64,
+    pub observations: Vec<Observation>,
+}
+
+/// Reply to `POST` (rows stored; with `?replace=true`, rows deleted first) and
+/// `DELETE` (rows deleted) of `/sweeps/{id}/observations`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct ObservationsChanged {
+    pub sweep_id: i64,
+    pub stored: u64,
+    pub deleted: u64,
+}
+
+/// One observation against one cell's cross-seed statistics at its time.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct EnvelopeRow {
+    pub observation_id: i64,
+    pub t_s: f64,
+    pub value: f64,
+    pub label: Option<String>,
+    /// The cell compared with.
+    pub cell_id: String,
+    /// Seeds behind the statistics (the fewer of the two output times interpolated).
+    pub n_seeds: u64,
+    /// `null` when t_s lies outside the computed output times.
+    pub min: Option<f64>,
+    pub mean: Option<f64>,
+    pub max: Option<f64>,
+    /// min ≤ value ≤ max; `null` when not compared.
+    pub inside: Option<bool>,
+}
+
+/// How many compared observations lie inside [min, max].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct InsideFraction {
+    /// The label or cell this counts (`null`: the observations without a label).
+    pub key: Option<String>,
+    pub compared: u64,
+    pub inside: u64,
+    /// inside / compared; `null` when nothing was compared.
+    pub fraction: Option<f64>,
+}
+
+/// `GET /sweeps/{id}/envelope`: each observation of a metric against the cross-seed
+/// [min, max] of its cell(s) — the figure of merit of the published comparison.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct Envelope {
+    pub sweep_id: i64,
+    pub metric: String,
+    /// The rule that places statistics between output times.
+    pub interpolation: String,
+    pub rows: Vec<EnvelopeRow>,
+    /// Over every row (key `null`).
+    pub overall: InsideFraction,
+    pub by_label: Vec<InsideFraction>,
+    pub by_cell: Vec<InsideFraction>,
 }
 
 // ---- worker protocol ----

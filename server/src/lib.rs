@@ -2,7 +2,9 @@
 //!
 //! - [`config`]: the CLI / environment configuration.
 //! - [`startup`]: [`startup::Application`] (bind, migrate, serve) and the router.
-//! - [`routes`]: one module per resource (`sweeps`, `runs`, `workers`, `exports`, `ops`).
+//! - [`routes`]: one module per resource (`sweeps`, `runs`, `workers`, `exports`,
+//!   `observations`, `ops`).
+//! - [`dashboard`]: the web pages at `/`, with their assets embedded in the binary.
 //! - [`domain`]: the rules (lease tokens, state transitions, backoff, progress,
 //!   statistics) without HTTP or SQL.
 //! - [`store`]: one function per SQL statement; the caller owns the transaction.
@@ -17,6 +19,7 @@
 pub mod config;
 pub mod console;
 pub mod csv_out;
+pub mod dashboard;
 pub mod domain;
 pub mod error;
 pub mod extract;

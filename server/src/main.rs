@@ -86,8 +86,9 @@ async fn serve(config: ServerConfig, spec: Option<SpecFile>) -> Result<(), Vec<S
         url = %app.url(),
         db = %db,
         local_workers = slots,
-        "raftsweep-server listening on {}",
-        app.url()
+        "raftsweep-server listening on {}; dashboard at {}/",
+        app.url(),
+        app.local_url()
     );
     let state = app.state();
     let stop_serving = app.shutdown_token();

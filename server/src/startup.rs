@@ -3,6 +3,7 @@
 //! [`Application::run_until_stopped`] serves until the shutdown token is cancelled.
 
 use crate::config::ServerConfig;
+use crate::dashboard;
 use crate::error::{ApiError, problem_response};
 use crate::openapi;
 use crate::routes;
@@ -104,10 +105,12 @@ pub fn api_router(state: AppState) -> Router {
         .merge(routes::runs::router())
         .merge(routes::workers::router())
         .merge(routes::exports::router())
+        .merge(routes::observations::router())
         .merge(openapi::router());
     Router::new()
         .nest(raftsweep_api::API_PREFIX, api)
         .merge(routes::ops::router())
+        .merge(dashboard::router())
         .fallback(not_found)
         .method_not_allowed_fallback(method_not_allowed)
         .layer(middleware::from_fn_with_state(state.clone(), count_replies))

@@ -10,7 +10,7 @@ use super::from_json;
 use crate::csv_out::{self, CellColumns, ChunkWriter, Disconnected, TEXT_CSV};
 use crate::domain::stats::StatsFold;
 use crate::error::ApiError;
-use crate::extract::AppPath;
+use crate::extract::{AppPath, AppQuery};
 use crate::state::AppState;
 use crate::store;
 use crate::store::cells::CellRow;
@@ -58,7 +58,10 @@ fn cell_columns(cells: &[CellRow]) -> Result<HashMap<i64, CellColumns>, ApiError
 }
 
 /// Folds the statistics of sweep `id` in one read transaction.
-async fn compute_stats(state: &AppState, id: i64) -> Result<(SweepStats, Vec<CellRow>), ApiError> {
+pub(crate) async fn compute_stats(
+    state: &AppState,
+    id: i64,
+) -> Result<(SweepStats, Vec<CellRow>), ApiError> {
     let mut tx = state.db.reader.begin().await?;
     let cells = sweep_cells(&mut tx, id).await?;
     let counts: HashMap<i64, (i64, i64)> = store::cells::cell_run_counts(&mut tx, id)
@@ -112,21 +115,62 @@ async fn compute_stats(state: &AppState, id: i64) -> Result<(SweepStats, Vec<Cel
 /// over the current attempts of running and succeeded runs (live while the sweep runs).
 #[utoipa::path(
     get, path = "/api/v1/sweeps/{id}/stats", tag = "exports",
-    params(("id" = i64, Path, description = "Sweep id")),
+    params(("id" = i64, Path, description = "Sweep id"), StatsQuery),
     responses(
         (status = 200, body = SweepStats),
         (status = 404, body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Unknown metric", body = Problem, content_type = "application/problem+json"),
     )
 )]
 pub async fn get_stats(
     State(state): State<AppState>,
     AppPath(id): AppPath<i64>,
+    AppQuery(q): AppQuery<StatsQuery>,
 ) -> Result<axum::Json<SweepStats>, ApiError> {
-    Ok(axum::Json(compute_stats(&state, id).await?.0))
+    let keep = q.metrics()?;
+    let mut stats = compute_stats(&state, id).await?.0;
+    if let Some(keep) = keep {
+        for cell in &mut stats.cells {
+            for p in &mut cell.points {
+                p.metrics.retain(|m, _| keep.contains(&m.as_str()));
+            }
+        }
+    }
+    Ok(axum::Json(stats))
+}
+
+/// `GET /sweeps/{id}/stats?metric=…`.
+#[derive(Debug, Default, serde::Deserialize, utoipa::IntoParams)]
+pub struct StatsQuery {
+    /// Only these metrics in each point (comma-separated, e.g. `domain_count,perimeter_r`);
+    /// `metrics` still lists every one. A figure of one metric needs a twentieth of the
+    /// bytes.
+    pub metric: Option<String>,
+}
+
+impl StatsQuery {
+    /// The metrics asked for, each checked; `None` for all.
+    fn metrics(&self) -> Result<Option<Vec<&'static str>>, ApiError> {
+        let Some(list) = self.metric.as_deref().filter(|s| !s.is_empty()) else {
+            return Ok(None);
+        };
+        let all = columns::metrics();
+        list.split(',')
+            .map(|m| {
+                all.iter().copied().find(|a| *a == m.trim()).ok_or_else(|| {
+                    ApiError::field(
+                        "metric",
+                        format!("unknown metric {m:?}; one of: {}", all.join(", ")),
+                    )
+                })
+            })
+            .collect::<Result<Vec<_>, _>>()
+            .map(Some)
+    }
 }
 
 /// A CSV attachment reply.
-fn csv_response(body: Body, sweep_id: i64, file: &str) -> Response {
+pub(crate) fn csv_response(body: Body, sweep_id: i64, file: &str) -> Response {
     let mut resp = body.into_response();
     let h = resp.headers_mut();
     h.insert(header::CONTENT_TYPE, HeaderValue::from_static(TEXT_CSV));

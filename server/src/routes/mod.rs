@@ -4,6 +4,7 @@
 //! and map the rows to [`raftsweep_api::types`].
 
 pub mod exports;
+pub mod observations;
 pub mod ops;
 pub mod runs;
 pub mod sweeps;

@@ -203,14 +203,19 @@ pub async fn list_sweeps(
     };
     let mut items = Vec::with_capacity(heads.len());
     for h in heads {
-        let tally = read_tally(&mut tx, h.id, false).await?;
+        let tally = read_tally(&mut tx, h.id, true).await?;
+        let normalized: Sweep = from_json("normalized sweep", &h.normalized_json)?;
         items.push(SweepSummary {
             id: h.id,
             name: h.name,
             state: h.state,
             created_at: rfc3339(h.created_at_ms),
+            composition: normalized.composition.name,
+            model: normalized.solver.model,
+            level: normalized.solver.level,
             runs: tally.counts.total(),
             progress: tally.progress(),
+            eta_s: tally.eta_s(),
             counts: tally.counts,
         });
     }
@@ -490,6 +495,7 @@ pub async fn list_sweep_runs(
                     wall_s: r.wall_s,
                 },
                 attempts_used: r.attempts_used.max(0) as u32,
+                domain_count: r.domain_count.map(store::from_db),
                 error: r.error,
             })
         })

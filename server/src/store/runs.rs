@@ -367,10 +367,12 @@ pub struct RunListRow {
     pub steps: i64,
     pub wall_s: f64,
     pub attempts_used: i64,
+    pub domain_count: Option<i64>,
     pub error: Option<String>,
 }
 
-/// Runs of a sweep by id after `after`, optionally of one state.
+/// Runs of a sweep by id after `after`, optionally of one state, each with the domain
+/// count of its current attempt's latest output.
 pub async fn list_runs(
     conn: &mut SqliteConnection,
     sweep_id: i64,
@@ -381,6 +383,9 @@ pub async fn list_runs(
     sqlx::query_as(
         "SELECT r.id, c.cell_key, r.seed, r.state, c.eta_lo_pa_s_m, c.eta_ld_pa_s_m,
                 c.line_tension_pn, r.t_s, r.t_final_s, r.steps, r.wall_s, r.attempts_used,
+                (SELECT s.domain_count FROM samples s
+                 WHERE s.run_id = r.id AND s.attempt = r.current_attempt
+                 ORDER BY s.output_index DESC LIMIT 1) AS domain_count,
                 r.error
          FROM runs r JOIN cells c ON c.id = r.cell_id
          WHERE r.sweep_id = ?1 AND (?2 IS NULL OR r.state = ?2) AND r.id > ?3

@@ -37,6 +37,7 @@ pub struct SweepHead {
     #[sqlx(try_from = "String")]
     pub state: SweepState,
     pub created_at_ms: i64,
+    pub normalized_json: String,
 }
 
 /// Inserts an active sweep; its id.
@@ -99,7 +100,7 @@ pub async fn list_sweeps(
     limit: u32,
 ) -> sqlx::Result<Vec<SweepHead>> {
     sqlx::query_as(
-        "SELECT id, name, state, created_at_ms FROM sweeps
+        "SELECT id, name, state, created_at_ms, normalized_json FROM sweeps
          WHERE ?1 IS NULL OR id < ?1
          ORDER BY id DESC LIMIT ?2",
     )

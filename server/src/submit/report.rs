@@ -17,6 +17,11 @@ pub fn sweep_url(base: &str, id: i64) -> String {
     format!("{base}{API_PREFIX}/sweeps/{id}")
 }
 
+/// The sweep's dashboard page, `http://ADDR/sweeps/ID`.
+pub fn page_url(base: &str, id: i64) -> String {
+    format!("{base}/sweeps/{id}")
+}
+
 /// The CLI prefix for the server at `base` (with `--server` unless it is the default).
 fn cli(base: &str) -> String {
     if base == CLI_DEFAULT_SERVER {
@@ -67,6 +72,7 @@ pub fn created(sweep: &SweepView, base: &str, local_workers: usize) -> String {
         sweep.cells,
         sweep_url(base, sweep.id)
     );
+    out += &format!("watch it in a browser: {}\n", page_url(base, sweep.id));
     for w in &sweep.warnings {
         out += &format!("warning: {w}\n");
     }
@@ -102,6 +108,7 @@ pub fn finished(sweep: &SweepView, base: &str, took: Duration) -> String {
             sweep_url(base, id)
         );
     }
+    out += &format!("the figure: {}\n", page_url(base, id));
     out += &format!("the sweep: {}\n", sweep_url(base, id));
     out += "its CSVs (stats: per cell and output time; results: per run; timeseries: per run \
             and output time):\n";
@@ -196,6 +203,7 @@ mod tests {
             "{text}"
         );
         assert!(text.contains("the sweep: http://127.0.0.1:8080/api/v1/sweeps/7\n"));
+        assert!(text.contains("the figure: http://127.0.0.1:8080/sweeps/7\n"));
         assert!(text.contains(
             "  cargo run --release --bin raftsweep -- download 7 --what stats --out stats.csv\n"
         ));

@@ -7,6 +7,7 @@ mod exports;
 mod helpers;
 mod lifecycle;
 mod migrations;
+mod observations;
 mod ops;
 mod sweeps;
 mod worker_protocol;

@@ -105,10 +105,12 @@ async fn a_database_at_migration_0001_with_samples_is_upgraded_on_start_and_stil
     drop(conn);
     pool.close().await;
 
-    // A server on the old file applies 0002 before it serves.
+    // A server on the old file applies 0002 (and every later one) before it serves.
     let app = spawn_on(ServerConfig::for_tests(&old_db), dir).await;
     let db = &app.state.db.reader;
-    assert_eq!(latest_migration(db).await, 2);
+    let embedded = raftsweep_server::store::MIGRATOR.iter().count() as i64;
+    assert!(embedded >= 3);
+    assert_eq!(latest_migration(db).await, embedded);
     let table = samples_table(db).await;
     assert_eq!(table.len(), 16 + FLOW_COLUMNS.len());
     for ((name, ty), col) in FLOW_COLUMNS.iter().zip(&table[16..]) {

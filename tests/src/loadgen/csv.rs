@@ -125,6 +125,37 @@ pub async fn run(cfg: &Config) -> anyhow::Result<CsvPhaseResult> {
     })
 }
 
+/// Claims every queued run of the server with `uploaders` simulated workers and
+/// completes each with `per_run` synthetic outputs (t = 0, 1, … s), in batches of
+/// `batch`: a big finished sweep in seconds, for tests that need one. The rows stored.
+pub async fn fill_with_synthetic_samples(
+    client: &Client,
+    per_run: u32,
+    batch: usize,
+    uploaders: usize,
+) -> anyhow::Result<u64> {
+    let mut tasks = Vec::new();
+    for i in 0..uploaders.max(1) {
+        let client = client.clone();
+        tasks.push(tokio::spawn(async move {
+            bulk_uploader(i, &client, per_run, batch.max(1)).await
+        }));
+    }
+    let mut rows = 0;
+    for t in tasks {
+        let tally = t.await.context("an uploader panicked")?;
+        if tally.errors.count > 0 {
+            anyhow::bail!(
+                "uploading synthetic samples: {} errors: {}",
+                tally.errors.count,
+                tally.errors.first.join("; ")
+            );
+        }
+        rows += tally.rows;
+    }
+    Ok(rows)
+}
+
 /// Claims runs until none is left; uploads each run's outputs in batches, then
 /// completes it.
 async fn bulk_uploader(i: usize, client: &Client, per_run: u32, batch: usize) -> UploaderTally {

@@ -1,0 +1,601 @@
+// raftsweep dashboard: the pages at /, /sweeps/{id} and /runs/{id}, drawn from the JSON
+// API under /api/v1. No build step and no dependencies but the vendored uPlot.
+//
+// window.raftsweep holds what the page shows (the figure's series, the runs table),
+// so a browser test or a user at the console can read the plotted numbers.
+'use strict';
+(() => {
+  const API = '/api/v1';
+  const REFRESH_MS = 3000;
+  const PALETTE = ['#1f77b4', '#d62728', '#2ca02c', '#9467bd', '#ff7f0e', '#17becf',
+    '#8c564b', '#e377c2', '#7f7f7f', '#bcbd22'];
+  // Counts: drawn as steps, with integer ticks.
+  const INTEGER_METRICS = new Set(['step', 'rejected_steps', 'domains_lo', 'domains_ld',
+    'domain_count', 'krylov_iters', 'stokes_solves', 'stokes_iters']);
+  const UNITS = {
+    t_s: 's', dt_s: 's', perimeter_R: 'R', isoline_length_R: 'R', wall_s: 's',
+    max_speed_um_s: 'µm/s', kinetic_energy: 'E₀', energy_ch: 'E₀', energy_total: 'E₀',
+  };
+  const INT_INCRS = [1, 2, 5, 10, 20, 50, 100, 200, 500, 1e3, 2e3, 5e3, 1e4, 2e4, 5e4, 1e5, 1e6];
+  const STATES = ['queued', 'running', 'retry_wait', 'succeeded', 'failed', 'cancelled'];
+
+  const page = { timer: null };
+  window.raftsweep = page;
+
+  // ---- small helpers ----
+
+  function el(tag, attrs, ...kids) {
+    const e = document.createElement(tag);
+    for (const [k, v] of Object.entries(attrs || {})) {
+      if (v == null || v === false) continue;
+      if (k === 'class') e.className = v;
+      else if (k.startsWith('on')) e.addEventListener(k.slice(2), v);
+      else if (k === 'dataset') Object.assign(e.dataset, v);
+      else e.setAttribute(k, v === true ? '' : v);
+    }
+    for (const kid of kids.flat()) {
+      if (kid != null) e.append(kid instanceof Node ? kid : String(kid));
+    }
+    return e;
+  }
+
+  async function api(path, opts) {
+    const r = await fetch(API + path, opts);
+    const type = r.headers.get('content-type') || '';
+    const body = type.includes('json') ? await r.json() : await r.text();
+    if (!r.ok) {
+      let msg = `${r.status} ${r.statusText}`;
+      if (body && body.title) {
+        msg = body.title + (body.detail ? `: ${body.detail}` : '');
+        if (body.errors && body.errors.length) {
+          msg += ' — ' + body.errors.slice(0, 12).map((e) => `${e.field}: ${e.reason}`).join('; ');
+        }
+      }
+      throw new Error(msg);
+    }
+    return body;
+  }
+
+  async function allRuns(id) {
+    const runs = [];
+    let cursor = null;
+    do {
+      const q = `limit=500${cursor ? `&cursor=${encodeURIComponent(cursor)}` : ''}`;
+      const p = await api(`/sweeps/${id}/runs?${q}`);
+      runs.push(...p.items);
+      cursor = p.next_cursor;
+    } while (cursor);
+    return runs;
+  }
+
+  const num = (v) => (v == null ? '' : Number.isInteger(v) ? String(v) : String(+v.toPrecision(4)));
+  const pct = (f) => `${(100 * f).toFixed(f > 0 && f < 0.01 ? 1 : 0)} %`;
+  function duration(s) {
+    if (s == null || !isFinite(s)) return '—';
+    if (s < 90) return `${s.toFixed(0)} s`;
+    if (s < 5400) return `${(s / 60).toFixed(0)} min`;
+    return `${(s / 3600).toFixed(1)} h`;
+  }
+  const when = (iso) => (iso ? iso.replace('T', ' ').replace(/\.\d+Z$|Z$/, ' UTC') : '');
+  const badge = (s) => el('span', { class: `state ${s}` }, s.replace('_', ' '));
+  function bar(f) {
+    const b = el('span', { class: 'bar', title: pct(f) }, el('span'));
+    b.firstChild.style.width = `${Math.round(100 * f)}%`;
+    return b;
+  }
+  function countsText(c) {
+    return STATES.filter((s) => c[s] > 0).map((s) => `${c[s]} ${s.replace('_', ' ')}`).join(' · ') || 'no runs';
+  }
+  function tick(v) {
+    if (v == null) return '';
+    if (v === 0) return '0';
+    const a = Math.abs(v);
+    return a >= 1e-3 && a < 1e5 ? String(+v.toPrecision(3)) : v.toExponential(0).replace('e+', 'e');
+  }
+  function stopRefresh() {
+    clearTimeout(page.timer);
+    page.timer = null;
+  }
+  function later(fn) {
+    stopRefresh();
+    page.timer = setTimeout(fn, REFRESH_MS);
+  }
+
+  // The parameters that differ between cells, as legend labels ("η_lo = 1e-8 Pa·s·m").
+  const PARAMS = [
+    ['eta_lo_pa_s_m', 'η_lo', 'Pa·s·m'],
+    ['eta_ld_pa_s_m', 'η_ld', 'Pa·s·m'],
+    ['line_tension_pn', 'σ_γ', 'pN'],
+  ];
+  function varying(cells) {
+    return PARAMS.filter(([k]) => new Set(cells.map((c) => c[k])).size > 1);
+  }
+  function cellLabel(cell, vary) {
+    const ps = vary.length ? vary : PARAMS;
+    return ps.map(([k, name, unit]) => `${name} = ${num(cell[k])} ${unit}`).join(', ');
+  }
+
+  // A sortable table: columns [{key, label, num, render(row)}]; rows re-rendered by set().
+  function sortableTable(columns, id) {
+    const tbody = el('tbody');
+    let rows = [];
+    let sort = { key: null, dir: 1 };
+    const head = el('tr', {}, columns.map((c) => el('th', {
+      class: `sortable${c.num ? ' num' : ''}`,
+      dataset: { key: c.key },
+      onclick: () => {
+        sort = { key: c.key, dir: sort.key === c.key ? -sort.dir : 1 };
+        draw();
+      },
+    }, c.label)));
+    const table = el('table', { id }, el('thead', {}, head), tbody);
+    function value(r, c) {
+      return c.sortValue ? c.sortValue(r) : r[c.key];
+    }
+    function draw() {
+      const col = columns.find((c) => c.key === sort.key);
+      const shown = col ? [...rows].sort((a, b) => {
+        const x = value(a, col);
+        const y = value(b, col);
+        if (x == null) return 1;
+        if (y == null) return -1;
+        return (x < y ? -1 : x > y ? 1 : 0) * sort.dir;
+      }) : rows;
+      tbody.replaceChildren(...shown.map((r) => el('tr', { dataset: { id: r.id } },
+        columns.map((c) => el('td', { class: c.num ? 'num' : null }, c.render ? c.render(r) : num(r[c.key]))))));
+    }
+    return { table, set(r) { rows = r; draw(); } };
+  }
+
+  // ---- the figure ----
+
+  // Builds uPlot data and options for the cross-seed envelope of `metric`: per cell the
+  // mean and a band (min–max or mean ± std), then the observations as markers.
+  function envelopeFigure(stats, metric, band, axis, observations, width) {
+    const times = new Set();
+    for (const c of stats.cells) for (const p of c.points) if (p.metrics[metric]) times.add(p.t_s);
+    for (const o of observations) times.add(o.t_s);
+    const x = Float64Array.from(times).sort();
+    const at = new Map();
+    x.forEach((t, i) => at.set(t, i));
+    const integer = INTEGER_METRICS.has(metric);
+    const stepped = integer ? uPlot.paths.stepped({ align: 1 }) : undefined;
+    const vary = varying(stats.cells);
+    const data = [x];
+    const series = [{ label: 't (s)', value: (u, v) => tick(v) }];
+    const bands = [];
+    const meta = [];
+    stats.cells.forEach((c, k) => {
+      const color = PALETTE[k % PALETTE.length];
+      const mean = new Array(x.length).fill(null);
+      const lo = new Array(x.length).fill(null);
+      const hi = new Array(x.length).fill(null);
+      for (const p of c.points) {
+        const s = p.metrics[metric];
+        if (!s) continue;
+        const i = at.get(p.t_s);
+        mean[i] = s.mean;
+        if (band === 'std') {
+          const sd = s.std == null ? 0 : s.std;
+          lo[i] = s.mean - sd;
+          hi[i] = s.mean + sd;
+        } else {
+          lo[i] = s.min;
+          hi[i] = s.max;
+        }
+      }
+      const label = cellLabel(c, vary);
+      const first = data.length;
+      const [lowName, highName] = band === 'std' ? ['mean − std', 'mean + std'] : ['min', 'max'];
+      data.push(mean, lo, hi);
+      series.push(
+        { label, stroke: color, width: 2, spanGaps: true, paths: stepped },
+        { label: `${lowName}`, stroke: `${color}88`, width: 1, spanGaps: true, paths: stepped },
+        { label: `${highName}`, stroke: `${color}88`, width: 1, spanGaps: true, paths: stepped },
+      );
+      bands.push({ series: [first + 2, first + 1], fill: `${color}2a` });
+      meta.push({ cell_id: c.cell_id, label, seeds: c.seeds_succeeded, first, mean, lo, hi });
+    });
+    // Observations: one marker series per label (at most 8; the rest share one).
+    const groups = new Map();
+    for (const o of observations) {
+      let g = o.label == null ? 'observed' : `observed: ${o.label}`;
+      if (!groups.has(g) && groups.size >= 8) g = 'observed: other labels';
+      if (!groups.has(g)) groups.set(g, new Array(x.length).fill(null));
+      groups.get(g)[at.get(o.t_s)] = o.value;
+    }
+    const markers = ['#000000', '#6a1b9a', '#00695c', '#bf360c', '#283593', '#4e342e', '#37474f', '#827717', '#ad1457'];
+    let g = 0;
+    for (const [label, values] of groups) {
+      const color = markers[g++ % markers.length];
+      data.push(values);
+      series.push({
+        label, stroke: color, width: 0, paths: () => null,
+        points: { show: true, size: 8, width: 1.5, stroke: color, fill: '#ffffffcc' },
+      });
+    }
+    const positive = x.find((t) => t > 0);
+    const xScale = axis === 'linear' ? { time: false }
+      : { time: false, distr: 4, asinh: positive || 1 };
+    const opts = {
+      width, height: 440,
+      scales: {
+        x: xScale,
+        y: integer ? { range: (u, lo, hi) => [Math.min(0, lo), Math.max(1, Math.ceil(hi * 1.05))] } : {},
+      },
+      axes: [
+        { label: 't (s)', values: (u, splits) => splits.map(tick) },
+        {
+          label: metric + (UNITS[metric] ? ` (${UNITS[metric]})` : ''),
+          size: 64,
+          incrs: integer ? INT_INCRS : undefined,
+          values: (u, splits) => splits.map((v) => (integer && !Number.isInteger(v) ? '' : tick(v))),
+        },
+      ],
+      series, bands,
+      legend: { live: true },
+    };
+    return { data, opts, meta, observed: observations.length, groups: [...groups.keys()], x };
+  }
+
+  // ---- pages ----
+
+  async function sweepsPage(app) {
+    document.title = 'raftsweep: sweeps';
+    const table = sortableTable([
+      { key: 'id', label: 'id', num: true, render: (s) => el('a', { href: `/sweeps/${s.id}` }, s.id) },
+      { key: 'name', label: 'name', render: (s) => el('a', { href: `/sweeps/${s.id}` }, s.name || '(unnamed)') },
+      { key: 'state', label: 'state', render: (s) => badge(s.state) },
+      { key: 'composition', label: 'composition', render: (s) => s.composition },
+      { key: 'model', label: 'model', render: (s) => s.model },
+      { key: 'level', label: 'level', num: true },
+      { key: 'runs', label: 'runs', num: true },
+      { key: 'counts', label: 'runs by state', render: (s) => countsText(s.counts), sortValue: (s) => s.counts.succeeded },
+      { key: 'progress', label: 'progress', render: (s) => [bar(s.progress), ' ', pct(s.progress)] },
+      { key: 'eta_s', label: 'ETA', num: true, render: (s) => (s.state === 'active' ? duration(s.eta_s) : '') },
+      { key: 'created_at', label: 'created', render: (s) => when(s.created_at) },
+    ], 'sweeps');
+    const empty = el('p', { class: 'muted' });
+    app.replaceChildren(el('h1', {}, 'Sweeps'), table.table, empty);
+    const refresh = async () => {
+      const listing = await api('/sweeps?limit=200');
+      page.sweeps = listing.items;
+      table.set(listing.items);
+      empty.textContent = listing.items.length ? ''
+        : 'No sweeps yet. Submit one with `raftsweep submit examples/quick.json` or POST /api/v1/sweeps.';
+      if (listing.items.some((s) => s.state === 'active')) later(refresh);
+    };
+    await refresh();
+  }
+
+  async function sweepPage(app, id) {
+    let sweep = await api(`/sweeps/${id}`);
+    document.title = `raftsweep: ${sweep.name || `sweep ${id}`}`;
+    const heading = el('h1');
+    const facts = el('dl', { class: 'facts' });
+    const message = el('p', { class: 'error', id: 'action-error' });
+    const actions = ['cancel', 'pause', 'resume', 'retry'].map((a) => el('button', {
+      id: `action-${a}`,
+      onclick: async () => {
+        if (a === 'cancel' && !window.confirm(`Cancel sweep ${id}? Its pending runs are cancelled and running ones stopped.`)) return;
+        message.textContent = '';
+        try {
+          const reply = await api(`/sweeps/${id}/${a}`, { method: 'POST' });
+          sweep = reply.sweep;
+          showSweep();
+          await refresh();
+        } catch (e) {
+          message.textContent = e.message;
+        }
+      },
+    }, a));
+    const downloads = ['results.csv', 'timeseries.csv', 'stats.csv', 'envelope.csv'].map((f) =>
+      el('a', { href: `${API}/sweeps/${id}/${f}`, download: `sweep-${id}-${f}` }, f));
+
+    // Figure controls.
+    const metricSel = el('select', { id: 'metric' });
+    const bandSel = el('select', { id: 'band' },
+      el('option', { value: 'minmax' }, 'min–max across seeds'),
+      el('option', { value: 'std' }, 'mean ± std'));
+    const axisSel = el('select', { id: 'axis' },
+      el('option', { value: 'symlog' }, 'log time (t = 0 shown)'),
+      el('option', { value: 'linear' }, 'linear time'));
+    const obsBox = el('input', { type: 'checkbox', id: 'show-observations', checked: true });
+    const figure = el('div', { class: 'figure', id: 'figure' });
+    const axisNote = el('p', { class: 'note', id: 'axis-note' });
+    const inside = el('p', { id: 'inside' });
+
+    // Observations.
+    const file = el('input', { type: 'file', id: 'observations-file', accept: '.csv,text/csv,.json,application/json' });
+    const replace = el('input', { type: 'checkbox', id: 'observations-replace' });
+    const obsStatus = el('p', { id: 'observations-status', class: 'note' });
+    const upload = el('button', {
+      id: 'observations-upload',
+      onclick: async () => {
+        const f = file.files[0];
+        if (!f) {
+          obsStatus.textContent = 'Choose a CSV file first (columns t_s, metric, value[, cell_id, label]).';
+          return;
+        }
+        const json = f.name.endsWith('.json');
+        try {
+          const r = await api(`/sweeps/${id}/observations${replace.checked ? '?replace=true' : ''}`, {
+            method: 'POST',
+            headers: { 'Content-Type': json ? 'application/json' : 'text/csv' },
+            body: await f.text(),
+          });
+          obsStatus.textContent = `Stored ${r.stored} observation${r.stored === 1 ? '' : 's'}` +
+            (r.deleted ? `, replacing ${r.deleted}.` : '.');
+          obsStatus.className = 'note';
+          await drawFigure(true);
+        } catch (e) {
+          obsStatus.textContent = e.message;
+          obsStatus.className = 'error';
+        }
+      },
+    }, 'Upload');
+    const clear = el('button', {
+      id: 'observations-delete',
+      onclick: async () => {
+        if (!window.confirm('Delete every observation of this sweep?')) return;
+        const r = await api(`/sweeps/${id}/observations`, { method: 'DELETE' });
+        obsStatus.textContent = `Deleted ${r.deleted}.`;
+        await drawFigure(true);
+      },
+    }, 'Delete all');
+
+    // Runs.
+    const stateFilter = el('select', { id: 'run-state' }, el('option', { value: '' }, 'every state'),
+      STATES.map((s) => el('option', { value: s }, s.replace('_', ' '))));
+    let vary = [];
+    const runsTable = sortableTable([
+      { key: 'id', label: 'run', num: true, render: (r) => el('a', { href: `/runs/${r.id}` }, r.id) },
+      { key: 'cell', label: 'cell', render: (r) => cellLabel(r, vary), sortValue: (r) => r.cell_id },
+      { key: 'seed', label: 'seed', num: true },
+      { key: 'state', label: 'state', render: (r) => badge(r.state) },
+      { key: 'attempts_used', label: 'attempts', num: true },
+      { key: 't', label: 't (s)', num: true, render: (r) => `${num(r.progress.t_s)} / ${num(r.progress.t_final_s)}`, sortValue: (r) => r.progress.t_s },
+      { key: 'wall', label: 'wall', num: true, render: (r) => duration(r.progress.wall_s), sortValue: (r) => r.progress.wall_s },
+      { key: 'domain_count', label: 'domains (latest)', num: true },
+      { key: 'error', label: 'error', render: (r) => r.error || '' },
+    ], 'runs');
+    stateFilter.addEventListener('change', () => showRuns());
+
+    const specGiven = el('pre', { id: 'spec' });
+    const specNormalized = el('pre', { id: 'normalized' });
+    app.replaceChildren(
+      heading,
+      el('div', { class: 'toolbar' }, actions, el('span', { class: 'muted' }, 'CSV:'), downloads),
+      message,
+      facts,
+      el('h2', {}, 'Domain coarsening across seeds'),
+      el('div', { class: 'toolbar' },
+        el('label', { for: 'metric' }, 'metric'), metricSel,
+        el('label', { for: 'band' }, 'band'), bandSel,
+        el('label', { for: 'axis' }, 'axis'), axisSel,
+        el('label', {}, obsBox, ' observations')),
+      figure, axisNote, inside,
+      el('h2', {}, 'Observations'),
+      el('p', { class: 'note' }, 'Measured values to compare with the envelope: CSV with columns t_s, metric, value and optionally cell_id, label (e.g. one label per vesicle).'),
+      el('div', { class: 'toolbar' }, file, el('label', {}, replace, ' replace existing'), upload, clear),
+      obsStatus,
+      el('h2', {}, 'Runs'),
+      el('div', { class: 'toolbar' }, el('label', { for: 'run-state' }, 'show'), stateFilter),
+      runsTable.table,
+      el('h2', {}, 'Spec'),
+      el('details', {}, el('summary', {}, 'as submitted'), specGiven),
+      el('details', {}, el('summary', {}, 'normalized (defaults filled in, axes expanded)'), specNormalized),
+    );
+
+    function showSweep() {
+      heading.replaceChildren(`Sweep ${sweep.id}: ${sweep.name || '(unnamed)'} `, badge(sweep.state));
+      const n = sweep.normalized;
+      const solver = n.solver;
+      const c = sweep.counts;
+      facts.replaceChildren(...[
+        ['composition', `${n.composition.name} (a = ${num(n.composition.area_fraction)})`],
+        ['model', `${solver.model}, level ${solver.level}, to t = ${num(solver.t_final_s)} s`],
+        ['cells × seeds', `${sweep.cells} × ${n.seeds.length} = ${sweep.runs} runs`],
+        ['runs', countsText(c)],
+        ['progress', [bar(sweep.progress), ' ', pct(sweep.progress),
+          sweep.state === 'active' && sweep.eta_s != null ? ` · ETA ${duration(sweep.eta_s)}` : '']],
+        ['created', when(sweep.created_at)],
+        ...(sweep.warnings.length ? [['warnings', el('span', { class: 'warn' }, sweep.warnings.join(' '))]] : []),
+      ].flatMap(([k, v]) => [el('dt', {}, k), el('dd', {}, v)]));
+      const s = sweep.state;
+      const enabled = {
+        cancel: s === 'active' || s === 'paused',
+        pause: s === 'active',
+        resume: s === 'paused',
+        retry: s !== 'cancelled' && c.failed + c.cancelled > 0,
+      };
+      for (const b of actions) b.disabled = !enabled[b.textContent];
+      specGiven.textContent = JSON.stringify(sweep.spec, null, 2);
+      specNormalized.textContent = JSON.stringify(sweep.normalized, null, 2);
+    }
+
+    function showRuns() {
+      const f = stateFilter.value;
+      runsTable.set(f ? page.runs.filter((r) => r.state === f) : page.runs);
+    }
+
+    let plot = null;
+    let shape = '';
+    async function drawFigure(rebuild) {
+      const metric = metricSel.value || 'domain_count';
+      const wantObs = obsBox.checked;
+      const [stats, obs, env] = await Promise.all([
+        api(`/sweeps/${id}/stats?metric=${encodeURIComponent(metric)}`),
+        wantObs ? api(`/sweeps/${id}/observations?metric=${encodeURIComponent(metric)}`) : null,
+        wantObs ? api(`/sweeps/${id}/envelope?metric=${encodeURIComponent(metric)}`) : null,
+      ]);
+      if (!metricSel.options.length) {
+        for (const m of stats.metrics) metricSel.append(el('option', { value: m, selected: m === metric }, m));
+      }
+      vary = varying(stats.cells);
+      const width = Math.max(480, Math.min(1360, app.clientWidth - 8));
+      const fig = envelopeFigure(stats, metric, bandSel.value, axisSel.value,
+        obs ? obs.observations : [], width);
+      const key = JSON.stringify([metric, bandSel.value, axisSel.value, fig.meta.length, fig.groups]);
+      if (plot && !rebuild && key === shape) {
+        plot.setData(fig.data);
+      } else {
+        if (plot) plot.destroy();
+        figure.replaceChildren();
+        plot = new uPlot(fig.opts, fig.data, figure);
+        shape = key;
+      }
+      axisNote.textContent = axisSel.value === 'linear' ? ''
+        : `Time axis: linear below ${tick(fig.opts.scales.x.asinh)} s and logarithmic above (asinh scale), so t = 0 is on the axis.`;
+      if (env && env.rows.length) {
+        const o = env.overall;
+        const notCompared = env.rows.filter((r) => r.inside == null).length;
+        const per = env.by_label.filter((l) => l.key != null)
+          .map((l) => `${l.key} ${l.inside}/${l.compared}`).join(', ');
+        inside.replaceChildren(
+          el('span', { class: 'inside', id: 'inside-fraction' },
+            o.fraction == null ? 'No observation lies within the computed times.'
+              : `${o.inside} of ${o.compared} observation–cell pairs inside the computed [min, max] (${pct(o.fraction)})`),
+          per ? `; by label: ${per}` : '',
+          notCompared ? `; ${notCompared} outside the computed times, not compared` : '',
+          el('span', { class: 'note', title: env.interpolation }, ' (statistics interpolated linearly in t between output times)'),
+        );
+      } else {
+        inside.replaceChildren(wantObs ? el('span', { class: 'note' }, 'No observations of this metric. Upload a CSV below to compare measured values with the envelope.') : '');
+      }
+      page.figure = {
+        metric, band: bandSel.value, axis: axisSel.value,
+        x: Array.from(fig.x),
+        cells: fig.meta.map((m) => ({ cell_id: m.cell_id, label: m.label, mean: m.mean, low: m.lo, high: m.hi })),
+        bands: fig.opts.bands.length,
+        series: fig.opts.series.length - 1,
+        observations: fig.observed,
+        inside: env ? env.overall : null,
+        drawnAtMs: performance.now(),
+      };
+      document.body.dataset.figure = String((Number(document.body.dataset.figure) || 0) + 1);
+    }
+    for (const s of [metricSel, bandSel, axisSel, obsBox]) s.addEventListener('change', () => drawFigure(true).catch(showError));
+    function showError(e) {
+      inside.replaceChildren(el('span', { class: 'error' }, e.message));
+    }
+
+    async function refresh() {
+      const [s, runs] = await Promise.all([api(`/sweeps/${id}`), allRuns(id)]);
+      sweep = s;
+      page.sweep = s;
+      page.runs = runs;
+      showSweep();
+      showRuns();
+      await drawFigure(false);
+      if (sweep.state === 'active') later(() => refresh().catch(showError));
+    }
+    showSweep();
+    await refresh();
+  }
+
+  async function runPage(app, id) {
+    const heading = el('h1');
+    const facts = el('dl', { class: 'facts' });
+    const metricSel = el('select', { id: 'metric' });
+    const axisSel = el('select', { id: 'axis' },
+      el('option', { value: 'symlog' }, 'log time (t = 0 shown)'),
+      el('option', { value: 'linear' }, 'linear time'));
+    const figure = el('div', { class: 'figure', id: 'figure' });
+    const attempts = sortableTable([
+      { key: 'attempt', label: 'attempt', num: true },
+      { key: 'worker_name', label: 'worker', render: (a) => `${a.worker_name} (#${a.worker_id})` },
+      { key: 'started_at', label: 'started', render: (a) => when(a.started_at) },
+      { key: 'ended_at', label: 'ended', render: (a) => when(a.ended_at) },
+      { key: 'outcome', label: 'outcome', render: (a) => badge(a.outcome) },
+      { key: 'samples', label: 'samples', num: true },
+      { key: 'error', label: 'error', render: (a) => [a.error_class ? `${a.error_class}: ` : '', a.error || ''] },
+    ], 'attempts');
+    const provenance = el('pre', { id: 'provenance' });
+    const config = el('pre', { id: 'config' });
+    app.replaceChildren(heading, facts,
+      el('h2', {}, 'Time series'),
+      el('div', { class: 'toolbar' }, el('label', { for: 'metric' }, 'metric'), metricSel,
+        el('label', { for: 'axis' }, 'axis'), axisSel),
+      figure,
+      el('h2', {}, 'Attempts'), attempts.table,
+      el('h2', {}, 'Provenance'),
+      el('details', { open: true }, el('summary', {}, 'run.json of the succeeded attempt'), provenance),
+      el('details', {}, el('summary', {}, 'solver configuration'), config));
+    let plot = null;
+    let run = null;
+    let series = null;
+    function draw() {
+      const metric = metricSel.value || 'domain_count';
+      const x = series.samples.map((s) => s.t_s);
+      const y = series.samples.map((s) => s[metric]);
+      const integer = INTEGER_METRICS.has(metric);
+      const positive = x.find((t) => t > 0);
+      const opts = {
+        width: Math.max(480, Math.min(1360, app.clientWidth - 8)), height: 380,
+        scales: { x: axisSel.value === 'linear' ? { time: false } : { time: false, distr: 4, asinh: positive || 1 } },
+        axes: [
+          { label: 't (s)', values: (u, s) => s.map(tick) },
+          { label: metric + (UNITS[metric] ? ` (${UNITS[metric]})` : ''), size: 64, incrs: integer ? INT_INCRS : undefined,
+            values: (u, s) => s.map((v) => (integer && !Number.isInteger(v) ? '' : tick(v))) },
+        ],
+        series: [{ label: 't (s)', value: (u, v) => tick(v) },
+          { label: metric, stroke: PALETTE[0], width: 2, paths: integer ? uPlot.paths.stepped({ align: 1 }) : undefined }],
+      };
+      if (plot) plot.destroy();
+      figure.replaceChildren();
+      plot = new uPlot(opts, [x, y], figure);
+      page.figure = { metric, x, y };
+    }
+    for (const s of [metricSel, axisSel]) s.addEventListener('change', draw);
+    async function refresh() {
+      [run, series] = await Promise.all([api(`/runs/${id}`), api(`/runs/${id}/timeseries`)]);
+      page.run = run;
+      document.title = `raftsweep: run ${id}`;
+      heading.replaceChildren(`Run ${run.id} `, badge(run.state));
+      const c = run.cell;
+      const p = run.progress;
+      facts.replaceChildren(...[
+        ['sweep', el('a', { href: `/sweeps/${run.sweep_id}` }, `sweep ${run.sweep_id}`)],
+        ['cell', `${cellLabel(c, [])} (${run.cell_id})`],
+        ['composition', `${c.composition.name}, ${c.solver.model}, level ${c.solver.level}`],
+        ['seed', run.seed],
+        ['progress', `t = ${num(p.t_s)} of ${num(p.t_final_s)} s, ${p.steps} steps, wall ${duration(p.wall_s)}`],
+        ['attempts', `${run.attempts_used} of ${run.max_attempts}`],
+        ['outputs', run.samples],
+        ['created', when(run.created_at)],
+        ['finished', when(run.finished_at) || '—'],
+        ...(run.error ? [['error', el('span', { class: 'error' }, run.error)]] : []),
+      ].flatMap(([k, v]) => [el('dt', {}, k), el('dd', {}, v)]));
+      attempts.set(run.attempts.map((a) => ({ ...a, id: a.attempt })));
+      provenance.textContent = run.provenance ? JSON.stringify(run.provenance, null, 2) : 'Not yet: the run has not succeeded.';
+      config.textContent = JSON.stringify(run.config, null, 2);
+      if (!metricSel.options.length && series.samples.length) {
+        for (const k of Object.keys(series.samples[0])) {
+          if (k !== 'output_index' && k !== 't_s') metricSel.append(el('option', { value: k, selected: k === 'domain_count' }, k));
+        }
+      }
+      if (series.samples.length) draw();
+      else figure.replaceChildren(el('p', { class: 'muted' }, 'No outputs yet.'));
+      if (['queued', 'running', 'retry_wait'].includes(run.state)) later(() => refresh().catch(() => {}));
+    }
+    await refresh();
+  }
+
+  async function route() {
+    stopRefresh();
+    const app = document.getElementById('app');
+    const path = location.pathname;
+    let m;
+    try {
+      if (path === '/') await sweepsPage(app);
+      else if ((m = path.match(/^\/sweeps\/(\d+)$/))) await sweepPage(app, Number(m[1]));
+      else if ((m = path.match(/^\/runs\/(\d+)$/))) await runPage(app, Number(m[1]));
+      else app.replaceChildren(el('p', { class: 'error' }, `No page at ${path}.`));
+    } catch (e) {
+      app.replaceChildren(el('p', { class: 'error', id: 'page-error' }, e.message || String(e)));
+    }
+  }
+
+  route();
+})();

@@ -1,0 +1,397 @@
+//! Measured data beside a sweep: `POST/GET/DELETE /sweeps/{id}/observations` and the
+//! comparison with the computed envelope, `GET /sweeps/{id}/envelope` (JSON) and
+//! `envelope.csv`.
+//!
+//! A posted body is parsed and checked whole ([`crate::domain::observations`]) before
+//! one transaction stores it, so a bad row stores nothing.
+
+use super::exports::{compute_stats, csv_response};
+use crate::csv_out;
+use crate::domain::envelope::{Band, INTERPOLATION, Tally};
+use crate::domain::observations::{self, Allowed};
+use crate::domain::time::now_ms;
+use crate::error::ApiError;
+use crate::extract::{AppPath, AppQuery};
+use crate::state::AppState;
+use crate::store;
+use crate::store::observations::NewObservationRow;
+use axum::Router;
+use axum::body::{Body, Bytes};
+use axum::extract::rejection::BytesRejection;
+use axum::extract::{DefaultBodyLimit, State};
+use axum::http::{HeaderMap, StatusCode, header};
+use axum::routing::get;
+use raftsweep_api::columns;
+use raftsweep_api::types::{
+    Envelope, EnvelopeRow, Observation, ObservationList, ObservationsChanged,
+};
+use raftsweep_api::{FieldError, Problem};
+use serde::Deserialize;
+use std::collections::HashMap;
+
+/// Largest observations body: 100,000 rows of about 80 bytes.
+pub const OBSERVATIONS_BODY_LIMIT: usize = 8 * 1024 * 1024;
+
+pub fn router() -> Router<AppState> {
+    Router::new()
+        .route(
+            "/sweeps/{id}/observations",
+            get(list_observations)
+                .post(post_observations)
+                .delete(delete_observations)
+                .layer(DefaultBodyLimit::max(OBSERVATIONS_BODY_LIMIT)),
+        )
+        .route("/sweeps/{id}/envelope", get(get_envelope))
+        .route("/sweeps/{id}/envelope.csv", get(envelope_csv))
+}
+
+/// `POST /sweeps/{id}/observations?replace=`.
+#[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+pub struct PostQuery {
+    /// `true`: delete the sweep's observations first, in the same transaction.
+    pub replace: Option<bool>,
+}
+
+/// Stores measured values: a CSV body (`Content-Type: text/csv`, header row with
+/// `t_s,metric,value` and optionally `cell_id,label`) or a JSON array of
+/// [`NewObservation`](raftsweep_api::types::NewObservation). Every bad row is named
+/// (`line 7/t_s`, `/6/t_s`) and nothing is stored.
+#[utoipa::path(
+    post, path = "/api/v1/sweeps/{id}/observations", tag = "observations",
+    params(("id" = i64, Path, description = "Sweep id"), PostQuery),
+    request_body(content = Vec<raftsweep_api::types::NewObservation>, description = "JSON array, or text/csv with the same columns"),
+    responses(
+        (status = 201, body = ObservationsChanged),
+        (status = 400, description = "Neither CSV nor JSON", body = Problem, content_type = "application/problem+json"),
+        (status = 404, body = Problem, content_type = "application/problem+json"),
+        (status = 413, body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Bad rows, each named", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn post_observations(
+    State(state): State<AppState>,
+    AppPath(id): AppPath<i64>,
+    AppQuery(q): AppQuery<PostQuery>,
+    headers: HeaderMap,
+    body: Result<Bytes, BytesRejection>,
+) -> Result<(StatusCode, axum::Json<ObservationsChanged>), ApiError> {
+    let body = body.map_err(|r| {
+        if r.status() == StatusCode::PAYLOAD_TOO_LARGE {
+            ApiError::PayloadTooLarge(format!(
+                "observations bodies are limited to {OBSERVATIONS_BODY_LIMIT} bytes"
+            ))
+        } else {
+            ApiError::BadRequest(r.body_text())
+        }
+    })?;
+    let kind = headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.split(';').next())
+        .map(|v| v.trim().to_ascii_lowercase());
+    let mut tx = state.db.writer.begin().await?;
+    if store::sweeps::get_sweep_state(&mut tx, id).await?.is_none() {
+        return Err(ApiError::NotFound(format!("no sweep {id}")));
+    }
+    let cells = store::cells::list_cells(&mut tx, id).await?;
+    let keys: Vec<&str> = cells.iter().map(|c| c.cell_key.as_str()).collect();
+    let metrics = columns::metrics();
+    let allowed = Allowed {
+        metrics: &metrics,
+        cells: &keys,
+    };
+    let rows = match kind.as_deref() {
+        Some("text/csv") => observations::parse_csv(&body, &allowed),
+        Some("application/json") => observations::parse_json(&body, &allowed),
+        other => {
+            return Err(ApiError::BadRequest(format!(
+                "expected Content-Type text/csv or application/json, got {}",
+                other.unwrap_or("none")
+            )));
+        }
+    }
+    .map_err(ApiError::Validation)?;
+    let by_key: HashMap<&str, i64> = cells.iter().map(|c| (c.cell_key.as_str(), c.id)).collect();
+    let deleted = if q.replace.unwrap_or(false) {
+        store::observations::delete_observations(&mut tx, id, None).await?
+    } else {
+        0
+    };
+    let now = now_ms();
+    for r in &rows {
+        store::observations::insert_observation(
+            &mut tx,
+            &NewObservationRow {
+                sweep_id: id,
+                cell_id: r.cell_id.as_deref().and_then(|k| by_key.get(k).copied()),
+                label: r.label.as_deref(),
+                metric: &r.metric,
+                t_s: r.t_s,
+                value: r.value,
+                created_at_ms: now,
+            },
+        )
+        .await?;
+    }
+    tx.commit().await?;
+    tracing::info!(
+        sweep_id = id,
+        stored = rows.len(),
+        deleted,
+        "observations stored"
+    );
+    Ok((
+        StatusCode::CREATED,
+        axum::Json(ObservationsChanged {
+            sweep_id: id,
+            stored: rows.len() as u64,
+            deleted,
+        }),
+    ))
+}
+
+/// `GET /sweeps/{id}/observations?metric=`.
+#[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+pub struct ListQuery {
+    /// Only this metric.
+    pub metric: Option<String>,
+}
+
+/// The sweep's observations, by metric, time and id.
+#[utoipa::path(
+    get, path = "/api/v1/sweeps/{id}/observations", tag = "observations",
+    params(("id" = i64, Path, description = "Sweep id"), ListQuery),
+    responses(
+        (status = 200, body = ObservationList),
+        (status = 404, body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn list_observations(
+    State(state): State<AppState>,
+    AppPath(id): AppPath<i64>,
+    AppQuery(q): AppQuery<ListQuery>,
+) -> Result<axum::Json<ObservationList>, ApiError> {
+    let mut tx = state.db.reader.begin().await?;
+    if store::sweeps::get_sweep_state(&mut tx, id).await?.is_none() {
+        return Err(ApiError::NotFound(format!("no sweep {id}")));
+    }
+    let rows = store::observations::list_observations(&mut tx, id, q.metric.as_deref()).await?;
+    tx.commit().await?;
+    Ok(axum::Json(ObservationList {
+        sweep_id: id,
+        observations: rows
+            .into_iter()
+            .map(|r| Observation {
+                id: r.id,
+                t_s: r.t_s,
+                metric: r.metric,
+                value: r.value,
+                cell_id: r.cell_key,
+                label: r.label,
+            })
+            .collect(),
+    }))
+}
+
+/// `DELETE /sweeps/{id}/observations?label=`.
+#[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+pub struct DeleteQuery {
+    /// Only the observations with this label.
+    pub label: Option<String>,
+}
+
+/// Deletes the sweep's observations (or one label's).
+#[utoipa::path(
+    delete, path = "/api/v1/sweeps/{id}/observations", tag = "observations",
+    params(("id" = i64, Path, description = "Sweep id"), DeleteQuery),
+    responses(
+        (status = 200, body = ObservationsChanged),
+        (status = 404, body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn delete_observations(
+    State(state): State<AppState>,
+    AppPath(id): AppPath<i64>,
+    AppQuery(q): AppQuery<DeleteQuery>,
+) -> Result<axum::Json<ObservationsChanged>, ApiError> {
+    let mut tx = state.db.writer.begin().await?;
+    if store::sweeps::get_sweep_state(&mut tx, id).await?.is_none() {
+        return Err(ApiError::NotFound(format!("no sweep {id}")));
+    }
+    let deleted = store::observations::delete_observations(&mut tx, id, q.label.as_deref()).await?;
+    tx.commit().await?;
+    Ok(axum::Json(ObservationsChanged {
+        sweep_id: id,
+        stored: 0,
+        deleted,
+    }))
+}
+
+/// `GET /sweeps/{id}/envelope?metric=&cell_id=`.
+#[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+pub struct EnvelopeQuery {
+    /// The metric compared (default `domain_count`).
+    pub metric: Option<String>,
+    /// Compare only with this cell (observations tied to another cell are left out).
+    pub cell_id: Option<String>,
+}
+
+/// Each observation of a metric against the cross-seed min, mean and max of its cell
+/// (or of every cell, for observations without one) at its time, and the fraction that
+/// lies inside [min, max], overall, per label and per cell.
+#[utoipa::path(
+    get, path = "/api/v1/sweeps/{id}/envelope", tag = "observations",
+    params(("id" = i64, Path, description = "Sweep id"), EnvelopeQuery),
+    responses(
+        (status = 200, body = Envelope),
+        (status = 404, body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Unknown metric or cell", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn get_envelope(
+    State(state): State<AppState>,
+    AppPath(id): AppPath<i64>,
+    AppQuery(q): AppQuery<EnvelopeQuery>,
+) -> Result<axum::Json<Envelope>, ApiError> {
+    Ok(axum::Json(compute_envelope(&state, id, &q).await?))
+}
+
+/// [`get_envelope`] as CSV: one row per observation and cell compared.
+#[utoipa::path(
+    get, path = "/api/v1/sweeps/{id}/envelope.csv", tag = "observations",
+    params(("id" = i64, Path, description = "Sweep id"), EnvelopeQuery),
+    responses(
+        (status = 200, description = "text/csv: observation_id, cell_id, label, metric, t_s, value, n_seeds, min, mean, max, inside", content_type = "text/csv"),
+        (status = 404, body = Problem, content_type = "application/problem+json"),
+        (status = 422, body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn envelope_csv(
+    State(state): State<AppState>,
+    AppPath(id): AppPath<i64>,
+    AppQuery(q): AppQuery<EnvelopeQuery>,
+) -> Result<axum::response::Response, ApiError> {
+    let env = compute_envelope(&state, id, &q).await?;
+    let mut b = Vec::new();
+    csv_out::push_header(&mut b, &ENVELOPE_COLUMNS.map(String::from));
+    for r in &env.rows {
+        csv_out::push_int(&mut b, r.observation_id);
+        b.push(b',');
+        csv_out::push_text(&mut b, &r.cell_id);
+        b.push(b',');
+        csv_out::push_text(&mut b, r.label.as_deref().unwrap_or(""));
+        b.push(b',');
+        csv_out::push_text(&mut b, &env.metric);
+        for x in [r.t_s, r.value] {
+            b.push(b',');
+            csv_out::push_number(&mut b, x);
+        }
+        b.push(b',');
+        csv_out::push_int(&mut b, r.n_seeds);
+        for x in [r.min, r.mean, r.max] {
+            b.push(b',');
+            if let Some(x) = x {
+                csv_out::push_number(&mut b, x);
+            }
+        }
+        b.push(b',');
+        if let Some(inside) = r.inside {
+            b.extend_from_slice(if inside { b"true" } else { b"false" });
+        }
+        csv_out::end_row(&mut b);
+    }
+    Ok(csv_response(Body::from(b), id, "envelope.csv"))
+}
+
+/// The header of `envelope.csv`.
+pub const ENVELOPE_COLUMNS: [&str; 11] = [
+    "observation_id",
+    "cell_id",
+    "label",
+    "metric",
+    "t_s",
+    "value",
+    "n_seeds",
+    "min",
+    "mean",
+    "max",
+    "inside",
+];
+
+async fn compute_envelope(
+    state: &AppState,
+    id: i64,
+    q: &EnvelopeQuery,
+) -> Result<Envelope, ApiError> {
+    let metrics = columns::metrics();
+    let metric = q.metric.as_deref().unwrap_or("domain_count");
+    if !metrics.contains(&metric) {
+        return Err(ApiError::field(
+            "metric",
+            format!("unknown metric {metric:?}; one of: {}", metrics.join(", ")),
+        ));
+    }
+    let (stats, _) = compute_stats(state, id).await?;
+    if let Some(c) = &q.cell_id
+        && !stats.cells.iter().any(|s| &s.cell_id == c)
+    {
+        return Err(ApiError::Validation(vec![FieldError::new(
+            "cell_id",
+            format!("no cell {c:?} in sweep {id}"),
+        )]));
+    }
+    let bands: Vec<(&str, Band)> = stats
+        .cells
+        .iter()
+        .map(|c| {
+            let points = c
+                .points
+                .iter()
+                .filter_map(|p| p.metrics.get(metric).map(|s| (p.t_s, p.n_seeds, *s)))
+                .collect();
+            (c.cell_id.as_str(), Band::new(points))
+        })
+        .collect();
+    let mut tx = state.db.reader.begin().await?;
+    let observed = store::observations::list_observations(&mut tx, id, Some(metric)).await?;
+    tx.commit().await?;
+    let (mut overall, mut by_label, mut by_cell) =
+        (Tally::default(), Tally::default(), Tally::default());
+    let mut rows = Vec::new();
+    for o in &observed {
+        let targets = bands.iter().filter(|(key, _)| {
+            o.cell_key.as_deref().is_none_or(|k| k == *key)
+                && q.cell_id.as_deref().is_none_or(|k| k == *key)
+        });
+        for (key, band) in targets {
+            let at = band.at(o.t_s);
+            let inside = at.map(|a| a.contains(o.value));
+            if let Some(inside) = inside {
+                overall.add(None, inside);
+                by_label.add(o.label.as_deref(), inside);
+                by_cell.add(Some(key), inside);
+            }
+            rows.push(EnvelopeRow {
+                observation_id: o.id,
+                t_s: o.t_s,
+                value: o.value,
+                label: o.label.clone(),
+                cell_id: key.to_string(),
+                n_seeds: at.map_or(0, |a| a.n_seeds),
+                min: at.map(|a| a.min),
+                mean: at.map(|a| a.mean),
+                max: at.map(|a| a.max),
+                inside,
+            });
+        }
+    }
+    Ok(Envelope {
+        sweep_id: id,
+        metric: metric.to_string(),
+        interpolation: INTERPOLATION.to_string(),
+        rows,
+        overall: overall.total(),
+        by_label: by_label.fractions(),
+        by_cell: by_cell.fractions(),
+    })
+}

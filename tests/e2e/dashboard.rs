@@ -1,0 +1,379 @@
+//! The dashboard in a real headless Chromium, driven over WebDriver (chromedriver):
+//! the sweeps page, a sweep's envelope figure checked against `GET /stats`, the
+//! observation markers and the fraction inside, cancel from the page, and the time a
+//! cold page load of a 20-cell × 10-seed × 1,000-output sweep takes to draw its figure
+//! (printed, not asserted).
+//!
+//! Needs the Debian packages `chromium` and `chromium-driver` (`.ci/run` installs
+//! them). Without them the test says so and passes, unless `RAFTSWEEP_REQUIRE_BROWSER=1`
+//! (set by CI), where it fails. `RAFTSWEEP_SCREENSHOT=FILE.png` keeps the sweep page's
+//! screenshot (the README's picture).
+
+use crate::helpers::*;
+use fantoccini::{Client as Browser, ClientBuilder, Locator};
+use raftsweep_api::Client;
+use raftsweep_api::types::{SweepState, SweepStats};
+use serde_json::{Value, json};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+const CHROMIUM: &str = "/usr/bin/chromium";
+const CHROMEDRIVER: &str = "/usr/bin/chromedriver";
+
+/// chromedriver on a free port, killed on drop.
+struct Driver {
+    child: Child,
+    port: u16,
+}
+
+impl Drop for Driver {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// chromedriver and a browser session, or `None` (with a note) when the packages are
+/// missing and the browser is not required.
+async fn open_browser(profile: &Path) -> Option<(Driver, Browser)> {
+    let driver = std::env::var("RAFTSWEEP_CHROMEDRIVER").unwrap_or_else(|_| CHROMEDRIVER.into());
+    let chromium = std::env::var("RAFTSWEEP_CHROMIUM").unwrap_or_else(|_| CHROMIUM.into());
+    if !Path::new(&driver).exists() || !Path::new(&chromium).exists() {
+        let required = std::env::var("RAFTSWEEP_REQUIRE_BROWSER").is_ok_and(|v| v == "1");
+        assert!(
+            !required,
+            "RAFTSWEEP_REQUIRE_BROWSER=1 but {driver} or {chromium} is missing \
+             (Debian: apt-get install chromium chromium-driver)"
+        );
+        eprintln!(
+            "note: browser test skipped: {driver} or {chromium} is missing \
+             (Debian: apt-get install chromium chromium-driver)"
+        );
+        return None;
+    }
+    let port = free_port();
+    let child = Command::new(&driver)
+        .arg(format!("--port={port}"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("start chromedriver");
+    let driver = Driver { child, port };
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(
+            Instant::now() < deadline,
+            "chromedriver did not listen on {port}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let mut caps = serde_json::Map::new();
+    caps.insert(
+        "goog:chromeOptions".into(),
+        json!({
+            "binary": chromium,
+            // Headless as root in a sandbox-less container, and no background traffic
+            // (this machine's network is closed).
+            "args": [
+                "--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+                "--disable-background-networking", "--disable-component-update",
+                "--disable-sync", "--no-first-run", "--disable-quic",
+                "--window-size=1400,1200",
+                format!("--user-data-dir={}", profile.display()),
+            ],
+        }),
+    );
+    let browser = ClientBuilder::rustls()
+        .expect("TLS roots")
+        .capabilities(caps)
+        .connect(&format!("http://127.0.0.1:{}", driver.port))
+        .await
+        .expect("a WebDriver session");
+    Some((driver, browser))
+}
+
+/// Runs `script` (a function body) in the page and returns its value.
+async fn js(b: &Browser, script: &str) -> Value {
+    b.execute(script, vec![]).await.expect("script")
+}
+
+/// Waits until `script` returns something truthy; returns it.
+async fn until(b: &Browser, what: &str, timeout: Duration, script: &str) -> Value {
+    let deadline = Instant::now() + timeout;
+    loop {
+        let v = js(b, script).await;
+        if !(v.is_null() || v == json!(false) || v == json!(0) || v == json!("")) {
+            return v;
+        }
+        if Instant::now() > deadline {
+            let error = js(b, "return document.getElementById('app').innerText").await;
+            panic!("timed out after {timeout:?} waiting for {what}; page:\n{error}");
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+/// The figure's cells agree with `GET /stats` at every output time: one mean, low and
+/// high series per cell, the values equal to the statistics.
+fn check_figure_against_stats(fig: &Value, stats: &SweepStats) {
+    let x: Vec<f64> = serde_json::from_value(fig["x"].clone()).expect("figure x");
+    let cells = fig["cells"].as_array().expect("figure cells");
+    assert_eq!(cells.len(), stats.cells.len(), "one series per cell");
+    assert_eq!(fig["bands"], json!(stats.cells.len()), "one band per cell");
+    let mut checked = 0;
+    for (cell, expected) in cells.iter().zip(&stats.cells) {
+        assert_eq!(cell["cell_id"], json!(expected.cell_id));
+        for p in &expected.points {
+            let i = x
+                .iter()
+                .position(|&t| t == p.t_s)
+                .unwrap_or_else(|| panic!("t = {} not on the figure's axis", p.t_s));
+            let s = p.metrics["domain_count"];
+            assert_eq!(
+                cell["mean"][i].as_f64(),
+                Some(s.mean),
+                "mean at t = {}",
+                p.t_s
+            );
+            assert_eq!(cell["low"][i].as_f64(), Some(s.min), "min at t = {}", p.t_s);
+            assert_eq!(
+                cell["high"][i].as_f64(),
+                Some(s.max),
+                "max at t = {}",
+                p.t_s
+            );
+            checked += 1;
+        }
+    }
+    assert!(checked >= 2 * 5, "checked {checked} points");
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn the_dashboard_draws_the_envelope_with_observations_and_cancels_from_the_page() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some((_driver, browser)) = open_browser(&dir.path().join("profile")).await else {
+        return;
+    };
+    let server = spawn_server(
+        dir.path(),
+        ServerOptions {
+            local_workers: 2,
+            ..Default::default()
+        },
+    );
+    let c = &server.client;
+    // 2 cells × 2 seeds on level 2, t = 0 … 1 s every 0.25 s.
+    let done = c
+        .create_sweep(&small_sweep(2, 2, 2, 1.0, 0.25), None)
+        .await
+        .unwrap();
+    wait_for_completion(
+        "the small sweep",
+        c,
+        done.id,
+        Duration::from_secs(300),
+        || server.logs(),
+    )
+    .await;
+    let stats = c.stats(done.id).await.unwrap();
+    let first = &stats.cells[0];
+    let at = |t: f64| {
+        first
+            .points
+            .iter()
+            .find(|p| p.t_s == t)
+            .expect("output")
+            .metrics["domain_count"]
+    };
+    // One observation on the minimum (inside), one above the maximum (outside), one
+    // tied to no cell (compared with both).
+    let csv = format!(
+        "t_s,metric,value,cell_id,label\n0.5,domain_count,{},{},vesicle 1\n\
+         0.5,domain_count,{},{},vesicle 1\n0.75,domain_count,{},,vesicle 2\n",
+        at(0.5).min,
+        first.cell_id,
+        at(0.5).max + 5.0,
+        first.cell_id,
+        at(0.75).max
+    );
+    let stored = c
+        .post_observations(done.id, csv, true, false)
+        .await
+        .unwrap();
+    assert_eq!(stored.stored, 3);
+    let envelope = c.envelope(done.id, "domain_count", None).await.unwrap();
+
+    // The sweeps page lists it; its link opens the sweep page.
+    browser.goto(&format!("{}/", server.address)).await.unwrap();
+    let link = browser
+        .wait()
+        .at_most(Duration::from_secs(30))
+        .for_element(Locator::Css(&format!(
+            "#sweeps tr[data-id='{}'] a",
+            done.id
+        )))
+        .await
+        .expect("the sweep in the list");
+    link.click().await.unwrap();
+    until(
+        &browser,
+        "the figure",
+        Duration::from_secs(30),
+        "return document.body.dataset.figure",
+    )
+    .await;
+    let fig = js(&browser, "return window.raftsweep.figure").await;
+    assert_eq!(fig["metric"], "domain_count");
+    check_figure_against_stats(&fig, &stats);
+    // Three series per cell (mean, min, max) and one marker series per label.
+    assert_eq!(fig["series"], json!(2 * 3 + 2), "{fig}");
+    assert_eq!(fig["observations"], json!(3));
+    let inside = browser
+        .find(Locator::Id("inside-fraction"))
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let o = &envelope.overall;
+    assert!(
+        inside.starts_with(&format!(
+            "{} of {} observation–cell pairs",
+            o.inside, o.compared
+        )),
+        "{inside}"
+    );
+    // vesicle 1: the minimum (inside) and above the maximum (outside) of cell 0;
+    // vesicle 2 on cell 0's maximum (inside) and against cell 1's band.
+    let second = stats.cells[1]
+        .points
+        .iter()
+        .find(|p| p.t_s == 0.75)
+        .expect("output")
+        .metrics["domain_count"];
+    let v2 = at(0.75).max;
+    let expected = 2 + u64::from(second.min <= v2 && v2 <= second.max);
+    assert_eq!((o.compared, o.inside), (4, expected), "{:?}", envelope.rows);
+    // The canvas was drawn: uPlot puts one per chart.
+    assert_eq!(
+        js(
+            &browser,
+            "return document.querySelectorAll('#figure canvas').length"
+        )
+        .await,
+        json!(1)
+    );
+    let shot = browser.screenshot().await.unwrap();
+    let path = std::env::var("RAFTSWEEP_SCREENSHOT")
+        .map(PathBuf::from)
+        .unwrap_or_else(|_| dir.path().join("sweep.png"));
+    std::fs::write(&path, &shot).unwrap();
+    eprintln!(
+        "sweep page screenshot: {} ({} bytes)",
+        path.display(),
+        shot.len()
+    );
+
+    // Cancel from the page: a sweep long enough to be running.
+    let long = c
+        .create_sweep(&small_sweep(1, 2, 3, 1000.0, 100.0), None)
+        .await
+        .unwrap();
+    browser
+        .goto(&format!("{}/sweeps/{}", server.address, long.id))
+        .await
+        .unwrap();
+    until(
+        &browser,
+        "an enabled cancel button",
+        Duration::from_secs(30),
+        "const b = document.getElementById('action-cancel'); return b && !b.disabled",
+    )
+    .await;
+    browser
+        .find(Locator::Id("action-cancel"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    browser.accept_alert().await.expect("the confirmation");
+    wait_for(
+        "the cancelled state",
+        Duration::from_secs(30),
+        || async {
+            let s = c.sweep(long.id).await.ok()?;
+            (s.state == SweepState::Cancelled).then_some(())
+        },
+        || server.logs(),
+    )
+    .await;
+    until(
+        &browser,
+        "the cancelled badge",
+        Duration::from_secs(10),
+        "return document.querySelector('h1 .state.cancelled')",
+    )
+    .await;
+    let _ = browser.close().await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_twenty_cell_ten_seed_thousand_output_sweep_draws_its_figure_on_a_cold_load() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some((_driver, browser)) = open_browser(&dir.path().join("profile")).await else {
+        return;
+    };
+    let server = spawn_server(dir.path(), ServerOptions::default());
+    let c: &Client = &server.client;
+    let eta: Vec<f64> = (1..=20).map(|i| 1e-9 * f64::from(i)).collect();
+    let sweep = c
+        .create_sweep(
+            &json!({
+                "name": "figure load",
+                "composition": "1:1:15",
+                "eta_lo_pa_s_m": eta,
+                "seeds": {"count": 10, "start": 1},
+                "solver": {"model": "ch", "level": 2, "t_final_s": 999, "output_every_s": 1}
+            }),
+            None,
+        )
+        .await
+        .unwrap();
+    let rows = raftsweep_e2e::loadgen::csv::fill_with_synthetic_samples(c, 1000, 1000, 2)
+        .await
+        .unwrap();
+    assert_eq!(rows, 200 * 1000);
+    browser
+        .goto(&format!("{}/sweeps/{}", server.address, sweep.id))
+        .await
+        .unwrap();
+    until(
+        &browser,
+        "the figure",
+        Duration::from_secs(120),
+        "return document.body.dataset.figure",
+    )
+    .await;
+    let fig = js(&browser, "return window.raftsweep.figure").await;
+    assert_eq!(fig["cells"].as_array().map(Vec::len), Some(20));
+    assert_eq!(fig["x"].as_array().map(Vec::len), Some(1000));
+    let ms = fig["drawnAtMs"].as_f64().unwrap();
+    let timing = js(
+        &browser,
+        "const n = performance.getEntriesByType('navigation')[0]; \
+         const s = performance.getEntriesByType('resource').find(r => r.name.includes('/stats?')); \
+         return {dom: n.domContentLoadedEventEnd, stats: s ? s.duration : null, \
+                 bytes: s ? s.transferSize : null}",
+    )
+    .await;
+    eprintln!(
+        "figure of 20 cells × 10 seeds × 1,000 outputs: drawn {ms:.0} ms after navigation \
+         (page ready {:.0} ms; GET /stats?metric=domain_count {:.0} ms, {} bytes)",
+        timing["dom"].as_f64().unwrap_or(f64::NAN),
+        timing["stats"].as_f64().unwrap_or(f64::NAN),
+        timing["bytes"]
+    );
+    let _ = browser.close().await;
+}
