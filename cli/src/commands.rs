@@ -5,7 +5,9 @@ use crate::error::CliError;
 use crate::format::{self, Align, CsvCounter, Table};
 use indicatif::{ProgressBar, ProgressStyle};
 use raftsweep_api::client::Download;
-use raftsweep_api::types::{RunState, RunSummaryView, SweepState, SweepSummary, SweepView};
+use raftsweep_api::types::{
+    Envelope, RunState, RunSummaryView, SweepState, SweepSummary, SweepView,
+};
 use raftsweep_api::{Client, ClientError};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -395,6 +397,301 @@ pub async fn action(
     emit(out, &text)
 }
 
+/// `observe ID FILE [--replace]`: posts the file; the server checks every row and
+/// stores all or nothing.
+pub async fn observe(
+    ctx: &Ctx,
+    id: i64,
+    file: &Path,
+    replace: bool,
+    out: &mut dyn Write,
+) -> Result<(), CliError> {
+    let shown = file.display();
+    let body =
+        std::fs::read_to_string(file).map_err(|e| CliError::usage(format!("{shown}: {e}")))?;
+    let csv = file.extension().is_none_or(|e| e != "json");
+    let r = ctx
+        .client
+        .post_observations(id, body, csv, replace)
+        .await
+        .map_err(|e| {
+            let mut err = ctx.err(&e);
+            for line in &mut err.lines {
+                *line = line.replacen("error: ", &format!("error: {shown}: "), 1);
+            }
+            err
+        })?;
+    let replaced = if r.deleted > 0 {
+        format!(" (replacing {})", r.deleted)
+    } else {
+        String::new()
+    };
+    emit(
+        out,
+        &format!(
+            "stored {} observation{} for sweep {id}{replaced}; compare them with: raftsweep {}envelope {id}\n",
+            r.stored,
+            if r.stored == 1 { "" } else { "s" },
+            ctx.server_flag
+        ),
+    )
+}
+
+/// `envelope ID [--metric M] [--cell C]`: one row per observation and cell compared,
+/// then the fraction inside, overall and per label.
+pub async fn envelope(
+    ctx: &Ctx,
+    id: i64,
+    metric: &str,
+    cell: Option<&str>,
+    out: &mut dyn Write,
+) -> Result<(), CliError> {
+    let env = ctx
+        .client
+        .envelope(id, metric, cell)
+        .await
+        .map_err(|e| ctx.err(&e))?;
+    if env.rows.is_empty() {
+        return emit(
+            out,
+            &format!(
+                "sweep {id} has no observations of {metric}; upload some with: raftsweep {}observe {id} FILE.csv\n",
+                ctx.server_flag
+            ),
+        );
+    }
+    emit(out, &envelope_report(&env))
+}
+
+/// The table and the summary lines of `envelope`.
+pub fn envelope_report(env: &Envelope) -> String {
+    let mut t = Table::new(&[
+        ("t_s", Align::Right),
+        ("observed", Align::Right),
+        ("min", Align::Right),
+        ("mean", Align::Right),
+        ("max", Align::Right),
+        ("seeds", Align::Right),
+        ("inside", Align::Left),
+        ("label", Align::Left),
+        ("cell", Align::Left),
+    ]);
+    let opt = |x: Option<f64>| x.map_or("-".to_string(), format::number);
+    for r in &env.rows {
+        t.row(vec![
+            format::time_s(r.t_s),
+            format::number(r.value),
+            opt(r.min),
+            opt(r.mean),
+            opt(r.max),
+            r.n_seeds.to_string(),
+            match r.inside {
+                Some(true) => "yes".into(),
+                Some(false) => "no".into(),
+                None => "not compared".into(),
+            },
+            r.label.clone().unwrap_or_default(),
+            r.cell_id.clone(),
+        ]);
+    }
+    let share = |f: &raftsweep_api::types::InsideFraction| match f.fraction {
+        Some(x) => format!("{} of {} ({})", f.inside, f.compared, format::percent(x)),
+        None => "none compared".to_string(),
+    };
+    let mut text = t.render();
+    text.push_str(&format!(
+        "{}: {} inside the cross-seed [min, max]\n",
+        env.metric,
+        share(&env.overall)
+    ));
+    for l in env.by_label.iter().filter(|l| l.key.is_some()) {
+        text.push_str(&format!(
+            "  label {}: {}\n",
+            l.key.as_deref().unwrap_or_default(),
+            share(l)
+        ));
+    }
+    let skipped = env.rows.iter().filter(|r| r.inside.is_none()).count();
+    if skipped > 0 {
+        text.push_str(&format!(
+            "{skipped} outside the computed output times, not compared\n"
+        ));
+    }
+    text.push_str(&format!("interpolation: {}\n", env.interpolation));
+    text
+}
+
+/// What `plot` draws.
+pub struct PlotRequest {
+    pub metric: String,
+    pub std_band: bool,
+    pub log_x: bool,
+    pub cells: Vec<String>,
+    pub observations: bool,
+    pub title: Option<String>,
+}
+
+/// The parameters that differ between cells, as legend labels (`η_lo = 1e-8 Pa·s·m`);
+/// all three when one cell is drawn.
+pub fn cell_labels(cells: &[&raftsweep_api::types::CellStats]) -> Vec<String> {
+    type Param = (
+        &'static str,
+        &'static str,
+        fn(&raftsweep_api::types::CellStats) -> f64,
+    );
+    let params: [Param; 3] = [
+        ("η_lo", "Pa·s·m", |c| c.eta_lo_pa_s_m),
+        ("η_ld", "Pa·s·m", |c| c.eta_ld_pa_s_m),
+        ("σ_γ", "pN", |c| c.line_tension_pn),
+    ];
+    let varying: Vec<&Param> = params
+        .iter()
+        .filter(|(_, _, get)| cells.iter().any(|c| get(c) != get(cells[0])))
+        .collect();
+    let shown: Vec<&Param> = if varying.is_empty() {
+        params.iter().collect()
+    } else {
+        varying
+    };
+    cells
+        .iter()
+        .map(|c| {
+            shown
+                .iter()
+                .map(|(name, unit, get)| format!("{name} = {} {unit}", format::number(get(c))))
+                .collect::<Vec<_>>()
+                .join(", ")
+        })
+        .collect()
+}
+
+/// `plot ID --out FILE.svg`: the envelope figure from `GET /stats?metric=` (and the
+/// observations), drawn by `raftsweep_viz::envelope`.
+pub async fn plot(
+    ctx: &Ctx,
+    id: i64,
+    req: &PlotRequest,
+    path: &Path,
+    out: &mut dyn Write,
+) -> Result<(), CliError> {
+    use raftsweep_viz::envelope::{CellBand, Figure, Markers};
+    if path.extension().is_none_or(|e| e != "svg") {
+        return Err(CliError::usage(format!(
+            "{}: the figure is written as SVG; name the file *.svg (any SVG tool converts it)",
+            path.display()
+        )));
+    }
+    let stats = ctx
+        .client
+        .stats_of(id, &[req.metric.as_str()])
+        .await
+        .map_err(|e| ctx.err(&e))?;
+    let chosen: Vec<&raftsweep_api::types::CellStats> = stats
+        .cells
+        .iter()
+        .filter(|c| req.cells.is_empty() || req.cells.contains(&c.cell_id))
+        .collect();
+    if let Some(missing) = req
+        .cells
+        .iter()
+        .find(|k| !stats.cells.iter().any(|c| &c.cell_id == *k))
+    {
+        let known: Vec<&str> = stats.cells.iter().map(|c| c.cell_id.as_str()).collect();
+        return Err(CliError::usage(format!(
+            "--cells: sweep {id} has no cell {missing}; its cells: {}",
+            known.join(", ")
+        )));
+    }
+    let labels = cell_labels(&chosen);
+    let cells = chosen
+        .iter()
+        .zip(labels)
+        .map(|(c, label)| {
+            let mut band = CellBand {
+                label,
+                t_s: vec![],
+                mean: vec![],
+                low: vec![],
+                high: vec![],
+            };
+            for p in &c.points {
+                let Some(s) = p.metrics.get(&req.metric) else {
+                    continue;
+                };
+                let (lo, hi) = if req.std_band {
+                    let sd = s.std.unwrap_or(0.0);
+                    (s.mean - sd, s.mean + sd)
+                } else {
+                    (s.min, s.max)
+                };
+                band.t_s.push(p.t_s);
+                band.mean.push(s.mean);
+                band.low.push(lo);
+                band.high.push(hi);
+            }
+            band
+        })
+        .collect();
+    let mut markers: Vec<Markers> = Vec::new();
+    let mut inside_line = String::new();
+    if req.observations {
+        let list = ctx.client.observations(id).await.map_err(|e| ctx.err(&e))?;
+        for o in list.observations.iter().filter(|o| o.metric == req.metric) {
+            let label = o
+                .label
+                .as_ref()
+                .map_or("observed".to_string(), |l| format!("observed: {l}"));
+            match markers.iter_mut().find(|m| m.label == label) {
+                Some(m) => m.points.push((o.t_s, o.value)),
+                None => markers.push(Markers {
+                    label,
+                    points: vec![(o.t_s, o.value)],
+                }),
+            }
+        }
+        let env = ctx
+            .client
+            .envelope(id, &req.metric, None)
+            .await
+            .map_err(|e| ctx.err(&e))?;
+        if let Some(f) = env.overall.fraction {
+            inside_line = format!(
+                "{} of {} observation–cell pairs inside the cross-seed [min, max] ({})\n",
+                env.overall.inside,
+                env.overall.compared,
+                format::percent(f)
+            );
+        }
+    }
+    let n_markers: usize = markers.iter().map(|m| m.points.len()).sum();
+    let fig = Figure {
+        metric: req.metric.clone(),
+        band: if req.std_band {
+            "mean ± std"
+        } else {
+            "min–max"
+        }
+        .into(),
+        symlog_t: req.log_x,
+        title: req.title.clone(),
+        cells,
+        markers,
+    };
+    let text = raftsweep_viz::envelope::svg(&fig).map_err(CliError::failure)?;
+    std::fs::write(path, text)
+        .map_err(|e| CliError::failure(format!("writing {}: {e}", path.display())))?;
+    emit(
+        out,
+        &format!(
+            "wrote {} ({} cell{}, {n_markers} observation{})\n{inside_line}",
+            path.display(),
+            fig.cells.len(),
+            if fig.cells.len() == 1 { "" } else { "s" },
+            if n_markers == 1 { "" } else { "s" },
+        ),
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -537,6 +834,7 @@ mod tests {
                 wall_s: 1.0,
             },
             attempts_used: 1,
+            domain_count: Some(12),
             error: error.map(String::from),
         }
     }
@@ -577,9 +875,13 @@ mod tests {
                 name: v.name,
                 state: v.state,
                 created_at: v.created_at,
+                composition: v.normalized.composition.name.clone(),
+                model: v.normalized.solver.model,
+                level: v.normalized.solver.level,
                 runs: v.runs,
                 counts: v.counts,
                 progress: 0.3333,
+                eta_s: v.eta_s,
             }],
             next_cursor: None,
         })

@@ -77,6 +77,66 @@ enum Command {
     Resume { id: i64 },
     /// Requeue a sweep's failed runs.
     Retry { id: i64 },
+    /// Upload measured values (CSV with columns t_s, metric, value and optionally
+    /// cell_id, label; or a JSON array of such objects) to compare with the sweep's
+    /// envelope.
+    Observe {
+        id: i64,
+        /// The file; `.json` is sent as JSON, anything else as CSV.
+        file: PathBuf,
+        /// Delete the sweep's observations first.
+        #[arg(long)]
+        replace: bool,
+    },
+    /// Draw a sweep's envelope figure as SVG: per cell the mean of a metric across seeds
+    /// with its band over time, and the observations on top (the dashboard's figure, for
+    /// papers).
+    Plot {
+        id: i64,
+        /// The metric (a time-series column).
+        #[arg(long, default_value = "domain_count")]
+        metric: String,
+        /// The band around the mean.
+        #[arg(long, value_enum, default_value_t = Band::Minmax)]
+        band: Band,
+        /// Time axis linear below the first output time and logarithmic above (t = 0
+        /// stays on it).
+        #[arg(long)]
+        log_x: bool,
+        /// Only these cells (comma-separated cell ids).
+        #[arg(long, value_delimiter = ',')]
+        cells: Vec<String>,
+        /// Draw the sweep's observations of the metric as markers, and print the
+        /// fraction inside.
+        #[arg(long)]
+        observations: bool,
+        /// Chart title.
+        #[arg(long)]
+        title: Option<String>,
+        /// The SVG file to write.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Print each observation against the cross-seed [min, max] of its cell at its
+    /// time, and the fraction inside.
+    Envelope {
+        id: i64,
+        /// The metric compared.
+        #[arg(long, default_value = "domain_count")]
+        metric: String,
+        /// Only this cell.
+        #[arg(long)]
+        cell: Option<String>,
+    },
+}
+
+/// The band of `plot`.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum Band {
+    /// min–max across seeds.
+    Minmax,
+    /// mean ± the sample standard deviation.
+    Std,
 }
 
 /// The CSV exports.
@@ -151,5 +211,31 @@ async fn dispatch(cli: Cli) -> Result<(), CliError> {
         Command::Pause { id } => commands::action(&ctx, id, Action::Pause, &mut out).await,
         Command::Resume { id } => commands::action(&ctx, id, Action::Resume, &mut out).await,
         Command::Retry { id } => commands::action(&ctx, id, Action::Retry, &mut out).await,
+        Command::Observe { id, file, replace } => {
+            commands::observe(&ctx, id, &file, replace, &mut out).await
+        }
+        Command::Plot {
+            id,
+            metric,
+            band,
+            log_x,
+            cells,
+            observations,
+            title,
+            out: path,
+        } => {
+            let opts = commands::PlotRequest {
+                metric,
+                std_band: matches!(band, Band::Std),
+                log_x,
+                cells,
+                observations,
+                title,
+            };
+            commands::plot(&ctx, id, &opts, &path, &mut out).await
+        }
+        Command::Envelope { id, metric, cell } => {
+            commands::envelope(&ctx, id, &metric, cell.as_deref(), &mut out).await
+        }
     }
 }
