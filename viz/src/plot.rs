@@ -767,21 +767,13 @@ mod tests {
         );
         cli(std::slice::from_ref(&ts), &out, &opts).unwrap();
         let text = std::fs::read_to_string(&out).unwrap();
-        assert_eq!(data_polylines(&text, 3), vec![3, 3]);
+        assert_eq!(data_polylines(&text, 2), vec![3, 3]);
         assert!(text.contains("run_id 2"), "legend");
-        // Counts 5 … 9: whole-number ticks, never 6.5.
-        let axis = Axis::with_steps(5.0, 9.0, false, Y_MARGIN, is_count("domain_count_mean"));
-        assert!(
-            axis.major.iter().all(|v| v.fract() == 0.0),
-            "{:?}",
-            axis.major
-        );
-        let plain = Axis::with_steps(5.0, 9.0, false, Y_MARGIN, false);
-        assert!(
-            plain.major.iter().any(|v| v.fract() != 0.0),
-            "{:?}",
-            plain.major
-        );
+        // Counts from 6 to 7: whole-number ticks 5 … 8, where a plain axis has 0.5 steps.
+        let axis = Axis::with_steps(6.0, 7.0, false, Y_MARGIN, is_count("domain_count_mean"));
+        assert_eq!(axis.major, [5.0, 6.0, 7.0, 8.0]);
+        let plain = Axis::with_steps(6.0, 7.0, false, Y_MARGIN, false);
+        assert!(plain.major.contains(&6.5), "{:?}", plain.major);
         assert_eq!(axis_title("t_s"), "t (s)");
         assert_eq!(axis_title("perimeter_R_mean"), "perimeter_R_mean (R)");
     }
