@@ -148,8 +148,14 @@ impl<K: PartialEq + Copy> Default for StatsFold<K> {
 impl<K: PartialEq + Copy> StatsFold<K> {
     /// A fold over every metric of [`columns::metrics`].
     pub fn new() -> Self {
+        Self::of(columns::metrics())
+    }
+
+    /// A fold over `names` only: a figure of one metric costs a twentieth of the work
+    /// of all of them.
+    pub fn of(names: Vec<&'static str>) -> Self {
         Self {
-            names: columns::metrics(),
+            names,
             current: None,
             done: Vec::new(),
         }

@@ -57,10 +57,12 @@ fn cell_columns(cells: &[CellRow]) -> Result<HashMap<i64, CellColumns>, ApiError
         .collect()
 }
 
-/// Folds the statistics of sweep `id` in one read transaction.
+/// Folds the statistics of sweep `id` in one read transaction, of the metrics `only`
+/// (every metric when `None`).
 pub(crate) async fn compute_stats(
     state: &AppState,
     id: i64,
+    only: Option<Vec<&'static str>>,
 ) -> Result<(SweepStats, Vec<CellRow>), ApiError> {
     let mut tx = state.db.reader.begin().await?;
     let cells = sweep_cells(&mut tx, id).await?;
@@ -73,7 +75,7 @@ pub(crate) async fn compute_stats(
     // same read transaction as the cells and counts.
     let rt = tokio::runtime::Handle::current();
     let (tx, fold) = tokio::task::spawn_blocking(move || {
-        let mut fold = StatsFold::<i64>::new();
+        let mut fold = only.map_or_else(StatsFold::<i64>::new, StatsFold::of);
         let scanned = rt.block_on(tx.lock_handle()).and_then(|mut handle| {
             store::samples::scan_stats_samples(&mut handle, id, |row| {
                 fold.push(row.cell_id, row.output_index, &row.sample)
@@ -128,15 +130,7 @@ pub async fn get_stats(
     AppQuery(q): AppQuery<StatsQuery>,
 ) -> Result<axum::Json<SweepStats>, ApiError> {
     let keep = q.metrics()?;
-    let mut stats = compute_stats(&state, id).await?.0;
-    if let Some(keep) = keep {
-        for cell in &mut stats.cells {
-            for p in &mut cell.points {
-                p.metrics.retain(|m, _| keep.contains(&m.as_str()));
-            }
-        }
-    }
-    Ok(axum::Json(stats))
+    Ok(axum::Json(compute_stats(&state, id, keep).await?.0))
 }
 
 /// `GET /sweeps/{id}/stats?metric=…`.
@@ -393,7 +387,7 @@ pub async fn stats_csv(
     State(state): State<AppState>,
     AppPath(id): AppPath<i64>,
 ) -> Result<Response, ApiError> {
-    let (stats, cells) = compute_stats(&state, id).await?;
+    let (stats, cells) = compute_stats(&state, id, None).await?;
     let cols = cell_columns(&cells)?;
     let by_key: HashMap<&str, &CellColumns> = cols.values().map(|c| (c.key.as_str(), c)).collect();
     let metrics = columns::metrics();

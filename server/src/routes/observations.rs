@@ -324,14 +324,14 @@ async fn compute_envelope(
     q: &EnvelopeQuery,
 ) -> Result<Envelope, ApiError> {
     let metrics = columns::metrics();
-    let metric = q.metric.as_deref().unwrap_or("domain_count");
-    if !metrics.contains(&metric) {
+    let asked = q.metric.as_deref().unwrap_or("domain_count");
+    let Some(metric) = metrics.iter().copied().find(|m| *m == asked) else {
         return Err(ApiError::field(
             "metric",
-            format!("unknown metric {metric:?}; one of: {}", metrics.join(", ")),
+            format!("unknown metric {asked:?}; one of: {}", metrics.join(", ")),
         ));
-    }
-    let (stats, _) = compute_stats(state, id).await?;
+    };
+    let (stats, _) = compute_stats(state, id, Some(vec![metric])).await?;
     if let Some(c) = &q.cell_id
         && !stats.cells.iter().any(|s| &s.cell_id == c)
     {
