@@ -170,12 +170,21 @@ mod tests {
     fn concurrent_nested_dissections_keep_the_sigterm_handler() {
         let fe = SurfaceP1::new(3, Sphere::unit());
         let pattern = &fe.assembler.pattern;
-        // SAFETY: installs a handler that does nothing; the test process is not sent
-        // SIGTERM.
-        unsafe {
-            let mut act: libc::sigaction = std::mem::zeroed();
-            act.sa_sigaction = on_term as extern "C" fn(libc::c_int) as usize;
-            libc::sigaction(libc::SIGTERM, &act, std::ptr::null_mut());
+        // Other tests of this binary order patterns too: install and read the handler
+        // under the lock, when no METIS call is in flight.
+        let handler = || {
+            let _quiet = METIS_LOCK.lock().unwrap_or_else(|e| e.into_inner());
+            current_action(libc::SIGTERM).sa_sigaction
+        };
+        {
+            let _quiet = METIS_LOCK.lock().unwrap_or_else(|e| e.into_inner());
+            // SAFETY: installs a handler that does nothing; the test process is not sent
+            // SIGTERM.
+            unsafe {
+                let mut act: libc::sigaction = std::mem::zeroed();
+                act.sa_sigaction = on_term as extern "C" fn(libc::c_int) as usize;
+                libc::sigaction(libc::SIGTERM, &act, std::ptr::null_mut());
+            }
         }
         let expected = nested_dissection(pattern);
         for _ in 0..20 {
@@ -188,7 +197,7 @@ mod tests {
                 }
             });
             assert_eq!(
-                current_action(libc::SIGTERM).sa_sigaction,
+                handler(),
                 on_term as extern "C" fn(libc::c_int) as usize,
                 "the SIGTERM handler was replaced"
             );
