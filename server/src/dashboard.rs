@@ -133,12 +133,10 @@ mod tests {
     #[test]
     fn every_asset_the_page_names_is_served() {
         for (name, _, _) in ASSETS {
-            if name.starts_with("uPlot") || name.starts_with("app") {
-                assert!(
-                    INDEX_HTML.contains(&format!("/ui/{name}")),
-                    "index.html does not load {name}"
-                );
-            }
+            assert!(
+                INDEX_HTML.contains(&format!("/ui/{name}")),
+                "index.html does not load {name}"
+            );
         }
         assert!(
             ASSETS[2].2.starts_with(&format!(

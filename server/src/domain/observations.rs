@@ -63,7 +63,7 @@ impl Errors {
 
 /// Checks one row's values; `at` names the row (`line 7` or `/6`).
 fn check_row(
-    row: RawRow,
+    row: Fields,
     at: &str,
     allowed: &Allowed<'_>,
     errors: &mut Errors,
@@ -140,7 +140,7 @@ fn check_row(
 }
 
 /// A row before its values are checked; each field its value or why it has none.
-struct RawRow {
+struct Fields {
     t_s: Result<f64, String>,
     metric: Result<String, String>,
     value: Result<f64, String>,
@@ -210,7 +210,7 @@ pub fn parse_csv(
                 Some(s) => s.parse::<f64>().map_err(|_| format!("not a number: {s:?}")),
             }
         };
-        let raw = RawRow {
+        let raw = Fields {
             t_s: number(0),
             metric: field(1)
                 .filter(|m| !m.is_empty())
@@ -287,7 +287,7 @@ pub fn parse_json(
         };
         let cell_id = optional("cell_id", &mut errors);
         let label = optional("label", &mut errors);
-        let raw = RawRow {
+        let raw = Fields {
             t_s: number("t_s"),
             metric: text("metric").and_then(|m| m.ok_or_else(|| "missing".to_string())),
             value: number("value"),

@@ -136,7 +136,7 @@ pub async fn get_stats(
 /// `GET /sweeps/{id}/stats?metric=…`.
 #[derive(Debug, Default, serde::Deserialize, utoipa::IntoParams)]
 pub struct StatsQuery {
-    /// Only these metrics in each point (comma-separated, e.g. `domain_count,perimeter_r`);
+    /// Only these metrics in each point (comma-separated, e.g. `domain_count,perimeter_R`);
     /// `metrics` still lists every one. A figure of one metric needs a twentieth of the
     /// bytes.
     pub metric: Option<String>,
@@ -148,19 +148,22 @@ impl StatsQuery {
         let Some(list) = self.metric.as_deref().filter(|s| !s.is_empty()) else {
             return Ok(None);
         };
-        let all = columns::metrics();
         list.split(',')
-            .map(|m| {
-                all.iter().copied().find(|a| *a == m.trim()).ok_or_else(|| {
-                    ApiError::field(
-                        "metric",
-                        format!("unknown metric {m:?}; one of: {}", all.join(", ")),
-                    )
-                })
-            })
+            .map(|m| known_metric(m.trim()))
             .collect::<Result<Vec<_>, _>>()
             .map(Some)
     }
+}
+
+/// `name` as one of [`columns::metrics`], or a 422 naming the `metric` parameter.
+pub(crate) fn known_metric(name: &str) -> Result<&'static str, ApiError> {
+    let all = columns::metrics();
+    all.iter().copied().find(|a| *a == name).ok_or_else(|| {
+        ApiError::field(
+            "metric",
+            format!("unknown metric {name:?}; one of: {}", all.join(", ")),
+        )
+    })
 }
 
 /// A CSV attachment reply.

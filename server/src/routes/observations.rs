@@ -5,7 +5,7 @@
 //! A posted body is parsed and checked whole ([`crate::domain::observations`]) before
 //! one transaction stores it, so a bad row stores nothing.
 
-use super::exports::{compute_stats, csv_response};
+use super::exports::{compute_stats, csv_response, known_metric};
 use crate::csv_out;
 use crate::domain::envelope::{Band, INTERPOLATION, Tally};
 use crate::domain::observations::{self, Allowed};
@@ -89,11 +89,17 @@ pub async fn post_observations(
         .and_then(|v| v.to_str().ok())
         .and_then(|v| v.split(';').next())
         .map(|v| v.trim().to_ascii_lowercase());
-    let mut tx = state.db.writer.begin().await?;
-    if store::sweeps::get_sweep_state(&mut tx, id).await?.is_none() {
-        return Err(ApiError::NotFound(format!("no sweep {id}")));
-    }
-    let cells = store::cells::list_cells(&mut tx, id).await?;
+    // Parse and check on a reader: the single writer connection serves every worker's
+    // heartbeats and uploads, and a sweep's cells never change after it is created.
+    let cells = {
+        let mut rx = state.db.reader.begin().await?;
+        if store::sweeps::get_sweep_state(&mut rx, id).await?.is_none() {
+            return Err(ApiError::NotFound(format!("no sweep {id}")));
+        }
+        let cells = store::cells::list_cells(&mut rx, id).await?;
+        rx.commit().await?;
+        cells
+    };
     let keys: Vec<&str> = cells.iter().map(|c| c.cell_key.as_str()).collect();
     let metrics = columns::metrics();
     let allowed = Allowed {
@@ -112,6 +118,7 @@ pub async fn post_observations(
     }
     .map_err(ApiError::Validation)?;
     let by_key: HashMap<&str, i64> = cells.iter().map(|c| (c.cell_key.as_str(), c.id)).collect();
+    let mut tx = state.db.writer.begin().await?;
     let deleted = if q.replace.unwrap_or(false) {
         store::observations::delete_observations(&mut tx, id, None).await?
     } else {
@@ -323,14 +330,7 @@ async fn compute_envelope(
     id: i64,
     q: &EnvelopeQuery,
 ) -> Result<Envelope, ApiError> {
-    let metrics = columns::metrics();
-    let asked = q.metric.as_deref().unwrap_or("domain_count");
-    let Some(metric) = metrics.iter().copied().find(|m| *m == asked) else {
-        return Err(ApiError::field(
-            "metric",
-            format!("unknown metric {asked:?}; one of: {}", metrics.join(", ")),
-        ));
-    };
+    let metric = known_metric(q.metric.as_deref().unwrap_or("domain_count"))?;
     let (stats, _) = compute_stats(state, id, Some(vec![metric])).await?;
     if let Some(c) = &q.cell_id
         && !stats.cells.iter().any(|s| &s.cell_id == c)
@@ -355,8 +355,7 @@ async fn compute_envelope(
     let mut tx = state.db.reader.begin().await?;
     let observed = store::observations::list_observations(&mut tx, id, Some(metric)).await?;
     tx.commit().await?;
-    let (mut overall, mut by_label, mut by_cell) =
-        (Tally::default(), Tally::default(), Tally::default());
+    let (mut by_label, mut by_cell) = (Tally::default(), Tally::default());
     let mut rows = Vec::new();
     for o in &observed {
         let targets = bands.iter().filter(|(key, _)| {
@@ -367,7 +366,6 @@ async fn compute_envelope(
             let at = band.at(o.t_s);
             let inside = at.map(|a| a.contains(o.value));
             if let Some(inside) = inside {
-                overall.add(None, inside);
                 by_label.add(o.label.as_deref(), inside);
                 by_cell.add(Some(key), inside);
             }
@@ -390,7 +388,7 @@ async fn compute_envelope(
         metric: metric.to_string(),
         interpolation: INTERPOLATION.to_string(),
         rows,
-        overall: overall.total(),
+        overall: by_label.total(),
         by_label: by_label.fractions(),
         by_cell: by_cell.fractions(),
     })
