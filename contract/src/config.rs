@@ -30,6 +30,30 @@ pub enum LineTension {
     Physical,
 }
 
+impl Model {
+    pub const ALL: [Model; 2] = [Model::Nsch, Model::Ch];
+
+    /// The JSON name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Model::Ch => "ch",
+            Model::Nsch => "nsch",
+        }
+    }
+}
+
+impl LineTension {
+    pub const ALL: [LineTension; 2] = [LineTension::Paper, LineTension::Physical];
+
+    /// The JSON name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            LineTension::Paper => "paper",
+            LineTension::Physical => "physical",
+        }
+    }
+}
+
 /// Initial condition (solver.md §5).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
@@ -334,6 +358,16 @@ pub fn uniform_output_times(t_final: f64, every: f64) -> Vec<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_names_are_the_json_names() {
+        for m in Model::ALL {
+            assert_eq!(serde_json::to_value(m).unwrap(), m.as_str());
+        }
+        for c in LineTension::ALL {
+            assert_eq!(serde_json::to_value(c).unwrap(), c.as_str());
+        }
+    }
 
     #[test]
     fn an_empty_document_gives_the_documented_defaults() {

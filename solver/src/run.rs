@@ -19,6 +19,7 @@ use crate::model::stokes::StokesCounters;
 use crate::observables::{Observer, Sample};
 use crate::timestep::{Controller, Decision, OutputSchedule};
 use crate::units::Scaled;
+use raftsweep_contract::Dimensionless;
 use serde::Serialize;
 use std::ops::ControlFlow;
 use std::time::Instant;
@@ -113,6 +114,8 @@ pub struct RunSummary {
     pub solver_version: &'static str,
     pub config: RunConfig,
     pub scaled: Scaled,
+    /// Whether the flow can matter: Pe, viscosity ratio, Cahn number, ε/h.
+    pub dimensionless: Dimensionless,
     pub mesh: MeshInfo,
     /// Active P1 nodes (unknowns per field).
     pub dofs: usize,
@@ -194,6 +197,14 @@ struct Simulation<'a> {
     initial_draws: usize,
     initial_area_fraction: f64,
     outputs_written: usize,
+}
+
+/// How a flow solve after a step ended.
+enum FlowOutcome {
+    Converged,
+    /// GMRES stopped above its tolerance even with a fresh factorization (the relative
+    /// residual reached).
+    NotConverged(f64),
 }
 
 /// Accepted, rejected and failed steps, and the step sizes taken.
@@ -283,8 +294,10 @@ fn update_flow(
     checks: &mut FlowChecks,
 ) -> SolveStats {
     let stats = flow.solve(state.t, &state.c);
-    model.set_velocity(flow.velocity_at_quadrature());
-    checks.record(&flow.diagnostics, &stats);
+    if stats.converged {
+        model.set_velocity(flow.velocity_at_quadrature());
+        checks.record(&flow.diagnostics, &stats);
+    }
     stats
 }
 
@@ -316,7 +329,16 @@ impl<'a> Simulation<'a> {
         let initial_area_fraction = observables.area_fraction(fe, &state.c);
         let mut flow_checks = FlowChecks::default();
         if let Some(flow) = &mut flow {
-            update_flow(flow, &mut model, &state, &mut flow_checks);
+            let stats = update_flow(flow, &mut model, &state, &mut flow_checks);
+            if !stats.converged {
+                return Err(RunError::Diverged {
+                    t_s: 0.0,
+                    reason: format!(
+                        "the initial flow solve did not converge (relative residual {:.3e})",
+                        stats.relative_residual
+                    ),
+                });
+            }
         }
         Ok(Self {
             config,
@@ -415,20 +437,44 @@ impl<'a> Simulation<'a> {
         observer: &mut dyn RunObserver,
     ) -> Result<(), RunError> {
         let first = self.state.previous.is_none();
+        // Whether the flow is re-solved after this step, decided on the attempt's c at
+        // the step's end time. μ⁰ = 0 is not the chemical potential of c⁰: the first step
+        // makes μ consistent, so its flow is solved.
+        let t_end = landing.unwrap_or(self.state.t + tau);
+        let flow_due = match &mut self.flow {
+            Some(flow) => first || flow.needs_update(t_end, tau, self.model.attempted_c()),
+            None => false,
+        };
+        // A flow solve may still fail the step: keep what taking it back needs (a copy
+        // of the state), only when one follows.
+        let before = flow_due.then(|| {
+            (
+                self.state.clone(),
+                self.model.before_accept(),
+                self.steps,
+                self.dt,
+            )
+        });
         self.model.accept(&mut self.state, tau);
         if let Some(stop) = landing {
             self.state.t = stop;
         }
         self.steps.record_accepted(tau);
         self.dt = dt_next;
-        // μ⁰ = 0 is not the chemical potential of c⁰: the first step makes μ
-        // consistent, so its flow is solved.
-        let flow_due = match &mut self.flow {
-            Some(flow) => first || flow.needs_update(self.state.t, tau, &self.state.c),
-            None => false,
-        };
-        if flow_due {
-            self.solve_flow(tau)?;
+        if flow_due
+            && let FlowOutcome::NotConverged(residual) = self.solve_flow(tau)?
+            && let Some((state, model, steps, dt)) = before
+        {
+            // Taken back and redone shorter, like a failed Cahn–Hilliard solve.
+            self.state = state;
+            self.model.take_back(model);
+            self.steps = steps;
+            self.dt = dt;
+            return self.retry_or_diverge(tau, || {
+                format!(
+                    "the flow solve did not converge after Δt = {tau} s (relative residual {residual:.3e})"
+                )
+            });
         }
         if observer
             .progress(self.state.t, tau, self.steps.accepted)
@@ -439,8 +485,10 @@ impl<'a> Simulation<'a> {
         Ok(())
     }
 
-    /// Re-solves the flow after an accepted step of length `tau`.
-    fn solve_flow(&mut self, tau: f64) -> Result<(), RunError> {
+    /// Re-solves the flow after an accepted step of length `tau`. A solve that does not
+    /// converge (after its retry with a fresh factorization) is reported, not used.
+    /// Rejected: accepting any finite residual, which let an unconverged velocity carry c.
+    fn solve_flow(&mut self, tau: f64) -> Result<FlowOutcome, RunError> {
         let Self {
             flow: Some(flow),
             model,
@@ -449,7 +497,7 @@ impl<'a> Simulation<'a> {
             ..
         } = self
         else {
-            return Ok(());
+            return Ok(FlowOutcome::Converged);
         };
         let stats = update_flow(flow, model, state, flow_checks);
         tracing::debug!(
@@ -460,13 +508,10 @@ impl<'a> Simulation<'a> {
             max_speed_r_per_s = flow.diagnostics.max_speed,
             "flow solved"
         );
-        if !stats.relative_residual.is_finite() {
-            return Err(RunError::Diverged {
-                t_s: state.t,
-                reason: "the flow solve did not converge".into(),
-            });
+        if !stats.converged {
+            return Ok(FlowOutcome::NotConverged(stats.relative_residual));
         }
-        Ok(())
+        Ok(FlowOutcome::Converged)
     }
 
     /// At a stop time: the sample when it is an output time, the snapshot when one is
@@ -559,6 +604,7 @@ impl<'a> Simulation<'a> {
             solver_version: SOLVER_VERSION,
             config: config.clone(),
             scaled: self.scaled,
+            dimensionless: Dimensionless::of(config),
             mesh: MeshInfo {
                 level: config.level,
                 h: fe.h(),
@@ -628,6 +674,9 @@ mod tests {
         }
         assert!(s.area_fraction_drift < 1e-10);
         assert!(s.steps > 10 && s.final_t_s == 0.2);
+        // The dimensionless numbers' mesh size is the mesh's own.
+        let eps_over_h = s.scaled.eps / s.mesh.h;
+        assert!((s.dimensionless.epsilon_over_h - eps_over_h).abs() < 1e-12 * eps_over_h);
         // The scheme itself conserves: the correcting shift is at solver-tolerance level.
         assert!(
             s.linear.max_conservation_correction < 1e-8,
@@ -693,6 +742,24 @@ mod tests {
                 assert_eq!(
                     reason,
                     "the Cahn–Hilliard solve did not converge at Δt = 0.0001 s"
+                );
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    /// A flow solve that does not reach its tolerance, even after the retry with a fresh
+    /// factorization, is not used: at t = 0 the run has no step to redo, so it diverges.
+    #[test]
+    fn an_unconverged_flow_solve_is_not_accepted() {
+        let mut cfg = small_nsch(0.1);
+        cfg.discretization.stokes_rtol = 1e-30;
+        match run(&cfg, &mut Collect::default()) {
+            Err(RunError::Diverged { t_s, reason }) => {
+                assert_eq!(t_s, 0.0);
+                assert!(
+                    reason.starts_with("the initial flow solve did not converge"),
+                    "{reason}"
                 );
             }
             other => panic!("{other:?}"),

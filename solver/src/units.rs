@@ -71,10 +71,7 @@ impl Scaled {
         let eps = p.epsilon_um * 1e-6 / radius_m;
         let diffusivity = p.diffusivity_cm2_s * 1e-4 / (radius_m * radius_m);
         let sigma = p.line_tension_pn * 1e-12;
-        let korteweg_n_m = match p.line_tension {
-            LineTension::Paper => sigma / radius_m,
-            LineTension::Physical => 6.0 * std::f64::consts::SQRT_2 * sigma / (eps * radius_m),
-        };
+        let korteweg_n_m = p.line_tension.korteweg_n_m(sigma, eps, radius_m);
         let eta_ld = p.eta_ld_pa_s_m;
         let density = |rho: f64| rho * G_PER_MOL_A2 * radius_m * radius_m / eta_ld;
         Self {

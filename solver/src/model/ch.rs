@@ -871,6 +871,33 @@ impl<'a> ChModel<'a> {
         std::mem::swap(&mut state.mu, &mut self.mu2);
         state.t += tau;
     }
+
+    /// c at the end of the last attempt (what [`Self::accept`] makes the state's c).
+    pub fn attempted_c(&self) -> &[f64] {
+        &self.c2
+    }
+
+    /// What [`Self::accept`] changes in the model besides the state: enough to take an
+    /// accepted step back ([`Self::take_back`]).
+    pub fn before_accept(&self) -> AcceptedStep {
+        AcceptedStep {
+            mu_prev: self.mu_prev.clone(),
+        }
+    }
+
+    /// Takes back the step accepted after `before` was recorded; the caller restores
+    /// the state it cloned then. Used when the flow solve after a step fails, so the step
+    /// is redone shorter like a failed Cahn–Hilliard solve.
+    pub fn take_back(&mut self, before: AcceptedStep) {
+        self.mu_prev = before.mu_prev;
+        self.accepted -= 1;
+    }
+}
+
+/// The model's part of an accepted step, kept to take the step back.
+#[derive(Clone, Debug)]
+pub struct AcceptedStep {
+    mu_prev: Vec<f64>,
 }
 
 #[cfg(test)]

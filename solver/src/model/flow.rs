@@ -385,6 +385,12 @@ impl<'a> Flow<'a> {
         let stats = self
             .stokes
             .solve_iterative(self.rtol, self.refactor_after, extrapolate);
+        if !stats.converged {
+            // Not committed: the velocity, its history and the lag bookkeeping stay those
+            // of the last converged solve, so the step can be redone from before it.
+            self.diagnostics.relative_residual = stats.relative_residual;
+            return stats;
+        }
         self.lag_prev = dt;
         self.c_flow.copy_from_slice(c);
         let change = self.evaluate(c);

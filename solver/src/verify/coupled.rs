@@ -14,6 +14,7 @@
 
 use super::advected_ch::{RotatingTanh, error_l2};
 use super::table::{ConvergenceTable, Row};
+use crate::cut::tangential;
 use crate::discretization::{Discretization, SurfaceP1};
 use crate::levelset::Sphere;
 use crate::model::ch::{ChModel, ChParams, Scheme};
@@ -82,7 +83,7 @@ pub fn run(exact: &RotatingTanh, level: u32, t_final: f64, n_steps: usize) -> Co
     let u_l2 = crate::linalg::deterministic_sum(u.len(), |q| {
         let n = cut.quad.normal[q];
         let e = u[q] - exact.velocity(&cut.quad.x[q].normalize());
-        cut.quad.weight[q] * (e - n * n.dot(&e)).norm_squared()
+        cut.quad.weight[q] * tangential(&n, &e).norm_squared()
     })
     .sqrt();
     CoupledResult {

@@ -4,6 +4,7 @@
 //! extension constant along normals, u^e(x) = u(π(x)), π(x) = x/|x|, whose gradient is
 //! ∇u^e(x) = ∇_Γ u(π(x)) / |x|.
 
+use crate::cut::tangential;
 use nalgebra::Vector3;
 
 /// A scalar function on the unit sphere with its surface gradient and the data f of
@@ -16,11 +17,6 @@ pub trait SurfaceSolution: Sync {
     fn rhs(&self, y: &Vector3<f64>) -> f64;
 }
 
-#[inline]
-fn tangential(y: &Vector3<f64>, g: Vector3<f64>) -> Vector3<f64> {
-    g - y * y.dot(&g)
-}
-
 /// u = xy, a degree-2 spherical harmonic: −Δ_Γ u = 6u, so f = 7xy.
 pub struct LbXy;
 
@@ -29,7 +25,7 @@ impl SurfaceSolution for LbXy {
         y.x * y.y
     }
     fn surface_grad(&self, y: &Vector3<f64>) -> Vector3<f64> {
-        tangential(y, Vector3::new(y.y, y.x, 0.0))
+        tangential(y, &Vector3::new(y.y, y.x, 0.0))
     }
     fn rhs(&self, y: &Vector3<f64>) -> f64 {
         7.0 * y.x * y.y
@@ -60,7 +56,7 @@ impl SurfaceSolution for LbHarmonic {
     fn surface_grad(&self, y: &Vector3<f64>) -> Vector3<f64> {
         let (re, im) = Self::power(y, self.l - 1);
         let l = f64::from(self.l);
-        tangential(y, Vector3::new(l * re, -l * im, 0.0))
+        tangential(y, &Vector3::new(l * re, -l * im, 0.0))
     }
     fn rhs(&self, y: &Vector3<f64>) -> f64 {
         let l = f64::from(self.l);

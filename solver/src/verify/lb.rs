@@ -8,6 +8,7 @@
 use super::exact::SurfaceSolution;
 use super::table::{ConvergenceTable, Row};
 use crate::assembly::local;
+use crate::cut::tangential;
 use crate::discretization::SurfaceP1;
 use crate::levelset::Sphere;
 use crate::linalg::SymmetricFactor;
@@ -74,7 +75,7 @@ pub fn solve(level: u32, sphere: Sphere, exact: &dyn SurfaceSolution) -> LbResul
                 .map(|q| {
                     let x = cut.quad.x[q];
                     let n = cut.quad.normal[q];
-                    let gh = g - n * n.dot(&g);
+                    let gh = tangential(&n, &g);
                     let ge = exact.surface_grad(&unit(&x)) / (x - centre).norm();
                     cut.quad.weight[q] * (gh - ge).norm_squared()
                 })
@@ -185,7 +186,7 @@ pub fn solve_p2(level: u32, sphere: Sphere, exact: &dyn SurfaceSolution) -> LbRe
                     let n = cut.normal_h[t];
                     let (v, g) = k2::evaluate(&cut, &d, t, q, &u);
                     let ge = exact.surface_grad(&unit(&x)) / (x - centre).norm();
-                    let (gh, ge) = (g - n * n.dot(&g), ge - n * n.dot(&ge));
+                    let (gh, ge) = (tangential(&n, &g), tangential(&n, &ge));
                     let w = cut.quad.weight[q];
                     (
                         w * (v - exact.value(&unit(&x))).powi(2),
