@@ -12,6 +12,7 @@ use crate::plot::{
     Axis, COLOURS, GRID, HEIGHT, INK, MINOR_GRID, Ticked, WIDTH, Y_MARGIN, axis_title, font,
     is_count, superscript,
 };
+use plotters::coord::Shift;
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
@@ -61,9 +62,10 @@ impl Symlog {
         self.t1 * u.sinh()
     }
 
-    /// The axis over [0 or t_min, t_max] in u, ticks at 0 and at whole decades.
+    /// The axis over [0 or t_min, t_max] in u, ticks at 0 and at the whole decades from
+    /// t₁ up (a decade below t₁ would sit on the linear part, next to 0).
     fn axis(self, t_min: f64, t_max: f64) -> Axis {
-        let e0 = (self.t1.log10() - 1e-9).floor() as i32;
+        let e0 = (self.t1.log10() - 1e-9).ceil() as i32;
         let e1 = (t_max.log10() - 1e-9).ceil() as i32;
         let mut major: Vec<f64> = Vec::new();
         if t_min <= 0.0 {
@@ -93,89 +95,148 @@ impl Symlog {
 
 /// The figure as an SVG document. Fails when no cell has a point to draw.
 pub fn svg(fig: &Figure) -> Result<String, ToolError> {
-    let all_t = fig.cells.iter().flat_map(|c| c.t_s.iter().copied()).chain(
-        fig.markers
-            .iter()
-            .flat_map(|m| m.points.iter().map(|p| p.0)),
-    );
-    let (t0, t1) = all_t.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), t| {
-        (a.min(t), b.max(t))
-    });
-    if !t0.is_finite() {
-        return Err(ToolError::Io(format!(
-            "no statistics of {} to plot yet (no run has reported an output)",
-            fig.metric
-        )));
-    }
-    let ys = fig
-        .cells
-        .iter()
-        .flat_map(|c| c.low.iter().chain(&c.high).chain(&c.mean).copied())
-        .chain(
-            fig.markers
-                .iter()
-                .flat_map(|m| m.points.iter().map(|p| p.1)),
-        )
-        .filter(|y| y.is_finite());
-    let (y0, y1) = ys.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), y| {
-        (a.min(y), b.max(y))
-    });
-    let integer = is_count(&fig.metric);
-    let ay = Axis::with_steps(
-        y0.min(if integer { 0.0 } else { y0 }),
-        y1,
-        false,
-        Y_MARGIN,
-        integer,
-    );
-    let first_positive = fig
-        .cells
-        .iter()
-        .flat_map(|c| c.t_s.iter().copied())
-        .filter(|t| *t > 0.0)
-        .fold(f64::INFINITY, f64::min);
-    let symlog =
-        (fig.symlog_t && first_positive.is_finite()).then_some(Symlog { t1: first_positive });
-    let (ax, xt): (Axis, Box<dyn Fn(f64) -> f64>) = match symlog {
-        Some(s) => (s.axis(t0, t1), Box::new(move |t| s.fwd(t))),
-        None => (Axis::with_steps(t0, t1, false, 0.0, false), Box::new(|t| t)),
-    };
-    let x_label = |u: &f64| match symlog {
-        Some(s) => s.label(*u),
-        None => ax.label(*u),
-    };
-    let y_label = |v: &f64| ay.label(*v);
+    let layout = Layout::of(fig)?;
     let mut text = String::new();
     {
         let root = SVGBackend::with_string(&mut text, (WIDTH, HEIGHT)).into_drawing_area();
-        let err = |e: DrawingAreaErrorKind<std::io::Error>| {
+        layout.draw(&root, fig, 1.0)?;
+    }
+    Ok(text)
+}
+
+/// The figure as a PNG image `scale` times the SVG's 720 × 440 pixels (2 gives
+/// 1440 × 880, about 300 dpi at a journal's 12-cm column), text in the embedded DejaVu
+/// Sans. Rejected: rasterizing the SVG (resvg), which needs the same font plus a
+/// second drawing stack for one output format.
+#[cfg(feature = "png")]
+pub fn png(fig: &Figure, scale: f64) -> Result<Vec<u8>, ToolError> {
+    if !(scale.is_finite() && (0.5..=8.0).contains(&scale)) {
+        return Err(ToolError::Usage(format!(
+            "the PNG scale must lie in [0.5, 8], got {scale}"
+        )));
+    }
+    let layout = Layout::of(fig)?;
+    let (w, h) = (
+        (f64::from(WIDTH) * scale).round() as u32,
+        (f64::from(HEIGHT) * scale).round() as u32,
+    );
+    let mut rgb = vec![0u8; 3 * w as usize * h as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area();
+        layout.draw(&root, fig, scale)?;
+    }
+    crate::plot::encode_png(&rgb, w, h)
+}
+
+/// The axes of a figure, found from its data before anything is drawn.
+struct Layout {
+    ax: Axis,
+    ay: Axis,
+    symlog: Option<Symlog>,
+}
+
+impl Layout {
+    fn of(fig: &Figure) -> Result<Self, ToolError> {
+        let all_t = fig.cells.iter().flat_map(|c| c.t_s.iter().copied()).chain(
+            fig.markers
+                .iter()
+                .flat_map(|m| m.points.iter().map(|p| p.0)),
+        );
+        let (t0, t1) = all_t.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), t| {
+            (a.min(t), b.max(t))
+        });
+        if !t0.is_finite() {
+            return Err(ToolError::Io(format!(
+                "no statistics of {} to plot yet (no run has reported an output)",
+                fig.metric
+            )));
+        }
+        let ys = fig
+            .cells
+            .iter()
+            .flat_map(|c| c.low.iter().chain(&c.high).chain(&c.mean).copied())
+            .chain(
+                fig.markers
+                    .iter()
+                    .flat_map(|m| m.points.iter().map(|p| p.1)),
+            )
+            .filter(|y| y.is_finite());
+        let (y0, y1) = ys.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), y| {
+            (a.min(y), b.max(y))
+        });
+        let integer = is_count(&fig.metric);
+        let mut ay = Axis::with_steps(
+            y0.min(if integer { 0.0 } else { y0 }),
+            y1,
+            false,
+            Y_MARGIN,
+            integer,
+        );
+        if integer && y0 >= 0.0 {
+            ay.start_at_zero();
+        }
+        let first_positive = fig
+            .cells
+            .iter()
+            .flat_map(|c| c.t_s.iter().copied())
+            .filter(|t| *t > 0.0)
+            .fold(f64::INFINITY, f64::min);
+        let symlog =
+            (fig.symlog_t && first_positive.is_finite()).then_some(Symlog { t1: first_positive });
+        let ax = match symlog {
+            Some(s) => s.axis(t0, t1),
+            None => Axis::with_steps(t0, t1, false, 0.0, false),
+        };
+        Ok(Layout { ax, ay, symlog })
+    }
+
+    fn xt(&self, t: f64) -> f64 {
+        self.symlog.map_or(t, |s| s.fwd(t))
+    }
+
+    /// Draws the figure on `root`, every length in pixels times `scale`.
+    fn draw<DB: DrawingBackend>(
+        &self,
+        root: &DrawingArea<DB, Shift>,
+        fig: &Figure,
+        scale: f64,
+    ) -> Result<(), ToolError> {
+        let err = |e: DrawingAreaErrorKind<DB::ErrorType>| {
             ToolError::Io(format!("drawing the figure: {e}"))
         };
+        let px = |n: u32| (f64::from(n) * scale).round().max(1.0) as u32;
+        let pxi = |n: i32| (f64::from(n) * scale).round() as i32;
+        let (ax, ay, symlog) = (&self.ax, &self.ay, self.symlog);
+        let x_label = |u: &f64| match symlog {
+            Some(s) => s.label(*u),
+            None => ax.label(*u),
+        };
+        let y_label = |v: &f64| ay.label(*v);
         root.fill(&WHITE).map_err(err)?;
-        let mut builder = ChartBuilder::on(&root);
+        let mut builder = ChartBuilder::on(root);
         builder
-            .margin_top(if fig.title.is_some() { 8 } else { 22 })
-            .margin_right(36)
-            .margin_left(12)
-            .margin_bottom(8)
-            .x_label_area_size(48)
-            .y_label_area_size(68);
+            .margin_top(px(if fig.title.is_some() { 8 } else { 22 }))
+            .margin_right(px(36))
+            .margin_left(px(12))
+            .margin_bottom(px(8))
+            .x_label_area_size(px(48))
+            .y_label_area_size(px(68));
         if let Some(title) = &fig.title {
-            builder.caption(title, font(16.0).style(FontStyle::Bold));
+            builder.caption(title, font(16.0 * scale).style(FontStyle::Bold));
         }
         let mut chart = builder
             .build_cartesian_2d(
-                Ticked::new(RangedCoordf64::from(ax.lo..ax.hi), &ax),
-                Ticked::new(RangedCoordf64::from(ay.lo..ay.hi), &ay),
+                Ticked::new(RangedCoordf64::from(ax.lo..ax.hi), ax),
+                Ticked::new(RangedCoordf64::from(ay.lo..ay.hi), ay),
             )
             .map_err(err)?;
         chart
             .configure_mesh()
-            .bold_line_style(GRID)
-            .light_line_style(MINOR_GRID)
-            .axis_style(INK)
-            .label_style(font(13.0).color(&INK))
-            .axis_desc_style(font(14.0).color(&INK))
+            .bold_line_style(GRID.stroke_width(px(1)))
+            .light_line_style(MINOR_GRID.stroke_width(px(1)))
+            .axis_style(INK.stroke_width(px(1)))
+            .label_style(font(13.0 * scale).color(&INK))
+            .axis_desc_style(font(14.0 * scale).color(&INK))
             .x_desc(if symlog.is_some() {
                 "t (s), linear below the first output time, logarithmic above"
             } else {
@@ -193,8 +254,8 @@ pub fn svg(fig: &Figure) -> Result<String, ToolError> {
                 continue;
             }
             let outline: Vec<(f64, f64)> = (0..n)
-                .map(|i| (xt(cell.t_s[i]), cell.high[i]))
-                .chain((0..n).rev().map(|i| (xt(cell.t_s[i]), cell.low[i])))
+                .map(|i| (self.xt(cell.t_s[i]), cell.high[i]))
+                .chain((0..n).rev().map(|i| (self.xt(cell.t_s[i]), cell.low[i])))
                 .collect();
             chart
                 .draw_series(std::iter::once(Polygon::new(
@@ -204,13 +265,17 @@ pub fn svg(fig: &Figure) -> Result<String, ToolError> {
                 .map_err(err)?;
             let line = chart
                 .draw_series(LineSeries::new(
-                    (0..n).map(|i| (xt(cell.t_s[i]), cell.mean[i])),
-                    colour.stroke_width(2),
+                    (0..n).map(|i| (self.xt(cell.t_s[i]), cell.mean[i])),
+                    colour.stroke_width(px(2)),
                 ))
                 .map_err(err)?;
             let label = format!("{} (mean, {} band)", cell.label, fig.band);
+            let (half, wide) = (pxi(5), pxi(22));
             line.label(label).legend(move |(x, y)| {
-                Rectangle::new([(x, y - 5), (x + 22, y + 5)], colour.mix(0.18).filled())
+                Rectangle::new(
+                    [(x, y - half), (x + wide, y + half)],
+                    colour.mix(0.18).filled(),
+                )
             });
         }
         for (k, m) in fig.markers.iter().enumerate() {
@@ -219,29 +284,31 @@ pub fn svg(fig: &Figure) -> Result<String, ToolError> {
                 RGBColor(0x6a, 0x1b, 0x9a),
                 RGBColor(0x00, 0x69, 0x5c),
             ][k % 3];
+            let (r, w, mid) = (px(4), px(2), pxi(11));
             let points = chart
                 .draw_series(
                     m.points
                         .iter()
-                        .map(|&(t, v)| Circle::new((xt(t), v), 4, colour.stroke_width(2))),
+                        .map(|&(t, v)| Circle::new((self.xt(t), v), r, colour.stroke_width(w))),
                 )
                 .map_err(err)?;
             points
                 .label(m.label.as_str())
-                .legend(move |(x, y)| Circle::new((x + 11, y), 4, colour.stroke_width(2)));
+                .legend(move |(x, y)| Circle::new((x + mid, y), r, colour.stroke_width(w)));
         }
         chart
             .configure_series_labels()
             .position(SeriesLabelPosition::UpperRight)
-            .margin(10)
+            .margin(px(10))
+            .legend_area_size(px(30))
             .background_style(WHITE.mix(0.85))
-            .border_style(RGBColor(0xcc, 0xcc, 0xcc))
-            .label_font(font(13.0).color(&INK))
+            .border_style(RGBColor(0xcc, 0xcc, 0xcc).stroke_width(px(1)))
+            .label_font(font(13.0 * scale).color(&INK))
             .draw()
             .map_err(err)?;
         root.present().map_err(err)?;
+        Ok(())
     }
-    Ok(text)
 }
 
 #[cfg(test)]
@@ -306,6 +373,39 @@ mod tests {
         assert_eq!(axis.major[0], 0.0);
         assert_eq!(s.label(axis.major[0]), "0");
         assert_eq!(s.label(*axis.major.last().unwrap()), "10⁴");
+    }
+
+    #[cfg(feature = "png")]
+    #[test]
+    fn the_png_is_the_figure_at_its_scale_with_text_lines_and_bands() {
+        let bytes = png(&figure(true), 2.0).unwrap();
+        // To look at it: RAFTSWEEP_FIGURE_PNG=fig.png cargo test -p raftsweep-viz --features png
+        if let Ok(path) = std::env::var("RAFTSWEEP_FIGURE_PNG") {
+            std::fs::write(path, &bytes).unwrap();
+        }
+        let decoder = png::Decoder::new(std::io::Cursor::new(bytes));
+        let mut reader = decoder.read_info().unwrap();
+        let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        assert_eq!((info.width, info.height), (1440, 880));
+        assert_eq!(info.color_type, png::ColorType::Rgb);
+        let px: Vec<&[u8]> = buf.chunks(3).collect();
+        // Ink (text, axes, markers) is dark grey; the bands are light tints of the
+        // cell colours; the rest is white.
+        let dark = px.iter().filter(|p| p.iter().all(|&c| c < 0x60)).count();
+        let tinted = px
+            .iter()
+            .filter(|p| {
+                let (lo, hi) = (p.iter().min().unwrap(), p.iter().max().unwrap());
+                *lo > 0xa0 && hi - lo > 0x18
+            })
+            .count();
+        assert!(dark > 5_000, "{dark} dark pixels");
+        assert!(tinted > 20_000, "{tinted} tinted pixels");
+        assert!(matches!(
+            png(&figure(true), 100.0),
+            Err(ToolError::Usage(_))
+        ));
     }
 
     #[test]

@@ -114,9 +114,44 @@ pub(crate) const WIDTH: u32 = 720;
 pub(crate) const HEIGHT: u32 = 440;
 const FONT: &str = "sans-serif";
 /// A font of `px` pixels: plotters' SVG backend writes `font-size` as the requested
-/// size divided by 1.24 (its em-to-line-height factor).
+/// size divided by 1.24 (its em-to-line-height factor). With the `png` feature every
+/// backend measures text with the embedded font, so it is registered first.
 pub(crate) fn font(px: f64) -> FontDesc<'static> {
+    #[cfg(feature = "png")]
+    register_png_font();
     (FONT, 1.24 * px).into_font()
+}
+/// DejaVu Sans (Bitstream Vera licence, `assets/fonts/LICENSE`): the PNG figures'
+/// text. Embedded so a figure looks the same on a machine without fonts; it covers the
+/// Greek letters, super- and subscripts and symbols of the axis titles and legends.
+#[cfg(feature = "png")]
+const PNG_FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
+
+/// Registers [`PNG_FONT`] as plotters' `sans-serif` (bold falls back to it), once. The
+/// font is embedded and parses (tested), so a failure here would surface as plotters'
+/// "font unavailable" when drawing.
+#[cfg(feature = "png")]
+pub(crate) fn register_png_font() {
+    static REGISTERED: std::sync::Once = std::sync::Once::new();
+    REGISTERED.call_once(|| {
+        let _ = plotters::style::register_font(FONT, FontStyle::Normal, PNG_FONT);
+    });
+}
+
+/// Encodes an 8-bit RGB buffer (plotters' bitmap layout) as PNG.
+#[cfg(feature = "png")]
+pub(crate) fn encode_png(rgb: &[u8], width: u32, height: u32) -> Result<Vec<u8>, ToolError> {
+    let io = |e: png::EncodingError| ToolError::Io(format!("encoding the PNG: {e}"));
+    let mut buf = Vec::new();
+    {
+        let mut encoder = png::Encoder::new(&mut buf, width, height);
+        encoder.set_color(png::ColorType::Rgb);
+        encoder.set_depth(png::BitDepth::Eight);
+        let mut writer = encoder.write_header().map_err(io)?;
+        writer.write_image_data(rgb).map_err(io)?;
+        writer.finish().map_err(io)?;
+    }
+    Ok(buf)
 }
 /// Colour-blind-safe line colours (Okabe–Ito), cycled.
 pub(crate) const COLOURS: [RGBColor; 7] = [
@@ -270,6 +305,15 @@ pub(crate) struct Axis {
     pub(crate) minor: Vec<f64>,
 }
 
+impl Axis {
+    /// Counts start at 0: no margin (and no ticks) below it.
+    pub(crate) fn start_at_zero(&mut self) {
+        self.lo = self.lo.max(0.0);
+        self.major.retain(|v| *v >= 0.0);
+        self.minor.retain(|v| *v >= 0.0);
+    }
+}
+
 /// 1, 2 or 5 × 10^k nearest above `x`.
 fn nice_step(x: f64) -> f64 {
     let e = x.log10().floor();
@@ -402,7 +446,10 @@ pub fn svg(series: &[Series], opts: &PlotOptions) -> Result<String, ToolError> {
         )));
     }
     let ax = Axis::with_steps(x0, x1, opts.log_x, 0.0, is_count(&opts.x));
-    let ay = Axis::with_steps(y0, y1, opts.log_y, Y_MARGIN, is_count(&opts.y));
+    let mut ay = Axis::with_steps(y0, y1, opts.log_y, Y_MARGIN, is_count(&opts.y));
+    if is_count(&opts.y) && !opts.log_y && y0 >= 0.0 {
+        ay.start_at_zero();
+    }
     let mut text = String::new();
     {
         let chart = Chart {
@@ -697,6 +744,12 @@ mod tests {
         for tick in [">0<", ">5<", ">10<", ">20<"] {
             assert!(text.replace('\n', "").contains(tick), "missing tick {tick}");
         }
+    }
+
+    #[cfg(feature = "png")]
+    #[test]
+    fn the_embedded_font_parses() {
+        assert!(plotters::style::register_font("embedded", FontStyle::Normal, PNG_FONT).is_ok());
     }
 
     #[test]
