@@ -318,6 +318,39 @@ impl Client {
         Self::decode(resp).await
     }
 
+    /// `GET /sweeps/{id}/cells`: the cells with their parameters and dimensionless
+    /// numbers.
+    pub async fn cells(&self, id: i64) -> Result<CellList, ClientError> {
+        self.get(&format!("/sweeps/{id}/cells")).await
+    }
+
+    /// `GET /sweeps/{id}/contrasts`: cell `a` of sweep `id` minus cell `b` (of sweep
+    /// `b_sweep`, default the same) of `metric`, per output time with 95 % intervals.
+    pub async fn contrast(
+        &self,
+        id: i64,
+        metric: &str,
+        a: &str,
+        b: &str,
+        b_sweep: Option<i64>,
+    ) -> Result<Contrast, ClientError> {
+        let mut q = vec![
+            ("metric", metric.to_string()),
+            ("a", a.to_string()),
+            ("b", b.to_string()),
+        ];
+        if let Some(s) = b_sweep {
+            q.push(("b_sweep", s.to_string()));
+        }
+        let resp = self
+            .http
+            .get(self.url(&format!("/sweeps/{id}/contrasts")))
+            .query(&q)
+            .send()
+            .await?;
+        Self::decode(resp).await
+    }
+
     /// A CSV download as a streaming response (read it with `chunk()`).
     pub async fn download(
         &self,

@@ -38,8 +38,8 @@ pub const CELL_PARAMS: [&str; 11] = [
     "model",
 ];
 
-/// The mesh level follows the parameters in every file.
-pub const LEVEL: &str = "level";
+/// The mesh level and the line-tension convention follow the parameters in every file.
+pub const LEVEL: [&str; 2] = ["level", "line_tension_convention"];
 
 /// Outcome columns of `results.csv`, after the parameters and `level`; the final
 /// sample's metrics follow them (prefixed `final_`).
@@ -61,7 +61,8 @@ pub const STATS: [&str; 4] = ["mean", "min", "max", "std"];
 pub fn timeseries_header() -> Vec<String> {
     RUN_PARAMS
         .iter()
-        .chain([LEVEL, "output_index"].iter())
+        .chain(LEVEL.iter())
+        .chain(["output_index"].iter())
         .chain(Sample::COLUMNS.iter())
         .map(|s| s.to_string())
         .collect()
@@ -71,7 +72,7 @@ pub fn timeseries_header() -> Vec<String> {
 pub fn results_header() -> Vec<String> {
     RUN_PARAMS
         .iter()
-        .chain([LEVEL].iter())
+        .chain(LEVEL.iter())
         .chain(RESULT_OUTCOME.iter())
         .map(|s| s.to_string())
         .chain(metrics().into_iter().map(|m| format!("final_{m}")))
@@ -82,7 +83,8 @@ pub fn results_header() -> Vec<String> {
 pub fn stats_header() -> Vec<String> {
     let mut h: Vec<String> = CELL_PARAMS
         .iter()
-        .chain([LEVEL, "output_index", "t_s", "n_seeds"].iter())
+        .chain(LEVEL.iter())
+        .chain(["output_index", "t_s", "n_seeds"].iter())
         .map(|s| s.to_string())
         .collect();
     for m in metrics() {

@@ -3,8 +3,9 @@
 //! A preset is a DOPC:DPPC molar ratio with a cholesterol percentage. Its densities are
 //! tabulated at two temperatures and interpolated linearly in between; a temperature
 //! outside the table is an error rather than an extrapolation. The l_o area fraction is
-//! the one the published runs used (0.71 and 0.29; the measured values are 0.704 and
-//! 0.294). Viscosities are in Pa·s·m, line tensions in pN.
+//! the one the published runs used (0.71 and 0.29); the phase diagram predicts 0.704 and
+//! 0.294, and the microscopy measured 0.708 ± 0.017 and 0.287 ± 0.008. Viscosities are in
+//! Pa·s·m, line tensions in pN.
 
 use serde::{Deserialize, Serialize};
 
@@ -36,10 +37,15 @@ pub struct Preset {
     pub name: &'static str,
     /// l_o area fraction used by the published runs.
     pub area_fraction: f64,
-    /// Measured l_o area fraction (Table 1).
-    pub area_fraction_measured: f64,
+    /// l_o area fraction the phase diagram predicts (Table 1).
+    pub area_fraction_phase_diagram: f64,
+    /// l_o area fraction measured on the vesicles: mean and standard deviation.
+    pub area_fraction_measured: (f64, f64),
     /// Densities by temperature, increasing in temperature.
     pub densities: &'static [DensityRow],
+    /// The temperature a sweep without one gets: the one the published area fraction
+    /// is for.
+    pub default_temperature_c: f64,
     pub eta_lo_pa_s_m: Range,
     pub eta_ld_pa_s_m: Range,
     pub line_tension_pn: Range,
@@ -50,7 +56,9 @@ pub const PRESETS: [Preset; 2] = [
     Preset {
         name: "1:2:25",
         area_fraction: 0.71,
-        area_fraction_measured: 0.704,
+        area_fraction_phase_diagram: 0.704,
+        area_fraction_measured: (0.708, 0.017),
+        default_temperature_c: 15.0,
         densities: &[
             DensityRow {
                 temperature_c: 15.0,
@@ -73,7 +81,10 @@ pub const PRESETS: [Preset; 2] = [
     Preset {
         name: "1:1:15",
         area_fraction: 0.29,
-        area_fraction_measured: 0.294,
+        area_fraction_phase_diagram: 0.294,
+        area_fraction_measured: (0.287, 0.008),
+        // The published a = 0.29 is for 25 °C; the experiments ran at 23.8–25.7 °C.
+        default_temperature_c: 25.0,
         densities: &[
             DensityRow {
                 temperature_c: 22.5,
@@ -104,11 +115,6 @@ pub fn preset(name: &str) -> Option<&'static Preset> {
 }
 
 impl Preset {
-    /// The lowest tabulated temperature, used when a sweep gives none.
-    pub fn default_temperature_c(&self) -> f64 {
-        self.densities[0].temperature_c
-    }
-
     /// (ρ_lo, ρ_ld) at `t_c`, linear between table rows; `Err` names the table's range.
     pub fn densities_at(&self, t_c: f64) -> Result<(f64, f64), String> {
         let rows = self.densities;

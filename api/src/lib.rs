@@ -20,7 +20,8 @@ pub mod types;
 pub use client::{Client, ClientError};
 pub use problem::{FieldError, Problem};
 pub use raftsweep_contract::Sample;
-pub use raftsweep_contract::config::RunConfig;
+pub use raftsweep_contract::config::{LineTension, Model, RunConfig};
+pub use raftsweep_contract::dimensionless::Dimensionless;
 
 /// The path prefix of every endpoint.
 pub const API_PREFIX: &str = "/api/v1";

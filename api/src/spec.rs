@@ -13,7 +13,7 @@
 
 use crate::composition::{self, Preset};
 use crate::problem::FieldError;
-use raftsweep_contract::config::RunConfig;
+use raftsweep_contract::config::{LineTension, Model, RunConfig};
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
 use sha2::{Digest, Sha256};
@@ -92,6 +92,21 @@ pub struct SweepSpec {
     pub line_tension_pn: Option<Axis>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub seeds: Option<Seeds>,
+    /// Models to compare (`nsch`, `ch`): one name or a list. Without it, the solver's
+    /// `model` (default `nsch`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Object)]
+    pub model: Option<Value>,
+    /// Mesh levels (a convergence study): one integer or a list. Without it, the
+    /// solver's `level`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Object)]
+    pub level: Option<Value>,
+    /// Line-tension conventions (`paper`, `physical`): one name or a list. Without it,
+    /// the solver's `line_tension_convention`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Object)]
+    pub line_tension_convention: Option<Value>,
     /// The solver's own configuration (the keys of `raftsweep-sim run`), minus the keys
     /// the sweep sets itself (`seed`, `area_fraction`, viscosities, line tension,
     /// densities).
@@ -126,8 +141,20 @@ pub struct Sweep {
     pub eta_lo_pa_s_m: Vec<f64>,
     pub eta_ld_pa_s_m: Vec<f64>,
     pub line_tension_pn: Vec<f64>,
+    /// The model, level and convention axes (each holds the solver's value when the
+    /// spec does not vary it; empty in sweeps stored before these axes existed, which
+    /// read as the solver's value).
+    #[serde(default)]
+    #[schema(value_type = Vec<String>)]
+    pub model: Vec<Model>,
+    #[serde(default)]
+    pub level: Vec<u32>,
+    #[serde(default)]
+    #[schema(value_type = Vec<String>)]
+    pub line_tension_convention: Vec<LineTension>,
     pub seeds: Vec<u64>,
-    /// The solver configuration shared by all runs (sweep-set keys at their defaults).
+    /// The solver configuration shared by all runs (sweep-set keys at their defaults;
+    /// model, level and convention at the first value of their axes).
     #[schema(value_type = Object)]
     pub solver: RunConfig,
     pub max_attempts: u32,
@@ -166,13 +193,19 @@ pub const SWEEP_SET_SOLVER_KEYS: [(&str, &str); 7] = [
     ("rho_ld_g_mol_a2", "composition"),
 ];
 
-const TOP_LEVEL_KEYS: [&str; 11] = [
+/// Solver keys a sweep may vary as axes (top-level keys of the same name).
+pub const SOLVER_AXES: [&str; 3] = ["model", "level", "line_tension_convention"];
+
+const TOP_LEVEL_KEYS: [&str; 14] = [
     "name",
     "composition",
     "temperature_c",
     "eta_lo_pa_s_m",
     "eta_ld_pa_s_m",
     "line_tension_pn",
+    "model",
+    "level",
+    "line_tension_convention",
     "seeds",
     "solver",
     "max_attempts",
@@ -426,7 +459,7 @@ fn seeds(e: &mut Errors, v: &Value) -> Option<Vec<u64>> {
 
 /// The solver object: every key checked on its own (so each bad key is named), then
 /// the whole configuration validated by the solver.
-fn solver(e: &mut Errors, v: Option<&Value>) -> Option<RunConfig> {
+fn solver(e: &mut Errors, v: Option<&Value>, axes: &[&str]) -> Option<RunConfig> {
     let map = match v {
         None => return Some(RunConfig::default()),
         Some(Value::Object(map)) => map,
@@ -446,6 +479,14 @@ fn solver(e: &mut Errors, v: Option<&Value>) -> Option<RunConfig> {
         let field = format!("/solver/{k}");
         if let Some((_, owner)) = SWEEP_SET_SOLVER_KEYS.iter().find(|(s, _)| s == k) {
             e.push(field, format!("is set by the sweep's `{owner}`, not here"));
+            bad_keys = true;
+            continue;
+        }
+        if axes.contains(&k.as_str()) {
+            e.push(
+                field,
+                format!("the sweep gives `{k}` as an axis; set it in one place"),
+            );
             bad_keys = true;
             continue;
         }
@@ -487,6 +528,103 @@ fn solver(e: &mut Errors, v: Option<&Value>) -> Option<RunConfig> {
         return None;
     }
     Some(config)
+}
+
+/// The values of a solver axis, each with the JSON pointer a problem with it is
+/// reported at.
+#[derive(Clone, Debug)]
+struct SolverAxis<T> {
+    values: Vec<T>,
+    pointers: Vec<String>,
+}
+
+impl<T: Copy> SolverAxis<T> {
+    /// The solver object's own value, as a one-value axis.
+    fn solver(key: &str, value: T) -> Self {
+        Self {
+            values: vec![value],
+            pointers: vec![format!("/solver/{key}")],
+        }
+    }
+}
+
+/// A solver axis at `/key`: one value or a non-empty list of distinct values, each
+/// parsed as the solver's key of that name would be.
+fn solver_axis<T: serde::de::DeserializeOwned + PartialEq>(
+    e: &mut Errors,
+    key: &str,
+    v: &Value,
+    expected: &str,
+) -> Option<SolverAxis<T>> {
+    let field = format!("/{key}");
+    let items: Vec<(String, &Value)> = match v {
+        Value::Array(items) if items.is_empty() => {
+            e.push(&field, "must not be empty");
+            return None;
+        }
+        Value::Array(items) if items.len() > 16 => {
+            e.push(&field, "at most 16 values");
+            return None;
+        }
+        Value::Array(items) => items
+            .iter()
+            .enumerate()
+            .map(|(i, x)| (format!("{field}/{i}"), x))
+            .collect(),
+        one => vec![(field.clone(), one)],
+    };
+    let n = e.0.len();
+    let mut axis = SolverAxis {
+        values: Vec::with_capacity(items.len()),
+        pointers: Vec::with_capacity(items.len()),
+    };
+    for (pointer, x) in items {
+        match serde_json::from_value::<T>(x.clone()) {
+            Ok(t) if axis.values.contains(&t) => e.push(pointer, format!("{x} is listed twice")),
+            Ok(t) => {
+                axis.values.push(t);
+                axis.pointers.push(pointer);
+            }
+            Err(_) => e.push(pointer, format!("must be {expected}, got {}", describe(x))),
+        }
+    }
+    (e.0.len() == n).then_some(axis)
+}
+
+/// Every combination of the solver axes must be a valid configuration: the solver's
+/// own check, its complaints about an axis key reported at that value's pointer.
+fn check_axis_combinations(
+    e: &mut Errors,
+    base: &RunConfig,
+    models: &SolverAxis<Model>,
+    levels: &SolverAxis<u32>,
+    conventions: &SolverAxis<LineTension>,
+) {
+    let mut seen = std::collections::BTreeSet::new();
+    for (mi, &model) in models.values.iter().enumerate() {
+        for (li, &level) in levels.values.iter().enumerate() {
+            for (ci, &convention) in conventions.values.iter().enumerate() {
+                let c = RunConfig {
+                    model,
+                    level,
+                    line_tension_convention: convention,
+                    ..base.clone()
+                };
+                let Err(errs) = c.validate() else { continue };
+                for fe in errs {
+                    let field = match fe.field.as_str() {
+                        "model" => models.pointers[mi].clone(),
+                        "level" => levels.pointers[li].clone(),
+                        "line_tension_convention" => conventions.pointers[ci].clone(),
+                        other => format!("/solver/{other}"),
+                    };
+                    if seen.insert((field.clone(), fe.reason.clone())) {
+                        e.push(field, fe.reason);
+                    }
+                }
+            }
+        }
+    }
 }
 
 impl Sweep {
@@ -567,7 +705,44 @@ impl Sweep {
             Some(v) => seeds(&mut e, v),
             None => Some((1..=DEFAULT_SEEDS as u64).collect()),
         };
-        let solver = solver(&mut e, map.get("solver"));
+        let given: Vec<&str> = SOLVER_AXES
+            .iter()
+            .copied()
+            .filter(|k| map.contains_key(*k))
+            .collect();
+        let models = map
+            .get("model")
+            .map(|v| solver_axis::<Model>(&mut e, "model", v, "\"nsch\" or \"ch\""));
+        let levels = map
+            .get("level")
+            .map(|v| solver_axis::<u32>(&mut e, "level", v, "a mesh level (an integer)"));
+        let conventions = map.get("line_tension_convention").map(|v| {
+            solver_axis::<LineTension>(
+                &mut e,
+                "line_tension_convention",
+                v,
+                "\"paper\" or \"physical\"",
+            )
+        });
+        let solver = solver(&mut e, map.get("solver"), &given).map(|base| {
+            let models = models
+                .flatten()
+                .unwrap_or_else(|| SolverAxis::solver("model", base.model));
+            let levels = levels
+                .flatten()
+                .unwrap_or_else(|| SolverAxis::solver("level", base.level));
+            let conventions = conventions.flatten().unwrap_or_else(|| {
+                SolverAxis::solver("line_tension_convention", base.line_tension_convention)
+            });
+            check_axis_combinations(&mut e, &base, &models, &levels, &conventions);
+            let first = RunConfig {
+                model: models.values[0],
+                level: levels.values[0],
+                line_tension_convention: conventions.values[0],
+                ..base
+            };
+            (first, models.values, levels.values, conventions.values)
+        });
         let max_attempts = match map.get("max_attempts") {
             Some(v) => integer(&mut e, "/max_attempts", v, 1, 20).map(|x| x as u32),
             None => Some(DEFAULT_MAX_ATTEMPTS),
@@ -610,7 +785,13 @@ impl Sweep {
             e.push("/", "incomplete specification");
             return Err(e.0);
         };
-        let cells = eta_lo.len() * eta_ld.len() * sigma.len();
+        let (solver, models, levels, conventions) = solver;
+        let cells = models.len()
+            * levels.len()
+            * conventions.len()
+            * eta_lo.len()
+            * eta_ld.len()
+            * sigma.len();
         let runs = cells * seeds.len();
         if runs > max_runs {
             let which = if map.contains_key("max_runs") {
@@ -618,22 +799,37 @@ impl Sweep {
             } else {
                 "the server's limit"
             };
+            let mut factors: Vec<String> = [
+                (models.len(), "models"),
+                (levels.len(), "levels"),
+                (conventions.len(), "conventions"),
+            ]
+            .iter()
+            .filter(|(n, _)| *n > 1)
+            .map(|(n, what)| format!("{n} {what}"))
+            .collect();
+            factors.extend([
+                format!("{} η_lo", eta_lo.len()),
+                format!("{} η_ld", eta_ld.len()),
+                format!("{} σ_γ", sigma.len()),
+                format!("{} seeds", seeds.len()),
+            ]);
             e.push(
                 "/",
                 format!(
-                    "expands to {runs} runs ({} η_lo × {} η_ld × {} σ_γ × {} seeds); {which} is {max_runs}",
-                    eta_lo.len(),
-                    eta_ld.len(),
-                    sigma.len(),
-                    seeds.len()
+                    "expands to {runs} runs ({}); {which} is {max_runs}",
+                    factors.join(" × ")
                 ),
             );
             return Err(e.0);
         }
-        if solver.model == raftsweep_contract::config::Model::Ch
-            && (eta_lo.len() > 1 || eta_ld.len() > 1 || sigma.len() > 1)
+        if models.contains(&Model::Ch)
+            && (eta_lo.len() > 1 || eta_ld.len() > 1 || sigma.len() > 1 || conventions.len() > 1)
         {
-            warnings.push("model `ch` has no flow: η_lo, η_ld and σ_γ do not change its results, so cells that differ only in them give identical time series per seed".into());
+            warnings.push("model `ch` has no flow: η_lo, η_ld, σ_γ and the line-tension convention do not change its results, so its cells that differ only in them give identical time series per seed".into());
+        }
+        if map.contains_key("temperature_c") && !solver.inertia {
+            warnings.push("temperature_c sets only the densities, which act only through inertia (off): the results do not depend on it".into());
         }
         Ok(Sweep {
             name,
@@ -641,6 +837,9 @@ impl Sweep {
             eta_lo_pa_s_m: eta_lo,
             eta_ld_pa_s_m: eta_ld,
             line_tension_pn: sigma,
+            model: models,
+            level: levels,
+            line_tension_convention: conventions,
             seeds,
             solver,
             max_attempts,
@@ -649,13 +848,54 @@ impl Sweep {
         })
     }
 
-    /// The cells, η_lo outermost, then η_ld, then σ_γ.
+    /// The model, level and convention axes (the solver's value for an axis a sweep
+    /// stored before they existed does not have).
+    pub fn solver_axes(&self) -> (Vec<Model>, Vec<u32>, Vec<LineTension>) {
+        fn or<T: Clone>(axis: &[T], solver: T) -> Vec<T> {
+            if axis.is_empty() {
+                vec![solver]
+            } else {
+                axis.to_vec()
+            }
+        }
+        (
+            or(&self.model, self.solver.model),
+            or(&self.level, self.solver.level),
+            or(
+                &self.line_tension_convention,
+                self.solver.line_tension_convention,
+            ),
+        )
+    }
+
+    /// The cells: model outermost, then level, convention, η_lo, η_ld and σ_γ.
     pub fn cells(&self) -> Vec<Cell> {
+        let (models, levels, conventions) = self.solver_axes();
         let mut out = Vec::new();
+        for &model in &models {
+            for &level in &levels {
+                for &convention in &conventions {
+                    self.push_flow_cells(&mut out, model, level, convention);
+                }
+            }
+        }
+        out
+    }
+
+    fn push_flow_cells(
+        &self,
+        out: &mut Vec<Cell>,
+        model: Model,
+        level: u32,
+        convention: LineTension,
+    ) {
         for &eta_lo in &self.eta_lo_pa_s_m {
             for &eta_ld in &self.eta_ld_pa_s_m {
                 for &sigma in &self.line_tension_pn {
                     let mut solver = self.solver.clone();
+                    solver.model = model;
+                    solver.level = level;
+                    solver.line_tension_convention = convention;
                     solver.area_fraction = self.composition.area_fraction;
                     solver.rho_lo_g_mol_a2 = self.composition.rho_lo_g_mol_a2;
                     solver.rho_ld_g_mol_a2 = self.composition.rho_ld_g_mol_a2;
@@ -673,12 +913,15 @@ impl Sweep {
                 }
             }
         }
-        out
     }
 
     /// Number of runs the sweep expands to.
     pub fn run_count(&self) -> usize {
-        self.eta_lo_pa_s_m.len()
+        let (models, levels, conventions) = self.solver_axes();
+        models.len()
+            * levels.len()
+            * conventions.len()
+            * self.eta_lo_pa_s_m.len()
             * self.eta_ld_pa_s_m.len()
             * self.line_tension_pn.len()
             * self.seeds.len()
@@ -710,7 +953,7 @@ fn composition_of(
         }
         Some(Value::String(s)) => match composition::preset(s) {
             Some(p) => {
-                let t = temperature_c.unwrap_or_else(|| p.default_temperature_c());
+                let t = temperature_c.unwrap_or(p.default_temperature_c);
                 match p.densities_at(t) {
                     Ok((rho_lo, rho_ld)) => (
                         Some(Composition {
@@ -802,6 +1045,34 @@ impl Cell {
         digest.iter().take(8).map(|b| format!("{b:02x}")).collect()
     }
 
+    /// The cell's parameters in words: `1:1:15, nsch, level 4, paper, η_lo = 3e-8 Pa·s·m,
+    /// η_ld = 3e-9 Pa·s·m, σ_γ = 1.4 pN`.
+    pub fn label(&self) -> String {
+        let n = crate::columns::number;
+        format!(
+            "{}, {}, level {}, {}, η_lo = {} Pa·s·m, η_ld = {} Pa·s·m, σ_γ = {} pN",
+            self.composition.name,
+            self.solver.model.as_str(),
+            self.solver.level,
+            self.solver.line_tension_convention.as_str(),
+            n(self.eta_lo_pa_s_m),
+            n(self.eta_ld_pa_s_m),
+            n(self.line_tension_pn)
+        )
+    }
+
+    /// Whether the runs of `self` and `other` with the same seed start from the same
+    /// initial condition: equal area fraction, level, initial-condition kind, vesicle
+    /// size and interface width (what the seeded draw of c⁰ depends on).
+    pub fn shares_initial_condition(&self, other: &Cell) -> bool {
+        let (a, b) = (&self.solver, &other.solver);
+        a.area_fraction == b.area_fraction
+            && a.level == b.level
+            && a.initial_condition == b.initial_condition
+            && a.diameter_um == b.diameter_um
+            && a.epsilon_um == b.epsilon_um
+    }
+
     /// The solver configuration of the run with `seed`.
     pub fn run_config(&self, seed: u64) -> RunConfig {
         let mut c = self.solver.clone();
@@ -888,6 +1159,116 @@ mod tests {
     }
 
     #[test]
+    fn model_level_and_convention_axes_multiply_the_cells_model_outermost() {
+        let mut doc = quick();
+        doc["model"] = json!(["nsch", "ch"]);
+        doc["level"] = json!([2, 3]);
+        let solver = doc["solver"].as_object_mut().unwrap();
+        solver.remove("model");
+        solver.remove("level");
+        let s = Sweep::parse(&doc, &Limits::default()).unwrap();
+        assert_eq!(
+            (s.model.clone(), s.level.clone()),
+            (vec![Model::Nsch, Model::Ch], vec![2, 3])
+        );
+        assert_eq!(s.line_tension_convention, vec![LineTension::Paper]);
+        assert_eq!(s.run_count(), 2 * 2 * 2 * 3);
+        let cells = s.cells();
+        assert_eq!(cells.len(), 8);
+        let axes = |c: &Cell| (c.solver.model, c.solver.level, c.eta_lo_pa_s_m);
+        assert_eq!(axes(&cells[0]), (Model::Nsch, 2, 1e-8));
+        assert_eq!(axes(&cells[1]), (Model::Nsch, 2, 5e-8));
+        assert_eq!(axes(&cells[2]), (Model::Nsch, 3, 1e-8));
+        assert_eq!(axes(&cells[4]), (Model::Ch, 2, 1e-8));
+        let keys: std::collections::BTreeSet<String> = cells.iter().map(Cell::key).collect();
+        assert_eq!(keys.len(), 8);
+        assert!(
+            s.warnings
+                .iter()
+                .any(|w| w.contains("model `ch` has no flow"))
+        );
+        assert!(
+            cells[0].shares_initial_condition(&cells[5]),
+            "nsch/ch, level 2"
+        );
+        assert!(!cells[0].shares_initial_condition(&cells[2]), "level 2/3");
+    }
+
+    #[test]
+    fn a_single_axis_value_is_the_solver_key_and_stored_sweeps_without_axes_still_read() {
+        let mut doc = quick();
+        doc["line_tension_convention"] = json!("physical");
+        let s = Sweep::parse(&doc, &Limits::default()).unwrap();
+        assert_eq!(s.solver.line_tension_convention, LineTension::Physical);
+        assert_eq!(s.run_count(), 6);
+        // A sweep stored before the axes existed has none of the three keys.
+        let mut stored = serde_json::to_value(&s).unwrap();
+        for k in SOLVER_AXES {
+            stored.as_object_mut().unwrap().remove(k);
+        }
+        let old: Sweep = serde_json::from_value(stored).unwrap();
+        assert_eq!(old.cells(), s.cells());
+        assert_eq!(old.run_count(), 6);
+    }
+
+    #[test]
+    fn axis_values_are_checked_one_by_one_and_given_in_one_place() {
+        let doc = json!({"composition": "1:1:15", "model": ["nsch", "stokes", "nsch"],
+            "line_tension_convention": [], "level": [2, 3], "solver": {"level": 3}});
+        let errs = Sweep::parse(&doc, &Limits::default()).unwrap_err();
+        let fields: Vec<&str> = errs.iter().map(|e| e.field.as_str()).collect();
+        assert_eq!(
+            fields,
+            [
+                "/model/1",
+                "/model/2",
+                "/line_tension_convention",
+                "/solver/level"
+            ],
+            "{errs:?}"
+        );
+        assert!(
+            errs[0].reason.contains("\"nsch\" or \"ch\""),
+            "{}",
+            errs[0].reason
+        );
+        assert!(errs[3].reason.contains("as an axis"), "{}", errs[3].reason);
+        // A level the solver refuses is named at its place in the axis.
+        let errs = Sweep::parse(
+            &json!({"composition": "1:1:15", "level": [2, 12]}),
+            &Limits::default(),
+        )
+        .unwrap_err();
+        assert_eq!(errs[0].field, "/level/1");
+        assert!(errs[0].reason.contains("1..=7"), "{}", errs[0].reason);
+        // The limit counts every axis.
+        let errs = Sweep::parse(
+            &json!({"composition": "1:1:15", "model": ["nsch", "ch"], "seeds": {"count": 6}}),
+            &Limits { max_runs: 10 },
+        )
+        .unwrap_err();
+        assert!(
+            errs[0].reason.contains("12 runs (2 models × 1 η_lo"),
+            "{}",
+            errs[0].reason
+        );
+    }
+
+    #[test]
+    fn setting_the_temperature_warns_that_only_inertia_sees_it() {
+        let s = Sweep::parse(&quick(), &Limits::default()).unwrap();
+        assert!(
+            s.warnings
+                .iter()
+                .any(|w| w.starts_with("temperature_c sets only the densities"))
+        );
+        let mut doc = quick();
+        doc.as_object_mut().unwrap().remove("temperature_c");
+        let s = Sweep::parse(&doc, &Limits::default()).unwrap();
+        assert!(!s.warnings.iter().any(|w| w.contains("temperature")));
+    }
+
+    #[test]
     fn a_sweep_over_the_limit_is_refused_whole() {
         let mut doc = quick();
         doc["seeds"] = json!({"count": 6, "start": 1});
@@ -919,6 +1300,9 @@ mod tests {
             eta_ld_pa_s_m: Some(Axis::Values(vec![3e-9])),
             line_tension_pn: None,
             seeds: Some(Seeds::Range { count: 2, start: 5 }),
+            model: None,
+            level: None,
+            line_tension_convention: None,
             solver: Some(json!({"level": 2})),
             max_attempts: Some(2),
             priority: None,
@@ -935,7 +1319,10 @@ mod tests {
     fn every_example_sweep_is_valid() {
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
         let mut n = 0;
-        for entry in std::fs::read_dir(&dir).unwrap() {
+        let entries = std::fs::read_dir(&dir)
+            .unwrap()
+            .chain(std::fs::read_dir(dir.join("studies")).unwrap());
+        for entry in entries {
             let path = entry.unwrap().path();
             if path.extension().is_some_and(|e| e == "json") {
                 let doc: Value =
@@ -946,6 +1333,9 @@ mod tests {
                 n += 1;
             }
         }
-        assert_eq!(n, 5, "quick, the two CH studies, the two NSCH studies");
+        assert_eq!(
+            n, 12,
+            "quick, the two CH studies, the two NSCH studies, the flow-effect studies (two, their ch cells run first, three level-3 scans)"
+        );
     }
 }

@@ -4,8 +4,9 @@
 //! name (`lease_ttl_s`). Ids are integers.
 
 use crate::spec::{Cell, Sweep};
+use raftsweep_contract::Dimensionless;
 use raftsweep_contract::Sample;
-use raftsweep_contract::config::{Model, RunConfig};
+use raftsweep_contract::config::{LineTension, Model, RunConfig};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
@@ -219,11 +220,11 @@ pub struct SweepSummary {
     pub created_at: String,
     /// The composition's preset name (`1:1:15`, `1:2:25`) or `explicit`.
     pub composition: String,
-    /// `nsch` or `ch`.
-    #[schema(value_type = String)]
-    pub model: Model,
-    /// Background mesh level of the sweep's runs.
-    pub level: u32,
+    /// The models of the sweep's cells (`nsch`, `ch`), in axis order.
+    #[schema(value_type = Vec<String>)]
+    pub model: Vec<Model>,
+    /// The background mesh levels of the sweep's cells, in axis order.
+    pub level: Vec<u32>,
     pub runs: u64,
     pub counts: StateCounts,
     pub progress: f64,
@@ -350,6 +351,10 @@ pub struct RunView {
     /// The solver configuration the run executes.
     #[schema(value_type = Object)]
     pub config: RunConfig,
+    /// Whether the flow can matter for this configuration: Pe, viscosity ratio, ε/R,
+    /// ε/h (docs/numerics.md, “Dimensionless numbers”).
+    #[schema(value_type = Object)]
+    pub dimensionless: Dimensionless,
     pub progress: Progress,
     /// Attempts spent (released attempts do not count).
     pub attempts_used: u32,
@@ -373,6 +378,11 @@ pub struct RunSummaryView {
     pub cell_id: String,
     pub seed: u64,
     pub state: RunState,
+    #[schema(value_type = String)]
+    pub model: Model,
+    pub level: u32,
+    #[schema(value_type = String)]
+    pub line_tension_convention: LineTension,
     pub eta_lo_pa_s_m: f64,
     pub eta_ld_pa_s_m: f64,
     pub line_tension_pn: f64,
@@ -426,6 +436,11 @@ pub struct StatsPoint {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct CellStats {
     pub cell_id: String,
+    #[schema(value_type = String)]
+    pub model: Model,
+    pub level: u32,
+    #[schema(value_type = String)]
+    pub line_tension_convention: LineTension,
     pub eta_lo_pa_s_m: f64,
     pub eta_ld_pa_s_m: f64,
     pub line_tension_pn: f64,
@@ -440,6 +455,102 @@ pub struct SweepStats {
     pub sweep_id: i64,
     pub metrics: Vec<String>,
     pub cells: Vec<CellStats>,
+}
+
+// ---- cells and contrasts ----
+
+/// One cell of `GET /sweeps/{id}/cells`: its parameters, runs, and the dimensionless
+/// numbers that say whether the flow can matter (docs/numerics.md).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct CellView {
+    pub cell_id: String,
+    /// Order in the sweep's Cartesian product (model outermost).
+    pub position: u32,
+    #[schema(value_type = String)]
+    pub model: Model,
+    pub level: u32,
+    #[schema(value_type = String)]
+    pub line_tension_convention: LineTension,
+    pub eta_lo_pa_s_m: f64,
+    pub eta_ld_pa_s_m: f64,
+    pub line_tension_pn: f64,
+    pub area_fraction: f64,
+    pub runs: u64,
+    pub runs_succeeded: u64,
+    /// Pe, viscosity ratio, Cahn number ε/R, ε/h and the scales behind them.
+    #[schema(value_type = Object)]
+    pub dimensionless: Dimensionless,
+}
+
+/// `GET /sweeps/{id}/cells`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct CellList {
+    pub sweep_id: i64,
+    pub cells: Vec<CellView>,
+}
+
+/// How a contrast's confidence interval was formed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum ContrastMethod {
+    /// The two cells share seeds and initial conditions: per-seed differences, a
+    /// one-sample t interval on them (n = the seeds present in both).
+    Paired,
+    /// Independent samples: Welch's t interval with Satterthwaite's degrees of freedom.
+    Welch,
+}
+
+wire_names!(ContrastMethod, "contrast method", {
+    Paired => "paired",
+    Welch => "welch",
+});
+
+/// One side of a contrast.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct ContrastSide {
+    pub sweep_id: i64,
+    pub cell_id: String,
+    /// The cell's parameters in words (`nsch, level 4, paper, η_lo = 3e-8 Pa·s·m, …`).
+    pub label: String,
+}
+
+/// The contrast at one output time common to both cells.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct ContrastPoint {
+    pub t_s: f64,
+    /// Seeds behind each mean (for `paired`, both are the seeds present in both cells).
+    pub n_a: u64,
+    pub n_b: u64,
+    pub mean_a: f64,
+    pub mean_b: f64,
+    /// mean_a − mean_b.
+    pub difference: f64,
+    /// The confidence interval of the difference; `null` with fewer than two seeds
+    /// (per side for `welch`, pairs for `paired`).
+    pub ci_low: Option<f64>,
+    pub ci_high: Option<f64>,
+    /// Degrees of freedom of the t quantile; `null` when the spread is zero (the
+    /// interval is then the point).
+    pub df: Option<f64>,
+}
+
+/// `GET /sweeps/{id}/contrasts`: cell a minus cell b of one metric over time, with a
+/// confidence interval per output time.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct Contrast {
+    pub metric: String,
+    pub a: ContrastSide,
+    pub b: ContrastSide,
+    pub method: ContrastMethod,
+    /// Why that method.
+    pub method_reason: String,
+    /// Coverage of the intervals (0.95).
+    pub confidence: f64,
+    /// The rule that matches the two cells' output times.
+    pub alignment: String,
+    /// Output times of either cell without a match in the other (left out).
+    pub unmatched_times: u64,
+    pub points: Vec<ContrastPoint>,
 }
 
 // ---- observations and the envelope ----

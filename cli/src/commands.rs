@@ -521,6 +521,151 @@ pub fn envelope_report(env: &Envelope) -> String {
     text
 }
 
+/// `cells ID`: each cell's parameters, runs and the dimensionless numbers that say
+/// whether the flow can matter.
+pub async fn cells(ctx: &Ctx, id: i64, out: &mut dyn Write) -> Result<(), CliError> {
+    let list = ctx.client.cells(id).await.map_err(|e| ctx.err(&e))?;
+    let mut t = Table::new(&[
+        ("cell", Align::Left),
+        ("model", Align::Left),
+        ("level", Align::Right),
+        ("convention", Align::Left),
+        ("η_lo (Pa·s·m)", Align::Right),
+        ("η_ld (Pa·s·m)", Align::Right),
+        ("σ_γ (pN)", Align::Right),
+        ("runs", Align::Right),
+        ("Pe", Align::Right),
+        ("V (µm/s)", Align::Right),
+        ("η_lo/η_ld", Align::Right),
+        ("ε/R", Align::Right),
+        ("ε/h", Align::Right),
+    ]);
+    let sig = |x: f64| format::number(sig3(x));
+    for c in &list.cells {
+        let d = &c.dimensionless;
+        t.row(vec![
+            c.cell_id.clone(),
+            c.model.as_str().to_string(),
+            c.level.to_string(),
+            c.line_tension_convention.as_str().to_string(),
+            format::number(c.eta_lo_pa_s_m),
+            format::number(c.eta_ld_pa_s_m),
+            format::number(c.line_tension_pn),
+            format!("{}/{}", c.runs_succeeded, c.runs),
+            sig(d.peclet),
+            sig(d.velocity_scale_um_s),
+            sig(d.viscosity_ratio),
+            sig(d.cahn),
+            sig(d.epsilon_over_h),
+        ]);
+    }
+    let mut text = t.render();
+    text.push_str(
+        "Pe = V·R/D with V = σ_eff/η̄ the line-tension speed scale; runs succeeded/total\n",
+    );
+    emit(out, &text)
+}
+
+/// `x` rounded to three significant digits (for display only).
+fn sig3(x: f64) -> f64 {
+    if x == 0.0 || !x.is_finite() {
+        return x;
+    }
+    let scale = 10f64.powi(2 - x.abs().log10().floor() as i32);
+    (x * scale).round() / scale
+}
+
+/// What `contrast` compares.
+pub struct ContrastRequest<'a> {
+    pub metric: &'a str,
+    pub a: &'a str,
+    pub b: &'a str,
+    pub b_sweep: Option<i64>,
+}
+
+/// `contrast ID --a CELL --b CELL [--b-sweep ID] [--metric M]`: a − b per output time
+/// with its 95 % interval, and whether it excludes zero.
+pub async fn contrast(
+    ctx: &Ctx,
+    id: i64,
+    req: &ContrastRequest<'_>,
+    out: &mut dyn Write,
+) -> Result<(), CliError> {
+    let c = ctx
+        .client
+        .contrast(id, req.metric, req.a, req.b, req.b_sweep)
+        .await
+        .map_err(|e| ctx.err(&e))?;
+    emit(out, &contrast_report(&c))
+}
+
+/// The text of `contrast`.
+pub fn contrast_report(c: &raftsweep_api::types::Contrast) -> String {
+    let mut text = format!(
+        "{} of a − b\n  a: sweep {} cell {} ({})\n  b: sweep {} cell {} ({})\n{}: {}\n",
+        c.metric,
+        c.a.sweep_id,
+        c.a.cell_id,
+        c.a.label,
+        c.b.sweep_id,
+        c.b.cell_id,
+        c.b.label,
+        c.method.as_str(),
+        c.method_reason
+    );
+    let mut t = Table::new(&[
+        ("t_s", Align::Right),
+        ("n_a", Align::Right),
+        ("n_b", Align::Right),
+        ("mean_a", Align::Right),
+        ("mean_b", Align::Right),
+        ("a − b", Align::Right),
+        ("95 % CI", Align::Left),
+        ("", Align::Left),
+    ]);
+    let mut excluding = 0;
+    for p in &c.points {
+        let (ci, mark) = match (p.ci_low, p.ci_high) {
+            (Some(lo), Some(hi)) => {
+                let excl = lo > 0.0 || hi < 0.0;
+                excluding += usize::from(excl);
+                (
+                    format!(
+                        "[{}, {}]",
+                        format::number(sig3(lo)),
+                        format::number(sig3(hi))
+                    ),
+                    if excl { "≠ 0" } else { "" },
+                )
+            }
+            _ => ("-".to_string(), ""),
+        };
+        t.row(vec![
+            format::time_s(p.t_s),
+            p.n_a.to_string(),
+            p.n_b.to_string(),
+            format::number(sig3(p.mean_a)),
+            format::number(sig3(p.mean_b)),
+            format::number(sig3(p.difference)),
+            ci,
+            mark.to_string(),
+        ]);
+    }
+    text.push_str(&t.render());
+    text.push_str(&format!(
+        "{excluding} of {} output times have a 95 % interval that excludes 0",
+        c.points.len()
+    ));
+    if c.unmatched_times > 0 {
+        text.push_str(&format!(
+            "; {} output times without a match left out",
+            c.unmatched_times
+        ));
+    }
+    text.push('\n');
+    text
+}
+
 /// What `plot` draws.
 pub struct PlotRequest {
     pub metric: String,
@@ -529,6 +674,33 @@ pub struct PlotRequest {
     pub cells: Vec<String>,
     pub observations: bool,
     pub title: Option<String>,
+    /// Pixels per SVG pixel when the output is PNG.
+    pub png_scale: f64,
+}
+
+/// The figure formats `plot` writes, by file extension.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum FigureFormat {
+    Svg,
+    Png,
+}
+
+impl FigureFormat {
+    fn of(path: &Path) -> Result<Self, CliError> {
+        match path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase)
+            .as_deref()
+        {
+            Some("svg") => Ok(Self::Svg),
+            Some("png") => Ok(Self::Png),
+            _ => Err(CliError::usage(format!(
+                "--out {}: name the figure *.svg or *.png",
+                path.display()
+            ))),
+        }
+    }
 }
 
 /// The parameters that differ between cells, as legend labels (`η_lo = 1e-8 Pa·s·m`);
@@ -565,8 +737,8 @@ pub fn cell_labels(cells: &[&raftsweep_api::types::CellStats]) -> Vec<String> {
         .collect()
 }
 
-/// `plot ID --out FILE.svg`: the envelope figure from `GET /stats?metric=` (and the
-/// observations), drawn by `raftsweep_viz::envelope`.
+/// `plot ID --out FILE.svg|FILE.png`: the envelope figure from `GET /stats?metric=` (and
+/// the observations), drawn by `raftsweep_viz::envelope`.
 pub async fn plot(
     ctx: &Ctx,
     id: i64,
@@ -575,10 +747,11 @@ pub async fn plot(
     out: &mut dyn Write,
 ) -> Result<(), CliError> {
     use raftsweep_viz::envelope::{CellBand, Figure, Markers};
-    if path.extension().is_none_or(|e| e != "svg") {
+    let format = FigureFormat::of(path)?;
+    if format == FigureFormat::Png && !(0.5..=8.0).contains(&req.png_scale) {
         return Err(CliError::usage(format!(
-            "{}: the figure is written as SVG; name the file *.svg (any SVG tool converts it)",
-            path.display()
+            "--scale: must lie in [0.5, 8], got {}",
+            req.png_scale
         )));
     }
     let stats = ctx
@@ -677,8 +850,12 @@ pub async fn plot(
         cells,
         markers,
     };
-    let text = raftsweep_viz::envelope::svg(&fig).map_err(CliError::failure)?;
-    std::fs::write(path, text)
+    let bytes = match format {
+        FigureFormat::Svg => raftsweep_viz::envelope::svg(&fig).map(String::into_bytes),
+        FigureFormat::Png => raftsweep_viz::envelope::png(&fig, req.png_scale),
+    }
+    .map_err(CliError::failure)?;
+    std::fs::write(path, bytes)
         .map_err(|e| CliError::failure(format!("writing {}: {e}", path.display())))?;
     emit(
         out,
@@ -701,7 +878,11 @@ mod tests {
     use axum::response::{IntoResponse, Response};
     use axum::routing::{get, post};
     use raftsweep_api::spec::{Limits, Sweep};
-    use raftsweep_api::types::{ActionReply, Page, Progress, StateCounts};
+    use raftsweep_api::types::{
+        ActionReply, CellStats, Envelope, EnvelopeRow, InsideFraction, Observation,
+        ObservationList, ObservationsChanged, Page, Progress, StateCounts, StatsPoint, Summary,
+        SweepStats,
+    };
     use raftsweep_api::{FieldError, Problem};
     use serde_json::{Value, json};
     use std::sync::{Arc, Mutex};
@@ -824,6 +1005,9 @@ mod tests {
             cell_id: "c1".into(),
             seed: id as u64,
             state,
+            model: raftsweep_api::Model::Ch,
+            level: 3,
+            line_tension_convention: raftsweep_api::LineTension::Paper,
             eta_lo_pa_s_m: 1e-8,
             eta_ld_pa_s_m: 3e-9,
             line_tension_pn: 1.4,
@@ -876,8 +1060,8 @@ mod tests {
                 state: v.state,
                 created_at: v.created_at,
                 composition: v.normalized.composition.name.clone(),
-                model: v.normalized.solver.model,
-                level: v.normalized.solver.level,
+                model: vec![v.normalized.solver.model],
+                level: vec![v.normalized.solver.level],
                 runs: v.runs,
                 counts: v.counts,
                 progress: 0.3333,
@@ -909,9 +1093,136 @@ mod tests {
         })
     }
 
+    /// Two cells (η_lo 1e-8 and 5e-8) of three seeds at t = 0, 1, 10 s.
+    async fn stats(Query(q): Query<std::collections::HashMap<String, String>>) -> Response {
+        let metric = q.get("metric").cloned().unwrap_or_default();
+        let cell = |id: &str, eta_lo: f64, shift: f64| CellStats {
+            cell_id: id.into(),
+            model: raftsweep_api::Model::Nsch,
+            level: 3,
+            line_tension_convention: raftsweep_api::LineTension::Paper,
+            eta_lo_pa_s_m: eta_lo,
+            eta_ld_pa_s_m: 3e-9,
+            line_tension_pn: 1.4,
+            seeds_total: 3,
+            seeds_succeeded: 3,
+            points: [0.0, 1.0, 10.0]
+                .iter()
+                .enumerate()
+                .map(|(i, &t)| StatsPoint {
+                    output_index: i as u32,
+                    t_s: t,
+                    n_seeds: 3,
+                    metrics: [(
+                        metric.clone(),
+                        Summary {
+                            mean: 40.0 / (1.0 + t) + shift,
+                            min: 36.0 / (1.0 + t) + shift,
+                            max: 44.0 / (1.0 + t) + shift,
+                            std: Some(2.0),
+                        },
+                    )]
+                    .into(),
+                })
+                .collect(),
+        };
+        Json(SweepStats {
+            sweep_id: 3,
+            metrics: vec![metric.clone()],
+            cells: vec![cell("c1", 1e-8, 0.0), cell("c2", 5e-8, 1.0)],
+        })
+        .into_response()
+    }
+
+    /// Accepts a CSV body unless a row holds `bad`, which is refused as the server
+    /// does (a 422 naming the row and column).
+    async fn post_observations(body: String) -> Response {
+        if let Some(row) = body.lines().position(|l| l.contains("bad")) {
+            let p = Problem {
+                kind: "/problems/validation".into(),
+                title: "Validation failed".into(),
+                status: 422,
+                detail: None,
+                errors: vec![FieldError::new(
+                    format!("/rows/{row}/value"),
+                    "must be a number, got \"bad\"",
+                )],
+            };
+            return (StatusCode::UNPROCESSABLE_ENTITY, Json(p)).into_response();
+        }
+        Json(ObservationsChanged {
+            sweep_id: 3,
+            stored: body.lines().count() as u64 - 1,
+            deleted: 0,
+        })
+        .into_response()
+    }
+
+    fn observation(id: i64, t_s: f64, value: f64, label: &str) -> Observation {
+        Observation {
+            id,
+            t_s,
+            metric: "domain_count".into(),
+            value,
+            cell_id: None,
+            label: Some(label.into()),
+        }
+    }
+
+    async fn observations() -> Json<ObservationList> {
+        Json(ObservationList {
+            sweep_id: 3,
+            observations: vec![
+                observation(1, 1.0, 21.0, "vesicle 1"),
+                observation(2, 10.0, 9.0, "vesicle 1"),
+                observation(3, 10.0, 2.0, "vesicle 2"),
+            ],
+        })
+    }
+
+    async fn envelope_reply() -> Json<Envelope> {
+        let row = |id: i64, t_s: f64, value: f64, inside: Option<bool>, label: &str| EnvelopeRow {
+            observation_id: id,
+            t_s,
+            value,
+            label: Some(label.into()),
+            cell_id: "c1".into(),
+            n_seeds: 3,
+            min: inside.map(|_| 18.0),
+            mean: inside.map(|_| 20.0),
+            max: inside.map(|_| 22.0),
+            inside,
+        };
+        let frac = |key: Option<&str>, compared: u64, inside: u64| InsideFraction {
+            key: key.map(String::from),
+            compared,
+            inside,
+            fraction: (compared > 0).then(|| inside as f64 / compared as f64),
+        };
+        Json(Envelope {
+            sweep_id: 3,
+            metric: "domain_count".into(),
+            interpolation: "linear in t between neighbouring output times".into(),
+            rows: vec![
+                row(1, 1.0, 21.0, Some(true), "vesicle 1"),
+                row(2, 10.0, 9.0, Some(false), "vesicle 1"),
+                row(3, 400.0, 2.0, None, "vesicle 2"),
+            ],
+            overall: frac(None, 2, 1),
+            by_label: vec![frac(Some("vesicle 1"), 2, 1), frac(Some("vesicle 2"), 0, 0)],
+            by_cell: vec![frac(Some("c1"), 2, 1)],
+        })
+    }
+
     async fn fake() -> (Ctx, Shared) {
         let seen: Shared = Arc::default();
         let app = axum::Router::new()
+            .route("/api/v1/sweeps/{id}/stats", get(stats))
+            .route(
+                "/api/v1/sweeps/{id}/observations",
+                post(post_observations).get(observations),
+            )
+            .route("/api/v1/sweeps/{id}/envelope", get(envelope_reply))
             .route("/api/v1/sweeps", post(create).get(list_page))
             .route("/api/v1/sweeps/{id}", get(sweep))
             .route("/api/v1/sweeps/{id}/runs", get(runs_page))
@@ -1129,6 +1440,200 @@ mod tests {
         assert_eq!(
             Ctx::new("http://h:1").unwrap().server_flag,
             "--server http://h:1 "
+        );
+    }
+
+    #[tokio::test]
+    async fn observe_reports_what_was_stored_and_names_the_file_in_row_errors() {
+        let (ctx, _) = fake().await;
+        let dir = tempfile::tempdir().unwrap();
+        let good = dir.path().join("counts.csv");
+        std::fs::write(
+            &good,
+            "t_s,metric,value\n1,domain_count,21\n10,domain_count,9\n",
+        )
+        .unwrap();
+        let mut out = Vec::new();
+        observe(&ctx, 3, &good, false, &mut out).await.unwrap();
+        let text = String::from_utf8(out).unwrap();
+        assert!(
+            text.starts_with("stored 2 observations for sweep 3; compare them with: raftsweep --server http://127.0.0.1:"),
+            "{text}"
+        );
+        assert!(text.ends_with("envelope 3\n"), "{text}");
+        let bad = dir.path().join("bad.csv");
+        std::fs::write(&bad, "t_s,metric,value\n1,domain_count,bad\n").unwrap();
+        let e = observe(&ctx, 3, &bad, false, &mut Vec::new())
+            .await
+            .unwrap_err();
+        assert_eq!(
+            e.lines,
+            vec![format!(
+                "error: {}: /rows/1/value: must be a number, got \"bad\"",
+                bad.display()
+            )]
+        );
+        assert_eq!(e.code, 2);
+        let e = observe(
+            &ctx,
+            3,
+            &dir.path().join("none.csv"),
+            false,
+            &mut Vec::new(),
+        )
+        .await
+        .unwrap_err();
+        assert_eq!(e.code, 2);
+        assert!(e.lines[0].contains("none.csv"), "{:?}", e.lines);
+    }
+
+    #[tokio::test]
+    async fn envelope_prints_a_row_per_observation_and_the_fraction_inside() {
+        let (ctx, _) = fake().await;
+        let mut out = Vec::new();
+        envelope(&ctx, 3, "domain_count", None, &mut out)
+            .await
+            .unwrap();
+        let text = String::from_utf8(out).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert!(lines[0].split_whitespace().eq([
+            "t_s", "observed", "min", "mean", "max", "seeds", "inside", "label", "cell"
+        ]));
+        assert!(
+            lines[1].contains("yes") && lines[2].contains(" no "),
+            "{text}"
+        );
+        assert!(lines[3].contains("not compared"), "{text}");
+        assert!(
+            text.contains("domain_count: 1 of 2 (50.0 %) inside the cross-seed [min, max]\n"),
+            "{text}"
+        );
+        assert!(
+            text.contains("  label vesicle 1: 1 of 2 (50.0 %)\n"),
+            "{text}"
+        );
+        assert!(
+            text.contains("  label vesicle 2: none compared\n"),
+            "{text}"
+        );
+        assert!(
+            text.contains("1 outside the computed output times, not compared\n"),
+            "{text}"
+        );
+        assert!(text.ends_with("interpolation: linear in t between neighbouring output times\n"));
+    }
+
+    fn plot_request(cells: &[&str]) -> PlotRequest {
+        PlotRequest {
+            metric: "domain_count".into(),
+            std_band: false,
+            log_x: true,
+            cells: cells.iter().map(|c| c.to_string()).collect(),
+            observations: true,
+            title: None,
+            png_scale: 2.0,
+        }
+    }
+
+    #[tokio::test]
+    async fn plot_writes_a_band_per_cell_with_the_observations_as_svg_and_png() {
+        let (ctx, _) = fake().await;
+        let dir = tempfile::tempdir().unwrap();
+        let svg = dir.path().join("fig.svg");
+        let mut out = Vec::new();
+        plot(&ctx, 3, &plot_request(&[]), &svg, &mut out)
+            .await
+            .unwrap();
+        let text = String::from_utf8(out).unwrap();
+        assert_eq!(
+            text,
+            format!(
+                "wrote {} (2 cells, 3 observations)\n1 of 2 observation–cell pairs inside the cross-seed [min, max] (50.0 %)\n",
+                svg.display()
+            )
+        );
+        let doc = std::fs::read_to_string(&svg).unwrap();
+        assert_eq!(doc.matches("<polygon").count(), 2, "one band per cell");
+        assert!(
+            doc.contains("η_lo = 1e-8 Pa·s·m (mean, min–max band)"),
+            "{doc}"
+        );
+        assert!(doc.contains("observed: vesicle 2"));
+        // Only the chosen cell.
+        plot(&ctx, 3, &plot_request(&["c2"]), &svg, &mut Vec::new())
+            .await
+            .unwrap();
+        let doc = std::fs::read_to_string(&svg).unwrap();
+        assert_eq!(doc.matches("<polygon").count(), 1);
+        let png = dir.path().join("fig.PNG");
+        plot(&ctx, 3, &plot_request(&[]), &png, &mut Vec::new())
+            .await
+            .unwrap();
+        let bytes = std::fs::read(&png).unwrap();
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+        // IHDR: width and height, big-endian, at bytes 16..24.
+        let be = |i: usize| u32::from_be_bytes(bytes[i..i + 4].try_into().unwrap());
+        assert_eq!((be(16), be(20)), (1440, 880));
+    }
+
+    #[tokio::test]
+    async fn plot_refuses_an_unknown_cell_format_or_scale_before_writing() {
+        let (ctx, _) = fake().await;
+        let dir = tempfile::tempdir().unwrap();
+        let svg = dir.path().join("fig.svg");
+        let e = plot(&ctx, 3, &plot_request(&["c9"]), &svg, &mut Vec::new())
+            .await
+            .unwrap_err();
+        assert_eq!(
+            e.lines,
+            vec!["error: --cells: sweep 3 has no cell c9; its cells: c1, c2"]
+        );
+        assert_eq!(e.code, 2);
+        let pdf = dir.path().join("fig.pdf");
+        let e = plot(&ctx, 3, &plot_request(&[]), &pdf, &mut Vec::new())
+            .await
+            .unwrap_err();
+        assert_eq!(e.code, 2);
+        assert!(
+            e.lines[0].ends_with("name the figure *.svg or *.png"),
+            "{:?}",
+            e.lines
+        );
+        let mut huge = plot_request(&[]);
+        huge.png_scale = 100.0;
+        let e = plot(&ctx, 3, &huge, &dir.path().join("fig.png"), &mut Vec::new())
+            .await
+            .unwrap_err();
+        assert_eq!(
+            e.lines,
+            vec!["error: --scale: must lie in [0.5, 8], got 100"]
+        );
+        assert!(std::fs::read_dir(dir.path()).unwrap().next().is_none());
+    }
+
+    #[test]
+    fn cell_labels_name_the_parameters_that_vary_or_all_for_one_cell() {
+        let cell = |eta_lo: f64, sigma: f64| CellStats {
+            cell_id: "c".into(),
+            model: raftsweep_api::Model::Nsch,
+            level: 3,
+            line_tension_convention: raftsweep_api::LineTension::Paper,
+            eta_lo_pa_s_m: eta_lo,
+            eta_ld_pa_s_m: 3e-9,
+            line_tension_pn: sigma,
+            seeds_total: 1,
+            seeds_succeeded: 1,
+            points: vec![],
+        };
+        let (a, b, c) = (cell(1e-8, 1.4), cell(5e-8, 1.4), cell(5e-8, 2.0));
+        assert_eq!(
+            cell_labels(&[&a, &b]),
+            vec!["η_lo = 1e-8 Pa·s·m", "η_lo = 5e-8 Pa·s·m"]
+        );
+        assert_eq!(cell_labels(&[&a, &c])[1], "η_lo = 5e-8 Pa·s·m, σ_γ = 2 pN");
+        assert_eq!(
+            cell_labels(&[&a]),
+            vec!["η_lo = 1e-8 Pa·s·m, η_ld = 3e-9 Pa·s·m, σ_γ = 1.4 pN"]
         );
     }
 }

@@ -88,9 +88,9 @@ enum Command {
         #[arg(long)]
         replace: bool,
     },
-    /// Draw a sweep's envelope figure as SVG: per cell the mean of a metric across seeds
-    /// with its band over time, and the observations on top (the dashboard's figure, for
-    /// papers).
+    /// Draw a sweep's envelope figure as SVG or PNG: per cell the mean of a metric
+    /// across seeds with its band over time, and the observations on top (the
+    /// dashboard's figure, for papers).
     Plot {
         id: i64,
         /// The metric (a time-series column).
@@ -113,9 +113,34 @@ enum Command {
         /// Chart title.
         #[arg(long)]
         title: Option<String>,
-        /// The SVG file to write.
+        /// The file to write: *.svg, or *.png (a bitmap of the same figure).
         #[arg(long)]
         out: PathBuf,
+        /// PNG only: pixels per SVG pixel (the SVG is 720 × 440; 2 gives 1440 × 880).
+        #[arg(long, default_value_t = 2.0)]
+        scale: f64,
+    },
+    /// List a sweep's cells: parameters, runs, and the dimensionless numbers that say
+    /// whether the flow can matter (Péclet number, viscosity ratio, ε/R, ε/h).
+    Cells { id: i64 },
+    /// Compare two cells: a − b of a metric per output time with its 95 % confidence
+    /// interval (paired by seed when the cells share initial conditions, Welch
+    /// otherwise).
+    Contrast {
+        /// The sweep of cell a.
+        id: i64,
+        /// Cell a (a cell id from `raftsweep cells`).
+        #[arg(long)]
+        a: String,
+        /// Cell b.
+        #[arg(long)]
+        b: String,
+        /// The sweep of cell b [default: the same sweep].
+        #[arg(long)]
+        b_sweep: Option<i64>,
+        /// The metric compared.
+        #[arg(long, default_value = "domain_count")]
+        metric: String,
     },
     /// Print each observation against the cross-seed [min, max] of its cell at its
     /// time, and the fraction inside.
@@ -223,6 +248,7 @@ async fn dispatch(cli: Cli) -> Result<(), CliError> {
             observations,
             title,
             out: path,
+            scale,
         } => {
             let opts = commands::PlotRequest {
                 metric,
@@ -231,8 +257,25 @@ async fn dispatch(cli: Cli) -> Result<(), CliError> {
                 cells,
                 observations,
                 title,
+                png_scale: scale,
             };
             commands::plot(&ctx, id, &opts, &path, &mut out).await
+        }
+        Command::Cells { id } => commands::cells(&ctx, id, &mut out).await,
+        Command::Contrast {
+            id,
+            a,
+            b,
+            b_sweep,
+            metric,
+        } => {
+            let req = commands::ContrastRequest {
+                metric: &metric,
+                a: &a,
+                b: &b,
+                b_sweep,
+            };
+            commands::contrast(&ctx, id, &req, &mut out).await
         }
         Command::Envelope { id, metric, cell } => {
             commands::envelope(&ctx, id, &metric, cell.as_deref(), &mut out).await

@@ -8,11 +8,13 @@
 //! sparse linear algebra.)
 
 pub mod config;
+pub mod dimensionless;
 pub mod discretization;
 pub mod number;
 pub mod sample;
 
 pub use config::{FieldError, InitialCondition, LineTension, Model, RunConfig};
+pub use dimensionless::Dimensionless;
 pub use discretization::{Discretization, Ordering, Precision};
 pub use number::{number, write_number};
 pub use sample::Sample;

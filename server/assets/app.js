@@ -101,8 +101,12 @@
     page.timer = setTimeout(fn, REFRESH_MS);
   }
 
-  // The parameters that differ between cells, as legend labels ("η_lo = 1e-8 Pa·s·m").
+  // The parameters that differ between cells, as legend labels ("η_lo = 1e-8 Pa·s·m",
+  // "ch, level 4"); the flow parameters when none differs.
   const PARAMS = [
+    ['model', '', ''],
+    ['level', 'level', ''],
+    ['line_tension_convention', '', ''],
     ['eta_lo_pa_s_m', 'η_lo', 'Pa·s·m'],
     ['eta_ld_pa_s_m', 'η_ld', 'Pa·s·m'],
     ['line_tension_pn', 'σ_γ', 'pN'],
@@ -111,8 +115,14 @@
     return PARAMS.filter(([k]) => new Set(cells.map((c) => c[k])).size > 1);
   }
   function cellLabel(cell, vary) {
-    const ps = vary.length ? vary : PARAMS;
-    return ps.map(([k, name, unit]) => `${name} = ${num(cell[k])} ${unit}`).join(', ');
+    const ps = vary.length ? vary : PARAMS.slice(3);
+    return ps.map(([k, name, unit]) => (unit ? `${name} = ${num(cell[k])} ${unit}`
+      : name ? `${name} ${cell[k]}` : String(cell[k]))).join(', ');
+  }
+
+  // The dimensionless numbers that say whether the flow can matter (docs/numerics.md).
+  function flowNumbers(d) {
+    return `Pe = ${num(d.peclet)} (V = ${num(d.velocity_scale_um_s)} µm/s), η_lo/η_ld = ${num(d.viscosity_ratio)}, ε/R = ${num(d.cahn)}, ε/h = ${num(d.epsilon_over_h)}`;
   }
 
   // A sortable table: columns [{key, label, num, render(row)}]; rows re-rendered by set().
@@ -238,6 +248,36 @@
     return { data, opts, meta, observed: observations.length, groups: [...groups.keys()], x };
   }
 
+  // uPlot data and options for a contrast: a − b with its confidence band and the zero
+  // line.
+  function contrastFigure(c, axis, width) {
+    const x = c.points.map((p) => p.t_s);
+    const d = c.points.map((p) => p.difference);
+    const lo = c.points.map((p) => p.ci_low);
+    const hi = c.points.map((p) => p.ci_high);
+    const zero = x.map(() => 0);
+    const positive = x.find((t) => t > 0);
+    const color = PALETTE[0];
+    const opts = {
+      width, height: 320,
+      scales: { x: axis === 'linear' ? { time: false } : { time: false, distr: 4, asinh: positive || 1 } },
+      axes: [
+        { label: 't (s)', values: (u, splits) => splits.map(tick) },
+        { label: `${c.metric}: a − b`, size: 64, values: (u, splits) => splits.map(tick) },
+      ],
+      series: [
+        { label: 't (s)', value: (u, v) => tick(v) },
+        { label: 'a − b', stroke: color, width: 2 },
+        { label: `${Math.round(100 * c.confidence)} % CI low`, stroke: `${color}88`, width: 1 },
+        { label: `${Math.round(100 * c.confidence)} % CI high`, stroke: `${color}88`, width: 1 },
+        { label: '0', stroke: '#999999', width: 1, dash: [4, 4], points: { show: false } },
+      ],
+      bands: [{ series: [3, 2], fill: `${color}2a` }],
+      legend: { live: true },
+    };
+    return { data: [x, d, lo, hi, zero], opts };
+  }
+
   // ---- pages ----
 
   async function sweepsPage(app) {
@@ -247,8 +287,8 @@
       { key: 'name', label: 'name', render: (s) => el('a', { href: `/sweeps/${s.id}` }, s.name || '(unnamed)') },
       { key: 'state', label: 'state', render: (s) => badge(s.state) },
       { key: 'composition', label: 'composition', render: (s) => s.composition },
-      { key: 'model', label: 'model', render: (s) => s.model },
-      { key: 'level', label: 'level', num: true },
+      { key: 'model', label: 'model', render: (s) => s.model.join(', '), sortValue: (s) => s.model.join() },
+      { key: 'level', label: 'level', num: true, render: (s) => s.level.join(', '), sortValue: (s) => s.level[0] },
       { key: 'runs', label: 'runs', num: true },
       { key: 'counts', label: 'runs by state', render: (s) => countsText(s.counts), sortValue: (s) => s.counts.succeeded },
       { key: 'progress', label: 'progress', render: (s) => [bar(s.progress), ' ', pct(s.progress)] },
@@ -361,6 +401,46 @@
     ], 'runs');
     stateFilter.addEventListener('change', () => showRuns());
 
+    // Cells and the contrast of two of them.
+    const cellsTable = sortableTable([
+      { key: 'cell_id', label: 'cell', render: (c) => c.cell_id },
+      { key: 'params', label: 'parameters', render: (c) => cellLabel(c, []), sortValue: (c) => c.position },
+      { key: 'model', label: 'model', render: (c) => `${c.model}, level ${c.level}, ${c.line_tension_convention}` },
+      { key: 'runs', label: 'runs', num: true, render: (c) => `${c.runs_succeeded} / ${c.runs}` },
+      { key: 'pe', label: 'Pe', num: true, render: (c) => num(c.dimensionless.peclet), sortValue: (c) => c.dimensionless.peclet },
+      { key: 'v', label: 'V (µm/s)', num: true, render: (c) => num(c.dimensionless.velocity_scale_um_s), sortValue: (c) => c.dimensionless.velocity_scale_um_s },
+      { key: 'ratio', label: 'η_lo/η_ld', num: true, render: (c) => num(c.dimensionless.viscosity_ratio), sortValue: (c) => c.dimensionless.viscosity_ratio },
+      { key: 'cahn', label: 'ε/R', num: true, render: (c) => num(c.dimensionless.cahn), sortValue: (c) => c.dimensionless.cahn },
+      { key: 'eh', label: 'ε/h', num: true, render: (c) => num(c.dimensionless.epsilon_over_h), sortValue: (c) => c.dimensionless.epsilon_over_h },
+    ], 'cells');
+    const cellA = el('select', { id: 'contrast-a' });
+    const cellB = el('select', { id: 'contrast-b' });
+    const contrastBox = el('div', { class: 'figure', id: 'contrast' });
+    const contrastNote = el('p', { id: 'contrast-note' });
+    let contrastPlot = null;
+    async function drawContrast() {
+      if (!cellA.value || !cellB.value) return;
+      const metric = metricSel.value || 'domain_count';
+      const q = `metric=${encodeURIComponent(metric)}&a=${encodeURIComponent(cellA.value)}&b=${encodeURIComponent(cellB.value)}`;
+      const c = await api(`/sweeps/${id}/contrasts?${q}`);
+      const width = Math.max(480, Math.min(1360, app.clientWidth - 8));
+      if (contrastPlot) contrastPlot.destroy();
+      contrastBox.replaceChildren();
+      const withCi = c.points.filter((p) => p.ci_low != null);
+      const excluding = withCi.filter((p) => p.ci_low > 0 || p.ci_high < 0).length;
+      if (c.points.length) {
+        const fig = contrastFigure(c, axisSel.value, width);
+        contrastPlot = new uPlot(fig.opts, fig.data, contrastBox);
+      }
+      contrastNote.replaceChildren(
+        el('span', { id: 'contrast-summary' }, `${c.method}: ${excluding} of ${withCi.length} output times with an interval have a ${Math.round(100 * c.confidence)} % interval that excludes 0.`),
+        el('span', { class: 'note' }, ` ${c.method_reason}.`),
+        el('a', { href: `${API}/sweeps/${id}/contrasts.csv?${q}`, download: `sweep-${id}-contrast.csv` }, ' contrast.csv'),
+      );
+      page.contrast = { method: c.method, points: c.points.length, excluding, a: c.a.cell_id, b: c.b.cell_id };
+    }
+    for (const s of [cellA, cellB]) s.addEventListener('change', () => drawContrast().catch((e) => { contrastNote.textContent = e.message; }));
+
     const specGiven = el('pre', { id: 'spec' });
     const specNormalized = el('pre', { id: 'normalized' });
     app.replaceChildren(
@@ -375,6 +455,14 @@
         el('label', { for: 'axis' }, 'axis'), axisSel,
         el('label', {}, obsBox, ' observations')),
       figure, axisNote, inside,
+      el('h2', {}, 'Cells'),
+      el('p', { class: 'note' }, 'Pe = V·R/D compares transport by the line-tension-driven flow (speed scale V = σ_eff/η̄) with diffusion over the vesicle radius; ε/h is how many mesh cells the interface width spans.'),
+      cellsTable.table,
+      el('h2', {}, 'Contrast of two cells'),
+      el('div', { class: 'toolbar' },
+        el('label', { for: 'contrast-a' }, 'a'), cellA,
+        el('label', { for: 'contrast-b' }, 'minus b'), cellB),
+      contrastBox, contrastNote,
       el('h2', {}, 'Observations'),
       el('p', { class: 'note' }, 'Measured values to compare with the envelope: CSV with columns t_s, metric, value and optionally cell_id, label (e.g. one label per vesicle).'),
       el('div', { class: 'toolbar' }, file, el('label', {}, replace, ' replace existing'), upload, clear),
@@ -394,7 +482,7 @@
       const c = sweep.counts;
       facts.replaceChildren(...[
         ['composition', `${n.composition.name} (a = ${num(n.composition.area_fraction)})`],
-        ['model', `${solver.model}, level ${solver.level}, to t = ${num(solver.t_final_s)} s`],
+        ['model', `${(n.model.length ? n.model : [solver.model]).join(' and ')}, level ${(n.level.length ? n.level : [solver.level]).join(' and ')}, ${(n.line_tension_convention.length ? n.line_tension_convention : [solver.line_tension_convention]).join(' and ')} line tension, to t = ${num(solver.t_final_s)} s`],
         ['cells × seeds', `${sweep.cells} × ${n.seeds.length} = ${sweep.runs} runs`],
         ['runs', countsText(c)],
         ['progress', [bar(sweep.progress), ' ', pct(sweep.progress),
@@ -476,18 +564,27 @@
       document.body.dataset.figure = String((Number(document.body.dataset.figure) || 0) + 1);
     }
     for (const s of [metricSel, bandSel, axisSel, obsBox]) s.addEventListener('change', () => drawFigure(true).catch(showError));
+    for (const s of [metricSel, axisSel]) s.addEventListener('change', () => drawContrast().catch((e) => { contrastNote.textContent = e.message; }));
     function showError(e) {
       inside.replaceChildren(el('span', { class: 'error' }, e.message));
     }
 
     async function refresh() {
-      const [s, runs] = await Promise.all([api(`/sweeps/${id}`), allRuns(id)]);
+      const [s, runs, cells] = await Promise.all([api(`/sweeps/${id}`), allRuns(id), api(`/sweeps/${id}/cells`)]);
       sweep = s;
       page.sweep = s;
       page.runs = runs;
+      cellsTable.set(cells.cells.map((c) => ({ ...c, id: c.cell_id })));
+      if (!cellA.options.length) {
+        const vary = varying(cells.cells);
+        for (const [k, sel] of [[0, cellA], [1, cellB]]) {
+          cells.cells.forEach((c, i) => sel.append(el('option', { value: c.cell_id, selected: i === k }, `${c.cell_id}: ${cellLabel(c, vary)}`)));
+        }
+      }
       showSweep();
       showRuns();
       await drawFigure(false);
+      if (cells.cells.length > 1) await drawContrast().catch((e) => { contrastNote.textContent = e.message; });
       if (sweep.state === 'active') later(() => refresh().catch(showError));
     }
     showSweep();
@@ -558,7 +655,8 @@
       facts.replaceChildren(...[
         ['sweep', el('a', { href: `/sweeps/${run.sweep_id}` }, `sweep ${run.sweep_id}`)],
         ['cell', `${cellLabel(c, [])} (${run.cell_id})`],
-        ['composition', `${c.composition.name}, ${c.solver.model}, level ${c.solver.level}`],
+        ['composition', `${c.composition.name}, ${c.solver.model}, level ${c.solver.level}, ${c.solver.line_tension_convention} line tension`],
+        ['flow numbers', flowNumbers(run.dimensionless)],
         ['seed', run.seed],
         ['progress', `t = ${num(p.t_s)} of ${num(p.t_final_s)} s, ${p.steps} steps, wall ${duration(p.wall_s)}`],
         ['attempts', `${run.attempts_used} of ${run.max_attempts}`],

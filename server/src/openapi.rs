@@ -4,7 +4,7 @@
 //! Its route lives here rather than in `routes::ops`: the document reads every route
 //! module, so a route module serving it would make the two depend on each other.
 
-use crate::routes::{exports, observations, ops, runs, sweeps, workers};
+use crate::routes::{contrasts, exports, observations, ops, runs, sweeps, workers};
 use crate::state::AppState;
 use axum::Router;
 use axum::routing::get;
@@ -36,6 +36,9 @@ use raftsweep_api::types::*;
         exports::results_csv,
         exports::timeseries_csv,
         exports::stats_csv,
+        contrasts::list_cells,
+        contrasts::get_contrast,
+        contrasts::contrast_csv,
         observations::post_observations,
         observations::list_observations,
         observations::delete_observations,
@@ -60,12 +63,13 @@ use raftsweep_api::types::*;
         TimeSeries, Summary, StatsPoint, CellStats, SweepStats, RegisterWorker, WorkerRegistered,
         ClaimRequest, Lease, Heartbeat, Command, HeartbeatReply, SampleBatch, SamplesAccepted,
         CompleteRun, FailRun, ReleaseRun, RunStateReply, Health, NewObservation, Observation,
-        ObservationList, ObservationsChanged, EnvelopeRow, InsideFraction, Envelope,
+        ObservationList, ObservationsChanged, EnvelopeRow, InsideFraction, Envelope, CellView,
+        CellList, ContrastMethod, ContrastSide, ContrastPoint, Contrast,
     )),
     tags(
         (name = "sweeps", description = "Submit, follow and steer sweeps"),
         (name = "runs", description = "One run and its time series"),
-        (name = "exports", description = "Cross-seed statistics and CSV downloads"),
+        (name = "exports", description = "Cells, cross-seed statistics, contrasts between cells and CSV downloads"),
         (name = "observations", description = "Measured data beside a sweep, and the fraction inside the computed envelope"),
         (name = "workers", description = "The worker protocol (lease-fenced)"),
         (name = "ops", description = "Health, readiness, metrics, this document"),

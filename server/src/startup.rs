@@ -106,6 +106,7 @@ pub fn api_router(state: AppState) -> Router {
         .merge(routes::workers::router())
         .merge(routes::exports::router())
         .merge(routes::observations::router())
+        .merge(routes::contrasts::router())
         .merge(openapi::router());
     Router::new()
         .nest(raftsweep_api::API_PREFIX, api)

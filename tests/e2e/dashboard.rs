@@ -264,6 +264,34 @@ async fn the_dashboard_draws_the_envelope_with_observations_and_cancels_from_the
         .await,
         json!(1)
     );
+    // The contrast of the two cells: `ch` has no flow, so cells that differ only in
+    // η_lo give the same counts per seed, a paired difference of exactly zero.
+    until(
+        &browser,
+        "the contrast",
+        Duration::from_secs(30),
+        "return window.raftsweep.contrast",
+    )
+    .await;
+    let contrast = js(&browser, "return window.raftsweep.contrast").await;
+    assert_eq!(contrast["method"], "paired", "{contrast}");
+    assert_eq!(contrast["excluding"], json!(0), "{contrast}");
+    assert_eq!(
+        js(
+            &browser,
+            "return document.querySelectorAll('#contrast canvas').length"
+        )
+        .await,
+        json!(1)
+    );
+    assert_eq!(
+        js(
+            &browser,
+            "return document.querySelectorAll('#cells tbody tr').length"
+        )
+        .await,
+        json!(2)
+    );
     let shot = browser.screenshot().await.unwrap();
     let path = std::env::var("RAFTSWEEP_SCREENSHOT")
         .map(PathBuf::from)

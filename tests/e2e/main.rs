@@ -2,6 +2,7 @@
 //! SQLite file in a temporary directory, real HTTP on 127.0.0.1 (style.md §12).
 
 mod cli;
+mod contrasts;
 mod dashboard;
 mod faults;
 mod fencing;

@@ -1,11 +1,12 @@
 //! The service's rules, free of HTTP and SQL: lease tokens, state transitions, retry
-//! backoff, progress and ETA, cross-seed statistics, listing cursors, idempotency,
-//! observation rows and their comparison with the envelope.
+//! backoff, progress and ETA, cross-seed statistics, contrasts between cells, listing
+//! cursors, idempotency, observation rows and their comparison with the envelope.
 //!
 //! Routes convert requests into these types and ask these functions what should
 //! happen; the store then writes it.
 
 pub mod backoff;
+pub mod contrast;
 pub mod envelope;
 pub mod lease;
 pub mod observations;

@@ -39,10 +39,11 @@ pub fn router() -> Router<AppState> {
 }
 
 /// The cells of sweep `id` by position, or 404.
-async fn sweep_cells(conn: &mut SqliteConnection, id: i64) -> Result<Vec<CellRow>, ApiError> {
-    if store::sweeps::get_sweep_state(conn, id).await?.is_none() {
-        return Err(ApiError::NotFound(format!("no sweep {id}")));
-    }
+pub(crate) async fn sweep_cells(
+    conn: &mut SqliteConnection,
+    id: i64,
+) -> Result<Vec<CellRow>, ApiError> {
+    super::ensure_sweep(conn, id).await?;
     Ok(store::cells::list_cells(conn, id).await?)
 }
 
@@ -98,17 +99,21 @@ pub(crate) async fn compute_stats(
             .iter()
             .map(|c| {
                 let (total, succeeded) = counts.get(&c.id).copied().unwrap_or((0, 0));
-                CellStats {
+                let cell: Cell = from_json("cell", &c.cell_json)?;
+                Ok(CellStats {
                     cell_id: c.cell_key.clone(),
+                    model: cell.solver.model,
+                    level: cell.solver.level,
+                    line_tension_convention: cell.solver.line_tension_convention,
                     eta_lo_pa_s_m: c.eta_lo_pa_s_m,
                     eta_ld_pa_s_m: c.eta_ld_pa_s_m,
                     line_tension_pn: c.line_tension_pn,
                     seeds_total: total.max(0) as u64,
                     seeds_succeeded: succeeded.max(0) as u64,
                     points: points.remove(&c.id).unwrap_or_default(),
-                }
+                })
             })
-            .collect(),
+            .collect::<Result<_, ApiError>>()?,
     };
     Ok((stats, cells))
 }

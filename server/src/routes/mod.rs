@@ -3,6 +3,7 @@
 //! [`crate::domain`] what should happen, call [`crate::store`] inside one transaction
 //! and map the rows to [`raftsweep_api::types`].
 
+pub mod contrasts;
 pub mod exports;
 pub mod observations;
 pub mod ops;
@@ -11,6 +12,17 @@ pub mod sweeps;
 pub mod workers;
 
 use crate::error::ApiError;
+
+/// A 404 unless sweep `id` exists.
+pub(crate) async fn ensure_sweep(
+    conn: &mut sqlx::SqliteConnection,
+    id: i64,
+) -> Result<(), ApiError> {
+    match crate::store::sweeps::get_sweep_state(conn, id).await? {
+        Some(_) => Ok(()),
+        None => Err(ApiError::NotFound(format!("no sweep {id}"))),
+    }
+}
 
 /// Decodes a JSON column written by this server.
 pub(crate) fn from_json<T: serde::de::DeserializeOwned>(

@@ -93,9 +93,7 @@ pub async fn post_observations(
     // heartbeats and uploads, and a sweep's cells never change after it is created.
     let cells = {
         let mut rx = state.db.reader.begin().await?;
-        if store::sweeps::get_sweep_state(&mut rx, id).await?.is_none() {
-            return Err(ApiError::NotFound(format!("no sweep {id}")));
-        }
+        super::ensure_sweep(&mut rx, id).await?;
         let cells = store::cells::list_cells(&mut rx, id).await?;
         rx.commit().await?;
         cells
@@ -179,9 +177,7 @@ pub async fn list_observations(
     AppQuery(q): AppQuery<ListQuery>,
 ) -> Result<axum::Json<ObservationList>, ApiError> {
     let mut tx = state.db.reader.begin().await?;
-    if store::sweeps::get_sweep_state(&mut tx, id).await?.is_none() {
-        return Err(ApiError::NotFound(format!("no sweep {id}")));
-    }
+    super::ensure_sweep(&mut tx, id).await?;
     let rows = store::observations::list_observations(&mut tx, id, q.metric.as_deref()).await?;
     tx.commit().await?;
     Ok(axum::Json(ObservationList {
@@ -222,9 +218,7 @@ pub async fn delete_observations(
     AppQuery(q): AppQuery<DeleteQuery>,
 ) -> Result<axum::Json<ObservationsChanged>, ApiError> {
     let mut tx = state.db.writer.begin().await?;
-    if store::sweeps::get_sweep_state(&mut tx, id).await?.is_none() {
-        return Err(ApiError::NotFound(format!("no sweep {id}")));
-    }
+    super::ensure_sweep(&mut tx, id).await?;
     let deleted = store::observations::delete_observations(&mut tx, id, q.label.as_deref()).await?;
     tx.commit().await?;
     Ok(axum::Json(ObservationsChanged {

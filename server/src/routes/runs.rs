@@ -15,7 +15,7 @@ use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use raftsweep_api::spec::Cell;
 use raftsweep_api::types::{AttemptView, Progress, RunView, TimeSeries};
-use raftsweep_api::{Problem, RunConfig, columns};
+use raftsweep_api::{Dimensionless, Problem, RunConfig, columns};
 use serde::Deserialize;
 use serde_json::Value;
 
@@ -82,6 +82,7 @@ pub async fn get_run(
         seed: store::from_db(row.seed),
         state: row.state,
         cell: from_json("cell", &row.cell_json)?,
+        dimensionless: Dimensionless::of(&config),
         config,
         progress: Progress {
             t_s: row.t_s,

@@ -205,14 +205,15 @@ pub async fn list_sweeps(
     for h in heads {
         let tally = read_tally(&mut tx, h.id, true).await?;
         let normalized: Sweep = from_json("normalized sweep", &h.normalized_json)?;
+        let (model, level, _) = normalized.solver_axes();
         items.push(SweepSummary {
             id: h.id,
             name: h.name,
             state: h.state,
             created_at: rfc3339(h.created_at_ms),
             composition: normalized.composition.name,
-            model: normalized.solver.model,
-            level: normalized.solver.level,
+            model,
+            level,
             runs: tally.counts.total(),
             progress: tally.progress(),
             eta_s: tally.eta_s(),
@@ -466,9 +467,7 @@ pub async fn list_sweep_runs(
         return Err(ApiError::Validation(errors));
     };
     let mut tx = state.db.reader.begin().await?;
-    if store::sweeps::get_sweep_state(&mut tx, id).await?.is_none() {
-        return Err(ApiError::NotFound(format!("no sweep {id}")));
-    }
+    super::ensure_sweep(&mut tx, id).await?;
     let mut rows = store::runs::list_runs(&mut tx, id, filter, page.after, page.limit + 1).await?;
     tx.commit().await?;
     let next_cursor = if rows.len() > page.limit as usize {
@@ -485,6 +484,12 @@ pub async fn list_sweep_runs(
                 cell_id: r.cell_key,
                 seed: store::from_db(r.seed),
                 state: r.state,
+                model: wire_name("model", &r.model)?,
+                level: u32::try_from(r.level).unwrap_or(0),
+                line_tension_convention: wire_name(
+                    "line_tension_convention",
+                    &r.line_tension_convention,
+                )?,
                 eta_lo_pa_s_m: r.eta_lo_pa_s_m,
                 eta_ld_pa_s_m: r.eta_ld_pa_s_m,
                 line_tension_pn: r.line_tension_pn,
@@ -501,4 +506,11 @@ pub async fn list_sweep_runs(
         })
         .collect::<Result<Vec<_>, ApiError>>()?;
     Ok(axum::Json(Page { items, next_cursor }))
+}
+
+/// A contract enum read back from its JSON name in a stored cell.
+fn wire_name<T: serde::de::DeserializeOwned>(what: &str, name: &str) -> Result<T, ApiError> {
+    serde_json::from_value(serde_json::Value::String(name.to_string())).map_err(|e| {
+        ApiError::Internal(anyhow::Error::new(e).context(format!("decoding stored {what}")))
+    })
 }

@@ -278,6 +278,44 @@ pub fn scan_stats_samples(
     Ok(())
 }
 
+/// A sample of one cell's seed.
+#[derive(Clone, Debug)]
+pub struct SeedSampleRow {
+    pub seed: u64,
+    pub output_index: u32,
+    pub sample: Sample,
+}
+
+/// The current attempt's samples of a cell's running and succeeded runs, by output
+/// index then seed (the input of a contrast).
+const CELL_SEEDS_SQL: &CStr = nul_terminated(concat!(
+    "SELECT r.seed, s.output_index, ",
+    sample_columns!(),
+    " FROM runs r
+      JOIN samples s ON s.run_id = r.id AND s.attempt = r.current_attempt
+      WHERE r.cell_id = ?1 AND r.state IN ('running', 'succeeded')
+      ORDER BY s.output_index, r.seed\0"
+));
+
+/// Calls `f` with every sample of the cell with row id `cell_id` (see
+/// [`CELL_SEEDS_SQL`]). A bulk scan on the locked handle: call from a blocking thread.
+pub fn scan_cell_seed_samples(
+    handle: &mut LockedSqliteHandle<'_>,
+    cell_id: i64,
+    mut f: impl FnMut(&SeedSampleRow),
+) -> sqlx::Result<()> {
+    let mut q = RawQuery::prepare(handle, CELL_SEEDS_SQL)?;
+    q.bind_i64(1, cell_id)?;
+    while let Some(row) = q.next_row()? {
+        f(&SeedSampleRow {
+            seed: super::from_db(row.i64(0)),
+            output_index: small(row.i64(1)),
+            sample: raw_sample(&row, 2),
+        });
+    }
+    Ok(())
+}
+
 /// One row of `results.csv` before formatting.
 #[derive(Clone, Debug)]
 pub struct ResultRow {

@@ -3,7 +3,7 @@
 use crate::helpers::*;
 use raftsweep_api::client::Download;
 use raftsweep_api::columns;
-use raftsweep_api::types::{CompleteRun, Lease};
+use raftsweep_api::types::Lease;
 use serde_json::json;
 
 /// Creates the 2-cell × 3-seed sweep and feeds cell 0's seeds the energies
@@ -19,17 +19,7 @@ async fn fed_sweep(app: &TestApp) -> (i64, Vec<Lease>) {
         let lease = app.claim(worker).await.unwrap();
         app.upload(&lease, three_samples(*e)).await.unwrap();
         if k < 2 {
-            app.client
-                .complete(
-                    lease.run_id,
-                    &CompleteRun {
-                        lease_token: lease.lease_token.clone(),
-                        outputs: 3,
-                        summary: json!({}),
-                    },
-                )
-                .await
-                .unwrap();
+            app.complete(&lease, 3).await;
         }
         leases.push(lease);
     }

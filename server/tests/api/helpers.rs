@@ -139,6 +139,21 @@ impl TestApp {
             .await
     }
 
+    /// Completes a leased run that uploaded `outputs` samples.
+    pub async fn complete(&self, lease: &Lease, outputs: u32) {
+        self.client
+            .complete(
+                lease.run_id,
+                &raftsweep_api::types::CompleteRun {
+                    lease_token: lease.lease_token.clone(),
+                    outputs,
+                    summary: json!({}),
+                },
+            )
+            .await
+            .expect("complete run");
+    }
+
     /// Raw JSON of `GET path`.
     pub async fn get_json(&self, path: &str) -> (u16, Value) {
         let r = self.http.get(self.url(path)).send().await.unwrap();

@@ -3,6 +3,7 @@
 //! the worker). One test binary (style.md §3).
 
 mod binary;
+mod contrasts;
 mod exports;
 mod helpers;
 mod lifecycle;

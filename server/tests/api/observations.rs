@@ -1,7 +1,7 @@
 //! Observations beside a sweep, the envelope comparison, and the dashboard's pages.
 
 use crate::helpers::*;
-use raftsweep_api::types::{CompleteRun, SampleRecord};
+use raftsweep_api::types::SampleRecord;
 use serde_json::{Value, json};
 
 /// The 2-cell × 3-seed sweep with cell 0's seeds fed domain counts [10, 5, 2],
@@ -18,17 +18,7 @@ async fn counted_sweep(app: &TestApp) -> (i64, String, String) {
             .map(|(i, &n)| sample(i as u32, 0.5 * i as f64, 1.0, n))
             .collect();
         app.upload(&lease, samples).await.unwrap();
-        app.client
-            .complete(
-                lease.run_id,
-                &CompleteRun {
-                    lease_token: lease.lease_token.clone(),
-                    outputs: 3,
-                    summary: json!({}),
-                },
-            )
-            .await
-            .unwrap();
+        app.complete(&lease, 3).await;
     }
     let stats = app.client.stats(sweep.id).await.unwrap();
     (

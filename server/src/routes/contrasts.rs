@@ -1,0 +1,296 @@
+//! A sweep's cells and the comparison of two of them: `GET /sweeps/{id}/cells` (the
+//! parameters and dimensionless numbers of each cell) and `GET /sweeps/{id}/contrasts`
+//! (cell a − cell b of one metric over time with 95 % intervals,
+//! [`crate::domain::contrast`]), also as `contrasts.csv`. Cell b may belong to another
+//! sweep (`b_sweep`), e.g. the other composition.
+
+use super::exports::{csv_response, known_metric, sweep_cells};
+use super::from_json;
+use crate::csv_out;
+use crate::domain::contrast::{self, ALIGNMENT, CONFIDENCE, SeedSeries};
+use crate::error::ApiError;
+use crate::extract::{AppPath, AppQuery};
+use crate::state::AppState;
+use crate::store;
+use crate::store::cells::CellRow;
+use axum::Router;
+use axum::body::Body;
+use axum::extract::State;
+use axum::routing::get;
+use raftsweep_api::spec::Cell;
+use raftsweep_api::types::{CellList, CellView, Contrast, ContrastMethod, ContrastSide};
+use raftsweep_api::{Dimensionless, Problem, columns};
+use serde::Deserialize;
+
+pub fn router() -> Router<AppState> {
+    Router::new()
+        .route("/sweeps/{id}/cells", get(list_cells))
+        .route("/sweeps/{id}/contrasts", get(get_contrast))
+        .route("/sweeps/{id}/contrasts.csv", get(contrast_csv))
+}
+
+/// The sweep's cells in product order, each with its runs and dimensionless numbers.
+#[utoipa::path(
+    get, path = "/api/v1/sweeps/{id}/cells", tag = "exports",
+    params(("id" = i64, Path, description = "Sweep id")),
+    responses(
+        (status = 200, body = CellList),
+        (status = 404, body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn list_cells(
+    State(state): State<AppState>,
+    AppPath(id): AppPath<i64>,
+) -> Result<axum::Json<CellList>, ApiError> {
+    let mut tx = state.db.reader.begin().await?;
+    let rows = sweep_cells(&mut tx, id).await?;
+    let counts: std::collections::HashMap<i64, (i64, i64)> =
+        store::cells::cell_run_counts(&mut tx, id)
+            .await?
+            .into_iter()
+            .map(|(cell, total, succeeded)| (cell, (total, succeeded)))
+            .collect();
+    tx.commit().await?;
+    let cells = rows
+        .iter()
+        .map(|r| {
+            let cell: Cell = from_json("cell", &r.cell_json)?;
+            let (runs, succeeded) = counts.get(&r.id).copied().unwrap_or((0, 0));
+            Ok(CellView {
+                cell_id: r.cell_key.clone(),
+                position: u32::try_from(r.position).unwrap_or(0),
+                model: cell.solver.model,
+                level: cell.solver.level,
+                line_tension_convention: cell.solver.line_tension_convention,
+                eta_lo_pa_s_m: cell.eta_lo_pa_s_m,
+                eta_ld_pa_s_m: cell.eta_ld_pa_s_m,
+                line_tension_pn: cell.line_tension_pn,
+                area_fraction: cell.composition.area_fraction,
+                runs: runs.max(0) as u64,
+                runs_succeeded: succeeded.max(0) as u64,
+                dimensionless: Dimensionless::of(&cell.solver),
+            })
+        })
+        .collect::<Result<Vec<_>, ApiError>>()?;
+    Ok(axum::Json(CellList {
+        sweep_id: id,
+        cells,
+    }))
+}
+
+/// `GET /sweeps/{id}/contrasts?metric=&a=&b=&b_sweep=`.
+#[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+pub struct ContrastQuery {
+    /// The metric compared (default `domain_count`).
+    pub metric: Option<String>,
+    /// Cell a, of sweep `id`.
+    pub a: Option<String>,
+    /// Cell b, of sweep `b_sweep` (default: the same sweep).
+    pub b: Option<String>,
+    /// The sweep of cell b.
+    pub b_sweep: Option<i64>,
+}
+
+/// One side: the sweep's cell with that key, or a 422 naming the query field and the
+/// cells there are.
+async fn side(
+    conn: &mut sqlx::SqliteConnection,
+    sweep_id: i64,
+    field: &str,
+    key: Option<&str>,
+) -> Result<(CellRow, Cell), ApiError> {
+    let rows = sweep_cells(conn, sweep_id).await?;
+    let Some(key) = key else {
+        return Err(ApiError::field(
+            field,
+            "is required: a cell id (see GET /sweeps/{id}/cells)",
+        ));
+    };
+    let Some(row) = rows.iter().find(|r| r.cell_key == key) else {
+        let known: Vec<&str> = rows.iter().map(|r| r.cell_key.as_str()).collect();
+        return Err(ApiError::field(
+            field,
+            format!(
+                "sweep {sweep_id} has no cell {key:?}; its cells: {}",
+                known.join(", ")
+            ),
+        ));
+    };
+    let cell = from_json("cell", &row.cell_json)?;
+    Ok((row.clone(), cell))
+}
+
+/// Reads one cell's seed values of `metric` (a bulk scan on a blocking thread).
+async fn seed_series(
+    state: &AppState,
+    cell_row: i64,
+    metric: &'static str,
+) -> Result<SeedSeries, ApiError> {
+    let mut conn = state.db.reader.acquire().await?;
+    let rt = tokio::runtime::Handle::current();
+    let (conn, series) = tokio::task::spawn_blocking(move || {
+        let mut series = SeedSeries::default();
+        let scanned = rt.block_on(conn.lock_handle()).and_then(|mut handle| {
+            store::samples::scan_cell_seed_samples(&mut handle, cell_row, |row| {
+                if let Some(x) = columns::metric(&row.sample, metric) {
+                    series.push(row.sample.t_s, row.seed, x);
+                }
+            })
+        });
+        (conn, scanned.map(|()| series))
+    })
+    .await
+    .map_err(|e| ApiError::Internal(anyhow::Error::new(e).context("contrast scan")))?;
+    drop(conn);
+    Ok(series?)
+}
+
+async fn compute_contrast(
+    state: &AppState,
+    id: i64,
+    q: &ContrastQuery,
+) -> Result<Contrast, ApiError> {
+    let metric = known_metric(q.metric.as_deref().unwrap_or("domain_count"))?;
+    let b_sweep = q.b_sweep.unwrap_or(id);
+    let mut conn = state.db.reader.acquire().await?;
+    let (a_row, a_cell) = side(&mut conn, id, "a", q.a.as_deref()).await?;
+    let (b_row, b_cell) = side(&mut conn, b_sweep, "b", q.b.as_deref()).await?;
+    drop(conn);
+    let a = seed_series(state, a_row.id, metric).await?;
+    let b = seed_series(state, b_row.id, metric).await?;
+    let shares = a_cell.shares_initial_condition(&b_cell);
+    let (method, method_reason) = if shares {
+        (
+            ContrastMethod::Paired,
+            "the cells share seeds and initial conditions (area fraction, level, initial condition, size, interface width): differences per seed".to_string(),
+        )
+    } else {
+        let why = if a_cell.solver.area_fraction != b_cell.solver.area_fraction {
+            "area fractions differ"
+        } else if a_cell.solver.level != b_cell.solver.level {
+            "mesh levels differ"
+        } else {
+            "initial conditions differ"
+        };
+        (
+            ContrastMethod::Welch,
+            format!("{why}, so the same seed draws a different c⁰: independent samples"),
+        )
+    };
+    let (points, unmatched) = contrast::contrast(&a, &b, method);
+    if points.is_empty() && !a.points.is_empty() && !b.points.is_empty() && unmatched > 0 {
+        return Err(ApiError::field(
+            "b",
+            "the two cells share no output time; give both sweeps the same output_times_s or output_every_s",
+        ));
+    }
+    Ok(Contrast {
+        metric: metric.to_string(),
+        a: ContrastSide {
+            sweep_id: id,
+            cell_id: a_row.cell_key,
+            label: a_cell.label(),
+        },
+        b: ContrastSide {
+            sweep_id: b_sweep,
+            cell_id: b_row.cell_key,
+            label: b_cell.label(),
+        },
+        method,
+        method_reason,
+        confidence: CONFIDENCE,
+        alignment: ALIGNMENT.to_string(),
+        unmatched_times: unmatched,
+        points,
+    })
+}
+
+/// Cell a minus cell b of one metric at every output time both have: the difference of
+/// the means with a 95 % confidence interval, paired by seed when the cells share seeds
+/// and initial conditions, Welch otherwise.
+#[utoipa::path(
+    get, path = "/api/v1/sweeps/{id}/contrasts", tag = "exports",
+    params(("id" = i64, Path, description = "Sweep of cell a"), ContrastQuery),
+    responses(
+        (status = 200, body = Contrast),
+        (status = 404, body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Unknown metric or cell, or no common output time", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn get_contrast(
+    State(state): State<AppState>,
+    AppPath(id): AppPath<i64>,
+    AppQuery(q): AppQuery<ContrastQuery>,
+) -> Result<axum::Json<Contrast>, ApiError> {
+    Ok(axum::Json(compute_contrast(&state, id, &q).await?))
+}
+
+/// The header of `contrasts.csv`.
+pub const CONTRAST_COLUMNS: [&str; 15] = [
+    "metric",
+    "a_sweep_id",
+    "a_cell_id",
+    "b_sweep_id",
+    "b_cell_id",
+    "method",
+    "t_s",
+    "n_a",
+    "n_b",
+    "mean_a",
+    "mean_b",
+    "difference",
+    "ci_low",
+    "ci_high",
+    "df",
+];
+
+/// [`get_contrast`] as CSV: one row per output time.
+#[utoipa::path(
+    get, path = "/api/v1/sweeps/{id}/contrasts.csv", tag = "exports",
+    params(("id" = i64, Path, description = "Sweep of cell a"), ContrastQuery),
+    responses(
+        (status = 200, description = "text/csv: metric, a_sweep_id, a_cell_id, b_sweep_id, b_cell_id, method, t_s, n_a, n_b, mean_a, mean_b, difference, ci_low, ci_high, df", content_type = "text/csv"),
+        (status = 404, body = Problem, content_type = "application/problem+json"),
+        (status = 422, body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn contrast_csv(
+    State(state): State<AppState>,
+    AppPath(id): AppPath<i64>,
+    AppQuery(q): AppQuery<ContrastQuery>,
+) -> Result<axum::response::Response, ApiError> {
+    let c = compute_contrast(&state, id, &q).await?;
+    let mut b = Vec::new();
+    csv_out::push_header(&mut b, &CONTRAST_COLUMNS.map(String::from));
+    for p in &c.points {
+        csv_out::push_text(&mut b, &c.metric);
+        b.push(b',');
+        csv_out::push_int(&mut b, c.a.sweep_id);
+        b.push(b',');
+        csv_out::push_text(&mut b, &c.a.cell_id);
+        b.push(b',');
+        csv_out::push_int(&mut b, c.b.sweep_id);
+        b.push(b',');
+        csv_out::push_text(&mut b, &c.b.cell_id);
+        b.push(b',');
+        csv_out::push_text(&mut b, c.method.as_str());
+        b.push(b',');
+        csv_out::push_number(&mut b, p.t_s);
+        for n in [p.n_a, p.n_b] {
+            b.push(b',');
+            csv_out::push_int(&mut b, n);
+        }
+        for x in [p.mean_a, p.mean_b, p.difference] {
+            b.push(b',');
+            csv_out::push_number(&mut b, x);
+        }
+        for x in [p.ci_low, p.ci_high, p.df] {
+            b.push(b',');
+            if let Some(x) = x {
+                csv_out::push_number(&mut b, x);
+            }
+        }
+        csv_out::end_row(&mut b);
+    }
+    Ok(csv_response(Body::from(b), id, "contrasts.csv"))
+}

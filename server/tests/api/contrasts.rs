@@ -1,0 +1,193 @@
+//! The model axis, the cells listing and contrasts between cells (paired within a
+//! composition, Welch across compositions), JSON and CSV, and their bad inputs.
+
+use crate::helpers::*;
+use raftsweep_api::Model;
+use raftsweep_api::types::{ContrastMethod, SampleRecord};
+use serde_json::{Value, json};
+
+/// `nsch` and `ch` cells of one composition, three seeds, outputs at t = 0, 0.5, 1 s.
+fn model_spec(composition: &str, models: Value) -> Value {
+    json!({
+        "name": "flow or not",
+        "composition": composition,
+        "model": models,
+        "seeds": [1, 2, 3],
+        "solver": {"level": 2, "t_final_s": 1, "output_every_s": 0.5}
+    })
+}
+
+/// Domain counts at t = 0, 0.5, 1 s of seed `seed` of each model.
+fn counts(model: Model, seed: u32) -> [u32; 3] {
+    let half = match model {
+        Model::Nsch => [6, 9, 13][seed as usize - 1],
+        Model::Ch => [5, 7, 10][seed as usize - 1],
+    };
+    [20, half, 2 + seed]
+}
+
+/// Claims and completes every run of the server's queue with [`counts`] (`ch_half`
+/// overrides the ch counts at t = 0.5).
+async fn feed(app: &TestApp, ch_half: Option<[u32; 3]>) {
+    let worker = app.register("w").await;
+    while let Some(lease) = app.claim(worker).await {
+        let seed = lease.config.seed as u32;
+        let mut c = counts(lease.config.model, seed);
+        if let (Model::Ch, Some(h)) = (lease.config.model, ch_half) {
+            c[1] = h[seed as usize - 1];
+        }
+        let samples: Vec<SampleRecord> = c
+            .iter()
+            .enumerate()
+            .map(|(i, &n)| sample(i as u32, 0.5 * i as f64, 1.0, n))
+            .collect();
+        app.upload(&lease, samples).await.unwrap();
+        app.complete(&lease, 3).await;
+    }
+}
+
+#[tokio::test]
+async fn a_model_axis_makes_one_cell_per_model_with_the_same_seeds() {
+    let app = spawn_app().await;
+    let sweep = app
+        .create(&model_spec("1:1:15", json!(["nsch", "ch"])))
+        .await;
+    assert_eq!((sweep.cells, sweep.runs), (2, 6));
+    assert_eq!(sweep.normalized.model, vec![Model::Nsch, Model::Ch]);
+    let cells = app.client.cells(sweep.id).await.unwrap().cells;
+    assert_eq!(cells.len(), 2);
+    assert_eq!((cells[0].model, cells[1].model), (Model::Nsch, Model::Ch));
+    assert_eq!((cells[0].level, cells[0].runs), (2, 3));
+    // The dimensionless numbers of the published 1:1:15 cell at level 2: Pe ≈ 1.5e-3,
+    // ε/h = 0.02 · 8 · 0.3.
+    let d = cells[0].dimensionless;
+    assert!((d.peclet - 1.4975e-3).abs() < 1e-6, "{}", d.peclet);
+    assert!((d.epsilon_over_h - 0.048).abs() < 1e-12);
+    let runs = app.client.all_runs(sweep.id, None).await.unwrap();
+    assert_eq!(
+        runs.iter().filter(|r| r.model == Model::Ch).count(),
+        3,
+        "{runs:?}"
+    );
+    // The axis is given once: in the solver object too is an error naming it.
+    let mut doc = model_spec("1:1:15", json!("ch"));
+    doc["solver"]["model"] = json!("nsch");
+    let r = app
+        .http
+        .post(app.url("/sweeps"))
+        .json(&doc)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 422);
+    let body: Value = r.json().await.unwrap();
+    assert_eq!(body["errors"][0]["field"], "/solver/model", "{body}");
+}
+
+#[tokio::test]
+async fn paired_contrasts_difference_the_seeds_and_welch_compares_compositions() {
+    let app = spawn_app().await;
+    let one = app
+        .create(&model_spec("1:1:15", json!(["nsch", "ch"])))
+        .await;
+    let other = app.create(&model_spec("1:2:25", json!("ch"))).await;
+    feed(&app, None).await;
+    let cells = app.client.cells(one.id).await.unwrap().cells;
+    let (nsch, ch) = (&cells[0].cell_id, &cells[1].cell_id);
+
+    // nsch − ch at t = 0.5: differences 1, 2, 3 → 2 ± t₂ · 1/√3.
+    let c = app
+        .client
+        .contrast(one.id, "domain_count", nsch, ch, None)
+        .await
+        .unwrap();
+    assert_eq!(c.method, ContrastMethod::Paired);
+    assert_eq!((c.points.len(), c.unmatched_times), (3, 0));
+    let p = &c.points[1];
+    assert_eq!((p.t_s, p.n_a, p.n_b, p.difference), (0.5, 3, 3, 2.0));
+    let half = 4.302_653 / 3f64.sqrt();
+    assert!((p.ci_low.unwrap() - (2.0 - half)).abs() < 1e-5, "{p:?}");
+    assert!((p.ci_high.unwrap() - (2.0 + half)).abs() < 1e-5, "{p:?}");
+    assert_eq!(p.df, Some(2.0));
+    // Equal counts differ by exactly zero.
+    assert_eq!(
+        (c.points[0].difference, c.points[0].ci_low),
+        (0.0, Some(0.0))
+    );
+    assert!(c.a.label.contains("nsch, level 2"), "{}", c.a.label);
+
+    // Across compositions the same seed draws another c⁰: Welch. 1:2:25 ch at 0.5 is
+    // 5, 7, 10 as well, against nsch's 6, 9, 13.
+    let b_cell = app.client.cells(other.id).await.unwrap().cells[0]
+        .cell_id
+        .clone();
+    let w = app
+        .client
+        .contrast(one.id, "domain_count", nsch, &b_cell, Some(other.id))
+        .await
+        .unwrap();
+    assert_eq!(w.method, ContrastMethod::Welch);
+    assert!(
+        w.method_reason.starts_with("area fractions differ"),
+        "{}",
+        w.method_reason
+    );
+    let q = &w.points[1];
+    let (ma, va): (f64, f64) = (28.0 / 3.0, 37.0 / 3.0);
+    let (mb, vb): (f64, f64) = (22.0 / 3.0, 19.0 / 3.0);
+    assert!((q.difference - (ma - mb)).abs() < 1e-12);
+    let (qa, qb) = (va / 3.0, vb / 3.0);
+    let nu = (qa + qb).powi(2) / (qa * qa / 2.0 + qb * qb / 2.0);
+    assert!((q.df.unwrap() - nu).abs() < 1e-9, "{q:?}");
+    assert!(q.ci_low.unwrap() < q.difference && q.difference < q.ci_high.unwrap());
+
+    // CSV: a header and one row per time.
+    let r = app
+        .http
+        .get(app.url(&format!("/sweeps/{}/contrasts.csv?a={nsch}&b={ch}", one.id)))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 200);
+    let text = r.text().await.unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert!(lines[0].starts_with("metric,a_sweep_id,a_cell_id,b_sweep_id,b_cell_id,method,t_s"));
+    assert_eq!(lines.len(), 4);
+    assert!(lines[2].contains(",paired,0.5,3,3,"), "{}", lines[2]);
+}
+
+#[tokio::test]
+async fn a_bad_contrast_query_names_the_field() {
+    let app = spawn_app().await;
+    let one = app
+        .create(&model_spec("1:1:15", json!(["nsch", "ch"])))
+        .await;
+    let cells = app.client.cells(one.id).await.unwrap().cells;
+    let a = &cells[0].cell_id;
+    for (query, field, says) in [
+        (format!("a={a}"), "b", "is required"),
+        (format!("a=nope&b={a}"), "a", "has no cell \"nope\""),
+        (
+            format!("a={a}&b={a}&metric=colour"),
+            "metric",
+            "unknown metric",
+        ),
+    ] {
+        let (status, body) = app
+            .get_json(&format!("/sweeps/{}/contrasts?{query}", one.id))
+            .await;
+        assert_eq!(status, 422, "{query}: {body}");
+        assert_eq!(body["errors"][0]["field"], field, "{body}");
+        let reason = body["errors"][0]["reason"].as_str().unwrap_or_default();
+        assert!(reason.contains(says), "{reason}");
+    }
+    let (status, _) = app
+        .get_json(&format!(
+            "/sweeps/{}/contrasts?a={a}&b={a}&b_sweep=99",
+            one.id
+        ))
+        .await;
+    assert_eq!(status, 404);
+    let (status, _) = app.get_json("/sweeps/99/cells").await;
+    assert_eq!(status, 404);
+}
