@@ -36,6 +36,7 @@ WORKDIR /data
 VOLUME ["/data"]
 EXPOSE 8080
 ENV RUST_LOG=info
-# The local default: server plus in-process workers on the volume's database.
-# docker-compose.yml runs the server without local workers and scales `worker` instead.
-CMD ["raftsweep-server", "--db", "/data/raftsweep.db", "--listen", "0.0.0.0:8080"]
+# The server alone, without in-process workers: workers are containers of their own
+# (docker-compose.yml scales `worker`). Listening beyond loopback it needs a token in
+# the database (`raftsweep-server token create|import`), or it refuses to start.
+CMD ["raftsweep-server", "--db", "/data/raftsweep.db", "--listen", "0.0.0.0:8080", "--local-workers", "0"]

@@ -1,11 +1,28 @@
 # The server with its SQLite database on a named volume, and remote workers that
-# reach it over the compose network. Scale the workers:
+# reach it over the compose network. Tokens come from two secret files you make once:
 #
+#   mkdir -p secrets && openssl rand -hex 32 > secrets/submit_token \
+#     && openssl rand -hex 32 > secrets/worker_token && chmod 600 secrets/*
 #   docker compose up --build --scale worker=4
 #
-# A sweep, from the host:  curl -X POST -H 'content-type: application/json' \
-#   --data @sweep.json http://localhost:8080/api/v1/sweeps
+# A sweep, from the host:
+#   RAFTSWEEP_TOKEN_FILE=secrets/submit_token raftsweep submit sweep.json
 services:
+  # Stores the two tokens in the database (again on every start: a no-op once there).
+  tokens:
+    build: .
+    image: raftsweep:latest
+    entrypoint: ["sh", "-c"]
+    command:
+      - >-
+        raftsweep-server token import --db /data/raftsweep.db --role submit
+        --name compose-submit --from-file /run/secrets/submit_token &&
+        raftsweep-server token import --db /data/raftsweep.db --role worker
+        --name compose-workers --from-file /run/secrets/worker_token
+    volumes:
+      - raftsweep-data:/data
+    secrets: [submit_token, worker_token]
+
   server:
     build: .
     image: raftsweep:latest
@@ -22,6 +39,9 @@ services:
     ports:
       - "8080:8080"
     init: true
+    depends_on:
+      tokens:
+        condition: service_completed_successfully
     healthcheck:
       test: ["CMD", "curl", "-fsS", "-o", "/dev/null", "http://127.0.0.1:8080/readyz"]
       interval: 5s
@@ -41,6 +61,9 @@ services:
       - http://server:8080
       - --concurrency
       - "1"
+      - --token-file
+      - /run/secrets/worker_token
+    secrets: [worker_token]
     depends_on:
       server:
         condition: service_healthy
@@ -50,6 +73,12 @@ services:
     # attempt spent); give it time to do so before the SIGKILL.
     stop_signal: SIGTERM
     stop_grace_period: 30s
+
+secrets:
+  submit_token:
+    file: ./secrets/submit_token
+  worker_token:
+    file: ./secrets/worker_token
 
 volumes:
   raftsweep-data:

@@ -78,17 +78,33 @@ impl Download {
 }
 
 impl Client {
-    /// A client for the server at `base` (`http://127.0.0.1:8080`).
+    /// A client for the server at `base` (`http://127.0.0.1:8080`), without a token.
     pub fn new(base: &str) -> Result<Self, ClientError> {
+        Self::with_token(base, None)
+    }
+
+    /// A client that sends `token` as `Authorization: Bearer` on every request (a
+    /// server with tokens answers 401 without one).
+    pub fn with_token(base: &str, token: Option<&str>) -> Result<Self, ClientError> {
         let url = url::Url::parse(base).map_err(|e| ClientError::Url(format!("{base}: {e}")))?;
         if !matches!(url.scheme(), "http" | "https") {
             return Err(ClientError::Url(format!(
                 "{base}: scheme must be http or https"
             )));
         }
+        let mut headers = reqwest::header::HeaderMap::new();
+        if let Some(token) = token {
+            let mut value = reqwest::header::HeaderValue::from_str(&format!("Bearer {token}"))
+                .map_err(|_| {
+                    ClientError::Url("the token has characters a header cannot carry".into())
+                })?;
+            value.set_sensitive(true);
+            headers.insert(reqwest::header::AUTHORIZATION, value);
+        }
         let http = reqwest::Client::builder()
             .connect_timeout(Duration::from_secs(5))
             .timeout(Duration::from_secs(60))
+            .default_headers(headers)
             .build()?;
         Ok(Self {
             http,

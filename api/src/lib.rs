@@ -15,6 +15,7 @@ pub mod columns;
 pub mod composition;
 pub mod problem;
 pub mod spec;
+pub mod token;
 pub mod types;
 
 pub use client::{Client, ClientError};

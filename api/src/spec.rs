@@ -390,9 +390,12 @@ fn seeds(e: &mut Errors, v: &Value) -> Option<Vec<u64>> {
             }
             let n = e.0.len();
             let mut out = Vec::with_capacity(items.len());
+            // A set, not `out.contains`: a list of a million seeds is checked in
+            // linear time, not quadratic time on the async runtime.
+            let mut seen = std::collections::HashSet::with_capacity(items.len());
             for (i, x) in items.iter().enumerate() {
                 match x.as_u64() {
-                    Some(s) if out.contains(&s) => {
+                    Some(s) if !seen.insert(s) => {
                         e.push(format!("/seeds/{i}"), format!("seed {s} is listed twice"))
                     }
                     Some(s) => out.push(s),

@@ -285,6 +285,9 @@ pub enum FailureClass {
     Divergence,
     /// The configuration was refused by the solver. Not retried.
     InvalidInput,
+    /// The attempt ran past the configuration's `max_wall_s`. Not retried: the next
+    /// attempt would take as long.
+    WallLimit,
     /// Anything else (I/O, panics, lost leases). Retried up to `max_attempts`.
     Infrastructure,
 }
@@ -292,6 +295,7 @@ pub enum FailureClass {
 wire_names!(FailureClass, "failure class", {
     Divergence => "divergence",
     InvalidInput => "invalid_input",
+    WallLimit => "wall_limit",
     Infrastructure => "infrastructure",
 });
 
@@ -330,6 +334,10 @@ pub struct AttemptView {
     pub attempt: u32,
     pub worker_id: i64,
     pub worker_name: String,
+    /// Name of the token the worker registered with: every write of the attempt was
+    /// made with it (`null` on a server without tokens).
+    #[serde(default)]
+    pub worker_token: Option<String>,
     pub started_at: String,
     pub ended_at: Option<String>,
     pub outcome: AttemptOutcome,

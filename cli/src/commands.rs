@@ -25,8 +25,9 @@ pub struct Ctx {
 }
 
 impl Ctx {
-    pub fn new(server: &str) -> Result<Self, CliError> {
-        let client = Client::new(server).map_err(|e| CliError::from_client(&e, server))?;
+    pub fn new(server: &str, token: Option<&str>) -> Result<Self, CliError> {
+        let client =
+            Client::with_token(server, token).map_err(|e| CliError::from_client(&e, server))?;
         let server_flag = if server.trim_end_matches('/') == DEFAULT_SERVER {
             String::new()
         } else {
@@ -1232,7 +1233,7 @@ mod tests {
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
         let addr = listener.local_addr().unwrap();
         tokio::spawn(async move { axum::serve(listener, app).await.unwrap() });
-        (Ctx::new(&format!("http://{addr}")).unwrap(), seen)
+        (Ctx::new(&format!("http://{addr}"), None).unwrap(), seen)
     }
 
     fn write_spec(dir: &tempfile::TempDir, doc: &str) -> PathBuf {
@@ -1436,9 +1437,9 @@ mod tests {
 
     #[test]
     fn the_default_server_needs_no_flag_in_hints() {
-        assert_eq!(Ctx::new(DEFAULT_SERVER).unwrap().server_flag, "");
+        assert_eq!(Ctx::new(DEFAULT_SERVER, None).unwrap().server_flag, "");
         assert_eq!(
-            Ctx::new("http://h:1").unwrap().server_flag,
+            Ctx::new("http://h:1", None).unwrap().server_flag,
             "--server http://h:1 "
         );
     }

@@ -21,6 +21,13 @@ struct Cli {
     /// Base URL of the raftsweep server.
     #[arg(long, global = true, env = "RAFTSWEEP_SERVER", default_value = commands::DEFAULT_SERVER)]
     server: String,
+    /// Bearer token (role `read` to look, `submit` to create and control sweeps),
+    /// needed once the server has tokens.
+    #[arg(long, global = true, env = "RAFTSWEEP_TOKEN", hide_env_values = true)]
+    token: Option<String>,
+    /// File holding the token alone (instead of --token).
+    #[arg(long, global = true, env = "RAFTSWEEP_TOKEN_FILE")]
+    token_file: Option<std::path::PathBuf>,
     #[command(subcommand)]
     command: Command,
 }
@@ -216,7 +223,9 @@ fn main() -> ExitCode {
 }
 
 async fn dispatch(cli: Cli) -> Result<(), CliError> {
-    let ctx = Ctx::new(&cli.server)?;
+    let token = raftsweep_api::token::resolve(cli.token.clone(), cli.token_file.as_deref())
+        .map_err(CliError::usage)?;
+    let ctx = Ctx::new(&cli.server, token.as_deref())?;
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
     match cli.command {

@@ -121,8 +121,13 @@ pub struct RunConfig {
     pub snapshot_times_s: Vec<f64>,
     /// Domains smaller than this area in µm² are not counted (0).
     pub min_domain_area_um2: f64,
-    /// Worker threads for assembly and vector work (default: all cores).
+    /// Worker threads for assembly and vector work (default: all cores; at most
+    /// [`MAX_THREADS`], and never more than the machine's cores: the runner uses
+    /// min(threads, cores), which gives the same output bit for bit).
     pub threads: Option<usize>,
+    /// Wall-clock limit of one attempt in s (172,800: two days; the published level-5
+    /// runs take 1.5 h). A run past it fails with class `wall_limit` and is not retried.
+    pub max_wall_s: f64,
     /// Numerical constants (see `Discretization`).
     pub discretization: Discretization,
 }
@@ -155,9 +160,41 @@ impl Default for RunConfig {
             snapshot_times_s: vec![],
             min_domain_area_um2: 0.0,
             threads: None,
+            max_wall_s: 172_800.0,
             discretization: Discretization::default(),
         }
     }
+}
+
+/// Most output times one run may have: each is a stored sample row per run and an
+/// entry of every export, so the output grid bounds a run's storage.
+pub const MAX_OUTPUTS: usize = 100_000;
+/// Longest simulated time in s: 250 × the published 4000 s; one domain is left long
+/// before that at every published composition.
+pub const MAX_T_FINAL_S: f64 = 1.0e6;
+/// Fewest steps t_final/Δt_max a run may be forced to take: 10⁷ steps are days of wall
+/// time even on the coarsest mesh, so more is a mistake, not a study.
+pub const MAX_FORCED_STEPS: f64 = 1.0e7;
+/// Most snapshot times (each a .vtu file).
+pub const MAX_SNAPSHOTS: usize = 1000;
+/// Most worker threads a configuration may ask for.
+pub const MAX_THREADS: usize = 256;
+/// Longest wall-clock limit in s (30 days).
+pub const MAX_WALL_S: f64 = 30.0 * 86_400.0;
+/// Largest estimated peak memory of a run in bytes (16 GiB): more does not fit the
+/// worker machines the service is sized for, and an allocation failure aborts the
+/// process instead of failing the run.
+pub const MAX_RUN_MEMORY_BYTES: f64 = 16.0 * 1024.0 * 1024.0 * 1024.0;
+
+/// Estimated peak memory of a run in bytes: the measured level-5 peaks (2.83 GB with
+/// flow, 0.18 GB without) times 4.3 per level, the largest growth measured from level 4
+/// to 5 (docs/performance.md, "Memory").
+pub fn estimated_peak_memory_bytes(model: Model, level: u32) -> f64 {
+    let level5 = match model {
+        Model::Nsch => 2.83e9,
+        Model::Ch => 0.18e9,
+    };
+    level5 * 4.3f64.powi(level as i32 - 5)
 }
 
 /// A configuration problem, naming the field.
@@ -263,8 +300,83 @@ impl RunConfig {
                 ));
             }
         }
-        if self.threads == Some(0) {
-            e.push(err("threads", "must be at least 1"));
+        match self.threads {
+            Some(0) => e.push(err("threads", "must be at least 1")),
+            Some(n) if n > MAX_THREADS => e.push(err(
+                "threads",
+                format!("must be at most {MAX_THREADS}, got {n}"),
+            )),
+            _ => {}
+        }
+        if self.t_final_s > MAX_T_FINAL_S {
+            e.push(err(
+                "t_final_s",
+                format!(
+                    "must be at most {MAX_T_FINAL_S:e} s (250 times the published 4000 s), got {}",
+                    self.t_final_s
+                ),
+            ));
+        } else if self.t_final_s > 0.0
+            && (self.output_times_s.is_some() || self.output_every_s > 0.0)
+        {
+            let outputs = self.output_count();
+            if outputs > MAX_OUTPUTS as f64 {
+                let field = if self.output_times_s.is_some() {
+                    "output_times_s"
+                } else {
+                    "output_every_s"
+                };
+                e.push(err(
+                    field,
+                    format!(
+                        "gives {outputs:.0} output times; at most {MAX_OUTPUTS} are stored per run"
+                    ),
+                ));
+            }
+            let forced = self.t_final_s / self.dt_max_s;
+            if self.dt_max_s > 0.0 && forced > MAX_FORCED_STEPS {
+                e.push(err(
+                    "dt_max_s",
+                    format!(
+                        "forces at least t_final_s/dt_max_s = {forced:.1e} steps; at most \
+                         {MAX_FORCED_STEPS:e} are allowed"
+                    ),
+                ));
+            }
+        }
+        if self.snapshot_times_s.len() > MAX_SNAPSHOTS {
+            e.push(err(
+                "snapshot_times_s",
+                format!(
+                    "at most {MAX_SNAPSHOTS} snapshots, got {}",
+                    self.snapshot_times_s.len()
+                ),
+            ));
+        }
+        if !(self.max_wall_s > 0.0 && self.max_wall_s <= MAX_WALL_S) {
+            e.push(err(
+                "max_wall_s",
+                format!(
+                    "must be in (0, {MAX_WALL_S}] s (30 days), got {}",
+                    self.max_wall_s
+                ),
+            ));
+        }
+        if (1..=7).contains(&self.level) {
+            let bytes = estimated_peak_memory_bytes(self.model, self.level);
+            if bytes > MAX_RUN_MEMORY_BYTES {
+                e.push(err(
+                    "level",
+                    format!(
+                        "level {} with model {} needs about {:.0} GB; at most {:.0} GB per run \
+                         is allowed",
+                        self.level,
+                        self.model.as_str(),
+                        bytes / 1e9,
+                        MAX_RUN_MEMORY_BYTES / 1e9
+                    ),
+                ));
+            }
         }
         let d = &self.discretization;
         if !(d.stokes_c_tau.is_finite() && d.stokes_c_tau > 0.0) {
@@ -322,6 +434,16 @@ impl RunConfig {
             ));
         }
         if e.is_empty() { Ok(()) } else { Err(e) }
+    }
+
+    /// How many output times [`Self::output_times`] gives, at most: computed without
+    /// building them, so a grid of 10¹² times is refused without allocating it (it
+    /// exceeds the count by up to two when times repeat 0 or t_final).
+    pub fn output_count(&self) -> f64 {
+        match &self.output_times_s {
+            None => (self.t_final_s / self.output_every_s).floor() + 2.0,
+            Some(times) => times.len() as f64 + 2.0,
+        }
     }
 
     /// The output times in s, increasing: t = 0, the explicit `output_times_s` or the
@@ -405,6 +527,78 @@ mod tests {
         for f in ["flow_stabilization", "krylov_rtol", "krylov_refactor_after"] {
             assert!(fields.contains(&format!("discretization.{f}")), "{f}");
         }
+    }
+
+    #[test]
+    fn configurations_that_would_exhaust_a_machine_are_refused_by_name() {
+        let refused = |c: RunConfig| -> Vec<String> {
+            c.validate()
+                .unwrap_err()
+                .into_iter()
+                .map(|e| e.field)
+                .collect()
+        };
+        let base = RunConfig::default;
+        assert_eq!(
+            refused(RunConfig {
+                output_every_s: 1e-9,
+                ..base()
+            }),
+            ["output_every_s"]
+        );
+        assert_eq!(
+            refused(RunConfig {
+                output_times_s: Some((1..=MAX_OUTPUTS).map(|i| i as f64 * 0.01).collect()),
+                ..base()
+            }),
+            ["output_times_s"]
+        );
+        assert_eq!(
+            refused(RunConfig {
+                t_final_s: 1e308,
+                ..base()
+            }),
+            ["t_final_s"]
+        );
+        assert_eq!(
+            refused(RunConfig {
+                threads: Some(1 << 40),
+                ..base()
+            }),
+            ["threads"]
+        );
+        assert_eq!(refused(RunConfig { level: 7, ..base() }), ["level"]);
+        assert_eq!(
+            refused(RunConfig {
+                dt_min_s: 1e-7,
+                dt_max_s: 1e-7,
+                dt_initial_s: 1e-7,
+                ..base()
+            }),
+            ["dt_max_s"]
+        );
+        assert_eq!(
+            refused(RunConfig {
+                max_wall_s: f64::INFINITY,
+                ..base()
+            }),
+            ["max_wall_s"]
+        );
+        // What the published runs need stays allowed: level 6 with flow, level 7 without.
+        for (model, level) in [(Model::Nsch, 6), (Model::Ch, 7)] {
+            let c = RunConfig {
+                model,
+                level,
+                ..base()
+            };
+            assert!(c.validate().is_ok(), "{model:?} level {level}");
+        }
+        let n = RunConfig {
+            t_final_s: 1.0,
+            output_every_s: 0.3,
+            ..base()
+        };
+        assert_eq!(n.output_count() as usize, n.output_times().len());
     }
 
     #[test]

@@ -39,8 +39,45 @@
     return e;
   }
 
+  // ---- the bearer token, when the server has tokens ----
+  // Asked for on the first 401 and kept for this browser tab only (sessionStorage).
+  const TOKEN_KEY = 'raftsweep-token';
+  function authorized(opts) {
+    const token = sessionStorage.getItem(TOKEN_KEY);
+    if (!token) return opts || {};
+    const o = Object.assign({}, opts);
+    o.headers = Object.assign({}, o.headers, { Authorization: `Bearer ${token}` });
+    return o;
+  }
+  function askForToken(detail) {
+    const t = window.prompt(`This server needs a token (role read or submit).\n${detail || ''}`);
+    if (t && t.trim()) {
+      sessionStorage.setItem(TOKEN_KEY, t.trim());
+      return true;
+    }
+    return false;
+  }
+  // Download links cannot carry a header: with a token, fetch the file and save it.
+  document.addEventListener('click', async (ev) => {
+    const a = ev.target.closest && ev.target.closest('a[download]');
+    if (!a || !sessionStorage.getItem(TOKEN_KEY)) return;
+    ev.preventDefault();
+    const r = await fetch(a.href, authorized());
+    if (!r.ok) { window.alert(`${r.status} ${r.statusText}`); return; }
+    const url = URL.createObjectURL(await r.blob());
+    const tmp = el('a', { href: url, download: a.getAttribute('download') || 'download.csv' });
+    document.body.append(tmp);
+    tmp.click();
+    tmp.remove();
+    URL.revokeObjectURL(url);
+  });
+
   async function api(path, opts) {
-    const r = await fetch(API + path, opts);
+    let r = await fetch(API + path, authorized(opts));
+    if (r.status === 401) {
+      const p = await r.json().catch(() => ({}));
+      if (askForToken(p.detail)) r = await fetch(API + path, authorized(opts));
+    }
     const type = r.headers.get('content-type') || '';
     const body = type.includes('json') ? await r.json() : await r.text();
     if (!r.ok) {

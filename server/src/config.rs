@@ -27,6 +27,62 @@ pub struct Cli {
     /// it finishes, and keep serving until Ctrl-C or SIGTERM.
     #[arg(long, value_name = "SPEC.json")]
     pub submit: Option<PathBuf>,
+
+    #[command(subcommand)]
+    pub command: Option<Command>,
+}
+
+/// What to do instead of serving.
+#[derive(Clone, Debug, clap::Subcommand)]
+pub enum Command {
+    /// Manage the bearer tokens clients need once any exists.
+    #[command(subcommand)]
+    Token(TokenCommand),
+}
+
+/// `raftsweep-server token …`: works on the database file directly, with or without a
+/// server running on it.
+#[derive(Clone, Debug, clap::Subcommand)]
+pub enum TokenCommand {
+    /// Create a token; the secret is printed alone on the last line, once (only its
+    /// SHA-256 is stored).
+    Create {
+        /// SQLite database file of the server.
+        #[arg(long, env = "RAFTSWEEP_DB", default_value = "./raftsweep.db")]
+        db: PathBuf,
+        /// `read` (every GET), `submit` (read, and create and control sweeps) or
+        /// `worker` (the worker protocol only).
+        #[arg(long)]
+        role: String,
+        /// A unique name, shown in listings and in the attempts a worker ran
+        /// (default: the role and a number).
+        #[arg(long)]
+        name: Option<String>,
+    },
+    /// Store a token whose secret is in a file (a compose or Kubernetes secret), so
+    /// the operator chooses it; again with the same name and secret changes nothing.
+    Import {
+        #[arg(long, env = "RAFTSWEEP_DB", default_value = "./raftsweep.db")]
+        db: PathBuf,
+        #[arg(long)]
+        role: String,
+        #[arg(long)]
+        name: String,
+        /// File holding the secret alone (at least 32 characters).
+        #[arg(long)]
+        from_file: PathBuf,
+    },
+    /// List the tokens: name, role, created, revoked.
+    List {
+        #[arg(long, env = "RAFTSWEEP_DB", default_value = "./raftsweep.db")]
+        db: PathBuf,
+    },
+    /// Revoke a token by name: requests with it get 401 from then on.
+    Revoke {
+        #[arg(long, env = "RAFTSWEEP_DB", default_value = "./raftsweep.db")]
+        db: PathBuf,
+        name: String,
+    },
 }
 
 /// The server's settings, shared by every handler.
@@ -70,6 +126,11 @@ pub struct ServerConfig {
     /// Most runs (cells × seeds) one sweep may expand to.
     #[arg(long, env = "RAFTSWEEP_MAX_RUNS_PER_SWEEP", default_value_t = 10_000)]
     pub max_runs_per_sweep: usize,
+
+    /// Listen on a non-loopback address even though no token exists, so anyone who
+    /// reaches the port may do anything. Without it such a server refuses to start.
+    #[arg(long, env = "RAFTSWEEP_INSECURE_NO_AUTH")]
+    pub insecure_no_auth: bool,
 }
 
 impl ServerConfig {
@@ -86,6 +147,7 @@ impl ServerConfig {
             reaper_every_s: 1.0,
             retry_backoff_s: 5.0,
             max_runs_per_sweep: 10_000,
+            insecure_no_auth: false,
         }
     }
 

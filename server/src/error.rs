@@ -8,6 +8,10 @@ use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use raftsweep_api::problem::{FieldError, PROBLEM_JSON, Problem};
 
+/// Most field errors one 422 lists (the detail gives the total): a body of 80,000
+/// unknown keys must not answer with 80,000 entries.
+pub const MAX_REPORTED_ERRORS: usize = 100;
+
 /// Problem type of a stale lease (fencing).
 pub const STALE_LEASE: &str = "/problems/stale-lease";
 
@@ -20,6 +24,12 @@ pub enum ApiError {
     /// 400 `/problems/bad-request`: the body is not JSON, or not sent as JSON.
     #[error("bad request: {0}")]
     BadRequest(String),
+    /// 401 `/problems/unauthorized`: no token, or an unknown or revoked one.
+    #[error("unauthorized: {0}")]
+    Unauthorized(String),
+    /// 403 `/problems/forbidden`: the token's role (or owner) does not allow this.
+    #[error("forbidden: {0}")]
+    Forbidden(String),
     /// 404 `/problems/not-found`.
     #[error("not found: {0}")]
     NotFound(String),
@@ -57,6 +67,8 @@ impl ApiError {
         match self {
             ApiError::Validation(_) => StatusCode::UNPROCESSABLE_ENTITY,
             ApiError::BadRequest(_) => StatusCode::BAD_REQUEST,
+            ApiError::Unauthorized(_) => StatusCode::UNAUTHORIZED,
+            ApiError::Forbidden(_) => StatusCode::FORBIDDEN,
             ApiError::NotFound(_) => StatusCode::NOT_FOUND,
             ApiError::StaleLease { .. } | ApiError::Conflict(_) => StatusCode::CONFLICT,
             ApiError::PayloadTooLarge(_) => StatusCode::PAYLOAD_TOO_LARGE,
@@ -71,12 +83,19 @@ impl ApiError {
             ApiError::Validation(errors) => (
                 "/problems/validation",
                 "Invalid request",
-                Some(format!(
-                    "{} field{} failed validation",
-                    errors.len(),
-                    if errors.len() == 1 { "" } else { "s" }
-                )),
-                errors.clone(),
+                Some(if errors.len() > MAX_REPORTED_ERRORS {
+                    format!(
+                        "{} fields failed validation; the first {MAX_REPORTED_ERRORS} are listed",
+                        errors.len()
+                    )
+                } else {
+                    format!(
+                        "{} field{} failed validation",
+                        errors.len(),
+                        if errors.len() == 1 { "" } else { "s" }
+                    )
+                }),
+                errors.iter().take(MAX_REPORTED_ERRORS).cloned().collect(),
             ),
             ApiError::BadRequest(d) => (
                 "/problems/bad-request",
@@ -84,6 +103,13 @@ impl ApiError {
                 Some(d.clone()),
                 vec![],
             ),
+            ApiError::Unauthorized(d) => (
+                "/problems/unauthorized",
+                "Unauthorized",
+                Some(d.clone()),
+                vec![],
+            ),
+            ApiError::Forbidden(d) => ("/problems/forbidden", "Forbidden", Some(d.clone()), vec![]),
             ApiError::NotFound(d) => ("/problems/not-found", "Not found", Some(d.clone()), vec![]),
             ApiError::StaleLease { run_id } => (
                 STALE_LEASE,
@@ -131,7 +157,15 @@ impl IntoResponse for ApiError {
             ApiError::Unavailable(d) => tracing::warn!(detail = %d, "unavailable"),
             _ => tracing::debug!(error = %self, "request refused"),
         }
-        problem_response(&self.problem())
+        let unauthorized = matches!(self, ApiError::Unauthorized(_));
+        let mut resp = problem_response(&self.problem());
+        if unauthorized {
+            resp.headers_mut().insert(
+                header::WWW_AUTHENTICATE,
+                HeaderValue::from_static("Bearer realm=\"raftsweep\""),
+            );
+        }
+        resp
     }
 }
 
@@ -157,6 +191,21 @@ mod tests {
         assert_eq!(p.errors[0].field, "/solver/level");
         let p = ApiError::StaleLease { run_id: 3 }.problem();
         assert_eq!((p.status, p.kind.as_str()), (409, STALE_LEASE));
+    }
+
+    #[test]
+    fn a_validation_problem_lists_at_most_the_first_hundred_fields() {
+        let errors = (0..80_000)
+            .map(|i| FieldError::new(format!("/k{i}"), "unknown field"))
+            .collect();
+        let p = ApiError::Validation(errors).problem();
+        assert_eq!(p.errors.len(), MAX_REPORTED_ERRORS);
+        assert_eq!(p.errors[0].field, "/k0");
+        let detail = p.detail.unwrap();
+        assert!(
+            detail.starts_with("80000 fields failed validation"),
+            "{detail}"
+        );
     }
 
     #[test]

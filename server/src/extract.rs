@@ -71,7 +71,14 @@ where
         match axum::extract::Query::<T>::from_request_parts(parts, state).await {
             Ok(axum::extract::Query(v)) => Ok(AppQuery(v)),
             Err(QueryRejection::FailedToDeserializeQueryString(e)) => {
-                Err(ApiError::field("query", e.body_text()))
+                let text = e.body_text();
+                // A parameter the route does not know is a 400: ignoring it would
+                // answer a different question (`/sweeps?sate=failed` listing all).
+                if text.contains("unknown field") {
+                    Err(ApiError::BadRequest(text))
+                } else {
+                    Err(ApiError::field("query", text))
+                }
             }
             Err(other) => Err(ApiError::BadRequest(other.body_text())),
         }

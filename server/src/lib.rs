@@ -1,6 +1,8 @@
 //! raftsweep-server: the sweep service (service.md).
 //!
 //! - [`config`]: the CLI / environment configuration.
+//! - [`auth`]: bearer tokens with roles, checked on every request once any exists.
+//! - [`tokens`]: `raftsweep-server token create | list | revoke`.
 //! - [`startup`]: [`startup::Application`] (bind, migrate, serve) and the router.
 //! - [`routes`]: one module per resource (`sweeps`, `runs`, `workers`, `exports`,
 //!   `observations`, `ops`).
@@ -16,6 +18,7 @@
 //! - [`console`]: stderr shared by the log and the progress bar.
 //! - [`state`]: [`AppState`], what handlers, the reaper and startup share.
 
+pub mod auth;
 pub mod config;
 pub mod console;
 pub mod csv_out;
@@ -32,6 +35,7 @@ pub mod startup;
 pub mod state;
 pub mod store;
 pub mod submit;
+pub mod tokens;
 
 pub use config::ServerConfig;
 pub use startup::Application;

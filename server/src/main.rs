@@ -6,7 +6,7 @@
 
 use anyhow::Context;
 use clap::Parser;
-use raftsweep_server::config::Cli;
+use raftsweep_server::config::{Cli, Command};
 use raftsweep_server::submit::{self, SpecFile, report};
 use raftsweep_server::{Application, ServerConfig, console, local_workers, reaper};
 use std::io::{IsTerminal, Write};
@@ -37,7 +37,17 @@ async fn main() -> ExitCode {
     let Cli {
         server: config,
         submit,
+        command,
     } = Cli::parse();
+    if let Some(Command::Token(cmd)) = command {
+        return match raftsweep_server::tokens::run(cmd, &mut std::io::stdout()).await {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                ExitCode::FAILURE
+            }
+        };
+    }
     if let Err(e) = config
         .validate()
         .and_then(|()| config.listen_addr().map(|_| ()))
@@ -104,6 +114,7 @@ async fn serve(config: ServerConfig, spec: Option<SpecFile>) -> Result<(), Vec<S
         tokio::spawn(local_workers::run_until_stopped(
             local_url.clone(),
             slots,
+            state.local_token.to_string(),
             stop_workers.clone(),
         ))
     } else {
@@ -114,6 +125,7 @@ async fn serve(config: ServerConfig, spec: Option<SpecFile>) -> Result<(), Vec<S
         Some(spec) => tokio::spawn(submit::submit_and_follow(
             spec,
             local_url,
+            state.local_token.to_string(),
             slots,
             submitted.clone(),
             std::io::stdout(),

@@ -14,8 +14,40 @@ use raftsweep_api::spec::{
 };
 use raftsweep_api::types::*;
 
+/// Declares the bearer tokens (server/src/auth.rs): every operation takes one, and a
+/// server without tokens takes requests without (the empty requirement).
+struct BearerTokens;
+
+impl utoipa::Modify for BearerTokens {
+    fn modify(&self, doc: &mut utoipa::openapi::OpenApi) {
+        use utoipa::openapi::security::{
+            HttpAuthScheme, HttpBuilder, SecurityRequirement, SecurityScheme,
+        };
+        let components = doc.components.get_or_insert_with(Default::default);
+        components.add_security_scheme(
+            "bearer",
+            SecurityScheme::Http(
+                HttpBuilder::new()
+                    .scheme(HttpAuthScheme::Bearer)
+                    .description(Some(
+                        "A token from `raftsweep-server token create`: role read (GET), submit \
+                         (read, and create and control sweeps) or worker (the worker protocol). \
+                         401 without or with an unknown token once any exists, 403 with the \
+                         wrong role or another token's worker.",
+                    ))
+                    .build(),
+            ),
+        );
+        doc.security = Some(vec![
+            SecurityRequirement::new("bearer", Vec::<String>::new()),
+            SecurityRequirement::default(),
+        ]);
+    }
+}
+
 #[derive(utoipa::OpenApi)]
 #[openapi(
+    modifiers(&BearerTokens),
     info(
         title = "raftsweep",
         description = "Parameter sweeps of a lipid-domain phase-field solver: sweeps, runs, \
@@ -113,6 +145,9 @@ mod tests {
         ] {
             assert!(paths.contains(&p), "{p} missing from {paths:?}");
         }
-        assert!(doc.components.unwrap().schemas.contains_key("SweepView"));
+        let components = doc.components.unwrap();
+        assert!(components.schemas.contains_key("SweepView"));
+        assert!(components.security_schemes.contains_key("bearer"));
+        assert_eq!(doc.security.map(|s| s.len()), Some(2));
     }
 }

@@ -37,6 +37,18 @@ impl Application {
             .await
             .with_context(|| format!("binding {listen}"))?;
         let address = listener.local_addr().context("reading the bound address")?;
+        if !address.ip().is_loopback() && !config.insecure_no_auth {
+            let mut conn = db.reader.acquire().await?;
+            if !crate::store::tokens::any_active(&mut conn).await? {
+                anyhow::bail!(
+                    "refusing to listen on {address} without tokens: anyone who reaches it could \
+                     read, cancel and fake results. Create one with `raftsweep-server token create \
+                     --db {} --role submit` (and one per worker machine with --role worker), or \
+                     pass --insecure-no-auth",
+                    config.db_display()
+                );
+            }
+        }
         tracing::info!(db = %config.db_display(), %address, "database ready");
         let state = AppState::new(db, config);
         Ok(Self {
@@ -98,7 +110,8 @@ impl Application {
     }
 }
 
-/// Every route, with request tracing, status counting and problem+json fallbacks.
+/// Every route, with request tracing, status counting, token checks and problem+json
+/// fallbacks.
 pub fn api_router(state: AppState) -> Router {
     let api = Router::new()
         .merge(routes::sweeps::router())
@@ -114,6 +127,10 @@ pub fn api_router(state: AppState) -> Router {
         .merge(dashboard::router())
         .fallback(not_found)
         .method_not_allowed_fallback(method_not_allowed)
+        .layer(middleware::from_fn_with_state(
+            state.clone(),
+            crate::auth::authorize,
+        ))
         .layer(middleware::from_fn_with_state(state.clone(), count_replies))
         .layer(TraceLayer::new_for_http())
         .with_state(state)

@@ -3,6 +3,7 @@
 //! not on each other.
 
 use crate::config::ServerConfig;
+use crate::domain::schedule::ScheduleCache;
 use crate::metrics::Metrics;
 use crate::store::Db;
 use std::sync::Arc;
@@ -20,6 +21,11 @@ pub struct AppState {
     pub metrics: Arc<Metrics>,
     /// Cancelled when the server stops serving: long-polls return early.
     pub shutdown: CancellationToken,
+    /// Output schedules of runs being written, to check their samples.
+    pub schedules: Arc<ScheduleCache>,
+    /// The in-process token (in-process workers, `--submit`): made at start-up, held
+    /// only in memory, allowed everything.
+    pub local_token: Arc<str>,
 }
 
 impl AppState {
@@ -31,6 +37,8 @@ impl AppState {
             claimable: Arc::new(Notify::new()),
             metrics: Arc::new(Metrics::default()),
             shutdown: CancellationToken::new(),
+            schedules: Arc::new(ScheduleCache::default()),
+            local_token: crate::auth::generate_token().into(),
         }
     }
 

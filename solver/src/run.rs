@@ -70,6 +70,12 @@ pub enum RunError {
     Diverged { t_s: f64, reason: String },
     #[error("cancelled at t = {t_s} s")]
     Cancelled { t_s: f64 },
+    /// The attempt ran longer than `max_wall_s`: stopped so a run that cannot finish does
+    /// not hold a worker forever while its heartbeats keep it alive.
+    #[error(
+        "wall-clock limit reached at t = {t_s} s: {wall_s:.0} s of wall time, max_wall_s = {limit_s} s"
+    )]
+    WallLimit { t_s: f64, wall_s: f64, limit_s: f64 },
     #[error("output failed: {0:#}")]
     Output(anyhow::Error),
 }
@@ -148,8 +154,10 @@ pub fn run(config: &RunConfig, observer: &mut dyn RunObserver) -> Result<RunSumm
     config.validate().map_err(RunError::Config)?;
     match config.threads {
         Some(n) => {
+            // More threads than cores only oversubscribes; the output is the same.
+            let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
             let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(n)
+                .num_threads(n.min(cores))
                 .build()
                 .map_err(|e| RunError::Output(anyhow::anyhow!("thread pool: {e}")))?;
             pool.install(|| run_on_pool(config, observer))
@@ -481,6 +489,14 @@ impl<'a> Simulation<'a> {
             .is_break()
         {
             return Err(RunError::Cancelled { t_s: self.state.t });
+        }
+        let wall_s = self.start.elapsed().as_secs_f64();
+        if wall_s > self.config.max_wall_s {
+            return Err(RunError::WallLimit {
+                t_s: self.state.t,
+                wall_s,
+                limit_s: self.config.max_wall_s,
+            });
         }
         Ok(())
     }
@@ -980,5 +996,18 @@ mod tests {
             run(&small(), &mut StopAt(5)),
             Err(RunError::Cancelled { .. })
         ));
+    }
+
+    #[test]
+    fn a_run_past_its_wall_clock_limit_stops_with_its_own_error() {
+        let config = RunConfig {
+            max_wall_s: 1e-9,
+            ..small()
+        };
+        let e = run(&config, &mut Collect::default()).unwrap_err();
+        assert!(
+            matches!(e, RunError::WallLimit { limit_s, .. } if limit_s == 1e-9),
+            "{e:?}"
+        );
     }
 }

@@ -5,11 +5,12 @@ use crate::helpers::*;
 use raftsweep_api::Sample;
 use raftsweep_api::types::*;
 
+/// The sample at output `i` of the sweep's schedule (every 0.5 s).
 fn record(i: u32) -> SampleRecord {
     SampleRecord {
         output_index: i,
         sample: Sample {
-            t_s: f64::from(i),
+            t_s: 0.5 * f64::from(i),
             area_fraction: 0.29,
             ..Default::default()
         },

@@ -1,6 +1,7 @@
 //! End-to-end tests: real `raftsweep-server` and `raftsweep-worker` processes, a real
 //! SQLite file in a temporary directory, real HTTP on 127.0.0.1 (style.md §12).
 
+mod auth;
 mod cli;
 mod contrasts;
 mod dashboard;

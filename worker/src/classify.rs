@@ -37,12 +37,14 @@ pub fn classify(e: &ClientError) -> CallError {
 ///
 /// - divergence (Δt below its minimum, non-finite values): `Divergence`, not retried;
 /// - a configuration or initial condition the solver refuses: `InvalidInput`, not retried;
+/// - an attempt past its `max_wall_s`: `WallLimit`, not retried;
 /// - an output error (the sample channel closed, a thread pool that would not start):
 ///   `Infrastructure`, retried.
 pub fn failure_class(e: &RunError) -> Option<FailureClass> {
     match e {
         RunError::Diverged { .. } => Some(FailureClass::Divergence),
         RunError::Config(_) | RunError::InitialCondition(_) => Some(FailureClass::InvalidInput),
+        RunError::WallLimit { .. } => Some(FailureClass::WallLimit),
         RunError::Output(_) => Some(FailureClass::Infrastructure),
         RunError::Cancelled { .. } => None,
     }

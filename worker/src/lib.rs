@@ -51,6 +51,8 @@ pub struct WorkerConfig {
     pub solver_threads: Option<usize>,
     /// Longest a claim waits for work, in s (capped by the server's `max_poll_s`).
     pub poll_wait_s: f64,
+    /// Bearer token with role `worker` (needed once the server has tokens).
+    pub token: Option<String>,
 }
 
 impl WorkerConfig {
@@ -62,6 +64,7 @@ impl WorkerConfig {
             concurrency: 1,
             solver_threads: None,
             poll_wait_s: 20.0,
+            token: None,
         }
     }
 }
@@ -177,7 +180,8 @@ pub async fn run_until_stopped(
     cfg: WorkerConfig,
     shutdown: CancellationToken,
 ) -> anyhow::Result<()> {
-    let client = Client::new(&cfg.server).context("worker configuration")?;
+    let client =
+        Client::with_token(&cfg.server, cfg.token.as_deref()).context("worker configuration")?;
     let Some(worker) = register(&client, &cfg, &shutdown).await? else {
         info!("shut down before registering");
         return Ok(());

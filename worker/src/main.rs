@@ -31,6 +31,12 @@ struct Args {
     /// Longest a claim waits for work, in seconds (the server may cap it).
     #[arg(long, env = "RAFTSWEEP_POLL_WAIT_S", default_value_t = 20.0, value_parser = parse_wait_s)]
     poll_wait_s: f64,
+    /// Bearer token with role `worker` (`raftsweep-server token create --role worker`).
+    #[arg(long, env = "RAFTSWEEP_TOKEN", hide_env_values = true)]
+    token: Option<String>,
+    /// File holding the token alone (instead of --token).
+    #[arg(long, env = "RAFTSWEEP_TOKEN_FILE")]
+    token_file: Option<std::path::PathBuf>,
 }
 
 fn parse_wait_s(s: &str) -> Result<f64, String> {
@@ -55,6 +61,13 @@ fn main() -> ExitCode {
         eprintln!("error: {e}");
         return ExitCode::from(2);
     }
+    let token = match raftsweep_api::token::resolve(args.token, args.token_file.as_deref()) {
+        Ok(t) => t,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
     let cfg = WorkerConfig {
         server: args.server,
         name: args
@@ -63,6 +76,7 @@ fn main() -> ExitCode {
         concurrency: args.concurrency as usize,
         solver_threads: args.solver_threads.map(|n| n as usize),
         poll_wait_s: args.poll_wait_s,
+        token,
     };
     let runtime = match tokio::runtime::Builder::new_multi_thread()
         .enable_all()

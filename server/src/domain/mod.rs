@@ -1,6 +1,6 @@
 //! The service's rules, free of HTTP and SQL: lease tokens, state transitions, retry
 //! backoff, progress and ETA, cross-seed statistics, contrasts between cells, listing
-//! cursors, idempotency, observation rows and their comparison with the envelope.
+//! cursors, idempotency, the output schedule a worker's samples must match, observation rows and their comparison with the envelope.
 //!
 //! Routes convert requests into these types and ask these functions what should
 //! happen; the store then writes it.
@@ -12,6 +12,7 @@ pub mod lease;
 pub mod observations;
 pub mod page;
 pub mod progress;
+pub mod schedule;
 pub mod states;
 pub mod stats;
 pub mod sweep;

@@ -80,6 +80,7 @@ pub async fn list_cells(
 
 /// `GET /sweeps/{id}/contrasts?metric=&a=&b=&b_sweep=`.
 #[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+#[serde(deny_unknown_fields)]
 pub struct ContrastQuery {
     /// The metric compared (default `domain_count`).
     pub metric: Option<String>,

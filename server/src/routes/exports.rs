@@ -140,6 +140,7 @@ pub async fn get_stats(
 
 /// `GET /sweeps/{id}/stats?metric=…`.
 #[derive(Debug, Default, serde::Deserialize, utoipa::IntoParams)]
+#[serde(deny_unknown_fields)]
 pub struct StatsQuery {
     /// Only these metrics in each point (comma-separated, e.g. `domain_count,perimeter_R`);
     /// `metrics` still lists every one. A figure of one metric needs a twentieth of the

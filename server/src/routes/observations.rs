@@ -47,6 +47,7 @@ pub fn router() -> Router<AppState> {
 
 /// `POST /sweeps/{id}/observations?replace=`.
 #[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+#[serde(deny_unknown_fields)]
 pub struct PostQuery {
     /// `true`: delete the sweep's observations first, in the same transaction.
     pub replace: Option<bool>,
@@ -157,6 +158,7 @@ pub async fn post_observations(
 
 /// `GET /sweeps/{id}/observations?metric=`.
 #[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+#[serde(deny_unknown_fields)]
 pub struct ListQuery {
     /// Only this metric.
     pub metric: Option<String>,
@@ -198,6 +200,7 @@ pub async fn list_observations(
 
 /// `DELETE /sweeps/{id}/observations?label=`.
 #[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+#[serde(deny_unknown_fields)]
 pub struct DeleteQuery {
     /// Only the observations with this label.
     pub label: Option<String>,
@@ -230,6 +233,7 @@ pub async fn delete_observations(
 
 /// `GET /sweeps/{id}/envelope?metric=&cell_id=`.
 #[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+#[serde(deny_unknown_fields)]
 pub struct EnvelopeQuery {
     /// The metric compared (default `domain_count`).
     pub metric: Option<String>,

@@ -62,6 +62,7 @@ pub async fn get_run(
                 attempt: a.attempt.max(0) as u32,
                 worker_id: a.worker_id,
                 worker_name: a.worker_name,
+                worker_token: a.worker_token,
                 started_at: rfc3339(a.started_at_ms),
                 ended_at: a.ended_at_ms.map(rfc3339),
                 outcome: a.outcome,
@@ -104,6 +105,7 @@ pub async fn get_run(
 
 /// `?format=` of the time series.
 #[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+#[serde(deny_unknown_fields)]
 pub struct FormatQuery {
     /// `json` (default) or `csv`; without it, `Accept: text/csv` asks for CSV.
     pub format: Option<String>,

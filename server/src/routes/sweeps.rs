@@ -21,7 +21,7 @@ use axum::routing::{get, post};
 use raftsweep_api::Problem;
 use raftsweep_api::spec::Sweep;
 use raftsweep_api::types::{
-    ActionReply, Page, Progress, RunState, RunSummaryView, SweepSummary, SweepView,
+    ActionReply, Page, Progress, RunState, RunSummaryView, SweepState, SweepSummary, SweepView,
 };
 use serde::Deserialize;
 use serde_json::Value;
@@ -170,21 +170,28 @@ fn created(status: StatusCode, view: SweepView) -> Response {
     resp
 }
 
-/// `?limit=&cursor=` of a listing.
+/// `?state=&name=&limit=&cursor=` of the sweeps listing.
 #[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+#[serde(deny_unknown_fields)]
 pub struct ListQuery {
+    /// Only sweeps in this state (`active`, `paused`, `cancelled`, `completed`).
+    pub state: Option<String>,
+    /// Only sweeps whose name contains this text (case-insensitive).
+    pub name: Option<String>,
     /// Items per page, 1–500 (default 50).
     pub limit: Option<String>,
     /// `next_cursor` of the previous page.
     pub cursor: Option<String>,
 }
 
-/// Sweeps, newest first.
+/// Sweeps, newest first, optionally only those in one state or with a name that
+/// contains a text.
 #[utoipa::path(
     get, path = "/api/v1/sweeps", tag = "sweeps", params(ListQuery),
     responses(
         (status = 200, body = Page<SweepSummary>),
-        (status = 422, description = "Bad limit or cursor", body = Problem, content_type = "application/problem+json"),
+        (status = 400, description = "Unknown query parameter", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Bad state, limit or cursor", body = Problem, content_type = "application/problem+json"),
     )
 )]
 pub async fn list_sweeps(
@@ -193,8 +200,21 @@ pub async fn list_sweeps(
 ) -> Result<axum::Json<Page<SweepSummary>>, ApiError> {
     let page = PageRequest::parse(q.limit.as_deref(), q.cursor.as_deref())
         .map_err(ApiError::Validation)?;
+    let filter = store::sweeps::SweepFilter {
+        state: q
+            .state
+            .as_deref()
+            .filter(|s| !s.is_empty())
+            .map(|s| {
+                s.parse::<SweepState>()
+                    .map_err(|e| ApiError::field("state", e.to_string()))
+            })
+            .transpose()?,
+        name: q.name.as_deref().filter(|n| !n.is_empty()),
+    };
     let mut tx = state.db.reader.begin().await?;
-    let mut heads = store::sweeps::list_sweeps(&mut tx, page.after, page.limit + 1).await?;
+    let mut heads =
+        store::sweeps::list_sweeps(&mut tx, page.after, page.limit + 1, &filter).await?;
     let next_cursor = if heads.len() > page.limit as usize {
         heads.truncate(page.limit as usize);
         heads.last().map(|h| encode_cursor(h.id))
@@ -424,6 +444,7 @@ async fn act_on_sweep(
 
 /// `?state=&limit=&cursor=` of the runs listing.
 #[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+#[serde(deny_unknown_fields)]
 pub struct RunsQuery {
     /// Only runs in this state (`queued`, `running`, `retry_wait`, `succeeded`,
     /// `failed`, `cancelled`).

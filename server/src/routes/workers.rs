@@ -6,8 +6,10 @@
 //! `/problems/stale-lease` and changes nothing.
 
 use super::from_json;
+use crate::auth::Caller;
 use crate::domain::backoff::retry_backoff_ms;
 use crate::domain::lease::LeaseToken;
+use crate::domain::schedule::{Schedule, check_sample};
 use crate::domain::states::{AttemptFailure, after_failure, after_release, command_for};
 use crate::domain::time::{millis, now_ms};
 use crate::error::ApiError;
@@ -18,7 +20,7 @@ use crate::store;
 use crate::store::attempts::AttemptEnd;
 use crate::store::runs::{LeaseEnd, LeasedRun, ProgressUpdate};
 use axum::Router;
-use axum::extract::{DefaultBodyLimit, State};
+use axum::extract::{DefaultBodyLimit, Extension, State};
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use axum::routing::post;
@@ -27,13 +29,20 @@ use raftsweep_api::types::{
     RegisterWorker, ReleaseRun, RunState, RunStateReply, SampleBatch, SamplesAccepted,
     WorkerRegistered,
 };
-use raftsweep_api::{Problem, RunConfig};
+use raftsweep_api::{FieldError, Problem, RunConfig};
 use sqlx::SqliteConnection;
 use std::time::Duration;
 use tokio::time::Instant;
 
 /// Largest sample batch accepted.
 pub const SAMPLES_BODY_LIMIT: usize = 16 * 1024 * 1024;
+
+/// Longest worker name, host name (a DNS name has at most 253 characters) and version
+/// string accepted at registration, and the most concurrent runs one worker may claim.
+const MAX_WORKER_NAME: usize = 200;
+const MAX_WORKER_HOST: usize = 253;
+const MAX_WORKER_VERSION: usize = 64;
+const MAX_WORKER_CONCURRENCY: u32 = 1024;
 
 /// Longest error text stored from a worker.
 const MAX_ERROR_CHARS: usize = 8000;
@@ -67,20 +76,52 @@ pub fn router() -> Router<AppState> {
 )]
 pub async fn register(
     State(state): State<AppState>,
+    caller: CallerExt,
     AppJson(req): AppJson<RegisterWorker>,
 ) -> Result<axum::Json<WorkerRegistered>, ApiError> {
-    if req.name.trim().is_empty() || req.name.len() > 200 {
-        return Err(ApiError::field("/name", "must be 1 to 200 characters"));
+    let mut problems = Vec::new();
+    for (field, value, max) in [
+        ("/name", &req.name, MAX_WORKER_NAME),
+        ("/host", &req.host, MAX_WORKER_HOST),
+        ("/version", &req.version, MAX_WORKER_VERSION),
+    ] {
+        let n = value.chars().count();
+        if (field == "/name" && value.trim().is_empty()) || n > max {
+            problems.push(FieldError::new(
+                field,
+                format!("must be 1 to {max} characters, got {n}"),
+            ));
+        } else if value.chars().any(char::is_control) {
+            problems.push(FieldError::new(
+                field,
+                "must not contain control characters (newlines, escapes)",
+            ));
+        }
+    }
+    if req.concurrency == 0 || req.concurrency > MAX_WORKER_CONCURRENCY {
+        problems.push(FieldError::new(
+            "/concurrency",
+            format!(
+                "must be in 1..={MAX_WORKER_CONCURRENCY}, got {}",
+                req.concurrency
+            ),
+        ));
+    }
+    if !problems.is_empty() {
+        return Err(ApiError::Validation(problems));
     }
     let mut conn = state.db.writer.acquire().await?;
-    let worker_id = store::workers::insert_worker(&mut conn, &req, now_ms()).await?;
+    let caller = caller_of(&caller);
+    let worker_id = store::workers::insert_worker(&mut conn, &req, caller.name(), now_ms()).await?;
     drop(conn);
+    // Debug formatting quotes and escapes: a name cannot forge a log line.
     tracing::info!(
         worker_id,
-        name = %req.name,
-        host = %req.host,
+        name = ?req.name,
+        host = ?req.host,
         concurrency = req.concurrency,
-        version = %req.version,
+        version = ?req.version,
+        token = ?caller.name(),
         "worker registered"
     );
     let c = &state.config;
@@ -106,6 +147,7 @@ pub async fn register(
 )]
 pub async fn claim(
     State(state): State<AppState>,
+    caller: CallerExt,
     AppPath(worker_id): AppPath<i64>,
     AppJson(req): AppJson<ClaimRequest>,
 ) -> Result<Response, ApiError> {
@@ -122,6 +164,7 @@ pub async fn claim(
     let deadline = Instant::now() + wait;
     {
         let mut conn = state.db.writer.acquire().await?;
+        ensure_owner(&mut conn, &caller_of(&caller), worker_id).await?;
         if !store::workers::touch_worker(&mut conn, worker_id, now_ms()).await? {
             return Err(ApiError::NotFound(format!(
                 "no worker {worker_id}; register first"
@@ -151,9 +194,10 @@ pub async fn claim(
 /// One claim attempt: lease the next run and open its attempt, in one transaction.
 async fn try_claim(state: &AppState, worker_id: i64) -> Result<Option<Lease>, ApiError> {
     let token = LeaseToken::generate();
-    let now = now_ms();
     let ttl = state.config.lease_ttl();
     let mut tx = state.db.writer.begin().await?;
+    // After the writer is ours (see `heartbeat`).
+    let now = now_ms();
     let Some(run) =
         store::runs::claim_next_run(&mut tx, worker_id, token.as_str(), now, now + millis(ttl))
             .await?
@@ -203,14 +247,53 @@ async fn refuse(
 async fn leased(
     state: &AppState,
     conn: &mut SqliteConnection,
+    caller: &CallerExt,
     run_id: i64,
     token: &str,
     what: &str,
 ) -> Result<LeasedRun, ApiError> {
     match store::runs::find_leased_run(conn, run_id, token).await? {
-        Some(run) => Ok(run),
+        Some(run) => {
+            ensure_owner(conn, &caller_of(caller), run.worker_id).await?;
+            Ok(run)
+        }
         None => Err(refuse(state, conn, run_id, what).await),
     }
+}
+
+/// The caller the auth middleware found (always there on worker routes; anonymous
+/// only when no tokens exist).
+type CallerExt = Option<Extension<Caller>>;
+
+fn caller_of(ext: &CallerExt) -> Caller {
+    ext.as_ref()
+        .map_or(Caller::Anonymous, |Extension(c)| c.clone())
+}
+
+/// A 403 unless `caller` may act for worker `worker_id` (the token that registered it);
+/// a 404 for an unknown worker.
+async fn ensure_owner(
+    conn: &mut SqliteConnection,
+    caller: &Caller,
+    worker_id: i64,
+) -> Result<(), ApiError> {
+    match store::tokens::worker_owner(conn, worker_id).await? {
+        None => Err(ApiError::NotFound(format!(
+            "no worker {worker_id}; register first"
+        ))),
+        Some(owner) if caller.owns_worker(owner.as_deref()) => Ok(()),
+        Some(_) => Err(ApiError::Forbidden(format!(
+            "worker {worker_id} was registered with another token"
+        ))),
+    }
+}
+
+/// The output times of the run whose stored configuration is `config_json`.
+fn schedule_of(state: &AppState, run_id: i64, config_json: &str) -> Result<Schedule, ApiError> {
+    state.schedules.get_or_insert(run_id, || {
+        let config: RunConfig = from_json("run config", config_json)?;
+        Ok(config.output_times())
+    })
 }
 
 fn check_finite(field: &str, x: f64) -> Result<(), ApiError> {
@@ -236,6 +319,7 @@ fn check_finite(field: &str, x: f64) -> Result<(), ApiError> {
 )]
 pub async fn heartbeat(
     State(state): State<AppState>,
+    caller: CallerExt,
     AppPath(run_id): AppPath<i64>,
     AppJson(hb): AppJson<Heartbeat>,
 ) -> Result<axum::Json<HeartbeatReply>, ApiError> {
@@ -243,12 +327,13 @@ pub async fn heartbeat(
     check_finite("/progress/t_s", p.t_s)?;
     check_finite("/progress/t_final_s", p.t_final_s)?;
     check_finite("/progress/wall_s", p.wall_s)?;
+    let mut tx = state.db.writer.begin().await?;
+    // The expiry counts from when the writer is ours, not from the request's arrival:
+    // a heartbeat that waited behind a long write still renews a full lease.
     let now = now_ms();
     let expires = now + millis(state.config.lease_ttl());
-    let mut tx = state.db.writer.begin().await?;
     let update = ProgressUpdate {
         t_s: p.t_s,
-        t_final_s: p.t_final_s,
         steps: p.steps,
         wall_s: p.wall_s,
     };
@@ -257,6 +342,7 @@ pub async fn heartbeat(
     else {
         return Err(refuse(&state, &mut tx, run_id, "heartbeat").await);
     };
+    ensure_owner(&mut tx, &caller_of(&caller), renewed.worker_id).await?;
     store::workers::touch_worker(&mut tx, renewed.worker_id, now).await?;
     tx.commit().await?;
     Metrics::inc(&state.metrics.heartbeats, 1);
@@ -267,7 +353,9 @@ pub async fn heartbeat(
 }
 
 /// Store a batch of samples of the current attempt; samples already stored (same
-/// output index) are counted as duplicates and left as they are.
+/// output index) are counted as duplicates and left as they are. A batch with any
+/// sample outside the run's schedule (index, time) or with impossible values is
+/// refused whole (422, each sample named).
 #[utoipa::path(
     post, path = "/api/v1/runs/{id}/samples", tag = "workers",
     params(("id" = i64, Path, description = "Run id")),
@@ -280,11 +368,20 @@ pub async fn heartbeat(
 )]
 pub async fn upload_samples(
     State(state): State<AppState>,
+    caller: CallerExt,
     AppPath(run_id): AppPath<i64>,
     AppJson(batch): AppJson<SampleBatch>,
 ) -> Result<axum::Json<SamplesAccepted>, ApiError> {
     let mut tx = state.db.writer.begin().await?;
-    let run = leased(&state, &mut tx, run_id, &batch.lease_token, "samples").await?;
+    let run = leased(
+        &state,
+        &mut tx,
+        &caller,
+        run_id,
+        &batch.lease_token,
+        "samples",
+    )
+    .await?;
     if batch.attempt as i64 != run.current_attempt {
         return Err(ApiError::field(
             "/attempt",
@@ -293,6 +390,22 @@ pub async fn upload_samples(
                 run.current_attempt, batch.attempt
             ),
         ));
+    }
+    let schedule = schedule_of(&state, run_id, &run.config_json)?;
+    let problems: Vec<FieldError> = batch
+        .samples
+        .iter()
+        .enumerate()
+        .filter_map(|(i, rec)| check_sample(&schedule, rec, &format!("/samples/{i}")))
+        .collect();
+    if !problems.is_empty() {
+        tracing::warn!(
+            run_id,
+            attempt = run.current_attempt,
+            refused = problems.len(),
+            "samples outside the run's schedule refused"
+        );
+        return Err(ApiError::Validation(problems));
     }
     let (mut inserted, mut duplicates) = (0u64, 0u64);
     for rec in &batch.samples {
@@ -318,7 +431,8 @@ pub async fn upload_samples(
     }))
 }
 
-/// Finish a run: succeeds only if the attempt's stored samples number `outputs`.
+/// Finish a run: succeeds only if the attempt has a stored sample at every output time
+/// of the run's schedule.
 #[utoipa::path(
     post, path = "/api/v1/runs/{id}/complete", tag = "workers",
     params(("id" = i64, Path, description = "Run id")),
@@ -331,22 +445,42 @@ pub async fn upload_samples(
 )]
 pub async fn complete(
     State(state): State<AppState>,
+    caller: CallerExt,
     AppPath(run_id): AppPath<i64>,
     AppJson(req): AppJson<CompleteRun>,
 ) -> Result<axum::Json<RunStateReply>, ApiError> {
     let now = now_ms();
     let summary_json = super::to_json("run summary", &req.summary)?;
     let mut tx = state.db.writer.begin().await?;
-    let run = leased(&state, &mut tx, run_id, &req.lease_token, "complete").await?;
+    let run = leased(
+        &state,
+        &mut tx,
+        &caller,
+        run_id,
+        &req.lease_token,
+        "complete",
+    )
+    .await?;
     let attempt = run.current_attempt;
-    let stored = store::samples::count_samples(&mut tx, run_id, attempt).await?;
-    if stored != req.outputs as i64 {
+    let expected = schedule_of(&state, run_id, &run.config_json)?.len();
+    if req.outputs as usize != expected {
         return Err(ApiError::field(
             "/outputs",
             format!(
-                "attempt {attempt} has {stored} samples stored, the run reports {} outputs; \
-                 upload the missing samples first",
+                "the run has {expected} output times, the worker reports {} outputs",
                 req.outputs
+            ),
+        ));
+    }
+    // Stored samples are at distinct indices of the schedule, so the count says
+    // whether every output is there.
+    let stored = store::samples::count_samples(&mut tx, run_id, attempt).await?;
+    if stored != expected as i64 {
+        return Err(ApiError::field(
+            "/outputs",
+            format!(
+                "attempt {attempt} has {stored} of the run's {expected} samples stored; \
+                 upload the missing samples first"
             ),
         ));
     }
@@ -408,6 +542,7 @@ fn clip(s: &str) -> String {
 )]
 pub async fn fail(
     State(state): State<AppState>,
+    caller: CallerExt,
     AppPath(run_id): AppPath<i64>,
     AppJson(req): AppJson<FailRun>,
 ) -> Result<axum::Json<RunStateReply>, ApiError> {
@@ -415,7 +550,7 @@ pub async fn fail(
     let error = clip(&req.error);
     let class = req.class;
     let mut tx = state.db.writer.begin().await?;
-    let run = leased(&state, &mut tx, run_id, &req.lease_token, "fail").await?;
+    let run = leased(&state, &mut tx, &caller, run_id, &req.lease_token, "fail").await?;
     let used = run.attempts_used.max(0) as u32;
     let next = after_failure(
         AttemptFailure::Reported(req.class),
@@ -481,13 +616,22 @@ pub async fn fail(
 )]
 pub async fn release(
     State(state): State<AppState>,
+    caller: CallerExt,
     AppPath(run_id): AppPath<i64>,
     AppJson(req): AppJson<ReleaseRun>,
 ) -> Result<axum::Json<RunStateReply>, ApiError> {
     let now = now_ms();
     let reason = clip(&req.reason);
     let mut tx = state.db.writer.begin().await?;
-    let run = leased(&state, &mut tx, run_id, &req.lease_token, "release").await?;
+    let run = leased(
+        &state,
+        &mut tx,
+        &caller,
+        run_id,
+        &req.lease_token,
+        "release",
+    )
+    .await?;
     let next = after_release(run.sweep_state);
     let outcome = if next == RunState::Cancelled {
         AttemptOutcome::Cancelled

@@ -61,6 +61,7 @@ pub struct AttemptRow {
     pub attempt: i64,
     pub worker_id: i64,
     pub worker_name: String,
+    pub worker_token: Option<String>,
     pub started_at_ms: i64,
     pub ended_at_ms: Option<i64>,
     #[sqlx(try_from = "String")]
@@ -77,7 +78,8 @@ pub async fn list_attempts(
     run_id: i64,
 ) -> sqlx::Result<Vec<AttemptRow>> {
     sqlx::query_as(
-        "SELECT a.attempt, a.worker_id, w.name AS worker_name, a.started_at_ms, a.ended_at_ms,
+        "SELECT a.attempt, a.worker_id, w.name AS worker_name, w.token_name AS worker_token,
+                a.started_at_ms, a.ended_at_ms,
                 a.outcome, a.error_class, a.error,
                 (SELECT COUNT(*) FROM samples s
                  WHERE s.run_id = a.run_id AND s.attempt = a.attempt) AS samples

@@ -16,6 +16,7 @@ pub mod raw;
 pub mod runs;
 pub mod samples;
 pub mod sweeps;
+pub mod tokens;
 pub mod workers;
 
 use anyhow::Context;

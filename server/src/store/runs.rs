@@ -149,6 +149,8 @@ pub struct LeasedRun {
     pub attempts_used: i64,
     pub max_attempts: i64,
     pub worker_id: i64,
+    /// The run's configuration (its output schedule decides which samples exist).
+    pub config_json: String,
 }
 
 /// Run `id` if it is running under lease `token`.
@@ -159,7 +161,7 @@ pub async fn find_leased_run(
 ) -> sqlx::Result<Option<LeasedRun>> {
     sqlx::query_as(
         "SELECT r.sweep_id, s.state AS sweep_state, r.current_attempt, r.attempts_used,
-                r.max_attempts, r.worker_id
+                r.max_attempts, r.worker_id, r.config_json
          FROM runs r JOIN sweeps s ON s.id = r.sweep_id
          WHERE r.id = ?1 AND r.state = 'running' AND r.lease_token = ?2",
     )
@@ -181,7 +183,6 @@ pub async fn run_exists(conn: &mut SqliteConnection, id: i64) -> sqlx::Result<bo
 #[derive(Clone, Copy, Debug)]
 pub struct ProgressUpdate {
     pub t_s: f64,
-    pub t_final_s: f64,
     pub steps: u64,
     pub wall_s: f64,
 }
@@ -196,7 +197,8 @@ pub struct RenewedLease {
 }
 
 /// Extends the lease of run `id` to `expires_at_ms` and stores its progress, if `token`
-/// is current.
+/// is current. The run's t_final_s is its configuration's: a heartbeat cannot change
+/// it, and the reported t is clipped to it.
 pub async fn heartbeat_run(
     conn: &mut SqliteConnection,
     id: i64,
@@ -206,7 +208,7 @@ pub async fn heartbeat_run(
 ) -> sqlx::Result<Option<RenewedLease>> {
     sqlx::query_as(
         "UPDATE runs
-         SET lease_expires_at_ms = ?3, t_s = ?4, t_final_s = ?5, steps = ?6, wall_s = ?7
+         SET lease_expires_at_ms = ?3, t_s = MIN(?4, t_final_s), steps = ?5, wall_s = ?6
          WHERE id = ?1 AND state = 'running' AND lease_token = ?2
          RETURNING sweep_id, worker_id,
                    (SELECT s.state FROM sweeps s WHERE s.id = runs.sweep_id) AS sweep_state",
@@ -215,7 +217,6 @@ pub async fn heartbeat_run(
     .bind(token)
     .bind(expires_at_ms)
     .bind(p.t_s)
-    .bind(p.t_final_s)
     .bind(super::to_db(p.steps))
     .bind(p.wall_s)
     .fetch_optional(conn)

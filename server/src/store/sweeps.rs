@@ -94,18 +94,31 @@ pub async fn get_sweep_state(
 }
 
 /// Sweeps newest first, starting below id `before`.
+/// Which sweeps a listing shows.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct SweepFilter<'a> {
+    pub state: Option<SweepState>,
+    /// Text the name contains, compared case-insensitively (ASCII).
+    pub name: Option<&'a str>,
+}
+
 pub async fn list_sweeps(
     conn: &mut SqliteConnection,
     before: Option<i64>,
     limit: u32,
+    filter: &SweepFilter<'_>,
 ) -> sqlx::Result<Vec<SweepHead>> {
     sqlx::query_as(
         "SELECT id, name, state, created_at_ms, normalized_json FROM sweeps
-         WHERE ?1 IS NULL OR id < ?1
+         WHERE (?1 IS NULL OR id < ?1)
+           AND (?3 IS NULL OR state = ?3)
+           AND (?4 IS NULL OR instr(lower(name), lower(?4)) > 0)
          ORDER BY id DESC LIMIT ?2",
     )
     .bind(before)
     .bind(limit as i64)
+    .bind(filter.state.map(|s| s.as_str()))
+    .bind(filter.name)
     .fetch_all(conn)
     .await
 }

@@ -3,15 +3,17 @@
 use raftsweep_api::types::RegisterWorker;
 use sqlx::SqliteConnection;
 
-/// Registers a worker; its id.
+/// Registers a worker under the token `token_name` (which alone may act for it); its id.
 pub async fn insert_worker(
     conn: &mut SqliteConnection,
     w: &RegisterWorker,
+    token_name: Option<&str>,
     now_ms: i64,
 ) -> sqlx::Result<i64> {
     sqlx::query_scalar(
-        "INSERT INTO workers (name, host, concurrency, version, registered_at_ms, last_seen_at_ms)
-         VALUES (?1, ?2, ?3, ?4, ?5, ?5)
+        "INSERT INTO workers (name, host, concurrency, version, registered_at_ms, last_seen_at_ms,
+                              token_name)
+         VALUES (?1, ?2, ?3, ?4, ?5, ?5, ?6)
          RETURNING id",
     )
     .bind(&w.name)
@@ -19,6 +21,7 @@ pub async fn insert_worker(
     .bind(w.concurrency as i64)
     .bind(&w.version)
     .bind(now_ms)
+    .bind(token_name)
     .fetch_one(conn)
     .await
 }

@@ -56,11 +56,13 @@ impl SubmitError {
 pub async fn submit_and_follow(
     spec: SpecFile,
     base: String,
+    token: String,
     local_workers: usize,
     sweep_id: Arc<OnceLock<i64>>,
     mut out: impl Write,
 ) -> Result<(), SubmitError> {
-    let client = Client::new(&base).map_err(|e| anyhow::anyhow!("client for {base}: {e}"))?;
+    let client = Client::with_token(&base, Some(&token))
+        .map_err(|e| anyhow::anyhow!("client for {base}: {e}"))?;
     let start = Instant::now();
     let sweep = client
         .create_sweep(&spec.doc, None)

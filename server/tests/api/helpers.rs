@@ -192,13 +192,13 @@ pub fn sample(output_index: u32, t_s: f64, e: f64, domains: u32) -> SampleRecord
         sample: Sample {
             t_s,
             dt_s: 1e-3,
-            step: 10 * output_index as u64,
+            step: 10 * u64::from(output_index),
             area_fraction: 0.29,
             energy_ch: e,
             domains_lo: domains,
             domains_ld: 1,
             domain_count: domains,
-            wall_s: 0.1 * (output_index + 1) as f64,
+            wall_s: 0.1 * (f64::from(output_index) + 1.0),
             ..Sample::default()
         },
     }

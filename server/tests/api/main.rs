@@ -2,7 +2,9 @@
 //! SQLite file, driven over HTTP with `raftsweep_api::Client` (no solver: tests act as
 //! the worker). One test binary (style.md §3).
 
+mod auth;
 mod binary;
+mod bounds;
 mod contrasts;
 mod exports;
 mod helpers;

@@ -80,8 +80,13 @@ async fn a_database_at_migration_0001_with_samples_is_upgraded_on_start_and_stil
         .await
         .unwrap();
     for copy in [
-        "INSERT INTO workers SELECT * FROM src.workers",
-        "INSERT INTO sweeps SELECT * FROM src.sweeps",
+        "INSERT INTO workers
+         SELECT id, name, host, concurrency, version, registered_at_ms, last_seen_at_ms
+         FROM src.workers",
+        "INSERT INTO sweeps
+         SELECT id, name, state, spec_json, normalized_json, idempotency_key, request_hash,
+                priority, max_attempts, created_at_ms, updated_at_ms
+         FROM src.sweeps",
         "INSERT INTO cells SELECT * FROM src.cells",
         "INSERT INTO runs SELECT * FROM src.runs",
         "INSERT INTO attempts SELECT * FROM src.attempts",

@@ -1,0 +1,167 @@
+//! What a worker may report for a run: the run's output schedule (the times its stored
+//! configuration gives, `RunConfig::output_times`) decides which samples exist.
+//!
+//! A sample is accepted only at an index of the schedule, at exactly that output time
+//! (the solver lands on output times, it never interpolates), with finite values of the
+//! right sign; `complete` needs every index. Rejected: trusting the worker's own count,
+//! which let a run succeed with no samples or with thousands of made-up ones.
+
+use raftsweep_api::problem::FieldError;
+use raftsweep_api::types::SampleRecord;
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+
+/// Largest value a sample's real field may have. No observable of a run on the unit
+/// sphere comes near it, and below it the statistics' sums of squares cannot overflow
+/// (so a statistic is never infinite in JSON or CSV).
+pub const MAX_VALUE: f64 = 1e100;
+
+/// A run's output times, in s, increasing.
+pub type Schedule = Arc<[f64]>;
+
+/// The first problem with `rec` as the sample at `pointer` (e.g. `/samples/3`), or
+/// `None` if the schedule has it and its values are plausible.
+pub fn check_sample(schedule: &[f64], rec: &SampleRecord, pointer: &str) -> Option<FieldError> {
+    let i = rec.output_index as usize;
+    let Some(&t) = schedule.get(i) else {
+        return Some(FieldError::new(
+            format!("{pointer}/output_index"),
+            format!(
+                "the run has {} output times (indices 0..={}), got {i}",
+                schedule.len(),
+                schedule.len().saturating_sub(1)
+            ),
+        ));
+    };
+    let s = &rec.sample;
+    if s.t_s != t {
+        return Some(FieldError::new(
+            format!("{pointer}/t_s"),
+            format!("output {i} is at t = {t} s, the sample says {}", s.t_s),
+        ));
+    }
+    let non_negative = [
+        ("dt_s", s.dt_s),
+        ("area_fraction", s.area_fraction),
+        ("perimeter_R", s.perimeter_r),
+        ("isoline_length_R", s.isoline_length_r),
+        ("energy_ch", s.energy_ch),
+        ("wall_s", s.wall_s),
+        ("max_speed_um_s", s.max_speed_um_s),
+        ("kinetic_energy", s.kinetic_energy),
+        ("energy_total", s.energy_total),
+        ("normal_velocity_l2", s.normal_velocity_l2),
+        ("divergence_l2", s.divergence_l2),
+    ];
+    for (name, x) in non_negative {
+        if !(0.0..=MAX_VALUE).contains(&x) {
+            return Some(FieldError::new(
+                format!("{pointer}/{name}"),
+                format!("must be a number in [0, {MAX_VALUE:e}], got {x}"),
+            ));
+        }
+    }
+    if s.area_fraction > 1.0 {
+        return Some(FieldError::new(
+            format!("{pointer}/area_fraction"),
+            format!("must be at most 1, got {}", s.area_fraction),
+        ));
+    }
+    None
+}
+
+/// Schedules of recently written runs, so a batch of samples is checked without
+/// parsing the run's configuration again. Bounded: cleared when it grows past
+/// [`ScheduleCache::CAPACITY`] runs (each entry is one run's output times).
+#[derive(Debug, Default)]
+pub struct ScheduleCache {
+    runs: Mutex<HashMap<i64, Schedule>>,
+}
+
+impl ScheduleCache {
+    pub const CAPACITY: usize = 1024;
+
+    /// The schedule of `run_id`, computed by `make` when it is not cached.
+    pub fn get_or_insert<E>(
+        &self,
+        run_id: i64,
+        make: impl FnOnce() -> Result<Vec<f64>, E>,
+    ) -> Result<Schedule, E> {
+        if let Some(s) = self.lock().get(&run_id) {
+            return Ok(s.clone());
+        }
+        let schedule: Schedule = make()?.into();
+        let mut runs = self.lock();
+        if runs.len() >= Self::CAPACITY {
+            runs.clear();
+        }
+        runs.insert(run_id, schedule.clone());
+        Ok(schedule)
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<i64, Schedule>> {
+        // The map holds no invariant a panicking holder could break.
+        self.runs.lock().unwrap_or_else(|p| p.into_inner())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use raftsweep_api::Sample;
+
+    fn rec(output_index: u32, t_s: f64) -> SampleRecord {
+        SampleRecord {
+            output_index,
+            sample: Sample {
+                t_s,
+                area_fraction: 0.29,
+                ..Sample::default()
+            },
+        }
+    }
+
+    #[test]
+    fn only_the_schedules_indices_at_their_exact_times_are_accepted() {
+        let schedule = [0.0, 0.5, 1.0];
+        assert_eq!(check_sample(&schedule, &rec(1, 0.5), "/samples/0"), None);
+        let e = check_sample(&schedule, &rec(4_294_967_295, 0.5), "/samples/0").unwrap();
+        assert_eq!(e.field, "/samples/0/output_index");
+        let e = check_sample(&schedule, &rec(2, 0.999), "/samples/1").unwrap();
+        assert_eq!(e.field, "/samples/1/t_s");
+        assert!(e.reason.contains("t = 1 s"), "{}", e.reason);
+    }
+
+    #[test]
+    fn negative_huge_or_impossible_values_are_named() {
+        let schedule = [0.0, 1.0];
+        let mut r = rec(1, 1.0);
+        r.sample.energy_ch = -1e308;
+        let e = check_sample(&schedule, &r, "/samples/0").unwrap();
+        assert_eq!(e.field, "/samples/0/energy_ch");
+        let mut r = rec(1, 1.0);
+        r.sample.area_fraction = 1.5;
+        let e = check_sample(&schedule, &r, "/samples/0").unwrap();
+        assert_eq!(e.field, "/samples/0/area_fraction");
+    }
+
+    #[test]
+    fn the_cache_computes_once_and_stays_bounded() {
+        let cache = ScheduleCache::default();
+        let mut calls = 0;
+        for _ in 0..3 {
+            let s = cache
+                .get_or_insert::<()>(7, || {
+                    calls += 1;
+                    Ok(vec![0.0, 1.0])
+                })
+                .unwrap();
+            assert_eq!(&s[..], &[0.0, 1.0]);
+        }
+        assert_eq!(calls, 1);
+        for id in 0..(ScheduleCache::CAPACITY as i64 + 5) {
+            cache.get_or_insert::<()>(id, || Ok(vec![0.0])).unwrap();
+        }
+        assert!(cache.lock().len() <= ScheduleCache::CAPACITY);
+    }
+}
