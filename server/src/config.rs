@@ -127,6 +127,17 @@ pub struct ServerConfig {
     #[arg(long, env = "RAFTSWEEP_MAX_RUNS_PER_SWEEP", default_value_t = 10_000)]
     pub max_runs_per_sweep: usize,
 
+    /// When a commit is on disk: `full` syncs the write-ahead log before every reply (a
+    /// sample or sweep acknowledged survives a power loss), `normal` only at checkpoints
+    /// (it survives a process kill; the last commits may roll back after a power loss).
+    #[arg(
+        long,
+        env = "RAFTSWEEP_SYNCHRONOUS",
+        value_enum,
+        default_value = "full"
+    )]
+    pub synchronous: crate::store::Durability,
+
     /// Listen on a non-loopback address even though no token exists, so anyone who
     /// reaches the port may do anything. Without it such a server refuses to start.
     #[arg(long, env = "RAFTSWEEP_INSECURE_NO_AUTH")]
@@ -148,6 +159,7 @@ impl ServerConfig {
             retry_backoff_s: 5.0,
             max_runs_per_sweep: 10_000,
             insecure_no_auth: false,
+            synchronous: crate::store::Durability::Full,
         }
     }
 

@@ -32,7 +32,7 @@ impl Application {
     pub async fn build(config: ServerConfig) -> anyhow::Result<Self> {
         config.validate()?;
         let listen = config.listen_addr()?;
-        let db = Db::open(&config.db).await?;
+        let db = Db::open_with(&config.db, config.synchronous).await?;
         let listener = TcpListener::bind(&listen)
             .await
             .with_context(|| format!("binding {listen}"))?;

@@ -37,6 +37,17 @@ pub const BUSY_TIMEOUT: Duration = Duration::from_secs(5);
 /// Read-only connections in the reader pool.
 pub const READERS: u32 = 4;
 
+/// When a commit is on disk (SQLite's `synchronous` in WAL mode).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Durability {
+    /// The WAL is synced at every commit, before the reply: an acknowledged write
+    /// survives a power loss or an OS crash (SQLite, "synchronous=FULL").
+    Full,
+    /// Synced at checkpoints only: an acknowledged write survives a process kill, but the
+    /// last commits can roll back after a power loss (SQLite, "synchronous=NORMAL").
+    Normal,
+}
+
 /// The two pools over one database file.
 #[derive(Clone, Debug)]
 pub struct Db {
@@ -47,14 +58,22 @@ pub struct Db {
 }
 
 impl Db {
-    /// Opens (creating if missing) the database at `path`, applies the migrations and
-    /// opens the reader pool. WAL, synchronous=NORMAL, busy_timeout 5 s, foreign keys.
+    /// [`Db::open_with`] with durable commits ([`Durability::Full`]).
     pub async fn open(path: &Path) -> anyhow::Result<Self> {
+        Self::open_with(path, Durability::Full).await
+    }
+
+    /// Opens (creating if missing) the database at `path`, applies the migrations and
+    /// opens the reader pool. WAL, `durability`, busy_timeout 5 s, foreign keys.
+    pub async fn open_with(path: &Path, durability: Durability) -> anyhow::Result<Self> {
         let base = SqliteConnectOptions::new()
             .filename(path)
             .busy_timeout(BUSY_TIMEOUT)
             .foreign_keys(true)
-            .synchronous(SqliteSynchronous::Normal)
+            .synchronous(match durability {
+                Durability::Full => SqliteSynchronous::Full,
+                Durability::Normal => SqliteSynchronous::Normal,
+            })
             .log_slow_statements(log::LevelFilter::Warn, Duration::from_secs(5));
         let writer = SqlitePoolOptions::new()
             .max_connections(1)
