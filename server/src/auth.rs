@@ -118,15 +118,25 @@ impl Caller {
         }
     }
 
+    /// Whether this caller may act for every worker: anyone while no tokens exist, and
+    /// the in-process token.
+    pub fn owns_every_worker(&self) -> bool {
+        matches!(
+            self,
+            Caller::Anonymous
+                | Caller::Token {
+                    role: Role::Local,
+                    ..
+                }
+        )
+    }
+
     /// Whether this caller may act for a worker registered by `owner`: the token that
-    /// registered it, the in-process token, or anyone while no tokens exist.
+    /// registered it, or a caller that [owns every worker](Self::owns_every_worker).
     pub fn owns_worker(&self, owner: Option<&str>) -> bool {
         match self {
-            Caller::Anonymous => true,
-            Caller::Token {
-                role: Role::Local, ..
-            } => true,
-            Caller::Token { name, .. } => owner == Some(name.as_str()),
+            Caller::Token { name, .. } if !self.owns_every_worker() => owner == Some(name.as_str()),
+            _ => true,
         }
     }
 }
@@ -186,7 +196,7 @@ async fn identify(state: &AppState, presented: Option<&str>) -> Result<Caller, A
                 role: Role::Local,
             });
         }
-        let mut conn = state.db.reader.acquire().await?;
+        let mut conn = state.db.auth.acquire().await?;
         return match crate::store::tokens::find_active(&mut conn, &hash_token(token)).await? {
             Some((name, role)) => Ok(Caller::Token {
                 name,
@@ -199,7 +209,7 @@ async fn identify(state: &AppState, presented: Option<&str>) -> Result<Caller, A
             )),
         };
     }
-    let mut conn = state.db.reader.acquire().await?;
+    let mut conn = state.db.auth.acquire().await?;
     if crate::store::tokens::any_active(&mut conn).await? {
         Err(ApiError::Unauthorized(
             "this server needs a token: send `Authorization: Bearer TOKEN` (the CLI and \

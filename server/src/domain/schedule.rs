@@ -19,13 +19,15 @@ pub const MAX_VALUE: f64 = 1e100;
 /// A run's output times, in s, increasing.
 pub type Schedule = Arc<[f64]>;
 
-/// The first problem with `rec` as the sample at `pointer` (e.g. `/samples/3`), or
-/// `None` if the schedule has it and its values are plausible.
-pub fn check_sample(schedule: &[f64], rec: &SampleRecord, pointer: &str) -> Option<FieldError> {
+/// The first problem with `rec` as sample `k` of a batch (named `/samples/k/…`), or
+/// `None` if the schedule has it and its values are plausible. The pointer is built only
+/// for a problem: this runs on every uploaded sample.
+pub fn check_sample(schedule: &[f64], rec: &SampleRecord, k: usize) -> Option<FieldError> {
+    let pointer = || format!("/samples/{k}");
     let i = rec.output_index as usize;
     let Some(&t) = schedule.get(i) else {
         return Some(FieldError::new(
-            format!("{pointer}/output_index"),
+            format!("{}/output_index", pointer()),
             format!(
                 "the run has {} output times (indices 0..={}), got {i}",
                 schedule.len(),
@@ -36,7 +38,7 @@ pub fn check_sample(schedule: &[f64], rec: &SampleRecord, pointer: &str) -> Opti
     let s = &rec.sample;
     if s.t_s != t {
         return Some(FieldError::new(
-            format!("{pointer}/t_s"),
+            format!("{}/t_s", pointer()),
             format!("output {i} is at t = {t} s, the sample says {}", s.t_s),
         ));
     }
@@ -56,14 +58,14 @@ pub fn check_sample(schedule: &[f64], rec: &SampleRecord, pointer: &str) -> Opti
     for (name, x) in non_negative {
         if !(0.0..=MAX_VALUE).contains(&x) {
             return Some(FieldError::new(
-                format!("{pointer}/{name}"),
+                format!("{}/{name}", pointer()),
                 format!("must be a number in [0, {MAX_VALUE:e}], got {x}"),
             ));
         }
     }
     if s.area_fraction > 1.0 {
         return Some(FieldError::new(
-            format!("{pointer}/area_fraction"),
+            format!("{}/area_fraction", pointer()),
             format!("must be at most 1, got {}", s.area_fraction),
         ));
     }
@@ -124,10 +126,10 @@ mod tests {
     #[test]
     fn only_the_schedules_indices_at_their_exact_times_are_accepted() {
         let schedule = [0.0, 0.5, 1.0];
-        assert_eq!(check_sample(&schedule, &rec(1, 0.5), "/samples/0"), None);
-        let e = check_sample(&schedule, &rec(4_294_967_295, 0.5), "/samples/0").unwrap();
+        assert_eq!(check_sample(&schedule, &rec(1, 0.5), 0), None);
+        let e = check_sample(&schedule, &rec(4_294_967_295, 0.5), 0).unwrap();
         assert_eq!(e.field, "/samples/0/output_index");
-        let e = check_sample(&schedule, &rec(2, 0.999), "/samples/1").unwrap();
+        let e = check_sample(&schedule, &rec(2, 0.999), 1).unwrap();
         assert_eq!(e.field, "/samples/1/t_s");
         assert!(e.reason.contains("t = 1 s"), "{}", e.reason);
     }
@@ -137,11 +139,11 @@ mod tests {
         let schedule = [0.0, 1.0];
         let mut r = rec(1, 1.0);
         r.sample.energy_ch = -1e308;
-        let e = check_sample(&schedule, &r, "/samples/0").unwrap();
+        let e = check_sample(&schedule, &r, 0).unwrap();
         assert_eq!(e.field, "/samples/0/energy_ch");
         let mut r = rec(1, 1.0);
         r.sample.area_fraction = 1.5;
-        let e = check_sample(&schedule, &r, "/samples/0").unwrap();
+        let e = check_sample(&schedule, &r, 0).unwrap();
         assert_eq!(e.field, "/samples/0/area_fraction");
     }
 

@@ -277,6 +277,10 @@ async fn ensure_owner(
     caller: &Caller,
     worker_id: i64,
 ) -> Result<(), ApiError> {
+    if caller.owns_every_worker() {
+        // No query on the heartbeat and upload path of a server without tokens.
+        return Ok(());
+    }
     match store::tokens::worker_owner(conn, worker_id).await? {
         None => Err(ApiError::NotFound(format!(
             "no worker {worker_id}; register first"
@@ -396,7 +400,7 @@ pub async fn upload_samples(
         .samples
         .iter()
         .enumerate()
-        .filter_map(|(i, rec)| check_sample(&schedule, rec, &format!("/samples/{i}")))
+        .filter_map(|(k, rec)| check_sample(&schedule, rec, k))
         .collect();
     if !problems.is_empty() {
         tracing::warn!(

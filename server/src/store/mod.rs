@@ -55,6 +55,10 @@ pub struct Db {
     pub writer: SqlitePool,
     /// Read-only connections for listings, views and exports.
     pub reader: SqlitePool,
+    /// Read-only connections for the token checks of every request, apart from
+    /// [`Db::reader`]: exports hold a reader for a whole download, and a heartbeat must
+    /// not wait behind them for its token check.
+    pub auth: SqlitePool,
 }
 
 impl Db {
@@ -91,21 +95,33 @@ impl Db {
             .await
             .with_context(|| format!("migrating database {}", path.display()))?;
         // Exports hold a reader for the length of a download: log them at debug only.
+        let base = base.read_only(true);
         let reader = SqlitePoolOptions::new()
             .max_connections(READERS)
             .acquire_timeout(Duration::from_secs(30))
             .connect_with(
-                base.read_only(true)
+                base.clone()
                     .row_buffer_size(4096)
                     .log_slow_statements(log::LevelFilter::Debug, Duration::from_secs(5)),
             )
             .await
             .with_context(|| format!("opening readers of {}", path.display()))?;
-        Ok(Self { writer, reader })
+        let auth = SqlitePoolOptions::new()
+            .max_connections(2)
+            .acquire_timeout(Duration::from_secs(30))
+            .connect_with(base)
+            .await
+            .with_context(|| format!("opening the token readers of {}", path.display()))?;
+        Ok(Self {
+            writer,
+            reader,
+            auth,
+        })
     }
 
     /// Closes both pools (after the last write has committed).
     pub async fn close(&self) {
+        self.auth.close().await;
         self.reader.close().await;
         self.writer.close().await;
     }

@@ -3,8 +3,8 @@
 //! beyond loopback without tokens.
 
 use crate::helpers::*;
+use raftsweep_api::Client;
 use raftsweep_api::types::{Heartbeat, Progress, RegisterWorker};
-use raftsweep_api::{Client, ClientError};
 use raftsweep_server::config::TokenCommand;
 use raftsweep_server::{Application, ServerConfig};
 use std::path::Path;
@@ -24,13 +24,6 @@ async fn create_token(db: &Path, role: &str, name: &str) -> String {
     .unwrap();
     let text = String::from_utf8(out).unwrap();
     text.lines().last().unwrap().to_string()
-}
-
-fn status(e: ClientError) -> u16 {
-    match e {
-        ClientError::Problem(p) => p.status,
-        other => panic!("not a problem: {other:?}"),
-    }
 }
 
 fn worker(name: &str) -> RegisterWorker {
@@ -69,7 +62,7 @@ async fn once_a_token_exists_every_request_needs_one_with_the_right_role() {
         .list_sweeps(None, 10)
         .await
         .unwrap_err();
-    assert_eq!(status(e), 401);
+    assert_eq!(problem_status(&e), 401);
     // Health checks and the API's description stay open.
     for path in ["/healthz", "/readyz"] {
         let r = app.http.get(format!("{}{path}", app.address)).send().await;
@@ -83,16 +76,20 @@ async fn once_a_token_exists_every_request_needs_one_with_the_right_role() {
         .create_sweep(&one_run_spec(), None)
         .await
         .unwrap_err();
-    assert_eq!(status(e), 403);
+    assert_eq!(problem_status(&e), 403);
     let sweep = with(&submit)
         .create_sweep(&one_run_spec(), None)
         .await
         .unwrap();
     assert_eq!(with(&read).sweep(sweep.id).await.unwrap().id, sweep.id);
     let e = with(&node_a).sweep(sweep.id).await.unwrap_err();
-    assert_eq!(status(e), 403);
+    assert_eq!(problem_status(&e), 403);
     let e = with(&submit).register(&worker("w")).await.unwrap_err();
-    assert_eq!(status(e), 403, "the worker protocol needs a worker token");
+    assert_eq!(
+        problem_status(&e),
+        403,
+        "the worker protocol needs a worker token"
+    );
 
     // A worker belongs to the token that registered it.
     let a = with(&node_a)
@@ -101,7 +98,11 @@ async fn once_a_token_exists_every_request_needs_one_with_the_right_role() {
         .unwrap()
         .worker_id;
     let e = with(&node_b).claim(a, 0.0).await.unwrap_err();
-    assert_eq!(status(e), 403, "node-b claiming as node-a's worker");
+    assert_eq!(
+        problem_status(&e),
+        403,
+        "node-b claiming as node-a's worker"
+    );
     let lease = with(&node_a).claim(a, 0.0).await.unwrap().unwrap();
     let hb = Heartbeat {
         lease_token: lease.lease_token.clone(),
@@ -116,7 +117,7 @@ async fn once_a_token_exists_every_request_needs_one_with_the_right_role() {
         .heartbeat(lease.run_id, &hb)
         .await
         .unwrap_err();
-    assert_eq!(status(e), 403, "even with the right lease token");
+    assert_eq!(problem_status(&e), 403, "even with the right lease token");
     let e = with(&node_b)
         .upload_samples(
             lease.run_id,
@@ -128,7 +129,7 @@ async fn once_a_token_exists_every_request_needs_one_with_the_right_role() {
         )
         .await
         .unwrap_err();
-    assert_eq!(status(e), 403);
+    assert_eq!(problem_status(&e), 403);
     with(&node_a).heartbeat(lease.run_id, &hb).await.unwrap();
     let run = with(&read).run(lease.run_id).await.unwrap();
     assert_eq!(run.attempts[0].worker_token.as_deref(), Some("node-a"));
@@ -145,7 +146,7 @@ async fn once_a_token_exists_every_request_needs_one_with_the_right_role() {
     .await
     .unwrap();
     let e = with(&read).sweep(sweep.id).await.unwrap_err();
-    assert_eq!(status(e), 401);
+    assert_eq!(problem_status(&e), 401);
 }
 
 #[tokio::test]

@@ -9,20 +9,6 @@ use raftsweep_api::types::{
 };
 use serde_json::{Value, json};
 
-fn fields(e: &ClientError) -> Vec<String> {
-    match e {
-        ClientError::Problem(p) => p.errors.iter().map(|f| f.field.clone()).collect(),
-        other => panic!("not a problem: {other:?}"),
-    }
-}
-
-fn status(e: &ClientError) -> u16 {
-    match e {
-        ClientError::Problem(p) => p.status,
-        other => panic!("not a problem: {other:?}"),
-    }
-}
-
 #[tokio::test]
 async fn specs_that_would_exhaust_a_worker_are_refused_with_the_field_named() {
     let app = spawn_app().await;
@@ -40,8 +26,11 @@ async fn specs_that_would_exhaust_a_worker_are_refused_with_the_field_named() {
     for (solver, field) in cases {
         let spec = json!({"composition": "1:1:15", "seeds": [1], "solver": solver});
         let e = app.client.create_sweep(&spec, None).await.unwrap_err();
-        assert_eq!(status(&e), 422, "{solver}");
-        assert!(fields(&e).contains(&field.to_string()), "{solver}: {e:?}");
+        assert_eq!(problem_status(&e), 422, "{solver}");
+        assert!(
+            problem_fields(&e).contains(&field.to_string()),
+            "{solver}: {e:?}"
+        );
     }
     // Level 7 without flow fits (0.18 GB × 4.3² per level above 5).
     let spec = json!({"composition": "1:1:15", "seeds": [1],
@@ -81,18 +70,18 @@ async fn samples_outside_the_schedule_are_refused_and_complete_needs_every_outpu
         .upload(&lease, vec![wrong_index.clone()])
         .await
         .unwrap_err();
-    assert_eq!(fields(&e), ["/samples/0/output_index"]);
+    assert_eq!(problem_fields(&e), ["/samples/0/output_index"]);
     wrong_index.output_index = 1;
     wrong_index.sample.t_s = -0.5;
     let e = app
         .upload(&lease, vec![sample(0, 0.0, 1.0, 3), wrong_index])
         .await
         .unwrap_err();
-    assert_eq!(fields(&e), ["/samples/1/t_s"]);
+    assert_eq!(problem_fields(&e), ["/samples/1/t_s"]);
     let mut huge = sample(2, 1.0, 1.0, 3);
     huge.sample.energy_ch = -1e308;
     let e = app.upload(&lease, vec![huge]).await.unwrap_err();
-    assert_eq!(fields(&e), ["/samples/0/energy_ch"]);
+    assert_eq!(problem_fields(&e), ["/samples/0/energy_ch"]);
     // A refused batch stores nothing, not even its good samples.
     let series = app.client.timeseries(lease.run_id).await.unwrap();
     assert!(series.samples.is_empty());
@@ -108,7 +97,7 @@ async fn samples_outside_the_schedule_are_refused_and_complete_needs_every_outpu
         .complete(lease.run_id, &complete(0))
         .await
         .unwrap_err();
-    assert_eq!(fields(&e), ["/outputs"]);
+    assert_eq!(problem_fields(&e), ["/outputs"]);
     app.upload(&lease, three_samples([1.0; 3])[..2].to_vec())
         .await
         .unwrap();
@@ -167,13 +156,13 @@ async fn registrations_are_bounded_and_cannot_carry_control_characters() {
         .register(&reg("w", "h".repeat(1_500_000), "0", 1))
         .await
         .unwrap_err();
-    assert_eq!(fields(&e), ["/host"]);
+    assert_eq!(problem_fields(&e), ["/host"]);
     let e = app
         .client
         .register(&reg("w\nlevel=ERROR forged", "h".into(), "0", 0))
         .await
         .unwrap_err();
-    assert_eq!(fields(&e), ["/name", "/concurrency"]);
+    assert_eq!(problem_fields(&e), ["/name", "/concurrency"]);
     app.client
         .register(&reg("w", "node-1.cluster".into(), "0.1.0", 2))
         .await

@@ -3,7 +3,7 @@
 
 use crate::helpers::*;
 use raftsweep_api::Model;
-use raftsweep_api::types::{ContrastMethod, SampleRecord};
+use raftsweep_api::types::ContrastMethod;
 use serde_json::{Value, json};
 
 /// `nsch` and `ch` cells of one composition, three seeds, outputs at t = 0, 0.5, 1 s.
@@ -36,12 +36,7 @@ async fn feed(app: &TestApp, ch_half: Option<[u32; 3]>) {
         if let (Model::Ch, Some(h)) = (lease.config.model, ch_half) {
             c[1] = h[seed as usize - 1];
         }
-        let samples: Vec<SampleRecord> = c
-            .iter()
-            .enumerate()
-            .map(|(i, &n)| sample(i as u32, 0.5 * i as f64, 1.0, n))
-            .collect();
-        app.upload(&lease, samples).await.unwrap();
+        app.upload(&lease, counted_samples(&c)).await.unwrap();
         app.complete(&lease, 3).await;
     }
 }

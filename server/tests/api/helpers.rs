@@ -204,6 +204,33 @@ pub fn sample(output_index: u32, t_s: f64, e: f64, domains: u32) -> SampleRecord
     }
 }
 
+/// Samples of a run of [`spec`] with these l_o domain counts at t = 0, 0.5, 1 s.
+pub fn counted_samples(counts: &[u32]) -> Vec<SampleRecord> {
+    counts
+        .iter()
+        .enumerate()
+        .map(|(i, &n)| sample(i as u32, 0.5 * i as f64, 1.0, n))
+        .collect()
+}
+
+/// The status of a problem reply.
+pub fn problem_status(e: &raftsweep_api::ClientError) -> u16 {
+    match e {
+        raftsweep_api::ClientError::Problem(p) => p.status,
+        other => panic!("not a problem: {other:?}"),
+    }
+}
+
+/// The fields a problem reply names.
+pub fn problem_fields(e: &raftsweep_api::ClientError) -> Vec<String> {
+    match e {
+        raftsweep_api::ClientError::Problem(p) => {
+            p.errors.iter().map(|f| f.field.clone()).collect()
+        }
+        other => panic!("not a problem: {other:?}"),
+    }
+}
+
 /// The three samples of a run of [`spec`] (t = 0, 0.5, 1) with energies `e`.
 pub fn three_samples(e: [f64; 3]) -> Vec<SampleRecord> {
     vec![

@@ -1,7 +1,6 @@
 //! Observations beside a sweep, the envelope comparison, and the dashboard's pages.
 
 use crate::helpers::*;
-use raftsweep_api::types::SampleRecord;
 use serde_json::{Value, json};
 
 /// The 2-cell × 3-seed sweep with cell 0's seeds fed domain counts [10, 5, 2],
@@ -12,12 +11,7 @@ async fn counted_sweep(app: &TestApp) -> (i64, String, String) {
     let worker = app.register("w").await;
     for counts in [[10, 5, 2], [12, 7, 3], [14, 9, 4]] {
         let lease = app.claim(worker).await.unwrap();
-        let samples: Vec<SampleRecord> = counts
-            .iter()
-            .enumerate()
-            .map(|(i, &n)| sample(i as u32, 0.5 * i as f64, 1.0, n))
-            .collect();
-        app.upload(&lease, samples).await.unwrap();
+        app.upload(&lease, counted_samples(&counts)).await.unwrap();
         app.complete(&lease, 3).await;
     }
     let stats = app.client.stats(sweep.id).await.unwrap();
