@@ -79,18 +79,26 @@ pub enum CompositionSpec {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SweepSpec {
+    // Optional keys are documented as absent-or-valued, not nullable: the server
+    // refuses `null` for them (a key given as null is a mistake worth naming).
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = String)]
     pub name: Option<String>,
     pub composition: CompositionSpec,
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = f64)]
     pub temperature_c: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Axis)]
     pub eta_lo_pa_s_m: Option<Axis>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Axis)]
     pub eta_ld_pa_s_m: Option<Axis>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Axis)]
     pub line_tension_pn: Option<Axis>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Seeds)]
     pub seeds: Option<Seeds>,
     /// Models to compare (`nsch`, `ch`): one name or a list. Without it, the solver's
     /// `model` (default `nsch`).
@@ -113,11 +121,18 @@ pub struct SweepSpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Object)]
     pub solver: Option<Value>,
+    /// Attempts a run may spend before it fails (1 to 20, default 3).
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = u32, minimum = 1, maximum = 20)]
     pub max_attempts: Option<u32>,
+    /// Claim order among sweeps (−1000 to 1000, higher first; default 0).
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = i32, minimum = -1000, maximum = 1000)]
     pub priority: Option<i32>,
+    /// Refuse the sweep if it expands to more runs (at least 1; at most the server's
+    /// limit, 10,000 by default).
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = u32, minimum = 1)]
     pub max_runs: Option<u32>,
 }
 
