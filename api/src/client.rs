@@ -436,6 +436,54 @@ impl Client {
         self.post(&format!("/runs/{run_id}/heartbeat"), hb).await
     }
 
+    /// `PUT /runs/{id}/checkpoint`: stores `bytes` as the run's latest checkpoint.
+    pub async fn upload_checkpoint(
+        &self,
+        run_id: i64,
+        meta: &CheckpointUpload,
+        bytes: Vec<u8>,
+    ) -> Result<CheckpointInfo, ClientError> {
+        use crate::checkpoint as h;
+        let resp = self
+            .http
+            .put(self.url(&format!("/runs/{run_id}/checkpoint")))
+            .header(h::LEASE_TOKEN_HEADER, &meta.lease_token)
+            .header(h::SHA256_HEADER, h::sha256_hex(&bytes))
+            .header(h::T_HEADER, meta.t_s.to_string())
+            .header(h::OUTPUTS_HEADER, meta.outputs.to_string())
+            .header("Content-Type", "application/octet-stream")
+            .timeout(Duration::from_secs(300))
+            .body(bytes)
+            .send()
+            .await?;
+        Self::decode(resp).await
+    }
+
+    /// `GET /runs/{id}/checkpoint`: the run's latest checkpoint and the SHA-256 the
+    /// server stored with it (the caller checks the bytes against it).
+    pub async fn download_checkpoint(
+        &self,
+        run_id: i64,
+        lease_token: &str,
+    ) -> Result<(Vec<u8>, String), ClientError> {
+        use crate::checkpoint as h;
+        let resp = self
+            .http
+            .get(self.url(&format!("/runs/{run_id}/checkpoint")))
+            .header(h::LEASE_TOKEN_HEADER, lease_token)
+            .timeout(Duration::from_secs(300))
+            .send()
+            .await?;
+        let resp = Self::check(resp).await?;
+        let sha = resp
+            .headers()
+            .get(h::SHA256_HEADER)
+            .and_then(|v| v.to_str().ok())
+            .unwrap_or_default()
+            .to_string();
+        Ok((resp.bytes().await?.to_vec(), sha))
+    }
+
     pub async fn upload_samples(
         &self,
         run_id: i64,

@@ -10,6 +10,7 @@
 //! - [`problem`]: `application/problem+json` errors and [`FieldError`].
 //! - [`client`]: a typed async HTTP client (used by the worker, the CLI and tests).
 
+pub mod checkpoint;
 pub mod client;
 pub mod columns;
 pub mod composition;

@@ -343,8 +343,12 @@ pub struct AttemptView {
     pub outcome: AttemptOutcome,
     pub error_class: Option<FailureClass>,
     pub error: Option<String>,
-    /// Samples this attempt uploaded.
+    /// Samples this attempt holds (with those carried over from the checkpoint it
+    /// resumed from).
     pub samples: u64,
+    /// The simulated time this attempt resumed from (`null`: it started at t = 0).
+    #[serde(default)]
+    pub resumed_from_t_s: Option<f64>,
 }
 
 /// `GET /runs/{id}`.
@@ -371,12 +375,16 @@ pub struct RunView {
     /// The attempt whose samples the time series shows.
     pub current_attempt: Option<u32>,
     pub samples: u64,
-    /// The solver's run summary (`run.json`) once succeeded: versions, mesh, timings.
-    #[schema(value_type = Object)]
+    /// The solver's run summary (`run.json`) once succeeded: versions, mesh, timings;
+    /// `null` before.
+    #[schema(value_type = Option<Object>)]
     pub provenance: Option<Value>,
     pub error: Option<String>,
     pub created_at: String,
     pub finished_at: Option<String>,
+    /// The latest checkpoint the next attempt would resume from (`null`: none).
+    #[serde(default)]
+    pub checkpoint: Option<CheckpointInfo>,
 }
 
 /// One row of `GET /sweeps/{id}/runs`.
@@ -689,6 +697,34 @@ pub struct Lease {
     pub lease_ttl_s: f64,
     #[schema(value_type = Object)]
     pub config: RunConfig,
+    /// The run's latest checkpoint, when an earlier attempt left one: the worker fetches
+    /// it (`GET /runs/{id}/checkpoint`) and resumes from it. The samples before it are
+    /// already stored under this attempt.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub checkpoint: Option<CheckpointInfo>,
+}
+
+/// A stored checkpoint of a run: where it stands and how to check its bytes.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct CheckpointInfo {
+    /// The attempt that uploaded it.
+    pub attempt: u32,
+    /// Simulated time reached (s).
+    pub t_s: f64,
+    /// Samples before it (output indices 0 … outputs − 1).
+    pub outputs: u32,
+    /// SHA-256 of the bytes, lowercase hex.
+    pub sha256: String,
+    pub size_bytes: u64,
+}
+
+/// What a worker sends beside a checkpoint's bytes (`PUT /runs/{id}/checkpoint`, as
+/// headers: [`crate::checkpoint`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct CheckpointUpload {
+    pub lease_token: String,
+    pub t_s: f64,
+    pub outputs: u32,
 }
 
 /// `POST /runs/{id}/heartbeat`.

@@ -86,9 +86,16 @@ pub fn access_for(method: &Method, path: &str) -> Access {
     };
     let worker_write = rest.starts_with("/workers/")
         || (rest.starts_with("/runs/")
-            && ["/heartbeat", "/samples", "/complete", "/fail", "/release"]
-                .iter()
-                .any(|end| rest.ends_with(end)));
+            && [
+                "/heartbeat",
+                "/samples",
+                "/checkpoint",
+                "/complete",
+                "/fail",
+                "/release",
+            ]
+            .iter()
+            .any(|end| rest.ends_with(end)));
     if rest == "/openapi.json" {
         // The description of the API holds no data; clients fetch it to learn the API.
         Access::Open

@@ -16,6 +16,9 @@ pub struct Metrics {
     pub samples_duplicate: AtomicU64,
     pub stale_lease_rejections: AtomicU64,
     pub reaped_leases: AtomicU64,
+    pub checkpoints_stored: AtomicU64,
+    /// Attempts that started from a checkpoint instead of t = 0.
+    pub resumes: AtomicU64,
     /// HTTP replies by status class 1xx … 5xx (index 0 … 4).
     pub http_requests: [AtomicU64; 5],
 }
@@ -78,6 +81,16 @@ impl Metrics {
             "raftsweep_reaped_leases_total",
             "Expired leases taken back by the reaper.",
             load(&self.reaped_leases),
+        );
+        counter(
+            "raftsweep_checkpoints_stored_total",
+            "Checkpoints stored by workers.",
+            load(&self.checkpoints_stored),
+        );
+        counter(
+            "raftsweep_resumes_total",
+            "Attempts that resumed from a checkpoint.",
+            load(&self.resumes),
         );
         let _ = writeln!(
             out,

@@ -28,7 +28,26 @@ pub async fn run_until_stopped(state: AppState, shutdown: CancellationToken) -> 
         if let Err(e) = reap_expired_leases(&state).await {
             tracing::error!(error = ?e, "reaper pass failed");
         }
+        if let Err(e) = collect_checkpoints(&state).await {
+            tracing::error!(error = ?e, "checkpoint collection failed");
+        }
     }
+}
+
+/// Drops the checkpoints of runs that were cancelled (or succeeded, should `complete`
+/// have missed one).
+pub async fn collect_checkpoints(state: &AppState) -> anyhow::Result<u64> {
+    let mut conn = state
+        .db
+        .writer
+        .acquire()
+        .await
+        .context("checkpoints: acquire")?;
+    let n = store::checkpoints::collect_garbage(&mut conn).await?;
+    if n > 0 {
+        tracing::debug!(n, "checkpoints of finished runs dropped");
+    }
+    Ok(n)
 }
 
 /// One pass, in one write transaction; how many leases it took back.

@@ -3,6 +3,7 @@
 //! The numerical specification is `shared/design/solver.md`; module names follow it.
 
 pub mod assembly;
+pub mod checkpoint;
 pub mod config;
 pub mod cut;
 pub mod discretization;

@@ -6,6 +6,7 @@
 //! loop reports through [`RunObserver`], so the CLI writes files and a progress bar,
 //! and a service worker can stream samples and cancel between steps.
 
+use crate::checkpoint::{Checkpoint, CheckpointError, StepCountsData};
 use crate::config::{Derived, FieldError, InitialCondition, Model, RunConfig};
 use crate::cut::CutMesh;
 use crate::discretization::SurfaceP1;
@@ -44,6 +45,19 @@ pub trait RunObserver: Send {
     fn progress(&mut self, _t_s: f64, _dt_s: f64, _steps: u64) -> ControlFlow<()> {
         ControlFlow::Continue(())
     }
+    /// Asked between time steps: whether to take a [`Checkpoint`] now.
+    fn checkpoint_due(&mut self, _t_s: f64) -> bool {
+        false
+    }
+    /// Whether a run stopped by `progress` hands over a checkpoint before it returns
+    /// `Cancelled` (a worker giving a run back keeps its progress).
+    fn checkpoint_on_stop(&self) -> bool {
+        false
+    }
+    /// Receives a checkpoint; every sample before it has been passed to `sample`.
+    fn checkpoint(&mut self, _checkpoint: Checkpoint) -> anyhow::Result<()> {
+        Ok(())
+    }
 }
 
 /// Collects samples in memory (tests, benchmarks).
@@ -78,6 +92,8 @@ pub enum RunError {
     WallLimit { t_s: f64, wall_s: f64, limit_s: f64 },
     #[error("output failed: {0:#}")]
     Output(anyhow::Error),
+    #[error("cannot resume: {0}")]
+    Checkpoint(#[from] CheckpointError),
 }
 
 /// Mesh sizes of a run.
@@ -151,7 +167,20 @@ pub const SOLVER_VERSION: &str = env!("CARGO_PKG_VERSION");
 /// Runs `config` to completion (or cancellation) on the current rayon pool, or on a
 /// pool of `config.threads` threads when set.
 pub fn run(config: &RunConfig, observer: &mut dyn RunObserver) -> Result<RunSummary, RunError> {
+    resume(config, None, observer)
+}
+
+/// As [`run`], continuing from `from` when given: the observer then receives the
+/// samples after the checkpoint's, and the series equals the uninterrupted run's.
+pub fn resume(
+    config: &RunConfig,
+    from: Option<Checkpoint>,
+    observer: &mut dyn RunObserver,
+) -> Result<RunSummary, RunError> {
     config.validate().map_err(RunError::Config)?;
+    if let Some(cp) = &from {
+        cp.check_run(config)?;
+    }
     match config.threads {
         Some(n) => {
             // More threads than cores only oversubscribes; the output is the same.
@@ -160,23 +189,41 @@ pub fn run(config: &RunConfig, observer: &mut dyn RunObserver) -> Result<RunSumm
                 .num_threads(n.min(cores))
                 .build()
                 .map_err(|e| RunError::Output(anyhow::anyhow!("thread pool: {e}")))?;
-            pool.install(|| run_on_pool(config, observer))
+            pool.install(|| run_on_pool(config, from, observer))
         }
-        None => run_on_pool(config, observer),
+        None => run_on_pool(config, from, observer),
     }
 }
 
 /// The time loop of solver.md §4: step onto every output and snapshot time, observe
-/// there, summarize at the end.
-fn run_on_pool(config: &RunConfig, observer: &mut dyn RunObserver) -> Result<RunSummary, RunError> {
+/// there, summarize at the end. Between steps the observer may ask for a checkpoint.
+fn run_on_pool(
+    config: &RunConfig,
+    from: Option<Checkpoint>,
+    observer: &mut dyn RunObserver,
+) -> Result<RunSummary, RunError> {
     let start = Instant::now();
     let fe = SurfaceP1::new(config.level, Sphere::unit());
-    let mut sim = Simulation::new(config, &fe, start)?;
-    for stop in sim.stop_times() {
+    let mut sim = Simulation::new(config, &fe, start, from)?;
+    let stops = sim.stop_times();
+    while let Some(&stop) = stops.get(sim.next_stop) {
         while sim.state.t < stop {
-            sim.step(stop, observer)?;
+            match sim.step(stop, observer) {
+                Err(e @ RunError::Cancelled { .. }) => {
+                    if observer.checkpoint_on_stop() {
+                        observer
+                            .checkpoint(sim.checkpoint())
+                            .map_err(RunError::Output)?;
+                    }
+                    return Err(e);
+                }
+                other => other?,
+            }
+            sim.offer_checkpoint(observer)?;
         }
         sim.observe(stop, observer)?;
+        sim.next_stop += 1;
+        sim.offer_checkpoint(observer)?;
     }
     Ok(sim.summary())
 }
@@ -205,6 +252,8 @@ struct Simulation<'a> {
     initial_draws: usize,
     initial_area_fraction: f64,
     outputs_written: usize,
+    /// Index into `stop_times()` of the next stop not yet observed.
+    next_stop: usize,
 }
 
 /// How a flow solve after a step ended.
@@ -238,6 +287,28 @@ impl StepCounts {
         }
     }
 
+    fn stored(&self) -> StepCountsData {
+        StepCountsData {
+            accepted: self.accepted,
+            rejected: self.rejected,
+            failed: self.failed,
+            last_dt: self.last_dt,
+            dt_min: self.dt_min,
+            dt_max: self.dt_max,
+        }
+    }
+
+    fn from_stored(d: StepCountsData) -> Self {
+        Self {
+            accepted: d.accepted,
+            rejected: d.rejected,
+            failed: d.failed,
+            last_dt: d.last_dt,
+            dt_min: d.dt_min,
+            dt_max: d.dt_max,
+        }
+    }
+
     fn record_accepted(&mut self, tau: f64) {
         self.accepted += 1;
         self.last_dt = tau;
@@ -256,6 +327,24 @@ struct FlowChecks {
 }
 
 impl FlowChecks {
+    fn stored(&self) -> [f64; 4] {
+        [
+            self.rotation_moment,
+            self.relative_residual,
+            self.normal_velocity_l2,
+            self.divergence_l2,
+        ]
+    }
+
+    fn from_stored([a, b, c, d]: [f64; 4]) -> Self {
+        Self {
+            rotation_moment: a,
+            relative_residual: b,
+            normal_velocity_l2: c,
+            divergence_l2: d,
+        }
+    }
+
     fn record(&mut self, d: &FlowDiagnostics, stats: &SolveStats) {
         let rotation = d
             .rotation_moments
@@ -311,16 +400,21 @@ fn update_flow(
 
 impl<'a> Simulation<'a> {
     /// Sets up the models on `fe`, the initial state and, for `nsch`, the initial flow
-    /// u⁰: the Stokes solution for c⁰ (its force uses μ(c⁰), `model::flow`).
-    fn new(config: &'a RunConfig, fe: &'a SurfaceP1, start: Instant) -> Result<Self, RunError> {
+    /// u⁰: the Stokes solution for c⁰ (its force uses μ(c⁰), `model::flow`). From a
+    /// checkpoint, the state and the solvers' memory are taken from it instead.
+    fn new(
+        config: &'a RunConfig,
+        fe: &'a SurfaceP1,
+        start: Instant,
+        from: Option<Checkpoint>,
+    ) -> Result<Self, RunError> {
         let scaled = config.scaled();
-        let (c0, initial_draws) = initial_condition(config, fe, &scaled)?;
         let params = ChParams {
             eps: scaled.eps,
             diffusivity: scaled.diffusivity,
         };
         let mut model = ChModel::new(fe, params, config.discretization);
-        let mut flow = (config.model == Model::Nsch).then(|| {
+        let flow = (config.model == Model::Nsch).then(|| {
             Flow::new(
                 fe,
                 FlowParams::from_scaled(&scaled, config.inertia),
@@ -332,12 +426,49 @@ impl<'a> Simulation<'a> {
             model.set_flow_coupling(flow.coupling());
         }
         let observables = Observer::new(fe, scaled.area_from_um2(config.min_domain_area_um2));
-        let state = model.initial_state(c0);
-        let setup_s = start.elapsed().as_secs_f64();
-        let initial_area_fraction = observables.area_fraction(fe, &state.c);
-        let mut flow_checks = FlowChecks::default();
-        if let Some(flow) = &mut flow {
-            let stats = update_flow(flow, &mut model, &state, &mut flow_checks);
+        let mut sim = Self {
+            config,
+            scaled,
+            fe,
+            model,
+            flow,
+            observables,
+            state: ChState {
+                t: 0.0,
+                c: Vec::new(),
+                mu: Vec::new(),
+                previous: None,
+            },
+            controller: config.controller(),
+            output_times: config.output_schedule().times,
+            snapshot_times: config.snapshot_times_s.clone(),
+            dt: config.dt_initial_s,
+            steps: StepCounts::new(),
+            flow_checks: FlowChecks::default(),
+            start,
+            setup_s: 0.0,
+            observe_s: 0.0,
+            initial_draws: 0,
+            initial_area_fraction: 0.0,
+            outputs_written: 0,
+            next_stop: 0,
+        };
+        match from {
+            None => sim.start_fresh()?,
+            Some(cp) => sim.restore(cp)?,
+        }
+        Ok(sim)
+    }
+
+    /// c⁰ of the initial condition, μ⁰ = 0 and, for `nsch`, the flow u⁰ for c⁰.
+    fn start_fresh(&mut self) -> Result<(), RunError> {
+        let (c0, initial_draws) = initial_condition(self.config, self.fe, &self.scaled)?;
+        self.state = self.model.initial_state(c0);
+        self.initial_draws = initial_draws;
+        self.initial_area_fraction = self.observables.area_fraction(self.fe, &self.state.c);
+        self.setup_s = self.start.elapsed().as_secs_f64();
+        if let Some(flow) = &mut self.flow {
+            let stats = update_flow(flow, &mut self.model, &self.state, &mut self.flow_checks);
             if !stats.converged {
                 return Err(RunError::Diverged {
                     t_s: 0.0,
@@ -348,27 +479,80 @@ impl<'a> Simulation<'a> {
                 });
             }
         }
-        Ok(Self {
-            config,
-            scaled,
-            fe,
-            model,
-            flow,
-            observables,
-            state,
-            controller: config.controller(),
-            output_times: config.output_schedule().times,
-            snapshot_times: config.snapshot_times_s.clone(),
-            dt: config.dt_initial_s,
-            steps: StepCounts::new(),
-            flow_checks,
-            start,
-            setup_s,
-            observe_s: 0.0,
-            initial_draws,
-            initial_area_fraction,
-            outputs_written: 0,
-        })
+        Ok(())
+    }
+
+    /// Takes the run's state from `cp` (module `checkpoint`): the solvers refactor the
+    /// matrices their preconditioners came from, the flow's velocity is evaluated from
+    /// its stored solution, and the wall clock counts on from the checkpoint's.
+    fn restore(&mut self, cp: Checkpoint) -> Result<(), RunError> {
+        let n = self.fe.n_dofs();
+        let state_fits = cp.state.c.len() == n
+            && cp.state.mu.len() == n
+            && cp.state.previous.as_ref().is_none_or(|(p, _)| p.len() == n);
+        if !state_fits {
+            return Err(CheckpointError::Mismatch(format!(
+                "{} phase-field values for a mesh of {n} nodes",
+                cp.state.c.len()
+            ))
+            .into());
+        }
+        if cp.flow.is_some() != self.flow.is_some() || cp.next_stop > self.stop_times().len() {
+            return Err(CheckpointError::Mismatch("another model or output grid".into()).into());
+        }
+        let mismatch = |e: String| RunError::Checkpoint(CheckpointError::Mismatch(e));
+        self.model.restore(cp.model).map_err(mismatch)?;
+        if let (Some(flow), Some(stored)) = (&mut self.flow, cp.flow) {
+            flow.restore(stored).map_err(mismatch)?;
+            self.model.set_velocity(flow.velocity_at_quadrature());
+        }
+        self.state = cp.state;
+        self.dt = cp.dt;
+        self.steps = StepCounts::from_stored(cp.steps);
+        self.flow_checks = FlowChecks::from_stored(cp.flow_checks);
+        self.initial_draws = cp.initial_draws;
+        self.initial_area_fraction = cp.initial_area_fraction;
+        self.outputs_written = cp.outputs_written;
+        self.next_stop = cp.next_stop;
+        self.setup_s = self.start.elapsed().as_secs_f64();
+        let before = std::time::Duration::from_secs_f64(cp.wall_s.max(0.0));
+        self.start = self.start.checked_sub(before).unwrap_or(self.start);
+        tracing::info!(
+            t_s = self.state.t,
+            outputs = self.outputs_written,
+            steps = self.steps.accepted,
+            "resumed from a checkpoint"
+        );
+        Ok(())
+    }
+
+    /// The run as it stands between two steps.
+    fn checkpoint(&self) -> Checkpoint {
+        Checkpoint {
+            fingerprint: crate::checkpoint::fingerprint(self.config),
+            solver_version: SOLVER_VERSION.to_string(),
+            next_stop: self.next_stop,
+            outputs_written: self.outputs_written,
+            dt: self.dt,
+            steps: self.steps.stored(),
+            flow_checks: self.flow_checks.stored(),
+            initial_draws: self.initial_draws,
+            initial_area_fraction: self.initial_area_fraction,
+            wall_s: self.start.elapsed().as_secs_f64(),
+            state: self.state.clone(),
+            model: self.model.checkpoint(),
+            flow: self.flow.as_ref().map(Flow::checkpoint),
+        }
+    }
+
+    /// Hands the observer a checkpoint when it asks for one.
+    fn offer_checkpoint(&mut self, observer: &mut dyn RunObserver) -> Result<(), RunError> {
+        if observer.checkpoint_due(self.state.t) {
+            observer
+                .checkpoint(self.checkpoint())
+                .map_err(RunError::Output)?;
+        }
+        Ok(())
     }
 
     /// The times the loop steps onto exactly: outputs and snapshots, in order.
@@ -959,6 +1143,163 @@ mod tests {
                 (y.step, y.domains_lo, y.domains_ld, y.stokes_solves)
             );
         }
+    }
+
+    /// Stops the run after `stop_after` accepted steps, with a checkpoint every
+    /// `every` steps before that; keeps the samples and the checkpoints.
+    #[derive(Default)]
+    struct Interrupt {
+        stop_after: u64,
+        every: u64,
+        steps: u64,
+        samples: Vec<Sample>,
+        checkpoints: Vec<Checkpoint>,
+    }
+
+    impl RunObserver for Interrupt {
+        fn sample(&mut self, sample: &Sample) -> anyhow::Result<()> {
+            self.samples.push(sample.clone());
+            Ok(())
+        }
+        fn progress(&mut self, _: f64, _: f64, steps: u64) -> ControlFlow<()> {
+            self.steps = steps;
+            if self.stop_after > 0 && steps >= self.stop_after {
+                ControlFlow::Break(())
+            } else {
+                ControlFlow::Continue(())
+            }
+        }
+        fn checkpoint_due(&mut self, _: f64) -> bool {
+            self.every > 0 && self.steps > 0 && self.steps % self.every == 0
+        }
+        fn checkpoint_on_stop(&self) -> bool {
+            true
+        }
+        fn checkpoint(&mut self, checkpoint: Checkpoint) -> anyhow::Result<()> {
+            self.checkpoints.push(checkpoint);
+            Ok(())
+        }
+    }
+
+    /// Every column but the wall time, bit for bit, and the same number of rows.
+    fn assert_same_series(a: &[Sample], b: &[Sample]) {
+        assert_eq!(a.len(), b.len());
+        for (x, y) in a.iter().zip(b) {
+            for (k, (u, v)) in x.values().iter().zip(y.values()).enumerate() {
+                if Sample::COLUMNS[k] == "wall_s" {
+                    continue;
+                }
+                assert!(
+                    u.to_bits() == v.to_bits(),
+                    "{} at t = {}: {u} vs {v}",
+                    Sample::COLUMNS[k],
+                    x.t_s
+                );
+            }
+        }
+    }
+
+    /// Interrupts `config` after `stop_after` steps, resumes from the checkpoint number
+    /// `pick` (through its bytes) and returns the stitched series with the summaries.
+    fn interrupted_and_resumed(
+        config: &RunConfig,
+        stop_after: u64,
+        every: u64,
+        pick: usize,
+    ) -> (Vec<Sample>, RunSummary, Checkpoint) {
+        let mut first = Interrupt {
+            stop_after,
+            every,
+            ..Interrupt::default()
+        };
+        let err = run(config, &mut first).unwrap_err();
+        assert!(matches!(err, RunError::Cancelled { .. }), "{err:?}");
+        let chosen = first.checkpoints.swap_remove(pick);
+        let bytes = chosen.to_bytes().unwrap();
+        let restored = Checkpoint::from_bytes(&bytes).unwrap();
+        let mut stitched: Vec<Sample> = first.samples[..restored.outputs_written()].to_vec();
+        let mut rest = Collect::default();
+        let summary = resume(config, Some(restored), &mut rest).unwrap();
+        stitched.extend(rest.samples);
+        (stitched, summary, chosen)
+    }
+
+    /// The resumed `ch` run repeats the uninterrupted one bit for bit: from the
+    /// checkpoint taken when the run was stopped, and from one taken earlier between
+    /// two output times (whose later samples the first attempt had already emitted).
+    #[test]
+    fn a_resumed_ch_run_repeats_the_uninterrupted_series_bit_for_bit() {
+        let config = RunConfig {
+            t_final_s: 0.02,
+            output_every_s: 0.002,
+            ..small()
+        };
+        let mut whole = Collect::default();
+        let reference = run(&config, &mut whole).unwrap();
+        assert!(reference.steps > 12, "{} steps", reference.steps);
+        let stop_after = reference.steps / 2;
+        for pick in [0, 1] {
+            // every 5 steps, then the stop: checkpoints at 5, 10, …, and at the stop.
+            let (series, summary, cp) = interrupted_and_resumed(&config, stop_after, 5, pick);
+            assert!(cp.t_s() > 0.0 && cp.t_s() < config.t_final_s);
+            assert_same_series(&whole.samples, &series);
+            assert_eq!(
+                (summary.steps, summary.rejected_steps, summary.outputs),
+                (reference.steps, reference.rejected_steps, reference.outputs)
+            );
+            assert_eq!(
+                summary.linear.factorizations, reference.linear.factorizations,
+                "the same preconditioner renewals"
+            );
+        }
+        // The checkpoint at the stop is the last one taken.
+        let (series, _, cp) = interrupted_and_resumed(&config, stop_after, 0, 0);
+        assert_eq!(cp.steps(), stop_after);
+        assert_same_series(&whole.samples, &series);
+    }
+
+    /// With the flow: the Stokes iterate, its factor (remade from the phase field it
+    /// was assembled from) and the lagging policy's memory carry over, so the resumed
+    /// `nsch` run is bitwise the uninterrupted one as well.
+    #[test]
+    fn a_resumed_nsch_run_repeats_the_uninterrupted_series_bit_for_bit() {
+        let config = small_nsch(0.02);
+        let mut whole = Collect::default();
+        let reference = run(&config, &mut whole).unwrap();
+        let stop_after = reference.steps / 2;
+        let (series, summary, _) = interrupted_and_resumed(&config, stop_after, 0, 0);
+        assert_same_series(&whole.samples, &series);
+        let (a, b) = (summary.flow.unwrap().stokes, reference.flow.unwrap().stokes);
+        assert_eq!(
+            (a.solves, a.factorizations, a.iterations),
+            (b.solves, b.factorizations, b.iterations)
+        );
+    }
+
+    #[test]
+    fn a_checkpoint_of_another_configuration_is_refused() {
+        let config = small();
+        let mut first = Interrupt {
+            stop_after: 2,
+            ..Interrupt::default()
+        };
+        run(&config, &mut first).unwrap_err();
+        let cp = first.checkpoints.pop().unwrap();
+        let other = RunConfig {
+            seed: config.seed + 1,
+            ..config.clone()
+        };
+        let err = resume(&other, Some(cp.clone()), &mut Collect::default()).unwrap_err();
+        assert!(
+            matches!(err, RunError::Checkpoint(CheckpointError::OtherRun)),
+            "{err:?}"
+        );
+        // Threads do not change the numbers: accepted.
+        let threads = RunConfig {
+            threads: Some(2),
+            ..config
+        };
+        resume(&threads, Some(cp), &mut Collect::default()).unwrap();
     }
 
     #[test]

@@ -2,12 +2,14 @@
 //! SQLite file in a temporary directory, real HTTP on 127.0.0.1 (style.md §12).
 
 mod auth;
+mod chaos;
 mod cli;
 mod contrasts;
 mod dashboard;
 mod faults;
 mod fencing;
 mod helpers;
+mod resume;
 mod submit;
 mod sweep;
 mod validation;

@@ -45,7 +45,7 @@ pub fn failure_class(e: &RunError) -> Option<FailureClass> {
         RunError::Diverged { .. } => Some(FailureClass::Divergence),
         RunError::Config(_) | RunError::InitialCondition(_) => Some(FailureClass::InvalidInput),
         RunError::WallLimit { .. } => Some(FailureClass::WallLimit),
-        RunError::Output(_) => Some(FailureClass::Infrastructure),
+        RunError::Output(_) | RunError::Checkpoint(_) => Some(FailureClass::Infrastructure),
         RunError::Cancelled { .. } => None,
     }
 }

@@ -4,24 +4,30 @@
 //! - [`heartbeat_loop`] renews the lease every `heartbeat_every_s` with the solver's
 //!   progress and forwards `cancel`/`pause` commands; it runs until the run is reported,
 //!   so the lease stays alive while the last samples upload;
-//! - [`drive`] receives samples from the solver thread, uploads them in batches, reacts
-//!   to commands and shutdown, and reports the result (complete, fail or release).
+//! - [`drive`] receives samples and checkpoints from the solver thread, uploads them
+//!   (a checkpoint only after every sample before it), reacts to commands and
+//!   shutdown, and reports the result (complete, fail or release).
+//!
+//! A lease that offers a checkpoint is resumed from it: the bytes are fetched, checked
+//! against the SHA-256 the lease names, decoded and handed to the solver; anything
+//! wrong with them starts the run from t = 0 instead (its samples are the same).
 //!
 //! Every write goes through [`RunCtx::write`]: it retries transient failures with
 //! backoff and turns a 409 into "lost", after which neither future writes again.
 
 use crate::backoff::Backoff;
 use crate::classify::{CallError, classify, failure_class, join_error_message};
-use crate::observer::{ChannelObserver, RunShared};
+use crate::observer::{ChannelObserver, EncodedCheckpoint, RunEvent, RunShared};
 use crate::outbox::Outbox;
 use crate::{Outcome, Registered, WorkerConfig, seconds_or};
 use anyhow::Context;
 use raftsweep_api::types::{
-    Command, CompleteRun, FailRun, FailureClass, Heartbeat, Lease, ReleaseRun, SampleBatch,
-    SampleRecord,
+    CheckpointUpload, Command, CompleteRun, FailRun, FailureClass, Heartbeat, Lease, ReleaseRun,
+    SampleBatch,
 };
 use raftsweep_api::{Client, ClientError};
-use raftsweep_solver::run::{RunError, RunSummary, run};
+use raftsweep_solver::checkpoint::Checkpoint;
+use raftsweep_solver::run::{RunError, RunSummary, resume, run};
 use std::convert::Infallible;
 use std::future::Future;
 use std::sync::{Arc, Mutex};
@@ -213,6 +219,10 @@ async fn execute_lease(
     lease: Lease,
 ) -> anyhow::Result<Outcome> {
     let started = StdInstant::now();
+    let from = match &lease.checkpoint {
+        Some(info) => fetch_checkpoint(client, &lease, info).await,
+        None => None,
+    };
     let mut config = lease.config;
     if config.threads.is_none() {
         config.threads = cfg.solver_threads;
@@ -228,12 +238,23 @@ async fn execute_lease(
 
     let shared = Arc::new(RunShared::default());
     let _stop_guard = StopOnDrop(shared.clone());
-    let (sample_tx, sample_rx) = mpsc::unbounded_channel();
-    let observer = ChannelObserver::new(sample_tx, shared.clone());
+    let (event_tx, event_rx) = mpsc::unbounded_channel();
+    let mut observer = ChannelObserver::new(event_tx, shared.clone())
+        .with_checkpoints(cfg.checkpoint_every_s.map(Duration::from_secs_f64));
+    if let Some(cp) = &from {
+        observer.number_from(u32::try_from(cp.outputs_written()).unwrap_or(0));
+    }
     let mut solver = SolverTask {
         handle: tokio::task::spawn_blocking(move || {
             let mut observer = observer;
-            run(&config, &mut observer)
+            match resume(&config, from, &mut observer) {
+                Err(RunError::Checkpoint(e)) => {
+                    warn!(error = %e, "cannot resume from the checkpoint: starting at t = 0");
+                    observer.number_from(0);
+                    run(&config, &mut observer)
+                }
+                other => other,
+            }
         }),
         done: false,
     };
@@ -249,7 +270,7 @@ async fn execute_lease(
     };
     let (command_tx, command_rx) = mpsc::unbounded_channel();
     let outcome = tokio::select! {
-        outcome = drive(&ctx, &shared, &mut solver, sample_rx, command_rx) => outcome,
+        outcome = drive(&ctx, &shared, &mut solver, event_rx, command_rx) => outcome,
         never = heartbeat_loop(&ctx, worker, &shared, t_final_s, started, command_tx) => match never {},
     };
     // Whatever happened, the solver has stopped before the slot takes the next run.
@@ -260,6 +281,53 @@ async fn execute_lease(
         Err(e) => warn!(error = format!("{e:#}"), "run ended with an error"),
     }
     outcome
+}
+
+/// The checkpoint `info` of the lease, fetched, checked against its SHA-256 and
+/// decoded; `None` (the run starts from t = 0) if any of that fails.
+async fn fetch_checkpoint(
+    client: &Client,
+    lease: &Lease,
+    info: &raftsweep_api::types::CheckpointInfo,
+) -> Option<Checkpoint> {
+    let (bytes, _) = match client
+        .download_checkpoint(lease.run_id, &lease.lease_token)
+        .await
+    {
+        Ok(got) => got,
+        Err(e) => {
+            warn!(error = %e, "cannot fetch the checkpoint: starting at t = 0");
+            return None;
+        }
+    };
+    let sha = raftsweep_api::checkpoint::sha256_hex(&bytes);
+    if sha != info.sha256 {
+        warn!(expected = %info.sha256, got = %sha, "checkpoint hash mismatch: starting at t = 0");
+        return None;
+    }
+    match Checkpoint::from_bytes(&bytes) {
+        Ok(cp) if cp.outputs_written() == info.outputs as usize => {
+            info!(
+                t_s = cp.t_s(),
+                outputs = info.outputs,
+                bytes = bytes.len(),
+                "resuming from a checkpoint"
+            );
+            Some(cp)
+        }
+        Ok(cp) => {
+            warn!(
+                outputs = cp.outputs_written(),
+                lease_outputs = info.outputs,
+                "the checkpoint's sample count differs from the lease's: starting at t = 0"
+            );
+            None
+        }
+        Err(e) => {
+            warn!(error = %e, "cannot decode the checkpoint: starting at t = 0");
+            None
+        }
+    }
 }
 
 /// Renews the lease with progress until the run's future is dropped; forwards
@@ -313,11 +381,13 @@ async fn drive(
     ctx: &RunCtx<'_>,
     shared: &RunShared,
     solver: &mut SolverTask,
-    mut samples: UnboundedReceiver<SampleRecord>,
+    mut events: UnboundedReceiver<RunEvent>,
     mut commands: UnboundedReceiver<Command>,
 ) -> anyhow::Result<Outcome> {
     let mut outbox = Outbox::default();
     let mut stopping: Option<StopReason> = None;
+    // The latest checkpoint not uploaded yet.
+    let mut checkpoint: Option<EncodedCheckpoint> = None;
     let joined = loop {
         let deadline = outbox.deadline();
         tokio::select! {
@@ -347,8 +417,18 @@ async fn drive(
                 stopping = Some(StopReason::Shutdown);
                 shared.request_stop();
             }
-            Some(record) = samples.recv() => outbox.push(record, Instant::now()),
+            Some(event) = events.recv() => match event {
+                RunEvent::Sample(record) => outbox.push(record, Instant::now()),
+                RunEvent::Checkpoint(cp) => checkpoint = Some(cp),
+            },
             () = sleep_until(deadline), if deadline.is_some() && stopping.is_none() => {}
+        }
+        if stopping.is_none()
+            && let Some(cp) = checkpoint.take()
+            && let Err(WriteError::Lost) = store_checkpoint(ctx, &mut outbox, &cp).await
+        {
+            shared.request_stop();
+            return Ok(Outcome::Lost);
         }
         if stopping.is_none() && outbox.is_due(Instant::now()) {
             match upload_due(ctx, &mut outbox).await {
@@ -370,13 +450,24 @@ async fn drive(
             }
         }
     };
-    // The observer (the sender) is dropped when the solver returns: every sample is in
-    // the channel now.
-    while let Ok(record) = samples.try_recv() {
-        outbox.push(record, Instant::now());
+    // The observer (the sender) is dropped when the solver returns: every sample and
+    // checkpoint is in the channel now.
+    while let Ok(event) = events.try_recv() {
+        match event {
+            RunEvent::Sample(record) => outbox.push(record, Instant::now()),
+            RunEvent::Checkpoint(cp) => checkpoint = Some(cp),
+        }
     }
     if let Some(reason) = stopping {
-        outbox.clear();
+        // Given back, not cancelled: keep the progress for the next attempt.
+        match checkpoint.take() {
+            Some(cp) if reason != StopReason::Cancel => {
+                if let Err(WriteError::Lost) = store_checkpoint(ctx, &mut outbox, &cp).await {
+                    return Ok(Outcome::Lost);
+                }
+            }
+            _ => outbox.clear(),
+        }
         return release(ctx, reason).await;
     }
     match joined {
@@ -440,6 +531,50 @@ async fn upload_batch(ctx: &RunCtx<'_>, outbox: &mut Outbox) -> Result<(), Write
     Ok(())
 }
 
+/// Uploads every pending sample, then `cp`. A checkpoint the server refuses (4xx other
+/// than 409) is logged and dropped: the run goes on, the next one may be taken.
+async fn store_checkpoint(
+    ctx: &RunCtx<'_>,
+    outbox: &mut Outbox,
+    cp: &EncodedCheckpoint,
+) -> Result<(), WriteError> {
+    match flush_all(ctx, outbox).await {
+        Ok(()) => {}
+        Err(WriteError::Refused(e)) => {
+            warn!(error = %e, "samples refused before a checkpoint; checkpoint dropped");
+            return Ok(());
+        }
+        Err(lost) => return Err(lost),
+    }
+    let meta = CheckpointUpload {
+        lease_token: ctx.lease_token.clone(),
+        t_s: cp.t_s,
+        outputs: cp.outputs,
+    };
+    match ctx
+        .write("checkpoint", || {
+            ctx.client
+                .upload_checkpoint(ctx.run_id, &meta, cp.bytes.clone())
+        })
+        .await
+    {
+        Ok(stored) => {
+            info!(
+                t_s = stored.t_s,
+                outputs = stored.outputs,
+                bytes = stored.size_bytes,
+                "checkpoint stored"
+            );
+            Ok(())
+        }
+        Err(WriteError::Refused(e)) => {
+            warn!(error = %e, "checkpoint refused");
+            Ok(())
+        }
+        Err(lost) => Err(lost),
+    }
+}
+
 /// Sends batches while one is due.
 async fn upload_due(ctx: &RunCtx<'_>, outbox: &mut Outbox) -> Result<(), WriteError> {
     while outbox.is_due(Instant::now()) {
@@ -474,6 +609,9 @@ async fn complete(
             .await;
         }
     }
+    // Counted by the solver: with a resumed attempt, the samples before the checkpoint
+    // were stored by an earlier one.
+    let outputs = u32::try_from(summary.outputs).unwrap_or(u32::MAX);
     let summary = match serde_json::to_value(&summary) {
         Ok(v) => v,
         Err(e) => {
@@ -487,7 +625,7 @@ async fn complete(
     };
     let req = CompleteRun {
         lease_token: ctx.lease_token.clone(),
-        outputs: outbox.received(),
+        outputs,
         summary,
     };
     match ctx

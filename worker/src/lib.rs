@@ -37,6 +37,11 @@ use tokio::task::JoinSet;
 use tokio_util::sync::CancellationToken;
 use tracing::{Instrument, debug, error, info, info_span, warn};
 
+/// Checkpoint interval of [`WorkerConfig::new`]: a lost lease costs at most about this
+/// much compute, and a level-5 checkpoint (about 10 MB) every 5 minutes is negligible
+/// traffic.
+pub const DEFAULT_CHECKPOINT_EVERY_S: f64 = 300.0;
+
 /// How a worker runs.
 #[derive(Clone, Debug, PartialEq)]
 pub struct WorkerConfig {
@@ -53,6 +58,9 @@ pub struct WorkerConfig {
     pub poll_wait_s: f64,
     /// Bearer token with role `worker` (needed once the server has tokens).
     pub token: Option<String>,
+    /// Wall time between checkpoints of a run, in s (`None`: no checkpoints). A run also
+    /// checkpoints when it is given back (shutdown, pause).
+    pub checkpoint_every_s: Option<f64>,
 }
 
 impl WorkerConfig {
@@ -65,6 +73,7 @@ impl WorkerConfig {
             solver_threads: None,
             poll_wait_s: 20.0,
             token: None,
+            checkpoint_every_s: Some(DEFAULT_CHECKPOINT_EVERY_S),
         }
     }
 }

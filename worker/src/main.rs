@@ -1,6 +1,6 @@
 //! `raftsweep-worker`: a remote worker for a raftsweep server. Claims runs over HTTP,
 //! runs the solver, streams samples; SIGTERM or SIGINT stops running runs between time
-//! steps and releases them (no attempt spent), then exits 0.
+//! steps, checkpoints and releases them (no attempt spent), then exits 0.
 
 use clap::Parser;
 use raftsweep_worker::{WorkerConfig, run_until_stopped};
@@ -37,6 +37,12 @@ struct Args {
     /// File holding the token alone (instead of --token).
     #[arg(long, env = "RAFTSWEEP_TOKEN_FILE")]
     token_file: Option<std::path::PathBuf>,
+    /// Seconds of wall time between checkpoints of a run (uploaded to the server; the
+    /// next attempt resumes from the latest); 0 turns them off. A run given back on
+    /// SIGTERM checkpoints first.
+    #[arg(long, env = "RAFTSWEEP_CHECKPOINT_EVERY_S", value_parser = parse_wait_s,
+          default_value_t = raftsweep_worker::DEFAULT_CHECKPOINT_EVERY_S)]
+    checkpoint_every_s: f64,
 }
 
 fn parse_wait_s(s: &str) -> Result<f64, String> {
@@ -77,6 +83,7 @@ fn main() -> ExitCode {
         solver_threads: args.solver_threads.map(|n| n as usize),
         poll_wait_s: args.poll_wait_s,
         token,
+        checkpoint_every_s: (args.checkpoint_every_s > 0.0).then_some(args.checkpoint_every_s),
     };
     let runtime = match tokio::runtime::Builder::new_multi_thread()
         .enable_all()

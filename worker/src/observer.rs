@@ -1,18 +1,21 @@
 //! The bridge between the solver thread and the async side of a run.
 //!
 //! The solver runs on a blocking thread and calls [`ChannelObserver`]: each sample goes
-//! into a channel, numbered 0, 1, 2, … in call order (its `output_index`); after each
-//! accepted time step the observer records progress in [`RunShared`] and returns
-//! `Break` once the async side has asked the run to stop, so cancellation is
-//! cooperative and happens between time steps.
+//! into a channel, numbered in call order from the first output index of the attempt
+//! (0, or the checkpoint's sample count when it resumes); after each accepted time step
+//! the observer records progress in [`RunShared`] and returns `Break` once the async
+//! side has asked the run to stop, so cancellation is cooperative and happens between
+//! time steps. Checkpoints, taken every `checkpoint_every` of wall time and when the
+//! run is stopped, go into the same channel behind the samples before them.
 
 use raftsweep_api::types::{Progress, SampleRecord};
+use raftsweep_solver::checkpoint::Checkpoint;
 use raftsweep_solver::observables::Sample;
 use raftsweep_solver::run::RunObserver;
 use std::ops::ControlFlow;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 use tokio::sync::mpsc::UnboundedSender;
 
 /// State shared by the solver thread and the async side of one run.
@@ -60,34 +63,96 @@ impl RunShared {
     }
 }
 
-/// A [`RunObserver`] that forwards samples to a channel and watches a stop flag.
+/// What the solver thread hands to the async side, in order.
+#[derive(Debug)]
+pub enum RunEvent {
+    Sample(SampleRecord),
+    Checkpoint(EncodedCheckpoint),
+}
+
+/// A checkpoint's bytes and where it stands.
+#[derive(Debug)]
+pub struct EncodedCheckpoint {
+    pub bytes: Vec<u8>,
+    pub t_s: f64,
+    /// Samples before it.
+    pub outputs: u32,
+}
+
+/// A [`RunObserver`] that forwards samples and checkpoints to a channel and watches a
+/// stop flag.
 pub struct ChannelObserver {
-    samples: UnboundedSender<SampleRecord>,
+    events: UnboundedSender<RunEvent>,
     shared: Arc<RunShared>,
     next_index: u32,
+    checkpoint_every: Option<Duration>,
+    last_checkpoint: Instant,
 }
 
 impl ChannelObserver {
-    pub fn new(samples: UnboundedSender<SampleRecord>, shared: Arc<RunShared>) -> Self {
+    pub fn new(events: UnboundedSender<RunEvent>, shared: Arc<RunShared>) -> Self {
         Self {
-            samples,
+            events,
             shared,
             next_index: 0,
+            checkpoint_every: None,
+            last_checkpoint: Instant::now(),
         }
+    }
+
+    /// Numbers the next samples from `index` on (an attempt resuming from a
+    /// checkpoint starts at its sample count; one that falls back to t = 0 at 0).
+    pub fn number_from(&mut self, index: u32) {
+        self.next_index = index;
+    }
+
+    /// Takes a checkpoint every `every` of wall time, and one when the run is stopped.
+    pub fn with_checkpoints(mut self, every: Option<Duration>) -> Self {
+        self.checkpoint_every = every;
+        self
+    }
+
+    fn send(&self, event: RunEvent) -> anyhow::Result<()> {
+        self.events
+            .send(event)
+            .map_err(|_| anyhow::anyhow!("the sample channel is closed (run abandoned)"))
     }
 }
 
 impl RunObserver for ChannelObserver {
     fn sample(&mut self, sample: &Sample) -> anyhow::Result<()> {
-        let record = SampleRecord {
+        self.send(RunEvent::Sample(SampleRecord {
             output_index: self.next_index,
             sample: sample.clone(),
-        };
-        self.samples
-            .send(record)
-            .map_err(|_| anyhow::anyhow!("the sample channel is closed (run abandoned)"))?;
+        }))?;
         self.next_index += 1;
         Ok(())
+    }
+
+    fn checkpoint_due(&mut self, _t_s: f64) -> bool {
+        self.checkpoint_every
+            .is_some_and(|every| self.last_checkpoint.elapsed() >= every)
+    }
+
+    fn checkpoint_on_stop(&self) -> bool {
+        self.checkpoint_every.is_some()
+    }
+
+    fn checkpoint(&mut self, checkpoint: Checkpoint) -> anyhow::Result<()> {
+        self.last_checkpoint = Instant::now();
+        let outputs = u32::try_from(checkpoint.outputs_written())?;
+        if outputs != self.next_index {
+            anyhow::bail!(
+                "checkpoint after {outputs} samples, but {} were numbered",
+                self.next_index
+            );
+        }
+        let bytes = checkpoint.to_bytes()?;
+        self.send(RunEvent::Checkpoint(EncodedCheckpoint {
+            bytes,
+            t_s: checkpoint.t_s(),
+            outputs,
+        }))
     }
 
     fn progress(&mut self, t_s: f64, _dt_s: f64, steps: u64) -> ControlFlow<()> {
@@ -126,7 +191,7 @@ mod tests {
         let summary = run(&tiny(), &mut obs).unwrap();
         drop(obs);
         let mut records = Vec::new();
-        while let Ok(r) = rx.try_recv() {
+        while let Ok(RunEvent::Sample(r)) = rx.try_recv() {
             records.push(r);
         }
         assert_eq!(records.len(), summary.outputs);

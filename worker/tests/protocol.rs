@@ -213,6 +213,7 @@ fn lease(run_id: i64, config: RunConfig) -> Lease {
         lease_token: format!("token-{run_id}"),
         lease_ttl_s: 30.0,
         config,
+        checkpoint: None,
     }
 }
 

@@ -44,6 +44,7 @@ pub async fn get_run(
         .await?
         .ok_or_else(|| ApiError::NotFound(format!("no run {id}")))?;
     let attempts = store::attempts::list_attempts(&mut tx, id).await?;
+    let checkpoint = store::checkpoints::checkpoint_info(&mut tx, id).await?;
     tx.commit().await?;
     let config: RunConfig = from_json("run config", &row.config_json)?;
     let provenance: Option<Value> = row
@@ -73,6 +74,7 @@ pub async fn get_run(
                     .transpose()?,
                 error: a.error,
                 samples: a.samples.max(0) as u64,
+                resumed_from_t_s: a.resumed_from_t_s,
             })
         })
         .collect::<Result<Vec<_>, ApiError>>()?;
@@ -100,6 +102,7 @@ pub async fn get_run(
         error: row.error,
         created_at: rfc3339(row.created_at_ms),
         finished_at: row.finished_at_ms.map(rfc3339),
+        checkpoint,
     }))
 }
 

@@ -20,13 +20,15 @@ use crate::store;
 use crate::store::attempts::AttemptEnd;
 use crate::store::runs::{LeaseEnd, LeasedRun, ProgressUpdate};
 use axum::Router;
+use axum::body::Bytes;
 use axum::extract::{DefaultBodyLimit, Extension, State};
+use axum::http::HeaderMap;
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
-use axum::routing::post;
+use axum::routing::{post, put};
 use raftsweep_api::types::{
-    AttemptOutcome, ClaimRequest, CompleteRun, FailRun, Heartbeat, HeartbeatReply, Lease,
-    RegisterWorker, ReleaseRun, RunState, RunStateReply, SampleBatch, SamplesAccepted,
+    AttemptOutcome, CheckpointInfo, ClaimRequest, CompleteRun, FailRun, Heartbeat, HeartbeatReply,
+    Lease, RegisterWorker, ReleaseRun, RunState, RunStateReply, SampleBatch, SamplesAccepted,
     WorkerRegistered,
 };
 use raftsweep_api::{FieldError, Problem, RunConfig};
@@ -36,6 +38,10 @@ use tokio::time::Instant;
 
 /// Largest sample batch accepted.
 pub const SAMPLES_BODY_LIMIT: usize = 16 * 1024 * 1024;
+
+/// Largest checkpoint accepted: level 5 with flow writes about 10 MB, level 6 about four
+/// times that (docs/service.md, section "Checkpoints").
+pub const CHECKPOINT_BODY_LIMIT: usize = 256 * 1024 * 1024;
 
 /// Longest worker name, host name (a DNS name has at most 253 characters) and version
 /// string accepted at registration, and the most concurrent runs one worker may claim.
@@ -59,6 +65,12 @@ pub fn router() -> Router<AppState> {
         .route(
             "/runs/{id}/samples",
             post(upload_samples).layer(DefaultBodyLimit::max(SAMPLES_BODY_LIMIT)),
+        )
+        .route(
+            "/runs/{id}/checkpoint",
+            put(put_checkpoint)
+                .get(get_checkpoint)
+                .layer(DefaultBodyLimit::max(CHECKPOINT_BODY_LIMIT)),
         )
         .route("/runs/{id}/complete", post(complete))
         .route("/runs/{id}/fail", post(fail))
@@ -206,7 +218,26 @@ async fn try_claim(state: &AppState, worker_id: i64) -> Result<Option<Lease>, Ap
     };
     store::attempts::insert_attempt(&mut tx, run.id, run.current_attempt, worker_id, now).await?;
     let config: RunConfig = from_json("run config", &run.config_json)?;
+    // Resume from the latest checkpoint: its samples become this attempt's.
+    let checkpoint = store::checkpoints::checkpoint_info(&mut tx, run.id).await?;
+    if let Some(cp) = &checkpoint {
+        let from = i64::from(cp.attempt);
+        store::checkpoints::carry_samples(&mut tx, run.id, from, run.current_attempt, cp.outputs)
+            .await?;
+        store::checkpoints::mark_resumed(&mut tx, run.id, run.current_attempt, cp.t_s).await?;
+        store::runs::set_progress_from(&mut tx, run.id, cp.t_s).await?;
+    }
     tx.commit().await?;
+    if let Some(cp) = &checkpoint {
+        Metrics::inc(&state.metrics.resumes, 1);
+        tracing::info!(
+            run_id = run.id,
+            attempt = run.current_attempt,
+            t_s = cp.t_s,
+            outputs = cp.outputs,
+            "resuming from a checkpoint"
+        );
+    }
     Metrics::inc(&state.metrics.claims, 1);
     tracing::info!(
         run_id = run.id,
@@ -222,7 +253,174 @@ async fn try_claim(state: &AppState, worker_id: i64) -> Result<Option<Lease>, Ap
         lease_token: token.to_string(),
         lease_ttl_s: state.config.lease_ttl_s,
         config,
+        checkpoint,
     }))
+}
+
+/// A header's value as text, or a 422 naming it.
+fn header<'h>(headers: &'h HeaderMap, name: &str) -> Result<&'h str, ApiError> {
+    headers
+        .get(name)
+        .ok_or_else(|| ApiError::field(name, "is required".to_string()))?
+        .to_str()
+        .map_err(|_| ApiError::field(name, "must be visible ASCII".to_string()))
+}
+
+/// A header's value parsed as `T`, or a 422 naming it.
+fn parsed_header<T: std::str::FromStr>(
+    headers: &HeaderMap,
+    name: &str,
+    what: &str,
+) -> Result<T, ApiError> {
+    let text = header(headers, name)?;
+    text.trim()
+        .parse()
+        .map_err(|_| ApiError::field(name, format!("must be {what}, got {:?}", clip(text))))
+}
+
+/// Store a checkpoint of the leased run (bytes as `application/octet-stream`; lease
+/// token, time, sample count and SHA-256 as headers). Refused unless the hash matches
+/// and every sample before the checkpoint is stored, so a resumed attempt never misses
+/// an output. Replaces the run's previous checkpoint.
+#[utoipa::path(
+    put, path = "/api/v1/runs/{id}/checkpoint", tag = "workers",
+    params(
+        ("id" = i64, Path, description = "Run id"),
+        ("raftsweep-lease-token" = String, Header, description = "The lease's fencing token"),
+        ("raftsweep-checkpoint-sha256" = String, Header, description = "SHA-256 of the body, hex"),
+        ("raftsweep-checkpoint-t" = f64, Header, description = "Simulated time of the checkpoint (s)"),
+        ("raftsweep-checkpoint-outputs" = u32, Header, description = "Samples before the checkpoint"),
+    ),
+    request_body(content = Vec<u8>, content_type = "application/octet-stream"),
+    responses(
+        (status = 200, body = CheckpointInfo),
+        (status = 409, description = "Stale lease", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Hash mismatch, or samples before it missing", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn put_checkpoint(
+    State(state): State<AppState>,
+    caller: CallerExt,
+    AppPath(run_id): AppPath<i64>,
+    headers: HeaderMap,
+    body: Bytes,
+) -> Result<axum::Json<CheckpointInfo>, ApiError> {
+    use raftsweep_api::checkpoint as h;
+    let token = header(&headers, h::LEASE_TOKEN_HEADER)?.to_string();
+    let claimed = header(&headers, h::SHA256_HEADER)?
+        .trim()
+        .to_ascii_lowercase();
+    let t_s: f64 = parsed_header(&headers, h::T_HEADER, "a number of seconds")?;
+    check_finite(h::T_HEADER, t_s)?;
+    let outputs: u32 = parsed_header(&headers, h::OUTPUTS_HEADER, "a sample count")?;
+    if body.is_empty() {
+        return Err(ApiError::field("body", "is empty".to_string()));
+    }
+    // Hashing tens of megabytes is CPU work: off the async runtime.
+    let hashed = body.clone();
+    let actual = tokio::task::spawn_blocking(move || h::sha256_hex(&hashed))
+        .await
+        .map_err(|e| ApiError::Internal(anyhow::anyhow!("hashing the checkpoint: {e}")))?;
+    if actual != claimed {
+        return Err(ApiError::field(
+            h::SHA256_HEADER,
+            format!(
+                "the body's SHA-256 is {actual}, the header says {}",
+                clip(&claimed)
+            ),
+        ));
+    }
+    let mut tx = state.db.writer.begin().await?;
+    let run = leased(&state, &mut tx, &caller, run_id, &token, "checkpoint").await?;
+    let schedule = schedule_of(&state, run_id, &run.config_json)?;
+    if outputs as usize > schedule.len() {
+        return Err(ApiError::field(
+            h::OUTPUTS_HEADER,
+            format!("the run has {} outputs, got {outputs}", schedule.len()),
+        ));
+    }
+    let stored =
+        store::checkpoints::samples_before(&mut tx, run_id, run.current_attempt, outputs).await?;
+    if stored != i64::from(outputs) {
+        return Err(ApiError::field(
+            h::OUTPUTS_HEADER,
+            format!(
+                "the checkpoint follows {outputs} samples, {stored} of them are stored: upload the samples first"
+            ),
+        ));
+    }
+    let now = now_ms();
+    store::checkpoints::put_checkpoint(
+        &mut tx,
+        &store::checkpoints::NewCheckpoint {
+            run_id,
+            attempt: run.current_attempt,
+            t_s,
+            outputs,
+            sha256: &actual,
+            data: &body,
+            now_ms: now,
+        },
+    )
+    .await?;
+    tx.commit().await?;
+    Metrics::inc(&state.metrics.checkpoints_stored, 1);
+    tracing::debug!(
+        run_id,
+        t_s,
+        outputs,
+        bytes = body.len(),
+        "checkpoint stored"
+    );
+    Ok(axum::Json(CheckpointInfo {
+        attempt: u32::try_from(run.current_attempt).unwrap_or(0),
+        t_s,
+        outputs,
+        sha256: actual,
+        size_bytes: body.len() as u64,
+    }))
+}
+
+/// The leased run's latest checkpoint (the lease token as a header); its SHA-256 in
+/// the `raftsweep-checkpoint-sha256` header.
+#[utoipa::path(
+    get, path = "/api/v1/runs/{id}/checkpoint", tag = "workers",
+    params(
+        ("id" = i64, Path, description = "Run id"),
+        ("raftsweep-lease-token" = String, Header, description = "The lease's fencing token"),
+    ),
+    responses(
+        (status = 200, content_type = "application/octet-stream", body = Vec<u8>),
+        (status = 404, description = "No checkpoint", body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "Stale lease", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn get_checkpoint(
+    State(state): State<AppState>,
+    caller: CallerExt,
+    AppPath(run_id): AppPath<i64>,
+    headers: HeaderMap,
+) -> Result<Response, ApiError> {
+    use raftsweep_api::checkpoint as h;
+    let token = header(&headers, h::LEASE_TOKEN_HEADER)?.to_string();
+    let mut conn = state.db.reader.acquire().await?;
+    leased(&state, &mut conn, &caller, run_id, &token, "checkpoint").await?;
+    let Some((data, sha)) = store::checkpoints::checkpoint_data(&mut conn, run_id).await? else {
+        return Err(ApiError::NotFound(format!(
+            "run {run_id} has no checkpoint"
+        )));
+    };
+    Ok((
+        [
+            (
+                axum::http::header::CONTENT_TYPE,
+                "application/octet-stream".to_string(),
+            ),
+            (axum::http::HeaderName::from_static(h::SHA256_HEADER), sha),
+        ],
+        data,
+    )
+        .into_response())
 }
 
 /// The 409 (or 404 for an unknown run) of a write whose token is not current.
@@ -501,6 +699,8 @@ pub async fn complete(
     {
         return Err(refuse(&state, &mut tx, run_id, "complete").await);
     }
+    // The run is done: its checkpoint has served.
+    store::checkpoints::delete_checkpoint(&mut tx, run_id).await?;
     store::attempts::end_attempt(
         &mut tx,
         run_id,

@@ -70,6 +70,7 @@ pub struct AttemptRow {
     pub error_class: Option<String>,
     pub error: Option<String>,
     pub samples: i64,
+    pub resumed_from_t_s: Option<f64>,
 }
 
 /// The attempts of a run in order, each with its sample count.
@@ -80,7 +81,7 @@ pub async fn list_attempts(
     sqlx::query_as(
         "SELECT a.attempt, a.worker_id, w.name AS worker_name, w.token_name AS worker_token,
                 a.started_at_ms, a.ended_at_ms,
-                a.outcome, a.error_class, a.error,
+                a.outcome, a.error_class, a.error, a.resumed_from_t_s,
                 (SELECT COUNT(*) FROM samples s
                  WHERE s.run_id = a.run_id AND s.attempt = a.attempt) AS samples
          FROM attempts a JOIN workers w ON w.id = a.worker_id

@@ -11,6 +11,7 @@
 
 pub mod attempts;
 pub mod cells;
+pub mod checkpoints;
 pub mod observations;
 pub mod raw;
 pub mod runs;

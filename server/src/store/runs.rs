@@ -139,6 +139,16 @@ pub async fn claim_next_run(
     .await
 }
 
+/// The progress of a run that resumes from a checkpoint at `t_s`.
+pub async fn set_progress_from(conn: &mut SqliteConnection, id: i64, t_s: f64) -> sqlx::Result<()> {
+    sqlx::query("UPDATE runs SET t_s = ?2 WHERE id = ?1")
+        .bind(id)
+        .bind(t_s)
+        .execute(conn)
+        .await?;
+    Ok(())
+}
+
 /// A run whose lease `token` is current, with what a worker's write needs to decide.
 #[derive(Clone, Debug, sqlx::FromRow)]
 pub struct LeasedRun {

@@ -89,7 +89,10 @@ async fn a_database_at_migration_0001_with_samples_is_upgraded_on_start_and_stil
          FROM src.sweeps",
         "INSERT INTO cells SELECT * FROM src.cells",
         "INSERT INTO runs SELECT * FROM src.runs",
-        "INSERT INTO attempts SELECT * FROM src.attempts",
+        "INSERT INTO attempts
+         SELECT run_id, attempt, worker_id, started_at_ms, ended_at_ms, outcome, error_class,
+                error
+         FROM src.attempts",
         "INSERT INTO samples
          SELECT run_id, attempt, output_index, t_s, dt_s, step, rejected_steps,
                 area_fraction, perimeter_r, isoline_length_r, domains_lo, domains_ld,

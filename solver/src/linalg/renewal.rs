@@ -35,7 +35,7 @@ pub fn factorization_price(factor: &SymmetricFactor, nnz: usize) -> f64 {
 /// own matrix, so its iteration count is no measure of the factor's cost on later
 /// systems, and counting it as the fresh baseline would read ordinary iterations as
 /// staleness (see docs/numerics.md, section “Stokes factor renewal”).
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, serde::Serialize, serde::Deserialize)]
 pub struct FactorRenewal {
     /// The price of a factorization in iterations ([`factorization_price`]).
     price: f64,

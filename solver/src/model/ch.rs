@@ -72,7 +72,7 @@ use crate::linalg::{
 use crate::model::constitutive;
 use faer::Par;
 use nalgebra::Vector3;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -96,7 +96,7 @@ pub enum Scheme {
 }
 
 /// The time-discrete state.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct ChState {
     pub t: f64,
     pub c: Vec<f64>,
@@ -182,6 +182,8 @@ struct ChProblem<'a> {
     area: f64,
     /// For P1 entry k, at 4k..4k+4: block entries [cc, μc, cμ, μμ] (`BlockPattern`).
     block_map: Vec<u32>,
+    /// The μμ entries alone (the only ones that change between steps).
+    mumu: Vec<u32>,
     /// Velocity at the surface quadrature points (None: u = 0).
     velocity: Option<Vec<Vector3<f64>>>,
     coupling: FlowCoupling,
@@ -200,6 +202,9 @@ struct SchemeSystem {
     block: SparseMatrix,
     factor: SymmetricFactor,
     factor_ready: bool,
+    /// The μμ block entries the factor was made from: a resumed run remakes the same
+    /// factor from them (`ChModel::restore`).
+    factored_mumu: Vec<f64>,
     factor_s: f64,
     factorizations: u64,
     mobility: SparseMatrix,
@@ -287,9 +292,13 @@ const SKIPPED: SolveStats = SolveStats {
 };
 
 impl SchemeSystem {
-    /// Refactors this system's preconditioner from its own block matrix.
-    fn refactor(&mut self, signs: &[i8]) {
+    /// Refactors this system's preconditioner from its own block matrix; `mumu` are the
+    /// positions of the block's μμ entries, kept as the factor's source.
+    fn refactor(&mut self, signs: &[i8], mumu: &[u32]) {
         let t0 = Instant::now();
+        self.factored_mumu.clear();
+        self.factored_mumu
+            .extend(mumu.iter().map(|&i| self.block.values[i as usize]));
         let scale = self.block.values.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         self.factor
             .refactor_ldlt(&self.block, Some(signs), 1e-14 * scale, 1e-10 * scale)
@@ -553,6 +562,7 @@ impl<'a> ChModel<'a> {
                 scratch: factor.new_scratch(),
                 factor,
                 factor_ready: false,
+                factored_mumu: Vec::new(),
                 factor_s: 0.0,
                 factorizations: 0,
                 weight: vec![0.0; fe.mesh.n_tets()],
@@ -574,6 +584,7 @@ impl<'a> ChModel<'a> {
                 ms,
                 area: lumped.iter().sum(),
                 lumped,
+                mumu: block_map.chunks_exact(4).map(|m| m[3]).collect(),
                 block_map,
                 velocity: None,
                 coupling: FlowCoupling::OFF,
@@ -675,14 +686,14 @@ impl<'a> ChModel<'a> {
     /// Refactors the preconditioners of `which` from their own matrices (side by side
     /// when both).
     fn refactor(&mut self, which: Systems) {
-        let signs = &self.signs;
+        let (signs, mumu) = (&self.signs, &self.problem.mumu);
         let [s1, s2] = &mut self.systems;
         match (which.bdf1, which.bdf2) {
             (true, true) => {
-                rayon::join(|| s1.refactor(signs), || s2.refactor(signs));
+                rayon::join(|| s1.refactor(signs, mumu), || s2.refactor(signs, mumu));
             }
-            (true, false) => s1.refactor(signs),
-            (false, true) => s2.refactor(signs),
+            (true, false) => s1.refactor(signs, mumu),
+            (false, true) => s2.refactor(signs, mumu),
             (false, false) => {}
         }
     }
@@ -891,6 +902,80 @@ impl<'a> ChModel<'a> {
     pub fn take_back(&mut self, before: AcceptedStep) {
         self.mu_prev = before.mu_prev;
         self.accepted -= 1;
+    }
+}
+
+/// What [`ChModel`] carries from step to step besides the state: μ^{n−1}, the step
+/// count and, per scheme, the matrix its preconditioner was factored from.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ChModelCheckpoint {
+    mu_prev: Vec<f64>,
+    accepted: u64,
+    systems: [SystemCheckpoint; 2],
+}
+
+/// One scheme's preconditioner source (None: not factored yet) and counters.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct SystemCheckpoint {
+    factored_mumu: Option<Vec<f64>>,
+    factorizations: u64,
+    iterations: u64,
+    solves: u64,
+    max_shift: f64,
+}
+
+impl ChModel<'_> {
+    /// The model's part of a checkpoint ([`Self::restore`] takes it back).
+    pub fn checkpoint(&self) -> ChModelCheckpoint {
+        ChModelCheckpoint {
+            mu_prev: self.mu_prev.clone(),
+            accepted: self.accepted,
+            systems: self.systems.each_ref().map(|s| SystemCheckpoint {
+                factored_mumu: s.factor_ready.then(|| s.factored_mumu.clone()),
+                factorizations: s.factorizations,
+                iterations: s.iterations,
+                solves: s.solves,
+                max_shift: s.max_shift,
+            }),
+        }
+    }
+
+    /// Continues from `cp`: each preconditioner is factored again from the same matrix
+    /// (the same factor bit for bit), so the next GMRES solves repeat the original ones.
+    /// Rejected: a fresh factor of the next step's matrix, which changes the iterates at
+    /// the Krylov tolerance and the step sizes after them.
+    pub fn restore(&mut self, cp: ChModelCheckpoint) -> Result<(), String> {
+        let n = self.n_dofs();
+        let entries = self.problem.mumu.len();
+        if cp.mu_prev.len() != n {
+            return Err(format!(
+                "the checkpoint has {} values of μ, this mesh {n} nodes",
+                cp.mu_prev.len()
+            ));
+        }
+        for (k, sc) in cp.systems.into_iter().enumerate() {
+            if let Some(values) = &sc.factored_mumu {
+                if values.len() != entries {
+                    return Err(format!(
+                        "the checkpoint's preconditioner has {} entries, this mesh {entries}",
+                        values.len()
+                    ));
+                }
+                let system = &mut self.systems[k];
+                for (&i, &v) in self.problem.mumu.iter().zip(values) {
+                    system.block.values[i as usize] = v;
+                }
+                system.refactor(&self.signs, &self.problem.mumu);
+            }
+            let system = &mut self.systems[k];
+            system.factorizations = sc.factorizations;
+            system.iterations = sc.iterations;
+            system.solves = sc.solves;
+            system.max_shift = sc.max_shift;
+        }
+        self.mu_prev = cp.mu_prev;
+        self.accepted = cp.accepted;
+        Ok(())
     }
 }
 

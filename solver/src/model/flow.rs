@@ -50,7 +50,7 @@
 
 use super::ch::FlowCoupling;
 use super::constitutive::f0_prime;
-use super::stokes::{StokesConstants, StokesCounters, StokesSystem};
+use super::stokes::{StokesCheckpoint, StokesConstants, StokesCounters, StokesSystem};
 use crate::assembly::{local, p2::evaluate_vector};
 use crate::cut::tangential_projector;
 use crate::discretization::{Discretization, SurfaceP1};
@@ -59,7 +59,7 @@ use crate::space::DofMap;
 use crate::units::Scaled;
 use nalgebra::Vector3;
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Scaled coefficients of the momentum equation.
 #[derive(Clone, Copy, Debug, Serialize)]
@@ -192,6 +192,33 @@ pub struct Flow<'a> {
     eps2: f64,
     mu_c: Vec<f64>,
     pub diagnostics: FlowDiagnostics,
+    /// What the Stokes factorization in use was assembled from: enough to remake the
+    /// same factorization on resume (a checkpoint of the factor itself would be ~100×
+    /// larger at level 5).
+    factored: Option<FactorInput>,
+}
+
+/// The data a Stokes matrix is assembled from: the phase field, the time since the
+/// previous solve (the mass term ρ/Δt with inertia) and whether inertia was on.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct FactorInput {
+    c: Vec<f64>,
+    dt: f64,
+    inertia: bool,
+}
+
+/// The flow's state between solves ([`Flow::checkpoint`]): the Stokes iterate and its
+/// factor's bookkeeping, the lagging policy's memory and what remakes the factor.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct FlowCheckpoint {
+    stokes: StokesCheckpoint,
+    factored: Option<FactorInput>,
+    c_flow: Vec<f64>,
+    t_flow: f64,
+    lag_prev: f64,
+    velocity_rate: f64,
+    solved: bool,
+    relative_residual: f64,
 }
 
 impl<'a> Flow<'a> {
@@ -249,7 +276,54 @@ impl<'a> Flow<'a> {
             eps2: eps * eps,
             mu_c: vec![0.0; fe.n_dofs()],
             diagnostics: FlowDiagnostics::default(),
+            factored: None,
         }
+    }
+
+    /// The state a resumed run needs to continue bitwise as if never stopped.
+    pub fn checkpoint(&self) -> FlowCheckpoint {
+        FlowCheckpoint {
+            stokes: self.stokes.checkpoint(),
+            factored: self.factored.clone(),
+            c_flow: self.c_flow.clone(),
+            t_flow: self.t_flow,
+            lag_prev: self.lag_prev,
+            velocity_rate: self.velocity_rate,
+            solved: self.solved,
+            relative_residual: self.diagnostics.relative_residual,
+        }
+    }
+
+    /// Continues from `cp`: remakes the factorization from the data it was assembled
+    /// from (the same matrix, so the same factor bit for bit), then the iterate and the
+    /// velocity at the quadrature points from the stored solution.
+    pub fn restore(&mut self, cp: FlowCheckpoint) -> Result<(), String> {
+        let n = self.fe.n_dofs();
+        let factored_len = cp.factored.as_ref().map_or(n, |f| f.c.len());
+        if cp.c_flow.len() != n || factored_len != n {
+            return Err(format!(
+                "the flow checkpoint has {} phase-field values, this mesh {n}",
+                cp.c_flow.len()
+            ));
+        }
+        if let Some(f) = &cp.factored {
+            self.assemble(&f.c, f.dt, f.inertia);
+            self.stokes.refactor();
+        }
+        self.stokes.restore(cp.stokes)?;
+        self.factored = cp.factored;
+        self.c_flow = cp.c_flow;
+        self.t_flow = cp.t_flow;
+        self.lag_prev = cp.lag_prev;
+        self.solved = cp.solved;
+        if self.solved {
+            let c = std::mem::take(&mut self.c_flow);
+            self.evaluate(&c);
+            self.c_flow = c;
+        }
+        self.velocity_rate = cp.velocity_rate;
+        self.diagnostics.relative_residual = cp.relative_residual;
+        Ok(())
     }
 
     /// Velocity + pressure unknowns.
@@ -326,14 +400,55 @@ impl<'a> Flow<'a> {
     /// Solves the flow for the phase field c at time t; the force uses μ(c) (see the
     /// module docs), not the step's μ.
     pub fn solve(&mut self, t: f64, c: &[f64]) -> SolveStats {
+        let dt = t - self.t_flow;
+        let inertia = self.params.inertia && self.solved && dt > 0.0;
+        self.assemble(c, dt, inertia);
+        // Δt_new/Δt_old, capped as a guard against a long gap after short ones; the
+        // residual comparison in `solve_iterative` falls back to x_k if it is worse.
+        let extrapolate = if self.lag_prev > 0.0 && dt > 0.0 {
+            (dt / self.lag_prev).min(4.0)
+        } else {
+            0.0
+        };
+        let factorizations = self.stokes.counters.factorizations;
+        let stats = self
+            .stokes
+            .solve_iterative(self.rtol, self.refactor_after, extrapolate);
+        if self.stokes.counters.factorizations != factorizations {
+            let input = self.factored.get_or_insert_with(|| FactorInput {
+                c: Vec::new(),
+                dt,
+                inertia,
+            });
+            input.c.clear();
+            input.c.extend_from_slice(c);
+            (input.dt, input.inertia) = (dt, inertia);
+        }
+        if !stats.converged {
+            // Not committed: the velocity, its history and the lag bookkeeping stay those
+            // of the last converged solve, so the step can be redone from before it.
+            self.diagnostics.relative_residual = stats.relative_residual;
+            return stats;
+        }
+        self.lag_prev = dt;
+        self.c_flow.copy_from_slice(c);
+        let change = self.evaluate(c);
+        self.velocity_rate = if dt > 0.0 { change / dt } else { 0.0 };
+        self.t_flow = t;
+        self.solved = true;
+        self.diagnostics.relative_residual = stats.relative_residual;
+        stats
+    }
+
+    /// Assembles the Stokes system for the phase field c: ν(c), the Korteweg force from
+    /// μ(c) and, with inertia, the mass ρ/dt and the old velocity's terms.
+    fn assemble(&mut self, c: &[f64], dt: f64, inertia: bool) {
         self.project_mu(c);
         let mu = &self.mu_c;
         let fe = self.fe;
         let cut = &fe.cut;
         let asm = &fe.assembler;
         let p = self.params;
-        let dt = t - self.t_flow;
-        let inertia = p.inertia && self.solved && dt > 0.0;
         let (u_old, conv) = (&self.u_quad, &self.convection_quad);
         let quad_tet = &self.quad_tet;
         (&mut self.nu_q, (&mut self.mass_q, &mut self.force_q))
@@ -375,30 +490,6 @@ impl<'a> Flow<'a> {
                 |_| 0.0,
             );
         }
-        // Δt_new/Δt_old, capped as a guard against a long gap after short ones; the
-        // residual comparison in `solve_iterative` falls back to x_k if it is worse.
-        let extrapolate = if self.lag_prev > 0.0 && dt > 0.0 {
-            (dt / self.lag_prev).min(4.0)
-        } else {
-            0.0
-        };
-        let stats = self
-            .stokes
-            .solve_iterative(self.rtol, self.refactor_after, extrapolate);
-        if !stats.converged {
-            // Not committed: the velocity, its history and the lag bookkeeping stay those
-            // of the last converged solve, so the step can be redone from before it.
-            self.diagnostics.relative_residual = stats.relative_residual;
-            return stats;
-        }
-        self.lag_prev = dt;
-        self.c_flow.copy_from_slice(c);
-        let change = self.evaluate(c);
-        self.velocity_rate = if dt > 0.0 { change / dt } else { 0.0 };
-        self.t_flow = t;
-        self.solved = true;
-        self.diagnostics.relative_residual = stats.relative_residual;
-        stats
     }
 
     /// u and (∇u)u at the quadrature points from the latest solution, and diagnostics;

@@ -126,7 +126,7 @@ pub struct StokesSystem<'a> {
 }
 
 /// Work done by a Stokes system so far.
-#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+#[derive(Clone, Copy, Debug, Default, serde::Serialize, serde::Deserialize)]
 pub struct StokesCounters {
     pub assemblies: u64,
     pub solves: u64,
@@ -138,6 +138,17 @@ pub struct StokesCounters {
     pub assemble_setup_s: f64,
     pub factor_s: f64,
     pub solve_s: f64,
+}
+
+/// The state of [`StokesSystem`]'s iterative path between solves (`checkpoint`).
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct StokesCheckpoint {
+    x: Vec<f64>,
+    x_prev: Vec<f64>,
+    factor_ready: bool,
+    factor_stale: bool,
+    renewal: FactorRenewal,
+    counters: StokesCounters,
 }
 
 /// A solution: velocity (3 components per P2 DOF, interleaved) and pressure.
@@ -413,7 +424,7 @@ impl<'a> StokesSystem<'a> {
         self.rhs[n_fe + 3] = 0.0;
     }
 
-    fn refactor(&mut self) {
+    pub(crate) fn refactor(&mut self) {
         let t0 = Instant::now();
         // No dynamic regularization: the pressure shift of `assemble` and the multipliers
         // ordered last make every pivot well defined. Rejected: faer's sign-driven
@@ -538,6 +549,38 @@ impl<'a> StokesSystem<'a> {
     /// The price of a factorization in GMRES iterations used by the renewal rule.
     pub fn renewal_price(&self) -> f64 {
         self.renewal.price()
+    }
+
+    /// What the iterative path carries from one solve to the next, besides its
+    /// factorization ([`Self::restore`] needs the factorization remade first).
+    pub fn checkpoint(&self) -> StokesCheckpoint {
+        StokesCheckpoint {
+            x: self.x.clone(),
+            x_prev: self.x_prev.clone(),
+            factor_ready: self.factor_ready,
+            factor_stale: self.factor_stale,
+            renewal: self.renewal,
+            counters: self.counters,
+        }
+    }
+
+    /// Takes back the state of [`Self::checkpoint`]; the factorization must have been
+    /// remade from the same matrix as the checkpointed one (`Flow::restore`).
+    pub fn restore(&mut self, cp: StokesCheckpoint) -> Result<(), String> {
+        if cp.x.len() != self.x.len() || cp.x_prev.len() != self.x_prev.len() {
+            return Err(format!(
+                "the Stokes solution has {} unknowns, the checkpoint {}",
+                self.x.len(),
+                cp.x.len()
+            ));
+        }
+        self.x = cp.x;
+        self.x_prev = cp.x_prev;
+        self.factor_ready = cp.factor_ready;
+        self.factor_stale = cp.factor_stale;
+        self.renewal = cp.renewal;
+        self.counters = cp.counters;
+        Ok(())
     }
 
     /// Velocity of the latest iterative solve (3 components per P2 DOF, interleaved).

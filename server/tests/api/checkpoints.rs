@@ -1,0 +1,189 @@
+//! Checkpoints: stored only with a matching hash and every sample before them, offered
+//! with the next lease, their samples carried into the attempt that resumes, and
+//! dropped once the run succeeds.
+
+use crate::helpers::*;
+use raftsweep_api::checkpoint::sha256_hex;
+use raftsweep_api::types::{CheckpointUpload, Lease, ReleaseRun, RunState};
+
+fn meta(lease: &Lease, t_s: f64, outputs: u32) -> CheckpointUpload {
+    CheckpointUpload {
+        lease_token: lease.lease_token.clone(),
+        t_s,
+        outputs,
+    }
+}
+
+async fn stored_checkpoints(app: &TestApp) -> i64 {
+    sqlx::query_scalar("SELECT COUNT(*) FROM checkpoints")
+        .fetch_one(&app.state.db.writer)
+        .await
+        .unwrap()
+}
+
+#[tokio::test]
+async fn a_checkpoint_is_resumed_by_the_next_attempt_with_the_samples_before_it() {
+    let app = spawn_app().await;
+    app.create(&one_run_spec()).await;
+    let worker = app.register("w").await;
+    let first = app.claim(worker).await.unwrap();
+    assert_eq!(first.checkpoint, None, "a fresh run has none");
+    let bytes = b"RSCP-not-really-but-opaque-to-the-server".to_vec();
+
+    // Before its samples are stored: refused, naming the count.
+    let e = app
+        .client
+        .upload_checkpoint(first.run_id, &meta(&first, 0.5, 2), bytes.clone())
+        .await
+        .unwrap_err();
+    assert_eq!(problem_status(&e), 422);
+    assert_eq!(problem_fields(&e), ["raftsweep-checkpoint-outputs"]);
+    app.upload(&first, counted_samples(&[9, 8])).await.unwrap();
+
+    // More outputs than the run has.
+    let e = app
+        .client
+        .upload_checkpoint(first.run_id, &meta(&first, 0.5, 4), bytes.clone())
+        .await
+        .unwrap_err();
+    assert_eq!(problem_fields(&e), ["raftsweep-checkpoint-outputs"]);
+
+    // A body that does not match its hash.
+    let r = app
+        .http
+        .put(app.url(&format!("/runs/{}/checkpoint", first.run_id)))
+        .header("raftsweep-lease-token", &first.lease_token)
+        .header("raftsweep-checkpoint-sha256", sha256_hex(b"other bytes"))
+        .header("raftsweep-checkpoint-t", "0.5")
+        .header("raftsweep-checkpoint-outputs", "2")
+        .body(bytes.clone())
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 422);
+    let body: serde_json::Value = r.json().await.unwrap();
+    assert_eq!(body["errors"][0]["field"], "raftsweep-checkpoint-sha256");
+
+    // A header that is not a number.
+    let r = app
+        .http
+        .put(app.url(&format!("/runs/{}/checkpoint", first.run_id)))
+        .header("raftsweep-lease-token", &first.lease_token)
+        .header("raftsweep-checkpoint-sha256", sha256_hex(&bytes))
+        .header("raftsweep-checkpoint-t", "soon")
+        .header("raftsweep-checkpoint-outputs", "2")
+        .body(bytes.clone())
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 422);
+
+    let stored = app
+        .client
+        .upload_checkpoint(first.run_id, &meta(&first, 0.6, 2), bytes.clone())
+        .await
+        .unwrap();
+    assert_eq!((stored.outputs, stored.t_s, stored.attempt), (2, 0.6, 1));
+    assert_eq!(stored.sha256, sha256_hex(&bytes));
+
+    // A stale token can neither store nor read one.
+    let mut stale = first.clone();
+    stale.lease_token = "not-the-token".into();
+    let e = app
+        .client
+        .upload_checkpoint(first.run_id, &meta(&stale, 0.6, 2), bytes.clone())
+        .await
+        .unwrap_err();
+    assert_eq!(problem_status(&e), 409);
+    let e = app
+        .client
+        .download_checkpoint(first.run_id, "not-the-token")
+        .await
+        .unwrap_err();
+    assert_eq!(problem_status(&e), 409);
+
+    // The worker gives the run back; the next lease offers the checkpoint.
+    app.client
+        .release(
+            first.run_id,
+            &ReleaseRun {
+                lease_token: first.lease_token.clone(),
+                reason: "worker shutting down".into(),
+            },
+        )
+        .await
+        .unwrap();
+    let second = app.claim(worker).await.unwrap();
+    assert_eq!(second.attempt, 2);
+    let offered = second
+        .checkpoint
+        .clone()
+        .expect("the checkpoint is offered");
+    assert_eq!((offered.attempt, offered.outputs, offered.t_s), (1, 2, 0.6));
+    assert_eq!(offered.size_bytes, bytes.len() as u64);
+    let (got, sha) = app
+        .client
+        .download_checkpoint(second.run_id, &second.lease_token)
+        .await
+        .unwrap();
+    assert_eq!((got, sha), (bytes.clone(), offered.sha256.clone()));
+    let e = app
+        .client
+        .download_checkpoint(second.run_id, &first.lease_token)
+        .await
+        .unwrap_err();
+    assert_eq!(problem_status(&e), 409, "the old lease reads nothing");
+
+    let run = app.client.run(second.run_id).await.unwrap();
+    assert_eq!(run.attempts[1].resumed_from_t_s, Some(0.6));
+    assert_eq!(run.attempts[0].resumed_from_t_s, None);
+    assert_eq!(
+        run.attempts[1].samples, 2,
+        "the samples before it carried over"
+    );
+
+    // The resumed attempt sends the rest; complete sees every output.
+    app.upload(&second, counted_samples(&[9, 8, 7])[2..].to_vec())
+        .await
+        .unwrap();
+    app.complete(&second, 3).await;
+    let run = app.client.run(second.run_id).await.unwrap();
+    assert_eq!(run.state, RunState::Succeeded);
+    let series = app.client.timeseries(second.run_id).await.unwrap();
+    let counts: Vec<u32> = series
+        .samples
+        .iter()
+        .map(|s| s.sample.domain_count)
+        .collect();
+    assert_eq!(counts, [9, 8, 7]);
+    assert_eq!(stored_checkpoints(&app).await, 0, "dropped after success");
+}
+
+#[tokio::test]
+async fn the_checkpoint_of_a_cancelled_run_is_collected() {
+    let app = spawn_app().await;
+    let sweep = app.create(&one_run_spec()).await;
+    let worker = app.register("w").await;
+    let lease = app.claim(worker).await.unwrap();
+    app.upload(&lease, counted_samples(&[3])).await.unwrap();
+    app.client
+        .upload_checkpoint(lease.run_id, &meta(&lease, 0.1, 1), vec![1, 2, 3])
+        .await
+        .unwrap();
+    assert_eq!(stored_checkpoints(&app).await, 1);
+    app.client.sweep_action(sweep.id, "cancel").await.unwrap();
+    app.client
+        .release(
+            lease.run_id,
+            &ReleaseRun {
+                lease_token: lease.lease_token.clone(),
+                reason: "cancelled".into(),
+            },
+        )
+        .await
+        .unwrap();
+    raftsweep_server::reaper::collect_checkpoints(&app.state)
+        .await
+        .unwrap();
+    assert_eq!(stored_checkpoints(&app).await, 0);
+}

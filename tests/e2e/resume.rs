@@ -1,0 +1,209 @@
+//! Runs resume from checkpoints: a worker killed with SIGKILL mid-run, or stopped with
+//! SIGTERM, leaves a checkpoint, and the next attempt continues from it to the same
+//! time series, bit for bit, as a run that was never interrupted.
+
+use crate::helpers::*;
+use raftsweep_api::Client;
+use raftsweep_api::types::{AttemptOutcome, RunState, SampleRecord};
+use std::time::Duration;
+
+/// Short leases so the killed worker's runs come back within seconds.
+const FAST_LEASES: [&str; 8] = [
+    "--lease-ttl-s",
+    "6",
+    "--heartbeat-every-s",
+    "0.5",
+    "--retry-backoff-s",
+    "0.2",
+    "--reaper-every-s",
+    "0.2",
+];
+
+/// One seed of 1:1:15 at level 3 with and without flow, 3 s in 12 outputs.
+fn both_models(name: &str) -> serde_json::Value {
+    serde_json::json!({
+        "name": name,
+        "composition": "1:1:15",
+        "temperature_c": 25,
+        "eta_lo_pa_s_m": [3e-8],
+        "eta_ld_pa_s_m": [3e-9],
+        "line_tension_pn": [1.4],
+        "model": ["ch", "nsch"],
+        "seeds": [1],
+        "solver": {"level": 3, "t_final_s": 3, "output_every_s": 0.25, "threads": 1}
+    })
+}
+
+/// Every column of two series but the wall time, bit for bit.
+fn assert_same_series(what: &str, a: &[SampleRecord], b: &[SampleRecord]) {
+    assert_eq!(a.len(), b.len(), "{what}: sample counts");
+    for (x, y) in a.iter().zip(b) {
+        assert_eq!(x.output_index, y.output_index, "{what}");
+        let (u, v) = (x.sample.values(), y.sample.values());
+        for (k, name) in raftsweep_api::Sample::COLUMNS.iter().enumerate() {
+            if *name == "wall_s" {
+                continue;
+            }
+            assert!(
+                u[k].to_bits() == v[k].to_bits(),
+                "{what}: {name} at t = {}: {} vs {}",
+                x.sample.t_s,
+                u[k],
+                v[k]
+            );
+        }
+    }
+}
+
+/// The series of each cell of a sweep with one seed, by cell id.
+async fn series_by_cell(c: &Client, sweep: i64) -> Vec<(String, Vec<SampleRecord>)> {
+    let mut out = Vec::new();
+    for r in c.all_runs(sweep, None).await.unwrap() {
+        out.push((r.cell_id.clone(), c.timeseries(r.id).await.unwrap().samples));
+    }
+    out.sort_by(|a, b| a.0.cmp(&b.0));
+    out
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn runs_killed_mid_way_resume_from_their_checkpoints_to_the_uninterrupted_series() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = spawn_server(
+        dir.path(),
+        ServerOptions {
+            extra: &FAST_LEASES,
+            ..Default::default()
+        },
+    );
+    let c = &server.client;
+    let sweep = c
+        .create_sweep(&both_models("interrupted"), None)
+        .await
+        .unwrap();
+    let mut doomed = spawn_worker(
+        dir.path(),
+        &server.address,
+        "doomed",
+        &["--concurrency", "2", "--checkpoint-every-s", "0.3"],
+    );
+    // Both runs part-way, each with a checkpoint stored.
+    let at = wait_for(
+        "both runs to store a checkpoint",
+        Duration::from_secs(180),
+        || async {
+            let mut at = Vec::new();
+            for r in c.all_runs(sweep.id, None).await.ok()? {
+                let run = c.run(r.id).await.ok()?;
+                let cp = run.checkpoint.filter(|_| run.state == RunState::Running)?;
+                at.push((run.id, cp.t_s));
+            }
+            Some(at)
+        },
+        || format!("{}\n{}", server.logs(), doomed.logs()),
+    )
+    .await;
+    doomed.kill9();
+    let rescuer = spawn_worker(dir.path(), &server.address, "rescuer", &[]);
+    wait_for_completion(
+        "the rescuer to finish both runs",
+        c,
+        sweep.id,
+        Duration::from_secs(240),
+        || format!("{}\n{}", server.logs(), rescuer.logs()),
+    )
+    .await;
+    for (run_id, t_s) in &at {
+        let run = c.run(*run_id).await.unwrap();
+        assert_eq!(
+            run.state,
+            RunState::Succeeded,
+            "{:?}\n{}",
+            run.attempts,
+            rescuer.logs()
+        );
+        assert_eq!(run.checkpoint, None, "collected after success");
+        let won = run.attempts.last().unwrap();
+        assert_eq!(
+            (won.worker_name.as_str(), won.outcome),
+            ("rescuer", AttemptOutcome::Succeeded)
+        );
+        let from = won.resumed_from_t_s.expect("the rescuer resumed");
+        assert!(from >= *t_s && from < 3.0, "resumed from {from}, saw {t_s}");
+        assert_eq!(run.attempts[0].outcome, AttemptOutcome::Expired);
+    }
+
+    // The same sweep again, never interrupted.
+    let reference = c
+        .create_sweep(&both_models("reference"), None)
+        .await
+        .unwrap();
+    wait_for_completion(
+        "the uninterrupted reference",
+        c,
+        reference.id,
+        Duration::from_secs(240),
+        || format!("{}\n{}", server.logs(), rescuer.logs()),
+    )
+    .await;
+    let (got, want) = (
+        series_by_cell(c, sweep.id).await,
+        series_by_cell(c, reference.id).await,
+    );
+    assert_eq!(got.len(), 2);
+    for ((cell, a), (_, b)) in got.iter().zip(&want) {
+        assert_eq!(a.len(), 13, "{cell}: every output exactly once");
+        assert_same_series(cell, a, b);
+    }
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_run_given_back_on_sigterm_is_resumed_from_where_it_stopped() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = spawn_server(dir.path(), ServerOptions::default());
+    let c = &server.client;
+    let sweep = c
+        .create_sweep(&small_sweep(1, 1, 3, 20.0, 0.25), None)
+        .await
+        .unwrap();
+    let run_id = c.all_runs(sweep.id, None).await.unwrap()[0].id;
+    let mut leaving = spawn_worker(dir.path(), &server.address, "leaving", &[]);
+    wait_for(
+        "the worker to be part-way through the run",
+        Duration::from_secs(120),
+        || async {
+            let r = c.run(run_id).await.ok()?;
+            (r.state == RunState::Running && r.samples >= 2).then_some(())
+        },
+        || format!("{}\n{}", server.logs(), leaving.logs()),
+    )
+    .await;
+    let status = leaving.terminate();
+    assert!(status.success(), "{}", leaving.logs());
+    let run = c.run(run_id).await.unwrap();
+    assert_eq!(run.state, RunState::Queued);
+    let cp = run.checkpoint.expect("checkpointed on the way out");
+    assert!(cp.outputs >= 2 && cp.t_s > 0.0, "{cp:?}");
+
+    let next = spawn_worker(dir.path(), &server.address, "next", &[]);
+    wait_for_completion(
+        "the next worker to finish the run",
+        c,
+        sweep.id,
+        Duration::from_secs(180),
+        || format!("{}\n{}", server.logs(), next.logs()),
+    )
+    .await;
+    let run = c.run(run_id).await.unwrap();
+    assert_eq!(
+        run.attempts.len(),
+        2,
+        "{:?}\n{}\n{}",
+        run.attempts,
+        server.logs(),
+        next.logs()
+    );
+    assert_eq!(run.attempts[1].resumed_from_t_s, Some(cp.t_s));
+    let ts = c.timeseries(run_id).await.unwrap();
+    let idx: Vec<u32> = ts.samples.iter().map(|s| s.output_index).collect();
+    assert_eq!(idx, (0..81).collect::<Vec<u32>>());
+}
