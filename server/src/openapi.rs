@@ -45,9 +45,63 @@ impl utoipa::Modify for BearerTokens {
     }
 }
 
+/// The problem replies every operation can give besides its own (server/src/error.rs):
+/// 400 for a body that is not JSON or a query parameter the route does not know, 401
+/// and 403 once tokens exist, 404 for an id that names nothing, 422 for a field that
+/// fails validation. Declared once here instead of on each handler.
+struct CommonProblems;
+
+impl utoipa::Modify for CommonProblems {
+    fn modify(&self, doc: &mut utoipa::openapi::OpenApi) {
+        use utoipa::openapi::{Content, Ref, ResponseBuilder};
+        let problem = |what: &str| {
+            ResponseBuilder::new()
+                .description(what)
+                .content(
+                    "application/problem+json",
+                    Content::new(Some(Ref::from_schema_name("Problem"))),
+                )
+                .build()
+        };
+        for (path, item) in doc.paths.paths.iter_mut() {
+            let open = path.ends_with("/openapi.json") || !path.starts_with("/api/");
+            let names_something = path.contains('{');
+            for op in [
+                &mut item.get,
+                &mut item.put,
+                &mut item.post,
+                &mut item.delete,
+                &mut item.patch,
+            ]
+            .into_iter()
+            .flatten()
+            {
+                let takes_input = op.request_body.is_some() || op.parameters.is_some();
+                let mut add = |code: &str, what: &str| {
+                    op.responses
+                        .responses
+                        .entry(code.to_string())
+                        .or_insert_with(|| problem(what).into());
+                };
+                if takes_input {
+                    add("400", "Malformed request (body, header or query)");
+                    add("422", "A field fails validation");
+                }
+                if !open {
+                    add("401", "No token, or an unknown one, while tokens exist");
+                    add("403", "The token's role does not allow this");
+                }
+                if names_something {
+                    add("404", "Nothing with this id");
+                }
+            }
+        }
+    }
+}
+
 #[derive(utoipa::OpenApi)]
 #[openapi(
-    modifiers(&BearerTokens),
+    modifiers(&BearerTokens, &CommonProblems),
     info(
         title = "raftsweep",
         description = "Parameter sweeps of a lipid-domain phase-field solver: sweeps, runs, \
