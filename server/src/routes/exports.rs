@@ -186,7 +186,7 @@ pub(crate) fn csv_response(body: Body, sweep_id: i64, file: &str) -> Response {
 }
 
 /// A body fed by a producer task through a small bounded channel.
-fn channel_body() -> (mpsc::Sender<Result<Bytes, std::io::Error>>, Body) {
+pub(crate) fn channel_body() -> (mpsc::Sender<Result<Bytes, std::io::Error>>, Body) {
     let (tx, rx) = mpsc::channel::<Result<Bytes, std::io::Error>>(4);
     let stream = futures_util::stream::unfold(rx, |mut rx| async move {
         rx.recv().await.map(|item| (item, rx))
@@ -195,7 +195,7 @@ fn channel_body() -> (mpsc::Sender<Result<Bytes, std::io::Error>>, Body) {
 }
 
 /// Why an export stopped early.
-enum ExportError {
+pub(crate) enum ExportError {
     Disconnected,
     Failed(anyhow::Error),
 }
@@ -224,7 +224,7 @@ async fn finish_export(mut w: ChunkWriter, r: Result<(), ExportError>, sweep_id:
 }
 
 /// [`finish_export`] on a blocking thread.
-fn finish_export_blocking(
+pub(crate) fn finish_export_blocking(
     mut w: ChunkWriter,
     r: Result<(), ExportError>,
     sweep_id: i64,
@@ -240,14 +240,14 @@ fn finish_export_blocking(
 }
 
 /// Logs how an export ended; the error when the body must be aborted.
-fn log_export(r: Result<(), ExportError>, sweep_id: i64, file: &str) -> Option<anyhow::Error> {
+fn log_export(r: Result<(), ExportError>, id: i64, file: &str) -> Option<anyhow::Error> {
     match r {
-        Ok(()) => tracing::debug!(sweep_id, file, "export sent"),
+        Ok(()) => tracing::debug!(id, file, "export sent"),
         Err(ExportError::Disconnected) => {
-            tracing::info!(sweep_id, file, "export abandoned by the client")
+            tracing::info!(id, file, "export abandoned by the client")
         }
         Err(ExportError::Failed(e)) => {
-            tracing::error!(sweep_id, file, error = ?e, "export failed");
+            tracing::error!(id, file, error = ?e, "export failed");
             return Some(e);
         }
     }

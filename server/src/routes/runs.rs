@@ -1,8 +1,9 @@
 //! `/runs/{id}`: one run with its attempts and provenance, and its time series (JSON,
 //! or CSV for `Accept: text/csv` / `?format=csv`), readable while it runs.
 
+use super::exports::{ExportError, channel_body, finish_export_blocking};
 use super::from_json;
-use crate::csv_out::{self, CellColumns, TEXT_CSV};
+use crate::csv_out::{self, CellColumns, ChunkWriter, TEXT_CSV};
 use crate::domain::time::rfc3339;
 use crate::error::ApiError;
 use crate::extract::{AppPath, AppQuery};
@@ -144,37 +145,95 @@ pub async fn get_timeseries(
             .and_then(|v| v.to_str().ok())
             .is_some_and(|a| a.contains("text/csv")),
     };
-    let mut tx = state.db.reader.begin().await?;
-    let row = store::runs::get_run(&mut tx, id)
+    let mut conn = state.db.reader.acquire().await?;
+    let row = store::runs::get_run(&mut conn, id)
         .await?
         .ok_or_else(|| ApiError::NotFound(format!("no run {id}")))?;
-    let samples = match row.current_attempt {
-        Some(attempt) => store::samples::list_samples(&mut tx, id, attempt).await?,
-        None => Vec::new(),
+    let format = if csv {
+        let cell: Cell = from_json("cell", &row.cell_json)?;
+        let cell = CellColumns::new(row.cell_key.clone(), &cell);
+        SeriesFormat::Csv(cell.run_prefix(row.sweep_id, id, store::from_db(row.seed)))
+    } else {
+        let attempt = row.current_attempt.map(|a| a.max(0) as u32);
+        let head = serde_json::json!({"run_id": id, "state": row.state, "attempt": attempt});
+        SeriesFormat::Json(head.to_string())
     };
-    tx.commit().await?;
-    if !csv {
-        return Ok(axum::Json(TimeSeries {
-            run_id: id,
-            state: row.state,
-            attempt: row.current_attempt.map(|a| a.max(0) as u32),
-            samples,
-        })
-        .into_response());
-    }
-    let cell: Cell = from_json("cell", &row.cell_json)?;
-    let cell = CellColumns::new(row.cell_key.clone(), &cell);
-    let prefix = cell.run_prefix(row.sweep_id, id, store::from_db(row.seed));
-    let mut buf = Vec::with_capacity(256 * (samples.len() + 1));
-    csv_out::push_header(&mut buf, &columns::timeseries_header());
-    for rec in &samples {
-        buf.extend_from_slice(&prefix);
-        csv_out::push_int(&mut buf, rec.output_index);
-        csv_out::push_sample(&mut buf, &rec.sample);
-        csv_out::end_row(&mut buf);
-    }
-    let mut resp = buf.into_response();
+    // Streamed from the reader connection as the sweep exports are: memory stays flat
+    // however long the series (a whole reply in memory was 221 MiB at 600k samples).
+    let (tx, body) = channel_body();
+    let rt = tokio::runtime::Handle::current();
+    let attempt = row.current_attempt;
+    tokio::task::spawn_blocking(move || {
+        let mut w = ChunkWriter::new(tx);
+        let r = rt
+            .block_on(conn.lock_handle())
+            .map_err(ExportError::from)
+            .and_then(|mut handle| write_series(&mut handle, id, attempt, &format, &mut w));
+        finish_export_blocking(w, r, id, "run timeseries");
+    });
+    let mut resp = body.into_response();
+    let content_type = if csv { TEXT_CSV } else { "application/json" };
     resp.headers_mut()
-        .insert(header::CONTENT_TYPE, HeaderValue::from_static(TEXT_CSV));
+        .insert(header::CONTENT_TYPE, HeaderValue::from_static(content_type));
     Ok(resp)
+}
+
+/// How [`write_series`] formats the samples: CSV rows behind the run's columns, or the
+/// JSON of [`TimeSeries`] whose other fields are given (an object without its end).
+enum SeriesFormat {
+    Csv(Vec<u8>),
+    Json(String),
+}
+
+/// Writes the series of `attempt` (none: no samples) into `w`, on a blocking thread.
+fn write_series(
+    handle: &mut sqlx::sqlite::LockedSqliteHandle<'_>,
+    run_id: i64,
+    attempt: Option<i64>,
+    format: &SeriesFormat,
+    w: &mut ChunkWriter,
+) -> Result<(), ExportError> {
+    match format {
+        SeriesFormat::Csv(_) => csv_out::push_header(&mut w.buf, &columns::timeseries_header()),
+        SeriesFormat::Json(head) => {
+            // `{"run_id":…,"attempt":…,"state":…}` opened up for the samples.
+            w.buf.extend_from_slice(&head.as_bytes()[..head.len() - 1]);
+            w.buf.extend_from_slice(b",\"samples\":[");
+        }
+    }
+    let mut stopped: Option<ExportError> = None;
+    if let Some(attempt) = attempt {
+        let mut first = true;
+        store::samples::scan_run_samples(handle, run_id, attempt, |rec| {
+            match format {
+                SeriesFormat::Csv(prefix) => {
+                    w.buf.extend_from_slice(prefix);
+                    csv_out::push_int(&mut w.buf, rec.output_index);
+                    csv_out::push_sample(&mut w.buf, &rec.sample);
+                    csv_out::end_row(&mut w.buf);
+                }
+                SeriesFormat::Json(_) => {
+                    if !first {
+                        w.buf.push(b',');
+                    }
+                    if let Err(e) = serde_json::to_writer(&mut w.buf, rec) {
+                        stopped = Some(ExportError::Failed(e.into()));
+                        return false;
+                    }
+                }
+            }
+            first = false;
+            match w.maybe_flush_blocking() {
+                Ok(()) => true,
+                Err(e) => {
+                    stopped = Some(e.into());
+                    false
+                }
+            }
+        })?;
+    }
+    if let SeriesFormat::Json(_) = format {
+        w.buf.extend_from_slice(b"]}");
+    }
+    stopped.map_or(Ok(()), Err)
 }

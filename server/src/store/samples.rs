@@ -164,34 +164,35 @@ pub async fn last_sample_wall_s(
     .await
 }
 
-/// A sample with its output index.
-struct RecordRow(SampleRecord);
+/// The samples of one attempt of a run, by output index (`?1` run, `?2` attempt).
+const RUN_SAMPLES_SQL: &CStr = nul_terminated(concat!(
+    "SELECT s.output_index, ",
+    sample_columns!(),
+    " FROM samples s WHERE s.run_id = ?1 AND s.attempt = ?2 ORDER BY s.output_index\0"
+));
 
-impl<'r> FromRow<'r, SqliteRow> for RecordRow {
-    fn from_row(row: &'r SqliteRow) -> sqlx::Result<Self> {
-        Ok(Self(SampleRecord {
-            output_index: small(row.try_get(0)?),
-            sample: sample_at(row, 1)?,
-        }))
-    }
-}
-
-/// The samples of one attempt of a run, by output index.
-pub async fn list_samples(
-    conn: &mut SqliteConnection,
+/// Calls `f` with each sample of one attempt of a run, by output index, until it
+/// returns `false`. A bulk scan on the locked handle ([`super::raw`]): call from a
+/// blocking thread.
+pub fn scan_run_samples(
+    handle: &mut LockedSqliteHandle<'_>,
     run_id: i64,
     attempt: i64,
-) -> sqlx::Result<Vec<SampleRecord>> {
-    let rows: Vec<RecordRow> = sqlx::query_as(concat!(
-        "SELECT s.output_index, ",
-        sample_columns!(),
-        " FROM samples s WHERE s.run_id = ?1 AND s.attempt = ?2 ORDER BY s.output_index"
-    ))
-    .bind(run_id)
-    .bind(attempt)
-    .fetch_all(conn)
-    .await?;
-    Ok(rows.into_iter().map(|r| r.0).collect())
+    mut f: impl FnMut(&SampleRecord) -> bool,
+) -> sqlx::Result<()> {
+    let mut q = RawQuery::prepare(handle, RUN_SAMPLES_SQL)?;
+    q.bind_i64(1, run_id)?;
+    q.bind_i64(2, attempt)?;
+    while let Some(row) = q.next_row()? {
+        let rec = SampleRecord {
+            output_index: small(row.i64(0)),
+            sample: raw_sample(&row, 1),
+        };
+        if !f(&rec) {
+            break;
+        }
+    }
+    Ok(())
 }
 
 /// One row of `timeseries.csv` before formatting.
