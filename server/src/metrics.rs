@@ -19,6 +19,10 @@ pub struct Metrics {
     pub checkpoints_stored: AtomicU64,
     /// Attempts that started from a checkpoint instead of t = 0.
     pub resumes: AtomicU64,
+    /// Claims that got a run, and the time they long-polled for it (µs, summed).
+    pub claim_wait_us: AtomicU64,
+    /// Claims that ended without a run (the poll ran out).
+    pub claims_empty: AtomicU64,
     /// HTTP replies by status class 1xx … 5xx (index 0 … 4).
     pub http_requests: [AtomicU64; 5],
 }
@@ -27,9 +31,23 @@ pub struct Metrics {
 #[derive(Clone, Debug, Default)]
 pub struct Gauges {
     pub runs_by_state: Vec<(RunState, u64)>,
-    /// Workers heard from within three lease lengths.
+    /// Per sweep with work left (active or paused): queued, running and retry_wait runs.
+    pub sweep_runs: Vec<SweepRuns>,
+    /// Workers heard from within three lease lengths, and within the last minute.
     pub workers: u64,
+    pub workers_last_minute: u64,
     pub sweeps: u64,
+    /// Age of the longest-waiting claimable run (s; 0 with none).
+    pub oldest_claimable_s: f64,
+}
+
+/// The unfinished runs of one sweep (`Gauges::sweep_runs`).
+#[derive(Clone, Debug, Default)]
+pub struct SweepRuns {
+    pub sweep_id: i64,
+    pub queued: u64,
+    pub running: u64,
+    pub retry_wait: u64,
 }
 
 impl Metrics {
@@ -121,6 +139,66 @@ impl Metrics {
         );
         let _ = writeln!(out, "# TYPE raftsweep_workers gauge");
         let _ = writeln!(out, "raftsweep_workers {}", g.workers);
+        let _ = writeln!(
+            out,
+            "# HELP raftsweep_workers_last_minute Workers heard from within the last 60 s."
+        );
+        let _ = writeln!(out, "# TYPE raftsweep_workers_last_minute gauge");
+        let _ = writeln!(
+            out,
+            "raftsweep_workers_last_minute {}",
+            g.workers_last_minute
+        );
+        let _ = writeln!(
+            out,
+            "# HELP raftsweep_sweep_runs Unfinished runs per sweep with work left (active or paused)."
+        );
+        let _ = writeln!(out, "# TYPE raftsweep_sweep_runs gauge");
+        for s in &g.sweep_runs {
+            for (state, n) in [
+                ("queued", s.queued),
+                ("running", s.running),
+                ("retry_wait", s.retry_wait),
+            ] {
+                let _ = writeln!(
+                    out,
+                    "raftsweep_sweep_runs{{sweep=\"{}\",state=\"{state}\"}} {n}",
+                    s.sweep_id
+                );
+            }
+        }
+        let _ = writeln!(
+            out,
+            "# HELP raftsweep_oldest_claimable_run_seconds How long the longest-waiting claimable run has waited."
+        );
+        let _ = writeln!(out, "# TYPE raftsweep_oldest_claimable_run_seconds gauge");
+        let _ = writeln!(
+            out,
+            "raftsweep_oldest_claimable_run_seconds {:.3}",
+            g.oldest_claimable_s
+        );
+        let claims = load(&self.claims);
+        let _ = writeln!(
+            out,
+            "# HELP raftsweep_claim_wait_seconds Time a claim long-polled before it got a run."
+        );
+        let _ = writeln!(out, "# TYPE raftsweep_claim_wait_seconds summary");
+        let _ = writeln!(
+            out,
+            "raftsweep_claim_wait_seconds_sum {:.6}",
+            load(&self.claim_wait_us) as f64 * 1e-6
+        );
+        let _ = writeln!(out, "raftsweep_claim_wait_seconds_count {claims}");
+        let _ = writeln!(
+            out,
+            "# HELP raftsweep_claims_empty_total Claims whose long-poll ended without a run."
+        );
+        let _ = writeln!(out, "# TYPE raftsweep_claims_empty_total counter");
+        let _ = writeln!(
+            out,
+            "raftsweep_claims_empty_total {}",
+            load(&self.claims_empty)
+        );
         let _ = writeln!(out, "# HELP raftsweep_sweeps Sweeps stored.");
         let _ = writeln!(out, "# TYPE raftsweep_sweeps gauge");
         let _ = writeln!(out, "raftsweep_sweeps {}", g.sweeps);
@@ -142,7 +220,16 @@ mod tests {
             runs_by_state: vec![(RunState::Queued, 5)],
             workers: 1,
             sweeps: 1,
+            sweep_runs: vec![SweepRuns {
+                sweep_id: 4,
+                queued: 3,
+                running: 1,
+                retry_wait: 0,
+            }],
+            ..Gauges::default()
         });
+        assert!(text.contains("raftsweep_sweep_runs{sweep=\"4\",state=\"queued\"} 3\n"));
+        assert!(text.contains("raftsweep_claim_wait_seconds_count 2\n"));
         assert!(text.contains("raftsweep_claims_total 2\n"));
         assert!(text.contains("raftsweep_http_requests_total{class=\"2xx\"} 1\n"));
         assert!(text.contains("raftsweep_http_requests_total{class=\"4xx\"} 1\n"));

@@ -77,7 +77,15 @@ pub async fn metrics(State(state): State<AppState>) -> Result<Response, ApiError
     gauges.workers = store::workers::count_workers_seen_since(&mut conn, seen_since)
         .await?
         .max(0) as u64;
+    gauges.workers_last_minute =
+        store::workers::count_workers_seen_since(&mut conn, now_ms() - 60_000)
+            .await?
+            .max(0) as u64;
     gauges.sweeps = store::sweeps::count_sweeps(&mut conn).await?.max(0) as u64;
+    gauges.sweep_runs = store::runs::unfinished_runs_by_sweep(&mut conn).await?;
+    gauges.oldest_claimable_s = store::runs::oldest_claimable_ms(&mut conn, now_ms())
+        .await?
+        .map_or(0.0, |ms| ms.max(0) as f64 / 1000.0);
     drop(conn);
     let mut resp = state.metrics.render(&gauges).into_response();
     resp.headers_mut().insert(

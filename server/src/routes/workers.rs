@@ -183,16 +183,23 @@ pub async fn claim(
             )));
         }
     }
+    let polling = Instant::now();
     loop {
         // Listen before looking, so a wake-up between the look and the wait is not lost.
         let notified = state.claimable.notified();
         tokio::pin!(notified);
         notified.as_mut().enable();
         if let Some(lease) = try_claim(&state, worker_id).await? {
+            let waited = polling.elapsed().as_micros();
+            Metrics::inc(
+                &state.metrics.claim_wait_us,
+                waited.try_into().unwrap_or(u64::MAX),
+            );
             return Ok(axum::Json(lease).into_response());
         }
         let now = Instant::now();
         if now >= deadline || state.shutdown.is_cancelled() {
+            Metrics::inc(&state.metrics.claims_empty, 1);
             return Ok(StatusCode::NO_CONTENT.into_response());
         }
         tokio::select! {

@@ -139,6 +139,51 @@ pub async fn claim_next_run(
     .await
 }
 
+/// Queued, running and retry_wait runs of each sweep that has work left (active or
+/// paused), by sweep id; at most 1,000 sweeps (the oldest), so a scrape stays bounded.
+pub async fn unfinished_runs_by_sweep(
+    conn: &mut SqliteConnection,
+) -> sqlx::Result<Vec<crate::metrics::SweepRuns>> {
+    let rows: Vec<(i64, i64, i64, i64)> = sqlx::query_as(
+        "SELECT r.sweep_id,
+                SUM(r.state = 'queued'), SUM(r.state = 'running'), SUM(r.state = 'retry_wait')
+         FROM runs r JOIN sweeps s ON s.id = r.sweep_id
+         WHERE s.state IN ('active', 'paused')
+           AND r.state IN ('queued', 'running', 'retry_wait')
+         GROUP BY r.sweep_id ORDER BY r.sweep_id LIMIT 1000",
+    )
+    .fetch_all(conn)
+    .await?;
+    Ok(rows
+        .into_iter()
+        .map(|(sweep_id, q, r, w)| crate::metrics::SweepRuns {
+            sweep_id,
+            queued: q.max(0) as u64,
+            running: r.max(0) as u64,
+            retry_wait: w.max(0) as u64,
+        })
+        .collect())
+}
+
+/// How long (ms) the longest-waiting claimable run of an active sweep has been
+/// claimable: since it was created, or since its backoff ended (a requeued run counts
+/// from its creation, so this is an upper bound for it).
+pub async fn oldest_claimable_ms(
+    conn: &mut SqliteConnection,
+    now_ms: i64,
+) -> sqlx::Result<Option<i64>> {
+    sqlx::query_scalar(
+        "SELECT ?1 - MIN(CASE WHEN r.state = 'retry_wait' THEN r.not_before_ms
+                              ELSE r.created_at_ms END)
+         FROM runs r JOIN sweeps s ON s.id = r.sweep_id
+         WHERE s.state = 'active'
+           AND (r.state = 'queued' OR (r.state = 'retry_wait' AND r.not_before_ms <= ?1))",
+    )
+    .bind(now_ms)
+    .fetch_one(conn)
+    .await
+}
+
 /// The progress of a run that resumes from a checkpoint at `t_s`.
 pub async fn set_progress_from(conn: &mut SqliteConnection, id: i64, t_s: f64) -> sqlx::Result<()> {
     sqlx::query("UPDATE runs SET t_s = ?2 WHERE id = ?1")

@@ -9,6 +9,7 @@ async fn health_readiness_metrics_and_openapi_answer() {
     assert_eq!(app.client.ready().await.unwrap().status, "ready");
 
     app.create(&one_run_spec()).await;
+    let second = app.create(&spec(1)).await;
     let worker = app.register("w").await;
     let lease = app.claim(worker).await.unwrap();
     app.heartbeat(&lease, 0.1).await.unwrap();
@@ -30,16 +31,34 @@ async fn health_readiness_metrics_and_openapi_answer() {
         .text()
         .await
         .unwrap();
+    let second_queued = format!(
+        "raftsweep_sweep_runs{{sweep=\"{}\",state=\"queued\"}} 2",
+        second.id
+    );
     for line in [
         "raftsweep_claims_total 1",
         "raftsweep_heartbeats_total 1",
         "raftsweep_stale_lease_rejections_total 1",
         "raftsweep_runs{state=\"running\"} 1",
         "raftsweep_workers 1",
+        "raftsweep_workers_last_minute 1",
+        // What an autoscaler reads: the first sweep's run is running, the second's two
+        // are queued.
+        "raftsweep_sweep_runs{sweep=\"1\",state=\"running\"} 1",
+        "raftsweep_sweep_runs{sweep=\"1\",state=\"queued\"} 0",
+        second_queued.as_str(),
+        "raftsweep_claim_wait_seconds_count 1",
+        "raftsweep_claims_empty_total 0",
     ] {
         assert!(text.lines().any(|l| l == line), "{line} not in\n{text}");
     }
     assert!(text.contains("raftsweep_http_requests_total{class=\"4xx\"}"));
+    let oldest: f64 = text
+        .lines()
+        .find_map(|l| l.strip_prefix("raftsweep_oldest_claimable_run_seconds "))
+        .and_then(|v| v.parse().ok())
+        .expect("the oldest claimable run's age");
+    assert!((0.0..60.0).contains(&oldest), "{oldest}");
 
     let (status, doc) = app.get_json("/openapi.json").await;
     assert_eq!(status, 200);
