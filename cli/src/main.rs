@@ -4,6 +4,7 @@
 mod commands;
 mod error;
 mod format;
+mod slurm;
 
 use clap::{Parser, Subcommand, ValueEnum};
 use commands::{Action, Ctx};
@@ -34,6 +35,11 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Run raftsweep on a Slurm cluster: write and submit an sbatch script.
+    Slurm {
+        #[command(subcommand)]
+        job: SlurmJob,
+    },
     /// Submit a sweep specification (a JSON file), exactly as written.
     Submit {
         /// The sweep specification.
@@ -182,6 +188,145 @@ enum What {
     Stats,
 }
 
+#[derive(Subcommand, Debug)]
+enum SlurmJob {
+    /// Workers for the server at --server (reachable from the compute nodes), with the
+    /// workers' token from --token-file (readable by you only).
+    Workers {
+        #[command(flatten)]
+        alloc: AllocArgs,
+        /// Where to write the script [default: raftsweep-workers.sbatch].
+        #[arg(long)]
+        script: Option<PathBuf>,
+    },
+    /// The whole service in one job: the server on the first node with its database
+    /// and tokens in --dir (on a shared file system), the SPECs submitted, workers on
+    /// every node; the server's URL goes to DIR/server-url.
+    All {
+        /// Sweep specifications to submit.
+        #[arg(required = true)]
+        specs: Vec<PathBuf>,
+        /// Directory for the database, tokens, logs and server-url.
+        #[arg(long)]
+        dir: PathBuf,
+        /// Port of the server on the first node.
+        #[arg(long, default_value_t = 8080)]
+        port: u16,
+        #[command(flatten)]
+        alloc: AllocArgs,
+        /// Where to write the script [default: DIR/raftsweep-all.sbatch].
+        #[arg(long)]
+        script: Option<PathBuf>,
+    },
+}
+
+/// What a Slurm job asks for, and how its workers run.
+#[derive(clap::Args, Debug)]
+struct AllocArgs {
+    #[arg(long, default_value_t = 1)]
+    nodes: u32,
+    /// Workers (tasks) per node: one run each.
+    #[arg(long, default_value_t = 1)]
+    workers_per_node: u32,
+    /// CPUs (solver threads) per worker.
+    #[arg(long, default_value_t = 1)]
+    cpus_per_worker: u32,
+    #[arg(long)]
+    partition: Option<String>,
+    #[arg(long)]
+    account: Option<String>,
+    /// Time limit as sbatch takes it (04:00:00, 1-12:00:00) [default: the partition's].
+    #[arg(long)]
+    time: Option<String>,
+    /// Seconds before the time limit at which workers checkpoint and release their runs.
+    #[arg(long, default_value_t = 120)]
+    signal_before_s: u32,
+    /// Seconds of wall time between checkpoints of a run.
+    #[arg(long, default_value_t = 300.0)]
+    checkpoint_every_s: f64,
+    /// Workers leave once no run has come for this many seconds (0: at the time limit).
+    #[arg(long, default_value_t = 300.0)]
+    exit_when_idle_s: f64,
+    /// Print the script instead of submitting it.
+    #[arg(long)]
+    dry_run: bool,
+    /// Have Slurm check the script (sbatch --test-only) instead of submitting it.
+    #[arg(long, conflicts_with = "dry_run")]
+    test_only: bool,
+}
+
+impl AllocArgs {
+    fn allocation(&self, job_name: &str) -> slurm::Allocation {
+        slurm::Allocation {
+            nodes: self.nodes,
+            workers_per_node: self.workers_per_node,
+            cpus_per_worker: self.cpus_per_worker,
+            partition: self.partition.clone(),
+            account: self.account.clone(),
+            time: self.time.clone(),
+            signal_before_s: self.signal_before_s,
+            checkpoint_every_s: self.checkpoint_every_s,
+            exit_when_idle_s: self.exit_when_idle_s,
+            job_name: job_name.to_string(),
+        }
+    }
+
+    fn how(&self) -> slurm::Handover {
+        if self.dry_run {
+            slurm::Handover::DryRun
+        } else if self.test_only {
+            slurm::Handover::TestOnly
+        } else {
+            slurm::Handover::Sbatch
+        }
+    }
+}
+
+/// `raftsweep slurm …`: needs no server connection.
+fn slurm_job(cli: &Cli, job: &SlurmJob) -> Result<String, CliError> {
+    match job {
+        SlurmJob::Workers { alloc, script } => {
+            if cli.token.is_some() {
+                return Err(CliError::usage(
+                    "give the workers' token with --token-file (the script names the file, never the secret)",
+                ));
+            }
+            let text = slurm::workers_script(&slurm::WorkersJob {
+                server: cli.server.clone(),
+                token_file: cli.token_file.clone(),
+                alloc: alloc.allocation("raftsweep-workers"),
+            })?;
+            let path = script
+                .clone()
+                .unwrap_or_else(|| PathBuf::from("raftsweep-workers.sbatch"));
+            slurm::submit(&text, &path, alloc.how())
+        }
+        SlurmJob::All {
+            specs,
+            dir,
+            port,
+            alloc,
+            script,
+        } => {
+            let text = slurm::all_script(&slurm::AllJob {
+                specs: specs.clone(),
+                dir: dir.clone(),
+                port: *port,
+                alloc: alloc.allocation("raftsweep"),
+            })?;
+            if alloc.how() != slurm::Handover::DryRun {
+                std::fs::create_dir_all(dir).map_err(|e| {
+                    CliError::usage(format!("cannot create {}: {e}", dir.display()))
+                })?;
+            }
+            let path = script
+                .clone()
+                .unwrap_or_else(|| dir.join("raftsweep-all.sbatch"));
+            slurm::submit(&text, &path, alloc.how())
+        }
+    }
+}
+
 impl From<What> for Download {
     fn from(w: What) -> Self {
         match w {
@@ -223,6 +368,11 @@ fn main() -> ExitCode {
 }
 
 async fn dispatch(cli: Cli) -> Result<(), CliError> {
+    if let Command::Slurm { job } = &cli.command {
+        let text = slurm_job(&cli, job)?;
+        println!("{}", text.trim_end());
+        return Ok(());
+    }
     let token = raftsweep_api::token::resolve(cli.token.clone(), cli.token_file.as_deref())
         .map_err(CliError::usage)?;
     let ctx = Ctx::new(&cli.server, token.as_deref())?;
@@ -289,5 +439,6 @@ async fn dispatch(cli: Cli) -> Result<(), CliError> {
         Command::Envelope { id, metric, cell } => {
             commands::envelope(&ctx, id, &metric, cell.as_deref(), &mut out).await
         }
+        Command::Slurm { .. } => Ok(()),
     }
 }

@@ -61,6 +61,10 @@ pub struct WorkerConfig {
     /// Wall time between checkpoints of a run, in s (`None`: no checkpoints). A run also
     /// checkpoints when it is given back (shutdown, pause).
     pub checkpoint_every_s: Option<f64>,
+    /// Stop once no run has come for this long, in s (`None`: serve until shut down):
+    /// a batch job's workers end when the queue is empty instead of holding the
+    /// allocation.
+    pub exit_when_idle_s: Option<f64>,
 }
 
 impl WorkerConfig {
@@ -74,6 +78,7 @@ impl WorkerConfig {
             poll_wait_s: 20.0,
             token: None,
             checkpoint_every_s: Some(DEFAULT_CHECKPOINT_EVERY_S),
+            exit_when_idle_s: None,
         }
     }
 }
@@ -243,7 +248,8 @@ pub async fn run_until_stopped(
     Ok(())
 }
 
-/// One slot: execute runs one after another until shutdown.
+/// One slot: execute runs one after another until shutdown (or, with
+/// `exit_when_idle_s`, until no run has come for that long).
 async fn slot_loop(
     client: &Client,
     worker: &Registered,
@@ -254,11 +260,22 @@ async fn slot_loop(
     // long-poll, or poll_wait_s = 0) waits out the rest so idle slots do not spin.
     const MIN_IDLE_CYCLE: Duration = Duration::from_millis(250);
     let mut backoff = Backoff::standard();
+    let mut busy_at = tokio::time::Instant::now();
+    let idle_limit = cfg.exit_when_idle_s.map(|s| seconds_or(s, 0.0));
     while !shutdown.is_cancelled() {
         let started = tokio::time::Instant::now();
         match try_execute_run(client, worker, cfg, shutdown).await {
             Ok(Outcome::Idle) => {
                 backoff.reset();
+                if let Some(limit) = idle_limit
+                    && busy_at.elapsed() >= limit
+                {
+                    info!(
+                        idle_s = limit.as_secs_f64(),
+                        "no run came: stopping this slot"
+                    );
+                    return;
+                }
                 let rest = MIN_IDLE_CYCLE.saturating_sub(started.elapsed());
                 if !rest.is_zero() {
                     tokio::select! {
@@ -269,9 +286,21 @@ async fn slot_loop(
             }
             Ok(outcome) => {
                 backoff.reset();
+                busy_at = tokio::time::Instant::now();
                 debug!(?outcome, "run finished");
             }
             Err(e) => {
+                // An unreachable server counts as idle too: a batch job's workers must
+                // not outlive the server they were started for.
+                if let Some(limit) = idle_limit
+                    && busy_at.elapsed() >= limit
+                {
+                    warn!(
+                        error = format!("{e:#}"),
+                        "no run for the idle limit and the server fails: stopping this slot"
+                    );
+                    return;
+                }
                 let delay = backoff.next_delay();
                 warn!(
                     error = format!("{e:#}"),

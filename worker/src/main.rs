@@ -43,6 +43,10 @@ struct Args {
     #[arg(long, env = "RAFTSWEEP_CHECKPOINT_EVERY_S", value_parser = parse_wait_s,
           default_value_t = raftsweep_worker::DEFAULT_CHECKPOINT_EVERY_S)]
     checkpoint_every_s: f64,
+    /// Exit 0 once no run has come for this many seconds (a batch job's workers end
+    /// with the queue) [default: serve until stopped].
+    #[arg(long, env = "RAFTSWEEP_EXIT_WHEN_IDLE_S", value_parser = parse_wait_s)]
+    exit_when_idle_s: Option<f64>,
 }
 
 fn parse_wait_s(s: &str) -> Result<f64, String> {
@@ -84,6 +88,7 @@ fn main() -> ExitCode {
         poll_wait_s: args.poll_wait_s,
         token,
         checkpoint_every_s: (args.checkpoint_every_s > 0.0).then_some(args.checkpoint_every_s),
+        exit_when_idle_s: args.exit_when_idle_s,
     };
     let runtime = match tokio::runtime::Builder::new_multi_thread()
         .enable_all()
