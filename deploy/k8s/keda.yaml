@@ -18,7 +18,5 @@ spec:
     - type: prometheus
       metadata:
         serverAddress: http://prometheus-server.monitoring:9090
-        query: >-
-          sum(raftsweep_runs{state="queued"}) + sum(raftsweep_runs{state="running"})
-          + sum(raftsweep_runs{state="retry_wait"})
+        query: sum(raftsweep_runs{state=~"queued|running|retry_wait"})
         threshold: "1"
