@@ -125,7 +125,7 @@ async fn the_kubernetes_manifests_and_the_compose_file_match_the_binaries_and_ro
                 }
                 if command.first().map(String::as_str) == Some("raftsweep-worker") {
                     // A worker stops between time steps, uploads a checkpoint and releases
-                    // its run: seconds at level 5 (a step and a 10 MB upload).
+                    // its run: seconds at level 5 (a step and a ~6 MB upload).
                     assert!(grace >= 60, "{context}: {grace} s to release a run");
                     let memory = c["resources"]["requests"]["memory"]
                         .as_str()

@@ -38,7 +38,7 @@ use tokio_util::sync::CancellationToken;
 use tracing::{Instrument, debug, error, info, info_span, warn};
 
 /// Checkpoint interval of [`WorkerConfig::new`]: a lost lease costs at most about this
-/// much compute, and a level-5 checkpoint (about 10 MB) every 5 minutes is negligible
+/// much compute, and a level-5 checkpoint (about 6 MB) every 5 minutes is negligible
 /// traffic.
 pub const DEFAULT_CHECKPOINT_EVERY_S: f64 = 300.0;
 

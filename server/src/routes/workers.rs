@@ -39,8 +39,9 @@ use tokio::time::Instant;
 /// Largest sample batch accepted.
 pub const SAMPLES_BODY_LIMIT: usize = 16 * 1024 * 1024;
 
-/// Largest checkpoint accepted: level 5 with flow writes about 10 MB, level 6 about four
-/// times that (docs/service.md, section "Checkpoints").
+/// Largest checkpoint accepted: level 4 with flow writes 1.4 MB, about four times more per
+/// level (level 6 about 23 MB), so this leaves room beyond level 7 (docs/service.md,
+/// "Checkpoints").
 pub const CHECKPOINT_BODY_LIMIT: usize = 256 * 1024 * 1024;
 
 /// Longest worker name, host name (a DNS name has at most 253 characters) and version
