@@ -18,6 +18,7 @@
 use crate::config::RunConfig;
 use crate::model::ch::{ChModelCheckpoint, ChState};
 use crate::model::flow::FlowCheckpoint;
+use crate::run::{FlowChecks, StepCounts};
 use serde::{Deserialize, Serialize};
 
 const MAGIC: &[u8; 4] = b"RSCP";
@@ -36,8 +37,8 @@ pub struct Checkpoint {
     pub(crate) next_stop: usize,
     pub(crate) outputs_written: usize,
     pub(crate) dt: f64,
-    pub(crate) steps: StepCountsData,
-    pub(crate) flow_checks: [f64; 4],
+    pub(crate) steps: StepCounts,
+    pub(crate) flow_checks: FlowChecks,
     pub(crate) initial_draws: usize,
     pub(crate) initial_area_fraction: f64,
     /// Wall time spent up to the checkpoint: the resumed run's `wall_s` and its
@@ -46,17 +47,6 @@ pub struct Checkpoint {
     pub(crate) state: ChState,
     pub(crate) model: ChModelCheckpoint,
     pub(crate) flow: Option<FlowCheckpoint>,
-}
-
-/// The step counters of a run (`run::StepCounts`), as stored.
-#[derive(Clone, Copy, Debug, Serialize, Deserialize)]
-pub(crate) struct StepCountsData {
-    pub accepted: u64,
-    pub rejected: u64,
-    pub failed: u64,
-    pub last_dt: f64,
-    pub dt_min: f64,
-    pub dt_max: f64,
 }
 
 /// Why a checkpoint cannot be used.

@@ -6,7 +6,7 @@
 //! loop reports through [`RunObserver`], so the CLI writes files and a progress bar,
 //! and a service worker can stream samples and cancel between steps.
 
-use crate::checkpoint::{Checkpoint, CheckpointError, StepCountsData};
+use crate::checkpoint::{Checkpoint, CheckpointError};
 use crate::config::{Derived, FieldError, InitialCondition, Model, RunConfig};
 use crate::cut::CutMesh;
 use crate::discretization::SurfaceP1;
@@ -265,9 +265,9 @@ enum FlowOutcome {
 }
 
 /// Accepted, rejected and failed steps, and the step sizes taken.
-#[derive(Clone, Copy, Debug)]
-struct StepCounts {
-    accepted: u64,
+#[derive(Clone, Copy, Debug, Serialize, serde::Deserialize)]
+pub(crate) struct StepCounts {
+    pub(crate) accepted: u64,
     rejected: u64,
     failed: u64,
     last_dt: f64,
@@ -287,28 +287,6 @@ impl StepCounts {
         }
     }
 
-    fn stored(&self) -> StepCountsData {
-        StepCountsData {
-            accepted: self.accepted,
-            rejected: self.rejected,
-            failed: self.failed,
-            last_dt: self.last_dt,
-            dt_min: self.dt_min,
-            dt_max: self.dt_max,
-        }
-    }
-
-    fn from_stored(d: StepCountsData) -> Self {
-        Self {
-            accepted: d.accepted,
-            rejected: d.rejected,
-            failed: d.failed,
-            last_dt: d.last_dt,
-            dt_min: d.dt_min,
-            dt_max: d.dt_max,
-        }
-    }
-
     fn record_accepted(&mut self, tau: f64) {
         self.accepted += 1;
         self.last_dt = tau;
@@ -318,8 +296,8 @@ impl StepCounts {
 }
 
 /// The largest value of each flow check over the solves of a run.
-#[derive(Clone, Copy, Debug, Default)]
-struct FlowChecks {
+#[derive(Clone, Copy, Debug, Default, Serialize, serde::Deserialize)]
+pub(crate) struct FlowChecks {
     rotation_moment: f64,
     relative_residual: f64,
     normal_velocity_l2: f64,
@@ -327,24 +305,6 @@ struct FlowChecks {
 }
 
 impl FlowChecks {
-    fn stored(&self) -> [f64; 4] {
-        [
-            self.rotation_moment,
-            self.relative_residual,
-            self.normal_velocity_l2,
-            self.divergence_l2,
-        ]
-    }
-
-    fn from_stored([a, b, c, d]: [f64; 4]) -> Self {
-        Self {
-            rotation_moment: a,
-            relative_residual: b,
-            normal_velocity_l2: c,
-            divergence_l2: d,
-        }
-    }
-
     fn record(&mut self, d: &FlowDiagnostics, stats: &SolveStats) {
         let rotation = d
             .rotation_moments
@@ -508,8 +468,8 @@ impl<'a> Simulation<'a> {
         }
         self.state = cp.state;
         self.dt = cp.dt;
-        self.steps = StepCounts::from_stored(cp.steps);
-        self.flow_checks = FlowChecks::from_stored(cp.flow_checks);
+        self.steps = cp.steps;
+        self.flow_checks = cp.flow_checks;
         self.initial_draws = cp.initial_draws;
         self.initial_area_fraction = cp.initial_area_fraction;
         self.outputs_written = cp.outputs_written;
@@ -534,8 +494,8 @@ impl<'a> Simulation<'a> {
             next_stop: self.next_stop,
             outputs_written: self.outputs_written,
             dt: self.dt,
-            steps: self.steps.stored(),
-            flow_checks: self.flow_checks.stored(),
+            steps: self.steps,
+            flow_checks: self.flow_checks,
             initial_draws: self.initial_draws,
             initial_area_fraction: self.initial_area_fraction,
             wall_s: self.start.elapsed().as_secs_f64(),
@@ -1125,19 +1085,8 @@ mod tests {
             out.samples
         };
         let (a, b) = (run_with(1), run_with(2));
-        assert_eq!(a.len(), b.len());
+        assert_same_series(&a, &b);
         for (x, y) in a.iter().zip(&b) {
-            for (k, (u, v)) in x.values().iter().zip(y.values()).enumerate() {
-                if Sample::COLUMNS[k] == "wall_s" {
-                    continue;
-                }
-                assert!(
-                    u.to_bits() == v.to_bits(),
-                    "{} at t = {}: {u} vs {v}",
-                    Sample::COLUMNS[k],
-                    x.t_s
-                );
-            }
             assert_eq!(
                 (x.step, x.domains_lo, x.domains_ld, x.stokes_solves),
                 (y.step, y.domains_lo, y.domains_ld, y.stokes_solves)

@@ -43,16 +43,7 @@ async fn a_sweep_survives_worker_kills_and_server_restarts_with_every_output_onc
     let listen = format!("127.0.0.1:{}", free_port());
     let opts = || ServerOptions {
         listen: listen.clone(),
-        extra: &[
-            "--lease-ttl-s",
-            "6",
-            "--heartbeat-every-s",
-            "0.5",
-            "--retry-backoff-s",
-            "0.2",
-            "--reaper-every-s",
-            "0.2",
-        ],
+        extra: &FAST_LEASES,
         ..Default::default()
     };
     let mut server = spawn_server(dir.path(), opts());
@@ -124,26 +115,13 @@ async fn a_sweep_survives_worker_kills_and_server_restarts_with_every_output_onc
     for r in c.all_runs(sweep.id, None).await.unwrap() {
         let run = c.run(r.id).await.unwrap();
         assert_eq!(run.state, RunState::Succeeded);
-        let successes = run
-            .attempts
-            .iter()
-            .filter(|a| a.outcome == AttemptOutcome::Succeeded)
-            .count();
+        let successes = count_attempts(&run, |a| a.outcome == AttemptOutcome::Succeeded);
         assert_eq!(successes, 1, "run {}: {:?}", r.id, run.attempts);
         attempts += run.attempts.len();
-        resumes += run
-            .attempts
-            .iter()
-            .filter(|a| a.resumed_from_t_s.is_some())
-            .count();
-        expired += run
-            .attempts
-            .iter()
-            .filter(|a| a.outcome == AttemptOutcome::Expired)
-            .count();
+        resumes += count_attempts(&run, |a| a.resumed_from_t_s.is_some());
+        expired += count_attempts(&run, |a| a.outcome == AttemptOutcome::Expired);
+        assert_every_output_once(&c, r.id, OUTPUTS as u32).await;
         let ts = c.timeseries(r.id).await.unwrap();
-        let idx: Vec<u32> = ts.samples.iter().map(|s| s.output_index).collect();
-        assert_eq!(idx, (0..OUTPUTS as u32).collect::<Vec<_>>(), "run {}", r.id);
         let times: HashSet<u64> = ts.samples.iter().map(|s| s.sample.t_s.to_bits()).collect();
         assert_eq!(times.len(), OUTPUTS, "run {}: distinct output times", r.id);
     }

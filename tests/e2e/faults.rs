@@ -5,19 +5,6 @@ use raftsweep_api::types::{AttemptOutcome, RunState};
 use std::collections::HashSet;
 use std::time::Duration;
 
-/// Short leases so a dead worker is noticed within seconds; 6 s is 12 heartbeats,
-/// a margin a live worker keeps on a loaded 2-core machine (2 s was not always).
-const FAST_LEASES: [&str; 8] = [
-    "--lease-ttl-s",
-    "6",
-    "--heartbeat-every-s",
-    "0.5",
-    "--retry-backoff-s",
-    "0.2",
-    "--reaper-every-s",
-    "0.2",
-];
-
 #[tokio::test(flavor = "multi_thread")]
 async fn a_worker_killed_mid_run_is_reclaimed_and_finished_by_another_without_duplicate_samples() {
     let dir = tempfile::tempdir().unwrap();
@@ -98,8 +85,7 @@ async fn a_worker_killed_mid_run_is_reclaimed_and_finished_by_another_without_du
     let ts = c.timeseries(run_id).await.unwrap();
     assert_eq!(ts.attempt, Some(won.attempt));
     assert_eq!(ts.samples.len(), 81);
-    let idx: Vec<u32> = ts.samples.iter().map(|s| s.output_index).collect();
-    assert_eq!(idx, (0..81).collect::<Vec<u32>>());
+    assert_every_output_once(c, run_id, 81).await;
     let csv = c.timeseries_csv(run_id).await.unwrap();
     assert_eq!(csv.lines().count(), 82);
 }
@@ -173,7 +159,7 @@ async fn the_server_killed_mid_sweep_and_restarted_loses_nothing_and_the_sweep_c
 }
 
 #[tokio::test(flavor = "multi_thread")]
-async fn a_worker_stopped_with_sigterm_releases_its_run_without_spending_an_attempt() {
+async fn a_worker_stopped_with_sigterm_checkpoints_and_releases_its_run_and_the_next_resumes_it() {
     let dir = tempfile::tempdir().unwrap();
     let server = spawn_server(dir.path(), ServerOptions::default());
     let c = &server.client;
@@ -188,17 +174,41 @@ async fn a_worker_stopped_with_sigterm_releases_its_run_without_spending_an_atte
         Duration::from_secs(120),
         || async {
             let r = c.run(run_id).await.ok()?;
-            (r.state == RunState::Running && r.samples >= 1).then_some(())
+            (r.state == RunState::Running && r.samples >= 2).then_some(())
         },
         || format!("{}\n{}", server.logs(), w.logs()),
     )
     .await;
     let status = w.terminate();
     assert!(status.success(), "worker exit {status:?}\n{}", w.logs());
-    // The release happened before the worker exited.
+    // The release happened before the worker exited, after a checkpoint.
     let run = c.run(run_id).await.unwrap();
     assert_eq!(run.state, RunState::Queued, "{}", w.logs());
     assert_eq!(run.attempts_used, 0);
     assert_eq!(run.attempts.len(), 1);
     assert_eq!(run.attempts[0].outcome, AttemptOutcome::Released);
+    let cp = run.checkpoint.expect("checkpointed on the way out");
+    assert!(cp.outputs >= 2 && cp.t_s > 0.0, "{cp:?}");
+
+    // The next worker resumes the run from where it stopped.
+    let next = spawn_worker(dir.path(), &server.address, "next", &[]);
+    wait_for_completion(
+        "the next worker to finish the run",
+        c,
+        sweep.id,
+        Duration::from_secs(180),
+        || format!("{}\n{}", server.logs(), next.logs()),
+    )
+    .await;
+    let run = c.run(run_id).await.unwrap();
+    assert_eq!(
+        run.attempts.len(),
+        2,
+        "{:?}\n{}\n{}",
+        run.attempts,
+        server.logs(),
+        next.logs()
+    );
+    assert_eq!(run.attempts[1].resumed_from_t_s, Some(cp.t_s));
+    assert_every_output_once(c, run_id, 81).await;
 }

@@ -291,3 +291,31 @@ pub async fn wait_for_workers(server: &TestServer, n: usize) {
     )
     .await;
 }
+
+/// Short leases so a dead worker is noticed within seconds; 6 s is 12 heartbeats,
+/// a margin a live worker keeps on a loaded 2-core machine (2 s was not always).
+pub const FAST_LEASES: [&str; 8] = [
+    "--lease-ttl-s",
+    "6",
+    "--heartbeat-every-s",
+    "0.5",
+    "--retry-backoff-s",
+    "0.2",
+    "--reaper-every-s",
+    "0.2",
+];
+
+/// The attempts of `run` for which `f` holds.
+pub fn count_attempts(
+    run: &raftsweep_api::types::RunView,
+    f: impl Fn(&raftsweep_api::types::AttemptView) -> bool,
+) -> usize {
+    run.attempts.iter().filter(|a| f(a)).count()
+}
+
+/// Asserts that run `id`'s time series holds the outputs 0 … n − 1, each once, in order.
+pub async fn assert_every_output_once(client: &Client, id: i64, n: u32) {
+    let ts = client.timeseries(id).await.unwrap();
+    let idx: Vec<u32> = ts.samples.iter().map(|s| s.output_index).collect();
+    assert_eq!(idx, (0..n).collect::<Vec<u32>>(), "run {id}");
+}

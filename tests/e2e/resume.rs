@@ -1,23 +1,11 @@
-//! Runs resume from checkpoints: a worker killed with SIGKILL mid-run, or stopped with
-//! SIGTERM, leaves a checkpoint, and the next attempt continues from it to the same
-//! time series, bit for bit, as a run that was never interrupted.
+//! Runs resume from checkpoints: a worker killed with SIGKILL mid-run leaves a
+//! checkpoint, and the next attempt continues from it to the same time series, bit for
+//! bit, as a run that was never interrupted (the SIGTERM path: faults.rs).
 
 use crate::helpers::*;
 use raftsweep_api::Client;
 use raftsweep_api::types::{AttemptOutcome, RunState, SampleRecord};
 use std::time::Duration;
-
-/// Short leases so the killed worker's runs come back within seconds.
-const FAST_LEASES: [&str; 8] = [
-    "--lease-ttl-s",
-    "6",
-    "--heartbeat-every-s",
-    "0.5",
-    "--retry-backoff-s",
-    "0.2",
-    "--reaper-every-s",
-    "0.2",
-];
 
 /// One seed of 1:1:15 at level 3 with and without flow, 3 s in 12 outputs.
 fn both_models(name: &str) -> serde_json::Value {
@@ -154,56 +142,4 @@ async fn runs_killed_mid_way_resume_from_their_checkpoints_to_the_uninterrupted_
         assert_eq!(a.len(), 13, "{cell}: every output exactly once");
         assert_same_series(cell, a, b);
     }
-}
-
-#[tokio::test(flavor = "multi_thread")]
-async fn a_run_given_back_on_sigterm_is_resumed_from_where_it_stopped() {
-    let dir = tempfile::tempdir().unwrap();
-    let server = spawn_server(dir.path(), ServerOptions::default());
-    let c = &server.client;
-    let sweep = c
-        .create_sweep(&small_sweep(1, 1, 3, 20.0, 0.25), None)
-        .await
-        .unwrap();
-    let run_id = c.all_runs(sweep.id, None).await.unwrap()[0].id;
-    let mut leaving = spawn_worker(dir.path(), &server.address, "leaving", &[]);
-    wait_for(
-        "the worker to be part-way through the run",
-        Duration::from_secs(120),
-        || async {
-            let r = c.run(run_id).await.ok()?;
-            (r.state == RunState::Running && r.samples >= 2).then_some(())
-        },
-        || format!("{}\n{}", server.logs(), leaving.logs()),
-    )
-    .await;
-    let status = leaving.terminate();
-    assert!(status.success(), "{}", leaving.logs());
-    let run = c.run(run_id).await.unwrap();
-    assert_eq!(run.state, RunState::Queued);
-    let cp = run.checkpoint.expect("checkpointed on the way out");
-    assert!(cp.outputs >= 2 && cp.t_s > 0.0, "{cp:?}");
-
-    let next = spawn_worker(dir.path(), &server.address, "next", &[]);
-    wait_for_completion(
-        "the next worker to finish the run",
-        c,
-        sweep.id,
-        Duration::from_secs(180),
-        || format!("{}\n{}", server.logs(), next.logs()),
-    )
-    .await;
-    let run = c.run(run_id).await.unwrap();
-    assert_eq!(
-        run.attempts.len(),
-        2,
-        "{:?}\n{}\n{}",
-        run.attempts,
-        server.logs(),
-        next.logs()
-    );
-    assert_eq!(run.attempts[1].resumed_from_t_s, Some(cp.t_s));
-    let ts = c.timeseries(run_id).await.unwrap();
-    let idx: Vec<u32> = ts.samples.iter().map(|s| s.output_index).collect();
-    assert_eq!(idx, (0..81).collect::<Vec<u32>>());
 }

@@ -274,24 +274,14 @@ async fn slurm_workers_finish_a_sweep_and_scancel_releases_runs_that_the_next_jo
     let (mut resumed, mut released_total) = (0, 0);
     for r in c.all_runs(sweep.id, None).await.unwrap() {
         let run = c.run(r.id).await.unwrap();
-        resumed += run
-            .attempts
-            .iter()
-            .filter(|a| a.resumed_from_t_s.is_some())
-            .count();
-        released_total += run
-            .attempts
-            .iter()
-            .filter(|a| a.outcome == AttemptOutcome::Released)
-            .count();
+        resumed += count_attempts(&run, |a| a.resumed_from_t_s.is_some());
+        released_total += count_attempts(&run, |a| a.outcome == AttemptOutcome::Released);
         assert_eq!(
             run.attempts_used, 1,
             "releases spend no attempt: {:?}",
             run.attempts
         );
-        let ts = c.timeseries(r.id).await.unwrap();
-        let idx: Vec<u32> = ts.samples.iter().map(|s| s.output_index).collect();
-        assert_eq!(idx, (0..81).collect::<Vec<u32>>(), "run {}", r.id);
+        assert_every_output_once(c, r.id, 81).await;
     }
     assert!(
         released_total > released,

@@ -14,6 +14,26 @@ fn meta(lease: &Lease, t_s: f64, outputs: u32) -> CheckpointUpload {
     }
 }
 
+/// A checkpoint PUT with headers as given (the client would compute the hash itself).
+async fn put_raw(
+    app: &TestApp,
+    lease: &Lease,
+    sha: &str,
+    t: &str,
+    body: Vec<u8>,
+) -> reqwest::Response {
+    app.http
+        .put(app.url(&format!("/runs/{}/checkpoint", lease.run_id)))
+        .header("raftsweep-lease-token", &lease.lease_token)
+        .header("raftsweep-checkpoint-sha256", sha)
+        .header("raftsweep-checkpoint-t", t)
+        .header("raftsweep-checkpoint-outputs", "2")
+        .body(body)
+        .send()
+        .await
+        .unwrap()
+}
+
 async fn stored_checkpoints(app: &TestApp) -> i64 {
     sqlx::query_scalar("SELECT COUNT(*) FROM checkpoints")
         .fetch_one(&app.state.db.writer)
@@ -49,33 +69,20 @@ async fn a_checkpoint_is_resumed_by_the_next_attempt_with_the_samples_before_it(
     assert_eq!(problem_fields(&e), ["raftsweep-checkpoint-outputs"]);
 
     // A body that does not match its hash.
-    let r = app
-        .http
-        .put(app.url(&format!("/runs/{}/checkpoint", first.run_id)))
-        .header("raftsweep-lease-token", &first.lease_token)
-        .header("raftsweep-checkpoint-sha256", sha256_hex(b"other bytes"))
-        .header("raftsweep-checkpoint-t", "0.5")
-        .header("raftsweep-checkpoint-outputs", "2")
-        .body(bytes.clone())
-        .send()
-        .await
-        .unwrap();
+    let r = put_raw(
+        &app,
+        &first,
+        &sha256_hex(b"other bytes"),
+        "0.5",
+        bytes.clone(),
+    )
+    .await;
     assert_eq!(r.status().as_u16(), 422);
     let body: serde_json::Value = r.json().await.unwrap();
     assert_eq!(body["errors"][0]["field"], "raftsweep-checkpoint-sha256");
 
     // A header that is not a number.
-    let r = app
-        .http
-        .put(app.url(&format!("/runs/{}/checkpoint", first.run_id)))
-        .header("raftsweep-lease-token", &first.lease_token)
-        .header("raftsweep-checkpoint-sha256", sha256_hex(&bytes))
-        .header("raftsweep-checkpoint-t", "soon")
-        .header("raftsweep-checkpoint-outputs", "2")
-        .body(bytes.clone())
-        .send()
-        .await
-        .unwrap();
+    let r = put_raw(&app, &first, &sha256_hex(&bytes), "soon", bytes.clone()).await;
     assert_eq!(r.status().as_u16(), 422);
 
     let stored = app

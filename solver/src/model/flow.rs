@@ -302,7 +302,7 @@ impl<'a> Flow<'a> {
         let factored_len = cp.factored.as_ref().map_or(n, |f| f.c.len());
         if cp.c_flow.len() != n || factored_len != n {
             return Err(format!(
-                "the flow checkpoint has {} phase-field values, this mesh {n}",
+                "the flow checkpoint has {} and {factored_len} phase-field values, this mesh {n}",
                 cp.c_flow.len()
             ));
         }
