@@ -194,6 +194,9 @@ pub struct SweepView {
     pub state: SweepState,
     pub created_at: String,
     pub updated_at: String,
+    /// The name of the token that created the sweep; `null` on a server without tokens.
+    #[serde(default)]
+    pub created_by: Option<String>,
     /// The document as submitted.
     #[schema(value_type = Object)]
     pub spec: Value,
@@ -290,6 +293,11 @@ pub enum FailureClass {
     WallLimit,
     /// Anything else (I/O, panics, lost leases). Retried up to `max_attempts`.
     Infrastructure,
+    /// The worker's process died of a signal while running the run (an abort on a
+    /// failed allocation, a segfault, the kernel's out-of-memory kill), as its
+    /// supervisor saw. Retried once: a run that takes its process down twice would take
+    /// down every worker it reaches.
+    Crashed,
 }
 
 wire_names!(FailureClass, "failure class", {
@@ -297,11 +305,13 @@ wire_names!(FailureClass, "failure class", {
     InvalidInput => "invalid_input",
     WallLimit => "wall_limit",
     Infrastructure => "infrastructure",
+    Crashed => "crashed",
 });
 
 impl FailureClass {
+    /// Whether another attempt may follow (a crash: only after the run's first).
     pub fn is_retried(self) -> bool {
-        self == FailureClass::Infrastructure
+        matches!(self, FailureClass::Infrastructure | FailureClass::Crashed)
     }
 }
 

@@ -916,6 +916,7 @@ mod tests {
             state,
             created_at: "2026-12-01T10:00:00Z".into(),
             updated_at: "2026-12-01T10:05:00Z".into(),
+            created_by: None,
             spec: spec(),
             normalized,
             cells: 2,

@@ -1,7 +1,8 @@
-//! Crashes: a worker or the server killed with SIGKILL mid-run.
+//! Crashes: a worker or the server killed with SIGKILL mid-run, and a run that
+//! crashes its worker process.
 
 use crate::helpers::*;
-use raftsweep_api::types::{AttemptOutcome, RunState};
+use raftsweep_api::types::{AttemptOutcome, FailureClass, RunState};
 use std::collections::HashSet;
 use std::time::Duration;
 
@@ -211,4 +212,111 @@ async fn a_worker_stopped_with_sigterm_checkpoints_and_releases_its_run_and_the_
     );
     assert_eq!(run.attempts[1].resumed_from_t_s, Some(cp.t_s));
     assert_every_output_once(c, run_id, 81).await;
+}
+
+/// Sends `signal` (`-ABRT`, `-KILL`) to the worker proper under `w`'s supervisor once
+/// there is exactly one; its pid.
+async fn crash_worker_process(w: &TestWorker, signal: &str, not: Option<u32>) -> u32 {
+    let pid = wait_for(
+        "the supervisor's worker process",
+        Duration::from_secs(60),
+        || async {
+            let kids = w.children();
+            (kids.len() == 1 && Some(kids[0]) != not).then(|| kids[0])
+        },
+        || w.logs(),
+    )
+    .await;
+    let status = std::process::Command::new("kill")
+        .args([signal, &pid.to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    pid
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_run_that_crashes_its_worker_process_is_retried_once_not_max_attempts_times() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = spawn_server(
+        dir.path(),
+        ServerOptions {
+            extra: &FAST_LEASES,
+            ..Default::default()
+        },
+    );
+    let c = &server.client;
+    let mut spec = small_sweep(1, 1, 3, 400.0, 0.25);
+    spec["max_attempts"] = serde_json::json!(5);
+    let sweep = c.create_sweep(&spec, None).await.unwrap();
+    let run_id = c.all_runs(sweep.id, None).await.unwrap()[0].id;
+    let mut w = spawn_worker(dir.path(), &server.address, "fragile", &[]);
+    let running = |attempt: u32| {
+        move || async move {
+            let r = c.run(run_id).await.ok()?;
+            (r.state == RunState::Running && r.current_attempt == Some(attempt) && r.samples >= 1)
+                .then_some(())
+        }
+    };
+
+    // The first crash (an abort, as on a failed allocation) is reported at once and the
+    // run is retried: the supervisor starts a new worker process, which claims it again.
+    // (Not a SIGSEGV sent by kill: Rust's stack-overflow handler survives one that is
+    // not a real fault.)
+    wait_for(
+        "attempt 1 to run",
+        Duration::from_secs(120),
+        running(1),
+        || format!("{}\n{}", server.logs(), w.logs()),
+    )
+    .await;
+    let first = crash_worker_process(&w, "-ABRT", None).await;
+    wait_for(
+        "attempt 2 to run",
+        Duration::from_secs(120),
+        running(2),
+        || format!("{}\n{}", server.logs(), w.logs()),
+    )
+    .await;
+    let run = c.run(run_id).await.unwrap();
+    let a1 = &run.attempts[0];
+    assert_eq!(
+        (a1.outcome, a1.error_class),
+        (AttemptOutcome::Failed, Some(FailureClass::Crashed)),
+        "{:?}",
+        run.attempts
+    );
+    assert!(
+        a1.error.as_deref().is_some_and(|e| e.contains("SIGABRT")),
+        "{a1:?}"
+    );
+
+    // The second (SIGKILL, as the kernel's out-of-memory killer sends) fails the run,
+    // with 3 of its 5 attempts unspent.
+    crash_worker_process(&w, "-KILL", Some(first)).await;
+    let run = wait_for(
+        "the run to fail",
+        Duration::from_secs(60),
+        || async {
+            let r = c.run(run_id).await.ok()?;
+            (r.state == RunState::Failed).then_some(r)
+        },
+        || format!("{}\n{}", server.logs(), w.logs()),
+    )
+    .await;
+    assert_eq!(run.attempts_used, 2, "{:?}", run.attempts);
+    assert_eq!(
+        count_attempts(&run, |a| a.error_class == Some(FailureClass::Crashed)),
+        2
+    );
+    assert!(
+        run.error
+            .as_deref()
+            .is_some_and(|e| e.contains("SIGKILL") && e.contains("not retried")),
+        "{:?}",
+        run.error
+    );
+    // The worker itself lives on and still stops cleanly.
+    assert!(w.is_running(), "{}", w.logs());
+    assert!(w.terminate().success(), "{}", w.logs());
 }

@@ -161,6 +161,22 @@ impl TestWorker {
         std::fs::read_to_string(&self.log).unwrap_or_default()
     }
 
+    /// The process ids of the worker proper: the children of the supervisor (the
+    /// process this test started).
+    pub fn children(&self) -> Vec<u32> {
+        let pid = self.child.id();
+        std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/children"))
+            .unwrap_or_default()
+            .split_whitespace()
+            .filter_map(|p| p.parse().ok())
+            .collect()
+    }
+
+    /// Whether the supervisor is still running.
+    pub fn is_running(&mut self) -> bool {
+        matches!(self.child.try_wait(), Ok(None))
+    }
+
     /// SIGKILL: the worker cannot release its runs.
     pub fn kill9(&mut self) {
         let _ = self.child.kill();

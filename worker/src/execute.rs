@@ -19,6 +19,7 @@ use crate::backoff::Backoff;
 use crate::classify::{CallError, classify, failure_class, join_error_message};
 use crate::observer::{ChannelObserver, EncodedCheckpoint, RunEvent, RunShared};
 use crate::outbox::Outbox;
+use crate::supervisor::Journal;
 use crate::{Outcome, Registered, WorkerConfig, seconds_or};
 use anyhow::Context;
 use raftsweep_api::types::{
@@ -211,6 +212,15 @@ impl Drop for StopOnDrop {
     }
 }
 
+/// Journals the end of a lease when the run's future ends, however it ends.
+struct EndedOnDrop(i64);
+
+impl Drop for EndedOnDrop {
+    fn drop(&mut self) {
+        Journal::ended(self.0);
+    }
+}
+
 async fn execute_lease(
     client: &Client,
     worker: &Registered,
@@ -219,6 +229,9 @@ async fn execute_lease(
     lease: Lease,
 ) -> anyhow::Result<Outcome> {
     let started = StdInstant::now();
+    // The supervisor reports the lease as crashed if the process dies holding it.
+    Journal::held(lease.run_id, lease.attempt, &lease.lease_token);
+    let _journal = EndedOnDrop(lease.run_id);
     let from = match &lease.checkpoint {
         Some(info) => fetch_checkpoint(client, &lease, info).await,
         None => None,

@@ -1,8 +1,13 @@
 //! `raftsweep-worker`: a remote worker for a raftsweep server. Claims runs over HTTP,
 //! runs the solver, streams samples; SIGTERM or SIGINT stops running runs between time
 //! steps, checkpoints and releases them (no attempt spent), then exits 0.
+//!
+//! The process started from the command line is a supervisor (`supervisor.rs`): it
+//! starts the worker proper as a child and reports the child's runs as `crashed` if it
+//! dies of a signal; `--no-supervisor` runs the worker in this process instead.
 
 use clap::Parser;
+use raftsweep_worker::supervisor::{self, Journal};
 use raftsweep_worker::{WorkerConfig, run_until_stopped};
 use std::io::IsTerminal;
 use std::process::ExitCode;
@@ -47,6 +52,11 @@ struct Args {
     /// with the queue) [default: serve until stopped].
     #[arg(long, env = "RAFTSWEEP_EXIT_WHEN_IDLE_S", value_parser = parse_wait_s)]
     exit_when_idle_s: Option<f64>,
+    /// Run the worker in this process, without a supervisor: a run that crashes the
+    /// process is then seen by the server as a lost lease (retried up to max_attempts)
+    /// instead of a crash (retried once).
+    #[arg(long, env = "RAFTSWEEP_WORKER_NO_SUPERVISOR")]
+    no_supervisor: bool,
 }
 
 fn parse_wait_s(s: &str) -> Result<f64, String> {
@@ -78,17 +88,15 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    let cfg = WorkerConfig {
-        server: args.server,
-        name: args
-            .name
-            .unwrap_or_else(|| format!("{}-{}", raftsweep_worker::hostname(), std::process::id())),
-        concurrency: args.concurrency as usize,
-        solver_threads: args.solver_threads.map(|n| n as usize),
-        poll_wait_s: args.poll_wait_s,
-        token,
-        checkpoint_every_s: (args.checkpoint_every_s > 0.0).then_some(args.checkpoint_every_s),
-        exit_when_idle_s: args.exit_when_idle_s,
+    let name = args
+        .name
+        .unwrap_or_else(|| format!("{}-{}", raftsweep_worker::hostname(), std::process::id()));
+    let role = if supervisor::is_supervised() {
+        Role::Child
+    } else if args.no_supervisor {
+        Role::Alone
+    } else {
+        Role::Supervisor
     };
     let runtime = match tokio::runtime::Builder::new_multi_thread()
         .enable_all()
@@ -100,10 +108,46 @@ fn main() -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
-    runtime.block_on(serve(cfg))
+    if role == Role::Supervisor {
+        let client = match raftsweep_api::Client::with_token(&args.server, token.as_deref()) {
+            Ok(c) => c,
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::from(2);
+            }
+        };
+        let own_args: Vec<std::ffi::OsString> = std::env::args_os().skip(1).collect();
+        return runtime.block_on(supervisor::supervise(own_args, name, client));
+    }
+    let cfg = WorkerConfig {
+        server: args.server,
+        name,
+        concurrency: args.concurrency as usize,
+        solver_threads: args.solver_threads.map(|n| n as usize),
+        poll_wait_s: args.poll_wait_s,
+        token,
+        checkpoint_every_s: (args.checkpoint_every_s > 0.0).then_some(args.checkpoint_every_s),
+        exit_when_idle_s: args.exit_when_idle_s,
+    };
+    let code = runtime.block_on(serve(cfg, role));
+    // A supervised child's stdin reader is a blocking read that never returns while
+    // the supervisor lives; waiting for it would keep the process from exiting.
+    runtime.shutdown_background();
+    code
 }
 
-async fn serve(cfg: WorkerConfig) -> ExitCode {
+/// Which process this is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Role {
+    /// The supervisor: starts the worker as its child and watches it.
+    Supervisor,
+    /// The supervised worker: journals its leases, follows the supervisor's word.
+    Child,
+    /// A worker without a supervisor (`--no-supervisor`).
+    Alone,
+}
+
+async fn serve(cfg: WorkerConfig, role: Role) -> ExitCode {
     let shutdown = CancellationToken::new();
     let (mut term, mut int) = match (
         signal(SignalKind::terminate()),
@@ -115,6 +159,10 @@ async fn serve(cfg: WorkerConfig) -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
+    if role == Role::Child {
+        Journal::enable();
+        tokio::spawn(supervisor::follow_supervisor(shutdown.clone()));
+    }
     let stopper = shutdown.clone();
     tokio::spawn(async move {
         let name = tokio::select! {
@@ -126,6 +174,17 @@ async fn serve(cfg: WorkerConfig) -> ExitCode {
             "shutting down: stopping and releasing running runs (signal again to exit at once)"
         );
         stopper.cancel();
+        if role == Role::Child {
+            // The supervisor passes signals on as `stop` and `exit`; a signal sent to
+            // the whole process group (Ctrl-C, Slurm) reaches this process as well and
+            // must not count twice.
+            loop {
+                tokio::select! {
+                    _ = term.recv() => {}
+                    _ = int.recv() => {}
+                }
+            }
+        }
         tokio::select! {
             _ = term.recv() => {}
             _ = int.recv() => {}

@@ -72,38 +72,37 @@ pub fn check_sample(schedule: &[f64], rec: &SampleRecord, k: usize) -> Option<Fi
     None
 }
 
-/// Schedules of recently written runs, so a batch of samples is checked without
-/// parsing the run's configuration again. Bounded: cleared when it grows past
-/// [`ScheduleCache::CAPACITY`] runs (each entry is one run's output times).
+/// Schedules of the cells of recently written runs (every run of a cell has the
+/// cell's output times), so a batch of samples is checked without reading and parsing
+/// the cell again. Bounded: cleared when it grows past [`ScheduleCache::CAPACITY`]
+/// cells.
 #[derive(Debug, Default)]
 pub struct ScheduleCache {
-    runs: Mutex<HashMap<i64, Schedule>>,
+    cells: Mutex<HashMap<i64, Schedule>>,
 }
 
 impl ScheduleCache {
     pub const CAPACITY: usize = 1024;
 
-    /// The schedule of `run_id`, computed by `make` when it is not cached.
-    pub fn get_or_insert<E>(
-        &self,
-        run_id: i64,
-        make: impl FnOnce() -> Result<Vec<f64>, E>,
-    ) -> Result<Schedule, E> {
-        if let Some(s) = self.lock().get(&run_id) {
-            return Ok(s.clone());
+    /// The cached schedule of `key`.
+    pub fn get(&self, key: i64) -> Option<Schedule> {
+        self.lock().get(&key).cloned()
+    }
+
+    /// Caches `times` as the schedule of `key` (forgetting every entry when full).
+    pub fn insert(&self, key: i64, times: Vec<f64>) -> Schedule {
+        let schedule: Schedule = times.into();
+        let mut entries = self.lock();
+        if entries.len() >= Self::CAPACITY {
+            entries.clear();
         }
-        let schedule: Schedule = make()?.into();
-        let mut runs = self.lock();
-        if runs.len() >= Self::CAPACITY {
-            runs.clear();
-        }
-        runs.insert(run_id, schedule.clone());
-        Ok(schedule)
+        entries.insert(key, schedule.clone());
+        schedule
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<i64, Schedule>> {
         // The map holds no invariant a panicking holder could break.
-        self.runs.lock().unwrap_or_else(|p| p.into_inner())
+        self.cells.lock().unwrap_or_else(|p| p.into_inner())
     }
 }
 
@@ -148,21 +147,13 @@ mod tests {
     }
 
     #[test]
-    fn the_cache_computes_once_and_stays_bounded() {
+    fn the_cache_returns_what_was_inserted_and_stays_bounded() {
         let cache = ScheduleCache::default();
-        let mut calls = 0;
-        for _ in 0..3 {
-            let s = cache
-                .get_or_insert::<()>(7, || {
-                    calls += 1;
-                    Ok(vec![0.0, 1.0])
-                })
-                .unwrap();
-            assert_eq!(&s[..], &[0.0, 1.0]);
-        }
-        assert_eq!(calls, 1);
+        assert!(cache.get(7).is_none());
+        cache.insert(7, vec![0.0, 1.0]);
+        assert_eq!(&cache.get(7).unwrap()[..], &[0.0, 1.0]);
         for id in 0..(ScheduleCache::CAPACITY as i64 + 5) {
-            cache.get_or_insert::<()>(id, || Ok(vec![0.0])).unwrap();
+            cache.insert(id, vec![0.0]);
         }
         assert!(cache.lock().len() <= ScheduleCache::CAPACITY);
     }

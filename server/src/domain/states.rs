@@ -96,17 +96,26 @@ pub fn after_release(sweep: SweepState) -> RunState {
 /// Why an attempt ended without success.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum AttemptFailure {
-    /// The worker reported a failure of this class.
+    /// The worker reported a failure of this class (other than a crash).
     Reported(FailureClass),
+    /// The worker's supervisor reported that its process died running the run;
+    /// `crashes` attempts of the run have crashed, this one included.
+    Crashed { crashes: u32 },
     /// The lease ran out (the reaper found it).
     LeaseExpired,
 }
 
 impl AttemptFailure {
-    /// Worth another attempt: infrastructure failures and lost leases.
+    /// Most attempts of one run that may crash: the first crash is retried (the machine
+    /// may have been short of memory for a moment), the second fails the run. Retrying
+    /// up to `max_attempts` would let one bad run take down that many worker processes.
+    pub const MAX_CRASHES: u32 = 2;
+
+    /// Worth another attempt: infrastructure failures, lost leases, a first crash.
     pub fn is_retried(self) -> bool {
         match self {
             AttemptFailure::Reported(c) => c.is_retried(),
+            AttemptFailure::Crashed { crashes } => crashes < Self::MAX_CRASHES,
             AttemptFailure::LeaseExpired => true,
         }
     }
@@ -211,5 +220,16 @@ mod tests {
             after_failure(r(F::Divergence), 1, 3, SweepState::Cancelled),
             RunState::Failed
         );
+    }
+
+    #[test]
+    fn a_crash_is_retried_once_whatever_the_attempts_left() {
+        let a = SweepState::Active;
+        let crashed = |crashes| AttemptFailure::Crashed { crashes };
+        assert_eq!(after_failure(crashed(1), 1, 10, a), RunState::RetryWait);
+        assert_eq!(after_failure(crashed(2), 2, 10, a), RunState::Failed);
+        // After an expired lease in between, the second crash still ends it.
+        assert_eq!(after_failure(crashed(2), 3, 10, a), RunState::Failed);
+        assert_eq!(after_failure(crashed(1), 1, 1, a), RunState::Failed);
     }
 }

@@ -13,6 +13,13 @@ pub const IDEMPOTENCY_KEY: &str = "Idempotency-Key";
 /// Largest sweep specification accepted, as a request body or a `--submit` file.
 pub const MAX_SPEC_BYTES: usize = 1024 * 1024;
 
+/// Most bytes one sweep may store: the document, the normalized sweep and one solver
+/// configuration per cell (runs store only their seed). A spec within
+/// [`MAX_SPEC_BYTES`] can still expand a long output grid into thousands of cells;
+/// 64 MiB keeps about 20 cells of the longest grid a spec can carry, and any usual
+/// sweep (a few KB per cell) far below.
+pub const MAX_STORED_SWEEP_BYTES: usize = 64 * 1024 * 1024;
+
 /// Longest idempotency key accepted.
 pub const MAX_IDEMPOTENCY_KEY_LEN: usize = 200;
 

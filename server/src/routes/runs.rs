@@ -16,7 +16,7 @@ use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use raftsweep_api::spec::Cell;
 use raftsweep_api::types::{AttemptView, Progress, RunView, TimeSeries};
-use raftsweep_api::{Dimensionless, Problem, RunConfig, columns};
+use raftsweep_api::{Dimensionless, Problem, columns};
 use serde::Deserialize;
 use serde_json::Value;
 
@@ -47,7 +47,8 @@ pub async fn get_run(
     let attempts = store::attempts::list_attempts(&mut tx, id).await?;
     let checkpoint = store::checkpoints::checkpoint_info(&mut tx, id).await?;
     tx.commit().await?;
-    let config: RunConfig = from_json("run config", &row.config_json)?;
+    let cell: Cell = from_json("cell", &row.cell_json)?;
+    let config = cell.run_config(store::from_db(row.seed));
     let provenance: Option<Value> = row
         .summary_json
         .as_deref()
@@ -85,7 +86,7 @@ pub async fn get_run(
         cell_id: row.cell_key,
         seed: store::from_db(row.seed),
         state: row.state,
-        cell: from_json("cell", &row.cell_json)?,
+        cell,
         dimensionless: Dimensionless::of(&config),
         config,
         progress: Progress {

@@ -2,11 +2,13 @@
 //! runs of a sweep.
 
 use super::{from_json, to_json};
+use crate::auth::Caller;
 use crate::domain::page::{PageRequest, encode_cursor};
 use crate::domain::progress::RunTally;
 use crate::domain::states::{SweepAction, next_sweep_state};
 use crate::domain::sweep::{
-    IDEMPOTENCY_KEY, IdempotencyKey, MAX_SPEC_BYTES, ValidSweep, request_hash, validate_sweep,
+    IDEMPOTENCY_KEY, IdempotencyKey, MAX_SPEC_BYTES, MAX_STORED_SWEEP_BYTES, ValidSweep,
+    request_hash, validate_sweep,
 };
 use crate::domain::time::{now_ms, rfc3339};
 use crate::error::ApiError;
@@ -14,7 +16,7 @@ use crate::extract::{AppJson, AppPath, AppQuery};
 use crate::state::AppState;
 use crate::store;
 use axum::Router;
-use axum::extract::{DefaultBodyLimit, State};
+use axum::extract::{DefaultBodyLimit, Extension, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
@@ -61,6 +63,7 @@ pub fn router() -> Router<AppState> {
 )]
 pub async fn create_sweep(
     State(state): State<AppState>,
+    caller: Option<Extension<Caller>>,
     headers: HeaderMap,
     AppJson(doc): AppJson<Value>,
 ) -> Result<Response, ApiError> {
@@ -78,14 +81,18 @@ pub async fn create_sweep(
     let normalized_json = to_json("normalized sweep", &sweep)?;
     let mut prepared = Vec::with_capacity(cells.len());
     for (cell_key, cell) in &cells {
-        let cell_json = to_json("cell", cell)?;
-        let mut runs = Vec::with_capacity(sweep.seeds.len());
-        for &seed in &sweep.seeds {
-            let config = cell.run_config(seed);
-            runs.push((seed, to_json("run config", &config)?, config.t_final_s));
-        }
-        prepared.push((cell_key, cell, cell_json, runs));
+        prepared.push((cell_key, cell, to_json("cell", cell)?));
     }
+    let stored = spec_json.len()
+        + normalized_json.len()
+        + prepared
+            .iter()
+            .map(|(_, _, json)| json.len())
+            .sum::<usize>();
+    if stored > MAX_STORED_SWEEP_BYTES {
+        return Err(too_big_to_store(&doc, stored, prepared.len()));
+    }
+    let created_by = caller.as_ref().and_then(|Extension(c)| c.name());
 
     let now = now_ms();
     let mut tx = state.db.writer.begin().await?;
@@ -113,11 +120,12 @@ pub async fn create_sweep(
             request_hash: &hash,
             priority: sweep.priority,
             max_attempts: sweep.max_attempts,
+            created_by,
             now_ms: now,
         },
     )
     .await?;
-    for (position, (cell_key, cell, cell_json, runs)) in prepared.iter().enumerate() {
+    for (position, (cell_key, cell, cell_json)) in prepared.iter().enumerate() {
         let cell_id = store::cells::insert_cell(
             &mut tx,
             &store::cells::NewCell {
@@ -131,17 +139,16 @@ pub async fn create_sweep(
             },
         )
         .await?;
-        for (seed, config_json, t_final_s) in runs {
+        for &seed in &sweep.seeds {
             store::runs::insert_run(
                 &mut tx,
                 &store::runs::NewRun {
                     sweep_id,
                     cell_id,
-                    seed: *seed,
+                    seed,
                     priority: sweep.priority,
-                    config_json,
                     max_attempts: sweep.max_attempts,
-                    t_final_s: *t_final_s,
+                    t_final_s: cell.solver.t_final_s,
                     now_ms: now,
                 },
             )
@@ -159,6 +166,26 @@ pub async fn create_sweep(
     );
     let view = read_sweep_view(&state, sweep_id).await?;
     Ok(created(StatusCode::CREATED, view))
+}
+
+/// The 422 of a sweep whose stored form (the document, the normalized sweep and one
+/// configuration per cell) would pass [`MAX_STORED_SWEEP_BYTES`]: it names the output
+/// grid when the spec lists one (what makes a cell's configuration long).
+fn too_big_to_store(doc: &Value, stored: usize, cells: usize) -> ApiError {
+    let field = if doc.pointer("/solver/output_times_s").is_some() {
+        "/solver/output_times_s"
+    } else {
+        ""
+    };
+    let mb = |b: usize| b as f64 / 1e6;
+    ApiError::field(
+        field,
+        format!(
+            "the sweep would store {:.1} MB ({cells} cells, each with its solver configuration); at most {:.1} MB: use fewer cells or a shorter output grid",
+            mb(stored),
+            mb(MAX_STORED_SWEEP_BYTES)
+        ),
+    )
 }
 
 fn created(status: StatusCode, view: SweepView) -> Response {
@@ -311,6 +338,7 @@ pub(crate) async fn load_sweep_view(
         state: row.state,
         created_at: rfc3339(row.created_at_ms),
         updated_at: rfc3339(row.updated_at_ms),
+        created_by: row.created_by,
         spec,
         warnings: normalized.warnings.clone(),
         normalized,

@@ -26,10 +26,11 @@ use axum::http::HeaderMap;
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use axum::routing::{post, put};
+use raftsweep_api::spec::Cell;
 use raftsweep_api::types::{
-    AttemptOutcome, CheckpointInfo, ClaimRequest, CompleteRun, FailRun, Heartbeat, HeartbeatReply,
-    Lease, RegisterWorker, ReleaseRun, RunState, RunStateReply, SampleBatch, SamplesAccepted,
-    WorkerRegistered,
+    AttemptOutcome, CheckpointInfo, ClaimRequest, CompleteRun, FailRun, FailureClass, Heartbeat,
+    HeartbeatReply, Lease, RegisterWorker, ReleaseRun, RunState, RunStateReply, SampleBatch,
+    SamplesAccepted, WorkerRegistered,
 };
 use raftsweep_api::{FieldError, Problem, RunConfig};
 use sqlx::SqliteConnection;
@@ -225,7 +226,7 @@ async fn try_claim(state: &AppState, worker_id: i64) -> Result<Option<Lease>, Ap
         return Ok(None);
     };
     store::attempts::insert_attempt(&mut tx, run.id, run.current_attempt, worker_id, now).await?;
-    let config: RunConfig = from_json("run config", &run.config_json)?;
+    let config = run_config(&mut tx, run.cell_id, store::from_db(run.seed)).await?;
     // Resume from the latest checkpoint: its samples become this attempt's.
     let checkpoint = store::checkpoints::checkpoint_info(&mut tx, run.id).await?;
     if let Some(cp) = &checkpoint {
@@ -340,7 +341,7 @@ pub async fn put_checkpoint(
     }
     let mut tx = state.db.writer.begin().await?;
     let run = leased(&state, &mut tx, &caller, run_id, &token, "checkpoint").await?;
-    let schedule = schedule_of(&state, run_id, &run.config_json)?;
+    let schedule = schedule_of(&state, &mut tx, run.cell_id).await?;
     if outputs as usize > schedule.len() {
         return Err(ApiError::field(
             h::OUTPUTS_HEADER,
@@ -498,12 +499,32 @@ async fn ensure_owner(
     }
 }
 
-/// The output times of the run whose stored configuration is `config_json`.
-fn schedule_of(state: &AppState, run_id: i64, config_json: &str) -> Result<Schedule, ApiError> {
-    state.schedules.get_or_insert(run_id, || {
-        let config: RunConfig = from_json("run config", config_json)?;
-        Ok(config.output_times())
-    })
+/// What a run executes: its cell's solver configuration with its seed
+/// (`Cell::run_config`). Stored once per cell; copies per run multiplied a long output
+/// grid by the number of seeds.
+async fn run_config(
+    conn: &mut SqliteConnection,
+    cell_row: i64,
+    seed: u64,
+) -> Result<RunConfig, ApiError> {
+    let json = store::cells::cell_json(conn, cell_row)
+        .await?
+        .ok_or_else(|| ApiError::Internal(anyhow::anyhow!("run of missing cell row {cell_row}")))?;
+    let cell: Cell = from_json("cell", &json)?;
+    Ok(cell.run_config(seed))
+}
+
+/// The output times of the runs of cell row `cell_row`.
+async fn schedule_of(
+    state: &AppState,
+    conn: &mut SqliteConnection,
+    cell_row: i64,
+) -> Result<Schedule, ApiError> {
+    if let Some(schedule) = state.schedules.get(cell_row) {
+        return Ok(schedule);
+    }
+    let config = run_config(conn, cell_row, 0).await?;
+    Ok(state.schedules.insert(cell_row, config.output_times()))
 }
 
 fn check_finite(field: &str, x: f64) -> Result<(), ApiError> {
@@ -601,7 +622,7 @@ pub async fn upload_samples(
             ),
         ));
     }
-    let schedule = schedule_of(&state, run_id, &run.config_json)?;
+    let schedule = schedule_of(&state, &mut tx, run.cell_id).await?;
     let problems: Vec<FieldError> = batch
         .samples
         .iter()
@@ -672,7 +693,7 @@ pub async fn complete(
     )
     .await?;
     let attempt = run.current_attempt;
-    let expected = schedule_of(&state, run_id, &run.config_json)?.len();
+    let expected = schedule_of(&state, &mut tx, run.cell_id).await?.len();
     if req.outputs as usize != expected {
         return Err(ApiError::field(
             "/outputs",
@@ -764,8 +785,16 @@ pub async fn fail(
     let mut tx = state.db.writer.begin().await?;
     let run = leased(&state, &mut tx, &caller, run_id, &req.lease_token, "fail").await?;
     let used = run.attempts_used.max(0) as u32;
+    let failure = if class == FailureClass::Crashed {
+        let earlier = store::attempts::count_class(&mut tx, run_id, class).await?;
+        AttemptFailure::Crashed {
+            crashes: u32::try_from(earlier).unwrap_or(u32::MAX).saturating_add(1),
+        }
+    } else {
+        AttemptFailure::Reported(class)
+    };
     let next = after_failure(
-        AttemptFailure::Reported(req.class),
+        failure,
         used,
         run.max_attempts.max(0) as u32,
         run.sweep_state,
@@ -784,7 +813,13 @@ pub async fn fail(
         },
     )
     .await?;
-    let run_error = format!("attempt {} ({class}): {error}", run.current_attempt);
+    let run_error = match failure {
+        AttemptFailure::Crashed { crashes } if next == RunState::Failed => format!(
+            "attempt {} ({class}): {error}; {crashes} attempts crashed their worker, so it is not retried",
+            run.current_attempt
+        ),
+        _ => format!("attempt {} ({class}): {error}", run.current_attempt),
+    };
     let end = LeaseEnd {
         state: next,
         not_before_ms: not_before,

@@ -101,3 +101,19 @@ pub async fn expired_attempts(conn: &mut SqliteConnection, run_id: i64) -> sqlx:
     .fetch_all(conn)
     .await
 }
+
+/// How many attempts of a run failed with `class`.
+pub async fn count_class(
+    conn: &mut SqliteConnection,
+    run_id: i64,
+    class: FailureClass,
+) -> sqlx::Result<i64> {
+    sqlx::query_scalar(
+        "SELECT COUNT(*) FROM attempts
+         WHERE run_id = ?1 AND outcome = 'failed' AND error_class = ?2",
+    )
+    .bind(run_id)
+    .bind(class.as_str())
+    .fetch_one(conn)
+    .await
+}

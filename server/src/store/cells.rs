@@ -56,6 +56,15 @@ pub async fn list_cells(conn: &mut SqliteConnection, sweep_id: i64) -> sqlx::Res
     .await
 }
 
+/// The stored cell (`api::spec::Cell` as JSON) of cell row `id`: its solver
+/// configuration is every run's but for the seed.
+pub async fn cell_json(conn: &mut SqliteConnection, id: i64) -> sqlx::Result<Option<String>> {
+    sqlx::query_scalar("SELECT cell_json FROM cells WHERE id = ?1")
+        .bind(id)
+        .fetch_optional(conn)
+        .await
+}
+
 pub async fn count_cells(conn: &mut SqliteConnection, sweep_id: i64) -> sqlx::Result<i64> {
     sqlx::query_scalar("SELECT COUNT(*) FROM cells WHERE sweep_id = ?1")
         .bind(sweep_id)

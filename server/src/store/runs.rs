@@ -6,30 +6,29 @@
 use raftsweep_api::types::{RunState, SweepState};
 use sqlx::SqliteConnection;
 
-/// A run to insert (queued).
+/// A run to insert (queued). What it executes is its cell's configuration with its
+/// seed (`api::spec::Cell::run_config`), stored once per cell.
 #[derive(Debug)]
-pub struct NewRun<'a> {
+pub struct NewRun {
     pub sweep_id: i64,
     pub cell_id: i64,
     pub seed: u64,
     pub priority: i32,
-    pub config_json: &'a str,
     pub max_attempts: u32,
     pub t_final_s: f64,
     pub now_ms: i64,
 }
 
-pub async fn insert_run(conn: &mut SqliteConnection, r: &NewRun<'_>) -> sqlx::Result<()> {
+pub async fn insert_run(conn: &mut SqliteConnection, r: &NewRun) -> sqlx::Result<()> {
     sqlx::query(
-        "INSERT INTO runs (sweep_id, cell_id, seed, state, priority, config_json, max_attempts,
-                           t_final_s, created_at_ms)
-         VALUES (?1, ?2, ?3, 'queued', ?4, ?5, ?6, ?7, ?8)",
+        "INSERT INTO runs (sweep_id, cell_id, seed, state, priority, max_attempts, t_final_s,
+                           created_at_ms)
+         VALUES (?1, ?2, ?3, 'queued', ?4, ?5, ?6, ?7)",
     )
     .bind(r.sweep_id)
     .bind(r.cell_id)
     .bind(super::to_db(r.seed))
     .bind(r.priority)
-    .bind(r.config_json)
     .bind(r.max_attempts as i64)
     .bind(r.t_final_s)
     .bind(r.now_ms)
@@ -100,7 +99,9 @@ pub struct ClaimedRun {
     pub id: i64,
     pub sweep_id: i64,
     pub current_attempt: i64,
-    pub config_json: String,
+    /// The cell row and seed that make its configuration.
+    pub cell_id: i64,
+    pub seed: i64,
 }
 
 /// Leases the next claimable run to `worker_id`, in one statement: the highest
@@ -129,7 +130,7 @@ pub async fn claim_next_run(
                        AND r.sweep_id IN (SELECT s.id FROM sweeps s WHERE s.state = 'active')
                      ORDER BY r.priority DESC, r.id
                      LIMIT 1)
-         RETURNING id, sweep_id, current_attempt, config_json",
+         RETURNING id, sweep_id, current_attempt, cell_id, seed",
     )
     .bind(worker_id)
     .bind(token)
@@ -204,8 +205,9 @@ pub struct LeasedRun {
     pub attempts_used: i64,
     pub max_attempts: i64,
     pub worker_id: i64,
-    /// The run's configuration (its output schedule decides which samples exist).
-    pub config_json: String,
+    /// The run's cell row: its configuration's output schedule decides which samples
+    /// exist.
+    pub cell_id: i64,
 }
 
 /// Run `id` if it is running under lease `token`.
@@ -216,7 +218,7 @@ pub async fn find_leased_run(
 ) -> sqlx::Result<Option<LeasedRun>> {
     sqlx::query_as(
         "SELECT r.sweep_id, s.state AS sweep_state, r.current_attempt, r.attempts_used,
-                r.max_attempts, r.worker_id, r.config_json
+                r.max_attempts, r.worker_id, r.cell_id
          FROM runs r JOIN sweeps s ON s.id = r.sweep_id
          WHERE r.id = ?1 AND r.state = 'running' AND r.lease_token = ?2",
     )
@@ -473,7 +475,6 @@ pub struct RunRow {
     pub seed: i64,
     #[sqlx(try_from = "String")]
     pub state: RunState,
-    pub config_json: String,
     pub attempts_used: i64,
     pub max_attempts: i64,
     pub current_attempt: Option<i64>,
@@ -489,7 +490,7 @@ pub struct RunRow {
 
 pub async fn get_run(conn: &mut SqliteConnection, id: i64) -> sqlx::Result<Option<RunRow>> {
     sqlx::query_as(
-        "SELECT r.id, r.sweep_id, c.cell_key, c.cell_json, r.seed, r.state, r.config_json,
+        "SELECT r.id, r.sweep_id, c.cell_key, c.cell_json, r.seed, r.state,
                 r.attempts_used, r.max_attempts, r.current_attempt, r.t_s, r.t_final_s,
                 r.steps, r.wall_s, r.error, r.summary_json, r.created_at_ms, r.finished_at_ms
          FROM runs r JOIN cells c ON c.id = r.cell_id

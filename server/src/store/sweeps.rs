@@ -13,6 +13,8 @@ pub struct NewSweep<'a> {
     pub request_hash: &'a str,
     pub priority: i32,
     pub max_attempts: u32,
+    /// The name of the token that created it (`None` without tokens).
+    pub created_by: Option<&'a str>,
     pub now_ms: i64,
 }
 
@@ -25,6 +27,7 @@ pub struct SweepRow {
     pub state: SweepState,
     pub spec_json: String,
     pub normalized_json: String,
+    pub created_by: Option<String>,
     pub created_at_ms: i64,
     pub updated_at_ms: i64,
 }
@@ -44,8 +47,9 @@ pub struct SweepHead {
 pub async fn insert_sweep(conn: &mut SqliteConnection, s: &NewSweep<'_>) -> sqlx::Result<i64> {
     sqlx::query_scalar(
         "INSERT INTO sweeps (name, state, spec_json, normalized_json, idempotency_key,
-                             request_hash, priority, max_attempts, created_at_ms, updated_at_ms)
-         VALUES (?1, 'active', ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?8)
+                             request_hash, priority, max_attempts, created_by, created_at_ms,
+                             updated_at_ms)
+         VALUES (?1, 'active', ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?9)
          RETURNING id",
     )
     .bind(s.name)
@@ -55,6 +59,7 @@ pub async fn insert_sweep(conn: &mut SqliteConnection, s: &NewSweep<'_>) -> sqlx
     .bind(s.request_hash)
     .bind(s.priority)
     .bind(s.max_attempts as i64)
+    .bind(s.created_by)
     .bind(s.now_ms)
     .fetch_one(conn)
     .await
@@ -73,7 +78,8 @@ pub async fn find_sweep_by_idempotency_key(
 
 pub async fn get_sweep(conn: &mut SqliteConnection, id: i64) -> sqlx::Result<Option<SweepRow>> {
     sqlx::query_as(
-        "SELECT id, name, state, spec_json, normalized_json, created_at_ms, updated_at_ms
+        "SELECT id, name, state, spec_json, normalized_json, created_by, created_at_ms,
+                updated_at_ms
          FROM sweeps WHERE id = ?1",
     )
     .bind(id)

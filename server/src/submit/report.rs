@@ -155,6 +155,7 @@ mod tests {
             state,
             created_at: "2026-01-01T00:00:00Z".into(),
             updated_at: "2026-01-01T00:01:00Z".into(),
+            created_by: None,
             spec,
             normalized,
             cells: 2,

@@ -81,7 +81,17 @@ async fn once_a_token_exists_every_request_needs_one_with_the_right_role() {
         .create_sweep(&one_run_spec(), None)
         .await
         .unwrap();
-    assert_eq!(with(&read).sweep(sweep.id).await.unwrap().id, sweep.id);
+    // The sweep records the token that created it.
+    assert_eq!(sweep.created_by.as_deref(), Some("alice"));
+    assert_eq!(
+        with(&read)
+            .sweep(sweep.id)
+            .await
+            .unwrap()
+            .created_by
+            .as_deref(),
+        Some("alice")
+    );
     let e = with(&node_a).sweep(sweep.id).await.unwrap_err();
     assert_eq!(problem_status(&e), 403);
     let e = with(&submit).register(&worker("w")).await.unwrap_err();

@@ -39,6 +39,40 @@ async fn specs_that_would_exhaust_a_worker_are_refused_with_the_field_named() {
 }
 
 #[tokio::test]
+async fn a_sweep_is_stored_once_per_cell_and_one_that_would_store_too_much_is_refused() {
+    let app = spawn_app().await;
+    // 4,000 seeds of a long output grid: one copy of the configuration, not 4,000.
+    let times: Vec<f64> = (1..=20_000).map(|i| f64::from(i) * 1e-3).collect();
+    let spec = json!({"composition": "1:1:15", "seeds": {"count": 4000},
+                      "solver": {"t_final_s": 25, "output_times_s": times}});
+    let body = serde_json::to_vec(&spec).unwrap().len();
+    let sweep = app.client.create_sweep(&spec, None).await.unwrap();
+    assert_eq!(sweep.runs, 4000);
+    let stored: i64 = sqlx::query_scalar(
+        "SELECT (SELECT SUM(LENGTH(cell_json)) FROM cells WHERE sweep_id = ?1)
+              + (SELECT LENGTH(spec_json) + LENGTH(normalized_json) FROM sweeps WHERE id = ?1)",
+    )
+    .bind(sweep.id)
+    .fetch_one(&app.state.db.reader)
+    .await
+    .unwrap();
+    assert!(
+        stored < 4 * body as i64,
+        "{stored} bytes stored for a {body}-byte spec"
+    );
+    // The same grid over 1,000 cells would store well over 64 MiB: refused, the grid named.
+    let spec = json!({"composition": "1:1:15", "seeds": [1],
+                      "eta_lo_pa_s_m": {"min": 1e-8, "max": 5e-8, "steps": 1000},
+                      "solver": {"t_final_s": 25, "output_times_s": times}});
+    let e = app.client.create_sweep(&spec, None).await.unwrap_err();
+    assert_eq!(problem_status(&e), 422);
+    assert!(
+        problem_fields(&e).contains(&"/solver/output_times_s".to_string()),
+        "{e:?}"
+    );
+}
+
+#[tokio::test]
 async fn a_huge_list_of_bad_seeds_answers_with_the_first_hundred_problems() {
     let app = spawn_app().await;
     let seeds: Vec<i64> = (0..50_000).map(|i| -i - 1).collect();

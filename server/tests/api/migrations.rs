@@ -7,7 +7,7 @@ use raftsweep_api::columns;
 use raftsweep_server::ServerConfig;
 use raftsweep_server::store::MIGRATOR;
 use sqlx::sqlite::{SqliteConnectOptions, SqlitePoolOptions};
-use sqlx::{Row, SqlitePool};
+use sqlx::{AssertSqlSafe, Row, SqlitePool};
 
 /// The columns migration 0002 adds to `samples`, with their declared types.
 const FLOW_COLUMNS: [(&str, &str); 7] = [
@@ -88,7 +88,15 @@ async fn a_database_at_migration_0001_with_samples_is_upgraded_on_start_and_stil
                 priority, max_attempts, created_at_ms, updated_at_ms
          FROM src.sweeps",
         "INSERT INTO cells SELECT * FROM src.cells",
-        "INSERT INTO runs SELECT * FROM src.runs",
+        // Before 0007 every run kept its own copy of its cell's configuration.
+        "INSERT INTO runs
+         SELECT r.id, r.sweep_id, r.cell_id, r.seed, r.state, r.priority,
+                json_set(json_extract(c.cell_json, '$.solver'), '$.seed', r.seed),
+                r.attempts_used, r.max_attempts, r.current_attempt, r.lease_token,
+                r.lease_expires_at_ms, r.worker_id, r.not_before_ms, r.t_s, r.t_final_s,
+                r.steps, r.wall_s, r.error, r.summary_json, r.created_at_ms, r.started_at_ms,
+                r.finished_at_ms
+         FROM src.runs r JOIN src.cells c ON c.id = r.cell_id",
         "INSERT INTO attempts
          SELECT run_id, attempt, worker_id, started_at_ms, ended_at_ms, outcome, error_class,
                 error
@@ -165,4 +173,143 @@ async fn a_database_at_migration_0001_with_samples_is_upgraded_on_start_and_stil
     for (name, _) in FLOW_COLUMNS {
         assert_eq!(p.metrics[name].mean, 0.0, "{name}");
     }
+}
+
+/// The rows of the current database at `src` written into a new database at `dst`
+/// created with migrations up to 0006, as a server from before 0007 left them: each
+/// run with its own copy of its configuration (its cell's, with its seed), edited by
+/// `edit_config` (an SQL expression over `cfg`).
+async fn copy_into_0006(src: &std::path::Path, dst: &std::path::Path, edit_config: &str) {
+    let pool = SqlitePoolOptions::new()
+        .max_connections(1)
+        .connect_with(
+            SqliteConnectOptions::new()
+                .filename(dst)
+                .create_if_missing(true)
+                .foreign_keys(true),
+        )
+        .await
+        .unwrap();
+    MIGRATOR.run_to(6, &pool).await.unwrap();
+    let mut conn = pool.acquire().await.unwrap();
+    sqlx::query("ATTACH DATABASE ?1 AS src")
+        .bind(src.to_str().unwrap())
+        .execute(&mut *conn)
+        .await
+        .unwrap();
+    for table in ["tokens", "workers", "sweeps", "cells"] {
+        sqlx::query(AssertSqlSafe(format!(
+            "INSERT INTO {table} SELECT * FROM src.{table}"
+        )))
+        .execute(&mut *conn)
+        .await
+        .unwrap();
+    }
+    let columns: Vec<String> = sqlx::query_scalar("SELECT name FROM pragma_table_info('runs')")
+        .fetch_all(&mut *conn)
+        .await
+        .unwrap();
+    let kept: Vec<&str> = columns
+        .iter()
+        .map(String::as_str)
+        .filter(|c| *c != "config_json")
+        .collect();
+    let copy = format!(
+        "INSERT INTO runs ({cols}, config_json)
+         SELECT {src_cols}, {edit_config}
+         FROM (SELECT r.*, json_set(json_extract(c.cell_json, '$.solver'), '$.seed', r.seed) AS cfg
+               FROM src.runs r JOIN src.cells c ON c.id = r.cell_id)",
+        cols = kept.join(", "),
+        src_cols = kept.join(", "),
+    );
+    sqlx::query(AssertSqlSafe(copy))
+        .execute(&mut *conn)
+        .await
+        .unwrap();
+    for table in ["attempts", "samples"] {
+        sqlx::query(AssertSqlSafe(format!(
+            "INSERT INTO {table} SELECT * FROM src.{table}"
+        )))
+        .execute(&mut *conn)
+        .await
+        .unwrap();
+    }
+    sqlx::query("DETACH DATABASE src")
+        .execute(&mut *conn)
+        .await
+        .unwrap();
+    drop(conn);
+    pool.close().await;
+}
+
+async fn open(path: &std::path::Path) -> SqlitePool {
+    SqlitePoolOptions::new()
+        .max_connections(1)
+        .connect_with(SqliteConnectOptions::new().filename(path))
+        .await
+        .unwrap()
+}
+
+#[tokio::test]
+async fn runs_of_a_database_with_per_run_configurations_execute_their_cells_configuration_after_the_upgrade()
+ {
+    let app = spawn_app().await;
+    let sweep = app.create(&one_run_spec()).await;
+    let current_db = app.state.config.db.clone();
+    let dir = app.stop().await;
+    let old_db = dir.path().join("old.db");
+    copy_into_0006(&current_db, &old_db, "cfg").await;
+    let pool = open(&old_db).await;
+    let stored: String = sqlx::query_scalar("SELECT config_json FROM runs")
+        .fetch_one(&pool)
+        .await
+        .unwrap();
+    pool.close().await;
+
+    let app = spawn_on(ServerConfig::for_tests(&old_db), dir).await;
+    let db = &app.state.db.reader;
+    let embedded = MIGRATOR.iter().count() as i64;
+    assert_eq!(latest_migration(db).await, embedded);
+    let runs_columns: Vec<String> =
+        sqlx::query_scalar("SELECT name FROM pragma_table_info('runs')")
+            .fetch_all(db)
+            .await
+            .unwrap();
+    assert!(!runs_columns.iter().any(|c| c == "config_json"));
+    // The claim hands out exactly the configuration the run had stored.
+    let worker = app.register("w").await;
+    let lease = app.claim(worker).await.unwrap();
+    assert_eq!(lease.sweep_id, sweep.id);
+    let stored: raftsweep_api::RunConfig = serde_json::from_str(&stored).unwrap();
+    assert_eq!(lease.config, stored);
+    let view = app.client.run(lease.run_id).await.unwrap();
+    assert_eq!(view.config, stored);
+}
+
+#[tokio::test]
+async fn a_run_whose_stored_configuration_differs_from_its_cell_stops_the_upgrade_and_keeps_the_database()
+ {
+    let app = spawn_app().await;
+    app.create(&one_run_spec()).await;
+    let current_db = app.state.config.db.clone();
+    let dir = app.stop().await;
+    let old_db = dir.path().join("old.db");
+    copy_into_0006(&current_db, &old_db, "json_set(cfg, '$.t_final_s', 7.5)").await;
+
+    let err = match raftsweep_server::Application::build(ServerConfig::for_tests(&old_db)).await {
+        Ok(_) => panic!("the server started on a database it cannot upgrade safely"),
+        Err(e) => format!("{e:#}"),
+    };
+    assert!(
+        err.contains("every_run_config_equals_its_cells_solver_but_for_the_seed"),
+        "{err}"
+    );
+    let pool = open(&old_db).await;
+    assert_eq!(latest_migration(&pool).await, 6);
+    let kept: f64 = sqlx::query_scalar("SELECT json_extract(config_json, '$.t_final_s') FROM runs")
+        .fetch_one(&pool)
+        .await
+        .unwrap();
+    assert_eq!(kept, 7.5);
+    drop(dir);
 }

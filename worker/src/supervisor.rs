@@ -1,0 +1,394 @@
+//! The worker's supervisor: `raftsweep-worker` starts itself again as a child process
+//! that does the work, and watches it, so that a run which takes its process down
+//! (an abort on a failed allocation, a segfault, the kernel's out-of-memory kill) is
+//! reported as `crashed` at once and retried once, instead of looking like a worker
+//! killed by an operator (a lease expiry, retried up to `max_attempts`).
+//!
+//! The two processes talk over the child's standard streams:
+//! - the child writes a line of JSON to its stdout for every lease it takes and every
+//!   lease it is done with ([`Journal`]); the supervisor keeps the set of held leases;
+//! - the supervisor writes `stop` (first SIGTERM/SIGINT: checkpoint, release, exit 0)
+//!   or `exit` (second: exit at once) to the child's stdin. When the supervisor is gone
+//!   (killed with SIGKILL) the child reads end-of-file and exits at once too, so that
+//!   killing the worker's process still kills the worker.
+//!
+//! When the child dies of a signal the supervisor did not cause, it reports each held
+//! lease with `POST /runs/{id}/fail` (class `crashed`, fenced by the lease token) and
+//! starts a new child after a pause (1 s doubling to 60 s). Any exit with a code ends
+//! the supervisor with that code. Alternative rejected: a crash marker written from a
+//! signal handler and reported on the next start — it cannot see an out-of-memory kill,
+//! and its report comes after the lease has expired.
+
+use crate::backoff::Backoff;
+use raftsweep_api::Client;
+use raftsweep_api::types::{FailRun, FailureClass};
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::ffi::OsString;
+use std::io::Write;
+use std::os::unix::process::ExitStatusExt;
+use std::process::{ExitCode, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::process::{Child, ChildStdin, Command};
+use tokio::signal::unix::{SignalKind, signal};
+use tokio_util::sync::CancellationToken;
+use tracing::{error, info, warn};
+
+/// Set in the child's environment: this process is the supervised worker.
+pub const SUPERVISED_ENV: &str = "RAFTSWEEP_WORKER_SUPERVISED";
+
+/// A child that lived this long before crashing starts again after the shortest pause.
+const STABLE_AFTER: Duration = Duration::from_secs(600);
+
+/// Whether this process is a supervised child.
+pub fn is_supervised() -> bool {
+    std::env::var_os(SUPERVISED_ENV).is_some_and(|v| v == "1")
+}
+
+/// One line of the child's journal.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum JournalLine {
+    /// The child holds the lease `lease_token` on attempt `attempt` of run `run_id`.
+    Held {
+        run_id: i64,
+        attempt: u32,
+        lease_token: String,
+    },
+    /// The child is done with run `run_id` (reported, released or lost).
+    Ended { run_id: i64 },
+}
+
+/// The child's side of the journal: lines on stdout, written only in a supervised
+/// child (the server's in-process workers and unsupervised workers write nothing).
+pub struct Journal;
+
+static JOURNAL_ON: AtomicBool = AtomicBool::new(false);
+
+impl Journal {
+    /// Turns the journal on (the supervised child's `main`).
+    pub fn enable() {
+        JOURNAL_ON.store(true, Ordering::SeqCst);
+    }
+
+    /// Records a lease taken.
+    pub fn held(run_id: i64, attempt: u32, lease_token: &str) {
+        Self::write(&JournalLine::Held {
+            run_id,
+            attempt,
+            lease_token: lease_token.to_string(),
+        });
+    }
+
+    /// Records a lease done with.
+    pub fn ended(run_id: i64) {
+        Self::write(&JournalLine::Ended { run_id });
+    }
+
+    fn write(line: &JournalLine) {
+        if !JOURNAL_ON.load(Ordering::SeqCst) {
+            return;
+        }
+        // One short line per write: a pipe write under PIPE_BUF is atomic, so lines
+        // from two slots do not interleave.
+        if let Ok(mut text) = serde_json::to_string(line) {
+            text.push('\n');
+            let mut out = std::io::stdout().lock();
+            if let Err(e) = out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+                warn!(error = %e, "cannot write to the supervisor");
+            }
+        }
+    }
+}
+
+/// The child's side of the control channel: `stop` cancels `shutdown` (as SIGTERM
+/// does), `exit` or end-of-file (the supervisor is gone) exits the process at once,
+/// without releasing anything.
+pub async fn follow_supervisor(shutdown: CancellationToken) {
+    let mut lines = BufReader::new(tokio::io::stdin()).lines();
+    loop {
+        match lines.next_line().await {
+            Ok(Some(line)) if line.trim() == "stop" => {
+                info!("the supervisor asks to stop: releasing running runs");
+                shutdown.cancel();
+            }
+            Ok(Some(line)) if line.trim() == "exit" => {
+                warn!("the supervisor asks to exit at once: exiting without releasing");
+                std::process::exit(130);
+            }
+            Ok(Some(_)) => {}
+            Ok(None) | Err(_) => {
+                warn!("the supervisor is gone: exiting without releasing");
+                std::process::exit(137);
+            }
+        }
+    }
+}
+
+/// What ended a child.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ChildEnd {
+    /// It exited with this code: the supervisor exits with it.
+    Code(i32),
+    /// It died of a signal the supervisor did not send on purpose: a crash.
+    Crash(i32),
+    /// It died of a signal after the supervisor had asked it to stop.
+    Stopped(i32),
+}
+
+/// How a child's exit status reads, given whether a stop had been asked for.
+pub fn child_end(status: ExitStatus, stopping: bool) -> ChildEnd {
+    match (status.code(), status.signal()) {
+        (Some(code), _) => ChildEnd::Code(code),
+        (None, Some(sig)) if stopping => ChildEnd::Stopped(sig),
+        (None, Some(sig)) => ChildEnd::Crash(sig),
+        (None, None) => ChildEnd::Code(1),
+    }
+}
+
+/// A signal's name for messages.
+pub fn signal_name(sig: i32) -> String {
+    match sig {
+        4 => "SIGILL".into(),
+        5 => "SIGTRAP".into(),
+        6 => "SIGABRT".into(),
+        7 => "SIGBUS".into(),
+        8 => "SIGFPE".into(),
+        9 => "SIGKILL (the kernel's out-of-memory killer sends it when memory runs out)".into(),
+        11 => "SIGSEGV".into(),
+        n => format!("signal {n}"),
+    }
+}
+
+/// Runs the worker as a supervised child with `args` (the supervisor's own
+/// arguments) and `name` (the worker name, kept across restarts), until it exits with
+/// a code or is stopped by a signal; `client` reports crashes.
+pub async fn supervise(args: Vec<OsString>, name: String, client: Client) -> ExitCode {
+    let exe = match std::env::current_exe() {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("error: cannot find the worker's own executable to supervise it: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let (mut term, mut int) = match (
+        signal(SignalKind::terminate()),
+        signal(SignalKind::interrupt()),
+    ) {
+        (Ok(t), Ok(i)) => (t, i),
+        (Err(e), _) | (_, Err(e)) => {
+            eprintln!("error: cannot install signal handlers: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let mut restart = Backoff::new(Duration::from_secs(1), Duration::from_secs(60));
+    let mut signals_seen = 0u32;
+    loop {
+        let mut child = match Command::new(&exe)
+            .args(&args)
+            .env(SUPERVISED_ENV, "1")
+            .env("RAFTSWEEP_WORKER_NAME", &name)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .kill_on_drop(false)
+            .spawn()
+        {
+            Ok(c) => c,
+            Err(e) => {
+                eprintln!("error: cannot start the worker process: {e}");
+                return ExitCode::FAILURE;
+            }
+        };
+        let started = Instant::now();
+        let (end, held) = watch(&mut child, &mut signals_seen, &mut term, &mut int).await;
+        match end {
+            ChildEnd::Code(code) => return ExitCode::from(u8::try_from(code).unwrap_or(1)),
+            ChildEnd::Stopped(sig) => {
+                return ExitCode::from(u8::try_from(128 + sig).unwrap_or(1));
+            }
+            ChildEnd::Crash(sig) => {
+                let what = signal_name(sig);
+                error!(
+                    signal = %what,
+                    runs = held.len(),
+                    "the worker process died; reporting its runs as crashed"
+                );
+                for (run_id, (attempt, token)) in &held {
+                    report_crash(&client, *run_id, *attempt, token, &what).await;
+                }
+                if started.elapsed() >= STABLE_AFTER {
+                    restart.reset();
+                }
+                let pause = restart.next_delay();
+                info!(?pause, "starting the worker process again");
+                // A stop between children has nothing to release: a clean exit.
+                tokio::select! {
+                    () = tokio::time::sleep(pause) => {}
+                    _ = term.recv() => return ExitCode::SUCCESS,
+                    _ = int.recv() => return ExitCode::SUCCESS,
+                }
+            }
+        }
+    }
+}
+
+/// Waits for `child` to end, forwarding SIGTERM/SIGINT as `stop` then `exit` and
+/// reading its journal; how it ended and the leases it held then.
+async fn watch(
+    child: &mut Child,
+    signals_seen: &mut u32,
+    term: &mut tokio::signal::unix::Signal,
+    int: &mut tokio::signal::unix::Signal,
+) -> (ChildEnd, HashMap<i64, (u32, String)>) {
+    let mut held: HashMap<i64, (u32, String)> = HashMap::new();
+    let mut stdin: Option<ChildStdin> = child.stdin.take();
+    let mut journal = child.stdout.take().map(|out| BufReader::new(out).lines());
+    loop {
+        tokio::select! {
+            status = child.wait() => {
+                // Lines written just before the end are still in the pipe.
+                if let Some(lines) = journal.as_mut() {
+                    while let Ok(Some(line)) = lines.next_line().await {
+                        apply(&mut held, &line);
+                    }
+                }
+                let end = match status {
+                    Ok(s) => child_end(s, *signals_seen > 0),
+                    Err(e) => {
+                        error!(error = %e, "cannot wait for the worker process");
+                        ChildEnd::Code(1)
+                    }
+                };
+                return (end, held);
+            }
+            line = next_line(&mut journal) => match line {
+                Some(line) => apply(&mut held, &line),
+                None => journal = None,
+            },
+            _ = term.recv() => forward(&mut stdin, signals_seen, "SIGTERM").await,
+            _ = int.recv() => forward(&mut stdin, signals_seen, "SIGINT").await,
+        }
+    }
+}
+
+/// The journal's next line; pending forever once it is closed.
+async fn next_line(
+    journal: &mut Option<tokio::io::Lines<BufReader<tokio::process::ChildStdout>>>,
+) -> Option<String> {
+    match journal {
+        Some(lines) => lines.next_line().await.ok().flatten(),
+        None => std::future::pending().await,
+    }
+}
+
+/// Applies one journal line to the held leases (anything else the child printed is
+/// passed on to the supervisor's stdout).
+fn apply(held: &mut HashMap<i64, (u32, String)>, line: &str) {
+    match serde_json::from_str::<JournalLine>(line) {
+        Ok(JournalLine::Held {
+            run_id,
+            attempt,
+            lease_token,
+        }) => {
+            held.insert(run_id, (attempt, lease_token));
+        }
+        Ok(JournalLine::Ended { run_id }) => {
+            held.remove(&run_id);
+        }
+        Err(_) => println!("{line}"),
+    }
+}
+
+/// Tells the child to stop (first signal) or to exit at once (later ones).
+async fn forward(stdin: &mut Option<ChildStdin>, signals_seen: &mut u32, name: &str) {
+    *signals_seen += 1;
+    let word = if *signals_seen == 1 {
+        "stop\n"
+    } else {
+        "exit\n"
+    };
+    info!(
+        signal = name,
+        "passing on to the worker process: {}",
+        word.trim()
+    );
+    if let Some(pipe) = stdin.as_mut()
+        && let Err(e) = pipe.write_all(word.as_bytes()).await
+    {
+        warn!(error = %e, "cannot reach the worker process");
+    }
+}
+
+/// Reports attempt `attempt` of run `run_id` as crashed, retrying a server that does
+/// not answer for up to a minute (after that its lease expires and the reaper retries
+/// it as a lost lease).
+async fn report_crash(client: &Client, run_id: i64, attempt: u32, token: &str, what: &str) {
+    let req = FailRun {
+        lease_token: token.to_string(),
+        class: FailureClass::Crashed,
+        error: format!("the worker process died of {what} while running attempt {attempt}"),
+    };
+    let mut backoff = Backoff::standard();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        match client.fail(run_id, &req).await {
+            Ok(reply) => {
+                info!(run_id, attempt, state = ?reply.state, "crash reported");
+                return;
+            }
+            Err(e) if e.is_transient() && Instant::now() < deadline => {
+                tokio::time::sleep(backoff.next_delay()).await;
+            }
+            Err(e) => {
+                warn!(run_id, attempt, error = %e, "cannot report the crash; the lease will expire");
+                return;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_journal_keeps_the_leases_held_and_passes_other_lines_on() {
+        let mut held = HashMap::new();
+        let line = |l: &JournalLine| serde_json::to_string(l).unwrap();
+        apply(
+            &mut held,
+            &line(&JournalLine::Held {
+                run_id: 3,
+                attempt: 2,
+                lease_token: "t3".into(),
+            }),
+        );
+        apply(
+            &mut held,
+            &line(&JournalLine::Held {
+                run_id: 4,
+                attempt: 1,
+                lease_token: "t4".into(),
+            }),
+        );
+        apply(&mut held, &line(&JournalLine::Ended { run_id: 3 }));
+        apply(&mut held, "not a journal line");
+        assert_eq!(held.len(), 1);
+        assert_eq!(held[&4], (1, "t4".to_string()));
+    }
+
+    #[test]
+    fn a_signal_is_a_crash_unless_a_stop_was_asked_for() {
+        let by_signal = |sig| ExitStatus::from_raw(sig);
+        let with_code = |code| ExitStatus::from_raw(code << 8);
+        assert_eq!(child_end(by_signal(6), false), ChildEnd::Crash(6));
+        assert_eq!(child_end(by_signal(9), false), ChildEnd::Crash(9));
+        assert_eq!(child_end(by_signal(9), true), ChildEnd::Stopped(9));
+        assert_eq!(child_end(with_code(0), false), ChildEnd::Code(0));
+        assert_eq!(child_end(with_code(130), true), ChildEnd::Code(130));
+        assert!(signal_name(6).starts_with("SIGABRT"));
+    }
+}
