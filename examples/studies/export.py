@@ -2,16 +2,20 @@
 """Exports what docs/flow-effect.md is drawn from, from a raftsweep server.
 
     python3 examples/studies/export.py [--server URL] 1-1-15=1,3 1-2-25=2,4 \
-        [--scan paper=5 --scan low-d=6 --scan physical=7]
+        [--scan paper=5 --scan low-d=6 --scan physical=7] \
+        [--level5 1-1-15=8 --level5 1-2-25=9]
 
 For each composition, the sweeps that hold its cells (the study spec's nsch and ch cells,
 and the ch cell run first as its own sweep): stats.csv and results.csv of each, and the
 paired contrast nsch − ch between the nsch cell and the ch cell with the most finished
 runs; across the compositions, the Welch contrasts 1:1:15 − 1:2:25 under each model.
 Each `--scan NAME=ID` (a level-3 sweep with an nsch and a ch cell) adds its stats.csv and
-its paired contrast nsch − ch.
-Files go to examples/studies/data/, then report.py prints the tables. Standard library
-only.
+its paired contrast nsch − ch. Each `--level5 COMPOSITION=ID` (a level-5 sweep with an
+nsch and a ch cell) adds its stats.csv and, per model, the contrast level 5 − level 4
+against that composition's level-4 cell (Welch: the meshes differ, so the same seed is a
+different initial condition).
+Files go to examples/studies/data/ (cells.json keeps the entries of earlier exports it
+does not rewrite), then report.py prints the tables. Standard library only.
 """
 
 import argparse
@@ -35,9 +39,11 @@ def main():
     ap.add_argument("--server", default=os.environ.get("RAFTSWEEP_SERVER", "http://127.0.0.1:8080"))
     ap.add_argument("sweeps", nargs=2, help="COMPOSITION=SWEEP_ID[,SWEEP_ID], e.g. 1-1-15=1,3")
     ap.add_argument("--scan", action="append", default=[], help="NAME=SWEEP_ID")
+    ap.add_argument("--level5", action="append", default=[], help="COMPOSITION=SWEEP_ID")
     args = ap.parse_args()
     DATA.mkdir(exist_ok=True)
-    chosen = {}
+    cells_json = DATA / "cells.json"
+    chosen = json.loads(cells_json.read_text()) if cells_json.exists() else {}
     for arg in args.sweeps:
         tag, ids = arg.split("=", 1)
         best = {}
@@ -67,7 +73,16 @@ def main():
             q = urllib.parse.urlencode({"metric": metric, "a": cells["nsch"], "b": cells["ch"]})
             (DATA / f"contrast-scan-{name}-{metric}.csv").write_bytes(get(args.server, f"/sweeps/{sid}/contrasts.csv?{q}"))
         chosen[f"scan {name}"] = {m: (sid, c) for m, c in cells.items()}
-    (DATA / "cells.json").write_text(json.dumps(chosen, indent=1) + "\n")
+    for arg in args.level5:
+        tag, sid = arg.split("=", 1)
+        cells = {c["model"]: c["cell_id"] for c in json.loads(get(args.server, f"/sweeps/{sid}/cells"))["cells"]}
+        (DATA / f"stats-level5-{tag}.csv").write_bytes(get(args.server, f"/sweeps/{sid}/stats.csv"))
+        for model, cell in cells.items():
+            sb, b = chosen[tag][model]
+            q = urllib.parse.urlencode({"metric": "domain_count", "a": cell, "b": b, "b_sweep": sb})
+            (DATA / f"contrast-levels-{tag}-{model}.csv").write_bytes(get(args.server, f"/sweeps/{sid}/contrasts.csv?{q}"))
+        chosen[f"level 5 {tag}"] = {m: (sid, c) for m, c in cells.items()}
+    cells_json.write_text(json.dumps(chosen, indent=1) + "\n")
     print(f"wrote {len(list(DATA.glob('*')))} files to {DATA}")
 
 

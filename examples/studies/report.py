@@ -7,6 +7,7 @@ Reads, from the data directory (written by examples/studies/export.py):
   contrast-nsch-ch-<composition>.csv       nsch − ch within a composition (paired by seed)
   contrast-compositions-<model>.csv        1:1:15 − 1:2:25 under one model (Welch)
   contrast-scan-<name>-<metric>.csv        nsch − ch of a level-3 scan sweep (paired)
+  contrast-levels-<composition>-<model>.csv  level 5 − level 4 of one model (Welch)
   stats-<composition>-sweep<id>.csv        each sweep's cross-seed statistics (stats.csv)
 and prints Markdown tables: each contrast at selected times with its 95 % interval, and
 the mean (min–max) of the maximum speed at the published figure times. Standard library
@@ -19,6 +20,7 @@ from pathlib import Path
 
 TIMES = [1, 10, 50, 100, 200, 500, 1000, 2000, 4000]
 SCAN_TIMES = [0.01, 0.1, 0.2, 0.5, 1, 2, 5, 10, 20, 50]
+LEVEL5_TIMES = [0.1, 1, 10, 50, 100, 200]
 FIGURE_TIMES = {"1-2-25": [15, 19, 22, 36, 135], "1-1-15": [55, 62, 65, 77, 128]}
 PUBLISHED_SPEEDS = {  # µm/s at FIGURE_TIMES, from the published figures
     "1-2-25": "0.0237 … 0.0013",
@@ -105,6 +107,12 @@ def main():
             p = data / f"contrast-scan-{name}-{metric}.csv"
             if p.exists():
                 parts.append(contrast_table(p, f"level-3 scan, {name}: nsch − ch, {metric}", SCAN_TIMES))
+    for tag in ["1-1-15", "1-2-25"]:
+        for model in ["nsch", "ch"]:
+            p = data / f"contrast-levels-{tag}-{model}.csv"
+            if p.exists():
+                parts.append(contrast_table(
+                    p, f"level 5 − level 4, {tag.replace('-', ':')}, {model}, domain count", LEVEL5_TIMES))
     for tag in ["1-1-15", "1-2-25"]:
         paths = sorted(data.glob(f"stats-{tag}-sweep*.csv"))
         if paths:
