@@ -6,7 +6,8 @@
         [--level5 1-1-15=8 --level5 1-2-25=9]
 
 For each composition, the sweeps that hold its cells (the study spec's nsch and ch cells,
-and the ch cell run first as its own sweep): stats.csv and results.csv of each, and the
+and the ch cell run first as its own sweep): stats.csv, results.csv and timeseries.csv
+of each, and the
 paired contrast nsch − ch between the nsch cell and the ch cell with the most finished
 runs; across the compositions, the Welch contrasts 1:1:15 − 1:2:25 under each model.
 Each `--scan NAME=ID` (a level-3 sweep with an nsch and a ch cell) adds its stats.csv and
@@ -52,7 +53,7 @@ def main():
                 key = (c["runs_succeeded"], c["runs"])
                 if c["model"] not in best or key > best[c["model"]][0]:
                     best[c["model"]] = (key, sid, c["cell_id"])
-            for f in ["stats.csv", "results.csv"]:
+            for f in ["stats.csv", "results.csv", "timeseries.csv"]:
                 (DATA / f"{Path(f).stem}-{tag}-sweep{sid}.csv").write_bytes(
                     get(args.server, f"/sweeps/{sid}/{f}"))
         if set(best) != {"nsch", "ch"}:

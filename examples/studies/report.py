@@ -9,12 +9,23 @@ Reads, from the data directory (written by examples/studies/export.py):
   contrast-scan-<name>-<metric>.csv        nsch − ch of a level-3 scan sweep (paired)
   contrast-levels-<composition>-<model>.csv  level 5 − level 4 of one model (Welch)
   stats-<composition>-sweep<id>.csv        each sweep's cross-seed statistics (stats.csv)
+  timeseries-<composition>-sweep<id>.csv   every run's samples, for the flow's effect on
+                                           the composition contrast (below)
 and prints Markdown tables: each contrast at selected times with its 95 % interval, and
 the mean (min–max) of the maximum speed at the published figure times. Standard library
-only; every number printed is read from the files.
+only; every number printed is read from the files or computed from them here.
+
+The one statistic the service does not serve, because it spans four cells: whether the
+flow changes the difference between the compositions,
+    [(nsch − ch) of 1:1:15] − [(nsch − ch) of 1:2:25],
+the per-seed paired differences of each composition compared with Welch's t interval
+(the compositions' seeds are independent draws).
 """
 
 import csv
+import json
+import math
+import statistics
 import sys
 from pathlib import Path
 
@@ -75,6 +86,102 @@ def contrast_table(path, title, times=TIMES):
     return "\n".join(out) + "\n"
 
 
+def _betacf(a, b, x):
+    """The continued fraction of the incomplete beta function (modified Lentz)."""
+    tiny = 1e-300
+    c, d = 1.0, 1.0 - (a + b) * x / (a + 1.0)
+    d = 1.0 / (d if abs(d) > tiny else tiny)
+    h = d
+    for m in range(1, 300):
+        for num in (m * (b - m) * x / ((a + 2 * m - 1) * (a + 2 * m)),
+                    -(a + m) * (a + b + m) * x / ((a + 2 * m) * (a + 2 * m + 1))):
+            d = 1.0 + num * d
+            d = 1.0 / (d if abs(d) > tiny else tiny)
+            c = 1.0 + num / c
+            c = c if abs(c) > tiny else tiny
+            h *= d * c
+        if abs(d * c - 1.0) < 1e-14:
+            break
+    return h
+
+
+def t_cdf(t, df):
+    """Student's t distribution function, via the regularized incomplete beta."""
+    x = df / (df + t * t)
+    a, b = df / 2.0, 0.5
+    ln_front = (math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b)
+                + a * math.log(x) + b * math.log1p(-x))
+    if x < (a + 1.0) / (a + b + 2.0):
+        ib = math.exp(ln_front) * _betacf(a, b, x) / a
+    else:
+        ib = 1.0 - math.exp(ln_front) * _betacf(b, a, 1.0 - x) / b
+    return 1.0 - 0.5 * ib if t > 0 else 0.5 * ib
+
+
+def t_quantile(p, df):
+    """The p-quantile (p > 0.5) of Student's t with df degrees of freedom (bisection)."""
+    lo, hi = 0.0, 1e3
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if t_cdf(mid, df) < p else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def welch(xs, ys):
+    """mean(xs) − mean(ys) with its 95 % Welch interval (None without two of each)."""
+    mx, my = statistics.fmean(xs), statistics.fmean(ys)
+    if len(xs) < 2 or len(ys) < 2:
+        return mx - my, None
+    vx, vy = statistics.variance(xs) / len(xs), statistics.variance(ys) / len(ys)
+    if vx + vy == 0:
+        return mx - my, (mx - my, mx - my)
+    df = (vx + vy) ** 2 / (vx * vx / (len(xs) - 1) + vy * vy / (len(ys) - 1))
+    half = t_quantile(0.975, df) * math.sqrt(vx + vy)
+    return mx - my, (mx - my - half, mx - my + half)
+
+
+def paired_differences(data, tag, cells):
+    """Per output time, the per-seed nsch − ch domain counts of composition `tag`."""
+    values = {}
+    for p in sorted(data.glob(f"timeseries-{tag}-sweep*.csv")):
+        for r in rows(p):
+            values[(r["cell_id"], int(r["seed"]), float(r["t_s"]))] = float(r["domain_count"])
+    nsch, ch = cells[tag]["nsch"][1], cells[tag]["ch"][1]
+    out = {}
+    for (cell, seed, t), v in values.items():
+        if cell == nsch and (ch, seed, t) in values:
+            out.setdefault(t, []).append(v - values[(ch, seed, t)])
+    return out
+
+
+def interaction_table(data, times=TIMES):
+    cells = json.loads((data / "cells.json").read_text())
+    a, b = paired_differences(data, "1-1-15", cells), paired_differences(data, "1-2-25", cells)
+    out = ["**The flow's effect on the composition contrast, domain count**: "
+           "[(nsch − ch) of 1:1:15] − [(nsch − ch) of 1:2:25], per-seed paired differences, Welch "
+           "(computed by `report.py` from `timeseries-*.csv`)", "",
+           "| t (s) | n | mean (nsch − ch), 1:1:15 | mean (nsch − ch), 1:2:25 | difference | 95 % CI | excludes 0 |",
+           "|---|---|---|---|---|---|---|"]
+    shown = 0
+    for t in times:
+        if float(t) not in a or float(t) not in b:
+            continue
+        xs, ys = a[float(t)], b[float(t)]
+        diff, ci = welch(xs, ys)
+        ci_s = "–" if ci is None else f"[{g(ci[0])}, {g(ci[1])}]"
+        excl = "–" if ci is None else ("yes" if ci[0] > 0 or ci[1] < 0 else "no")
+        out.append(f"| {g(t)} | {len(xs)} / {len(ys)} | {g(statistics.fmean(xs))} | "
+                   f"{g(statistics.fmean(ys))} | {g(diff)} | {ci_s} | {excl} |")
+        shown += 1
+    if not shown:
+        return "The flow's effect on the composition contrast: no output time with both compositions' pairs yet\n"
+    cis = [welch(a[t], b[t])[1] for t in sorted(set(a) & set(b))]
+    cis = [ci for ci in cis if ci is not None]
+    excluding = sum(1 for lo, hi in cis if lo > 0 or hi < 0)
+    out += ["", f"{excluding} of {len(cis)} output times with an interval exclude 0."]
+    return "\n".join(out) + "\n"
+
+
 def speed_table(paths, tag):
     data = [r for p in paths for r in rows(p) if r["model"] == "nsch"]
     by_t = {float(r["t_s"]): r for r in data}
@@ -102,6 +209,8 @@ def main():
         p = data / f"contrast-compositions-{model}.csv"
         if p.exists():
             parts.append(contrast_table(p, f"1:1:15 − 1:2:25 under {model}, domain count"))
+    if list(data.glob("timeseries-*.csv")) and (data / "cells.json").exists():
+        parts.append(interaction_table(data))
     for name in ["paper", "low-d", "physical"]:
         for metric in ["domain_count", "isoline_length_R"]:
             p = data / f"contrast-scan-{name}-{metric}.csv"
