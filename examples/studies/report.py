@@ -56,6 +56,13 @@ def g(x, digits=3):
     return f"{v:.{digits}g}"
 
 
+def excluding_zero(intervals):
+    """How many of the (t, (low, high)) intervals exclude 0, and from when to when."""
+    excluding = [t for t, (lo, hi) in intervals if lo > 0 or hi < 0]
+    span = f" (from t = {g(excluding[0])} s to {g(excluding[-1])} s)" if excluding else ""
+    return f"{len(excluding)} of {len(intervals)} output times with an interval exclude 0{span}."
+
+
 def contrast_table(path, title, times=TIMES):
     data = rows(path)
     if not data:
@@ -76,13 +83,9 @@ def contrast_table(path, title, times=TIMES):
             ci = f"[{g(lo)}, {g(hi)}]"
             excl = "yes" if float(lo) > 0 or float(hi) < 0 else "no"
         out.append(f"| {g(t)} | {n} | {g(r['mean_b'])} | {g(r['difference'])} | {ci} | {excl} |")
-    with_ci = [r for r in data if r["ci_low"] != ""]
-    excluding = [r for r in with_ci
-                 if float(r["ci_low"]) > 0 or float(r["ci_high"]) < 0]
-    out.append("")
-    out.append(f"{len(excluding)} of {len(with_ci)} output times with an interval exclude 0"
-               + (f" (from t = {g(excluding[0]['t_s'])} s to {g(excluding[-1]['t_s'])} s)"
-                  if excluding else "") + ".")
+    with_ci = [(float(r["t_s"]), (float(r["ci_low"]), float(r["ci_high"])))
+               for r in data if r["ci_low"] != ""]
+    out += ["", excluding_zero(with_ci)]
     return "\n".join(out) + "\n"
 
 
@@ -140,12 +143,47 @@ def welch(xs, ys):
     return mx - my, (mx - my - half, mx - my + half)
 
 
-def paired_differences(data, tag, cells):
-    """Per output time, the per-seed nsch − ch domain counts of composition `tag`."""
+def domain_counts(data, tag):
+    """The domain count of every run of composition `tag`, by (cell, seed, t)."""
     values = {}
     for p in sorted(data.glob(f"timeseries-{tag}-sweep*.csv")):
         for r in rows(p):
             values[(r["cell_id"], int(r["seed"]), float(r["t_s"]))] = float(r["domain_count"])
+    return values
+
+
+def by_time(values, cell):
+    """One cell's values per output time, across seeds."""
+    out = {}
+    for (c, _, t), v in values.items():
+        if c == cell:
+            out.setdefault(t, []).append(v)
+    return out
+
+
+def welch_against_the_service(data, cells):
+    """The largest deviation of `welch` from the service's Welch contrast 1:1:15 −
+    1:2:25 under nsch (the same cells, from the same samples), and how many intervals
+    were compared: the check that this script's t interval is the service's."""
+    a = by_time(domain_counts(data, "1-1-15"), cells["1-1-15"]["nsch"][1])
+    b = by_time(domain_counts(data, "1-2-25"), cells["1-2-25"]["nsch"][1])
+    worst, n = 0.0, 0
+    for r in rows(data / "contrast-compositions-nsch.csv"):
+        t = float(r["t_s"])
+        if r["ci_low"] == "" or t not in a or t not in b:
+            continue
+        diff, ci = welch(a[t], b[t])
+        if ci is None:
+            continue
+        worst = max(worst, abs(diff - float(r["difference"])),
+                    abs(ci[0] - float(r["ci_low"])), abs(ci[1] - float(r["ci_high"])))
+        n += 1
+    return worst, n
+
+
+def paired_differences(data, tag, cells):
+    """Per output time, the per-seed nsch − ch domain counts of composition `tag`."""
+    values = domain_counts(data, tag)
     nsch, ch = cells[tag]["nsch"][1], cells[tag]["ch"][1]
     out = {}
     for (cell, seed, t), v in values.items():
@@ -175,10 +213,12 @@ def interaction_table(data, times=TIMES):
         shown += 1
     if not shown:
         return "The flow's effect on the composition contrast: no output time with both compositions' pairs yet\n"
-    cis = [welch(a[t], b[t])[1] for t in sorted(set(a) & set(b))]
-    cis = [ci for ci in cis if ci is not None]
-    excluding = sum(1 for lo, hi in cis if lo > 0 or hi < 0)
-    out += ["", f"{excluding} of {len(cis)} output times with an interval exclude 0."]
+    cis = [(t, welch(a[t], b[t])[1]) for t in sorted(set(a) & set(b))]
+    out += ["", excluding_zero([(t, ci) for t, ci in cis if ci is not None])]
+    if (data / "contrast-compositions-nsch.csv").exists():
+        worst, n = welch_against_the_service(data, cells)
+        out.append(f"(This interval is the service's: recomputed here for the 1:1:15 − 1:2:25 "
+                   f"contrast under nsch, it matches the service's to {worst:.1e} at {n} output times.)")
     return "\n".join(out) + "\n"
 
 

@@ -43,8 +43,7 @@ async fn a_sweep_survives_worker_kills_and_server_restarts_with_every_output_onc
     let listen = format!("127.0.0.1:{}", free_port());
     let opts = || ServerOptions {
         listen: listen.clone(),
-        extra: &FAST_LEASES,
-        ..Default::default()
+        ..ServerOptions::fast_leases()
     };
     let mut server = spawn_server(dir.path(), opts());
     let c = server.client.clone();

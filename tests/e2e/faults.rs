@@ -9,13 +9,7 @@ use std::time::Duration;
 #[tokio::test(flavor = "multi_thread")]
 async fn a_worker_killed_mid_run_is_reclaimed_and_finished_by_another_without_duplicate_samples() {
     let dir = tempfile::tempdir().unwrap();
-    let server = spawn_server(
-        dir.path(),
-        ServerOptions {
-            extra: &FAST_LEASES,
-            ..Default::default()
-        },
-    );
+    let server = spawn_server(dir.path(), ServerOptions::fast_leases());
     let c = &server.client;
     // One run of a few seconds with many outputs.
     let sweep = c
@@ -238,13 +232,7 @@ async fn crash_worker_process(w: &TestWorker, signal: &str, not: Option<u32>) ->
 #[tokio::test(flavor = "multi_thread")]
 async fn a_run_that_crashes_its_worker_process_is_retried_once_not_max_attempts_times() {
     let dir = tempfile::tempdir().unwrap();
-    let server = spawn_server(
-        dir.path(),
-        ServerOptions {
-            extra: &FAST_LEASES,
-            ..Default::default()
-        },
-    );
+    let server = spawn_server(dir.path(), ServerOptions::fast_leases());
     let c = &server.client;
     let mut spec = small_sweep(1, 1, 3, 400.0, 0.25);
     spec["max_attempts"] = serde_json::json!(5);

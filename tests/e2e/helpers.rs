@@ -65,6 +65,16 @@ impl Default for ServerOptions<'_> {
     }
 }
 
+impl ServerOptions<'static> {
+    /// The defaults with [`FAST_LEASES`].
+    pub fn fast_leases() -> Self {
+        Self {
+            extra: &FAST_LEASES,
+            ..Default::default()
+        }
+    }
+}
+
 /// Starts the server on `dir/raftsweep.db` and waits for its `listening on URL` line.
 pub fn spawn_server(dir: &Path, opts: ServerOptions<'_>) -> TestServer {
     let db_path = dir.join("raftsweep.db");
@@ -308,18 +318,24 @@ pub async fn wait_for_workers(server: &TestServer, n: usize) {
     .await;
 }
 
-/// Short leases so a dead worker is noticed within seconds; 6 s is 12 heartbeats,
-/// a margin a live worker keeps on a loaded 2-core machine (2 s was not always).
-pub const FAST_LEASES: [&str; 8] = [
-    "--lease-ttl-s",
-    "6",
-    "--heartbeat-every-s",
-    "0.5",
-    "--retry-backoff-s",
-    "0.2",
-    "--reaper-every-s",
-    "0.2",
-];
+/// Server flags for leases of `ttl_s` seconds with heartbeats every 0.5 s and a reaper
+/// and retry backoff of 0.2 s, so a dead worker is noticed within seconds.
+pub const fn fast_leases(ttl_s: &'static str) -> [&'static str; 8] {
+    [
+        "--lease-ttl-s",
+        ttl_s,
+        "--heartbeat-every-s",
+        "0.5",
+        "--retry-backoff-s",
+        "0.2",
+        "--reaper-every-s",
+        "0.2",
+    ]
+}
+
+/// 6 s leases: 12 heartbeats, a margin a live worker keeps on a loaded 2-core machine
+/// (2 s was not always).
+pub const FAST_LEASES: [&str; 8] = fast_leases("6");
 
 /// The attempts of `run` for which `f` holds.
 pub fn count_attempts(

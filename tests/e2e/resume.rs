@@ -56,13 +56,7 @@ async fn series_by_cell(c: &Client, sweep: i64) -> Vec<(String, Vec<SampleRecord
 #[tokio::test(flavor = "multi_thread")]
 async fn runs_killed_mid_way_resume_from_their_checkpoints_to_the_uninterrupted_series() {
     let dir = tempfile::tempdir().unwrap();
-    let server = spawn_server(
-        dir.path(),
-        ServerOptions {
-            extra: &FAST_LEASES,
-            ..Default::default()
-        },
-    );
+    let server = spawn_server(dir.path(), ServerOptions::fast_leases());
     let c = &server.client;
     let sweep = c
         .create_sweep(&both_models("interrupted"), None)

@@ -134,16 +134,7 @@ async fn slurm_workers_finish_a_sweep_and_scancel_releases_runs_that_the_next_jo
     let server = spawn_server(
         dir.path(),
         ServerOptions {
-            extra: &[
-                "--lease-ttl-s",
-                "10",
-                "--heartbeat-every-s",
-                "0.5",
-                "--retry-backoff-s",
-                "0.2",
-                "--reaper-every-s",
-                "0.2",
-            ],
+            extra: &fast_leases("10"),
             ..Default::default()
         },
     );

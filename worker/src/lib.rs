@@ -23,6 +23,7 @@ pub mod classify;
 mod execute;
 pub mod observer;
 pub mod outbox;
+pub mod signals;
 pub mod supervisor;
 
 pub use execute::try_execute_run;

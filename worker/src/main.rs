@@ -7,11 +7,11 @@
 //! dies of a signal; `--no-supervisor` runs the worker in this process instead.
 
 use clap::Parser;
+use raftsweep_worker::signals::StopSignals;
 use raftsweep_worker::supervisor::{self, Journal};
 use raftsweep_worker::{WorkerConfig, run_until_stopped};
 use std::io::IsTerminal;
 use std::process::ExitCode;
-use tokio::signal::unix::{SignalKind, signal};
 use tokio_util::sync::CancellationToken;
 use tracing::{info, warn};
 
@@ -149,13 +149,10 @@ enum Role {
 
 async fn serve(cfg: WorkerConfig, role: Role) -> ExitCode {
     let shutdown = CancellationToken::new();
-    let (mut term, mut int) = match (
-        signal(SignalKind::terminate()),
-        signal(SignalKind::interrupt()),
-    ) {
-        (Ok(t), Ok(i)) => (t, i),
-        (Err(e), _) | (_, Err(e)) => {
-            eprintln!("error: cannot install signal handlers: {e}");
+    let mut signals = match StopSignals::install() {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
             return ExitCode::FAILURE;
         }
     };
@@ -165,10 +162,7 @@ async fn serve(cfg: WorkerConfig, role: Role) -> ExitCode {
     }
     let stopper = shutdown.clone();
     tokio::spawn(async move {
-        let name = tokio::select! {
-            _ = term.recv() => "SIGTERM",
-            _ = int.recv() => "SIGINT",
-        };
+        let name = signals.recv().await;
         info!(
             signal = name,
             "shutting down: stopping and releasing running runs (signal again to exit at once)"
@@ -179,16 +173,10 @@ async fn serve(cfg: WorkerConfig, role: Role) -> ExitCode {
             // the whole process group (Ctrl-C, Slurm) reaches this process as well and
             // must not count twice.
             loop {
-                tokio::select! {
-                    _ = term.recv() => {}
-                    _ = int.recv() => {}
-                }
+                signals.recv().await;
             }
         }
-        tokio::select! {
-            _ = term.recv() => {}
-            _ = int.recv() => {}
-        }
+        signals.recv().await;
         warn!("second signal: exiting without releasing");
         std::process::exit(130);
     });

@@ -20,6 +20,7 @@
 //! and its report comes after the lease has expired.
 
 use crate::backoff::Backoff;
+use crate::signals::StopSignals;
 use raftsweep_api::Client;
 use raftsweep_api::types::{FailRun, FailureClass};
 use serde::{Deserialize, Serialize};
@@ -32,7 +33,6 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::process::{Child, ChildStdin, Command};
-use tokio::signal::unix::{SignalKind, signal};
 use tokio_util::sync::CancellationToken;
 use tracing::{error, info, warn};
 
@@ -173,13 +173,10 @@ pub async fn supervise(args: Vec<OsString>, name: String, client: Client) -> Exi
             return ExitCode::FAILURE;
         }
     };
-    let (mut term, mut int) = match (
-        signal(SignalKind::terminate()),
-        signal(SignalKind::interrupt()),
-    ) {
-        (Ok(t), Ok(i)) => (t, i),
-        (Err(e), _) | (_, Err(e)) => {
-            eprintln!("error: cannot install signal handlers: {e}");
+    let mut signals = match StopSignals::install() {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
             return ExitCode::FAILURE;
         }
     };
@@ -203,7 +200,7 @@ pub async fn supervise(args: Vec<OsString>, name: String, client: Client) -> Exi
             }
         };
         let started = Instant::now();
-        let (end, held) = watch(&mut child, &mut signals_seen, &mut term, &mut int).await;
+        let (end, held) = watch(&mut child, &mut signals_seen, &mut signals).await;
         match end {
             ChildEnd::Code(code) => return ExitCode::from(u8::try_from(code).unwrap_or(1)),
             ChildEnd::Stopped(sig) => {
@@ -227,8 +224,7 @@ pub async fn supervise(args: Vec<OsString>, name: String, client: Client) -> Exi
                 // A stop between children has nothing to release: a clean exit.
                 tokio::select! {
                     () = tokio::time::sleep(pause) => {}
-                    _ = term.recv() => return ExitCode::SUCCESS,
-                    _ = int.recv() => return ExitCode::SUCCESS,
+                    _ = signals.recv() => return ExitCode::SUCCESS,
                 }
             }
         }
@@ -240,8 +236,7 @@ pub async fn supervise(args: Vec<OsString>, name: String, client: Client) -> Exi
 async fn watch(
     child: &mut Child,
     signals_seen: &mut u32,
-    term: &mut tokio::signal::unix::Signal,
-    int: &mut tokio::signal::unix::Signal,
+    signals: &mut StopSignals,
 ) -> (ChildEnd, HashMap<i64, (u32, String)>) {
     let mut held: HashMap<i64, (u32, String)> = HashMap::new();
     let mut stdin: Option<ChildStdin> = child.stdin.take();
@@ -268,8 +263,7 @@ async fn watch(
                 Some(line) => apply(&mut held, &line),
                 None => journal = None,
             },
-            _ = term.recv() => forward(&mut stdin, signals_seen, "SIGTERM").await,
-            _ = int.recv() => forward(&mut stdin, signals_seen, "SIGINT").await,
+            name = signals.recv() => forward(&mut stdin, signals_seen, name).await,
         }
     }
 }

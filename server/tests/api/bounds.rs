@@ -60,6 +60,18 @@ async fn a_sweep_is_stored_once_per_cell_and_one_that_would_store_too_much_is_re
         stored < 4 * body as i64,
         "{stored} bytes stored for a {body}-byte spec"
     );
+    // The whole database, runs included, is a few copies of the spec, not 4,000: a
+    // configuration per run would make it 4,000 times the grid.
+    let db_bytes: i64 = sqlx::query_scalar(
+        "SELECT page_count * page_size FROM pragma_page_count(), pragma_page_size()",
+    )
+    .fetch_one(&app.state.db.reader)
+    .await
+    .unwrap();
+    assert!(
+        db_bytes < 20 * body as i64,
+        "a {db_bytes}-byte database for a {body}-byte spec"
+    );
     // The same grid over 1,000 cells would store well over 64 MiB: refused, the grid named.
     let spec = json!({"composition": "1:1:15", "seeds": [1],
                       "eta_lo_pa_s_m": {"min": 1e-8, "max": 5e-8, "steps": 1000},

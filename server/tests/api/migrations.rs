@@ -6,8 +6,10 @@ use raftsweep_api::client::Download;
 use raftsweep_api::columns;
 use raftsweep_server::ServerConfig;
 use raftsweep_server::store::MIGRATOR;
+use sqlx::pool::PoolConnection;
 use sqlx::sqlite::{SqliteConnectOptions, SqlitePoolOptions};
-use sqlx::{AssertSqlSafe, Row, SqlitePool};
+use sqlx::{AssertSqlSafe, Row, Sqlite, SqlitePool};
+use std::path::Path;
 
 /// The columns migration 0002 adds to `samples`, with their declared types.
 const FLOW_COLUMNS: [(&str, &str); 7] = [
@@ -60,25 +62,10 @@ async fn a_database_at_migration_0001_with_samples_is_upgraded_on_start_and_stil
     // The same rows in a database created with migration 0001 only, as a server from
     // before 0002 left it: the samples have 0001's sixteen columns.
     let old_db = dir.path().join("old.db");
-    let pool = SqlitePoolOptions::new()
-        .max_connections(1)
-        .connect_with(
-            SqliteConnectOptions::new()
-                .filename(&old_db)
-                .create_if_missing(true)
-                .foreign_keys(true),
-        )
-        .await
-        .unwrap();
-    MIGRATOR.run_to(1, &pool).await.unwrap();
+    let pool = old_database(&old_db, 1).await;
     assert_eq!(latest_migration(&pool).await, 1);
     assert_eq!(samples_table(&pool).await.len(), 16);
-    let mut conn = pool.acquire().await.unwrap();
-    sqlx::query("ATTACH DATABASE ?1 AS src")
-        .bind(current_db.to_str().unwrap())
-        .execute(&mut *conn)
-        .await
-        .unwrap();
+    let mut conn = attach_src(&pool, &current_db).await;
     for copy in [
         "INSERT INTO workers
          SELECT id, name, host, concurrency, version, registered_at_ms, last_seen_at_ms
@@ -114,12 +101,7 @@ async fn a_database_at_migration_0001_with_samples_is_upgraded_on_start_and_stil
         .await
         .unwrap();
     assert_eq!(copied, 3);
-    sqlx::query("DETACH DATABASE src")
-        .execute(&mut *conn)
-        .await
-        .unwrap();
-    drop(conn);
-    pool.close().await;
+    detach_and_close(conn, pool).await;
 
     // A server on the old file applies 0002 (and every later one) before it serves.
     let app = spawn_on(ServerConfig::for_tests(&old_db), dir).await;
@@ -179,24 +161,9 @@ async fn a_database_at_migration_0001_with_samples_is_upgraded_on_start_and_stil
 /// created with migrations up to 0006, as a server from before 0007 left them: each
 /// run with its own copy of its configuration (its cell's, with its seed), edited by
 /// `edit_config` (an SQL expression over `cfg`).
-async fn copy_into_0006(src: &std::path::Path, dst: &std::path::Path, edit_config: &str) {
-    let pool = SqlitePoolOptions::new()
-        .max_connections(1)
-        .connect_with(
-            SqliteConnectOptions::new()
-                .filename(dst)
-                .create_if_missing(true)
-                .foreign_keys(true),
-        )
-        .await
-        .unwrap();
-    MIGRATOR.run_to(6, &pool).await.unwrap();
-    let mut conn = pool.acquire().await.unwrap();
-    sqlx::query("ATTACH DATABASE ?1 AS src")
-        .bind(src.to_str().unwrap())
-        .execute(&mut *conn)
-        .await
-        .unwrap();
+async fn copy_into_0006(src: &Path, dst: &Path, edit_config: &str) {
+    let pool = old_database(dst, 6).await;
+    let mut conn = attach_src(&pool, src).await;
     for table in ["tokens", "workers", "sweeps", "cells"] {
         sqlx::query(AssertSqlSafe(format!(
             "INSERT INTO {table} SELECT * FROM src.{table}"
@@ -216,11 +183,10 @@ async fn copy_into_0006(src: &std::path::Path, dst: &std::path::Path, edit_confi
         .collect();
     let copy = format!(
         "INSERT INTO runs ({cols}, config_json)
-         SELECT {src_cols}, {edit_config}
+         SELECT {cols}, {edit_config}
          FROM (SELECT r.*, json_set(json_extract(c.cell_json, '$.solver'), '$.seed', r.seed) AS cfg
                FROM src.runs r JOIN src.cells c ON c.id = r.cell_id)",
         cols = kept.join(", "),
-        src_cols = kept.join(", "),
     );
     sqlx::query(AssertSqlSafe(copy))
         .execute(&mut *conn)
@@ -234,20 +200,54 @@ async fn copy_into_0006(src: &std::path::Path, dst: &std::path::Path, edit_confi
         .await
         .unwrap();
     }
+    detach_and_close(conn, pool).await;
+}
+
+/// One connection to the database at `path` (`create`: a new file, foreign keys on).
+async fn connect(path: &Path, create: bool) -> SqlitePool {
+    SqlitePoolOptions::new()
+        .max_connections(1)
+        .connect_with(
+            SqliteConnectOptions::new()
+                .filename(path)
+                .create_if_missing(create)
+                .foreign_keys(true),
+        )
+        .await
+        .unwrap()
+}
+
+async fn open(path: &Path) -> SqlitePool {
+    connect(path, false).await
+}
+
+/// A new database at `path` with the migrations up to `version` only, as a server of
+/// that time created it.
+async fn old_database(path: &Path, version: i64) -> SqlitePool {
+    let pool = connect(path, true).await;
+    MIGRATOR.run_to(version, &pool).await.unwrap();
+    pool
+}
+
+/// The pool's connection, with the current database at `src` attached as `src` for
+/// copying rows across.
+async fn attach_src(pool: &SqlitePool, src: &Path) -> PoolConnection<Sqlite> {
+    let mut conn = pool.acquire().await.unwrap();
+    sqlx::query("ATTACH DATABASE ?1 AS src")
+        .bind(src.to_str().unwrap())
+        .execute(&mut *conn)
+        .await
+        .unwrap();
+    conn
+}
+
+async fn detach_and_close(mut conn: PoolConnection<Sqlite>, pool: SqlitePool) {
     sqlx::query("DETACH DATABASE src")
         .execute(&mut *conn)
         .await
         .unwrap();
     drop(conn);
     pool.close().await;
-}
-
-async fn open(path: &std::path::Path) -> SqlitePool {
-    SqlitePoolOptions::new()
-        .max_connections(1)
-        .connect_with(SqliteConnectOptions::new().filename(path))
-        .await
-        .unwrap()
 }
 
 #[tokio::test]
