@@ -9,6 +9,7 @@ use clap::Parser;
 use raftsweep_server::config::{Cli, Command};
 use raftsweep_server::submit::{self, SpecFile, report};
 use raftsweep_server::{Application, ServerConfig, console, local_workers, reaper};
+use raftsweep_worker::signals::StopSignals;
 use std::io::{IsTerminal, Write};
 use std::process::ExitCode;
 use std::sync::{Arc, OnceLock};
@@ -25,8 +26,7 @@ const SERVE_GRACE: Duration = Duration::from_secs(30);
 /// Bad flags and a bad `--submit` file exit 2 before anything is created, anything that
 /// stops the server from starting (or the submission) exits 1; each problem is one
 /// line on stderr (`error: --listen must be HOST:PORT`).
-#[tokio::main]
-async fn main() -> ExitCode {
+fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
             EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")),
@@ -40,7 +40,11 @@ async fn main() -> ExitCode {
         command,
     } = Cli::parse();
     if let Some(Command::Token(cmd)) = command {
-        return match raftsweep_server::tokens::run(cmd, &mut std::io::stdout()).await {
+        let Some(runtime) = runtime() else {
+            return ExitCode::FAILURE;
+        };
+        let done = runtime.block_on(raftsweep_server::tokens::run(cmd, &mut std::io::stdout()));
+        return match done {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {
                 eprintln!("error: {e:#}");
@@ -67,7 +71,19 @@ async fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    match serve(config, spec).await {
+    // Before the runtime starts its threads (the worker's signals.rs says why: the
+    // in-process workers call METIS).
+    let signals = match StopSignals::install() {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let Some(runtime) = runtime() else {
+        return ExitCode::FAILURE;
+    };
+    match runtime.block_on(serve(config, spec, signals)) {
         Ok(()) => ExitCode::SUCCESS,
         Err(lines) => {
             for line in lines {
@@ -78,8 +94,26 @@ async fn main() -> ExitCode {
     }
 }
 
+/// The multi-threaded async runtime, or `None` after saying why it cannot start.
+fn runtime() -> Option<tokio::runtime::Runtime> {
+    match tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => Some(rt),
+        Err(e) => {
+            eprintln!("error: cannot start the async runtime: {e}");
+            None
+        }
+    }
+}
+
 /// Serves until stopped; the error lines if the server or the submission failed.
-async fn serve(config: ServerConfig, spec: Option<SpecFile>) -> Result<(), Vec<String>> {
+async fn serve(
+    config: ServerConfig,
+    spec: Option<SpecFile>,
+    mut signals: StopSignals,
+) -> Result<(), Vec<String>> {
     let one_line = |e: anyhow::Error| vec![format!("error: {e:#}")];
     let slots = config.local_workers();
     let db = config.db_display();
@@ -137,7 +171,7 @@ async fn serve(config: ServerConfig, spec: Option<SpecFile>) -> Result<(), Vec<S
     let mut workers_done = false;
     let mut job_done = false;
     let mut failure: Option<Vec<String>> = None;
-    let signal = shutdown_signal();
+    let signal = signals.recv();
     tokio::pin!(signal);
     loop {
         tokio::select! {
@@ -153,7 +187,7 @@ async fn serve(config: ServerConfig, spec: Option<SpecFile>) -> Result<(), Vec<S
                 }
                 break;
             }
-            _ = &mut signal => { tracing::info!("shutdown signal received"); break }
+            name = &mut signal => { tracing::info!(signal = name, "shutdown signal received"); break }
         }
     }
     if !job_done {
@@ -201,32 +235,5 @@ fn log_stopped(task: &str, r: Result<anyhow::Result<()>, tokio::task::JoinError>
         Ok(Ok(())) => tracing::info!("{task} stopped"),
         Ok(Err(e)) => tracing::error!(error = ?e, "{task} failed"),
         Err(e) => tracing::error!(error = %e, "{task} panicked or was aborted"),
-    }
-}
-
-async fn shutdown_signal() {
-    let ctrl_c = async {
-        if let Err(e) = tokio::signal::ctrl_c().await {
-            tracing::error!(error = %e, "cannot listen for SIGINT");
-            std::future::pending::<()>().await;
-        }
-    };
-    #[cfg(unix)]
-    let term = async {
-        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(mut s) => {
-                s.recv().await;
-            }
-            Err(e) => {
-                tracing::error!(error = %e, "cannot listen for SIGTERM");
-                std::future::pending::<()>().await;
-            }
-        }
-    };
-    #[cfg(not(unix))]
-    let term = std::future::pending::<()>();
-    tokio::select! {
-        _ = ctrl_c => {}
-        _ = term => {}
     }
 }

@@ -221,12 +221,149 @@ async fn crash_worker_process(w: &TestWorker, signal: &str, not: Option<u32>) ->
         || w.logs(),
     )
     .await;
-    let status = std::process::Command::new("kill")
-        .args([signal, &pid.to_string()])
-        .status()
-        .unwrap();
-    assert!(status.success());
+    send_signal(signal, pid);
     pid
+}
+
+/// The one worker process under `w`'s supervisor.
+async fn worker_process(w: &TestWorker) -> u32 {
+    wait_for(
+        "the supervisor's worker process",
+        Duration::from_secs(60),
+        || async {
+            let kids = w.children();
+            (kids.len() == 1).then(|| kids[0])
+        },
+        || w.logs(),
+    )
+    .await
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn sigterm_during_a_runs_set_up_releases_the_run_however_often_it_comes() {
+    // A run's first steps compute METIS orderings, and METIS installs a SIGTERM handler
+    // of its own while it runs; a SIGTERM taken by that handler used to segfault the
+    // worker (seen under Slurm, which signals every process of a job step). A signal
+    // every 2 ms for 1.5 s after the claim lands inside those calls.
+    let dir = tempfile::tempdir().unwrap();
+    let server = spawn_server(dir.path(), ServerOptions::fast_leases());
+    let c = &server.client;
+    let mut spec = small_sweep(1, 1, 3, 400.0, 0.25);
+    spec["solver"]["model"] = serde_json::json!("nsch");
+    let sweep = c.create_sweep(&spec, None).await.unwrap();
+    let run_id = c.all_runs(sweep.id, None).await.unwrap()[0].id;
+    let mut w = spawn_worker(dir.path(), &server.address, "signalled", &[]);
+    let child = worker_process(&w).await;
+    let claimed = std::time::Instant::now();
+    while c
+        .run(run_id)
+        .await
+        .is_ok_and(|r| r.state != RunState::Running)
+    {
+        assert!(claimed.elapsed() < Duration::from_secs(60), "{}", w.logs());
+        tokio::time::sleep(Duration::from_millis(2)).await;
+    }
+    let storm = std::time::Instant::now();
+    let mut sent = 0;
+    while storm.elapsed() < Duration::from_millis(1500) {
+        let gone = !std::process::Command::new("kill")
+            .args(["-TERM", &child.to_string()])
+            .stderr(std::process::Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success());
+        if gone {
+            break;
+        }
+        sent += 1;
+        tokio::time::sleep(Duration::from_millis(2)).await;
+    }
+    let run = wait_for(
+        "the run to be given back",
+        Duration::from_secs(60),
+        || async {
+            let r = c.run(run_id).await.ok()?;
+            (r.state != RunState::Running).then_some(r)
+        },
+        || {
+            format!(
+                "{}
+{}",
+                server.logs(),
+                w.logs()
+            )
+        },
+    )
+    .await;
+    assert_eq!(
+        (run.state, run.attempts_used, run.attempts[0].outcome),
+        (RunState::Queued, 0, AttemptOutcome::Released),
+        "after {sent} SIGTERMs: {:?}\n{}",
+        run.attempts,
+        w.logs()
+    );
+    // The worker process stopped cleanly, and with it the supervisor.
+    let status = tokio::task::block_in_place(|| w.wait());
+    assert!(status.success(), "{status:?}\n{}", w.logs());
+    assert!(!w.logs().contains("died of"), "{}", w.logs());
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_worker_process_killed_while_it_releases_its_run_has_the_run_released_by_its_supervisor()
+{
+    let dir = tempfile::tempdir().unwrap();
+    let server = spawn_server(dir.path(), ServerOptions::fast_leases());
+    let c = &server.client;
+    let sweep = c
+        .create_sweep(&small_sweep(1, 1, 3, 400.0, 0.25), None)
+        .await
+        .unwrap();
+    let run_id = c.all_runs(sweep.id, None).await.unwrap()[0].id;
+    let mut w = spawn_worker(dir.path(), &server.address, "interrupted", &[]);
+    let child = worker_process(&w).await;
+    wait_for(
+        "the run to be part-way",
+        Duration::from_secs(120),
+        || async {
+            let r = c.run(run_id).await.ok()?;
+            (r.state == RunState::Running && r.samples >= 2).then_some(())
+        },
+        || {
+            format!(
+                "{}
+{}",
+                server.logs(),
+                w.logs()
+            )
+        },
+    )
+    .await;
+    // The server pauses, so the release cannot go through; the worker is asked to stop
+    // and, while it waits for the server, its process is killed.
+    send_signal("-STOP", server.pid());
+    send_signal("-TERM", w.pid());
+    let asked = std::time::Instant::now();
+    while !w.logs().contains("stopping the solver") {
+        assert!(asked.elapsed() < Duration::from_secs(30), "{}", w.logs());
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    send_signal("-KILL", child);
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    send_signal("-CONT", server.pid());
+    let status = tokio::task::block_in_place(|| w.wait());
+    assert_eq!(status.code(), Some(128 + 9), "{}", w.logs());
+    let run = c.run(run_id).await.unwrap();
+    let last = run.attempts.last().unwrap();
+    assert_eq!(
+        (run.state, run.attempts_used, last.outcome),
+        (RunState::Queued, 0, AttemptOutcome::Released),
+        "{:?}\n{}",
+        run.attempts,
+        w.logs()
+    );
+    assert!(
+        last.error.as_deref().is_some_and(|e| e.contains("SIGKILL")),
+        "{last:?}"
+    );
 }
 
 #[tokio::test(flavor = "multi_thread")]

@@ -127,6 +127,11 @@ pub fn spawn_server(dir: &Path, opts: ServerOptions<'_>) -> TestServer {
 }
 
 impl TestServer {
+    /// The server's process id.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
     /// The server's log so far.
     pub fn logs(&self) -> String {
         std::fs::read_to_string(&self.log).unwrap_or_default()
@@ -180,6 +185,16 @@ impl TestWorker {
             .split_whitespace()
             .filter_map(|p| p.parse().ok())
             .collect()
+    }
+
+    /// The supervisor's process id.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// Waits for the supervisor to exit; its exit status.
+    pub fn wait(&mut self) -> std::process::ExitStatus {
+        self.child.wait().expect("worker exit status")
     }
 
     /// Whether the supervisor is still running.
@@ -350,4 +365,13 @@ pub async fn assert_every_output_once(client: &Client, id: i64, n: u32) {
     let ts = client.timeseries(id).await.unwrap();
     let idx: Vec<u32> = ts.samples.iter().map(|s| s.output_index).collect();
     assert_eq!(idx, (0..n).collect::<Vec<u32>>(), "run {id}");
+}
+
+/// Sends `signal` (`-TERM`, `-STOP`, ...) to process `pid`.
+pub fn send_signal(signal: &str, pid: u32) {
+    let status = Command::new("kill")
+        .args([signal, &pid.to_string()])
+        .status()
+        .expect("run kill");
+    assert!(status.success(), "kill {signal} {pid}");
 }

@@ -268,9 +268,12 @@ async fn slurm_workers_finish_a_sweep_and_scancel_releases_runs_that_the_next_jo
         resumed += count_attempts(&run, |a| a.resumed_from_t_s.is_some());
         released_total += count_attempts(&run, |a| a.outcome == AttemptOutcome::Released);
         assert_eq!(
-            run.attempts_used, 1,
-            "releases spend no attempt: {:?}",
-            run.attempts
+            run.attempts_used,
+            1,
+            "releases spend no attempt: {:?}\n{}\n{}",
+            run.attempts,
+            server.logs(),
+            job_output(dir.path())
         );
         assert_every_output_once(c, r.id, 81).await;
     }

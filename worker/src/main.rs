@@ -68,6 +68,14 @@ fn parse_wait_s(s: &str) -> Result<f64, String> {
 }
 
 fn main() -> ExitCode {
+    // First, before any thread starts (signals.rs says why).
+    let signals = match StopSignals::install() {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
@@ -117,7 +125,7 @@ fn main() -> ExitCode {
             }
         };
         let own_args: Vec<std::ffi::OsString> = std::env::args_os().skip(1).collect();
-        return runtime.block_on(supervisor::supervise(own_args, name, client));
+        return runtime.block_on(supervisor::supervise(own_args, name, client, signals));
     }
     let cfg = WorkerConfig {
         server: args.server,
@@ -129,7 +137,7 @@ fn main() -> ExitCode {
         checkpoint_every_s: (args.checkpoint_every_s > 0.0).then_some(args.checkpoint_every_s),
         exit_when_idle_s: args.exit_when_idle_s,
     };
-    let code = runtime.block_on(serve(cfg, role));
+    let code = runtime.block_on(serve(cfg, role, signals));
     // A supervised child's stdin reader is a blocking read that never returns while
     // the supervisor lives; waiting for it would keep the process from exiting.
     runtime.shutdown_background();
@@ -147,15 +155,8 @@ enum Role {
     Alone,
 }
 
-async fn serve(cfg: WorkerConfig, role: Role) -> ExitCode {
+async fn serve(cfg: WorkerConfig, role: Role, mut signals: StopSignals) -> ExitCode {
     let shutdown = CancellationToken::new();
-    let mut signals = match StopSignals::install() {
-        Ok(s) => s,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::FAILURE;
-        }
-    };
     if role == Role::Child {
         Journal::enable();
         tokio::spawn(supervisor::follow_supervisor(shutdown.clone()));

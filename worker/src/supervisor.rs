@@ -12,17 +12,19 @@
 //!   (killed with SIGKILL) the child reads end-of-file and exits at once too, so that
 //!   killing the worker's process still kills the worker.
 //!
-//! When the child dies of a signal the supervisor did not cause, it reports each held
-//! lease with `POST /runs/{id}/fail` (class `crashed`, fenced by the lease token) and
-//! starts a new child after a pause (1 s doubling to 60 s). Any exit with a code ends
-//! the supervisor with that code. Alternative rejected: a crash marker written from a
+//! When the child ends holding leases, the supervisor gives them back, fenced by their
+//! lease tokens: unasked, with `POST /runs/{id}/fail` (class `crashed`); after a stop
+//! was asked for (a second signal, a kill while releasing), with `release`, so that
+//! stopping a worker never spends an attempt ([`GiveBack`]). A child that died of a
+//! signal unasked is started again after a pause (1 s doubling to 60 s); any exit with
+//! a code ends the supervisor with that code. Alternative rejected: a crash marker written from a
 //! signal handler and reported on the next start — it cannot see an out-of-memory kill,
 //! and its report comes after the lease has expired.
 
 use crate::backoff::Backoff;
 use crate::signals::StopSignals;
 use raftsweep_api::Client;
-use raftsweep_api::types::{FailRun, FailureClass};
+use raftsweep_api::types::{FailRun, FailureClass, ReleaseRun};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::ffi::OsString;
@@ -165,18 +167,16 @@ pub fn signal_name(sig: i32) -> String {
 /// Runs the worker as a supervised child with `args` (the supervisor's own
 /// arguments) and `name` (the worker name, kept across restarts), until it exits with
 /// a code or is stopped by a signal; `client` reports crashes.
-pub async fn supervise(args: Vec<OsString>, name: String, client: Client) -> ExitCode {
+pub async fn supervise(
+    args: Vec<OsString>,
+    name: String,
+    client: Client,
+    mut signals: StopSignals,
+) -> ExitCode {
     let exe = match std::env::current_exe() {
         Ok(p) => p,
         Err(e) => {
             eprintln!("error: cannot find the worker's own executable to supervise it: {e}");
-            return ExitCode::FAILURE;
-        }
-    };
-    let mut signals = match StopSignals::install() {
-        Ok(s) => s,
-        Err(e) => {
-            eprintln!("error: {e}");
             return ExitCode::FAILURE;
         }
     };
@@ -201,21 +201,31 @@ pub async fn supervise(args: Vec<OsString>, name: String, client: Client) -> Exi
         };
         let started = Instant::now();
         let (end, held) = watch(&mut child, &mut signals_seen, &mut signals).await;
+        if !held.is_empty() {
+            let how = GiveBack::after(end, signals_seen > 0);
+            match &how {
+                GiveBack::Crashed(what) => error!(
+                    runs = held.len(),
+                    "the worker process {what}; reporting its runs as crashed"
+                ),
+                GiveBack::Released(what) => warn!(
+                    runs = held.len(),
+                    "the worker process {what} before it released its runs; releasing them"
+                ),
+            }
+            tokio::select! {
+                () = give_back_all(&client, &held, &how) => {}
+                name = signals.recv() => {
+                    warn!(signal = name, "not waiting for the server: the leases will expire");
+                }
+            }
+        }
         match end {
             ChildEnd::Code(code) => return ExitCode::from(u8::try_from(code).unwrap_or(1)),
             ChildEnd::Stopped(sig) => {
                 return ExitCode::from(u8::try_from(128 + sig).unwrap_or(1));
             }
-            ChildEnd::Crash(sig) => {
-                let what = signal_name(sig);
-                error!(
-                    signal = %what,
-                    runs = held.len(),
-                    "the worker process died; reporting its runs as crashed"
-                );
-                for (run_id, (attempt, token)) in &held {
-                    report_crash(&client, *run_id, *attempt, token, &what).await;
-                }
+            ChildEnd::Crash(_) => {
                 if started.elapsed() >= STABLE_AFTER {
                     restart.reset();
                 }
@@ -316,28 +326,77 @@ async fn forward(stdin: &mut Option<ChildStdin>, signals_seen: &mut u32, name: &
     }
 }
 
-/// Reports attempt `attempt` of run `run_id` as crashed, retrying a server that does
-/// not answer for up to a minute (after that its lease expires and the reaper retries
-/// it as a lost lease).
-async fn report_crash(client: &Client, run_id: i64, attempt: u32, token: &str, what: &str) {
-    let req = FailRun {
-        lease_token: token.to_string(),
-        class: FailureClass::Crashed,
-        error: format!("the worker process died of {what} while running attempt {attempt}"),
-    };
+/// What the supervisor does with the leases a child held when it ended.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum GiveBack {
+    /// The process died unasked: report each attempt as `crashed` (retried once).
+    Crashed(String),
+    /// The process ended after a stop was asked for, before it released its runs
+    /// (a second signal, a kill during the release): release them (no attempt
+    /// spent; they resume from their last checkpoint).
+    Released(String),
+}
+
+impl GiveBack {
+    /// The treatment of the leases left by a child that ended as `end`, with or
+    /// without a stop asked for. Alternative rejected: leaving a stopping child's
+    /// leases to expire, which spends an attempt on a run that did nothing wrong.
+    pub fn after(end: ChildEnd, stopping: bool) -> Self {
+        let what = match end {
+            ChildEnd::Code(code) => format!("exited with code {code}"),
+            ChildEnd::Crash(sig) | ChildEnd::Stopped(sig) => {
+                format!("died of {}", signal_name(sig))
+            }
+        };
+        if stopping {
+            GiveBack::Released(what)
+        } else {
+            GiveBack::Crashed(what)
+        }
+    }
+}
+
+/// Gives back every lease in `held` as `how` says.
+async fn give_back_all(client: &Client, held: &HashMap<i64, (u32, String)>, how: &GiveBack) {
+    for (run_id, (attempt, token)) in held {
+        give_back(client, *run_id, *attempt, token, how).await;
+    }
+}
+
+/// Reports attempt `attempt` of run `run_id` as crashed, or releases it, retrying a
+/// server that does not answer for up to a minute (after that its lease expires and
+/// the reaper retries it as a lost lease).
+async fn give_back(client: &Client, run_id: i64, attempt: u32, token: &str, how: &GiveBack) {
     let mut backoff = Backoff::standard();
     let deadline = Instant::now() + Duration::from_secs(60);
     loop {
-        match client.fail(run_id, &req).await {
+        let reply = match how {
+            GiveBack::Crashed(what) => {
+                let req = FailRun {
+                    lease_token: token.to_string(),
+                    class: FailureClass::Crashed,
+                    error: format!("the worker process {what} while running attempt {attempt}"),
+                };
+                client.fail(run_id, &req).await
+            }
+            GiveBack::Released(what) => {
+                let req = ReleaseRun {
+                    lease_token: token.to_string(),
+                    reason: format!("worker stopping; its process {what}"),
+                };
+                client.release(run_id, &req).await
+            }
+        };
+        match reply {
             Ok(reply) => {
-                info!(run_id, attempt, state = ?reply.state, "crash reported");
+                info!(run_id, attempt, state = ?reply.state, "given back");
                 return;
             }
             Err(e) if e.is_transient() && Instant::now() < deadline => {
                 tokio::time::sleep(backoff.next_delay()).await;
             }
             Err(e) => {
-                warn!(run_id, attempt, error = %e, "cannot report the crash; the lease will expire");
+                warn!(run_id, attempt, error = %e, "cannot give the run back; the lease will expire");
                 return;
             }
         }
@@ -384,5 +443,25 @@ mod tests {
         assert_eq!(child_end(with_code(0), false), ChildEnd::Code(0));
         assert_eq!(child_end(with_code(130), true), ChildEnd::Code(130));
         assert!(signal_name(6).starts_with("SIGABRT"));
+    }
+
+    #[test]
+    fn leases_left_by_a_stopping_child_are_released_and_by_any_other_reported_crashed() {
+        assert_eq!(
+            GiveBack::after(ChildEnd::Stopped(11), true),
+            GiveBack::Released("died of SIGSEGV".into())
+        );
+        assert_eq!(
+            GiveBack::after(ChildEnd::Code(130), true),
+            GiveBack::Released("exited with code 130".into())
+        );
+        assert_eq!(
+            GiveBack::after(ChildEnd::Crash(6), false),
+            GiveBack::Crashed("died of SIGABRT".into())
+        );
+        assert_eq!(
+            GiveBack::after(ChildEnd::Code(101), false),
+            GiveBack::Crashed("exited with code 101".into())
+        );
     }
 }
