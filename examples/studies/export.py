@@ -12,9 +12,9 @@ paired contrast nsch − ch between the nsch cell and the ch cell with the most 
 runs; across the compositions, the Welch contrasts 1:1:15 − 1:2:25 under each model.
 Each `--scan NAME=ID` (a level-3 sweep with an nsch and a ch cell) adds its stats.csv and
 its paired contrast nsch − ch. Each `--level5 COMPOSITION=ID` (a level-5 sweep with an
-nsch and a ch cell) adds its stats.csv and, per model, the contrast level 5 − level 4
-against that composition's level-4 cell (Welch: the meshes differ, so the same seed is a
-different initial condition).
+nsch and a ch cell) adds its stats.csv, its paired contrast nsch − ch and, per model,
+the contrast level 5 − level 4 against that composition's level-4 cell (Welch: the meshes
+differ, so the same seed is a different initial condition).
 Files go to examples/studies/data/ (cells.json keeps the entries of earlier exports it
 does not rewrite), then report.py prints the tables. Standard library only.
 """
@@ -78,6 +78,8 @@ def main():
         tag, sid = arg.split("=", 1)
         cells = {c["model"]: c["cell_id"] for c in json.loads(get(args.server, f"/sweeps/{sid}/cells"))["cells"]}
         (DATA / f"stats-level5-{tag}.csv").write_bytes(get(args.server, f"/sweeps/{sid}/stats.csv"))
+        q = urllib.parse.urlencode({"metric": "domain_count", "a": cells["nsch"], "b": cells["ch"]})
+        (DATA / f"contrast-nsch-ch-level5-{tag}.csv").write_bytes(get(args.server, f"/sweeps/{sid}/contrasts.csv?{q}"))
         for model, cell in cells.items():
             sb, b = chosen[tag][model]
             q = urllib.parse.urlencode({"metric": "domain_count", "a": cell, "b": b, "b_sweep": sb})

@@ -7,6 +7,7 @@ Reads, from the data directory (written by examples/studies/export.py):
   contrast-nsch-ch-<composition>.csv       nsch − ch within a composition (paired by seed)
   contrast-compositions-<model>.csv        1:1:15 − 1:2:25 under one model (Welch)
   contrast-scan-<name>-<metric>.csv        nsch − ch of a level-3 scan sweep (paired)
+  contrast-nsch-ch-level5-<composition>.csv  nsch − ch of a level-5 sweep (paired)
   contrast-levels-<composition>-<model>.csv  level 5 − level 4 of one model (Welch)
   stats-<composition>-sweep<id>.csv        each sweep's cross-seed statistics (stats.csv)
   timeseries-<composition>-sweep<id>.csv   every run's samples, for the flow's effect on
@@ -257,6 +258,10 @@ def main():
             if p.exists():
                 parts.append(contrast_table(p, f"level-3 scan, {name}: nsch − ch, {metric}", SCAN_TIMES))
     for tag in ["1-1-15", "1-2-25"]:
+        p = data / f"contrast-nsch-ch-level5-{tag}.csv"
+        if p.exists():
+            parts.append(contrast_table(
+                p, f"level 5: nsch − ch, {tag.replace('-', ':')}, domain count", LEVEL5_TIMES))
         for model in ["nsch", "ch"]:
             p = data / f"contrast-levels-{tag}-{model}.csv"
             if p.exists():
