@@ -40,8 +40,13 @@ fn main() -> ExitCode {
         command,
     } = Cli::parse();
     if let Some(Command::Token(cmd)) = command {
-        let Some(runtime) = runtime() else {
-            return ExitCode::FAILURE;
+        // Token commands keep the default signal actions: Ctrl-C ends them at once.
+        let runtime = match tokio::runtime::Runtime::new() {
+            Ok(rt) => rt,
+            Err(e) => {
+                eprintln!("error: cannot start the async runtime: {e}");
+                return ExitCode::FAILURE;
+            }
         };
         let done = runtime.block_on(raftsweep_server::tokens::run(cmd, &mut std::io::stdout()));
         return match done {
@@ -71,17 +76,14 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    // Before the runtime starts its threads (the worker's signals.rs says why: the
-    // in-process workers call METIS).
-    let signals = match StopSignals::install() {
-        Ok(s) => s,
+    // The stop signals blocked before the runtime's threads start (the worker's
+    // signals.rs says why: the in-process workers call METIS).
+    let (runtime, signals) = match StopSignals::with_runtime() {
+        Ok(started) => started,
         Err(e) => {
             eprintln!("error: {e}");
             return ExitCode::FAILURE;
         }
-    };
-    let Some(runtime) = runtime() else {
-        return ExitCode::FAILURE;
     };
     match runtime.block_on(serve(config, spec, signals)) {
         Ok(()) => ExitCode::SUCCESS,
@@ -90,20 +92,6 @@ fn main() -> ExitCode {
                 eprintln!("{line}");
             }
             ExitCode::FAILURE
-        }
-    }
-}
-
-/// The multi-threaded async runtime, or `None` after saying why it cannot start.
-fn runtime() -> Option<tokio::runtime::Runtime> {
-    match tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-    {
-        Ok(rt) => Some(rt),
-        Err(e) => {
-            eprintln!("error: cannot start the async runtime: {e}");
-            None
         }
     }
 }

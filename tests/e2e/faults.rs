@@ -211,28 +211,19 @@ async fn a_worker_stopped_with_sigterm_checkpoints_and_releases_its_run_and_the_
 /// Sends `signal` (`-ABRT`, `-KILL`) to the worker proper under `w`'s supervisor once
 /// there is exactly one; its pid.
 async fn crash_worker_process(w: &TestWorker, signal: &str, not: Option<u32>) -> u32 {
-    let pid = wait_for(
-        "the supervisor's worker process",
-        Duration::from_secs(60),
-        || async {
-            let kids = w.children();
-            (kids.len() == 1 && Some(kids[0]) != not).then(|| kids[0])
-        },
-        || w.logs(),
-    )
-    .await;
+    let pid = worker_process(w, not).await;
     send_signal(signal, pid);
     pid
 }
 
-/// The one worker process under `w`'s supervisor.
-async fn worker_process(w: &TestWorker) -> u32 {
+/// The one worker process under `w`'s supervisor, once there is one other than `not`.
+async fn worker_process(w: &TestWorker, not: Option<u32>) -> u32 {
     wait_for(
         "the supervisor's worker process",
         Duration::from_secs(60),
         || async {
             let kids = w.children();
-            (kids.len() == 1).then(|| kids[0])
+            (kids.len() == 1 && Some(kids[0]) != not).then(|| kids[0])
         },
         || w.logs(),
     )
@@ -253,7 +244,8 @@ async fn sigterm_during_a_runs_set_up_releases_the_run_however_often_it_comes() 
     let sweep = c.create_sweep(&spec, None).await.unwrap();
     let run_id = c.all_runs(sweep.id, None).await.unwrap()[0].id;
     let mut w = spawn_worker(dir.path(), &server.address, "signalled", &[]);
-    let child = worker_process(&w).await;
+    let child = worker_process(&w, None).await;
+    // Polled every 2 ms (wait_for's 100 ms would miss the start of the set-up).
     let claimed = std::time::Instant::now();
     while c
         .run(run_id)
@@ -265,15 +257,8 @@ async fn sigterm_during_a_runs_set_up_releases_the_run_however_often_it_comes() 
     }
     let storm = std::time::Instant::now();
     let mut sent = 0;
-    while storm.elapsed() < Duration::from_millis(1500) {
-        let gone = !std::process::Command::new("kill")
-            .args(["-TERM", &child.to_string()])
-            .stderr(std::process::Stdio::null())
-            .status()
-            .is_ok_and(|s| s.success());
-        if gone {
-            break;
-        }
+    // Until the worker process has released the run and exited.
+    while storm.elapsed() < Duration::from_millis(1500) && try_signal("-TERM", child) {
         sent += 1;
         tokio::time::sleep(Duration::from_millis(2)).await;
     }
@@ -284,14 +269,7 @@ async fn sigterm_during_a_runs_set_up_releases_the_run_however_often_it_comes() 
             let r = c.run(run_id).await.ok()?;
             (r.state != RunState::Running).then_some(r)
         },
-        || {
-            format!(
-                "{}
-{}",
-                server.logs(),
-                w.logs()
-            )
-        },
+        || format!("{}\n{}", server.logs(), w.logs()),
     )
     .await;
     assert_eq!(
@@ -319,7 +297,7 @@ async fn a_worker_process_killed_while_it_releases_its_run_has_the_run_released_
         .unwrap();
     let run_id = c.all_runs(sweep.id, None).await.unwrap()[0].id;
     let mut w = spawn_worker(dir.path(), &server.address, "interrupted", &[]);
-    let child = worker_process(&w).await;
+    let child = worker_process(&w, None).await;
     wait_for(
         "the run to be part-way",
         Duration::from_secs(120),
@@ -327,25 +305,20 @@ async fn a_worker_process_killed_while_it_releases_its_run_has_the_run_released_
             let r = c.run(run_id).await.ok()?;
             (r.state == RunState::Running && r.samples >= 2).then_some(())
         },
-        || {
-            format!(
-                "{}
-{}",
-                server.logs(),
-                w.logs()
-            )
-        },
+        || format!("{}\n{}", server.logs(), w.logs()),
     )
     .await;
     // The server pauses, so the release cannot go through; the worker is asked to stop
     // and, while it waits for the server, its process is killed.
     send_signal("-STOP", server.pid());
     send_signal("-TERM", w.pid());
-    let asked = std::time::Instant::now();
-    while !w.logs().contains("stopping the solver") {
-        assert!(asked.elapsed() < Duration::from_secs(30), "{}", w.logs());
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
+    wait_for(
+        "the worker process to stop its solver",
+        Duration::from_secs(30),
+        || async { w.logs().contains("stopping the solver").then_some(()) },
+        || w.logs(),
+    )
+    .await;
     send_signal("-KILL", child);
     tokio::time::sleep(Duration::from_millis(300)).await;
     send_signal("-CONT", server.pid());

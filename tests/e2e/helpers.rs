@@ -367,11 +367,16 @@ pub async fn assert_every_output_once(client: &Client, id: i64, n: u32) {
     assert_eq!(idx, (0..n).collect::<Vec<u32>>(), "run {id}");
 }
 
-/// Sends `signal` (`-TERM`, `-STOP`, ...) to process `pid`.
-pub fn send_signal(signal: &str, pid: u32) {
-    let status = Command::new("kill")
+/// Sends `signal` (`-TERM`, `-STOP`, ...) to process `pid`; whether it was there.
+pub fn try_signal(signal: &str, pid: u32) -> bool {
+    Command::new("kill")
         .args([signal, &pid.to_string()])
+        .stderr(Stdio::null())
         .status()
-        .expect("run kill");
-    assert!(status.success(), "kill {signal} {pid}");
+        .is_ok_and(|s| s.success())
+}
+
+/// Sends `signal` to process `pid`, which must be there.
+pub fn send_signal(signal: &str, pid: u32) {
+    assert!(try_signal(signal, pid), "kill {signal} {pid}");
 }

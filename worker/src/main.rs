@@ -68,14 +68,6 @@ fn parse_wait_s(s: &str) -> Result<f64, String> {
 }
 
 fn main() -> ExitCode {
-    // First, before any thread starts (signals.rs says why).
-    let signals = match StopSignals::install() {
-        Ok(s) => s,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::FAILURE;
-        }
-    };
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
@@ -106,13 +98,12 @@ fn main() -> ExitCode {
     } else {
         Role::Supervisor
     };
-    let runtime = match tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-    {
-        Ok(rt) => rt,
+    // The first threads of the process: the stop signals are blocked before them
+    // (signals.rs says why).
+    let (runtime, signals) = match StopSignals::with_runtime() {
+        Ok(started) => started,
         Err(e) => {
-            eprintln!("error: cannot start the async runtime: {e}");
+            eprintln!("error: {e}");
             return ExitCode::FAILURE;
         }
     };

@@ -53,8 +53,7 @@ impl StopSignals {
                     if unsafe { libc::sigwait(&set, &mut sig) } != 0 {
                         continue;
                     }
-                    let name = signal_name(sig);
-                    if tx.send(name).is_err() {
+                    if tx.send(name(sig).unwrap_or("SIGTERM")).is_err() {
                         // Nobody listens any more: the signal ends the process, as it
                         // would without this thread.
                         std::process::exit(128 + sig);
@@ -63,6 +62,18 @@ impl StopSignals {
             })
             .map_err(|e| format!("cannot start the signal thread: {e}"))?;
         Ok(Self { rx })
+    }
+
+    /// Blocks the stop signals, then builds the multi-threaded async runtime: the one
+    /// order that works (every runtime thread inherits the mask). The worker and the
+    /// server start this way.
+    pub fn with_runtime() -> Result<(tokio::runtime::Runtime, Self), String> {
+        let signals = Self::install()?;
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .enable_all()
+            .build()
+            .map_err(|e| format!("cannot start the async runtime: {e}"))?;
+        Ok((runtime, signals))
     }
 
     /// Waits for the next stop signal; its name.
@@ -87,12 +98,20 @@ fn stop_set() -> libc::sigset_t {
     }
 }
 
-fn signal_name(sig: libc::c_int) -> &'static str {
-    if sig == libc::SIGINT {
-        "SIGINT"
-    } else {
-        "SIGTERM"
-    }
+/// The name of a signal that stops or kills a worker, if it is one of those.
+pub fn name(sig: libc::c_int) -> Option<&'static str> {
+    Some(match sig {
+        libc::SIGTERM => "SIGTERM",
+        libc::SIGINT => "SIGINT",
+        libc::SIGILL => "SIGILL",
+        libc::SIGTRAP => "SIGTRAP",
+        libc::SIGABRT => "SIGABRT",
+        libc::SIGBUS => "SIGBUS",
+        libc::SIGFPE => "SIGFPE",
+        libc::SIGKILL => "SIGKILL",
+        libc::SIGSEGV => "SIGSEGV",
+        _ => return None,
+    })
 }
 
 /// The process's thread count, where the system says (Linux: `/proc/self/task`).

@@ -150,17 +150,14 @@ pub fn child_end(status: ExitStatus, stopping: bool) -> ChildEnd {
     }
 }
 
-/// A signal's name for messages.
+/// A signal's name for messages; SIGKILL with its most likely sender.
 pub fn signal_name(sig: i32) -> String {
-    match sig {
-        4 => "SIGILL".into(),
-        5 => "SIGTRAP".into(),
-        6 => "SIGABRT".into(),
-        7 => "SIGBUS".into(),
-        8 => "SIGFPE".into(),
-        9 => "SIGKILL (the kernel's out-of-memory killer sends it when memory runs out)".into(),
-        11 => "SIGSEGV".into(),
-        n => format!("signal {n}"),
+    match crate::signals::name(sig) {
+        Some("SIGKILL") => {
+            "SIGKILL (the kernel's out-of-memory killer sends it when memory runs out)".into()
+        }
+        Some(name) => name.into(),
+        None => format!("signal {sig}"),
     }
 }
 
@@ -338,20 +335,19 @@ pub enum GiveBack {
 }
 
 impl GiveBack {
-    /// The treatment of the leases left by a child that ended as `end`, with or
-    /// without a stop asked for. Alternative rejected: leaving a stopping child's
-    /// leases to expire, which spends an attempt on a run that did nothing wrong.
+    /// The treatment of the leases left by a child that ended as `end` (a death by a
+    /// signal says itself whether a stop had been asked for; an exit with a code is
+    /// read with `stopping`). Alternative rejected: leaving a stopping child's leases
+    /// to expire, which spends an attempt on a run that did nothing wrong.
     pub fn after(end: ChildEnd, stopping: bool) -> Self {
-        let what = match end {
-            ChildEnd::Code(code) => format!("exited with code {code}"),
-            ChildEnd::Crash(sig) | ChildEnd::Stopped(sig) => {
-                format!("died of {}", signal_name(sig))
+        let died = |sig| format!("died of {}", signal_name(sig));
+        match end {
+            ChildEnd::Crash(sig) => GiveBack::Crashed(died(sig)),
+            ChildEnd::Stopped(sig) => GiveBack::Released(died(sig)),
+            ChildEnd::Code(code) if stopping => {
+                GiveBack::Released(format!("exited with code {code}"))
             }
-        };
-        if stopping {
-            GiveBack::Released(what)
-        } else {
-            GiveBack::Crashed(what)
+            ChildEnd::Code(code) => GiveBack::Crashed(format!("exited with code {code}")),
         }
     }
 }
@@ -447,21 +443,15 @@ mod tests {
 
     #[test]
     fn leases_left_by_a_stopping_child_are_released_and_by_any_other_reported_crashed() {
-        assert_eq!(
-            GiveBack::after(ChildEnd::Stopped(11), true),
-            GiveBack::Released("died of SIGSEGV".into())
-        );
-        assert_eq!(
-            GiveBack::after(ChildEnd::Code(130), true),
-            GiveBack::Released("exited with code 130".into())
-        );
-        assert_eq!(
-            GiveBack::after(ChildEnd::Crash(6), false),
-            GiveBack::Crashed("died of SIGABRT".into())
-        );
-        assert_eq!(
-            GiveBack::after(ChildEnd::Code(101), false),
-            GiveBack::Crashed("exited with code 101".into())
-        );
+        let released = |w: &str| GiveBack::Released(w.into());
+        let crashed = |w: &str| GiveBack::Crashed(w.into());
+        for (end, stopping, expected) in [
+            (ChildEnd::Stopped(11), true, released("died of SIGSEGV")),
+            (ChildEnd::Code(130), true, released("exited with code 130")),
+            (ChildEnd::Crash(6), false, crashed("died of SIGABRT")),
+            (ChildEnd::Code(101), false, crashed("exited with code 101")),
+        ] {
+            assert_eq!(GiveBack::after(end, stopping), expected, "{end:?}");
+        }
     }
 }
