@@ -9,10 +9,10 @@ For each composition, the sweeps that hold its cells (the study spec's nsch and 
 and the ch cell run first as its own sweep): stats.csv, results.csv and timeseries.csv
 of each, and the
 paired contrast nsch − ch between the nsch cell and the ch cell with the most finished
-runs; across the compositions, the Welch contrasts 1:1:15 − 1:2:25 under each model.
+runs (domain count, and rim length in `*-isoline_length_R.csv`); across the compositions, the Welch contrasts 1:1:15 − 1:2:25 under each model.
 Each `--scan NAME=ID` (a level-3 sweep with an nsch and a ch cell) adds its stats.csv and
 its paired contrast nsch − ch. Each `--level5 COMPOSITION=ID` (a level-5 sweep with an
-nsch and a ch cell) adds its stats.csv, its paired contrast nsch − ch and, per model,
+nsch and a ch cell) adds its stats.csv, its paired contrasts nsch − ch (both metrics) and, per model,
 the contrast level 5 − level 4 against that composition's level-4 cell (Welch: the meshes
 differ, so the same seed is a different initial condition).
 Files go to examples/studies/data/ (cells.json keeps the entries of earlier exports it
@@ -28,6 +28,8 @@ import urllib.request
 from pathlib import Path
 
 DATA = Path(__file__).parent / "data"
+# The metrics of the paired nsch − ch contrasts, and the suffixes of their files.
+METRICS = [("domain_count", ""), ("isoline_length_R", "-isoline_length_R")]
 
 
 def get(base, path):
@@ -60,8 +62,10 @@ def main():
             sys.exit(f"error: {tag}: the sweeps {ids} should hold an nsch and a ch cell")
         chosen[tag] = {m: (sid, cell) for m, (_, sid, cell) in best.items()}
         (na, a), (nb, b) = chosen[tag]["nsch"], chosen[tag]["ch"]
-        q = urllib.parse.urlencode({"metric": "domain_count", "a": a, "b": b, "b_sweep": nb})
-        (DATA / f"contrast-nsch-ch-{tag}.csv").write_bytes(get(args.server, f"/sweeps/{na}/contrasts.csv?{q}"))
+        for metric, suffix in METRICS:
+            q = urllib.parse.urlencode({"metric": metric, "a": a, "b": b, "b_sweep": nb})
+            (DATA / f"contrast-nsch-ch-{tag}{suffix}.csv").write_bytes(
+                get(args.server, f"/sweeps/{na}/contrasts.csv?{q}"))
     for model in ["nsch", "ch"]:
         (sa, a), (sb, b) = chosen["1-1-15"][model], chosen["1-2-25"][model]
         q = urllib.parse.urlencode({"metric": "domain_count", "a": a, "b": b, "b_sweep": sb})
@@ -78,8 +82,10 @@ def main():
         tag, sid = arg.split("=", 1)
         cells = {c["model"]: c["cell_id"] for c in json.loads(get(args.server, f"/sweeps/{sid}/cells"))["cells"]}
         (DATA / f"stats-level5-{tag}.csv").write_bytes(get(args.server, f"/sweeps/{sid}/stats.csv"))
-        q = urllib.parse.urlencode({"metric": "domain_count", "a": cells["nsch"], "b": cells["ch"]})
-        (DATA / f"contrast-nsch-ch-level5-{tag}.csv").write_bytes(get(args.server, f"/sweeps/{sid}/contrasts.csv?{q}"))
+        for metric, suffix in METRICS:
+            q = urllib.parse.urlencode({"metric": metric, "a": cells["nsch"], "b": cells["ch"]})
+            (DATA / f"contrast-nsch-ch-level5-{tag}{suffix}.csv").write_bytes(
+                get(args.server, f"/sweeps/{sid}/contrasts.csv?{q}"))
         for model, cell in cells.items():
             sb, b = chosen[tag][model]
             q = urllib.parse.urlencode({"metric": "domain_count", "a": cell, "b": b, "b_sweep": sb})

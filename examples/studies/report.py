@@ -8,8 +8,10 @@ Reads, from the data directory (written by examples/studies/export.py):
   contrast-compositions-<model>.csv        1:1:15 − 1:2:25 under one model (Welch)
   contrast-scan-<name>-<metric>.csv        nsch − ch of a level-3 scan sweep (paired)
   contrast-nsch-ch-level5-<composition>.csv  nsch − ch of a level-5 sweep (paired)
+  contrast-nsch-ch[-level5]-<composition>-isoline_length_R.csv  the same, rim length
   contrast-levels-<composition>-<model>.csv  level 5 − level 4 of one model (Welch)
   stats-<composition>-sweep<id>.csv        each sweep's cross-seed statistics (stats.csv)
+  stats-level5-<composition>.csv           the same of a level-5 sweep
   timeseries-<composition>-sweep<id>.csv   every run's samples, for the flow's effect on
                                            the composition contrast (below)
 and prints Markdown tables: each contrast at selected times with its 95 % interval, and
@@ -223,10 +225,11 @@ def interaction_table(data, times=TIMES):
     return "\n".join(out) + "\n"
 
 
-def speed_table(paths, tag):
+def speed_table(paths, tag, level):
     data = [r for p in paths for r in rows(p) if r["model"] == "nsch"]
     by_t = {float(r["t_s"]): r for r in data}
-    out = [f"**Maximum speed at the published figure times, {tag.replace('-', ':')}, nsch** "
+    out = [f"**Maximum speed at the published figure times, {tag.replace('-', ':')}, nsch, "
+           f"level {level}** "
            f"(published: {PUBLISHED_SPEEDS[tag]} µm/s)", "",
            "| t (s) | seeds | mean (µm/s) | min – max (µm/s) |", "|---|---|---|---|"]
     for t in FIGURE_TIMES[tag]:
@@ -246,6 +249,9 @@ def main():
         p = data / f"contrast-nsch-ch-{tag}.csv"
         if p.exists():
             parts.append(contrast_table(p, f"nsch − ch, {tag.replace('-', ':')}, domain count"))
+        p = data / f"contrast-nsch-ch-{tag}-isoline_length_R.csv"
+        if p.exists():
+            parts.append(contrast_table(p, f"nsch − ch, {tag.replace('-', ':')}, rim length (R)"))
     for model in ["nsch", "ch"]:
         p = data / f"contrast-compositions-{model}.csv"
         if p.exists():
@@ -262,6 +268,10 @@ def main():
         if p.exists():
             parts.append(contrast_table(
                 p, f"level 5: nsch − ch, {tag.replace('-', ':')}, domain count", LEVEL5_TIMES))
+        p = data / f"contrast-nsch-ch-level5-{tag}-isoline_length_R.csv"
+        if p.exists():
+            parts.append(contrast_table(
+                p, f"level 5: nsch − ch, {tag.replace('-', ':')}, rim length (R)", LEVEL5_TIMES))
         for model in ["nsch", "ch"]:
             p = data / f"contrast-levels-{tag}-{model}.csv"
             if p.exists():
@@ -270,7 +280,10 @@ def main():
     for tag in ["1-1-15", "1-2-25"]:
         paths = sorted(data.glob(f"stats-{tag}-sweep*.csv"))
         if paths:
-            parts.append(speed_table(paths, tag))
+            parts.append(speed_table(paths, tag, 4))
+        p = data / f"stats-level5-{tag}.csv"
+        if p.exists():
+            parts.append(speed_table([p], tag, 5))
     if not parts:
         sys.exit(f"error: no exported CSV files in {data}")
     print("\n".join(parts))
