@@ -76,8 +76,8 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    // The stop signals blocked before the runtime's threads start (the worker's
-    // signals.rs says why: the in-process workers call METIS).
+    // The stop signals blocked before the runtime's threads start
+    // (raftsweep_solver::signals says why: the in-process workers call METIS).
     let (runtime, signals) = match StopSignals::with_runtime() {
         Ok(started) => started,
         Err(e) => {

@@ -12,6 +12,7 @@ mod run;
 mod verify;
 
 use clap::{Parser, Subcommand};
+use raftsweep_solver::signals::take_stop_signals;
 use raftsweep_viz::{ToolError, plot, render};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -143,6 +144,12 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    // First, before the rayon pool starts: a SIGTERM during a METIS call would otherwise
+    // reach METIS's handler and crash the run (`raftsweep_solver::signals`). Both signals
+    // still end the process by their default action.
+    if let Err(e) = take_stop_signals(|_| false) {
+        eprintln!("warning: {e}; a SIGTERM during a METIS call may crash the run");
+    }
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),

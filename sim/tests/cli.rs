@@ -213,3 +213,80 @@ fn verify_prints_rate_tables_and_passes() {
     assert!(text.contains("| level | h | dofs | L2 err | rate | H1 err | rate |"));
     assert!(text.contains("all observed rates meet their expected values"));
 }
+
+/// The name and the signal mask of every thread of process `pid`, from
+/// `/proc/PID/task/*/{comm,status}`.
+#[cfg(target_os = "linux")]
+fn blocked_signal_masks(pid: u32) -> Vec<(String, u64)> {
+    let Ok(tasks) = std::fs::read_dir(format!("/proc/{pid}/task")) else {
+        return Vec::new();
+    };
+    tasks
+        .filter_map(|t| {
+            let dir = t.ok()?.path();
+            let name = std::fs::read_to_string(dir.join("comm")).ok()?;
+            let status = std::fs::read_to_string(dir.join("status")).ok()?;
+            let line = status.lines().find(|l| l.starts_with("SigBlk:"))?;
+            let mask = u64::from_str_radix(line["SigBlk:".len()..].trim(), 16).ok()?;
+            Some((name.trim().to_owned(), mask))
+        })
+        .collect()
+}
+
+#[cfg(target_os = "linux")]
+#[test]
+fn a_sigterm_reaches_no_thread_and_ends_a_run_by_its_default_action() {
+    // METIS installs a SIGTERM handler of its own during each call; a SIGTERM taken by it
+    // crashed the run (a segfault or a failed ordering). So no thread may take it: every
+    // thread blocks SIGTERM and SIGINT, and one thread waits for them.
+    use std::os::unix::process::ExitStatusExt;
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = write(
+        dir.path(),
+        "flow.json",
+        r#"{"model": "nsch", "level": 3, "t_final_s": 5.0, "output_every_s": 0.5,
+            "area_fraction": 0.71, "seed": 4}"#,
+    );
+    let out = dir.path().join("out");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_raftsweep-sim"))
+        .args([
+            "run",
+            &cfg,
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+            "--threads",
+            "2",
+        ])
+        .spawn()
+        .expect("run raftsweep-sim");
+    // Until the solver's thread pool runs beside the main and the signal thread.
+    let started = std::time::Instant::now();
+    let mut masks = blocked_signal_masks(child.id());
+    while masks.len() < 4 && started.elapsed() < std::time::Duration::from_secs(20) {
+        std::thread::sleep(std::time::Duration::from_millis(5));
+        masks = blocked_signal_masks(child.id());
+    }
+    // The signal thread's mask reads open while it waits in sigwait (the kernel unblocks
+    // the awaited signals for the wait); every other thread must block both.
+    let stop = (1u64 << (15 - 1)) | (1u64 << (2 - 1)); // SIGTERM, SIGINT
+    let waiting = masks.iter().filter(|(n, _)| n == "stop-signals").count();
+    let open: Vec<String> = masks
+        .iter()
+        .filter(|(n, m)| n != "stop-signals" && *m & stop != stop)
+        .map(|(n, m)| format!("{n}: {m:016x}"))
+        .collect();
+    let kill = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .expect("run kill");
+    let status = child.wait().unwrap();
+    assert!(masks.len() >= 4, "{} threads seen", masks.len());
+    assert_eq!(waiting, 1, "{masks:?}");
+    assert!(
+        open.is_empty(),
+        "threads that can take SIGTERM or SIGINT: {open:?}"
+    );
+    assert!(kill.success());
+    assert_eq!(status.signal(), Some(15), "{status:?}");
+}

@@ -17,6 +17,7 @@ pub mod observables;
 pub mod ordering;
 pub mod quadrature;
 pub mod run;
+pub mod signals;
 pub mod space;
 pub mod timestep;
 pub mod units;

@@ -72,8 +72,8 @@ pub fn nested_dissection(p: &Pattern) -> Vec<u32> {
 /// the dispositions saved and restored with `sigaction` (flags and mask included, which
 /// GKlib's `signal` calls drop). A SIGTERM that arrives during the call itself (tens of
 /// milliseconds, once per pattern at a run's start) would still meet GKlib's handler, so
-/// the worker and server binaries block SIGTERM and SIGINT in every thread and take
-/// them with `sigwait` (`raftsweep_worker::signals`). Rejected: AMD only, which costs
+/// every binary that runs the solver blocks SIGTERM and SIGINT in every thread and
+/// takes them with `sigwait` (`signals`). Rejected: AMD only, which costs
 /// the factorizations the fill that nested dissection saves (docs/numerics.md,
 /// "Preconditioning and solves").
 struct MetisCall {

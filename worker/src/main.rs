@@ -99,7 +99,7 @@ fn main() -> ExitCode {
         Role::Supervisor
     };
     // The first threads of the process: the stop signals are blocked before them
-    // (signals.rs says why).
+    // (raftsweep_solver::signals says why).
     let (runtime, signals) = match StopSignals::with_runtime() {
         Ok(started) => started,
         Err(e) => {
