@@ -1352,8 +1352,8 @@ mod tests {
             }
         }
         assert_eq!(
-            n, 14,
-            "quick, the two CH studies, the two NSCH studies, the flow-effect studies (two, their ch cells run first, the level-5 subsets, three level-3 scans)"
+            n, 15,
+            "quick, the two CH studies, the two NSCH studies, the flow-effect studies (two, their ch cells run first, the level-5 subsets and three more 1:2:25 seeds, three level-3 scans)"
         );
     }
 }

@@ -3,7 +3,7 @@
 
     python3 examples/studies/export.py [--server URL] 1-1-15=1,3 1-2-25=2,4 \
         [--scan paper=5 --scan low-d=6 --scan physical=7] \
-        [--level5 1-1-15=8 --level5 1-2-25=9]
+        [--level5 1-1-15=8 --level5 1-2-25=9,10]
 
 For each composition, the sweeps that hold its cells (the study spec's nsch and ch cells,
 and the ch cell run first as its own sweep): stats.csv, results.csv and timeseries.csv
@@ -14,7 +14,9 @@ Each `--scan NAME=ID` (a level-3 sweep with an nsch and a ch cell) adds its stat
 its paired contrast nsch − ch. Each `--level5 COMPOSITION=ID` (a level-5 sweep with an
 nsch and a ch cell) adds its stats.csv, its paired contrasts nsch − ch (both metrics) and, per model,
 the contrast level 5 − level 4 against that composition's level-4 cell (Welch: the meshes
-differ, so the same seed is a different initial condition).
+differ, so the same seed is a different initial condition), from the first sweep named;
+and the timeseries.csv of every sweep named, which report.py pools (more seeds run
+later as a sweep of their own).
 Files go to examples/studies/data/ (cells.json keeps the entries of earlier exports it
 does not rewrite), then report.py prints the tables. Standard library only.
 """
@@ -42,7 +44,7 @@ def main():
     ap.add_argument("--server", default=os.environ.get("RAFTSWEEP_SERVER", "http://127.0.0.1:8080"))
     ap.add_argument("sweeps", nargs=2, help="COMPOSITION=SWEEP_ID[,SWEEP_ID], e.g. 1-1-15=1,3")
     ap.add_argument("--scan", action="append", default=[], help="NAME=SWEEP_ID")
-    ap.add_argument("--level5", action="append", default=[], help="COMPOSITION=SWEEP_ID")
+    ap.add_argument("--level5", action="append", default=[], help="COMPOSITION=SWEEP_ID[,SWEEP_ID]")
     args = ap.parse_args()
     DATA.mkdir(exist_ok=True)
     cells_json = DATA / "cells.json"
@@ -79,7 +81,12 @@ def main():
             (DATA / f"contrast-scan-{name}-{metric}.csv").write_bytes(get(args.server, f"/sweeps/{sid}/contrasts.csv?{q}"))
         chosen[f"scan {name}"] = {m: (sid, c) for m, c in cells.items()}
     for arg in args.level5:
-        tag, sid = arg.split("=", 1)
+        tag, ids = arg.split("=", 1)
+        sid, *more = ids.split(",")
+        # Every level-5 run's samples, for report.py to pool seeds across sweeps.
+        for s in [sid, *more]:
+            (DATA / f"timeseries-level5-{tag}-sweep{s}.csv").write_bytes(
+                get(args.server, f"/sweeps/{s}/timeseries.csv"))
         cells = {c["model"]: c["cell_id"] for c in json.loads(get(args.server, f"/sweeps/{sid}/cells"))["cells"]}
         (DATA / f"stats-level5-{tag}.csv").write_bytes(get(args.server, f"/sweeps/{sid}/stats.csv"))
         for metric, suffix in METRICS:

@@ -12,6 +12,9 @@ Reads, from the data directory (written by examples/studies/export.py):
   contrast-levels-<composition>-<model>.csv  level 5 − level 4 of one model (Welch)
   stats-<composition>-sweep<id>.csv        each sweep's cross-seed statistics (stats.csv)
   stats-level5-<composition>.csv           the same of a level-5 sweep
+  timeseries-level5-<composition>-sweep<id>.csv  every level-5 run's samples, pooled
+                                           across the sweeps that hold that composition's
+                                           level-5 seeds (below)
   timeseries-<composition>-sweep<id>.csv   every run's samples, for the flow's effect on
                                            the composition contrast (below)
 and prints Markdown tables: each contrast at selected times with its 95 % interval, and
@@ -22,7 +25,10 @@ The one statistic the service does not serve, because it spans four cells: wheth
 flow changes the difference between the compositions,
     [(nsch − ch) of 1:1:15] − [(nsch − ch) of 1:2:25],
 the per-seed paired differences of each composition compared with Welch's t interval
-(the compositions' seeds are independent draws).
+(the compositions' seeds are independent draws). And the level-5 seeds of one
+composition pooled across the sweeps that ran them (a sweep's contrasts cover its own
+seeds only): nsch − ch paired by seed, level 5 − level 4 by Welch, and the speeds.
+Both intervals are checked against the service's on the cells it contrasted.
 """
 
 import csv
@@ -242,6 +248,138 @@ def speed_table(paths, tag, level):
     return "\n".join(out) + "\n"
 
 
+def paired(ds):
+    """mean(ds) with its 95 % paired-t interval (None below two seeds)."""
+    m = statistics.fmean(ds)
+    if len(ds) < 2:
+        return m, None
+    half = t_quantile(0.975, len(ds) - 1) * statistics.stdev(ds) / math.sqrt(len(ds))
+    return m, (m - half, m + half)
+
+
+def level5_samples(data, tag):
+    """The level-5 samples of composition `tag`, by (model, seed, t), pooled over the
+    sweeps exported for it; and those sweeps."""
+    values, sweeps = {}, []
+    for p in sorted(data.glob(f"timeseries-level5-{tag}-sweep*.csv")):
+        for r in rows(p):
+            values[(r["model"], int(r["seed"]), float(r["t_s"]))] = r
+        sweeps.append(p.name)
+    return values, sweeps
+
+
+def pooled_paired(values, metric, seeds=None):
+    """Per output time, the per-seed nsch − ch differences of `metric`."""
+    out = {}
+    for (model, seed, t), r in values.items():
+        if model == "nsch" and ("ch", seed, t) in values and (seeds is None or seed in seeds):
+            out.setdefault(t, []).append(float(r[metric]) - float(values[("ch", seed, t)][metric]))
+    return out
+
+
+def worst_against(path, intervals):
+    """The largest deviation of `intervals` ({t: (diff, ci)}) from the service's contrast
+    file at `path`, and how many intervals were compared."""
+    worst, n = 0.0, 0
+    for r in rows(path):
+        t = float(r["t_s"])
+        if r["ci_low"] == "" or t not in intervals or intervals[t][1] is None:
+            continue
+        diff, (lo, hi) = intervals[t]
+        worst = max(worst, abs(diff - float(r["difference"])),
+                    abs(lo - float(r["ci_low"])), abs(hi - float(r["ci_high"])))
+        n += 1
+    return worst, n
+
+
+def pooled_table(title, rows_by_t, times):
+    out = [title, "", "| t (s) | n | a − b | 95 % CI | excludes 0 |", "|---|---|---|---|---|"]
+    cis = []
+    for t in sorted(rows_by_t):
+        n, diff, ci = rows_by_t[t]
+        if ci is not None:
+            cis.append((t, ci))
+        if t in [float(x) for x in times]:
+            ci_s = "–" if ci is None else f"[{g(ci[0])}, {g(ci[1])}]"
+            excl = "–" if ci is None else ("yes" if ci[0] > 0 or ci[1] < 0 else "no")
+            out.append(f"| {g(t)} | {n} | {g(diff)} | {ci_s} | {excl} |")
+    out += ["", excluding_zero(cis)]
+    return out
+
+
+def level5_pooled(data, tag):
+    """nsch − ch (paired) and level 5 − level 4 (Welch) over all level-5 seeds of `tag`,
+    when more than one sweep holds them."""
+    values, sweeps = level5_samples(data, tag)
+    if len(sweeps) < 2:
+        return []
+    name = tag.replace("-", ":")
+    seeds = sorted({seed for (m, seed, t) in values if m == "nsch" and ("ch", seed, t) in values})
+    parts = []
+    times = sorted(set(LEVEL5_TIMES) | set(FIGURE_TIMES[tag]))
+    for metric, label, check in [("domain_count", "domain count", f"contrast-nsch-ch-level5-{tag}.csv"),
+                                 ("isoline_length_R", "rim length (R)",
+                                  f"contrast-nsch-ch-level5-{tag}-isoline_length_R.csv")]:
+        d = pooled_paired(values, metric)
+        rows_by_t = {t: (len(ds), *paired(ds)) for t, ds in d.items()}
+        out = pooled_table(f"**Level 5, seeds {seeds[0]}–{seeds[-1]} pooled: nsch − ch, {name}, "
+                           f"{label}** (paired; computed by `report.py` from "
+                           f"{', '.join(f'`{s}`' for s in sweeps)})", rows_by_t, times)
+        first = data / check
+        if first.exists():
+            n_first = int(rows(first)[0]["n_a"])
+            sub = pooled_paired(values, metric, set(seeds[:n_first]))
+            worst, n = worst_against(first, {t: paired(ds) for t, ds in sub.items()})
+            out.append(f"(Restricted to seeds {seeds[0]}–{seeds[n_first - 1]}, this paired "
+                       f"interval matches the service's to {worst:.1e} at {n} output times.)")
+        parts.append("\n".join(out) + "\n")
+    level4 = {}
+    for p in sorted(data.glob(f"timeseries-{tag}-sweep*.csv")):
+        for r in rows(p):
+            level4[(r["model"], int(r["seed"]), float(r["t_s"]))] = float(r["domain_count"])
+    for model in ["nsch", "ch"]:
+        a, b = {}, {}
+        for (m, _, t), r in values.items():
+            if m == model:
+                a.setdefault(t, []).append(float(r["domain_count"]))
+        for (m, _, t), v in level4.items():
+            if m == model:
+                b.setdefault(t, []).append(v)
+        rows_by_t = {t: (f"{len(a[t])} / {len(b[t])}", *welch(a[t], b[t])) for t in a if t in b}
+        out = pooled_table(
+            f"**Level 5 (seeds {seeds[0]}–{seeds[-1]}) − level 4, {name}, {model}, domain count** "
+            f"(Welch; computed by `report.py`)", rows_by_t, times)
+        first = data / f"contrast-levels-{tag}-{model}.csv"
+        if first.exists():
+            n_first = int(rows(first)[0]["n_a"])
+            sub = {}
+            for (m, seed, t), r in values.items():
+                if m == model and seed in seeds[:n_first]:
+                    sub.setdefault(t, []).append(float(r["domain_count"]))
+            worst, n = worst_against(first, {t: welch(sub[t], b[t]) for t in sub if t in b})
+            out.append(f"(Restricted to seeds {seeds[0]}–{seeds[n_first - 1]}, this Welch "
+                       f"interval matches the service's to {worst:.1e} at {n} output times.)")
+        parts.append("\n".join(out) + "\n")
+    return parts
+
+
+def pooled_speed_table(data, tag):
+    values, sweeps = level5_samples(data, tag)
+    if len(sweeps) < 2:
+        return None
+    out = [f"**Maximum speed at the published figure times, {tag.replace('-', ':')}, nsch, "
+           f"level 5, all seeds** (published: {PUBLISHED_SPEEDS[tag]} µm/s)", "",
+           "| t (s) | seeds | mean (µm/s) | min – max (µm/s) |", "|---|---|---|---|"]
+    for t in FIGURE_TIMES[tag]:
+        vs = [float(r["max_speed_um_s"]) for (m, _, tt), r in values.items()
+              if m == "nsch" and tt == float(t)]
+        if not vs:
+            out.append(f"| {t} | – | not computed | |")
+            continue
+        out.append(f"| {t} | {len(vs)} | {g(statistics.fmean(vs))} | {g(min(vs))} – {g(max(vs))} |")
+    return "\n".join(out) + "\n"
+
+
 def main():
     data = Path(sys.argv[1] if len(sys.argv) > 1 else Path(__file__).parent / "data")
     parts = []
@@ -277,6 +415,7 @@ def main():
             if p.exists():
                 parts.append(contrast_table(
                     p, f"level 5 − level 4, {tag.replace('-', ':')}, {model}, domain count", LEVEL5_TIMES))
+        parts += level5_pooled(data, tag)
     for tag in ["1-1-15", "1-2-25"]:
         paths = sorted(data.glob(f"stats-{tag}-sweep*.csv"))
         if paths:
@@ -284,6 +423,9 @@ def main():
         p = data / f"stats-level5-{tag}.csv"
         if p.exists():
             parts.append(speed_table([p], tag, 5))
+        pooled = pooled_speed_table(data, tag)
+        if pooled:
+            parts.append(pooled)
     if not parts:
         sys.exit(f"error: no exported CSV files in {data}")
     print("\n".join(parts))
