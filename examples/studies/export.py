@@ -9,11 +9,12 @@ For each composition, the sweeps that hold its cells (the study spec's nsch and 
 and the ch cell run first as its own sweep): stats.csv, results.csv and timeseries.csv
 of each, and the
 paired contrast nsch − ch between the nsch cell and the ch cell with the most finished
-runs (domain count, and rim length in `*-isoline_length_R.csv`); across the compositions, the Welch contrasts 1:1:15 − 1:2:25 under each model.
+runs (domain count, and rim length in `*-isoline_length_R.csv`); across the
+compositions, the Welch contrasts 1:1:15 − 1:2:25 under each model.
 Each `--scan NAME=ID` (a level-3 sweep with an nsch and a ch cell) adds its stats.csv and
 its paired contrast nsch − ch. Each `--level5 COMPOSITION=ID` (a level-5 sweep with an
-nsch and a ch cell) adds its stats.csv, its paired contrasts nsch − ch (both metrics) and, per model,
-the contrast level 5 − level 4 against that composition's level-4 cell (Welch: the meshes
+nsch and a ch cell) adds its stats.csv, its paired contrasts nsch − ch (both metrics)
+and, per model, the contrast level 5 − level 4 against that composition's level-4 cell (Welch: the meshes
 differ, so the same seed is a different initial condition), from the first sweep named;
 and the timeseries.csv of every sweep named, which report.py pools (more seeds run
 later as a sweep of their own).
@@ -76,15 +77,16 @@ def main():
         name, sid = arg.split("=", 1)
         cells = {c["model"]: c["cell_id"] for c in json.loads(get(args.server, f"/sweeps/{sid}/cells"))["cells"]}
         (DATA / f"stats-scan-{name}.csv").write_bytes(get(args.server, f"/sweeps/{sid}/stats.csv"))
-        for metric in ["domain_count", "isoline_length_R"]:
+        for metric, _ in METRICS:
             q = urllib.parse.urlencode({"metric": metric, "a": cells["nsch"], "b": cells["ch"]})
             (DATA / f"contrast-scan-{name}-{metric}.csv").write_bytes(get(args.server, f"/sweeps/{sid}/contrasts.csv?{q}"))
         chosen[f"scan {name}"] = {m: (sid, c) for m, c in cells.items()}
     for arg in args.level5:
         tag, ids = arg.split("=", 1)
-        sid, *more = ids.split(",")
+        sweep_ids = ids.split(",")
+        sid = sweep_ids[0]
         # Every level-5 run's samples, for report.py to pool seeds across sweeps.
-        for s in [sid, *more]:
+        for s in sweep_ids:
             (DATA / f"timeseries-level5-{tag}-sweep{s}.csv").write_bytes(
                 get(args.server, f"/sweeps/{s}/timeseries.csv"))
         cells = {c["model"]: c["cell_id"] for c in json.loads(get(args.server, f"/sweeps/{sid}/cells"))["cells"]}

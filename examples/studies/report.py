@@ -72,30 +72,33 @@ def excluding_zero(intervals):
     return f"{len(excluding)} of {len(intervals)} output times with an interval exclude 0{span}."
 
 
+def table(title, entries, times):
+    """A contrast as Markdown: `entries` maps t to (n, mean of b, a − b, 95 % interval or
+    None); the rows at `times`, then how many intervals of all t exclude 0."""
+    out = [title, "", "| t (s) | n | mean b | a − b | 95 % CI | excludes 0 |", "|---|---|---|---|---|---|"]
+    for t in times:
+        if float(t) not in entries:
+            continue
+        n, mean_b, diff, ci = entries[float(t)]
+        ci_s = "–" if ci is None else f"[{g(ci[0])}, {g(ci[1])}]"
+        excl = "–" if ci is None else ("yes" if ci[0] > 0 or ci[1] < 0 else "no")
+        out.append(f"| {g(t)} | {n} | {g(mean_b)} | {g(diff)} | {ci_s} | {excl} |")
+    with_ci = [(t, e[3]) for t, e in sorted(entries.items()) if e[3] is not None]
+    out += ["", excluding_zero(with_ci)]
+    return out
+
+
 def contrast_table(path, title, times=TIMES):
     data = rows(path)
     if not data:
         return f"{title}: no output time where both cells have finished seeds yet\n"
-    by_t = {float(r["t_s"]): r for r in data}
     method = data[0]["method"]
-    out = [f"**{title}** ({method}; `{path.name}`)", "",
-           "| t (s) | n | mean b | a − b | 95 % CI | excludes 0 |", "|---|---|---|---|---|---|"]
-    for t in times:
-        r = by_t.get(float(t))
-        if r is None:
-            continue
+    entries = {}
+    for r in data:
         n = r["n_a"] if method == "paired" else f"{r['n_a']} / {r['n_b']}"
-        lo, hi = r["ci_low"], r["ci_high"]
-        if lo == "" or hi == "":
-            ci, excl = "–", "–"
-        else:
-            ci = f"[{g(lo)}, {g(hi)}]"
-            excl = "yes" if float(lo) > 0 or float(hi) < 0 else "no"
-        out.append(f"| {g(t)} | {n} | {g(r['mean_b'])} | {g(r['difference'])} | {ci} | {excl} |")
-    with_ci = [(float(r["t_s"]), (float(r["ci_low"]), float(r["ci_high"])))
-               for r in data if r["ci_low"] != ""]
-    out += ["", excluding_zero(with_ci)]
-    return "\n".join(out) + "\n"
+        ci = None if r["ci_low"] == "" or r["ci_high"] == "" else (float(r["ci_low"]), float(r["ci_high"]))
+        entries[float(r["t_s"])] = (n, r["mean_b"], r["difference"], ci)
+    return "\n".join(table(f"**{title}** ({method}; `{path.name}`)", entries, times)) + "\n"
 
 
 def _betacf(a, b, x):
@@ -176,16 +179,21 @@ def welch_against_the_service(data, cells):
     were compared: the check that this script's t interval is the service's."""
     a = by_time(domain_counts(data, "1-1-15"), cells["1-1-15"]["nsch"][1])
     b = by_time(domain_counts(data, "1-2-25"), cells["1-2-25"]["nsch"][1])
+    return worst_against(data / "contrast-compositions-nsch.csv",
+                         {t: welch(a[t], b[t]) for t in a if t in b})
+
+
+def worst_against(path, intervals):
+    """The largest deviation of `intervals` ({t: (diff, ci)}) from the service's contrast
+    file at `path`, and how many intervals were compared."""
     worst, n = 0.0, 0
-    for r in rows(data / "contrast-compositions-nsch.csv"):
+    for r in rows(path):
         t = float(r["t_s"])
-        if r["ci_low"] == "" or t not in a or t not in b:
+        if r["ci_low"] == "" or t not in intervals or intervals[t][1] is None:
             continue
-        diff, ci = welch(a[t], b[t])
-        if ci is None:
-            continue
+        diff, (lo, hi) = intervals[t]
         worst = max(worst, abs(diff - float(r["difference"])),
-                    abs(ci[0] - float(r["ci_low"])), abs(ci[1] - float(r["ci_high"])))
+                    abs(lo - float(r["ci_low"])), abs(hi - float(r["ci_high"])))
         n += 1
     return worst, n
 
@@ -231,21 +239,31 @@ def interaction_table(data, times=TIMES):
     return "\n".join(out) + "\n"
 
 
-def speed_table(paths, tag, level):
-    data = [r for p in paths for r in rows(p) if r["model"] == "nsch"]
-    by_t = {float(r["t_s"]): r for r in data}
+def speed_table(tag, which, at):
+    """The maximum speed at the published figure times of `tag`; `at(t)` gives (seeds,
+    mean, min, max) there, or None."""
     out = [f"**Maximum speed at the published figure times, {tag.replace('-', ':')}, nsch, "
-           f"level {level}** "
-           f"(published: {PUBLISHED_SPEEDS[tag]} µm/s)", "",
+           f"{which}** (published: {PUBLISHED_SPEEDS[tag]} µm/s)", "",
            "| t (s) | seeds | mean (µm/s) | min – max (µm/s) |", "|---|---|---|---|"]
     for t in FIGURE_TIMES[tag]:
-        r = by_t.get(float(t))
+        r = at(float(t))
         if r is None:
             out.append(f"| {t} | – | not computed | |")
             continue
-        out.append(f"| {t} | {r['n_seeds']} | {g(r['max_speed_um_s_mean'])} | "
-                   f"{g(r['max_speed_um_s_min'])} – {g(r['max_speed_um_s_max'])} |")
+        n, mean, lo, hi = r
+        out.append(f"| {t} | {n} | {g(mean)} | {g(lo)} – {g(hi)} |")
     return "\n".join(out) + "\n"
+
+
+def stats_speeds(paths):
+    """`at` for speed_table from the service's stats.csv files."""
+    by_t = {float(r["t_s"]): r for p in paths for r in rows(p) if r["model"] == "nsch"}
+
+    def at(t):
+        r = by_t.get(t)
+        return None if r is None else (r["n_seeds"], r["max_speed_um_s_mean"],
+                                       r["max_speed_um_s_min"], r["max_speed_um_s_max"])
+    return at
 
 
 def paired(ds):
@@ -257,127 +275,85 @@ def paired(ds):
     return m, (m - half, m + half)
 
 
-def level5_samples(data, tag):
-    """The level-5 samples of composition `tag`, by (model, seed, t), pooled over the
-    sweeps exported for it; and those sweeps."""
-    values, sweeps = {}, []
-    for p in sorted(data.glob(f"timeseries-level5-{tag}-sweep*.csv")):
-        for r in rows(p):
-            values[(r["model"], int(r["seed"]), float(r["t_s"]))] = r
-        sweeps.append(p.name)
-    return values, sweeps
+def samples(paths):
+    """Every sample of the timeseries.csv files `paths`, by (model, seed, t)."""
+    return {(r["model"], int(r["seed"]), float(r["t_s"])): r for p in paths for r in rows(p)}
 
 
-def pooled_paired(values, metric, seeds=None):
-    """Per output time, the per-seed nsch − ch differences of `metric`."""
+def column(values, model, metric, keep=lambda r: True):
+    """One model's `metric` per output time, across the seeds whose rows `keep` accepts."""
+    out = {}
+    for (m, _, t), r in values.items():
+        if m == model and keep(r):
+            out.setdefault(t, []).append(float(r[metric]))
+    return out
+
+
+def nsch_minus_ch(values, metric, keep=lambda r: True):
+    """Per output time, the per-seed nsch − ch differences of `metric`, and the ch values."""
     out = {}
     for (model, seed, t), r in values.items():
-        if model == "nsch" and ("ch", seed, t) in values and (seeds is None or seed in seeds):
-            out.setdefault(t, []).append(float(r[metric]) - float(values[("ch", seed, t)][metric]))
+        other = values.get(("ch", seed, t))
+        if model == "nsch" and other is not None and keep(r):
+            d, b = out.setdefault(t, ([], []))
+            d.append(float(r[metric]) - float(other[metric]))
+            b.append(float(other[metric]))
     return out
 
 
-def worst_against(path, intervals):
-    """The largest deviation of `intervals` ({t: (diff, ci)}) from the service's contrast
-    file at `path`, and how many intervals were compared."""
-    worst, n = 0.0, 0
-    for r in rows(path):
-        t = float(r["t_s"])
-        if r["ci_low"] == "" or t not in intervals or intervals[t][1] is None:
-            continue
-        diff, (lo, hi) = intervals[t]
-        worst = max(worst, abs(diff - float(r["difference"])),
-                    abs(lo - float(r["ci_low"])), abs(hi - float(r["ci_high"])))
-        n += 1
-    return worst, n
-
-
-def pooled_table(title, rows_by_t, times):
-    out = [title, "", "| t (s) | n | a − b | 95 % CI | excludes 0 |", "|---|---|---|---|---|"]
-    cis = []
-    for t in sorted(rows_by_t):
-        n, diff, ci = rows_by_t[t]
-        if ci is not None:
-            cis.append((t, ci))
-        if t in [float(x) for x in times]:
-            ci_s = "–" if ci is None else f"[{g(ci[0])}, {g(ci[1])}]"
-            excl = "–" if ci is None else ("yes" if ci[0] > 0 or ci[1] < 0 else "no")
-            out.append(f"| {g(t)} | {n} | {g(diff)} | {ci_s} | {excl} |")
-    out += ["", excluding_zero(cis)]
-    return out
+def checked(out, path, intervals, values, method):
+    """Appends how `intervals`, restricted to the seeds of the sweep that `path` (the
+    service's contrast) covers, match the service's."""
+    if not path.exists():
+        return
+    sweep = rows(path)[0]["a_sweep_id"]
+    seeds = sorted({seed for (_, seed, _), r in values.items() if r["sweep_id"] == sweep})
+    worst, n = worst_against(path, intervals(lambda r: r["sweep_id"] == sweep))
+    out.append(f"(Restricted to seeds {seeds[0]}–{seeds[-1]} (sweep {sweep}), this {method} "
+               f"interval matches the service's to {worst:.1e} at {n} output times.)")
 
 
 def level5_pooled(data, tag):
     """nsch − ch (paired) and level 5 − level 4 (Welch) over all level-5 seeds of `tag`,
-    when more than one sweep holds them."""
-    values, sweeps = level5_samples(data, tag)
-    if len(sweeps) < 2:
+    and their speeds, when more than one sweep holds them."""
+    paths = sorted(data.glob(f"timeseries-level5-{tag}-sweep*.csv"))
+    if len(paths) < 2:
         return []
+    values = samples(paths)
     name = tag.replace("-", ":")
     seeds = sorted({seed for (m, seed, t) in values if m == "nsch" and ("ch", seed, t) in values})
-    parts = []
+    pooled = f"seeds {seeds[0]}–{seeds[-1]}"
+    source = ", ".join(f"`{p.name}`" for p in paths)
     times = sorted(set(LEVEL5_TIMES) | set(FIGURE_TIMES[tag]))
-    for metric, label, check in [("domain_count", "domain count", f"contrast-nsch-ch-level5-{tag}.csv"),
-                                 ("isoline_length_R", "rim length (R)",
-                                  f"contrast-nsch-ch-level5-{tag}-isoline_length_R.csv")]:
-        d = pooled_paired(values, metric)
-        rows_by_t = {t: (len(ds), *paired(ds)) for t, ds in d.items()}
-        out = pooled_table(f"**Level 5, seeds {seeds[0]}–{seeds[-1]} pooled: nsch − ch, {name}, "
-                           f"{label}** (paired; computed by `report.py` from "
-                           f"{', '.join(f'`{s}`' for s in sweeps)})", rows_by_t, times)
-        first = data / check
-        if first.exists():
-            n_first = int(rows(first)[0]["n_a"])
-            sub = pooled_paired(values, metric, set(seeds[:n_first]))
-            worst, n = worst_against(first, {t: paired(ds) for t, ds in sub.items()})
-            out.append(f"(Restricted to seeds {seeds[0]}–{seeds[n_first - 1]}, this paired "
-                       f"interval matches the service's to {worst:.1e} at {n} output times.)")
+    parts = []
+    for metric, label, suffix in [("domain_count", "domain count", ""),
+                                  ("isoline_length_R", "rim length (R)", "-isoline_length_R")]:
+        def intervals(keep=lambda r: True):
+            return {t: paired(d) for t, (d, _) in nsch_minus_ch(values, metric, keep).items()}
+        entries = {t: (len(d), statistics.fmean(b), *paired(d))
+                   for t, (d, b) in nsch_minus_ch(values, metric).items()}
+        out = table(f"**Level 5, {pooled} pooled: nsch − ch, {name}, {label}** (paired; "
+                    f"computed by `report.py` from {source})", entries, times)
+        checked(out, data / f"contrast-nsch-ch-level5-{tag}{suffix}.csv", intervals, values, "paired")
         parts.append("\n".join(out) + "\n")
-    level4 = {}
-    for p in sorted(data.glob(f"timeseries-{tag}-sweep*.csv")):
-        for r in rows(p):
-            level4[(r["model"], int(r["seed"]), float(r["t_s"]))] = float(r["domain_count"])
+    level4 = samples(sorted(data.glob(f"timeseries-{tag}-sweep*.csv")))
     for model in ["nsch", "ch"]:
-        a, b = {}, {}
-        for (m, _, t), r in values.items():
-            if m == model:
-                a.setdefault(t, []).append(float(r["domain_count"]))
-        for (m, _, t), v in level4.items():
-            if m == model:
-                b.setdefault(t, []).append(v)
-        rows_by_t = {t: (f"{len(a[t])} / {len(b[t])}", *welch(a[t], b[t])) for t in a if t in b}
-        out = pooled_table(
-            f"**Level 5 (seeds {seeds[0]}–{seeds[-1]}) − level 4, {name}, {model}, domain count** "
-            f"(Welch; computed by `report.py`)", rows_by_t, times)
-        first = data / f"contrast-levels-{tag}-{model}.csv"
-        if first.exists():
-            n_first = int(rows(first)[0]["n_a"])
-            sub = {}
-            for (m, seed, t), r in values.items():
-                if m == model and seed in seeds[:n_first]:
-                    sub.setdefault(t, []).append(float(r["domain_count"]))
-            worst, n = worst_against(first, {t: welch(sub[t], b[t]) for t in sub if t in b})
-            out.append(f"(Restricted to seeds {seeds[0]}–{seeds[n_first - 1]}, this Welch "
-                       f"interval matches the service's to {worst:.1e} at {n} output times.)")
+        b = column(level4, model, "domain_count")
+
+        def intervals(keep=lambda r: True):
+            a = column(values, model, "domain_count", keep)
+            return {t: welch(a[t], b[t]) for t in a if t in b}
+        a = column(values, model, "domain_count")
+        entries = {t: (f"{len(a[t])} / {len(b[t])}", statistics.fmean(b[t]), *welch(a[t], b[t]))
+                   for t in a if t in b}
+        out = table(f"**Level 5 ({pooled}) − level 4, {name}, {model}, domain count** "
+                    f"(Welch; computed by `report.py`)", entries, times)
+        checked(out, data / f"contrast-levels-{tag}-{model}.csv", intervals, values, "Welch")
         parts.append("\n".join(out) + "\n")
+    speeds = column(values, "nsch", "max_speed_um_s")
+    parts.append(speed_table(tag, f"level 5, {pooled}", lambda t: None if t not in speeds else (
+        len(speeds[t]), statistics.fmean(speeds[t]), min(speeds[t]), max(speeds[t]))))
     return parts
-
-
-def pooled_speed_table(data, tag):
-    values, sweeps = level5_samples(data, tag)
-    if len(sweeps) < 2:
-        return None
-    out = [f"**Maximum speed at the published figure times, {tag.replace('-', ':')}, nsch, "
-           f"level 5, all seeds** (published: {PUBLISHED_SPEEDS[tag]} µm/s)", "",
-           "| t (s) | seeds | mean (µm/s) | min – max (µm/s) |", "|---|---|---|---|"]
-    for t in FIGURE_TIMES[tag]:
-        vs = [float(r["max_speed_um_s"]) for (m, _, tt), r in values.items()
-              if m == "nsch" and tt == float(t)]
-        if not vs:
-            out.append(f"| {t} | – | not computed | |")
-            continue
-        out.append(f"| {t} | {len(vs)} | {g(statistics.fmean(vs))} | {g(min(vs))} – {g(max(vs))} |")
-    return "\n".join(out) + "\n"
 
 
 def main():
@@ -419,13 +395,10 @@ def main():
     for tag in ["1-1-15", "1-2-25"]:
         paths = sorted(data.glob(f"stats-{tag}-sweep*.csv"))
         if paths:
-            parts.append(speed_table(paths, tag, 4))
+            parts.append(speed_table(tag, "level 4", stats_speeds(paths)))
         p = data / f"stats-level5-{tag}.csv"
         if p.exists():
-            parts.append(speed_table([p], tag, 5))
-        pooled = pooled_speed_table(data, tag)
-        if pooled:
-            parts.append(pooled)
+            parts.append(speed_table(tag, f"level 5, sweep {rows(p)[0]['sweep_id']}", stats_speeds([p])))
     if not parts:
         sys.exit(f"error: no exported CSV files in {data}")
     print("\n".join(parts))

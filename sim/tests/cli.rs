@@ -239,6 +239,7 @@ fn a_sigterm_reaches_no_thread_and_ends_a_run_by_its_default_action() {
     // METIS installs a SIGTERM handler of its own during each call; a SIGTERM taken by it
     // crashed the run (a segfault or a failed ordering). So no thread may take it: every
     // thread blocks SIGTERM and SIGINT, and one thread waits for them.
+    use raftsweep_solver::signals::SIGNAL_THREAD;
     use std::os::unix::process::ExitStatusExt;
     let dir = tempfile::tempdir().unwrap();
     let cfg = write(
@@ -270,10 +271,10 @@ fn a_sigterm_reaches_no_thread_and_ends_a_run_by_its_default_action() {
     // The signal thread's mask reads open while it waits in sigwait (the kernel unblocks
     // the awaited signals for the wait); every other thread must block both.
     let stop = (1u64 << (15 - 1)) | (1u64 << (2 - 1)); // SIGTERM, SIGINT
-    let waiting = masks.iter().filter(|(n, _)| n == "stop-signals").count();
+    let waiting = masks.iter().filter(|(n, _)| n == SIGNAL_THREAD).count();
     let open: Vec<String> = masks
         .iter()
-        .filter(|(n, m)| n != "stop-signals" && *m & stop != stop)
+        .filter(|(n, m)| n != SIGNAL_THREAD && *m & stop != stop)
         .map(|(n, m)| format!("{n}: {m:016x}"))
         .collect();
     let kill = Command::new("kill")

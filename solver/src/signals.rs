@@ -9,9 +9,12 @@
 //! METIS. Rejected: a handler (tokio's or signal-hook's), which METIS displaces while it
 //! runs, and restoring it after each call, which leaves the call itself open.
 
+/// The name of the thread that waits for the stop signals (as `ps` and `/proc` show it).
+pub const SIGNAL_THREAD: &str = "stop-signals";
+
 /// Blocks SIGTERM and SIGINT and starts the thread that waits for them; each one is
-/// passed to `on_signal`, and ends the process by its default action
-/// ([`die_of`]) when `on_signal` returns `false`.
+/// passed to `on_signal`, and ends the process by its default action when `on_signal`
+/// returns `false`.
 ///
 /// Call it first in `main`, before any other thread starts (an async runtime, the rayon
 /// pool): a thread inherits the mask of the thread that creates it, and one created
@@ -39,7 +42,7 @@ pub fn take_stop_signals(
     }
     // A signal that comes before the thread waits stays pending until it does.
     std::thread::Builder::new()
-        .name("stop-signals".into())
+        .name(SIGNAL_THREAD.into())
         .spawn(move || {
             loop {
                 let mut sig: libc::c_int = 0;
@@ -60,7 +63,7 @@ pub fn take_stop_signals(
 /// the parent sees "killed by signal", not an exit code. Called on the signal thread,
 /// which unblocks `sig` for itself only; the disposition is reset first because METIS may
 /// have swapped it in for a call that is running now.
-pub fn die_of(sig: libc::c_int) -> ! {
+fn die_of(sig: libc::c_int) -> ! {
     // SAFETY: SIG_DFL is a valid disposition; the set is initialized before use;
     // raising a signal on the calling thread is always allowed.
     unsafe {

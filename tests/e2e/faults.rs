@@ -230,20 +230,44 @@ async fn worker_process(w: &TestWorker, not: Option<u32>) -> u32 {
     .await
 }
 
+/// One run on a server with fast leases, and a supervised worker to run it.
+struct OneRun {
+    server: TestServer,
+    w: TestWorker,
+    run_id: i64,
+    _dir: tempfile::TempDir,
+}
+
+/// A sweep of one run from `spec`, and the worker `name` started after it.
+async fn one_run(spec: serde_json::Value, name: &str) -> OneRun {
+    let dir = tempfile::tempdir().unwrap();
+    let server = spawn_server(dir.path(), ServerOptions::fast_leases());
+    let sweep = server.client.create_sweep(&spec, None).await.unwrap();
+    let run_id = server.client.all_runs(sweep.id, None).await.unwrap()[0].id;
+    let w = spawn_worker(dir.path(), &server.address, name, &[]);
+    OneRun {
+        server,
+        w,
+        run_id,
+        _dir: dir,
+    }
+}
+
 #[tokio::test(flavor = "multi_thread")]
 async fn sigterm_during_a_runs_set_up_releases_the_run_however_often_it_comes() {
     // A run's first steps compute METIS orderings, and METIS installs a SIGTERM handler
     // of its own while it runs; a SIGTERM taken by that handler used to segfault the
     // worker (seen under Slurm, which signals every process of a job step). A signal
     // every 2 ms for 1.5 s after the claim lands inside those calls.
-    let dir = tempfile::tempdir().unwrap();
-    let server = spawn_server(dir.path(), ServerOptions::fast_leases());
-    let c = &server.client;
     let mut spec = small_sweep(1, 1, 3, 400.0, 0.25);
     spec["solver"]["model"] = serde_json::json!("nsch");
-    let sweep = c.create_sweep(&spec, None).await.unwrap();
-    let run_id = c.all_runs(sweep.id, None).await.unwrap()[0].id;
-    let mut w = spawn_worker(dir.path(), &server.address, "signalled", &[]);
+    let OneRun {
+        server,
+        mut w,
+        run_id,
+        _dir,
+    } = one_run(spec, "signalled").await;
+    let c = &server.client;
     let child = worker_process(&w, None).await;
     // Polled every 2 ms (wait_for's 100 ms would miss the start of the set-up).
     let claimed = std::time::Instant::now();
@@ -288,15 +312,13 @@ async fn sigterm_during_a_runs_set_up_releases_the_run_however_often_it_comes() 
 #[tokio::test(flavor = "multi_thread")]
 async fn a_worker_process_killed_while_it_releases_its_run_has_the_run_released_by_its_supervisor()
 {
-    let dir = tempfile::tempdir().unwrap();
-    let server = spawn_server(dir.path(), ServerOptions::fast_leases());
+    let OneRun {
+        server,
+        mut w,
+        run_id,
+        _dir,
+    } = one_run(small_sweep(1, 1, 3, 400.0, 0.25), "interrupted").await;
     let c = &server.client;
-    let sweep = c
-        .create_sweep(&small_sweep(1, 1, 3, 400.0, 0.25), None)
-        .await
-        .unwrap();
-    let run_id = c.all_runs(sweep.id, None).await.unwrap()[0].id;
-    let mut w = spawn_worker(dir.path(), &server.address, "interrupted", &[]);
     let child = worker_process(&w, None).await;
     wait_for(
         "the run to be part-way",
@@ -341,14 +363,15 @@ async fn a_worker_process_killed_while_it_releases_its_run_has_the_run_released_
 
 #[tokio::test(flavor = "multi_thread")]
 async fn a_run_that_crashes_its_worker_process_is_retried_once_not_max_attempts_times() {
-    let dir = tempfile::tempdir().unwrap();
-    let server = spawn_server(dir.path(), ServerOptions::fast_leases());
-    let c = &server.client;
     let mut spec = small_sweep(1, 1, 3, 400.0, 0.25);
     spec["max_attempts"] = serde_json::json!(5);
-    let sweep = c.create_sweep(&spec, None).await.unwrap();
-    let run_id = c.all_runs(sweep.id, None).await.unwrap()[0].id;
-    let mut w = spawn_worker(dir.path(), &server.address, "fragile", &[]);
+    let OneRun {
+        server,
+        mut w,
+        run_id,
+        _dir,
+    } = one_run(spec, "fragile").await;
+    let c = &server.client;
     let running = |attempt: u32| {
         move || async move {
             let r = c.run(run_id).await.ok()?;

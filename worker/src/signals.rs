@@ -15,26 +15,20 @@ pub struct StopSignals {
 }
 
 impl StopSignals {
-    /// Blocks SIGTERM and SIGINT and starts the thread that waits for them. Call it first
-    /// in `main`, before any other thread starts (refused otherwise).
-    pub fn install() -> Result<Self, String> {
+    /// Blocks SIGTERM and SIGINT and starts the thread that waits for them, then builds
+    /// the multi-threaded async runtime: the one order that works (every runtime thread
+    /// inherits the mask). Call it first in `main`, before any other thread starts
+    /// (refused otherwise). The worker and the server start this way.
+    pub fn with_runtime() -> Result<(tokio::runtime::Runtime, Self), String> {
         let (tx, rx) = unbounded_channel();
         // Once nobody listens any more, a signal ends the process, as it would without
         // this thread.
         take_stop_signals(move |sig| tx.send(name(sig).unwrap_or("SIGTERM")).is_ok())?;
-        Ok(Self { rx })
-    }
-
-    /// Blocks the stop signals, then builds the multi-threaded async runtime: the one
-    /// order that works (every runtime thread inherits the mask). The worker and the
-    /// server start this way.
-    pub fn with_runtime() -> Result<(tokio::runtime::Runtime, Self), String> {
-        let signals = Self::install()?;
         let runtime = tokio::runtime::Builder::new_multi_thread()
             .enable_all()
             .build()
             .map_err(|e| format!("cannot start the async runtime: {e}"))?;
-        Ok((runtime, signals))
+        Ok((runtime, Self { rx }))
     }
 
     /// Waits for the next stop signal; its name.
