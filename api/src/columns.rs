@@ -38,8 +38,8 @@ pub const CELL_PARAMS: [&str; 11] = [
     "model",
 ];
 
-/// The mesh level and the line-tension convention follow the parameters in every file.
-pub const LEVEL: [&str; 2] = ["level", "line_tension_convention"];
+/// The mesh level and the line-tension scale k follow the parameters in every file.
+pub const LEVEL: [&str; 2] = ["level", "line_tension_scale"];
 
 /// Outcome columns of `results.csv`, after the parameters and `level`; the final
 /// sample's metrics follow them (prefixed `final_`).

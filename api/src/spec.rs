@@ -110,8 +110,13 @@ pub struct SweepSpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Object)]
     pub level: Option<Value>,
-    /// Line-tension conventions (`paper`, `physical`): one name or a list. Without it,
-    /// the solver's `line_tension_convention`.
+    /// Line-tension scales k (Σ = k·σ_γ/R): a list of positive numbers or a range, like
+    /// the viscosities. Without it, the solver's `line_tension_scale` (default 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Axis)]
+    pub line_tension_scale: Option<Axis>,
+    /// The scales by their earlier names (`paper`: k = 1, `physical`: k = 6√2/ε̂): one
+    /// name or a list; accepted instead of `line_tension_scale`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Object)]
     pub line_tension_convention: Option<Value>,
@@ -156,16 +161,19 @@ pub struct Sweep {
     pub eta_lo_pa_s_m: Vec<f64>,
     pub eta_ld_pa_s_m: Vec<f64>,
     pub line_tension_pn: Vec<f64>,
-    /// The model, level and convention axes (each holds the solver's value when the
-    /// spec does not vary it; empty in sweeps stored before these axes existed, which
-    /// read as the solver's value).
+    /// The model, level and line-tension-scale axes (each holds the solver's value when
+    /// the spec does not vary it; empty in sweeps stored before these axes existed,
+    /// which read as the solver's value).
     #[serde(default)]
     #[schema(value_type = Vec<String>)]
     pub model: Vec<Model>,
     #[serde(default)]
     pub level: Vec<u32>,
     #[serde(default)]
-    #[schema(value_type = Vec<String>)]
+    pub line_tension_scale: Vec<f64>,
+    /// The scale axis of sweeps stored before it was a number (read, never written).
+    #[serde(default, skip_serializing)]
+    #[schema(ignore)]
     pub line_tension_convention: Vec<LineTension>,
     pub seeds: Vec<u64>,
     /// The solver configuration shared by all runs (sweep-set keys at their defaults;
@@ -177,6 +185,40 @@ pub struct Sweep {
     /// Things that are allowed but probably not meant (values outside the published
     /// ranges; axes the chosen model ignores).
     pub warnings: Vec<String>,
+    /// What the sweep will cost, estimated at validation (absent in sweeps stored
+    /// before estimates existed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub estimate: Option<SweepEstimate>,
+}
+
+/// The estimated cost of a sweep, from measured rates (`raftsweep_contract::cost`):
+/// one-thread wall time per run, summed over cells × seeds.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct SweepEstimate {
+    /// Core-hours of all runs (one thread each).
+    pub core_hours: f64,
+    /// The longest run's estimated wall time on one thread (s).
+    pub max_run_wall_s: f64,
+    /// Estimated accepted time steps of all runs.
+    pub steps: f64,
+}
+
+impl SweepEstimate {
+    /// The estimate of `cells` × `seeds` runs.
+    pub fn of(cells: &[Cell], seeds: usize) -> Self {
+        let mut e = Self {
+            core_hours: 0.0,
+            max_run_wall_s: 0.0,
+            steps: 0.0,
+        };
+        for cell in cells {
+            let c = raftsweep_contract::cost::estimate(&cell.solver);
+            e.core_hours += c.wall_s * seeds as f64 / 3600.0;
+            e.max_run_wall_s = e.max_run_wall_s.max(c.wall_s);
+            e.steps += c.steps * seeds as f64;
+        }
+        e
+    }
 }
 
 /// One parameter combination without the seed.
@@ -209,9 +251,14 @@ pub const SWEEP_SET_SOLVER_KEYS: [(&str, &str); 7] = [
 ];
 
 /// Solver keys a sweep may vary as axes (top-level keys of the same name).
-pub const SOLVER_AXES: [&str; 3] = ["model", "level", "line_tension_convention"];
+pub const SOLVER_AXES: [&str; 4] = [
+    "model",
+    "level",
+    "line_tension_scale",
+    "line_tension_convention",
+];
 
-const TOP_LEVEL_KEYS: [&str; 14] = [
+const TOP_LEVEL_KEYS: [&str; 15] = [
     "name",
     "composition",
     "temperature_c",
@@ -220,6 +267,7 @@ const TOP_LEVEL_KEYS: [&str; 14] = [
     "line_tension_pn",
     "model",
     "level",
+    "line_tension_scale",
     "line_tension_convention",
     "seeds",
     "solver",
@@ -616,16 +664,17 @@ fn check_axis_combinations(
     base: &RunConfig,
     models: &SolverAxis<Model>,
     levels: &SolverAxis<u32>,
-    conventions: &SolverAxis<LineTension>,
+    scales: &SolverAxis<f64>,
 ) {
     let mut seen = std::collections::BTreeSet::new();
     for (mi, &model) in models.values.iter().enumerate() {
         for (li, &level) in levels.values.iter().enumerate() {
-            for (ci, &convention) in conventions.values.iter().enumerate() {
+            for (ci, &scale) in scales.values.iter().enumerate() {
                 let c = RunConfig {
                     model,
                     level,
-                    line_tension_convention: convention,
+                    line_tension_scale: scale,
+                    line_tension_convention: None,
                     ..base.clone()
                 };
                 let Err(errs) = c.validate() else { continue };
@@ -633,7 +682,7 @@ fn check_axis_combinations(
                     let field = match fe.field.as_str() {
                         "model" => models.pointers[mi].clone(),
                         "level" => levels.pointers[li].clone(),
-                        "line_tension_convention" => conventions.pointers[ci].clone(),
+                        "line_tension_scale" => scales.pointers[ci].clone(),
                         other => format!("/solver/{other}"),
                     };
                     if seen.insert((field.clone(), fe.reason.clone())) {
@@ -742,6 +791,20 @@ impl Sweep {
                 "\"paper\" or \"physical\"",
             )
         });
+        let scales = map.get("line_tension_scale").map(|v| {
+            axis(&mut e, "line_tension_scale", v).map(|values| SolverAxis {
+                pointers: (0..values.len())
+                    .map(|i| format!("/line_tension_scale/{i}"))
+                    .collect(),
+                values,
+            })
+        });
+        if scales.is_some() && conventions.is_some() {
+            e.push(
+                "/line_tension_convention",
+                "give the line tension as line_tension_scale or by its convention's name, not both",
+            );
+        }
         let solver = solver(&mut e, map.get("solver"), &given).map(|base| {
             let models = models
                 .flatten()
@@ -749,17 +812,24 @@ impl Sweep {
             let levels = levels
                 .flatten()
                 .unwrap_or_else(|| SolverAxis::solver("level", base.level));
-            let conventions = conventions.flatten().unwrap_or_else(|| {
-                SolverAxis::solver("line_tension_convention", base.line_tension_convention)
-            });
-            check_axis_combinations(&mut e, &base, &models, &levels, &conventions);
+            let cahn = base.cahn();
+            let scales = match (scales.flatten(), conventions.flatten()) {
+                (Some(s), _) => s,
+                (None, Some(c)) => SolverAxis {
+                    values: c.values.iter().map(|c| c.scale(cahn)).collect(),
+                    pointers: c.pointers,
+                },
+                (None, None) => SolverAxis::solver("line_tension_scale", base.line_tension_k()),
+            };
+            let base = base.normalized();
+            check_axis_combinations(&mut e, &base, &models, &levels, &scales);
             let first = RunConfig {
                 model: models.values[0],
                 level: levels.values[0],
-                line_tension_convention: conventions.values[0],
+                line_tension_scale: scales.values[0],
                 ..base
             };
-            (first, models.values, levels.values, conventions.values)
+            (first, models.values, levels.values, scales.values)
         });
         let max_attempts = match map.get("max_attempts") {
             Some(v) => integer(&mut e, "/max_attempts", v, 1, 20).map(|x| x as u32),
@@ -803,13 +873,9 @@ impl Sweep {
             e.push("/", "incomplete specification");
             return Err(e.0);
         };
-        let (solver, models, levels, conventions) = solver;
-        let cells = models.len()
-            * levels.len()
-            * conventions.len()
-            * eta_lo.len()
-            * eta_ld.len()
-            * sigma.len();
+        let (solver, models, levels, scales) = solver;
+        let cells =
+            models.len() * levels.len() * scales.len() * eta_lo.len() * eta_ld.len() * sigma.len();
         let runs = cells * seeds.len();
         if runs > max_runs {
             let which = if map.contains_key("max_runs") {
@@ -820,7 +886,7 @@ impl Sweep {
             let mut factors: Vec<String> = [
                 (models.len(), "models"),
                 (levels.len(), "levels"),
-                (conventions.len(), "conventions"),
+                (scales.len(), "line-tension scales"),
             ]
             .iter()
             .filter(|(n, _)| *n > 1)
@@ -842,14 +908,14 @@ impl Sweep {
             return Err(e.0);
         }
         if models.contains(&Model::Ch)
-            && (eta_lo.len() > 1 || eta_ld.len() > 1 || sigma.len() > 1 || conventions.len() > 1)
+            && (eta_lo.len() > 1 || eta_ld.len() > 1 || sigma.len() > 1 || scales.len() > 1)
         {
-            warnings.push("model `ch` has no flow: η_lo, η_ld, σ_γ and the line-tension convention do not change its results, so its cells that differ only in them give identical time series per seed".into());
+            warnings.push("model `ch` has no flow: η_lo, η_ld, σ_γ and the line-tension scale do not change its results, so its cells that differ only in them give identical time series per seed".into());
         }
         if map.contains_key("temperature_c") && !solver.inertia {
             warnings.push("temperature_c sets only the densities, which act only through inertia (off): the results do not depend on it".into());
         }
-        Ok(Sweep {
+        Sweep {
             name,
             composition,
             eta_lo_pa_s_m: eta_lo,
@@ -857,18 +923,55 @@ impl Sweep {
             line_tension_pn: sigma,
             model: models,
             level: levels,
-            line_tension_convention: conventions,
+            line_tension_scale: scales,
+            line_tension_convention: Vec::new(),
             seeds,
             solver,
             max_attempts,
             priority,
             warnings,
-        })
+            estimate: None,
+        }
+        .with_estimate()
     }
 
-    /// The model, level and convention axes (the solver's value for an axis a sweep
-    /// stored before they existed does not have).
-    pub fn solver_axes(&self) -> (Vec<Model>, Vec<u32>, Vec<LineTension>) {
+    /// The sweep with its cost estimate, refused when a run's estimate is beyond what
+    /// its `max_wall_s` allows even with perfect scaling over its threads.
+    fn with_estimate(mut self) -> Result<Sweep, Vec<FieldError>> {
+        let cells = self.cells();
+        let mut errors = Vec::new();
+        for cell in &cells {
+            let s = &cell.solver;
+            let cost = raftsweep_contract::cost::estimate(s);
+            let allowed = s.max_wall_s * s.threads.unwrap_or(1).max(1) as f64;
+            if cost.wall_s > allowed {
+                errors.push(FieldError::new(
+                    "/solver/max_wall_s",
+                    format!(
+                        "a run of `{}` at level {}, k = {}, to t = {} s is estimated at {:.1} h on one thread ({:.0} steps), beyond max_wall_s {} s; raise max_wall_s or threads, or lower t_final_s or the level",
+                        s.model.as_str(),
+                        s.level,
+                        raftsweep_contract::number(s.line_tension_k()),
+                        raftsweep_contract::number(s.t_final_s),
+                        cost.wall_s / 3600.0,
+                        cost.steps,
+                        raftsweep_contract::number(s.max_wall_s),
+                    ),
+                ));
+                break;
+            }
+        }
+        if !errors.is_empty() {
+            return Err(errors);
+        }
+        self.estimate = Some(SweepEstimate::of(&cells, self.seeds.len()));
+        Ok(self)
+    }
+
+    /// The model, level and line-tension-scale axes (the solver's value for an axis a
+    /// sweep stored before it existed does not have; a stored convention axis read as
+    /// its scales).
+    pub fn solver_axes(&self) -> (Vec<Model>, Vec<u32>, Vec<f64>) {
         fn or<T: Clone>(axis: &[T], solver: T) -> Vec<T> {
             if axis.is_empty() {
                 vec![solver]
@@ -876,44 +979,47 @@ impl Sweep {
                 axis.to_vec()
             }
         }
+        let scales = if !self.line_tension_scale.is_empty() {
+            self.line_tension_scale.clone()
+        } else if !self.line_tension_convention.is_empty() {
+            let cahn = self.solver.cahn();
+            self.line_tension_convention
+                .iter()
+                .map(|c| c.scale(cahn))
+                .collect()
+        } else {
+            vec![self.solver.line_tension_k()]
+        };
         (
             or(&self.model, self.solver.model),
             or(&self.level, self.solver.level),
-            or(
-                &self.line_tension_convention,
-                self.solver.line_tension_convention,
-            ),
+            scales,
         )
     }
 
     /// The cells: model outermost, then level, convention, η_lo, η_ld and σ_γ.
     pub fn cells(&self) -> Vec<Cell> {
-        let (models, levels, conventions) = self.solver_axes();
+        let (models, levels, scales) = self.solver_axes();
         let mut out = Vec::new();
         for &model in &models {
             for &level in &levels {
-                for &convention in &conventions {
-                    self.push_flow_cells(&mut out, model, level, convention);
+                for &scale in &scales {
+                    self.push_flow_cells(&mut out, model, level, scale);
                 }
             }
         }
         out
     }
 
-    fn push_flow_cells(
-        &self,
-        out: &mut Vec<Cell>,
-        model: Model,
-        level: u32,
-        convention: LineTension,
-    ) {
+    fn push_flow_cells(&self, out: &mut Vec<Cell>, model: Model, level: u32, scale: f64) {
         for &eta_lo in &self.eta_lo_pa_s_m {
             for &eta_ld in &self.eta_ld_pa_s_m {
                 for &sigma in &self.line_tension_pn {
                     let mut solver = self.solver.clone();
                     solver.model = model;
                     solver.level = level;
-                    solver.line_tension_convention = convention;
+                    solver.line_tension_scale = scale;
+                    solver.line_tension_convention = None;
                     solver.area_fraction = self.composition.area_fraction;
                     solver.rho_lo_g_mol_a2 = self.composition.rho_lo_g_mol_a2;
                     solver.rho_ld_g_mol_a2 = self.composition.rho_ld_g_mol_a2;
@@ -935,10 +1041,10 @@ impl Sweep {
 
     /// Number of runs the sweep expands to.
     pub fn run_count(&self) -> usize {
-        let (models, levels, conventions) = self.solver_axes();
+        let (models, levels, scales) = self.solver_axes();
         models.len()
             * levels.len()
-            * conventions.len()
+            * scales.len()
             * self.eta_lo_pa_s_m.len()
             * self.eta_ld_pa_s_m.len()
             * self.line_tension_pn.len()
@@ -1063,16 +1169,16 @@ impl Cell {
         digest.iter().take(8).map(|b| format!("{b:02x}")).collect()
     }
 
-    /// The cell's parameters in words: `1:1:15, nsch, level 4, paper, η_lo = 3e-8 Pa·s·m,
+    /// The cell's parameters in words: `1:1:15, nsch, level 4, k = 1, η_lo = 3e-8 Pa·s·m,
     /// η_ld = 3e-9 Pa·s·m, σ_γ = 1.4 pN`.
     pub fn label(&self) -> String {
         let n = crate::columns::number;
         format!(
-            "{}, {}, level {}, {}, η_lo = {} Pa·s·m, η_ld = {} Pa·s·m, σ_γ = {} pN",
+            "{}, {}, level {}, k = {}, η_lo = {} Pa·s·m, η_ld = {} Pa·s·m, σ_γ = {} pN",
             self.composition.name,
             self.solver.model.as_str(),
             self.solver.level,
-            self.solver.line_tension_convention.as_str(),
+            n(self.solver.line_tension_k()),
             n(self.eta_lo_pa_s_m),
             n(self.eta_ld_pa_s_m),
             n(self.line_tension_pn)
@@ -1189,7 +1295,7 @@ mod tests {
             (s.model.clone(), s.level.clone()),
             (vec![Model::Nsch, Model::Ch], vec![2, 3])
         );
-        assert_eq!(s.line_tension_convention, vec![LineTension::Paper]);
+        assert_eq!(s.line_tension_scale, vec![1.0]);
         assert_eq!(s.run_count(), 2 * 2 * 2 * 3);
         let cells = s.cells();
         assert_eq!(cells.len(), 8);
@@ -1217,8 +1323,33 @@ mod tests {
         let mut doc = quick();
         doc["line_tension_convention"] = json!("physical");
         let s = Sweep::parse(&doc, &Limits::default()).unwrap();
-        assert_eq!(s.solver.line_tension_convention, LineTension::Physical);
+        // The name is stored as its scale, 6√2/ε̂ at ε̂ = 0.02.
+        assert_eq!(s.solver.line_tension_convention, None);
+        assert!((s.solver.line_tension_scale - 6.0 * 2f64.sqrt() / 0.02).abs() < 1e-9);
         assert_eq!(s.run_count(), 6);
+        // A sweep stored with the convention axis reads as its scales.
+        let mut stored_names = serde_json::to_value(&s).unwrap();
+        let map = stored_names.as_object_mut().unwrap();
+        map.remove("line_tension_scale");
+        map.insert("line_tension_convention".into(), json!(["physical"]));
+        map["solver"]
+            .as_object_mut()
+            .unwrap()
+            .insert("line_tension_convention".into(), json!("physical"));
+        let named: Sweep = serde_json::from_value(stored_names).unwrap();
+        assert_eq!(named.solver_axes().2, vec![s.solver.line_tension_scale]);
+        // A scale axis multiplies the cells like the others.
+        let mut doc = quick();
+        doc["line_tension_scale"] = json!({"min": 1, "max": 100, "steps": 3, "scale": "log"});
+        let s3 = Sweep::parse(&doc, &Limits::default()).unwrap();
+        assert_eq!(s3.line_tension_scale.len(), 3);
+        assert!((s3.line_tension_scale[1] - 10.0).abs() < 1e-12);
+        assert_eq!(s3.run_count(), 18);
+        let mut both = quick();
+        both["line_tension_scale"] = json!([1, 50]);
+        both["line_tension_convention"] = json!("paper");
+        let errs = Sweep::parse(&both, &Limits::default()).unwrap_err();
+        assert_eq!(errs[0].field, "/line_tension_convention", "{errs:?}");
         // A sweep stored before the axes existed has none of the three keys.
         let mut stored = serde_json::to_value(&s).unwrap();
         for k in SOLVER_AXES {
@@ -1227,6 +1358,32 @@ mod tests {
         let old: Sweep = serde_json::from_value(stored).unwrap();
         assert_eq!(old.cells(), s.cells());
         assert_eq!(old.run_count(), 6);
+    }
+
+    #[test]
+    fn a_sweep_carries_its_cost_and_a_run_beyond_max_wall_s_is_refused() {
+        let doc = json!({"composition": "1:1:15", "line_tension_scale": [1, 50],
+            "seeds": {"count": 2, "start": 1},
+            "solver": {"level": 3, "t_final_s": 100}});
+        let s = Sweep::parse(&doc, &Limits::default()).unwrap();
+        let e = s.estimate.expect("estimated");
+        let runs: Vec<_> = s
+            .cells()
+            .iter()
+            .map(|c| raftsweep_contract::cost::estimate(&c.solver).wall_s)
+            .collect();
+        assert!((e.core_hours - 2.0 * runs.iter().sum::<f64>() / 3600.0).abs() < 1e-12);
+        assert_eq!(e.max_run_wall_s, runs.iter().cloned().fold(0.0, f64::max));
+        let doc = json!({"composition": "1:1:15",
+            "solver": {"level": 5, "t_final_s": 4000, "max_wall_s": 60, "threads": 2}});
+        let errs = Sweep::parse(&doc, &Limits::default()).unwrap_err();
+        assert_eq!(errs.len(), 1, "{errs:?}");
+        assert_eq!(errs[0].field, "/solver/max_wall_s");
+        assert!(
+            errs[0].reason.contains("level 5") && errs[0].reason.contains(" h on one thread"),
+            "{}",
+            errs[0].reason
+        );
     }
 
     #[test]
@@ -1317,6 +1474,7 @@ mod tests {
             }),
             eta_ld_pa_s_m: Some(Axis::Values(vec![3e-9])),
             line_tension_pn: None,
+            line_tension_scale: None,
             seeds: Some(Seeds::Range { count: 2, start: 5 }),
             model: None,
             level: None,
@@ -1352,8 +1510,8 @@ mod tests {
             }
         }
         assert_eq!(
-            n, 15,
-            "quick, the two CH studies, the two NSCH studies, the flow-effect studies (two, their ch cells run first, the level-5 subsets and three more 1:2:25 seeds, three level-3 scans)"
+            n, 17,
+            "quick, the two CH studies, the two NSCH studies, the flow-effect studies (two, their ch cells run first, the level-5 subsets and three more 1:2:25 seeds, three level-3 scans), the two level-4 line-tension scans"
         );
     }
 }

@@ -6,7 +6,7 @@
 use crate::spec::{Cell, Sweep};
 use raftsweep_contract::Dimensionless;
 use raftsweep_contract::Sample;
-use raftsweep_contract::config::{LineTension, Model, RunConfig};
+use raftsweep_contract::config::{Model, RunConfig};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
@@ -407,8 +407,8 @@ pub struct RunSummaryView {
     #[schema(value_type = String)]
     pub model: Model,
     pub level: u32,
-    #[schema(value_type = String)]
-    pub line_tension_convention: LineTension,
+    /// k of Σ = k·σ_γ/R.
+    pub line_tension_scale: f64,
     pub eta_lo_pa_s_m: f64,
     pub eta_ld_pa_s_m: f64,
     pub line_tension_pn: f64,
@@ -465,8 +465,8 @@ pub struct CellStats {
     #[schema(value_type = String)]
     pub model: Model,
     pub level: u32,
-    #[schema(value_type = String)]
-    pub line_tension_convention: LineTension,
+    /// k of Σ = k·σ_γ/R.
+    pub line_tension_scale: f64,
     pub eta_lo_pa_s_m: f64,
     pub eta_ld_pa_s_m: f64,
     pub line_tension_pn: f64,
@@ -495,8 +495,8 @@ pub struct CellView {
     #[schema(value_type = String)]
     pub model: Model,
     pub level: u32,
-    #[schema(value_type = String)]
-    pub line_tension_convention: LineTension,
+    /// k of Σ = k·σ_γ/R.
+    pub line_tension_scale: f64,
     pub eta_lo_pa_s_m: f64,
     pub eta_ld_pa_s_m: f64,
     pub line_tension_pn: f64,

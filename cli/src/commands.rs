@@ -90,6 +90,13 @@ pub async fn submit(
         "sweep {} created: {} runs in {} cells\n",
         sweep.id, sweep.runs, sweep.cells
     );
+    if let Some(e) = &sweep.normalized.estimate {
+        text += &format!(
+            "estimated cost: {} core-hours, the longest run about {} on one thread\n",
+            format::time_s(e.core_hours),
+            format::duration_s(e.max_run_wall_s),
+        );
+    }
     for w in &sweep.warnings {
         text += &format!("warning: {w}\n");
     }
@@ -530,7 +537,7 @@ pub async fn cells(ctx: &Ctx, id: i64, out: &mut dyn Write) -> Result<(), CliErr
         ("cell", Align::Left),
         ("model", Align::Left),
         ("level", Align::Right),
-        ("convention", Align::Left),
+        ("k", Align::Right),
         ("η_lo (Pa·s·m)", Align::Right),
         ("η_ld (Pa·s·m)", Align::Right),
         ("σ_γ (pN)", Align::Right),
@@ -548,7 +555,7 @@ pub async fn cells(ctx: &Ctx, id: i64, out: &mut dyn Write) -> Result<(), CliErr
             c.cell_id.clone(),
             c.model.as_str().to_string(),
             c.level.to_string(),
-            c.line_tension_convention.as_str().to_string(),
+            sig(c.line_tension_scale),
             format::number(c.eta_lo_pa_s_m),
             format::number(c.eta_ld_pa_s_m),
             format::number(c.line_tension_pn),
@@ -1009,7 +1016,7 @@ mod tests {
             state,
             model: raftsweep_api::Model::Ch,
             level: 3,
-            line_tension_convention: raftsweep_api::LineTension::Paper,
+            line_tension_scale: 1.0,
             eta_lo_pa_s_m: 1e-8,
             eta_ld_pa_s_m: 3e-9,
             line_tension_pn: 1.4,
@@ -1102,7 +1109,7 @@ mod tests {
             cell_id: id.into(),
             model: raftsweep_api::Model::Nsch,
             level: 3,
-            line_tension_convention: raftsweep_api::LineTension::Paper,
+            line_tension_scale: 1.0,
             eta_lo_pa_s_m: eta_lo,
             eta_ld_pa_s_m: 3e-9,
             line_tension_pn: 1.4,
@@ -1253,14 +1260,18 @@ mod tests {
         let text = String::from_utf8(out).unwrap();
         let lines: Vec<&str> = text.lines().collect();
         assert_eq!(lines[0], "sweep 3 created: 6 runs in 2 cells");
-        assert_eq!(lines[1], "warning: η_lo 1e-8 is below the published range");
-        assert!(lines[2].contains("status 3 --watch"), "{text}");
         assert!(
-            lines[3].contains("download 3 --what results --out results.csv"),
+            lines[1].starts_with("estimated cost: ") && lines[1].contains("core-hours"),
+            "{text}"
+        );
+        assert_eq!(lines[2], "warning: η_lo 1e-8 is below the published range");
+        assert!(lines[3].contains("status 3 --watch"), "{text}");
+        assert!(
+            lines[4].contains("download 3 --what results --out results.csv"),
             "{text}"
         );
         // Not the default server: the hints carry --server.
-        assert!(lines[2].contains("--server http://127.0.0.1:"), "{text}");
+        assert!(lines[3].contains("--server http://127.0.0.1:"), "{text}");
         let keys = &seen.lock().unwrap().idempotency_keys;
         assert_eq!(keys.len(), 1);
         assert!(uuid::Uuid::parse_str(&keys[0]).is_ok(), "{keys:?}");
@@ -1619,7 +1630,7 @@ mod tests {
             cell_id: "c".into(),
             model: raftsweep_api::Model::Nsch,
             level: 3,
-            line_tension_convention: raftsweep_api::LineTension::Paper,
+            line_tension_scale: 1.0,
             eta_lo_pa_s_m: eta_lo,
             eta_ld_pa_s_m: 3e-9,
             line_tension_pn: sigma,

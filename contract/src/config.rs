@@ -17,16 +17,15 @@ pub enum Model {
     Nsch,
 }
 
-/// How the line tension σ_γ becomes the Korteweg coefficient Σ (N/m) of the momentum
-/// equation (solver.md §1).
+/// The two names a line-tension scale had before it was a number: `paper` is k = 1
+/// (Σ = σ_γ/R, the scaling of the published simulations), `physical` is k = 6√2/ε̂, for
+/// which the diffuse interface of f0 carries the line energy σ_γ (∫ε̂|c'|² across a flat
+/// interface is √2/12 for f0 = c²(1−c)²/4): 424 at ε̂ = 0.02.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum LineTension {
-    /// Σ = σ_γ/R: the scaling the published simulations used.
     #[default]
     Paper,
-    /// Σ = 6√2 σ_γ/(ε̂R): the diffuse interface of f0 then carries line energy σ_γ
-    /// (∫ε̂|c'|² across a flat interface is √2/12 for f0 = c²(1−c)²/4).
     Physical,
 }
 
@@ -50,6 +49,14 @@ impl LineTension {
         match self {
             LineTension::Paper => "paper",
             LineTension::Physical => "physical",
+        }
+    }
+
+    /// The line-tension scale k the name stands for at interface width ε̂ = ε/R.
+    pub fn scale(self, eps: f64) -> f64 {
+        match self {
+            LineTension::Paper => 1.0,
+            LineTension::Physical => 1.0 / (crate::dimensionless::LINE_ENERGY_PER_EPS * eps),
         }
     }
 }
@@ -94,7 +101,8 @@ pub struct RunConfig {
     pub dt_min_s: f64,
     /// Largest step in s (4).
     pub dt_max_s: f64,
-    /// Tolerance of the BDF1/BDF2 error estimate (1e-3).
+    /// Tolerance of the local error of a time step, relative to ‖c‖ (1e-5): BDF2's error,
+    /// estimated from an explicit predictor (docs/numerics.md, “Time-step control”).
     pub tol: f64,
     /// l_o surface viscosity η_lo in Pa·s·m (3.065e-8: midpoint of the 1:1:15 range).
     /// Used by `nsch`; `ch` has no flow and only records it.
@@ -107,9 +115,15 @@ pub struct RunConfig {
     pub rho_lo_g_mol_a2: f64,
     /// l_d density ρ_ld in g/(mol·Å²) (11.84). Used by `nsch` only.
     pub rho_ld_g_mol_a2: f64,
-    /// How σ_γ becomes the Korteweg coefficient: `paper` (Σ = σ_γ/R, default) or
-    /// `physical` (Σ = 6√2σ_γ/(ε̂R)); solver.md §1.
-    pub line_tension_convention: LineTension,
+    /// The line-tension scale k of the Korteweg coefficient Σ = k·σ_γ/R (1: the scaling
+    /// of the published simulations; 6√2/ε̂ ≈ 424 at ε̂ = 0.02: the line energy the
+    /// diffuse interface carries is σ_γ). Used by `nsch` only.
+    pub line_tension_scale: f64,
+    /// The scale by its earlier name (`paper`: k = 1, `physical`: k = 6√2/ε̂), accepted
+    /// so that configurations written before keep their meaning; [`Self::normalized`]
+    /// turns it into `line_tension_scale`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub line_tension_convention: Option<LineTension>,
     /// Inertia in the momentum equation (BDF1 mass ρ'(c)/Δt and lagged convection);
     /// off by default: ρ' ≈ 1e-8 makes it negligible for lipid data.
     pub inertia: bool,
@@ -147,13 +161,14 @@ impl Default for RunConfig {
             dt_initial_s: 1e-6,
             dt_min_s: 1e-7,
             dt_max_s: 4.0,
-            tol: 1e-3,
+            tol: 1e-5,
             eta_lo_pa_s_m: 3.065e-8,
             eta_ld_pa_s_m: 3e-9,
             line_tension_pn: 1.4,
             rho_lo_g_mol_a2: 13.69,
             rho_ld_g_mol_a2: 11.84,
-            line_tension_convention: LineTension::Paper,
+            line_tension_scale: 1.0,
+            line_tension_convention: None,
             inertia: false,
             seed: 1,
             initial_condition: InitialCondition::Random,
@@ -175,6 +190,10 @@ pub const MAX_T_FINAL_S: f64 = 1.0e6;
 /// Fewest steps t_final/Δt_max a run may be forced to take: 10⁷ steps are days of wall
 /// time even on the coarsest mesh, so more is a mistake, not a study.
 pub const MAX_FORCED_STEPS: f64 = 1.0e7;
+/// Largest line-tension scale k: 1e4 is 24 times the interface's own line energy at the
+/// published width (k = 424); beyond it the flow's time scale falls below the smallest
+/// step.
+pub const MAX_LINE_TENSION_SCALE: f64 = 1.0e4;
 /// Most snapshot times (each a .vtu file).
 pub const MAX_SNAPSHOTS: usize = 1000;
 /// Most worker threads a configuration may ask for.
@@ -186,15 +205,15 @@ pub const MAX_WALL_S: f64 = 30.0 * 86_400.0;
 /// process instead of failing the run.
 pub const MAX_RUN_MEMORY_BYTES: f64 = 16.0 * 1024.0 * 1024.0 * 1024.0;
 
-/// Estimated peak memory of a run in bytes: the measured level-5 peaks (2.83 GB with
-/// flow, 0.18 GB without) times 4.3 per level, the largest growth measured from level 4
-/// to 5 (docs/performance.md, "Memory").
+/// Estimated peak memory of a run in bytes: the measured level-5 peaks (3.12 GB with
+/// flow, 0.18 GB without, the larger of the measured ones) times 4.4 per level, the largest
+/// growth measured from level 4 to 5 (docs/performance.md, "Memory").
 pub fn estimated_peak_memory_bytes(model: Model, level: u32) -> f64 {
     let level5 = match model {
-        Model::Nsch => 2.83e9,
+        Model::Nsch => 3.12e9,
         Model::Ch => 0.18e9,
     };
-    level5 * 4.3f64.powi(level as i32 - 5)
+    level5 * 4.4f64.powi(level as i32 - 5)
 }
 
 /// A configuration problem, naming the field.
@@ -216,6 +235,26 @@ impl RunConfig {
     /// Parses a JSON document (unknown fields are an error).
     pub fn from_json(text: &str) -> Result<Self, String> {
         serde_json::from_str(text).map_err(|e| e.to_string())
+    }
+
+    /// ε̂ = ε/R.
+    pub fn cahn(&self) -> f64 {
+        self.epsilon_um / (0.5 * self.diameter_um)
+    }
+
+    /// The line-tension scale k in effect: the convention's, when one is named.
+    pub fn line_tension_k(&self) -> f64 {
+        self.line_tension_convention
+            .map_or(self.line_tension_scale, |c| c.scale(self.cahn()))
+    }
+
+    /// The same configuration with a named convention turned into its scale.
+    pub fn normalized(&self) -> Self {
+        Self {
+            line_tension_scale: self.line_tension_k(),
+            line_tension_convention: None,
+            ..self.clone()
+        }
     }
 
     /// All problems with the values, each naming its field.
@@ -243,6 +282,30 @@ impl RunConfig {
         positive(&mut e, "eta_lo_pa_s_m", self.eta_lo_pa_s_m);
         positive(&mut e, "eta_ld_pa_s_m", self.eta_ld_pa_s_m);
         positive(&mut e, "line_tension_pn", self.line_tension_pn);
+        if !(self.line_tension_scale.is_finite()
+            && self.line_tension_scale > 0.0
+            && self.line_tension_scale <= MAX_LINE_TENSION_SCALE)
+        {
+            e.push(err(
+                "line_tension_scale",
+                format!(
+                    "must be in (0, {MAX_LINE_TENSION_SCALE:e}], got {}",
+                    self.line_tension_scale
+                ),
+            ));
+        } else if let Some(c) = self.line_tension_convention {
+            let k = c.scale(self.cahn());
+            if self.line_tension_scale != 1.0 && (self.line_tension_scale - k).abs() > 1e-12 * k {
+                e.push(err(
+                    "line_tension_scale",
+                    format!(
+                        "{} conflicts with line_tension_convention \"{}\" (k = {k}); give one of the two",
+                        self.line_tension_scale,
+                        c.as_str()
+                    ),
+                ));
+            }
+        }
         positive(&mut e, "rho_lo_g_mol_a2", self.rho_lo_g_mol_a2);
         positive(&mut e, "rho_ld_g_mol_a2", self.rho_ld_g_mol_a2);
         if !(self.area_fraction > 0.0 && self.area_fraction < 1.0) {

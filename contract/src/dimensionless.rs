@@ -10,29 +10,24 @@
 //! moves the phase field much less than diffusion does. (Rejected: V = σ_γ/η_ld, which
 //! ignores the `paper` convention's factor ε̂√2/12 ≈ 1/424 and the slow l_o phase.)
 
-use crate::config::{LineTension, RunConfig};
+use crate::config::RunConfig;
 use serde::{Deserialize, Serialize};
 
-/// Line energy per length of a flat interface of f0 in units of Σ·R (solver.md §1):
+/// Line energy per length of a flat interface of f0 in units of Σ·R:
 /// ∫ ε̂²|c'|² dζ = ε̂·√2/12.
-const LINE_ENERGY_PER_EPS: f64 = std::f64::consts::SQRT_2 / 12.0;
+pub(crate) const LINE_ENERGY_PER_EPS: f64 = std::f64::consts::SQRT_2 / 12.0;
 
-impl LineTension {
-    /// The Korteweg coefficient Σ in N/m for line tension `sigma_n` (N), interface width
-    /// `eps` (in units of R) and radius `radius_m` (solver.md §1).
-    pub fn korteweg_n_m(self, sigma_n: f64, eps: f64, radius_m: f64) -> f64 {
-        match self {
-            LineTension::Paper => sigma_n / radius_m,
-            LineTension::Physical => sigma_n / (LINE_ENERGY_PER_EPS * eps * radius_m),
-        }
-    }
+/// The Korteweg coefficient Σ = k·σ_γ/R in N/m for line tension `sigma_n` (N), scale k
+/// and radius `radius_m`.
+pub fn korteweg_n_m(scale: f64, sigma_n: f64, radius_m: f64) -> f64 {
+    scale * sigma_n / radius_m
 }
 
 /// Dimensionless numbers of a run configuration (and the two scales behind Pe).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Dimensionless {
     /// σ_eff = Σ·R·ε̂·√2/12 in pN: the line tension the model's interface carries
-    /// (σ_γ under `physical`, σ_γ·ε̂√2/12 under `paper`).
+    /// (k·σ_γ·ε̂√2/12: σ_γ at k = 6√2/ε̂, σ_γ·ε̂√2/12 at k = 1).
     pub effective_line_tension_pn: f64,
     /// V = σ_eff/η̄ in µm/s, η̄ = a·η_lo + (1−a)·η_ld.
     pub velocity_scale_um_s: f64,
@@ -53,9 +48,7 @@ impl Dimensionless {
         let radius_m = 0.5 * c.diameter_um * 1e-6;
         let cahn = c.epsilon_um / (0.5 * c.diameter_um);
         let sigma_n = c.line_tension_pn * 1e-12;
-        let korteweg = c
-            .line_tension_convention
-            .korteweg_n_m(sigma_n, cahn, radius_m);
+        let korteweg = korteweg_n_m(c.line_tension_k(), sigma_n, radius_m);
         let sigma_eff = korteweg * radius_m * cahn * LINE_ENERGY_PER_EPS;
         let a = c.area_fraction;
         let eta = a * c.eta_lo_pa_s_m + (1.0 - a) * c.eta_ld_pa_s_m;
@@ -100,7 +93,7 @@ mod tests {
     fn the_physical_convention_carries_sigma_and_raises_pe_424_fold() {
         let paper = RunConfig::default();
         let physical = RunConfig {
-            line_tension_convention: LineTension::Physical,
+            line_tension_convention: Some(crate::config::LineTension::Physical),
             ..RunConfig::default()
         };
         let (p, q) = (Dimensionless::of(&paper), Dimensionless::of(&physical));

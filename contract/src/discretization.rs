@@ -54,11 +54,12 @@ pub struct Discretization {
     /// The flow is re-solved when c has changed by more than this since the last
     /// Stokes solve, ‖c − c_flow‖/‖c‖ in the Γ_h mass norm (0: every step), ...
     pub flow_update_tol: f64,
-    /// ... or when the stale velocity has carried c further than this fraction of the
-    /// interface width ε̂ from where the current one would have (estimated from how
-    /// fast u changed between the last two solves). A stale velocity changes c only
-    /// through transport, by about that displacement times |∇c| ~ 1/ε̂
-    /// (docs/numerics.md, “Lagging the flow”).
+    /// ... or when the stale velocity has carried c further than this many times
+    /// tol·ε̂ from where the current one would have (estimated from how fast u changed
+    /// between the last two solves; tol the time-step tolerance). A stale velocity
+    /// changes c only through transport, by about that displacement times |∇c| ~ 1/ε̂,
+    /// so the bound keeps that error at the order of the step's (docs/numerics.md,
+    /// “Lagging the flow”).
     pub flow_displacement_tol: f64,
     /// ... and after every step of at least this multiple of the coupling time
     /// τ_B = ν h²/(Σ'ε̂²), ν the smaller viscosity: a velocity held over such steps
@@ -95,7 +96,7 @@ impl Default for Discretization {
             preconditioner: Precision::Single,
             stokes_c_tau: 100.0,
             flow_update_tol: 0.1,
-            flow_displacement_tol: 0.05,
+            flow_displacement_tol: 30.0,
             flow_lag_step_limit: 0.5,
             flow_stabilization: 1.0,
             stokes_rtol: 1e-4,

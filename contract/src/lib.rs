@@ -8,6 +8,7 @@
 //! sparse linear algebra.)
 
 pub mod config;
+pub mod cost;
 pub mod dimensionless;
 pub mod discretization;
 pub mod number;

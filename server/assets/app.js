@@ -143,7 +143,7 @@
   const PARAMS = [
     ['model', '', ''],
     ['level', 'level', ''],
-    ['line_tension_convention', '', ''],
+    ['line_tension_scale', 'k', ''],
     ['eta_lo_pa_s_m', 'η_lo', 'Pa·s·m'],
     ['eta_ld_pa_s_m', 'η_ld', 'Pa·s·m'],
     ['line_tension_pn', 'σ_γ', 'pN'],
@@ -154,7 +154,8 @@
   function cellLabel(cell, vary) {
     const ps = vary.length ? vary : PARAMS.slice(3);
     return ps.map(([k, name, unit]) => (unit ? `${name} = ${num(cell[k])} ${unit}`
-      : name ? `${name} ${cell[k]}` : String(cell[k]))).join(', ');
+      : name === 'k' ? `k = ${num(cell[k])}`
+        : name ? `${name} ${cell[k]}` : String(cell[k]))).join(', ');
   }
 
   // The dimensionless numbers that say whether the flow can matter (docs/numerics.md).
@@ -442,7 +443,7 @@
     const cellsTable = sortableTable([
       { key: 'cell_id', label: 'cell', render: (c) => c.cell_id },
       { key: 'params', label: 'parameters', render: (c) => cellLabel(c, []), sortValue: (c) => c.position },
-      { key: 'model', label: 'model', render: (c) => `${c.model}, level ${c.level}, ${c.line_tension_convention}` },
+      { key: 'model', label: 'model', render: (c) => `${c.model}, level ${c.level}, k = ${num(c.line_tension_scale)}` },
       { key: 'runs', label: 'runs', num: true, render: (c) => `${c.runs_succeeded} / ${c.runs}` },
       { key: 'pe', label: 'Pe', num: true, render: (c) => num(c.dimensionless.peclet), sortValue: (c) => c.dimensionless.peclet },
       { key: 'v', label: 'V (µm/s)', num: true, render: (c) => num(c.dimensionless.velocity_scale_um_s), sortValue: (c) => c.dimensionless.velocity_scale_um_s },
@@ -519,7 +520,7 @@
       const c = sweep.counts;
       facts.replaceChildren(...[
         ['composition', `${n.composition.name} (a = ${num(n.composition.area_fraction)})`],
-        ['model', `${(n.model.length ? n.model : [solver.model]).join(' and ')}, level ${(n.level.length ? n.level : [solver.level]).join(' and ')}, ${(n.line_tension_convention.length ? n.line_tension_convention : [solver.line_tension_convention]).join(' and ')} line tension, to t = ${num(solver.t_final_s)} s`],
+        ['model', `${(n.model.length ? n.model : [solver.model]).join(' and ')}, level ${(n.level.length ? n.level : [solver.level]).join(' and ')}, line-tension scale k = ${((n.line_tension_scale || []).length ? n.line_tension_scale : [solver.line_tension_scale ?? 1]).map(num).join(' and ')}, to t = ${num(solver.t_final_s)} s`],
         ['cells × seeds', `${sweep.cells} × ${n.seeds.length} = ${sweep.runs} runs`],
         ['runs', countsText(c)],
         ['progress', [bar(sweep.progress), ' ', pct(sweep.progress),
@@ -692,7 +693,7 @@
       facts.replaceChildren(...[
         ['sweep', el('a', { href: `/sweeps/${run.sweep_id}` }, `sweep ${run.sweep_id}`)],
         ['cell', `${cellLabel(c, [])} (${run.cell_id})`],
-        ['composition', `${c.composition.name}, ${c.solver.model}, level ${c.solver.level}, ${c.solver.line_tension_convention} line tension`],
+        ['composition', `${c.composition.name}, ${c.solver.model}, level ${c.solver.level}, k = ${num(c.solver.line_tension_scale ?? 1)}`],
         ['flow numbers', flowNumbers(run.dimensionless)],
         ['seed', run.seed],
         ['progress', `t = ${num(p.t_s)} of ${num(p.t_final_s)} s, ${p.steps} steps, wall ${duration(p.wall_s)}`],

@@ -10,7 +10,7 @@ use axum::Router;
 use axum::routing::get;
 use raftsweep_api::problem::{FieldError, Problem};
 use raftsweep_api::spec::{
-    Axis, Cell, Composition, CompositionSpec, Scale, Seeds, Sweep, SweepSpec,
+    Axis, Cell, Composition, CompositionSpec, Scale, Seeds, Sweep, SweepEstimate, SweepSpec,
 };
 use raftsweep_api::types::*;
 
@@ -145,7 +145,7 @@ impl utoipa::Modify for CommonProblems {
         openapi_json,
     ),
     components(schemas(
-        Problem, FieldError, SweepSpec, Axis, Seeds, Scale, CompositionSpec, Composition, Sweep,
+        Problem, FieldError, SweepSpec, Axis, Seeds, Scale, CompositionSpec, Composition, Sweep, SweepEstimate,
         Cell, SweepState, RunState, StateCounts, SweepView, SweepSummary, ActionReply, Progress,
         FailureClass, AttemptOutcome, AttemptView, RunView, RunSummaryView, SampleRecord,
         TimeSeries, Summary, StatsPoint, CellStats, SweepStats, RegisterWorker, WorkerRegistered,

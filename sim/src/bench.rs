@@ -2,7 +2,7 @@
 //!
 //! `bench` times the parts of a Cahn–Hilliard step. Each level starts from the published random initial data (a = 0.29, seed 1), runs
 //! the adaptive stepper for a warm-up (the first steps of spinodal decomposition),
-//! then averages `attempts` step attempts (each = BDF1 + BDF2 solve) split into
+//! then averages `attempts` step attempts (each one BDF2 solve) split into
 //! assembly, factorization, Krylov solve and observables. A Laplace–Beltrami assembly
 //! is timed for comparison with the reference library.
 
@@ -11,7 +11,7 @@ use raftsweep_solver::discretization::{Discretization, SurfaceP1};
 use raftsweep_solver::levelset::Sphere;
 use raftsweep_solver::model::ch::{ChModel, ChParams, ErrorEstimate, SolveFailed};
 use raftsweep_solver::observables::Observer;
-use raftsweep_solver::timestep::{Controller, Decision};
+use raftsweep_solver::timestep::{Controller, Decision, LocalError};
 use raftsweep_solver::units::{Physical, Scaled};
 use std::process::ExitCode;
 use std::time::Instant;
@@ -98,18 +98,25 @@ pub fn bench_level(level: u32, attempts: usize, disc: Discretization) -> BenchRo
     let (c0, _) = raftsweep_solver::ic::random(&fe, 0.29, 1, 1e-3).expect("initial draw");
     let mut state = model.initial_state(c0);
     let controller = Controller::default();
+    let mut memory = Default::default();
     let mut dt = 1e-6;
     // Warm-up: 30 accepted steps of the adaptive stepper.
     let mut accepted = 0;
     // The controller's number for an attempt: 0 without an estimate, NaN after a failure.
     let error_of = |attempt: Result<ErrorEstimate, SolveFailed>| match attempt {
-        Ok(ErrorEstimate::Relative(e)) => e,
-        Ok(ErrorEstimate::FirstStep) => 0.0,
-        Err(_) => f64::NAN,
+        Ok(ErrorEstimate::Local(e)) => e,
+        Ok(ErrorEstimate::FirstStep) => LocalError {
+            relative: 0.0,
+            order: 2,
+        },
+        Err(_) => LocalError {
+            relative: f64::NAN,
+            order: 2,
+        },
     };
     while accepted < 30 {
         let err = error_of(model.attempt(&state, dt));
-        match controller.decide(dt, err) {
+        match controller.decide(dt, err, &mut memory) {
             Decision::Accept { dt_next } => {
                 let first = state.previous.is_none();
                 model.accept(&mut state, dt);
@@ -130,7 +137,7 @@ pub fn bench_level(level: u32, attempts: usize, disc: Discretization) -> BenchRo
     let t2 = Instant::now();
     for _ in 0..attempts {
         let err = error_of(model.attempt(&state, dt));
-        match controller.decide(dt, err) {
+        match controller.decide(dt, err, &mut memory) {
             Decision::Accept { dt_next } => {
                 model.accept(&mut state, dt);
                 dt = dt_next;
@@ -294,21 +301,23 @@ pub fn bench_flow_level(level: u32, t_final: f64) -> anyhow::Result<FlowBenchRow
         .as_ref()
         .ok_or_else(|| anyhow::anyhow!("an nsch run records its flow"))?;
     let st = &f.stokes;
+    let cp = &f.coupled;
     let per = |x: f64, n: u64| if n == 0 { 0.0 } else { 1e3 * x / n as f64 };
+    let flow_s = st.assemble_s + cp.assemble_s + cp.factor_s + cp.solve_s;
     Ok(FlowBenchRow {
         level,
         velocity_dofs: s.mesh.velocity_dofs,
         pressure_dofs: s.mesh.pressure_dofs,
         stokes_factor_nnz: s.mesh.stokes_factor_nnz,
         steps: s.steps,
-        flow_solves: st.solves,
-        factorizations: st.factorizations,
+        flow_solves: cp.solves,
+        factorizations: cp.factorizations,
         assemble_ms: per(st.assemble_s - st.assemble_setup_s, st.assemblies),
         assemble_setup_ms: 1e3 * st.assemble_setup_s,
-        factorization_ms: per(st.factor_s, st.factorizations),
-        gmres_per_solve: st.iterations as f64 / st.solves.max(1) as f64,
-        gmres_solve_ms: per(st.solve_s, st.solves),
-        stokes_per_step_ms: per(st.assemble_s + st.factor_s + st.solve_s, s.steps),
+        factorization_ms: per(cp.factor_s, cp.factorizations),
+        gmres_per_solve: cp.iterations as f64 / cp.solves.max(1) as f64,
+        gmres_solve_ms: per(cp.solve_s, cp.solves),
+        stokes_per_step_ms: per(flow_s, s.steps),
         ch_per_step_ms: per(s.timers.step_s, s.steps),
         wall_s: s.wall_s,
         peak_rss_mib: peak_rss_mib(),
@@ -326,7 +335,7 @@ pub fn cmd_bench_flow(levels: &str, t_final: f64) -> anyhow::Result<ExitCode> {
     }
     let d = Discretization::default();
     println!(
-        "nsch time loop, 1:1:15 defaults, random start (seed 1), 0 → {t_final} s, {} threads; flow re-solved when c changes by {} or moves by {} ε; GMRES to {:e}, factor renewed once the iterations beyond a fresh factor's pay for one factorization, or after a solve of more than {} iterations\n",
+        "nsch time loop, 1:1:15 defaults, random start (seed 1), 0 → {t_final} s, {} threads; the flow solved with the step when c changes by {} or the lagged velocity moves c by {} tol·ε; coupled GMRES to {:e}, factor renewed once the iterations beyond a fresh factor's pay for one factorization, or after a solve of more than {} iterations\n",
         rayon::current_num_threads(),
         d.flow_update_tol,
         d.flow_displacement_tol,
@@ -334,7 +343,7 @@ pub fn cmd_bench_flow(levels: &str, t_final: f64) -> anyhow::Result<ExitCode> {
         d.stokes_refactor_after
     );
     println!(
-        "| level | velocity + pressure DOFs | Stokes factor nnz | steps | flow solves | factorizations | Stokes assembly (setup) | one factorization | GMRES its/solve | GMRES solve | Stokes per step | CH per step | wall | peak RSS |"
+        "| level | velocity + pressure DOFs | coupled factor nnz | steps | coupled steps | factorizations | Stokes assembly (setup) | one factorization | GMRES its/solve | GMRES solve | flow per step | CH per step | wall | peak RSS |"
     );
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for level in levels {

@@ -8,6 +8,7 @@
 //! configuration, a failed run).
 
 mod bench;
+mod bench_runs;
 mod run;
 mod verify;
 
@@ -82,6 +83,18 @@ enum Command {
         /// Simulated time per level in s (from the random start: the spinodal phase).
         #[arg(long, default_value_t = 0.01)]
         t_final: f64,
+    },
+    /// Whole runs of the published 1:1:15 problem (seed 1, one thread, one process per
+    /// run) as a table: steps, rejections, coupled steps, area drift, energy rises,
+    /// time split, wall time and peak memory (release builds only).
+    BenchRuns {
+        /// MODEL:LEVEL:K:T_FINAL entries separated by commas (K the line-tension scale).
+        #[arg(long, default_value = "nsch:4:1:4000,nsch:4:50:4000,nsch:5:1:4000")]
+        cases: String,
+        /// Run the first case in this process and print its row as JSON (what the
+        /// table's child processes do).
+        #[arg(long, hide = true)]
+        one: bool,
     },
     /// Render a snapshot (.vtu written by `run`) as a PNG picture.
     ///
@@ -176,6 +189,7 @@ fn main() -> ExitCode {
             refactor_after,
         } => bench::cmd_bench(&levels, attempts, &precision, refactor_after),
         Command::BenchFlow { levels, t_final } => bench::cmd_bench_flow(&levels, t_final),
+        Command::BenchRuns { cases, one } => bench_runs::cmd_bench_runs(&cases, one),
         Command::Render {
             snapshot,
             out,

@@ -139,8 +139,13 @@ pub fn cmd_run(
         summary.timers.factor_s,
         summary.timers.solve_s,
         summary.flow.as_ref().map_or_else(String::new, |f| format!(
-            "flow: {} solves, assemble {:.1} s, factor {:.1} s, GMRES {:.1} s; ",
-            f.stokes.solves, f.stokes.assemble_s, f.stokes.factor_s, f.stokes.solve_s
+            "flow: {} coupled steps of {} solves, Stokes assembly {:.1} s, coupled assembly {:.1} s, factor {:.1} s, GMRES {:.1} s; ",
+            summary.coupled_steps,
+            f.coupled.solves,
+            f.stokes.assemble_s,
+            f.coupled.assemble_s,
+            f.coupled.factor_s,
+            f.coupled.solve_s
         )),
         summary.timers.observe_s,
         out.display()

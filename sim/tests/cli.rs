@@ -136,8 +136,12 @@ fn an_nsch_run_records_its_flow_and_snapshots_the_velocity() {
     let sigma = 6.0 * 2f64.sqrt() * 1.4e-12 / (0.02 * 5e-6);
     let k = run["scaled"]["korteweg_n_m"].as_f64().unwrap();
     assert!((k / sigma - 1.0).abs() < 1e-12, "{k} vs {sigma}");
-    assert_eq!(run["scaled"]["line_tension"], "physical");
-    assert!(run["flow"]["stokes"]["solves"].as_u64().unwrap() >= 2);
+    let scale = run["scaled"]["line_tension_scale"].as_f64().unwrap();
+    assert!((scale - 6.0 * 2f64.sqrt() / 0.02).abs() < 1e-9, "{scale}");
+    assert_eq!(run["config"]["line_tension_scale"].as_f64(), Some(scale));
+    assert!(run["dimensionless"]["peclet"].as_f64().unwrap() > 0.1);
+    assert!(run["coupled_steps"].as_u64().unwrap() >= 1);
+    assert!(run["flow"]["coupled"]["solves"].as_u64().unwrap() >= 1);
     assert!(run["mesh"]["velocity_dofs"].as_u64().unwrap() > 0);
     let csv = std::fs::read_to_string(out.join("timeseries.csv")).unwrap();
     let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();

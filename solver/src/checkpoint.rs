@@ -1,30 +1,31 @@
 //! Checkpoints: everything a run needs to continue from a point between two time steps
 //! as if it had never stopped.
 //!
-//! A checkpoint holds the state (t, c, μ, c^{n−1} and τ_{n−1} for BDF2), the step control
-//! (the Δt of the next attempt, the counters), the output position, and what the
-//! solvers carry between steps: μ^{n−1}, and for each preconditioner the matrix it was
-//! factored from (Cahn–Hilliard: the μμ block entries; Stokes: the phase field it was
-//! assembled from), so a resumed run factors the same matrices again and its GMRES
-//! iterates, step sizes and outputs repeat the uninterrupted run's bit for bit (tested
-//! in `run`, for `ch` and `nsch`). Rejected: storing only the state and starting with
-//! fresh factorizations, which moves every later iterate by the Krylov tolerance and
-//! can move the step sizes and the flow's re-solve times after it.
+//! A checkpoint holds the run's [`Progress`] whole (the state with the earlier solutions
+//! that BDF2, its error estimate and its dense output use, the step control, the output
+//! position) and what the solvers carry between steps: for each preconditioner the
+//! matrix it was factored from (Cahn–Hilliard: the μμ block entries; the coupled flow
+//! system: the phase field and step its matrix was assembled from), the flow in use and
+//! the lagging policy's memory, so a resumed run factors the same matrices again and
+//! its GMRES iterates, step sizes and outputs repeat the uninterrupted run's bit for bit
+//! (tested in `run`, for `ch` and `nsch`). Rejected: storing only the state and
+//! starting with fresh factorizations, which moves every later iterate by the Krylov
+//! tolerance and can move the step sizes and the flow's re-solve times after it.
 //!
 //! Encoding: the 4 bytes `RSCP`, a little-endian u32 format version, then the postcard
 //! encoding of [`Checkpoint`] (f64 as 8 little-endian bytes, so values are exact). The
 //! service checks a SHA-256 of these bytes before a checkpoint is used.
 
 use crate::config::RunConfig;
-use crate::model::ch::{ChModelCheckpoint, ChState};
+use crate::model::ch::ChModelCheckpoint;
 use crate::model::flow::FlowCheckpoint;
-use crate::run::{FlowChecks, StepCounts};
+use crate::progress::Progress;
 use serde::{Deserialize, Serialize};
 
 const MAGIC: &[u8; 4] = b"RSCP";
 /// Bumped whenever [`Checkpoint`]'s layout changes: an old checkpoint is refused, and
 /// the run starts over, rather than being misread.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 
 /// A run between two time steps (see the module docs).
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -33,18 +34,10 @@ pub struct Checkpoint {
     /// (neither changes the numbers): a checkpoint resumes only the run it came from.
     pub(crate) fingerprint: String,
     pub(crate) solver_version: String,
-    /// Index of the next stop time (output or snapshot) not yet observed.
-    pub(crate) next_stop: usize,
-    pub(crate) outputs_written: usize,
-    pub(crate) dt: f64,
-    pub(crate) steps: StepCounts,
-    pub(crate) flow_checks: FlowChecks,
-    pub(crate) initial_draws: usize,
-    pub(crate) initial_area_fraction: f64,
     /// Wall time spent up to the checkpoint: the resumed run's `wall_s` and its
     /// `max_wall_s` count on from it.
     pub(crate) wall_s: f64,
-    pub(crate) state: ChState,
+    pub(crate) progress: Progress,
     pub(crate) model: ChModelCheckpoint,
     pub(crate) flow: Option<FlowCheckpoint>,
 }
@@ -67,23 +60,23 @@ pub enum CheckpointError {
 impl Checkpoint {
     /// Simulated time reached (s).
     pub fn t_s(&self) -> f64 {
-        self.state.t
+        self.progress.state.t
     }
 
     /// Samples emitted before the checkpoint: the resumed run's first sample has this
     /// output index.
     pub fn outputs_written(&self) -> usize {
-        self.outputs_written
+        self.progress.outputs_written
     }
 
     /// Accepted time steps before the checkpoint.
     pub fn steps(&self) -> u64 {
-        self.steps.accepted
+        self.progress.steps.accepted
     }
 
     /// The encoded checkpoint (module docs).
     pub fn to_bytes(&self) -> Result<Vec<u8>, CheckpointError> {
-        let mut out = Vec::with_capacity(8 + 24 * self.state.c.len());
+        let mut out = Vec::with_capacity(8 + 48 * self.progress.state.c.len());
         out.extend_from_slice(MAGIC);
         out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
         postcard::to_extend(self, out).map_err(|e| CheckpointError::Decode(e.to_string()))

@@ -25,7 +25,7 @@ impl Derived for RunConfig {
             eta_lo_pa_s_m: self.eta_lo_pa_s_m,
             eta_ld_pa_s_m: self.eta_ld_pa_s_m,
             line_tension_pn: self.line_tension_pn,
-            line_tension: self.line_tension_convention,
+            line_tension_scale: self.line_tension_k(),
             rho_lo_g_mol_a2: self.rho_lo_g_mol_a2,
             rho_ld_g_mol_a2: self.rho_ld_g_mol_a2,
         })

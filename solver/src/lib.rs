@@ -15,6 +15,7 @@ pub mod mesh;
 pub mod model;
 pub mod observables;
 pub mod ordering;
+pub mod progress;
 pub mod quadrature;
 pub mod run;
 pub mod signals;

@@ -7,7 +7,7 @@
 
 use serde::Serialize;
 
-pub use raftsweep_contract::config::LineTension;
+use raftsweep_contract::dimensionless::korteweg_n_m;
 
 /// Physical inputs.
 #[derive(Clone, Copy, Debug)]
@@ -18,7 +18,8 @@ pub struct Physical {
     pub eta_lo_pa_s_m: f64,
     pub eta_ld_pa_s_m: f64,
     pub line_tension_pn: f64,
-    pub line_tension: LineTension,
+    /// k in Σ = k·σ_γ/R.
+    pub line_tension_scale: f64,
     pub rho_lo_g_mol_a2: f64,
     pub rho_ld_g_mol_a2: f64,
 }
@@ -33,7 +34,7 @@ impl Physical {
             eta_lo_pa_s_m: 3.065e-8,
             eta_ld_pa_s_m: 3e-9,
             line_tension_pn: 1.4,
-            line_tension: LineTension::Paper,
+            line_tension_scale: 1.0,
             rho_lo_g_mol_a2: 13.69,
             rho_ld_g_mol_a2: 11.84,
         }
@@ -55,8 +56,8 @@ pub struct Scaled {
     /// ν_lo = η_lo/η_ld (ν_ld = 1).
     pub viscosity_lo: f64,
     pub viscosity_ld: f64,
-    /// The line-tension convention and the Korteweg coefficient Σ in N/m it gave.
-    pub line_tension: LineTension,
+    /// The line-tension scale k and the Korteweg coefficient Σ = k·σ_γ/R in N/m.
+    pub line_tension_scale: f64,
     pub korteweg_n_m: f64,
     /// Σ' = Σ·(1 s)/η_ld in 1/s: the coefficient of −Σ'c∇_Γμ.
     pub korteweg: f64,
@@ -71,7 +72,7 @@ impl Scaled {
         let eps = p.epsilon_um * 1e-6 / radius_m;
         let diffusivity = p.diffusivity_cm2_s * 1e-4 / (radius_m * radius_m);
         let sigma = p.line_tension_pn * 1e-12;
-        let korteweg_n_m = p.line_tension.korteweg_n_m(sigma, eps, radius_m);
+        let korteweg_n_m = korteweg_n_m(p.line_tension_scale, sigma, radius_m);
         let eta_ld = p.eta_ld_pa_s_m;
         let density = |rho: f64| rho * G_PER_MOL_A2 * radius_m * radius_m / eta_ld;
         Self {
@@ -80,7 +81,7 @@ impl Scaled {
             diffusivity,
             viscosity_lo: p.eta_lo_pa_s_m / eta_ld,
             viscosity_ld: 1.0,
-            line_tension: p.line_tension,
+            line_tension_scale: p.line_tension_scale,
             korteweg_n_m,
             korteweg: korteweg_n_m / eta_ld,
             density_lo: density(p.rho_lo_g_mol_a2),
@@ -123,8 +124,9 @@ mod tests {
 
     #[test]
     fn the_physical_convention_carries_the_interface_energy() {
+        let k = raftsweep_contract::LineTension::Physical.scale(0.02);
         let p = Physical {
-            line_tension: LineTension::Physical,
+            line_tension_scale: k,
             ..Physical::published()
         };
         let s = Scaled::from_physical(&p);

@@ -61,7 +61,7 @@ pub async fn list_cells(
                 position: u32::try_from(r.position).unwrap_or(0),
                 model: cell.solver.model,
                 level: cell.solver.level,
-                line_tension_convention: cell.solver.line_tension_convention,
+                line_tension_scale: cell.solver.line_tension_k(),
                 eta_lo_pa_s_m: cell.eta_lo_pa_s_m,
                 eta_ld_pa_s_m: cell.eta_ld_pa_s_m,
                 line_tension_pn: cell.line_tension_pn,

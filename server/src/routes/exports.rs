@@ -104,7 +104,7 @@ pub(crate) async fn compute_stats(
                     cell_id: c.cell_key.clone(),
                     model: cell.solver.model,
                     level: cell.solver.level,
-                    line_tension_convention: cell.solver.line_tension_convention,
+                    line_tension_scale: cell.solver.line_tension_k(),
                     eta_lo_pa_s_m: c.eta_lo_pa_s_m,
                     eta_ld_pa_s_m: c.eta_ld_pa_s_m,
                     line_tension_pn: c.line_tension_pn,

@@ -535,10 +535,7 @@ pub async fn list_sweep_runs(
                 state: r.state,
                 model: wire_name("model", &r.model)?,
                 level: u32::try_from(r.level).unwrap_or(0),
-                line_tension_convention: wire_name(
-                    "line_tension_convention",
-                    &r.line_tension_convention,
-                )?,
+                line_tension_scale: r.line_tension_scale,
                 eta_lo_pa_s_m: r.eta_lo_pa_s_m,
                 eta_ld_pa_s_m: r.eta_ld_pa_s_m,
                 line_tension_pn: r.line_tension_pn,

@@ -85,3 +85,52 @@ pub async fn cell_run_counts(
     .fetch_all(conn)
     .await
 }
+
+#[cfg(test)]
+mod tests {
+    use sqlx::{Connection, Row};
+
+    /// The migration that turned the line-tension convention into its scale keeps the
+    /// meaning of stored cells: `paper` → 1, `physical` → 6√2/ε̂, a scale stays.
+    #[tokio::test]
+    async fn stored_conventions_become_their_scales() {
+        let mut db = sqlx::SqliteConnection::connect("sqlite::memory:")
+            .await
+            .unwrap();
+        sqlx::query("CREATE TABLE cells (id INTEGER PRIMARY KEY, cell_json TEXT NOT NULL)")
+            .execute(&mut db)
+            .await
+            .unwrap();
+        for json in [
+            r#"{"solver": {"line_tension_convention": "paper", "diameter_um": 10, "epsilon_um": 0.1}}"#,
+            r#"{"solver": {"line_tension_convention": "physical", "diameter_um": 10, "epsilon_um": 0.1}}"#,
+            r#"{"solver": {"line_tension_scale": 50.0, "diameter_um": 10, "epsilon_um": 0.1}}"#,
+            r#"{"solver": {"diameter_um": 10, "epsilon_um": 0.1}}"#,
+        ] {
+            sqlx::query("INSERT INTO cells (cell_json) VALUES (?1)")
+                .bind(json)
+                .execute(&mut db)
+                .await
+                .unwrap();
+        }
+        sqlx::raw_sql(include_str!(
+            "../../../migrations/0009_line_tension_scale.sql"
+        ))
+        .execute(&mut db)
+        .await
+        .unwrap();
+        let rows = sqlx::query(
+            "SELECT json_extract(cell_json, '$.solver.line_tension_scale'),
+                    json_extract(cell_json, '$.solver.line_tension_convention') FROM cells ORDER BY id",
+        )
+        .fetch_all(&mut db)
+        .await
+        .unwrap();
+        let k: Vec<f64> = rows.iter().map(|r| r.get(0)).collect();
+        let physical = 6.0 * 2f64.sqrt() / 0.02;
+        assert_eq!(k[0], 1.0);
+        assert!((k[1] - physical).abs() < 1e-9 * physical, "{}", k[1]);
+        assert_eq!(&k[2..], [50.0, 1.0]);
+        assert!(rows.iter().all(|r| r.get::<Option<String>, _>(1).is_none()));
+    }
+}

@@ -417,10 +417,10 @@ pub struct RunListRow {
     pub seed: i64,
     #[sqlx(try_from = "String")]
     pub state: RunState,
-    /// The cell's solver model, level and convention (from its stored JSON).
+    /// The cell's solver model, level and line-tension scale (from its stored JSON).
     pub model: String,
     pub level: i64,
-    pub line_tension_convention: String,
+    pub line_tension_scale: f64,
     pub eta_lo_pa_s_m: f64,
     pub eta_ld_pa_s_m: f64,
     pub line_tension_pn: f64,
@@ -446,8 +446,8 @@ pub async fn list_runs(
         "SELECT r.id, c.cell_key, r.seed, r.state,
                 json_extract(c.cell_json, '$.solver.model') AS model,
                 json_extract(c.cell_json, '$.solver.level') AS level,
-                json_extract(c.cell_json, '$.solver.line_tension_convention')
-                    AS line_tension_convention,
+                json_extract(c.cell_json, '$.solver.line_tension_scale')
+                    AS line_tension_scale,
                 c.eta_lo_pa_s_m, c.eta_ld_pa_s_m, c.line_tension_pn, r.t_s, r.t_final_s, r.steps, r.wall_s, r.attempts_used,
                 (SELECT s.domain_count FROM samples s
                  WHERE s.run_id = r.id AND s.attempt = r.current_attempt

@@ -105,7 +105,7 @@ impl<const N: usize> Assembler<N> {
 
     /// Runs `f(t)` for every tet, cells of one colour in parallel, so that `f` may write
     /// to entries touching the tet's DOFs without races.
-    fn for_each_tet_coloured(&self, f: impl Fn(usize) + Sync) {
+    pub(crate) fn for_each_tet_coloured(&self, f: impl Fn(usize) + Sync) {
         for cells in &self.colours {
             cells.par_iter().with_min_len(64).for_each(|&c| {
                 let (s, e) = (self.cell_start[c as usize], self.cell_start[c as usize + 1]);

@@ -17,9 +17,21 @@ use crate::mesh::BandMesh;
 use crate::space::{DofMap, TaylorHood, p2};
 use nalgebra::Vector3;
 
-/// Upper-triangle entries of the 30×30 velocity block, times the four vertex weights:
-/// the length of one tet's viscous moments ([`StokesForms::viscous_moments`]).
-pub const MOMENTS: usize = 4 * 465;
+/// Doubles per tet of the compact viscous data ([`StokesForms::viscous_data`]): the 20
+/// cubic moments ∫ λ_i λ_m λ_n and the 40 projected gradient coefficients v_am.
+pub const VISCOUS_DATA: usize = 20 + 120;
+
+/// Index of the cubic moment of (i, m, n) in any order, among the 20 sorted triples.
+#[inline]
+fn cubic_index(i: usize, m: usize, n: usize) -> usize {
+    let mut t = [i, m, n];
+    t.sort_unstable();
+    let [a, b, c] = t;
+    // Triples a ≤ b ≤ c < 4 in lexicographic order.
+    const START: [usize; 4] = [0, 10, 16, 19];
+    const ROW: [[usize; 4]; 4] = [[0, 4, 7, 9], [0, 0, 3, 5], [0, 0, 0, 2], [0, 0, 0, 0]];
+    START[a] + ROW[a][b] + (c - b)
+}
 
 /// The coefficients of the element forms (module docs) on the tets of one mesh.
 #[derive(Clone, Copy)]
@@ -134,25 +146,85 @@ impl StokesForms<'_> {
         }
     }
 
-    /// The viscous moments W_i = Σ_q w_q λ_i(x_q) 2(E_h φ, E_h φ)(x_q) of tet t, so that
-    /// for ν = Σ_i λ_i ν_i the viscous element matrix is Σ_i ν_i W_i
-    /// ([`viscous_from_moments`]). Layout: for r ≤ s < 30 (row-major, k-th such pair)
-    /// and vertex i, `W_i[r][s]` at `4k + i`.
-    ///
-    /// # Panics
-    /// If `moments` is shorter than [`MOMENTS`].
-    pub fn viscous_moments(&self, t: usize, moments: &mut [f64]) {
-        for q in self.cut.quad.range(t) {
-            let w = self.cut.quad.weight[q];
-            let lam = self.cut.quad.lambda[q];
-            self.strain_products(t, q, |r, s, v| {
-                if s >= r {
-                    let k = r * 30 - r * (r + 1) / 2 + s;
-                    for i in 0..4 {
-                        moments[4 * k + i] += w * lam[i] * v;
+    /// The compact viscous data of tet t (layout of [`VISCOUS_DATA`]): the P2 gradients are
+    /// linear in λ, ∇φ_a = Σ_m λ_m G_am (vertex i: G_im = (4δ_im − 1)∇λ_i; edge (i, j):
+    /// G_em = 4(δ_jm ∇λ_i + δ_im ∇λ_j)), so q_a = P_h∇φ_a = Σ_m λ_m v_am with
+    /// v_am = P_h G_am, and the viscous element matrix for ν = Σ_i ν_i λ_i needs only the
+    /// cubic moments ∫ λ_i λ_m λ_n and the v_am ([`viscous_from_data`]): 140 doubles per
+    /// tet, and the same matrix as quadrature up to round-off (the integrands are
+    /// polynomials the facet rule integrates exactly). Rejected: the element matrices'
+    /// four vertex moments (1,860 doubles per tet), whose reading bounded the assembly
+    /// by memory bandwidth (docs/performance.md).
+    pub fn viscous_data(&self, t: usize, data: &mut [f64]) {
+        let cut = self.cut;
+        data[..VISCOUS_DATA].iter_mut().for_each(|d| *d = 0.0);
+        for q in cut.quad.range(t) {
+            let w = cut.quad.weight[q];
+            let l = cut.quad.lambda[q];
+            for i in 0..4 {
+                for m in i..4 {
+                    for n in m..4 {
+                        data[cubic_index(i, m, n)] += w * l[i] * l[m] * l[n];
                     }
                 }
-            });
+            }
+        }
+        let ph = tangential_projector(&cut.normal_h[t]);
+        let g = cut.grad[t].map(|g| ph * g);
+        let mut put = |a: usize, m: usize, v: Vector3<f64>| {
+            for k in 0..3 {
+                data[20 + 12 * a + 3 * m + k] = v[k];
+            }
+        };
+        for i in 0..4 {
+            for m in 0..4 {
+                let f = if i == m { 3.0 } else { -1.0 };
+                put(i, m, g[i] * f);
+            }
+        }
+        for (e, &(i, j)) in crate::space::TET_EDGES.iter().enumerate() {
+            for m in 0..4 {
+                let mut v = Vector3::zeros();
+                if m == j {
+                    v += g[i] * 4.0;
+                }
+                if m == i {
+                    v += g[j] * 4.0;
+                }
+                put(4 + e, m, v);
+            }
+        }
+    }
+
+    /// The transport coupling of the coupled NSCH step (`model::coupled`):
+    /// g[i][3a + k] = Σ_q w_q c*(x_q) φ_a(x_q) (P_h∇λ_i)_k, so that (c* u, ∇_Γ λ_i) =
+    /// Σ_{a,k} g[i][3a + k] u_{a,k} for the P1 test function λ_i, and its transpose is
+    /// the Korteweg force (c*∇_Γ μ, v) on the velocity test functions. The projection is
+    /// the facet normal's, as in `assembly::local::transport`.
+    pub fn transport_coupling(
+        &self,
+        t: usize,
+        c_star: &impl Fn(usize) -> f64,
+        g: &mut [[f64; 30]; 4],
+    ) {
+        let cut = self.cut;
+        let ph = tangential_projector(&cut.normal_h[t]);
+        let grad: [Vector3<f64>; 4] = cut.grad[t].map(|g| ph * g);
+        *g = [[0.0; 30]; 4];
+        for q in cut.quad.range(t) {
+            let wc = cut.quad.weight[q] * c_star(q);
+            if wc == 0.0 {
+                continue;
+            }
+            let nv = p2::values(&cut.quad.lambda[q]);
+            for (i, gi) in grad.iter().enumerate() {
+                for a in 0..10 {
+                    let f = wc * nv[a];
+                    for k in 0..3 {
+                        g[i][3 * a + k] += f * gi[k];
+                    }
+                }
+            }
         }
     }
 
@@ -182,21 +254,56 @@ impl StokesForms<'_> {
     }
 }
 
-/// The viscous element matrix Σ_i ν_i W_i from one tet's moments (layout of
-/// [`StokesForms::viscous_moments`]) and the viscosity ν_i at its four vertices.
-///
-/// # Panics
-/// If `moments` is shorter than [`MOMENTS`].
+/// The viscous element matrix (2ν E_h(u), E_h(v)) for ν = Σ_i ν_i λ_i from one tet's
+/// compact data ([`StokesForms::viscous_data`]) and facet projector `ph`: with
+/// Q_mn = Σ_i ν_i ∫λ_iλ_mλ_n and u_an = Σ_m Q_nm v_am, entry ((a, k), (b, k')) is
+/// P_kk' Σ_n u_an·v_bn + Σ_n (v_bn)_k (u_an)_k'. Visits each entry (r, s) with r ≤ s of
+/// the 30×30 velocity block once.
 #[inline]
-pub fn viscous_from_moments(moments: &[f64], nu: &[f64; 4], l: &mut [[f64; 34]; 34]) {
-    let mut k = 0;
-    for r in 0..30 {
-        for s in r..30 {
-            let m = &moments[4 * k..4 * k + 4];
-            let v = nu[0] * m[0] + nu[1] * m[1] + nu[2] * m[2] + nu[3] * m[3];
-            l[r][s] = v;
-            l[s][r] = v;
-            k += 1;
+pub fn viscous_from_data(
+    data: &[f64],
+    nu: &[f64; 4],
+    ph: &nalgebra::Matrix3<f64>,
+    mut visit: impl FnMut(usize, usize, f64),
+) {
+    let mut q = [[0.0; 4]; 4];
+    for m in 0..4 {
+        for n in m..4 {
+            let v = (0..4)
+                .map(|i| nu[i] * data[cubic_index(i, m, n)])
+                .sum::<f64>();
+            q[m][n] = v;
+            q[n][m] = v;
+        }
+    }
+    let v = |a: usize, m: usize| {
+        let o = 20 + 12 * a + 3 * m;
+        Vector3::new(data[o], data[o + 1], data[o + 2])
+    };
+    let mut vs = [[Vector3::zeros(); 4]; 10];
+    let mut us = [[Vector3::zeros(); 4]; 10];
+    for a in 0..10 {
+        for m in 0..4 {
+            vs[a][m] = v(a, m);
+        }
+        for n in 0..4 {
+            us[a][n] = (0..4).map(|m| vs[a][m] * q[n][m]).sum();
+        }
+    }
+    for a in 0..10 {
+        for b in a..10 {
+            let mut s = 0.0;
+            let mut nmat = nalgebra::Matrix3::zeros();
+            for n in 0..4 {
+                s += us[a][n].dot(&vs[b][n]);
+                nmat += vs[b][n] * us[a][n].transpose();
+            }
+            for k in 0..3 {
+                let k0 = if a == b { k } else { 0 };
+                for kk in k0..3 {
+                    visit(3 * a + k, 3 * b + kk, ph[(k, kk)] * s + nmat[(k, kk)]);
+                }
+            }
         }
     }
 }

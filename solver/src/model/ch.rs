@@ -1,5 +1,6 @@
 //! Surface Cahn–Hilliard with degenerate mobility, stabilized linear scheme and
-//! adaptive BDF1/BDF2 time stepping (solver.md §2, §4).
+//! variable-step BDF2 (docs/numerics.md, sections “Cahn-Hilliard step” and “Time-step
+//! control”).
 //!
 //! Continuous model on Γ (scaled units, R = 1, time in s):
 //!
@@ -14,12 +15,20 @@
 //!   M_s c + τ_e K_m(c*) μ = M_s c_hist + τ_e [(c* u, ∇_Γ v) + (f, v)]
 //!   M_s μ − L c          = (f0'(c*), v) − β M_s c*
 //!
-//! BDF1: c* = cⁿ, c_hist = cⁿ, τ_e = τ. Variable-step BDF2 with r = τ/τ_{n−1},
-//! α = (1+2r)/(1+r): c* = (1+r)cⁿ − r c^{n−1}, c_hist = [(1+r)cⁿ − r²/(1+r) c^{n−1}]/α,
-//! τ_e = τ/α. K_m(c*) is the degenerate stiffness (D̂ m(c*)∇_Γμ, ∇_Γv). Transport is
-//! explicit in c* with the lagged velocity: it keeps the matrix symmetric, costs one
-//! order of accuracy in neither scheme, and conserves ∫c exactly (v = 1 kills it).
-//! See docs/numerics.md, section “Cahn-Hilliard step”.
+//! BDF1 (the first step): c* = cⁿ, c_hist = cⁿ, τ_e = τ. Variable-step BDF2 with
+//! r = τ/τ_{n−1}, α = (1+2r)/(1+r): c* = (1+r)cⁿ − r c^{n−1},
+//! c_hist = [(1+r)cⁿ − r²/(1+r) c^{n−1}]/α, τ_e = τ/α. K_m(c*) is the degenerate
+//! stiffness (D̂ m(c*)∇_Γμ, ∇_Γv). The error of the step is estimated from an explicit
+//! predictor (`timestep`), so each step is one solve.
+//!
+//! The transport term (c* u, ∇v) takes one of two forms ([`Transport`]):
+//! - **explicit**, with a given velocity (the `ch` model has none; a lagged flow velocity
+//!   in the steps of `nsch` that do not re-solve the flow; a prescribed one in the
+//!   verification): it goes to the right-hand side, the matrix stays symmetric and ∫c
+//!   is conserved exactly (v = 1 removes it);
+//! - **implicit** (`nsch` steps that solve the flow): the velocity is an unknown of the
+//!   coupled system of `model::coupled`, which adds the transport with the new u to
+//!   this system's c equation; here the right-hand side carries none of it.
 //!
 //! With the μ-equation first and unknowns (c, μ) interleaved per node, the matrix is
 //! symmetric and quasi-definite:
@@ -30,39 +39,29 @@
 //! ```
 //!
 //! so an LDLᵀ without pivoting exists for an ordering that eliminates c_i before μ_i
-//! (nested dissection of the P1 graph, expanded per node). Only τ_e K_m changes
-//! between solves, so the factorization of an earlier matrix preconditions GMRES; it is
-//! refactored when GMRES needs more than `krylov_refactor_after` iterations
-//! (solver.md §7). The BDF1 and BDF2 systems of a step depend only on old data, so they
-//! are assembled and solved side by side on two threads (each triangular solve is
-//! memory-bound and single-threaded), each with the factorization of its own scheme's
-//! matrix (`SchemeSystem`). See docs/numerics.md, section “Preconditioning and solves”.
+//! (nested dissection of the P1 graph, expanded per node). Only τ_e K_m changes between
+//! solves, so the factorization of an earlier matrix preconditions GMRES; it is
+//! refactored when GMRES needs more than `krylov_refactor_after` iterations. See
+//! docs/numerics.md, section “Preconditioning and solves”.
 //!
-//! Flow coupling (`nsch`): the transport (c* u, ∇v) uses the velocity of the last flow
-//! solve, a delayed explicit treatment of the flow's feedback on c, stable on its own
-//! only for steps up to a few coupling times τ_B (`model::flow::coupling_time`). The
-//! step therefore adds the semi-implicit term
+//! Lagged flow (explicit transport with the velocity of the last flow solve, `nsch`):
+//! a delayed explicit treatment of the flow's feedback on c, stable on its own only for
+//! steps up to a few coupling times τ_B (`model::flow::coupling_time`); such steps are
+//! taken only below ½ τ_B (longer ones solve the flow with the step). The step adds the
+//! semi-implicit term
 //!
-//!   τ_e γ (|P∇c*|² (μ − μⁿ − mean_w(μ − μⁿ)), v),   γ = A·Σ'/(4ν_min),
+//!   τ_e γ (|P∇c*|² (μ − μⁿ − mean_w(μ − μⁿ)), v),   γ = A·Σ'/(4ν_min)·τ/(4τ_B),
 //!
 //! to the c equation (μ at the new level, μⁿ of the current state, mean_w the
-//! |P∇c*|²-weighted mean). Why it works: the quasi-static velocity is u = −Σ'S⁻¹(c∇μ),
-//! so the transport acts on μ as the operator F: μ ↦ Σ'⟨S⁻¹(c∇μ), c∇·⟩. Only the
-//! solenoidal part of the force drives u and c∇μ = ∇(c(μ − m)) − (μ − m)∇c, and on the
-//! unit sphere 2‖E(u)‖² ≥ 4‖u‖² for solenoidal u without rigid rotation (the ℓ = 2
-//! Stokes eigenvalue), so ⟨Fμ, μ⟩ ≤ Σ'/(4ν_min)·∫|P∇c|²(μ − m)² for every constant m:
-//! the added term B with A ≥ 1 bounds F. The step then treats F(μⁿ) explicitly and the
-//! increment B(μ − μⁿ) implicitly, the classical stabilized semi-implicit splitting, and
-//! the energy plus τ/2·⟨(B − F)μ, μ⟩ does not grow for any Δt (as for the β term). The
-//! added term is O(τ) and vanishes as the step shrinks. Below 4 τ_B, where the explicit
-//! coupling is stable on its own and the term would only add error, γ is scaled by
-//! τ/(4 τ_B), which makes the term O(τ²); the proof covers steps from 4 τ_B on. The
-//! weighted mean is removed so that B annihilates constants and ∫c stays exactly
-//! conserved. That mean is a rank-one term −u uᵀ/(1ᵀu), u = γM_w 1: it is applied in
-//! GMRES's matrix–vector product and left out of the factorization (one Krylov vector
-//! at most). Rejected: the explicit coupling alone (A = 0), whose total energy rises at
-//! steps beyond the coupling time. See docs/numerics.md, section “Flow coupling
-//! stabilization”.
+//! |P∇c*|²-weighted mean). The quasi-static velocity is u = −Σ'S⁻¹(c∇μ), so the
+//! transport acts on μ as the operator F: μ ↦ Σ'⟨S⁻¹(c∇μ), c∇·⟩, and on the unit sphere
+//! 2‖E(u)‖² ≥ 4‖u‖² for solenoidal u without rigid rotation (the ℓ = 2 Stokes
+//! eigenvalue), so ⟨Fμ, μ⟩ ≤ Σ'/(4ν_min)·∫|P∇c|²(μ − m)² for every constant m: at full
+//! strength the term bounds F (the stabilized semi-implicit splitting). Below 4 τ_B the
+//! explicit coupling is stable on its own, so it is scaled by τ/(4 τ_B) (O(τ²)). The
+//! weighted mean is removed so that ∫c stays exactly conserved; that mean is a rank-one
+//! term −u uᵀ/(1ᵀu), u = γM_w 1, applied in GMRES's matrix–vector product and left out
+//! of the factorization. See docs/numerics.md, section “Flow coupling”.
 
 use crate::assembly::local::{self, ChCoefficients};
 use crate::discretization::{Discretization, SurfaceP1};
@@ -70,6 +69,7 @@ use crate::linalg::{
     BlockPattern, Gmres, Pattern, SolveScratch, SolveStats, SparseMatrix, SymmetricFactor,
 };
 use crate::model::constitutive;
+use crate::timestep::{LocalError, Predictor};
 use faer::Par;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -85,7 +85,7 @@ pub struct ChParams {
     pub diffusivity: f64,
 }
 
-/// The two schemes solved from the same data each step.
+/// The time discretization of one step.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Scheme {
     Bdf1,
@@ -95,25 +95,63 @@ pub enum Scheme {
     },
 }
 
-/// The time-discrete state.
+/// How a step treats the transport (c* u, ∇v) (module docs).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Transport {
+    /// With the model's velocity (none, lagged or prescribed) on the right-hand side.
+    Explicit,
+    /// With the new velocity, in the coupled system of `model::coupled`.
+    Implicit,
+}
+
+/// The time-discrete state: cⁿ and μⁿ at t, and the earlier solutions BDF2, its error
+/// estimate and its dense output need.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct ChState {
     pub t: f64,
     pub c: Vec<f64>,
     pub mu: Vec<f64>,
-    /// c^{n−1} and τ_{n−1}, once a step has been taken.
+    /// c^{n−1} and τ_{n−1} = t − t_{n−1}, once a step has been taken.
     pub previous: Option<(Vec<f64>, f64)>,
+    /// c^{n−2} and τ_{n−2} = t_{n−1} − t_{n−2}, once two steps have been taken.
+    pub previous2: Option<(Vec<f64>, f64)>,
+    /// μ^{n−1} once it is the solution of a step (μ⁰ = 0 is not the chemical potential
+    /// of c⁰, so it is neither extrapolated from nor interpolated).
+    pub mu_previous: Option<Vec<f64>>,
 }
 
-/// What a step attempt whose solves converged knows about its error.
+impl ChState {
+    /// The state at t = 0: c⁰ and μ⁰ = 0.
+    pub fn initial(c0: Vec<f64>) -> Self {
+        Self {
+            t: 0.0,
+            mu: vec![0.0; c0.len()],
+            c: c0,
+            previous: None,
+            previous2: None,
+            mu_previous: None,
+        }
+    }
+
+    /// Whether the node counts of every stored field are `n`.
+    pub fn fits(&self, n: usize) -> bool {
+        let history = |h: &Option<(Vec<f64>, f64)>| h.as_ref().is_none_or(|(v, _)| v.len() == n);
+        self.c.len() == n
+            && self.mu.len() == n
+            && history(&self.previous)
+            && history(&self.previous2)
+            && self.mu_previous.as_ref().is_none_or(|m| m.len() == n)
+    }
+}
+
+/// What a step attempt whose solve converged knows about its error.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum ErrorEstimate {
-    /// The first step of a run is BDF1 alone: without a previous step there is no BDF2
-    /// solution to compare with (solver.md §4: keep Δt₀ for the next step).
+    /// The first step of a run is BDF1 with no earlier solution to predict from: keep
+    /// Δt₀ for the next step.
     FirstStep,
-    /// e = ‖c_BDF2 − c_BDF1‖_M / ‖c_BDF2‖_M in the Γ_h mass norm; not finite when the
-    /// solution blew up.
-    Relative(f64),
+    /// The estimated local error (`timestep`); not finite when the solution blew up.
+    Local(LocalError),
 }
 
 /// A step attempt whose GMRES solve failed even with a fresh factorization: it has no
@@ -143,16 +181,14 @@ impl FlowCoupling {
     }
 }
 
-/// Time spent per phase (seconds), matching the bench rows. Assembly and solve are
-/// summed over the two concurrent systems of a step; `step_s` is wall time.
+/// Time spent per phase (seconds), matching the bench rows; `step_s` is wall time of
+/// the step attempts (the flow's split is in `RunSummary::flow`).
 #[derive(Clone, Copy, Debug, Default, Serialize)]
 pub struct Timers {
     pub assemble_s: f64,
     pub factor_s: f64,
     pub solve_s: f64,
     pub observe_s: f64,
-    /// Cahn–Hilliard step attempts, wall time (the flow's split is in
-    /// `RunSummary::flow`).
     pub step_s: f64,
 }
 
@@ -169,8 +205,8 @@ pub struct LinearStats {
 
 type SourceFn = dyn Fn(&Vector3<f64>, f64) -> f64 + Send + Sync;
 
-/// The discrete problem both systems of a step share: the space and its fixed
-/// matrices, the block layout, and the data (transport velocity, flow coupling, source).
+/// The discrete problem: the space and its fixed matrices, the block layout, and the
+/// data (transport velocity, flow coupling, source).
 struct ChProblem<'a> {
     fe: &'a SurfaceP1,
     params: ChParams,
@@ -190,16 +226,9 @@ struct ChProblem<'a> {
     source: Option<Box<SourceFn>>,
 }
 
-/// The linear system of one scheme (BDF1 or BDF2) with its own workspace and
-/// preconditioner.
-///
-/// Each scheme keeps its own factorization: the two matrices differ in τ_e (τ against
-/// τ/α) on the whole μμ block, and with the flow coupling γ|P∇c*|² that block
-/// dominates, so a factor of one system is a poor preconditioner for the other.
-/// Rejected: one factor shared by both, which at long coupled steps stalls GMRES. See
-/// docs/numerics.md, section “Preconditioning and solves”.
-struct SchemeSystem {
-    block: SparseMatrix,
+/// The linear system of a step with its workspace and preconditioner.
+pub(crate) struct StepSystem {
+    pub(crate) block: SparseMatrix,
     factor: SymmetricFactor,
     factor_ready: bool,
     /// The μμ block entries the factor was made from: a resumed run remakes the same
@@ -208,10 +237,13 @@ struct SchemeSystem {
     factor_s: f64,
     factorizations: u64,
     mobility: SparseMatrix,
-    rhs: Vec<f64>,
-    z: Vec<f64>,
-    c_star: Vec<f64>,
+    pub(crate) rhs: Vec<f64>,
+    /// The guess on entry to a solve, the solution after it ((c, μ) interleaved).
+    pub(crate) z: Vec<f64>,
+    pub(crate) c_star: Vec<f64>,
     c_hist: Vec<f64>,
+    /// τ_e of the assembled step.
+    pub(crate) tau_e: f64,
     load: Vec<f64>,
     work: Vec<f64>,
     gmres: Gmres,
@@ -228,54 +260,6 @@ struct SchemeSystem {
     max_shift: f64,
 }
 
-/// Which of the two systems of a step an operation acts on.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-struct Systems {
-    bdf1: bool,
-    bdf2: bool,
-}
-
-impl Systems {
-    const BDF1: Self = Self {
-        bdf1: true,
-        bdf2: false,
-    };
-    const BOTH: Self = Self {
-        bdf1: true,
-        bdf2: true,
-    };
-
-    /// The systems for which `f(index)` holds (index 0: BDF1, 1: BDF2).
-    fn filter(f: impl Fn(usize) -> bool) -> Self {
-        Self {
-            bdf1: f(0),
-            bdf2: f(1),
-        }
-    }
-
-    fn is_empty(&self) -> bool {
-        !self.bdf1 && !self.bdf2
-    }
-}
-
-/// The Cahn–Hilliard stepper on a fixed P1 trace space.
-pub struct ChModel<'a> {
-    problem: ChProblem<'a>,
-    signs: Vec<i8>,
-    /// The BDF1 system (index 0) and the BDF2 system (index 1).
-    systems: [SchemeSystem; 2],
-    c_guess: Vec<f64>,
-    /// μ^{n−1} (for the extrapolated guess) and the number of accepted steps: μ⁰ = 0
-    /// is not consistent with c⁰, so μ is extrapolated only from the second step on.
-    mu_prev: Vec<f64>,
-    accepted: u64,
-    c1: Vec<f64>,
-    mu1: Vec<f64>,
-    c2: Vec<f64>,
-    mu2: Vec<f64>,
-    step_s: f64,
-}
-
 /// A fill-reducing ordering of the P1 graph, expanded so that c_i precedes μ_i.
 fn node_ordering(p: &Pattern, method: crate::ordering::Ordering) -> Vec<u32> {
     crate::ordering::order(p, method)
@@ -284,16 +268,9 @@ fn node_ordering(p: &Pattern, method: crate::ordering::Ordering) -> Vec<u32> {
         .collect()
 }
 
-/// The outcome reported for a system that is not solved (already converged or unused).
-const SKIPPED: SolveStats = SolveStats {
-    iterations: 0,
-    relative_residual: 0.0,
-    converged: true,
-};
-
-impl SchemeSystem {
-    /// Refactors this system's preconditioner from its own block matrix; `mumu` are the
-    /// positions of the block's μμ entries, kept as the factor's source.
+impl StepSystem {
+    /// Refactors the preconditioner from the block matrix; `mumu` are the positions of
+    /// the block's μμ entries, kept as the factor's source.
     fn refactor(&mut self, signs: &[i8], mumu: &[u32]) {
         let t0 = Instant::now();
         self.factored_mumu.clear();
@@ -332,21 +309,32 @@ impl SchemeSystem {
 impl ChProblem<'_> {
     /// Assembles `system`'s matrix and right-hand side for `scheme` from `state`:
     /// K_m(c*), the block μμ entries τ_e K_m, and rhs = [g; h] interleaved.
-    fn assemble(&self, system: &mut SchemeSystem, scheme: Scheme, tau: f64, state: &ChState) {
+    fn assemble(
+        &self,
+        system: &mut StepSystem,
+        scheme: Scheme,
+        tau: f64,
+        state: &ChState,
+        transport: Transport,
+    ) {
         let t0 = Instant::now();
         let tau_e = system.extrapolate(scheme, tau, state);
-        let gamma = self.coupling.gamma_at(tau);
+        system.tau_e = tau_e;
+        let gamma = match transport {
+            Transport::Explicit if self.velocity.is_some() => self.coupling.gamma_at(tau),
+            _ => 0.0,
+        };
         if gamma > 0.0 {
             self.coupling_weights(system, gamma);
         }
         self.assemble_matrix(system, gamma, tau_e);
-        self.assemble_rhs(system, gamma, tau, tau_e, state);
+        self.assemble_rhs(system, gamma, tau, tau_e, state, transport);
         system.assemble_s += t0.elapsed().as_secs_f64();
     }
 
     /// γ|P∇c*|² per tet, computed once for the passes of [`Self::assemble_matrix`] and
     /// [`Self::assemble_rhs`].
-    fn coupling_weights(&self, system: &mut SchemeSystem, gamma: f64) {
+    fn coupling_weights(&self, system: &mut StepSystem, gamma: f64) {
         let cut = &self.fe.cut;
         let asm = &self.fe.assembler;
         let c_star = &system.c_star;
@@ -357,7 +345,7 @@ impl ChProblem<'_> {
 
     /// K_m(c*) (+ γ M_{|P∇c*|²}) and (f0'(c*), v) in one pass, the block's μμ entries
     /// τ_e K_m, and the coupling's rank-one part (applied in [`Self::solve`]).
-    fn assemble_matrix(&self, system: &mut SchemeSystem, gamma: f64, tau_e: f64) {
+    fn assemble_matrix(&self, system: &mut StepSystem, gamma: f64, tau_e: f64) {
         let cut = &self.fe.cut;
         let asm = &self.fe.assembler;
         let coefficients = ChCoefficients {
@@ -399,15 +387,16 @@ impl ChProblem<'_> {
     }
 
     /// rhs = [g; h] interleaved, with `system.load` holding (f0'(c*), v) on entry:
-    /// g = (f0'(c*), v) − β M_s c*, h = M_s c_hist + τ_e [(c* u, ∇v) + (f, v)] plus the
-    /// explicit half of the flow coupling.
+    /// g = (f0'(c*), v) − β M_s c*, h = M_s c_hist + τ_e (f, v), plus, with explicit
+    /// transport, τ_e (c* u, ∇v) and the explicit half of the flow coupling.
     fn assemble_rhs(
         &self,
-        system: &mut SchemeSystem,
+        system: &mut StepSystem,
         gamma: f64,
         tau: f64,
         tau_e: f64,
         state: &ChState,
+        transport: Transport,
     ) {
         let n = self.fe.n_dofs();
         let cut = &self.fe.cut;
@@ -423,15 +412,18 @@ impl ChProblem<'_> {
         for i in 0..n {
             system.rhs[2 * i + 1] = system.work[i];
         }
-        if self.velocity.is_some() || gamma > 0.0 {
-            // (c* u, ∇v) + γ(|P∇c*|² μⁿ, v): the stale velocity's transport and the
+        let velocity = match transport {
+            Transport::Explicit => self.velocity.as_deref(),
+            Transport::Implicit => None,
+        };
+        if velocity.is_some() || gamma > 0.0 {
+            // (c* u, ∇v) + γ(|P∇c*|² μⁿ, v): the given velocity's transport and the
             // explicit half of the semi-implicit coupling.
-            let u = self.velocity.as_deref();
             let weight = &system.weight;
             asm.assemble_vector(&mut system.load, |t, l| {
                 let d = asm.tet_dofs(t);
                 *l = [0.0; 4];
-                if let Some(u) = u {
+                if let Some(u) = velocity {
                     let flux = |q| u[q] * local::interpolate(cut, &d, q, c_star);
                     local::transport(cut, t, flux, l);
                 }
@@ -464,9 +456,25 @@ impl ChProblem<'_> {
         }
     }
 
+    /// Adds τ_e (c* u, ∇v) to the c rows of the right-hand side: the transport by the
+    /// velocity `u` (at the quadrature points) of a coupled step, for its polish solve.
+    fn add_transport(&self, system: &mut StepSystem, u: &[Vector3<f64>]) {
+        let cut = &self.fe.cut;
+        let asm = &self.fe.assembler;
+        let c_star = &system.c_star;
+        asm.assemble_vector(&mut system.load, |t, l| {
+            let d = asm.tet_dofs(t);
+            let flux = |q| u[q] * local::interpolate(cut, &d, q, c_star);
+            local::transport(cut, t, flux, l);
+        });
+        for i in 0..self.fe.n_dofs() {
+            system.rhs[2 * i + 1] += system.tau_e * system.load[i];
+        }
+    }
+
     /// GMRES on `system` from the guess in `system.z`, preconditioned by its factor, at
     /// most `max_iter` iterations; the solution stays in `system.z`.
-    fn solve(&self, system: &mut SchemeSystem, max_iter: usize) -> SolveStats {
+    fn solve(&self, system: &mut StepSystem, max_iter: usize) -> SolveStats {
         let t0 = Instant::now();
         let (block, factor) = (&system.block, &system.factor);
         let scratch = &mut system.scratch;
@@ -495,9 +503,10 @@ impl ChProblem<'_> {
     }
 
     /// Copies the solution out, restoring ∫c exactly: the exact solution satisfies
-    /// ∫c^{n+1} = Σ_i h_i (row sums of K_m vanish), so the Krylov residual's share of
-    /// that defect is removed with a constant shift (recorded; at tolerance level).
-    fn extract(&self, system: &mut SchemeSystem, c: &mut [f64], mu: &mut [f64]) {
+    /// ∫c^{n+1} = Σ_i h_i (row sums of K_m and of the transport vanish), so the Krylov
+    /// residual's share of that defect is removed with a constant shift (recorded; at
+    /// tolerance level).
+    fn extract(&self, system: &mut StepSystem, c: &mut [f64], mu: &mut [f64]) {
         let n = c.len();
         for i in 0..n {
             c[i] = system.z[2 * i];
@@ -510,6 +519,17 @@ impl ChProblem<'_> {
         system.max_shift = system.max_shift.max(shift.abs());
         system.solves += 1;
     }
+}
+
+/// The Cahn–Hilliard stepper on a fixed P1 trace space.
+pub struct ChModel<'a> {
+    problem: ChProblem<'a>,
+    signs: Vec<i8>,
+    system: StepSystem,
+    /// c^{n+1} and μ^{n+1} of the last attempt.
+    c_new: Vec<f64>,
+    mu_new: Vec<f64>,
+    step_s: f64,
 }
 
 impl<'a> ChModel<'a> {
@@ -535,47 +555,42 @@ impl<'a> ChModel<'a> {
             block.values[m[2] as usize] = ms.values[k];
         }
         let perm = node_ordering(&fe.assembler.pattern, disc.ordering);
-        let new_factor = || {
-            SymmetricFactor::with_precision(
-                bp.symbolic(),
-                Some(&perm),
-                Par::Seq,
-                disc.preconditioner,
-            )
-            .expect("symbolic analysis of the CH block")
-        };
+        let factor = SymmetricFactor::with_precision(
+            bp.symbolic(),
+            Some(&perm),
+            Par::Seq,
+            disc.preconditioner,
+        )
+        .expect("symbolic analysis of the CH block");
         let signs = (0..2 * n)
             .map(|i| if i % 2 == 0 { -1 } else { 1 })
             .collect();
-        let system = || {
-            let factor = new_factor();
-            SchemeSystem {
-                block: block.clone(),
-                mobility: fe.assembler.new_matrix(),
-                rhs: vec![0.0; 2 * n],
-                z: vec![0.0; 2 * n],
-                c_star: vec![0.0; n],
-                c_hist: vec![0.0; n],
-                load: vec![0.0; n],
-                work: vec![0.0; n],
-                gmres: Gmres::new(2 * n, 40),
-                scratch: factor.new_scratch(),
-                factor,
-                factor_ready: false,
-                factored_mumu: Vec::new(),
-                factor_s: 0.0,
-                factorizations: 0,
-                weight: vec![0.0; fe.mesh.n_tets()],
-                rank_one: vec![0.0; n],
-                rank_one_scale: 0.0,
-                assemble_s: 0.0,
-                solve_s: 0.0,
-                iterations: 0,
-                solves: 0,
-                max_shift: 0.0,
-            }
+        let system = StepSystem {
+            block,
+            mobility: fe.assembler.new_matrix(),
+            rhs: vec![0.0; 2 * n],
+            z: vec![0.0; 2 * n],
+            c_star: vec![0.0; n],
+            c_hist: vec![0.0; n],
+            tau_e: 0.0,
+            load: vec![0.0; n],
+            work: vec![0.0; n],
+            gmres: Gmres::new(2 * n, 40),
+            scratch: factor.new_scratch(),
+            factor,
+            factor_ready: false,
+            factored_mumu: Vec::new(),
+            factor_s: 0.0,
+            factorizations: 0,
+            weight: vec![0.0; fe.mesh.n_tets()],
+            rank_one: vec![0.0; n],
+            rank_one_scale: 0.0,
+            assemble_s: 0.0,
+            solve_s: 0.0,
+            iterations: 0,
+            solves: 0,
+            max_shift: 0.0,
         };
-        let systems = [system(), system()];
         Self {
             problem: ChProblem {
                 fe,
@@ -591,14 +606,9 @@ impl<'a> ChModel<'a> {
                 source: None,
             },
             signs,
-            systems,
-            c_guess: vec![0.0; n],
-            mu_prev: vec![0.0; n],
-            accepted: 0,
-            c1: vec![0.0; n],
-            mu1: vec![0.0; n],
-            c2: vec![0.0; n],
-            mu2: vec![0.0; n],
+            system,
+            c_new: vec![0.0; n],
+            mu_new: vec![0.0; n],
             step_s: 0.0,
         }
     }
@@ -609,8 +619,8 @@ impl<'a> ChModel<'a> {
         self
     }
 
-    /// Replaces the transporting velocity (given at the surface quadrature points), e.g.
-    /// after a flow solve; the next step attempt uses it.
+    /// Replaces the transporting velocity of explicit steps (given at the surface
+    /// quadrature points), e.g. after a flow solve.
     pub fn set_velocity(&mut self, u: &[Vector3<f64>]) {
         match &mut self.problem.velocity {
             Some(v) => v.copy_from_slice(u),
@@ -618,8 +628,8 @@ impl<'a> ChModel<'a> {
         }
     }
 
-    /// Makes the flow coupling semi-implicit (module docs, "Flow coupling"; γ = 0
-    /// switches it off). Takes effect from the next attempt.
+    /// Makes the lagged flow coupling semi-implicit (module docs; γ = 0 switches it
+    /// off). Takes effect from the next attempt.
     pub fn set_flow_coupling(&mut self, coupling: FlowCoupling) {
         self.problem.coupling = FlowCoupling {
             gamma: coupling.gamma.max(0.0),
@@ -643,17 +653,22 @@ impl<'a> ChModel<'a> {
     /// Nonzeros of the block matrix and of its factor.
     pub fn sizes(&self) -> (usize, usize) {
         (
-            self.systems[0].block.pattern.nnz(),
-            self.systems[0].factor.factor_nnz(),
+            self.system.block.pattern.nnz(),
+            self.system.factor.factor_nnz(),
         )
+    }
+
+    /// The block's pattern (the coupled system of `model::coupled` embeds it).
+    pub(crate) fn block_pattern(&self) -> &Pattern {
+        &self.system.block.pattern
     }
 
     /// Time per phase so far.
     pub fn timers(&self) -> Timers {
         Timers {
-            assemble_s: self.systems.iter().map(|s| s.assemble_s).sum(),
-            factor_s: self.systems.iter().map(|s| s.factor_s).sum(),
-            solve_s: self.systems.iter().map(|s| s.solve_s).sum(),
+            assemble_s: self.system.assemble_s,
+            factor_s: self.system.factor_s,
+            solve_s: self.system.solve_s,
             observe_s: 0.0,
             step_s: self.step_s,
         }
@@ -661,51 +676,28 @@ impl<'a> ChModel<'a> {
 
     /// Linear-algebra counters so far.
     pub fn linear(&self) -> LinearStats {
+        let s = &self.system;
         LinearStats {
-            solves: self.systems.iter().map(|s| s.solves).sum(),
-            krylov_iterations: self.systems.iter().map(|s| s.iterations).sum(),
-            factorizations: self.systems.iter().map(|s| s.factorizations).sum(),
-            max_conservation_correction: self
-                .systems
-                .iter()
-                .map(|s| s.max_shift)
-                .fold(0.0, f64::max),
+            solves: s.solves,
+            krylov_iterations: s.iterations,
+            factorizations: s.factorizations,
+            max_conservation_correction: s.max_shift,
         }
     }
 
     /// Initial state with c0 and μ0 = 0 at t = 0.
     pub fn initial_state(&self, c0: Vec<f64>) -> ChState {
-        ChState {
-            t: 0.0,
-            mu: vec![0.0; c0.len()],
-            c: c0,
-            previous: None,
-        }
+        ChState::initial(c0)
     }
 
-    /// Refactors the preconditioners of `which` from their own matrices (side by side
-    /// when both).
-    fn refactor(&mut self, which: Systems) {
-        let (signs, mumu) = (&self.signs, &self.problem.mumu);
-        let [s1, s2] = &mut self.systems;
-        match (which.bdf1, which.bdf2) {
-            (true, true) => {
-                rayon::join(|| s1.refactor(signs, mumu), || s2.refactor(signs, mumu));
-            }
-            (true, false) => s1.refactor(signs, mumu),
-            (false, true) => s2.refactor(signs, mumu),
-            (false, false) => {}
-        }
-    }
-
-    /// Refactors the BDF1 system's preconditioner from its last assembled matrix now.
+    /// Refactors the preconditioner from the last assembled matrix now.
     pub fn force_refactor(&mut self) {
-        self.refactor(Systems::BDF1);
+        self.system.refactor(&self.signs, &self.problem.mumu);
     }
 
     /// Times one preconditioner application and one block mat-vec (ms), averaged.
     pub fn time_kernels(&mut self, reps: usize) -> (f64, f64) {
-        let system = &mut self.systems[0];
+        let system = &mut self.system;
         let mut v = system.rhs.clone();
         let t0 = Instant::now();
         for _ in 0..reps {
@@ -720,120 +712,138 @@ impl<'a> ChModel<'a> {
         (solve, t1.elapsed().as_secs_f64() * 1e3 / reps as f64)
     }
 
-    /// Solves the systems in `used` (assembled already, guesses in their `z`), each
-    /// with its own preconditioner. A system that exceeds the iteration cap is
-    /// refactored from its own matrix and solved again.
-    fn solve_systems(&mut self, used: Systems) -> Result<(), SolveFailed> {
-        let stale = Systems::filter(|k| [used.bdf1, used.bdf2][k] && !self.systems[k].factor_ready);
-        self.refactor(stale);
-        let first = self.run_gmres(used, self.problem.disc.krylov_refactor_after);
-        let pending = Systems::filter(|k| !first[k].converged);
-        if pending.is_empty() {
+    /// The scheme of a step of `tau` from `state`: BDF1 for the first, BDF2 after.
+    pub fn scheme(state: &ChState, tau: f64) -> Scheme {
+        match &state.previous {
+            Some((_, tau_prev)) => Scheme::Bdf2 { r: tau / tau_prev },
+            None => Scheme::Bdf1,
+        }
+    }
+
+    /// Assembles the step of `tau` from `state` (matrix, right-hand side and the initial
+    /// guess: c and μ linearly extrapolated, μ only once μ^{n−1} is a solution).
+    pub fn prepare(&mut self, state: &ChState, tau: f64, transport: Transport) {
+        let t0 = Instant::now();
+        let scheme = Self::scheme(state, tau);
+        self.problem
+            .assemble(&mut self.system, scheme, tau, state, transport);
+        let n = self.n_dofs();
+        let r = match &state.previous {
+            Some((_, tau_prev)) => tau / tau_prev,
+            None => 0.0,
+        };
+        let z = &mut self.system.z;
+        for i in 0..n {
+            // c*: cⁿ for the first step, the linear extrapolation after.
+            z[2 * i] = self.system.c_star[i];
+            z[2 * i + 1] = match &state.mu_previous {
+                Some(m) => (1.0 + r) * state.mu[i] - r * m[i],
+                None => state.mu[i],
+            };
+        }
+        self.step_s += t0.elapsed().as_secs_f64();
+    }
+
+    /// Solves the prepared system alone (explicit transport). A solve that exceeds the
+    /// iteration cap is refactored from its own matrix and solved again.
+    pub fn solve_prepared(&mut self) -> Result<(), SolveFailed> {
+        let t0 = Instant::now();
+        let result = self.solve_inner();
+        self.step_s += t0.elapsed().as_secs_f64();
+        result
+    }
+
+    /// Solves the step prepared with implicit transport again with the transport by the
+    /// coupled solve's velocity `u` (at the quadrature points) on the right-hand side,
+    /// from the coupled solution in the system's `z`, to the Cahn–Hilliard tolerance
+    /// (`model::coupled`: the coupled solve itself stops at the flow's tolerance).
+    pub fn polish(&mut self, u: &[Vector3<f64>]) -> Result<(), SolveFailed> {
+        let t0 = Instant::now();
+        let t_asm = Instant::now();
+        self.problem.add_transport(&mut self.system, u);
+        self.system.assemble_s += t_asm.elapsed().as_secs_f64();
+        let result = self.solve_inner();
+        self.step_s += t0.elapsed().as_secs_f64();
+        result
+    }
+
+    fn solve_inner(&mut self) -> Result<(), SolveFailed> {
+        if !self.system.factor_ready {
+            self.force_refactor();
+        }
+        let cap = self.problem.disc.krylov_refactor_after;
+        if self.problem.solve(&mut self.system, cap).converged {
             return Ok(());
         }
-        self.refactor(pending);
-        let second = self.run_gmres(pending, 400);
-        if second.iter().all(|r| r.converged) {
+        self.force_refactor();
+        if self.problem.solve(&mut self.system, 400).converged {
             Ok(())
         } else {
-            tracing::debug!(?second, "CH GMRES failed with a fresh factorization");
+            tracing::debug!("CH GMRES failed with a fresh factorization");
             Err(SolveFailed)
         }
     }
 
-    /// GMRES on the systems in `which` (side by side when both), at most `max_iter`
-    /// iterations each; a system left out reports converged.
-    fn run_gmres(&mut self, which: Systems, max_iter: usize) -> [SolveStats; 2] {
-        let problem = &self.problem;
-        let [s1, s2] = &mut self.systems;
-        let (r1, r2) = match (which.bdf1, which.bdf2) {
-            (true, true) => rayon::join(
-                || problem.solve(s1, max_iter),
-                || problem.solve(s2, max_iter),
-            ),
-            (true, false) => (problem.solve(s1, max_iter), SKIPPED),
-            (false, true) => (SKIPPED, problem.solve(s2, max_iter)),
-            (false, false) => (SKIPPED, SKIPPED),
-        };
-        [r1, r2]
+    /// The prepared system for the coupled solver, which solves it together with the
+    /// flow and leaves (c, μ) in its `z`, and the positions of the block's μμ entries.
+    pub(crate) fn prepared_parts(&mut self) -> (&mut StepSystem, &[u32]) {
+        (&mut self.system, &self.problem.mumu)
     }
 
-    /// The initial guesses of both systems: c and μ linearly extrapolated (O(τ²) away
-    /// instead of O(τ)); μ only from the second accepted step on.
-    fn set_guesses(&mut self, state: &ChState, tau: f64) {
-        let n = self.n_dofs();
-        let r = match &state.previous {
-            Some((c_prev, tau_prev)) => {
-                let r = tau / tau_prev;
-                for i in 0..n {
-                    self.c_guess[i] = (1.0 + r) * state.c[i] - r * c_prev[i];
-                }
-                r
-            }
-            None => {
-                self.c_guess.copy_from_slice(&state.c);
-                0.0
-            }
-        };
-        let r_mu = if self.accepted >= 2 { r } else { 0.0 };
-        for system in &mut self.systems {
-            for i in 0..n {
-                system.z[2 * i] = self.c_guess[i];
-                system.z[2 * i + 1] = (1.0 + r_mu) * state.mu[i] - r_mu * self.mu_prev[i];
-            }
+    /// The block matrix as it stands.
+    pub(crate) fn block(&self) -> &SparseMatrix {
+        &self.system.block
+    }
+
+    /// Positions of the block's μμ entries.
+    pub(crate) fn mumu_positions(&self) -> &[u32] {
+        &self.problem.mumu
+    }
+
+    /// Sets the block's μμ entries (a factorization's input being remade).
+    pub(crate) fn set_mumu(&mut self, values: &[f64]) {
+        for (&i, &v) in self.problem.mumu.iter().zip(values) {
+            self.system.block.values[i as usize] = v;
         }
     }
 
-    /// One step attempt of size `tau` from `state`: the BDF1 solution into (c1, μ1) and,
-    /// once a previous step exists, the BDF2 solution into (c2, μ2), side by side.
-    pub fn attempt(&mut self, state: &ChState, tau: f64) -> Result<ErrorEstimate, SolveFailed> {
-        let t0 = Instant::now();
-        self.set_guesses(state, tau);
-        let used = match &state.previous {
-            Some((_, tau_prev)) => {
-                let r = tau / tau_prev;
-                let problem = &self.problem;
-                let [s1, s2] = &mut self.systems;
-                rayon::join(
-                    || problem.assemble(s1, Scheme::Bdf1, tau, state),
-                    || problem.assemble(s2, Scheme::Bdf2 { r }, tau, state),
-                );
-                Systems::BOTH
-            }
-            None => {
-                self.problem
-                    .assemble(&mut self.systems[0], Scheme::Bdf1, tau, state);
-                Systems::BDF1
-            }
+    /// Takes the solution of the prepared step out of the system (∫c restored) and
+    /// estimates its error (`timestep::Predictor`).
+    pub fn finish(&mut self, state: &ChState, tau: f64) -> ErrorEstimate {
+        let (problem, system) = (&self.problem, &mut self.system);
+        problem.extract(system, &mut self.c_new, &mut self.mu_new);
+        let Some((c_prev, tau1)) = &state.previous else {
+            return ErrorEstimate::FirstStep;
         };
-        let estimate = self.solve_systems(used).map(|()| {
-            let (problem, [s1, s2]) = (&self.problem, &mut self.systems);
-            problem.extract(s1, &mut self.c1, &mut self.mu1);
-            if used.bdf2 {
-                problem.extract(s2, &mut self.c2, &mut self.mu2);
-                ErrorEstimate::Relative(self.estimate_error())
-            } else {
-                self.c2.copy_from_slice(&self.c1);
-                self.mu2.copy_from_slice(&self.mu1);
-                ErrorEstimate::FirstStep
-            }
-        });
-        self.step_s += t0.elapsed().as_secs_f64();
-        estimate
-    }
-
-    /// e = ‖c_BDF2 − c_BDF1‖_M / ‖c_BDF2‖_M in the Γ_h mass norm.
-    fn estimate_error(&mut self) -> f64 {
-        let work = &mut self.systems[0].work;
+        let predictor = Predictor::new(tau, *tau1, state.previous2.as_ref().map(|p| p.1));
+        let [w0, w1, w2] = predictor.weights;
+        let older = state.previous2.as_ref().map(|p| &p.0);
+        let work = &mut system.work;
         for i in 0..work.len() {
-            work[i] = self.c2[i] - self.c1[i];
+            let mut pred = w0 * state.c[i] + w1 * c_prev[i];
+            if let Some(o) = older {
+                pred += w2 * o[i];
+            }
+            work[i] = self.c_new[i] - pred;
         }
-        let fe = self.problem.fe;
-        fe.l2_norm(work) / fe.l2_norm(&self.c2).max(f64::MIN_POSITIVE)
+        let fe = problem.fe;
+        let relative =
+            predictor.scale * fe.l2_norm(work) / fe.l2_norm(&self.c_new).max(f64::MIN_POSITIVE);
+        ErrorEstimate::Local(LocalError {
+            relative,
+            order: predictor.order,
+        })
     }
 
-    /// Solves one step with a fixed scheme and size (no adaptivity): used by the
-    /// convergence studies in time.
+    /// One step attempt of size `tau` from `state` with explicit transport.
+    pub fn attempt(&mut self, state: &ChState, tau: f64) -> Result<ErrorEstimate, SolveFailed> {
+        self.prepare(state, tau, Transport::Explicit);
+        self.solve_prepared()?;
+        Ok(self.finish(state, tau))
+    }
+
+    /// Solves one step with a fixed scheme and size (no adaptivity, explicit transport):
+    /// used by the convergence studies in time.
     ///
     /// # Panics
     /// If GMRES does not converge even with a fresh factorization.
@@ -842,81 +852,48 @@ impl<'a> ChModel<'a> {
             (Scheme::Bdf2 { .. }, Some((_, tau_prev))) => Scheme::Bdf2 { r: tau / tau_prev },
             _ => Scheme::Bdf1,
         };
-        let n = self.n_dofs();
-        let system = &mut self.systems[0];
-        for i in 0..n {
-            system.z[2 * i] = state.c[i];
-            system.z[2 * i + 1] = state.mu[i];
-        }
         self.problem
-            .assemble(&mut self.systems[0], scheme, tau, state);
-        if let Err(e) = self.solve_systems(Systems::BDF1) {
+            .assemble(&mut self.system, scheme, tau, state, Transport::Explicit);
+        let n = self.n_dofs();
+        for i in 0..n {
+            self.system.z[2 * i] = state.c[i];
+            self.system.z[2 * i + 1] = state.mu[i];
+        }
+        if let Err(e) = self.solve_inner() {
             panic!("{e}");
         }
-        let mut c = std::mem::take(&mut self.c1);
-        let mut mu = std::mem::take(&mut self.mu1);
-        self.problem.extract(&mut self.systems[0], &mut c, &mut mu);
-        let old = std::mem::replace(&mut state.c, c);
-        self.c1 = state
-            .previous
-            .take()
-            .map(|(p, _)| p)
-            .unwrap_or_else(|| vec![0.0; n]);
-        state.previous = Some((old, tau));
-        self.mu1 = std::mem::replace(&mut state.mu, mu);
-        state.t += tau;
+        self.problem
+            .extract(&mut self.system, &mut self.c_new, &mut self.mu_new);
+        self.accept(state, tau);
     }
 
-    /// Accepts the last attempt: the BDF2 solution (c2, μ2) becomes the new state.
+    /// Accepts the last attempt: its solution becomes the new state.
     pub fn accept(&mut self, state: &mut ChState, tau: f64) {
-        let c_new = std::mem::take(&mut self.c2);
-        let old = std::mem::replace(&mut state.c, c_new);
-        self.c2 = state
-            .previous
-            .take()
-            .map(|(p, _)| p)
-            .unwrap_or_else(|| vec![0.0; old.len()]);
-        state.previous = Some((old, tau));
-        self.mu_prev.copy_from_slice(&state.mu);
-        self.accepted += 1;
-        std::mem::swap(&mut state.mu, &mut self.mu2);
+        let had_previous = state.previous.is_some();
+        let c_old = std::mem::replace(&mut state.c, std::mem::take(&mut self.c_new));
+        let mu_old = std::mem::replace(&mut state.mu, std::mem::take(&mut self.mu_new));
+        // Recycle the buffers that fall out of the history.
+        let recycled = state.previous2.take().map(|(v, _)| v);
+        state.previous2 = state.previous.take();
+        state.previous = Some((c_old, tau));
+        let mu_recycled = state.mu_previous.take();
+        state.mu_previous = had_previous.then_some(mu_old);
+        let n = state.c.len();
+        self.c_new = recycled.unwrap_or_else(|| vec![0.0; n]);
+        self.mu_new = mu_recycled.unwrap_or_else(|| vec![0.0; n]);
         state.t += tau;
     }
 
     /// c at the end of the last attempt (what [`Self::accept`] makes the state's c).
     pub fn attempted_c(&self) -> &[f64] {
-        &self.c2
-    }
-
-    /// What [`Self::accept`] changes in the model besides the state: enough to take an
-    /// accepted step back ([`Self::take_back`]).
-    pub fn before_accept(&self) -> AcceptedStep {
-        AcceptedStep {
-            mu_prev: self.mu_prev.clone(),
-        }
-    }
-
-    /// Takes back the step accepted after `before` was recorded; the caller restores
-    /// the state it cloned then. Used when the flow solve after a step fails, so the step
-    /// is redone shorter like a failed Cahn–Hilliard solve.
-    pub fn take_back(&mut self, before: AcceptedStep) {
-        self.mu_prev = before.mu_prev;
-        self.accepted -= 1;
+        &self.c_new
     }
 }
 
-/// What [`ChModel`] carries from step to step besides the state: μ^{n−1}, the step
-/// count and, per scheme, the matrix its preconditioner was factored from.
+/// What [`ChModel`] carries from step to step besides the state: the matrix its
+/// preconditioner was factored from and the counters.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct ChModelCheckpoint {
-    mu_prev: Vec<f64>,
-    accepted: u64,
-    systems: [SystemCheckpoint; 2],
-}
-
-/// One scheme's preconditioner source (None: not factored yet) and counters.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-struct SystemCheckpoint {
     factored_mumu: Option<Vec<f64>>,
     factorizations: u64,
     iterations: u64,
@@ -927,143 +904,55 @@ struct SystemCheckpoint {
 impl ChModel<'_> {
     /// The model's part of a checkpoint ([`Self::restore`] takes it back).
     pub fn checkpoint(&self) -> ChModelCheckpoint {
+        let s = &self.system;
         ChModelCheckpoint {
-            mu_prev: self.mu_prev.clone(),
-            accepted: self.accepted,
-            systems: self.systems.each_ref().map(|s| SystemCheckpoint {
-                factored_mumu: s.factor_ready.then(|| s.factored_mumu.clone()),
-                factorizations: s.factorizations,
-                iterations: s.iterations,
-                solves: s.solves,
-                max_shift: s.max_shift,
-            }),
+            factored_mumu: s.factor_ready.then(|| s.factored_mumu.clone()),
+            factorizations: s.factorizations,
+            iterations: s.iterations,
+            solves: s.solves,
+            max_shift: s.max_shift,
         }
     }
 
-    /// Continues from `cp`: each preconditioner is factored again from the same matrix
+    /// Continues from `cp`: the preconditioner is factored again from the same matrix
     /// (the same factor bit for bit), so the next GMRES solves repeat the original ones.
     /// Rejected: a fresh factor of the next step's matrix, which changes the iterates at
     /// the Krylov tolerance and the step sizes after them.
     pub fn restore(&mut self, cp: ChModelCheckpoint) -> Result<(), String> {
-        let n = self.n_dofs();
         let entries = self.problem.mumu.len();
-        if cp.mu_prev.len() != n {
-            return Err(format!(
-                "the checkpoint has {} values of μ, this mesh {n} nodes",
-                cp.mu_prev.len()
-            ));
-        }
-        for (k, sc) in cp.systems.into_iter().enumerate() {
-            if let Some(values) = &sc.factored_mumu {
-                if values.len() != entries {
-                    return Err(format!(
-                        "the checkpoint's preconditioner has {} entries, this mesh {entries}",
-                        values.len()
-                    ));
-                }
-                let system = &mut self.systems[k];
-                for (&i, &v) in self.problem.mumu.iter().zip(values) {
-                    system.block.values[i as usize] = v;
-                }
-                system.refactor(&self.signs, &self.problem.mumu);
+        if let Some(values) = &cp.factored_mumu {
+            if values.len() != entries {
+                return Err(format!(
+                    "the checkpoint's preconditioner has {} entries, this mesh {entries}",
+                    values.len()
+                ));
             }
-            let system = &mut self.systems[k];
-            system.factorizations = sc.factorizations;
-            system.iterations = sc.iterations;
-            system.solves = sc.solves;
-            system.max_shift = sc.max_shift;
+            for (&i, &v) in self.problem.mumu.iter().zip(values) {
+                self.system.block.values[i as usize] = v;
+            }
+            self.system.refactor(&self.signs, &self.problem.mumu);
         }
-        self.mu_prev = cp.mu_prev;
-        self.accepted = cp.accepted;
+        let s = &mut self.system;
+        s.factorizations = cp.factorizations;
+        s.iterations = cp.iterations;
+        s.solves = cp.solves;
+        s.max_shift = cp.max_shift;
         Ok(())
     }
-}
-
-/// The model's part of an accepted step, kept to take the step back.
-#[derive(Clone, Debug)]
-pub struct AcceptedStep {
-    mu_prev: Vec<f64>,
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::{Derived, RunConfig};
+    use crate::config::RunConfig;
     use crate::levelset::Sphere;
-    use crate::model::flow::{Flow, FlowParams};
 
-    /// GMRES iterations from a zero guess for each system's assembled matrix with the
-    /// factors the systems hold now.
-    fn iterations_from_zero(model: &mut ChModel) -> [usize; 2] {
-        let problem = &model.problem;
-        model.systems.each_mut().map(|system| {
-            system.z.iter_mut().for_each(|z| *z = 0.0);
-            let stats = problem.solve(system, 400);
-            assert!(stats.converged, "{stats:?}");
-            stats.iterations
-        })
-    }
-
-    /// Why each scheme keeps its own factorization (`SchemeSystem`). With the flow
-    /// coupling at long steps the μμ block τ_e(K_m + γM_{|P∇c*|²}) dominates, and the
-    /// BDF1 and BDF2 matrices differ there in τ_e and in c* (cⁿ against the
-    /// extrapolation) wherever the interface moved. A fresh factor of the system's own
-    /// matrix leaves only the rank-one part of the coupling to GMRES; the other scheme's
-    /// factor needs several times more iterations (docs/numerics.md, section
-    /// “Preconditioning and solves”).
+    /// The first attempt of a run has no estimate; the second a first-order one, later
+    /// ones BDF2's own (third order).
     #[test]
-    fn each_scheme_converges_in_a_few_iterations_with_its_own_factor() {
-        let config = RunConfig::default();
-        let scaled = config.scaled();
-        let fe = SurfaceP1::new(4, Sphere::unit());
-        let params = ChParams {
-            eps: scaled.eps,
-            diffusivity: scaled.diffusivity,
-        };
-        let disc = config.discretization;
-        let coupling = Flow::new(
-            &fe,
-            FlowParams::from_scaled(&scaled, false),
-            &disc,
-            scaled.eps,
-        )
-        .coupling();
-        assert!(coupling.gamma > 0.0);
-        let mut model = ChModel::new(&fe, params, disc);
-        model.set_flow_coupling(FlowCoupling {
-            gamma: coupling.gamma,
-            full_step: 1e-9,
-        });
-        let c0 = crate::ic::rafts(&fe, 6, 0.29, scaled.eps).unwrap();
-        let mut state = model.initial_state(c0);
-        let tau = 4.0;
-        let converges = |estimate: Result<ErrorEstimate, SolveFailed>| match estimate {
-            Ok(ErrorEstimate::FirstStep) => true,
-            Ok(ErrorEstimate::Relative(e)) => e.is_finite(),
-            Err(SolveFailed) => false,
-        };
-        for _ in 0..3 {
-            assert!(converges(model.attempt(&state, tau)));
-            model.accept(&mut state, tau);
-        }
-        assert!(converges(model.attempt(&state, tau)));
-        model.refactor(Systems::BOTH);
-        let own = iterations_from_zero(&mut model);
-        let [s1, s2] = &mut model.systems;
-        std::mem::swap(&mut s1.factor, &mut s2.factor);
-        let crossed = iterations_from_zero(&mut model);
-        assert!(own.iter().all(|&i| i <= 4), "own factors: {own:?}");
-        assert!(
-            crossed.iter().all(|&i| i >= 3 * own.iter().max().unwrap()),
-            "own {own:?}, crossed {crossed:?}"
-        );
-    }
-
-    /// The first attempt of a run has no BDF2 partner; later ones carry an estimate.
-    #[test]
-    fn the_first_attempt_reports_no_estimate_and_later_ones_a_relative_error() {
+    fn the_first_attempt_reports_no_estimate_and_later_ones_a_local_error() {
         let fe = SurfaceP1::new(2, Sphere::unit());
-        let scaled = RunConfig::default().scaled();
+        let scaled = crate::config::Derived::scaled(&RunConfig::default());
         let params = ChParams {
             eps: scaled.eps,
             diffusivity: scaled.diffusivity,
@@ -1073,9 +962,18 @@ mod tests {
         let mut state = model.initial_state(c0);
         assert_eq!(model.attempt(&state, 1e-4), Ok(ErrorEstimate::FirstStep));
         model.accept(&mut state, 1e-4);
-        match model.attempt(&state, 1e-4) {
-            Ok(ErrorEstimate::Relative(e)) => assert!(e.is_finite() && e > 0.0, "{e}"),
-            other => panic!("{other:?}"),
+        assert!(state.mu_previous.is_none(), "μ⁰ is not a solution");
+        for order in [2, 3, 3] {
+            match model.attempt(&state, 1e-4) {
+                Ok(ErrorEstimate::Local(e)) => {
+                    assert!(e.relative.is_finite() && e.relative > 0.0, "{e:?}");
+                    assert_eq!(e.order, order);
+                }
+                other => panic!("{other:?}"),
+            }
+            model.accept(&mut state, 1e-4);
         }
+        assert!(state.previous2.is_some() && state.mu_previous.is_some());
+        assert!(state.fits(fe.n_dofs()));
     }
 }

@@ -20,41 +20,30 @@
 //! from the previous velocity (keeps the system symmetric; at ρ' ≈ 1e-8 the Oseen
 //! linearization would change nothing measurable).
 //!
-//! Lagging (solver.md §7): the flow is quasi-static, so u is a function of c alone and
-//! changes only as fast as c does, and a stale u changes c only through transport. It
-//! is re-solved after an accepted step when ‖c − c_flow‖_M/‖c‖_M exceeds
-//! `flow_update_tol`, when the estimated transport error of the stale velocity,
+//! Coupling (docs/numerics.md, sections “Flow coupling” and “Lagging the flow”): a
+//! step either solves the flow with the Cahn–Hilliard step (`model::coupled`: the
+//! transport with the new velocity, unconditionally energy-stable), or moves c with the
+//! velocity of the last such step (explicit transport, cheaper: no flow solve). The
+//! quasi-static u is a function of c and changes only as fast as c does, and a stale u
+//! changes c only through transport, so a step solves the flow when ‖c − c_flow‖_M/‖c‖_M
+//! exceeds `flow_update_tol`, when the estimated transport error of the stale velocity,
 //! r T²/2 with r = max|Δu|/Δt of the last two solves and T the time since the last one,
-//! exceeds `flow_displacement_tol`·ε̂ (either 0: every step), or after every step of at
-//! least `flow_lag_step_limit`·τ_B ([`coupling_time`]). In the spinodal and coarsening
-//! phases c changes fast by diffusion while the flow moves it by far less than ε̂ per
-//! step, and the displacement bound decides; near equilibrium the steps grow past τ_B
-//! and the flow is solved every step, because a velocity held over steps of the order
-//! of τ_B oscillates. Holding it over many short steps is harmless. Rejected: a bound on
-//! the velocity's age instead of its displacement, which re-solves far more often for
-//! the same results. See docs/numerics.md, section “Lagging the flow”.
-//!
-//! Solving every step does not make the coupling implicit: the step still moves c with
-//! the velocity of the c before it, which amplifies the velocity at steps well beyond
-//! τ_B. The semi-implicit term of `model::ch` ("Flow coupling", `flow_stabilization`)
-//! removes that bound for steps that re-solve the flow; it does not make holding the
-//! velocity over long steps safe (its explicit part is the held velocity), which is why
-//! the step-length rule stays. See docs/numerics.md, section “Flow coupling
-//! stabilization”.
-//!
-//! Each re-solve is GMRES from the better of the previous solution and its linear
-//! extrapolation in time, preconditioned by the latest factorization, renewed before
-//! the next solve once the iterations it has cost beyond a fresh factor's pay for a
-//! factorization, or after a solve of more than `stokes_refactor_after` iterations
-//! ([`StokesSystem::solve_iterative`]).
+//! exceeds `flow_displacement_tol`·ε̂ (either 0: every step), when the step is at least
+//! `flow_lag_step_limit`·τ_B ([`coupling_time`]), and always at the first step. In the
+//! spinodal and coarsening phases c changes fast by diffusion while the flow moves it by
+//! far less than ε̂ per step, and the displacement bound decides; once the steps reach
+//! ½ τ_B every step is coupled, because the explicit transport is stable only for steps
+//! of a few τ_B. Rejected: a bound on the velocity's age instead of its displacement,
+//! which re-solves far more often for the same results.
 
-use super::ch::FlowCoupling;
+use super::ch::{ChModel, FlowCoupling};
 use super::constitutive::f0_prime;
-use super::stokes::{StokesCheckpoint, StokesConstants, StokesCounters, StokesSystem};
+use super::coupled::{CoupledCheckpoint, CoupledCounters, CoupledSystem};
+use super::stokes::{StokesConstants, StokesCounters, StokesSystem};
 use crate::assembly::{local, p2::evaluate_vector};
 use crate::cut::tangential_projector;
 use crate::discretization::{Discretization, SurfaceP1};
-use crate::linalg::{SolveStats, SymmetricFactor, deterministic_sum};
+use crate::linalg::{Precision, SolveStats, SymmetricFactor, deterministic_sum};
 use crate::space::DofMap;
 use crate::units::Scaled;
 use nalgebra::Vector3;
@@ -153,24 +142,34 @@ struct PointDiagnostics {
     change: f64,
 }
 
-/// The flow solver of a run: the Stokes system, the velocity at the Cahn–Hilliard
-/// quadrature points and the lagging policy.
+/// The flow solver of a run: the Stokes system, the coupled system of the steps that
+/// solve the flow, the velocity in use and the lagging policy.
 pub struct Flow<'a> {
     fe: &'a SurfaceP1,
     stokes: StokesSystem<'a>,
+    /// Made at the first coupled step.
+    coupled: Option<CoupledSystem>,
+    precision: Precision,
     pub params: FlowParams,
     update_tol: f64,
     /// Displacement bound in units of R (`flow_displacement_tol`·ε̂).
     displacement: f64,
-    /// Steps at least this long re-solve the flow every step (`flow_lag_step_limit`·τ_B,
+    /// Steps at least this long solve the flow with the step (`flow_lag_step_limit`·τ_B,
     /// see `coupling_time`).
     step_limit: f64,
     rtol: f64,
+    krylov_rtol: f64,
     refactor_after: usize,
-    /// The semi-implicit coupling term of the Cahn–Hilliard step ([`Self::coupling`]).
+    /// The semi-implicit coupling term of the lagged Cahn–Hilliard steps ([`Self::coupling`]).
     coupling: FlowCoupling,
     /// Tet of every surface quadrature point.
     quad_tet: Vec<u32>,
+    /// The flow in use (Stokes FE unknowns and multipliers, unscaled) and the one before
+    /// it, for the extrapolated guess of the next coupled step.
+    solution: Vec<f64>,
+    solution_prev: Vec<f64>,
+    /// The last coupled attempt's flow, committed when its step is accepted.
+    candidate: Vec<f64>,
     /// c and t at the last solve.
     c_flow: Vec<f64>,
     t_flow: f64,
@@ -182,6 +181,8 @@ pub struct Flow<'a> {
     /// u and (∇_Γ u)u at the surface quadrature points.
     u_quad: Vec<Vector3<f64>>,
     convection_quad: Vec<Vector3<f64>>,
+    /// The candidate velocity at the quadrature points ([`Self::candidate_at_quadrature`]).
+    work_quad: Vec<Vector3<f64>>,
     /// Per-quadrature-point coefficients of the next assembly.
     nu_q: Vec<f64>,
     mass_q: Vec<f64>,
@@ -192,38 +193,27 @@ pub struct Flow<'a> {
     eps2: f64,
     mu_c: Vec<f64>,
     pub diagnostics: FlowDiagnostics,
-    /// What the Stokes factorization in use was assembled from: enough to remake the
-    /// same factorization on resume (a checkpoint of the factor itself would be ~100×
-    /// larger at level 5).
-    factored: Option<FactorInput>,
 }
 
-/// The data a Stokes matrix is assembled from: the phase field, the time since the
-/// previous solve (the mass term ρ/Δt with inertia) and whether inertia was on.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-struct FactorInput {
-    c: Vec<f64>,
-    dt: f64,
-    inertia: bool,
-}
-
-/// The flow's state between solves ([`Flow::checkpoint`]): the Stokes iterate and its
-/// factor's bookkeeping, the lagging policy's memory and what remakes the factor.
+/// The flow's state between steps ([`Flow::checkpoint`]): the flow in use, the lagging
+/// policy's memory and the coupled system's factor input and bookkeeping.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct FlowCheckpoint {
-    stokes: StokesCheckpoint,
-    factored: Option<FactorInput>,
+    solution: Vec<f64>,
+    solution_prev: Vec<f64>,
     c_flow: Vec<f64>,
     t_flow: f64,
     lag_prev: f64,
     velocity_rate: f64,
     solved: bool,
     relative_residual: f64,
+    stokes: StokesCounters,
+    coupled: Option<CoupledCheckpoint>,
 }
 
 impl<'a> Flow<'a> {
-    /// Sets up the Taylor–Hood system (patterns, symbolic factorization) on `fe`'s mesh.
-    /// `eps` is ε̂, the unit of the displacement bound.
+    /// Sets up the Taylor–Hood system (patterns, forms) on `fe`'s mesh. `eps` is ε̂, the
+    /// unit of the displacement bound.
     pub fn new(fe: &'a SurfaceP1, params: FlowParams, disc: &Discretization, eps: f64) -> Self {
         let constants = StokesConstants {
             c_tau: disc.stokes_c_tau,
@@ -246,14 +236,18 @@ impl<'a> Flow<'a> {
                 quad_tet[q] = t as u32;
             }
         }
+        let n_flow = stokes.space.n_dofs() + 4;
         Self {
             fe,
             stokes,
+            coupled: None,
+            precision: disc.preconditioner,
             params,
             update_tol: disc.flow_update_tol,
             step_limit,
             displacement: disc.flow_displacement_tol * eps,
             rtol: disc.stokes_rtol,
+            krylov_rtol: disc.krylov_rtol,
             refactor_after: disc.stokes_refactor_after,
             coupling: FlowCoupling {
                 gamma: disc.flow_stabilization * params.korteweg
@@ -261,6 +255,9 @@ impl<'a> Flow<'a> {
                 full_step: FULL_COUPLING * coupling_time(&params, fe.h(), eps),
             },
             quad_tet,
+            solution: vec![0.0; n_flow],
+            solution_prev: vec![0.0; n_flow],
+            candidate: vec![0.0; n_flow],
             c_flow: vec![0.0; fe.n_dofs()],
             t_flow: 0.0,
             lag_prev: 0.0,
@@ -268,6 +265,7 @@ impl<'a> Flow<'a> {
             solved: false,
             u_quad: vec![Vector3::zeros(); nq],
             convection_quad: vec![Vector3::zeros(); nq],
+            work_quad: vec![Vector3::zeros(); nq],
             nu_q: vec![0.0; nq],
             mass_q: vec![0.0; nq],
             force_q: vec![Vector3::zeros(); nq],
@@ -276,42 +274,62 @@ impl<'a> Flow<'a> {
             eps2: eps * eps,
             mu_c: vec![0.0; fe.n_dofs()],
             diagnostics: FlowDiagnostics::default(),
-            factored: None,
         }
     }
 
     /// The state a resumed run needs to continue bitwise as if never stopped.
     pub fn checkpoint(&self) -> FlowCheckpoint {
         FlowCheckpoint {
-            stokes: self.stokes.checkpoint(),
-            factored: self.factored.clone(),
+            solution: self.solution.clone(),
+            solution_prev: self.solution_prev.clone(),
             c_flow: self.c_flow.clone(),
             t_flow: self.t_flow,
             lag_prev: self.lag_prev,
             velocity_rate: self.velocity_rate,
             solved: self.solved,
             relative_residual: self.diagnostics.relative_residual,
+            stokes: self.stokes.counters,
+            coupled: self.coupled.as_ref().map(CoupledSystem::checkpoint),
         }
     }
 
-    /// Continues from `cp`: remakes the factorization from the data it was assembled
-    /// from (the same matrix, so the same factor bit for bit), then the iterate and the
-    /// velocity at the quadrature points from the stored solution.
-    pub fn restore(&mut self, cp: FlowCheckpoint) -> Result<(), String> {
+    /// Continues from `cp`: remakes the coupled factorization from the data it was
+    /// assembled from (the same matrix, so the same factor bit for bit; `model` lends
+    /// its block for it), then the velocity at the quadrature points from the stored
+    /// flow.
+    pub fn restore(&mut self, cp: FlowCheckpoint, model: &mut ChModel) -> Result<(), String> {
         let n = self.fe.n_dofs();
-        let factored_len = cp.factored.as_ref().map_or(n, |f| f.c.len());
-        if cp.c_flow.len() != n || factored_len != n {
+        if cp.c_flow.len() != n || cp.solution.len() != self.solution.len() {
             return Err(format!(
-                "the flow checkpoint has {} and {factored_len} phase-field values, this mesh {n}",
-                cp.c_flow.len()
+                "the flow checkpoint has {} phase-field and {} flow values, this mesh {n} and {}",
+                cp.c_flow.len(),
+                cp.solution.len(),
+                self.solution.len()
             ));
         }
-        if let Some(f) = &cp.factored {
-            self.assemble(&f.c, f.dt, f.inertia);
-            self.stokes.refactor();
+        if let Some(coupled) = &cp.coupled {
+            self.coupled_system(model);
+            if let Some(input) = coupled.factored() {
+                if input.c_star.len() != n || input.mumu.len() != model.mumu_positions().len() {
+                    return Err("the coupled factorization's input does not fit this mesh".into());
+                }
+                self.assemble(&input.c_star, input.inertia_dt, false);
+                model.set_mumu(&input.mumu);
+                let (fe, quad_tet, korteweg) = (self.fe, &self.quad_tet, self.params.korteweg);
+                let c_star = &input.c_star;
+                let c_q = |q: usize| {
+                    let d = fe.assembler.tet_dofs(quad_tet[q] as usize);
+                    local::interpolate(&fe.cut, &d, q, c_star)
+                };
+                let system = self.coupled.as_mut().expect("made above");
+                system.refactor_from(model.block(), &self.stokes, &c_q, input.clone(), korteweg);
+            }
+            let system = self.coupled.as_mut().expect("made above");
+            system.restore_bookkeeping(coupled);
         }
-        self.stokes.restore(cp.stokes)?;
-        self.factored = cp.factored;
+        self.stokes.counters = cp.stokes;
+        self.solution = cp.solution;
+        self.solution_prev = cp.solution_prev;
         self.c_flow = cp.c_flow;
         self.t_flow = cp.t_flow;
         self.lag_prev = cp.lag_prev;
@@ -326,26 +344,52 @@ impl<'a> Flow<'a> {
         Ok(())
     }
 
+    /// The coupled system, made on first use.
+    fn coupled_system(&mut self, model: &ChModel) -> &mut CoupledSystem {
+        let (stokes, precision) = (&self.stokes, self.precision);
+        self.coupled
+            .get_or_insert_with(|| CoupledSystem::new(stokes, model.block_pattern(), precision))
+    }
+
     /// Velocity + pressure unknowns.
     pub fn n_dofs(&self) -> (usize, usize) {
         (self.stokes.n_velocity(), self.stokes.n_pressure())
     }
 
-    /// Nonzeros of the Stokes factor.
+    /// Nonzeros of the factor that solves the flow: the coupled system's, or the Stokes
+    /// system's when only that was factored.
     pub fn factor_nnz(&self) -> usize {
-        self.stokes.factor_nnz()
+        self.coupled
+            .as_ref()
+            .map_or(self.stokes.factor_nnz(), |c| c.sizes().1)
     }
 
     pub fn counters(&self) -> StokesCounters {
         self.stokes.counters
     }
 
-    /// The Stokes factorization's price in GMRES iterations (`StokesSystem::solve_iterative`).
-    pub fn renewal_price(&self) -> f64 {
-        self.stokes.renewal_price()
+    pub fn coupled_counters(&self) -> CoupledCounters {
+        self.coupled
+            .as_ref()
+            .map(|c| c.counters)
+            .unwrap_or_default()
     }
 
-    /// γ = A·Σ'/(4ν_min) of the semi-implicit coupling (`model::ch`, "Flow coupling"),
+    /// Flow solves and their GMRES iterations so far, coupled and alone.
+    pub fn solves_and_iterations(&self) -> (u64, u64) {
+        let c = self.coupled_counters();
+        let s = self.stokes.counters;
+        (c.solves + s.solves, c.iterations + s.iterations)
+    }
+
+    /// The price of the flow's factorization in GMRES iterations (`linalg::renewal`).
+    pub fn renewal_price(&self) -> f64 {
+        self.coupled
+            .as_ref()
+            .map_or(self.stokes.renewal_price(), CoupledSystem::renewal_price)
+    }
+
+    /// γ = A·Σ'/(4ν_min) of the semi-implicit coupling of the lagged steps (`model::ch`),
     /// and the step FULL_COUPLING·τ_B from which it acts in full. On the unit sphere
     /// 2‖E(u)‖² ≥ 4‖u‖² for divergence-free u without rigid rotation (the ℓ = 2 Stokes
     /// eigenvalue), so the flow's transport operator μ ↦ Σ'⟨S⁻¹(c∇μ), c∇μ⟩ is at most
@@ -354,14 +398,14 @@ impl<'a> Flow<'a> {
         self.coupling
     }
 
-    /// The latest velocity at the surface quadrature points (for the transport term).
+    /// The velocity in use at the surface quadrature points (for the lagged transport).
     pub fn velocity_at_quadrature(&self) -> &[Vector3<f64>] {
         &self.u_quad
     }
 
-    /// Whether to re-solve the flow at time t, after an accepted step of length tau:
-    /// c has changed, or the flow has carried it, enough since the last solve, or the
-    /// step is too long to hold the velocity over the next one.
+    /// Whether the step from `t` of length `tau` from the phase field `c` must solve the
+    /// flow (module docs): c has changed, or the stale flow would have carried it, enough
+    /// since the last solve, or the step is too long to hold the velocity over it.
     pub fn needs_update(&mut self, t: f64, tau: f64, c: &[f64]) -> bool {
         if !self.solved || self.update_tol == 0.0 || self.displacement == 0.0 {
             return true;
@@ -369,7 +413,7 @@ impl<'a> Flow<'a> {
         if tau >= self.step_limit {
             return true;
         }
-        let lag = t - self.t_flow;
+        let lag = t + tau - self.t_flow;
         // A velocity that changes at rate r carries c, over the time T since the last
         // solve, r T²/2 away from where the current velocity would have put it.
         if 0.5 * self.velocity_rate * lag * lag > self.displacement {
@@ -397,53 +441,150 @@ impl<'a> Flow<'a> {
         self.mass_factor.solve_in_place(&mut self.mu_c);
     }
 
-    /// Solves the flow for the phase field c at time t; the force uses μ(c) (see the
-    /// module docs), not the step's μ.
+    /// The flow alone for the phase field c at time t (Stokes, GMRES with its own
+    /// factorization), with the force from μ(c), not a step's μ; the flow in use becomes
+    /// its solution. Used by the verification, whose velocity does not depend on μ.
     pub fn solve(&mut self, t: f64, c: &[f64]) -> SolveStats {
         let dt = t - self.t_flow;
         let inertia = self.params.inertia && self.solved && dt > 0.0;
-        self.assemble(c, dt, inertia);
-        // Δt_new/Δt_old, capped as a guard against a long gap after short ones; the
-        // residual comparison in `solve_iterative` falls back to x_k if it is worse.
+        self.project_mu(c);
+        self.assemble(c, inertia.then_some(dt), true);
         let extrapolate = if self.lag_prev > 0.0 && dt > 0.0 {
             (dt / self.lag_prev).min(4.0)
         } else {
             0.0
         };
-        let factorizations = self.stokes.counters.factorizations;
         let stats = self
             .stokes
             .solve_iterative(self.rtol, self.refactor_after, extrapolate);
-        if self.stokes.counters.factorizations != factorizations {
-            let input = self.factored.get_or_insert_with(|| FactorInput {
-                c: Vec::new(),
-                dt,
-                inertia,
-            });
-            input.c.clear();
-            input.c.extend_from_slice(c);
-            (input.dt, input.inertia) = (dt, inertia);
-        }
         if !stats.converged {
-            // Not committed: the velocity, its history and the lag bookkeeping stay those
-            // of the last converged solve, so the step can be redone from before it.
             self.diagnostics.relative_residual = stats.relative_residual;
             return stats;
         }
-        self.lag_prev = dt;
-        self.c_flow.copy_from_slice(c);
-        let change = self.evaluate(c);
-        self.velocity_rate = if dt > 0.0 { change / dt } else { 0.0 };
-        self.t_flow = t;
-        self.solved = true;
+        let n = self.stokes.space.n_dofs();
+        self.candidate[..n].copy_from_slice(self.stokes.solution());
+        self.commit(t, c);
         self.diagnostics.relative_residual = stats.relative_residual;
         stats
     }
 
-    /// Assembles the Stokes system for the phase field c: ν(c), the Korteweg force from
-    /// μ(c) and, with inertia, the mass ρ/dt and the old velocity's terms.
-    fn assemble(&mut self, c: &[f64], dt: f64, inertia: bool) {
-        self.project_mu(c);
+    /// The initial flow: u⁰ for c⁰ with the force from μ(c⁰), solved with the coupled
+    /// system at τ = 0 (block diagonal: the flow alone), whose factorization then serves
+    /// the first steps. The flow in use becomes u⁰.
+    pub fn solve_initial(&mut self, model: &mut ChModel, c0: &[f64]) -> SolveStats {
+        self.project_mu(c0);
+        self.assemble(c0, None, true);
+        let (rtol, refactor_after) = (self.krylov_rtol, self.refactor_after);
+        self.coupled_system(model);
+        let system = self.coupled.as_mut().expect("made above");
+        let (ch, mumu) = model.prepared_parts();
+        let stats = system.solve_flow_alone(
+            ch,
+            &self.stokes,
+            c0,
+            mumu,
+            &mut self.candidate,
+            rtol,
+            refactor_after,
+        );
+        if stats.converged {
+            self.commit(0.0, c0);
+        }
+        self.diagnostics.relative_residual = stats.relative_residual;
+        stats
+    }
+
+    /// The coupled step (`model::coupled`) of the Cahn–Hilliard step prepared in `model`
+    /// with implicit transport, from `t` with length `tau`: (c, μ) stay in the model's
+    /// system for `ChModel::finish`, the flow is kept as the candidate that
+    /// [`Self::commit`] makes the flow in use once the step is accepted.
+    pub fn coupled_step(&mut self, model: &mut ChModel, t: f64, tau: f64) -> SolveStats {
+        let dt = t + tau - self.t_flow;
+        let inertia = self.params.inertia && self.solved && dt > 0.0;
+        let c_star = model.prepared_parts().0.c_star.clone();
+        self.assemble(&c_star, inertia.then_some(dt), false);
+        // Guess: the flow in use, extrapolated when the last two solves were steps apart.
+        let extrapolate = if self.lag_prev > 0.0 {
+            (dt / self.lag_prev).min(4.0)
+        } else {
+            0.0
+        };
+        for ((g, x), p) in self
+            .candidate
+            .iter_mut()
+            .zip(&self.solution)
+            .zip(&self.solution_prev)
+        {
+            *g = x + extrapolate * (x - p);
+        }
+        let (rtol, refactor_after, korteweg) =
+            (self.rtol, self.refactor_after, self.params.korteweg);
+        self.coupled_system(model);
+        let system = self.coupled.as_mut().expect("made above");
+        let (fe, quad_tet) = (self.fe, &self.quad_tet);
+        let c_q = |q: usize| {
+            let d = fe.assembler.tet_dofs(quad_tet[q] as usize);
+            local::interpolate(&fe.cut, &d, q, &c_star)
+        };
+        let (ch, mumu) = model.prepared_parts();
+        let stats = system.step(
+            ch,
+            &self.stokes,
+            &c_q,
+            korteweg,
+            &mut self.candidate,
+            rtol,
+            refactor_after,
+            inertia.then_some(dt),
+            mumu,
+        );
+        self.diagnostics.relative_residual = stats.relative_residual;
+        stats
+    }
+
+    /// The candidate velocity of the last coupled step at the surface quadrature points
+    /// (for the Cahn–Hilliard polish of that step, `ChModel::polish`).
+    pub fn candidate_at_quadrature(&mut self) -> &[Vector3<f64>] {
+        let fe = self.fe;
+        let cut = &fe.cut;
+        let space = &self.stokes.space;
+        let vel = &self.candidate[..self.stokes.n_velocity()];
+        let quad_tet = &self.quad_tet;
+        self.work_quad
+            .par_iter_mut()
+            .enumerate()
+            .for_each(|(q, u)| {
+                let tet = quad_tet[q] as usize;
+                let d = space.tet_dofs(tet);
+                *u = evaluate_vector(&d, &cut.quad.lambda[q], &cut.grad[tet], vel).0;
+            });
+        &self.work_quad
+    }
+
+    /// Makes the last solved flow the flow in use, at time t with phase field c (the
+    /// accepted step's end): the lagging policy's memory, the velocity at the quadrature
+    /// points and the diagnostics follow it.
+    pub fn commit(&mut self, t: f64, c: &[f64]) {
+        let dt = t - self.t_flow;
+        std::mem::swap(&mut self.solution_prev, &mut self.solution);
+        self.solution.copy_from_slice(&self.candidate);
+        self.lag_prev = if self.solved { dt } else { 0.0 };
+        self.c_flow.copy_from_slice(c);
+        let change = self.evaluate(c);
+        self.velocity_rate = if self.solved && dt > 0.0 {
+            change / dt
+        } else {
+            0.0
+        };
+        self.t_flow = t;
+        self.solved = true;
+    }
+
+    /// Assembles the Stokes system with ν(c) and, with inertia (time `inertia_dt` since
+    /// the previous solve), the mass ρ/dt and the old velocity's terms; `korteweg` adds
+    /// the force −Σ'c P∇μ with the μ of [`Self::project_mu`] (the coupled step leaves it
+    /// out: its force is the implicit coupling).
+    fn assemble(&mut self, c: &[f64], inertia_dt: Option<f64>, korteweg: bool) {
         let mu = &self.mu_c;
         let fe = self.fe;
         let cut = &fe.cut;
@@ -458,37 +599,32 @@ impl<'a> Flow<'a> {
                 let tet = quad_tet[q] as usize;
                 let d = asm.tet_dofs(tet);
                 let cq = local::interpolate(cut, &d, q, c);
-                let pg = local::surface_gradient(cut, &d, tet, mu);
                 *nu = p.viscosity(cq);
-                *f = -p.korteweg * cq * pg;
+                *f = if korteweg {
+                    -p.korteweg * cq * local::surface_gradient(cut, &d, tet, mu)
+                } else {
+                    Vector3::zeros()
+                };
                 *m = 0.0;
-                if inertia {
+                if let Some(dt) = inertia_dt {
                     let rho = p.density(cq);
                     *m = rho / dt;
                     *f += rho / dt * u_old[q] - rho * conv[q];
                 }
             });
         let (nu_q, mass_q, force_q) = (&self.nu_q, &self.mass_q, &self.force_q);
-        if inertia {
+        if inertia_dt.is_some() {
             self.stokes
                 .assemble(|q| nu_q[q], |q| mass_q[q], |q| force_q[q], |_| 0.0);
         } else {
-            // ν(c) is linear in c where c stays inside [0, 1] on the whole tet (and
-            // constant where it stays outside on one side): there ν(c_h) at every point
-            // is the P1 interpolant of the vertex values, the cached-moment path.
-            self.stokes.assemble_nodal(
-                |t| {
-                    let d = asm.tet_dofs(t);
-                    let cs = d.map(|i| c[i as usize]);
-                    let inside = cs.iter().all(|c| (0.0..=1.0).contains(c));
-                    let above = cs.iter().all(|&c| c >= 1.0);
-                    let below = cs.iter().all(|&c| c <= 0.0);
-                    (inside || above || below).then(|| cs.map(|c| p.viscosity(c)))
-                },
-                |q| nu_q[q],
-                |q| force_q[q],
-                |_| 0.0,
-            );
+            // ν is the P1 interpolant of ν(c_i) at the vertices (c clipped to [0, 1]
+            // there), so every tet takes the cached-moment path. It differs from ν(c_h)
+            // only on tets where c_h crosses 0 or 1, by O(h²). Rejected: ν(c_h) by
+            // quadrature on those tets, which in the late phase, with c a little below 0
+            // or above 1 in the bulk, was most of them and doubled the assembly time.
+            let nodal = |t: usize| Some(asm.tet_dofs(t).map(|i| p.viscosity(c[i as usize])));
+            let load = korteweg.then_some((|q: usize| force_q[q], |_: usize| 0.0));
+            self.stokes.assemble_nodal_with(nodal, |q| nu_q[q], load);
         }
     }
 
@@ -499,7 +635,7 @@ impl<'a> Flow<'a> {
         let cut = &fe.cut;
         let asm = &fe.assembler;
         let space = &self.stokes.space;
-        let vel = self.stokes.velocity();
+        let vel = &self.solution[..self.stokes.n_velocity()];
         let p = self.params;
         let quad_tet = &self.quad_tet;
         let points: Vec<PointDiagnostics> = (&mut self.u_quad, &mut self.convection_quad)
@@ -536,7 +672,7 @@ impl<'a> Flow<'a> {
             normal_l2: sum(|v| v.normal_squared).sqrt(),
             divergence_l2: sum(|v| v.divergence_squared).sqrt(),
             gradient_l2: sum(|v| v.gradient_squared).sqrt(),
-            rotation_moments: self.stokes.rotation_moments(),
+            rotation_moments: self.stokes.rotation_moments_of(vel),
             relative_residual: self.diagnostics.relative_residual,
         };
         points.iter().fold(0.0, |m, v| m.max(v.change))
@@ -547,7 +683,7 @@ impl<'a> Flow<'a> {
     pub fn velocity_at_cut_points(&self) -> Vec<Vector3<f64>> {
         let fe = self.fe;
         let cut = &fe.cut;
-        let vel = self.stokes.velocity();
+        let vel = &self.solution[..self.stokes.n_velocity()];
         let mut out = vec![Vector3::zeros(); cut.points.len()];
         let mut done = vec![false; cut.points.len()];
         for facet in &cut.facets {

@@ -3,5 +3,6 @@
 
 pub mod ch;
 pub mod constitutive;
+pub mod coupled;
 pub mod flow;
 pub mod stokes;

@@ -34,8 +34,9 @@
 //! renewal”.
 
 use crate::assembly::Assembler;
-use crate::assembly::stokes::{MOMENTS, StokesForms, constraint_rows, viscous_from_moments};
+use crate::assembly::stokes::{StokesForms, VISCOUS_DATA, constraint_rows, viscous_from_data};
 use crate::cut::CutMesh;
+use crate::cut::tangential_projector;
 use crate::linalg::{
     BlockPattern, FactorRenewal, Gmres, Precision, SolveScratch, SolveStats, SparseMatrix,
     SymmetricFactor, factorization_price,
@@ -47,6 +48,13 @@ use nalgebra::Vector3;
 use rayon::prelude::*;
 use std::sync::Arc;
 use std::time::Instant;
+
+/// A raw pointer that may cross threads; writes through it are made race-free by the
+/// colouring of the tets.
+#[derive(Clone, Copy)]
+struct SharedMut(*mut f64);
+unsafe impl Send for SharedMut {}
+unsafe impl Sync for SharedMut {}
 
 /// Constants of the Stokes discretization.
 #[derive(Clone, Copy, Debug)]
@@ -79,10 +87,11 @@ struct FormCache {
     /// Extended-matrix values of penalty, α-mass, divergence coupling, the band
     /// stabilizations and the multiplier rows.
     data_independent: Vec<f64>,
-    /// Per tet, the extended-matrix position of each local (i, j) entry.
+    /// Per tet, node pair (a, b) and component m, the extended-matrix position of the
+    /// entry (3a, 3b + m), at 30a + 3b + m; (3a + k, 3b + m) is k further.
     scatter: Vec<u32>,
-    /// Per tet, for r ≤ s < 30 (row-major) and vertex i: W_i[r][s] at `4k + i`.
-    moments: Vec<f64>,
+    /// Per tet, the compact viscous data (`assembly::stokes::viscous_data`).
+    viscous: Vec<f64>,
 }
 
 /// The assembled Stokes system with its null-mode multipliers and factorization.
@@ -103,13 +112,19 @@ pub struct StokesSystem<'a> {
     rhs: Vec<f64>,
     /// Prescribed ∫_{Γ_h} u·(e_i × n) (0: no rigid rotation).
     rotation_target: [f64; 3],
-    factor: SymmetricFactor,
+    /// The factorization and its solve workspace, made at the first factorization (the
+    /// time loop's coupled steps factor `model::coupled`'s system instead).
+    factor: Option<(SymmetricFactor, SolveScratch)>,
     factor_ready: bool,
     /// Renew the factorization before the next solve (see [`Self::solve_iterative`]).
     factor_stale: bool,
     /// The rent-or-buy account of the current factorization.
     renewal: FactorRenewal,
     cache: Option<FormCache>,
+    /// The size of the largest data-independent entry and the pressure diagonal's
+    /// positions, for the shift of [`Self::shift_pressure_and_set_targets`].
+    shift_scale: Option<f64>,
+    pressure_diagonal: Vec<u32>,
     /// The latest solution (FE unknowns and multipliers): the next GMRES guess.
     x: Vec<f64>,
     /// The solution before `x` and the extrapolated initial guess from both.
@@ -119,7 +134,6 @@ pub struct StokesSystem<'a> {
     residual_keep: Vec<f64>,
     residual_guess: Vec<f64>,
     gmres: Option<Gmres>,
-    scratch: SolveScratch,
     pub counters: StokesCounters,
     /// Factorization + solve time of the direct path ([`Self::solve`]), ms.
     pub factor_ms: f64,
@@ -182,17 +196,6 @@ impl<'a> StokesSystem<'a> {
         } = BlockPattern::new(ep, 1, &borders);
         let pattern = Arc::new(pattern);
         let matrix = SparseMatrix::zeros(pattern.clone());
-        let mut perm = crate::ordering::nested_dissection(ep);
-        perm.extend((n_fe..n).map(|i| i as u32));
-        let factor = SymmetricFactor::with_precision(
-            pattern.symbolic(),
-            Some(&perm),
-            Par::Seq,
-            constants.precision,
-        )
-        .expect("symbolic analysis of the Stokes system");
-        let scratch = factor.new_scratch();
-        let renewal = FactorRenewal::new(factorization_price(&factor, matrix.values.len()));
         Self {
             mesh,
             cut,
@@ -205,18 +208,19 @@ impl<'a> StokesSystem<'a> {
             constraints,
             rhs: vec![0.0; n],
             rotation_target: [0.0; 3],
-            factor,
+            factor: None,
             factor_ready: false,
             factor_stale: false,
-            renewal,
+            renewal: FactorRenewal::new(0.0),
             cache: None,
+            shift_scale: None,
+            pressure_diagonal: Vec::new(),
             x: vec![0.0; n],
             x_prev: vec![0.0; n],
             guess: vec![0.0; n],
             residual_keep: vec![0.0; n],
             residual_guess: vec![0.0; n],
             gmres: None,
-            scratch,
             counters: StokesCounters::default(),
             factor_ms: 0.0,
         }
@@ -246,7 +250,7 @@ impl<'a> StokesSystem<'a> {
         self.space.n_pressure()
     }
 
-    fn forms(&self) -> StokesForms<'a> {
+    pub(crate) fn forms(&self) -> StokesForms<'a> {
         let h = self.mesh.h;
         StokesForms {
             mesh: self.mesh,
@@ -306,6 +310,27 @@ impl<'a> StokesSystem<'a> {
         force: impl Fn(usize) -> Vector3<f64> + Sync,
         divergence: impl Fn(usize) -> f64 + Sync,
     ) {
+        self.assemble_nodal_with(nodal_viscosity, viscosity, Some((force, divergence)));
+    }
+
+    /// As [`Self::assemble_nodal`]; without a load (`None`) the right-hand side of the FE
+    /// rows is zero (the coupled step, whose force is the implicit coupling).
+    pub fn assemble_nodal_with<F, G>(
+        &mut self,
+        nodal_viscosity: impl Fn(usize) -> Option<[f64; 4]> + Sync,
+        viscosity: impl Fn(usize) -> f64 + Sync,
+        load: Option<(F, G)>,
+    ) where
+        F: Fn(usize) -> Vector3<f64> + Sync,
+        G: Fn(usize) -> f64 + Sync,
+    {
+        let with_load = load.is_some();
+        let (force, divergence) = match load {
+            Some((f, g)) => (Some(f), Some(g)),
+            None => (None, None),
+        };
+        let force = |q: usize| force.as_ref().map_or_else(Vector3::zeros, |f| f(q));
+        let divergence = |q: usize| divergence.as_ref().map_or(0.0, |g| g(q));
         let t0 = Instant::now();
         let forms = self.forms();
         if self.cache.is_none() {
@@ -320,19 +345,32 @@ impl<'a> StokesSystem<'a> {
             }
             drop(element);
             self.fill_constraints(&mut extended);
-            let to_matrix = &self.element_to_matrix;
-            let scatter = (self.asm.scatter().par_iter())
-                .map(|&k| to_matrix[k as usize])
-                .collect();
-            let mut moments = vec![0.0; self.mesh.n_tets() * MOMENTS];
-            moments
-                .par_chunks_mut(MOMENTS)
+            // Per tet and node pair (a, b) and trial component m, the position of the
+            // entry (3a, 3b + m): the rows 3a + 1, 3a + 2 of that column follow it (the
+            // element pattern holds all three components of a node pair).
+            let n_tets = self.mesh.n_tets();
+            let mut scatter = vec![0u32; 300 * n_tets];
+            scatter
+                .par_chunks_mut(300)
                 .enumerate()
-                .for_each(|(t, w)| forms.viscous_moments(t, w));
+                .for_each(|(t, out)| {
+                    for a in 0..10 {
+                        for b in 0..10 {
+                            for m in 0..3 {
+                                out[30 * a + 3 * b + m] = self.local_position(t, 3 * a, 3 * b + m);
+                            }
+                        }
+                    }
+                });
+            let mut viscous = vec![0.0; self.mesh.n_tets() * VISCOUS_DATA];
+            viscous
+                .par_chunks_mut(VISCOUS_DATA)
+                .enumerate()
+                .for_each(|(t, w)| forms.viscous_data(t, w));
             self.cache = Some(FormCache {
                 data_independent: extended,
                 scatter,
-                moments,
+                viscous,
             });
             self.counters.assemble_setup_s = t0.elapsed().as_secs_f64();
         }
@@ -343,25 +381,47 @@ impl<'a> StokesSystem<'a> {
         let n_fe = self.space.n_dofs();
         self.rhs[..n_fe].iter_mut().for_each(|v| *v = 0.0);
         let zero = |_: usize| 0.0;
-        let kernel = |t: usize, l: &mut [[f64; 34]; 34], rhs: &mut [f64; 34]| {
+        let values = SharedMut(self.matrix.values.as_mut_ptr());
+        let rhs = SharedMut(self.rhs.as_mut_ptr());
+        let asm = &self.asm;
+        asm.for_each_tet_coloured(|t| {
+            let map = &cache.scatter[300 * t..300 * (t + 1)];
+            let at = |r: usize, s: usize| (map[30 * (r / 3) + s] + (r % 3) as u32) as usize;
+            let (values, rhs) = (values, rhs);
+            // Only the velocity block depends on the data. SAFETY (both branches): within
+            // one colour no two tets share a DOF, so no two write the same entry; `map`
+            // indexes inside the extended matrix.
             match nodal_viscosity(t) {
                 Some(nu) => {
-                    viscous_from_moments(&cache.moments[t * MOMENTS..(t + 1) * MOMENTS], &nu, l)
+                    let data = &cache.viscous[t * VISCOUS_DATA..(t + 1) * VISCOUS_DATA];
+                    let ph = tangential_projector(&forms.cut.normal_h[t]);
+                    viscous_from_data(data, &nu, &ph, |r, s, v| {
+                        unsafe { *values.0.add(at(r, s)) += v };
+                        if s != r {
+                            unsafe { *values.0.add(at(s, r)) += v };
+                        }
+                    });
                 }
-                None => forms.viscous(t, &viscosity, &zero, l),
+                None => {
+                    let mut l = [[0.0; 34]; 34];
+                    forms.viscous(t, &viscosity, &zero, &mut l);
+                    for (r, row) in l.iter().enumerate().take(30) {
+                        for (s, &v) in row.iter().enumerate().take(30) {
+                            unsafe { *values.0.add(at(r, s)) += v };
+                        }
+                    }
+                }
             }
-            forms.load(t, &force, &divergence, rhs);
-        };
-        // SAFETY: `scatter` composes the element pattern's scatter with the injective
-        // map of element entries into the extended matrix.
-        unsafe {
-            self.asm.add_matrix_and_vector(
-                &mut self.matrix.values,
-                &cache.scatter,
-                &mut self.rhs[..n_fe],
-                kernel,
-            )
-        };
+            if with_load {
+                let mut b = [0.0; 34];
+                forms.load(t, &force, &divergence, &mut b);
+                let d = asm.tet_dofs(t);
+                for (i, &v) in b.iter().enumerate() {
+                    // SAFETY: as above, the tets of one colour share no DOF.
+                    unsafe { *rhs.0.add(d[i] as usize) += v };
+                }
+            }
+        });
         self.shift_pressure_and_set_targets();
         self.counters.assemblies += 1;
         self.counters.assemble_s += t0.elapsed().as_secs_f64();
@@ -408,20 +468,59 @@ impl<'a> StokesSystem<'a> {
     fn shift_pressure_and_set_targets(&mut self) {
         let n_fe = self.space.n_dofs();
         let n_vel = self.n_velocity();
-        let m = &mut self.matrix;
-        let p = &*m.pattern;
-        let scale = m
-            .values
-            .par_iter()
-            .map(|v| v.abs())
-            .reduce(|| 0.0, f64::max);
+        let scale = match self.shift_scale {
+            Some(s) => s,
+            None => {
+                let forms = self.forms();
+                let mut element = self.asm.new_matrix();
+                self.asm.assemble_matrix(&mut element, |t, l| {
+                    *l = [[0.0; 34]; 34];
+                    forms.data_independent(t, l);
+                });
+                let s = element.values.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                let p = &*self.matrix.pattern;
+                self.pressure_diagonal = (n_vel..n_fe)
+                    .map(|i| p.find(i, i).expect("pressure diagonal") as u32)
+                    .collect();
+                self.shift_scale = Some(s);
+                s
+            }
+        };
         let area: f64 = self.constraints[3].iter().sum();
-        for i in n_vel..n_fe {
-            let k = p.find(i, i).expect("pressure diagonal");
-            m.values[k] -= 1e-10 * scale * self.constraints[3][i] / area;
+        let values = &mut self.matrix.values;
+        for (i, &k) in (n_vel..n_fe).zip(&self.pressure_diagonal) {
+            values[k as usize] -= 1e-10 * scale * self.constraints[3][i] / area;
         }
         self.rhs[n_fe..n_fe + 3].copy_from_slice(&self.rotation_target);
         self.rhs[n_fe + 3] = 0.0;
+    }
+
+    /// The fill-reducing ordering of the extended system: nested dissection of the FE
+    /// unknowns, the four multipliers last.
+    pub(crate) fn ordering(&self) -> Vec<u32> {
+        let n_fe = self.space.n_dofs();
+        let mut perm = crate::ordering::nested_dissection(&self.asm.pattern);
+        perm.extend((n_fe..n_fe + 4).map(|i| i as u32));
+        perm
+    }
+
+    /// The symbolic analysis and workspace of the factorization, made once.
+    fn factor_slot(&mut self) -> &mut (SymmetricFactor, SolveScratch) {
+        if self.factor.is_none() {
+            let perm = self.ordering();
+            let factor = SymmetricFactor::with_precision(
+                self.matrix.pattern.symbolic(),
+                Some(&perm),
+                Par::Seq,
+                self.constants.precision,
+            )
+            .expect("symbolic analysis of the Stokes system");
+            let scratch = factor.new_scratch();
+            let price = factorization_price(&factor, self.matrix.values.len());
+            self.renewal = FactorRenewal::new(price);
+            self.factor = Some((factor, scratch));
+        }
+        self.factor.as_mut().expect("made above")
     }
 
     pub(crate) fn refactor(&mut self) {
@@ -429,7 +528,9 @@ impl<'a> StokesSystem<'a> {
         // No dynamic regularization: the pressure shift of `assemble` and the multipliers
         // ordered last make every pivot well defined. Rejected: faer's sign-driven
         // regularization, which reports a zero pivot at a pressure row of this matrix.
-        self.factor
+        self.factor_slot();
+        let (factor, _) = self.factor.as_mut().expect("made by factor_slot");
+        factor
             .refactor_ldlt(&self.matrix, None, 0.0, 0.0)
             .expect("the Stokes system with its multipliers has an LDLᵀ factorization");
         self.factor_ready = true;
@@ -477,7 +578,8 @@ impl<'a> StokesSystem<'a> {
             } else {
                 300
             };
-            let (matrix, factor, scratch) = (&self.matrix, &self.factor, &mut self.scratch);
+            let (factor, scratch) = self.factor.as_mut().expect("factored above");
+            let (matrix, factor) = (&self.matrix, &*factor);
             let stats = gmres.solve_from(
                 |x, y| matrix.mul_symmetric(x, y),
                 |v| factor.solve_with(v, scratch),
@@ -595,8 +697,20 @@ impl<'a> StokesSystem<'a> {
 
     /// ∫_{Γ_h} u·(e_i × n) of the latest iterative solve.
     pub fn rotation_moments(&self) -> [f64; 3] {
+        self.rotation_moments_of(self.velocity())
+    }
+
+    /// ∫_{Γ_h} u·(e_i × n) of a velocity (3 components per P2 DOF).
+    pub fn rotation_moments_of(&self, velocity: &[f64]) -> [f64; 3] {
         let n_vel = self.n_velocity();
-        std::array::from_fn(|m| crate::linalg::dot(&self.constraints[m][..n_vel], self.velocity()))
+        std::array::from_fn(|m| {
+            crate::linalg::dot(&self.constraints[m][..n_vel], &velocity[..n_vel])
+        })
+    }
+
+    /// The FE unknowns (velocity, pressure) of the latest iterative solve.
+    pub fn solution(&self) -> &[f64] {
+        &self.x[..self.space.n_dofs()]
     }
 
     /// Factorizes (LDLᵀ, quasi-definite, multipliers last) and solves, with three steps
@@ -605,12 +719,13 @@ impl<'a> StokesSystem<'a> {
         let t0 = Instant::now();
         self.refactor();
         let mut x = self.rhs.clone();
-        self.factor.solve_in_place(&mut x);
+        let (factor, _) = self.factor.as_mut().expect("factored above");
+        factor.solve_in_place(&mut x);
         let mut r = vec![0.0; x.len()];
         for _ in 0..3 {
             self.matrix.mul_symmetric(&x, &mut r);
             r.iter_mut().zip(&self.rhs).for_each(|(r, b)| *r = b - *r);
-            self.factor.solve_in_place(&mut r);
+            factor.solve_in_place(&mut r);
             x.iter_mut().zip(&r).for_each(|(x, d)| *x += d);
         }
         self.matrix.mul_symmetric(&x, &mut r);
@@ -622,7 +737,7 @@ impl<'a> StokesSystem<'a> {
             eprintln!(
                 "stokes: {} unknowns, factor nnz {}, assembly {:.0} ms, factorization + solve {:.0} ms, relative residual {relative_residual:.1e}",
                 self.matrix.n(),
-                self.factor.factor_nnz(),
+                factor.factor_nnz(),
                 self.counters.assemble_s * 1e3,
                 self.factor_ms
             );
@@ -640,9 +755,20 @@ impl<'a> StokesSystem<'a> {
         }
     }
 
-    /// Nonzeros of the LDLᵀ factor.
+    /// Nonzeros of the LDLᵀ factor (0 before the first factorization).
     pub fn factor_nnz(&self) -> usize {
-        self.factor.factor_nnz()
+        self.factor.as_ref().map_or(0, |(f, _)| f.factor_nnz())
+    }
+
+    /// The extended matrix (FE unknowns, then the four multipliers) and its right-hand
+    /// side as last assembled.
+    pub(crate) fn system(&self) -> (&SparseMatrix, &[f64]) {
+        (&self.matrix, &self.rhs)
+    }
+
+    /// Position in the extended matrix of local entry (i, j) of tet t.
+    pub(crate) fn local_position(&self, t: usize, i: usize, j: usize) -> u32 {
+        self.element_to_matrix[self.asm.scatter()[34 * 34 * t + 34 * i + j] as usize]
     }
 
     pub fn assembler(&self) -> &Assembler<34> {

@@ -1,0 +1,197 @@
+//! What a run will cost before it runs: its steps and its wall time on one thread,
+//! from rates measured on the published problem (the figures and the runs behind them:
+//! docs/performance.md, section “What a run costs”).
+//!
+//! The model: the accepted steps to reach t follow the measured step count of the
+//! level-4 run (`ch`, or `nsch` at k = 1) at the default tolerance, times a measured
+//! factor per level and (tol₀/tol)^⅓ (the controller's exponent for a third-order
+//! estimate); the wall time is those steps times the measured seconds per step of the
+//! level and model, times a factor for the line-tension scale (a larger k makes more
+//! steps solve the flow), plus the setup. Levels beyond the measured ones grow by the
+//! measured ratio from level 4 to 5. It is an estimate to plan with and to refuse runs
+//! that cannot finish, not a promise: the rates are whole-run averages of single runs.
+//! Rejected: a fixed cost per run and output time, which misses that the spinodal phase
+//! takes most of the steps and the late phase most of the simulated time.
+
+use crate::config::{Model, RunConfig};
+
+/// The estimated cost of one run on one thread.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RunCost {
+    /// Accepted steps.
+    pub steps: f64,
+    /// Wall time on one thread (s).
+    pub wall_s: f64,
+}
+
+/// The tolerance the step counts below were measured at (the default `tol`).
+const TOL_MEASURED: f64 = 1e-5;
+
+/// Accepted steps to reach t (s), level 4, seed 1 of the published 1:1:15 problem, at
+/// `tol` 1e-5: `nsch` at k = 1.
+const STEPS_NSCH: [(f64, f64); 18] = [
+    (0.001, 67.0),
+    (0.01, 146.0),
+    (0.1, 302.0),
+    (0.2, 399.0),
+    (0.5, 644.0),
+    (1.0, 761.0),
+    (2.0, 971.0),
+    (5.0, 1275.0),
+    (10.0, 1847.0),
+    (20.0, 2483.0),
+    (50.0, 3449.0),
+    (100.0, 4341.0),
+    (200.0, 5237.0),
+    (500.0, 5383.0),
+    (1000.0, 5510.0),
+    (2000.0, 5760.0),
+    (4000.0, 6260.0),
+    (1e6, 6260.0 + (1e6 - 4000.0) / 4.0),
+];
+
+/// The same for `ch`.
+const STEPS_CH: [(f64, f64); 18] = [
+    (0.001, 57.0),
+    (0.01, 124.0),
+    (0.1, 255.0),
+    (0.2, 338.0),
+    (0.5, 543.0),
+    (1.0, 638.0),
+    (2.0, 817.0),
+    (5.0, 1077.0),
+    (10.0, 1534.0),
+    (20.0, 2016.0),
+    (50.0, 2795.0),
+    (100.0, 3494.0),
+    (200.0, 4193.0),
+    (500.0, 4289.0),
+    (1000.0, 4414.0),
+    (2000.0, 4664.0),
+    (4000.0, 5164.0),
+    (1e6, 5164.0 + (1e6 - 4000.0) / 4.0),
+];
+
+/// Per level: the steps relative to level 4, the seconds per accepted step on one
+/// thread of `nsch` at k = 1 and of `ch`, and the setup seconds.
+const PER_LEVEL: [(u32, f64, f64, f64, f64); 3] = [
+    (3, 0.46, 0.040, 0.002, 0.3),
+    (4, 1.0, 0.146, 0.0113, 1.0),
+    (5, 1.55, 1.19, 0.13, 5.0),
+];
+
+/// Growth per level beyond the measured ones: of the steps, and of the cost per step.
+const STEPS_PER_LEVEL: f64 = 1.55;
+const COST_PER_LEVEL: f64 = 8.0;
+
+/// The wall time of an `nsch` run at scale k relative to k = 1: measured 2.28 at k = 50
+/// (level 4, 0 → 4000 s, 2,088 s against 914 s: more steps, and more of them coupled),
+/// taken as linear in log k and held beyond 1 ≤ k ≤ 424.
+fn scale_factor(k: f64) -> f64 {
+    let k = k.clamp(1.0, 424.0);
+    1.0 + 1.28 * k.log10() / 50f64.log10()
+}
+
+/// Piecewise log–log interpolation of a step-count table at t.
+fn steps_at(table: &[(f64, f64)], t: f64) -> f64 {
+    let t = t.max(table[0].0);
+    for w in table.windows(2) {
+        let ((t0, s0), (t1, s1)) = (w[0], w[1]);
+        if t <= t1 {
+            let f = (t / t0).ln() / (t1 / t0).ln();
+            return (s0.ln() + f * (s1 / s0).ln()).exp();
+        }
+    }
+    table[table.len() - 1].1
+}
+
+/// The step factor, the seconds per step and the setup of `model` at `level`.
+fn rates(model: Model, level: u32) -> (f64, f64, f64) {
+    let pick = |&(_, steps, n, c, setup): &(u32, f64, f64, f64, f64)| match model {
+        Model::Nsch => (steps, n, setup),
+        Model::Ch => (steps, c, setup),
+    };
+    if let Some(row) = PER_LEVEL.iter().find(|r| r.0 == level) {
+        return pick(row);
+    }
+    let (lo, hi) = (PER_LEVEL[0], PER_LEVEL[PER_LEVEL.len() - 1]);
+    let (row, d) = if level < lo.0 {
+        (lo, -((lo.0 - level) as i32))
+    } else {
+        (hi, (level - hi.0) as i32)
+    };
+    let (steps, per_step, setup) = pick(&row);
+    let g = COST_PER_LEVEL.powi(d);
+    (steps * STEPS_PER_LEVEL.powi(d), per_step * g, setup * g)
+}
+
+/// The estimated cost of `config`.
+pub fn estimate(config: &RunConfig) -> RunCost {
+    let table: &[(f64, f64)] = match config.model {
+        Model::Nsch => &STEPS_NSCH,
+        Model::Ch => &STEPS_CH,
+    };
+    let tol_factor = (TOL_MEASURED / config.tol).cbrt();
+    let (level_factor, per_step, setup) = rates(config.model, config.level);
+    // Steps are at least t_final/Δt_max.
+    let steps = (steps_at(table, config.t_final_s) * tol_factor * level_factor)
+        .max(config.t_final_s / config.dt_max_s);
+    let k = match config.model {
+        Model::Nsch => scale_factor(config.line_tension_k()),
+        Model::Ch => 1.0,
+    };
+    RunCost {
+        steps,
+        wall_s: setup + steps * per_step * k,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(model: Model, level: u32, t_final_s: f64) -> RunConfig {
+        RunConfig {
+            model,
+            level,
+            t_final_s,
+            ..RunConfig::default()
+        }
+    }
+
+    #[test]
+    fn the_estimate_reproduces_the_measured_table_and_grows_with_every_axis() {
+        let c = run(Model::Nsch, 4, 50.0);
+        assert!((estimate(&c).steps - 3449.0).abs() < 1e-6);
+        let base = estimate(&run(Model::Nsch, 4, 1000.0));
+        for bigger in [
+            run(Model::Nsch, 4, 4000.0),
+            run(Model::Nsch, 5, 1000.0),
+            run(Model::Nsch, 7, 1000.0),
+            RunConfig {
+                line_tension_scale: 50.0,
+                ..run(Model::Nsch, 4, 1000.0)
+            },
+            RunConfig {
+                tol: 1e-6,
+                ..run(Model::Nsch, 4, 1000.0)
+            },
+        ] {
+            assert!(estimate(&bigger).wall_s > base.wall_s, "{bigger:?}");
+        }
+        assert!(estimate(&run(Model::Ch, 4, 1000.0)).wall_s < base.wall_s);
+        assert!(estimate(&run(Model::Nsch, 1, 1000.0)).wall_s > 0.0);
+        // Past the table: the late phase at Δt_max.
+        let long = estimate(&run(Model::Nsch, 4, 1e6));
+        assert!(long.steps >= 1e6 / 4.0);
+    }
+
+    #[test]
+    fn a_short_maximum_step_bounds_the_steps_from_below() {
+        let c = RunConfig {
+            dt_max_s: 0.01,
+            ..run(Model::Ch, 3, 1000.0)
+        };
+        assert!(estimate(&c).steps >= 1e5);
+    }
+}
