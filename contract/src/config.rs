@@ -1,4 +1,4 @@
-//! The run configuration: a JSON document in physical units (solver.md §1).
+//! The run configuration: a JSON document in physical units (docs/numerics.md, “Units”).
 //!
 //! Every field has a documented default; unknown fields are rejected. The same keys
 //! are the `solver` object of a sweep specification.
@@ -6,7 +6,7 @@
 use crate::discretization::Discretization;
 use serde::{Deserialize, Serialize};
 
-/// Which model to run (solver.md §2).
+/// Which model to run (docs/numerics.md, “The model”).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Model {
@@ -61,14 +61,14 @@ impl LineTension {
     }
 }
 
-/// Initial condition (solver.md §5).
+/// Initial condition (docs/numerics.md, “Initial conditions and observables”).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
 pub enum InitialCondition {
     /// Independent Bernoulli(area_fraction) draws per node from the seeded ChaCha8 stream.
     Random,
     /// `k` preformed l_o domains (6, 9 or 12) placed symmetrically, with tanh profiles,
-    /// of total area fraction `area_fraction` (solver.md §5).
+    /// of total area fraction `area_fraction` (docs/numerics.md, “Initial conditions and observables”).
     Rafts { k: u32 },
 }
 
@@ -109,7 +109,7 @@ pub struct RunConfig {
     pub eta_lo_pa_s_m: f64,
     /// l_d surface viscosity η_ld in Pa·s·m (3e-9). Used by `nsch` only.
     pub eta_ld_pa_s_m: f64,
-    /// Line tension σ_γ in pN (1.4). Used by `nsch` only (solver.md §1).
+    /// Line tension σ_γ in pN (1.4). Used by `nsch` only (docs/numerics.md, “Units”).
     pub line_tension_pn: f64,
     /// l_o density ρ_lo in g/(mol·Å²) (13.69: 1:1:15 at 25 °C). Used by `nsch` only.
     pub rho_lo_g_mol_a2: f64,

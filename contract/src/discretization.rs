@@ -1,5 +1,5 @@
 //! Every numerical constant of the discretization in one documented struct
-//! (solver.md §3–§7), the `discretization` key of a run configuration. The solver
+//! (docs/numerics.md, sections “Quadrature and stabilization” to “Preconditioning and solves”), the `discretization` key of a run configuration. The solver
 //! reads these values; the measurements behind the defaults are in docs/numerics.md.
 
 use serde::{Deserialize, Serialize};
@@ -36,7 +36,7 @@ pub struct Discretization {
     /// ~h keeps the stabilized mass within O(h²) of the surface mass.
     pub stab_p1: f64,
     /// Linear stabilization β of the Cahn–Hilliard step, μ = f0'(c*) + β(c − c*) − ε²Δc.
-    /// Energy stability needs β ≥ ¼ max|f0''| = 1/8 (solver.md §4); 1 is the spec value.
+    /// Energy stability needs β ≥ ¼ max|f0''| = 1/8 (docs/numerics.md, “Cahn-Hilliard step”); 1 is the spec value.
     pub beta: f64,
     /// Relative residual to which Krylov solves are converged.
     pub krylov_rtol: f64,

@@ -1,5 +1,5 @@
 //! One row of a run's time series: what the solver reports at each output time and
-//! what the service stores, aggregates and exports (solver.md §6, service.md "CSV").
+//! what the service stores, aggregates and exports (docs/numerics.md, “Initial conditions and observables”, service.md "CSV").
 
 use serde::{Deserialize, Serialize};
 
@@ -26,7 +26,7 @@ pub struct Sample {
     #[serde(default)]
     pub max_speed_um_s: f64,
     /// Kinetic energy ½∫ρ'(c)|u|² in scaled units (momentum divided by η_ld: units of
-    /// R²/s with R = 1; solver.md §1).
+    /// R²/s with R = 1; docs/numerics.md, “Units”).
     #[serde(default)]
     pub kinetic_energy: f64,
     /// Total energy Σ'·E_CH + kinetic energy (scaled; non-increasing in `nsch`).

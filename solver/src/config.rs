@@ -1,4 +1,4 @@
-//! The run configuration (solver.md §1): the data and its validation live in
+//! The run configuration (docs/numerics.md, “Units”): the data and its validation live in
 //! `raftsweep-contract`, shared with the service; here is what the solver derives
 //! from it.
 

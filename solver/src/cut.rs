@@ -1,5 +1,5 @@
 //! The discrete surface Γ_h and its quadrature, cached per active tetrahedron
-//! (solver.md §3, §7: the surface never moves, so all of this is computed once).
+//! (docs/numerics.md, “Quadrature and stabilization”; docs/numerics.md, “Preconditioning and solves”: the surface never moves, so all of this is computed once).
 //!
 //! On each active tet T the P1 level set is linear, so Γ_h ∩ T is a triangle or a
 //! planar quadrilateral (split into two triangles along a diagonal). Cut points live
@@ -366,7 +366,7 @@ mod tests {
             let rate = (w[0].1 / w[1].1).ln() / (w[0].0 / w[1].0).ln();
             assert!((1.8..2.3).contains(&rate), "rate {rate} from {errs:?}");
         }
-        // solver.md §8: relative error ≈ 0.26 h².
+        // docs/verification.md: relative error ≈ 0.26 h².
         let (h, e) = errs[3];
         let k = e / (4.0 * std::f64::consts::PI * h * h);
         assert!((0.2..0.3).contains(&k), "{k}");

@@ -1,5 +1,5 @@
 //! Every numerical constant of the discretization in one documented struct
-//! (solver.md §3), plus the P1 trace-FE setup shared by all models.
+//! (docs/numerics.md, “Quadrature and stabilization”), plus the P1 trace-FE setup shared by all models.
 
 use crate::assembly::{Assembler, local};
 use crate::cut::CutMesh;

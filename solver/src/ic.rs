@@ -1,4 +1,4 @@
-//! Initial conditions (solver.md §5).
+//! Initial conditions (docs/numerics.md, “Initial conditions and observables”).
 
 use crate::discretization::SurfaceP1;
 use nalgebra::Vector3;

@@ -1,4 +1,4 @@
-//! The surface Γ as the zero set of a level set function (solver.md §3).
+//! The surface Γ as the zero set of a level set function (docs/numerics.md, “Quadrature and stabilization”).
 //!
 //! Γ is the sphere |x − x₀| = R. The solver only ever sees Γ through
 //! [`Sphere::phi`] (interpolated at mesh vertices, giving the discrete surface Γ_h),

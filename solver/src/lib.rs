@@ -1,6 +1,7 @@
 //! raftsweep-solver: trace finite elements for lipid-domain coarsening on vesicles.
 //!
-//! The numerical specification is `shared/design/solver.md`; module names follow it.
+//! The method, with the reasons for each choice, is in docs/numerics.md; module names
+//! follow its sections.
 
 pub mod assembly;
 pub mod checkpoint;

@@ -1,4 +1,4 @@
-//! Band-only Kuhn background mesh of the cube [−5/3, 5/3]³ (solver.md §3).
+//! Band-only Kuhn background mesh of the cube [−5/3, 5/3]³ (docs/numerics.md, “Quadrature and stabilization”).
 //!
 //! The background cube has 2 cells per side at level 0 and `n = 2^(level+1)` cells per
 //! side at `level`, so h = (10/3)/n. Every cell is split into the 6 Kuhn tetrahedra

@@ -1,4 +1,4 @@
-//! Observables of a phase field on Γ_h (solver.md §6).
+//! Observables of a phase field on Γ_h (docs/numerics.md, “Initial conditions and observables”).
 //!
 //! - area fraction ∫c / ∫1;
 //! - perimeter, two ways: the published estimate p = 2π ∫ ε̂ |∇_Γ c|² (for an equilibrium

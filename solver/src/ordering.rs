@@ -1,4 +1,4 @@
-//! Fill-reducing orderings for the sparse factorizations (solver.md §7).
+//! Fill-reducing orderings for the sparse factorizations (docs/numerics.md, “Preconditioning and solves”).
 //!
 //! faer orders with AMD only; METIS nested dissection (vendored C, through
 //! `metis-sys`) cuts the fill of band matrices, which are thin 3D shells with 2D-like

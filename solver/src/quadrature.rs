@@ -19,7 +19,7 @@ const W2: f64 = 0.125_939_180_544_827;
 
 /// Dunavant's 7-point rule, exact for polynomials of degree 5 on triangles
 /// (D. A. Dunavant, IJNME 21 (1985) 1129, Table 5). Used on every Γ_h facet so that
-/// products of two P2 functions are integrated exactly (solver.md §3).
+/// products of two P2 functions are integrated exactly (docs/numerics.md, “Quadrature and stabilization”).
 pub const TRI_DEGREE_5: Rule<3> = Rule {
     points: &[
         [1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0],

@@ -1,4 +1,4 @@
-//! Finite element spaces on the active tetrahedra (solver.md §3).
+//! Finite element spaces on the active tetrahedra (docs/numerics.md, “Quadrature and stabilization”).
 //!
 //! The P1 trace space is the restriction of continuous piecewise linears on the active
 //! tets; its degrees of freedom are exactly the band mesh's vertices, which are already
@@ -45,7 +45,7 @@ pub const TET_EDGES: [(usize, usize); 6] = [(0, 1), (0, 2), (0, 3), (1, 2), (1, 
 
 /// Continuous P2 on the active tets: the P1 DOFs (vertices) first, then one DOF per
 /// active edge, numbered in sorted (vertex, vertex) order. The velocity space of the
-/// flow solver uses it once per Cartesian component (solver.md §3).
+/// flow solver uses it once per Cartesian component (docs/numerics.md, “Quadrature and stabilization”).
 #[derive(Clone, Debug)]
 pub struct P2 {
     tets: Vec<[u32; 10]>,

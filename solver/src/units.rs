@@ -1,4 +1,4 @@
-//! Physical ↔ scaled units (solver.md §1): the only place scale factors live.
+//! Physical ↔ scaled units (docs/numerics.md, “Units”): the only place scale factors live.
 //!
 //! Length unit R (the vesicle radius), time unit 1 s, c dimensionless. Inputs are
 //! physical (µm, cm²/s, s, Pa·s·m, pN, g/(mol·Å²)); the solver sees only [`Scaled`].
@@ -25,7 +25,7 @@ pub struct Physical {
 }
 
 impl Physical {
-    /// The published 1:1:15 numbers (solver.md §1; the run configuration's defaults).
+    /// The published 1:1:15 numbers (docs/numerics.md, “Units”; the run configuration's defaults).
     pub fn published() -> Self {
         Self {
             diameter_um: 10.0,

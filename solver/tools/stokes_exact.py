@@ -1,4 +1,4 @@
-"""Data of the surface Stokes verification case (solver.md §8), derived symbolically.
+"""Data of the surface Stokes verification case (docs/verification.md), derived symbolically.
 
 Unit sphere, nu = 1:  -2 P div_G E_s(u) + grad_G p = f,  div_G u = g, with
 u = P w, w = (-z^2 + z/2, y, x/2)  (P(-z^2, y, x) minus its rigid-rotation part

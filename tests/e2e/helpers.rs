@@ -1,4 +1,4 @@
-//! Spawning real server and worker processes (style.md §12).
+//! Spawning real server and worker processes.
 //!
 //! Binaries are found beside the test executable (`target/<profile>/`), where
 //! `cargo test --workspace` builds them; `CARGO_BIN_EXE_*` exists only inside the

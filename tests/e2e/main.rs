@@ -1,5 +1,5 @@
 //! End-to-end tests: real `raftsweep-server` and `raftsweep-worker` processes, a real
-//! SQLite file in a temporary directory, real HTTP on 127.0.0.1 (style.md §12).
+//! SQLite file in a temporary directory, real HTTP on 127.0.0.1.
 
 mod auth;
 mod chaos;

@@ -1,6 +1,6 @@
 //! raftsweep-worker: claims runs from a raftsweep server over HTTP, runs the solver on
 //! them, streams samples and heartbeats, and reports how each run ended
-//! (service.md, "Runs and workers"; style.md §11).
+//! (service.md, "Runs and workers").
 //!
 //! The worker is a step function, [`try_execute_run`]: claim one run (long-polling),
 //! execute it, report, return an [`Outcome`]. [`run_until_stopped`] registers and loops

@@ -1,6 +1,6 @@
 //! Integration tests of the server: the real `Application` on port 0 with a fresh
 //! SQLite file, driven over HTTP with `raftsweep_api::Client` (no solver: tests act as
-//! the worker). One test binary (style.md §3).
+//! the worker). One test binary, so the crates link once.
 
 mod auth;
 mod binary;

@@ -1,4 +1,4 @@
-//! Per-tet P1 kernels (solver.md §3). Each fills a caller-provided buffer from the
+//! Per-tet P1 kernels (docs/numerics.md, “Quadrature and stabilization”). Each fills a caller-provided buffer from the
 //! cached cut geometry of one active tet T; integrals are over Γ_h ∩ T unless marked
 //! band (over T itself).
 //!

@@ -1,5 +1,5 @@
 //! Per-tet P2 kernels (10 DOFs per tet): the scalar building blocks of the flow
-//! solver's velocity forms (solver.md §3), checked on the Laplace–Beltrami problem.
+//! solver's velocity forms (docs/numerics.md, “Quadrature and stabilization”), checked on the Laplace–Beltrami problem.
 //!
 //! P2 gradients vary inside a tet, so every surface form loops over the cached Γ_h
 //! quadrature points (Dunavant degree 5: exact for P2·P2 on flat facets); the band

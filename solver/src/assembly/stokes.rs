@@ -1,5 +1,5 @@
 //! Per-tet kernels of the P2–P1 (Taylor–Hood) surface Stokes forms of `model::stokes`
-//! (solver.md §3), on one active tet's cached cut geometry; row = test, column =
+//! (docs/numerics.md, “Quadrature and stabilization”), on one active tet's cached cut geometry; row = test, column =
 //! trial, local DOFs in the [`TaylorHood`] order (3 velocity components per P2 DOF,
 //! index 3a + k, then the 4 pressure DOFs at 30 + i):
 //!

@@ -1,5 +1,5 @@
 //! Restarted GMRES(m), right preconditioned, with the Krylov basis allocated once; used
-//! with a stale factorization as the preconditioner (solver.md §7).
+//! with a stale factorization as the preconditioner (docs/numerics.md, “Preconditioning and solves”).
 
 use super::reduce::{axpy, dot, norm};
 use rayon::prelude::*;

@@ -1,4 +1,4 @@
-//! Sparse linear algebra on fixed patterns (solver.md §7), one concept per file:
+//! Sparse linear algebra on fixed patterns (docs/numerics.md, “Preconditioning and solves”), one concept per file:
 //!
 //! - [`sparse`]: CSC patterns and matrices, and the block patterns of coupled systems;
 //! - [`factor`]: [`SymmetricFactor`], faer's supernodal Cholesky machinery with the
@@ -8,7 +8,7 @@
 //!   basis, used with a stale factorization as preconditioner;
 //! - [`renewal`]: when to renew such a stale factorization;
 //! - [`reduce`]: deterministic reductions, summed in fixed chunks so that results do not
-//!   depend on the number of threads (solver.md §8, determinism).
+//!   depend on the number of threads (docs/verification.md, determinism).
 //!
 //! Nothing here knows about meshes or elements: `assembly` fills these matrices.
 

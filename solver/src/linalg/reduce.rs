@@ -1,6 +1,6 @@
 //! Deterministic reductions: every sum runs over fixed chunks in a fixed order, so the
 //! rounding, and with it every result, does not depend on the number of threads
-//! (solver.md §8, determinism).
+//! (docs/verification.md, determinism).
 
 use rayon::prelude::*;
 

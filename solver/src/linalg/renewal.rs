@@ -1,5 +1,5 @@
 //! When to renew a factorization that preconditions GMRES on slowly changing systems
-//! (solver.md §7: reuse factors across steps where that beats refactoring).
+//! (docs/numerics.md, “Preconditioning and solves”: reuse factors across steps where that beats refactoring).
 //!
 //! A rent-or-buy rule: keeping a stale factor costs, per solve, the iterations beyond
 //! what a fresh factor would need; renewing it costs one factorization, priced in

@@ -1,4 +1,4 @@
-//! Compressed sparse column storage with a fixed pattern (solver.md §7: a matrix keeps
+//! Compressed sparse column storage with a fixed pattern (docs/numerics.md, “Preconditioning and solves”: a matrix keeps
 //! one pattern for the whole run).
 //!
 //! A 4 × 4 symmetric matrix with entries (0,0), (1,0), (0,1), (1,1), (2,2), (3,2),

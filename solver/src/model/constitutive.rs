@@ -1,4 +1,4 @@
-//! Constitutive functions of the Cahn–Hilliard model (solver.md §2): the double-well
+//! Constitutive functions of the Cahn–Hilliard model (docs/numerics.md, “The model”): the double-well
 //! bulk free energy f0, its derivative and the degenerate mobility m. Kernels receive
 //! them as functions, so assembly knows the forms and the model knows the material.
 

@@ -1,4 +1,4 @@
-//! The flow half of a Navier–Stokes–Cahn–Hilliard step (solver.md §2, §4 step 2):
+//! The flow half of a Navier–Stokes–Cahn–Hilliard step (docs/numerics.md, “The model”; docs/numerics.md, “Cahn-Hilliard step” step 2):
 //!
 //!   ρ'(c)(∂t u + (∇_Γ u)u) − P div_Γ(2ν(c) E_s(u)) + ∇_Γ p = −Σ' c ∇_Γ μ,  div_Γ u = 0,
 //!

@@ -1,4 +1,4 @@
-//! Models a run may select (solver.md §2): `ch` is the Cahn–Hilliard stepper alone;
+//! Models a run may select (docs/numerics.md, “The model”): `ch` is the Cahn–Hilliard stepper alone;
 //! `nsch` couples it with the surface flow (`flow`, on the Stokes solver `stokes`).
 
 pub mod ch;

@@ -1,4 +1,4 @@
-//! Quasi-static surface Stokes, P2–P1 TraceFEM (solver.md §3):
+//! Quasi-static surface Stokes, P2–P1 TraceFEM (docs/numerics.md, “Quadrature and stabilization”):
 //!
 //!   −P div_Γ(2ν E_s(u)) + α u + ∇_Γ p = f,   div_Γ u = g   on Γ,
 //!
@@ -15,7 +15,7 @@
 //! are in `assembly::stokes`; this module owns the system: pattern, constraints,
 //! assembly, factorization and solves. See docs/numerics.md, section “Flow step”.
 //!
-//! Null modes (solver.md §3): with α = 0 the constant pressure and the three rigid
+//! Null modes (docs/numerics.md, “Quadrature and stabilization”): with α = 0 the constant pressure and the three rigid
 //! rotations e_i × x (Killing fields, E_s = 0, tangential) are in the kernel. They are
 //! fixed by four Lagrange multipliers: ∫_{Γ_h} u·(e_i × n) = 0 and ∫_{Γ_h} p = 0. The
 //! multiplier rows are dense; ordered after the METIS-ordered FE unknowns they add four
@@ -23,7 +23,7 @@
 //! rotation constraints may prescribe a rigid rotation ω × x instead of none
 //! ([`StokesSystem::set_rotation`]; the exact coupled verification case uses it).
 //!
-//! Two solution paths (solver.md §7): [`StokesSystem::solve`] factorizes and applies
+//! Two solution paths (docs/numerics.md, “Preconditioning and solves”): [`StokesSystem::solve`] factorizes and applies
 //! three steps of iterative refinement (verification); [`StokesSystem::solve_iterative`]
 //! runs GMRES from the previous solution, preconditioned by the latest factorization,
 //! which is renewed by the rent-or-buy rule of `linalg::renewal` — the per-time-step
@@ -59,7 +59,7 @@ unsafe impl Sync for SharedMut {}
 /// Constants of the Stokes discretization.
 #[derive(Clone, Copy, Debug)]
 pub struct StokesConstants {
-    /// τ = c_τ h⁻². 100, the top of the range solver.md gives: the errors of the
+    /// τ = c_τ h⁻². 100: the errors of the
     /// verification case no longer depend on c_τ from there on, while ‖u·n‖ keeps
     /// falling like 1/c_τ. Rejected: smaller c_τ, where the pressure error grows. See
     /// docs/numerics.md, section “Quadrature and stabilization”.

@@ -1,4 +1,4 @@
-//! Advected Cahn–Hilliard with an exact solution (solver.md §8).
+//! Advected Cahn–Hilliard with an exact solution (docs/verification.md).
 //!
 //! The rigid rotation u = ω(0, −z, y) about the x axis carries the tanh profile
 //! c = g(ζ), g(ζ) = ½(1 + tanh(ζ/(2√2 ε̂))), ζ = z cos ωt − y sin ωt, exactly:

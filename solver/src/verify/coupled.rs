@@ -1,4 +1,4 @@
-//! The exact coupled Navier–Stokes–Cahn–Hilliard solution (solver.md §8):
+//! The exact coupled Navier–Stokes–Cahn–Hilliard solution (docs/verification.md):
 //!
 //! with Σ' = 0 (no line-tension force) a rigid rotation u = ω e_x × x solves the
 //! quasi-static momentum equation for any viscosity ν(c) (E_s(u) = 0, p = const), and

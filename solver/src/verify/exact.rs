@@ -1,4 +1,4 @@
-//! Exact solutions on the unit sphere, as small types (solver.md §8).
+//! Exact solutions on the unit sphere, as small types (docs/verification.md).
 //!
 //! Each solution lives on Γ = {|y| = 1}; the discrete solution is compared with its
 //! extension constant along normals, u^e(x) = u(π(x)), π(x) = x/|x|, whose gradient is

@@ -1,4 +1,4 @@
-//! Laplace–Beltrami verification (solver.md §8): −Δ_Γ u + u = f on the unit sphere,
+//! Laplace–Beltrami verification (docs/verification.md): −Δ_Γ u + u = f on the unit sphere,
 //! P1 TraceFEM with normal-gradient stabilization,
 //!
 //!   find u_h ∈ V_h: (∇_Γ u_h, ∇_Γ v) + (u_h, v) + ρ s(u_h, v) = (f^e, v)  ∀ v ∈ V_h,

@@ -1,4 +1,4 @@
-//! Verification cases of solver.md §8: exact solutions, convergence tables and the
+//! Verification cases of docs/verification.md: exact solutions, convergence tables and the
 //! observed rates, shared by the tests and by `raftsweep-sim verify` ([`suite`]).
 
 pub mod advected_ch;

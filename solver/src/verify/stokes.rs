@@ -1,4 +1,4 @@
-//! Surface Stokes verification (solver.md §8) for `model::stokes`, P2–P1 TraceFEM on
+//! Surface Stokes verification (docs/verification.md) for `model::stokes`, P2–P1 TraceFEM on
 //! the unit sphere with ν = 1:
 //!
 //!   −2 P div_Γ E_s(u) + α u + ∇_Γ p = f,   div_Γ u = g,

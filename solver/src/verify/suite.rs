@@ -1,4 +1,4 @@
-//! The verification suite: every case of solver.md §8 as titled convergence tables,
+//! The verification suite: every case of docs/verification.md as titled convergence tables,
 //! the set `raftsweep-sim verify` prints and `tests/reference.rs` compares with the
 //! committed errors.
 
