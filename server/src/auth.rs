@@ -13,13 +13,13 @@
 //! Rejected: per-user passwords and sessions — the clients are programs (CLI, workers,
 //! scripts), and a bearer token in a file or environment variable is what they carry.
 
+use crate::domain::secret::hash_token;
 use crate::error::ApiError;
 use crate::state::AppState;
 use axum::extract::{Request, State};
 use axum::http::{Method, header};
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
-use sha2::{Digest, Sha256};
 
 /// What a token may do.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -148,22 +148,6 @@ impl Caller {
     }
 }
 
-/// A new secret: `rst_` and 64 hex digits, two v4 UUIDs from the operating system's
-/// generator (244 random bits).
-pub fn generate_token() -> String {
-    let a = uuid::Uuid::new_v4().simple().to_string();
-    let b = uuid::Uuid::new_v4().simple().to_string();
-    format!("rst_{a}{b}")
-}
-
-/// The stored form of a token.
-pub fn hash_token(token: &str) -> String {
-    Sha256::digest(token.as_bytes())
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
-}
-
 /// The bearer token of a request, if it sent one.
 fn bearer(req: &Request) -> Option<&str> {
     let value = req.headers().get(header::AUTHORIZATION)?.to_str().ok()?;
@@ -267,16 +251,6 @@ mod tests {
         assert!(!Role::Submit.allows(Access::Worker));
         assert!(Role::Worker.allows(Access::Worker) && !Role::Worker.allows(Access::Read));
         assert!(Role::Local.allows(Access::Worker) && Role::Local.allows(Access::Submit));
-    }
-
-    #[test]
-    fn tokens_are_random_and_stored_hashed() {
-        let (a, b) = (generate_token(), generate_token());
-        assert_ne!(a, b);
-        assert_eq!(a.len(), 68);
-        assert_eq!(hash_token(&a).len(), 64);
-        assert_ne!(hash_token(&a), a);
-        assert_eq!(hash_token(&a), hash_token(&a));
     }
 
     #[test]

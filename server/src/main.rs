@@ -1,27 +1,20 @@
 //! `raftsweep-server`: serves the API, runs the reaper and the in-process workers
-//! until SIGTERM or SIGINT, then shuts down in order: local workers first (they release
-//! their runs through the still-running API), then the API and the reaper. With
+//! until SIGTERM or SIGINT, then shuts down in the order [`raftsweep_server::service`]
+//! gives (local workers first: they release their runs through the still-running API). With
 //! `--submit SPEC.json` it also submits that sweep and follows it (see
 //! [`raftsweep_server::submit`]).
 
 use anyhow::Context;
 use clap::Parser;
 use raftsweep_server::config::{Cli, Command};
+use raftsweep_server::service::{Job, Service};
 use raftsweep_server::submit::{self, SpecFile, report};
-use raftsweep_server::{Application, ServerConfig, console, local_workers, reaper};
+use raftsweep_server::{Application, ServerConfig, console};
 use raftsweep_worker::signals::StopSignals;
 use std::io::{IsTerminal, Write};
 use std::process::ExitCode;
 use std::sync::{Arc, OnceLock};
-use std::time::Duration;
-use tokio::task::JoinHandle;
-use tokio_util::sync::CancellationToken;
 use tracing_subscriber::EnvFilter;
-
-/// How long local workers get to release their runs at shutdown.
-const WORKER_GRACE: Duration = Duration::from_secs(30);
-/// How long in-flight requests get to finish at shutdown.
-const SERVE_GRACE: Duration = Duration::from_secs(30);
 
 /// Bad flags and a bad `--submit` file exit 2 before anything is created, anything that
 /// stops the server from starting (or the submission) exits 1; each problem is one
@@ -122,106 +115,34 @@ async fn serve(
         app.url(),
         app.local_url()
     );
-    let state = app.state();
-    let stop_serving = app.shutdown_token();
-    let stop_workers = CancellationToken::new();
     let local_url = app.local_url();
-
-    let mut api: JoinHandle<anyhow::Result<()>> = tokio::spawn(app.run_until_stopped());
-    let mut reaper: JoinHandle<anyhow::Result<()>> = tokio::spawn(reaper::run_until_stopped(
-        state.clone(),
-        stop_serving.clone(),
-    ));
-    let mut workers: JoinHandle<anyhow::Result<()>> = if slots > 0 {
-        tokio::spawn(local_workers::run_until_stopped(
-            local_url.clone(),
-            slots,
-            state.local_token.to_string(),
-            stop_workers.clone(),
-        ))
-    } else {
-        tokio::spawn(async { std::future::pending().await })
-    };
-    let submitted = Arc::new(OnceLock::new());
-    let mut job: JoinHandle<Result<(), submit::SubmitError>> = match spec {
-        Some(spec) => tokio::spawn(submit::submit_and_follow(
+    let token = app.state().local_token.to_string();
+    let mut service = Service::new(app, slots);
+    if let Some(spec) = spec {
+        let submitted = Arc::new(OnceLock::new());
+        let follow = submit::submit_and_follow(
             spec,
             local_url,
-            state.local_token.to_string(),
+            token,
             slots,
             submitted.clone(),
             std::io::stdout(),
-        )),
-        None => tokio::spawn(async { std::future::pending().await }),
-    };
-
-    let mut api_done = false;
-    let mut workers_done = false;
-    let mut job_done = false;
-    let mut failure: Option<Vec<String>> = None;
-    let signal = signals.recv();
-    tokio::pin!(signal);
-    loop {
-        tokio::select! {
-            r = &mut api => { api_done = true; log_stopped("API", r); break }
-            r = &mut reaper => { log_stopped("reaper", r); break }
-            r = &mut workers => { workers_done = true; log_stopped("in-process workers", r); break }
-            r = &mut job, if !job_done => {
-                job_done = true;
-                match r {
-                    Ok(Ok(())) => continue,
-                    Ok(Err(e)) => failure = Some(e.lines()),
-                    Err(e) => failure = Some(vec![format!("error: the submission stopped: {e}")]),
+        );
+        service = service.with_job(Job {
+            task: Box::pin(async move { follow.await.map_err(|e| e.lines()) }),
+            on_interrupt: Box::new(move || {
+                console::clear_bar();
+                if let Some(id) = submitted.get() {
+                    let _ = write!(std::io::stdout(), "{}", report::interrupted(*id));
                 }
-                break;
-            }
-            name = &mut signal => { tracing::info!(signal = name, "shutdown signal received"); break }
-        }
+            }),
+        });
     }
-    if !job_done {
-        job.abort();
-        console::clear_bar();
-        if let Some(id) = submitted.get() {
-            let _ = write!(std::io::stdout(), "{}", report::interrupted(*id));
-        }
-    }
-
-    stop_workers.cancel();
-    if !workers_done {
-        if slots == 0 {
-            workers.abort();
-        } else {
-            match tokio::time::timeout(WORKER_GRACE, &mut workers).await {
-                Ok(r) => log_stopped("in-process workers", r),
-                Err(_) => {
-                    tracing::warn!(
-                        "in-process workers did not stop in time; their leases will expire"
-                    );
-                    workers.abort();
-                }
-            }
-        }
-    }
-    stop_serving.cancel();
-    if !api_done {
-        match tokio::time::timeout(SERVE_GRACE, &mut api).await {
-            Ok(r) => log_stopped("API", r),
-            Err(_) => {
-                tracing::warn!("in-flight requests did not finish in time");
-                api.abort();
-            }
-        }
-    }
-    reaper.abort();
-    state.db.close().await;
-    tracing::info!("stopped");
-    failure.map_or(Ok(()), Err)
-}
-
-fn log_stopped(task: &str, r: Result<anyhow::Result<()>, tokio::task::JoinError>) {
-    match r {
-        Ok(Ok(())) => tracing::info!("{task} stopped"),
-        Ok(Err(e)) => tracing::error!(error = ?e, "{task} failed"),
-        Err(e) => tracing::error!(error = %e, "{task} panicked or was aborted"),
-    }
+    let stopped = service
+        .run_until(async move {
+            let name = signals.recv().await;
+            tracing::info!(signal = name, "shutdown signal received");
+        })
+        .await;
+    stopped.failure.map_or(Ok(()), Err)
 }

@@ -6,10 +6,10 @@
 use crate::domain::backoff::retry_backoff_ms;
 use crate::domain::states::{AttemptFailure, after_failure};
 use crate::domain::time::now_ms;
+use crate::ledger;
 use crate::metrics::Metrics;
 use crate::state::AppState;
 use crate::store;
-use crate::store::attempts::AttemptEnd;
 use crate::store::runs::LeaseEnd;
 use anyhow::Context;
 use raftsweep_api::types::{AttemptOutcome, RunState};
@@ -67,21 +67,11 @@ pub async fn reap_expired_leases(state: &AppState) -> anyhow::Result<usize> {
             run.max_attempts.max(0) as u32,
             run.sweep_state,
         );
-        store::attempts::end_attempt(
-            &mut tx,
-            run.id,
-            run.current_attempt,
-            &AttemptEnd {
-                outcome: AttemptOutcome::Expired,
-                error_class: None,
-                error: Some("lease expired"),
-                now_ms: now,
-            },
-        )
-        .await?;
         let error = match next {
             RunState::Failed => {
-                let lost = store::attempts::expired_attempts(&mut tx, run.id).await?;
+                // The earlier expired attempts, and this one (still recorded as running).
+                let mut lost = store::attempts::expired_attempts(&mut tx, run.id).await?;
+                lost.push(run.current_attempt);
                 let list: Vec<String> = lost.iter().map(i64::to_string).collect();
                 Some(format!(
                     "lease expired on attempt{} {} of {}; giving up",
@@ -95,24 +85,26 @@ pub async fn reap_expired_leases(state: &AppState) -> anyhow::Result<usize> {
         };
         let not_before = (next == RunState::RetryWait)
             .then(|| now + retry_backoff_ms(state.config.retry_backoff(), used));
-        store::runs::end_lease(
-            &mut tx,
-            run.id,
-            &run.lease_token,
-            &LeaseEnd {
+        let lease = ledger::Lease {
+            run_id: run.id,
+            sweep_id: run.sweep_id,
+            attempt: run.current_attempt,
+            token: &run.lease_token,
+        };
+        let outcome = ledger::Outcome::Ended {
+            outcome: AttemptOutcome::Expired,
+            error_class: None,
+            error: Some("lease expired"),
+            run: LeaseEnd {
                 state: next,
                 not_before_ms: not_before,
                 error: error.as_deref(),
                 refund_attempt: false,
                 now_ms: now,
             },
-        )
-        .await?;
-        if next.is_terminal()
-            && store::sweeps::complete_sweep_if_done(&mut tx, run.sweep_id, now).await?
-        {
-            tracing::info!(sweep_id = run.sweep_id, "sweep completed");
-        }
+        };
+        // Found in this transaction, so the token is current.
+        ledger::end_attempt(&mut tx, lease, &outcome, now).await?;
         requeued |= next == RunState::RetryWait;
         tracing::info!(
             run_id = run.id,

@@ -38,7 +38,7 @@ impl AppState {
             metrics: Arc::new(Metrics::default()),
             shutdown: CancellationToken::new(),
             schedules: Arc::new(ScheduleCache::default()),
-            local_token: crate::auth::generate_token().into(),
+            local_token: crate::domain::secret::generate_token().into(),
         }
     }
 

@@ -2,8 +2,9 @@
 //! database file (migrated first), so it works before the first start and beside a
 //! running server (SQLite serializes the writes).
 
-use crate::auth::{Role, generate_token, hash_token};
+use crate::auth::Role;
 use crate::config::TokenCommand;
+use crate::domain::secret::{generate_token, hash_token};
 use crate::domain::time::{now_ms, rfc3339};
 use crate::store::{self, Db};
 use anyhow::{Context, bail};

@@ -1,5 +1,5 @@
 //! The difference of two cells' means over time with a confidence interval per output
-//! time (`GET /sweeps/{id}/contrasts`; docs/service.md, “Contrasts”).
+//! time (`GET /sweeps/{id}/contrasts`; docs/service.md, “Cells and contrasts”).
 //!
 //! Two cells that share seeds and initial conditions (same area fraction, mesh level,
 //! initial-condition kind, vesicle size and interface width: the seed then draws the

@@ -1,5 +1,5 @@
 //! The service's rules, free of HTTP and SQL: lease tokens, state transitions, retry
-//! backoff, progress and ETA, cross-seed statistics, contrasts between cells, listing
+//! backoff, progress and ETA, bearer secrets, cross-seed statistics, contrasts between cells, listing
 //! cursors, idempotency, the output schedule a worker's samples must match, observation rows and their comparison with the envelope.
 //!
 //! Routes convert requests into these types and ask these functions what should
@@ -13,6 +13,7 @@ pub mod observations;
 pub mod page;
 pub mod progress;
 pub mod schedule;
+pub mod secret;
 pub mod states;
 pub mod stats;
 pub mod sweep;

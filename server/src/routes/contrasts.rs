@@ -4,12 +4,13 @@
 //! [`crate::domain::contrast`]), also as `contrasts.csv`. Cell b may belong to another
 //! sweep (`b_sweep`), e.g. the other composition.
 
-use super::exports::{csv_response, known_metric, sweep_cells};
-use super::from_json;
 use crate::csv_out;
 use crate::domain::contrast::{self, ALIGNMENT, CONFIDENCE, SeedSeries};
 use crate::error::ApiError;
 use crate::extract::{AppPath, AppQuery};
+use crate::queries::from_json;
+use crate::queries::stats::{known_metric, sweep_cells};
+use crate::queries::streaming::csv_response;
 use crate::state::AppState;
 use crate::store;
 use crate::store::cells::CellRow;

@@ -6,29 +6,26 @@
 //! output index, and by cell position then output index. Statistics are folded on read
 //! (see [`crate::domain::stats`] for why they are not stored).
 
-use super::from_json;
-use crate::csv_out::{self, CellColumns, ChunkWriter, Disconnected, TEXT_CSV};
-use crate::domain::stats::StatsFold;
+use crate::csv_out::{self, CellColumns, ChunkWriter};
 use crate::error::ApiError;
 use crate::extract::{AppPath, AppQuery};
+use crate::queries::stats::{cell_columns, compute_stats, known_metric, sweep_cells};
+use crate::queries::streaming::{
+    ExportError, channel_body, csv_response, finish_export, finish_export_blocking,
+};
 use crate::state::AppState;
 use crate::store;
-use crate::store::cells::CellRow;
 use axum::Router;
 use axum::body::Body;
 use axum::extract::State;
-use axum::http::{HeaderValue, header};
-use axum::response::{IntoResponse, Response};
+use axum::response::Response;
 use axum::routing::get;
-use bytes::Bytes;
 use futures_util::TryStreamExt;
-use raftsweep_api::spec::Cell;
-use raftsweep_api::types::{CellStats, StatsPoint, SweepStats};
+use raftsweep_api::types::SweepStats;
 use raftsweep_api::{Problem, columns};
 use sqlx::SqliteConnection;
 use sqlx::sqlite::LockedSqliteHandle;
 use std::collections::HashMap;
-use tokio::sync::mpsc;
 
 pub fn router() -> Router<AppState> {
     Router::new()
@@ -36,86 +33,6 @@ pub fn router() -> Router<AppState> {
         .route("/sweeps/{id}/results.csv", get(results_csv))
         .route("/sweeps/{id}/timeseries.csv", get(timeseries_csv))
         .route("/sweeps/{id}/stats.csv", get(stats_csv))
-}
-
-/// The cells of sweep `id` by position, or 404.
-pub(crate) async fn sweep_cells(
-    conn: &mut SqliteConnection,
-    id: i64,
-) -> Result<Vec<CellRow>, ApiError> {
-    super::ensure_sweep(conn, id).await?;
-    Ok(store::cells::list_cells(conn, id).await?)
-}
-
-/// The CSV columns of each cell by cell id.
-fn cell_columns(cells: &[CellRow]) -> Result<HashMap<i64, CellColumns>, ApiError> {
-    cells
-        .iter()
-        .map(|c| {
-            let cell: Cell = from_json("cell", &c.cell_json)?;
-            Ok((c.id, CellColumns::new(c.cell_key.clone(), &cell)))
-        })
-        .collect()
-}
-
-/// Folds the statistics of sweep `id` in one read transaction, of the metrics `only`
-/// (every metric when `None`).
-pub(crate) async fn compute_stats(
-    state: &AppState,
-    id: i64,
-    only: Option<Vec<&'static str>>,
-) -> Result<(SweepStats, Vec<CellRow>), ApiError> {
-    let mut tx = state.db.reader.begin().await?;
-    let cells = sweep_cells(&mut tx, id).await?;
-    let counts: HashMap<i64, (i64, i64)> = store::cells::cell_run_counts(&mut tx, id)
-        .await?
-        .into_iter()
-        .map(|(cell, total, succeeded)| (cell, (total, succeeded)))
-        .collect();
-    // The fold reads every sample of the sweep: a bulk scan on a blocking thread, in the
-    // same read transaction as the cells and counts.
-    let rt = tokio::runtime::Handle::current();
-    let (tx, fold) = tokio::task::spawn_blocking(move || {
-        let mut fold = only.map_or_else(StatsFold::<i64>::new, StatsFold::of);
-        let scanned = rt.block_on(tx.lock_handle()).and_then(|mut handle| {
-            store::samples::scan_stats_samples(&mut handle, id, |row| {
-                fold.push(row.cell_id, row.output_index, &row.sample)
-            })
-        });
-        (tx, scanned.map(|()| fold))
-    })
-    .await
-    .map_err(|e| ApiError::Internal(anyhow::Error::new(e).context("statistics scan")))?;
-    let fold = fold?;
-    tx.commit().await?;
-    let mut points: HashMap<i64, Vec<StatsPoint>> = HashMap::new();
-    for (cell, point) in fold.finish() {
-        points.entry(cell).or_default().push(point);
-    }
-    let stats = SweepStats {
-        sweep_id: id,
-        metrics: columns::metrics().into_iter().map(String::from).collect(),
-        cells: cells
-            .iter()
-            .map(|c| {
-                let (total, succeeded) = counts.get(&c.id).copied().unwrap_or((0, 0));
-                let cell: Cell = from_json("cell", &c.cell_json)?;
-                Ok(CellStats {
-                    cell_id: c.cell_key.clone(),
-                    model: cell.solver.model,
-                    level: cell.solver.level,
-                    line_tension_scale: cell.solver.line_tension_k(),
-                    eta_lo_pa_s_m: c.eta_lo_pa_s_m,
-                    eta_ld_pa_s_m: c.eta_ld_pa_s_m,
-                    line_tension_pn: c.line_tension_pn,
-                    seeds_total: total.max(0) as u64,
-                    seeds_succeeded: succeeded.max(0) as u64,
-                    points: points.remove(&c.id).unwrap_or_default(),
-                })
-            })
-            .collect::<Result<_, ApiError>>()?,
-    };
-    Ok((stats, cells))
 }
 
 /// Per cell and output index: seeds counted and mean, min, max, std of every metric,
@@ -159,99 +76,6 @@ impl StatsQuery {
             .collect::<Result<Vec<_>, _>>()
             .map(Some)
     }
-}
-
-/// `name` as one of [`columns::metrics`], or a 422 naming the `metric` parameter.
-pub(crate) fn known_metric(name: &str) -> Result<&'static str, ApiError> {
-    let all = columns::metrics();
-    all.iter().copied().find(|a| *a == name).ok_or_else(|| {
-        ApiError::field(
-            "metric",
-            format!("unknown metric {name:?}; one of: {}", all.join(", ")),
-        )
-    })
-}
-
-/// A CSV attachment reply.
-pub(crate) fn csv_response(body: Body, sweep_id: i64, file: &str) -> Response {
-    let mut resp = body.into_response();
-    let h = resp.headers_mut();
-    h.insert(header::CONTENT_TYPE, HeaderValue::from_static(TEXT_CSV));
-    if let Ok(v) =
-        HeaderValue::from_str(&format!("attachment; filename=\"sweep-{sweep_id}-{file}\""))
-    {
-        h.insert(header::CONTENT_DISPOSITION, v);
-    }
-    resp
-}
-
-/// A body fed by a producer task through a small bounded channel.
-pub(crate) fn channel_body() -> (mpsc::Sender<Result<Bytes, std::io::Error>>, Body) {
-    let (tx, rx) = mpsc::channel::<Result<Bytes, std::io::Error>>(4);
-    let stream = futures_util::stream::unfold(rx, |mut rx| async move {
-        rx.recv().await.map(|item| (item, rx))
-    });
-    (tx, Body::from_stream(stream))
-}
-
-/// Why an export stopped early.
-pub(crate) enum ExportError {
-    Disconnected,
-    Failed(anyhow::Error),
-}
-
-impl From<Disconnected> for ExportError {
-    fn from(_: Disconnected) -> Self {
-        ExportError::Disconnected
-    }
-}
-
-impl From<sqlx::Error> for ExportError {
-    fn from(e: sqlx::Error) -> Self {
-        ExportError::Failed(anyhow::Error::new(e).context("reading the export"))
-    }
-}
-
-/// Ends a producer: flushes on success, aborts the body on failure.
-async fn finish_export(mut w: ChunkWriter, r: Result<(), ExportError>, sweep_id: i64, file: &str) {
-    let r = match r {
-        Ok(()) => w.flush().await.map_err(ExportError::from),
-        Err(e) => Err(e),
-    };
-    if let Some(e) = log_export(r, sweep_id, file) {
-        w.fail(&e).await;
-    }
-}
-
-/// [`finish_export`] on a blocking thread.
-pub(crate) fn finish_export_blocking(
-    mut w: ChunkWriter,
-    r: Result<(), ExportError>,
-    sweep_id: i64,
-    file: &str,
-) {
-    let r = match r {
-        Ok(()) => w.flush_blocking().map_err(ExportError::from),
-        Err(e) => Err(e),
-    };
-    if let Some(e) = log_export(r, sweep_id, file) {
-        w.fail_blocking(&e);
-    }
-}
-
-/// Logs how an export ended; the error when the body must be aborted.
-fn log_export(r: Result<(), ExportError>, id: i64, file: &str) -> Option<anyhow::Error> {
-    match r {
-        Ok(()) => tracing::debug!(id, file, "export sent"),
-        Err(ExportError::Disconnected) => {
-            tracing::info!(id, file, "export abandoned by the client")
-        }
-        Err(ExportError::Failed(e)) => {
-            tracing::error!(id, file, error = ?e, "export failed");
-            return Some(e);
-        }
-    }
-    None
 }
 
 /// One row per run per output index (current attempts), by run id then output index.

@@ -5,13 +5,15 @@
 //! A posted body is parsed and checked whole ([`crate::domain::observations`]) before
 //! one transaction stores it, so a bad row stores nothing.
 
-use super::exports::{compute_stats, csv_response, known_metric};
 use crate::csv_out;
 use crate::domain::envelope::{Band, INTERPOLATION, Tally};
 use crate::domain::observations::{self, Allowed};
 use crate::domain::time::now_ms;
 use crate::error::ApiError;
 use crate::extract::{AppPath, AppQuery};
+use crate::queries::ensure_sweep;
+use crate::queries::stats::{compute_stats, known_metric};
+use crate::queries::streaming::csv_response;
 use crate::state::AppState;
 use crate::store;
 use crate::store::observations::NewObservationRow;
@@ -94,7 +96,7 @@ pub async fn post_observations(
     // heartbeats and uploads, and a sweep's cells never change after it is created.
     let cells = {
         let mut rx = state.db.reader.begin().await?;
-        super::ensure_sweep(&mut rx, id).await?;
+        ensure_sweep(&mut rx, id).await?;
         let cells = store::cells::list_cells(&mut rx, id).await?;
         rx.commit().await?;
         cells
@@ -179,7 +181,7 @@ pub async fn list_observations(
     AppQuery(q): AppQuery<ListQuery>,
 ) -> Result<axum::Json<ObservationList>, ApiError> {
     let mut tx = state.db.reader.begin().await?;
-    super::ensure_sweep(&mut tx, id).await?;
+    ensure_sweep(&mut tx, id).await?;
     let rows = store::observations::list_observations(&mut tx, id, q.metric.as_deref()).await?;
     tx.commit().await?;
     Ok(axum::Json(ObservationList {
@@ -221,7 +223,7 @@ pub async fn delete_observations(
     AppQuery(q): AppQuery<DeleteQuery>,
 ) -> Result<axum::Json<ObservationsChanged>, ApiError> {
     let mut tx = state.db.writer.begin().await?;
-    super::ensure_sweep(&mut tx, id).await?;
+    ensure_sweep(&mut tx, id).await?;
     let deleted = store::observations::delete_observations(&mut tx, id, q.label.as_deref()).await?;
     tx.commit().await?;
     Ok(axum::Json(ObservationsChanged {

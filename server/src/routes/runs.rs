@@ -1,12 +1,12 @@
 //! `/runs/{id}`: one run with its attempts and provenance, and its time series (JSON,
 //! or CSV for `Accept: text/csv` / `?format=csv`), readable while it runs.
 
-use super::exports::{ExportError, channel_body, finish_export_blocking};
-use super::from_json;
 use crate::csv_out::{self, CellColumns, ChunkWriter, TEXT_CSV};
 use crate::domain::time::rfc3339;
 use crate::error::ApiError;
 use crate::extract::{AppPath, AppQuery};
+use crate::queries::from_json;
+use crate::queries::streaming::{ExportError, channel_body, finish_export_blocking};
 use crate::state::AppState;
 use crate::store;
 use axum::Router;

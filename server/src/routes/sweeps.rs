@@ -1,7 +1,6 @@
 //! `/sweeps`: create, list, show, act on (cancel, pause, resume, retry) and list the
 //! runs of a sweep.
 
-use super::{from_json, to_json};
 use crate::auth::Caller;
 use crate::domain::page::{PageRequest, encode_cursor};
 use crate::domain::progress::RunTally;
@@ -13,6 +12,7 @@ use crate::domain::sweep::{
 use crate::domain::time::{now_ms, rfc3339};
 use crate::error::ApiError;
 use crate::extract::{AppJson, AppPath, AppQuery};
+use crate::queries::{ensure_sweep, from_json, to_json};
 use crate::state::AppState;
 use crate::store;
 use axum::Router;
@@ -516,7 +516,7 @@ pub async fn list_sweep_runs(
         return Err(ApiError::Validation(errors));
     };
     let mut tx = state.db.reader.begin().await?;
-    super::ensure_sweep(&mut tx, id).await?;
+    ensure_sweep(&mut tx, id).await?;
     let mut rows = store::runs::list_runs(&mut tx, id, filter, page.after, page.limit + 1).await?;
     tx.commit().await?;
     let next_cursor = if rows.len() > page.limit as usize {

@@ -5,7 +5,6 @@
 //! same transaction on the single writer connection; a stale token gets a 409
 //! `/problems/stale-lease` and changes nothing.
 
-use super::from_json;
 use crate::auth::Caller;
 use crate::domain::backoff::retry_backoff_ms;
 use crate::domain::lease::LeaseToken;
@@ -14,10 +13,11 @@ use crate::domain::states::{AttemptFailure, after_failure, after_release, comman
 use crate::domain::time::{millis, now_ms};
 use crate::error::ApiError;
 use crate::extract::{AppJson, AppPath};
+use crate::ledger;
 use crate::metrics::Metrics;
+use crate::queries::{from_json, to_json};
 use crate::state::AppState;
 use crate::store;
-use crate::store::attempts::AttemptEnd;
 use crate::store::runs::{LeaseEnd, LeasedRun, ProgressUpdate};
 use axum::Router;
 use axum::body::Bytes;
@@ -40,9 +40,8 @@ use tokio::time::Instant;
 /// Largest sample batch accepted.
 pub const SAMPLES_BODY_LIMIT: usize = 16 * 1024 * 1024;
 
-/// Largest checkpoint accepted: level 4 with flow writes 1.4 MB, about four times more per
-/// level (level 6 about 23 MB), so this leaves room beyond level 7 (docs/service.md,
-/// "Checkpoints").
+/// Largest checkpoint accepted: room beyond level 7 with flow, at the growth per level
+/// that docs/service.md, “Runs, workers and leases” gives for checkpoint sizes.
 pub const CHECKPOINT_BODY_LIMIT: usize = 256 * 1024 * 1024;
 
 /// Longest worker name, host name (a DNS name has at most 253 characters) and version
@@ -681,7 +680,7 @@ pub async fn complete(
     AppJson(req): AppJson<CompleteRun>,
 ) -> Result<axum::Json<RunStateReply>, ApiError> {
     let now = now_ms();
-    let summary_json = super::to_json("run summary", &req.summary)?;
+    let summary_json = to_json("run summary", &req.summary)?;
     let mut tx = state.db.writer.begin().await?;
     let run = leased(
         &state,
@@ -716,38 +715,16 @@ pub async fn complete(
         ));
     }
     let wall_s = store::samples::last_sample_wall_s(&mut tx, run_id, attempt).await?;
-    if !store::runs::succeed_run(
-        &mut tx,
-        run_id,
-        &req.lease_token,
-        &summary_json,
+    let lease = ledger::Lease::of(run_id, &run, &req.lease_token);
+    let outcome = ledger::Outcome::Succeeded {
+        summary_json: &summary_json,
         wall_s,
-        now,
-    )
-    .await?
-    {
+    };
+    if ledger::end_attempt(&mut tx, lease, &outcome, now).await? == ledger::Ended::Stale {
         return Err(refuse(&state, &mut tx, run_id, "complete").await);
     }
-    // The run is done: its checkpoint has served.
-    store::checkpoints::delete_checkpoint(&mut tx, run_id).await?;
-    store::attempts::end_attempt(
-        &mut tx,
-        run_id,
-        attempt,
-        &AttemptEnd {
-            outcome: AttemptOutcome::Succeeded,
-            error_class: None,
-            error: None,
-            now_ms: now,
-        },
-    )
-    .await?;
-    let sweep_done = store::sweeps::complete_sweep_if_done(&mut tx, run.sweep_id, now).await?;
     tx.commit().await?;
     tracing::info!(run_id, attempt, outputs = req.outputs, "run succeeded");
-    if sweep_done {
-        tracing::info!(sweep_id = run.sweep_id, "sweep completed");
-    }
     Ok(axum::Json(RunStateReply {
         run_id,
         state: RunState::Succeeded,
@@ -801,18 +778,6 @@ pub async fn fail(
     );
     let not_before = (next == RunState::RetryWait)
         .then(|| now + retry_backoff_ms(state.config.retry_backoff(), used));
-    store::attempts::end_attempt(
-        &mut tx,
-        run_id,
-        run.current_attempt,
-        &AttemptEnd {
-            outcome: AttemptOutcome::Failed,
-            error_class: Some(class),
-            error: Some(&error),
-            now_ms: now,
-        },
-    )
-    .await?;
     let run_error = match failure {
         AttemptFailure::Crashed { crashes } if next == RunState::Failed => format!(
             "attempt {} ({class}): {error}; {crashes} attempts crashed their worker, so it is not retried",
@@ -820,18 +785,22 @@ pub async fn fail(
         ),
         _ => format!("attempt {} ({class}): {error}", run.current_attempt),
     };
-    let end = LeaseEnd {
-        state: next,
-        not_before_ms: not_before,
-        error: Some(&run_error),
-        refund_attempt: false,
-        now_ms: now,
+    let lease = ledger::Lease::of(run_id, &run, &req.lease_token);
+    let outcome = ledger::Outcome::Ended {
+        outcome: AttemptOutcome::Failed,
+        error_class: Some(class),
+        error: Some(&error),
+        run: LeaseEnd {
+            state: next,
+            not_before_ms: not_before,
+            error: Some(&run_error),
+            refund_attempt: false,
+            now_ms: now,
+        },
     };
-    if !store::runs::end_lease(&mut tx, run_id, &req.lease_token, &end).await? {
+    if ledger::end_attempt(&mut tx, lease, &outcome, now).await? == ledger::Ended::Stale {
         return Err(refuse(&state, &mut tx, run_id, "fail").await);
     }
-    let sweep_done = next.is_terminal()
-        && store::sweeps::complete_sweep_if_done(&mut tx, run.sweep_id, now).await?;
     tx.commit().await?;
     tracing::info!(
         run_id,
@@ -841,9 +810,6 @@ pub async fn fail(
         error = %error,
         "run attempt failed"
     );
-    if sweep_done {
-        tracing::info!(sweep_id = run.sweep_id, "sweep completed");
-    }
     Ok(axum::Json(RunStateReply {
         run_id,
         state: next,
@@ -885,26 +851,20 @@ pub async fn release(
     } else {
         AttemptOutcome::Released
     };
-    store::attempts::end_attempt(
-        &mut tx,
-        run_id,
-        run.current_attempt,
-        &AttemptEnd {
-            outcome,
-            error_class: None,
-            error: (!reason.is_empty()).then_some(reason.as_str()),
+    let lease = ledger::Lease::of(run_id, &run, &req.lease_token);
+    let ending = ledger::Outcome::Ended {
+        outcome,
+        error_class: None,
+        error: (!reason.is_empty()).then_some(reason.as_str()),
+        run: LeaseEnd {
+            state: next,
+            not_before_ms: None,
+            error: None,
+            refund_attempt: true,
             now_ms: now,
         },
-    )
-    .await?;
-    let end = LeaseEnd {
-        state: next,
-        not_before_ms: None,
-        error: None,
-        refund_attempt: true,
-        now_ms: now,
     };
-    if !store::runs::end_lease(&mut tx, run_id, &req.lease_token, &end).await? {
+    if ledger::end_attempt(&mut tx, lease, &ending, now).await? == ledger::Ended::Stale {
         return Err(refuse(&state, &mut tx, run_id, "release").await);
     }
     tx.commit().await?;

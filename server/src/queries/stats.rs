@@ -1,0 +1,103 @@
+//! A sweep's cells and its cross-seed statistics, as the stats, envelope, contrast and
+//! CSV routes read them.
+
+use super::{ensure_sweep, from_json};
+use crate::csv_out::CellColumns;
+use crate::domain::stats::StatsFold;
+use crate::error::ApiError;
+use crate::state::AppState;
+use crate::store;
+use crate::store::cells::CellRow;
+use raftsweep_api::columns;
+use raftsweep_api::spec::Cell;
+use raftsweep_api::types::{CellStats, StatsPoint, SweepStats};
+use sqlx::SqliteConnection;
+use std::collections::HashMap;
+
+/// The cells of sweep `id` by position, or 404.
+pub async fn sweep_cells(conn: &mut SqliteConnection, id: i64) -> Result<Vec<CellRow>, ApiError> {
+    ensure_sweep(conn, id).await?;
+    Ok(store::cells::list_cells(conn, id).await?)
+}
+
+/// The CSV columns of each cell by cell id.
+pub fn cell_columns(cells: &[CellRow]) -> Result<HashMap<i64, CellColumns>, ApiError> {
+    cells
+        .iter()
+        .map(|c| {
+            let cell: Cell = from_json("cell", &c.cell_json)?;
+            Ok((c.id, CellColumns::new(c.cell_key.clone(), &cell)))
+        })
+        .collect()
+}
+
+/// Folds the statistics of sweep `id` in one read transaction, of the metrics `only`
+/// (every metric when `None`).
+pub async fn compute_stats(
+    state: &AppState,
+    id: i64,
+    only: Option<Vec<&'static str>>,
+) -> Result<(SweepStats, Vec<CellRow>), ApiError> {
+    let mut tx = state.db.reader.begin().await?;
+    let cells = sweep_cells(&mut tx, id).await?;
+    let counts: HashMap<i64, (i64, i64)> = store::cells::cell_run_counts(&mut tx, id)
+        .await?
+        .into_iter()
+        .map(|(cell, total, succeeded)| (cell, (total, succeeded)))
+        .collect();
+    // The fold reads every sample of the sweep: a bulk scan on a blocking thread, in the
+    // same read transaction as the cells and counts.
+    let rt = tokio::runtime::Handle::current();
+    let (tx, fold) = tokio::task::spawn_blocking(move || {
+        let mut fold = only.map_or_else(StatsFold::<i64>::new, StatsFold::of);
+        let scanned = rt.block_on(tx.lock_handle()).and_then(|mut handle| {
+            store::samples::scan_stats_samples(&mut handle, id, |row| {
+                fold.push(row.cell_id, row.output_index, &row.sample)
+            })
+        });
+        (tx, scanned.map(|()| fold))
+    })
+    .await
+    .map_err(|e| ApiError::Internal(anyhow::Error::new(e).context("statistics scan")))?;
+    let fold = fold?;
+    tx.commit().await?;
+    let mut points: HashMap<i64, Vec<StatsPoint>> = HashMap::new();
+    for (cell, point) in fold.finish() {
+        points.entry(cell).or_default().push(point);
+    }
+    let stats = SweepStats {
+        sweep_id: id,
+        metrics: columns::metrics().into_iter().map(String::from).collect(),
+        cells: cells
+            .iter()
+            .map(|c| {
+                let (total, succeeded) = counts.get(&c.id).copied().unwrap_or((0, 0));
+                let cell: Cell = from_json("cell", &c.cell_json)?;
+                Ok(CellStats {
+                    cell_id: c.cell_key.clone(),
+                    model: cell.solver.model,
+                    level: cell.solver.level,
+                    line_tension_scale: cell.solver.line_tension_k(),
+                    eta_lo_pa_s_m: c.eta_lo_pa_s_m,
+                    eta_ld_pa_s_m: c.eta_ld_pa_s_m,
+                    line_tension_pn: c.line_tension_pn,
+                    seeds_total: total.max(0) as u64,
+                    seeds_succeeded: succeeded.max(0) as u64,
+                    points: points.remove(&c.id).unwrap_or_default(),
+                })
+            })
+            .collect::<Result<_, ApiError>>()?,
+    };
+    Ok((stats, cells))
+}
+
+/// `name` as one of [`columns::metrics`], or a 422 naming the `metric` parameter.
+pub fn known_metric(name: &str) -> Result<&'static str, ApiError> {
+    let all = columns::metrics();
+    all.iter().copied().find(|a| *a == name).ok_or_else(|| {
+        ApiError::field(
+            "metric",
+            format!("unknown metric {name:?}; one of: {}", all.join(", ")),
+        )
+    })
+}
