@@ -84,9 +84,9 @@ const PER_LEVEL: [(u32, f64, f64, f64, f64); 3] = [
 const STEPS_PER_LEVEL: f64 = 1.55;
 const COST_PER_LEVEL: f64 = 8.0;
 
-/// The wall time of an `nsch` run at scale k relative to k = 1: measured 2.28 at k = 50
-/// (level 4, 0 → 4000 s, 2,088 s against 914 s: more steps, and more of them coupled),
-/// taken as linear in log k and held beyond 1 ≤ k ≤ 424.
+/// The wall time of an `nsch` run at scale k relative to k = 1: the measured ratio at
+/// k = 50 (docs/performance.md, “What a run costs”), taken as linear in log k and held
+/// beyond 1 ≤ k ≤ 424.
 fn scale_factor(k: f64) -> f64 {
     let k = k.clamp(1.0, 424.0);
     1.0 + 1.28 * k.log10() / 50f64.log10()

@@ -40,8 +40,8 @@ use tokio_util::sync::CancellationToken;
 use tracing::{Instrument, debug, error, info, info_span, warn};
 
 /// Checkpoint interval of [`WorkerConfig::new`]: a lost lease costs at most about this
-/// much compute, and a level-5 checkpoint (about 6 MB) every 5 minutes is negligible
-/// traffic.
+/// much compute, and a checkpoint every 5 minutes is negligible traffic at the published
+/// mesh (sizes: docs/service.md, “Runs, workers and leases”).
 pub const DEFAULT_CHECKPOINT_EVERY_S: f64 = 300.0;
 
 /// How a worker runs.

@@ -128,7 +128,7 @@ pub fn coupling_time(params: &FlowParams, h: f64, eps: f64) -> f64 {
 
 /// Steps, in units of τ_B, from which the semi-implicit coupling acts in full; below,
 /// the explicit coupling is stable on its own and the term is scaled down (`model::ch`,
-/// "Flow coupling"). See docs/numerics.md, section “Flow coupling stabilization”.
+/// "Flow coupling"). See docs/numerics.md, “Lagging the flow” (the factor τ/(4τ_B) of γ).
 pub const FULL_COUPLING: f64 = 4.0;
 
 /// What one surface quadrature point contributes to [`FlowDiagnostics`]: |u|, the
