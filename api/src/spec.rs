@@ -695,7 +695,10 @@ fn check_axis_combinations(
 }
 
 impl Sweep {
-    /// Parses and validates a submitted document. `Err` lists every problem found.
+    /// Parses and validates a submitted document, one parser per section: the name, the
+    /// composition, the physical axes, the seeds, the solver axes with the `solver`
+    /// object, the scheduling keys; then the size of the product and the warnings.
+    /// `Err` lists every problem found in every section.
     pub fn parse(doc: &Value, limits: &Limits) -> Result<Sweep, Vec<FieldError>> {
         let mut e = Errors(Vec::new());
         let Some(map) = doc.as_object() else {
@@ -705,146 +708,20 @@ impl Sweep {
             );
             return Err(e.0);
         };
-        for k in map.keys() {
-            if !TOP_LEVEL_KEYS.contains(&k.as_str()) {
-                e.push(
-                    format!("/{k}"),
-                    format!(
-                        "unknown field; expected one of {}",
-                        TOP_LEVEL_KEYS.join(", ")
-                    ),
-                );
-            }
-        }
-        let name = match map.get("name") {
-            None => "unnamed".to_string(),
-            Some(Value::String(s)) if !s.trim().is_empty() && s.chars().count() <= 200 => s.clone(),
-            Some(v) => {
-                e.push(
-                    "/name",
-                    format!(
-                        "must be a non-empty string of at most 200 characters, got {}",
-                        type_name(v)
-                    ),
-                );
-                String::new()
-            }
-        };
+        unknown_keys(&mut e, map);
+        let name = name_of(&mut e, map);
         let temperature_c = map
             .get("temperature_c")
             .and_then(|v| number(&mut e, "/temperature_c", v));
         let (composition, preset) = composition_of(&mut e, map.get("composition"), temperature_c);
-
         let mut warnings = Vec::new();
-        let mut axis_or_default =
-            |e: &mut Errors, key: &str, pick: fn(&Preset) -> composition::Range| match (
-                map.get(key),
-                preset,
-            ) {
-                (Some(v), _) => {
-                    let values = axis(e, key, v)?;
-                    if let Some(p) = preset {
-                        let r = pick(p);
-                        if values
-                            .iter()
-                            .any(|x| *x < r.lo * (1.0 - 1e-9) || *x > r.hi * (1.0 + 1e-9))
-                        {
-                            warnings.push(format!(
-                                "{key}: some values lie outside the published {} range {}–{}",
-                                p.name, r.lo, r.hi
-                            ));
-                        }
-                    }
-                    Some(values)
-                }
-                (None, Some(p)) => Some(vec![pick(p).midpoint()]),
-                (None, None) => {
-                    if map.contains_key("composition") {
-                        e.push(format!("/{key}"), "is required when the composition is explicit (there is no published range to default to)");
-                    }
-                    None
-                }
-            };
-        let eta_lo = axis_or_default(&mut e, "eta_lo_pa_s_m", |p| p.eta_lo_pa_s_m);
-        let eta_ld = axis_or_default(&mut e, "eta_ld_pa_s_m", |p| p.eta_ld_pa_s_m);
-        let sigma = axis_or_default(&mut e, "line_tension_pn", |p| p.line_tension_pn);
+        let physical = PhysicalAxes::parse(&mut e, map, preset, &mut warnings);
         let seeds = match map.get("seeds") {
             Some(v) => seeds(&mut e, v),
             None => Some((1..=DEFAULT_SEEDS as u64).collect()),
         };
-        let given: Vec<&str> = SOLVER_AXES
-            .iter()
-            .copied()
-            .filter(|k| map.contains_key(*k))
-            .collect();
-        let models = map
-            .get("model")
-            .map(|v| solver_axis::<Model>(&mut e, "model", v, "\"nsch\" or \"ch\""));
-        let levels = map
-            .get("level")
-            .map(|v| solver_axis::<u32>(&mut e, "level", v, "a mesh level (an integer)"));
-        let conventions = map.get("line_tension_convention").map(|v| {
-            solver_axis::<LineTension>(
-                &mut e,
-                "line_tension_convention",
-                v,
-                "\"paper\" or \"physical\"",
-            )
-        });
-        let scales = map.get("line_tension_scale").map(|v| {
-            axis(&mut e, "line_tension_scale", v).map(|values| SolverAxis {
-                pointers: (0..values.len())
-                    .map(|i| format!("/line_tension_scale/{i}"))
-                    .collect(),
-                values,
-            })
-        });
-        if scales.is_some() && conventions.is_some() {
-            e.push(
-                "/line_tension_convention",
-                "give the line tension as line_tension_scale or by its convention's name, not both",
-            );
-        }
-        let solver = solver(&mut e, map.get("solver"), &given).map(|base| {
-            let models = models
-                .flatten()
-                .unwrap_or_else(|| SolverAxis::solver("model", base.model));
-            let levels = levels
-                .flatten()
-                .unwrap_or_else(|| SolverAxis::solver("level", base.level));
-            let cahn = base.cahn();
-            let scales = match (scales.flatten(), conventions.flatten()) {
-                (Some(s), _) => s,
-                (None, Some(c)) => SolverAxis {
-                    values: c.values.iter().map(|c| c.scale(cahn)).collect(),
-                    pointers: c.pointers,
-                },
-                (None, None) => SolverAxis::solver("line_tension_scale", base.line_tension_k()),
-            };
-            let base = base.normalized();
-            check_axis_combinations(&mut e, &base, &models, &levels, &scales);
-            let first = RunConfig {
-                model: models.values[0],
-                level: levels.values[0],
-                line_tension_scale: scales.values[0],
-                ..base
-            };
-            (first, models.values, levels.values, scales.values)
-        });
-        let max_attempts = match map.get("max_attempts") {
-            Some(v) => integer(&mut e, "/max_attempts", v, 1, 20).map(|x| x as u32),
-            None => Some(DEFAULT_MAX_ATTEMPTS),
-        };
-        let priority = match map.get("priority") {
-            Some(v) => integer(&mut e, "/priority", v, -1000, 1000).map(|x| x as i32),
-            None => Some(0),
-        };
-        let max_runs = match map.get("max_runs") {
-            Some(v) => {
-                integer(&mut e, "/max_runs", v, 1, limits.max_runs as i64).map(|x| x as usize)
-            }
-            None => Some(limits.max_runs),
-        };
+        let solver = SolverAxes::parse(&mut e, map);
+        let scheduling = Scheduling::parse(&mut e, map, limits);
         if !e.0.is_empty() {
             return Err(e.0);
         }
@@ -855,58 +732,41 @@ impl Sweep {
             Some(sigma),
             Some(seeds),
             Some(solver),
-            Some(max_attempts),
-            Some(priority),
-            Some(max_runs),
+            Some(scheduling),
         ) = (
             composition,
-            eta_lo,
-            eta_ld,
-            sigma,
+            physical.eta_lo,
+            physical.eta_ld,
+            physical.sigma,
             seeds,
             solver,
-            max_attempts,
-            priority,
-            max_runs,
+            scheduling,
         )
         else {
             e.push("/", "incomplete specification");
             return Err(e.0);
         };
-        let (solver, models, levels, scales) = solver;
-        let cells =
-            models.len() * levels.len() * scales.len() * eta_lo.len() * eta_ld.len() * sigma.len();
-        let runs = cells * seeds.len();
-        if runs > max_runs {
-            let which = if map.contains_key("max_runs") {
-                "max_runs"
-            } else {
-                "the server's limit"
-            };
-            let mut factors: Vec<String> = [
-                (models.len(), "models"),
-                (levels.len(), "levels"),
-                (scales.len(), "line-tension scales"),
-            ]
-            .iter()
-            .filter(|(n, _)| *n > 1)
-            .map(|(n, what)| format!("{n} {what}"))
-            .collect();
-            factors.extend([
-                format!("{} η_lo", eta_lo.len()),
-                format!("{} η_ld", eta_ld.len()),
-                format!("{} σ_γ", sigma.len()),
-                format!("{} seeds", seeds.len()),
-            ]);
-            e.push(
-                "/",
-                format!(
-                    "expands to {runs} runs ({}); {which} is {max_runs}",
-                    factors.join(" × ")
-                ),
-            );
-            return Err(e.0);
-        }
+        let SolverAxes {
+            first: solver,
+            models,
+            levels,
+            scales,
+        } = solver;
+        let Scheduling {
+            max_attempts,
+            priority,
+            max_runs,
+        } = scheduling;
+        let sizes = [
+            (models.len(), "models", true),
+            (levels.len(), "levels", true),
+            (scales.len(), "line-tension scales", true),
+            (eta_lo.len(), "η_lo", false),
+            (eta_ld.len(), "η_ld", false),
+            (sigma.len(), "σ_γ", false),
+            (seeds.len(), "seeds", false),
+        ];
+        check_run_count(&sizes, max_runs, map.contains_key("max_runs"))?;
         if models.contains(&Model::Ch)
             && (eta_lo.len() > 1 || eta_ld.len() > 1 || sigma.len() > 1 || scales.len() > 1)
         {
@@ -1050,6 +910,227 @@ impl Sweep {
             * self.line_tension_pn.len()
             * self.seeds.len()
     }
+}
+
+/// An error per top-level key that is not one of [`TOP_LEVEL_KEYS`].
+fn unknown_keys(e: &mut Errors, map: &serde_json::Map<String, Value>) {
+    for k in map.keys() {
+        if !TOP_LEVEL_KEYS.contains(&k.as_str()) {
+            e.push(
+                format!("/{k}"),
+                format!(
+                    "unknown field; expected one of {}",
+                    TOP_LEVEL_KEYS.join(", ")
+                ),
+            );
+        }
+    }
+}
+
+/// `name`: a non-empty string of at most 200 characters, `unnamed` when absent.
+fn name_of(e: &mut Errors, map: &serde_json::Map<String, Value>) -> String {
+    match map.get("name") {
+        None => "unnamed".to_string(),
+        Some(Value::String(s)) if !s.trim().is_empty() && s.chars().count() <= 200 => s.clone(),
+        Some(v) => {
+            e.push(
+                "/name",
+                format!(
+                    "must be a non-empty string of at most 200 characters, got {}",
+                    type_name(v)
+                ),
+            );
+            String::new()
+        }
+    }
+}
+
+/// The physical axes η_lo, η_ld and σ_γ: as given, or the midpoint of the preset's
+/// published range; a warning for given values outside that range.
+struct PhysicalAxes {
+    eta_lo: Option<Vec<f64>>,
+    eta_ld: Option<Vec<f64>>,
+    sigma: Option<Vec<f64>>,
+}
+
+impl PhysicalAxes {
+    fn parse(
+        e: &mut Errors,
+        map: &serde_json::Map<String, Value>,
+        preset: Option<&Preset>,
+        warnings: &mut Vec<String>,
+    ) -> Self {
+        let mut axis_or_default =
+            |e: &mut Errors, key: &str, pick: fn(&Preset) -> composition::Range| match (
+                map.get(key),
+                preset,
+            ) {
+                (Some(v), _) => {
+                    let values = axis(e, key, v)?;
+                    if let Some(p) = preset {
+                        let r = pick(p);
+                        if values
+                            .iter()
+                            .any(|x| *x < r.lo * (1.0 - 1e-9) || *x > r.hi * (1.0 + 1e-9))
+                        {
+                            warnings.push(format!(
+                                "{key}: some values lie outside the published {} range {}–{}",
+                                p.name, r.lo, r.hi
+                            ));
+                        }
+                    }
+                    Some(values)
+                }
+                (None, Some(p)) => Some(vec![pick(p).midpoint()]),
+                (None, None) => {
+                    if map.contains_key("composition") {
+                        e.push(format!("/{key}"), "is required when the composition is explicit (there is no published range to default to)");
+                    }
+                    None
+                }
+            };
+        Self {
+            eta_lo: axis_or_default(e, "eta_lo_pa_s_m", |p| p.eta_lo_pa_s_m),
+            eta_ld: axis_or_default(e, "eta_ld_pa_s_m", |p| p.eta_ld_pa_s_m),
+            sigma: axis_or_default(e, "line_tension_pn", |p| p.line_tension_pn),
+        }
+    }
+}
+
+/// The solver axes (`model`, `level`, `line_tension_scale` or its convention's names)
+/// with the `solver` object they vary: the first cell's configuration and each axis's
+/// values.
+struct SolverAxes {
+    first: RunConfig,
+    models: Vec<Model>,
+    levels: Vec<u32>,
+    scales: Vec<f64>,
+}
+
+impl SolverAxes {
+    fn parse(e: &mut Errors, map: &serde_json::Map<String, Value>) -> Option<Self> {
+        let given: Vec<&str> = SOLVER_AXES
+            .iter()
+            .copied()
+            .filter(|k| map.contains_key(*k))
+            .collect();
+        let models = map
+            .get("model")
+            .map(|v| solver_axis::<Model>(e, "model", v, "\"nsch\" or \"ch\""));
+        let levels = map
+            .get("level")
+            .map(|v| solver_axis::<u32>(e, "level", v, "a mesh level (an integer)"));
+        let conventions = map.get("line_tension_convention").map(|v| {
+            solver_axis::<LineTension>(e, "line_tension_convention", v, "\"paper\" or \"physical\"")
+        });
+        let scales = map.get("line_tension_scale").map(|v| {
+            axis(e, "line_tension_scale", v).map(|values| SolverAxis {
+                pointers: (0..values.len())
+                    .map(|i| format!("/line_tension_scale/{i}"))
+                    .collect(),
+                values,
+            })
+        });
+        if scales.is_some() && conventions.is_some() {
+            e.push(
+                "/line_tension_convention",
+                "give the line tension as line_tension_scale or by its convention's name, not both",
+            );
+        }
+        let base = solver(e, map.get("solver"), &given)?;
+        let models = models
+            .flatten()
+            .unwrap_or_else(|| SolverAxis::solver("model", base.model));
+        let levels = levels
+            .flatten()
+            .unwrap_or_else(|| SolverAxis::solver("level", base.level));
+        let cahn = base.cahn();
+        let scales = match (scales.flatten(), conventions.flatten()) {
+            (Some(s), _) => s,
+            (None, Some(c)) => SolverAxis {
+                values: c.values.iter().map(|c| c.scale(cahn)).collect(),
+                pointers: c.pointers,
+            },
+            (None, None) => SolverAxis::solver("line_tension_scale", base.line_tension_k()),
+        };
+        let base = base.normalized();
+        check_axis_combinations(e, &base, &models, &levels, &scales);
+        let first = RunConfig {
+            model: models.values[0],
+            level: levels.values[0],
+            line_tension_scale: scales.values[0],
+            ..base
+        };
+        Some(Self {
+            first,
+            models: models.values,
+            levels: levels.values,
+            scales: scales.values,
+        })
+    }
+}
+
+/// `max_attempts`, `priority` and `max_runs`, each with its default.
+struct Scheduling {
+    max_attempts: u32,
+    priority: i32,
+    max_runs: usize,
+}
+
+impl Scheduling {
+    fn parse(
+        e: &mut Errors,
+        map: &serde_json::Map<String, Value>,
+        limits: &Limits,
+    ) -> Option<Self> {
+        let max_attempts = match map.get("max_attempts") {
+            Some(v) => integer(e, "/max_attempts", v, 1, 20).map(|x| x as u32),
+            None => Some(DEFAULT_MAX_ATTEMPTS),
+        };
+        let priority = match map.get("priority") {
+            Some(v) => integer(e, "/priority", v, -1000, 1000).map(|x| x as i32),
+            None => Some(0),
+        };
+        let max_runs = match map.get("max_runs") {
+            Some(v) => integer(e, "/max_runs", v, 1, limits.max_runs as i64).map(|x| x as usize),
+            None => Some(limits.max_runs),
+        };
+        Some(Self {
+            max_attempts: max_attempts?,
+            priority: priority?,
+            max_runs: max_runs?,
+        })
+    }
+}
+
+/// Refuses a product of more than `max_runs` runs, naming its factors: `sizes` holds each
+/// axis's length, name, and whether it is shown only when it varies.
+fn check_run_count(
+    sizes: &[(usize, &str, bool)],
+    max_runs: usize,
+    own_limit: bool,
+) -> Result<(), Vec<FieldError>> {
+    let runs: usize = sizes.iter().map(|(n, _, _)| n).product();
+    if runs <= max_runs {
+        return Ok(());
+    }
+    let which = if own_limit {
+        "max_runs"
+    } else {
+        "the server's limit"
+    };
+    let factors: Vec<String> = sizes
+        .iter()
+        .filter(|(n, _, only_if_varied)| !only_if_varied || *n > 1)
+        .map(|(n, what, _)| format!("{n} {what}"))
+        .collect();
+    Err(vec![FieldError::new(
+        "/",
+        format!(
+            "expands to {runs} runs ({}); {which} is {max_runs}",
+            factors.join(" × ")
+        ),
+    )])
 }
 
 fn composition_of(
@@ -1510,8 +1591,8 @@ mod tests {
             }
         }
         assert_eq!(
-            n, 17,
-            "quick, the two CH studies, the two NSCH studies, the flow-effect studies (two, their ch cells run first, the level-5 subsets and three more 1:2:25 seeds, three level-3 scans), the two level-4 line-tension scans"
+            n, 19,
+            "quick, the two CH studies, the two NSCH studies, the flow-effect studies (two, their ch cells run first, the level-5 subsets and three more 1:2:25 seeds, three level-3 scans), the line-tension scans (two at level 3, two at level 4)"
         );
     }
 }

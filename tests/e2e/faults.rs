@@ -342,7 +342,13 @@ async fn a_worker_process_killed_while_it_releases_its_run_has_the_run_released_
     )
     .await;
     send_signal("-KILL", child);
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    wait_for(
+        "the solver process to die",
+        Duration::from_secs(30),
+        || async { process_gone(child).then_some(()) },
+        || w.logs(),
+    )
+    .await;
     send_signal("-CONT", server.pid());
     let status = tokio::task::block_in_place(|| w.wait());
     assert_eq!(status.code(), Some(128 + 9), "{}", w.logs());

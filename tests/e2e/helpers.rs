@@ -376,6 +376,18 @@ pub fn try_signal(signal: &str, pid: u32) -> bool {
         .is_ok_and(|s| s.success())
 }
 
+/// Whether process `pid` has exited (gone, or a zombie its parent has not reaped yet).
+pub fn process_gone(pid: u32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Err(_) => true,
+        // The state follows the parenthesized command name.
+        Ok(stat) => stat
+            .rsplit(')')
+            .next()
+            .is_some_and(|rest| rest.trim_start().starts_with('Z')),
+    }
+}
+
 /// Sends `signal` to process `pid`, which must be there.
 pub fn send_signal(signal: &str, pid: u32) {
     assert!(try_signal(signal, pid), "kill {signal} {pid}");

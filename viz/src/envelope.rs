@@ -26,6 +26,48 @@ pub struct CellBand {
     pub high: Vec<f64>,
 }
 
+/// One output time's cross-seed statistics of a cell: t, mean, min, max and the
+/// standard deviation (none for one seed).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PointStats {
+    pub t_s: f64,
+    pub mean: f64,
+    pub min: f64,
+    pub max: f64,
+    pub std: Option<f64>,
+}
+
+impl CellBand {
+    /// The band of a cell from its statistics per output time: min–max, or mean ± std
+    /// when `std_band` (a single seed's missing std counts as 0).
+    pub fn from_stats(
+        label: String,
+        points: impl IntoIterator<Item = PointStats>,
+        std_band: bool,
+    ) -> Self {
+        let mut band = CellBand {
+            label,
+            t_s: vec![],
+            mean: vec![],
+            low: vec![],
+            high: vec![],
+        };
+        for p in points {
+            let (lo, hi) = if std_band {
+                let sd = p.std.unwrap_or(0.0);
+                (p.mean - sd, p.mean + sd)
+            } else {
+                (p.min, p.max)
+            };
+            band.t_s.push(p.t_s);
+            band.mean.push(p.mean);
+            band.low.push(lo);
+            band.high.push(hi);
+        }
+        band
+    }
+}
+
 /// Measured values with one legend entry.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Markers {
@@ -417,5 +459,30 @@ mod tests {
             Err(ToolError::Io(m)) => assert!(m.contains("domain_count"), "{m}"),
             other => panic!("{other:?}"),
         }
+    }
+
+    #[test]
+    fn a_band_is_min_max_or_mean_plus_minus_std() {
+        let points = [
+            PointStats {
+                t_s: 0.0,
+                mean: 10.0,
+                min: 8.0,
+                max: 13.0,
+                std: Some(2.0),
+            },
+            PointStats {
+                t_s: 1.0,
+                mean: 5.0,
+                min: 5.0,
+                max: 5.0,
+                std: None,
+            },
+        ];
+        let b = CellBand::from_stats("a".into(), points, false);
+        assert_eq!((b.low, b.high), (vec![8.0, 5.0], vec![13.0, 5.0]));
+        let b = CellBand::from_stats("a".into(), points, true);
+        assert_eq!((b.low, b.high), (vec![8.0, 5.0], vec![12.0, 5.0]));
+        assert_eq!((b.t_s, b.mean), (vec![0.0, 1.0], vec![10.0, 5.0]));
     }
 }

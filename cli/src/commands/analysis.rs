@@ -1,0 +1,278 @@
+//! Comparing results with each other and with measurements: `observe`, `envelope`,
+//! `cells`, `contrast`.
+
+use super::{Ctx, emit};
+use crate::error::CliError;
+use crate::format::{self, Align, Table};
+use raftsweep_api::types::Envelope;
+use std::io::Write;
+use std::path::Path;
+
+/// `observe ID FILE [--replace]`: posts the file; the server checks every row and
+/// stores all or nothing.
+pub async fn observe(
+    ctx: &Ctx,
+    id: i64,
+    file: &Path,
+    replace: bool,
+    out: &mut dyn Write,
+) -> Result<(), CliError> {
+    let shown = file.display();
+    let body =
+        std::fs::read_to_string(file).map_err(|e| CliError::usage(format!("{shown}: {e}")))?;
+    let csv = file.extension().is_none_or(|e| e != "json");
+    let r = ctx
+        .client
+        .post_observations(id, body, csv, replace)
+        .await
+        .map_err(|e| {
+            let mut err = ctx.err(&e);
+            for line in &mut err.lines {
+                *line = line.replacen("error: ", &format!("error: {shown}: "), 1);
+            }
+            err
+        })?;
+    let replaced = if r.deleted > 0 {
+        format!(" (replacing {})", r.deleted)
+    } else {
+        String::new()
+    };
+    emit(
+        out,
+        &format!(
+            "stored {} observation{} for sweep {id}{replaced}; compare them with: raftsweep {}envelope {id}\n",
+            r.stored,
+            if r.stored == 1 { "" } else { "s" },
+            ctx.server_flag
+        ),
+    )
+}
+
+/// `envelope ID [--metric M] [--cell C]`: one row per observation and cell compared,
+/// then the fraction inside, overall and per label.
+pub async fn envelope(
+    ctx: &Ctx,
+    id: i64,
+    metric: &str,
+    cell: Option<&str>,
+    out: &mut dyn Write,
+) -> Result<(), CliError> {
+    let env = ctx
+        .client
+        .envelope(id, metric, cell)
+        .await
+        .map_err(|e| ctx.err(&e))?;
+    if env.rows.is_empty() {
+        return emit(
+            out,
+            &format!(
+                "sweep {id} has no observations of {metric}; upload some with: raftsweep {}observe {id} FILE.csv\n",
+                ctx.server_flag
+            ),
+        );
+    }
+    emit(out, &envelope_report(&env))
+}
+
+/// The table and the summary lines of `envelope`.
+pub fn envelope_report(env: &Envelope) -> String {
+    let mut t = Table::new(&[
+        ("t_s", Align::Right),
+        ("observed", Align::Right),
+        ("min", Align::Right),
+        ("mean", Align::Right),
+        ("max", Align::Right),
+        ("seeds", Align::Right),
+        ("inside", Align::Left),
+        ("label", Align::Left),
+        ("cell", Align::Left),
+    ]);
+    let opt = |x: Option<f64>| x.map_or("-".to_string(), format::number);
+    for r in &env.rows {
+        t.row(vec![
+            format::time_s(r.t_s),
+            format::number(r.value),
+            opt(r.min),
+            opt(r.mean),
+            opt(r.max),
+            r.n_seeds.to_string(),
+            match r.inside {
+                Some(true) => "yes".into(),
+                Some(false) => "no".into(),
+                None => "not compared".into(),
+            },
+            r.label.clone().unwrap_or_default(),
+            r.cell_id.clone(),
+        ]);
+    }
+    let share = |f: &raftsweep_api::types::InsideFraction| match f.fraction {
+        Some(x) => format!("{} of {} ({})", f.inside, f.compared, format::percent(x)),
+        None => "none compared".to_string(),
+    };
+    let mut text = t.render();
+    text.push_str(&format!(
+        "{}: {} inside the cross-seed [min, max]\n",
+        env.metric,
+        share(&env.overall)
+    ));
+    for l in env.by_label.iter().filter(|l| l.key.is_some()) {
+        text.push_str(&format!(
+            "  label {}: {}\n",
+            l.key.as_deref().unwrap_or_default(),
+            share(l)
+        ));
+    }
+    let skipped = env.rows.iter().filter(|r| r.inside.is_none()).count();
+    if skipped > 0 {
+        text.push_str(&format!(
+            "{skipped} outside the computed output times, not compared\n"
+        ));
+    }
+    text.push_str(&format!("interpolation: {}\n", env.interpolation));
+    text
+}
+
+/// `cells ID`: each cell's parameters, runs and the dimensionless numbers that say
+/// whether the flow can matter.
+pub async fn cells(ctx: &Ctx, id: i64, out: &mut dyn Write) -> Result<(), CliError> {
+    let list = ctx.client.cells(id).await.map_err(|e| ctx.err(&e))?;
+    let mut t = Table::new(&[
+        ("cell", Align::Left),
+        ("model", Align::Left),
+        ("level", Align::Right),
+        ("k", Align::Right),
+        ("η_lo (Pa·s·m)", Align::Right),
+        ("η_ld (Pa·s·m)", Align::Right),
+        ("σ_γ (pN)", Align::Right),
+        ("runs", Align::Right),
+        ("Pe", Align::Right),
+        ("V (µm/s)", Align::Right),
+        ("η_lo/η_ld", Align::Right),
+        ("ε/R", Align::Right),
+        ("ε/h", Align::Right),
+    ]);
+    let sig = |x: f64| format::number(sig3(x));
+    for c in &list.cells {
+        let d = &c.dimensionless;
+        t.row(vec![
+            c.cell_id.clone(),
+            c.model.as_str().to_string(),
+            c.level.to_string(),
+            sig(c.line_tension_scale),
+            format::number(c.eta_lo_pa_s_m),
+            format::number(c.eta_ld_pa_s_m),
+            format::number(c.line_tension_pn),
+            format!("{}/{}", c.runs_succeeded, c.runs),
+            sig(d.peclet),
+            sig(d.velocity_scale_um_s),
+            sig(d.viscosity_ratio),
+            sig(d.cahn),
+            sig(d.epsilon_over_h),
+        ]);
+    }
+    let mut text = t.render();
+    text.push_str(
+        "Pe = V·R/D with V = σ_eff/η̄ the line-tension speed scale; runs succeeded/total\n",
+    );
+    emit(out, &text)
+}
+
+/// `x` rounded to three significant digits (for display only).
+fn sig3(x: f64) -> f64 {
+    if x == 0.0 || !x.is_finite() {
+        return x;
+    }
+    let scale = 10f64.powi(2 - x.abs().log10().floor() as i32);
+    (x * scale).round() / scale
+}
+
+/// What `contrast` compares.
+pub struct ContrastRequest<'a> {
+    pub metric: &'a str,
+    pub a: &'a str,
+    pub b: &'a str,
+    pub b_sweep: Option<i64>,
+}
+
+/// `contrast ID --a CELL --b CELL [--b-sweep ID] [--metric M]`: a − b per output time
+/// with its 95 % interval, and whether it excludes zero.
+pub async fn contrast(
+    ctx: &Ctx,
+    id: i64,
+    req: &ContrastRequest<'_>,
+    out: &mut dyn Write,
+) -> Result<(), CliError> {
+    let c = ctx
+        .client
+        .contrast(id, req.metric, req.a, req.b, req.b_sweep)
+        .await
+        .map_err(|e| ctx.err(&e))?;
+    emit(out, &contrast_report(&c))
+}
+
+/// The text of `contrast`.
+pub fn contrast_report(c: &raftsweep_api::types::Contrast) -> String {
+    let mut text = format!(
+        "{} of a − b\n  a: sweep {} cell {} ({})\n  b: sweep {} cell {} ({})\n{}: {}\n",
+        c.metric,
+        c.a.sweep_id,
+        c.a.cell_id,
+        c.a.label,
+        c.b.sweep_id,
+        c.b.cell_id,
+        c.b.label,
+        c.method.as_str(),
+        c.method_reason
+    );
+    let mut t = Table::new(&[
+        ("t_s", Align::Right),
+        ("n_a", Align::Right),
+        ("n_b", Align::Right),
+        ("mean_a", Align::Right),
+        ("mean_b", Align::Right),
+        ("a − b", Align::Right),
+        ("95 % CI", Align::Left),
+        ("", Align::Left),
+    ]);
+    let mut excluding = 0;
+    for p in &c.points {
+        let (ci, mark) = match (p.ci_low, p.ci_high) {
+            (Some(lo), Some(hi)) => {
+                let excl = lo > 0.0 || hi < 0.0;
+                excluding += usize::from(excl);
+                (
+                    format!(
+                        "[{}, {}]",
+                        format::number(sig3(lo)),
+                        format::number(sig3(hi))
+                    ),
+                    if excl { "≠ 0" } else { "" },
+                )
+            }
+            _ => ("-".to_string(), ""),
+        };
+        t.row(vec![
+            format::time_s(p.t_s),
+            p.n_a.to_string(),
+            p.n_b.to_string(),
+            format::number(sig3(p.mean_a)),
+            format::number(sig3(p.mean_b)),
+            format::number(sig3(p.difference)),
+            ci,
+            mark.to_string(),
+        ]);
+    }
+    text.push_str(&t.render());
+    text.push_str(&format!(
+        "{excluding} of {} output times have a 95 % interval that excludes 0",
+        c.points.len()
+    ));
+    if c.unmatched_times > 0 {
+        text.push_str(&format!(
+            "; {} output times without a match left out",
+            c.unmatched_times
+        ));
+    }
+    text.push('\n');
+    text
+}

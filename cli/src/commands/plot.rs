@@ -1,0 +1,197 @@
+//! `plot`: the envelope figure of a sweep as SVG or PNG.
+
+use super::{Ctx, emit};
+use crate::error::CliError;
+use crate::format::{self};
+use std::io::Write;
+use std::path::Path;
+
+/// What `plot` draws.
+pub struct PlotRequest {
+    pub metric: String,
+    pub std_band: bool,
+    pub log_x: bool,
+    pub cells: Vec<String>,
+    pub observations: bool,
+    pub title: Option<String>,
+    /// Pixels per SVG pixel when the output is PNG.
+    pub png_scale: f64,
+}
+
+/// The figure formats `plot` writes, by file extension.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum FigureFormat {
+    Svg,
+    Png,
+}
+
+impl FigureFormat {
+    fn of(path: &Path) -> Result<Self, CliError> {
+        match path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase)
+            .as_deref()
+        {
+            Some("svg") => Ok(Self::Svg),
+            Some("png") => Ok(Self::Png),
+            _ => Err(CliError::usage(format!(
+                "--out {}: name the figure *.svg or *.png",
+                path.display()
+            ))),
+        }
+    }
+}
+
+/// The parameters that differ between cells, as legend labels (`η_lo = 1e-8 Pa·s·m`);
+/// all three when one cell is drawn.
+pub fn cell_labels(cells: &[&raftsweep_api::types::CellStats]) -> Vec<String> {
+    type Param = (
+        &'static str,
+        &'static str,
+        fn(&raftsweep_api::types::CellStats) -> f64,
+    );
+    let params: [Param; 3] = [
+        ("η_lo", "Pa·s·m", |c| c.eta_lo_pa_s_m),
+        ("η_ld", "Pa·s·m", |c| c.eta_ld_pa_s_m),
+        ("σ_γ", "pN", |c| c.line_tension_pn),
+    ];
+    let varying: Vec<&Param> = params
+        .iter()
+        .filter(|(_, _, get)| cells.iter().any(|c| get(c) != get(cells[0])))
+        .collect();
+    let shown: Vec<&Param> = if varying.is_empty() {
+        params.iter().collect()
+    } else {
+        varying
+    };
+    cells
+        .iter()
+        .map(|c| {
+            shown
+                .iter()
+                .map(|(name, unit, get)| format!("{name} = {} {unit}", format::number(get(c))))
+                .collect::<Vec<_>>()
+                .join(", ")
+        })
+        .collect()
+}
+
+/// `plot ID --out FILE.svg|FILE.png`: the envelope figure from `GET /stats?metric=` (and
+/// the observations), drawn by `raftsweep_viz::envelope`.
+pub async fn plot(
+    ctx: &Ctx,
+    id: i64,
+    req: &PlotRequest,
+    path: &Path,
+    out: &mut dyn Write,
+) -> Result<(), CliError> {
+    use raftsweep_viz::envelope::{CellBand, Figure, Markers, PointStats};
+    let format = FigureFormat::of(path)?;
+    if format == FigureFormat::Png && !(0.5..=8.0).contains(&req.png_scale) {
+        return Err(CliError::usage(format!(
+            "--scale: must lie in [0.5, 8], got {}",
+            req.png_scale
+        )));
+    }
+    let stats = ctx
+        .client
+        .stats_of(id, &[req.metric.as_str()])
+        .await
+        .map_err(|e| ctx.err(&e))?;
+    let chosen: Vec<&raftsweep_api::types::CellStats> = stats
+        .cells
+        .iter()
+        .filter(|c| req.cells.is_empty() || req.cells.contains(&c.cell_id))
+        .collect();
+    if let Some(missing) = req
+        .cells
+        .iter()
+        .find(|k| !stats.cells.iter().any(|c| &c.cell_id == *k))
+    {
+        let known: Vec<&str> = stats.cells.iter().map(|c| c.cell_id.as_str()).collect();
+        return Err(CliError::usage(format!(
+            "--cells: sweep {id} has no cell {missing}; its cells: {}",
+            known.join(", ")
+        )));
+    }
+    let labels = cell_labels(&chosen);
+    let cells = chosen
+        .iter()
+        .zip(labels)
+        .map(|(c, label)| {
+            let points = c.points.iter().filter_map(|p| {
+                p.metrics.get(&req.metric).map(|s| PointStats {
+                    t_s: p.t_s,
+                    mean: s.mean,
+                    min: s.min,
+                    max: s.max,
+                    std: s.std,
+                })
+            });
+            CellBand::from_stats(label, points, req.std_band)
+        })
+        .collect();
+    let mut markers: Vec<Markers> = Vec::new();
+    let mut inside_line = String::new();
+    if req.observations {
+        let list = ctx.client.observations(id).await.map_err(|e| ctx.err(&e))?;
+        for o in list.observations.iter().filter(|o| o.metric == req.metric) {
+            let label = o
+                .label
+                .as_ref()
+                .map_or("observed".to_string(), |l| format!("observed: {l}"));
+            match markers.iter_mut().find(|m| m.label == label) {
+                Some(m) => m.points.push((o.t_s, o.value)),
+                None => markers.push(Markers {
+                    label,
+                    points: vec![(o.t_s, o.value)],
+                }),
+            }
+        }
+        let env = ctx
+            .client
+            .envelope(id, &req.metric, None)
+            .await
+            .map_err(|e| ctx.err(&e))?;
+        if let Some(f) = env.overall.fraction {
+            inside_line = format!(
+                "{} of {} observation–cell pairs inside the cross-seed [min, max] ({})\n",
+                env.overall.inside,
+                env.overall.compared,
+                format::percent(f)
+            );
+        }
+    }
+    let n_markers: usize = markers.iter().map(|m| m.points.len()).sum();
+    let fig = Figure {
+        metric: req.metric.clone(),
+        band: if req.std_band {
+            "mean ± std"
+        } else {
+            "min–max"
+        }
+        .into(),
+        symlog_t: req.log_x,
+        title: req.title.clone(),
+        cells,
+        markers,
+    };
+    let bytes = match format {
+        FigureFormat::Svg => raftsweep_viz::envelope::svg(&fig).map(String::into_bytes),
+        FigureFormat::Png => raftsweep_viz::envelope::png(&fig, req.png_scale),
+    }
+    .map_err(CliError::failure)?;
+    std::fs::write(path, bytes)
+        .map_err(|e| CliError::failure(format!("writing {}: {e}", path.display())))?;
+    emit(
+        out,
+        &format!(
+            "wrote {} ({} cell{}, {n_markers} observation{})\n{inside_line}",
+            path.display(),
+            fig.cells.len(),
+            if fig.cells.len() == 1 { "" } else { "s" },
+            if n_markers == 1 { "" } else { "s" },
+        ),
+    )
+}

@@ -1,0 +1,772 @@
+//! The subcommands against a fake server (axum on a free port).
+
+use super::*;
+use axum::Json;
+use axum::extract::{Path as UrlPath, Query, State};
+use axum::http::{HeaderMap, StatusCode};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use raftsweep_api::client::Download;
+use raftsweep_api::spec::{Limits, Sweep};
+use raftsweep_api::types::{
+    ActionReply, CellStats, Envelope, EnvelopeRow, InsideFraction, Observation, ObservationList,
+    ObservationsChanged, Page, Progress, StateCounts, StatsPoint, Summary, SweepStats,
+};
+use raftsweep_api::types::{RunState, RunSummaryView, SweepState, SweepSummary, SweepView};
+use raftsweep_api::{FieldError, Problem};
+use serde_json::{Value, json};
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+
+#[derive(Default)]
+struct Seen {
+    idempotency_keys: Vec<String>,
+    sweep_polls: u32,
+}
+type Shared = Arc<Mutex<Seen>>;
+
+fn spec() -> Value {
+    json!({
+        "name": "quick",
+        "composition": "1:1:15",
+        "temperature_c": 25,
+        "eta_lo_pa_s_m": {"min": 1e-8, "max": 5e-8, "steps": 2},
+        "eta_ld_pa_s_m": [3e-9],
+        "line_tension_pn": [1.4],
+        "seeds": {"count": 3, "start": 1},
+        "solver": {"model": "ch", "level": 3, "t_final_s": 10, "output_every_s": 0.5}
+    })
+}
+
+fn view(state: SweepState, counts: StateCounts) -> SweepView {
+    let normalized = Sweep::parse(&spec(), &Limits::default()).unwrap();
+    SweepView {
+        id: 3,
+        name: "quick".into(),
+        state,
+        created_at: "2026-12-01T10:00:00Z".into(),
+        updated_at: "2026-12-01T10:05:00Z".into(),
+        created_by: None,
+        spec: spec(),
+        normalized,
+        cells: 2,
+        runs: 6,
+        counts,
+        progress: 0.5,
+        eta_s: Some(200.0),
+        warnings: vec!["η_lo 1e-8 is below the published range".into()],
+    }
+}
+
+async fn create(State(s): State<Shared>, headers: HeaderMap, Json(body): Json<Value>) -> Response {
+    if let Some(k) = headers.get("idempotency-key").and_then(|v| v.to_str().ok()) {
+        s.lock().unwrap().idempotency_keys.push(k.to_string());
+    }
+    if body.get("eta_lo_pa_s_m").and_then(|v| v.get("min")) == Some(&json!(-1)) {
+        let p = Problem {
+            kind: "/problems/validation".into(),
+            title: "Validation failed".into(),
+            status: 422,
+            detail: None,
+            errors: vec![FieldError::new(
+                "/eta_lo_pa_s_m/min",
+                "must be positive, got -1",
+            )],
+        };
+        return (StatusCode::UNPROCESSABLE_ENTITY, Json(p)).into_response();
+    }
+    let v = view(
+        SweepState::Active,
+        StateCounts {
+            queued: 6,
+            ..Default::default()
+        },
+    );
+    (StatusCode::CREATED, Json(v)).into_response()
+}
+
+async fn sweep(State(s): State<Shared>, UrlPath(id): UrlPath<i64>) -> Response {
+    if id != 3 {
+        let p = Problem {
+            kind: "/problems/not-found".into(),
+            title: "Not Found".into(),
+            status: 404,
+            detail: Some(format!("no sweep {id}")),
+            errors: vec![],
+        };
+        return (StatusCode::NOT_FOUND, Json(p)).into_response();
+    }
+    let polls = {
+        let mut seen = s.lock().unwrap();
+        seen.sweep_polls += 1;
+        seen.sweep_polls
+    };
+    let v = if polls == 1 {
+        view(
+            SweepState::Active,
+            StateCounts {
+                queued: 3,
+                running: 1,
+                succeeded: 2,
+                ..Default::default()
+            },
+        )
+    } else {
+        let mut v = view(
+            SweepState::Completed,
+            StateCounts {
+                succeeded: 5,
+                failed: 1,
+                ..Default::default()
+            },
+        );
+        v.progress = 1.0;
+        v.eta_s = None;
+        v
+    };
+    Json(v).into_response()
+}
+
+fn run_row(id: i64, state: RunState, error: Option<&str>) -> RunSummaryView {
+    RunSummaryView {
+        id,
+        cell_id: "c1".into(),
+        seed: id as u64,
+        state,
+        model: raftsweep_api::Model::Ch,
+        level: 3,
+        line_tension_scale: 1.0,
+        eta_lo_pa_s_m: 1e-8,
+        eta_ld_pa_s_m: 3e-9,
+        line_tension_pn: 1.4,
+        progress: Progress {
+            t_s: 2.5,
+            t_final_s: 10.0,
+            steps: 100,
+            wall_s: 1.0,
+        },
+        attempts_used: 1,
+        domain_count: Some(12),
+        error: error.map(String::from),
+    }
+}
+
+async fn runs_page(
+    Query(q): Query<std::collections::HashMap<String, String>>,
+) -> Json<Page<RunSummaryView>> {
+    let all = vec![
+        run_row(11, RunState::Running, None),
+        run_row(
+            12,
+            RunState::Failed,
+            Some("solver diverged at t = 0.1 s: NaN"),
+        ),
+    ];
+    let wanted = q.get("state").and_then(|s| s.parse::<RunState>().ok());
+    Json(Page {
+        items: all
+            .into_iter()
+            .filter(|r| wanted.is_none_or(|w| r.state == w))
+            .collect(),
+        next_cursor: None,
+    })
+}
+
+async fn list_page() -> Json<Page<SweepSummary>> {
+    let v = view(
+        SweepState::Active,
+        StateCounts {
+            succeeded: 2,
+            queued: 4,
+            ..Default::default()
+        },
+    );
+    Json(Page {
+        items: vec![SweepSummary {
+            id: v.id,
+            name: v.name,
+            state: v.state,
+            created_at: v.created_at,
+            composition: v.normalized.composition.name.clone(),
+            model: vec![v.normalized.solver.model],
+            level: vec![v.normalized.solver.level],
+            runs: v.runs,
+            counts: v.counts,
+            progress: 0.3333,
+            eta_s: v.eta_s,
+        }],
+        next_cursor: None,
+    })
+}
+
+const CSV: &str = "run_id,seed,error\n11,1,\n12,2,\"diverged\nat t = 0.1\"\n";
+
+async fn results_csv() -> Response {
+    ([("content-type", "text/csv")], CSV).into_response()
+}
+
+async fn pause() -> Json<ActionReply> {
+    let v = view(
+        SweepState::Paused,
+        StateCounts {
+            queued: 3,
+            running: 1,
+            succeeded: 2,
+            ..Default::default()
+        },
+    );
+    Json(ActionReply {
+        sweep: v,
+        runs_changed: 3,
+    })
+}
+
+/// Two cells (η_lo 1e-8 and 5e-8) of three seeds at t = 0, 1, 10 s.
+async fn stats(Query(q): Query<std::collections::HashMap<String, String>>) -> Response {
+    let metric = q.get("metric").cloned().unwrap_or_default();
+    let cell = |id: &str, eta_lo: f64, shift: f64| CellStats {
+        cell_id: id.into(),
+        model: raftsweep_api::Model::Nsch,
+        level: 3,
+        line_tension_scale: 1.0,
+        eta_lo_pa_s_m: eta_lo,
+        eta_ld_pa_s_m: 3e-9,
+        line_tension_pn: 1.4,
+        seeds_total: 3,
+        seeds_succeeded: 3,
+        points: [0.0, 1.0, 10.0]
+            .iter()
+            .enumerate()
+            .map(|(i, &t)| StatsPoint {
+                output_index: i as u32,
+                t_s: t,
+                n_seeds: 3,
+                metrics: [(
+                    metric.clone(),
+                    Summary {
+                        mean: 40.0 / (1.0 + t) + shift,
+                        min: 36.0 / (1.0 + t) + shift,
+                        max: 44.0 / (1.0 + t) + shift,
+                        std: Some(2.0),
+                    },
+                )]
+                .into(),
+            })
+            .collect(),
+    };
+    Json(SweepStats {
+        sweep_id: 3,
+        metrics: vec![metric.clone()],
+        cells: vec![cell("c1", 1e-8, 0.0), cell("c2", 5e-8, 1.0)],
+    })
+    .into_response()
+}
+
+/// Accepts a CSV body unless a row holds `bad`, which is refused as the server
+/// does (a 422 naming the row and column).
+async fn post_observations(body: String) -> Response {
+    if let Some(row) = body.lines().position(|l| l.contains("bad")) {
+        let p = Problem {
+            kind: "/problems/validation".into(),
+            title: "Validation failed".into(),
+            status: 422,
+            detail: None,
+            errors: vec![FieldError::new(
+                format!("/rows/{row}/value"),
+                "must be a number, got \"bad\"",
+            )],
+        };
+        return (StatusCode::UNPROCESSABLE_ENTITY, Json(p)).into_response();
+    }
+    Json(ObservationsChanged {
+        sweep_id: 3,
+        stored: body.lines().count() as u64 - 1,
+        deleted: 0,
+    })
+    .into_response()
+}
+
+fn observation(id: i64, t_s: f64, value: f64, label: &str) -> Observation {
+    Observation {
+        id,
+        t_s,
+        metric: "domain_count".into(),
+        value,
+        cell_id: None,
+        label: Some(label.into()),
+    }
+}
+
+async fn observations() -> Json<ObservationList> {
+    Json(ObservationList {
+        sweep_id: 3,
+        observations: vec![
+            observation(1, 1.0, 21.0, "vesicle 1"),
+            observation(2, 10.0, 9.0, "vesicle 1"),
+            observation(3, 10.0, 2.0, "vesicle 2"),
+        ],
+    })
+}
+
+async fn envelope_reply() -> Json<Envelope> {
+    let row = |id: i64, t_s: f64, value: f64, inside: Option<bool>, label: &str| EnvelopeRow {
+        observation_id: id,
+        t_s,
+        value,
+        label: Some(label.into()),
+        cell_id: "c1".into(),
+        n_seeds: 3,
+        min: inside.map(|_| 18.0),
+        mean: inside.map(|_| 20.0),
+        max: inside.map(|_| 22.0),
+        inside,
+    };
+    let frac = |key: Option<&str>, compared: u64, inside: u64| InsideFraction {
+        key: key.map(String::from),
+        compared,
+        inside,
+        fraction: (compared > 0).then(|| inside as f64 / compared as f64),
+    };
+    Json(Envelope {
+        sweep_id: 3,
+        metric: "domain_count".into(),
+        interpolation: "linear in t between neighbouring output times".into(),
+        rows: vec![
+            row(1, 1.0, 21.0, Some(true), "vesicle 1"),
+            row(2, 10.0, 9.0, Some(false), "vesicle 1"),
+            row(3, 400.0, 2.0, None, "vesicle 2"),
+        ],
+        overall: frac(None, 2, 1),
+        by_label: vec![frac(Some("vesicle 1"), 2, 1), frac(Some("vesicle 2"), 0, 0)],
+        by_cell: vec![frac(Some("c1"), 2, 1)],
+    })
+}
+
+async fn fake() -> (Ctx, Shared) {
+    let seen: Shared = Arc::default();
+    let app = axum::Router::new()
+        .route("/api/v1/sweeps/{id}/stats", get(stats))
+        .route(
+            "/api/v1/sweeps/{id}/observations",
+            post(post_observations).get(observations),
+        )
+        .route("/api/v1/sweeps/{id}/envelope", get(envelope_reply))
+        .route("/api/v1/sweeps", post(create).get(list_page))
+        .route("/api/v1/sweeps/{id}", get(sweep))
+        .route("/api/v1/sweeps/{id}/runs", get(runs_page))
+        .route("/api/v1/sweeps/{id}/results.csv", get(results_csv))
+        .route("/api/v1/sweeps/{id}/pause", post(pause))
+        .with_state(seen.clone());
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    tokio::spawn(async move { axum::serve(listener, app).await.unwrap() });
+    (Ctx::new(&format!("http://{addr}"), None).unwrap(), seen)
+}
+
+fn write_spec(dir: &tempfile::TempDir, doc: &str) -> PathBuf {
+    let p = dir.path().join("sweep.json");
+    std::fs::write(&p, doc).unwrap();
+    p
+}
+
+#[tokio::test]
+async fn submit_prints_the_sweep_its_warnings_and_what_to_do_next() {
+    let (ctx, seen) = fake().await;
+    let dir = tempfile::tempdir().unwrap();
+    let file = write_spec(&dir, &spec().to_string());
+    let mut out = Vec::new();
+    submit(&ctx, &file, None, &mut out).await.unwrap();
+    let text = String::from_utf8(out).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines[0], "sweep 3 created: 6 runs in 2 cells");
+    assert!(
+        lines[1].starts_with("estimated cost: ") && lines[1].contains("core-hours"),
+        "{text}"
+    );
+    assert_eq!(lines[2], "warning: η_lo 1e-8 is below the published range");
+    assert!(lines[3].contains("status 3 --watch"), "{text}");
+    assert!(
+        lines[4].contains("download 3 --what results --out results.csv"),
+        "{text}"
+    );
+    // Not the default server: the hints carry --server.
+    assert!(lines[3].contains("--server http://127.0.0.1:"), "{text}");
+    let keys = &seen.lock().unwrap().idempotency_keys;
+    assert_eq!(keys.len(), 1);
+    assert!(uuid::Uuid::parse_str(&keys[0]).is_ok(), "{keys:?}");
+}
+
+#[tokio::test]
+async fn submit_sends_the_given_idempotency_key() {
+    let (ctx, seen) = fake().await;
+    let dir = tempfile::tempdir().unwrap();
+    let file = write_spec(&dir, &spec().to_string());
+    submit(&ctx, &file, Some("my-key".into()), &mut Vec::new())
+        .await
+        .unwrap();
+    assert_eq!(seen.lock().unwrap().idempotency_keys, vec!["my-key"]);
+}
+
+#[tokio::test]
+async fn a_rejected_spec_prints_one_line_per_field_and_exits_2() {
+    let (ctx, _) = fake().await;
+    let dir = tempfile::tempdir().unwrap();
+    let mut doc = spec();
+    doc["eta_lo_pa_s_m"]["min"] = json!(-1);
+    let file = write_spec(&dir, &doc.to_string());
+    let e = submit(&ctx, &file, None, &mut Vec::new())
+        .await
+        .unwrap_err();
+    assert_eq!(
+        e.lines,
+        vec!["error: /eta_lo_pa_s_m/min: must be positive, got -1"]
+    );
+    assert_eq!(e.code, 2);
+}
+
+#[tokio::test]
+async fn a_file_that_is_not_json_is_named_and_exits_2() {
+    let (ctx, _) = fake().await;
+    let dir = tempfile::tempdir().unwrap();
+    let file = write_spec(&dir, "{\"name\": ");
+    let e = submit(&ctx, &file, None, &mut Vec::new())
+        .await
+        .unwrap_err();
+    assert_eq!(e.code, 2);
+    assert_eq!(e.lines.len(), 1);
+    assert!(
+        e.lines[0].starts_with(&format!("error: {}: invalid JSON: ", file.display())),
+        "{:?}",
+        e.lines
+    );
+    let missing = dir.path().join("nope.json");
+    let e = submit(&ctx, &missing, None, &mut Vec::new())
+        .await
+        .unwrap_err();
+    assert_eq!(e.code, 2);
+    assert!(e.lines[0].starts_with(&format!("error: {}: ", missing.display())));
+}
+
+#[tokio::test]
+async fn status_prints_counts_progress_and_eta() {
+    let (ctx, _) = fake().await;
+    let mut out = Vec::new();
+    status(&ctx, 3, false, &mut out).await.unwrap();
+    let text = String::from_utf8(out).unwrap();
+    assert!(text.starts_with("sweep 3 (quick): active\n"), "{text}");
+    assert!(text.contains("runs:     6 in 2 cells\n"), "{text}");
+    assert!(
+        text.contains(
+            "states:   queued 3 · running 1 · retry_wait 0 · succeeded 2 · failed 0 · cancelled 0\n"
+        ),
+        "{text}"
+    );
+    assert!(text.contains("progress: 50.0 %\n"), "{text}");
+    assert!(text.contains("eta:      3m 20s\n"), "{text}");
+}
+
+#[tokio::test]
+async fn an_unknown_sweep_is_a_404_and_exits_1() {
+    let (ctx, _) = fake().await;
+    let e = status(&ctx, 99, false, &mut Vec::new()).await.unwrap_err();
+    assert_eq!(e.lines, vec!["error: 404 Not Found: no sweep 99"]);
+    assert_eq!(e.code, 1);
+}
+
+#[tokio::test]
+async fn watch_polls_until_the_sweep_is_completed_then_prints_the_final_status() {
+    let (ctx, seen) = fake().await;
+    let mut out = Vec::new();
+    status(&ctx, 3, true, &mut out).await.unwrap();
+    let text = String::from_utf8(out).unwrap();
+    assert_eq!(seen.lock().unwrap().sweep_polls, 2);
+    // Without a terminal the bar is hidden and each new state is printed as a line;
+    // the position is the server's progress (0.5) of the 6 runs.
+    assert!(text.contains("active: 3.0/6 runs"), "{text}");
+    assert!(text.contains("sweep 3 (quick): completed\n"), "{text}");
+    assert!(text.contains("eta:      -\n"), "{text}");
+}
+
+#[tokio::test]
+async fn runs_prints_a_table_with_parameters_progress_and_errors() {
+    let (ctx, _) = fake().await;
+    let mut out = Vec::new();
+    runs(&ctx, 3, None, &mut out).await.unwrap();
+    let text = String::from_utf8(out).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len(), 3, "{text}");
+    assert_eq!(
+        lines[0],
+        "run  seed  η_lo (Pa·s·m)  η_ld (Pa·s·m)  σ_γ (pN)  state    t_s/t_final  attempts  error"
+    );
+    assert_eq!(
+        lines[2],
+        " 12    12           1e-8           3e-9       1.4  failed        2.5/10         1  solver diverged at t = 0.1 s: NaN"
+    );
+}
+
+#[tokio::test]
+async fn list_prints_one_line_per_sweep() {
+    let (ctx, _) = fake().await;
+    let mut out = Vec::new();
+    list(&ctx, 50, &mut out).await.unwrap();
+    let text = String::from_utf8(out).unwrap();
+    assert_eq!(
+        text,
+        "id  state   runs  done  failed  progress  created               name\n \
+         3  active     6     2       0    33.3 %  2026-12-01T10:00:00Z  quick\n"
+    );
+}
+
+#[tokio::test]
+async fn download_streams_into_a_part_file_and_renames_it() {
+    let (ctx, _) = fake().await;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("results.csv");
+    let mut out = Vec::new();
+    download(&ctx, 3, Download::Results, &path, &mut out)
+        .await
+        .unwrap();
+    assert_eq!(std::fs::read_to_string(&path).unwrap(), CSV);
+    assert!(!part_path(&path).exists());
+    let text = String::from_utf8(out).unwrap();
+    assert_eq!(
+        text,
+        format!("wrote {} bytes, 2 rows to {}\n", CSV.len(), path.display())
+    );
+}
+
+#[tokio::test]
+async fn a_failed_download_leaves_no_file_behind() {
+    let (ctx, _) = fake().await;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("stats.csv");
+    // The fake has no stats route: a 404 before anything is written.
+    let e = download(&ctx, 3, Download::Stats, &path, &mut Vec::new())
+        .await
+        .unwrap_err();
+    assert_eq!(e.code, 1);
+    assert!(!path.exists() && !part_path(&path).exists());
+}
+
+#[tokio::test]
+async fn pause_prints_the_new_state_and_runs_changed() {
+    let (ctx, _) = fake().await;
+    let mut out = Vec::new();
+    action(&ctx, 3, Action::Pause, &mut out).await.unwrap();
+    assert_eq!(
+        String::from_utf8(out).unwrap(),
+        "sweep 3 is now paused; 3 runs changed\n1 running runs stop at their next heartbeat\n"
+    );
+}
+
+#[test]
+fn the_part_file_sits_beside_the_target() {
+    assert_eq!(
+        part_path(Path::new("out/results.csv")),
+        Path::new("out/results.csv.part")
+    );
+}
+
+#[test]
+fn the_default_server_needs_no_flag_in_hints() {
+    assert_eq!(Ctx::new(DEFAULT_SERVER, None).unwrap().server_flag, "");
+    assert_eq!(
+        Ctx::new("http://h:1", None).unwrap().server_flag,
+        "--server http://h:1 "
+    );
+}
+
+#[tokio::test]
+async fn observe_reports_what_was_stored_and_names_the_file_in_row_errors() {
+    let (ctx, _) = fake().await;
+    let dir = tempfile::tempdir().unwrap();
+    let good = dir.path().join("counts.csv");
+    std::fs::write(
+        &good,
+        "t_s,metric,value\n1,domain_count,21\n10,domain_count,9\n",
+    )
+    .unwrap();
+    let mut out = Vec::new();
+    observe(&ctx, 3, &good, false, &mut out).await.unwrap();
+    let text = String::from_utf8(out).unwrap();
+    assert!(
+        text.starts_with("stored 2 observations for sweep 3; compare them with: raftsweep --server http://127.0.0.1:"),
+        "{text}"
+    );
+    assert!(text.ends_with("envelope 3\n"), "{text}");
+    let bad = dir.path().join("bad.csv");
+    std::fs::write(&bad, "t_s,metric,value\n1,domain_count,bad\n").unwrap();
+    let e = observe(&ctx, 3, &bad, false, &mut Vec::new())
+        .await
+        .unwrap_err();
+    assert_eq!(
+        e.lines,
+        vec![format!(
+            "error: {}: /rows/1/value: must be a number, got \"bad\"",
+            bad.display()
+        )]
+    );
+    assert_eq!(e.code, 2);
+    let e = observe(
+        &ctx,
+        3,
+        &dir.path().join("none.csv"),
+        false,
+        &mut Vec::new(),
+    )
+    .await
+    .unwrap_err();
+    assert_eq!(e.code, 2);
+    assert!(e.lines[0].contains("none.csv"), "{:?}", e.lines);
+}
+
+#[tokio::test]
+async fn envelope_prints_a_row_per_observation_and_the_fraction_inside() {
+    let (ctx, _) = fake().await;
+    let mut out = Vec::new();
+    envelope(&ctx, 3, "domain_count", None, &mut out)
+        .await
+        .unwrap();
+    let text = String::from_utf8(out).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert!(lines[0].split_whitespace().eq([
+        "t_s", "observed", "min", "mean", "max", "seeds", "inside", "label", "cell"
+    ]));
+    assert!(
+        lines[1].contains("yes") && lines[2].contains(" no "),
+        "{text}"
+    );
+    assert!(lines[3].contains("not compared"), "{text}");
+    assert!(
+        text.contains("domain_count: 1 of 2 (50.0 %) inside the cross-seed [min, max]\n"),
+        "{text}"
+    );
+    assert!(
+        text.contains("  label vesicle 1: 1 of 2 (50.0 %)\n"),
+        "{text}"
+    );
+    assert!(
+        text.contains("  label vesicle 2: none compared\n"),
+        "{text}"
+    );
+    assert!(
+        text.contains("1 outside the computed output times, not compared\n"),
+        "{text}"
+    );
+    assert!(text.ends_with("interpolation: linear in t between neighbouring output times\n"));
+}
+
+fn plot_request(cells: &[&str]) -> PlotRequest {
+    PlotRequest {
+        metric: "domain_count".into(),
+        std_band: false,
+        log_x: true,
+        cells: cells.iter().map(|c| c.to_string()).collect(),
+        observations: true,
+        title: None,
+        png_scale: 2.0,
+    }
+}
+
+#[tokio::test]
+async fn plot_writes_a_band_per_cell_with_the_observations_as_svg_and_png() {
+    let (ctx, _) = fake().await;
+    let dir = tempfile::tempdir().unwrap();
+    let svg = dir.path().join("fig.svg");
+    let mut out = Vec::new();
+    plot(&ctx, 3, &plot_request(&[]), &svg, &mut out)
+        .await
+        .unwrap();
+    let text = String::from_utf8(out).unwrap();
+    assert_eq!(
+        text,
+        format!(
+            "wrote {} (2 cells, 3 observations)\n1 of 2 observation–cell pairs inside the cross-seed [min, max] (50.0 %)\n",
+            svg.display()
+        )
+    );
+    let doc = std::fs::read_to_string(&svg).unwrap();
+    assert_eq!(doc.matches("<polygon").count(), 2, "one band per cell");
+    assert!(
+        doc.contains("η_lo = 1e-8 Pa·s·m (mean, min–max band)"),
+        "{doc}"
+    );
+    assert!(doc.contains("observed: vesicle 2"));
+    // Only the chosen cell.
+    plot(&ctx, 3, &plot_request(&["c2"]), &svg, &mut Vec::new())
+        .await
+        .unwrap();
+    let doc = std::fs::read_to_string(&svg).unwrap();
+    assert_eq!(doc.matches("<polygon").count(), 1);
+    let png = dir.path().join("fig.PNG");
+    plot(&ctx, 3, &plot_request(&[]), &png, &mut Vec::new())
+        .await
+        .unwrap();
+    let bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+    // IHDR: width and height, big-endian, at bytes 16..24.
+    let be = |i: usize| u32::from_be_bytes(bytes[i..i + 4].try_into().unwrap());
+    assert_eq!((be(16), be(20)), (1440, 880));
+}
+
+#[tokio::test]
+async fn plot_refuses_an_unknown_cell_format_or_scale_before_writing() {
+    let (ctx, _) = fake().await;
+    let dir = tempfile::tempdir().unwrap();
+    let svg = dir.path().join("fig.svg");
+    let e = plot(&ctx, 3, &plot_request(&["c9"]), &svg, &mut Vec::new())
+        .await
+        .unwrap_err();
+    assert_eq!(
+        e.lines,
+        vec!["error: --cells: sweep 3 has no cell c9; its cells: c1, c2"]
+    );
+    assert_eq!(e.code, 2);
+    let pdf = dir.path().join("fig.pdf");
+    let e = plot(&ctx, 3, &plot_request(&[]), &pdf, &mut Vec::new())
+        .await
+        .unwrap_err();
+    assert_eq!(e.code, 2);
+    assert!(
+        e.lines[0].ends_with("name the figure *.svg or *.png"),
+        "{:?}",
+        e.lines
+    );
+    let mut huge = plot_request(&[]);
+    huge.png_scale = 100.0;
+    let e = plot(&ctx, 3, &huge, &dir.path().join("fig.png"), &mut Vec::new())
+        .await
+        .unwrap_err();
+    assert_eq!(
+        e.lines,
+        vec!["error: --scale: must lie in [0.5, 8], got 100"]
+    );
+    assert!(std::fs::read_dir(dir.path()).unwrap().next().is_none());
+}
+
+#[test]
+fn cell_labels_name_the_parameters_that_vary_or_all_for_one_cell() {
+    let cell = |eta_lo: f64, sigma: f64| CellStats {
+        cell_id: "c".into(),
+        model: raftsweep_api::Model::Nsch,
+        level: 3,
+        line_tension_scale: 1.0,
+        eta_lo_pa_s_m: eta_lo,
+        eta_ld_pa_s_m: 3e-9,
+        line_tension_pn: sigma,
+        seeds_total: 1,
+        seeds_succeeded: 1,
+        points: vec![],
+    };
+    let (a, b, c) = (cell(1e-8, 1.4), cell(5e-8, 1.4), cell(5e-8, 2.0));
+    assert_eq!(
+        cell_labels(&[&a, &b]),
+        vec!["η_lo = 1e-8 Pa·s·m", "η_lo = 5e-8 Pa·s·m"]
+    );
+    assert_eq!(cell_labels(&[&a, &c])[1], "η_lo = 5e-8 Pa·s·m, σ_γ = 2 pN");
+    assert_eq!(
+        cell_labels(&[&a]),
+        vec!["η_lo = 1e-8 Pa·s·m, η_ld = 3e-9 Pa·s·m, σ_γ = 1.4 pN"]
+    );
+}
