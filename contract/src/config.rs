@@ -41,6 +41,10 @@ impl Model {
     }
 }
 
+/// Line energy per length of a flat interface of f0 in units of Σ·R:
+/// ∫ ε̂²|c'|² dζ = ε̂·√2/12.
+pub(crate) const LINE_ENERGY_PER_EPS: f64 = std::f64::consts::SQRT_2 / 12.0;
+
 impl LineTension {
     pub const ALL: [LineTension; 2] = [LineTension::Paper, LineTension::Physical];
 
@@ -56,7 +60,7 @@ impl LineTension {
     pub fn scale(self, eps: f64) -> f64 {
         match self {
             LineTension::Paper => 1.0,
-            LineTension::Physical => 1.0 / (crate::dimensionless::LINE_ENERGY_PER_EPS * eps),
+            LineTension::Physical => 1.0 / (LINE_ENERGY_PER_EPS * eps),
         }
     }
 }

@@ -10,12 +10,8 @@
 //! moves the phase field much less than diffusion does. (Rejected: V = σ_γ/η_ld, which
 //! ignores the `paper` convention's factor ε̂√2/12 ≈ 1/424 and the slow l_o phase.)
 
-use crate::config::RunConfig;
+use crate::config::{LINE_ENERGY_PER_EPS, RunConfig};
 use serde::{Deserialize, Serialize};
-
-/// Line energy per length of a flat interface of f0 in units of Σ·R:
-/// ∫ ε̂²|c'|² dζ = ε̂·√2/12.
-pub(crate) const LINE_ENERGY_PER_EPS: f64 = std::f64::consts::SQRT_2 / 12.0;
 
 /// The Korteweg coefficient Σ = k·σ_γ/R in N/m for line tension `sigma_n` (N), scale k
 /// and radius `radius_m`.
