@@ -1,0 +1,159 @@
+#!/usr/bin/env python3
+"""Exports and summarizes the line-tension scans (a sweep per composition with `nsch` and
+`ch` cells along the line-tension scale k), from a raftsweep server.
+
+    python3 examples/studies/scan_k.py [--server URL] [--tag level3] 1-1-15=1 1-2-25=2
+    python3 examples/studies/scan_k.py --offline [--tag level3]   # from the exported files
+
+For each composition: its stats.csv and results.csv, and per k the paired contrasts
+(same seeds, same initial conditions) nsch(k) − ch and nsch(k) − nsch(k = 1) of the
+domain count and the rim length, into examples/studies/data/scan-k-TAG/. Then prints,
+per composition and k, the mean domain count with its 95 % interval across seeds at
+chosen times, the contrasts, and the cost per run (wall time and steps, from results.csv).
+Standard library only.
+"""
+
+import argparse
+import csv
+import io
+import json
+import math
+import os
+import sys
+import urllib.parse
+import urllib.request
+from pathlib import Path
+
+DATA = Path(__file__).parent / "data"
+TIMES = [0.1, 1.0, 10.0, 100.0, 1000.0]
+CONTRAST_TIMES = [0.01, 0.1, 1.0, 10.0, 100.0, 1000.0]
+# Pe of the nsch cells by k, as the service reports it (`raftsweep cells`), filled in main().
+PE = {}
+METRICS = ["domain_count", "isoline_length_R"]
+# Two-sided 95 % Student t quantiles by degrees of freedom.
+T95 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262}
+
+
+def get(base, path):
+    with urllib.request.urlopen(f"{base}/api/v1{path}") as r:
+        return r.read()
+
+
+def rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def export(server, tag, comp, sid, out):
+    raw = get(server, f"/sweeps/{sid}/cells")
+    (out / f"cells-{comp}.json").write_bytes(raw)
+    cells = json.loads(raw)["cells"]
+    for f in ["stats.csv", "results.csv"]:
+        (out / f"{Path(f).stem}-{comp}.csv").write_bytes(get(server, f"/sweeps/{sid}/{f}"))
+    by = {(c["model"], float(c["line_tension_scale"])): c["cell_id"] for c in cells}
+    ch = by.get(("ch", 1.0))
+    base = by.get(("nsch", 1.0))
+    for (model, k), cell in sorted(by.items()):
+        if model != "nsch":
+            continue
+        for metric in METRICS:
+            for name, b in [("ch", ch), ("k1", base)]:
+                if b is None or (name == "k1" and k == 1.0):
+                    continue
+                q = urllib.parse.urlencode({"metric": metric, "a": cell, "b": b})
+                (out / f"contrast-{comp}-k{k:g}-minus-{name}-{metric}.csv").write_bytes(
+                    get(server, f"/sweeps/{sid}/contrasts.csv?{q}"))
+
+
+def interval(mean, std, n):
+    if n < 2 or std in ("", None):
+        return f"{mean:.1f}"
+    half = T95.get(n - 1, 1.96) * float(std) / math.sqrt(n)
+    return f"{mean:.1f} [{mean - half:.1f}, {mean + half:.1f}]"
+
+
+def contrast_cell(path, t):
+    if not path.exists():
+        return "–"
+    p = [r for r in rows(path) if abs(float(r["t_s"]) - t) < 1e-9]
+    if not p:
+        return "–"
+    r = p[0]
+    d = float(r["difference"])
+    if r["ci_low"] == "":
+        return f"{d:+.2f}"
+    return f"{d:+.2f} [{float(r['ci_low']):+.2f}, {float(r['ci_high']):+.2f}]"
+
+
+def report(out, comp):
+    stats = rows(out / f"stats-{comp}.csv")
+    results = rows(out / f"results-{comp}.csv")
+    ks = sorted({float(r["line_tension_scale"]) for r in stats if r["model"] == "nsch"})
+    print(f"\n### {comp.replace('-', ':')}\n")
+    print("Mean domain count across seeds [95 % interval], and the cost of a run:\n")
+    head = " | ".join(f"t = {t:g} s" for t in TIMES)
+    print(f"| model | k | Pe | {head} | wall s per run | steps per run |")
+    print("|---|---|---|" + "---|" * (len(TIMES) + 2))
+    cells = {}
+    for r in rows(out / f"results-{comp}.csv"):
+        cells.setdefault((r["model"], float(r["line_tension_scale"])), []).append(r)
+    for model in ["nsch", "ch"]:
+        for k in ks if model == "nsch" else [1.0]:
+            sel = [r for r in stats if r["model"] == model and float(r["line_tension_scale"]) == k]
+            cols = []
+            for t in TIMES:
+                p = [r for r in sel if abs(float(r["t_s"]) - t) < 1e-9]
+                cols.append(interval(float(p[0]["domain_count_mean"]), p[0]["domain_count_std"],
+                                     int(p[0]["n_seeds"])) if p else "–")
+            runs = [r for r in results if r["model"] == model and r["state"] == "succeeded"
+                    and (model == "ch" or float(r["line_tension_scale"]) == k)]
+            wall = [float(r["wall_s"]) for r in runs if r["wall_s"]]
+            steps = [float(r["final_step"]) for r in runs if r["final_step"]]
+            w = f"{min(wall):.0f}–{max(wall):.0f}" if wall else "–"
+            st = f"{min(steps):.0f}–{max(steps):.0f}" if steps else "–"
+            pe = PE.get(k, "") if model == "nsch" else "–"
+            print(f"| {model} | {k:g} | {pe} | " + " | ".join(cols) + f" | {w} | {st} |")
+    for metric, what in [("domain_count", "domain count"), ("isoline_length_R", "rim length (R)")]:
+        print(f"\nnsch(k) − ch, {what}, paired by seed [95 % interval] (mean of ch in the header):\n")
+        ch = [r for r in stats if r["model"] == "ch" and float(r["line_tension_scale"]) == 1.0]
+        heads = []
+        for t in CONTRAST_TIMES:
+            p = [r for r in ch if abs(float(r["t_s"]) - t) < 1e-9]
+            heads.append(f"t = {t:g} s ({float(p[0][metric + '_mean']):.1f})" if p else f"t = {t:g} s")
+        print("| k | " + " | ".join(heads) + " |")
+        print("|---|" + "---|" * len(CONTRAST_TIMES))
+        for k in ks:
+            f = out / f"contrast-{comp}-k{k:g}-minus-ch-{metric}.csv"
+            print(f"| {k:g} | " + " | ".join(contrast_cell(f, t) for t in CONTRAST_TIMES) + " |")
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--server", default=os.environ.get("RAFTSWEEP_SERVER", "http://127.0.0.1:8080"))
+    ap.add_argument("--tag", default="level3")
+    ap.add_argument("--offline", action="store_true", help="only report from the exported files")
+    ap.add_argument("sweeps", nargs="*", help="COMPOSITION=SWEEP_ID, e.g. 1-1-15=1")
+    args = ap.parse_args()
+    out = DATA / f"scan-k-{args.tag}"
+    out.mkdir(parents=True, exist_ok=True)
+    comps = []
+    for arg in args.sweeps:
+        comp, sid = arg.split("=", 1)
+        if not args.offline:
+            export(args.server, args.tag, comp, sid, out)
+        comps.append(comp)
+    if not comps:
+        comps = sorted({p.stem[len("stats-"):] for p in out.glob("stats-*.csv")})
+    if not comps:
+        sys.exit(f"error: nothing exported in {out}")
+    for comp in comps:
+        cells_file = out / f"cells-{comp}.json"
+        if cells_file.exists():
+            for c in json.loads(cells_file.read_text())["cells"]:
+                if c["model"] == "nsch":
+                    PE[float(c["line_tension_scale"])] = f"{c['dimensionless']['peclet']:.2g}"
+        report(out, comp)
+
+
+if __name__ == "__main__":
+    main()
