@@ -772,6 +772,17 @@ impl Sweep {
         {
             warnings.push("model `ch` has no flow: η_lo, η_ld, σ_γ and the line-tension scale do not change its results, so its cells that differ only in them give identical time series per seed".into());
         }
+        if models.contains(&Model::Nsch)
+            && levels.iter().any(|&l| l >= 4)
+            && scales
+                .iter()
+                .any(|&k| k > raftsweep_contract::cost::K_MEASURED)
+        {
+            warnings.push(format!(
+                "the cost estimate is measured up to line_tension_scale {} at levels 4 and up; beyond it nsch runs can take far longer than estimated (level 4, k = 424: 6,686 steps to reach t = 20 s, with steps near 1e-2 s after)",
+                raftsweep_contract::cost::K_MEASURED
+            ));
+        }
         if map.contains_key("temperature_c") && !solver.inertia {
             warnings.push("temperature_c sets only the densities, which act only through inertia (off): the results do not depend on it".into());
         }
@@ -1508,6 +1519,25 @@ mod tests {
             "{}",
             errs[0].reason
         );
+    }
+
+    #[test]
+    fn a_line_tension_scale_beyond_the_measured_costs_warns_at_level_4() {
+        let spec = |level: u32, k: f64| {
+            json!({"composition": "1:1:15", "model": ["nsch"], "level": level,
+                   "line_tension_scale": [1, k], "seeds": {"count": 1},
+                   "solver": {"t_final_s": 10}})
+        };
+        let warns = |level, k| {
+            Sweep::parse(&spec(level, k), &Limits::default())
+                .unwrap()
+                .warnings
+                .iter()
+                .any(|w| w.starts_with("the cost estimate is measured up to"))
+        };
+        assert!(warns(4, 424.0));
+        assert!(!warns(4, 50.0));
+        assert!(!warns(3, 424.0));
     }
 
     #[test]

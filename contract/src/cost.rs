@@ -84,6 +84,10 @@ const PER_LEVEL: [(u32, f64, f64, f64, f64); 3] = [
 const STEPS_PER_LEVEL: f64 = 1.55;
 const COST_PER_LEVEL: f64 = 8.0;
 
+/// The largest line-tension scale whose cost was measured at level 4 (the k factor
+/// below holds beyond it only at level 3; docs/performance.md, “What a run costs”).
+pub const K_MEASURED: f64 = 50.0;
+
 /// The wall time of an `nsch` run at scale k relative to k = 1: the measured ratio at
 /// k = 50 (docs/performance.md, “What a run costs”), taken as linear in log k and held
 /// beyond 1 ≤ k ≤ 424.
