@@ -779,7 +779,7 @@ impl Sweep {
                 .any(|&k| k > raftsweep_contract::cost::K_MEASURED)
         {
             warnings.push(format!(
-                "the cost estimate is measured up to line_tension_scale {} at levels 4 and up; beyond it nsch runs can take far longer than estimated (level 4, k = 424: 6,686 steps to reach t = 20 s, with steps near 1e-2 s after)",
+                "the cost estimate is measured up to line_tension_scale {} at levels 4 and up; beyond it nsch runs can take far longer than estimated (docs/performance.md, “What a run costs”)",
                 raftsweep_contract::cost::K_MEASURED
             ));
         }

@@ -9,7 +9,9 @@ For each composition: its stats.csv and results.csv, and per k the paired contra
 (same seeds, same initial conditions) nsch(k) − ch and nsch(k) − nsch(k = 1) of the
 domain count and the rim length, into examples/studies/data/scan-k-TAG/. Then prints,
 per composition and k, the mean domain count with its 95 % interval across seeds at
-chosen times, the contrasts, and the cost per run (wall time and steps, from results.csv).
+chosen times, the contrasts, and the cost per run (wall time and steps, from results.csv);
+for two compositions, the flow's effect on their difference (Welch on the paired
+differences, their deviations recovered from the intervals' half-widths).
 Standard library only.
 """
 
@@ -44,7 +46,7 @@ def rows(path):
         return list(csv.DictReader(f))
 
 
-def export(server, tag, comp, sid, out):
+def export(server, comp, sid, out):
     raw = get(server, f"/sweeps/{sid}/cells")
     (out / f"cells-{comp}.json").write_bytes(raw)
     cells = json.loads(raw)["cells"]
@@ -127,6 +129,42 @@ def report(out, comp):
             print(f"| {k:g} | " + " | ".join(contrast_cell(f, t) for t in CONTRAST_TIMES) + " |")
 
 
+def paired(out, comp, k, t):
+    """Mean and standard deviation of the paired nsch(k) − ch domain counts at t, the
+    deviation recovered from the interval's half-width (t quantile of n − 1 = 2 df)."""
+    for r in rows(out / f"contrast-{comp}-k{k:g}-minus-ch-domain_count.csv"):
+        if abs(float(r["t_s"]) - t) < 1e-9:
+            d = float(r["difference"])
+            n = int(r["n_a"])
+            half = d - float(r["ci_low"]) if r["ci_low"] else 0.0
+            return d, half * math.sqrt(n) / T95[n - 1], n
+    return None
+
+
+def between(out, comps, ks):
+    """[(nsch − ch) of the first composition] − [(nsch − ch) of the second], Welch."""
+    a, b = comps
+    print(f"\nThe flow's effect on the difference {a} − {b}, domain count, Welch [95 % interval]:\n")
+    print("| k | " + " | ".join(f"t = {t:g} s" for t in CONTRAST_TIMES) + " |")
+    print("|---|" + "---|" * len(CONTRAST_TIMES))
+    for k in ks:
+        cols = []
+        for t in CONTRAST_TIMES:
+            pa, pb = paired(out, a, k, t), paired(out, b, k, t)
+            if not pa or not pb:
+                cols.append("–")
+                continue
+            (d1, s1, n1), (d2, s2, n2) = pa, pb
+            v1, v2 = s1 * s1 / n1, s2 * s2 / n2
+            if v1 + v2 == 0:
+                cols.append(f"{d1 - d2:+.2f}")
+                continue
+            df = (v1 + v2) ** 2 / (v1 * v1 / (n1 - 1) + v2 * v2 / (n2 - 1))
+            half = T95.get(max(1, int(df)), 1.96) * math.sqrt(v1 + v2)
+            cols.append(f"{d1 - d2:+.2f} [{d1 - d2 - half:+.2f}, {d1 - d2 + half:+.2f}]")
+        print(f"| {k:g} | " + " | ".join(cols) + " |")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--server", default=os.environ.get("RAFTSWEEP_SERVER", "http://127.0.0.1:8080"))
@@ -140,7 +178,7 @@ def main():
     for arg in args.sweeps:
         comp, sid = arg.split("=", 1)
         if not args.offline:
-            export(args.server, args.tag, comp, sid, out)
+            export(args.server, comp, sid, out)
         comps.append(comp)
     if not comps:
         comps = sorted({p.stem[len("stats-"):] for p in out.glob("stats-*.csv")})
@@ -153,6 +191,10 @@ def main():
                 if c["model"] == "nsch":
                     PE[float(c["line_tension_scale"])] = f"{c['dimensionless']['peclet']:.2g}"
         report(out, comp)
+    if len(comps) == 2:
+        ks = sorted({float(r["line_tension_scale"]) for r in rows(out / f"stats-{comps[0]}.csv")
+                     if r["model"] == "nsch"})
+        between(out, comps, ks)
 
 
 if __name__ == "__main__":

@@ -255,12 +255,28 @@ fn check_citations(path: &Path, root: &Path, problems: &mut Vec<String>) {
     }
 }
 
+/// The source and configuration files whose comments may cite docs/.
+const SOURCE_EXTS: [&str; 9] = ["rs", "py", "sh", "toml", "yml", "yaml", "sql", "js", "html"];
+
+/// The files under the root with one of `exts`, but this one (its examples are not
+/// citations), checked to be more than a handful so that no test passes on an empty tree.
+fn repository_files(exts: &[&str]) -> (PathBuf, Vec<PathBuf>) {
+    let root = root();
+    let this = root.join(file!());
+    let mut found = Vec::new();
+    files(&root, exts, &mut found);
+    found.retain(|p| *p != this);
+    assert!(
+        found.len() > 5,
+        "found only {} files of {exts:?}",
+        found.len()
+    );
+    (root, found)
+}
+
 #[test]
 fn every_relative_link_and_anchor_resolves() {
-    let root = root();
-    let mut md = Vec::new();
-    files(&root, &["md"], &mut md);
-    assert!(md.len() > 5, "found only {} Markdown files", md.len());
+    let (root, md) = repository_files(&["md"]);
     let mut problems = Vec::new();
     for path in &md {
         check_markdown(path, &root, &mut problems);
@@ -270,17 +286,9 @@ fn every_relative_link_and_anchor_resolves() {
 
 #[test]
 fn every_cited_document_and_section_exists() {
-    let root = root();
-    let mut sources = Vec::new();
-    files(
-        &root,
-        &["rs", "py", "sh", "toml", "yml", "yaml", "sql", "js", "html"],
-        &mut sources,
-    );
-    // This file's own examples are not citations.
-    let this = root.join(file!());
+    let (root, sources) = repository_files(&SOURCE_EXTS);
     let mut problems = Vec::new();
-    for path in sources.iter().filter(|p| **p != this) {
+    for path in &sources {
         check_citations(path, &root, &mut problems);
     }
     assert!(problems.is_empty(), "{}", problems.join("\n"));
@@ -288,29 +296,17 @@ fn every_cited_document_and_section_exists() {
 
 #[test]
 fn nothing_cites_design_files_outside_the_repository() {
-    let root = root();
-    let mut all = Vec::new();
-    files(
-        &root,
-        &[
-            "rs", "md", "py", "sh", "toml", "yml", "yaml", "sql", "js", "html",
-        ],
-        &mut all,
-    );
-    // The names are assembled so that this file does not match itself.
-    let outside: Vec<String> = ["solver", "style", "stack"]
-        .iter()
-        .map(|n| format!("{n}.md"))
-        .chain([format!("../{}/", "shared")])
-        .collect();
+    let exts: Vec<&str> = SOURCE_EXTS.iter().copied().chain(["md"]).collect();
+    let (root, all) = repository_files(&exts);
+    let outside = ["solver.md", "style.md", "stack.md", "../shared/"];
     let mut problems = Vec::new();
     for path in &all {
         let Ok(text) = fs::read_to_string(path) else {
             continue;
         };
         for (n, line) in text.lines().enumerate() {
-            for name in &outside {
-                if line.contains(name.as_str()) {
+            for name in outside {
+                if line.contains(name) {
                     let rel = path.strip_prefix(&root).unwrap_or(path).display();
                     problems.push(format!("{rel}:{}: cites {name}", n + 1));
                 }
