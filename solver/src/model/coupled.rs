@@ -461,8 +461,8 @@ impl CoupledSystem {
         } else {
             1.0
         };
-        let c_star = ch.c_star.clone();
-        let block = &ch.block;
+        // What a factorization is made from, copied only when one is made.
+        let (c_star, block) = (&ch.c_star, &ch.block);
         let stats = self.solve(rtol, refactor_after, weight, || FactorInput {
             c_star: c_star.clone(),
             tau_e,
