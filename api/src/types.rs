@@ -291,8 +291,11 @@ pub enum FailureClass {
     /// The attempt ran past the configuration's `max_wall_s`. Not retried: the next
     /// attempt would take as long.
     WallLimit,
-    /// Anything else (I/O, panics, lost leases). Retried up to `max_attempts`.
+    /// Anything else (I/O, lost leases). Retried up to `max_attempts`.
     Infrastructure,
+    /// The solver panicked: a bug met by this configuration. Not retried: the solver is
+    /// deterministic, so every attempt would panic the same way.
+    Panic,
     /// The worker's process died of a signal while running the run (an abort on a
     /// failed allocation, a segfault, the kernel's out-of-memory kill), as its
     /// supervisor saw. Retried once: a run that takes its process down twice would take
@@ -306,6 +309,7 @@ wire_names!(FailureClass, "failure class", {
     WallLimit => "wall_limit",
     Infrastructure => "infrastructure",
     Crashed => "crashed",
+    Panic => "panic",
 });
 
 impl FailureClass {

@@ -198,6 +198,21 @@ pub const MAX_FORCED_STEPS: f64 = 1.0e7;
 /// published width (k = 424); beyond it the flow's time scale falls below the smallest
 /// step.
 pub const MAX_LINE_TENSION_SCALE: f64 = 1.0e4;
+/// Physically plausible ranges of the material parameters, (field, low, high, unit).
+/// Outside them no membrane exists, and the scaled problem leaves the range the
+/// solver's floating point was tested in (η = 1e300 overflows the Stokes matrix).
+/// Surface viscosities: lipid membranes measure 1e-10–1e-6 Pa·s·m (fluid to near-gel);
+/// line tensions 0.1–10 pN; D spans the calibration range [1e-6, 1e-4] cm²/s and
+/// beyond; vesicles from small unilamellar (tens of nm) to giant (100 µm). Each range is
+/// wider than the measurements by at least a hundredfold on both sides.
+pub const PLAUSIBLE: [(&str, f64, f64, &str); 5] = [
+    ("eta_lo_pa_s_m", 1e-13, 1e-3, "Pa·s·m"),
+    ("eta_ld_pa_s_m", 1e-13, 1e-3, "Pa·s·m"),
+    ("line_tension_pn", 1e-3, 1e3, "pN"),
+    ("diffusivity_cm2_s", 1e-12, 1.0, "cm²/s"),
+    ("diameter_um", 1e-2, 1e4, "µm"),
+];
+
 /// Most snapshot times (each a .vtu file).
 pub const MAX_SNAPSHOTS: usize = 1000;
 /// Most worker threads a configuration may ask for.
@@ -306,6 +321,23 @@ impl RunConfig {
                         "{} conflicts with line_tension_convention \"{}\" (k = {k}); give one of the two",
                         self.line_tension_scale,
                         c.as_str()
+                    ),
+                ));
+            }
+        }
+        let values = [
+            self.eta_lo_pa_s_m,
+            self.eta_ld_pa_s_m,
+            self.line_tension_pn,
+            self.diffusivity_cm2_s,
+            self.diameter_um,
+        ];
+        for ((name, lo, hi, unit), v) in PLAUSIBLE.into_iter().zip(values) {
+            if v.is_finite() && v > 0.0 && !(lo..=hi).contains(&v) {
+                e.push(err(
+                    name,
+                    format!(
+                        "must be within the physically plausible [{lo:e}, {hi:e}] {unit}, got {v:e}"
                     ),
                 ));
             }
@@ -563,6 +595,34 @@ mod tests {
         let c = RunConfig::from_json("{}").unwrap();
         assert_eq!(c, RunConfig::default());
         assert!(c.validate().is_ok());
+    }
+
+    #[test]
+    fn absurd_material_parameters_are_refused_by_name() {
+        let c = RunConfig {
+            eta_lo_pa_s_m: 1e300,
+            line_tension_pn: 1e-9,
+            diffusivity_cm2_s: 5.0,
+            ..RunConfig::default()
+        };
+        let errors = c.validate().unwrap_err();
+        let fields: Vec<&str> = errors.iter().map(|e| e.field.as_str()).collect();
+        assert_eq!(
+            fields,
+            ["eta_lo_pa_s_m", "line_tension_pn", "diffusivity_cm2_s"]
+        );
+        assert!(
+            errors[0].reason.contains("physically plausible"),
+            "{errors:?}"
+        );
+        // The published parameters and the calibration range are inside.
+        for d in [1e-6, 1e-5, 1e-4] {
+            let c = RunConfig {
+                diffusivity_cm2_s: d,
+                ..RunConfig::default()
+            };
+            assert!(c.validate().is_ok(), "D = {d}");
+        }
     }
 
     #[test]

@@ -1,11 +1,14 @@
 //! Bearer tokens with roles (service.md, "Authentication").
 //!
 //! A token is a random secret shown once when created; the database keeps only
-//! its SHA-256, its name and its role. Once any unrevoked token exists every request
+//! its SHA-256, its name and its role. Once any token has been stored every request
 //! needs one (`/healthz`, `/readyz` and the dashboard's static pages aside): 401 without
-//! or with an unknown token, 403 with a role that may not do what was asked. With no
-//! token at all the server is open, and [`crate::startup`] then refuses to listen on
-//! anything but loopback unless told `--insecure-no-auth`.
+//! or with an unknown or revoked token, 403 with a role that may not do what was asked.
+//! Authorization never widens while the server runs: revoking the last token locks the
+//! server (only the in-process token gets in), and a server listening beyond loopback
+//! never serves anonymously unless started with `--insecure-no-auth`. Only a database
+//! that never held a token, on loopback, is open ([`crate::startup`] refuses any other
+//! address without an active token).
 //!
 //! Roles: `read` (every GET), `submit` (read, and create and control sweeps and
 //! observations), `worker` (the worker protocol only). The in-process workers and the
@@ -200,8 +203,13 @@ async fn identify(state: &AppState, presented: Option<&str>) -> Result<Caller, A
             )),
         };
     }
-    let mut conn = state.db.auth.acquire().await?;
-    if crate::store::tokens::any_active(&mut conn).await? {
+    let needs_token = if state.anonymous_allowed {
+        let mut conn = state.db.auth.acquire().await?;
+        crate::store::tokens::any_ever(&mut conn).await?
+    } else {
+        true
+    };
+    if needs_token {
         Err(ApiError::Unauthorized(
             "this server needs a token: send `Authorization: Bearer TOKEN` (the CLI and \
              workers read --token, RAFTSWEEP_TOKEN or --token-file)"

@@ -138,6 +138,12 @@ pub struct ServerConfig {
     )]
     pub synchronous: crate::store::Durability,
 
+    /// Most client connections served at once (lowered to the descriptor limit minus a
+    /// reserve); more wait in the accept queue. Half-sent requests and idle keep-alive
+    /// connections are closed after 10 s.
+    #[arg(long, env = "RAFTSWEEP_MAX_CONNECTIONS", default_value_t = 1000)]
+    pub max_connections: usize,
+
     /// Listen on a non-loopback address even though no token exists, so anyone who
     /// reaches the port may do anything. Without it such a server refuses to start.
     #[arg(long, env = "RAFTSWEEP_INSECURE_NO_AUTH")]
@@ -159,6 +165,7 @@ impl ServerConfig {
             retry_backoff_s: 5.0,
             max_runs_per_sweep: 10_000,
             insecure_no_auth: false,
+            max_connections: 1000,
             synchronous: crate::store::Durability::Full,
         }
     }
@@ -195,6 +202,13 @@ impl ServerConfig {
         }
         if self.max_runs_per_sweep == 0 {
             bail!("--max-runs-per-sweep must be at least 1");
+        }
+        if self.max_connections < 16 {
+            bail!(
+                "--max-connections must be at least 16 (workers, the dashboard and clients \
+                 share them), got {}",
+                self.max_connections
+            );
         }
         Ok(())
     }

@@ -22,10 +22,16 @@ pub fn push_number(buf: &mut Vec<u8>, x: f64) {
     let _ = raftsweep_api::columns::write_number(buf, x);
 }
 
-/// Appends a text field, quoted if RFC 4180 requires it.
+/// Appends a text field, quoted if RFC 4180 requires it. A text that a spreadsheet would
+/// run as a formula (`=HYPERLINK(…)`, see [`crate::text::looks_like_formula`]) gets a
+/// leading `'`, as OWASP advises; numbers never pass through here.
 pub fn push_text(buf: &mut Vec<u8>, s: &str) {
+    let formula = crate::text::looks_like_formula(s);
     if s.bytes().any(|b| matches!(b, b',' | b'"' | b'\r' | b'\n')) {
         buf.push(b'"');
+        if formula {
+            buf.push(b'\'');
+        }
         for b in s.bytes() {
             if b == b'"' {
                 buf.push(b'"');
@@ -34,6 +40,9 @@ pub fn push_text(buf: &mut Vec<u8>, s: &str) {
         }
         buf.push(b'"');
     } else {
+        if formula {
+            buf.push(b'\'');
+        }
         buf.extend_from_slice(s.as_bytes());
     }
 }
@@ -68,9 +77,14 @@ pub fn push_sample(buf: &mut Vec<u8>, s: &Sample) {
     }
 }
 
+/// Longest a download may leave a chunk untaken before it is dropped: the rate floor
+/// of downloads (64 KiB per 30 s), so a client that stops reading cannot hold an export
+/// connection for longer.
+pub const STALL_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(30);
+
 /// Fills a buffer and sends it down a channel every [`CHUNK_BYTES`]; the receiving end
 /// is the HTTP body. Sending waits while the channel is full, so a slow client slows the
-/// query instead of growing memory.
+/// query instead of growing memory, and gives up after [`STALL_TIMEOUT`].
 pub struct ChunkWriter {
     pub buf: Vec<u8>,
     tx: mpsc::Sender<Result<Bytes, std::io::Error>>,
@@ -103,7 +117,7 @@ impl ChunkWriter {
         }
         let chunk = std::mem::replace(&mut self.buf, Vec::with_capacity(CHUNK_BYTES + 4096));
         self.tx
-            .send(Ok(Bytes::from(chunk)))
+            .send_timeout(Ok(Bytes::from(chunk)), STALL_TIMEOUT)
             .await
             .map_err(|_| Disconnected)
     }
@@ -116,14 +130,16 @@ impl ChunkWriter {
         Ok(())
     }
 
-    /// [`Self::flush`] from a blocking thread.
+    /// [`Self::flush`] from a blocking thread (not a runtime worker, so it may wait on
+    /// the runtime's timer).
     pub fn flush_blocking(&mut self) -> Result<(), Disconnected> {
         if self.buf.is_empty() {
             return Ok(());
         }
         let chunk = std::mem::replace(&mut self.buf, Vec::with_capacity(CHUNK_BYTES + 4096));
-        self.tx
-            .blocking_send(Ok(Bytes::from(chunk)))
+        let handle = tokio::runtime::Handle::current();
+        handle
+            .block_on(self.tx.send_timeout(Ok(Bytes::from(chunk)), STALL_TIMEOUT))
             .map_err(|_| Disconnected)
     }
 
@@ -131,7 +147,10 @@ impl ChunkWriter {
     pub async fn fail(self, error: &anyhow::Error) {
         let _ = self
             .tx
-            .send(Err(std::io::Error::other(format!("{error:#}"))))
+            .send_timeout(
+                Err(std::io::Error::other(format!("{error:#}"))),
+                STALL_TIMEOUT,
+            )
             .await;
     }
 
@@ -139,7 +158,7 @@ impl ChunkWriter {
     pub fn fail_blocking(self, error: &anyhow::Error) {
         let _ = self
             .tx
-            .blocking_send(Err(std::io::Error::other(format!("{error:#}"))));
+            .try_send(Err(std::io::Error::other(format!("{error:#}"))));
     }
 }
 
@@ -254,6 +273,20 @@ mod tests {
         assert_eq!(
             String::from_utf8(buf).unwrap(),
             "1:1:15,\"diverged, \"\"dt\"\" below\nmin\"\r\n"
+        );
+    }
+
+    #[test]
+    fn a_text_a_spreadsheet_would_run_is_defused() {
+        let mut buf = Vec::new();
+        push_text(&mut buf, "=HYPERLINK(\"http://x\",\"y\")");
+        buf.push(b',');
+        push_text(&mut buf, "@SUM(A1)");
+        buf.push(b',');
+        push_text(&mut buf, "-1");
+        assert_eq!(
+            String::from_utf8(buf).unwrap(),
+            "\"'=HYPERLINK(\"\"http://x\"\",\"\"y\"\")\",'@SUM(A1),'-1"
         );
     }
 

@@ -43,18 +43,59 @@ pub enum ApiError {
     /// 413 `/problems/payload-too-large`.
     #[error("payload too large: {0}")]
     PayloadTooLarge(String),
-    /// 503 `/problems/unavailable`: a dependency (the database) does not answer.
+    /// 503 `/problems/unavailable` with `Retry-After`: a dependency (the database)
+    /// does not answer, or every connection of a pool is busy.
     #[error("unavailable: {0}")]
     Unavailable(String),
+    /// 429 `/problems/too-many-requests` with `Retry-After`: this client already has as
+    /// many downloads open as one client may.
+    #[error("too many requests: {0}")]
+    TooManyRequests(String),
+    /// 408 `/problems/timeout`: the request did not complete within its route's time.
+    #[error("timeout: {0}")]
+    Timeout(String),
     /// 500 `/problems/internal`: a bug or an I/O failure; logged with its causes.
     #[error(transparent)]
     Internal(#[from] anyhow::Error),
 }
 
 impl From<sqlx::Error> for ApiError {
+    /// A pool with every connection busy is load, not a bug: 503 with `Retry-After`.
     fn from(e: sqlx::Error) -> Self {
-        ApiError::Internal(anyhow::Error::new(e).context("database"))
+        match e {
+            sqlx::Error::PoolTimedOut => ApiError::Unavailable(
+                "every database connection for this kind of request is busy; retry shortly".into(),
+            ),
+            e => ApiError::Internal(anyhow::Error::new(e).context("database")),
+        }
     }
+}
+
+/// Seconds a 503 asks the client to wait (`Retry-After`).
+pub const RETRY_AFTER_S: u32 = 2;
+
+/// Longest detail, field or reason a problem document repeats: they may quote what the
+/// client sent, and a reply must not be a multiple of its request.
+pub const MAX_PROBLEM_TEXT: usize = 1000;
+
+/// Bytes of field errors one 422 lists at most (with [`MAX_REPORTED_ERRORS`]): the
+/// reply stays under 64 KiB whatever was sent.
+pub const MAX_REPORTED_BYTES: usize = 32 * 1024;
+
+/// The field errors a 422 lists: each clipped to [`MAX_PROBLEM_TEXT`], in order, until
+/// [`MAX_REPORTED_ERRORS`] or [`MAX_REPORTED_BYTES`].
+fn reported_errors(errors: &[FieldError]) -> Vec<FieldError> {
+    let clip = |s: &str| crate::text::clip(s, MAX_PROBLEM_TEXT);
+    let mut bytes = 0;
+    errors
+        .iter()
+        .take(MAX_REPORTED_ERRORS)
+        .map(|e| FieldError::new(clip(&e.field), clip(&e.reason)))
+        .take_while(|e| {
+            bytes += e.field.len() + e.reason.len() + 32;
+            bytes <= MAX_REPORTED_BYTES
+        })
+        .collect()
 }
 
 impl ApiError {
@@ -73,6 +114,8 @@ impl ApiError {
             ApiError::StaleLease { .. } | ApiError::Conflict(_) => StatusCode::CONFLICT,
             ApiError::PayloadTooLarge(_) => StatusCode::PAYLOAD_TOO_LARGE,
             ApiError::Unavailable(_) => StatusCode::SERVICE_UNAVAILABLE,
+            ApiError::Timeout(_) => StatusCode::REQUEST_TIMEOUT,
+            ApiError::TooManyRequests(_) => StatusCode::TOO_MANY_REQUESTS,
             ApiError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
     }
@@ -80,13 +123,13 @@ impl ApiError {
     /// The problem document.
     pub fn problem(&self) -> Problem {
         let (kind, title, detail, errors) = match self {
-            ApiError::Validation(errors) => (
-                "/problems/validation",
-                "Invalid request",
-                Some(if errors.len() > MAX_REPORTED_ERRORS {
+            ApiError::Validation(errors) => {
+                let listed = reported_errors(errors);
+                let detail = if listed.len() < errors.len() {
                     format!(
-                        "{} fields failed validation; the first {MAX_REPORTED_ERRORS} are listed",
-                        errors.len()
+                        "{} fields failed validation; the first {} are listed",
+                        errors.len(),
+                        listed.len()
                     )
                 } else {
                     format!(
@@ -94,9 +137,14 @@ impl ApiError {
                         errors.len(),
                         if errors.len() == 1 { "" } else { "s" }
                     )
-                }),
-                errors.iter().take(MAX_REPORTED_ERRORS).cloned().collect(),
-            ),
+                };
+                (
+                    "/problems/validation",
+                    "Invalid request",
+                    Some(detail),
+                    listed,
+                )
+            }
             ApiError::BadRequest(d) => (
                 "/problems/bad-request",
                 "Bad request",
@@ -133,6 +181,13 @@ impl ApiError {
                 Some(d.clone()),
                 vec![],
             ),
+            ApiError::Timeout(d) => ("/problems/timeout", "Timeout", Some(d.clone()), vec![]),
+            ApiError::TooManyRequests(d) => (
+                "/problems/too-many-requests",
+                "Too many requests",
+                Some(d.clone()),
+                vec![],
+            ),
             ApiError::Internal(_) => (
                 "/problems/internal",
                 "Internal server error",
@@ -144,7 +199,7 @@ impl ApiError {
             kind: kind.into(),
             title: title.into(),
             status: self.status().as_u16(),
-            detail,
+            detail: detail.map(|d| crate::text::clip(&d, MAX_PROBLEM_TEXT)),
             errors,
         }
     }
@@ -155,15 +210,23 @@ impl IntoResponse for ApiError {
         match &self {
             ApiError::Internal(e) => tracing::error!(error = ?e, "request failed"),
             ApiError::Unavailable(d) => tracing::warn!(detail = %d, "unavailable"),
-            _ => tracing::debug!(error = %self, "request refused"),
+            _ => {
+                tracing::debug!(error = %crate::text::for_log(&self.to_string()), "request refused")
+            }
         }
-        let unauthorized = matches!(self, ApiError::Unauthorized(_));
         let mut resp = problem_response(&self.problem());
-        if unauthorized {
-            resp.headers_mut().insert(
-                header::WWW_AUTHENTICATE,
-                HeaderValue::from_static("Bearer realm=\"raftsweep\""),
-            );
+        match self {
+            ApiError::Unauthorized(_) => {
+                resp.headers_mut().insert(
+                    header::WWW_AUTHENTICATE,
+                    HeaderValue::from_static("Bearer realm=\"raftsweep\""),
+                );
+            }
+            ApiError::Unavailable(_) | ApiError::TooManyRequests(_) => {
+                resp.headers_mut()
+                    .insert(header::RETRY_AFTER, HeaderValue::from(RETRY_AFTER_S));
+            }
+            _ => {}
         }
         resp
     }
@@ -206,6 +269,31 @@ mod tests {
             detail.starts_with("80000 fields failed validation"),
             "{detail}"
         );
+    }
+
+    #[test]
+    fn a_problem_quotes_at_most_a_bounded_text() {
+        let long = "x".repeat(100_000);
+        let p = ApiError::field(long.clone(), long.clone()).problem();
+        assert!(p.errors[0].field.len() <= MAX_PROBLEM_TEXT + 40);
+        assert!(p.errors[0].reason.len() <= MAX_PROBLEM_TEXT + 40);
+        let body = serde_json::to_vec(
+            &ApiError::Validation(
+                (0..10_000)
+                    .map(|_| FieldError::new(long.clone(), long.clone()))
+                    .collect(),
+            )
+            .problem(),
+        )
+        .unwrap();
+        assert!(body.len() < 64 * 1024, "{} bytes", body.len());
+    }
+
+    #[test]
+    fn a_busy_pool_is_a_503_with_retry_after() {
+        let resp = ApiError::from(sqlx::Error::PoolTimedOut).into_response();
+        assert_eq!(resp.status(), StatusCode::SERVICE_UNAVAILABLE);
+        assert_eq!(resp.headers()[header::RETRY_AFTER], "2");
     }
 
     #[test]

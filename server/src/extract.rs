@@ -109,3 +109,27 @@ where
         }
     }
 }
+
+/// The client's socket address, when the request came through
+/// [`crate::connections::serve`] (unit tests that call the router directly have none).
+#[derive(Debug, Clone, Copy)]
+pub struct Peer(Option<std::net::SocketAddr>);
+
+impl Peer {
+    pub fn addr(self) -> Option<std::net::SocketAddr> {
+        self.0
+    }
+}
+
+impl<S: Send + Sync> FromRequestParts<S> for Peer {
+    type Rejection = std::convert::Infallible;
+
+    async fn from_request_parts(parts: &mut Parts, _: &S) -> Result<Self, Self::Rejection> {
+        Ok(Peer(
+            parts
+                .extensions
+                .get::<axum::extract::ConnectInfo<std::net::SocketAddr>>()
+                .map(|c| c.0),
+        ))
+    }
+}

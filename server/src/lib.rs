@@ -3,6 +3,8 @@
 //! - [`config`]: the CLI / environment configuration.
 //! - [`auth`]: bearer tokens with roles, checked on every request once any exists.
 //! - [`tokens`]: `raftsweep-server token create | list | revoke`.
+//! - [`connections`]: the accept loop: header-read and idle timeouts, the connection
+//!   limit, the peer address.
 //! - [`startup`]: [`startup::Application`] (bind, migrate, serve) and the router.
 //! - [`routes`]: one module per resource (`sweeps`, `runs`, `workers`, `exports`,
 //!   `observations`, `ops`).
@@ -21,10 +23,12 @@
 //! - [`local_workers`]: the in-process worker of the one-command local setup.
 //! - [`submit`]: `--submit SPEC.json`, the main job in one command.
 //! - [`console`]: stderr shared by the log and the progress bar.
+//! - [`text`]: user text bounded and neutralized for replies, logs and CSV.
 //! - [`state`]: [`AppState`], what handlers, the reaper and startup share.
 
 pub mod auth;
 pub mod config;
+pub mod connections;
 pub mod console;
 pub mod csv_out;
 pub mod dashboard;
@@ -43,6 +47,7 @@ pub mod startup;
 pub mod state;
 pub mod store;
 pub mod submit;
+pub mod text;
 pub mod tokens;
 
 pub use config::ServerConfig;

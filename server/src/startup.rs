@@ -3,6 +3,7 @@
 //! [`Application::run_until_stopped`] serves until the shutdown token is cancelled.
 
 use crate::config::ServerConfig;
+use crate::connections::{self, ConnectionLimits};
 use crate::dashboard;
 use crate::error::{ApiError, problem_response};
 use crate::openapi;
@@ -15,6 +16,7 @@ use axum::extract::{Request, State};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use std::net::SocketAddr;
+use std::time::Duration;
 use tokio::net::TcpListener;
 use tokio_util::sync::CancellationToken;
 use tower_http::trace::TraceLayer;
@@ -50,7 +52,9 @@ impl Application {
             }
         }
         tracing::info!(db = %config.db_display(), %address, "database ready");
-        let state = AppState::new(db, config);
+        let anonymous_allowed = address.ip().is_loopback() || config.insecure_no_auth;
+        let mut state = AppState::new(db, config);
+        state.anonymous_allowed = anonymous_allowed;
         Ok(Self {
             listener,
             address,
@@ -97,12 +101,12 @@ impl Application {
     }
 
     /// Serves the API until the shutdown token is cancelled, then drains in-flight
-    /// requests.
+    /// requests (at most [`connections::DRAIN_TIMEOUT`]).
     pub async fn run_until_stopped(self) -> anyhow::Result<()> {
         let shutdown = self.state.shutdown.clone();
         let router = api_router(self.state.clone());
-        axum::serve(self.listener, router)
-            .with_graceful_shutdown(shutdown.cancelled_owned())
+        let limits = ConnectionLimits::for_process(self.state.config.max_connections);
+        connections::serve(self.listener, router, limits, shutdown)
             .await
             .context("serving HTTP")?;
         tracing::info!("stopped serving");
@@ -131,6 +135,7 @@ pub fn api_router(state: AppState) -> Router {
             state.clone(),
             crate::auth::authorize,
         ))
+        .layer(middleware::from_fn_with_state(state.clone(), deadline))
         .layer(middleware::from_fn_with_state(state.clone(), count_replies))
         .layer(TraceLayer::new_for_http())
         .with_state(state)
@@ -157,6 +162,38 @@ async fn method_not_allowed(req: Request) -> Response {
         )),
         errors: vec![],
     })
+}
+
+/// Time a request may take to be answered, by route class: a checkpoint upload
+/// [`UPLOAD_DEADLINE`], a claim its long-poll plus [`DEFAULT_DEADLINE`], anything else
+/// [`DEFAULT_DEADLINE`]. A download's body is not covered: it is answered at once and
+/// streamed at a rate floor ([`crate::csv_out::STALL_TIMEOUT`]).
+pub fn deadline_for(method: &axum::http::Method, path: &str, max_poll: Duration) -> Duration {
+    if method == axum::http::Method::PUT && path.ends_with("/checkpoint") {
+        UPLOAD_DEADLINE
+    } else if path.ends_with("/claim") {
+        max_poll + DEFAULT_DEADLINE
+    } else {
+        DEFAULT_DEADLINE
+    }
+}
+
+/// The deadline of most requests (a client sending its body slower than this is cut).
+pub const DEFAULT_DEADLINE: Duration = Duration::from_secs(60);
+
+/// The deadline of a checkpoint upload (256 MiB at 0.5 MB/s).
+pub const UPLOAD_DEADLINE: Duration = Duration::from_secs(600);
+
+async fn deadline(State(state): State<AppState>, req: Request, next: Next) -> Response {
+    let limit = deadline_for(req.method(), req.uri().path(), state.config.max_poll());
+    match tokio::time::timeout(limit, next.run(req)).await {
+        Ok(resp) => resp,
+        Err(_) => ApiError::Timeout(format!(
+            "the request was not complete within {} s",
+            limit.as_secs()
+        ))
+        .into_response(),
+    }
 }
 
 async fn count_replies(State(state): State<AppState>, req: Request, next: Next) -> Response {

@@ -5,6 +5,7 @@
 use crate::config::ServerConfig;
 use crate::domain::schedule::ScheduleCache;
 use crate::metrics::Metrics;
+use crate::queries::streaming::DownloadSlots;
 use crate::store::Db;
 use std::sync::Arc;
 use tokio::sync::Notify;
@@ -26,6 +27,12 @@ pub struct AppState {
     /// The in-process token (in-process workers, `--submit`): made at start-up, held
     /// only in memory, allowed everything.
     pub local_token: Arc<str>,
+    /// Whether a request without a token may be served while no token was ever stored:
+    /// on loopback, or beyond it with `--insecure-no-auth`. Fixed at bind, so revoking
+    /// tokens at run time can never open a server on the network.
+    pub anonymous_allowed: bool,
+    /// Streamed downloads open per client address.
+    pub downloads: Arc<DownloadSlots>,
 }
 
 impl AppState {
@@ -39,6 +46,8 @@ impl AppState {
             shutdown: CancellationToken::new(),
             schedules: Arc::new(ScheduleCache::default()),
             local_token: crate::domain::secret::generate_token().into(),
+            anonymous_allowed: true,
+            downloads: Arc::new(DownloadSlots::default()),
         }
     }
 

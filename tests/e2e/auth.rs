@@ -96,3 +96,61 @@ async fn a_server_beyond_loopback_without_tokens_exits_with_one_line() {
         "{err}"
     );
 }
+
+/// `raftsweep-server token revoke NAME --db DB` while the server runs.
+fn revoke_token(db: &std::path::Path, name: &str) {
+    let out = Command::new(bin("raftsweep-server"))
+        .args(["token", "revoke", name, "--db"])
+        .arg(db)
+        .output()
+        .expect("run token revoke");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[tokio::test]
+async fn revoking_the_last_token_locks_a_running_server_instead_of_opening_it() {
+    for listen in ["0.0.0.0:0", "127.0.0.1:0"] {
+        let dir = tempfile::tempdir().unwrap();
+        let db = dir.path().join("raftsweep.db");
+        let submit = create_token(&db, "submit", "alice");
+        let server = spawn_server(
+            dir.path(),
+            ServerOptions {
+                listen: listen.into(),
+                ..Default::default()
+            },
+        );
+        let client = Client::with_token(&server.address, Some(&submit)).unwrap();
+        client
+            .create_sweep(&small_sweep(1, 1, 1, 0.2, 0.1), None)
+            .await
+            .expect("the token works before it is revoked");
+
+        revoke_token(&db, "alice");
+        for (method, path) in [
+            ("POST", "/api/v1/sweeps/1/cancel"),
+            ("GET", "/api/v1/sweeps"),
+            ("GET", "/api/v1/sweeps/1/stats"),
+        ] {
+            let (status, ctype, body) = raw_http(&server.address, method, path, "").await;
+            assert_eq!(status, 401, "{listen}: anonymous {method} {path}: {body}");
+            assert_eq!(ctype, "application/problem+json");
+        }
+        let e = client
+            .sweep(1)
+            .await
+            .expect_err("a revoked token is refused");
+        assert_eq!(e.status(), Some(401), "{listen}: {e}");
+        // Nothing was cancelled by the refused request.
+        let reader = create_token(&db, "read", "bob");
+        let view = Client::with_token(&server.address, Some(&reader)).unwrap();
+        assert_ne!(
+            view.sweep(1).await.unwrap().state,
+            raftsweep_api::types::SweepState::Cancelled
+        );
+    }
+}

@@ -10,6 +10,7 @@ mod deploy;
 mod faults;
 mod fencing;
 mod helpers;
+mod limits;
 mod resume;
 mod slurm;
 mod submit;

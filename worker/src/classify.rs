@@ -50,8 +50,20 @@ pub fn failure_class(e: &RunError) -> Option<FailureClass> {
     }
 }
 
+/// The class and a readable message of a solver task that did not return: a panic is
+/// [`FailureClass::Panic`] (deterministic, not retried), anything else (the task was
+/// aborted) `Infrastructure`.
+pub fn join_failure(e: tokio::task::JoinError) -> (FailureClass, String) {
+    let class = if e.is_panic() {
+        FailureClass::Panic
+    } else {
+        FailureClass::Infrastructure
+    };
+    (class, join_error_message(e))
+}
+
 /// A readable message for a solver task that did not return (a panic, usually).
-pub fn join_error_message(e: tokio::task::JoinError) -> String {
+fn join_error_message(e: tokio::task::JoinError) -> String {
     if e.is_panic() {
         let payload = e.into_panic();
         let text = payload
@@ -79,6 +91,17 @@ mod tests {
             detail: None,
             errors: vec![],
         })
+    }
+
+    #[tokio::test]
+    async fn a_solver_panic_is_a_failure_of_the_run_not_of_the_machine() {
+        let join = tokio::task::spawn_blocking(|| panic!("index out of bounds"))
+            .await
+            .expect_err("the task panicked");
+        let (class, message) = join_failure(join);
+        assert_eq!(class, FailureClass::Panic);
+        assert!(!class.is_retried());
+        assert_eq!(message, "solver panicked: index out of bounds");
     }
 
     #[test]

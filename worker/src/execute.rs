@@ -16,7 +16,7 @@
 //! backoff and turns a 409 into "lost", after which neither future writes again.
 
 use crate::backoff::Backoff;
-use crate::classify::{CallError, classify, failure_class, join_error_message};
+use crate::classify::{CallError, classify, failure_class, join_failure};
 use crate::observer::{ChannelObserver, EncodedCheckpoint, RunEvent, RunShared};
 use crate::outbox::Outbox;
 use crate::supervisor::Journal;
@@ -501,14 +501,14 @@ async fn drive(
             report_failure(ctx, class, e.to_string()).await
         }
         Err(join) => {
-            let message = join_error_message(join);
-            warn!(error = %message, "solver task failed");
+            let (class, message) = join_failure(join);
+            warn!(class = ?class, error = %message, "solver task failed");
             match flush_all(ctx, &mut outbox).await {
                 Err(WriteError::Lost) => return Ok(Outcome::Lost),
                 Err(WriteError::Refused(u)) => warn!(error = %u, "samples refused"),
                 Ok(()) => {}
             }
-            report_failure(ctx, FailureClass::Infrastructure, message).await
+            report_failure(ctx, class, message).await
         }
     }
 }

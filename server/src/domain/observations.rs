@@ -120,7 +120,7 @@ fn check_row(
             "cell_id",
             format!(
                 "no cell {c:?} in this sweep; its cells: {}",
-                allowed.cells.join(", ")
+                crate::text::list(allowed.cells)
             ),
         );
     }

@@ -74,33 +74,51 @@ pub fn check_sample(schedule: &[f64], rec: &SampleRecord, k: usize) -> Option<Fi
 
 /// Schedules of the cells of recently written runs (every run of a cell has the
 /// cell's output times), so a batch of samples is checked without reading and parsing
-/// the cell again. Bounded: cleared when it grows past [`ScheduleCache::CAPACITY`]
-/// cells.
+/// the cell again. Bounded in count and in bytes: cleared when it would grow past
+/// [`ScheduleCache::CAPACITY`] cells or [`ScheduleCache::MAX_BYTES`] (a schedule may
+/// hold 100,000 times, so a count alone allowed most of a gigabyte).
 #[derive(Debug, Default)]
 pub struct ScheduleCache {
-    cells: Mutex<HashMap<i64, Schedule>>,
+    cells: Mutex<Entries>,
+}
+
+#[derive(Debug, Default)]
+struct Entries {
+    by_cell: HashMap<i64, Schedule>,
+    bytes: usize,
 }
 
 impl ScheduleCache {
     pub const CAPACITY: usize = 1024;
+    pub const MAX_BYTES: usize = 32 << 20;
 
     /// The cached schedule of `key`.
     pub fn get(&self, key: i64) -> Option<Schedule> {
-        self.lock().get(&key).cloned()
+        self.lock().by_cell.get(&key).cloned()
     }
 
     /// Caches `times` as the schedule of `key` (forgetting every entry when full).
     pub fn insert(&self, key: i64, times: Vec<f64>) -> Schedule {
         let schedule: Schedule = times.into();
+        let size = std::mem::size_of_val(&*schedule);
         let mut entries = self.lock();
-        if entries.len() >= Self::CAPACITY {
-            entries.clear();
+        if entries.by_cell.len() >= Self::CAPACITY || entries.bytes + size > Self::MAX_BYTES {
+            entries.by_cell.clear();
+            entries.bytes = 0;
         }
-        entries.insert(key, schedule.clone());
+        if let Some(old) = entries.by_cell.insert(key, schedule.clone()) {
+            entries.bytes -= std::mem::size_of_val(&*old);
+        }
+        entries.bytes += size;
         schedule
     }
 
-    fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<i64, Schedule>> {
+    /// Bytes of output times held.
+    pub fn bytes(&self) -> usize {
+        self.lock().bytes
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, Entries> {
         // The map holds no invariant a panicking holder could break.
         self.cells.lock().unwrap_or_else(|p| p.into_inner())
     }
@@ -120,6 +138,19 @@ mod tests {
                 ..Sample::default()
             },
         }
+    }
+
+    #[test]
+    fn the_cache_never_holds_more_than_its_bytes() {
+        let cache = ScheduleCache::default();
+        let big = ScheduleCache::MAX_BYTES / 8 / 10;
+        for cell in 0..1000 {
+            cache.insert(cell, vec![0.0; big]);
+            assert!(cache.bytes() <= ScheduleCache::MAX_BYTES);
+        }
+        assert!(cache.get(999).is_some());
+        cache.insert(999, vec![1.0; 3]);
+        assert_eq!(cache.get(999).unwrap().len(), 3);
     }
 
     #[test]
@@ -155,6 +186,6 @@ mod tests {
         for id in 0..(ScheduleCache::CAPACITY as i64 + 5) {
             cache.insert(id, vec![0.0]);
         }
-        assert!(cache.lock().len() <= ScheduleCache::CAPACITY);
+        assert!(cache.lock().by_cell.len() <= ScheduleCache::CAPACITY);
     }
 }

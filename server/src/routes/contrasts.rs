@@ -114,7 +114,7 @@ async fn side(
             field,
             format!(
                 "sweep {sweep_id} has no cell {key:?}; its cells: {}",
-                known.join(", ")
+                crate::text::list(&known)
             ),
         ));
     };

@@ -8,7 +8,7 @@
 
 use crate::csv_out::{self, CellColumns, ChunkWriter};
 use crate::error::ApiError;
-use crate::extract::{AppPath, AppQuery};
+use crate::extract::{AppPath, AppQuery, Peer};
 use crate::queries::stats::{cell_columns, compute_stats, known_metric, sweep_cells};
 use crate::queries::streaming::{
     ExportError, channel_body, csv_response, finish_export, finish_export_blocking,
@@ -90,13 +90,16 @@ impl StatsQuery {
 )]
 pub async fn timeseries_csv(
     State(state): State<AppState>,
+    peer: Peer,
     AppPath(id): AppPath<i64>,
 ) -> Result<Response, ApiError> {
-    let mut conn = state.db.reader.acquire().await?;
+    let slot = state.downloads.take(peer.addr())?;
+    let mut conn = state.db.exports.acquire().await?;
     let cells = cell_columns(&sweep_cells(&mut conn, id).await?)?;
     let (tx, body) = channel_body();
     let rt = tokio::runtime::Handle::current();
     tokio::task::spawn_blocking(move || {
+        let _slot = slot;
         let mut w = ChunkWriter::new(tx);
         let r = rt
             .block_on(conn.lock_handle())
@@ -156,12 +159,15 @@ fn write_timeseries(
 )]
 pub async fn results_csv(
     State(state): State<AppState>,
+    peer: Peer,
     AppPath(id): AppPath<i64>,
 ) -> Result<Response, ApiError> {
-    let mut conn = state.db.reader.acquire().await?;
+    let slot = state.downloads.take(peer.addr())?;
+    let mut conn = state.db.exports.acquire().await?;
     let cells = cell_columns(&sweep_cells(&mut conn, id).await?)?;
     let (tx, body) = channel_body();
     tokio::spawn(async move {
+        let _slot = slot;
         let mut w = ChunkWriter::new(tx);
         let r = write_results(&mut conn, id, &cells, &mut w).await;
         finish_export(w, r, id, "results.csv").await;

@@ -159,7 +159,7 @@ pub async fn create_sweep(
     state.wake_claimers();
     tracing::info!(
         sweep_id,
-        name = %sweep.name,
+        name = %crate::text::for_log(&sweep.name),
         cells = cells.len(),
         runs = sweep.run_count(),
         "sweep created"

@@ -303,7 +303,8 @@ fn parsed_header<T: std::str::FromStr>(
     responses(
         (status = 200, body = CheckpointInfo),
         (status = 409, description = "Stale lease", body = Problem, content_type = "application/problem+json"),
-        (status = 422, description = "Hash mismatch, or samples before it missing", body = Problem, content_type = "application/problem+json"),
+        (status = 413, description = "Longer than the run's level allows (checked from Content-Length, before the body)", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Hash mismatch, t beyond t_final_s, no Content-Length, or samples before it missing", body = Problem, content_type = "application/problem+json"),
     )
 )]
 pub async fn put_checkpoint(
@@ -311,7 +312,7 @@ pub async fn put_checkpoint(
     caller: CallerExt,
     AppPath(run_id): AppPath<i64>,
     headers: HeaderMap,
-    body: Bytes,
+    body: axum::body::Body,
 ) -> Result<axum::Json<CheckpointInfo>, ApiError> {
     use raftsweep_api::checkpoint as h;
     let token = header(&headers, h::LEASE_TOKEN_HEADER)?.to_string();
@@ -321,14 +322,39 @@ pub async fn put_checkpoint(
     let t_s: f64 = parsed_header(&headers, h::T_HEADER, "a number of seconds")?;
     check_finite(h::T_HEADER, t_s)?;
     let outputs: u32 = parsed_header(&headers, h::OUTPUTS_HEADER, "a sample count")?;
-    if body.is_empty() {
+    let declared: u64 = parsed_header(
+        &headers,
+        axum::http::header::CONTENT_LENGTH.as_str(),
+        "the body's length in bytes",
+    )?;
+    if declared == 0 {
         return Err(ApiError::field("body", "is empty".to_string()));
     }
-    // Hashing tens of megabytes is CPU work: off the async runtime.
-    let hashed = body.clone();
-    let actual = tokio::task::spawn_blocking(move || h::sha256_hex(&hashed))
-        .await
-        .map_err(|e| ApiError::Internal(anyhow::anyhow!("hashing the checkpoint: {e}")))?;
+    // Everything the headers allow checking is checked before a byte of the body is
+    // read, on a reader: a bogus lease or an oversized body costs nothing.
+    {
+        let mut conn = state.db.reader.acquire().await?;
+        let run = leased(&state, &mut conn, &caller, run_id, &token, "checkpoint").await?;
+        let config = run_config(&mut conn, run.cell_id, 0).await?;
+        let limit = checkpoint_limit(config.level);
+        if declared > limit {
+            return Err(ApiError::PayloadTooLarge(format!(
+                "a level-{} checkpoint may have at most {limit} bytes, the request declares \
+                 {declared}",
+                config.level
+            )));
+        }
+        if t_s > config.t_final_s {
+            return Err(ApiError::field(
+                h::T_HEADER,
+                format!(
+                    "must be within [0, t_final_s = {}] s, got {t_s}",
+                    config.t_final_s
+                ),
+            ));
+        }
+    }
+    let (body, actual) = read_hashed(body, declared).await?;
     if actual != claimed {
         return Err(ApiError::field(
             h::SHA256_HEADER,
@@ -511,6 +537,52 @@ async fn run_config(
         .ok_or_else(|| ApiError::Internal(anyhow::anyhow!("run of missing cell row {cell_row}")))?;
     let cell: Cell = from_json("cell", &json)?;
     Ok(cell.run_config(seed))
+}
+
+/// Largest checkpoint of a run at `level`: ten times the measured sizes (about 1.4 MB at
+/// level 4 with flow, four times more per level; docs/service.md, "Runs, workers and
+/// leases"), at least 1 MiB and at most [`CHECKPOINT_BODY_LIMIT`].
+pub fn checkpoint_limit(level: u32) -> u64 {
+    let at_4 = 16u64 << 20;
+    let scaled = if level >= 4 {
+        at_4.saturating_mul(4u64.saturating_pow(level - 4))
+    } else {
+        at_4 >> (2 * (4 - level).min(10))
+    };
+    scaled.clamp(1 << 20, CHECKPOINT_BODY_LIMIT as u64)
+}
+
+/// Reads a body of `declared` bytes, hashing it as it arrives (SHA-256, lowercase hex);
+/// 413 if it runs past `declared`, 400 if it ends short or breaks off.
+async fn read_hashed(body: axum::body::Body, declared: u64) -> Result<(Bytes, String), ApiError> {
+    use futures_util::StreamExt;
+    use sha2::Digest;
+    let mut hasher = sha2::Sha256::new();
+    let mut data = Vec::with_capacity(usize::try_from(declared).unwrap_or(0));
+    let mut stream = body.into_data_stream();
+    while let Some(chunk) = stream.next().await {
+        let chunk =
+            chunk.map_err(|e| ApiError::BadRequest(format!("reading the checkpoint: {e}")))?;
+        if (data.len() + chunk.len()) as u64 > declared {
+            return Err(ApiError::PayloadTooLarge(format!(
+                "the body is longer than the {declared} bytes its Content-Length declares"
+            )));
+        }
+        hasher.update(&chunk);
+        data.extend_from_slice(&chunk);
+    }
+    if (data.len() as u64) < declared {
+        return Err(ApiError::BadRequest(format!(
+            "the body ended after {} of the {declared} bytes its Content-Length declares",
+            data.len()
+        )));
+    }
+    let hex = hasher
+        .finalize()
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect();
+    Ok((Bytes::from(data), hex))
 }
 
 /// The output times of the runs of cell row `cell_row`.
@@ -807,7 +879,7 @@ pub async fn fail(
         attempt = run.current_attempt,
         class = class.as_str(),
         next = next.as_str(),
-        error = %error,
+        error = %crate::text::for_log(&error),
         "run attempt failed"
     );
     Ok(axum::Json(RunStateReply {
@@ -875,11 +947,27 @@ pub async fn release(
         run_id,
         attempt = run.current_attempt,
         next = next.as_str(),
-        reason = %reason,
+        reason = %crate::text::for_log(&reason),
         "run released"
     );
     Ok(axum::Json(RunStateReply {
         run_id,
         state: next,
     }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_checkpoint_may_be_ten_times_its_levels_measured_size() {
+        let mib = 1u64 << 20;
+        assert_eq!(checkpoint_limit(1), mib);
+        assert_eq!(checkpoint_limit(3), 4 * mib);
+        assert_eq!(checkpoint_limit(4), 16 * mib);
+        assert_eq!(checkpoint_limit(5), 64 * mib);
+        assert_eq!(checkpoint_limit(7), CHECKPOINT_BODY_LIMIT as u64);
+        assert_eq!(checkpoint_limit(u32::MAX), CHECKPOINT_BODY_LIMIT as u64);
+    }
 }

@@ -38,6 +38,15 @@ pub const BUSY_TIMEOUT: Duration = Duration::from_secs(5);
 /// Read-only connections in the reader pool.
 pub const READERS: u32 = 4;
 
+/// Read-only connections for streamed downloads, apart from the readers: a download
+/// holds one for as long as its client reads, so they must not be the ones every view
+/// and the dashboard need.
+pub const EXPORT_READERS: u32 = 4;
+
+/// How long a download waits for an export connection before it answers 503 with
+/// `Retry-After`.
+pub const EXPORT_ACQUIRE: Duration = Duration::from_secs(2);
+
 /// When a commit is on disk (SQLite's `synchronous` in WAL mode).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Durability {
@@ -57,9 +66,11 @@ pub struct Db {
     /// Read-only connections for listings, views and exports.
     pub reader: SqlitePool,
     /// Read-only connections for the token checks of every request, apart from
-    /// [`Db::reader`]: exports hold a reader for a whole download, and a heartbeat must
-    /// not wait behind them for its token check.
+    /// [`Db::reader`], so a heartbeat never waits behind a slow listing for its token
+    /// check.
     pub auth: SqlitePool,
+    /// Read-only connections of streamed downloads (`timeseries.csv`, `results.csv`).
+    pub exports: SqlitePool,
 }
 
 impl Db {
@@ -95,18 +106,23 @@ impl Db {
             .run(&writer)
             .await
             .with_context(|| format!("migrating database {}", path.display()))?;
-        // Exports hold a reader for the length of a download: log them at debug only.
         let base = base.read_only(true);
         let reader = SqlitePoolOptions::new()
             .max_connections(READERS)
             .acquire_timeout(Duration::from_secs(30))
+            .connect_with(base.clone().row_buffer_size(4096))
+            .await
+            .with_context(|| format!("opening readers of {}", path.display()))?;
+        let exports = SqlitePoolOptions::new()
+            .max_connections(EXPORT_READERS)
+            .acquire_timeout(EXPORT_ACQUIRE)
             .connect_with(
                 base.clone()
                     .row_buffer_size(4096)
                     .log_slow_statements(log::LevelFilter::Debug, Duration::from_secs(5)),
             )
             .await
-            .with_context(|| format!("opening readers of {}", path.display()))?;
+            .with_context(|| format!("opening the export readers of {}", path.display()))?;
         let auth = SqlitePoolOptions::new()
             .max_connections(2)
             .acquire_timeout(Duration::from_secs(30))
@@ -117,11 +133,13 @@ impl Db {
             writer,
             reader,
             auth,
+            exports,
         })
     }
 
-    /// Closes both pools (after the last write has committed).
+    /// Closes every pool (after the last write has committed).
     pub async fn close(&self) {
+        self.exports.close().await;
         self.auth.close().await;
         self.reader.close().await;
         self.writer.close().await;

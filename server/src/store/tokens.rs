@@ -50,6 +50,14 @@ pub async fn any_active(conn: &mut SqliteConnection) -> sqlx::Result<bool> {
         .await
 }
 
+/// Whether any token was ever stored, revoked or not: once tokens are configured,
+/// revoking the last one locks the server rather than opening it.
+pub async fn any_ever(conn: &mut SqliteConnection) -> sqlx::Result<bool> {
+    sqlx::query_scalar("SELECT EXISTS (SELECT 1 FROM tokens)")
+        .fetch_one(conn)
+        .await
+}
+
 /// Every token, oldest first.
 pub async fn list_tokens(conn: &mut SqliteConnection) -> sqlx::Result<Vec<TokenRow>> {
     sqlx::query_as("SELECT id, name, role, created_at_ms, revoked_at_ms FROM tokens ORDER BY id")
