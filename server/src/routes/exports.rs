@@ -86,6 +86,8 @@ impl StatsQuery {
     responses(
         (status = 200, description = "text/csv; header = api::columns::timeseries_header()", content_type = "text/csv"),
         (status = 404, body = Problem, content_type = "application/problem+json"),
+        (status = 429, description = "This client already has two downloads open (Retry-After)", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "Every export connection is busy (Retry-After)", body = Problem, content_type = "application/problem+json"),
     )
 )]
 pub async fn timeseries_csv(
@@ -155,6 +157,8 @@ fn write_timeseries(
     responses(
         (status = 200, description = "text/csv; header = api::columns::results_header()", content_type = "text/csv"),
         (status = 404, body = Problem, content_type = "application/problem+json"),
+        (status = 429, description = "This client already has two downloads open (Retry-After)", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "Every export connection is busy (Retry-After)", body = Problem, content_type = "application/problem+json"),
     )
 )]
 pub async fn results_csv(
