@@ -45,7 +45,7 @@ pub const EXPORT_READERS: u32 = 4;
 
 /// How long a download waits for an export connection before it answers 503 with
 /// `Retry-After`.
-pub const EXPORT_ACQUIRE: Duration = Duration::from_secs(2);
+pub const EXPORT_ACQUIRE: Duration = Duration::from_secs(10);
 
 /// When a commit is on disk (SQLite's `synchronous` in WAL mode).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]

@@ -51,6 +51,10 @@ struct Args {
     /// Concurrent uploaders in the bulk insert.
     #[arg(long, default_value_t = 4)]
     bulk_uploaders: usize,
+    /// Reading clients during each steady state, each from its own loopback address
+    /// (stats, sweep list, dashboard page, timeseries.csv in turn); 0 runs none.
+    #[arg(long, default_value_t = 0)]
+    readers: usize,
     /// The server binary [default: raftsweep-server beside this executable].
     #[arg(long)]
     server_bin: Option<PathBuf>,
@@ -91,6 +95,7 @@ impl Args {
             csv_outputs_per_run: self.csv_outputs_per_run,
             csv_batch: self.csv_batch,
             bulk_uploaders: self.bulk_uploaders,
+            readers: self.readers,
         };
         anyhow::ensure!(
             cfg.duration_s > 0.0 && cfg.heartbeat_every_s > 0.0,

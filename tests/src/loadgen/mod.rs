@@ -8,6 +8,7 @@
 //! follows the number of requests in flight.
 
 pub mod csv;
+pub mod readers;
 pub mod report;
 pub mod server;
 pub mod stats;
@@ -32,6 +33,8 @@ pub struct Config {
     pub csv_outputs_per_run: u32,
     pub csv_batch: usize,
     pub bulk_uploaders: usize,
+    /// Reading clients during each worker phase's steady state (0: none).
+    pub readers: usize,
 }
 
 impl Config {

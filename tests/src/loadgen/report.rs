@@ -43,7 +43,7 @@ impl Report {
     pub fn total_errors(&self) -> u64 {
         self.worker_phases
             .iter()
-            .map(|w| w.errors.count)
+            .map(|w| w.errors.count + w.readers.as_ref().map_or(0, |r| r.errors.count))
             .chain(self.csv_phase.iter().map(|c| c.errors.count))
             .sum()
     }
@@ -90,6 +90,32 @@ impl Report {
                 );
             }
             s.push('\n');
+            if self.worker_phases.iter().any(|w| w.readers.is_some()) {
+                s.push_str(
+                    "| workers | readers | reads | read p50 ms | read p99 ms | read max ms | 2xx | \
+                     429 | 503 | other 5xx | other |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+                );
+                for w in &self.worker_phases {
+                    if let Some(r) = &w.readers {
+                        let _ = writeln!(
+                            s,
+                            "| {} | {} | {} | {:.1} | {:.1} | {:.1} | {} | {} | {} | {} | {} |",
+                            w.workers,
+                            r.readers,
+                            r.reads,
+                            r.read.p50_ms,
+                            r.read.p99_ms,
+                            r.read.max_ms,
+                            r.ok,
+                            r.too_many,
+                            r.unavailable,
+                            r.server_errors,
+                            r.other
+                        );
+                    }
+                }
+                s.push('\n');
+            }
         }
         if let Some(c) = &self.csv_phase {
             let mb = |kib: u64| kib as f64 / 1024.0;

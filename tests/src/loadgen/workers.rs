@@ -2,6 +2,7 @@
 //! (claim throughput and latency), then hold their leases for `duration_s`,
 //! heartbeating and uploading a batch of samples once per heartbeat period.
 
+use super::readers::{self, ReaderResult};
 use super::server::{Memory, ServerProcess};
 use super::stats::{Errors, Latencies, LatencySummary};
 use super::{Config, registration, start_offset, sweep_spec, synthetic_sample};
@@ -36,6 +37,8 @@ pub struct WorkerPhaseResult {
     pub running_after: u64,
     pub server_memory_after: Memory,
     pub errors: Errors,
+    /// The reading clients beside the workers (`--readers`), if any.
+    pub readers: Option<ReaderResult>,
 }
 
 /// What one simulated worker saw.
@@ -101,6 +104,11 @@ pub async fn run(cfg: &Config, n: usize) -> anyhow::Result<WorkerPhaseResult> {
     let claim_wall = claim_start.elapsed();
     let steady_start = Instant::now();
     start_tx.send_replace(Some(steady_start));
+    let reading = (cfg.readers > 0).then(|| {
+        let base = server.base.clone();
+        let (n_readers, until) = (cfg.readers, steady_start + plan.duration);
+        tokio::spawn(async move { readers::run(&base, n_readers, sweep.id, until).await })
+    });
 
     let mut total = Tally::default();
     for t in tasks {
@@ -113,6 +121,10 @@ pub async fn run(cfg: &Config, n: usize) -> anyhow::Result<WorkerPhaseResult> {
         total.rows += tally.rows;
         total.errors.extend(tally.errors);
     }
+    let readers = match reading {
+        Some(task) => Some(task.await.context("the readers panicked")?),
+        None => None,
+    };
     let steady_wall = steady_start.elapsed().as_secs_f64();
     server.check_alive()?;
 
@@ -145,6 +157,7 @@ pub async fn run(cfg: &Config, n: usize) -> anyhow::Result<WorkerPhaseResult> {
         running_after: view.counts.running,
         server_memory_after: server.memory()?,
         errors: total.errors,
+        readers,
     })
 }
 
