@@ -104,6 +104,9 @@ impl Client {
         let http = reqwest::Client::builder()
             .connect_timeout(Duration::from_secs(5))
             .timeout(Duration::from_secs(60))
+            // The server closes a keep-alive connection idle for 10 s; dropping ours at
+            // 5 s means a request never races that close (a heartbeat every 10 s would).
+            .pool_idle_timeout(Duration::from_secs(5))
             .default_headers(headers)
             .build()?;
         Ok(Self {

@@ -192,9 +192,21 @@ impl TestWorker {
         self.child.id()
     }
 
-    /// Waits for the supervisor to exit; its exit status.
+    /// Waits up to 60 s for the supervisor to exit; its exit status. Panics with the log
+    /// (and kills the worker) if it is still running, so a worker that does not stop
+    /// fails its test instead of hanging the suite.
     pub fn wait(&mut self) -> std::process::ExitStatus {
-        self.child.wait().expect("worker exit status")
+        let started = Instant::now();
+        while started.elapsed() < Duration::from_secs(60) {
+            match self.child.try_wait() {
+                Ok(Some(status)) => return status,
+                Ok(None) => std::thread::sleep(Duration::from_millis(50)),
+                Err(e) => panic!("worker exit status: {e}"),
+            }
+        }
+        let logs = self.logs();
+        self.kill9();
+        panic!("the worker had not exited 60 s after it was asked to stop:\n{logs}");
     }
 
     /// Whether the supervisor is still running.

@@ -129,10 +129,13 @@ fn main() -> ExitCode {
         exit_when_idle_s: args.exit_when_idle_s,
     };
     let code = runtime.block_on(serve(cfg, role, signals));
-    // A supervised child's stdin reader is a blocking read that never returns while
-    // the supervisor lives; waiting for it would keep the process from exiting.
-    runtime.shutdown_background();
-    code
+    // Exit here, with the runtime and the stop-signal receiver still alive: dropping
+    // them first would leave a window in which a late SIGTERM (Slurm repeats them, and
+    // so does a signal to the process group) takes its default action and the process
+    // dies of it after a clean stop, which its supervisor reads as a crash and restarts.
+    // (The stdin reader of a supervised child is a blocking read that would also keep
+    // an orderly runtime shutdown waiting.)
+    std::process::exit(code)
 }
 
 /// Which process this is.
@@ -146,7 +149,8 @@ enum Role {
     Alone,
 }
 
-async fn serve(cfg: WorkerConfig, role: Role, mut signals: StopSignals) -> ExitCode {
+/// Runs the worker until it is stopped; the process's exit code.
+async fn serve(cfg: WorkerConfig, role: Role, mut signals: StopSignals) -> i32 {
     let shutdown = CancellationToken::new();
     if role == Role::Child {
         Journal::enable();
@@ -175,11 +179,11 @@ async fn serve(cfg: WorkerConfig, role: Role, mut signals: StopSignals) -> ExitC
     match run_until_stopped(cfg, shutdown).await {
         Ok(()) => {
             info!("stopped");
-            ExitCode::SUCCESS
+            0
         }
         Err(e) => {
             eprintln!("error: {e:#}");
-            ExitCode::FAILURE
+            1
         }
     }
 }
