@@ -125,7 +125,12 @@ async fn read_until(i: usize, base: &str, sweep_id: i64, until: Instant) -> Tall
         match status {
             200..=299 => tally.ok += 1,
             429 => tally.too_many += 1,
-            503 => tally.unavailable += 1,
+            503 => {
+                // Load shed properly (with Retry-After), but still a failed read: the
+                // goal under load is no 5xx at all.
+                tally.unavailable += 1;
+                tally.errors.record(format!("GET {path}: 503"));
+            }
             500..=599 => {
                 tally.server_errors += 1;
                 tally.errors.record(format!("GET {path}: {status}"));
