@@ -249,3 +249,51 @@ async fn a_checkpoint_with_a_bogus_lease_is_refused_before_its_body() {
     assert!(reply.starts_with("HTTP/1.1 409"), "{reply}");
     assert!(reply.contains("stale-lease"), "{reply}");
 }
+
+#[tokio::test]
+async fn a_bad_observations_file_gets_a_reply_bounded_whatever_the_sweep() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = spawn_server(dir.path(), ServerOptions::default());
+    // 200 cells, so a reply that listed the valid cells in every row's error would be
+    // hundreds of kilobytes.
+    let eta: Vec<f64> = (1..=200).map(|i| 1e-9 * f64::from(i)).collect();
+    let sweep = server
+        .client
+        .create_sweep(
+            &json!({
+                "name": "many cells",
+                "composition": "1:1:15",
+                "eta_lo_pa_s_m": eta,
+                "seeds": {"count": 1},
+                "solver": {"model": "ch", "level": 2, "t_final_s": 1}
+            }),
+            None,
+        )
+        .await
+        .unwrap();
+    let mut csv = String::from("t_s,metric,value,cell_id\n");
+    for i in 0..40 {
+        csv.push_str(&format!("{i},domain_count,3,no-such-cell-{i}\n"));
+    }
+    let reply = reqwest::Client::new()
+        .post(format!(
+            "{}/api/v1/sweeps/{}/observations",
+            server.address, sweep.id
+        ))
+        .header("Content-Type", "text/csv")
+        .body(csv.clone())
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(reply.status().as_u16(), 422);
+    let body = reply.bytes().await.unwrap();
+    eprintln!(
+        "a {}-byte observations file with 40 unknown cells: a {}-byte 422",
+        csv.len(),
+        body.len()
+    );
+    assert!(body.len() <= 64 * 1024, "{} bytes", body.len());
+    let problem: serde_json::Value = serde_json::from_slice(&body).unwrap();
+    let reason = problem["errors"][0]["reason"].as_str().unwrap();
+    assert!(reason.ends_with("and 180 more"), "{reason}");
+}
