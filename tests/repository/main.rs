@@ -5,6 +5,8 @@
 //!   its anchor a heading of that file (GitHub's slugs).
 //! - Every `docs/NAME.md` cited in a source comment exists; a section named after it
 //!   (`docs/numerics.md, “Units”` or `docs/numerics.md#units`) is a heading of that file.
+//! - Every Markdown file named anywhere (`NAME.md`) is a file of the checkout, so nothing
+//!   points a reader to a document the repository does not hold.
 //!
 //! Rejected: an external link checker in CI, which would need the network and still not
 //! read the citations in comments.
@@ -295,30 +297,112 @@ fn every_cited_document_and_section_exists() {
 }
 
 #[test]
-fn nothing_cites_design_files_outside_the_repository() {
+fn every_named_markdown_file_is_in_the_repository() {
     let exts: Vec<&str> = SOURCE_EXTS.iter().copied().chain(["md"]).collect();
     let (root, all) = repository_files(&exts);
-    let outside = ["solver.md", "style.md", "stack.md", "../shared/"];
+    let have = markdown_files(&root);
     let mut problems = Vec::new();
     for path in &all {
-        let Ok(text) = fs::read_to_string(path) else {
-            continue;
-        };
-        for (n, line) in text.lines().enumerate() {
-            for name in outside {
-                if line.contains(name) {
-                    let rel = path.strip_prefix(&root).unwrap_or(path).display();
-                    problems.push(format!("{rel}:{}: cites {name}", n + 1));
-                }
+        check_markdown_names(path, &root, &have, &mut problems);
+    }
+    assert!(problems.is_empty(), "{}", problems.join("\n"));
+}
+
+/// The names of the Markdown files under `root`.
+fn markdown_files(root: &Path) -> BTreeSet<String> {
+    let mut found = Vec::new();
+    files(root, &["md"], &mut found);
+    found
+        .iter()
+        .filter_map(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+        .collect()
+}
+
+/// The Markdown files (`NAME.md`) that `path` names but `have` (the checkout's) lacks: a
+/// reader has only the repository, so every document pointed to must be in it. Markdown
+/// is read outside its code blocks (which show commands, not citations).
+fn check_markdown_names(
+    path: &Path,
+    root: &Path,
+    have: &BTreeSet<String>,
+    problems: &mut Vec<String>,
+) {
+    let Ok(text) = fs::read_to_string(path) else {
+        return;
+    };
+    let lines: Vec<(usize, &str)> = if path.extension().is_some_and(|e| e == "md") {
+        prose_lines(&text)
+    } else {
+        text.lines().enumerate().map(|(i, l)| (i + 1, l)).collect()
+    };
+    let rel = path.strip_prefix(root).unwrap_or(path).display();
+    for (n, line) in lines {
+        for name in markdown_names(line) {
+            if !have.contains(name) {
+                problems.push(format!(
+                    "{rel}:{n}: names {name}, which is not in the repository"
+                ));
             }
         }
     }
-    assert!(problems.is_empty(), "{}", problems.join("\n"));
+}
+
+/// The file names ending in `.md` in `line` (the last path segment of each).
+fn markdown_names(line: &str) -> Vec<&str> {
+    let is_name = |c: char| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.');
+    let mut out = Vec::new();
+    let mut rest = line;
+    while let Some(i) = rest.find(".md") {
+        let after = &rest[i + 3..];
+        let start = rest[..i].rfind(|c: char| !is_name(c)).map_or(0, |j| j + 1);
+        let ends = after
+            .chars()
+            .next()
+            .is_none_or(|c| !c.is_ascii_alphanumeric());
+        if ends && start < i {
+            out.push(&rest[start..i + 3]);
+        }
+        rest = after;
+    }
+    out
 }
 
 #[cfg(test)]
 mod unit {
     use super::*;
+
+    #[test]
+    fn a_markdown_file_the_repository_lacks_is_found() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        fs::create_dir(dir.path().join("docs")).expect("docs dir");
+        fs::write(dir.path().join("docs/a.md"), "# A\n").expect("write");
+        fs::write(
+            dir.path().join("x.rs"),
+            "// docs/a.md, and the design in ../elsewhere/plan.md; not x.mdx\n",
+        )
+        .expect("write");
+        fs::write(
+            dir.path().join("docs/b.md"),
+            "see a.md and gone.md\n```\nrun > out.md\n```\n",
+        )
+        .expect("write");
+        let have = markdown_files(dir.path());
+        let mut problems = Vec::new();
+        for file in ["x.rs", "docs/b.md"] {
+            check_markdown_names(&dir.path().join(file), dir.path(), &have, &mut problems);
+        }
+        assert_eq!(
+            problems,
+            [
+                "x.rs:1: names plan.md, which is not in the repository",
+                "docs/b.md:1: names gone.md, which is not in the repository",
+            ]
+        );
+        assert_eq!(
+            markdown_names("[x](docs/a.md#units), README.md."),
+            ["a.md", "README.md"]
+        );
+    }
 
     #[test]
     fn slugs_follow_github() {
