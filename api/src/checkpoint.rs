@@ -20,10 +20,13 @@ pub const OUTPUTS_HEADER: &str = "raftsweep-checkpoint-outputs";
 
 /// SHA-256 of `bytes` as lowercase hex.
 pub fn sha256_hex(bytes: &[u8]) -> String {
-    Sha256::digest(bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
+    hex(&Sha256::digest(bytes))
+}
+
+/// `digest` as lowercase hex, the form of [`SHA256_HEADER`] (for a hash computed as the
+/// bytes arrive, with `sha2::Sha256::update`).
+pub fn hex(digest: &[u8]) -> String {
+    digest.iter().map(|b| format!("{b:02x}")).collect()
 }
 
 #[cfg(test)]

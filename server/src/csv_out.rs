@@ -26,24 +26,21 @@ pub fn push_number(buf: &mut Vec<u8>, x: f64) {
 /// run as a formula (`=HYPERLINK(…)`, see [`crate::text::looks_like_formula`]) gets a
 /// leading `'`, as OWASP advises; numbers never pass through here.
 pub fn push_text(buf: &mut Vec<u8>, s: &str) {
-    let formula = crate::text::looks_like_formula(s);
-    if s.bytes().any(|b| matches!(b, b',' | b'"' | b'\r' | b'\n')) {
+    let quoted = s.bytes().any(|b| matches!(b, b',' | b'"' | b'\r' | b'\n'));
+    if quoted {
         buf.push(b'"');
-        if formula {
-            buf.push(b'\'');
+    }
+    if crate::text::looks_like_formula(s) {
+        buf.push(b'\'');
+    }
+    for b in s.bytes() {
+        if quoted && b == b'"' {
+            buf.push(b'"');
         }
-        for b in s.bytes() {
-            if b == b'"' {
-                buf.push(b'"');
-            }
-            buf.push(b);
-        }
+        buf.push(b);
+    }
+    if quoted {
         buf.push(b'"');
-    } else {
-        if formula {
-            buf.push(b'\'');
-        }
-        buf.extend_from_slice(s.as_bytes());
     }
 }
 
@@ -154,11 +151,15 @@ impl ChunkWriter {
             .await;
     }
 
-    /// [`Self::fail`] from a blocking thread.
+    /// [`Self::fail`] from a blocking thread. It waits for room like every chunk: an
+    /// error that cannot be queued would end the body cleanly, a short file that looks
+    /// whole.
     pub fn fail_blocking(self, error: &anyhow::Error) {
-        let _ = self
-            .tx
-            .try_send(Err(std::io::Error::other(format!("{error:#}"))));
+        let handle = tokio::runtime::Handle::current();
+        let _ = handle.block_on(self.tx.send_timeout(
+            Err(std::io::Error::other(format!("{error:#}"))),
+            STALL_TIMEOUT,
+        ));
     }
 }
 

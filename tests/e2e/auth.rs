@@ -7,19 +7,26 @@ use raftsweep_api::Client;
 use std::process::Command;
 use std::time::Duration;
 
-/// `raftsweep-server token create --db DB --role ROLE --name NAME`; the secret.
-fn create_token(db: &std::path::Path, role: &str, name: &str) -> String {
+/// `raftsweep-server token ARGS… --db DB`, which must succeed; its standard output.
+fn token_command(db: &std::path::Path, args: &[&str]) -> String {
     let out = Command::new(bin("raftsweep-server"))
-        .args(["token", "create", "--role", role, "--name", name, "--db"])
+        .arg("token")
+        .args(args)
+        .arg("--db")
         .arg(db)
         .output()
-        .expect("run token create");
+        .expect("run raftsweep-server token");
     assert!(
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let text = String::from_utf8(out.stdout).unwrap();
+    String::from_utf8(out.stdout).unwrap()
+}
+
+/// `raftsweep-server token create --db DB --role ROLE --name NAME`; the secret.
+fn create_token(db: &std::path::Path, role: &str, name: &str) -> String {
+    let text = token_command(db, &["create", "--role", role, "--name", name]);
     text.lines().last().unwrap().to_string()
 }
 
@@ -99,16 +106,7 @@ async fn a_server_beyond_loopback_without_tokens_exits_with_one_line() {
 
 /// `raftsweep-server token revoke NAME --db DB` while the server runs.
 fn revoke_token(db: &std::path::Path, name: &str) {
-    let out = Command::new(bin("raftsweep-server"))
-        .args(["token", "revoke", name, "--db"])
-        .arg(db)
-        .output()
-        .expect("run token revoke");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    token_command(db, &["revoke", name]);
 }
 
 #[tokio::test]

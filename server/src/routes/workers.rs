@@ -67,11 +67,11 @@ pub fn router() -> Router<AppState> {
             "/runs/{id}/samples",
             post(upload_samples).layer(DefaultBodyLimit::max(SAMPLES_BODY_LIMIT)),
         )
+        // No body limit layer: the upload reads its body as a stream, bounded by
+        // `checkpoint_limit` of the run's level before the first byte.
         .route(
             "/runs/{id}/checkpoint",
-            put(put_checkpoint)
-                .get(get_checkpoint)
-                .layer(DefaultBodyLimit::max(CHECKPOINT_BODY_LIMIT)),
+            put(put_checkpoint).get(get_checkpoint),
         )
         .route("/runs/{id}/complete", post(complete))
         .route("/runs/{id}/fail", post(fail))
@@ -577,11 +577,7 @@ async fn read_hashed(body: axum::body::Body, declared: u64) -> Result<(Bytes, St
             data.len()
         )));
     }
-    let hex = hasher
-        .finalize()
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect();
+    let hex = raftsweep_api::checkpoint::hex(&hasher.finalize());
     Ok((Bytes::from(data), hex))
 }
 
