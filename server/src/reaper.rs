@@ -35,19 +35,48 @@ pub async fn run_until_stopped(state: AppState, shutdown: CancellationToken) -> 
 }
 
 /// Drops the checkpoints of runs that were cancelled (or succeeded, should `complete`
-/// have missed one).
+/// have missed one) and removes their files, then removes the checkpoint files no row
+/// names (replaced, dropped at success, or left by an upload cut off); how many files
+/// were removed.
 pub async fn collect_checkpoints(state: &AppState) -> anyhow::Result<u64> {
-    let mut conn = state
-        .db
-        .writer
-        .acquire()
-        .await
-        .context("checkpoints: acquire")?;
-    let n = store::checkpoints::collect_garbage(&mut conn).await?;
-    if n > 0 {
-        tracing::debug!(n, "checkpoints of finished runs dropped");
+    let files = &state.db.checkpoints;
+    let dropped = {
+        let mut conn = state
+            .db
+            .writer
+            .acquire()
+            .await
+            .context("checkpoints: acquire")?;
+        store::checkpoints::collect_garbage(&mut conn).await?
+    };
+    let orphans = files
+        .orphans(|| async {
+            let mut conn = state
+                .db
+                .reader
+                .acquire()
+                .await
+                .context("checkpoint files: acquire")?;
+            anyhow::Ok(store::checkpoints::referenced_files(&mut conn).await?)
+        })
+        .await?;
+    let mut removed = 0;
+    for name in dropped.iter().chain(&orphans) {
+        match files.remove(name).await {
+            Ok(()) => removed += 1,
+            Err(e) => {
+                tracing::warn!(file = %name, error = %e, "could not remove a checkpoint file")
+            }
+        }
     }
-    Ok(n)
+    if removed > 0 {
+        tracing::debug!(
+            dropped = dropped.len(),
+            orphans = orphans.len(),
+            "checkpoint files removed"
+        );
+    }
+    Ok(removed)
 }
 
 /// One pass, in one write transaction; how many leases it took back.

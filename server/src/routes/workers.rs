@@ -18,9 +18,10 @@ use crate::metrics::Metrics;
 use crate::queries::{from_json, to_json};
 use crate::state::AppState;
 use crate::store;
+use crate::store::checkpoint_files::Incoming;
 use crate::store::runs::{LeaseEnd, LeasedRun, ProgressUpdate};
 use axum::Router;
-use axum::body::Bytes;
+use axum::body::Body;
 use axum::extract::{DefaultBodyLimit, Extension, State};
 use axum::http::HeaderMap;
 use axum::http::StatusCode;
@@ -354,7 +355,7 @@ pub async fn put_checkpoint(
             ));
         }
     }
-    let (body, actual) = read_hashed(body, declared).await?;
+    let (mut incoming, actual) = receive(&state, run_id, body, declared).await?;
     if actual != claimed {
         return Err(ApiError::field(
             h::SHA256_HEADER,
@@ -364,6 +365,8 @@ pub async fn put_checkpoint(
             ),
         ));
     }
+    incoming.sync().await.map_err(storage_error)?;
+    // Only now the writer, for the fenced row that names the synced file.
     let mut tx = state.db.writer.begin().await?;
     let run = leased(&state, &mut tx, &caller, run_id, &token, "checkpoint").await?;
     let schedule = schedule_of(&state, &mut tx, run.cell_id).await?;
@@ -384,7 +387,7 @@ pub async fn put_checkpoint(
         ));
     }
     let now = now_ms();
-    store::checkpoints::put_checkpoint(
+    let replaced = store::checkpoints::put_checkpoint(
         &mut tx,
         &store::checkpoints::NewCheckpoint {
             run_id,
@@ -392,26 +395,28 @@ pub async fn put_checkpoint(
             t_s,
             outputs,
             sha256: &actual,
-            data: &body,
+            size_bytes: declared,
+            file: incoming.name(),
             now_ms: now,
         },
     )
     .await?;
     tx.commit().await?;
+    let file = incoming.keep();
+    if let Some(old) = replaced
+        && let Err(e) = state.db.checkpoints.remove(&old).await
+    {
+        // Left as an orphan; the reaper tries again.
+        tracing::warn!(run_id, file = %old, error = %e, "could not remove a replaced checkpoint");
+    }
     Metrics::inc(&state.metrics.checkpoints_stored, 1);
-    tracing::debug!(
-        run_id,
-        t_s,
-        outputs,
-        bytes = body.len(),
-        "checkpoint stored"
-    );
+    tracing::debug!(run_id, t_s, outputs, bytes = declared, %file, "checkpoint stored");
     Ok(axum::Json(CheckpointInfo {
         attempt: u32::try_from(run.current_attempt).unwrap_or(0),
         t_s,
         outputs,
         sha256: actual,
-        size_bytes: body.len() as u64,
+        size_bytes: declared,
     }))
 }
 
@@ -437,12 +442,32 @@ pub async fn get_checkpoint(
 ) -> Result<Response, ApiError> {
     use raftsweep_api::checkpoint as h;
     let token = header(&headers, h::LEASE_TOKEN_HEADER)?.to_string();
-    let mut conn = state.db.reader.acquire().await?;
-    leased(&state, &mut conn, &caller, run_id, &token, "checkpoint").await?;
-    let Some((data, sha)) = store::checkpoints::checkpoint_data(&mut conn, run_id).await? else {
-        return Err(ApiError::NotFound(format!(
-            "run {run_id} has no checkpoint"
-        )));
+    let (stored, sha) = {
+        let mut conn = state.db.reader.acquire().await?;
+        leased(&state, &mut conn, &caller, run_id, &token, "checkpoint").await?;
+        store::checkpoints::checkpoint_data(&mut conn, run_id)
+            .await?
+            .ok_or_else(|| ApiError::NotFound(format!("run {run_id} has no checkpoint")))?
+    };
+    // The file is streamed with no connection held; once open it stays readable even
+    // if a newer checkpoint replaces it meanwhile.
+    let (length, body) = match stored {
+        store::checkpoints::Stored::Inline(data) => (data.len() as u64, Body::from(data)),
+        store::checkpoints::Stored::File(name) => {
+            let file = state.db.checkpoints.open(&name).await.map_err(|e| {
+                ApiError::Internal(
+                    anyhow::Error::new(e)
+                        .context(format!("opening checkpoint file {name} of run {run_id}")),
+                )
+            })?;
+            let length = file
+                .metadata()
+                .await
+                .map_err(|e| ApiError::Internal(e.into()))?
+                .len();
+            let stream = tokio_util::io::ReaderStream::with_capacity(file, 256 << 10);
+            (length, Body::from_stream(stream))
+        }
     };
     Ok((
         [
@@ -450,9 +475,10 @@ pub async fn get_checkpoint(
                 axum::http::header::CONTENT_TYPE,
                 "application/octet-stream".to_string(),
             ),
+            (axum::http::header::CONTENT_LENGTH, length.to_string()),
             (axum::http::HeaderName::from_static(h::SHA256_HEADER), sha),
         ],
-        data,
+        body,
     )
         .into_response())
 }
@@ -552,33 +578,56 @@ pub fn checkpoint_limit(level: u32) -> u64 {
     scaled.clamp(1 << 20, CHECKPOINT_BODY_LIMIT as u64)
 }
 
-/// Reads a body of `declared` bytes, hashing it as it arrives (SHA-256, lowercase hex);
-/// 413 if it runs past `declared`, 400 if it ends short or breaks off.
-async fn read_hashed(body: axum::body::Body, declared: u64) -> Result<(Bytes, String), ApiError> {
+/// Streams a body of `declared` bytes into a new checkpoint file of run `run_id`,
+/// hashing it as it arrives (SHA-256, lowercase hex); 413 if it runs past `declared`,
+/// 400 if it ends short or breaks off. The file is removed on any error (and if the
+/// request is dropped), since [`Incoming`] is.
+async fn receive(
+    state: &AppState,
+    run_id: i64,
+    body: axum::body::Body,
+    declared: u64,
+) -> Result<(Incoming, String), ApiError> {
     use futures_util::StreamExt;
     use sha2::Digest;
     let mut hasher = sha2::Sha256::new();
-    let mut data = Vec::with_capacity(usize::try_from(declared).unwrap_or(0));
+    let mut incoming = state
+        .db
+        .checkpoints
+        .create(run_id)
+        .await
+        .map_err(storage_error)?;
     let mut stream = body.into_data_stream();
     while let Some(chunk) = stream.next().await {
         let chunk =
             chunk.map_err(|e| ApiError::BadRequest(format!("reading the checkpoint: {e}")))?;
-        if (data.len() + chunk.len()) as u64 > declared {
+        if incoming.written() + chunk.len() as u64 > declared {
             return Err(ApiError::PayloadTooLarge(format!(
                 "the body is longer than the {declared} bytes its Content-Length declares"
             )));
         }
         hasher.update(&chunk);
-        data.extend_from_slice(&chunk);
+        incoming.write(&chunk).await.map_err(storage_error)?;
     }
-    if (data.len() as u64) < declared {
+    if incoming.written() < declared {
         return Err(ApiError::BadRequest(format!(
             "the body ended after {} of the {declared} bytes its Content-Length declares",
-            data.len()
+            incoming.written()
         )));
     }
     let hex = raftsweep_api::checkpoint::hex(&hasher.finalize());
-    Ok((Bytes::from(data), hex))
+    Ok((incoming, hex))
+}
+
+/// A checkpoint file that could not be written: 503 with `Retry-After` when the disk
+/// is full (the worker keeps its run and tries at its next checkpoint), else a 500.
+fn storage_error(e: std::io::Error) -> ApiError {
+    if e.kind() == std::io::ErrorKind::StorageFull {
+        tracing::warn!("a checkpoint was refused: the disk is full");
+        ApiError::Unavailable("the server's disk is full; the checkpoint was not stored".into())
+    } else {
+        ApiError::Internal(anyhow::Error::new(e).context("writing a checkpoint file"))
+    }
 }
 
 /// The output times of the runs of cell row `cell_row`.

@@ -1,44 +1,53 @@
-//! `checkpoints`: the latest checkpoint of each run (bytes, hash, where it stands).
+//! `checkpoints`: the latest checkpoint of each run (its file, hash, where it stands).
 
 use raftsweep_api::types::CheckpointInfo;
 use sqlx::{Row, SqliteConnection};
+use std::collections::HashSet;
 
-/// A checkpoint to store for the attempt that made it.
+/// A checkpoint to store for the attempt that made it; its bytes are in `file`
+/// (`store::checkpoint_files`), written and synced before this row commits.
 pub struct NewCheckpoint<'a> {
     pub run_id: i64,
     pub attempt: i64,
     pub t_s: f64,
     pub outputs: u32,
     pub sha256: &'a str,
-    pub data: &'a [u8],
+    pub size_bytes: u64,
+    pub file: &'a str,
     pub now_ms: i64,
 }
 
-/// Stores `cp` as the run's latest checkpoint, replacing the one before.
+/// Stores `cp` as the run's latest checkpoint, replacing the one before; the file the
+/// replaced row named, to remove once this commits.
 pub async fn put_checkpoint(
     conn: &mut SqliteConnection,
     cp: &NewCheckpoint<'_>,
-) -> sqlx::Result<()> {
+) -> sqlx::Result<Option<String>> {
+    let replaced: Option<Option<String>> =
+        sqlx::query_scalar("SELECT file FROM checkpoints WHERE run_id = ?1")
+            .bind(cp.run_id)
+            .fetch_optional(&mut *conn)
+            .await?;
     sqlx::query(
-        "INSERT INTO checkpoints (run_id, attempt, t_s, outputs, sha256, size_bytes, data,
+        "INSERT INTO checkpoints (run_id, attempt, t_s, outputs, sha256, size_bytes, file, data,
                                   created_at_ms)
-         VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)
+         VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, NULL, ?8)
          ON CONFLICT (run_id) DO UPDATE SET
              attempt = excluded.attempt, t_s = excluded.t_s, outputs = excluded.outputs,
-             sha256 = excluded.sha256, size_bytes = excluded.size_bytes, data = excluded.data,
-             created_at_ms = excluded.created_at_ms",
+             sha256 = excluded.sha256, size_bytes = excluded.size_bytes, file = excluded.file,
+             data = NULL, created_at_ms = excluded.created_at_ms",
     )
     .bind(cp.run_id)
     .bind(cp.attempt)
     .bind(cp.t_s)
     .bind(i64::from(cp.outputs))
     .bind(cp.sha256)
-    .bind(cp.data.len() as i64)
-    .bind(cp.data)
+    .bind(i64::try_from(cp.size_bytes).unwrap_or(i64::MAX))
+    .bind(cp.file)
     .bind(cp.now_ms)
     .execute(conn)
     .await?;
-    Ok(())
+    Ok(replaced.flatten())
 }
 
 /// The run's latest checkpoint, without its bytes.
@@ -64,19 +73,36 @@ pub async fn checkpoint_info(
     .transpose()
 }
 
-/// The bytes and hash of the run's latest checkpoint.
+/// Where a stored checkpoint's bytes are.
+#[derive(Debug)]
+pub enum Stored {
+    /// In this file of the checkpoint directory.
+    File(String),
+    /// In the row itself (checkpoints stored before they moved to files).
+    Inline(Vec<u8>),
+}
+
+/// Where the bytes of the run's latest checkpoint are, and their hash.
 pub async fn checkpoint_data(
     conn: &mut SqliteConnection,
     run_id: i64,
-) -> sqlx::Result<Option<(Vec<u8>, String)>> {
-    let row = sqlx::query("SELECT data, sha256 FROM checkpoints WHERE run_id = ?1")
+) -> sqlx::Result<Option<(Stored, String)>> {
+    let row = sqlx::query("SELECT file, data, sha256 FROM checkpoints WHERE run_id = ?1")
         .bind(run_id)
         .fetch_optional(conn)
         .await?;
-    row.map(|r| Ok((r.try_get(0)?, r.try_get(1)?))).transpose()
+    row.map(|r| {
+        let stored = match r.try_get::<Option<String>, _>(0)? {
+            Some(file) => Stored::File(file),
+            None => Stored::Inline(r.try_get::<Option<Vec<u8>>, _>(1)?.unwrap_or_default()),
+        };
+        Ok((stored, r.try_get(2)?))
+    })
+    .transpose()
 }
 
-/// Drops the checkpoint of a run that no longer needs one (succeeded or cancelled).
+/// Drops the checkpoint of a run that no longer needs one (succeeded); its file becomes
+/// an orphan the reaper removes.
 pub async fn delete_checkpoint(conn: &mut SqliteConnection, run_id: i64) -> sqlx::Result<()> {
     sqlx::query("DELETE FROM checkpoints WHERE run_id = ?1")
         .bind(run_id)
@@ -86,16 +112,27 @@ pub async fn delete_checkpoint(conn: &mut SqliteConnection, run_id: i64) -> sqlx
 }
 
 /// Drops the checkpoints of runs that ended for good (succeeded or cancelled; a failed
-/// run keeps its checkpoint, since a requeue resumes from it); how many.
-pub async fn collect_garbage(conn: &mut SqliteConnection) -> sqlx::Result<u64> {
-    let r = sqlx::query(
+/// run keeps its checkpoint, since a requeue resumes from it); the files they named,
+/// to remove once this commits.
+pub async fn collect_garbage(conn: &mut SqliteConnection) -> sqlx::Result<Vec<String>> {
+    let files: Vec<Option<String>> = sqlx::query_scalar(
         "DELETE FROM checkpoints WHERE run_id IN
              (SELECT c.run_id FROM checkpoints c JOIN runs r ON r.id = c.run_id
-              WHERE r.state IN ('succeeded', 'cancelled'))",
+              WHERE r.state IN ('succeeded', 'cancelled'))
+         RETURNING file",
     )
-    .execute(conn)
+    .fetch_all(conn)
     .await?;
-    Ok(r.rows_affected())
+    Ok(files.into_iter().flatten().collect())
+}
+
+/// Every file a checkpoint row names.
+pub async fn referenced_files(conn: &mut SqliteConnection) -> sqlx::Result<HashSet<String>> {
+    let files: Vec<String> =
+        sqlx::query_scalar("SELECT file FROM checkpoints WHERE file IS NOT NULL")
+            .fetch_all(conn)
+            .await?;
+    Ok(files.into_iter().collect())
 }
 
 /// Copies the samples before a checkpoint (output index < `outputs`) from the attempt

@@ -11,6 +11,7 @@
 
 pub mod attempts;
 pub mod cells;
+pub mod checkpoint_files;
 pub mod checkpoints;
 pub mod observations;
 pub mod raw;
@@ -27,6 +28,7 @@ use sqlx::sqlite::{
     SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous,
 };
 use std::path::Path;
+use std::sync::Arc;
 use std::time::Duration;
 
 /// The schema, embedded at build time from `migrations/`.
@@ -71,6 +73,8 @@ pub struct Db {
     pub auth: SqlitePool,
     /// Read-only connections of streamed downloads (`timeseries.csv`, `results.csv`).
     pub exports: SqlitePool,
+    /// The checkpoint files beside the database file.
+    pub checkpoints: Arc<checkpoint_files::CheckpointFiles>,
 }
 
 impl Db {
@@ -80,7 +84,7 @@ impl Db {
     }
 
     /// Opens (creating if missing) the database at `path`, applies the migrations and
-    /// opens the reader pool. WAL, `durability`, busy_timeout 5 s, foreign keys.
+    /// opens the reader pools and the checkpoint directory (`<db>.checkpoints`). WAL, `durability`, busy_timeout 5 s, foreign keys.
     pub async fn open_with(path: &Path, durability: Durability) -> anyhow::Result<Self> {
         let base = SqliteConnectOptions::new()
             .filename(path)
@@ -129,11 +133,14 @@ impl Db {
             .connect_with(base)
             .await
             .with_context(|| format!("opening the token readers of {}", path.display()))?;
+        let checkpoints = checkpoint_files::CheckpointFiles::beside(path)
+            .with_context(|| format!("creating the checkpoint directory of {}", path.display()))?;
         Ok(Self {
             writer,
             reader,
             auth,
             exports,
+            checkpoints,
         })
     }
 

@@ -34,6 +34,20 @@ async fn put_raw(
         .unwrap()
 }
 
+/// The checkpoint files beside the database, and their bytes.
+fn checkpoint_files(app: &TestApp) -> Vec<(String, Vec<u8>)> {
+    let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(app.state.db.checkpoints.dir())
+        .unwrap()
+        .map(|e| {
+            let e = e.unwrap();
+            let name = e.file_name().into_string().unwrap();
+            (name, std::fs::read(e.path()).unwrap())
+        })
+        .collect();
+    files.sort();
+    files
+}
+
 async fn stored_checkpoints(app: &TestApp) -> i64 {
     sqlx::query_scalar("SELECT COUNT(*) FROM checkpoints")
         .fetch_one(&app.state.db.writer)
@@ -80,6 +94,11 @@ async fn a_checkpoint_is_resumed_by_the_next_attempt_with_the_samples_before_it(
     assert_eq!(r.status().as_u16(), 422);
     let body: serde_json::Value = r.json().await.unwrap();
     assert_eq!(body["errors"][0]["field"], "raftsweep-checkpoint-sha256");
+    assert_eq!(
+        checkpoint_files(&app),
+        [],
+        "a refused upload leaves no file"
+    );
 
     // A header that is not a number.
     let r = put_raw(&app, &first, &sha256_hex(&bytes), "soon", bytes.clone()).await;
@@ -92,6 +111,15 @@ async fn a_checkpoint_is_resumed_by_the_next_attempt_with_the_samples_before_it(
         .unwrap();
     assert_eq!((stored.outputs, stored.t_s, stored.attempt), (2, 0.6, 1));
     assert_eq!(stored.sha256, sha256_hex(&bytes));
+    // The bytes are in one file beside the database, which the row names.
+    let files = checkpoint_files(&app);
+    assert_eq!(files.len(), 1);
+    assert_eq!(files[0].1, bytes);
+    let named: Option<String> = sqlx::query_scalar("SELECT file FROM checkpoints")
+        .fetch_one(&app.state.db.writer)
+        .await
+        .unwrap();
+    assert_eq!(named.as_deref(), Some(files[0].0.as_str()));
 
     // A stale token can neither store nor read one.
     let mut stale = first.clone();
@@ -164,6 +192,93 @@ async fn a_checkpoint_is_resumed_by_the_next_attempt_with_the_samples_before_it(
         .collect();
     assert_eq!(counts, [9, 8, 7]);
     assert_eq!(stored_checkpoints(&app).await, 0, "dropped after success");
+    raftsweep_server::reaper::collect_checkpoints(&app.state)
+        .await
+        .unwrap();
+    assert_eq!(checkpoint_files(&app), [], "its file removed by the reaper");
+}
+
+#[tokio::test]
+async fn a_newer_checkpoint_replaces_the_file_of_the_one_before() {
+    let app = spawn_app().await;
+    app.create(&one_run_spec()).await;
+    let worker = app.register("w").await;
+    let lease = app.claim(worker).await.unwrap();
+    app.upload(&lease, counted_samples(&[5, 4])).await.unwrap();
+    for (t, bytes) in [(0.1, vec![1u8; 3000]), (0.2, vec![2u8; 5000])] {
+        app.client
+            .upload_checkpoint(lease.run_id, &meta(&lease, t, 2), bytes.clone())
+            .await
+            .unwrap();
+        let files = checkpoint_files(&app);
+        assert_eq!(files.len(), 1, "only the latest is kept");
+        assert_eq!(files[0].1, bytes);
+    }
+    let (got, sha) = app
+        .client
+        .download_checkpoint(lease.run_id, &lease.lease_token)
+        .await
+        .unwrap();
+    assert_eq!((got, sha), (vec![2u8; 5000], sha256_hex(&[2u8; 5000])));
+}
+
+#[tokio::test]
+async fn an_upload_cut_off_midway_leaves_nothing_and_a_stray_file_is_collected() {
+    use tokio::io::AsyncWriteExt;
+    let app = spawn_app().await;
+    app.create(&one_run_spec()).await;
+    let worker = app.register("w").await;
+    let lease = app.claim(worker).await.unwrap();
+    // Half of a declared megabyte, then the connection closes.
+    let host = app.address.trim_start_matches("http://");
+    let mut socket = tokio::net::TcpStream::connect(host).await.unwrap();
+    let head = format!(
+        "PUT /api/v1/runs/{}/checkpoint HTTP/1.1\r\nHost: x\r\nContent-Length: 1000000\r\n\
+         raftsweep-lease-token: {}\r\nraftsweep-checkpoint-sha256: {}\r\n\
+         raftsweep-checkpoint-t: 0.1\r\nraftsweep-checkpoint-outputs: 0\r\n\r\n",
+        lease.run_id,
+        lease.lease_token,
+        "0".repeat(64)
+    );
+    socket.write_all(head.as_bytes()).await.unwrap();
+    socket.write_all(&[7u8; 500_000]).await.unwrap();
+    // The file exists while the body arrives …
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+    while checkpoint_files(&app).is_empty() {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "no file while uploading"
+        );
+        tokio::time::sleep(std::time::Duration::from_millis(10)).await;
+    }
+    // … and no reaper pass takes it for an orphan while it is under way.
+    raftsweep_server::reaper::collect_checkpoints(&app.state)
+        .await
+        .unwrap();
+    assert_eq!(checkpoint_files(&app).len(), 1);
+    drop(socket);
+    while !checkpoint_files(&app).is_empty() {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the cut-off upload's file stayed"
+        );
+        tokio::time::sleep(std::time::Duration::from_millis(10)).await;
+    }
+    assert_eq!(stored_checkpoints(&app).await, 0);
+
+    // A file no row names (as a crash between writing and committing leaves one) goes
+    // at the next reaper pass; files that are not the server's stay.
+    let dir = app.state.db.checkpoints.dir().to_path_buf();
+    std::fs::write(dir.join("run-1-00ff.ckpt"), b"stray").unwrap();
+    std::fs::write(dir.join("README"), b"mine").unwrap();
+    let removed = raftsweep_server::reaper::collect_checkpoints(&app.state)
+        .await
+        .unwrap();
+    assert_eq!(removed, 1);
+    assert_eq!(
+        checkpoint_files(&app),
+        [("README".to_string(), b"mine".to_vec())]
+    );
 }
 
 #[tokio::test]
@@ -178,6 +293,7 @@ async fn the_checkpoint_of_a_cancelled_run_is_collected() {
         .await
         .unwrap();
     assert_eq!(stored_checkpoints(&app).await, 1);
+    assert_eq!(checkpoint_files(&app).len(), 1);
     app.client.sweep_action(sweep.id, "cancel").await.unwrap();
     app.client
         .release(
@@ -193,4 +309,5 @@ async fn the_checkpoint_of_a_cancelled_run_is_collected() {
         .await
         .unwrap();
     assert_eq!(stored_checkpoints(&app).await, 0);
+    assert_eq!(checkpoint_files(&app), []);
 }

@@ -313,3 +313,80 @@ async fn a_run_whose_stored_configuration_differs_from_its_cell_stops_the_upgrad
     assert_eq!(kept, 7.5);
     drop(dir);
 }
+
+#[tokio::test]
+async fn a_checkpoint_stored_in_the_database_before_0011_is_still_served_and_replaced_by_a_file() {
+    let app = spawn_app().await;
+    app.create(&one_run_spec()).await;
+    let worker = app.register("w").await;
+    let lease = app.claim(worker).await.unwrap();
+    app.upload(&lease, counted_samples(&[4, 3])).await.unwrap();
+    let current_db = app.state.config.db.clone();
+    let dir = app.stop().await;
+
+    // The same rows in a database at 0010, with the checkpoint's bytes in its row.
+    let old_db = dir.path().join("old.db");
+    let pool = old_database(&old_db, 10).await;
+    let mut conn = attach_src(&pool, &current_db).await;
+    for table in [
+        "tokens", "workers", "sweeps", "cells", "runs", "attempts", "samples",
+    ] {
+        sqlx::query(AssertSqlSafe(format!(
+            "INSERT INTO {table} SELECT * FROM src.{table}"
+        )))
+        .execute(&mut *conn)
+        .await
+        .unwrap();
+    }
+    let old_bytes = b"a checkpoint from before the move".to_vec();
+    let old_sha = raftsweep_api::checkpoint::sha256_hex(&old_bytes);
+    sqlx::query(
+        "INSERT INTO checkpoints (run_id, attempt, t_s, outputs, sha256, size_bytes, data,
+                                  created_at_ms)
+         VALUES (?1, 1, 0.5, 2, ?2, ?3, ?4, 0)",
+    )
+    .bind(lease.run_id)
+    .bind(&old_sha)
+    .bind(old_bytes.len() as i64)
+    .bind(&old_bytes)
+    .execute(&mut *conn)
+    .await
+    .unwrap();
+    detach_and_close(conn, pool).await;
+
+    let app = spawn_on(ServerConfig::for_tests(&old_db), dir).await;
+    assert_eq!(
+        latest_migration(&app.state.db.reader).await,
+        MIGRATOR.iter().count() as i64
+    );
+    let (got, sha) = app
+        .client
+        .download_checkpoint(lease.run_id, &lease.lease_token)
+        .await
+        .unwrap();
+    assert_eq!((got, sha), (old_bytes, old_sha));
+
+    // The next upload goes to a file and the bytes leave the row.
+    let new_bytes = vec![9u8; 1000];
+    app.client
+        .upload_checkpoint(
+            lease.run_id,
+            &raftsweep_api::types::CheckpointUpload {
+                lease_token: lease.lease_token.clone(),
+                t_s: 0.7,
+                outputs: 2,
+            },
+            new_bytes.clone(),
+        )
+        .await
+        .unwrap();
+    let (file, inline): (Option<String>, Option<Vec<u8>>) =
+        sqlx::query_as("SELECT file, data FROM checkpoints")
+            .fetch_one(&app.state.db.reader)
+            .await
+            .unwrap();
+    assert_eq!(inline, None);
+    let file = file.expect("a file");
+    let on_disk = std::fs::read(app.state.db.checkpoints.dir().join(file)).unwrap();
+    assert_eq!(on_disk, new_bytes);
+}
