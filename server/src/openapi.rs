@@ -206,4 +206,39 @@ mod tests {
         assert!(components.security_schemes.contains_key("bearer"));
         assert_eq!(doc.security.map(|s| s.len()), Some(2));
     }
+
+    /// A generated client reads `in` literally: a query parameter declared as a path
+    /// parameter is an operation it cannot call.
+    #[test]
+    fn every_parameter_is_where_it_is_declared() {
+        let doc = serde_json::to_value(ApiDoc::openapi()).unwrap();
+        let mut operations = 0;
+        for (path, ops) in doc["paths"].as_object().unwrap() {
+            let mut in_template: Vec<&str> = path
+                .split('{')
+                .skip(1)
+                .filter_map(|s| s.split_once('}').map(|(name, _)| name))
+                .collect();
+            in_template.sort_unstable();
+            for (method, op) in ops.as_object().unwrap() {
+                operations += 1;
+                let params = op["parameters"].as_array().cloned().unwrap_or_default();
+                let mut in_path: Vec<&str> = params
+                    .iter()
+                    .filter(|p| p["in"] == "path")
+                    .map(|p| p["name"].as_str().unwrap())
+                    .collect();
+                in_path.sort_unstable();
+                assert_eq!(in_path, in_template, "{method} {path}: path parameters");
+                for p in &params {
+                    let place = p["in"].as_str().unwrap();
+                    assert!(
+                        ["path", "query", "header"].contains(&place),
+                        "{method} {path}: {p}"
+                    );
+                }
+            }
+        }
+        assert!(operations >= 35, "{operations} operations");
+    }
 }

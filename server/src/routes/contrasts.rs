@@ -81,6 +81,7 @@ pub async fn list_cells(
 
 /// `GET /sweeps/{id}/contrasts?metric=&a=&b=&b_sweep=`.
 #[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
 pub struct ContrastQuery {
     /// The metric compared (default `domain_count`).

@@ -57,6 +57,7 @@ pub async fn get_stats(
 
 /// `GET /sweeps/{id}/stats?metric=…`.
 #[derive(Debug, Default, serde::Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
 pub struct StatsQuery {
     /// Only these metrics in each point (comma-separated, e.g. `domain_count,perimeter_R`);

@@ -49,6 +49,7 @@ pub fn router() -> Router<AppState> {
 
 /// `POST /sweeps/{id}/observations?replace=`.
 #[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
 pub struct PostQuery {
     /// `true`: delete the sweep's observations first, in the same transaction.
@@ -160,6 +161,7 @@ pub async fn post_observations(
 
 /// `GET /sweeps/{id}/observations?metric=`.
 #[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
 pub struct ListQuery {
     /// Only this metric.
@@ -202,6 +204,7 @@ pub async fn list_observations(
 
 /// `DELETE /sweeps/{id}/observations?label=`.
 #[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
 pub struct DeleteQuery {
     /// Only the observations with this label.
@@ -235,6 +238,7 @@ pub async fn delete_observations(
 
 /// `GET /sweeps/{id}/envelope?metric=&cell_id=`.
 #[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
 pub struct EnvelopeQuery {
     /// The metric compared (default `domain_count`).

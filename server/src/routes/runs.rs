@@ -110,6 +110,7 @@ pub async fn get_run(
 
 /// `?format=` of the time series.
 #[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
 pub struct FormatQuery {
     /// `json` (default) or `csv`; without it, `Accept: text/csv` asks for CSV.

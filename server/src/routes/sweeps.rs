@@ -199,6 +199,7 @@ fn created(status: StatusCode, view: SweepView) -> Response {
 
 /// `?state=&name=&limit=&cursor=` of the sweeps listing.
 #[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
 pub struct ListQuery {
     /// Only sweeps in this state (`active`, `paused`, `cancelled`, `completed`).
@@ -472,6 +473,7 @@ async fn act_on_sweep(
 
 /// `?state=&limit=&cursor=` of the runs listing.
 #[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
 pub struct RunsQuery {
     /// Only runs in this state (`queued`, `running`, `retry_wait`, `succeeded`,
