@@ -207,7 +207,9 @@
     const at = new Map();
     x.forEach((t, i) => at.set(t, i));
     const integer = INTEGER_METRICS.has(metric);
-    const stepped = integer ? uPlot.paths.stepped({ align: 1 }) : undefined;
+    // Every statistic is held from its output time to the next, the envelope check's
+    // rule, so an observation drawn outside the band is one counted outside.
+    const stepped = uPlot.paths.stepped({ align: 1 });
     const vary = varying(stats.cells);
     const data = [x];
     const series = [{ label: 't (s)', value: (u, v) => tick(v) }];
@@ -584,7 +586,7 @@
               : `${o.inside} of ${o.compared} observation–cell pairs inside the computed [min, max] (${pct(o.fraction)})`),
           per ? `; by label: ${per}` : '',
           notCompared ? `; ${notCompared} outside the computed times, not compared` : '',
-          el('span', { class: 'note', title: env.interpolation }, ' (statistics interpolated linearly in t between output times)'),
+          el('span', { class: 'note', title: env.interpolation }, ' (between output times the band holds the earlier output, as drawn)'),
         );
       } else {
         inside.replaceChildren(wantObs ? el('span', { class: 'note' }, 'No observations of this metric. Upload a CSV below to compare measured values with the envelope.') : '');
@@ -675,7 +677,7 @@
             values: (u, s) => s.map((v) => (integer && !Number.isInteger(v) ? '' : tick(v))) },
         ],
         series: [{ label: 't (s)', value: (u, v) => tick(v) },
-          { label: metric, stroke: PALETTE[0], width: 2, paths: integer ? uPlot.paths.stepped({ align: 1 }) : undefined }],
+          { label: metric, stroke: PALETTE[0], width: 2, paths: uPlot.paths.stepped({ align: 1 }) }],
       };
       if (plot) plot.destroy();
       figure.replaceChildren();

@@ -26,6 +26,22 @@ pub struct CellBand {
     pub high: Vec<f64>,
 }
 
+/// The points of a line that holds each value from its time to the next one's: (x₀, y₀),
+/// (x₁, y₀), (x₁, y₁), …, (x_{n−1}, y_{n−1}). Output times are samples of a run; between
+/// two of them the figure shows the earlier, as the envelope check compares (rejected: a
+/// straight line between outputs, which drew observations inside that were counted
+/// outside).
+pub fn hold_last(x: &[f64], y: &[f64]) -> Vec<(f64, f64)> {
+    let mut points = Vec::with_capacity(2 * x.len());
+    for (i, (&xi, &yi)) in x.iter().zip(y).enumerate() {
+        if i > 0 {
+            points.push((xi, y[i - 1]));
+        }
+        points.push((xi, yi));
+    }
+    points
+}
+
 /// One output time's cross-seed statistics of a cell: t, mean, min, max and the
 /// standard deviation (none for one seed).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -295,10 +311,13 @@ impl Layout {
             if n == 0 {
                 continue;
             }
-            let outline: Vec<(f64, f64)> = (0..n)
-                .map(|i| (self.xt(cell.t_s[i]), cell.high[i]))
-                .chain((0..n).rev().map(|i| (self.xt(cell.t_s[i]), cell.low[i])))
-                .collect();
+            // Held from each output time to the next (`hold_last`), the envelope
+            // check's rule: what is drawn outside the band is counted outside.
+            let x: Vec<f64> = cell.t_s.iter().map(|&t| self.xt(t)).collect();
+            let high = hold_last(&x, &cell.high);
+            let mut low = hold_last(&x, &cell.low);
+            low.reverse();
+            let outline: Vec<(f64, f64)> = high.into_iter().chain(low).collect();
             chart
                 .draw_series(std::iter::once(Polygon::new(
                     outline,
@@ -307,11 +326,14 @@ impl Layout {
                 .map_err(err)?;
             let line = chart
                 .draw_series(LineSeries::new(
-                    (0..n).map(|i| (self.xt(cell.t_s[i]), cell.mean[i])),
+                    hold_last(&x, &cell.mean),
                     colour.stroke_width(px(2)),
                 ))
                 .map_err(err)?;
-            let label = format!("{} (mean, {} band)", cell.label, fig.band);
+            let label = format!(
+                "{} (mean, {} band, each held to the next output)",
+                cell.label, fig.band
+            );
             let (half, wide) = (pxi(5), pxi(22));
             line.label(label).legend(move |(x, y)| {
                 Rectangle::new(
@@ -392,7 +414,9 @@ mod tests {
         assert!(text.starts_with("<svg"));
         // One filled polygon per cell (the band) and the legend's entries.
         assert_eq!(text.matches("<polygon").count(), 2, "bands");
-        assert!(text.contains("η_lo = 5e-8 Pa·s·m (mean, min–max band)"));
+        assert!(
+            text.contains("η_lo = 5e-8 Pa·s·m (mean, min–max band, each held to the next output)")
+        );
         assert!(text.contains("observed: vesicle 1"));
         // t = 0 is labelled, and decades 10⁻³ … 10⁰.
         for label in [">0<", "10⁻³", "10⁻²", "10⁻¹", "10⁰"] {
@@ -400,6 +424,17 @@ mod tests {
         }
         // Counts get whole-number ticks only.
         assert!(!text.contains(">2.5<") && !text.contains(">7.5<"));
+    }
+
+    #[test]
+    fn a_held_line_keeps_each_value_until_the_next_time() {
+        let line = hold_last(&[0.0, 1.0, 3.0], &[10.0, 5.0, 2.0]);
+        assert_eq!(
+            line,
+            [(0.0, 10.0), (1.0, 10.0), (1.0, 5.0), (3.0, 5.0), (3.0, 2.0)]
+        );
+        assert_eq!(hold_last(&[2.0], &[7.0]), [(2.0, 7.0)]);
+        assert!(hold_last(&[], &[]).is_empty());
     }
 
     #[test]

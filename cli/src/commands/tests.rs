@@ -330,7 +330,7 @@ async fn envelope_reply() -> Json<Envelope> {
     Json(Envelope {
         sweep_id: 3,
         metric: "domain_count".into(),
-        interpolation: "linear in t between neighbouring output times".into(),
+        interpolation: "step-wise: the earlier output time's statistics".into(),
         rows: vec![
             row(1, 1.0, 21.0, Some(true), "vesicle 1"),
             row(2, 10.0, 9.0, Some(false), "vesicle 1"),
@@ -654,7 +654,7 @@ async fn envelope_prints_a_row_per_observation_and_the_fraction_inside() {
         text.contains("1 outside the computed output times, not compared\n"),
         "{text}"
     );
-    assert!(text.ends_with("interpolation: linear in t between neighbouring output times\n"));
+    assert!(text.ends_with("interpolation: step-wise: the earlier output time's statistics\n"));
 }
 
 fn plot_request(cells: &[&str]) -> PlotRequest {
@@ -689,7 +689,7 @@ async fn plot_writes_a_band_per_cell_with_the_observations_as_svg_and_png() {
     let doc = std::fs::read_to_string(&svg).unwrap();
     assert_eq!(doc.matches("<polygon").count(), 2, "one band per cell");
     assert!(
-        doc.contains("η_lo = 1e-8 Pa·s·m (mean, min–max band)"),
+        doc.contains("η_lo = 1e-8 Pa·s·m (mean, min–max band, each held to the next output)"),
         "{doc}"
     );
     assert!(doc.contains("observed: vesicle 2"));

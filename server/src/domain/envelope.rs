@@ -3,20 +3,21 @@
 //! value lies in [min, max]. The fraction of observations inside is the figure of merit
 //! of the published comparison with microscopy (89 % for 1:2:25, 91 % for 1:1:15).
 //!
-//! Between two output times t₀ < t < t₁ each statistic is interpolated linearly in t,
-//! s(t) = s₀ + (s₁ − s₀)(t − t₀)/(t₁ − t₀), separately for min, mean and max; at an output
-//! time it is that output's value. Observations before the first or after the last
-//! output time with statistics are not compared. Rejected: the nearest output time,
-//! which on the usual logarithmic output grid moves a late observation by up to half a
-//! decade.
+//! Between two output times t₀ ≤ t < t₁ each statistic is the one at t₀: the band holds
+//! the last output, which is how the dashboard and `raftsweep plot` draw it, so an
+//! observation drawn outside the band is counted outside. Observations before the first
+//! or after the last output time with statistics are not compared. Rejected: linear
+//! interpolation in t, which disagreed with the stepped figure (an observation drawn ten
+//! domains below the band counted as inside), and the nearest output time, which on the
+//! usual logarithmic output grid moves a late observation by up to half a decade.
 
 use raftsweep_api::types::{InsideFraction, Summary};
 use std::collections::BTreeMap;
 
 /// The rule as the envelope reply states it.
-pub const INTERPOLATION: &str = "linear in t between the two output times around t_s, \
-     for min, mean and max separately; exact at output times; observations outside the \
-     computed output times are not compared";
+pub const INTERPOLATION: &str = "step-wise: between two output times the statistics of the \
+     earlier one (the band holds the last output, as the figures draw it); exact at output \
+     times; observations outside the computed output times are not compared";
 
 /// One cell's statistics of one metric, by increasing output time.
 #[derive(Clone, Debug, Default)]
@@ -58,14 +59,12 @@ impl Band {
                 max: s1.max,
             });
         }
-        let (t0, n0, s0) = *self.points.get(i.checked_sub(1)?)?;
-        let w = (t - t0) / (t1 - t0);
-        let lerp = |a: f64, b: f64| a + (b - a) * w;
+        let (_, n0, s0) = *self.points.get(i.checked_sub(1)?)?;
         Some(At {
-            n_seeds: n0.min(n1),
-            min: lerp(s0.min, s1.min),
-            mean: lerp(s0.mean, s1.mean),
-            max: lerp(s0.max, s1.max),
+            n_seeds: n0,
+            min: s0.min,
+            mean: s0.mean,
+            max: s0.max,
         })
     }
 }
@@ -148,12 +147,16 @@ mod tests {
     }
 
     #[test]
-    fn between_output_times_each_statistic_is_linear_in_t() {
+    fn between_output_times_the_band_holds_the_earlier_output() {
         let at = band().at(5.5).unwrap();
-        // Halfway between t = 1 (10, 12, 14) and t = 10 (4, 6, 9).
-        assert_eq!((at.min, at.mean, at.max), (7.0, 9.0, 11.5));
-        assert_eq!(at.n_seeds, 2, "the fewer seeds of the two neighbours");
-        assert!(at.contains(7.0) && at.contains(11.5) && !at.contains(11.6));
+        // Between t = 1 (10, 12, 14; 2 seeds) and t = 10 (4, 6, 9; 3 seeds).
+        assert_eq!((at.min, at.mean, at.max), (10.0, 12.0, 14.0));
+        assert_eq!(at.n_seeds, 2, "the earlier output's seeds");
+        assert_eq!(band().at(9.999).unwrap().min, 10.0);
+        // Drawn below the held band, so outside, although a line from (1, 10) to
+        // (10, 4) would pass under it.
+        assert!(!at.contains(7.0));
+        assert!(at.contains(10.0) && at.contains(14.0) && !at.contains(14.1));
     }
 
     #[test]

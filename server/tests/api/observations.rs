@@ -36,7 +36,7 @@ async fn post_csv(app: &TestApp, id: i64, body: &str, query: &str) -> (u16, Valu
 }
 
 #[tokio::test]
-async fn observations_are_compared_with_the_interpolated_envelope_of_their_cell() {
+async fn observations_are_compared_with_the_envelope_held_from_each_output_time() {
     let app = spawn_app().await;
     let (id, c0, c1) = counted_sweep(&app).await;
     let csv = format!(
@@ -53,10 +53,11 @@ async fn observations_are_compared_with_the_interpolated_envelope_of_their_cell(
 
     let env = app.client.envelope(id, "domain_count", None).await.unwrap();
     assert_eq!(env.rows.len(), 4, "{:?}", env.rows);
-    // t = 0.25, halfway between t = 0 (10, 12, 14) and t = 0.5 (5, 7, 9).
+    // t = 0.25, between t = 0 (10, 12, 14) and t = 0.5 (5, 7, 9): the band holds t = 0's,
+    // so 8 is outside, as the figure draws it (a line between the two would hold it).
     let r = &env.rows[0];
-    assert_eq!((r.min, r.mean, r.max), (Some(7.5), Some(9.5), Some(11.5)));
-    assert_eq!((r.n_seeds, r.inside), (3, Some(true)));
+    assert_eq!((r.min, r.mean, r.max), (Some(10.0), Some(12.0), Some(14.0)));
+    assert_eq!((r.n_seeds, r.inside), (3, Some(false)));
     assert_eq!(r.cell_id, c0);
     // t = 0.5: 4 is below the minimum 5.
     assert_eq!(
@@ -68,14 +69,14 @@ async fn observations_are_compared_with_the_interpolated_envelope_of_their_cell(
     assert_eq!((env.rows[3].inside, env.rows[3].min), (None, None));
     assert_eq!(
         (env.overall.compared, env.overall.inside),
-        (3, 2),
+        (3, 1),
         "{:?}",
         env.overall
     );
-    assert_eq!(env.overall.fraction, Some(2.0 / 3.0));
+    assert_eq!(env.overall.fraction, Some(1.0 / 3.0));
     let v1 = env.by_label.iter().find(|l| l.key.as_deref() == Some("v1"));
-    assert_eq!(v1.map(|l| (l.compared, l.inside)), Some((2, 1)));
-    assert!(env.interpolation.contains("linear in t"));
+    assert_eq!(v1.map(|l| (l.compared, l.inside)), Some((2, 0)));
+    assert!(env.interpolation.starts_with("step-wise"));
 
     // An observation without a cell is compared with every cell; cell 1 has no
     // statistics, so its row is not compared.
@@ -114,7 +115,7 @@ async fn observations_are_compared_with_the_interpolated_envelope_of_their_cell(
     );
     assert_eq!(lines.len(), 5);
     assert!(
-        lines[1].ends_with(&format!(",{c0},v1,domain_count,0.25,8,3,7.5,9.5,11.5,true")),
+        lines[1].ends_with(&format!(",{c0},v1,domain_count,0.25,8,3,10,12,14,false")),
         "{}",
         lines[1]
     );
