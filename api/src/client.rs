@@ -218,6 +218,11 @@ impl Client {
             .await
     }
 
+    /// `POST /sweeps/{id}/seeds`: more seeds for every cell.
+    pub async fn add_seeds(&self, id: i64, request: &AddSeeds) -> Result<ActionReply, ClientError> {
+        self.post(&format!("/sweeps/{id}/seeds"), request).await
+    }
+
     /// `GET /sweeps/{id}/runs` (one page; `state` filters).
     pub async fn sweep_runs(
         &self,

@@ -251,6 +251,20 @@ pub struct ActionReply {
     pub runs_changed: u64,
 }
 
+/// `POST /sweeps/{id}/seeds`: more seeds for every cell of a sweep. Exactly one of the
+/// two fields.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct AddSeeds {
+    /// Bring every cell to this many seeds, adding consecutive seeds after the largest
+    /// one the sweep uses (no change when it has as many).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub total: Option<u64>,
+    /// Add these seeds; those already in the sweep are skipped.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seeds: Option<Vec<u64>>,
+}
+
 /// How a run's progress looks from the server.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Progress {

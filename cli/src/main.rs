@@ -90,6 +90,17 @@ enum Command {
     Resume { id: i64 },
     /// Requeue a sweep's failed runs.
     Retry { id: i64 },
+    /// Add seeds to every cell of a sweep, finished or not (`--seeds 10`: bring it to
+    /// 10 seeds; `--add 11,12`: add those); a completed sweep runs again for them.
+    Extend {
+        id: i64,
+        /// The number of seeds the sweep should have.
+        #[arg(long, conflicts_with = "add", required_unless_present = "add")]
+        seeds: Option<u64>,
+        /// Seeds to add, comma-separated.
+        #[arg(long, value_delimiter = ',')]
+        add: Vec<u64>,
+    },
     /// Upload measured values (CSV with columns t_s, metric, value and optionally
     /// cell_id, label; or a JSON array of such objects) to compare with the sweep's
     /// envelope.
@@ -395,6 +406,9 @@ async fn dispatch(cli: Cli) -> Result<(), CliError> {
         Command::Pause { id } => commands::action(&ctx, id, Action::Pause, &mut out).await,
         Command::Resume { id } => commands::action(&ctx, id, Action::Resume, &mut out).await,
         Command::Retry { id } => commands::action(&ctx, id, Action::Retry, &mut out).await,
+        Command::Extend { id, seeds, add } => {
+            commands::extend(&ctx, id, seeds, add, &mut out).await
+        }
         Command::Observe { id, file, replace } => {
             commands::observe(&ctx, id, &file, replace, &mut out).await
         }

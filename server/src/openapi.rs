@@ -115,6 +115,7 @@ impl utoipa::Modify for CommonProblems {
         sweeps::pause_sweep,
         sweeps::resume_sweep,
         sweeps::retry_sweep,
+        sweeps::add_seeds,
         sweeps::list_sweep_runs,
         runs::get_run,
         runs::get_timeseries,
@@ -146,7 +147,7 @@ impl utoipa::Modify for CommonProblems {
     ),
     components(schemas(
         Problem, FieldError, SweepSpec, Axis, Seeds, Scale, CompositionSpec, Composition, Sweep, SweepEstimate,
-        Cell, SweepState, RunState, StateCounts, SweepView, SweepSummary, ActionReply, Progress,
+        Cell, SweepState, RunState, StateCounts, SweepView, SweepSummary, ActionReply, AddSeeds, Progress,
         FailureClass, AttemptOutcome, AttemptView, RunView, RunSummaryView, SampleRecord,
         TimeSeries, Summary, StatsPoint, CellStats, SweepStats, RegisterWorker, WorkerRegistered,
         ClaimRequest, Lease, CheckpointInfo, Heartbeat, Command, HeartbeatReply, SampleBatch, SamplesAccepted,

@@ -72,6 +72,47 @@ fn the_quick_example_runs_on_in_process_workers_and_downloads_through_the_cli() 
         assert_eq!(body.lines().count(), rows + 1, "{what}: {body}");
     }
 
+    // From 3 seeds to 4: two more runs, the sweep runs again and its files grow.
+    let extend = raftsweep(&server, &["extend", &id, "--seeds", "4"]);
+    assert!(extend.status.success(), "{}", text(&extend));
+    assert!(
+        String::from_utf8_lossy(&extend.stdout).contains("1 seed added (3 → 4), 2 runs queued"),
+        "{}",
+        text(&extend)
+    );
+    let watch = raftsweep(&server, &["status", &id, "--watch"]);
+    assert!(watch.status.success(), "{}", text(&watch));
+    let path = dir.path().join("results-4.csv");
+    let dl = raftsweep(
+        &server,
+        &[
+            "download",
+            &id,
+            "--what",
+            "results",
+            "--out",
+            path.to_str().unwrap(),
+        ],
+    );
+    assert!(dl.status.success(), "{}", text(&dl));
+    assert_eq!(
+        std::fs::read_to_string(&path).unwrap().lines().count(),
+        8 + 1
+    );
+    let again = raftsweep(&server, &["extend", &id, "--seeds", "4"]);
+    assert!(
+        String::from_utf8_lossy(&again.stdout).contains("nothing added"),
+        "{}",
+        text(&again)
+    );
+    let fewer = raftsweep(&server, &["extend", &id, "--seeds", "2"]);
+    assert_ne!(fewer.status.code(), Some(0), "{}", text(&fewer));
+    assert!(
+        String::from_utf8_lossy(&fewer.stderr).contains("/total"),
+        "{}",
+        text(&fewer)
+    );
+
     // A bad spec: a non-zero exit and one readable line per bad field.
     let bad = dir.path().join("bad.json");
     std::fs::write(

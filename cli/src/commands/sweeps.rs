@@ -6,7 +6,9 @@ use crate::error::CliError;
 use crate::format::{self, Align, Table};
 use indicatif::{ProgressBar, ProgressStyle};
 use raftsweep_api::ClientError;
-use raftsweep_api::types::{RunState, RunSummaryView, SweepState, SweepSummary, SweepView};
+use raftsweep_api::types::{
+    AddSeeds, RunState, RunSummaryView, SweepState, SweepSummary, SweepView,
+};
 use std::io::Write;
 use std::path::Path;
 use std::time::Duration;
@@ -295,5 +297,42 @@ pub async fn action(
     if matches!(action, Action::Cancel | Action::Pause) && running > 0 {
         text += &format!("{running} running runs stop at their next heartbeat\n");
     }
+    emit(out, &text)
+}
+
+/// `extend ID --seeds N | --add LIST`: adds seeds to every cell; prints the seeds and
+/// runs added and the sweep's state.
+pub async fn extend(
+    ctx: &Ctx,
+    id: i64,
+    total: Option<u64>,
+    add: Vec<u64>,
+    out: &mut dyn Write,
+) -> Result<(), CliError> {
+    let request = AddSeeds {
+        total,
+        seeds: (total.is_none()).then_some(add),
+    };
+    let before = ctx.client.sweep(id).await.map_err(|e| ctx.err(&e))?;
+    let reply = ctx
+        .client
+        .add_seeds(id, &request)
+        .await
+        .map_err(|e| ctx.err(&e))?;
+    let (had, has) = (
+        before.normalized.seeds.len(),
+        reply.sweep.normalized.seeds.len(),
+    );
+    let text = if reply.runs_changed == 0 {
+        format!("sweep {id} already has those seeds ({has}); nothing added\n")
+    } else {
+        let added = has - had;
+        format!(
+            "sweep {id}: {added} seed{} added ({had} → {has}), {} runs queued; the sweep is {}\n",
+            if added == 1 { "" } else { "s" },
+            reply.runs_changed,
+            reply.sweep.state.as_str()
+        )
+    };
     emit(out, &text)
 }

@@ -14,6 +14,7 @@ pub mod page;
 pub mod progress;
 pub mod schedule;
 pub mod secret;
+pub mod seeds;
 pub mod states;
 pub mod stats;
 pub mod sweep;

@@ -8,24 +8,27 @@ pub struct RunTally {
     pub counts: StateCounts,
     /// Σ over running runs of `api::types::Progress::fraction` (log-scaled time).
     pub running_fraction: f64,
+    /// Σ over cancelled runs of how far each got (the same fraction): a cancelled run
+    /// counts for the work it did, so a cancelled sweep never shows 100 %.
+    pub cancelled_fraction: f64,
     /// Mean wall time of the succeeded runs, in s (`None` before the first success).
     pub mean_succeeded_wall_s: Option<f64>,
 }
 
 impl RunTally {
-    fn terminal(&self) -> u64 {
-        let c = &self.counts;
-        c.succeeded + c.failed + c.cancelled
-    }
-
-    /// Fraction done in [0, 1]: terminal runs count 1, running runs their fraction,
-    /// queued and waiting runs 0.
+    /// Fraction done in [0, 1]: succeeded and failed runs count 1, running and cancelled
+    /// runs the fraction of their time they reached, queued and waiting runs 0.
+    /// Rejected: cancelled runs counting 1, which showed a sweep cancelled at the start
+    /// as 100 % done.
     pub fn progress(&self) -> f64 {
         let total = self.counts.total();
         if total == 0 {
             return 0.0;
         }
-        ((self.terminal() as f64 + self.running_fraction) / total as f64).clamp(0.0, 1.0)
+        let c = &self.counts;
+        let done =
+            (c.succeeded + c.failed) as f64 + self.running_fraction + self.cancelled_fraction;
+        (done / total as f64).clamp(0.0, 1.0)
     }
 
     /// Run-equivalents still to compute: pending runs count 1, running runs their
@@ -60,6 +63,18 @@ mod tests {
         t.mean_succeeded_wall_s = Some(100.0);
         // remaining = 1 queued + (2 − 0.75) running = 2.25; two in flight.
         assert!((t.eta_s().unwrap() - 112.5).abs() < 1e-9);
+    }
+
+    #[test]
+    fn cancelled_runs_count_for_the_time_they_reached() {
+        let mut t = RunTally::default();
+        t.counts.succeeded = 1;
+        t.counts.cancelled = 3;
+        t.cancelled_fraction = 0.5; // one got half-way, two never started
+        assert!((t.progress() - 1.5 / 4.0).abs() < 1e-12);
+        t.counts.succeeded = 0;
+        t.cancelled_fraction = 0.0;
+        assert_eq!(t.progress(), 0.0, "cancelled before anything ran");
     }
 
     #[test]

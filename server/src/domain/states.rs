@@ -19,6 +19,8 @@ pub enum SweepAction {
     Resume,
     /// Put failed runs back in the queue with a fresh attempt budget.
     Retry,
+    /// New runs for more seeds of every cell.
+    AddSeeds,
 }
 
 impl SweepAction {
@@ -28,6 +30,7 @@ impl SweepAction {
             SweepAction::Pause => "pause",
             SweepAction::Resume => "resume",
             SweepAction::Retry => "retry",
+            SweepAction::AddSeeds => "add_seeds",
         }
     }
 }
@@ -55,7 +58,8 @@ impl fmt::Display for IllegalTransition {
 /// Repeating an action (pausing a paused sweep, cancelling a cancelled one, resuming an
 /// active one) is allowed and changes nothing. A completed sweep can only be retried
 /// (it becomes active again if failed runs were re-queued); a cancelled one nothing.
-/// Retry keeps a paused sweep paused: its re-queued runs wait for the resume.
+/// Retry keeps a paused sweep paused: its re-queued runs wait for the resume. Adding
+/// seeds follows retry: a completed sweep reopens, a paused one stays paused.
 pub fn next_sweep_state(
     action: SweepAction,
     from: SweepState,
@@ -70,9 +74,9 @@ pub fn next_sweep_state(
         (A::Pause, S::Cancelled | S::Completed) => illegal,
         (A::Resume, S::Active | S::Paused) => Ok(S::Active),
         (A::Resume, S::Cancelled | S::Completed) => illegal,
-        (A::Retry, S::Active | S::Completed) => Ok(S::Active),
-        (A::Retry, S::Paused) => Ok(S::Paused),
-        (A::Retry, S::Cancelled) => illegal,
+        (A::Retry | A::AddSeeds, S::Active | S::Completed) => Ok(S::Active),
+        (A::Retry | A::AddSeeds, S::Paused) => Ok(S::Paused),
+        (A::Retry | A::AddSeeds, S::Cancelled) => illegal,
     }
 }
 

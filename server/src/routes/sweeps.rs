@@ -1,5 +1,5 @@
-//! `/sweeps`: create, list, show, act on (cancel, pause, resume, retry) and list the
-//! runs of a sweep.
+//! `/sweeps`: create, list, show, act on (cancel, pause, resume, retry), grow (more
+//! seeds) and list the runs of a sweep.
 
 use crate::auth::Caller;
 use crate::domain::page::{PageRequest, encode_cursor};
@@ -21,9 +21,10 @@ use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use raftsweep_api::Problem;
-use raftsweep_api::spec::Sweep;
+use raftsweep_api::spec::{Cell, Sweep, SweepEstimate};
 use raftsweep_api::types::{
-    ActionReply, Page, Progress, RunState, RunSummaryView, SweepState, SweepSummary, SweepView,
+    ActionReply, AddSeeds, Page, Progress, RunState, RunSummaryView, SweepState, SweepSummary,
+    SweepView,
 };
 use serde::Deserialize;
 use serde_json::Value;
@@ -42,6 +43,7 @@ pub fn router() -> Router<AppState> {
         .route("/sweeps/{id}/pause", post(pause_sweep))
         .route("/sweeps/{id}/resume", post(resume_sweep))
         .route("/sweeps/{id}/retry", post(retry_sweep))
+        .route("/sweeps/{id}/seeds", post(add_seeds))
         .route("/sweeps/{id}/runs", get(list_sweep_runs))
 }
 
@@ -298,14 +300,18 @@ pub(crate) async fn read_tally(
     for (state, n) in store::runs::tally_runs(conn, sweep_id).await? {
         tally.counts.add(state, n.max(0) as u64);
     }
-    if tally.counts.running > 0 {
-        for (t_s, t_final_s) in store::runs::running_progress(conn, sweep_id).await? {
+    if tally.counts.running > 0 || tally.counts.cancelled > 0 {
+        for (running, t_s, t_final_s) in store::runs::partial_progress(conn, sweep_id).await? {
             let p = Progress {
                 t_s,
                 t_final_s,
                 ..Default::default()
             };
-            tally.running_fraction += p.fraction();
+            if running {
+                tally.running_fraction += p.fraction();
+            } else {
+                tally.cancelled_fraction += p.fraction();
+            }
         }
     }
     if with_wall {
@@ -421,6 +427,107 @@ pub async fn retry_sweep(
     act_on_sweep(&state, id, SweepAction::Retry).await
 }
 
+/// Add seeds to every cell of a sweep, finished or not: `{"total": 10}` brings it to 10
+/// seeds (consecutive after the largest used), `{"seeds": [11, 12]}` adds those. New
+/// runs are queued (a paused sweep keeps them waiting), a completed sweep becomes
+/// active again, and the statistics and contrasts take the new runs in as they finish.
+/// Asking again for what is there adds nothing (`runs_changed: 0`).
+#[utoipa::path(
+    post, path = "/api/v1/sweeps/{id}/seeds", tag = "sweeps",
+    params(("id" = i64, Path, description = "Sweep id")),
+    request_body(content = AddSeeds),
+    responses(
+        (status = 200, description = "The sweep, and the runs added", body = ActionReply),
+        (status = 404, body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "The sweep is cancelled", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Fewer seeds than it has, a seed listed twice, or more runs than a sweep may have", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn add_seeds(
+    State(state): State<AppState>,
+    AppPath(id): AppPath<i64>,
+    AppJson(request): AppJson<AddSeeds>,
+) -> Result<axum::Json<ActionReply>, ApiError> {
+    let now = now_ms();
+    let mut tx = state.db.writer.begin().await?;
+    let row = store::sweeps::get_sweep(&mut tx, id)
+        .await?
+        .ok_or_else(|| ApiError::NotFound(format!("no sweep {id}")))?;
+    let to = next_sweep_state(SweepAction::AddSeeds, row.state)
+        .map_err(|e| ApiError::Conflict(e.to_string()))?;
+    let mut sweep: Sweep = from_json("normalized sweep", &row.normalized_json)?;
+    let new_seeds =
+        crate::domain::seeds::seeds_to_add(&sweep.seeds, &request).map_err(ApiError::Validation)?;
+    let cells = store::cells::list_cells(&mut tx, id).await?;
+    let max_runs = state.config.sweep_limits().max_runs;
+    let runs_after = cells
+        .len()
+        .saturating_mul(sweep.seeds.len() + new_seeds.len());
+    if runs_after > max_runs {
+        let field = if request.total.is_some() {
+            "/total"
+        } else {
+            "/seeds"
+        };
+        return Err(ApiError::field(
+            field,
+            format!(
+                "{} cells × {} seeds would be {runs_after} runs; a sweep may have at most \
+                 {max_runs}",
+                cells.len(),
+                sweep.seeds.len() + new_seeds.len()
+            ),
+        ));
+    }
+    let mut added = 0u64;
+    if !new_seeds.is_empty() {
+        let mut parsed: Vec<Cell> = Vec::with_capacity(cells.len());
+        for cell in &cells {
+            let c: Cell = from_json("cell", &cell.cell_json)?;
+            for &seed in &new_seeds {
+                store::runs::insert_run(
+                    &mut tx,
+                    &store::runs::NewRun {
+                        sweep_id: id,
+                        cell_id: cell.id,
+                        seed,
+                        priority: sweep.priority,
+                        max_attempts: sweep.max_attempts,
+                        t_final_s: c.solver.t_final_s,
+                        now_ms: now,
+                    },
+                )
+                .await?;
+                added += 1;
+            }
+            parsed.push(c);
+        }
+        sweep.seeds.extend(&new_seeds);
+        if sweep.estimate.is_some() {
+            sweep.estimate = Some(SweepEstimate::of(&parsed, sweep.seeds.len()));
+        }
+        let json = to_json("normalized sweep", &sweep)?;
+        store::sweeps::set_normalized_json(&mut tx, id, &json, now).await?;
+        store::sweeps::set_sweep_state(&mut tx, id, to, now).await?;
+    }
+    tx.commit().await?;
+    if added > 0 {
+        state.wake_claimers();
+    }
+    tracing::info!(
+        sweep_id = id,
+        seeds_added = new_seeds.len(),
+        seeds = sweep.seeds.len(),
+        runs_added = added,
+        "seeds added"
+    );
+    let view = read_sweep_view(&state, id).await?;
+    Ok(axum::Json(ActionReply {
+        sweep: view,
+        runs_changed: added,
+    }))
+}
+
 async fn act_on_sweep(
     state: &AppState,
     id: i64,
@@ -444,6 +551,11 @@ async fn act_on_sweep(
         }
         SweepAction::Resume => {
             wake = store::sweeps::set_sweep_state(&mut tx, id, to, now).await? > 0;
+        }
+        SweepAction::AddSeeds => {
+            return Err(ApiError::Internal(anyhow::anyhow!(
+                "seeds are added by add_seeds, not as a plain action"
+            )));
         }
         SweepAction::Retry => {
             runs_changed = store::runs::requeue_failed_runs(&mut tx, id).await?;

@@ -56,15 +56,19 @@ fn decode_counts(rows: Vec<(String, i64)>) -> sqlx::Result<Vec<(RunState, i64)>>
         .collect()
 }
 
-/// (t_s, t_final_s) of a sweep's running runs (few: at most one per worker slot).
-pub async fn running_progress(
+/// (running, t_s, t_final_s) of a sweep's running runs (few: at most one per worker
+/// slot) and cancelled runs (how far each got).
+pub async fn partial_progress(
     conn: &mut SqliteConnection,
     sweep_id: i64,
-) -> sqlx::Result<Vec<(f64, f64)>> {
-    sqlx::query_as("SELECT t_s, t_final_s FROM runs WHERE sweep_id = ?1 AND state = 'running'")
-        .bind(sweep_id)
-        .fetch_all(conn)
-        .await
+) -> sqlx::Result<Vec<(bool, f64, f64)>> {
+    sqlx::query_as(
+        "SELECT state = 'running', t_s, t_final_s FROM runs
+         WHERE sweep_id = ?1 AND state IN ('running', 'cancelled')",
+    )
+    .bind(sweep_id)
+    .fetch_all(conn)
+    .await
 }
 
 /// Mean wall time in s of a sweep's succeeded runs (the solver's, else the lease's).

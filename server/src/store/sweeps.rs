@@ -129,6 +129,22 @@ pub async fn list_sweeps(
     .await
 }
 
+/// Replaces the normalized form of sweep `id` (its seeds grew).
+pub async fn set_normalized_json(
+    conn: &mut SqliteConnection,
+    id: i64,
+    normalized_json: &str,
+    now_ms: i64,
+) -> sqlx::Result<()> {
+    sqlx::query("UPDATE sweeps SET normalized_json = ?2, updated_at_ms = ?3 WHERE id = ?1")
+        .bind(id)
+        .bind(normalized_json)
+        .bind(now_ms)
+        .execute(conn)
+        .await?;
+    Ok(())
+}
+
 /// Sets the state of sweep `id` (no check of the old state: the caller decided).
 pub async fn set_sweep_state(
     conn: &mut SqliteConnection,

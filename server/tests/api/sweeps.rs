@@ -217,3 +217,98 @@ async fn an_acknowledged_sweep_survives_a_restart() {
     let again = app.client.sweep(view.id).await.unwrap();
     assert_eq!((again.id, again.runs, again.counts.queued), (view.id, 4, 4));
 }
+
+/// Claims and completes every claimable run (3 outputs each); the seeds run.
+async fn finish_all(app: &TestApp, worker: i64) -> Vec<u64> {
+    let mut seeds = Vec::new();
+    while let Some(lease) = app.claim(worker).await {
+        seeds.push(lease.config.seed);
+        app.upload(&lease, counted_samples(&[5, 4, 3]))
+            .await
+            .unwrap();
+        app.complete(&lease, 3).await;
+    }
+    seeds.sort_unstable();
+    seeds
+}
+
+#[tokio::test]
+async fn seeds_added_to_a_finished_sweep_run_and_join_its_statistics() {
+    use raftsweep_api::types::AddSeeds;
+    let app = spawn_app().await;
+    let sweep = app.create(&spec(1)).await;
+    let worker = app.register("w").await;
+    assert_eq!(finish_all(&app, worker).await, [1, 1]);
+    assert_eq!(
+        app.client.sweep(sweep.id).await.unwrap().state,
+        SweepState::Completed
+    );
+    let hours = sweep.normalized.estimate.unwrap().core_hours;
+
+    // From 1 seed to 3: two more runs per cell, and the finished sweep reopens.
+    let to_three = AddSeeds {
+        total: Some(3),
+        seeds: None,
+    };
+    let reply = app.client.add_seeds(sweep.id, &to_three).await.unwrap();
+    assert_eq!(reply.runs_changed, 4);
+    assert_eq!(reply.sweep.state, SweepState::Active);
+    assert_eq!(reply.sweep.normalized.seeds, [1, 2, 3]);
+    assert_eq!((reply.sweep.runs, reply.sweep.counts.queued), (6, 4));
+    let grown = reply.sweep.normalized.estimate.unwrap().core_hours;
+    assert!((grown / hours - 3.0).abs() < 1e-12, "{hours} → {grown}");
+    assert_eq!(finish_all(&app, worker).await, [2, 2, 3, 3]);
+    assert_eq!(
+        app.client.sweep(sweep.id).await.unwrap().state,
+        SweepState::Completed
+    );
+    let stats = app.client.stats(sweep.id).await.unwrap();
+    for cell in &stats.cells {
+        assert_eq!(cell.seeds_succeeded, 3, "{}", cell.cell_id);
+    }
+
+    // Asking again adds nothing and leaves the sweep as it is.
+    let again = app.client.add_seeds(sweep.id, &to_three).await.unwrap();
+    assert_eq!(again.runs_changed, 0);
+    assert_eq!(again.sweep.state, SweepState::Completed);
+    // A list adds the seeds it does not have.
+    let listed = AddSeeds {
+        total: None,
+        seeds: Some(vec![3, 9]),
+    };
+    let reply = app.client.add_seeds(sweep.id, &listed).await.unwrap();
+    assert_eq!(reply.runs_changed, 2);
+    assert_eq!(reply.sweep.normalized.seeds, [1, 2, 3, 9]);
+    assert_eq!(finish_all(&app, worker).await, [9, 9]);
+
+    // Refusals name the field, or say why the sweep cannot grow.
+    let fewer = AddSeeds {
+        total: Some(2),
+        seeds: None,
+    };
+    let e = app.client.add_seeds(sweep.id, &fewer).await.unwrap_err();
+    assert_eq!(
+        (problem_status(&e), problem_fields(&e)),
+        (422, vec!["/total".to_string()])
+    );
+    let r = app
+        .http
+        .post(app.url(&format!("/sweeps/{}/seeds", sweep.id)))
+        .json(&json!({"count": 3}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 422);
+    let body = r.text().await.unwrap();
+    assert!(body.contains("count"), "{body}");
+    let e = app.client.add_seeds(999, &to_three).await.unwrap_err();
+    assert_eq!(problem_status(&e), 404);
+    let other = app.create(&spec(1)).await;
+    let cancelled = app.client.sweep_action(other.id, "cancel").await.unwrap();
+    assert_eq!(
+        cancelled.sweep.progress, 0.0,
+        "cancelled before any run: nothing done, not 100 %"
+    );
+    let e = app.client.add_seeds(other.id, &to_three).await.unwrap_err();
+    assert_eq!(problem_status(&e), 409);
+}
