@@ -1,10 +1,12 @@
 //! The difference of two cells' means over time with a confidence interval per output
 //! time (`GET /sweeps/{id}/contrasts`; docs/service.md, “Cells and contrasts”).
 //!
-//! Two cells that share seeds and initial conditions (same area fraction, mesh level,
+//! Two cells that share initial conditions (same area fraction, mesh level,
 //! initial-condition kind, vesicle size and interface width: the seed then draws the
-//! same c⁰) are compared seed by seed: d_i = a_i − b_i over the seeds present in both,
-//! interval d̄ ± t_{n−1} s_d/√n. The pairing removes the seed-to-seed spread both cells
+//! same c⁰) and at least two seeds are compared seed by seed: d_i = a_i − b_i over the
+//! seeds present in both, interval d̄ ± t_{n−1} s_d/√n ([`pairing`]). With fewer seeds
+//! in common (the same cell in two sweeps of disjoint seeds, 1–3 against 4–6) they are
+//! independent samples, as below. The pairing removes the seed-to-seed spread both cells
 //! share, which at small n is most of the variance. Otherwise the cells are independent
 //! samples and the interval is Welch's: (ā − b̄) ± t_ν √(s_a²/n_a + s_b²/n_b), ν by
 //! Welch–Satterthwaite. (Rejected: a pooled-variance t interval, which assumes equal
@@ -15,7 +17,7 @@
 
 use raftsweep_api::types::{ContrastMethod, ContrastPoint};
 use statrs::distribution::{ContinuousCDF, StudentsT};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 /// Coverage of the intervals.
 pub const CONFIDENCE: f64 = 0.95;
@@ -28,6 +30,16 @@ pub const ALIGNMENT: &str =
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct SeedSeries {
     pub points: Vec<(f64, BTreeMap<u64, f64>)>,
+}
+
+impl SeedSeries {
+    /// Every seed with a value at some output time.
+    pub fn seeds(&self) -> BTreeSet<u64> {
+        self.points
+            .iter()
+            .flat_map(|(_, values)| values.keys().copied())
+            .collect()
+    }
 }
 
 impl SeedSeries {
@@ -122,6 +134,33 @@ fn welch_point(t_s: f64, a: &BTreeMap<u64, f64>, b: &BTreeMap<u64, f64>) -> Opti
     Some(point(t_s, (na, nb), (mean_a, mean_b), d, se, df))
 }
 
+/// How two cells' seeds are compared.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Pairing {
+    /// Seed by seed over the `common` seeds both have; `left_out` seeds of either are
+    /// not used.
+    Paired { common: usize, left_out: usize },
+    /// Independent samples: the initial conditions differ (`same_c0` false), or fewer
+    /// than two seeds are common to both.
+    Welch { same_c0: bool, common: usize },
+}
+
+/// How to compare `a` and `b`: paired when the same seed draws the same c⁰ in both
+/// (`same_c0`) and at least two seeds are common (a paired interval needs two
+/// differences), else Welch over all seeds.
+pub fn pairing(same_c0: bool, a: &SeedSeries, b: &SeedSeries) -> Pairing {
+    let (sa, sb) = (a.seeds(), b.seeds());
+    let common = sa.intersection(&sb).count();
+    if same_c0 && common >= 2 {
+        Pairing::Paired {
+            common,
+            left_out: sa.len() + sb.len() - 2 * common,
+        }
+    } else {
+        Pairing::Welch { same_c0, common }
+    }
+}
+
 /// The contrast point of difference `d` with standard error `se` on `df` degrees of
 /// freedom (its interval from [`interval`]).
 fn point(t_s: f64, n: (u64, u64), means: (f64, f64), d: f64, se: f64, df: f64) -> ContrastPoint {
@@ -201,6 +240,50 @@ mod tests {
         }
         let (t4, t45, t5) = (t_quantile(4.0), t_quantile(4.5), t_quantile(5.0));
         assert!(t4 > t45 && t45 > t5, "{t4:?} {t45:?} {t5:?}");
+    }
+
+    fn one_time(seeds: &[u64]) -> SeedSeries {
+        SeedSeries {
+            points: vec![(0.0, seeds.iter().map(|&s| (s, s as f64)).collect())],
+        }
+    }
+
+    #[test]
+    fn cells_pair_only_on_two_or_more_common_seeds_of_the_same_initial_condition() {
+        let (a, b) = (one_time(&[1, 2, 3]), one_time(&[2, 3, 4, 5]));
+        assert_eq!(
+            pairing(true, &a, &b),
+            Pairing::Paired {
+                common: 2,
+                left_out: 3
+            }
+        );
+        let disjoint = one_time(&[4, 5, 6]);
+        assert_eq!(
+            pairing(true, &a, &disjoint),
+            Pairing::Welch {
+                same_c0: true,
+                common: 0
+            }
+        );
+        assert_eq!(
+            pairing(true, &a, &one_time(&[3, 9])),
+            Pairing::Welch {
+                same_c0: true,
+                common: 1
+            }
+        );
+        assert_eq!(
+            pairing(false, &a, &a),
+            Pairing::Welch {
+                same_c0: false,
+                common: 3
+            }
+        );
+        // Welch over disjoint seeds has points, never an empty table.
+        let (points, unmatched) = contrast(&a, &disjoint, ContrastMethod::Welch);
+        assert_eq!((points.len(), unmatched), (1, 0));
+        assert_eq!(points[0].difference, 2.0 - 5.0);
     }
 
     #[test]

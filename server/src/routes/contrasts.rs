@@ -161,24 +161,48 @@ async fn compute_contrast(
     drop(conn);
     let a = seed_series(state, a_row.id, metric).await?;
     let b = seed_series(state, b_row.id, metric).await?;
-    let shares = a_cell.shares_initial_condition(&b_cell);
-    let (method, method_reason) = if shares {
-        (
+    let same_c0 = a_cell.shares_initial_condition(&b_cell);
+    let (method, method_reason) = match contrast::pairing(same_c0, &a, &b) {
+        contrast::Pairing::Paired { common, left_out } => (
             ContrastMethod::Paired,
-            "the cells share seeds and initial conditions (area fraction, level, initial condition, size, interface width): differences per seed".to_string(),
-        )
-    } else {
-        let why = if a_cell.solver.area_fraction != b_cell.solver.area_fraction {
-            "area fractions differ"
-        } else if a_cell.solver.level != b_cell.solver.level {
-            "mesh levels differ"
-        } else {
-            "initial conditions differ"
-        };
-        (
+            format!(
+                "the cells share initial conditions (area fraction, level, initial condition, \
+                 size, interface width) and {common} seeds: differences per seed{}",
+                if left_out > 0 {
+                    format!(", over those {common} ({left_out} seeds of one cell only left out)")
+                } else {
+                    String::new()
+                }
+            ),
+        ),
+        contrast::Pairing::Welch {
+            same_c0: true,
+            common,
+        } => (
             ContrastMethod::Welch,
-            format!("{why}, so the same seed draws a different c⁰: independent samples"),
-        )
+            format!(
+                "the cells share initial conditions but {} seeds, too few to pair: \
+                 independent samples",
+                if common == 0 {
+                    "no".to_string()
+                } else {
+                    format!("only {common} of their")
+                }
+            ),
+        ),
+        contrast::Pairing::Welch { same_c0: false, .. } => {
+            let why = if a_cell.solver.area_fraction != b_cell.solver.area_fraction {
+                "area fractions differ"
+            } else if a_cell.solver.level != b_cell.solver.level {
+                "mesh levels differ"
+            } else {
+                "initial conditions differ"
+            };
+            (
+                ContrastMethod::Welch,
+                format!("{why}, so the same seed draws a different c⁰: independent samples"),
+            )
+        }
     };
     let (points, unmatched) = contrast::contrast(&a, &b, method);
     if points.is_empty() && !a.points.is_empty() && !b.points.is_empty() && unmatched > 0 {
@@ -209,8 +233,9 @@ async fn compute_contrast(
 }
 
 /// Cell a minus cell b of one metric at every output time both have: the difference of
-/// the means with a 95 % confidence interval, paired by seed when the cells share seeds
-/// and initial conditions, Welch otherwise.
+/// the means with a 95 % confidence interval, paired by seed when the cells share
+/// initial conditions and at least two seeds, Welch otherwise (two sweeps of disjoint
+/// seeds included).
 #[utoipa::path(
     get, path = "/api/v1/sweeps/{id}/contrasts", tag = "exports",
     params(("id" = i64, Path, description = "Sweep of cell a"), ContrastQuery),

@@ -186,3 +186,64 @@ async fn a_bad_contrast_query_names_the_field() {
     let (status, _) = app.get_json("/sweeps/99/cells").await;
     assert_eq!(status, 404);
 }
+
+#[tokio::test]
+async fn the_same_cell_in_two_sweeps_pairs_the_seeds_they_share_and_welch_compares_disjoint_ones() {
+    let app = spawn_app().await;
+    let mut doc = model_spec("1:1:15", json!("ch"));
+    let first = app.create(&doc).await;
+    doc["seeds"] = json!([4, 5, 6]);
+    let disjoint = app.create(&doc).await;
+    doc["seeds"] = json!([2, 3, 4, 5]);
+    let overlapping = app.create(&doc).await;
+    let worker = app.register("w").await;
+    // Counts at t = 0.5 of seed s: 4 + s in every sweep (same seed, same run).
+    while let Some(lease) = app.claim(worker).await {
+        let s = lease.config.seed as u32;
+        app.upload(&lease, counted_samples(&[20, 4 + s, 2]))
+            .await
+            .unwrap();
+        app.complete(&lease, 3).await;
+    }
+    let cell = |id| {
+        let app = &app;
+        async move { app.client.cells(id).await.unwrap().cells[0].cell_id.clone() }
+    };
+    let (a, b, c) = (
+        cell(first.id).await,
+        cell(disjoint.id).await,
+        cell(overlapping.id).await,
+    );
+
+    // Seeds 1–3 against 4–6: nothing to pair, so Welch over all six, never an empty table.
+    let w = app
+        .client
+        .contrast(first.id, "domain_count", &a, &b, Some(disjoint.id))
+        .await
+        .unwrap();
+    assert_eq!(w.method, ContrastMethod::Welch);
+    assert!(w.method_reason.contains("no seeds"), "{}", w.method_reason);
+    assert_eq!(w.points.len(), 3);
+    let p = &w.points[1];
+    assert_eq!((p.n_a, p.n_b, p.mean_a, p.mean_b), (3, 3, 6.0, 9.0));
+    assert_eq!(p.difference, -3.0);
+    assert!(p.ci_low.unwrap() < -3.0 && -3.0 < p.ci_high.unwrap());
+
+    // Seeds 1–3 against 2–5: paired over seeds 2 and 3, whose runs are the same, so
+    // the difference is exactly zero.
+    let paired = app
+        .client
+        .contrast(first.id, "domain_count", &a, &c, Some(overlapping.id))
+        .await
+        .unwrap();
+    assert_eq!(paired.method, ContrastMethod::Paired);
+    assert!(
+        paired
+            .method_reason
+            .contains("3 seeds of one cell only left out"),
+        "{}",
+        paired.method_reason
+    );
+    let q = &paired.points[1];
+    assert_eq!((q.n_a, q.n_b, q.difference), (2, 2, 0.0));
+}
