@@ -4,6 +4,7 @@
 mod commands;
 mod error;
 mod format;
+mod selector;
 mod slurm;
 
 use clap::{Parser, Subcommand, ValueEnum};
@@ -148,15 +149,16 @@ enum Command {
     /// whether the flow can matter (Péclet number, viscosity ratio, ε/R, ε/h).
     Cells { id: i64 },
     /// Compare two cells: a − b of a metric per output time with its 95 % confidence
-    /// interval (paired by seed when the cells share initial conditions, Welch
-    /// otherwise).
+    /// interval (paired by seed when the cells share initial conditions and seeds,
+    /// Welch otherwise).
     Contrast {
         /// The sweep of cell a.
         id: i64,
-        /// Cell a (a cell id from `raftsweep cells`).
+        /// Cell a: its id from `raftsweep cells`, or what varies (`nsch`, `k=50`,
+        /// `model=ch,eta_lo=2e-8`; keys model, level, k, eta_lo, eta_ld, sigma).
         #[arg(long)]
         a: String,
-        /// Cell b.
+        /// Cell b, named the same ways (in `--b-sweep`'s cells).
         #[arg(long)]
         b: String,
         /// The sweep of cell b [default: the same sweep].
@@ -165,6 +167,17 @@ enum Command {
         /// The metric compared.
         #[arg(long, default_value = "domain_count")]
         metric: String,
+    },
+    /// Print the cross-seed statistics of a metric per cell at one output time (the
+    /// last, or the last at or before `--at`), with the parameters that vary.
+    Stats {
+        id: i64,
+        /// The metric (a time-series column).
+        #[arg(long, default_value = "domain_count")]
+        metric: String,
+        /// The time in s: the statistics of the last output at or before it.
+        #[arg(long)]
+        at: Option<f64>,
     },
     /// Print each observation against the cross-seed [min, max] of its cell at its
     /// time, and the fraction inside.
@@ -435,6 +448,7 @@ async fn dispatch(cli: Cli) -> Result<(), CliError> {
             commands::plot(&ctx, id, &opts, &path, &mut out).await
         }
         Command::Cells { id } => commands::cells(&ctx, id, &mut out).await,
+        Command::Stats { id, metric, at } => commands::stats(&ctx, id, &metric, at, &mut out).await,
         Command::Contrast {
             id,
             a,

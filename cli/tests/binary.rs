@@ -18,6 +18,7 @@ fn help_lists_every_subcommand() {
     let text = String::from_utf8_lossy(&out.stdout);
     for cmd in [
         "submit", "status", "list", "runs", "download", "cancel", "pause", "resume", "retry",
+        "extend", "observe", "envelope", "cells", "stats", "contrast", "plot",
     ] {
         assert!(text.contains(cmd), "{cmd} missing from --help:\n{text}");
     }

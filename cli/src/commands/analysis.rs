@@ -1,5 +1,5 @@
 //! Comparing results with each other and with measurements: `observe`, `envelope`,
-//! `cells`, `contrast`.
+//! `cells`, `stats`, `contrast`.
 
 use super::{Ctx, emit};
 use crate::error::CliError;
@@ -202,12 +202,120 @@ pub async fn contrast(
     req: &ContrastRequest<'_>,
     out: &mut dyn Write,
 ) -> Result<(), CliError> {
+    let a = cell_id(ctx, id, "--a", req.a).await?;
+    let b = cell_id(ctx, req.b_sweep.unwrap_or(id), "--b", req.b).await?;
     let c = ctx
         .client
-        .contrast(id, req.metric, req.a, req.b, req.b_sweep)
+        .contrast(id, req.metric, &a, &b, req.b_sweep)
         .await
         .map_err(|e| ctx.err(&e))?;
     emit(out, &contrast_report(&c))
+}
+
+/// The cell id that `selector` names in sweep `id` (an id as it is; else what varies,
+/// resolved against the sweep's cells).
+async fn cell_id(ctx: &Ctx, id: i64, flag: &str, selector: &str) -> Result<String, CliError> {
+    let looks_like_id = selector.len() == 16 && selector.bytes().all(|b| b.is_ascii_hexdigit());
+    if looks_like_id {
+        return Ok(selector.to_string());
+    }
+    let cells = ctx.client.cells(id).await.map_err(|e| ctx.err(&e))?;
+    crate::selector::resolve(&cells.cells, selector)
+        .map_err(|why| CliError::usage(format!("{flag}: {why}")))
+}
+
+/// `stats ID [--metric M] [--at T]`: per cell, the parameters that vary and the
+/// statistics across seeds at the last output time (at or before T).
+pub async fn stats(
+    ctx: &Ctx,
+    id: i64,
+    metric: &str,
+    at: Option<f64>,
+    out: &mut dyn Write,
+) -> Result<(), CliError> {
+    let stats = ctx
+        .client
+        .stats_of(id, &[metric])
+        .await
+        .map_err(|e| ctx.err(&e))?;
+    emit(out, &stats_report(&stats, metric, at))
+}
+
+/// The text of `stats`.
+pub fn stats_report(
+    stats: &raftsweep_api::types::SweepStats,
+    metric: &str,
+    at: Option<f64>,
+) -> String {
+    let cells = &stats.cells;
+    let differs = |f: &dyn Fn(&raftsweep_api::types::CellStats) -> String| {
+        cells
+            .iter()
+            .map(f)
+            .collect::<std::collections::BTreeSet<_>>()
+            .len()
+            > 1
+    };
+    type Column = (&'static str, fn(&raftsweep_api::types::CellStats) -> String);
+    let all: [Column; 6] = [
+        ("model", |c| c.model.as_str().to_string()),
+        ("level", |c| c.level.to_string()),
+        ("k", |c| format::number(c.line_tension_scale)),
+        ("η_lo (Pa·s·m)", |c| format::number(c.eta_lo_pa_s_m)),
+        ("η_ld (Pa·s·m)", |c| format::number(c.eta_ld_pa_s_m)),
+        ("σ_γ (pN)", |c| format::number(c.line_tension_pn)),
+    ];
+    let varying: Vec<&Column> = all.iter().filter(|(_, f)| differs(f)).collect();
+    let mut columns = vec![("cell", Align::Left)];
+    columns.extend(varying.iter().map(|(name, _)| (*name, Align::Right)));
+    columns.extend([
+        ("t_s", Align::Right),
+        ("n_seeds", Align::Right),
+        ("mean", Align::Right),
+        ("std", Align::Right),
+        ("min", Align::Right),
+        ("max", Align::Right),
+    ]);
+    let mut t = Table::new(&columns);
+    for c in cells {
+        let point = c
+            .points
+            .iter()
+            .rfind(|p| at.is_none_or(|t| p.t_s <= t) && p.metrics.contains_key(metric));
+        let mut row = vec![c.cell_id.clone()];
+        row.extend(varying.iter().map(|(_, f)| f(c)));
+        match point.and_then(|p| p.metrics.get(metric).map(|s| (p, s))) {
+            Some((p, s)) => row.extend([
+                format::time_s(p.t_s),
+                p.n_seeds.to_string(),
+                format::number(sig3(s.mean)),
+                s.std.map_or("-".to_string(), |x| format::number(sig3(x))),
+                format::number(sig3(s.min)),
+                format::number(sig3(s.max)),
+            ]),
+            None => row.extend(["-", "0", "-", "-", "-", "-"].map(String::from)),
+        }
+        t.row(row);
+    }
+    let when = match at {
+        Some(t) => format!("the last output at or before t = {} s", format::time_s(t)),
+        None => "the last output".to_string(),
+    };
+    let mut text = format!("{metric} across seeds per cell, at {when}\n");
+    text.push_str(&t.render());
+    if let Some(c) = cells.first()
+        && !varying.is_empty()
+    {
+        let fixed: Vec<String> = all
+            .iter()
+            .filter(|col| !varying.iter().any(|v| v.0 == col.0))
+            .map(|(name, f)| format!("{name} {}", f(c)))
+            .collect();
+        if !fixed.is_empty() {
+            text.push_str(&format!("all cells: {}\n", fixed.join(", ")));
+        }
+    }
+    text
 }
 
 /// The text of `contrast`.

@@ -560,6 +560,48 @@ async fn pause_prints_the_new_state_and_runs_changed() {
     );
 }
 
+#[tokio::test]
+async fn stats_prints_what_varies_and_the_statistics_at_the_chosen_output() {
+    let (ctx, _) = fake().await;
+    let mut out = Vec::new();
+    super::stats(&ctx, 3, "domain_count", Some(5.0), &mut out)
+        .await
+        .unwrap();
+    let text = String::from_utf8(out).unwrap();
+    assert!(
+        text.starts_with(
+            "domain_count across seeds per cell, at the last output at or before t = 5 s\n"
+        ),
+        "{text}"
+    );
+    // Only η_lo varies: one parameter column, the rest in the caption line.
+    let header = text.lines().nth(1).unwrap();
+    assert!(
+        header.contains("η_lo (Pa·s·m)") && !header.contains("σ_γ"),
+        "{header}"
+    );
+    // Held at t = 1 (the last output at or before 5 s): mean 40/2 = 20 and 21.
+    let c2 = text.lines().find(|l| l.starts_with("c2")).unwrap();
+    let fields: Vec<&str> = c2.split_whitespace().collect();
+    assert_eq!(
+        fields[1..],
+        ["5e-8", "1", "3", "21", "2", "19", "23"],
+        "{c2}"
+    );
+    assert!(
+        text.contains("all cells: model nsch, level 3, k 1,"),
+        "{text}"
+    );
+
+    let mut out = Vec::new();
+    super::stats(&ctx, 3, "domain_count", None, &mut out)
+        .await
+        .unwrap();
+    let text = String::from_utf8(out).unwrap();
+    let c1 = text.lines().find(|l| l.starts_with("c1")).unwrap();
+    assert!(c1.contains(" 10 "), "the last output, t = 10 s: {c1}");
+}
+
 #[test]
 fn the_part_file_sits_beside_the_target() {
     assert_eq!(
