@@ -42,6 +42,10 @@
   // ---- the bearer token, when the server has tokens ----
   // Asked for on the first 401 and kept for this browser tab only (sessionStorage).
   const TOKEN_KEY = 'raftsweep-token';
+  const NO_TOKEN = 'This server needs a token (role read or submit) and none was given: '
+    + 'reload the page to enter one (raftsweep-server token create makes one).';
+  let tokensRequired = false;
+  let declined = false; // the prompt was dismissed: not asked again until a reload
   function authorized(opts) {
     const token = sessionStorage.getItem(TOKEN_KEY);
     if (!token) return opts || {};
@@ -50,34 +54,60 @@
     return o;
   }
   function askForToken(detail) {
+    tokensRequired = true;
+    if (declined) return false;
     const t = window.prompt(`This server needs a token (role read or submit).\n${detail || ''}`);
     if (t && t.trim()) {
       sessionStorage.setItem(TOKEN_KEY, t.trim());
       return true;
     }
+    declined = true;
     return false;
   }
-  // Download links cannot carry a header: with a token, fetch the file and save it.
+  // fetch with the token; on a 401 the token is asked for (once for all the calls that
+  // were in flight: a token another call got meanwhile is used) and the call repeated.
+  async function fetchAuthorized(url, opts) {
+    const sent = sessionStorage.getItem(TOKEN_KEY);
+    let r = await fetch(url, authorized(opts));
+    if (r.status === 401) {
+      const p = await r.json().catch(() => ({}));
+      const now = sessionStorage.getItem(TOKEN_KEY);
+      const fresh = now && now !== sent;
+      if (!fresh && !askForToken(p.detail)) throw new Error(NO_TOKEN);
+      r = await fetch(url, authorized(opts));
+    }
+    return r;
+  }
+  // The readable message of a reply that is not ok (its problem+json title and detail).
+  async function failure(r) {
+    const p = await r.clone().json().catch(() => null);
+    return p && p.title ? p.title + (p.detail ? `: ${p.detail}` : '') : `${r.status} ${r.statusText}`;
+  }
+  // Download links cannot carry a header: on a server with tokens, fetch the file with
+  // the token and save it from memory. The saved copy's own link is marked so that its
+  // click is the browser's (unmarked, this handler took it again and nothing was saved).
+  // Without tokens the browser streams the file to disk itself.
   document.addEventListener('click', async (ev) => {
     const a = ev.target.closest && ev.target.closest('a[download]');
-    if (!a || !sessionStorage.getItem(TOKEN_KEY)) return;
+    if (!a || a.dataset.saved || !(tokensRequired || sessionStorage.getItem(TOKEN_KEY))) return;
     ev.preventDefault();
-    const r = await fetch(a.href, authorized());
-    if (!r.ok) { window.alert(`${r.status} ${r.statusText}`); return; }
-    const url = URL.createObjectURL(await r.blob());
-    const tmp = el('a', { href: url, download: a.getAttribute('download') || 'download.csv' });
-    document.body.append(tmp);
-    tmp.click();
-    tmp.remove();
-    URL.revokeObjectURL(url);
+    const name = a.getAttribute('download') || 'download.csv';
+    try {
+      const r = await fetchAuthorized(a.href);
+      if (!r.ok) throw new Error(await failure(r));
+      const url = URL.createObjectURL(await r.blob());
+      const tmp = el('a', { href: url, download: name, dataset: { saved: '1' } });
+      document.body.append(tmp);
+      tmp.click();
+      tmp.remove();
+      setTimeout(() => URL.revokeObjectURL(url), 60000);
+    } catch (e) {
+      window.alert(`${name}: ${e.message}`);
+    }
   });
 
   async function api(path, opts) {
-    let r = await fetch(API + path, authorized(opts));
-    if (r.status === 401) {
-      const p = await r.json().catch(() => ({}));
-      if (askForToken(p.detail)) r = await fetch(API + path, authorized(opts));
-    }
+    const r = await fetchAuthorized(API + path, opts);
     const type = r.headers.get('content-type') || '';
     const body = type.includes('json') ? await r.json() : await r.text();
     if (!r.ok) {

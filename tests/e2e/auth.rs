@@ -7,29 +7,6 @@ use raftsweep_api::Client;
 use std::process::Command;
 use std::time::Duration;
 
-/// `raftsweep-server token ARGS… --db DB`, which must succeed; its standard output.
-fn token_command(db: &std::path::Path, args: &[&str]) -> String {
-    let out = Command::new(bin("raftsweep-server"))
-        .arg("token")
-        .args(args)
-        .arg("--db")
-        .arg(db)
-        .output()
-        .expect("run raftsweep-server token");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout).unwrap()
-}
-
-/// `raftsweep-server token create --db DB --role ROLE --name NAME`; the secret.
-fn create_token(db: &std::path::Path, role: &str, name: &str) -> String {
-    let text = token_command(db, &["create", "--role", role, "--name", name]);
-    text.lines().last().unwrap().to_string()
-}
-
 #[tokio::test]
 async fn a_sweep_runs_end_to_end_with_tokens_and_nothing_runs_without() {
     let dir = tempfile::tempdir().unwrap();

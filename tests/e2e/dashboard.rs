@@ -405,3 +405,121 @@ async fn a_twenty_cell_ten_seed_thousand_output_sweep_draws_its_figure_on_a_cold
     );
     let _ = browser.close().await;
 }
+
+/// Polls until the page shows a JavaScript prompt or alert; its text.
+async fn wait_for_prompt(b: &Browser, what: &str) -> String {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        if let Ok(text) = b.get_alert_text().await {
+            return text;
+        }
+        assert!(Instant::now() < deadline, "no prompt for {what}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn on_a_server_with_tokens_the_dashboard_asks_once_and_its_csv_links_download() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some((_driver, browser)) = open_browser(&dir.path().join("profile")).await else {
+        return;
+    };
+    let db = dir.path().join("raftsweep.db");
+    let submit = create_token(&db, "submit", "alice");
+    let read = create_token(&db, "read", "viewer");
+    let server = spawn_server(
+        dir.path(),
+        ServerOptions {
+            local_workers: 2,
+            ..Default::default()
+        },
+    );
+    let c = Client::with_token(&server.address, Some(&submit)).unwrap();
+    let sweep = c
+        .create_sweep(&small_sweep(1, 1, 2, 0.5, 0.25), None)
+        .await
+        .unwrap();
+    wait_for_completion("the sweep", &c, sweep.id, Duration::from_secs(300), || {
+        server.logs()
+    })
+    .await;
+    let expected = c
+        .download_text(sweep.id, raftsweep_api::client::Download::Results)
+        .await
+        .unwrap();
+
+    // The page's first calls are refused: it asks for the token once, for all of them.
+    let page = format!("{}/sweeps/{}", server.address, sweep.id);
+    browser.goto(&page).await.unwrap();
+    let asked = wait_for_prompt(&browser, "the token").await;
+    assert!(asked.contains("needs a token"), "{asked}");
+    browser.send_alert_text(&read).await.unwrap();
+    browser.accept_alert().await.unwrap();
+    until(
+        &browser,
+        "the figure",
+        Duration::from_secs(30),
+        "return document.body.dataset.figure",
+    )
+    .await;
+
+    // A CSV link fetches the file with the token and saves it: the bytes are recorded
+    // where the page hands them to the browser, and the click on the saved copy must
+    // reach the browser (a listener added after the page's sees whether it was
+    // prevented).
+    js(
+        &browser,
+        "window.saved = []; window.blobClicks = []; const make = URL.createObjectURL.bind(URL); \
+         URL.createObjectURL = (b) => { b.text().then((t) => window.saved.push(t)); \
+         return make(b); }; \
+         document.addEventListener('click', (e) => { const a = e.target.closest('a'); \
+         if (a && a.href.startsWith('blob:')) window.blobClicks.push(e.defaultPrevented); }); \
+         return true",
+    )
+    .await;
+    browser
+        .find(Locator::LinkText("results.csv"))
+        .await
+        .expect("the results.csv link")
+        .click()
+        .await
+        .unwrap();
+    let saved = until(
+        &browser,
+        "results.csv saved",
+        Duration::from_secs(30),
+        "return window.saved.length > 0 && window.saved[0]",
+    )
+    .await;
+    assert_eq!(saved.as_str(), Some(expected.as_str()));
+    let clicks = js(&browser, "return window.blobClicks").await;
+    assert_eq!(
+        clicks,
+        json!([false]),
+        "the saved copy's click reached the browser"
+    );
+    assert!(
+        browser.get_alert_text().await.is_err(),
+        "no second prompt and no error"
+    );
+
+    // Without a token, a dismissed prompt leaves a message that says what to do.
+    js(&browser, "sessionStorage.clear(); return true").await;
+    browser.goto(&page).await.unwrap();
+    wait_for_prompt(&browser, "the token again").await;
+    browser.dismiss_alert().await.unwrap();
+    let message = until(
+        &browser,
+        "the message",
+        Duration::from_secs(30),
+        "const e = document.getElementById('page-error'); return e && e.innerText",
+    )
+    .await;
+    assert!(
+        message
+            .as_str()
+            .is_some_and(|m| m.contains("needs a token") && m.contains("reload the page")),
+        "{message}"
+    );
+    let _ = browser.close().await;
+}

@@ -404,3 +404,26 @@ pub fn process_gone(pid: u32) -> bool {
 pub fn send_signal(signal: &str, pid: u32) {
     assert!(try_signal(signal, pid), "kill {signal} {pid}");
 }
+
+/// `raftsweep-server token ARGS… --db DB`, which must succeed; its standard output.
+pub fn token_command(db: &std::path::Path, args: &[&str]) -> String {
+    let out = Command::new(bin("raftsweep-server"))
+        .arg("token")
+        .args(args)
+        .arg("--db")
+        .arg(db)
+        .output()
+        .expect("run raftsweep-server token");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+/// `raftsweep-server token create --db DB --role ROLE --name NAME`; the secret.
+pub fn create_token(db: &std::path::Path, role: &str, name: &str) -> String {
+    let text = token_command(db, &["create", "--role", role, "--name", name]);
+    text.lines().last().unwrap().to_string()
+}
