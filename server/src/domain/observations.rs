@@ -156,10 +156,7 @@ fn too_many(n: usize) -> Vec<FieldError> {
 }
 
 /// Parses a CSV body with a header row naming some of [`COLUMNS`] (the three required).
-pub fn parse_csv(
-    body: &[u8],
-    allowed: &Allowed<'_>,
-) -> Result<Vec<NewObservation>, Vec<FieldError>> {
+pub fn parse_csv(body: &[u8], allowed: &Allowed<'_>) -> Result<Vec<Located>, Vec<FieldError>> {
     let mut reader = csv::ReaderBuilder::new()
         .trim(csv::Trim::All)
         .comment(Some(b'#'))
@@ -189,6 +186,11 @@ pub fn parse_csv(
         return errors.finish(Vec::new());
     }
     let mut rows = Vec::new();
+    let mut lines = Lines {
+        body,
+        byte: 0,
+        line: 1,
+    };
     for (n, record) in reader.records().enumerate() {
         if n >= MAX_ROWS {
             return Err(too_many(n + 1));
@@ -196,12 +198,14 @@ pub fn parse_csv(
         let record = match record {
             Ok(r) => r,
             Err(e) => {
-                let line = e.position().map_or(n as u64 + 2, |p| p.line());
+                let line = e.position().map_or(n as u64 + 2, |p| lines.at(p.byte()));
                 errors.push(format!("line {line}"), format!("not a CSV row: {e}"));
                 continue;
             }
         };
-        let line = record.position().map_or(n as u64 + 2, |p| p.line());
+        let line = record
+            .position()
+            .map_or(n as u64 + 2, |p| lines.at(p.byte()));
         let field = |k: usize| index[k].and_then(|i| record.get(i)).map(str::to_string);
         let number = |k: usize| -> Result<f64, String> {
             match field(k) {
@@ -219,8 +223,9 @@ pub fn parse_csv(
             cell_id: field(3),
             label: field(4),
         };
-        if let Some(row) = check_row(raw, &format!("line {line}"), allowed, &mut errors) {
-            rows.push(row);
+        let at = format!("line {line}");
+        if let Some(row) = check_row(raw, &at, allowed, &mut errors) {
+            rows.push(Located { at, row });
         }
     }
     if rows.is_empty() && errors.list.is_empty() {
@@ -229,11 +234,77 @@ pub fn parse_csv(
     errors.finish(rows)
 }
 
+/// The line numbers of records, from their byte offsets met in increasing order. The
+/// csv reader counts comment lines neither in its line numbers nor in where a record
+/// starts (a record after a comment starts at the comment), which named the rows after
+/// a comment one line too early; comment lines at the offset are skipped here.
+struct Lines<'a> {
+    body: &'a [u8],
+    byte: usize,
+    line: u64,
+}
+
+impl Lines<'_> {
+    fn at(&mut self, byte: u64) -> u64 {
+        let to = usize::try_from(byte).map_or(self.body.len(), |b| b.min(self.body.len()));
+        if to > self.byte {
+            self.line += self.body[self.byte..to]
+                .iter()
+                .filter(|&&b| b == b'\n')
+                .count() as u64;
+            self.byte = to;
+        }
+        let (mut line, mut at) = (self.line, to);
+        while self.body.get(at) == Some(&b'#') {
+            match self.body[at..].iter().position(|&b| b == b'\n') {
+                Some(end) => {
+                    at += end + 1;
+                    line += 1;
+                }
+                None => break,
+            }
+        }
+        line
+    }
+}
+
+/// A parsed row and where it was (`line 7` of a CSV file, `/6` of a JSON array), to
+/// name it in a later refusal.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Located {
+    pub at: String,
+    pub row: NewObservation,
+}
+
+/// The rows of `rows` that repeat a stored observation exactly (same cell, label,
+/// metric, time and value: the same file uploaded twice), named by where they are.
+/// Uploading again without `replace` would count each measurement twice in the
+/// fraction inside the envelope.
+pub fn repeats_of_stored(rows: &[Located], stored: &[NewObservation]) -> Vec<FieldError> {
+    fn key(o: &NewObservation) -> (Option<&str>, Option<&str>, &str, u64, u64) {
+        (
+            o.cell_id.as_deref(),
+            o.label.as_deref(),
+            o.metric.as_str(),
+            o.t_s.to_bits(),
+            o.value.to_bits(),
+        )
+    }
+    let stored: std::collections::HashSet<_> = stored.iter().map(key).collect();
+    rows.iter()
+        .filter(|r| stored.contains(&key(&r.row)))
+        .map(|r| {
+            FieldError::new(
+                r.at.clone(),
+                "repeats an observation already stored (same cell, label, metric, t_s and \
+                 value); upload with replace=true to replace the sweep's observations",
+            )
+        })
+        .collect()
+}
+
 /// Parses a JSON array of objects with the keys of [`COLUMNS`].
-pub fn parse_json(
-    body: &[u8],
-    allowed: &Allowed<'_>,
-) -> Result<Vec<NewObservation>, Vec<FieldError>> {
+pub fn parse_json(body: &[u8], allowed: &Allowed<'_>) -> Result<Vec<Located>, Vec<FieldError>> {
     use serde_json::Value;
     let doc: Value = serde_json::from_slice(body)
         .map_err(|e| vec![FieldError::new("/", format!("not valid JSON: {e}"))])?;
@@ -297,7 +368,7 @@ pub fn parse_json(
         if let Some(row) = check_row(raw, &at, allowed, &mut errors)
             && known
         {
-            rows.push(row);
+            rows.push(Located { at, row });
         }
     }
     errors.finish(rows)
@@ -327,8 +398,9 @@ mod tests {
             "label,t_s,value,metric\nv1,0.5,12,domain_count\n# a comment\nv2, 1 ,7,domain_count\n";
         let rows = parse_csv(csv.as_bytes(), &allowed()).unwrap();
         assert_eq!(rows.len(), 2);
+        assert_eq!(rows[1].at, "line 4", "the comment line counts");
         assert_eq!(
-            rows[1],
+            rows[1].row,
             NewObservation {
                 t_s: 1.0,
                 metric: "domain_count".into(),
@@ -337,6 +409,18 @@ mod tests {
                 label: Some("v2".into())
             }
         );
+    }
+
+    #[test]
+    fn rows_that_repeat_stored_observations_are_named_where_they_are() {
+        let csv = "t_s,metric,value,label\n0.5,domain_count,12,a\n# note\n1,domain_count,7,a\n\
+                   1,domain_count,7,b\n";
+        let rows = parse_csv(csv.as_bytes(), &allowed()).unwrap();
+        let stored = vec![rows[1].row.clone(), rows[0].row.clone()];
+        let repeats = repeats_of_stored(&rows, &stored);
+        assert_eq!(fields(&repeats), ["line 2", "line 4"]);
+        // Another label or value is another observation.
+        assert!(repeats_of_stored(&rows[2..], &stored).is_empty());
     }
 
     #[test]
@@ -383,7 +467,8 @@ mod tests {
             &allowed(),
         )
         .unwrap();
-        assert_eq!(ok[0].cell_id.as_deref(), Some("c0ffee0000000000"));
+        assert_eq!(ok[0].row.cell_id.as_deref(), Some("c0ffee0000000000"));
+        assert_eq!(ok[0].at, "/0");
     }
 
     #[test]

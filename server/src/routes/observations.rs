@@ -25,7 +25,7 @@ use axum::http::{HeaderMap, StatusCode, header};
 use axum::routing::get;
 use raftsweep_api::columns;
 use raftsweep_api::types::{
-    Envelope, EnvelopeRow, Observation, ObservationList, ObservationsChanged,
+    Envelope, EnvelopeRow, NewObservation, Observation, ObservationList, ObservationsChanged,
 };
 use raftsweep_api::{FieldError, Problem};
 use serde::Deserialize;
@@ -59,7 +59,8 @@ pub struct PostQuery {
 /// Stores measured values: a CSV body (`Content-Type: text/csv`, header row with
 /// `t_s,metric,value` and optionally `cell_id,label`) or a JSON array of
 /// [`NewObservation`](raftsweep_api::types::NewObservation). Every bad row is named
-/// (`line 7/t_s`, `/6/t_s`) and nothing is stored.
+/// (`line 7/t_s`, `/6/t_s`) and nothing is stored. Without `replace`, rows that repeat
+/// a stored observation exactly are refused (the same file twice would count twice).
 #[utoipa::path(
     post, path = "/api/v1/sweeps/{id}/observations", tag = "observations",
     params(("id" = i64, Path, description = "Sweep id"), PostQuery),
@@ -69,7 +70,7 @@ pub struct PostQuery {
         (status = 400, description = "Neither CSV nor JSON", body = Problem, content_type = "application/problem+json"),
         (status = 404, body = Problem, content_type = "application/problem+json"),
         (status = 413, body = Problem, content_type = "application/problem+json"),
-        (status = 422, description = "Bad rows, each named", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Bad rows, or rows that repeat stored ones, each named", body = Problem, content_type = "application/problem+json"),
     )
 )]
 pub async fn post_observations(
@@ -95,12 +96,18 @@ pub async fn post_observations(
         .map(|v| v.trim().to_ascii_lowercase());
     // Parse and check on a reader: the single writer connection serves every worker's
     // heartbeats and uploads, and a sweep's cells never change after it is created.
-    let cells = {
+    let replace = q.replace.unwrap_or(false);
+    let (cells, stored) = {
         let mut rx = state.db.reader.begin().await?;
         ensure_sweep(&mut rx, id).await?;
         let cells = store::cells::list_cells(&mut rx, id).await?;
+        let stored = if replace {
+            Vec::new()
+        } else {
+            store::observations::list_observations(&mut rx, id, None).await?
+        };
         rx.commit().await?;
-        cells
+        (cells, stored)
     };
     let keys: Vec<&str> = cells.iter().map(|c| c.cell_key.as_str()).collect();
     let metrics = columns::metrics();
@@ -119,15 +126,29 @@ pub async fn post_observations(
         }
     }
     .map_err(ApiError::Validation)?;
+    let stored: Vec<NewObservation> = stored
+        .into_iter()
+        .map(|o| NewObservation {
+            t_s: o.t_s,
+            metric: o.metric,
+            value: o.value,
+            cell_id: o.cell_key,
+            label: o.label,
+        })
+        .collect();
+    let repeats = observations::repeats_of_stored(&rows, &stored);
+    if !repeats.is_empty() {
+        return Err(ApiError::Validation(repeats));
+    }
     let by_key: HashMap<&str, i64> = cells.iter().map(|c| (c.cell_key.as_str(), c.id)).collect();
     let mut tx = state.db.writer.begin().await?;
-    let deleted = if q.replace.unwrap_or(false) {
+    let deleted = if replace {
         store::observations::delete_observations(&mut tx, id, None).await?
     } else {
         0
     };
     let now = now_ms();
-    for r in &rows {
+    for r in rows.iter().map(|l| &l.row) {
         store::observations::insert_observation(
             &mut tx,
             &NewObservationRow {

@@ -203,7 +203,21 @@ async fn replace_and_delete_by_label() {
     let (id, _, _) = counted_sweep(&app).await;
     let rows = "t_s,metric,value,label\n0,domain_count,11,a\n0.5,domain_count,6,b\n";
     assert_eq!(post_csv(&app, id, rows, "").await.0, 201);
-    assert_eq!(post_csv(&app, id, rows, "").await.0, 201);
+    // The same file again would count each measurement twice: refused, row by row,
+    // and nothing stored.
+    let (status, body) = post_csv(&app, id, rows, "").await;
+    assert_eq!(status, 422, "{body}");
+    assert_eq!(body["errors"][0]["field"], "line 2", "{body}");
+    assert_eq!(body["errors"][1]["field"], "line 3", "{body}");
+    assert!(
+        body["errors"][0]["reason"]
+            .as_str()
+            .is_some_and(|r| r.contains("replace=true")),
+        "{body}"
+    );
+    // Other measurements (one shares a time and label, with another value) are new.
+    let more = "t_s,metric,value,label\n0,domain_count,12,a\n1,domain_count,3,b\n";
+    assert_eq!(post_csv(&app, id, more, "").await.0, 201);
     let list = app.client.observations(id).await.unwrap();
     assert_eq!(list.observations.len(), 4);
     let (status, body) = post_csv(&app, id, rows, "?replace=true").await;
