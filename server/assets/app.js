@@ -264,7 +264,7 @@
           hi[i] = s.max;
         }
       }
-      const label = cellLabel(c, vary);
+      const label = `${cellLabel(c, vary)}, n = ${c.seeds_succeeded}`;
       const first = data.length;
       const [lowName, highName] = band === 'std' ? ['mean − std', 'mean + std'] : ['min', 'max'];
       data.push(mean, lo, hi);

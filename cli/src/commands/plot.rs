@@ -43,36 +43,42 @@ impl FigureFormat {
     }
 }
 
-/// The parameters that differ between cells, as legend labels (`η_lo = 1e-8 Pa·s·m`);
-/// all three when one cell is drawn.
+/// The legend labels of `cells`: the parameters that differ between them (model,
+/// level, k, η_lo, η_ld, σ_γ; `η_lo = 1e-8 Pa·s·m`), or η and σ_γ when none does,
+/// then the seeds behind the statistics (`n = 10`).
 pub fn cell_labels(cells: &[&raftsweep_api::types::CellStats]) -> Vec<String> {
-    type Param = (
-        &'static str,
-        &'static str,
-        fn(&raftsweep_api::types::CellStats) -> f64,
-    );
-    let params: [Param; 3] = [
-        ("η_lo", "Pa·s·m", |c| c.eta_lo_pa_s_m),
-        ("η_ld", "Pa·s·m", |c| c.eta_ld_pa_s_m),
-        ("σ_γ", "pN", |c| c.line_tension_pn),
+    type Param = (&'static str, fn(&raftsweep_api::types::CellStats) -> String);
+    let params: [Param; 6] = [
+        ("model", |c| c.model.as_str().to_string()),
+        ("level", |c| format!("level {}", c.level)),
+        ("k", |c| {
+            format!("k = {}", format::number(c.line_tension_scale))
+        }),
+        ("η_lo", |c| {
+            format!("η_lo = {} Pa·s·m", format::number(c.eta_lo_pa_s_m))
+        }),
+        ("η_ld", |c| {
+            format!("η_ld = {} Pa·s·m", format::number(c.eta_ld_pa_s_m))
+        }),
+        ("σ_γ", |c| {
+            format!("σ_γ = {} pN", format::number(c.line_tension_pn))
+        }),
     ];
     let varying: Vec<&Param> = params
         .iter()
-        .filter(|(_, _, get)| cells.iter().any(|c| get(c) != get(cells[0])))
+        .filter(|(_, get)| cells.iter().any(|c| get(c) != get(cells[0])))
         .collect();
     let shown: Vec<&Param> = if varying.is_empty() {
-        params.iter().collect()
+        params[3..].iter().collect()
     } else {
         varying
     };
     cells
         .iter()
         .map(|c| {
-            shown
-                .iter()
-                .map(|(name, unit, get)| format!("{name} = {} {unit}", format::number(get(c))))
-                .collect::<Vec<_>>()
-                .join(", ")
+            let mut parts: Vec<String> = shown.iter().map(|(_, get)| get(c)).collect();
+            parts.push(format!("n = {}", c.seeds_succeeded));
+            parts.join(", ")
         })
         .collect()
 }

@@ -731,7 +731,9 @@ async fn plot_writes_a_band_per_cell_with_the_observations_as_svg_and_png() {
     let doc = std::fs::read_to_string(&svg).unwrap();
     assert_eq!(doc.matches("<polygon").count(), 2, "one band per cell");
     assert!(
-        doc.contains("η_lo = 1e-8 Pa·s·m (mean, min–max band, each held to the next output)"),
+        doc.contains(
+            "η_lo = 1e-8 Pa·s·m, n = 3 (mean, min–max band, each held to the next output)"
+        ),
         "{doc}"
     );
     assert!(doc.contains("observed: vesicle 2"));
@@ -804,11 +806,19 @@ fn cell_labels_name_the_parameters_that_vary_or_all_for_one_cell() {
     let (a, b, c) = (cell(1e-8, 1.4), cell(5e-8, 1.4), cell(5e-8, 2.0));
     assert_eq!(
         cell_labels(&[&a, &b]),
-        vec!["η_lo = 1e-8 Pa·s·m", "η_lo = 5e-8 Pa·s·m"]
+        vec!["η_lo = 1e-8 Pa·s·m, n = 1", "η_lo = 5e-8 Pa·s·m, n = 1"]
     );
-    assert_eq!(cell_labels(&[&a, &c])[1], "η_lo = 5e-8 Pa·s·m, σ_γ = 2 pN");
+    assert_eq!(
+        cell_labels(&[&a, &c])[1],
+        "η_lo = 5e-8 Pa·s·m, σ_γ = 2 pN, n = 1"
+    );
     assert_eq!(
         cell_labels(&[&a]),
-        vec!["η_lo = 1e-8 Pa·s·m, η_ld = 3e-9 Pa·s·m, σ_γ = 1.4 pN"]
+        vec!["η_lo = 1e-8 Pa·s·m, η_ld = 3e-9 Pa·s·m, σ_γ = 1.4 pN, n = 1"]
     );
+    // A model axis is named (and only it, when nothing else varies).
+    let mut ch = a.clone();
+    ch.model = raftsweep_api::Model::Ch;
+    ch.seeds_succeeded = 10;
+    assert_eq!(cell_labels(&[&a, &ch]), vec!["nsch, n = 1", "ch, n = 10"]);
 }
