@@ -36,7 +36,8 @@ pub fn router() -> Router<AppState> {
 }
 
 /// Per cell and output index: seeds counted and mean, min, max, std of every metric,
-/// over the current attempts of running and succeeded runs (live while the sweep runs).
+/// over the current attempts of every run but the failed and cancelled ones (live while
+/// the sweep runs, and still there while it is paused).
 #[utoipa::path(
     get, path = "/api/v1/sweeps/{id}/stats", tag = "exports",
     params(("id" = i64, Path, description = "Sweep id"), StatsQuery),

@@ -247,20 +247,23 @@ pub struct CellSampleRow {
     pub sample: Sample,
 }
 
-/// The current attempt's samples of a sweep's running and succeeded runs, by cell
-/// position then output index.
+/// The current attempt's samples of a sweep's runs that are not failed or cancelled
+/// (running, succeeded, and queued or waiting with samples of the attempt that was
+/// released or cut off: a paused sweep keeps showing what it computed), by cell position
+/// then output index.
 const STATS_SQL: &CStr = nul_terminated(concat!(
     "SELECT c.id, s.output_index, ",
     sample_columns!(),
     " FROM cells c
       JOIN runs r ON r.cell_id = c.id
       JOIN samples s ON s.run_id = r.id AND s.attempt = r.current_attempt
-      WHERE c.sweep_id = ?1 AND r.state IN ('running', 'succeeded')
+      WHERE c.sweep_id = ?1 AND r.state IN ('running', 'succeeded', 'queued', 'retry_wait')
       ORDER BY c.position, s.output_index\0"
 ));
 
 /// Calls `f` with the input of the statistics fold: the current attempt's samples of a
-/// sweep's running and succeeded runs, ordered by cell position then output index. A
+/// sweep's runs but the failed and cancelled ones, ordered by cell position then output
+/// index. A
 /// bulk scan on the locked handle ([`super::raw`]): call from a blocking thread.
 pub fn scan_stats_samples(
     handle: &mut LockedSqliteHandle<'_>,
@@ -287,14 +290,14 @@ pub struct SeedSampleRow {
     pub sample: Sample,
 }
 
-/// The current attempt's samples of a cell's running and succeeded runs, by output
-/// index then seed (the input of a contrast).
+/// The current attempt's samples of a cell's runs but the failed and cancelled ones
+/// (as [`STATS_SQL`]), by output index then seed (the input of a contrast).
 const CELL_SEEDS_SQL: &CStr = nul_terminated(concat!(
     "SELECT r.seed, s.output_index, ",
     sample_columns!(),
     " FROM runs r
       JOIN samples s ON s.run_id = r.id AND s.attempt = r.current_attempt
-      WHERE r.cell_id = ?1 AND r.state IN ('running', 'succeeded')
+      WHERE r.cell_id = ?1 AND r.state IN ('running', 'succeeded', 'queued', 'retry_wait')
       ORDER BY s.output_index, r.seed\0"
 ));
 

@@ -81,9 +81,11 @@ async fn a_new_attempt_replaces_the_old_one_in_the_stats() {
         )
         .await
         .unwrap();
-    // A queued run's old samples do not count.
+    // Released and queued, the run still shows what its attempt computed …
     let stats = app.client.stats(sweep.id).await.unwrap();
-    assert!(stats.cells[0].points.is_empty());
+    assert_eq!(stats.cells[0].points.len(), 3);
+    assert_eq!(stats.cells[0].points[2].metrics["energy_ch"].mean, 9.0);
+    // … until the next attempt starts: then only that attempt's samples count.
     let b = app.claim(worker).await.unwrap();
     app.upload(&b, three_samples([1.0; 3])[..1].to_vec())
         .await

@@ -74,6 +74,7 @@ async fn pause_holds_the_queue_and_releases_running_runs_until_resume() {
     let sweep = app.create(&spec(1)).await;
     let worker = app.register("w").await;
     let lease = app.claim(worker).await.unwrap();
+    app.upload(&lease, counted_samples(&[9, 7])).await.unwrap();
 
     let reply = app.client.sweep_action(sweep.id, "pause").await.unwrap();
     assert_eq!(
@@ -96,6 +97,15 @@ async fn pause_holds_the_queue_and_releases_running_runs_until_resume() {
     assert_eq!(r.state, RunState::Queued);
     let view = app.client.sweep(sweep.id).await.unwrap();
     assert_eq!((view.counts.queued, view.counts.running), (2, 0));
+    // The paused sweep still shows what its released run computed.
+    let stats = app.client.stats(sweep.id).await.unwrap();
+    let cell = stats
+        .cells
+        .iter()
+        .find(|c| c.points.iter().any(|p| p.n_seeds > 0))
+        .expect("the released run's samples in the statistics");
+    assert_eq!(cell.points.len(), 2);
+    assert_eq!(cell.points[1].metrics["domain_count"].mean, 7.0);
 
     // A claim waiting on the paused sweep is woken by the resume.
     let client = app.client.clone();
