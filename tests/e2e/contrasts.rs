@@ -75,7 +75,8 @@ async fn nsch_against_ch_is_paired_by_seed_and_starts_from_the_same_initial_cond
             "contrast",
             &sweep.id.to_string(),
         ])
-        .args(["--a", &cells[0].cell_id, "--b", &cells[1].cell_id])
+        // The cells named by what varies between them, not by id.
+        .args(["--a", "nsch", "--b", "ch"])
         .output()
         .unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
@@ -84,7 +85,14 @@ async fn nsch_against_ch_is_paired_by_seed_and_starts_from_the_same_initial_cond
         "{text}{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    assert!(text.contains("paired: the cells share seeds"), "{text}");
+    assert!(
+        text.contains("paired: the cells share initial conditions") && text.contains("and 3 seeds"),
+        "{text}"
+    );
+    assert!(
+        text.contains(&format!("a: sweep {} cell {}", sweep.id, cells[0].cell_id)),
+        "{text}"
+    );
     assert!(
         text.contains("of 3 output times have a 95 % interval"),
         "{text}"
