@@ -133,7 +133,8 @@ async fn serve(
             on_interrupt: Box::new(move || {
                 console::clear_bar();
                 if let Some(id) = submitted.get() {
-                    let _ = write!(std::io::stdout(), "{}", report::interrupted(*id));
+                    let how = report::Invocation::of(std::env::current_exe().ok().as_deref());
+                    let _ = write!(std::io::stdout(), "{}", report::interrupted(*id, &how));
                 }
             }),
         });

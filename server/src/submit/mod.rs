@@ -83,7 +83,11 @@ pub async fn submit_and_follow(
     );
     print(&mut out, &report::created(&sweep, &base, local_workers))?;
     let last = follow::follow(&client, sweep.id, sweep.runs).await;
-    print(&mut out, &report::finished(&last, &base, start.elapsed()))?;
+    let how = report::Invocation::of(std::env::current_exe().ok().as_deref());
+    print(
+        &mut out,
+        &report::finished(&last, &base, start.elapsed(), &how),
+    )?;
     print(&mut out, &report::serving(&base))?;
     Ok(())
 }

@@ -9,8 +9,43 @@ use std::time::Duration;
 /// The CLI's server when `--server` is not given: its commands need no flag for it.
 pub const CLI_DEFAULT_SERVER: &str = "http://127.0.0.1:8080";
 
-/// How the commands we print run the CLI: from the workspace, as the README does.
-const CLI: &str = "cargo run --release --bin raftsweep --";
+/// How the printed commands run the two programs, from where this server runs: inside
+/// a cargo target directory the README's `cargo run --release --bin …`, else the
+/// installed names (the CLI `raftsweep` is installed beside the server).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Invocation {
+    /// The CLI: `raftsweep`, or `cargo run --release --bin raftsweep --`.
+    pub cli: String,
+    /// This server: its file name, or `cargo run --release --bin raftsweep-server --`.
+    pub server: String,
+}
+
+impl Invocation {
+    /// From the path of the running executable (`std::env::current_exe`).
+    pub fn of(exe: Option<&std::path::Path>) -> Self {
+        let in_cargo_tree = exe.is_some_and(|p| {
+            let parts: Vec<&std::ffi::OsStr> = p.components().map(|c| c.as_os_str()).collect();
+            parts
+                .windows(2)
+                .any(|w| w[0] == "target" && (w[1] == "release" || w[1] == "debug"))
+        });
+        if in_cargo_tree {
+            Self {
+                cli: "cargo run --release --bin raftsweep --".into(),
+                server: "cargo run --release --bin raftsweep-server --".into(),
+            }
+        } else {
+            let server = exe
+                .and_then(|p| p.file_name())
+                .and_then(|n| n.to_str())
+                .unwrap_or("raftsweep-server");
+            Self {
+                cli: "raftsweep".into(),
+                server: server.into(),
+            }
+        }
+    }
+}
 
 /// `http://ADDR/api/v1/sweeps/ID`.
 pub fn sweep_url(base: &str, id: i64) -> String {
@@ -23,11 +58,11 @@ pub fn page_url(base: &str, id: i64) -> String {
 }
 
 /// The CLI prefix for the server at `base` (with `--server` unless it is the default).
-fn cli(base: &str) -> String {
+fn cli(how: &Invocation, base: &str) -> String {
     if base == CLI_DEFAULT_SERVER {
-        CLI.to_string()
+        how.cli.clone()
     } else {
-        format!("{CLI} --server {base}")
+        format!("{} --server {base}", how.cli)
     }
 }
 
@@ -86,7 +121,7 @@ pub fn created(sweep: &SweepView, base: &str, local_workers: usize) -> String {
 }
 
 /// Printed when the sweep is completed or cancelled: how it ended and where to look.
-pub fn finished(sweep: &SweepView, base: &str, took: Duration) -> String {
+pub fn finished(sweep: &SweepView, base: &str, took: Duration, run_as: &Invocation) -> String {
     let id = sweep.id;
     let how = match sweep.state {
         SweepState::Cancelled => "was cancelled",
@@ -98,7 +133,7 @@ pub fn finished(sweep: &SweepView, base: &str, took: Duration) -> String {
         duration(took),
         sweep.counts.summary()
     );
-    let cli = cli(base);
+    let cli = cli(run_as, base);
     if sweep.counts.failed > 0 {
         out += &format!(
             "{} of {} runs failed; see why with\n  {cli} runs {id} --state failed\n  \
@@ -132,16 +167,44 @@ pub fn serving(base: &str) -> String {
 }
 
 /// Printed when the server is stopped before the sweep finished.
-pub fn interrupted(id: i64) -> String {
+pub fn interrupted(id: i64, how: &Invocation) -> String {
     format!(
         "stopped before sweep {id} finished: its unfinished runs stay queued and resume \
-         when raftsweep-server starts again on the same --db\n"
+         when {} starts again on the same --db\n",
+        how.server
     )
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn cargo() -> Invocation {
+        Invocation::of(Some(std::path::Path::new(
+            "/src/raftsweep/target/release/raftsweep-server",
+        )))
+    }
+
+    #[test]
+    fn commands_name_the_programs_as_this_server_was_started() {
+        assert_eq!(cargo().cli, "cargo run --release --bin raftsweep --");
+        let installed = Invocation::of(Some(std::path::Path::new(
+            "/usr/local/bin/raftsweep-server",
+        )));
+        assert_eq!(installed.cli, "raftsweep");
+        assert_eq!(installed.server, "raftsweep-server");
+        assert!(interrupted(3, &installed).contains("when raftsweep-server starts again"));
+        assert!(
+            interrupted(3, &cargo())
+                .contains("when cargo run --release --bin raftsweep-server -- starts")
+        );
+        let v = view(SweepState::Completed, StateCounts::default());
+        let text = finished(&v, CLI_DEFAULT_SERVER, Duration::from_secs(1), &installed);
+        assert!(
+            text.contains("  raftsweep download 7 --what stats --out stats.csv\n"),
+            "{text}"
+        );
+    }
     use raftsweep_api::spec::{Limits, Sweep};
     use raftsweep_api::types::StateCounts;
 
@@ -198,7 +261,7 @@ mod tests {
                 ..Default::default()
             },
         );
-        let text = finished(&v, CLI_DEFAULT_SERVER, Duration::from_secs(92));
+        let text = finished(&v, CLI_DEFAULT_SERVER, Duration::from_secs(92), &cargo());
         assert!(
             text.starts_with("sweep 7 (quick) completed after 1m 32s: 6 succeeded\n"),
             "{text}"
@@ -224,7 +287,12 @@ mod tests {
                 ..Default::default()
             },
         );
-        let text = finished(&v, "http://127.0.0.1:9000", Duration::from_secs(5));
+        let text = finished(
+            &v,
+            "http://127.0.0.1:9000",
+            Duration::from_secs(5),
+            &cargo(),
+        );
         assert!(text.contains("2 of 6 runs failed"), "{text}");
         assert!(text.contains(
             "cargo run --release --bin raftsweep -- --server http://127.0.0.1:9000 runs 7 --state failed"
