@@ -130,7 +130,7 @@ enum Command {
         /// The CSV files (a header row of column names, then numbers).
         #[arg(required = true)]
         csv: Vec<PathBuf>,
-        /// The SVG to write.
+        /// The SVG to write (a name ending in .svg; other formats are refused).
         #[arg(long)]
         out: PathBuf,
         /// Column for the y axis.

@@ -254,7 +254,22 @@ pub fn read_series(path: &Path, opts: &PlotOptions) -> Result<Read, ToolError> {
             .unwrap_or_default()
             .to_string();
         match out.groups.iter_mut().find(|(k, _)| *k == key) {
-            Some((_, points)) => points.push((x, y)),
+            Some((_, points)) => {
+                // One group, several series (a cell's seeds): drawn as one line it would
+                // zig-zag between them.
+                if let (Some(g), Some(&(px, _))) = (opts.group_by.as_deref(), points.last())
+                    && x < px
+                {
+                    return Err(ToolError::Usage(format!(
+                        "{}: {} goes backwards within {g} {key} (line {line}), so that group \
+                         holds several series; group by a column that tells them apart \
+                         (run_id)",
+                        path.display(),
+                        opts.x
+                    )));
+                }
+                points.push((x, y));
+            }
             None => out.groups.push((key, vec![(x, y)])),
         }
     }
@@ -600,6 +615,18 @@ impl Chart<'_> {
 /// `raftsweep-sim plot`: reads every file, writes the chart, and says what it left
 /// out (files that contribute no line, rows a log axis cannot show).
 pub fn cli(files: &[PathBuf], out: &Path, opts: &PlotOptions) -> Result<(), ToolError> {
+    // The chart is an SVG document; a .png name would hold SVG text under the wrong name.
+    let svg_name = out
+        .extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("svg"));
+    if !svg_name {
+        return Err(ToolError::Usage(format!(
+            "--out {}: this plot is written as SVG only, so the file must end in .svg \
+             (raftsweep plot draws a sweep's figure as PNG too)",
+            out.display()
+        )));
+    }
     let mut series = Vec::new();
     let mut skipped = 0;
     for (path, label) in files.iter().zip(labels(files)) {
@@ -822,6 +849,33 @@ mod tests {
         let text = std::fs::read_to_string(&out).unwrap();
         assert_eq!(data_polylines(&text, 2), vec![3, 3]);
         assert!(text.contains("run_id 2"), "legend");
+        // Grouped by a column the runs share, a group holds two series: refused, never
+        // one zig-zag line.
+        let cells = dir.path().join("cells.csv");
+        std::fs::write(
+            &cells,
+            "cell_id,run_id,t_s,domain_count\na,1,0,9\na,1,1,7\na,2,0,8\na,2,1,6\n",
+        )
+        .unwrap();
+        let by_cell = PlotOptions {
+            group_by: Some("cell_id".into()),
+            ..Default::default()
+        };
+        match cli(std::slice::from_ref(&cells), &out, &by_cell) {
+            Err(ToolError::Usage(m)) => {
+                assert!(
+                    m.contains("within cell_id a (line 4)") && m.contains("run_id"),
+                    "{m}"
+                )
+            }
+            other => panic!("{other:?}"),
+        }
+        // Only SVG is written, and only under an .svg name.
+        match cli(std::slice::from_ref(&ts), &dir.path().join("x.png"), &opts) {
+            Err(ToolError::Usage(m)) => assert!(m.contains("SVG only"), "{m}"),
+            other => panic!("{other:?}"),
+        }
+        assert!(!dir.path().join("x.png").exists());
         // Counts from 6 to 7: whole-number ticks 5 … 8, where a plain axis has 0.5 steps.
         let axis = Axis::with_steps(6.0, 7.0, false, Y_MARGIN, is_count("domain_count_mean"));
         assert_eq!(axis.major, [5.0, 6.0, 7.0, 8.0]);
