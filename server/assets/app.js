@@ -16,6 +16,20 @@
     t_s: 's', dt_s: 's', perimeter_R: 'R', isoline_length_R: 'R', wall_s: 's',
     max_speed_um_s: 'µm/s', kinetic_energy: 'E₀', energy_ch: 'E₀', energy_total: 'E₀',
   };
+  // The solver's own diagnostics, listed apart from the physical observables in the
+  // metric menus (which a user compares with microscopy first).
+  const DIAGNOSTICS = new Set(['dt_s', 'step', 'rejected_steps', 'krylov_iters', 'wall_s',
+    'normal_velocity_l2', 'divergence_l2', 'stokes_solves', 'stokes_iters']);
+  // Fills a metric <select>: physical observables, then solver diagnostics, each an
+  // <optgroup>, in the order given.
+  function fillMetrics(select, metrics, chosen) {
+    const group = (label, ms) => el('optgroup', { label },
+      ms.map((m) => el('option', { value: m, selected: m === chosen }, m)));
+    const physical = metrics.filter((m) => !DIAGNOSTICS.has(m));
+    const solver = metrics.filter((m) => DIAGNOSTICS.has(m));
+    select.append(group('physical observables', physical));
+    if (solver.length) select.append(group('solver diagnostics', solver));
+  }
   const INT_INCRS = [1, 2, 5, 10, 20, 50, 100, 200, 500, 1e3, 2e3, 5e3, 1e4, 2e4, 5e4, 1e5, 1e6];
   const STATES = ['queued', 'running', 'retry_wait', 'succeeded', 'failed', 'cancelled'];
 
@@ -588,7 +602,7 @@
         wantObs ? api(`/sweeps/${id}/envelope?metric=${encodeURIComponent(metric)}`) : null,
       ]);
       if (!metricSel.options.length) {
-        for (const m of stats.metrics) metricSel.append(el('option', { value: m, selected: m === metric }, m));
+        fillMetrics(metricSel, stats.metrics, metric);
       }
       vary = varying(stats.cells);
       const width = Math.max(480, Math.min(1360, app.clientWidth - 8));
@@ -739,9 +753,8 @@
       provenance.textContent = run.provenance ? JSON.stringify(run.provenance, null, 2) : 'Not yet: the run has not succeeded.';
       config.textContent = JSON.stringify(run.config, null, 2);
       if (!metricSel.options.length && series.samples.length) {
-        for (const k of Object.keys(series.samples[0])) {
-          if (k !== 'output_index' && k !== 't_s') metricSel.append(el('option', { value: k, selected: k === 'domain_count' }, k));
-        }
+        const keys = Object.keys(series.samples[0]).filter((k) => k !== 'output_index' && k !== 't_s');
+        fillMetrics(metricSel, keys, 'domain_count');
       }
       if (series.samples.length) draw();
       else figure.replaceChildren(el('p', { class: 'muted' }, 'No outputs yet.'));

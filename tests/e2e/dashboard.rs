@@ -225,6 +225,28 @@ async fn the_dashboard_draws_the_envelope_with_observations_and_cancels_from_the
     .await;
     let fig = js(&browser, "return window.raftsweep.figure").await;
     assert_eq!(fig["metric"], "domain_count");
+    // The metric menu: physical observables first, the solver's diagnostics apart.
+    let groups = js(
+        &browser,
+        "return [...document.querySelectorAll('#metric optgroup')].map((g) => \
+         [g.label, [...g.children].map((o) => o.value)])",
+    )
+    .await;
+    assert_eq!(groups[0][0], "physical observables", "{groups}");
+    assert_eq!(groups[1][0], "solver diagnostics", "{groups}");
+    let in_group = |k: usize, m: &str| {
+        groups[k][1]
+            .as_array()
+            .is_some_and(|a| a.contains(&json!(m)))
+    };
+    assert!(
+        in_group(0, "domain_count") && in_group(0, "perimeter_R"),
+        "{groups}"
+    );
+    assert!(
+        in_group(1, "wall_s") && in_group(1, "dt_s") && !in_group(0, "wall_s"),
+        "{groups}"
+    );
     check_figure_against_stats(&fig, &stats);
     // Three series per cell (mean, min, max) and one marker series per label.
     assert_eq!(fig["series"], json!(2 * 3 + 2), "{fig}");
