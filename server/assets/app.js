@@ -425,6 +425,13 @@
       el('option', { value: 'symlog' }, 'log time (t = 0 shown)'),
       el('option', { value: 'linear' }, 'linear time'));
     const obsBox = el('input', { type: 'checkbox', id: 'show-observations', checked: true });
+    // The figure's choices live in the URL (?metric=&band=&axis=&obs=0&a=&b=), so a link
+    // or a reload shows the same figure.
+    const wanted = new URLSearchParams(location.search);
+    for (const [sel, key] of [[bandSel, 'band'], [axisSel, 'axis']]) {
+      if ([...sel.options].some((o) => o.value === wanted.get(key))) sel.value = wanted.get(key);
+    }
+    if (wanted.get('obs') === '0') obsBox.checked = false;
     const figure = el('div', { class: 'figure', id: 'figure' });
     const axisNote = el('p', { class: 'note', id: 'axis-note' });
     const inside = el('p', { id: 'inside' });
@@ -594,7 +601,7 @@
     let plot = null;
     let shape = '';
     async function drawFigure(rebuild) {
-      const metric = metricSel.value || 'domain_count';
+      const metric = metricSel.value || wanted.get('metric') || 'domain_count';
       const wantObs = obsBox.checked;
       const [stats, obs, env] = await Promise.all([
         api(`/sweeps/${id}/stats?metric=${encodeURIComponent(metric)}`),
@@ -647,6 +654,17 @@
       };
       document.body.dataset.figure = String((Number(document.body.dataset.figure) || 0) + 1);
     }
+    function keepInUrl() {
+      const q = new URLSearchParams();
+      if (metricSel.value) q.set('metric', metricSel.value);
+      q.set('band', bandSel.value);
+      q.set('axis', axisSel.value);
+      if (!obsBox.checked) q.set('obs', '0');
+      if (cellA.value) q.set('a', cellA.value);
+      if (cellB.value) q.set('b', cellB.value);
+      history.replaceState(null, '', `${location.pathname}?${q}`);
+    }
+    for (const s of [metricSel, bandSel, axisSel, obsBox, cellA, cellB]) s.addEventListener('change', keepInUrl);
     for (const s of [metricSel, bandSel, axisSel, obsBox]) s.addEventListener('change', () => drawFigure(true).catch(showError));
     for (const s of [metricSel, axisSel]) s.addEventListener('change', () => drawContrast().catch((e) => { contrastNote.textContent = e.message; }));
     function showError(e) {
@@ -661,8 +679,11 @@
       cellsTable.set(cells.cells.map((c) => ({ ...c, id: c.cell_id })));
       if (!cellA.options.length) {
         const vary = varying(cells.cells);
-        for (const [k, sel] of [[0, cellA], [1, cellB]]) {
-          cells.cells.forEach((c, i) => sel.append(el('option', { value: c.cell_id, selected: i === k }, `${c.cell_id}: ${cellLabel(c, vary)}`)));
+        for (const [k, sel, key] of [[0, cellA, 'a'], [1, cellB, 'b']]) {
+          const known = cells.cells.some((c) => c.cell_id === wanted.get(key));
+          cells.cells.forEach((c, i) => sel.append(el('option', {
+            value: c.cell_id, selected: known ? c.cell_id === wanted.get(key) : i === k,
+          }, `${c.cell_id}: ${cellLabel(c, vary)}`)));
         }
       }
       showSweep();

@@ -325,6 +325,56 @@ async fn the_dashboard_draws_the_envelope_with_observations_and_cancels_from_the
         shot.len()
     );
 
+    // The figure's choices live in the URL: a link opens the same figure, and a change
+    // is written back.
+    let cells = &stats.cells;
+    browser
+        .goto(&format!(
+            "{}/sweeps/{}?metric=perimeter_R&axis=linear&band=std&obs=0&a={}&b={}",
+            server.address, done.id, cells[1].cell_id, cells[0].cell_id
+        ))
+        .await
+        .unwrap();
+    until(
+        &browser,
+        "the linked figure",
+        Duration::from_secs(30),
+        "return window.raftsweep.figure && window.raftsweep.figure.metric === 'perimeter_R'",
+    )
+    .await;
+    let chosen = js(
+        &browser,
+        "return ['metric', 'axis', 'band', 'contrast-a', 'contrast-b'].map((id) => \
+         document.getElementById(id).value).concat([document.getElementById('show-observations').checked])",
+    )
+    .await;
+    assert_eq!(
+        chosen,
+        json!([
+            "perimeter_R",
+            "linear",
+            "std",
+            cells[1].cell_id,
+            cells[0].cell_id,
+            false
+        ])
+    );
+    js(
+        &browser,
+        "const m = document.getElementById('metric'); m.value = 'domain_count'; \
+         m.dispatchEvent(new Event('change')); return true",
+    )
+    .await;
+    let search = js(&browser, "return location.search").await;
+    assert!(
+        search
+            .as_str()
+            .is_some_and(|q| q.contains("metric=domain_count")
+                && q.contains("axis=linear")
+                && q.contains("obs=0")),
+        "{search}"
+    );
+
     // Cancel from the page: a sweep long enough to be running.
     let long = c
         .create_sweep(&small_sweep(1, 2, 3, 1000.0, 100.0), None)
