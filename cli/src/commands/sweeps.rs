@@ -221,26 +221,41 @@ pub async fn runs(
     emit(out, &runs_table(&items).render())
 }
 
-/// The table of `runs`.
+/// The table of `runs`: each run with the parameters that vary between the runs listed
+/// (model, level, k, η_lo, η_ld, σ_γ; the three physical ones when none does), so an
+/// nsch-against-ch sweep shows its models from the first listing.
 pub fn runs_table(items: &[RunSummaryView]) -> Table {
-    let mut t = Table::new(&[
-        ("run", Align::Right),
-        ("seed", Align::Right),
-        ("η_lo (Pa·s·m)", Align::Right),
-        ("η_ld (Pa·s·m)", Align::Right),
-        ("σ_γ (pN)", Align::Right),
+    type Param = (&'static str, fn(&RunSummaryView) -> String);
+    let params: [Param; 6] = [
+        ("model", |r| r.model.as_str().to_string()),
+        ("level", |r| r.level.to_string()),
+        ("k", |r| format::number(r.line_tension_scale)),
+        ("η_lo (Pa·s·m)", |r| format::number(r.eta_lo_pa_s_m)),
+        ("η_ld (Pa·s·m)", |r| format::number(r.eta_ld_pa_s_m)),
+        ("σ_γ (pN)", |r| format::number(r.line_tension_pn)),
+    ];
+    let varying: Vec<&Param> = params
+        .iter()
+        .filter(|(_, get)| items.iter().any(|r| get(r) != get(&items[0])))
+        .collect();
+    let shown: Vec<&Param> = if varying.is_empty() {
+        params[3..].iter().collect()
+    } else {
+        varying
+    };
+    let mut columns = vec![("run", Align::Right), ("seed", Align::Right)];
+    columns.extend(shown.iter().map(|(name, _)| (*name, Align::Right)));
+    columns.extend([
         ("state", Align::Left),
         ("t_s/t_final", Align::Right),
         ("attempts", Align::Right),
         ("error", Align::Left),
     ]);
+    let mut t = Table::new(&columns);
     for r in items {
-        t.row(vec![
-            r.id.to_string(),
-            r.seed.to_string(),
-            format::number(r.eta_lo_pa_s_m),
-            format::number(r.eta_ld_pa_s_m),
-            format::number(r.line_tension_pn),
+        let mut row = vec![r.id.to_string(), r.seed.to_string()];
+        row.extend(shown.iter().map(|(_, get)| get(r)));
+        row.extend([
             r.state.as_str().to_string(),
             format!(
                 "{}/{}",
@@ -252,6 +267,7 @@ pub fn runs_table(items: &[RunSummaryView]) -> Table {
                 .as_deref()
                 .map_or(String::new(), |e| format::truncate(e, 80)),
         ]);
+        t.row(row);
     }
     t
 }

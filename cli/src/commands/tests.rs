@@ -503,6 +503,13 @@ async fn runs_prints_a_table_with_parameters_progress_and_errors() {
         lines[2],
         " 12    12           1e-8           3e-9       1.4  failed        2.5/10         1  solver diverged at t = 0.1 s: NaN"
     );
+    // What varies is shown, and only that: two models of one composition.
+    let mut nsch = run_row(13, RunState::Queued, None);
+    nsch.model = raftsweep_api::Model::Nsch;
+    let text = runs_table(&[run_row(11, RunState::Running, None), nsch]).render();
+    let lines: Vec<&str> = text.lines().collect();
+    assert!(lines[0].starts_with("run  seed  model  state"), "{text}");
+    assert!(lines[2].contains(" nsch "), "{text}");
 }
 
 #[tokio::test]
