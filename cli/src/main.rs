@@ -4,6 +4,7 @@
 mod commands;
 mod error;
 mod format;
+mod params;
 mod selector;
 mod slurm;
 

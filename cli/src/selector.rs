@@ -1,6 +1,7 @@
 //! Naming a cell by what varies instead of its 16-hex id: `nsch`, `k=50`,
 //! `model=ch,eta_lo=2e-8`. A selector must match exactly one cell of the sweep.
 
+use crate::params::{CellParams, Param};
 use raftsweep_api::types::CellView;
 
 /// The parameters of a cell a selector can name, with the names it accepts.
@@ -60,15 +61,6 @@ enum Term {
     Number(Param, f64),
 }
 
-#[derive(Clone, Copy)]
-enum Param {
-    Level,
-    K,
-    EtaLo,
-    EtaLd,
-    Sigma,
-}
-
 fn parse_term(term: &str) -> Result<Term, String> {
     let Some((key, value)) = term.split_once('=') else {
         return match term {
@@ -79,14 +71,10 @@ fn parse_term(term: &str) -> Result<Term, String> {
         };
     };
     let (key, value) = (key.trim(), value.trim());
-    let param = match key {
-        "model" => return Ok(Term::Model(value.to_string())),
-        "level" => Param::Level,
-        "k" | "line_tension_scale" => Param::K,
-        "eta_lo" | "eta_lo_pa_s_m" => Param::EtaLo,
-        "eta_ld" | "eta_ld_pa_s_m" => Param::EtaLd,
-        "sigma" | "line_tension_pn" => Param::Sigma,
-        _ => return Err(format!("unknown key {key:?} in {term:?}; keys: {KEYS}")),
+    let param = match Param::from_key(key) {
+        Some(Param::Model) => return Ok(Term::Model(value.to_string())),
+        Some(p) => p,
+        None => return Err(format!("unknown key {key:?} in {term:?}; keys: {KEYS}")),
     };
     let x: f64 = value
         .parse()
@@ -96,18 +84,12 @@ fn parse_term(term: &str) -> Result<Term, String> {
 
 impl Term {
     fn holds(&self, c: &CellView) -> bool {
+        let c = CellParams::from(c);
         match self {
             Term::Model(m) => c.model.as_str() == m,
-            Term::Number(p, x) => {
-                let v = match p {
-                    Param::Level => f64::from(c.level),
-                    Param::K => c.line_tension_scale,
-                    Param::EtaLo => c.eta_lo_pa_s_m,
-                    Param::EtaLd => c.eta_ld_pa_s_m,
-                    Param::Sigma => c.line_tension_pn,
-                };
-                (v - x).abs() <= 1e-9 * v.abs().max(x.abs())
-            }
+            Term::Number(p, x) => p
+                .number(&c)
+                .is_some_and(|v| (v - x).abs() <= 1e-9 * v.abs().max(x.abs())),
         }
     }
 }

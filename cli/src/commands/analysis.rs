@@ -4,6 +4,7 @@
 use super::{Ctx, emit};
 use crate::error::CliError;
 use crate::format::{self, Align, Table};
+use crate::params::{CellParams, Param};
 use raftsweep_api::types::Envelope;
 use std::io::Write;
 use std::path::Path;
@@ -248,26 +249,10 @@ pub fn stats_report(
     at: Option<f64>,
 ) -> String {
     let cells = &stats.cells;
-    let differs = |f: &dyn Fn(&raftsweep_api::types::CellStats) -> String| {
-        cells
-            .iter()
-            .map(f)
-            .collect::<std::collections::BTreeSet<_>>()
-            .len()
-            > 1
-    };
-    type Column = (&'static str, fn(&raftsweep_api::types::CellStats) -> String);
-    let all: [Column; 6] = [
-        ("model", |c| c.model.as_str().to_string()),
-        ("level", |c| c.level.to_string()),
-        ("k", |c| format::number(c.line_tension_scale)),
-        ("η_lo (Pa·s·m)", |c| format::number(c.eta_lo_pa_s_m)),
-        ("η_ld (Pa·s·m)", |c| format::number(c.eta_ld_pa_s_m)),
-        ("σ_γ (pN)", |c| format::number(c.line_tension_pn)),
-    ];
-    let varying: Vec<&Column> = all.iter().filter(|(_, f)| differs(f)).collect();
+    let params: Vec<CellParams> = cells.iter().map(CellParams::from).collect();
+    let varying = crate::params::varying(&params);
     let mut columns = vec![("cell", Align::Left)];
-    columns.extend(varying.iter().map(|(name, _)| (*name, Align::Right)));
+    columns.extend(varying.iter().map(|p| (p.header(), Align::Right)));
     columns.extend([
         ("t_s", Align::Right),
         ("n_seeds", Align::Right),
@@ -277,13 +262,13 @@ pub fn stats_report(
         ("max", Align::Right),
     ]);
     let mut t = Table::new(&columns);
-    for c in cells {
+    for (c, cp) in cells.iter().zip(&params) {
         let point = c
             .points
             .iter()
             .rfind(|p| at.is_none_or(|t| p.t_s <= t) && p.metrics.contains_key(metric));
         let mut row = vec![c.cell_id.clone()];
-        row.extend(varying.iter().map(|(_, f)| f(c)));
+        row.extend(varying.iter().map(|p| p.value(cp)));
         match point.and_then(|p| p.metrics.get(metric).map(|s| (p, s))) {
             Some((p, s)) => row.extend([
                 format::time_s(p.t_s),
@@ -303,13 +288,13 @@ pub fn stats_report(
     };
     let mut text = format!("{metric} across seeds per cell, at {when}\n");
     text.push_str(&t.render());
-    if let Some(c) = cells.first()
+    if let Some(c) = params.first()
         && !varying.is_empty()
     {
-        let fixed: Vec<String> = all
-            .iter()
-            .filter(|col| !varying.iter().any(|v| v.0 == col.0))
-            .map(|(name, f)| format!("{name} {}", f(c)))
+        let fixed: Vec<String> = Param::ALL
+            .into_iter()
+            .filter(|p| !varying.contains(p))
+            .map(|p| format!("{} {}", p.header(), p.value(c)))
             .collect();
         if !fixed.is_empty() {
             text.push_str(&format!("all cells: {}\n", fixed.join(", ")));

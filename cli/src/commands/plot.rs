@@ -3,6 +3,7 @@
 use super::{Ctx, emit};
 use crate::error::CliError;
 use crate::format::{self};
+use crate::params::CellParams;
 use std::io::Write;
 use std::path::Path;
 
@@ -47,36 +48,13 @@ impl FigureFormat {
 /// level, k, η_lo, η_ld, σ_γ; `η_lo = 1e-8 Pa·s·m`), or η and σ_γ when none does,
 /// then the seeds behind the statistics (`n = 10`).
 pub fn cell_labels(cells: &[&raftsweep_api::types::CellStats]) -> Vec<String> {
-    type Param = (&'static str, fn(&raftsweep_api::types::CellStats) -> String);
-    let params: [Param; 6] = [
-        ("model", |c| c.model.as_str().to_string()),
-        ("level", |c| format!("level {}", c.level)),
-        ("k", |c| {
-            format!("k = {}", format::number(c.line_tension_scale))
-        }),
-        ("η_lo", |c| {
-            format!("η_lo = {} Pa·s·m", format::number(c.eta_lo_pa_s_m))
-        }),
-        ("η_ld", |c| {
-            format!("η_ld = {} Pa·s·m", format::number(c.eta_ld_pa_s_m))
-        }),
-        ("σ_γ", |c| {
-            format!("σ_γ = {} pN", format::number(c.line_tension_pn))
-        }),
-    ];
-    let varying: Vec<&Param> = params
-        .iter()
-        .filter(|(_, get)| cells.iter().any(|c| get(c) != get(cells[0])))
-        .collect();
-    let shown: Vec<&Param> = if varying.is_empty() {
-        params[3..].iter().collect()
-    } else {
-        varying
-    };
+    let params: Vec<CellParams> = cells.iter().map(|c| CellParams::from(*c)).collect();
+    let shown = crate::params::shown(&params);
     cells
         .iter()
-        .map(|c| {
-            let mut parts: Vec<String> = shown.iter().map(|(_, get)| get(c)).collect();
+        .zip(&params)
+        .map(|(c, p)| {
+            let mut parts: Vec<String> = shown.iter().map(|s| s.label(p)).collect();
             parts.push(format!("n = {}", c.seeds_succeeded));
             parts.join(", ")
         })

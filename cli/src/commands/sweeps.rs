@@ -4,6 +4,7 @@
 use super::{Ctx, emit};
 use crate::error::CliError;
 use crate::format::{self, Align, Table};
+use crate::params::CellParams;
 use indicatif::{ProgressBar, ProgressStyle};
 use raftsweep_api::ClientError;
 use raftsweep_api::types::{
@@ -225,26 +226,10 @@ pub async fn runs(
 /// (model, level, k, η_lo, η_ld, σ_γ; the three physical ones when none does), so an
 /// nsch-against-ch sweep shows its models from the first listing.
 pub fn runs_table(items: &[RunSummaryView]) -> Table {
-    type Param = (&'static str, fn(&RunSummaryView) -> String);
-    let params: [Param; 6] = [
-        ("model", |r| r.model.as_str().to_string()),
-        ("level", |r| r.level.to_string()),
-        ("k", |r| format::number(r.line_tension_scale)),
-        ("η_lo (Pa·s·m)", |r| format::number(r.eta_lo_pa_s_m)),
-        ("η_ld (Pa·s·m)", |r| format::number(r.eta_ld_pa_s_m)),
-        ("σ_γ (pN)", |r| format::number(r.line_tension_pn)),
-    ];
-    let varying: Vec<&Param> = params
-        .iter()
-        .filter(|(_, get)| items.iter().any(|r| get(r) != get(&items[0])))
-        .collect();
-    let shown: Vec<&Param> = if varying.is_empty() {
-        params[3..].iter().collect()
-    } else {
-        varying
-    };
+    let params: Vec<CellParams> = items.iter().map(CellParams::from).collect();
+    let shown = crate::params::shown(&params);
     let mut columns = vec![("run", Align::Right), ("seed", Align::Right)];
-    columns.extend(shown.iter().map(|(name, _)| (*name, Align::Right)));
+    columns.extend(shown.iter().map(|p| (p.header(), Align::Right)));
     columns.extend([
         ("state", Align::Left),
         ("t_s/t_final", Align::Right),
@@ -252,9 +237,9 @@ pub fn runs_table(items: &[RunSummaryView]) -> Table {
         ("error", Align::Left),
     ]);
     let mut t = Table::new(&columns);
-    for r in items {
+    for (r, c) in items.iter().zip(&params) {
         let mut row = vec![r.id.to_string(), r.seed.to_string()];
-        row.extend(shown.iter().map(|(_, get)| get(r)));
+        row.extend(shown.iter().map(|p| p.value(c)));
         row.extend([
             r.state.as_str().to_string(),
             format!(

@@ -141,21 +141,7 @@ pub async fn create_sweep(
             },
         )
         .await?;
-        for &seed in &sweep.seeds {
-            store::runs::insert_run(
-                &mut tx,
-                &store::runs::NewRun {
-                    sweep_id,
-                    cell_id,
-                    seed,
-                    priority: sweep.priority,
-                    max_attempts: sweep.max_attempts,
-                    t_final_s: cell.solver.t_final_s,
-                    now_ms: now,
-                },
-            )
-            .await?;
-        }
+        queue_runs(&mut tx, &sweep, sweep_id, cell_id, &sweep.seeds, cell, now).await?;
     }
     tx.commit().await?;
     state.wake_claimers();
@@ -168,6 +154,36 @@ pub async fn create_sweep(
     );
     let view = read_sweep_view(&state, sweep_id).await?;
     Ok(created(StatusCode::CREATED, view))
+}
+
+/// Queues one run of `cell` (row `cell_id` of sweep `sweep_id`) per seed, with the
+/// sweep's priority and attempt budget; how many. Shared by creating a sweep and adding
+/// seeds to it, so both queue runs alike.
+async fn queue_runs(
+    tx: &mut SqliteConnection,
+    sweep: &Sweep,
+    sweep_id: i64,
+    cell_id: i64,
+    seeds: &[u64],
+    cell: &Cell,
+    now_ms: i64,
+) -> Result<u64, ApiError> {
+    for &seed in seeds {
+        store::runs::insert_run(
+            tx,
+            &store::runs::NewRun {
+                sweep_id,
+                cell_id,
+                seed,
+                priority: sweep.priority,
+                max_attempts: sweep.max_attempts,
+                t_final_s: cell.solver.t_final_s,
+                now_ms,
+            },
+        )
+        .await?;
+    }
+    Ok(seeds.len() as u64)
 }
 
 /// The 422 of a sweep whose stored form (the document, the normalized sweep and one
@@ -484,22 +500,7 @@ pub async fn add_seeds(
         let mut parsed: Vec<Cell> = Vec::with_capacity(cells.len());
         for cell in &cells {
             let c: Cell = from_json("cell", &cell.cell_json)?;
-            for &seed in &new_seeds {
-                store::runs::insert_run(
-                    &mut tx,
-                    &store::runs::NewRun {
-                        sweep_id: id,
-                        cell_id: cell.id,
-                        seed,
-                        priority: sweep.priority,
-                        max_attempts: sweep.max_attempts,
-                        t_final_s: c.solver.t_final_s,
-                        now_ms: now,
-                    },
-                )
-                .await?;
-                added += 1;
-            }
+            added += queue_runs(&mut tx, &sweep, id, cell.id, &new_seeds, &c, now).await?;
             parsed.push(c);
         }
         sweep.seeds.extend(&new_seeds);
