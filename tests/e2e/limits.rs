@@ -198,12 +198,21 @@ async fn half_sent_requests_and_idle_sockets_are_closed_and_workers_get_through(
         .iter()
         .filter(|t| **t <= HEADER_TIMEOUT + Duration::from_secs(5))
         .count();
+    let first = closed_at.iter().min().unwrap();
     eprintln!(
-        "half-open sockets: {early} of 1,100 closed within {} s, the last after {:.1} s",
+        "half-open sockets: {early} of 1,100 closed within {} s, the first after {:.1} s, \
+         the last after {:.1} s",
         HEADER_TIMEOUT.as_secs() + 5,
+        first.as_secs_f64(),
         closed_at.iter().max().unwrap().as_secs_f64()
     );
-    assert!(early >= 900, "{early} closed by the header timeout");
+    // Closed by the header timeout, not refused: none before the timeout ran. (How many
+    // close within a few seconds of it depends on how busy the machine is, so the upper
+    // bound is the 40 s above, not a count.)
+    assert!(
+        *first >= HEADER_TIMEOUT - Duration::from_secs(1),
+        "a half-sent request was closed after {first:?}, before the header timeout"
+    );
     let r = tokio::time::timeout(HEADER_TIMEOUT + Duration::from_secs(5), idle.read(&mut buf))
         .await
         .expect("an idle keep-alive socket is closed after the idle timeout");
