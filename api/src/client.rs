@@ -269,10 +269,20 @@ impl Client {
 
     /// The statistics of `metrics` only (comma-joined into `?metric=`).
     pub async fn stats_of(&self, id: i64, metrics: &[&str]) -> Result<SweepStats, ClientError> {
+        self.stats_pooled(id, metrics, Pool::Sweep).await
+    }
+
+    /// The statistics of `metrics` only, each cell drawing on the runs `pool` says.
+    pub async fn stats_pooled(
+        &self,
+        id: i64,
+        metrics: &[&str],
+        pool: Pool,
+    ) -> Result<SweepStats, ClientError> {
         let resp = self
             .http
             .get(self.url(&format!("/sweeps/{id}/stats")))
-            .query(&[("metric", metrics.join(","))])
+            .query(&[("metric", metrics.join(",")), ("pool", pool.to_string())])
             .send()
             .await?;
         Self::decode(resp).await
@@ -329,7 +339,18 @@ impl Client {
         metric: &str,
         cell: Option<&str>,
     ) -> Result<Envelope, ClientError> {
-        let mut q = vec![("metric", metric)];
+        self.envelope_pooled(id, metric, cell, Pool::Sweep).await
+    }
+
+    /// [`Client::envelope`] with each cell drawing on the runs `pool` says.
+    pub async fn envelope_pooled(
+        &self,
+        id: i64,
+        metric: &str,
+        cell: Option<&str>,
+        pool: Pool,
+    ) -> Result<Envelope, ClientError> {
+        let mut q = vec![("metric", metric), ("pool", pool.as_str())];
         if let Some(c) = cell {
             q.push(("cell_id", c));
         }
@@ -358,10 +379,25 @@ impl Client {
         b: &str,
         b_sweep: Option<i64>,
     ) -> Result<Contrast, ClientError> {
+        self.contrast_pooled(id, metric, a, b, b_sweep, Pool::Sweep)
+            .await
+    }
+
+    /// [`Client::contrast`] with each side drawing on the runs `pool` says.
+    pub async fn contrast_pooled(
+        &self,
+        id: i64,
+        metric: &str,
+        a: &str,
+        b: &str,
+        b_sweep: Option<i64>,
+        pool: Pool,
+    ) -> Result<Contrast, ClientError> {
         let mut q = vec![
             ("metric", metric.to_string()),
             ("a", a.to_string()),
             ("b", b.to_string()),
+            ("pool", pool.to_string()),
         ];
         if let Some(s) = b_sweep {
             q.push(("b_sweep", s.to_string()));

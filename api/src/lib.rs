@@ -21,6 +21,7 @@ pub mod types;
 
 pub use client::{Client, ClientError};
 pub use problem::{FieldError, Problem};
+pub use raftsweep_contract::SOLVER_VERSION;
 pub use raftsweep_contract::Sample;
 pub use raftsweep_contract::config::{LineTension, Model, RunConfig};
 pub use raftsweep_contract::dimensionless::Dimensionless;

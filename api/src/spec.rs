@@ -139,6 +139,11 @@ pub struct SweepSpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = u32, minimum = 1)]
     pub max_runs: Option<u32>,
+    /// Serve a run whose cell identity and seed already succeeded in this database from
+    /// that result instead of computing it again (default true).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = bool)]
+    pub reuse: Option<bool>,
 }
 
 /// A composition with every number resolved.
@@ -182,6 +187,10 @@ pub struct Sweep {
     pub solver: RunConfig,
     pub max_attempts: u32,
     pub priority: i32,
+    /// Whether runs are served from stored results of the same cell identity and seed
+    /// (absent in sweeps stored before reuse existed: those never reuse).
+    #[serde(default)]
+    pub reuse: bool,
     /// Things that are allowed but probably not meant (values outside the published
     /// ranges; axes the chosen model ignores).
     pub warnings: Vec<String>,
@@ -201,6 +210,13 @@ pub struct SweepEstimate {
     pub max_run_wall_s: f64,
     /// Estimated accepted time steps of all runs.
     pub steps: f64,
+    /// Runs served from stored results of the same cell identity and seed instead of
+    /// computed (set by the server as it queues the sweep).
+    #[serde(default)]
+    pub reused_runs: u64,
+    /// The core-hours of those runs: part of `core_hours`, but not spent again.
+    #[serde(default)]
+    pub reused_core_hours: f64,
 }
 
 impl SweepEstimate {
@@ -210,6 +226,8 @@ impl SweepEstimate {
             core_hours: 0.0,
             max_run_wall_s: 0.0,
             steps: 0.0,
+            reused_runs: 0,
+            reused_core_hours: 0.0,
         };
         for cell in cells {
             let c = raftsweep_contract::cost::estimate(&cell.solver);
@@ -218,6 +236,13 @@ impl SweepEstimate {
             e.steps += c.steps * seeds as f64;
         }
         e
+    }
+
+    /// Counts `runs` runs of `cell` as served from stored results.
+    pub fn add_reused(&mut self, cell: &Cell, runs: u64) {
+        self.reused_runs += runs;
+        self.reused_core_hours +=
+            raftsweep_contract::cost::estimate(&cell.solver).wall_s * runs as f64 / 3600.0;
     }
 }
 
@@ -258,7 +283,7 @@ pub const SOLVER_AXES: [&str; 4] = [
     "line_tension_convention",
 ];
 
-const TOP_LEVEL_KEYS: [&str; 15] = [
+const TOP_LEVEL_KEYS: [&str; 16] = [
     "name",
     "composition",
     "temperature_c",
@@ -274,6 +299,7 @@ const TOP_LEVEL_KEYS: [&str; 15] = [
     "max_attempts",
     "priority",
     "max_runs",
+    "reuse",
 ];
 
 struct Errors(Vec<FieldError>);
@@ -756,6 +782,7 @@ impl Sweep {
             max_attempts,
             priority,
             max_runs,
+            reuse,
         } = scheduling;
         let sizes = [
             (models.len(), "models", true),
@@ -800,6 +827,7 @@ impl Sweep {
             solver,
             max_attempts,
             priority,
+            reuse,
             warnings,
             estimate: None,
         }
@@ -1081,11 +1109,12 @@ impl SolverAxes {
     }
 }
 
-/// `max_attempts`, `priority` and `max_runs`, each with its default.
+/// `max_attempts`, `priority`, `max_runs` and `reuse`, each with its default.
 struct Scheduling {
     max_attempts: u32,
     priority: i32,
     max_runs: usize,
+    reuse: bool,
 }
 
 impl Scheduling {
@@ -1106,10 +1135,22 @@ impl Scheduling {
             Some(v) => integer(e, "/max_runs", v, 1, limits.max_runs as i64).map(|x| x as usize),
             None => Some(limits.max_runs),
         };
+        let reuse = match map.get("reuse") {
+            Some(Value::Bool(b)) => Some(*b),
+            Some(other) => {
+                e.push(
+                    "/reuse",
+                    format!("must be true or false, got {}", type_name(other)),
+                );
+                None
+            }
+            None => Some(true),
+        };
         Some(Self {
             max_attempts: max_attempts?,
             priority: priority?,
             max_runs: max_runs?,
+            reuse: reuse?,
         })
     }
 }
@@ -1261,6 +1302,23 @@ impl Cell {
         digest.iter().take(8).map(|b| format!("{b:02x}")).collect()
     }
 
+    /// The identity of a cell across sweeps: the first 16 hex digits of SHA-256 over the
+    /// canonical JSON of the cell (as [`Cell::key`]: composition, viscosities, line
+    /// tension and the whole solver configuration but the seed, which includes the
+    /// model, level, line-tension scale and output grid) together with the solver
+    /// version that computes it. Two cells with one identity give bit-identical runs per
+    /// seed, so their results may be pooled and reused. Rejected: the key alone, which
+    /// would reuse results across solver releases whose numbers differ.
+    pub fn identity(&self, solver_version: &str) -> String {
+        let mut v = serde_json::to_value(self).unwrap_or(Value::Null);
+        if let Some(solver) = v.get_mut("solver").and_then(Value::as_object_mut) {
+            solver.remove("seed");
+        }
+        let canonical = serde_json::json!({"cell": v, "solver_version": solver_version});
+        let digest = Sha256::digest(canonical.to_string().as_bytes());
+        digest.iter().take(8).map(|b| format!("{b:02x}")).collect()
+    }
+
     /// The cell's parameters in words: `1:1:15, nsch, level 4, k = 1, η_lo = 3e-8 Pa·s·m,
     /// η_ld = 3e-9 Pa·s·m, σ_γ = 1.4 pN`.
     pub fn label(&self) -> String {
@@ -1323,6 +1381,30 @@ mod tests {
         assert_ne!(cells[0].key(), cells[1].key());
         assert_eq!(cells[0].key(), s.cells()[0].key());
         assert_eq!(cells[0].key().len(), 16);
+    }
+
+    #[test]
+    fn a_cells_identity_is_its_configuration_and_solver_version_not_its_sweep() {
+        let a = Sweep::parse(&quick(), &Limits::default()).unwrap();
+        let mut other = quick();
+        other["name"] = json!("another sweep");
+        other["seeds"] = json!([7, 8]);
+        other["max_attempts"] = json!(5);
+        other["reuse"] = json!(false);
+        let b = Sweep::parse(&other, &Limits::default()).unwrap();
+        assert!(a.reuse && !b.reuse);
+        let (ca, cb) = (a.cells(), b.cells());
+        assert_eq!(ca[0].identity("0.2.0"), cb[0].identity("0.2.0"));
+        assert_ne!(ca[0].identity("0.2.0"), ca[1].identity("0.2.0"));
+        assert_ne!(ca[0].identity("0.2.0"), ca[0].identity("0.2.1"));
+        let mut finer = quick();
+        finer["solver"]["output_every_s"] = json!(0.125);
+        let f = Sweep::parse(&finer, &Limits::default()).unwrap();
+        assert_ne!(f.cells()[0].identity("0.2.0"), ca[0].identity("0.2.0"));
+        let mut bad = quick();
+        bad["reuse"] = json!("yes");
+        let e = Sweep::parse(&bad, &Limits::default()).unwrap_err();
+        assert_eq!(e[0].field, "/reuse");
     }
 
     #[test]
@@ -1594,6 +1676,7 @@ mod tests {
             max_attempts: Some(2),
             priority: None,
             max_runs: None,
+            reuse: None,
         };
         let s = Sweep::parse(&serde_json::to_value(&spec).unwrap(), &Limits::default()).unwrap();
         assert_eq!(

@@ -21,7 +21,9 @@ pub enum SweepState {
 }
 
 /// Run states: `queued → running → succeeded | failed | cancelled`,
-/// `running → retry_wait → running`, `running → queued` on release.
+/// `running → retry_wait → running`, `running → queued` on release; `reused` from the
+/// start when the run's result was already stored (by an earlier run of the same cell
+/// identity and seed, named in the run's `reused_from`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum RunState {
@@ -31,6 +33,7 @@ pub enum RunState {
     Succeeded,
     Failed,
     Cancelled,
+    Reused,
 }
 
 /// The wire name of every variant, written once per enum: `ALL`, `as_str`, `Display`,
@@ -106,15 +109,21 @@ wire_names!(RunState, "run state", {
     Succeeded => "succeeded",
     Failed => "failed",
     Cancelled => "cancelled",
+    Reused => "reused",
 });
 
 impl RunState {
-    /// Succeeded, failed or cancelled.
+    /// Succeeded, failed, cancelled or reused.
     pub fn is_terminal(self) -> bool {
         matches!(
             self,
-            RunState::Succeeded | RunState::Failed | RunState::Cancelled
+            RunState::Succeeded | RunState::Failed | RunState::Cancelled | RunState::Reused
         )
+    }
+
+    /// Has its result: computed (succeeded) or served from a stored one (reused).
+    pub fn has_result(self) -> bool {
+        matches!(self, RunState::Succeeded | RunState::Reused)
     }
 }
 
@@ -127,11 +136,21 @@ pub struct StateCounts {
     pub succeeded: u64,
     pub failed: u64,
     pub cancelled: u64,
+    /// Served from stored results instead of computed (absent from servers before
+    /// reuse existed).
+    #[serde(default)]
+    pub reused: u64,
 }
 
 impl StateCounts {
     pub fn total(&self) -> u64 {
-        self.queued + self.running + self.retry_wait + self.succeeded + self.failed + self.cancelled
+        self.queued
+            + self.running
+            + self.retry_wait
+            + self.succeeded
+            + self.failed
+            + self.cancelled
+            + self.reused
     }
 
     pub fn add(&mut self, state: RunState, n: u64) {
@@ -142,19 +161,21 @@ impl StateCounts {
             RunState::Succeeded => self.succeeded += n,
             RunState::Failed => self.failed += n,
             RunState::Cancelled => self.cancelled += n,
+            RunState::Reused => self.reused += n,
         }
     }
 
-    /// Runs in a terminal state (succeeded, failed or cancelled).
+    /// Runs in a terminal state (succeeded, failed, cancelled or reused).
     pub fn finished(&self) -> u64 {
-        self.succeeded + self.failed + self.cancelled
+        self.succeeded + self.failed + self.cancelled + self.reused
     }
 
     /// The non-zero states, finished ones first: `30 succeeded, 2 running, 8 queued`
     /// (`no runs` if none): the one line the CLI and the server's console print.
     pub fn summary(&self) -> String {
-        const ORDER: [RunState; 6] = [
+        const ORDER: [RunState; 7] = [
             RunState::Succeeded,
+            RunState::Reused,
             RunState::Failed,
             RunState::Cancelled,
             RunState::Running,
@@ -182,6 +203,7 @@ impl StateCounts {
             RunState::Succeeded => self.succeeded,
             RunState::Failed => self.failed,
             RunState::Cancelled => self.cancelled,
+            RunState::Reused => self.reused,
         }
     }
 }
@@ -400,6 +422,10 @@ pub struct RunView {
     pub attempts_used: u32,
     pub max_attempts: u32,
     pub attempts: Vec<AttemptView>,
+    /// The run whose result this one is (state `reused`: no attempts of its own, the
+    /// samples and provenance are that run's); `null` for a computed run.
+    #[serde(default)]
+    pub reused_from: Option<i64>,
     /// The attempt whose samples the time series shows.
     pub current_attempt: Option<u32>,
     pub samples: u64,
@@ -432,6 +458,9 @@ pub struct RunSummaryView {
     pub line_tension_pn: f64,
     pub progress: Progress,
     pub attempts_used: u32,
+    /// The run whose result this one is (state `reused`); `null` for a computed run.
+    #[serde(default)]
+    pub reused_from: Option<i64>,
     /// The domain count (l_o + l_d) of the current attempt's latest output; `null`
     /// before its first.
     pub domain_count: Option<u64>,
@@ -480,6 +509,10 @@ pub struct StatsPoint {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct CellStats {
     pub cell_id: String,
+    /// The cell's identity across sweeps (`api::spec::Cell::identity`): cells of other
+    /// sweeps with the same identity are pooled with `?pool=identity`.
+    #[serde(default)]
+    pub identity: String,
     #[schema(value_type = String)]
     pub model: Model,
     pub level: u32,
@@ -493,10 +526,32 @@ pub struct CellStats {
     pub points: Vec<StatsPoint>,
 }
 
+/// Which runs a cell's statistics, envelope and contrasts draw on (`?pool=`).
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize, utoipa::ToSchema,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum Pool {
+    /// The runs of the sweep's own cell.
+    #[default]
+    Sweep,
+    /// Every run, in any sweep, of a cell with the same identity: one run per seed
+    /// (the computed one, not its reuses).
+    Identity,
+}
+
+wire_names!(Pool, "pool", {
+    Sweep => "sweep",
+    Identity => "identity",
+});
+
 /// `GET /sweeps/{id}/stats`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct SweepStats {
     pub sweep_id: i64,
+    /// Whose runs the cells' statistics draw on.
+    #[serde(default)]
+    pub pool: Pool,
     pub metrics: Vec<String>,
     pub cells: Vec<CellStats>,
 }
@@ -586,6 +641,9 @@ pub struct Contrast {
     pub a: ContrastSide,
     pub b: ContrastSide,
     pub method: ContrastMethod,
+    /// Whose runs each side draws on.
+    #[serde(default)]
+    pub pool: Pool,
     /// Why that method.
     pub method_reason: String,
     /// Coverage of the intervals (0.95).
@@ -909,6 +967,6 @@ mod tests {
         for (i, s) in RunState::ALL.into_iter().enumerate() {
             assert_eq!(c.get(s), i as u64 + 1, "{s}");
         }
-        assert_eq!(c.total(), 21);
+        assert_eq!(c.total(), 28);
     }
 }

@@ -69,8 +69,10 @@ pub fn time_s(x: f64) -> String {
 /// Every state with its count, in lifecycle order:
 /// `queued 8 · running 2 · retry_wait 0 · succeeded 30 · failed 0 · cancelled 0`.
 pub fn counts_full(c: &StateCounts) -> String {
+    // `reused` is not a state a run passes through: shown only when some runs are.
     RunState::ALL
         .iter()
+        .filter(|s| **s != RunState::Reused || c.reused > 0)
         .map(|s| format!("{s} {}", c.get(*s)))
         .collect::<Vec<_>>()
         .join(" · ")
@@ -287,6 +289,12 @@ mod tests {
             "queued 8 · running 2 · retry_wait 0 · succeeded 30 · failed 0 · cancelled 0"
         );
         assert_eq!(c.summary(), "30 succeeded, 2 running, 8 queued");
+        let r = StateCounts {
+            reused: 4,
+            ..c.clone()
+        };
+        assert!(counts_full(&r).ends_with(" · cancelled 0 · reused 4"));
+        assert_eq!(r.summary(), "30 succeeded, 4 reused, 2 running, 8 queued");
         assert_eq!(StateCounts::default().summary(), "no runs");
         assert_eq!(c.finished(), 30);
     }

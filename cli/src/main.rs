@@ -145,6 +145,10 @@ enum Command {
         /// PNG only: pixels per SVG pixel (the SVG is 720 × 440; 2 gives 1440 × 880).
         #[arg(long, default_value_t = 2.0)]
         scale: f64,
+        /// Pool each cell with the cells of the same identity (configuration and
+        /// solver version) in every sweep: one run per seed.
+        #[arg(long)]
+        pool: bool,
     },
     /// List a sweep's cells: parameters, runs, and the dimensionless numbers that say
     /// whether the flow can matter (Péclet number, viscosity ratio, ε/R, ε/h).
@@ -168,6 +172,10 @@ enum Command {
         /// The metric compared.
         #[arg(long, default_value = "domain_count")]
         metric: String,
+        /// Pool each cell with the cells of the same identity (configuration and
+        /// solver version) in every sweep: one run per seed.
+        #[arg(long)]
+        pool: bool,
     },
     /// Print the cross-seed statistics of a metric per cell at one output time (the
     /// last, or the last at or before `--at`), with the parameters that vary.
@@ -179,9 +187,13 @@ enum Command {
         /// The time in s: the statistics of the last output at or before it.
         #[arg(long)]
         at: Option<f64>,
+        /// Pool each cell with the cells of the same identity (configuration and
+        /// solver version) in every sweep: one run per seed.
+        #[arg(long)]
+        pool: bool,
     },
     /// Print each observation against the cross-seed [min, max] of its cell at its
-    /// time, and the fraction inside.
+    /// time, the fraction inside, and the cells ranked by how well they fit.
     Envelope {
         id: i64,
         /// The metric compared.
@@ -190,6 +202,10 @@ enum Command {
         /// Only this cell.
         #[arg(long)]
         cell: Option<String>,
+        /// Pool each cell with the cells of the same identity (configuration and
+        /// solver version) in every sweep: one run per seed.
+        #[arg(long)]
+        pool: bool,
     },
 }
 
@@ -436,6 +452,7 @@ async fn dispatch(cli: Cli) -> Result<(), CliError> {
             title,
             out: path,
             scale,
+            pool,
         } => {
             let opts = commands::PlotRequest {
                 metric,
@@ -445,29 +462,49 @@ async fn dispatch(cli: Cli) -> Result<(), CliError> {
                 observations,
                 title,
                 png_scale: scale,
+                pool: pool_of(pool),
             };
             commands::plot(&ctx, id, &opts, &path, &mut out).await
         }
         Command::Cells { id } => commands::cells(&ctx, id, &mut out).await,
-        Command::Stats { id, metric, at } => commands::stats(&ctx, id, &metric, at, &mut out).await,
+        Command::Stats {
+            id,
+            metric,
+            at,
+            pool,
+        } => commands::stats(&ctx, id, &metric, at, pool_of(pool), &mut out).await,
         Command::Contrast {
             id,
             a,
             b,
             b_sweep,
             metric,
+            pool,
         } => {
             let req = commands::ContrastRequest {
                 metric: &metric,
                 a: &a,
                 b: &b,
                 b_sweep,
+                pool: pool_of(pool),
             };
             commands::contrast(&ctx, id, &req, &mut out).await
         }
-        Command::Envelope { id, metric, cell } => {
-            commands::envelope(&ctx, id, &metric, cell.as_deref(), &mut out).await
-        }
+        Command::Envelope {
+            id,
+            metric,
+            cell,
+            pool,
+        } => commands::envelope(&ctx, id, &metric, cell.as_deref(), pool_of(pool), &mut out).await,
         Command::Slurm { .. } => Ok(()),
+    }
+}
+
+/// `--pool` as the API's pool.
+fn pool_of(pool: bool) -> raftsweep_api::types::Pool {
+    if pool {
+        raftsweep_api::types::Pool::Identity
+    } else {
+        raftsweep_api::types::Pool::Sweep
     }
 }

@@ -14,6 +14,11 @@ pub mod discretization;
 pub mod number;
 pub mod sample;
 
+/// The version of the solver, recorded in every run's summary (`run.json`). Results
+/// are only reused (and cells only pooled) between runs of the same version: the solver
+/// and this contract are released together, so one constant serves both.
+pub const SOLVER_VERSION: &str = env!("CARGO_PKG_VERSION");
+
 pub use config::{FieldError, InitialCondition, LineTension, Model, RunConfig};
 pub use dimensionless::Dimensionless;
 pub use discretization::{Discretization, Ordering, Precision};

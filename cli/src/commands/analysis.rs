@@ -5,7 +5,7 @@ use super::{Ctx, emit};
 use crate::error::CliError;
 use crate::format::{self, Align, Table};
 use crate::params::{CellParams, Param};
-use raftsweep_api::types::Envelope;
+use raftsweep_api::types::{CellView, Envelope, Pool};
 use std::io::Write;
 use std::path::Path;
 
@@ -56,11 +56,12 @@ pub async fn envelope(
     id: i64,
     metric: &str,
     cell: Option<&str>,
+    pool: Pool,
     out: &mut dyn Write,
 ) -> Result<(), CliError> {
     let env = ctx
         .client
-        .envelope(id, metric, cell)
+        .envelope_pooled(id, metric, cell, pool)
         .await
         .map_err(|e| ctx.err(&e))?;
     if env.rows.is_empty() {
@@ -72,7 +73,86 @@ pub async fn envelope(
             ),
         );
     }
-    emit(out, &envelope_report(&env))
+    let mut text = envelope_report(&env);
+    if env.by_cell.len() > 1 {
+        let cells = ctx.client.cells(id).await.map_err(|e| ctx.err(&e))?;
+        text.push_str(&fit_ranking(&env, &cells.cells));
+    }
+    emit(out, &text)
+}
+
+/// The cells ranked by how well they fit the observations: the fraction inside the
+/// cross-seed [min, max] first, then the root-mean-square distance of the observations
+/// from the cell's mean (what separates cells that hold the same share). Rejected: the
+/// fraction alone, which ties every cell whose band is wide enough.
+pub fn fit_ranking(env: &Envelope, cells: &[CellView]) -> String {
+    struct Fit<'a> {
+        cell: &'a CellView,
+        compared: u64,
+        inside: u64,
+        rms: Option<f64>,
+    }
+    let mut fits: Vec<Fit> = cells
+        .iter()
+        .filter_map(|c| {
+            let rows: Vec<_> = env
+                .rows
+                .iter()
+                .filter(|r| r.cell_id == c.cell_id && r.inside.is_some())
+                .collect();
+            if rows.is_empty() {
+                return None;
+            }
+            let inside = rows.iter().filter(|r| r.inside == Some(true)).count() as u64;
+            let sq: Vec<f64> = rows
+                .iter()
+                .filter_map(|r| r.mean.map(|m| (r.value - m).powi(2)))
+                .collect();
+            let rms = (!sq.is_empty()).then(|| (sq.iter().sum::<f64>() / sq.len() as f64).sqrt());
+            Some(Fit {
+                cell: c,
+                compared: rows.len() as u64,
+                inside,
+                rms,
+            })
+        })
+        .collect();
+    if fits.len() < 2 {
+        return String::new();
+    }
+    let share = |f: &Fit| f.inside as f64 / f.compared as f64;
+    fits.sort_by(|a, b| {
+        share(b).total_cmp(&share(a)).then(
+            a.rms
+                .unwrap_or(f64::INFINITY)
+                .total_cmp(&b.rms.unwrap_or(f64::INFINITY)),
+        )
+    });
+    let params: Vec<CellParams> = fits.iter().map(|f| CellParams::from(f.cell)).collect();
+    let varying = crate::params::varying(&params);
+    let mut columns = vec![("rank", Align::Right), ("cell", Align::Left)];
+    columns.extend(varying.iter().map(|p| (p.header(), Align::Right)));
+    columns.extend([
+        ("inside", Align::Right),
+        ("fraction", Align::Right),
+        ("rms_from_mean", Align::Right),
+    ]);
+    let mut t = Table::new(&columns);
+    for (i, (f, cp)) in fits.iter().zip(&params).enumerate() {
+        let mut row = vec![(i + 1).to_string(), f.cell.cell_id.clone()];
+        row.extend(varying.iter().map(|p| p.value(cp)));
+        row.extend([
+            format!("{} of {}", f.inside, f.compared),
+            format::percent(share(f)),
+            f.rms.map_or("-".to_string(), |x| format::number(sig3(x))),
+        ]);
+        t.row(row);
+    }
+    format!(
+        "\ncells ranked by fit to the observations of {} (inside the band first, then the rms distance from the cell's mean):\n{}",
+        env.metric,
+        t.render()
+    )
 }
 
 /// The table and the summary lines of `envelope`.
@@ -193,6 +273,7 @@ pub struct ContrastRequest<'a> {
     pub a: &'a str,
     pub b: &'a str,
     pub b_sweep: Option<i64>,
+    pub pool: Pool,
 }
 
 /// `contrast ID --a CELL --b CELL [--b-sweep ID] [--metric M]`: a − b per output time
@@ -207,7 +288,7 @@ pub async fn contrast(
     let b = cell_id(ctx, req.b_sweep.unwrap_or(id), "--b", req.b).await?;
     let c = ctx
         .client
-        .contrast(id, req.metric, &a, &b, req.b_sweep)
+        .contrast_pooled(id, req.metric, &a, &b, req.b_sweep, req.pool)
         .await
         .map_err(|e| ctx.err(&e))?;
     emit(out, &contrast_report(&c))
@@ -232,11 +313,12 @@ pub async fn stats(
     id: i64,
     metric: &str,
     at: Option<f64>,
+    pool: Pool,
     out: &mut dyn Write,
 ) -> Result<(), CliError> {
     let stats = ctx
         .client
-        .stats_of(id, &[metric])
+        .stats_pooled(id, &[metric], pool)
         .await
         .map_err(|e| ctx.err(&e))?;
     emit(out, &stats_report(&stats, metric, at))

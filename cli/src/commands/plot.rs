@@ -17,6 +17,8 @@ pub struct PlotRequest {
     pub title: Option<String>,
     /// Pixels per SVG pixel when the output is PNG.
     pub png_scale: f64,
+    /// Whose runs each cell draws on.
+    pub pool: raftsweep_api::types::Pool,
 }
 
 /// The figure formats `plot` writes, by file extension.
@@ -80,7 +82,7 @@ pub async fn plot(
     }
     let stats = ctx
         .client
-        .stats_of(id, &[req.metric.as_str()])
+        .stats_pooled(id, &[req.metric.as_str()], req.pool)
         .await
         .map_err(|e| ctx.err(&e))?;
     let chosen: Vec<&raftsweep_api::types::CellStats> = stats
@@ -135,7 +137,7 @@ pub async fn plot(
         }
         let env = ctx
             .client
-            .envelope(id, &req.metric, None)
+            .envelope_pooled(id, &req.metric, None, req.pool)
             .await
             .map_err(|e| ctx.err(&e))?;
         if let Some(f) = env.overall.fraction {

@@ -60,6 +60,15 @@ pub async fn submit(
             format::time_s(e.core_hours),
             format::duration_s(e.max_run_wall_s),
         );
+        if e.reused_runs > 0 {
+            text += &format!(
+                "reused: {} of {} runs served from stored results ({} core-hours not spent again); {} to compute\n",
+                e.reused_runs,
+                sweep.runs,
+                format::time_s(e.reused_core_hours),
+                sweep.runs.saturating_sub(e.reused_runs),
+            );
+        }
     }
     for w in &sweep.warnings {
         text += &format!("warning: {w}\n");

@@ -12,7 +12,7 @@ use raftsweep_api::types::{
     ActionReply, CellStats, Envelope, EnvelopeRow, InsideFraction, Observation, ObservationList,
     ObservationsChanged, Page, Progress, StateCounts, StatsPoint, Summary, SweepStats,
 };
-use raftsweep_api::types::{RunState, RunSummaryView, SweepState, SweepSummary, SweepView};
+use raftsweep_api::types::{Pool, RunState, RunSummaryView, SweepState, SweepSummary, SweepView};
 use raftsweep_api::{FieldError, Problem};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
@@ -146,6 +146,7 @@ fn run_row(id: i64, state: RunState, error: Option<&str>) -> RunSummaryView {
             wall_s: 1.0,
         },
         attempts_used: 1,
+        reused_from: None,
         domain_count: Some(12),
         error: error.map(String::from),
     }
@@ -226,6 +227,7 @@ async fn stats(Query(q): Query<std::collections::HashMap<String, String>>) -> Re
     let metric = q.get("metric").cloned().unwrap_or_default();
     let cell = |id: &str, eta_lo: f64, shift: f64| CellStats {
         cell_id: id.into(),
+        identity: format!("identity-{id}"),
         model: raftsweep_api::Model::Nsch,
         level: 3,
         line_tension_scale: 1.0,
@@ -256,6 +258,7 @@ async fn stats(Query(q): Query<std::collections::HashMap<String, String>>) -> Re
     };
     Json(SweepStats {
         sweep_id: 3,
+        pool: raftsweep_api::types::Pool::Sweep,
         metrics: vec![metric.clone()],
         cells: vec![cell("c1", 1e-8, 0.0), cell("c2", 5e-8, 1.0)],
     })
@@ -571,7 +574,7 @@ async fn pause_prints_the_new_state_and_runs_changed() {
 async fn stats_prints_what_varies_and_the_statistics_at_the_chosen_output() {
     let (ctx, _) = fake().await;
     let mut out = Vec::new();
-    super::stats(&ctx, 3, "domain_count", Some(5.0), &mut out)
+    super::stats(&ctx, 3, "domain_count", Some(5.0), Pool::Sweep, &mut out)
         .await
         .unwrap();
     let text = String::from_utf8(out).unwrap();
@@ -601,7 +604,7 @@ async fn stats_prints_what_varies_and_the_statistics_at_the_chosen_output() {
     );
 
     let mut out = Vec::new();
-    super::stats(&ctx, 3, "domain_count", None, &mut out)
+    super::stats(&ctx, 3, "domain_count", None, Pool::Sweep, &mut out)
         .await
         .unwrap();
     let text = String::from_utf8(out).unwrap();
@@ -674,7 +677,7 @@ async fn observe_reports_what_was_stored_and_names_the_file_in_row_errors() {
 async fn envelope_prints_a_row_per_observation_and_the_fraction_inside() {
     let (ctx, _) = fake().await;
     let mut out = Vec::new();
-    envelope(&ctx, 3, "domain_count", None, &mut out)
+    envelope(&ctx, 3, "domain_count", None, Pool::Sweep, &mut out)
         .await
         .unwrap();
     let text = String::from_utf8(out).unwrap();
@@ -708,6 +711,7 @@ async fn envelope_prints_a_row_per_observation_and_the_fraction_inside() {
 
 fn plot_request(cells: &[&str]) -> PlotRequest {
     PlotRequest {
+        pool: Pool::Sweep,
         metric: "domain_count".into(),
         std_band: false,
         log_x: true,
@@ -800,6 +804,7 @@ async fn plot_refuses_an_unknown_cell_format_or_scale_before_writing() {
 fn cell_labels_name_the_parameters_that_vary_or_all_for_one_cell() {
     let cell = |eta_lo: f64, sigma: f64| CellStats {
         cell_id: "c".into(),
+        identity: "i".into(),
         model: raftsweep_api::Model::Nsch,
         level: 3,
         line_tension_scale: 1.0,
@@ -828,4 +833,80 @@ fn cell_labels_name_the_parameters_that_vary_or_all_for_one_cell() {
     ch.model = raftsweep_api::Model::Ch;
     ch.seeds_succeeded = 10;
     assert_eq!(cell_labels(&[&a, &ch]), vec!["nsch, n = 1", "ch, n = 10"]);
+}
+
+#[test]
+fn fit_ranking_puts_the_cell_with_more_observations_inside_first_then_the_closer_mean() {
+    use raftsweep_api::types::{CellView, EnvelopeRow, InsideFraction};
+    let cell = |id: &str, eta_lo: f64| CellView {
+        cell_id: id.into(),
+        position: 0,
+        model: raftsweep_api::Model::Nsch,
+        level: 3,
+        line_tension_scale: 1.0,
+        eta_lo_pa_s_m: eta_lo,
+        eta_ld_pa_s_m: 3e-9,
+        line_tension_pn: 1.4,
+        area_fraction: 0.3,
+        runs: 3,
+        runs_succeeded: 3,
+        dimensionless: raftsweep_api::Dimensionless::of(&raftsweep_api::RunConfig::default()),
+    };
+    // Observed 10 and 20 against three cells: `far` holds one inside, `near` and `wide`
+    // both hold two, `near`'s mean closer (rms 1 against 5).
+    let row = |cell: &str, value: f64, mean: f64, half: f64| EnvelopeRow {
+        observation_id: 1,
+        t_s: 1.0,
+        value,
+        label: None,
+        cell_id: cell.into(),
+        n_seeds: 3,
+        min: Some(mean - half),
+        mean: Some(mean),
+        max: Some(mean + half),
+        inside: Some((value - mean).abs() <= half),
+    };
+    let none = InsideFraction {
+        key: None,
+        compared: 0,
+        inside: 0,
+        fraction: None,
+    };
+    let env = Envelope {
+        sweep_id: 3,
+        metric: "domain_count".into(),
+        interpolation: "step-wise".into(),
+        rows: vec![
+            row("far", 10.0, 12.0, 3.0),
+            row("far", 20.0, 30.0, 3.0),
+            row("wide", 10.0, 15.0, 6.0),
+            row("wide", 20.0, 15.0, 6.0),
+            row("near", 10.0, 11.0, 2.0),
+            row("near", 20.0, 19.0, 2.0),
+        ],
+        overall: none.clone(),
+        by_label: vec![],
+        by_cell: vec![none.clone(), none.clone(), none],
+    };
+    let cells = [cell("far", 1e-8), cell("wide", 2e-8), cell("near", 3e-8)];
+    let text = super::analysis::fit_ranking(&env, &cells);
+    let lines: Vec<&str> = text.lines().collect();
+    assert!(lines[1].starts_with("cells ranked by fit"), "{text}");
+    assert!(
+        lines[2].starts_with("rank  cell  η_lo (Pa·s·m)  inside  fraction  rms_from_mean"),
+        "{text}"
+    );
+    let order: Vec<&str> = lines[3..]
+        .iter()
+        .map(|l| l.split_whitespace().nth(1).unwrap())
+        .collect();
+    assert_eq!(order, ["near", "wide", "far"], "{text}");
+    assert!(
+        lines[3].contains("2 of 2") && lines[3].ends_with(" 1"),
+        "{text}"
+    );
+    assert!(
+        lines[5].contains("1 of 2") && lines[5].contains("50.0 %"),
+        "{text}"
+    );
 }

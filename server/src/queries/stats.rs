@@ -10,7 +10,7 @@ use crate::store;
 use crate::store::cells::CellRow;
 use raftsweep_api::columns;
 use raftsweep_api::spec::Cell;
-use raftsweep_api::types::{CellStats, StatsPoint, SweepStats};
+use raftsweep_api::types::{CellStats, Pool, StatsPoint, SweepStats};
 use sqlx::SqliteConnection;
 use std::collections::HashMap;
 
@@ -32,16 +32,20 @@ pub fn cell_columns(cells: &[CellRow]) -> Result<HashMap<i64, CellColumns>, ApiE
 }
 
 /// Folds the statistics of sweep `id` in one read transaction, of the metrics `only`
-/// (every metric when `None`).
+/// (every metric when `None`), each cell drawing on the runs `pool` says.
 pub async fn compute_stats(
     state: &AppState,
     id: i64,
     only: Option<Vec<&'static str>>,
+    pool: Pool,
 ) -> Result<(SweepStats, Vec<CellRow>), ApiError> {
     let mut tx = state.db.reader.begin().await?;
     let cells = sweep_cells(&mut tx, id).await?;
-    let counts: HashMap<i64, (i64, i64)> = store::cells::cell_run_counts(&mut tx, id)
-        .await?
+    let counts = match pool {
+        Pool::Sweep => store::cells::cell_run_counts(&mut tx, id).await?,
+        Pool::Identity => store::cells::pooled_cell_run_counts(&mut tx, id).await?,
+    };
+    let counts: HashMap<i64, (i64, i64)> = counts
         .into_iter()
         .map(|(cell, total, succeeded)| (cell, (total, succeeded)))
         .collect();
@@ -51,7 +55,7 @@ pub async fn compute_stats(
     let (tx, fold) = tokio::task::spawn_blocking(move || {
         let mut fold = only.map_or_else(StatsFold::<i64>::new, StatsFold::of);
         let scanned = rt.block_on(tx.lock_handle()).and_then(|mut handle| {
-            store::samples::scan_stats_samples(&mut handle, id, |row| {
+            store::samples::scan_stats_samples(&mut handle, id, pool, |row| {
                 fold.push(row.cell_id, row.output_index, &row.sample)
             })
         });
@@ -67,6 +71,7 @@ pub async fn compute_stats(
     }
     let stats = SweepStats {
         sweep_id: id,
+        pool,
         metrics: columns::metrics().into_iter().map(String::from).collect(),
         cells: cells
             .iter()
@@ -75,6 +80,7 @@ pub async fn compute_stats(
                 let cell: Cell = from_json("cell", &c.cell_json)?;
                 Ok(CellStats {
                     cell_id: c.cell_key.clone(),
+                    identity: c.identity.clone(),
                     model: cell.solver.model,
                     level: cell.solver.level,
                     line_tension_scale: cell.solver.line_tension_k(),
@@ -89,6 +95,16 @@ pub async fn compute_stats(
             .collect::<Result<_, ApiError>>()?,
     };
     Ok((stats, cells))
+}
+
+/// `?pool=` as a [`Pool`] (default: the sweep's own runs), or a 422 naming `pool`.
+pub fn pool_param(pool: Option<&str>) -> Result<Pool, ApiError> {
+    match pool.filter(|p| !p.is_empty()) {
+        None => Ok(Pool::Sweep),
+        Some(p) => p
+            .parse()
+            .map_err(|e: raftsweep_api::types::UnknownName| ApiError::field("pool", e.to_string())),
+    }
 }
 
 /// `name` as one of [`columns::metrics`], or a 422 naming the `metric` parameter.

@@ -9,7 +9,7 @@ use crate::domain::contrast::{self, ALIGNMENT, CONFIDENCE, SeedSeries};
 use crate::error::ApiError;
 use crate::extract::{AppPath, AppQuery};
 use crate::queries::from_json;
-use crate::queries::stats::{known_metric, sweep_cells};
+use crate::queries::stats::{known_metric, pool_param, sweep_cells};
 use crate::queries::streaming::csv_response;
 use crate::state::AppState;
 use crate::store;
@@ -19,7 +19,7 @@ use axum::body::Body;
 use axum::extract::State;
 use axum::routing::get;
 use raftsweep_api::spec::Cell;
-use raftsweep_api::types::{CellList, CellView, Contrast, ContrastMethod, ContrastSide};
+use raftsweep_api::types::{CellList, CellView, Contrast, ContrastMethod, ContrastSide, Pool};
 use raftsweep_api::{Dimensionless, Problem, columns};
 use serde::Deserialize;
 
@@ -92,6 +92,9 @@ pub struct ContrastQuery {
     pub b: Option<String>,
     /// The sweep of cell b.
     pub b_sweep: Option<i64>,
+    /// `sweep` (default): each cell's own runs; `identity`: every sweep's runs of a cell
+    /// with the same identity, one per seed.
+    pub pool: Option<String>,
 }
 
 /// One side: the sweep's cell with that key, or a 422 naming the query field and the
@@ -128,13 +131,14 @@ async fn seed_series(
     state: &AppState,
     cell_row: i64,
     metric: &'static str,
+    pool: Pool,
 ) -> Result<SeedSeries, ApiError> {
     let mut conn = state.db.reader.acquire().await?;
     let rt = tokio::runtime::Handle::current();
     let (conn, series) = tokio::task::spawn_blocking(move || {
         let mut series = SeedSeries::default();
         let scanned = rt.block_on(conn.lock_handle()).and_then(|mut handle| {
-            store::samples::scan_cell_seed_samples(&mut handle, cell_row, |row| {
+            store::samples::scan_cell_seed_samples(&mut handle, cell_row, pool, |row| {
                 if let Some(x) = columns::metric(&row.sample, metric) {
                     series.push(row.sample.t_s, row.seed, x);
                 }
@@ -155,12 +159,13 @@ async fn compute_contrast(
 ) -> Result<Contrast, ApiError> {
     let metric = known_metric(q.metric.as_deref().unwrap_or("domain_count"))?;
     let b_sweep = q.b_sweep.unwrap_or(id);
+    let pool = pool_param(q.pool.as_deref())?;
     let mut conn = state.db.reader.acquire().await?;
     let (a_row, a_cell) = side(&mut conn, id, "a", q.a.as_deref()).await?;
     let (b_row, b_cell) = side(&mut conn, b_sweep, "b", q.b.as_deref()).await?;
     drop(conn);
-    let a = seed_series(state, a_row.id, metric).await?;
-    let b = seed_series(state, b_row.id, metric).await?;
+    let a = seed_series(state, a_row.id, metric, pool).await?;
+    let b = seed_series(state, b_row.id, metric, pool).await?;
     let same_c0 = a_cell.shares_initial_condition(&b_cell);
     let (method, method_reason) = match contrast::pairing(same_c0, &a, &b) {
         contrast::Pairing::Paired { common, left_out } => (
@@ -213,6 +218,7 @@ async fn compute_contrast(
     }
     Ok(Contrast {
         metric: metric.to_string(),
+        pool,
         a: ContrastSide {
             sweep_id: id,
             cell_id: a_row.cell_key,

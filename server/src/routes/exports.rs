@@ -9,7 +9,7 @@
 use crate::csv_out::{self, CellColumns, ChunkWriter};
 use crate::error::ApiError;
 use crate::extract::{AppPath, AppQuery, Peer};
-use crate::queries::stats::{cell_columns, compute_stats, known_metric, sweep_cells};
+use crate::queries::stats::{cell_columns, compute_stats, known_metric, pool_param, sweep_cells};
 use crate::queries::streaming::{
     ExportError, channel_body, csv_response, finish_export, finish_export_blocking,
 };
@@ -53,7 +53,8 @@ pub async fn get_stats(
     AppQuery(q): AppQuery<StatsQuery>,
 ) -> Result<axum::Json<SweepStats>, ApiError> {
     let keep = q.metrics()?;
-    Ok(axum::Json(compute_stats(&state, id, keep).await?.0))
+    let pool = pool_param(q.pool.as_deref())?;
+    Ok(axum::Json(compute_stats(&state, id, keep, pool).await?.0))
 }
 
 /// `GET /sweeps/{id}/stats?metric=…`.
@@ -65,6 +66,9 @@ pub struct StatsQuery {
     /// `metrics` still lists every one. A figure of one metric needs a twentieth of the
     /// bytes.
     pub metric: Option<String>,
+    /// `sweep` (default): each cell's own runs; `identity`: every sweep's runs of a cell
+    /// with the same identity, one per seed.
+    pub pool: Option<String>,
 }
 
 impl StatsQuery {
@@ -217,12 +221,22 @@ async fn write_results(
     Ok(())
 }
 
+/// `?pool=` alone.
+#[derive(Debug, Default, serde::Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+#[serde(deny_unknown_fields)]
+pub struct PoolQuery {
+    /// `sweep` (default): each cell's own runs; `identity`: every sweep's runs of a cell
+    /// with the same identity, one per seed.
+    pub pool: Option<String>,
+}
+
 /// One row per cell per output index, by cell position then output index: parameters,
 /// level, output_index, t_s, n_seeds, then `{metric}_{mean,min,max,std}` (std empty for
 /// one seed).
 #[utoipa::path(
     get, path = "/api/v1/sweeps/{id}/stats.csv", tag = "exports",
-    params(("id" = i64, Path, description = "Sweep id")),
+    params(("id" = i64, Path, description = "Sweep id"), PoolQuery),
     responses(
         (status = 200, description = "text/csv; header = api::columns::stats_header()", content_type = "text/csv"),
         (status = 404, body = Problem, content_type = "application/problem+json"),
@@ -231,8 +245,10 @@ async fn write_results(
 pub async fn stats_csv(
     State(state): State<AppState>,
     AppPath(id): AppPath<i64>,
+    AppQuery(q): AppQuery<PoolQuery>,
 ) -> Result<Response, ApiError> {
-    let (stats, cells) = compute_stats(&state, id, None).await?;
+    let pool = pool_param(q.pool.as_deref())?;
+    let (stats, cells) = compute_stats(&state, id, None, pool).await?;
     let cols = cell_columns(&cells)?;
     let by_key: HashMap<&str, &CellColumns> = cols.values().map(|c| (c.key.as_str(), c)).collect();
     let metrics = columns::metrics();

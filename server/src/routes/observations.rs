@@ -12,7 +12,7 @@ use crate::domain::time::now_ms;
 use crate::error::ApiError;
 use crate::extract::{AppPath, AppQuery};
 use crate::queries::ensure_sweep;
-use crate::queries::stats::{compute_stats, known_metric};
+use crate::queries::stats::{compute_stats, known_metric, pool_param};
 use crate::queries::streaming::csv_response;
 use crate::state::AppState;
 use crate::store;
@@ -266,6 +266,9 @@ pub struct EnvelopeQuery {
     pub metric: Option<String>,
     /// Compare only with this cell (observations tied to another cell are left out).
     pub cell_id: Option<String>,
+    /// `sweep` (default): each cell's own runs; `identity`: every sweep's runs of a cell
+    /// with the same identity, one per seed.
+    pub pool: Option<String>,
 }
 
 /// Each observation of a metric against the cross-seed min, mean and max of its cell
@@ -356,7 +359,8 @@ async fn compute_envelope(
     q: &EnvelopeQuery,
 ) -> Result<Envelope, ApiError> {
     let metric = known_metric(q.metric.as_deref().unwrap_or("domain_count"))?;
-    let (stats, _) = compute_stats(state, id, Some(vec![metric])).await?;
+    let pool = pool_param(q.pool.as_deref())?;
+    let (stats, _) = compute_stats(state, id, Some(vec![metric]), pool).await?;
     if let Some(c) = &q.cell_id
         && !stats.cells.iter().any(|s| &s.cell_id == c)
     {

@@ -46,6 +46,13 @@ pub async fn get_run(
         .ok_or_else(|| ApiError::NotFound(format!("no run {id}")))?;
     let attempts = store::attempts::list_attempts(&mut tx, id).await?;
     let checkpoint = store::checkpoints::checkpoint_info(&mut tx, id).await?;
+    // A reused run has no attempts of its own: its samples are its source's.
+    let source_samples = match (row.reused_from, row.current_attempt) {
+        (Some(source), Some(attempt)) => {
+            Some(store::samples::count_samples(&mut tx, source, attempt).await?)
+        }
+        _ => None,
+    };
     tx.commit().await?;
     let cell: Cell = from_json("cell", &row.cell_json)?;
     let config = cell.run_config(store::from_db(row.seed));
@@ -54,10 +61,15 @@ pub async fn get_run(
         .as_deref()
         .map(|s| from_json("run summary", s))
         .transpose()?;
-    let samples = attempts
-        .iter()
-        .find(|a| Some(a.attempt) == row.current_attempt)
-        .map_or(0, |a| a.samples.max(0) as u64);
+    let samples = source_samples.map_or_else(
+        || {
+            attempts
+                .iter()
+                .find(|a| Some(a.attempt) == row.current_attempt)
+                .map_or(0, |a| a.samples.max(0) as u64)
+        },
+        |n| n.max(0) as u64,
+    );
     let attempts = attempts
         .into_iter()
         .map(|a| {
@@ -98,6 +110,7 @@ pub async fn get_run(
         attempts_used: row.attempts_used.max(0) as u32,
         max_attempts: row.max_attempts.max(0) as u32,
         attempts,
+        reused_from: row.reused_from,
         current_attempt: row.current_attempt.map(|a| a.max(0) as u32),
         samples,
         provenance,
@@ -165,12 +178,14 @@ pub async fn get_timeseries(
     let (tx, body) = channel_body();
     let rt = tokio::runtime::Handle::current();
     let attempt = row.current_attempt;
+    // A reused run's samples are stored under the run that computed them.
+    let samples_of = row.reused_from.unwrap_or(id);
     tokio::task::spawn_blocking(move || {
         let mut w = ChunkWriter::new(tx);
         let r = rt
             .block_on(conn.lock_handle())
             .map_err(ExportError::from)
-            .and_then(|mut handle| write_series(&mut handle, id, attempt, &format, &mut w));
+            .and_then(|mut handle| write_series(&mut handle, samples_of, attempt, &format, &mut w));
         finish_export_blocking(w, r, id, "run timeseries");
     });
     let mut resp = body.into_response();

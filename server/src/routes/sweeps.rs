@@ -127,7 +127,10 @@ pub async fn create_sweep(
         },
     )
     .await?;
+    let mut total = Queued::default();
+    let mut estimate = sweep.estimate;
     for (position, (cell_key, cell, cell_json)) in prepared.iter().enumerate() {
+        let identity = cell.identity(raftsweep_api::SOLVER_VERSION);
         let cell_id = store::cells::insert_cell(
             &mut tx,
             &store::cells::NewCell {
@@ -138,52 +141,103 @@ pub async fn create_sweep(
                 eta_ld_pa_s_m: cell.eta_ld_pa_s_m,
                 line_tension_pn: cell.line_tension_pn,
                 cell_json,
+                identity: &identity,
             },
         )
         .await?;
-        queue_runs(&mut tx, &sweep, sweep_id, cell_id, &sweep.seeds, cell, now).await?;
+        let q = queue_runs(
+            &mut tx,
+            &sweep,
+            sweep_id,
+            cell_id,
+            &identity,
+            &sweep.seeds,
+            cell,
+            now,
+        )
+        .await?;
+        if let Some(e) = &mut estimate {
+            e.add_reused(cell, q.reused);
+        }
+        total.computed += q.computed;
+        total.reused += q.reused;
+    }
+    if total.reused > 0 {
+        // The estimate says what was reused; a sweep served whole is completed at once.
+        let mut stored = sweep.clone();
+        stored.estimate = estimate;
+        let json = to_json("normalized sweep", &stored)?;
+        store::sweeps::set_normalized_json(&mut tx, sweep_id, &json, now).await?;
+        store::sweeps::complete_sweep_if_done(&mut tx, sweep_id, now).await?;
     }
     tx.commit().await?;
-    state.wake_claimers();
+    if total.computed > 0 {
+        state.wake_claimers();
+    }
     tracing::info!(
         sweep_id,
         name = %crate::text::for_log(&sweep.name),
         cells = cells.len(),
         runs = sweep.run_count(),
+        reused = total.reused,
         "sweep created"
     );
     let view = read_sweep_view(&state, sweep_id).await?;
     Ok(created(StatusCode::CREATED, view))
 }
 
-/// Queues one run of `cell` (row `cell_id` of sweep `sweep_id`) per seed, with the
-/// sweep's priority and attempt budget; how many. Shared by creating a sweep and adding
-/// seeds to it, so both queue runs alike.
+/// Queues one run of `cell` (row `cell_id` of sweep `sweep_id`, identity `identity`)
+/// per seed, with the sweep's priority and attempt budget. When the sweep reuses
+/// results, a seed whose result is stored ([`store::runs::find_result`]) is inserted as
+/// succeeded from it instead. Shared by creating a sweep and adding seeds to it.
+#[allow(clippy::too_many_arguments)]
 async fn queue_runs(
     tx: &mut SqliteConnection,
     sweep: &Sweep,
     sweep_id: i64,
     cell_id: i64,
+    identity: &str,
     seeds: &[u64],
     cell: &Cell,
     now_ms: i64,
-) -> Result<u64, ApiError> {
+) -> Result<Queued, ApiError> {
+    let mut queued = Queued::default();
     for &seed in seeds {
-        store::runs::insert_run(
-            tx,
-            &store::runs::NewRun {
-                sweep_id,
-                cell_id,
-                seed,
-                priority: sweep.priority,
-                max_attempts: sweep.max_attempts,
-                t_final_s: cell.solver.t_final_s,
-                now_ms,
-            },
-        )
-        .await?;
+        let run = store::runs::NewRun {
+            sweep_id,
+            cell_id,
+            seed,
+            priority: sweep.priority,
+            max_attempts: sweep.max_attempts,
+            t_final_s: cell.solver.t_final_s,
+            now_ms,
+        };
+        let source = if sweep.reuse {
+            store::runs::find_result(tx, identity, seed, raftsweep_api::SOLVER_VERSION).await?
+        } else {
+            None
+        };
+        match source {
+            Some(source) => {
+                store::runs::insert_reused_run(tx, &run, source).await?;
+                queued.reused += 1;
+            }
+            None => {
+                store::runs::insert_run(tx, &run).await?;
+                queued.computed += 1;
+            }
+        }
     }
-    Ok(seeds.len() as u64)
+    Ok(queued)
+}
+
+/// What [`queue_runs`] inserted.
+#[derive(Clone, Copy, Debug, Default)]
+struct Queued {
+    /// Runs queued for the workers.
+    computed: u64,
+    /// Runs served from stored results.
+    reused: u64,
 }
 
 /// The 422 of a sweep whose stored form (the document, the normalized sweep and one
@@ -495,37 +549,60 @@ pub async fn add_seeds(
             ),
         ));
     }
-    let mut added = 0u64;
+    let mut added = Queued::default();
     if !new_seeds.is_empty() {
-        let mut parsed: Vec<Cell> = Vec::with_capacity(cells.len());
+        let mut parsed: Vec<(Cell, u64)> = Vec::with_capacity(cells.len());
         for cell in &cells {
             let c: Cell = from_json("cell", &cell.cell_json)?;
-            added += queue_runs(&mut tx, &sweep, id, cell.id, &new_seeds, &c, now).await?;
-            parsed.push(c);
+            let q = queue_runs(
+                &mut tx,
+                &sweep,
+                id,
+                cell.id,
+                &cell.identity,
+                &new_seeds,
+                &c,
+                now,
+            )
+            .await?;
+            added.computed += q.computed;
+            added.reused += q.reused;
+            parsed.push((c, q.reused));
         }
         sweep.seeds.extend(&new_seeds);
-        if sweep.estimate.is_some() {
-            sweep.estimate = Some(SweepEstimate::of(&parsed, sweep.seeds.len()));
+        if let Some(before) = sweep.estimate {
+            let cells: Vec<Cell> = parsed.iter().map(|(c, _)| c.clone()).collect();
+            let mut e = SweepEstimate::of(&cells, sweep.seeds.len());
+            e.reused_runs = before.reused_runs;
+            e.reused_core_hours = before.reused_core_hours;
+            for (c, reused) in &parsed {
+                e.add_reused(c, *reused);
+            }
+            sweep.estimate = Some(e);
         }
         let json = to_json("normalized sweep", &sweep)?;
         store::sweeps::set_normalized_json(&mut tx, id, &json, now).await?;
         store::sweeps::set_sweep_state(&mut tx, id, to, now).await?;
+        if added.computed == 0 {
+            store::sweeps::complete_sweep_if_done(&mut tx, id, now).await?;
+        }
     }
     tx.commit().await?;
-    if added > 0 {
+    if added.computed > 0 {
         state.wake_claimers();
     }
     tracing::info!(
         sweep_id = id,
         seeds_added = new_seeds.len(),
         seeds = sweep.seeds.len(),
-        runs_added = added,
+        runs_added = added.computed + added.reused,
+        reused = added.reused,
         "seeds added"
     );
     let view = read_sweep_view(&state, id).await?;
     Ok(axum::Json(ActionReply {
         sweep: view,
-        runs_changed: added,
+        runs_changed: added.computed + added.reused,
     }))
 }
 
@@ -661,6 +738,7 @@ pub async fn list_sweep_runs(
                     wall_s: r.wall_s,
                 },
                 attempts_used: r.attempts_used.max(0) as u32,
+                reused_from: r.reused_from,
                 domain_count: r.domain_count.map(store::from_db),
                 error: r.error,
             })

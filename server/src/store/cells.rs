@@ -1,6 +1,7 @@
 //! `cells`: the parameter combinations of a sweep, in Cartesian-product order.
 
-use sqlx::SqliteConnection;
+use raftsweep_api::spec::Cell;
+use sqlx::{SqliteConnection, SqlitePool};
 
 /// A stored cell.
 #[derive(Clone, Debug, sqlx::FromRow)]
@@ -12,6 +13,9 @@ pub struct CellRow {
     pub eta_ld_pa_s_m: f64,
     pub line_tension_pn: f64,
     pub cell_json: String,
+    /// [`Cell::identity`]: equal for cells of any sweep whose runs give the same result
+    /// per seed.
+    pub identity: String,
 }
 
 /// A cell to insert.
@@ -24,14 +28,15 @@ pub struct NewCell<'a> {
     pub eta_ld_pa_s_m: f64,
     pub line_tension_pn: f64,
     pub cell_json: &'a str,
+    pub identity: &'a str,
 }
 
 /// Inserts a cell; its id.
 pub async fn insert_cell(conn: &mut SqliteConnection, c: &NewCell<'_>) -> sqlx::Result<i64> {
     sqlx::query_scalar(
         "INSERT INTO cells (sweep_id, cell_key, position, eta_lo_pa_s_m, eta_ld_pa_s_m,
-                            line_tension_pn, cell_json)
-         VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)
+                            line_tension_pn, cell_json, identity)
+         VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)
          RETURNING id",
     )
     .bind(c.sweep_id)
@@ -41,6 +46,7 @@ pub async fn insert_cell(conn: &mut SqliteConnection, c: &NewCell<'_>) -> sqlx::
     .bind(c.eta_ld_pa_s_m)
     .bind(c.line_tension_pn)
     .bind(c.cell_json)
+    .bind(c.identity)
     .fetch_one(conn)
     .await
 }
@@ -48,12 +54,46 @@ pub async fn insert_cell(conn: &mut SqliteConnection, c: &NewCell<'_>) -> sqlx::
 /// The cells of a sweep by position.
 pub async fn list_cells(conn: &mut SqliteConnection, sweep_id: i64) -> sqlx::Result<Vec<CellRow>> {
     sqlx::query_as(
-        "SELECT id, cell_key, position, eta_lo_pa_s_m, eta_ld_pa_s_m, line_tension_pn, cell_json
+        "SELECT id, cell_key, position, eta_lo_pa_s_m, eta_ld_pa_s_m, line_tension_pn, cell_json,
+                identity
          FROM cells WHERE sweep_id = ?1 ORDER BY position",
     )
     .bind(sweep_id)
     .fetch_all(conn)
     .await
+}
+
+/// Gives every cell stored before identities existed its [`Cell::identity`], with the
+/// solver version its runs report in their summaries (the version of this build when
+/// none has finished): run once at start-up, after the migrations.
+pub async fn fill_identities(writer: &SqlitePool) -> anyhow::Result<u64> {
+    let rows: Vec<(i64, String, Option<String>)> = sqlx::query_as(
+        "SELECT c.id, c.cell_json,
+                (SELECT json_extract(r.summary_json, '$.solver_version') FROM runs r
+                 WHERE r.cell_id = c.id AND r.summary_json IS NOT NULL LIMIT 1)
+         FROM cells c WHERE c.identity IS NULL",
+    )
+    .fetch_all(writer)
+    .await?;
+    if rows.is_empty() {
+        return Ok(0);
+    }
+    let mut tx = writer.begin().await?;
+    for (id, json, version) in &rows {
+        let cell: Cell = serde_json::from_str(json)?;
+        let version = version.as_deref().unwrap_or(raftsweep_api::SOLVER_VERSION);
+        sqlx::query("UPDATE cells SET identity = ?2 WHERE id = ?1")
+            .bind(id)
+            .bind(cell.identity(version))
+            .execute(&mut *tx)
+            .await?;
+    }
+    tx.commit().await?;
+    tracing::info!(
+        cells = rows.len(),
+        "cell identities computed for stored cells"
+    );
+    Ok(rows.len() as u64)
 }
 
 /// The stored cell (`api::spec::Cell` as JSON) of cell row `id`: its solver
@@ -70,6 +110,26 @@ pub async fn count_cells(conn: &mut SqliteConnection, sweep_id: i64) -> sqlx::Re
         .bind(sweep_id)
         .fetch_one(conn)
         .await
+}
+
+/// Per cell of sweep `sweep_id`, pooled across sweeps by identity: the distinct seeds of
+/// its identity's runs, and those with a result.
+pub async fn pooled_cell_run_counts(
+    conn: &mut SqliteConnection,
+    sweep_id: i64,
+) -> sqlx::Result<Vec<(i64, i64, i64)>> {
+    sqlx::query_as(
+        "SELECT c.id, COUNT(DISTINCT r.seed),
+                COUNT(DISTINCT CASE WHEN r.state = 'succeeded' THEN r.seed END)
+         FROM cells c
+         JOIN cells p ON p.identity = c.identity
+         JOIN runs r ON r.cell_id = p.id
+         WHERE c.sweep_id = ?1
+         GROUP BY c.id",
+    )
+    .bind(sweep_id)
+    .fetch_all(conn)
+    .await
 }
 
 /// Per cell: runs in total and runs succeeded.

@@ -110,6 +110,9 @@ impl Db {
             .run(&writer)
             .await
             .with_context(|| format!("migrating database {}", path.display()))?;
+        cells::fill_identities(&writer)
+            .await
+            .with_context(|| format!("computing the cell identities of {}", path.display()))?;
         let base = base.read_only(true);
         let reader = SqlitePoolOptions::new()
             .max_connections(READERS)

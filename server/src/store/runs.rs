@@ -37,13 +37,68 @@ pub async fn insert_run(conn: &mut SqliteConnection, r: &NewRun) -> sqlx::Result
     Ok(())
 }
 
+/// The run a new run of a cell with `identity` and `seed` can be served from: the first
+/// succeeded run computed (not itself reused) for a cell of that identity and seed by
+/// solver `version`, as its summary says.
+pub async fn find_result(
+    conn: &mut SqliteConnection,
+    identity: &str,
+    seed: u64,
+    version: &str,
+) -> sqlx::Result<Option<i64>> {
+    sqlx::query_scalar(
+        "SELECT r.id FROM cells c JOIN runs r ON r.cell_id = c.id
+         WHERE c.identity = ?1 AND r.seed = ?2 AND r.state = 'succeeded'
+           AND r.reused_from IS NULL
+           AND json_extract(r.summary_json, '$.solver_version') = ?3
+         ORDER BY r.id LIMIT 1",
+    )
+    .bind(identity)
+    .bind(super::to_db(seed))
+    .bind(version)
+    .fetch_optional(conn)
+    .await
+}
+
+/// Inserts `r` as succeeded with the result of run `source`: its attempt, time, steps
+/// and summary (its samples are read through `reused_from`). It spent no wall time and
+/// no attempt.
+pub async fn insert_reused_run(
+    conn: &mut SqliteConnection,
+    r: &NewRun,
+    source: i64,
+) -> sqlx::Result<()> {
+    sqlx::query(
+        "INSERT INTO runs (sweep_id, cell_id, seed, state, priority, max_attempts, t_final_s,
+                           created_at_ms, reused_from, current_attempt, t_s, steps,
+                           summary_json, started_at_ms, finished_at_ms)
+         SELECT ?1, ?2, ?3, 'succeeded', ?4, ?5, ?6, ?7, s.id, s.current_attempt, s.t_s,
+                s.steps, s.summary_json, ?7, ?7
+         FROM runs s WHERE s.id = ?8",
+    )
+    .bind(r.sweep_id)
+    .bind(r.cell_id)
+    .bind(super::to_db(r.seed))
+    .bind(r.priority)
+    .bind(r.max_attempts as i64)
+    .bind(r.t_final_s)
+    .bind(r.now_ms)
+    .bind(source)
+    .execute(conn)
+    .await?;
+    Ok(())
+}
+
 /// Runs per state of a sweep.
 pub async fn tally_runs(
     conn: &mut SqliteConnection,
     sweep_id: i64,
 ) -> sqlx::Result<Vec<(RunState, i64)>> {
     let rows: Vec<(String, i64)> =
-        sqlx::query_as("SELECT state, COUNT(*) FROM runs WHERE sweep_id = ?1 GROUP BY state")
+        sqlx::query_as(
+            "SELECT CASE WHEN reused_from IS NULL THEN state ELSE 'reused' END AS api_state, COUNT(*) FROM runs WHERE sweep_id = ?1
+             GROUP BY api_state",
+        )
             .bind(sweep_id)
             .fetch_all(conn)
             .await?;
@@ -91,7 +146,9 @@ pub async fn count_runs_by_state(
     conn: &mut SqliteConnection,
 ) -> sqlx::Result<Vec<(RunState, i64)>> {
     let rows: Vec<(String, i64)> =
-        sqlx::query_as("SELECT state, COUNT(*) FROM runs GROUP BY state")
+        sqlx::query_as(
+            "SELECT CASE WHEN reused_from IS NULL THEN state ELSE 'reused' END AS api_state, COUNT(*) FROM runs GROUP BY api_state",
+        )
             .fetch_all(conn)
             .await?;
     decode_counts(rows)
@@ -421,6 +478,8 @@ pub struct RunListRow {
     pub seed: i64,
     #[sqlx(try_from = "String")]
     pub state: RunState,
+    /// The run whose result this one is (state `reused`).
+    pub reused_from: Option<i64>,
     /// The cell's solver model, level and line-tension scale (from its stored JSON).
     pub model: String,
     pub level: i64,
@@ -447,18 +506,21 @@ pub async fn list_runs(
     limit: u32,
 ) -> sqlx::Result<Vec<RunListRow>> {
     sqlx::query_as(
-        "SELECT r.id, c.cell_key, r.seed, r.state,
+        "SELECT r.id, c.cell_key, r.seed,
+                CASE WHEN r.reused_from IS NULL THEN r.state ELSE 'reused' END AS state,
+                r.reused_from,
                 json_extract(c.cell_json, '$.solver.model') AS model,
                 json_extract(c.cell_json, '$.solver.level') AS level,
                 json_extract(c.cell_json, '$.solver.line_tension_scale')
                     AS line_tension_scale,
                 c.eta_lo_pa_s_m, c.eta_ld_pa_s_m, c.line_tension_pn, r.t_s, r.t_final_s, r.steps, r.wall_s, r.attempts_used,
                 (SELECT s.domain_count FROM samples s
-                 WHERE s.run_id = r.id AND s.attempt = r.current_attempt
+                 WHERE s.run_id = COALESCE(r.reused_from, r.id) AND s.attempt = r.current_attempt
                  ORDER BY s.output_index DESC LIMIT 1) AS domain_count,
                 r.error
          FROM runs r JOIN cells c ON c.id = r.cell_id
-         WHERE r.sweep_id = ?1 AND (?2 IS NULL OR r.state = ?2) AND r.id > ?3
+         WHERE r.sweep_id = ?1 AND r.id > ?3
+           AND (?2 IS NULL OR CASE WHEN r.reused_from IS NULL THEN r.state ELSE 'reused' END = ?2)
          ORDER BY r.id LIMIT ?4",
     )
     .bind(sweep_id)
@@ -488,14 +550,17 @@ pub struct RunRow {
     pub wall_s: f64,
     pub error: Option<String>,
     pub summary_json: Option<String>,
+    /// The run whose result this one is (state `reused`).
+    pub reused_from: Option<i64>,
     pub created_at_ms: i64,
     pub finished_at_ms: Option<i64>,
 }
 
 pub async fn get_run(conn: &mut SqliteConnection, id: i64) -> sqlx::Result<Option<RunRow>> {
     sqlx::query_as(
-        "SELECT r.id, r.sweep_id, c.cell_key, c.cell_json, r.seed, r.state,
-                r.attempts_used, r.max_attempts, r.current_attempt, r.t_s, r.t_final_s,
+        "SELECT r.id, r.sweep_id, c.cell_key, c.cell_json, r.seed,
+                CASE WHEN r.reused_from IS NULL THEN r.state ELSE 'reused' END AS state,
+                r.reused_from, r.attempts_used, r.max_attempts, r.current_attempt, r.t_s, r.t_final_s,
                 r.steps, r.wall_s, r.error, r.summary_json, r.created_at_ms, r.finished_at_ms
          FROM runs r JOIN cells c ON c.id = r.cell_id
          WHERE r.id = ?1",

@@ -6,7 +6,7 @@
 use super::raw::{RawQuery, RawRow};
 use futures_util::stream::BoxStream;
 use raftsweep_api::Sample;
-use raftsweep_api::types::{RunState, SampleRecord};
+use raftsweep_api::types::{Pool, RunState, SampleRecord};
 use sqlx::sqlite::{LockedSqliteHandle, SqliteRow};
 use sqlx::{FromRow, Row, SqliteConnection};
 use std::ffi::{CStr, c_int};
@@ -209,7 +209,7 @@ pub struct TimeseriesRow {
 const TIMESERIES_SQL: &CStr = nul_terminated(concat!(
     "SELECT r.id, r.cell_id, r.seed, s.output_index, ",
     sample_columns!(),
-    " FROM runs r JOIN samples s ON s.run_id = r.id AND s.attempt = r.current_attempt
+    " FROM runs r JOIN samples s ON s.run_id = COALESCE(r.reused_from, r.id) AND s.attempt = r.current_attempt
       WHERE r.sweep_id = ?1
       ORDER BY r.id, s.output_index\0"
 ));
@@ -256,21 +256,47 @@ const STATS_SQL: &CStr = nul_terminated(concat!(
     sample_columns!(),
     " FROM cells c
       JOIN runs r ON r.cell_id = c.id
-      JOIN samples s ON s.run_id = r.id AND s.attempt = r.current_attempt
+      JOIN samples s ON s.run_id = COALESCE(r.reused_from, r.id) AND s.attempt = r.current_attempt
       WHERE c.sweep_id = ?1 AND r.state IN ('running', 'succeeded', 'queued', 'retry_wait')
       ORDER BY c.position, s.output_index\0"
 ));
 
+/// [`STATS_SQL`] with each cell pooled across sweeps ([`Pool::Identity`]): every run of a
+/// cell with the same identity, one per seed (the first computed one: a reused run and
+/// a run computed twice are the same result, counted once).
+const POOLED_STATS_SQL: &CStr = nul_terminated(concat!(
+    "WITH pooled AS (
+        SELECT c.id AS cell_id, c.position AS position, MIN(r.id) AS run_id
+        FROM cells c
+        JOIN cells p ON p.identity = c.identity
+        JOIN runs r ON r.cell_id = p.id
+        WHERE c.sweep_id = ?1 AND r.reused_from IS NULL
+          AND r.state IN ('running', 'succeeded', 'queued', 'retry_wait')
+        GROUP BY c.id, r.seed
+     )
+     SELECT pooled.cell_id, s.output_index, ",
+    sample_columns!(),
+    " FROM pooled
+      JOIN runs r ON r.id = pooled.run_id
+      JOIN samples s ON s.run_id = r.id AND s.attempt = r.current_attempt
+      ORDER BY pooled.position, s.output_index\0"
+));
+
 /// Calls `f` with the input of the statistics fold: the current attempt's samples of a
-/// sweep's runs but the failed and cancelled ones, ordered by cell position then output
-/// index. A
-/// bulk scan on the locked handle ([`super::raw`]): call from a blocking thread.
+/// sweep's runs but the failed and cancelled ones (or, pooled, of every sweep's runs of
+/// the same cell identities), ordered by cell position then output index. A bulk scan on
+/// the locked handle ([`super::raw`]): call from a blocking thread.
 pub fn scan_stats_samples(
     handle: &mut LockedSqliteHandle<'_>,
     sweep_id: i64,
+    pool: Pool,
     mut f: impl FnMut(&CellSampleRow),
 ) -> sqlx::Result<()> {
-    let mut q = RawQuery::prepare(handle, STATS_SQL)?;
+    let sql = match pool {
+        Pool::Sweep => STATS_SQL,
+        Pool::Identity => POOLED_STATS_SQL,
+    };
+    let mut q = RawQuery::prepare(handle, sql)?;
     q.bind_i64(1, sweep_id)?;
     while let Some(row) = q.next_row()? {
         f(&CellSampleRow {
@@ -296,19 +322,44 @@ const CELL_SEEDS_SQL: &CStr = nul_terminated(concat!(
     "SELECT r.seed, s.output_index, ",
     sample_columns!(),
     " FROM runs r
-      JOIN samples s ON s.run_id = r.id AND s.attempt = r.current_attempt
+      JOIN samples s ON s.run_id = COALESCE(r.reused_from, r.id) AND s.attempt = r.current_attempt
       WHERE r.cell_id = ?1 AND r.state IN ('running', 'succeeded', 'queued', 'retry_wait')
       ORDER BY s.output_index, r.seed\0"
 ));
 
+/// [`CELL_SEEDS_SQL`] pooled across sweeps, as [`POOLED_STATS_SQL`]: one run per seed of
+/// every cell with the identity of cell `?1`.
+const POOLED_CELL_SEEDS_SQL: &CStr = nul_terminated(concat!(
+    "WITH pooled AS (
+        SELECT MIN(r.id) AS run_id
+        FROM cells p JOIN runs r ON r.cell_id = p.id
+        WHERE p.identity = (SELECT identity FROM cells WHERE id = ?1)
+          AND r.reused_from IS NULL
+          AND r.state IN ('running', 'succeeded', 'queued', 'retry_wait')
+        GROUP BY r.seed
+     )
+     SELECT r.seed, s.output_index, ",
+    sample_columns!(),
+    " FROM pooled
+      JOIN runs r ON r.id = pooled.run_id
+      JOIN samples s ON s.run_id = r.id AND s.attempt = r.current_attempt
+      ORDER BY s.output_index, r.seed\0"
+));
+
 /// Calls `f` with every sample of the cell with row id `cell_id` (see
-/// [`CELL_SEEDS_SQL`]). A bulk scan on the locked handle: call from a blocking thread.
+/// [`CELL_SEEDS_SQL`], pooled: [`POOLED_CELL_SEEDS_SQL`]). A bulk scan on the locked
+/// handle: call from a blocking thread.
 pub fn scan_cell_seed_samples(
     handle: &mut LockedSqliteHandle<'_>,
     cell_id: i64,
+    pool: Pool,
     mut f: impl FnMut(&SeedSampleRow),
 ) -> sqlx::Result<()> {
-    let mut q = RawQuery::prepare(handle, CELL_SEEDS_SQL)?;
+    let sql = match pool {
+        Pool::Sweep => CELL_SEEDS_SQL,
+        Pool::Identity => POOLED_CELL_SEEDS_SQL,
+    };
+    let mut q = RawQuery::prepare(handle, sql)?;
     q.bind_i64(1, cell_id)?;
     while let Some(row) = q.next_row()? {
         f(&SeedSampleRow {
@@ -363,16 +414,16 @@ pub fn stream_sweep_results(
     sweep_id: i64,
 ) -> BoxStream<'_, sqlx::Result<ResultRow>> {
     sqlx::query_as(concat!(
-        "SELECT r.id, r.cell_id, r.seed, r.state, r.attempts_used, r.wall_s, r.error,
+        "SELECT r.id, r.cell_id, r.seed, CASE WHEN r.reused_from IS NULL THEN r.state ELSE 'reused' END, r.attempts_used, r.wall_s, r.error,
                 (SELECT COUNT(*) FROM samples x
-                 WHERE x.run_id = r.id AND x.attempt = r.current_attempt),
+                 WHERE x.run_id = COALESCE(r.reused_from, r.id) AND x.attempt = r.current_attempt),
                 s.output_index IS NOT NULL, ",
         sample_columns!(),
         " FROM runs r
           LEFT JOIN samples s
-            ON s.run_id = r.id AND s.attempt = r.current_attempt
+            ON s.run_id = COALESCE(r.reused_from, r.id) AND s.attempt = r.current_attempt
            AND s.output_index = (SELECT MAX(x.output_index) FROM samples x
-                                 WHERE x.run_id = r.id AND x.attempt = r.current_attempt)
+                                 WHERE x.run_id = COALESCE(r.reused_from, r.id) AND x.attempt = r.current_attempt)
           WHERE r.sweep_id = ?1
           ORDER BY r.id"
     ))

@@ -147,7 +147,9 @@ impl TestApp {
                 &raftsweep_api::types::CompleteRun {
                     lease_token: lease.lease_token.clone(),
                     outputs,
-                    summary: json!({}),
+                    // What a worker's summary says of its solver (results are reused
+                    // only between runs of one solver version).
+                    summary: json!({"solver_version": raftsweep_api::SOLVER_VERSION}),
                 },
             )
             .await

@@ -13,5 +13,6 @@ mod lifecycle;
 mod migrations;
 mod observations;
 mod ops;
+mod reuse;
 mod sweeps;
 mod worker_protocol;

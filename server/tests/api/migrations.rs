@@ -74,7 +74,10 @@ async fn a_database_at_migration_0001_with_samples_is_upgraded_on_start_and_stil
          SELECT id, name, state, spec_json, normalized_json, idempotency_key, request_hash,
                 priority, max_attempts, created_at_ms, updated_at_ms
          FROM src.sweeps",
-        "INSERT INTO cells SELECT * FROM src.cells",
+        "INSERT INTO cells
+         SELECT id, sweep_id, cell_key, position, eta_lo_pa_s_m, eta_ld_pa_s_m,
+                line_tension_pn, cell_json
+         FROM src.cells",
         // Before 0007 every run kept its own copy of its cell's configuration.
         "INSERT INTO runs
          SELECT r.id, r.sweep_id, r.cell_id, r.seed, r.state, r.priority,
@@ -117,6 +120,17 @@ async fn a_database_at_migration_0001_with_samples_is_upgraded_on_start_and_stil
             (*name, *ty, true, Some("0")),
         );
     }
+
+    // Every stored cell got its identity on start: the one a new sweep's cell gets.
+    let identities: Vec<String> = sqlx::query_scalar("SELECT identity FROM cells")
+        .fetch_all(db)
+        .await
+        .unwrap();
+    let stats = app.client.stats(sweep.id).await.unwrap();
+    assert_eq!(identities, [stats.cells[0].identity.clone()]);
+    let again = app.create(&one_run_spec()).await;
+    let again = app.client.stats(again.id).await.unwrap();
+    assert_eq!(again.cells[0].identity, identities[0]);
 
     // The old samples come back unchanged, the new fields as 0, in JSON …
     let ts = app.client.timeseries(lease.run_id).await.unwrap();
@@ -165,12 +179,7 @@ async fn copy_into_0006(src: &Path, dst: &Path, edit_config: &str) {
     let pool = old_database(dst, 6).await;
     let mut conn = attach_src(&pool, src).await;
     for table in ["tokens", "workers", "sweeps", "cells"] {
-        sqlx::query(AssertSqlSafe(format!(
-            "INSERT INTO {table} SELECT * FROM src.{table}"
-        )))
-        .execute(&mut *conn)
-        .await
-        .unwrap();
+        copy_table(&mut conn, table).await;
     }
     let columns: Vec<String> = sqlx::query_scalar("SELECT name FROM pragma_table_info('runs')")
         .fetch_all(&mut *conn)
@@ -193,12 +202,7 @@ async fn copy_into_0006(src: &Path, dst: &Path, edit_config: &str) {
         .await
         .unwrap();
     for table in ["attempts", "samples"] {
-        sqlx::query(AssertSqlSafe(format!(
-            "INSERT INTO {table} SELECT * FROM src.{table}"
-        )))
-        .execute(&mut *conn)
-        .await
-        .unwrap();
+        copy_table(&mut conn, table).await;
     }
     detach_and_close(conn, pool).await;
 }
@@ -239,6 +243,24 @@ async fn attach_src(pool: &SqlitePool, src: &Path) -> PoolConnection<Sqlite> {
         .await
         .unwrap();
     conn
+}
+
+/// Copies `table` of the attached current database into the old one: the columns the
+/// old table has (later migrations add columns the old schema does not know).
+async fn copy_table(conn: &mut PoolConnection<Sqlite>, table: &str) {
+    let columns: Vec<String> = sqlx::query_scalar(AssertSqlSafe(format!(
+        "SELECT name FROM pragma_table_info('{table}')"
+    )))
+    .fetch_all(&mut **conn)
+    .await
+    .unwrap();
+    let cols = columns.join(", ");
+    sqlx::query(AssertSqlSafe(format!(
+        "INSERT INTO {table} ({cols}) SELECT {cols} FROM src.{table}"
+    )))
+    .execute(&mut **conn)
+    .await
+    .unwrap();
 }
 
 async fn detach_and_close(mut conn: PoolConnection<Sqlite>, pool: SqlitePool) {
@@ -331,12 +353,7 @@ async fn a_checkpoint_stored_in_the_database_before_0011_is_still_served_and_rep
     for table in [
         "tokens", "workers", "sweeps", "cells", "runs", "attempts", "samples",
     ] {
-        sqlx::query(AssertSqlSafe(format!(
-            "INSERT INTO {table} SELECT * FROM src.{table}"
-        )))
-        .execute(&mut *conn)
-        .await
-        .unwrap();
+        copy_table(&mut conn, table).await;
     }
     let old_bytes = b"a checkpoint from before the move".to_vec();
     let old_sha = raftsweep_api::checkpoint::sha256_hex(&old_bytes);

@@ -303,7 +303,10 @@ async fn seeds_added_to_a_finished_sweep_run_and_join_its_statistics() {
     assert!(body.contains("count"), "{body}");
     let e = app.client.add_seeds(999, &to_three).await.unwrap_err();
     assert_eq!(problem_status(&e), 404);
-    let other = app.create(&spec(1)).await;
+    // (Computed again, not served from the runs above: a sweep with runs to cancel.)
+    let mut fresh = spec(1);
+    fresh["reuse"] = json!(false);
+    let other = app.create(&fresh).await;
     let cancelled = app.client.sweep_action(other.id, "cancel").await.unwrap();
     assert_eq!(
         cancelled.sweep.progress, 0.0,

@@ -47,7 +47,7 @@ pub enum RunError {
     Checkpoint(#[from] CheckpointError),
 }
 
-pub const SOLVER_VERSION: &str = env!("CARGO_PKG_VERSION");
+pub use raftsweep_contract::SOLVER_VERSION;
 
 /// Runs `config` to completion (or cancellation) on the current rayon pool, or on a
 /// pool of `config.threads` threads when set.
