@@ -1,0 +1,21 @@
+"""raftsweep: the Python client of a raftsweep server.
+
+    import raftsweep
+    c = raftsweep.Client()                 # RAFTSWEEP_SERVER, RAFTSWEEP_TOKEN(_FILE)
+    sweep = c.submit("sweep.json")
+    c.wait(sweep["id"])                    # progress bar until completed
+    df = c.stats(sweep["id"], metric="domain_count")
+
+See docs/python.md in the repository for the whole API.
+"""
+
+from .client import (
+    DEFAULT_SERVER,
+    Client,
+    RaftsweepError,
+    SweepError,
+    resolve_token,
+)
+
+__all__ = ["Client", "RaftsweepError", "SweepError", "resolve_token", "DEFAULT_SERVER"]
+__version__ = "0.2.0"
