@@ -1,6 +1,6 @@
 //! `raftsweep-sim`: run one simulation from a JSON config, run the verification
 //! cases, benchmark the parts of a Cahn–Hilliard step, or turn a run's files into
-//! pictures (a snapshot as PNG, time series as SVG).
+//! pictures (a snapshot as PNG, time series as SVG or PNG).
 //!
 //! The binary is the command line only: the numerics are raftsweep-solver's, the
 //! pictures raftsweep-viz's. Exit codes: 0 success; 1 a failed verification or an
@@ -99,7 +99,9 @@ enum Command {
     /// Render a snapshot (.vtu written by `run`) as a PNG picture.
     ///
     /// The scalar field is colour-mapped (viridis) on the shaded surface, seen
-    /// orthographically, with arrows for a tangential vector field. Exits 2 for bad arguments (e.g. an unknown field), 1 when a file cannot be read or written.
+    /// orthographically, with arrows for a tangential vector field, a colour bar along
+    /// the bottom and the time at the top left. Exits 2 for bad arguments (e.g. an
+    /// unknown field), 1 when a file cannot be read or written.
     Render {
         /// The snapshot, e.g. RUN/snapshots/c_t4000s.vtu.
         snapshot: PathBuf,
@@ -121,18 +123,26 @@ enum Command {
         /// About how many arrows over the visible hemisphere (0: none).
         #[arg(long, default_value_t = 400)]
         arrows: usize,
+        /// The snapshot's time in s for the time label (default: from a name
+        /// c_t<T>s.vtu as `run` writes it; no label when neither gives one).
+        #[arg(long)]
+        time: Option<f64>,
     },
-    /// Plot columns of timeseries.csv files as an SVG line chart.
+    /// Plot columns of timeseries.csv files as a line chart (SVG or PNG).
     ///
-    /// One line per file, a legend of file names when there are several. Exits 2 for bad arguments (e.g. an unknown
-    /// column), 1 when a file cannot be read or written.
+    /// One line per file, a legend of file names when there are several. Exits 2 for
+    /// bad arguments (e.g. an unknown column), 1 when a file cannot be read or written.
     Plot {
         /// The CSV files (a header row of column names, then numbers).
         #[arg(required = true)]
         csv: Vec<PathBuf>,
-        /// The SVG to write (a name ending in .svg; other formats are refused).
+        /// The file to write: *.svg, or *.png (a bitmap of the same chart); other
+        /// names are refused.
         #[arg(long)]
         out: PathBuf,
+        /// PNG only: pixels per SVG pixel (the SVG is 720 × 440; 2 gives 1440 × 880).
+        #[arg(long, default_value_t = 2.0)]
+        scale: f64,
         /// Column for the y axis.
         #[arg(long, default_value = "domain_count")]
         y: String,
@@ -198,6 +208,7 @@ fn main() -> ExitCode {
             field,
             vectors,
             arrows,
+            time,
         } => tool_exit_code(render::parse_direction(&view_from).and_then(|view_from| {
             let opts = render::RenderOptions {
                 size,
@@ -205,6 +216,7 @@ fn main() -> ExitCode {
                 field,
                 vectors: Some(vectors),
                 arrows,
+                time_s: time,
             };
             render::cli(&snapshot, &out, &opts)
         })),
@@ -217,6 +229,7 @@ fn main() -> ExitCode {
             log_y,
             title,
             group_by,
+            scale,
         } => {
             let opts = plot::PlotOptions {
                 x,
@@ -225,6 +238,7 @@ fn main() -> ExitCode {
                 log_y,
                 title,
                 group_by,
+                png_scale: scale,
             };
             tool_exit_code(plot::cli(&csv, &out, &opts))
         }

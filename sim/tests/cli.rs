@@ -175,6 +175,10 @@ fn an_nsch_run_records_its_flow_and_snapshots_the_velocity() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
     assert!(err.contains("arrows)"), "{err}");
+    assert!(
+        err.contains("t = 0.02 s"),
+        "the time label, from the name: {err}"
+    );
     assert!(std::fs::read(&png).unwrap().starts_with(b"\x89PNG"));
     let o = sim(&[
         "render",
@@ -207,6 +211,53 @@ fn an_nsch_run_records_its_flow_and_snapshots_the_velocity() {
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(std::fs::read_to_string(&svg).unwrap().starts_with("<svg"));
+}
+
+#[test]
+fn plot_writes_a_png_for_a_png_name_and_refuses_other_names_in_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = write(
+        dir.path(),
+        "timeseries.csv",
+        "t_s,domain_count\n0,40\n0.01,31\n0.1,15\n1,8\n10,3\n",
+    );
+    let png = dir.path().join("domains.png");
+    let o = sim(&["plot", &csv, "--out", png.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let bytes = std::fs::read(&png).unwrap();
+    assert!(bytes.starts_with(b"\x89PNG\r\n\x1a\n"), "PNG magic");
+    let mut reader = png::Decoder::new(std::io::Cursor::new(bytes))
+        .read_info()
+        .unwrap();
+    let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    // The SVG's 720 × 440 at the default --scale 2.
+    assert_eq!((info.width, info.height), (1440, 880));
+    let rgb = &buf[..info.buffer_size()];
+    assert!(
+        rgb.chunks(3).any(|p| p == [0x00, 0x72, 0xb2]),
+        "the line colour"
+    );
+
+    let o = sim(&["plot", &csv, "--out", png.to_str().unwrap(), "--scale", "1"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let info = png::Decoder::new(std::io::Cursor::new(std::fs::read(&png).unwrap()))
+        .read_info()
+        .unwrap()
+        .info()
+        .clone();
+    assert_eq!((info.width, info.height), (720, 440));
+
+    let jpg = dir.path().join("domains.jpg");
+    let o = sim(&["plot", &csv, "--out", jpg.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(
+        err.contains("--out") && err.contains("domains.jpg") && err.contains("*.svg or *.png"),
+        "{err}"
+    );
+    assert!(!jpg.exists());
 }
 
 #[test]

@@ -168,22 +168,8 @@ pub fn svg(fig: &Figure) -> Result<String, ToolError> {
 /// second drawing stack for one output format.
 #[cfg(feature = "png")]
 pub fn png(fig: &Figure, scale: f64) -> Result<Vec<u8>, ToolError> {
-    if !(scale.is_finite() && (0.5..=8.0).contains(&scale)) {
-        return Err(ToolError::Usage(format!(
-            "the PNG scale must lie in [0.5, 8], got {scale}"
-        )));
-    }
     let layout = Layout::of(fig)?;
-    let (w, h) = (
-        (f64::from(WIDTH) * scale).round() as u32,
-        (f64::from(HEIGHT) * scale).round() as u32,
-    );
-    let mut rgb = vec![0u8; 3 * w as usize * h as usize];
-    {
-        let root = BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area();
-        layout.draw(&root, fig, scale)?;
-    }
-    crate::plot::encode_png(&rgb, w, h)
+    crate::plot::bitmap(scale, |root| layout.draw(root, fig, scale))
 }
 
 /// The axes of a figure, found from its data before anything is drawn.

@@ -1,6 +1,6 @@
 //! raftsweep-viz: pictures of a run for people — a snapshot as a PNG of the shaded
-//! vesicle with velocity arrows (`raftsweep-sim render`) and columns of
-//! `timeseries.csv` as an SVG line chart (`raftsweep-sim plot`).
+//! vesicle with velocity arrows, a colour bar and its time (`raftsweep-sim render`) and
+//! columns of `timeseries.csv` as an SVG or PNG line chart (`raftsweep-sim plot`).
 //!
 //! The crate reads the files a run leaves behind and knows nothing of the numerics:
 //! [`vtu`] reads a snapshot, [`render`] lays out the picture (camera, colours,

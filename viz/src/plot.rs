@@ -1,13 +1,13 @@
-//! `raftsweep-sim plot`: an SVG line chart of one column of `timeseries.csv` against
+//! `raftsweep-sim plot`: an SVG (or PNG) line chart of one column of `timeseries.csv` against
 //! another, one line per file, for the README and for comparing runs.
 //!
-//! SVG rather than PNG because the chart is mostly text and thin lines: it stays sharp
-//! at any zoom, diffs as text and needs no font rasteriser. Drawn with `plotters`'
-//! SVG backend; this module chooses the colours and the ticks: round 1-2-5 steps with
-//! the range widened to whole steps, whole decades labelled 10ⁿ on a log axis.
-//! The ticks stay here because plotters places its own inside the data range without
-//! widening it, and labels decades in decimals (0.001). The chart has a white
-//! background so it reads on dark pages too.
+//! SVG first because the chart is mostly text and thin lines: it stays sharp at any
+//! zoom and diffs as text. A `.png` name gets the same chart drawn on plotters' bitmap
+//! backend (feature `png`), for places that take no SVG. This module chooses the
+//! colours and the ticks: round 1-2-5 steps with the range widened to whole steps,
+//! whole decades labelled 10ⁿ on a log axis. The ticks stay here because plotters
+//! places its own inside the data range without widening it, and labels decades in
+//! decimals (0.001). The chart has a white background so it reads on dark pages too.
 //!
 //! A file that holds several series (a sweep's `timeseries.csv` with many `run_id`s, a
 //! `stats.csv` with many `cell_id`s) is refused unless `--group-by` names the column
@@ -15,6 +15,7 @@
 //! back to t = 0. Count columns get whole-number ticks.
 
 use crate::ToolError;
+use plotters::coord::Shift;
 use plotters::coord::combinators::LogCoord;
 use plotters::coord::ranged1d::{DefaultFormatting, KeyPointHint, Ranged};
 use plotters::coord::types::RangedCoordf64;
@@ -31,6 +32,8 @@ pub struct PlotOptions {
     pub title: Option<String>,
     /// One line per value of this column (`run_id`, `cell_id`).
     pub group_by: Option<String>,
+    /// Pixels per SVG pixel when the chart is written as PNG (2: 1440 × 880).
+    pub png_scale: f64,
 }
 
 impl Default for PlotOptions {
@@ -42,6 +45,7 @@ impl Default for PlotOptions {
             log_y: false,
             title: None,
             group_by: None,
+            png_scale: 2.0,
         }
     }
 }
@@ -125,7 +129,7 @@ pub(crate) fn font(px: f64) -> FontDesc<'static> {
 /// text. Embedded so a figure looks the same on a machine without fonts; it covers the
 /// Greek letters, super- and subscripts and symbols of the axis titles and legends.
 #[cfg(feature = "png")]
-const PNG_FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
+pub(crate) const PNG_FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
 
 /// Registers [`PNG_FONT`] as plotters' `sans-serif` (bold falls back to it), once. The
 /// font is embedded and parses (tested), so a failure here would surface as plotters'
@@ -438,8 +442,8 @@ pub(crate) fn superscript(e: i32) -> String {
     s
 }
 
-/// The chart as an SVG document. Fails when no series has a point to draw.
-pub fn svg(series: &[Series], opts: &PlotOptions) -> Result<String, ToolError> {
+/// The axes of the chart of `series`. Fails when no series has a point to draw.
+fn axes(series: &[Series], opts: &PlotOptions) -> Result<(Axis, Axis), ToolError> {
     let (mut x0, mut x1, mut y0, mut y1) = (
         f64::INFINITY,
         f64::NEG_INFINITY,
@@ -465,27 +469,66 @@ pub fn svg(series: &[Series], opts: &PlotOptions) -> Result<String, ToolError> {
     if is_count(&opts.y) && !opts.log_y && y0 >= 0.0 {
         ay.start_at_zero();
     }
+    Ok((ax, ay))
+}
+
+/// The chart as an SVG document. Fails when no series has a point to draw.
+pub fn svg(series: &[Series], opts: &PlotOptions) -> Result<String, ToolError> {
+    let (ax, ay) = axes(series, opts)?;
     let mut text = String::new();
     {
-        let chart = Chart {
+        let root = SVGBackend::with_string(&mut text, (WIDTH, HEIGHT)).into_drawing_area();
+        Chart {
             series,
             opts,
             ax: &ax,
             ay: &ay,
-        };
-        let root = SVGBackend::with_string(&mut text, (WIDTH, HEIGHT)).into_drawing_area();
-        // Each axis is linear or logarithmic: four coordinate types, one drawing routine.
-        let linear = |a: &Axis| Ticked::new(RangedCoordf64::from(a.lo..a.hi), a);
-        let log = |a: &Axis| Ticked::new(LogCoord::from((a.lo..a.hi).log_scale()), a);
-        let drawn = match (ax.log, ay.log) {
-            (false, false) => chart.draw(&root, linear(&ax), linear(&ay)),
-            (true, false) => chart.draw(&root, log(&ax), linear(&ay)),
-            (false, true) => chart.draw(&root, linear(&ax), log(&ay)),
-            (true, true) => chart.draw(&root, log(&ax), log(&ay)),
-        };
-        drawn.map_err(|e| ToolError::Io(format!("drawing the chart: {e}")))?;
+            scale: 1.0,
+        }
+        .draw_on(&root)?;
     }
     Ok(text)
+}
+
+/// The same chart as a PNG image `scale` times the SVG's 720 × 440 pixels, text in the
+/// embedded DejaVu Sans.
+#[cfg(feature = "png")]
+pub fn png(series: &[Series], opts: &PlotOptions, scale: f64) -> Result<Vec<u8>, ToolError> {
+    let (ax, ay) = axes(series, opts)?;
+    bitmap(scale, |root| {
+        Chart {
+            series,
+            opts,
+            ax: &ax,
+            ay: &ay,
+            scale,
+        }
+        .draw_on(root)
+    })
+}
+
+/// A figure drawn by `draw` on plotters' bitmap backend at `scale` times
+/// [`WIDTH`] × [`HEIGHT`], encoded as PNG; `scale` must lie in [0.5, 8].
+#[cfg(feature = "png")]
+pub(crate) fn bitmap(
+    scale: f64,
+    draw: impl FnOnce(&DrawingArea<BitMapBackend<'_>, Shift>) -> Result<(), ToolError>,
+) -> Result<Vec<u8>, ToolError> {
+    if !(scale.is_finite() && (0.5..=8.0).contains(&scale)) {
+        return Err(ToolError::Usage(format!(
+            "the PNG scale must lie in [0.5, 8], got {scale}"
+        )));
+    }
+    let (w, h) = (
+        (f64::from(WIDTH) * scale).round() as u32,
+        (f64::from(HEIGHT) * scale).round() as u32,
+    );
+    let mut rgb = vec![0u8; 3 * w as usize * h as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area();
+        draw(&root)?;
+    }
+    encode_png(&rgb, w, h)
 }
 
 /// A plotters coordinate (linear or logarithmic) with the ticks of an [`Axis`]: major
@@ -535,48 +578,67 @@ struct Chart<'a> {
     opts: &'a PlotOptions,
     ax: &'a Axis,
     ay: &'a Axis,
+    /// Every length in pixels is multiplied by this (1 for the SVG).
+    scale: f64,
 }
 
-type DrawResult = Result<(), DrawingAreaErrorKind<std::io::Error>>;
-
 impl Chart<'_> {
-    fn draw<X, Y>(
+    /// Draws the chart on `root` in the coordinate types of its axes: each is linear or
+    /// logarithmic, four types, one drawing routine.
+    fn draw_on<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), ToolError> {
+        let linear = |a: &Axis| Ticked::new(RangedCoordf64::from(a.lo..a.hi), a);
+        let log = |a: &Axis| Ticked::new(LogCoord::from((a.lo..a.hi).log_scale()), a);
+        let (ax, ay) = (self.ax, self.ay);
+        let drawn = match (ax.log, ay.log) {
+            (false, false) => self.draw(root, linear(ax), linear(ay)),
+            (true, false) => self.draw(root, log(ax), linear(ay)),
+            (false, true) => self.draw(root, linear(ax), log(ay)),
+            (true, true) => self.draw(root, log(ax), log(ay)),
+        };
+        drawn.map_err(|e| ToolError::Io(format!("drawing the chart: {e}")))
+    }
+
+    fn draw<DB: DrawingBackend, X, Y>(
         &self,
-        root: &DrawingArea<SVGBackend, plotters::coord::Shift>,
+        root: &DrawingArea<DB, Shift>,
         x: X,
         y: Y,
-    ) -> DrawResult
+    ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>>
     where
         X: Ranged<ValueType = f64, FormatOption = DefaultFormatting>,
         Y: Ranged<ValueType = f64, FormatOption = DefaultFormatting>,
     {
+        let scale = self.scale;
+        let px = |n: u32| (f64::from(n) * scale).round().max(1.0) as u32;
+        let pxi = |n: i32| (f64::from(n) * scale).round() as i32;
         root.fill(&WHITE)?;
         let mut builder = ChartBuilder::on(root);
         builder
-            .margin_top(if self.opts.title.is_some() { 8 } else { 22 })
-            .margin_right(36)
-            .margin_left(12)
-            .margin_bottom(8)
-            .x_label_area_size(48)
-            .y_label_area_size(68);
+            .margin_top(px(if self.opts.title.is_some() { 8 } else { 22 }))
+            .margin_right(px(36))
+            .margin_left(px(12))
+            .margin_bottom(px(8))
+            .x_label_area_size(px(48))
+            .y_label_area_size(px(68));
         if let Some(title) = &self.opts.title {
-            builder.caption(title, font(16.0).style(FontStyle::Bold));
+            builder.caption(title, font(16.0 * scale).style(FontStyle::Bold));
         }
         let mut chart = builder.build_cartesian_2d(x, y)?;
         let x_label = |v: &f64| self.ax.label(*v);
         let y_label = |v: &f64| self.ay.label(*v);
         chart
             .configure_mesh()
-            .bold_line_style(GRID)
-            .light_line_style(MINOR_GRID)
-            .axis_style(INK)
-            .label_style(font(13.0).color(&INK))
-            .axis_desc_style(font(14.0).color(&INK))
+            .bold_line_style(GRID.stroke_width(px(1)))
+            .light_line_style(MINOR_GRID.stroke_width(px(1)))
+            .axis_style(INK.stroke_width(px(1)))
+            .label_style(font(13.0 * scale).color(&INK))
+            .axis_desc_style(font(14.0 * scale).color(&INK))
             .x_desc(axis_title(&self.opts.x))
             .y_desc(axis_title(&self.opts.y))
             .x_label_formatter(&x_label)
             .y_label_formatter(&y_label)
             .draw()?;
+        let (width, radius, sample) = (px(2), px(3), pxi(22));
         for (k, series) in self.series.iter().enumerate() {
             if series.points.is_empty() {
                 continue;
@@ -584,16 +646,20 @@ impl Chart<'_> {
             let colour = COLOURS[k % COLOURS.len()];
             let line = chart.draw_series(LineSeries::new(
                 series.points.iter().copied(),
-                colour.stroke_width(2),
+                colour.stroke_width(width),
             ))?;
             line.label(series.label.as_str()).legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 22, y)], colour.stroke_width(2))
+                PathElement::new(vec![(x, y), (x + sample, y)], colour.stroke_width(width))
             });
             // Markers go on the whole picture, not the clipped plotting area, so a
             // point on the frame shows whole.
             if series.points.len() <= MARKERS_UP_TO {
                 for p in &series.points {
-                    root.draw(&Circle::new(chart.backend_coord(p), 3, colour.filled()))?;
+                    root.draw(&Circle::new(
+                        chart.backend_coord(p),
+                        radius,
+                        colour.filled(),
+                    ))?;
                 }
             }
         }
@@ -602,29 +668,61 @@ impl Chart<'_> {
             chart
                 .configure_series_labels()
                 .position(SeriesLabelPosition::UpperRight)
-                .margin(10)
+                .margin(px(10))
+                .legend_area_size(px(30))
                 .background_style(WHITE.mix(0.85))
-                .border_style(RGBColor(0xcc, 0xcc, 0xcc))
-                .label_font(font(13.0).color(&INK))
+                .border_style(RGBColor(0xcc, 0xcc, 0xcc).stroke_width(px(1)))
+                .label_font(font(13.0 * scale).color(&INK))
                 .draw()?;
         }
         root.present()
     }
 }
 
-/// `raftsweep-sim plot`: reads every file, writes the chart, and says what it left
-/// out (files that contribute no line, rows a log axis cannot show).
+/// The formats `raftsweep-sim plot` writes, by the extension of `--out` (any case).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Format {
+    Svg,
+    #[cfg(feature = "png")]
+    Png,
+}
+
+impl Format {
+    /// `.svg` or `.png`; anything else is a usage error naming `--out`. (A build
+    /// without the `png` feature refuses `.png` too.)
+    pub fn of(out: &Path) -> Result<Self, ToolError> {
+        let ext = out
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase);
+        match ext.as_deref() {
+            Some("svg") => Ok(Self::Svg),
+            #[cfg(feature = "png")]
+            Some("png") => Ok(Self::Png),
+            #[cfg(not(feature = "png"))]
+            Some("png") => Err(ToolError::Usage(format!(
+                "--out {}: this build writes SVG only (raftsweep-viz without the png feature)",
+                out.display()
+            ))),
+            _ => Err(ToolError::Usage(format!(
+                "--out {}: name the chart *.svg or *.png",
+                out.display()
+            ))),
+        }
+    }
+}
+
+/// `raftsweep-sim plot`: reads every file, writes the chart (SVG or PNG by the name of
+/// `out`), and says what it left out (files that contribute no line, rows a log axis
+/// cannot show).
 pub fn cli(files: &[PathBuf], out: &Path, opts: &PlotOptions) -> Result<(), ToolError> {
-    // The chart is an SVG document; a .png name would hold SVG text under the wrong name.
-    let svg_name = out
-        .extension()
-        .and_then(|e| e.to_str())
-        .is_some_and(|e| e.eq_ignore_ascii_case("svg"));
-    if !svg_name {
+    let format = Format::of(out)?;
+    #[cfg(feature = "png")]
+    let scale = opts.png_scale;
+    #[cfg(feature = "png")]
+    if format == Format::Png && !(scale.is_finite() && (0.5..=8.0).contains(&scale)) {
         return Err(ToolError::Usage(format!(
-            "--out {}: this plot is written as SVG only, so the file must end in .svg \
-             (raftsweep plot draws a sweep's figure as PNG too)",
-            out.display()
+            "--scale {scale}: the PNG scale must lie in [0.5, 8]"
         )));
     }
     let mut series = Vec::new();
@@ -661,8 +759,12 @@ pub fn cli(files: &[PathBuf], out: &Path, opts: &PlotOptions) -> Result<(), Tool
             if skipped == 1 { "" } else { "s" }
         );
     }
-    let text = svg(&series, opts)?;
-    std::fs::write(out, text)
+    let bytes = match format {
+        Format::Svg => svg(&series, opts)?.into_bytes(),
+        #[cfg(feature = "png")]
+        Format::Png => png(&series, opts, scale)?,
+    };
+    std::fs::write(out, bytes)
         .map_err(|e| ToolError::Io(format!("writing {}: {e}", out.display())))?;
     let rows: usize = series.iter().map(|s| s.points.len()).sum();
     eprintln!(
@@ -775,6 +877,42 @@ mod tests {
 
     #[cfg(feature = "png")]
     #[test]
+    fn a_png_name_gets_the_same_chart_as_a_bitmap_at_its_scale() {
+        let dir = tempfile::tempdir().unwrap();
+        let a = write_csv(dir.path(), "a.csv", &[(0.0, 40), (1.0, 12), (10.0, 7)]);
+        let b = write_csv(dir.path(), "b.csv", &[(0.0, 30), (1.0, 20), (10.0, 9)]);
+        let out = dir.path().join("chart.PNG");
+        let opts = PlotOptions {
+            png_scale: 1.5,
+            ..Default::default()
+        };
+        assert_eq!(Format::of(&out).unwrap(), Format::Png);
+        cli(&[a.clone(), b], &out, &opts).unwrap();
+        let bytes = std::fs::read(&out).unwrap();
+        let mut reader = png::Decoder::new(std::io::Cursor::new(bytes))
+            .read_info()
+            .unwrap();
+        let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        assert_eq!((info.width, info.height), (1080, 660));
+        let px: Vec<&[u8]> = buf[..info.buffer_size()].chunks(3).collect();
+        // White background, dark text and axes, the first two line colours.
+        let count = |c: [u8; 3]| px.iter().filter(|p| **p == c).count();
+        assert!(count([255, 255, 255]) > px.len() / 2);
+        assert!(px.iter().filter(|p| p.iter().all(|&c| c < 0x60)).count() > 1_000);
+        assert!(count([0x00, 0x72, 0xb2]) > 200 && count([0xd5, 0x5e, 0x00]) > 200);
+        let bad = PlotOptions {
+            png_scale: 100.0,
+            ..Default::default()
+        };
+        match cli(&[a], &out, &bad) {
+            Err(ToolError::Usage(m)) => assert!(m.contains("--scale 100"), "{m}"),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[cfg(feature = "png")]
+    #[test]
     fn the_embedded_font_parses() {
         assert!(plotters::style::register_font("embedded", FontStyle::Normal, PNG_FONT).is_ok());
     }
@@ -870,12 +1008,20 @@ mod tests {
             }
             other => panic!("{other:?}"),
         }
-        // Only SVG is written, and only under an .svg name.
-        match cli(std::slice::from_ref(&ts), &dir.path().join("x.png"), &opts) {
-            Err(ToolError::Usage(m)) => assert!(m.contains("SVG only"), "{m}"),
+        // Only .svg and .png names are written (any case).
+        match cli(std::slice::from_ref(&ts), &dir.path().join("x.jpg"), &opts) {
+            Err(ToolError::Usage(m)) => {
+                assert!(m.contains("--out") && m.contains("*.svg or *.png"), "{m}")
+            }
             other => panic!("{other:?}"),
         }
-        assert!(!dir.path().join("x.png").exists());
+        assert!(!dir.path().join("x.jpg").exists());
+        cli(std::slice::from_ref(&ts), &dir.path().join("x.SVG"), &opts).unwrap();
+        assert!(
+            std::fs::read_to_string(dir.path().join("x.SVG"))
+                .unwrap()
+                .starts_with("<svg")
+        );
         // Counts from 6 to 7: whole-number ticks 5 … 8, where a plain axis has 0.5 steps.
         let axis = Axis::with_steps(6.0, 7.0, false, Y_MARGIN, is_count("domain_count_mean"));
         assert_eq!(axis.major, [5.0, 6.0, 7.0, 8.0]);

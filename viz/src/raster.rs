@@ -1,6 +1,7 @@
 //! Pixels for [`crate::render`]: a supersampled frame with a z-buffer for triangles
 //! already projected to the screen, flat shapes (arrows) painted over it, and a box
-//! filter down to an RGBA picture, encoded as PNG.
+//! filter down to an RGBA picture (the colour bar and text blended onto it), encoded
+//! as PNG.
 //!
 //! Hand-written because no crate does this job: the 2-D drawing crates (tiny-skia,
 //! plotters' bitmap backend) have no depth buffer, the 3-D ones are GPU pipelines.
@@ -29,6 +30,26 @@ impl Image {
             writer.finish()?;
         }
         Ok(buf)
+    }
+}
+
+impl Image {
+    /// Paints `colour` with opacity `alpha` (clamped to 1) over pixel (x, y), "over" in
+    /// straight alpha; pixels outside the picture are left alone.
+    pub fn blend(&mut self, x: i64, y: i64, colour: [f32; 3], alpha: f32) {
+        let (w, h) = (i64::from(self.width), i64::from(self.height));
+        if x < 0 || y < 0 || x >= w || y >= h || !(alpha > 0.0) {
+            return;
+        }
+        let a = alpha.min(1.0);
+        let o = 4 * (y * w + x) as usize;
+        let below = f32::from(self.rgba[o + 3]) / 255.0;
+        let out = a + below * (1.0 - a);
+        for ch in 0..3 {
+            let c = (colour[ch] * a + f32::from(self.rgba[o + ch]) * below * (1.0 - a)) / out;
+            self.rgba[o + ch] = c.round().clamp(0.0, 255.0) as u8;
+        }
+        self.rgba[o + 3] = (255.0 * out).round() as u8;
     }
 }
 
@@ -287,6 +308,19 @@ mod tests {
         assert_eq!((image.width, image.height), (2, 2));
         assert_eq!(&image.rgba[..4], &[150, 100, 25, 128]);
         assert!(image.rgba[4..].iter().all(|&b| b == 0));
+    }
+
+    #[test]
+    fn blending_lays_a_colour_over_what_is_there_in_straight_alpha() {
+        let mut image = Image {
+            width: 2,
+            height: 1,
+            rgba: vec![0, 0, 0, 0, 0, 0, 200, 255],
+        };
+        image.blend(0, 0, [100.0, 50.0, 0.0], 0.5);
+        image.blend(1, 0, [100.0, 50.0, 0.0], 0.5);
+        image.blend(2, 0, [255.0; 3], 1.0);
+        assert_eq!(image.rgba, [100, 50, 0, 128, 50, 25, 100, 255]);
     }
 
     #[test]

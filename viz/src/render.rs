@@ -8,12 +8,14 @@
 //! tangential vector field is drawn as white arrows with a dark outline, which stay
 //! visible at both ends of the colour map. Everything is drawn at [`supersample`]×
 //! and box-filtered down, which anti-aliases the silhouette and the arrows; the
-//! background is transparent so the picture sits on light and dark pages.
+//! background is transparent so the picture sits on light and dark pages. Over the
+//! finished picture go a colour bar with its end values in the bottom margin and the
+//! snapshot's time at the top left, in margins the framing keeps free of the surface.
 //! Orthographic rather than perspective: the whole vesicle is in view either way, and
 //! a parallel projection needs no camera distance option.
 
 use crate::ToolError;
-use crate::raster::{Arrow, Frame, barycentric};
+use crate::raster::{Arrow, Frame, Image, barycentric};
 use crate::vtu::{self, Snapshot};
 use nalgebra::Vector3;
 use std::path::Path;
@@ -56,6 +58,8 @@ pub struct RenderOptions {
     pub vectors: Option<String>,
     /// About how many arrows to spread over the visible disc.
     pub arrows: usize,
+    /// The snapshot's time in s for the label at the top left; `None`: no label.
+    pub time_s: Option<f64>,
 }
 
 impl Default for RenderOptions {
@@ -66,6 +70,7 @@ impl Default for RenderOptions {
             field: "c".into(),
             vectors: Some("u".into()),
             arrows: 400,
+            time_s: None,
         }
     }
 }
@@ -348,6 +353,13 @@ fn select_fields<'a>(
             opts.size
         )));
     }
+    if let Some(t) = opts.time_s
+        && !(t.is_finite() && t >= 0.0)
+    {
+        return Err(ToolError::Usage(format!(
+            "--time {t}: expected a time in s, 0 or more"
+        )));
+    }
     let norm = opts.view_from.norm();
     if !(norm > 0.0) || !norm.is_finite() {
         return Err(ToolError::Usage(
@@ -437,12 +449,232 @@ pub fn render(snap: &Snapshot, opts: &RenderOptions) -> Result<Rendered, ToolErr
             arrows_drawn = arrows.len();
         }
     }
+    let mut image = view.frame.downsample(ss);
+    draw_colour_bar(&mut image, &bar_labels(&opts.field, range))?;
+    if let Some(t) = opts.time_s {
+        let s = f64::from(opts.size);
+        let label = format!("t = {} s", significant(t, 6));
+        draw_text(
+            &mut image,
+            &label,
+            s / 32.0,
+            0.03 * s,
+            Align::Left,
+            0.05 * s,
+        )?;
+    }
     Ok(Rendered {
-        image: view.frame.downsample(ss),
+        image,
         range,
         arrows_drawn,
         notes,
     })
+}
+
+/// Text colour: near white with a dark outline ([`ARROW_OUTLINE`]), like the arrows, so
+/// it reads on light and dark pages.
+const TEXT_WHITE: [f32; 3] = [250.0, 250.0, 250.0];
+/// Text smaller than this many pixels is left out (pictures under 400 px get the bar
+/// without its labels, under 320 px no time label): outlined text smaller reads as smudge.
+const MIN_TEXT_PX: f64 = 10.0;
+
+/// The colour bar's pixels [x0, x1) × [y0, y1) in a picture of `size` pixels: 40 % of
+/// the width, centred, in the bottom 6 % that the framing ([`FILL`]) keeps free of the
+/// surface.
+pub fn colour_bar_box(size: u32) -> [i64; 4] {
+    let s = f64::from(size);
+    let half = (0.008 * s).max(1.0);
+    let y1 = ((0.97 * s + half).round() as i64).min(i64::from(size) - 1);
+    let y0 = ((0.97 * s - half).round() as i64).min(y1 - 1);
+    [(0.3 * s).round() as i64, (0.7 * s).round() as i64, y0, y1]
+}
+
+/// The labels of the colour bar's ends: the phases for the phase field on its fixed
+/// range (c = 0 is l_d, c = 1 is l_o), else the field's name and the range's values.
+fn bar_labels(field: &str, range: (f64, f64)) -> [String; 2] {
+    if field == "c" && range == (0.0, 1.0) {
+        ["c = 0 (l_d)".into(), "c = 1 (l_o)".into()]
+    } else {
+        [
+            format!("{field} = {}", significant(range.0, 3)),
+            significant(range.1, 3),
+        ]
+    }
+}
+
+/// `v` to `digits` significant digits without trailing zeros, with a true minus sign;
+/// in e-notation outside [10⁻³, 10⁶).
+fn significant(v: f64, digits: usize) -> String {
+    let trim = |t: &str| {
+        if t.contains('.') {
+            t.trim_end_matches('0').trim_end_matches('.').to_string()
+        } else {
+            t.to_string()
+        }
+    };
+    let a = v.abs();
+    let text = if a == 0.0 || !a.is_finite() {
+        format!("{}", if a == 0.0 { 0.0 } else { v })
+    } else if (1e-3..1e6).contains(&a) {
+        let decimals = (digits as i32 - 1 - a.log10().floor() as i32).max(0) as usize;
+        trim(&format!("{v:.decimals$}"))
+    } else {
+        let t = format!("{v:.*e}", digits.saturating_sub(1));
+        let (mantissa, exponent) = t.split_once('e').unwrap_or((&t, "0"));
+        format!("{}e{exponent}", trim(mantissa))
+    };
+    text.replace('-', "−")
+}
+
+/// The colour bar: the colour map from the range's low end (left) to its high end,
+/// unshaded, in a dark frame, and its end labels beside it.
+fn draw_colour_bar(image: &mut Image, labels: &[String; 2]) -> Result<(), ToolError> {
+    let [x0, x1, y0, y1] = colour_bar_box(image.width);
+    let s = f64::from(image.width);
+    let frame = ((s / 800.0).round() as i64).max(1);
+    for y in y0 - frame..y1 + frame {
+        for x in x0 - frame..x1 + frame {
+            image.blend(x, y, ARROW_OUTLINE, 1.0);
+        }
+    }
+    for x in x0..x1 {
+        let colour = viridis((x - x0) as f64 / (x1 - x0 - 1).max(1) as f64).map(|c| c as f32);
+        for y in y0..y1 {
+            image.blend(x, y, colour, 1.0);
+        }
+    }
+    let (gap, mid) = (0.015 * s, 0.5 * (y0 + y1) as f64);
+    draw_text(
+        image,
+        &labels[0],
+        s / 40.0,
+        x0 as f64 - gap,
+        Align::Right,
+        mid,
+    )?;
+    draw_text(
+        image,
+        &labels[1],
+        s / 40.0,
+        x1 as f64 + gap,
+        Align::Left,
+        mid,
+    )
+}
+
+/// Which end of a text's ink sits at the anchor.
+#[derive(Clone, Copy)]
+enum Align {
+    Left,
+    Right,
+}
+
+/// The coverage (x, y, 0 to 1) of `text` set in the embedded font at `px` pixels (the
+/// size [`crate::plot::font`] means), baseline at y = 0. Laid out here with ab_glyph
+/// because plotters' own drawing leaves out each glyph's side bearing (uneven spacing).
+fn text_ink(text: &str, px: f64) -> Result<Vec<(i64, i64, f32)>, ToolError> {
+    use ab_glyph::{Font, FontRef, PxScale, ScaleFont, point};
+    let font = FontRef::try_from_slice(crate::plot::PNG_FONT)
+        .map_err(|e| ToolError::Io(format!("the embedded font: {e}")))?;
+    let font = font.as_scaled(PxScale::from((1.24 * px) as f32));
+    let (mut pen, mut prev, mut out) = (0f32, None, Vec::new());
+    for c in text.chars() {
+        let id = font.glyph_id(c);
+        if let Some(p) = prev {
+            pen += font.kern(p, id);
+        }
+        let glyph = id.with_scale_and_position(font.scale(), point(pen, 0.0));
+        if let Some(outline) = font.outline_glyph(glyph) {
+            let min = outline.px_bounds().min;
+            outline.draw(|x, y, a| {
+                let (x, y) = (min.x as i64 + i64::from(x), min.y as i64 + i64::from(y));
+                out.push((x, y, a.clamp(0.0, 1.0)));
+            });
+        }
+        pen += font.h_advance(id);
+        prev = Some(id);
+    }
+    Ok(out)
+}
+
+/// Draws `text` in the embedded font at `px` pixels: its ink starting (`Left`) or
+/// ending (`Right`) at `x`, its capitals centred on `y`; in [`TEXT_WHITE`] with a dark
+/// outline. Nothing below [`MIN_TEXT_PX`]. Rejected: drawing it with plotters' bitmap
+/// backend, which has no alpha channel (the background is transparent).
+fn draw_text(
+    image: &mut Image,
+    text: &str,
+    px: f64,
+    x: f64,
+    align: Align,
+    y: f64,
+) -> Result<(), ToolError> {
+    if px < MIN_TEXT_PX {
+        return Ok(());
+    }
+    let glyphs = text_ink(text, px)?;
+    let bounds = |points: &[(i64, i64, f32)], min_alpha: f32| {
+        points.iter().filter(|p| p.2 > min_alpha).fold(
+            (i64::MAX, i64::MIN, i64::MAX, i64::MIN),
+            |(x0, x1, y0, y1), &(x, y, _)| (x0.min(x), x1.max(x), y0.min(y), y1.max(y)),
+        )
+    };
+    let (gx0, gx1, gy0, gy1) = bounds(&glyphs, 0.0);
+    let (_, _, cap_top, cap_bottom) = bounds(&text_ink("H", px)?, 0.5);
+    if gx0 > gx1 || cap_top > cap_bottom {
+        return Ok(());
+    }
+    let dx = match align {
+        Align::Left => x - gx0 as f64,
+        Align::Right => x - (gx1 + 1) as f64,
+    }
+    .round() as i64;
+    let dy = (y - 0.5 * (cap_top + cap_bottom + 1) as f64).round() as i64;
+    // Coverage on a local grid with room for the outline, then the outline as the
+    // coverage's maximum over a disc of radius r.
+    let r = ((px / 16.0).round() as i64).max(1);
+    let (w, h) = (gx1 - gx0 + 1 + 2 * r, gy1 - gy0 + 1 + 2 * r);
+    let at = |x: i64, y: i64| ((y - gy0 + r) * w + (x - gx0 + r)) as usize;
+    let mut core = vec![0f32; (w * h) as usize];
+    for &(x, y, a) in glyphs.iter().filter(|p| p.2 > 0.0) {
+        let k = at(x, y);
+        core[k] = core[k].max(a);
+    }
+    let disc: Vec<(i64, i64)> = (-r..=r)
+        .flat_map(|oy| (-r..=r).map(move |ox| (ox, oy)))
+        .filter(|(ox, oy)| ((ox * ox + oy * oy) as f64) <= (r as f64 + 0.5).powi(2))
+        .collect();
+    let mut halo = vec![0f32; core.len()];
+    for j in 0..h {
+        for i in 0..w {
+            let mut m = 0f32;
+            for &(ox, oy) in &disc {
+                let (si, sj) = (i + ox, j + oy);
+                if si >= 0 && sj >= 0 && si < w && sj < h {
+                    m = m.max(core[(sj * w + si) as usize]);
+                }
+            }
+            halo[(j * w + i) as usize] = m;
+        }
+    }
+    let (ox, oy) = (gx0 - r + dx, gy0 - r + dy);
+    for j in 0..h {
+        for i in 0..w {
+            let k = (j * w + i) as usize;
+            image.blend(ox + i, oy + j, ARROW_OUTLINE, halo[k]);
+            image.blend(ox + i, oy + j, TEXT_WHITE, core[k]);
+        }
+    }
+    Ok(())
+}
+
+/// The time a snapshot's name holds, as `run` names them: `c_t<T>s.vtu` (T in s, as Rust
+/// prints an f64, so it reads back exactly); `None` for any other name.
+pub fn time_from_name(path: &Path) -> Option<f64> {
+    let stem = path.file_stem()?.to_str()?;
+    let (_, t) = stem.rsplit_once("_t")?;
+    let t: f64 = t.strip_suffix('s')?.parse().ok()?;
+    (t.is_finite() && t >= 0.0).then_some(t)
 }
 
 /// Parses `x,y,z`.
@@ -463,6 +695,19 @@ pub fn parse_direction(text: &str) -> Result<Vector3<f64>, ToolError> {
 /// on stderr what was drawn.
 pub fn cli(snapshot: &Path, out: &Path, opts: &RenderOptions) -> Result<(), ToolError> {
     let snap = vtu::read(snapshot)?;
+    // The solver's .vtu holds no time (no FieldData); `run` puts it in the name.
+    let mut opts = opts.clone();
+    if opts.time_s.is_none() {
+        opts.time_s = time_from_name(snapshot);
+        if opts.time_s.is_none() {
+            eprintln!(
+                "note: {}: no time label: the name does not hold the time (c_t<T>s.vtu, as \
+                 run writes it) and --time is not given",
+                snapshot.display()
+            );
+        }
+    }
+    let opts = &opts;
     let rendered = render(&snap, opts).map_err(|e| match e {
         ToolError::Usage(m) => ToolError::Usage(format!("{}: {m}", snapshot.display())),
         other => other,
@@ -476,8 +721,12 @@ pub fn cli(snapshot: &Path, out: &Path, opts: &RenderOptions) -> Result<(), Tool
         .map_err(|e| ToolError::Io(format!("encoding {}: {e}", out.display())))?;
     std::fs::write(out, bytes)
         .map_err(|e| ToolError::Io(format!("writing {}: {e}", out.display())))?;
+    let time = opts
+        .time_s
+        .map(|t| format!("t = {} s, ", significant(t, 6)))
+        .unwrap_or_default();
     eprintln!(
-        "wrote {} ({}×{} px, {} = {:.3}…{:.3}, {} arrows)",
+        "wrote {} ({}×{} px, {} = {:.3}…{:.3}, {time}{} arrows)",
         out.display(),
         opts.size,
         opts.size,
@@ -544,6 +793,125 @@ mod tests {
             .filter(|p| p[..3].iter().all(|&c| c > 220))
             .count();
         assert!(white > 30, "{white} arrow pixels");
+        // The colour bar runs from the map's low end to its high end, whatever the range.
+        let [x0, x1, y0, y1] = colour_bar_box(120).map(|v| v as usize);
+        let mid = (y0 + y1) / 2;
+        assert_eq!(pixel(x0, mid), [68, 1, 84, 255]);
+        assert_eq!(pixel(x1 - 1, mid), [253, 231, 37, 255]);
+        assert!(
+            y0 as f64 > (0.5 + FILL) * 120.0,
+            "the bar is below the surface"
+        );
+    }
+
+    #[test]
+    fn a_snapshot_file_gets_a_colour_bar_with_phase_labels_and_its_time() {
+        let dir = tempfile::tempdir().unwrap();
+        let (fe, _) = synthetic(false);
+        // c in [0, 1] (the phase field's fixed range), written as `run` names snapshots.
+        let c: Vec<f64> = fe.mesh.vertices.iter().map(|x| 0.5 + 0.4 * x.z).collect();
+        let snapshot = dir.path().join("c_t12.5s.vtu");
+        let mut file = std::fs::File::create(&snapshot).unwrap();
+        raftsweep_solver::io::vtk::write_surface(&mut file, &fe.cut, &[("c", &c)], &[]).unwrap();
+        let size = 400;
+        let out = dir.path().join("c.png");
+        let opts = RenderOptions {
+            size,
+            vectors: None,
+            ..Default::default()
+        };
+        cli(&snapshot, &out, &opts).unwrap();
+        // To look at it: RAFTSWEEP_RENDER_PNG=c.png cargo test -p raftsweep-viz snapshot_file
+        if let Ok(path) = std::env::var("RAFTSWEEP_RENDER_PNG") {
+            std::fs::copy(&out, path).unwrap();
+        }
+        let (info, px) = decode(&std::fs::read(&out).unwrap());
+        assert_eq!((info.width, info.height), (size, size));
+        let n = size as usize;
+        let pixel = |i: usize, j: usize| &px[4 * (j * n + i)..4 * (j * n + i) + 4];
+        assert_eq!(pixel(n / 2, n / 2)[3], 255, "the surface");
+        let [x0, x1, y0, y1] = colour_bar_box(size).map(|v| v as usize);
+        let mid = (y0 + y1) / 2;
+        // The ends are viridis at c = 0 (l_d) and c = 1 (l_o), the middle at c = ½,
+        // in a dark frame.
+        assert_eq!(pixel(x0, mid), [68, 1, 84, 255]);
+        assert_eq!(pixel(x1 - 1, mid), [253, 231, 37, 255]);
+        let half = viridis(0.5).map(|v| v.round() as i32);
+        let centre = pixel((x0 + x1) / 2, mid);
+        assert!(
+            (0..3).all(|k| (i32::from(centre[k]) - half[k]).abs() <= 6),
+            "{centre:?}"
+        );
+        assert_eq!(pixel(x0 - 1, mid), [25, 25, 30, 255]);
+        // Text is near-white with a dark outline: count both in a region.
+        let text = |xs: std::ops::Range<usize>, ys: std::ops::Range<usize>| {
+            let (mut light, mut dark) = (0, 0);
+            for j in ys {
+                for i in xs.clone() {
+                    let p = pixel(i, j);
+                    if p[3] > 200 && p[..3].iter().all(|&c| c > 180) {
+                        light += 1;
+                    }
+                    if p[3] > 200 && p[..3].iter().all(|&c| c < 60) {
+                        dark += 1;
+                    }
+                }
+            }
+            (light, dark)
+        };
+        let (band, labels) = (y0 - 8..(y1 + 8).min(n), "c = 0 (l_d) and c = 1 (l_o)");
+        let left = text(8..x0 - 2, band.clone());
+        let right = text(x1 + 2..n - 4, band);
+        assert!(left.0 > 10 && left.1 > 50, "{labels}: {left:?}");
+        assert!(right.0 > 10 && right.1 > 50, "{labels}: {right:?}");
+        let top_left = (0..n / 3, 0..n / 10);
+        let time = text(top_left.0.clone(), top_left.1.clone());
+        assert!(time.0 > 10 && time.1 > 50, "t = 12.5 s: {time:?}");
+
+        // A name without the time: no label there, unless --time gives it.
+        let plain = dir.path().join("snapshot.vtu");
+        std::fs::copy(&snapshot, &plain).unwrap();
+        cli(&plain, &out, &opts).unwrap();
+        let (_, px) = decode(&std::fs::read(&out).unwrap());
+        let empty = top_left
+            .1
+            .clone()
+            .all(|j| top_left.0.clone().all(|i| px[4 * (j * n + i) + 3] == 0));
+        assert!(empty, "no time label without a time");
+        let timed = RenderOptions {
+            time_s: Some(3.0),
+            ..opts.clone()
+        };
+        let rendered = render(&vtu::read(&plain).unwrap(), &timed).unwrap();
+        assert!(
+            rendered
+                .image
+                .rgba
+                .chunks(4)
+                .take(n * n / 10)
+                .any(|p| p[3] > 0)
+        );
+        assert!(matches!(
+            render(&vtu::read(&plain).unwrap(), &RenderOptions { time_s: Some(-1.0), ..opts }),
+            Err(ToolError::Usage(m)) if m.contains("--time -1")
+        ));
+    }
+
+    #[test]
+    fn times_come_from_run_s_snapshot_names_and_labels_are_rounded() {
+        let t = |name: &str| time_from_name(Path::new(name));
+        assert_eq!(t("RUN/snapshots/c_t12.5s.vtu"), Some(12.5));
+        assert_eq!(t("c_t4000s.vtu"), Some(4000.0));
+        assert_eq!(t("c_t0.00001s.vtu"), Some(1e-5));
+        assert_eq!(t("c.vtu"), None);
+        assert_eq!(t("c_tlast.vtu"), None);
+        assert_eq!(significant(12.5, 6), "12.5");
+        assert_eq!(significant(4000.0, 6), "4000");
+        assert_eq!(significant(0.1 + 0.2, 6), "0.3");
+        assert_eq!(significant(1e-5, 6), "1e−5");
+        assert_eq!(significant(-0.022_63, 3), "−0.0226");
+        assert_eq!(bar_labels("c", (0.0, 1.0)), ["c = 0 (l_d)", "c = 1 (l_o)"]);
+        assert_eq!(bar_labels("mu", (-0.5, 2.0)), ["mu = −0.5", "2"]);
     }
 
     #[test]
