@@ -7,6 +7,8 @@
 //!   interpolation.
 //! - [`types`]: every request and response body of `/api/v1`.
 //! - [`columns`]: the CSV column orders of `results.csv`, `timeseries.csv`, `stats.csv`.
+//! - [`params`]: the six parameters that tell cells apart, as tables and legends name
+//!   them (the CLI's tables, its figures and the server's).
 //! - [`problem`]: `application/problem+json` errors and [`FieldError`].
 //! - [`client`]: a typed async HTTP client (used by the worker, the CLI and tests).
 
@@ -14,6 +16,7 @@ pub mod checkpoint;
 pub mod client;
 pub mod columns;
 pub mod composition;
+pub mod params;
 pub mod problem;
 pub mod spec;
 pub mod token;

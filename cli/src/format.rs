@@ -33,19 +33,7 @@ pub fn percent(fraction: f64) -> String {
     format!("{:.1} %", (fraction * 100.0).clamp(0.0, 100.0))
 }
 
-/// A physical value, compact: shortest round-trip decimal for moderate magnitudes
-/// (`1.4`, `0.25`), scientific otherwise (`5e-8`, `3.065e-8`).
-pub fn number(x: f64) -> String {
-    if x == 0.0 {
-        return "0".to_string();
-    }
-    let a = x.abs();
-    if (1e-3..1e6).contains(&a) {
-        format!("{x}")
-    } else {
-        format!("{x:e}")
-    }
-}
+pub use raftsweep_api::params::number;
 
 /// A time to four significant digits, without trailing zeros: `12.35`, `0.001`,
 /// `4000`, `123457`.

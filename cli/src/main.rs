@@ -4,7 +4,6 @@
 mod commands;
 mod error;
 mod format;
-mod params;
 mod selector;
 mod slurm;
 

@@ -1,7 +1,7 @@
 //! Naming a cell by what varies instead of its 16-hex id: `nsch`, `k=50`,
 //! `model=ch,eta_lo=2e-8`. A selector must match exactly one cell of the sweep.
 
-use crate::params::{CellParams, Param};
+use raftsweep_api::params::{CellParams, Param};
 use raftsweep_api::types::CellView;
 
 /// The parameters of a cell a selector can name, with the names it accepts.

@@ -31,7 +31,7 @@
     if (solver.length) select.append(group('solver diagnostics', solver));
   }
   const INT_INCRS = [1, 2, 5, 10, 20, 50, 100, 200, 500, 1e3, 2e3, 5e3, 1e4, 2e4, 5e4, 1e5, 1e6];
-  const STATES = ['queued', 'running', 'retry_wait', 'succeeded', 'failed', 'cancelled'];
+  const STATES = ['queued', 'running', 'retry_wait', 'succeeded', 'reused', 'failed', 'cancelled'];
 
   const page = { timer: null };
   window.raftsweep = page;
@@ -172,6 +172,32 @@
     if (v === 0) return '0';
     const a = Math.abs(v);
     return a >= 1e-3 && a < 1e5 ? String(+v.toPrecision(3)) : v.toExponential(0).replace('e+', 'e');
+  }
+  // Ticks of the asinh time axis (linear below t1, logarithmic above): 0, then the
+  // 1-2-5 steps of every decade from t1's to max's, thinned to whole decades when that
+  // gives more than ten. uPlot's own splits for this scale step by whole decades only,
+  // which left a run to t = 1 s with the ticks 0 and 1 and nothing between.
+  function timeSplits(min, max, t1) {
+    const ticks = min <= 0 && max >= 0 ? [0] : [];
+    const candidates = [];
+    for (let e = Math.floor(Math.log10(t1)); e <= Math.ceil(Math.log10(Math.max(max, t1))); e++) {
+      for (const m of [1, 2, 5]) candidates.push(+(m * 10 ** e).toPrecision(12));
+    }
+    let within = candidates.filter((t) => t >= Math.max(min, t1 / 2) && t <= max);
+    if (within.length > 10) within = within.filter((t) => Math.abs(Math.log10(t) % 1) < 1e-9);
+    if (within.length > 10) within = within.filter((t, i) => i % 2 === 0);
+    return ticks.concat(within);
+  }
+  // The time axis of every figure: on the asinh scale, the ticks of timeSplits.
+  function timeAxis(asinh, t1) {
+    return {
+      label: 't (s)',
+      values: (u, splits) => splits.map(tick),
+      splits: asinh ? (u, i, min, max) => timeSplits(min, max, t1) : undefined,
+      // Every split labelled: uPlot's default filter for a log-like scale keeps the
+      // labels of whole decades only.
+      filter: asinh ? (u, splits) => splits : undefined,
+    };
   }
   function stopRefresh() {
     clearTimeout(page.timer);
@@ -318,7 +344,7 @@
         y: integer ? { range: (u, lo, hi) => [Math.min(0, lo), Math.max(1, Math.ceil(hi * 1.05))] } : {},
       },
       axes: [
-        { label: 't (s)', values: (u, splits) => splits.map(tick) },
+        timeAxis(axis !== 'linear', positive || 1),
         {
           label: metric + (UNITS[metric] ? ` (${UNITS[metric]})` : ''),
           size: 64,
@@ -330,6 +356,39 @@
       legend: { live: true },
     };
     return { data, opts, meta, observed: observations.length, groups: [...groups.keys()], x };
+  }
+
+  // The cells ranked by fit to the observations, as `raftsweep envelope` ranks them:
+  // the fraction of observations inside the cell's [min, max] first, then the rms
+  // distance of the observations from the cell's mean. Elements to show (none with
+  // fewer than two cells compared).
+  function fitRanking(env, cells) {
+    const vary = varying(cells);
+    const fits = cells.map((c) => {
+      const rows = env.rows.filter((r) => r.cell_id === c.cell_id && r.inside != null);
+      const sq = rows.filter((r) => r.mean != null).map((r) => (r.value - r.mean) ** 2);
+      return {
+        cell: c,
+        compared: rows.length,
+        inside: rows.filter((r) => r.inside).length,
+        rms: sq.length ? Math.sqrt(sq.reduce((a, b) => a + b, 0) / sq.length) : null,
+      };
+    }).filter((f) => f.compared > 0);
+    if (fits.length < 2) return [];
+    const share = (f) => f.inside / f.compared;
+    fits.sort((a, b) => share(b) - share(a) || (a.rms ?? Infinity) - (b.rms ?? Infinity));
+    const head = el('tr', {}, ...['rank', 'cell', 'inside', 'fraction', 'rms from mean'].map((h) => el('th', {}, h)));
+    const rows = fits.map((f, i) => el('tr', {},
+      el('td', { class: 'num' }, String(i + 1)),
+      el('td', {}, cellLabel(f.cell, vary)),
+      el('td', { class: 'num' }, `${f.inside} of ${f.compared}`),
+      el('td', { class: 'num' }, pct(share(f))),
+      el('td', { class: 'num' }, f.rms == null ? '—' : num(f.rms))));
+    return [
+      el('h3', {}, 'Cells ranked by fit to the observations'),
+      el('p', { class: 'note' }, 'The share of observations inside the cell’s cross-seed [min, max] first, then the rms distance of the observations from the cell’s mean.'),
+      el('table', { class: 'ranking' }, el('thead', {}, head), el('tbody', {}, ...rows)),
+    ];
   }
 
   // uPlot data and options for a contrast: a − b with its confidence band and the zero
@@ -346,7 +405,7 @@
       width, height: 320,
       scales: { x: axis === 'linear' ? { time: false } : { time: false, distr: 4, asinh: positive || 1 } },
       axes: [
-        { label: 't (s)', values: (u, splits) => splits.map(tick) },
+        timeAxis(axis !== 'linear', positive || 1),
         { label: `${c.metric}: a − b`, size: 64, values: (u, splits) => splits.map(tick) },
       ],
       series: [
@@ -425,16 +484,31 @@
       el('option', { value: 'symlog' }, 'log time (t = 0 shown)'),
       el('option', { value: 'linear' }, 'linear time'));
     const obsBox = el('input', { type: 'checkbox', id: 'show-observations', checked: true });
-    // The figure's choices live in the URL (?metric=&band=&axis=&obs=0&a=&b=), so a link
-    // or a reload shows the same figure.
+    // Pooled: each cell with every sweep's cells of its identity (one run per seed).
+    const poolBox = el('input', { type: 'checkbox', id: 'pool' });
+    // The figure's choices live in the URL (?metric=&band=&axis=&obs=0&pool=1&a=&b=), so
+    // a link or a reload shows the same figure.
     const wanted = new URLSearchParams(location.search);
     for (const [sel, key] of [[bandSel, 'band'], [axisSel, 'axis']]) {
       if ([...sel.options].some((o) => o.value === wanted.get(key))) sel.value = wanted.get(key);
     }
     if (wanted.get('obs') === '0') obsBox.checked = false;
+    if (wanted.get('pool') === '1') poolBox.checked = true;
+    const poolQuery = () => (poolBox.checked ? '&pool=identity' : '');
     const figure = el('div', { class: 'figure', id: 'figure' });
     const axisNote = el('p', { class: 'note', id: 'axis-note' });
     const inside = el('p', { id: 'inside' });
+    const ranking = el('div', { id: 'fit-ranking' });
+    // The figure as `raftsweep plot` draws it, rendered by the server with the choices
+    // above (so a paper's figure and the CLI's are one).
+    const svgLink = el('a', { id: 'figure-svg', download: `sweep-${id}-figure.svg` }, 'SVG');
+    const pngLink = el('a', { id: 'figure-png', download: `sweep-${id}-figure.png` }, 'PNG');
+    function figureLinks(metric) {
+      const q = new URLSearchParams({ metric, band: bandSel.value, axis: axisSel.value, observations: String(obsBox.checked) });
+      if (poolBox.checked) q.set('pool', 'identity');
+      svgLink.href = `${API}/sweeps/${id}/figure.svg?${q}`;
+      pngLink.href = `${API}/sweeps/${id}/figure.png?${q}`;
+    }
 
     // Observations.
     const file = el('input', { type: 'file', id: 'observations-file', accept: '.csv,text/csv,.json,application/json' });
@@ -512,7 +586,7 @@
     async function drawContrast() {
       if (!cellA.value || !cellB.value) return;
       const metric = metricSel.value || 'domain_count';
-      const q = `metric=${encodeURIComponent(metric)}&a=${encodeURIComponent(cellA.value)}&b=${encodeURIComponent(cellB.value)}`;
+      const q = `metric=${encodeURIComponent(metric)}&a=${encodeURIComponent(cellA.value)}&b=${encodeURIComponent(cellB.value)}${poolQuery()}`;
       const c = await api(`/sweeps/${id}/contrasts?${q}`);
       const width = Math.max(480, Math.min(1360, app.clientWidth - 8));
       if (contrastPlot) contrastPlot.destroy();
@@ -544,8 +618,10 @@
         el('label', { for: 'metric' }, 'metric'), metricSel,
         el('label', { for: 'band' }, 'band'), bandSel,
         el('label', { for: 'axis' }, 'axis'), axisSel,
-        el('label', {}, obsBox, ' observations')),
-      figure, axisNote, inside,
+        el('label', {}, obsBox, ' observations'),
+        el('label', { title: 'each cell with the cells of the same configuration and solver version in every sweep, one run per seed' }, poolBox, ' pool across sweeps'),
+        el('span', { class: 'muted' }, 'download figure:'), svgLink, pngLink),
+      figure, axisNote, inside, ranking,
       el('h2', {}, 'Cells'),
       el('p', { class: 'note' }, 'Pe = V·R/D compares transport by the line-tension-driven flow (speed scale V = σ_eff/η̄) with diffusion over the vesicle radius; ε/h is how many mesh cells the interface width spans.'),
       cellsTable.table,
@@ -604,14 +680,15 @@
       const metric = metricSel.value || wanted.get('metric') || 'domain_count';
       const wantObs = obsBox.checked;
       const [stats, obs, env] = await Promise.all([
-        api(`/sweeps/${id}/stats?metric=${encodeURIComponent(metric)}`),
+        api(`/sweeps/${id}/stats?metric=${encodeURIComponent(metric)}${poolQuery()}`),
         wantObs ? api(`/sweeps/${id}/observations?metric=${encodeURIComponent(metric)}`) : null,
-        wantObs ? api(`/sweeps/${id}/envelope?metric=${encodeURIComponent(metric)}`) : null,
+        wantObs ? api(`/sweeps/${id}/envelope?metric=${encodeURIComponent(metric)}${poolQuery()}`) : null,
       ]);
       if (!metricSel.options.length) {
         fillMetrics(metricSel, stats.metrics, metric);
       }
       vary = varying(stats.cells);
+      figureLinks(metric);
       const width = Math.max(480, Math.min(1360, app.clientWidth - 8));
       const fig = envelopeFigure(stats, metric, bandSel.value, axisSel.value,
         obs ? obs.observations : [], width);
@@ -639,8 +716,10 @@
           notCompared ? `; ${notCompared} outside the computed times, not compared` : '',
           el('span', { class: 'note', title: env.interpolation }, ' (between output times the band holds the earlier output, as drawn)'),
         );
+        ranking.replaceChildren(...fitRanking(env, stats.cells));
       } else {
         inside.replaceChildren(wantObs ? el('span', { class: 'note' }, 'No observations of this metric. Upload a CSV below to compare measured values with the envelope.') : '');
+        ranking.replaceChildren();
       }
       page.figure = {
         metric, band: bandSel.value, axis: axisSel.value,
@@ -650,6 +729,7 @@
         series: fig.opts.series.length - 1,
         observations: fig.observed,
         inside: env ? env.overall : null,
+        xTicks: fig.opts.axes[0].splits && fig.x.length ? fig.opts.axes[0].splits(plot, 0, fig.x[0], fig.x[fig.x.length - 1]) : null,
         drawnAtMs: performance.now(),
       };
       document.body.dataset.figure = String((Number(document.body.dataset.figure) || 0) + 1);
@@ -660,13 +740,14 @@
       q.set('band', bandSel.value);
       q.set('axis', axisSel.value);
       if (!obsBox.checked) q.set('obs', '0');
+      if (poolBox.checked) q.set('pool', '1');
       if (cellA.value) q.set('a', cellA.value);
       if (cellB.value) q.set('b', cellB.value);
       history.replaceState(null, '', `${location.pathname}?${q}`);
     }
-    for (const s of [metricSel, bandSel, axisSel, obsBox, cellA, cellB]) s.addEventListener('change', keepInUrl);
-    for (const s of [metricSel, bandSel, axisSel, obsBox]) s.addEventListener('change', () => drawFigure(true).catch(showError));
-    for (const s of [metricSel, axisSel]) s.addEventListener('change', () => drawContrast().catch((e) => { contrastNote.textContent = e.message; }));
+    for (const s of [metricSel, bandSel, axisSel, obsBox, poolBox, cellA, cellB]) s.addEventListener('change', keepInUrl);
+    for (const s of [metricSel, bandSel, axisSel, obsBox, poolBox]) s.addEventListener('change', () => drawFigure(true).catch(showError));
+    for (const s of [metricSel, axisSel, poolBox]) s.addEventListener('change', () => drawContrast().catch((e) => { contrastNote.textContent = e.message; }));
     function showError(e) {
       inside.replaceChildren(el('span', { class: 'error' }, e.message));
     }
@@ -737,7 +818,7 @@
         width: Math.max(480, Math.min(1360, app.clientWidth - 8)), height: 380,
         scales: { x: axisSel.value === 'linear' ? { time: false } : { time: false, distr: 4, asinh: positive || 1 } },
         axes: [
-          { label: 't (s)', values: (u, s) => s.map(tick) },
+          timeAxis(axisSel.value !== 'linear', positive || 1),
           { label: metric + (UNITS[metric] ? ` (${UNITS[metric]})` : ''), size: 64, incrs: integer ? INT_INCRS : undefined,
             values: (u, s) => s.map((v) => (integer && !Number.isInteger(v) ? '' : tick(v))) },
         ],
@@ -763,6 +844,7 @@
         ['composition', `${c.composition.name}, ${c.solver.model}, level ${c.solver.level}, k = ${num(c.solver.line_tension_scale ?? 1)}`],
         ['flow numbers', flowNumbers(run.dimensionless)],
         ['seed', run.seed],
+        ...(run.reused_from != null ? [['result', ['reused from ', el('a', { href: `/runs/${run.reused_from}`, id: 'reused-from' }, `run ${run.reused_from}`), ' (same cell identity and seed, computed there)']]] : []),
         ['progress', `t = ${num(p.t_s)} of ${num(p.t_final_s)} s, ${p.steps} steps, wall ${duration(p.wall_s)}`],
         ['attempts', `${run.attempts_used} of ${run.max_attempts}`],
         ['outputs', run.samples],

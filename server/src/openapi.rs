@@ -4,7 +4,7 @@
 //! Its route lives here rather than in `routes::ops`: the document reads every route
 //! module, so a route module serving it would make the two depend on each other.
 
-use crate::routes::{contrasts, exports, observations, ops, runs, sweeps, workers};
+use crate::routes::{contrasts, exports, figures, observations, ops, runs, sweeps, workers};
 use crate::state::AppState;
 use axum::Router;
 use axum::routing::get;
@@ -123,6 +123,8 @@ impl utoipa::Modify for CommonProblems {
         exports::results_csv,
         exports::timeseries_csv,
         exports::stats_csv,
+        figures::figure_svg,
+        figures::figure_png,
         contrasts::list_cells,
         contrasts::get_contrast,
         contrasts::contrast_csv,
@@ -153,7 +155,7 @@ impl utoipa::Modify for CommonProblems {
         ClaimRequest, Lease, CheckpointInfo, Heartbeat, Command, HeartbeatReply, SampleBatch, SamplesAccepted,
         CompleteRun, FailRun, ReleaseRun, RunStateReply, Health, NewObservation, Observation,
         ObservationList, ObservationsChanged, EnvelopeRow, InsideFraction, Envelope, CellView,
-        CellList, ContrastMethod, ContrastSide, ContrastPoint, Contrast,
+        CellList, ContrastMethod, ContrastSide, ContrastPoint, Contrast, Pool,
     )),
     tags(
         (name = "sweeps", description = "Submit, follow and steer sweeps"),

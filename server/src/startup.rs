@@ -122,6 +122,7 @@ pub fn api_router(state: AppState) -> Router {
         .merge(routes::runs::router())
         .merge(routes::workers::router())
         .merge(routes::exports::router())
+        .merge(routes::figures::router())
         .merge(routes::observations::router())
         .merge(routes::contrasts::router())
         .merge(openapi::router());

@@ -248,6 +248,10 @@ async fn the_dashboard_draws_the_envelope_with_observations_and_cancels_from_the
         "{groups}"
     );
     check_figure_against_stats(&fig, &stats);
+    // The log-time axis has ticks between 0 and the end, not only at whole decades
+    // (outputs every 0.25 s to 1 s: 0, 0.2, 0.5, 1).
+    assert_eq!(fig["axis"], "symlog");
+    assert_eq!(fig["xTicks"], json!([0, 0.2, 0.5, 1]), "{}", fig["xTicks"]);
     // Three series per cell (mean, min, max) and one marker series per label.
     assert_eq!(fig["series"], json!(2 * 3 + 2), "{fig}");
     assert_eq!(fig["observations"], json!(3));
@@ -277,6 +281,46 @@ async fn the_dashboard_draws_the_envelope_with_observations_and_cancels_from_the
     let v2 = at(0.75).max;
     let expected = 2 + u64::from(second.min <= v2 && v2 <= second.max);
     assert_eq!((o.compared, o.inside), (4, expected), "{:?}", envelope.rows);
+    // The cells ranked by fit: both compared (the observation tied to no cell meets
+    // cell 1 too), the larger share inside first.
+    let ranking = js(
+        &browser,
+        "return [...document.querySelectorAll('#fit-ranking tbody tr')].map((r) => \
+         r.children[3].textContent)",
+    )
+    .await;
+    let shares: Vec<f64> = ranking
+        .as_array()
+        .expect("ranking rows")
+        .iter()
+        .map(|v| v.as_str().unwrap().trim_end_matches(" %").parse().unwrap())
+        .collect();
+    assert_eq!(shares.len(), 2, "{ranking}");
+    assert!(shares[0] >= shares[1], "{ranking}");
+    // The download links give the server's rendering of this figure (the CLI's).
+    let got = js(
+        &browser,
+        "const a = document.getElementById('figure-svg'); \
+         return fetch(a.href).then(async (r) => [a.href, r.status, \
+           r.headers.get('content-type'), (await r.text()).includes('observed: vesicle 1')])",
+    )
+    .await;
+    assert_eq!(got[1], json!(200), "{got}");
+    assert_eq!(got[2], "image/svg+xml", "{got}");
+    assert_eq!(got[3], json!(true), "{got}");
+    assert!(
+        got[0]
+            .as_str()
+            .is_some_and(|h| h.contains("axis=symlog") && h.contains("observations=true")),
+        "{got}"
+    );
+    let png = js(
+        &browser,
+        "return fetch(document.getElementById('figure-png').href).then((r) => \
+         [r.status, r.headers.get('content-type')])",
+    )
+    .await;
+    assert_eq!(png, json!([200, "image/png"]));
     // The canvas was drawn: uPlot puts one per chart.
     assert_eq!(
         js(
@@ -374,6 +418,31 @@ async fn the_dashboard_draws_the_envelope_with_observations_and_cancels_from_the
                 && q.contains("obs=0")),
         "{search}"
     );
+
+    // The same sweep again is served from the stored results: a reused run's page names
+    // the run that computed it.
+    let again = c
+        .create_sweep(&small_sweep(2, 2, 2, 1.0, 0.25), None)
+        .await
+        .unwrap();
+    assert_eq!(
+        (again.state, again.counts.reused),
+        (SweepState::Completed, 4)
+    );
+    let reused = c.all_runs(again.id, None).await.unwrap();
+    let source = reused[0].reused_from.expect("reused_from");
+    browser
+        .goto(&format!("{}/runs/{}", server.address, reused[0].id))
+        .await
+        .unwrap();
+    let text = until(
+        &browser,
+        "the reused-from link",
+        Duration::from_secs(30),
+        "const a = document.getElementById('reused-from'); return a && a.getAttribute('href')",
+    )
+    .await;
+    assert_eq!(text, json!(format!("/runs/{source}")));
 
     // Cancel from the page: a sweep long enough to be running.
     let long = c

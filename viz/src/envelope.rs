@@ -101,6 +101,9 @@ pub struct Figure {
     pub band: String,
     pub symlog_t: bool,
     pub title: Option<String>,
+    /// A line under the chart: what every cell shares (the legend names only what
+    /// varies).
+    pub caption: Option<String>,
     pub cells: Vec<CellBand>,
     pub markers: Vec<Markers>,
 }
@@ -109,9 +112,25 @@ pub struct Figure {
 #[derive(Clone, Copy, Debug)]
 struct Symlog {
     t1: f64,
+    /// The ticks are whole decades only (labelled 10ⁿ), not the 1-2-5 steps (labelled
+    /// as decimals).
+    decades: bool,
+}
+
+/// The 1-2-5 steps (1, 2, 5, 10, 20, …) in [lo, hi].
+fn steps_125(lo: f64, hi: f64) -> Vec<f64> {
+    let (e0, e1) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
+    (e0..=e1)
+        .flat_map(|e| [1.0, 2.0, 5.0].map(|m| m * 10f64.powi(e)))
+        .filter(|t| *t >= lo * (1.0 - 1e-12) && *t <= hi * (1.0 + 1e-12))
+        .collect()
 }
 
 impl Symlog {
+    fn new(t1: f64) -> Self {
+        Self { t1, decades: false }
+    }
+
     fn fwd(self, t: f64) -> f64 {
         (t / self.t1).asinh()
     }
@@ -120,35 +139,79 @@ impl Symlog {
         self.t1 * u.sinh()
     }
 
-    /// The axis over [0 or t_min, t_max] in u, ticks at 0 and at the whole decades from
-    /// t₁ up (a decade below t₁ would sit on the linear part, next to 0).
-    fn axis(self, t_min: f64, t_max: f64) -> Axis {
-        let e0 = (self.t1.log10() - 1e-9).ceil() as i32;
-        let e1 = (t_max.log10() - 1e-9).ceil() as i32;
+    /// The axis over [0 or t_min, t_max] in u, and the labelling it chose. Ticks at 0
+    /// and at the 1-2-5 steps from t₁/2 up to the first step at or above t_max, where
+    /// the axis ends; past ten ticks, at the whole decades only, ending at the first
+    /// decade at or above t_max. So every decade on the axis holds data and has a tick.
+    /// (Below t₁/2 a tick would sit on the linear part, next to 0.) Rejected: whole
+    /// decades always, which drew a run to t = 2 s on an axis to 10 s with the ticks 0,
+    /// 1 and 10.
+    fn axis(self, t_min: f64, t_max: f64) -> (Axis, Symlog) {
+        let from = (self.t1 / 2.0).max(t_min);
+        let to = t_max.max(self.t1);
+        let all = steps_125(from, 10.0 * to);
+        let top = all
+            .iter()
+            .copied()
+            .find(|t| *t >= to * (1.0 - 1e-12))
+            .unwrap_or(to);
+        let mut ticks: Vec<f64> = all.iter().copied().filter(|t| *t <= top).collect();
+        let decades = ticks.len() > 10;
+        let mut hi = top;
+        if decades {
+            let (e0, e1) = (
+                (from.log10() - 1e-9).ceil() as i32,
+                (to.log10() - 1e-9).ceil() as i32,
+            );
+            ticks = (e0..=e1).map(|e| 10f64.powi(e)).collect();
+            hi = 10f64.powi(e1);
+        }
+        let minor: Vec<f64> = steps_minor(from, hi)
+            .into_iter()
+            .filter(|t| !ticks.iter().any(|m| (m - t).abs() <= 1e-9 * t))
+            .map(|t| self.fwd(t))
+            .collect();
         let mut major: Vec<f64> = Vec::new();
         if t_min <= 0.0 {
             major.push(0.0);
         }
-        major.extend((e0..=e1).map(|e| self.fwd(10f64.powi(e))));
-        Axis {
+        major.extend(ticks.into_iter().map(|t| self.fwd(t)));
+        let axis = Axis {
             lo: self.fwd(t_min.min(0.0)),
-            hi: self.fwd(10f64.powi(e1)),
+            hi: self.fwd(hi),
             log: false,
             major,
-            minor: (e0..e1)
-                .flat_map(|e| (2..10).map(move |m| self.fwd(f64::from(m) * 10f64.powi(e))))
-                .collect(),
-        }
+            minor,
+        };
+        (axis, Symlog { decades, ..self })
     }
 
     fn label(self, u: f64) -> String {
         let t = self.inv(u);
         if t.abs() < self.t1 * 1e-6 {
             "0".into()
-        } else {
+        } else if self.decades {
             format!("10{}", superscript(t.log10().round() as i32))
+        } else {
+            // A 1-2-5 step, to three significant digits (0.2, 5, 50, 2000).
+            let digits = (2 - t.abs().log10().floor() as i32).max(0) as usize;
+            let text = format!("{t:.digits$}");
+            if text.contains('.') {
+                text.trim_end_matches('0').trim_end_matches('.').to_string()
+            } else {
+                text
+            }
         }
     }
+}
+
+/// The minor ticks: every whole multiple 1…9 of each decade in [lo, hi].
+fn steps_minor(lo: f64, hi: f64) -> Vec<f64> {
+    let (e0, e1) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
+    (e0..=e1)
+        .flat_map(|e| (1..10).map(move |m| f64::from(m) * 10f64.powi(e)))
+        .filter(|t| *t >= lo && *t <= hi)
+        .collect()
 }
 
 /// The figure as an SVG document. Fails when no cell has a point to draw.
@@ -226,10 +289,13 @@ impl Layout {
             .filter(|t| *t > 0.0)
             .fold(f64::INFINITY, f64::min);
         let symlog =
-            (fig.symlog_t && first_positive.is_finite()).then_some(Symlog { t1: first_positive });
-        let ax = match symlog {
-            Some(s) => s.axis(t0, t1),
-            None => Axis::with_steps(t0, t1, false, 0.0, false),
+            (fig.symlog_t && first_positive.is_finite()).then_some(Symlog::new(first_positive));
+        let (ax, symlog) = match symlog {
+            Some(s) => {
+                let (ax, s) = s.axis(t0, t1);
+                (ax, Some(s))
+            }
+            None => (Axis::with_steps(t0, t1, false, 0.0, false), None),
         };
         Ok(Layout { ax, ay, symlog })
     }
@@ -262,7 +328,7 @@ impl Layout {
             .margin_top(px(if fig.title.is_some() { 8 } else { 22 }))
             .margin_right(px(36))
             .margin_left(px(12))
-            .margin_bottom(px(8))
+            .margin_bottom(px(if fig.caption.is_some() { 24 } else { 8 }))
             .x_label_area_size(px(48))
             .y_label_area_size(px(68));
         if let Some(title) = &fig.title {
@@ -356,6 +422,15 @@ impl Layout {
             .label_font(font(13.0 * scale).color(&INK))
             .draw()
             .map_err(err)?;
+        if let Some(caption) = &fig.caption {
+            let (_, h) = root.dim_in_pixel();
+            root.draw_text(
+                caption,
+                &font(12.0 * scale).color(&INK),
+                (pxi(14), h as i32 - pxi(20)),
+            )
+            .map_err(err)?;
+        }
         root.present().map_err(err)?;
         Ok(())
     }
@@ -367,6 +442,7 @@ mod tests {
 
     fn figure(symlog: bool) -> Figure {
         Figure {
+            caption: None,
             metric: "domain_count".into(),
             band: "min–max".into(),
             symlog_t: symlog,
@@ -425,17 +501,37 @@ mod tests {
 
     #[test]
     fn the_symlog_axis_is_linear_below_the_first_time_and_logarithmic_above() {
-        let s = Symlog { t1: 1e-3 };
+        let s = Symlog::new(1e-3);
         assert_eq!(s.fwd(0.0), 0.0);
         assert!((s.inv(s.fwd(0.37)) - 0.37).abs() < 1e-12);
         // Above t₁ a decade is a fixed step of u (ln 10), below it u is about t/t₁.
         let step = s.fwd(1.0) - s.fwd(0.1);
         assert!((step - 10f64.ln()).abs() < 1e-3, "{step}");
         assert!((s.fwd(1e-5) - 1e-2).abs() < 1e-6);
-        let axis = s.axis(0.0, 4000.0);
+        // Seven decades: whole decades only, the axis ending at the first above t_max.
+        let (axis, d) = s.axis(0.0, 4000.0);
+        assert!(d.decades);
         assert_eq!(axis.major[0], 0.0);
-        assert_eq!(s.label(axis.major[0]), "0");
-        assert_eq!(s.label(*axis.major.last().unwrap()), "10⁴");
+        assert_eq!(d.label(axis.major[0]), "0");
+        let labels: Vec<String> = axis.major.iter().map(|u| d.label(*u)).collect();
+        assert_eq!(
+            labels,
+            [
+                "0", "10⁻³", "10⁻²", "10⁻¹", "10⁰", "10¹", "10²", "10³", "10⁴"
+            ]
+        );
+        assert!((d.inv(axis.hi) - 1e4).abs() < 1e-6);
+        // Outputs every 0.25 s to 2 s: the 1-2-5 steps, the axis ending at 2 s (not an
+        // empty decade to 10 s).
+        let s = Symlog::new(0.25);
+        let (axis, d) = s.axis(0.0, 2.0);
+        assert!(!d.decades);
+        let labels: Vec<String> = axis.major.iter().map(|u| d.label(*u)).collect();
+        assert_eq!(labels, ["0", "0.2", "0.5", "1", "2"]);
+        assert!((d.inv(axis.hi) - 2.0).abs() < 1e-12);
+        // To 3.7 s: ends at the next step, 5 s.
+        let (axis, _) = s.axis(0.0, 3.7);
+        assert!((s.inv(axis.hi) - 5.0).abs() < 1e-12);
     }
 
     #[cfg(feature = "png")]

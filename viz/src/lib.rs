@@ -6,7 +6,8 @@
 //! [`vtu`] reads a snapshot, [`render`] lays out the picture (camera, colours,
 //! arrows), [`raster`] draws it into pixels (these three with the default feature
 //! `snapshots`), [`plot`] draws the charts of CSV columns and [`envelope`] the cross-seed
-//! envelope figure of a sweep (`raftsweep plot`).
+//! envelope figure of a sweep (`raftsweep plot`); with the feature `api`, [`sweep`] builds
+//! that figure from the service's statistics (the CLI's and the server's one figure).
 
 pub mod envelope;
 pub mod plot;
@@ -14,6 +15,8 @@ pub mod plot;
 pub mod raster;
 #[cfg(feature = "snapshots")]
 pub mod render;
+#[cfg(feature = "api")]
+pub mod sweep;
 #[cfg(feature = "snapshots")]
 pub mod vtu;
 

@@ -4,7 +4,7 @@
 use super::{Ctx, emit};
 use crate::error::CliError;
 use crate::format::{self, Align, Table};
-use crate::params::{CellParams, Param};
+use raftsweep_api::params::{CellParams, Param};
 use raftsweep_api::types::{CellView, Envelope, Pool};
 use std::io::Write;
 use std::path::Path;
@@ -129,7 +129,7 @@ pub fn fit_ranking(env: &Envelope, cells: &[CellView]) -> String {
         )
     });
     let params: Vec<CellParams> = fits.iter().map(|f| CellParams::from(f.cell)).collect();
-    let varying = crate::params::varying(&params);
+    let varying = raftsweep_api::params::varying(&params);
     let mut columns = vec![("rank", Align::Right), ("cell", Align::Left)];
     columns.extend(varying.iter().map(|p| (p.header(), Align::Right)));
     columns.extend([
@@ -332,7 +332,7 @@ pub fn stats_report(
 ) -> String {
     let cells = &stats.cells;
     let params: Vec<CellParams> = cells.iter().map(CellParams::from).collect();
-    let varying = crate::params::varying(&params);
+    let varying = raftsweep_api::params::varying(&params);
     let mut columns = vec![("cell", Align::Left)];
     columns.extend(varying.iter().map(|p| (p.header(), Align::Right)));
     columns.extend([

@@ -2,8 +2,7 @@
 
 use super::{Ctx, emit};
 use crate::error::CliError;
-use crate::format::{self};
-use crate::params::CellParams;
+use crate::format;
 use std::io::Write;
 use std::path::Path;
 
@@ -46,23 +45,6 @@ impl FigureFormat {
     }
 }
 
-/// The legend labels of `cells`: the parameters that differ between them (model,
-/// level, k, η_lo, η_ld, σ_γ; `η_lo = 1e-8 Pa·s·m`), or η and σ_γ when none does,
-/// then the seeds behind the statistics (`n = 10`).
-pub fn cell_labels(cells: &[&raftsweep_api::types::CellStats]) -> Vec<String> {
-    let params: Vec<CellParams> = cells.iter().map(|c| CellParams::from(*c)).collect();
-    let shown = crate::params::shown(&params);
-    cells
-        .iter()
-        .zip(&params)
-        .map(|(c, p)| {
-            let mut parts: Vec<String> = shown.iter().map(|s| s.label(p)).collect();
-            parts.push(format!("n = {}", c.seeds_succeeded));
-            parts.join(", ")
-        })
-        .collect()
-}
-
 /// `plot ID --out FILE.svg|FILE.png`: the envelope figure from `GET /stats?metric=` (and
 /// the observations), drawn by `raftsweep_viz::envelope`.
 pub async fn plot(
@@ -72,7 +54,7 @@ pub async fn plot(
     path: &Path,
     out: &mut dyn Write,
 ) -> Result<(), CliError> {
-    use raftsweep_viz::envelope::{CellBand, Figure, Markers, PointStats};
+    use raftsweep_viz::sweep::FigureOptions;
     let format = FigureFormat::of(path)?;
     if format == FigureFormat::Png && !(0.5..=8.0).contains(&req.png_scale) {
         return Err(CliError::usage(format!(
@@ -85,56 +67,15 @@ pub async fn plot(
         .stats_pooled(id, &[req.metric.as_str()], req.pool)
         .await
         .map_err(|e| ctx.err(&e))?;
-    let chosen: Vec<&raftsweep_api::types::CellStats> = stats
-        .cells
-        .iter()
-        .filter(|c| req.cells.is_empty() || req.cells.contains(&c.cell_id))
-        .collect();
-    if let Some(missing) = req
-        .cells
-        .iter()
-        .find(|k| !stats.cells.iter().any(|c| &c.cell_id == *k))
-    {
-        let known: Vec<&str> = stats.cells.iter().map(|c| c.cell_id.as_str()).collect();
-        return Err(CliError::usage(format!(
-            "--cells: sweep {id} has no cell {missing}; its cells: {}",
-            known.join(", ")
-        )));
-    }
-    let labels = cell_labels(&chosen);
-    let cells = chosen
-        .iter()
-        .zip(labels)
-        .map(|(c, label)| {
-            let points = c.points.iter().filter_map(|p| {
-                p.metrics.get(&req.metric).map(|s| PointStats {
-                    t_s: p.t_s,
-                    mean: s.mean,
-                    min: s.min,
-                    max: s.max,
-                    std: s.std,
-                })
-            });
-            CellBand::from_stats(label, points, req.std_band)
-        })
-        .collect();
-    let mut markers: Vec<Markers> = Vec::new();
+    let mut observations = Vec::new();
     let mut inside_line = String::new();
     if req.observations {
-        let list = ctx.client.observations(id).await.map_err(|e| ctx.err(&e))?;
-        for o in list.observations.iter().filter(|o| o.metric == req.metric) {
-            let label = o
-                .label
-                .as_ref()
-                .map_or("observed".to_string(), |l| format!("observed: {l}"));
-            match markers.iter_mut().find(|m| m.label == label) {
-                Some(m) => m.points.push((o.t_s, o.value)),
-                None => markers.push(Markers {
-                    label,
-                    points: vec![(o.t_s, o.value)],
-                }),
-            }
-        }
+        observations = ctx
+            .client
+            .observations(id)
+            .await
+            .map_err(|e| ctx.err(&e))?
+            .observations;
         let env = ctx
             .client
             .envelope_pooled(id, &req.metric, None, req.pool)
@@ -149,20 +90,16 @@ pub async fn plot(
             );
         }
     }
-    let n_markers: usize = markers.iter().map(|m| m.points.len()).sum();
-    let fig = Figure {
+    let opts = FigureOptions {
         metric: req.metric.clone(),
-        band: if req.std_band {
-            "mean ± std"
-        } else {
-            "min–max"
-        }
-        .into(),
-        symlog_t: req.log_x,
+        std_band: req.std_band,
+        log_x: req.log_x,
+        cells: req.cells.clone(),
         title: req.title.clone(),
-        cells,
-        markers,
     };
+    let fig = raftsweep_viz::sweep::figure(&stats, &observations, &opts)
+        .map_err(|e| CliError::usage(format!("--cells: {e}")))?;
+    let n_markers: usize = fig.markers.iter().map(|m| m.points.len()).sum();
     let bytes = match format {
         FigureFormat::Svg => raftsweep_viz::envelope::svg(&fig).map(String::into_bytes),
         FigureFormat::Png => raftsweep_viz::envelope::png(&fig, req.png_scale),

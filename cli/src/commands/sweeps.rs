@@ -4,9 +4,9 @@
 use super::{Ctx, emit};
 use crate::error::CliError;
 use crate::format::{self, Align, Table};
-use crate::params::CellParams;
 use indicatif::{ProgressBar, ProgressStyle};
 use raftsweep_api::ClientError;
+use raftsweep_api::params::CellParams;
 use raftsweep_api::types::{
     AddSeeds, RunState, RunSummaryView, SweepState, SweepSummary, SweepView,
 };
@@ -236,7 +236,7 @@ pub async fn runs(
 /// nsch-against-ch sweep shows its models from the first listing.
 pub fn runs_table(items: &[RunSummaryView]) -> Table {
     let params: Vec<CellParams> = items.iter().map(CellParams::from).collect();
-    let shown = crate::params::shown(&params);
+    let shown = raftsweep_api::params::shown(&params);
     let mut columns = vec![("run", Align::Right), ("seed", Align::Right)];
     columns.extend(shown.iter().map(|p| (p.header(), Align::Right)));
     columns.extend([

@@ -802,6 +802,7 @@ async fn plot_refuses_an_unknown_cell_format_or_scale_before_writing() {
 
 #[test]
 fn cell_labels_name_the_parameters_that_vary_or_all_for_one_cell() {
+    use raftsweep_api::params::cell_labels;
     let cell = |eta_lo: f64, sigma: f64| CellStats {
         cell_id: "c".into(),
         identity: "i".into(),

@@ -5,6 +5,7 @@
 
 pub mod contrasts;
 pub mod exports;
+pub mod figures;
 pub mod observations;
 pub mod ops;
 pub mod runs;

@@ -8,6 +8,7 @@ mod bounds;
 mod checkpoints;
 mod contrasts;
 mod exports;
+mod figures;
 mod helpers;
 mod lifecycle;
 mod migrations;

@@ -2,9 +2,8 @@
 //! σ_γ), read the same way from runs, cell statistics and cell listings, so every table,
 //! legend and cell selector names them alike and shows only the ones that vary.
 
-use crate::format;
-use raftsweep_api::Model;
-use raftsweep_api::types::{CellStats, CellView, RunSummaryView};
+use crate::Model;
+use crate::types::{CellStats, CellView, RunSummaryView};
 
 /// A cell's parameters.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -75,7 +74,7 @@ impl Param {
         match self {
             Param::Model => c.model.as_str().to_string(),
             Param::Level => c.level.to_string(),
-            _ => format::number(self.number(c).unwrap_or(f64::NAN)),
+            _ => number(self.number(c).unwrap_or(f64::NAN)),
         }
     }
 
@@ -132,5 +131,60 @@ pub fn shown(cells: &[CellParams]) -> Vec<Param> {
         Param::PHYSICAL.to_vec()
     } else {
         v
+    }
+}
+
+/// A number as tables and legends show it, to six significant digits (a parameter's
+/// digits; the float noise of a derived value, 3.0000000000000004e-9, is not): decimal
+/// when moderate (`0.25`, `1400`), scientific otherwise (`3e-8`), `0` for zero.
+pub fn number(x: f64) -> String {
+    if x == 0.0 || !x.is_finite() {
+        return if x == 0.0 {
+            "0".to_string()
+        } else {
+            x.to_string()
+        };
+    }
+    let x: f64 = format!("{x:.5e}").parse().unwrap_or(x);
+    let a = x.abs();
+    if (1e-3..1e6).contains(&a) {
+        format!("{x}")
+    } else {
+        format!("{x:e}")
+    }
+}
+
+/// The legend labels of cells with statistics: the parameters that differ between them
+/// (model, level, k, η_lo, η_ld, σ_γ; `η_lo = 1e-8 Pa·s·m`), or η and σ_γ when none
+/// does, then the seeds behind the statistics (`n = 10`).
+pub fn cell_labels(cells: &[&CellStats]) -> Vec<String> {
+    let params: Vec<CellParams> = cells.iter().map(|c| CellParams::from(*c)).collect();
+    let shown = shown(&params);
+    cells
+        .iter()
+        .zip(&params)
+        .map(|(c, p)| {
+            let mut parts: Vec<String> = shown.iter().map(|s| s.label(p)).collect();
+            parts.push(format!("n = {}", c.seeds_succeeded));
+            parts.join(", ")
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn numbers_keep_six_significant_digits_and_drop_float_noise() {
+        assert_eq!(number(3.0000000000000004e-9), "3e-9");
+        assert_eq!(number(0.1 + 0.2), "0.3");
+        assert_eq!(number(1.4), "1.4");
+        assert_eq!(number(424.264068711928), "424.264");
+        assert_eq!(number(5e-8), "5e-8");
+        assert_eq!(number(3.065e-8), "3.065e-8");
+        assert_eq!(number(0.0), "0");
+        assert_eq!(number(f64::NAN), "NaN");
+        assert_eq!(number(-2.5e6), "-2.5e6");
     }
 }
