@@ -528,6 +528,49 @@ impl Client {
         Ok((resp.bytes().await?.to_vec(), sha))
     }
 
+    /// `PUT /runs/{id}/snapshots/{index}/{kind}`: stores one file (`kind` `png` or
+    /// `vtu`) of the leased run's snapshot `index`.
+    pub async fn upload_snapshot(
+        &self,
+        run_id: i64,
+        lease_token: &str,
+        index: u32,
+        kind: &str,
+        bytes: Vec<u8>,
+    ) -> Result<SnapshotView, ClientError> {
+        let resp = self
+            .http
+            .put(self.url(&format!("/runs/{run_id}/snapshots/{index}/{kind}")))
+            .header(crate::checkpoint::LEASE_TOKEN_HEADER, lease_token)
+            .header("Content-Type", "application/octet-stream")
+            .timeout(Duration::from_secs(300))
+            .body(bytes)
+            .send()
+            .await?;
+        Self::decode(resp).await
+    }
+
+    /// `GET /runs/{id}/snapshots`.
+    pub async fn snapshots(&self, run_id: i64) -> Result<SnapshotList, ClientError> {
+        self.get(&format!("/runs/{run_id}/snapshots")).await
+    }
+
+    /// The bytes of one snapshot file (`kind` `png` or `vtu`).
+    pub async fn snapshot_file(
+        &self,
+        run_id: i64,
+        index: u32,
+        kind: &str,
+    ) -> Result<Vec<u8>, ClientError> {
+        let resp = self
+            .http
+            .get(self.url(&format!("/runs/{run_id}/snapshots/{index}/{kind}")))
+            .timeout(Duration::from_secs(300))
+            .send()
+            .await?;
+        Ok(Self::check(resp).await?.bytes().await?.to_vec())
+    }
+
     pub async fn upload_samples(
         &self,
         run_id: i64,

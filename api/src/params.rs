@@ -102,6 +102,19 @@ impl Param {
         }
     }
 
+    /// The short key a selector, `--param` or `?param=` takes (`model`, `level`, `k`,
+    /// `eta_lo`, `eta_ld`, `sigma`); [`Param::from_key`] reads it back.
+    pub fn key(self) -> &'static str {
+        match self {
+            Param::Model => "model",
+            Param::Level => "level",
+            Param::K => "k",
+            Param::EtaLo => "eta_lo",
+            Param::EtaLd => "eta_ld",
+            Param::Sigma => "sigma",
+        }
+    }
+
     /// The parameter a selector key names (`k`, `eta_lo`, …, or the API's field names).
     pub fn from_key(key: &str) -> Option<Param> {
         Some(match key {
@@ -174,6 +187,13 @@ pub fn cell_labels(cells: &[&CellStats]) -> Vec<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_key_names_its_parameter() {
+        for p in Param::ALL {
+            assert_eq!(Param::from_key(p.key()), Some(p));
+        }
+    }
 
     #[test]
     fn numbers_keep_six_significant_digits_and_drop_float_noise() {

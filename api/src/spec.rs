@@ -262,6 +262,9 @@ pub struct Cell {
 pub const DEFAULT_SEEDS: u32 = 10;
 /// Default attempts per run before it is failed.
 pub const DEFAULT_MAX_ATTEMPTS: u32 = 3;
+/// Most snapshot times of a sweep's runs: each is a rendered PNG and a VTU file the
+/// worker uploads (`raftsweep-sim run` alone allows more).
+pub const MAX_SWEEP_SNAPSHOTS: usize = 16;
 /// Longest axis a range may expand to.
 pub const MAX_AXIS_STEPS: u32 = 1000;
 /// Solver keys the sweep sets from its own fields.
@@ -582,14 +585,6 @@ fn solver(e: &mut Errors, v: Option<&Value>, axes: &[&str]) -> Option<RunConfig>
             bad_keys = true;
             continue;
         }
-        if k == "snapshot_times_s" && v.as_array().is_some_and(|a| !a.is_empty()) {
-            e.push(
-                field,
-                "the service does not collect VTK snapshots; use `raftsweep-sim run`",
-            );
-            bad_keys = true;
-            continue;
-        }
         let single = Value::Object(Map::from_iter([(k.clone(), v.clone())]));
         match serde_json::from_value::<RunConfig>(single) {
             Ok(_) => {
@@ -794,6 +789,15 @@ impl Sweep {
             (seeds.len(), "seeds", false),
         ];
         check_run_count(&sizes, max_runs, map.contains_key("max_runs"))?;
+        if solver.snapshot_times_s.len() > MAX_SWEEP_SNAPSHOTS {
+            return Err(vec![FieldError::new(
+                "/solver/snapshot_times_s",
+                format!(
+                    "a sweep's runs may take at most {MAX_SWEEP_SNAPSHOTS} snapshots each (every one is a picture and a VTU file uploaded per run), got {}",
+                    solver.snapshot_times_s.len()
+                ),
+            )]);
+        }
         if models.contains(&Model::Ch)
             && (eta_lo.len() > 1 || eta_ld.len() > 1 || sigma.len() > 1 || scales.len() > 1)
         {

@@ -893,6 +893,34 @@ pub struct Health {
     pub version: String,
 }
 
+// ---- snapshots ----
+
+/// One snapshot of a run: its time and the files stored for it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct SnapshotView {
+    /// The position in the run's `snapshot_times_s`.
+    pub index: u32,
+    pub t_s: f64,
+    /// The attempt that uploaded it.
+    pub attempt: u32,
+    /// The field rendered with a colour bar and the time (`null`: not uploaded):
+    /// its size and where to get it.
+    pub png_bytes: Option<u64>,
+    pub png: Option<String>,
+    /// The VTK UnstructuredGrid file for ParaView.
+    pub vtu_bytes: Option<u64>,
+    pub vtu: Option<String>,
+}
+
+/// `GET /runs/{id}/snapshots`: the times asked for and the snapshots stored (a reused
+/// run's are those of the run it reuses).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct SnapshotList {
+    pub run_id: i64,
+    pub snapshot_times_s: Vec<f64>,
+    pub snapshots: Vec<SnapshotView>,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -149,6 +149,41 @@ enum Command {
         #[arg(long)]
         pool: bool,
     },
+    /// Draw an outcome against one parameter as SVG or PNG: per cell the cross-seed mean
+    /// of a metric at one time with the seeds' min–max (or the fraction of the
+    /// observations inside the envelope) at its value of the parameter, one line per
+    /// combination of the other parameters that vary; prints the points.
+    Slice {
+        id: i64,
+        /// The x axis: eta_lo, eta_ld, sigma, k or level (it must vary between the
+        /// cells).
+        #[arg(long)]
+        param: String,
+        /// The metric (a time-series column).
+        #[arg(long, default_value = "domain_count")]
+        metric: String,
+        /// The time in s: each cell's last output at or before it [default: the last
+        /// output time every cell has].
+        #[arg(long, conflicts_with = "inside")]
+        at: Option<f64>,
+        /// The fraction of the sweep's observations of the metric inside each cell's
+        /// cross-seed [min, max] instead of the metric.
+        #[arg(long)]
+        inside: bool,
+        /// Chart title.
+        #[arg(long)]
+        title: Option<String>,
+        /// The file to write: *.svg, or *.png (a bitmap of the same figure).
+        #[arg(long)]
+        out: PathBuf,
+        /// PNG only: pixels per SVG pixel (the SVG is 720 × 440; 2 gives 1440 × 880).
+        #[arg(long, default_value_t = 2.0)]
+        scale: f64,
+        /// Pool each cell with the cells of the same identity (configuration and
+        /// solver version) in every sweep: one run per seed.
+        #[arg(long)]
+        pool: bool,
+    },
     /// List a sweep's cells: parameters, runs, and the dimensionless numbers that say
     /// whether the flow can matter (Péclet number, viscosity ratio, ε/R, ε/h).
     Cells { id: i64 },
@@ -464,6 +499,28 @@ async fn dispatch(cli: Cli) -> Result<(), CliError> {
                 pool: pool_of(pool),
             };
             commands::plot(&ctx, id, &opts, &path, &mut out).await
+        }
+        Command::Slice {
+            id,
+            param,
+            metric,
+            at,
+            inside,
+            title,
+            out: path,
+            scale,
+            pool,
+        } => {
+            let req = commands::SliceRequest {
+                param,
+                metric,
+                at,
+                inside,
+                title,
+                png_scale: scale,
+                pool: pool_of(pool),
+            };
+            commands::slice(&ctx, id, &req, &path, &mut out).await
         }
         Command::Cells { id } => commands::cells(&ctx, id, &mut out).await,
         Command::Stats {

@@ -120,21 +120,33 @@
     }
   });
 
+  // The message of a reply that is not ok, from its problem+json body (title, detail and
+  // the fields named).
+  function problemMessage(r, body) {
+    let msg = `${r.status} ${r.statusText}`;
+    if (body && body.title) {
+      msg = body.title + (body.detail ? `: ${body.detail}` : '');
+      if (body.errors && body.errors.length) {
+        msg += ' — ' + body.errors.slice(0, 12).map((e) => `${e.field}: ${e.reason}`).join('; ');
+      }
+    }
+    return msg;
+  }
+
   async function api(path, opts) {
     const r = await fetchAuthorized(API + path, opts);
     const type = r.headers.get('content-type') || '';
     const body = type.includes('json') ? await r.json() : await r.text();
-    if (!r.ok) {
-      let msg = `${r.status} ${r.statusText}`;
-      if (body && body.title) {
-        msg = body.title + (body.detail ? `: ${body.detail}` : '');
-        if (body.errors && body.errors.length) {
-          msg += ' — ' + body.errors.slice(0, 12).map((e) => `${e.field}: ${e.reason}`).join('; ');
-        }
-      }
-      throw new Error(msg);
-    }
+    if (!r.ok) throw new Error(problemMessage(r, body));
     return body;
+  }
+
+  // A reply's text and headers (an SVG the server drew), fetched as api() fetches JSON:
+  // with the token, a problem reply thrown as its message.
+  async function apiText(path) {
+    const r = await fetchAuthorized(API + path);
+    if (!r.ok) throw new Error(problemMessage(r, await r.json().catch(() => null)));
+    return { text: await r.text(), headers: r.headers };
   }
 
   async function allRuns(id) {
@@ -510,6 +522,71 @@
       pngLink.href = `${API}/sweeps/${id}/figure.png?${q}`;
     }
 
+    // The outcome against one parameter: the server's slice figure (`raftsweep slice`),
+    // fetched with the token and shown from memory as an <img>, in which no script of
+    // the SVG runs. Shown when a numeric parameter varies.
+    const SLICE_KEYS = {
+      level: 'level', line_tension_scale: 'k', eta_lo_pa_s_m: 'eta_lo',
+      eta_ld_pa_s_m: 'eta_ld', line_tension_pn: 'sigma',
+    };
+    const sliceParam = el('select', { id: 'slice-param' });
+    const sliceAt = el('input', {
+      type: 'number', id: 'slice-at', min: '0', step: 'any', placeholder: 'last',
+      title: 'each cell at its last output at or before this time; empty: the last output time every cell has',
+    });
+    const sliceY = el('select', { id: 'slice-y' },
+      el('option', { value: 'metric' }, 'the metric, mean and min–max across seeds'),
+      el('option', { value: 'inside' }, 'fraction of observations inside'));
+    const sliceImg = el('img', { id: 'slice-img', alt: 'the outcome against the chosen parameter', width: 720, height: 440, hidden: true });
+    const sliceNote = el('p', { id: 'slice-note', class: 'note' });
+    const sliceSvg = el('a', { id: 'slice-svg' }, 'SVG');
+    const slicePng = el('a', { id: 'slice-png' }, 'PNG');
+    const sliceSection = el('section', { id: 'slice', hidden: true },
+      el('h2', {}, 'Outcome against parameters'),
+      el('div', { class: 'toolbar' },
+        el('label', { for: 'slice-param' }, 'against'), sliceParam,
+        el('label', { for: 'slice-at' }, 'at t (s)'), sliceAt,
+        el('label', { for: 'slice-y' }, 'showing'), sliceY,
+        el('span', { class: 'muted' }, 'download figure:'), sliceSvg, slicePng),
+      el('div', { class: 'figure' }, sliceImg), sliceNote);
+    let sliceUrl = null;
+    let sliceSeq = 0;
+    async function drawSlice() {
+      if (!sliceParam.options.length) return;
+      const seq = ++sliceSeq;
+      const metric = metricSel.value || wanted.get('metric') || 'domain_count';
+      const y = sliceY.value;
+      sliceAt.disabled = y === 'inside';
+      const q = new URLSearchParams({ param: sliceParam.value, metric, y });
+      if (y === 'metric' && sliceAt.value !== '') q.set('at', sliceAt.value);
+      if (poolBox.checked) q.set('pool', 'identity');
+      const name = `sweep-${id}-slice-${sliceParam.value}`;
+      sliceSvg.href = `${API}/sweeps/${id}/slice.svg?${q}`;
+      sliceSvg.setAttribute('download', `${name}.svg`);
+      slicePng.href = `${API}/sweeps/${id}/slice.png?${q}`;
+      slicePng.setAttribute('download', `${name}.png`);
+      let drawn;
+      try {
+        const { text, headers } = await apiText(`/sweeps/${id}/slice.svg?${q}`);
+        if (seq !== sliceSeq) return; // a later choice is on its way
+        const url = URL.createObjectURL(new Blob([text], { type: 'image/svg+xml' }));
+        sliceImg.src = url;
+        sliceImg.hidden = false;
+        if (sliceUrl) URL.revokeObjectURL(sliceUrl);
+        sliceUrl = url;
+        sliceNote.textContent = '';
+        drawn = { points: Number(headers.get('raftsweep-slice-points')), at: headers.get('raftsweep-slice-at-s') };
+      } catch (e) {
+        if (seq !== sliceSeq) return;
+        sliceImg.hidden = true;
+        sliceNote.textContent = e.message;
+        drawn = { points: 0, error: e.message };
+      }
+      page.slice = { param: sliceParam.value, metric, y, ...drawn, svg: sliceSvg.href };
+      document.body.dataset.slice = String((Number(document.body.dataset.slice) || 0) + 1);
+    }
+    for (const s of [sliceParam, sliceAt, sliceY]) s.addEventListener('change', () => drawSlice());
+
     // Observations.
     const file = el('input', { type: 'file', id: 'observations-file', accept: '.csv,text/csv,.json,application/json' });
     const replace = el('input', { type: 'checkbox', id: 'observations-replace' });
@@ -622,6 +699,7 @@
         el('label', { title: 'each cell with the cells of the same configuration and solver version in every sweep, one run per seed' }, poolBox, ' pool across sweeps'),
         el('span', { class: 'muted' }, 'download figure:'), svgLink, pngLink),
       figure, axisNote, inside, ranking,
+      sliceSection,
       el('h2', {}, 'Cells'),
       el('p', { class: 'note' }, 'Pe = V·R/D compares transport by the line-tension-driven flow (speed scale V = σ_eff/η̄) with diffusion over the vesicle radius; ε/h is how many mesh cells the interface width spans.'),
       cellsTable.table,
@@ -747,6 +825,7 @@
     }
     for (const s of [metricSel, bandSel, axisSel, obsBox, poolBox, cellA, cellB]) s.addEventListener('change', keepInUrl);
     for (const s of [metricSel, bandSel, axisSel, obsBox, poolBox]) s.addEventListener('change', () => drawFigure(true).catch(showError));
+    for (const s of [metricSel, poolBox]) s.addEventListener('change', () => drawSlice());
     for (const s of [metricSel, axisSel, poolBox]) s.addEventListener('change', () => drawContrast().catch((e) => { contrastNote.textContent = e.message; }));
     function showError(e) {
       inside.replaceChildren(el('span', { class: 'error' }, e.message));
@@ -767,9 +846,15 @@
           }, `${c.cell_id}: ${cellLabel(c, vary)}`)));
         }
       }
+      if (!sliceParam.options.length) {
+        const numeric = varying(cells.cells).filter(([k]) => SLICE_KEYS[k]);
+        for (const [k, name] of numeric) sliceParam.append(el('option', { value: SLICE_KEYS[k] }, name));
+        sliceSection.hidden = !numeric.length;
+      }
       showSweep();
       showRuns();
       await drawFigure(false);
+      await drawSlice();
       if (cells.cells.length > 1) await drawContrast().catch((e) => { contrastNote.textContent = e.message; });
       if (sweep.state === 'active') later(() => refresh().catch(showError));
     }
@@ -796,11 +881,14 @@
     ], 'attempts');
     const provenance = el('pre', { id: 'provenance' });
     const config = el('pre', { id: 'config' });
+    const snapshotsBox = el('div', { id: 'snapshots', class: 'snapshots' });
+    const snapshotsHead = el('h2', { hidden: true }, 'Snapshots');
     app.replaceChildren(heading, facts,
       el('h2', {}, 'Time series'),
       el('div', { class: 'toolbar' }, el('label', { for: 'metric' }, 'metric'), metricSel,
         el('label', { for: 'axis' }, 'axis'), axisSel),
       figure,
+      snapshotsHead, snapshotsBox,
       el('h2', {}, 'Attempts'), attempts.table,
       el('h2', {}, 'Provenance'),
       el('details', { open: true }, el('summary', {}, 'run.json of the succeeded attempt'), provenance),
@@ -808,6 +896,29 @@
     let plot = null;
     let run = null;
     let series = null;
+    // The run's snapshots as the worker rendered them (colour bar, time label), each
+    // fetched with the page's token and shown from memory; redrawn when more arrive.
+    let shown = -1;
+    async function showSnapshots() {
+      const list = await api(`/runs/${id}/snapshots`);
+      snapshotsHead.hidden = !list.snapshot_times_s.length;
+      const ready = list.snapshots.filter((s) => s.png);
+      if (ready.length === shown) return;
+      shown = ready.length;
+      const items = await Promise.all(ready.map(async (s) => {
+        const r = await fetchAuthorized(s.png);
+        const src = r.ok ? URL.createObjectURL(await r.blob()) : '';
+        return el('figure', { class: 'snapshot' },
+          el('img', { src, alt: `the phase field at t = ${num(s.t_s)} s`, width: 320, height: 320 }),
+          el('figcaption', {}, `t = ${num(s.t_s)} s · `,
+            el('a', { href: s.png, download: `run-${id}-t${s.t_s}s.png` }, 'PNG'), ' · ',
+            s.vtu ? el('a', { href: s.vtu, download: `run-${id}-t${s.t_s}s.vtu` }, 'VTU (ParaView)') : ''));
+      }));
+      const missing = list.snapshot_times_s.length - ready.length;
+      snapshotsBox.replaceChildren(...items,
+        missing > 0 ? el('p', { class: 'note' }, `${missing} of ${list.snapshot_times_s.length} snapshot times not reached or not uploaded yet.`) : '');
+      page.snapshots = ready.map((s) => ({ t_s: s.t_s, png: s.png, vtu: s.vtu }));
+    }
     function draw() {
       const metric = metricSel.value || 'domain_count';
       const x = series.samples.map((s) => s.t_s);
@@ -861,6 +972,7 @@
       }
       if (series.samples.length) draw();
       else figure.replaceChildren(el('p', { class: 'muted' }, 'No outputs yet.'));
+      if (run.config.snapshot_times_s && run.config.snapshot_times_s.length) await showSnapshots();
       if (['queued', 'running', 'retry_wait'].includes(run.state)) later(() => refresh().catch(() => {}));
     }
     await refresh();

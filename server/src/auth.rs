@@ -98,7 +98,9 @@ pub fn access_for(method: &Method, path: &str) -> Access {
                 "/release",
             ]
             .iter()
-            .any(|end| rest.ends_with(end)));
+            .any(|end| rest.ends_with(end)))
+        // A snapshot's upload; its download is a read.
+        || (rest.starts_with("/runs/") && rest.contains("/snapshots/") && method == Method::PUT);
     if rest == "/openapi.json" {
         // The description of the API holds no data; clients fetch it to learn the API.
         Access::Open

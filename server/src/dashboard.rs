@@ -52,8 +52,11 @@ const ASSETS: [(&str, &str, &str); 4] = [
 /// The vendored uPlot release.
 pub const UPLOT_VERSION: &str = "1.6.32";
 
-/// Scripts, styles, images and fetches from this origin only; no frames.
-const CSP: &str = "default-src 'self'; img-src 'self' data:; style-src 'self' 'unsafe-inline'; \
+/// Scripts, styles, images and fetches from this origin only; no frames. Images also
+/// from `blob:`: the slice figure is fetched with the token and shown from memory (an
+/// `<img>` runs no script inside the SVG).
+const CSP: &str = "default-src 'self'; img-src 'self' data: blob:; \
+                   style-src 'self' 'unsafe-inline'; \
                    frame-ancestors 'none'; base-uri 'none'; form-action 'none'";
 
 pub fn router() -> Router<AppState> {

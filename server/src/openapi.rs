@@ -4,7 +4,9 @@
 //! Its route lives here rather than in `routes::ops`: the document reads every route
 //! module, so a route module serving it would make the two depend on each other.
 
-use crate::routes::{contrasts, exports, figures, observations, ops, runs, sweeps, workers};
+use crate::routes::{
+    contrasts, exports, figures, observations, ops, runs, slices, sweeps, workers,
+};
 use crate::state::AppState;
 use axum::Router;
 use axum::routing::get;
@@ -119,12 +121,16 @@ impl utoipa::Modify for CommonProblems {
         sweeps::list_sweep_runs,
         runs::get_run,
         runs::get_timeseries,
+        runs::get_snapshots,
+        runs::get_snapshot_file,
         exports::get_stats,
         exports::results_csv,
         exports::timeseries_csv,
         exports::stats_csv,
         figures::figure_svg,
         figures::figure_png,
+        slices::slice_svg,
+        slices::slice_png,
         contrasts::list_cells,
         contrasts::get_contrast,
         contrasts::contrast_csv,
@@ -139,6 +145,7 @@ impl utoipa::Modify for CommonProblems {
         workers::upload_samples,
         workers::put_checkpoint,
         workers::get_checkpoint,
+        workers::put_snapshot,
         workers::complete,
         workers::fail,
         workers::release,
@@ -156,6 +163,7 @@ impl utoipa::Modify for CommonProblems {
         CompleteRun, FailRun, ReleaseRun, RunStateReply, Health, NewObservation, Observation,
         ObservationList, ObservationsChanged, EnvelopeRow, InsideFraction, Envelope, CellView,
         CellList, ContrastMethod, ContrastSide, ContrastPoint, Contrast, Pool,
+        SnapshotView, SnapshotList,
     )),
     tags(
         (name = "sweeps", description = "Submit, follow and steer sweeps"),

@@ -31,6 +31,9 @@ pub async fn run_until_stopped(state: AppState, shutdown: CancellationToken) -> 
         if let Err(e) = collect_checkpoints(&state).await {
             tracing::error!(error = ?e, "checkpoint collection failed");
         }
+        if let Err(e) = collect_snapshot_files(&state).await {
+            tracing::error!(error = ?e, "snapshot file collection failed");
+        }
     }
 }
 
@@ -75,6 +78,31 @@ pub async fn collect_checkpoints(state: &AppState) -> anyhow::Result<u64> {
             orphans = orphans.len(),
             "checkpoint files removed"
         );
+    }
+    Ok(removed)
+}
+
+/// Removes the snapshot files no row names (replaced by a later attempt's upload, or
+/// left by an upload cut off); how many.
+pub async fn collect_snapshot_files(state: &AppState) -> anyhow::Result<u64> {
+    let files = &state.db.snapshots;
+    let orphans = files
+        .orphans(|| async {
+            let mut conn = state
+                .db
+                .reader
+                .acquire()
+                .await
+                .context("snapshot files: acquire")?;
+            anyhow::Ok(store::snapshots::referenced_files(&mut conn).await?)
+        })
+        .await?;
+    let mut removed = 0;
+    for name in &orphans {
+        match files.remove(name).await {
+            Ok(()) => removed += 1,
+            Err(e) => tracing::warn!(file = %name, error = %e, "could not remove a snapshot file"),
+        }
     }
     Ok(removed)
 }

@@ -123,6 +123,7 @@ pub fn api_router(state: AppState) -> Router {
         .merge(routes::workers::router())
         .merge(routes::exports::router())
         .merge(routes::figures::router())
+        .merge(routes::slices::router())
         .merge(routes::observations::router())
         .merge(routes::contrasts::router())
         .merge(openapi::router());

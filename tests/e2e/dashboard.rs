@@ -1,8 +1,9 @@
 //! The dashboard in a real headless Chromium, driven over WebDriver (chromedriver):
 //! the sweeps page, a sweep's envelope figure checked against `GET /stats`, the
-//! observation markers and the fraction inside, cancel from the page, and the time a
-//! cold page load of a 20-cell × 10-seed × 1,000-output sweep takes to draw its figure
-//! (printed, not asserted).
+//! observation markers and the fraction inside, cancel from the page, the slice figure
+//! fetched with a token and shown from memory, and the time a cold page load of a
+//! 20-cell × 10-seed × 1,000-output sweep takes to draw its figure (printed, not
+//! asserted).
 //!
 //! Needs the Debian packages `chromium` and `chromium-driver` (`.ci/run` installs
 //! them). Without them the test says so and passes, unless `RAFTSWEEP_REQUIRE_BROWSER=1`
@@ -22,7 +23,7 @@ const CHROMIUM: &str = "/usr/bin/chromium";
 const CHROMEDRIVER: &str = "/usr/bin/chromedriver";
 
 /// chromedriver on a free port, killed on drop.
-struct Driver {
+pub(crate) struct Driver {
     child: Child,
     port: u16,
 }
@@ -36,7 +37,7 @@ impl Drop for Driver {
 
 /// chromedriver and a browser session, or `None` (with a note) when the packages are
 /// missing and the browser is not required.
-async fn open_browser(profile: &Path) -> Option<(Driver, Browser)> {
+pub(crate) async fn open_browser(profile: &Path) -> Option<(Driver, Browser)> {
     let driver = std::env::var("RAFTSWEEP_CHROMEDRIVER").unwrap_or_else(|_| CHROMEDRIVER.into());
     let chromium = std::env::var("RAFTSWEEP_CHROMIUM").unwrap_or_else(|_| CHROMIUM.into());
     if !Path::new(&driver).exists() || !Path::new(&chromium).exists() {
@@ -94,12 +95,12 @@ async fn open_browser(profile: &Path) -> Option<(Driver, Browser)> {
 }
 
 /// Runs `script` (a function body) in the page and returns its value.
-async fn js(b: &Browser, script: &str) -> Value {
+pub(crate) async fn js(b: &Browser, script: &str) -> Value {
     b.execute(script, vec![]).await.expect("script")
 }
 
 /// Waits until `script` returns something truthy; returns it.
-async fn until(b: &Browser, what: &str, timeout: Duration, script: &str) -> Value {
+pub(crate) async fn until(b: &Browser, what: &str, timeout: Duration, script: &str) -> Value {
     let deadline = Instant::now() + timeout;
     loop {
         let v = js(b, script).await;
@@ -662,5 +663,140 @@ async fn on_a_server_with_tokens_the_dashboard_asks_once_and_its_csv_links_downl
             .is_some_and(|m| m.contains("needs a token") && m.contains("reload the page")),
         "{message}"
     );
+    let _ = browser.close().await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn the_dashboard_shows_the_outcome_against_a_parameter_fetched_with_the_token() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some((_driver, browser)) = open_browser(&dir.path().join("profile")).await else {
+        return;
+    };
+    let db = dir.path().join("raftsweep.db");
+    let submit = create_token(&db, "submit", "alice");
+    let read = create_token(&db, "read", "viewer");
+    let server = spawn_server(
+        dir.path(),
+        ServerOptions {
+            local_workers: 2,
+            ..Default::default()
+        },
+    );
+    let c = Client::with_token(&server.address, Some(&submit)).unwrap();
+    // 2 cells (η_lo) × 1 seed on level 2, t = 0 … 0.5 s.
+    let sweep = c
+        .create_sweep(&small_sweep(2, 1, 2, 0.5, 0.25), None)
+        .await
+        .unwrap();
+    wait_for_completion("the sweep", &c, sweep.id, Duration::from_secs(300), || {
+        server.logs()
+    })
+    .await;
+    browser
+        .goto(&format!("{}/sweeps/{}", server.address, sweep.id))
+        .await
+        .unwrap();
+    wait_for_prompt(&browser, "the token").await;
+    browser.send_alert_text(&read).await.unwrap();
+    browser.accept_alert().await.unwrap();
+
+    // The server's slice, fetched with the token and shown from a blob: URL (which the
+    // page's Content-Security-Policy must allow for the image to load).
+    let slice = until(
+        &browser,
+        "the slice",
+        Duration::from_secs(30),
+        "const s = window.raftsweep.slice; const i = document.getElementById('slice-img'); \
+         return s && i.complete && i.naturalWidth > 0 && s",
+    )
+    .await;
+    assert_eq!(
+        (&slice["param"], &slice["y"], &slice["points"], &slice["at"]),
+        (&json!("eta_lo"), &json!("metric"), &json!(2), &json!("0.5")),
+        "{slice}"
+    );
+    let shown = js(
+        &browser,
+        "const i = document.getElementById('slice-img'); \
+         return [i.src.startsWith('blob:'), i.naturalWidth, i.naturalHeight, \
+                 document.getElementById('slice').hidden, \
+                 [...document.getElementById('slice-param').options].map((o) => o.value), \
+                 document.getElementById('slice-svg').getAttribute('href')]",
+    )
+    .await;
+    assert_eq!(
+        shown.as_array().map(|a| &a[..5]),
+        Some(
+            &[
+                json!(true),
+                json!(720),
+                json!(440),
+                json!(false),
+                json!(["eta_lo"])
+            ][..]
+        ),
+        "{shown}"
+    );
+    assert!(
+        shown[5]
+            .as_str()
+            .is_some_and(|h| h.contains("slice.svg?param=eta_lo&metric=domain_count")),
+        "{shown}"
+    );
+
+    // The fraction inside: none without observations (the server's reason shown), then
+    // one point per cell for an observation tied to no cell.
+    let choose_inside = "const s = document.getElementById('slice-y'); s.value = 'inside'; \
+         s.dispatchEvent(new Event('change')); return Number(document.body.dataset.slice)";
+    let before = js(&browser, choose_inside).await.as_u64().unwrap();
+    let none = until(
+        &browser,
+        "the empty fraction inside",
+        Duration::from_secs(30),
+        &format!("return Number(document.body.dataset.slice) > {before} && window.raftsweep.slice"),
+    )
+    .await;
+    assert_eq!(
+        (&none["y"], &none["points"]),
+        (&json!("inside"), &json!(0)),
+        "{none}"
+    );
+    assert!(
+        none["error"]
+            .as_str()
+            .is_some_and(|e| e.contains("no observations")),
+        "{none}"
+    );
+    let note = js(
+        &browser,
+        "return document.getElementById('slice-note').textContent",
+    )
+    .await;
+    assert!(
+        note.as_str().is_some_and(|n| n.contains("no observations")),
+        "{note}"
+    );
+    c.post_observations(
+        sweep.id,
+        "t_s,metric,value\n0.25,domain_count,3\n".into(),
+        true,
+        false,
+    )
+    .await
+    .unwrap();
+    let before = js(&browser, choose_inside).await.as_u64().unwrap();
+    let inside = until(
+        &browser,
+        "the fraction inside",
+        Duration::from_secs(30),
+        &format!(
+            "const i = document.getElementById('slice-img'); \
+             return Number(document.body.dataset.slice) > {before} && !i.hidden && i.complete \
+             && window.raftsweep.slice"
+        ),
+    )
+    .await;
+    assert_eq!(inside["points"], json!(2), "{inside}");
+    assert!(browser.get_alert_text().await.is_err(), "no second prompt");
     let _ = browser.close().await;
 }

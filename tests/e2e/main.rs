@@ -13,6 +13,7 @@ mod helpers;
 mod limits;
 mod resume;
 mod slurm;
+mod snapshots;
 mod submit;
 mod sweep;
 mod validation;

@@ -118,7 +118,7 @@ struct Symlog {
 }
 
 /// The 1-2-5 steps (1, 2, 5, 10, 20, …) in [lo, hi].
-fn steps_125(lo: f64, hi: f64) -> Vec<f64> {
+pub(crate) fn steps_125(lo: f64, hi: f64) -> Vec<f64> {
     let (e0, e1) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
     (e0..=e1)
         .flat_map(|e| [1.0, 2.0, 5.0].map(|m| m * 10f64.powi(e)))
@@ -206,7 +206,7 @@ impl Symlog {
 }
 
 /// The minor ticks: every whole multiple 1…9 of each decade in [lo, hi].
-fn steps_minor(lo: f64, hi: f64) -> Vec<f64> {
+pub(crate) fn steps_minor(lo: f64, hi: f64) -> Vec<f64> {
     let (e0, e1) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
     (e0..=e1)
         .flat_map(|e| (1..10).map(move |m| f64::from(m) * 10f64.powi(e)))

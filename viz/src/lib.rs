@@ -7,7 +7,8 @@
 //! arrows), [`raster`] draws it into pixels (these three with the default feature
 //! `snapshots`), [`plot`] draws the charts of CSV columns and [`envelope`] the cross-seed
 //! envelope figure of a sweep (`raftsweep plot`); with the feature `api`, [`sweep`] builds
-//! that figure from the service's statistics (the CLI's and the server's one figure).
+//! that figure from the service's statistics (the CLI's and the server's one figure) and
+//! [`slice`] draws an outcome against one parameter (`raftsweep slice`, `slice.svg`).
 
 pub mod envelope;
 pub mod plot;
@@ -15,6 +16,8 @@ pub mod plot;
 pub mod raster;
 #[cfg(feature = "snapshots")]
 pub mod render;
+#[cfg(feature = "api")]
+pub mod slice;
 #[cfg(feature = "api")]
 pub mod sweep;
 #[cfg(feature = "snapshots")]

@@ -108,7 +108,7 @@ pub fn figure(
 /// What every cell shown shares, for the caption line: `all cells: nsch, level 4,
 /// k = 1, η_ld = 3e-9 Pa·s·m, σ_γ = 1.4 pN`; none when nothing varies (the legend then
 /// names the cell's η and σ_γ itself) or nothing is shared.
-fn caption(cells: &[&CellStats]) -> Option<String> {
+pub(crate) fn caption(cells: &[&CellStats]) -> Option<String> {
     let params: Vec<CellParams> = cells.iter().map(|c| CellParams::from(*c)).collect();
     let varying = params::varying(&params);
     let first = params.first()?;

@@ -17,7 +17,7 @@
 
 use crate::backoff::Backoff;
 use crate::classify::{CallError, classify, failure_class, join_failure};
-use crate::observer::{ChannelObserver, EncodedCheckpoint, RunEvent, RunShared};
+use crate::observer::{ChannelObserver, EncodedCheckpoint, EncodedSnapshot, RunEvent, RunShared};
 use crate::outbox::Outbox;
 use crate::supervisor::Journal;
 use crate::{Outcome, Registered, WorkerConfig, seconds_or};
@@ -253,7 +253,8 @@ async fn execute_lease(
     let _stop_guard = StopOnDrop(shared.clone());
     let (event_tx, event_rx) = mpsc::unbounded_channel();
     let mut observer = ChannelObserver::new(event_tx, shared.clone())
-        .with_checkpoints(cfg.checkpoint_every_s.map(Duration::from_secs_f64));
+        .with_checkpoints(cfg.checkpoint_every_s.map(Duration::from_secs_f64))
+        .with_snapshots(config.snapshot_times_s.clone());
     if let Some(cp) = &from {
         observer.number_from(u32::try_from(cp.outputs_written()).unwrap_or(0));
     }
@@ -401,6 +402,8 @@ async fn drive(
     let mut stopping: Option<StopReason> = None;
     // The latest checkpoint not uploaded yet.
     let mut checkpoint: Option<EncodedCheckpoint> = None;
+    // Snapshots not uploaded yet, in time order.
+    let mut snapshots: Vec<EncodedSnapshot> = Vec::new();
     let joined = loop {
         let deadline = outbox.deadline();
         tokio::select! {
@@ -433,6 +436,7 @@ async fn drive(
             Some(event) = events.recv() => match event {
                 RunEvent::Sample(record) => outbox.push(record, Instant::now()),
                 RunEvent::Checkpoint(cp) => checkpoint = Some(cp),
+                RunEvent::Snapshot(snap) => snapshots.push(snap),
             },
             () = sleep_until(deadline), if deadline.is_some() && stopping.is_none() => {}
         }
@@ -442,6 +446,14 @@ async fn drive(
         {
             shared.request_stop();
             return Ok(Outcome::Lost);
+        }
+        if stopping.is_none() {
+            for snap in snapshots.drain(..) {
+                if let Err(WriteError::Lost) = store_snapshot(ctx, &snap).await {
+                    shared.request_stop();
+                    return Ok(Outcome::Lost);
+                }
+            }
         }
         if stopping.is_none() && outbox.is_due(Instant::now()) {
             match upload_due(ctx, &mut outbox).await {
@@ -469,6 +481,13 @@ async fn drive(
         match event {
             RunEvent::Sample(record) => outbox.push(record, Instant::now()),
             RunEvent::Checkpoint(cp) => checkpoint = Some(cp),
+            RunEvent::Snapshot(snap) => snapshots.push(snap),
+        }
+    }
+    // Snapshots the solver wrote before it returned go up before the run is reported.
+    for snap in snapshots.drain(..) {
+        if let Err(WriteError::Lost) = store_snapshot(ctx, &snap).await {
+            return Ok(Outcome::Lost);
         }
     }
     if let Some(reason) = stopping {
@@ -546,6 +565,34 @@ async fn upload_batch(ctx: &RunCtx<'_>, outbox: &mut Outbox) -> Result<(), Write
 
 /// Uploads every pending sample, then `cp`. A checkpoint the server refuses (4xx other
 /// than 409) is logged and dropped: the run goes on, the next one may be taken.
+/// Uploads a snapshot's PNG and VTU. A refusal (too large, say) is logged and the run
+/// goes on: a snapshot is a picture of the run, not part of its result.
+async fn store_snapshot(ctx: &RunCtx<'_>, snap: &EncodedSnapshot) -> Result<(), WriteError> {
+    let files = [("png", snap.png.as_ref()), ("vtu", Some(&snap.vtu))];
+    for (kind, bytes) in files {
+        let Some(bytes) = bytes else { continue };
+        match ctx
+            .write("snapshot", || {
+                ctx.client.upload_snapshot(
+                    ctx.run_id,
+                    &ctx.lease_token,
+                    snap.index,
+                    kind,
+                    bytes.clone(),
+                )
+            })
+            .await
+        {
+            Ok(_) => info!(t_s = snap.t_s, kind, bytes = bytes.len(), "snapshot stored"),
+            Err(WriteError::Refused(e)) => {
+                warn!(t_s = snap.t_s, kind, error = %e, "snapshot refused")
+            }
+            Err(lost) => return Err(lost),
+        }
+    }
+    Ok(())
+}
+
 async fn store_checkpoint(
     ctx: &RunCtx<'_>,
     outbox: &mut Outbox,

@@ -6,7 +6,9 @@
 //! the observer records progress in [`RunShared`] and returns `Break` once the async
 //! side has asked the run to stop, so cancellation is cooperative and happens between
 //! time steps. Checkpoints, taken every `checkpoint_every` of wall time and when the
-//! run is stopped, go into the same channel behind the samples before them.
+//! run is stopped, go into the same channel behind the samples before them, and so do
+//! snapshots: at each of the run's snapshot times the VTU file and the field rendered
+//! to a PNG (colour bar, time label) as `raftsweep-sim render` draws it.
 
 use raftsweep_api::types::{Progress, SampleRecord};
 use raftsweep_solver::checkpoint::Checkpoint;
@@ -68,6 +70,66 @@ impl RunShared {
 pub enum RunEvent {
     Sample(SampleRecord),
     Checkpoint(EncodedCheckpoint),
+    Snapshot(EncodedSnapshot),
+}
+
+/// A snapshot's two files.
+#[derive(Debug)]
+pub struct EncodedSnapshot {
+    /// The position in the run's `snapshot_times_s`.
+    pub index: u32,
+    pub t_s: f64,
+    pub vtu: Vec<u8>,
+    /// The rendered field; `None` when rendering failed (the VTU still goes up).
+    pub png: Option<Vec<u8>>,
+}
+
+/// Side of the rendered snapshot in pixels: enough for a run page and a slide.
+pub const SNAPSHOT_PIXELS: u32 = 640;
+
+impl EncodedSnapshot {
+    /// The snapshot at `t_s` (index `index`) of the fields on Γ_h, written as the
+    /// solver's VTU and rendered from it.
+    pub fn encode(
+        index: u32,
+        t_s: f64,
+        cut: &raftsweep_solver::cut::CutMesh,
+        c: &[f64],
+        mu: &[f64],
+        velocity_um_s: &[nalgebra::Vector3<f64>],
+    ) -> anyhow::Result<Self> {
+        let vectors: &[(&str, &[nalgebra::Vector3<f64>])] = if velocity_um_s.is_empty() {
+            &[]
+        } else {
+            &[("u", velocity_um_s)]
+        };
+        let mut vtu = Vec::new();
+        raftsweep_solver::io::vtk::write_surface(&mut vtu, cut, &[("c", c), ("mu", mu)], vectors)?;
+        let png = render(&vtu, t_s);
+        if let Err(e) = &png {
+            tracing::warn!(t_s, error = %e, "the snapshot could not be rendered; only its VTU is uploaded");
+        }
+        Ok(Self {
+            index,
+            t_s,
+            vtu,
+            png: png.ok(),
+        })
+    }
+}
+
+/// The VTU rendered as `raftsweep-sim render` renders it, at [`SNAPSHOT_PIXELS`].
+fn render(vtu: &[u8], t_s: f64) -> anyhow::Result<Vec<u8>> {
+    use raftsweep_viz::render::{RenderOptions, render};
+    let text = std::str::from_utf8(vtu)?;
+    let snap = raftsweep_viz::vtu::parse(text).map_err(anyhow::Error::msg)?;
+    let opts = RenderOptions {
+        size: SNAPSHOT_PIXELS,
+        time_s: Some(t_s),
+        ..RenderOptions::default()
+    };
+    let rendered = render(&snap, &opts).map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(rendered.image.encode_png()?)
 }
 
 /// A checkpoint's bytes and where it stands.
@@ -87,6 +149,8 @@ pub struct ChannelObserver {
     next_index: u32,
     checkpoint_every: Option<Duration>,
     last_checkpoint: Instant,
+    /// The run's snapshot times (a snapshot's index is its position here).
+    snapshot_times: Vec<f64>,
 }
 
 impl ChannelObserver {
@@ -97,7 +161,14 @@ impl ChannelObserver {
             next_index: 0,
             checkpoint_every: None,
             last_checkpoint: Instant::now(),
+            snapshot_times: Vec::new(),
         }
+    }
+
+    /// Sends a snapshot at each of `times` (the run's `snapshot_times_s`).
+    pub fn with_snapshots(mut self, times: Vec<f64>) -> Self {
+        self.snapshot_times = times;
+        self
     }
 
     /// Numbers the next samples from `index` on (an attempt resuming from a
@@ -127,6 +198,21 @@ impl RunObserver for ChannelObserver {
         }))?;
         self.next_index += 1;
         Ok(())
+    }
+
+    fn snapshot(
+        &mut self,
+        t_s: f64,
+        cut: &raftsweep_solver::cut::CutMesh,
+        c: &[f64],
+        mu: &[f64],
+        velocity_um_s: &[nalgebra::Vector3<f64>],
+    ) -> anyhow::Result<()> {
+        let Some(index) = self.snapshot_times.iter().position(|&t| t == t_s) else {
+            return Ok(());
+        };
+        let snap = EncodedSnapshot::encode(index as u32, t_s, cut, c, mu, velocity_um_s)?;
+        self.send(RunEvent::Snapshot(snap))
     }
 
     fn checkpoint_due(&mut self, _t_s: f64) -> bool {
@@ -202,6 +288,47 @@ mod tests {
         assert_eq!(records.last().unwrap().sample.t_s, 0.05);
         assert_eq!(shared.t_s(), 0.05);
         assert_eq!(shared.steps(), summary.steps);
+    }
+
+    #[test]
+    fn a_snapshot_time_sends_the_vtu_and_its_rendering_behind_the_samples_before_it() {
+        let (tx, mut rx) = mpsc::unbounded_channel();
+        let mut config = tiny();
+        config.snapshot_times_s = vec![0.02, 0.05];
+        let mut obs = ChannelObserver::new(tx, Arc::new(RunShared::default()))
+            .with_snapshots(config.snapshot_times_s.clone());
+        run(&config, &mut obs).unwrap();
+        drop(obs);
+        let mut order = Vec::new();
+        while let Ok(event) = rx.try_recv() {
+            match event {
+                RunEvent::Sample(r) => order.push(format!("sample {}", r.sample.t_s)),
+                RunEvent::Snapshot(s) => {
+                    let text = std::str::from_utf8(&s.vtu).unwrap();
+                    assert!(text.contains("<VTKFile type=\"UnstructuredGrid\""));
+                    assert!(text.contains("Name=\"c\"") && text.contains("Name=\"mu\""));
+                    let png = s.png.expect("rendered");
+                    let info = png::Decoder::new(std::io::Cursor::new(png))
+                        .read_info()
+                        .unwrap()
+                        .info()
+                        .clone();
+                    assert_eq!(
+                        (info.width, info.height),
+                        (SNAPSHOT_PIXELS, SNAPSHOT_PIXELS)
+                    );
+                    order.push(format!("snapshot {} at {}", s.index, s.t_s));
+                }
+                RunEvent::Checkpoint(_) => {}
+            }
+        }
+        let at = |x: &str| order.iter().position(|o| o == x).unwrap();
+        assert!(at("sample 0.02") < at("snapshot 0 at 0.02"), "{order:?}");
+        assert!(at("snapshot 0 at 0.02") < at("sample 0.03"), "{order:?}");
+        assert!(
+            order.contains(&"snapshot 1 at 0.05".to_string()),
+            "{order:?}"
+        );
     }
 
     #[test]

@@ -1,7 +1,7 @@
 //! The subcommands, one module per resource: [`sweeps`], [`downloads`], [`analysis`]
-//! (observations, envelope, cells, contrasts) and [`plot`]. Each writes its normal
-//! output to `out` (stdout) and returns a [`CliError`] for `main` to print; progress
-//! bars draw on stderr.
+//! (observations, envelope, cells, contrasts) and [`plot`] (the envelope figure and the
+//! slice). Each writes its normal output to `out` (stdout) and returns a [`CliError`]
+//! for `main` to print; progress bars draw on stderr.
 
 pub mod analysis;
 pub mod downloads;

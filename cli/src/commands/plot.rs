@@ -1,4 +1,5 @@
-//! `plot`: the envelope figure of a sweep as SVG or PNG.
+//! `plot`: the envelope figure of a sweep as SVG or PNG; `slice`: an outcome against
+//! one parameter.
 
 use super::{Ctx, emit};
 use crate::error::CliError;
@@ -117,4 +118,157 @@ pub async fn plot(
             if n_markers == 1 { "" } else { "s" },
         ),
     )
+}
+
+/// What `slice` draws.
+pub struct SliceRequest {
+    /// The x axis, as `--param` names it (`eta_lo`, `k`, …).
+    pub param: String,
+    pub metric: String,
+    /// The time in s (the statistics of each cell's last output at or before it).
+    pub at: Option<f64>,
+    /// The fraction of the observations inside instead of the metric.
+    pub inside: bool,
+    pub title: Option<String>,
+    /// Pixels per SVG pixel when the output is PNG.
+    pub png_scale: f64,
+    pub pool: raftsweep_api::types::Pool,
+}
+
+/// `slice ID --param P --out FILE.svg|FILE.png`: the outcome against one parameter from
+/// `GET /stats?metric=` (or `/envelope`), drawn by `raftsweep_viz::slice`; prints the
+/// points as a table.
+pub async fn slice(
+    ctx: &Ctx,
+    id: i64,
+    req: &SliceRequest,
+    path: &Path,
+    out: &mut dyn Write,
+) -> Result<(), CliError> {
+    use raftsweep_api::params::Param;
+    use raftsweep_viz::slice::{SliceError, SliceOptions, SliceY};
+    let format = FigureFormat::of(path)?;
+    if format == FigureFormat::Png && !(0.5..=8.0).contains(&req.png_scale) {
+        return Err(CliError::usage(format!(
+            "--scale: must lie in [0.5, 8], got {}",
+            req.png_scale
+        )));
+    }
+    let param = Param::from_key(&req.param).ok_or_else(|| {
+        CliError::usage(format!(
+            "--param: unknown parameter {:?}; one of eta_lo, eta_ld, sigma, k, level",
+            req.param
+        ))
+    })?;
+    if let Some(at) = req.at
+        && !(at.is_finite() && at >= 0.0)
+    {
+        return Err(CliError::usage(format!(
+            "--at: must be a time ≥ 0 s, got {at}"
+        )));
+    }
+    if req.inside && req.at.is_some() {
+        return Err(CliError::usage(
+            "--at: the fraction inside counts every observation; leave out --at",
+        ));
+    }
+    let stats = ctx
+        .client
+        .stats_pooled(id, &[req.metric.as_str()], req.pool)
+        .await
+        .map_err(|e| ctx.err(&e))?;
+    let envelope = if req.inside {
+        let env = ctx
+            .client
+            .envelope_pooled(id, &req.metric, None, req.pool)
+            .await
+            .map_err(|e| ctx.err(&e))?;
+        Some(env)
+    } else {
+        None
+    };
+    let opts = SliceOptions {
+        param,
+        y: if req.inside {
+            SliceY::Inside
+        } else {
+            SliceY::Metric {
+                name: req.metric.clone(),
+                at: req.at,
+            }
+        },
+        title: req.title.clone(),
+    };
+    let fig =
+        raftsweep_viz::slice::figure(&stats, envelope.as_ref(), &opts).map_err(|e| match e {
+            SliceError::Nothing(m) => CliError::failure(m),
+            e => CliError::usage(format!("--param: {e}")),
+        })?;
+    let bytes = match format {
+        FigureFormat::Svg => raftsweep_viz::slice::svg(&fig).map(String::into_bytes),
+        FigureFormat::Png => raftsweep_viz::slice::png(&fig, req.png_scale),
+    }
+    .map_err(CliError::failure)?;
+    std::fs::write(path, bytes)
+        .map_err(|e| CliError::failure(format!("writing {}: {e}", path.display())))?;
+    let points = fig.points().count();
+    let mut text = slice_table(&fig);
+    text.push_str(&format!(
+        "wrote {} ({points} point{} in {} series)\n",
+        path.display(),
+        if points == 1 { "" } else { "s" },
+        fig.series.len(),
+    ));
+    emit(out, &text)
+}
+
+/// The points of a slice as `slice` prints them: a heading, then per cell the
+/// parameter, the other parameters that vary and the statistics drawn.
+pub fn slice_table(fig: &raftsweep_viz::slice::SliceFigure) -> String {
+    use format::{Align, Table};
+    let mut columns = vec![("cell", Align::Left), (fig.param.header(), Align::Right)];
+    columns.extend(fig.others.iter().map(|p| (p.header(), Align::Right)));
+    if fig.inside {
+        columns.extend([
+            ("inside", Align::Right),
+            ("compared", Align::Right),
+            ("fraction", Align::Right),
+        ]);
+    } else {
+        columns.extend([
+            ("t_s", Align::Right),
+            ("n_seeds", Align::Right),
+            ("mean", Align::Right),
+            ("min", Align::Right),
+            ("max", Align::Right),
+        ]);
+    }
+    let mut t = Table::new(&columns);
+    for p in fig.points() {
+        let mut row = vec![p.cell_id.clone(), fig.param.value(&p.params)];
+        row.extend(fig.others.iter().map(|o| o.value(&p.params)));
+        if fig.inside {
+            row.extend([
+                p.inside.unwrap_or(0).to_string(),
+                p.n.to_string(),
+                format::percent(p.mean),
+            ]);
+        } else {
+            row.extend([
+                p.t_s.map_or("-".into(), format::time_s),
+                p.n.to_string(),
+                format::number(p.mean),
+                format::number(p.min),
+                format::number(p.max),
+            ]);
+        }
+        t.row(row);
+    }
+    let mut text = format!("{} against {}\n", fig.y_title(), fig.param.key());
+    text.push_str(&t.render());
+    if let Some(c) = &fig.caption {
+        text.push_str(c);
+        text.push('\n');
+    }
+    text
 }

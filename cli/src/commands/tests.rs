@@ -911,3 +911,142 @@ fn fit_ranking_puts_the_cell_with_more_observations_inside_first_then_the_closer
         "{text}"
     );
 }
+
+fn slice_request(param: &str, at: Option<f64>, inside: bool) -> SliceRequest {
+    SliceRequest {
+        param: param.into(),
+        metric: "domain_count".into(),
+        at,
+        inside,
+        title: None,
+        png_scale: 2.0,
+        pool: Pool::Sweep,
+    }
+}
+
+#[tokio::test]
+async fn slice_writes_the_outcome_against_a_parameter_and_prints_its_points() {
+    let (ctx, _) = fake().await;
+    let dir = tempfile::tempdir().unwrap();
+    let svg = dir.path().join("slice.svg");
+    let mut out = Vec::new();
+    slice(
+        &ctx,
+        3,
+        &slice_request("eta_lo", Some(5.0), false),
+        &svg,
+        &mut out,
+    )
+    .await
+    .unwrap();
+    let text = String::from_utf8(out).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    // At or before 5 s: the output at t = 1 (means 40/2 = 20 and 21).
+    assert_eq!(lines[0], "domain_count at t = 1 s against eta_lo", "{text}");
+    assert!(
+        lines[1].split_whitespace().eq([
+            "cell",
+            "η_lo",
+            "(Pa·s·m)",
+            "t_s",
+            "n_seeds",
+            "mean",
+            "min",
+            "max"
+        ]),
+        "{text}"
+    );
+    let rows: Vec<Vec<&str>> = lines[2..4]
+        .iter()
+        .map(|l| l.split_whitespace().collect())
+        .collect();
+    assert_eq!(
+        rows,
+        [
+            ["c1", "1e-8", "1", "3", "20", "18", "22"],
+            ["c2", "5e-8", "1", "3", "21", "19", "23"]
+        ],
+        "{text}"
+    );
+    assert!(
+        lines[4].starts_with("all cells: nsch, level 3, k = 1,"),
+        "{text}"
+    );
+    assert_eq!(
+        lines[5],
+        format!("wrote {} (2 points in 1 series)", svg.display())
+    );
+    let doc = std::fs::read_to_string(&svg).unwrap();
+    assert_eq!(doc.matches("n = 3").count(), 2, "n per point");
+    assert!(doc.contains("domain_count at t = 1 s"));
+
+    // The fraction inside: the fake's envelope compares cell c1 only, 1 of 2.
+    let png = dir.path().join("inside.png");
+    let mut out = Vec::new();
+    slice(
+        &ctx,
+        3,
+        &slice_request("eta_lo", None, true),
+        &png,
+        &mut out,
+    )
+    .await
+    .unwrap();
+    let text = String::from_utf8(out).unwrap();
+    let row: Vec<&str> = text.lines().nth(2).unwrap().split_whitespace().collect();
+    assert_eq!(row, ["c1", "1e-8", "1", "2", "50.0", "%"], "{text}");
+    assert!(text.contains("(1 point in 1 series)"), "{text}");
+    let bytes = std::fs::read(&png).unwrap();
+    let be = |i: usize| u32::from_be_bytes(bytes[i..i + 4].try_into().unwrap());
+    assert_eq!(
+        (&bytes[..8], be(16), be(20)),
+        (&b"\x89PNG\r\n\x1a\n"[..], 1440, 880)
+    );
+}
+
+#[tokio::test]
+async fn slice_refuses_a_parameter_that_does_not_vary_or_is_not_numeric_in_one_line() {
+    let (ctx, _) = fake().await;
+    let dir = tempfile::tempdir().unwrap();
+    let svg = dir.path().join("slice.svg");
+    let refused = |param: &str, at: Option<f64>, path: PathBuf| {
+        let ctx = &ctx;
+        let req = slice_request(param, at, false);
+        async move {
+            slice(ctx, 3, &req, &path, &mut Vec::new())
+                .await
+                .unwrap_err()
+        }
+    };
+    let e = refused("sigma", None, svg.clone()).await;
+    assert_eq!(
+        e.lines,
+        vec![
+            "error: --param: sigma does not vary in sweep 3 (every cell has 1.4); the numeric \
+             parameters that vary: eta_lo"
+        ]
+    );
+    assert_eq!(e.code, 2);
+    let e = refused("model", None, svg.clone()).await;
+    assert_eq!(
+        e.lines,
+        vec!["error: --param: model is not numeric; the numeric parameters that vary: eta_lo"]
+    );
+    let e = refused("viscosity", None, svg.clone()).await;
+    assert_eq!(
+        e.lines,
+        vec![
+            "error: --param: unknown parameter \"viscosity\"; one of eta_lo, eta_ld, sigma, k, level"
+        ]
+    );
+    let e = refused("eta_lo", Some(-1.0), svg.clone()).await;
+    assert_eq!(e.lines, vec!["error: --at: must be a time ≥ 0 s, got -1"]);
+    assert_eq!(e.code, 2);
+    let e = refused("eta_lo", None, dir.path().join("slice.pdf")).await;
+    assert!(
+        e.lines[0].ends_with("name the figure *.svg or *.png"),
+        "{:?}",
+        e.lines
+    );
+    assert!(std::fs::read_dir(dir.path()).unwrap().next().is_none());
+}

@@ -50,8 +50,9 @@ pub struct FigureQuery {
     pub pool: Option<String>,
     /// A title over the chart (at most 200 characters).
     pub title: Option<String>,
-    /// PNG only: pixels per SVG pixel, 0.5 to 8 (default 2: 1440 × 880).
-    pub scale: Option<f64>,
+    /// PNG only: pixels per SVG pixel, 0.5 to 8 (default 2: 1440 × 880). Read as text so
+    /// that a value that is no number is named.
+    pub scale: Option<String>,
 }
 
 impl FigureQuery {
@@ -112,7 +113,15 @@ impl FigureQuery {
     }
 
     fn scale(&self) -> Result<f64, ApiError> {
-        let scale = self.scale.unwrap_or(2.0);
+        let scale = match self.scale.as_deref() {
+            None => 2.0,
+            Some(s) => s.trim().parse::<f64>().map_err(|_| {
+                ApiError::field(
+                    "scale",
+                    format!("must be a number, got {:?}", crate::text::clip(s, 64)),
+                )
+            })?,
+        };
         if (0.5..=8.0).contains(&scale) {
             Ok(scale)
         } else {

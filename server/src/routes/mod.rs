@@ -9,5 +9,6 @@ pub mod figures;
 pub mod observations;
 pub mod ops;
 pub mod runs;
+pub mod slices;
 pub mod sweeps;
 pub mod workers;

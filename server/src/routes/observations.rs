@@ -26,6 +26,7 @@ use axum::routing::get;
 use raftsweep_api::columns;
 use raftsweep_api::types::{
     Envelope, EnvelopeRow, NewObservation, Observation, ObservationList, ObservationsChanged,
+    SweepStats,
 };
 use raftsweep_api::{FieldError, Problem};
 use serde::Deserialize;
@@ -358,6 +359,16 @@ async fn compute_envelope(
     id: i64,
     q: &EnvelopeQuery,
 ) -> Result<Envelope, ApiError> {
+    Ok(envelope_and_stats(state, id, q).await?.0)
+}
+
+/// The envelope of sweep `id` and the statistics it compared with (the slice figure
+/// needs both; folding the statistics twice would double the scan).
+pub(crate) async fn envelope_and_stats(
+    state: &AppState,
+    id: i64,
+    q: &EnvelopeQuery,
+) -> Result<(Envelope, SweepStats), ApiError> {
     let metric = known_metric(q.metric.as_deref().unwrap_or("domain_count"))?;
     let pool = pool_param(q.pool.as_deref())?;
     let (stats, _) = compute_stats(state, id, Some(vec![metric]), pool).await?;
@@ -412,7 +423,7 @@ async fn compute_envelope(
             });
         }
     }
-    Ok(Envelope {
+    let envelope = Envelope {
         sweep_id: id,
         metric: metric.to_string(),
         interpolation: INTERPOLATION.to_string(),
@@ -420,5 +431,6 @@ async fn compute_envelope(
         overall: by_label.total(),
         by_label: by_label.fractions(),
         by_cell: by_cell.fractions(),
-    })
+    };
+    Ok((envelope, stats))
 }

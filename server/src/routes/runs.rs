@@ -5,8 +5,8 @@ use crate::csv_out::{self, CellColumns, ChunkWriter, TEXT_CSV};
 use crate::domain::time::rfc3339;
 use crate::error::ApiError;
 use crate::extract::{AppPath, AppQuery};
-use crate::queries::from_json;
 use crate::queries::streaming::{ExportError, channel_body, finish_export_blocking};
+use crate::queries::{from_json, snapshot_view};
 use crate::state::AppState;
 use crate::store;
 use axum::Router;
@@ -15,7 +15,7 @@ use axum::http::{HeaderMap, HeaderValue, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use raftsweep_api::spec::Cell;
-use raftsweep_api::types::{AttemptView, Progress, RunView, TimeSeries};
+use raftsweep_api::types::{AttemptView, Progress, RunView, SnapshotList, TimeSeries};
 use raftsweep_api::{Dimensionless, Problem, columns};
 use serde::Deserialize;
 use serde_json::Value;
@@ -24,6 +24,99 @@ pub fn router() -> Router<AppState> {
     Router::new()
         .route("/runs/{id}", get(get_run))
         .route("/runs/{id}/timeseries", get(get_timeseries))
+        .route("/runs/{id}/snapshots", get(get_snapshots))
+        // Its PUT is the worker's (`routes::workers`).
+        .route(
+            "/runs/{id}/snapshots/{index}/{kind}",
+            get(get_snapshot_file),
+        )
+}
+
+/// The run's snapshot times and the snapshots stored for them (a reused run's are its
+/// source's), each with the paths of its PNG and VTU.
+#[utoipa::path(
+    get, path = "/api/v1/runs/{id}/snapshots", tag = "runs",
+    params(("id" = i64, Path, description = "Run id")),
+    responses(
+        (status = 200, body = SnapshotList),
+        (status = 404, body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn get_snapshots(
+    State(state): State<AppState>,
+    AppPath(id): AppPath<i64>,
+) -> Result<axum::Json<SnapshotList>, ApiError> {
+    let mut tx = state.db.reader.begin().await?;
+    let row = store::runs::get_run(&mut tx, id)
+        .await?
+        .ok_or_else(|| ApiError::NotFound(format!("no run {id}")))?;
+    let rows = store::snapshots::list(&mut tx, id).await?;
+    tx.commit().await?;
+    let cell: Cell = from_json("cell", &row.cell_json)?;
+    Ok(axum::Json(SnapshotList {
+        run_id: id,
+        snapshot_times_s: cell.solver.snapshot_times_s,
+        snapshots: rows.iter().map(|r| snapshot_view(id, r)).collect(),
+    }))
+}
+
+/// One file of a run's snapshot: `png` (rendered, with colour bar and time) or `vtu`
+/// (ParaView), streamed from the file beside the database.
+#[utoipa::path(
+    get, path = "/api/v1/runs/{id}/snapshots/{index}/{kind}", tag = "runs",
+    params(
+        ("id" = i64, Path, description = "Run id"),
+        ("index" = u32, Path, description = "Position in the run's snapshot_times_s"),
+        ("kind" = String, Path, description = "png or vtu"),
+    ),
+    responses(
+        (status = 200, description = "image/png or application/xml"),
+        (status = 404, body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Not png or vtu", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn get_snapshot_file(
+    State(state): State<AppState>,
+    AppPath((id, index, kind)): AppPath<(i64, u32, String)>,
+) -> Result<Response, ApiError> {
+    use store::snapshots::SnapshotKind;
+    let Some(kind) = SnapshotKind::parse(&kind) else {
+        return Err(ApiError::field("kind", "must be png or vtu".to_string()));
+    };
+    let rows = {
+        let mut conn = state.db.reader.acquire().await?;
+        store::snapshots::list(&mut conn, id).await?
+    };
+    let file = rows
+        .iter()
+        .find(|r| r.snapshot_index == i64::from(index))
+        .and_then(|r| match kind {
+            SnapshotKind::Png => r.png_file.clone(),
+            SnapshotKind::Vtu => r.vtu_file.clone(),
+        })
+        .ok_or_else(|| {
+            ApiError::NotFound(format!(
+                "run {id} has no {} of snapshot {index}",
+                kind.ext()
+            ))
+        })?;
+    let f = state.db.snapshots.open(&file).await.map_err(|e| {
+        ApiError::Internal(anyhow::Error::new(e).context(format!("opening snapshot file {file}")))
+    })?;
+    let body = axum::body::Body::from_stream(tokio_util::io::ReaderStream::new(f));
+    let mut resp = body.into_response();
+    let headers = resp.headers_mut();
+    headers.insert(
+        header::CONTENT_TYPE,
+        HeaderValue::from_static(kind.content_type()),
+    );
+    if let Ok(v) = HeaderValue::from_str(&format!(
+        "inline; filename=\"run-{id}-snapshot-{index}.{}\"",
+        kind.ext()
+    )) {
+        headers.insert(header::CONTENT_DISPOSITION, v);
+    }
+    Ok(resp)
 }
 
 /// A run: cell, solver configuration, progress, attempts (with their sample counts),

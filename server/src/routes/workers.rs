@@ -20,6 +20,7 @@ use crate::state::AppState;
 use crate::store;
 use crate::store::checkpoint_files::Incoming;
 use crate::store::runs::{LeaseEnd, LeasedRun, ProgressUpdate};
+use crate::store::snapshots::SnapshotKind;
 use axum::Router;
 use axum::body::Body;
 use axum::extract::{DefaultBodyLimit, Extension, State};
@@ -31,7 +32,7 @@ use raftsweep_api::spec::Cell;
 use raftsweep_api::types::{
     AttemptOutcome, CheckpointInfo, ClaimRequest, CompleteRun, FailRun, FailureClass, Heartbeat,
     HeartbeatReply, Lease, RegisterWorker, ReleaseRun, RunState, RunStateReply, SampleBatch,
-    SamplesAccepted, WorkerRegistered,
+    SamplesAccepted, SnapshotView, WorkerRegistered,
 };
 use raftsweep_api::{FieldError, Problem, RunConfig};
 use sqlx::SqliteConnection;
@@ -74,6 +75,8 @@ pub fn router() -> Router<AppState> {
             "/runs/{id}/checkpoint",
             put(put_checkpoint).get(get_checkpoint),
         )
+        // Streamed too, bounded by `snapshot_limit` before the first byte.
+        .route("/runs/{id}/snapshots/{index}/{kind}", put(put_snapshot))
         .route("/runs/{id}/complete", post(complete))
         .route("/runs/{id}/fail", post(fail))
         .route("/runs/{id}/release", post(release))
@@ -355,7 +358,8 @@ pub async fn put_checkpoint(
             ));
         }
     }
-    let (mut incoming, actual) = receive(&state, run_id, body, declared).await?;
+    let (mut incoming, actual) =
+        receive(&state.db.checkpoints, run_id, "ckpt", body, declared).await?;
     if actual != claimed {
         return Err(ApiError::field(
             h::SHA256_HEADER,
@@ -418,6 +422,123 @@ pub async fn put_checkpoint(
         sha256: actual,
         size_bytes: declared,
     }))
+}
+
+/// Largest rendered snapshot (the worker draws it at 640 × 640 pixels: a few hundred kB).
+pub const SNAPSHOT_PNG_LIMIT: u64 = 8 << 20;
+
+/// Largest snapshot of a run at `level`, by kind: the VTU (ASCII, about 200 bytes per
+/// cut point) is allowed what a checkpoint of that level is.
+fn snapshot_limit(kind: SnapshotKind, level: u32) -> u64 {
+    match kind {
+        SnapshotKind::Png => SNAPSHOT_PNG_LIMIT,
+        SnapshotKind::Vtu => checkpoint_limit(level),
+    }
+}
+
+/// Stores one file of a leased run's snapshot: `kind` `png` (the field rendered with
+/// its colour bar and time) or `vtu` (for ParaView), of snapshot `index` of the run's
+/// `snapshot_times_s`. The lease, the index and the size are checked before the body
+/// is read; the body streams to a file beside the database. A later attempt's upload
+/// replaces the earlier one.
+#[utoipa::path(
+    put, path = "/api/v1/runs/{id}/snapshots/{index}/{kind}", tag = "workers",
+    params(
+        ("id" = i64, Path, description = "Run id"),
+        ("index" = u32, Path, description = "Position in the run's snapshot_times_s"),
+        ("kind" = String, Path, description = "png or vtu"),
+        ("raftsweep-lease-token" = String, Header, description = "The lease's fencing token"),
+    ),
+    request_body(content = Vec<u8>, content_type = "application/octet-stream"),
+    responses(
+        (status = 200, body = SnapshotView),
+        (status = 409, description = "Stale lease", body = Problem, content_type = "application/problem+json"),
+        (status = 413, description = "Too large for the run's level", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "No such snapshot or kind", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn put_snapshot(
+    State(state): State<AppState>,
+    caller: CallerExt,
+    AppPath((run_id, index, kind)): AppPath<(i64, u32, String)>,
+    headers: HeaderMap,
+    body: axum::body::Body,
+) -> Result<axum::Json<SnapshotView>, ApiError> {
+    use raftsweep_api::checkpoint as h;
+    let Some(kind) = SnapshotKind::parse(&kind) else {
+        return Err(ApiError::field(
+            "kind",
+            format!("must be png or vtu, got {:?}", clip(&kind)),
+        ));
+    };
+    let token = header(&headers, h::LEASE_TOKEN_HEADER)?.to_string();
+    let declared: u64 = parsed_header(
+        &headers,
+        axum::http::header::CONTENT_LENGTH.as_str(),
+        "the body's length in bytes",
+    )?;
+    if declared == 0 {
+        return Err(ApiError::field("body", "is empty".to_string()));
+    }
+    let t_s = {
+        let mut conn = state.db.reader.acquire().await?;
+        let run = leased(&state, &mut conn, &caller, run_id, &token, "snapshot").await?;
+        let config = run_config(&mut conn, run.cell_id, 0).await?;
+        let Some(&t_s) = config.snapshot_times_s.get(index as usize) else {
+            return Err(ApiError::field(
+                "index",
+                format!(
+                    "the run has {} snapshot times, got index {index}",
+                    config.snapshot_times_s.len()
+                ),
+            ));
+        };
+        let limit = snapshot_limit(kind, config.level);
+        if declared > limit {
+            return Err(ApiError::PayloadTooLarge(format!(
+                "a level-{} snapshot's {} may have at most {limit} bytes, the request declares \
+                 {declared}",
+                config.level,
+                kind.ext()
+            )));
+        }
+        t_s
+    };
+    let (mut incoming, _sha) =
+        receive(&state.db.snapshots, run_id, kind.ext(), body, declared).await?;
+    incoming.sync().await.map_err(storage_error)?;
+    let mut tx = state.db.writer.begin().await?;
+    let run = leased(&state, &mut tx, &caller, run_id, &token, "snapshot").await?;
+    let replaced = store::snapshots::put_file(
+        &mut tx,
+        run_id,
+        index,
+        run.current_attempt,
+        t_s,
+        kind,
+        incoming.name(),
+        declared,
+        now_ms(),
+    )
+    .await?;
+    let rows = store::snapshots::list(&mut tx, run_id).await?;
+    tx.commit().await?;
+    let file = incoming.keep();
+    if let Some(old) = replaced
+        && let Err(e) = state.db.snapshots.remove(&old).await
+    {
+        tracing::warn!(run_id, file = %old, error = %e, "could not remove a replaced snapshot");
+    }
+    tracing::debug!(run_id, index, kind = kind.ext(), bytes = declared, %file, "snapshot stored");
+    let row = rows
+        .iter()
+        .find(|r| r.snapshot_index == i64::from(index))
+        .ok_or_else(|| {
+            ApiError::Internal(anyhow::anyhow!(
+                "snapshot {index} of run {run_id} not stored"
+            ))
+        })?;
+    Ok(axum::Json(crate::queries::snapshot_view(run_id, row)))
 }
 
 /// The leased run's latest checkpoint (the lease token as a header); its SHA-256 in
@@ -583,24 +704,22 @@ pub fn checkpoint_limit(level: u32) -> u64 {
 /// 400 if it ends short or breaks off. The file is removed on any error (and if the
 /// request is dropped), since [`Incoming`] is.
 async fn receive(
-    state: &AppState,
+    files: &std::sync::Arc<crate::store::checkpoint_files::CheckpointFiles>,
     run_id: i64,
+    ext: &str,
     body: axum::body::Body,
     declared: u64,
 ) -> Result<(Incoming, String), ApiError> {
     use futures_util::StreamExt;
     use sha2::Digest;
     let mut hasher = sha2::Sha256::new();
-    let mut incoming = state
-        .db
-        .checkpoints
-        .create(run_id)
+    let mut incoming = files
+        .create_with(run_id, ext)
         .await
         .map_err(storage_error)?;
     let mut stream = body.into_data_stream();
     while let Some(chunk) = stream.next().await {
-        let chunk =
-            chunk.map_err(|e| ApiError::BadRequest(format!("reading the checkpoint: {e}")))?;
+        let chunk = chunk.map_err(|e| ApiError::BadRequest(format!("reading the upload: {e}")))?;
         if incoming.written() + chunk.len() as u64 > declared {
             return Err(ApiError::PayloadTooLarge(format!(
                 "the body is longer than the {declared} bytes its Content-Length declares"

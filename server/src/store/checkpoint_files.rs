@@ -19,27 +19,39 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, PoisonError};
 use tokio::io::AsyncWriteExt;
 
-/// The directory of checkpoint files and the uploads writing into it.
+/// A directory of run files (checkpoints; run snapshots, in a directory of their own)
+/// and the uploads writing into it.
 #[derive(Debug)]
 pub struct CheckpointFiles {
     dir: PathBuf,
+    /// The extensions of the files this directory holds (the first is a checkpoint's);
+    /// the reaper touches no other file.
+    extensions: &'static [&'static str],
     /// Names of files being written whose row has not committed yet.
     in_flight: Mutex<HashSet<String>>,
 }
-
-/// The extension of a checkpoint file; the reaper touches no other file.
-const EXTENSION: &str = "ckpt";
 
 impl CheckpointFiles {
     /// The checkpoint directory of the database at `db_path` (`<db>.checkpoints`),
     /// created if missing.
     pub fn beside(db_path: &Path) -> io::Result<Arc<Self>> {
+        Self::beside_named(db_path, "checkpoints", &["ckpt"])
+    }
+
+    /// The directory `<db>.<suffix>` of files with these extensions, created if missing.
+    pub fn beside_named(
+        db_path: &Path,
+        suffix: &str,
+        extensions: &'static [&'static str],
+    ) -> io::Result<Arc<Self>> {
         let mut name = db_path.as_os_str().to_owned();
-        name.push(".checkpoints");
+        name.push(".");
+        name.push(suffix);
         let dir = PathBuf::from(name);
         std::fs::create_dir_all(&dir)?;
         Ok(Arc::new(Self {
             dir,
+            extensions,
             in_flight: Mutex::new(HashSet::new()),
         }))
     }
@@ -62,7 +74,19 @@ impl CheckpointFiles {
     /// A new, empty checkpoint file for run `run_id`, registered as under way until
     /// [`Incoming::keep`]; dropped without it, the file is removed.
     pub async fn create(self: &Arc<Self>, run_id: i64) -> io::Result<Incoming> {
-        let name = format!("run-{run_id}-{}.{EXTENSION}", uuid::Uuid::new_v4().simple());
+        self.create_with(run_id, self.extensions[0]).await
+    }
+
+    /// [`CheckpointFiles::create`] of a file with extension `ext` (one of the
+    /// directory's).
+    pub async fn create_with(self: &Arc<Self>, run_id: i64, ext: &str) -> io::Result<Incoming> {
+        if !self.extensions.contains(&ext) {
+            return Err(io::Error::new(
+                io::ErrorKind::InvalidInput,
+                format!("no .{ext} files in {}", self.dir.display()),
+            ));
+        }
+        let name = format!("run-{run_id}-{}.{ext}", uuid::Uuid::new_v4().simple());
         self.in_flight().insert(name.clone());
         let opened = tokio::fs::OpenOptions::new()
             .write(true)
@@ -114,7 +138,7 @@ impl CheckpointFiles {
         let mut entries = tokio::fs::read_dir(&self.dir).await?;
         while let Some(entry) = entries.next_entry().await? {
             if let Some(name) = entry.file_name().to_str()
-                && is_checkpoint_file(name)
+                && self.extensions.iter().any(|ext| is_run_file(name, ext))
             {
                 listed.push(name.to_string());
             }
@@ -129,10 +153,10 @@ impl CheckpointFiles {
     }
 }
 
-/// Whether `name` is one the server made (`run-<id>-<hex>.ckpt`).
-fn is_checkpoint_file(name: &str) -> bool {
+/// Whether `name` is one the server made (`run-<id>-<hex>.<ext>`).
+fn is_run_file(name: &str, ext: &str) -> bool {
     name.strip_prefix("run-")
-        .and_then(|rest| rest.strip_suffix(&format!(".{EXTENSION}")))
+        .and_then(|rest| rest.strip_suffix(&format!(".{ext}")))
         .and_then(|rest| rest.split_once('-'))
         .is_some_and(|(id, hex)| {
             !id.is_empty()
@@ -283,7 +307,7 @@ mod tests {
 
     #[test]
     fn only_the_servers_own_names_are_checkpoint_files() {
-        assert!(is_checkpoint_file("run-12-0af3.ckpt"));
+        assert!(is_run_file("run-12-0af3.ckpt", "ckpt"));
         for name in [
             "run-12-0af3.ckpt.tmp",
             "run--0af3.ckpt",
@@ -291,7 +315,7 @@ mod tests {
             "run-a-00.ckpt",
             "x.ckpt",
         ] {
-            assert!(!is_checkpoint_file(name), "{name}");
+            assert!(!is_run_file(name, "ckpt"), "{name}");
         }
     }
 }

@@ -17,6 +17,7 @@ pub mod observations;
 pub mod raw;
 pub mod runs;
 pub mod samples;
+pub mod snapshots;
 pub mod sweeps;
 pub mod tokens;
 pub mod workers;
@@ -75,6 +76,8 @@ pub struct Db {
     pub exports: SqlitePool,
     /// The checkpoint files beside the database file.
     pub checkpoints: Arc<checkpoint_files::CheckpointFiles>,
+    /// The run snapshots (a rendered PNG and the VTU per snapshot time), beside it too.
+    pub snapshots: Arc<checkpoint_files::CheckpointFiles>,
 }
 
 impl Db {
@@ -138,12 +141,18 @@ impl Db {
             .with_context(|| format!("opening the token readers of {}", path.display()))?;
         let checkpoints = checkpoint_files::CheckpointFiles::beside(path)
             .with_context(|| format!("creating the checkpoint directory of {}", path.display()))?;
+        let snapshots =
+            checkpoint_files::CheckpointFiles::beside_named(path, "snapshots", &["png", "vtu"])
+                .with_context(|| {
+                    format!("creating the snapshot directory of {}", path.display())
+                })?;
         Ok(Self {
             writer,
             reader,
             auth,
             exports,
             checkpoints,
+            snapshots,
         })
     }
 

@@ -15,5 +15,7 @@ mod migrations;
 mod observations;
 mod ops;
 mod reuse;
+mod slices;
+mod snapshots;
 mod sweeps;
 mod worker_protocol;
