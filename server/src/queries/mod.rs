@@ -1,8 +1,12 @@
 //! Queries and replies that several routes share: a sweep's cells and statistics
-//! ([`stats`]), streamed CSV replies ([`streaming`]), the JSON columns' codecs, and a
+//! ([`stats`]), the envelope comparison ([`envelope`]), the figures' query checks and
+//! image replies ([`figure`]), streamed CSV replies ([`streaming`]), the JSON columns'
+//! codecs, and a
 //! stored snapshot's view (the upload's reply and the run's listing). Routes
 //! call these; no route imports another.
 
+pub mod envelope;
+pub mod figure;
 pub mod stats;
 pub mod streaming;
 

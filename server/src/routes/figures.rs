@@ -6,13 +6,13 @@
 
 use crate::error::ApiError;
 use crate::extract::{AppPath, AppQuery};
+use crate::queries::figure;
 use crate::queries::stats::{compute_stats, known_metric, pool_param};
 use crate::state::AppState;
 use crate::store;
 use axum::Router;
 use axum::extract::State;
-use axum::http::{HeaderValue, header};
-use axum::response::{IntoResponse, Response};
+use axum::response::Response;
 use axum::routing::get;
 use raftsweep_api::Problem;
 use raftsweep_api::types::Observation;
@@ -25,8 +25,6 @@ pub fn router() -> Router<AppState> {
         .route("/sweeps/{id}/figure.png", get(figure_png))
 }
 
-/// Longest title drawn.
-const MAX_TITLE_CHARS: usize = 200;
 /// Most cells listed in `cells`.
 const MAX_CELLS: usize = 1000;
 
@@ -94,15 +92,7 @@ impl FigureQuery {
                 format!("at most {MAX_CELLS} cells, got {}", cells.len()),
             ));
         }
-        let title = self.title.clone().filter(|t| !t.trim().is_empty());
-        if let Some(t) = &title
-            && (t.chars().count() > MAX_TITLE_CHARS || t.chars().any(char::is_control))
-        {
-            return Err(ApiError::field(
-                "title",
-                format!("at most {MAX_TITLE_CHARS} characters, no control characters"),
-            ));
-        }
+        let title = figure::title(self.title.as_deref())?;
         Ok(FigureOptions {
             metric: metric.to_string(),
             std_band,
@@ -113,23 +103,7 @@ impl FigureQuery {
     }
 
     fn scale(&self) -> Result<f64, ApiError> {
-        let scale = match self.scale.as_deref() {
-            None => 2.0,
-            Some(s) => s.trim().parse::<f64>().map_err(|_| {
-                ApiError::field(
-                    "scale",
-                    format!("must be a number, got {:?}", crate::text::clip(s, 64)),
-                )
-            })?,
-        };
-        if (0.5..=8.0).contains(&scale) {
-            Ok(scale)
-        } else {
-            Err(ApiError::field(
-                "scale",
-                format!("must lie in [0.5, 8], got {scale}"),
-            ))
-        }
+        figure::scale(self.scale.as_deref())
     }
 }
 
@@ -151,8 +125,12 @@ pub async fn figure_svg(
 ) -> Result<Response, ApiError> {
     let opts = q.options()?;
     let fig = build(&state, id, &q, &opts).await?;
-    let svg = raftsweep_viz::envelope::svg(&fig).map_err(no_figure)?;
-    Ok(image(svg.into_bytes(), "image/svg+xml", id, "svg"))
+    let svg = raftsweep_viz::envelope::svg(&fig).map_err(figure::nothing_to_draw)?;
+    Ok(figure::image(
+        svg.into_bytes(),
+        "image/svg+xml",
+        &format!("sweep-{id}-figure.svg"),
+    ))
 }
 
 /// The envelope figure as PNG (the SVG's 720 × 440 pixels times `scale`).
@@ -178,8 +156,12 @@ pub async fn figure_png(
     let png = tokio::task::spawn_blocking(move || raftsweep_viz::envelope::png(&fig, scale))
         .await
         .map_err(|e| ApiError::Internal(anyhow::Error::new(e).context("drawing the figure")))?
-        .map_err(no_figure)?;
-    Ok(image(png, "image/png", id, "png"))
+        .map_err(figure::nothing_to_draw)?;
+    Ok(figure::image(
+        png,
+        "image/png",
+        &format!("sweep-{id}-figure.png"),
+    ))
 }
 
 /// The figure of sweep `id` from its statistics of the metric (and its observations).
@@ -211,19 +193,4 @@ async fn build(
     };
     raftsweep_viz::sweep::figure(&stats, &observations, opts)
         .map_err(|e| ApiError::field("cells", e.to_string()))
-}
-
-/// Nothing to draw (no run has reported an output of the metric yet): 409.
-fn no_figure(e: raftsweep_viz::ToolError) -> ApiError {
-    ApiError::Conflict(e.to_string())
-}
-
-fn image(body: Vec<u8>, content_type: &'static str, id: i64, ext: &str) -> Response {
-    let mut resp = body.into_response();
-    let headers = resp.headers_mut();
-    headers.insert(header::CONTENT_TYPE, HeaderValue::from_static(content_type));
-    if let Ok(v) = HeaderValue::from_str(&format!("inline; filename=\"sweep-{id}-figure.{ext}\"")) {
-        headers.insert(header::CONTENT_DISPOSITION, v);
-    }
-    resp
 }

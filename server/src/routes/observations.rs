@@ -6,13 +6,13 @@
 //! one transaction stores it, so a bad row stores nothing.
 
 use crate::csv_out;
-use crate::domain::envelope::{Band, INTERPOLATION, Tally};
 use crate::domain::observations::{self, Allowed};
 use crate::domain::time::now_ms;
 use crate::error::ApiError;
 use crate::extract::{AppPath, AppQuery};
 use crate::queries::ensure_sweep;
-use crate::queries::stats::{compute_stats, known_metric, pool_param};
+use crate::queries::envelope::envelope_and_stats;
+use crate::queries::stats::{known_metric, pool_param};
 use crate::queries::streaming::csv_response;
 use crate::state::AppState;
 use crate::store;
@@ -23,12 +23,11 @@ use axum::extract::rejection::BytesRejection;
 use axum::extract::{DefaultBodyLimit, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::routing::get;
+use raftsweep_api::Problem;
 use raftsweep_api::columns;
 use raftsweep_api::types::{
-    Envelope, EnvelopeRow, NewObservation, Observation, ObservationList, ObservationsChanged,
-    SweepStats,
+    Envelope, NewObservation, Observation, ObservationList, ObservationsChanged,
 };
-use raftsweep_api::{FieldError, Problem};
 use serde::Deserialize;
 use std::collections::HashMap;
 
@@ -359,78 +358,11 @@ async fn compute_envelope(
     id: i64,
     q: &EnvelopeQuery,
 ) -> Result<Envelope, ApiError> {
-    Ok(envelope_and_stats(state, id, q).await?.0)
-}
-
-/// The envelope of sweep `id` and the statistics it compared with (the slice figure
-/// needs both; folding the statistics twice would double the scan).
-pub(crate) async fn envelope_and_stats(
-    state: &AppState,
-    id: i64,
-    q: &EnvelopeQuery,
-) -> Result<(Envelope, SweepStats), ApiError> {
     let metric = known_metric(q.metric.as_deref().unwrap_or("domain_count"))?;
     let pool = pool_param(q.pool.as_deref())?;
-    let (stats, _) = compute_stats(state, id, Some(vec![metric]), pool).await?;
-    if let Some(c) = &q.cell_id
-        && !stats.cells.iter().any(|s| &s.cell_id == c)
-    {
-        return Err(ApiError::Validation(vec![FieldError::new(
-            "cell_id",
-            format!("no cell {c:?} in sweep {id}"),
-        )]));
-    }
-    let bands: Vec<(&str, Band)> = stats
-        .cells
-        .iter()
-        .map(|c| {
-            let points = c
-                .points
-                .iter()
-                .filter_map(|p| p.metrics.get(metric).map(|s| (p.t_s, p.n_seeds, *s)))
-                .collect();
-            (c.cell_id.as_str(), Band::new(points))
-        })
-        .collect();
-    let mut tx = state.db.reader.begin().await?;
-    let observed = store::observations::list_observations(&mut tx, id, Some(metric)).await?;
-    tx.commit().await?;
-    let (mut by_label, mut by_cell) = (Tally::default(), Tally::default());
-    let mut rows = Vec::new();
-    for o in &observed {
-        let targets = bands.iter().filter(|(key, _)| {
-            o.cell_key.as_deref().is_none_or(|k| k == *key)
-                && q.cell_id.as_deref().is_none_or(|k| k == *key)
-        });
-        for (key, band) in targets {
-            let at = band.at(o.t_s);
-            let inside = at.map(|a| a.contains(o.value));
-            if let Some(inside) = inside {
-                by_label.add(o.label.as_deref(), inside);
-                by_cell.add(Some(key), inside);
-            }
-            rows.push(EnvelopeRow {
-                observation_id: o.id,
-                t_s: o.t_s,
-                value: o.value,
-                label: o.label.clone(),
-                cell_id: key.to_string(),
-                n_seeds: at.map_or(0, |a| a.n_seeds),
-                min: at.map(|a| a.min),
-                mean: at.map(|a| a.mean),
-                max: at.map(|a| a.max),
-                inside,
-            });
-        }
-    }
-    let envelope = Envelope {
-        sweep_id: id,
-        metric: metric.to_string(),
-        interpolation: INTERPOLATION.to_string(),
-        rows,
-        overall: by_label.total(),
-        by_label: by_label.fractions(),
-        by_cell: by_cell.fractions(),
-    };
-    Ok((envelope, stats))
+    Ok(
+        envelope_and_stats(state, id, metric, q.cell_id.as_deref(), pool)
+            .await?
+            .0,
+    )
 }

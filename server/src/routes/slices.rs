@@ -7,13 +7,14 @@
 
 use crate::error::ApiError;
 use crate::extract::{AppPath, AppQuery};
+use crate::queries::envelope::envelope_and_stats;
+use crate::queries::figure::{self, bounded, number};
 use crate::queries::stats::{compute_stats, known_metric, pool_param};
-use crate::routes::observations::{EnvelopeQuery, envelope_and_stats};
 use crate::state::AppState;
 use axum::Router;
 use axum::extract::State;
-use axum::http::{HeaderValue, header};
-use axum::response::{IntoResponse, Response};
+use axum::http::HeaderValue;
+use axum::response::Response;
 use axum::routing::get;
 use raftsweep_api::Problem;
 use raftsweep_api::params::Param;
@@ -26,10 +27,6 @@ pub fn router() -> Router<AppState> {
         .route("/sweeps/{id}/slice.png", get(slice_png))
 }
 
-/// Longest title drawn.
-const MAX_TITLE_CHARS: usize = 200;
-/// Longest value of the other parameters (a key, a metric, a number).
-const MAX_VALUE_CHARS: usize = 64;
 /// Latest `at` taken (s): far beyond any run, small enough to print.
 const MAX_AT_S: f64 = 1e12;
 
@@ -65,40 +62,6 @@ struct Checked {
     opts: SliceOptions,
     metric: &'static str,
     pool: Option<String>,
-}
-
-/// `value` of field `name` at most [`MAX_VALUE_CHARS`] long (a longer one is not a
-/// value any field takes, and is not echoed).
-fn bounded<'a>(name: &str, value: Option<&'a str>) -> Result<Option<&'a str>, ApiError> {
-    match value.map(str::trim).filter(|v| !v.is_empty()) {
-        Some(v) if v.chars().count() > MAX_VALUE_CHARS => Err(ApiError::field(
-            name,
-            format!("at most {MAX_VALUE_CHARS} characters"),
-        )),
-        v => Ok(v),
-    }
-}
-
-/// A number field: finite, in `range`.
-fn number(
-    name: &str,
-    value: Option<&str>,
-    range: std::ops::RangeInclusive<f64>,
-) -> Result<Option<f64>, ApiError> {
-    let Some(text) = bounded(name, value)? else {
-        return Ok(None);
-    };
-    match text.parse::<f64>() {
-        Ok(x) if x.is_finite() && range.contains(&x) => Ok(Some(x)),
-        _ => Err(ApiError::field(
-            name,
-            format!(
-                "must be a number in [{}, {}], got {text:?}",
-                range.start(),
-                range.end()
-            ),
-        )),
-    }
 }
 
 impl SliceQuery {
@@ -150,15 +113,7 @@ impl SliceQuery {
         };
         let pool = bounded("pool", self.pool.as_deref())?;
         pool_param(pool)?;
-        let title = self.title.clone().filter(|t| !t.trim().is_empty());
-        if let Some(t) = &title
-            && (t.chars().count() > MAX_TITLE_CHARS || t.chars().any(char::is_control))
-        {
-            return Err(ApiError::field(
-                "title",
-                format!("at most {MAX_TITLE_CHARS} characters, no control characters"),
-            ));
-        }
+        let title = figure::title(self.title.as_deref())?;
         Ok(Checked {
             opts: SliceOptions { param, y, title },
             metric,
@@ -167,7 +122,7 @@ impl SliceQuery {
     }
 
     fn scale(&self) -> Result<f64, ApiError> {
-        Ok(number("scale", self.scale.as_deref(), 0.5..=8.0)?.unwrap_or(2.0))
+        figure::scale(self.scale.as_deref())
     }
 }
 
@@ -190,7 +145,7 @@ pub async fn slice_svg(
 ) -> Result<Response, ApiError> {
     let checked = q.checked()?;
     let fig = build(&state, id, &checked).await?;
-    let svg = raftsweep_viz::slice::svg(&fig).map_err(drawing)?;
+    let svg = raftsweep_viz::slice::svg(&fig).map_err(figure::nothing_to_draw)?;
     Ok(image(svg.into_bytes(), "image/svg+xml", id, "svg", &fig))
 }
 
@@ -220,7 +175,13 @@ pub async fn slice_png(
     })
     .await
     .map_err(|e| ApiError::Internal(anyhow::Error::new(e).context("drawing the slice")))?;
-    Ok(image(png.map_err(drawing)?, "image/png", id, "png", &fig))
+    Ok(image(
+        png.map_err(figure::nothing_to_draw)?,
+        "image/png",
+        id,
+        "png",
+        &fig,
+    ))
 }
 
 /// The slice of sweep `id` from its statistics of the metric (and, for the fraction
@@ -233,12 +194,7 @@ async fn build(state: &AppState, id: i64, q: &Checked) -> Result<SliceFigure, Ap
             raftsweep_viz::slice::figure(&stats, None, &q.opts)
         }
         SliceY::Inside => {
-            let eq = EnvelopeQuery {
-                metric: Some(q.metric.to_string()),
-                cell_id: None,
-                pool: q.pool.clone(),
-            };
-            let (env, stats) = envelope_and_stats(state, id, &eq).await?;
+            let (env, stats) = envelope_and_stats(state, id, q.metric, None, pool).await?;
             raftsweep_viz::slice::figure(&stats, Some(&env), &q.opts)
         }
     };
@@ -248,11 +204,6 @@ async fn build(state: &AppState, id: i64, q: &Checked) -> Result<SliceFigure, Ap
     })
 }
 
-/// Nothing the drawing can place (no finite value): 409, as for `figure.svg`.
-fn drawing(e: raftsweep_viz::ToolError) -> ApiError {
-    ApiError::Conflict(e.to_string())
-}
-
 fn image(
     body: Vec<u8>,
     content_type: &'static str,
@@ -260,16 +211,9 @@ fn image(
     ext: &str,
     fig: &SliceFigure,
 ) -> Response {
-    let mut resp = body.into_response();
+    let name = format!("sweep-{id}-slice-{}.{ext}", fig.param.key());
+    let mut resp = figure::image(body, content_type, &name);
     let headers = resp.headers_mut();
-    headers.insert(header::CONTENT_TYPE, HeaderValue::from_static(content_type));
-    let name = format!(
-        "inline; filename=\"sweep-{id}-slice-{}.{ext}\"",
-        fig.param.key()
-    );
-    if let Ok(v) = HeaderValue::from_str(&name) {
-        headers.insert(header::CONTENT_DISPOSITION, v);
-    }
     headers.insert(
         "raftsweep-slice-points",
         HeaderValue::from(fig.points().count()),
