@@ -363,6 +363,18 @@ impl Client {
         Self::decode(resp).await
     }
 
+    /// `GET /sweeps/{id}/scores`: the cells ranked by the fair CRPS of their seeds
+    /// against the observations of `metric`.
+    pub async fn scores(&self, id: i64, metric: &str, pool: Pool) -> Result<Scores, ClientError> {
+        let resp = self
+            .http
+            .get(self.url(&format!("/sweeps/{id}/scores")))
+            .query(&[("metric", metric), ("pool", pool.as_str())])
+            .send()
+            .await?;
+        Self::decode(resp).await
+    }
+
     /// `GET /sweeps/{id}/cells`: the cells with their parameters and dimensionless
     /// numbers.
     pub async fn cells(&self, id: i64) -> Result<CellList, ClientError> {

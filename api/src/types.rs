@@ -893,6 +893,47 @@ pub struct Health {
     pub version: String,
 }
 
+// ---- scores ----
+
+/// One cell's fair CRPS against the sweep's observations of a metric
+/// (`GET /sweeps/{id}/scores`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct CellScore {
+    /// 1 for the lowest score.
+    pub rank: u32,
+    pub cell_id: String,
+    #[schema(value_type = String)]
+    pub model: Model,
+    pub level: u32,
+    pub line_tension_scale: f64,
+    pub eta_lo_pa_s_m: f64,
+    pub eta_ld_pa_s_m: f64,
+    pub line_tension_pn: f64,
+    /// Observations compared (within the computed times).
+    pub compared: u64,
+    pub seeds: u64,
+    /// The mean fair CRPS over the compared observations (the metric's unit; lower is
+    /// better).
+    pub crps: f64,
+    /// Its jackknife standard error across seeds (`null` with one seed).
+    pub std_error: Option<f64>,
+    /// Observations inside the seeds' [min, max] at their time, and that fraction.
+    pub inside: u64,
+    pub fraction_inside: f64,
+}
+
+/// `GET /sweeps/{id}/scores`: the cells ranked by a proper score against the
+/// observations; cells with nothing compared are left out.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct Scores {
+    pub sweep_id: i64,
+    pub metric: String,
+    pub pool: Pool,
+    /// What the score is and how its error is found.
+    pub score: String,
+    pub cells: Vec<CellScore>,
+}
+
 // ---- snapshots ----
 
 /// One snapshot of a run: its time and the files stored for it.

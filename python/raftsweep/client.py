@@ -486,6 +486,21 @@ class Client:
             df.attrs[k] = doc[k]
         return df
 
+    def scores(self, id: int, metric: str = "domain_count", pool: bool = False) -> pd.DataFrame:
+        """The cells ranked by the mean fair CRPS of their seeds against the sweep's
+        observations of ``metric`` (lower is better): ``rank``, ``cell_id``, parameters,
+        ``compared``, ``seeds``, ``crps``, ``std_error`` (jackknife over seeds),
+        ``inside``, ``fraction_inside``. ``df.attrs["score"]`` states the rule."""
+        doc = self._get(f"/sweeps/{int(id)}/scores", metric=metric, pool=_pool(pool))
+        df = _frame(
+            doc["cells"],
+            ["rank", "cell_id", "compared", "seeds", "crps", "std_error", "inside", "fraction_inside"],
+        )
+        df["std_error"] = df["std_error"].astype(float)
+        for k in ("sweep_id", "metric", "pool", "score"):
+            df.attrs[k] = doc[k]
+        return df
+
     def contrasts(
         self,
         id: int,

@@ -282,6 +282,11 @@ def test_envelope_compares_observations_with_the_band(client, done):
     assert {f["key"] for f in env.attrs["by_label"]} == {"inside", "far"}
     only = client.envelope(done["id"], cell_id=cell0)
     assert set(only.cell_id) == {cell0} and len(only) == 2
+    # Scored: both cells (the "far" row meets both), ranked, cell 0 first (it also has
+    # the row on its mean).
+    scores = client.scores(done["id"])
+    assert list(scores["rank"]) == [1, 2] and scores.cell_id.iloc[0] == cell0
+    assert (scores.crps.diff().dropna() >= 0).all() and "CRPS" in scores.attrs["score"]
 
     with pytest.raises(RaftsweepError) as e:
         client.observe(done["id"], [{"t_s": -1, "metric": "domain_count", "value": 1}])

@@ -139,6 +139,7 @@ impl utoipa::Modify for CommonProblems {
         observations::delete_observations,
         observations::get_envelope,
         observations::envelope_csv,
+        observations::get_scores,
         workers::register,
         workers::claim,
         workers::heartbeat,
@@ -163,7 +164,7 @@ impl utoipa::Modify for CommonProblems {
         CompleteRun, FailRun, ReleaseRun, RunStateReply, Health, NewObservation, Observation,
         ObservationList, ObservationsChanged, EnvelopeRow, InsideFraction, Envelope, CellView,
         CellList, ContrastMethod, ContrastSide, ContrastPoint, Contrast, Pool,
-        SnapshotView, SnapshotList,
+        SnapshotView, SnapshotList, CellScore, Scores,
     )),
     tags(
         (name = "sweeps", description = "Submit, follow and steer sweeps"),

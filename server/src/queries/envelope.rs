@@ -1,14 +1,19 @@
 //! The envelope comparison (`GET /sweeps/{id}/envelope`, `envelope.csv`, and the slice
 //! figure's fraction inside): each observation of a metric against the cross-seed
-//! [min, max] of its cell(s) at its time ([`crate::domain::envelope`]).
+//! [min, max] of its cell(s) at its time ([`crate::domain::envelope`]); and the proper
+//! score of each cell's seeds against them ([`crate::domain::score`]).
 
 use crate::domain::envelope::{Band, INTERPOLATION, Tally};
+use crate::domain::score::{SeedValues, score};
 use crate::error::ApiError;
+use crate::queries::from_json;
 use crate::queries::stats::compute_stats;
 use crate::state::AppState;
 use crate::store;
 use raftsweep_api::FieldError;
-use raftsweep_api::types::{Envelope, EnvelopeRow, Pool, SweepStats};
+use raftsweep_api::columns;
+use raftsweep_api::spec::Cell;
+use raftsweep_api::types::{CellScore, Envelope, EnvelopeRow, Pool, Scores, SweepStats};
 
 /// The envelope of sweep `id` and the statistics it compared with (the slice figure
 /// needs both; folding the statistics twice would double the scan).
@@ -80,4 +85,96 @@ pub async fn envelope_and_stats(
         by_cell: by_cell.fractions(),
     };
     Ok((envelope, stats))
+}
+
+/// The rule of [`Scores::score`].
+pub const SCORE_RULE: &str = "fair CRPS of the seeds' values (each held from its output \
+     time to the next) against each observation, averaged over the observations compared; \
+     lower is better; std_error by the jackknife over seeds";
+
+/// The cells of sweep `id` ranked by the mean fair CRPS of their seeds' `metric`
+/// against the sweep's observations of it (each compared with its own cell, or with
+/// every cell when it names none).
+pub async fn scores(
+    state: &AppState,
+    id: i64,
+    metric: &'static str,
+    pool: Pool,
+) -> Result<Scores, ApiError> {
+    let (cells, observed) = {
+        let mut tx = state.db.reader.begin().await?;
+        let cells = crate::queries::stats::sweep_cells(&mut tx, id).await?;
+        let observed = store::observations::list_observations(&mut tx, id, Some(metric)).await?;
+        tx.commit().await?;
+        (cells, observed)
+    };
+    let mut scored = Vec::new();
+    for c in &cells {
+        let obs: Vec<(f64, f64)> = observed
+            .iter()
+            .filter(|o| o.cell_key.as_deref().is_none_or(|k| k == c.cell_key))
+            .map(|o| (o.t_s, o.value))
+            .collect();
+        if obs.is_empty() {
+            continue;
+        }
+        let values = seed_values(state, c.id, metric, pool).await?;
+        let Some(s) = score(&values, &obs) else {
+            continue;
+        };
+        let cell: Cell = from_json("cell", &c.cell_json)?;
+        scored.push(CellScore {
+            rank: 0,
+            cell_id: c.cell_key.clone(),
+            model: cell.solver.model,
+            level: cell.solver.level,
+            line_tension_scale: cell.solver.line_tension_k(),
+            eta_lo_pa_s_m: c.eta_lo_pa_s_m,
+            eta_ld_pa_s_m: c.eta_ld_pa_s_m,
+            line_tension_pn: c.line_tension_pn,
+            compared: s.compared,
+            seeds: s.seeds,
+            crps: s.crps,
+            std_error: s.std_error,
+            inside: s.inside,
+            fraction_inside: s.inside as f64 / s.compared as f64,
+        });
+    }
+    scored.sort_by(|a, b| a.crps.total_cmp(&b.crps));
+    for (i, c) in scored.iter_mut().enumerate() {
+        c.rank = i as u32 + 1;
+    }
+    Ok(Scores {
+        sweep_id: id,
+        metric: metric.to_string(),
+        pool,
+        score: SCORE_RULE.to_string(),
+        cells: scored,
+    })
+}
+
+/// One cell's per-seed values of `metric` (a bulk scan on a blocking thread).
+async fn seed_values(
+    state: &AppState,
+    cell_row: i64,
+    metric: &'static str,
+    pool: Pool,
+) -> Result<SeedValues, ApiError> {
+    let mut conn = state.db.reader.acquire().await?;
+    let rt = tokio::runtime::Handle::current();
+    let (conn, values) = tokio::task::spawn_blocking(move || {
+        let mut values = SeedValues::default();
+        let scanned = rt.block_on(conn.lock_handle()).and_then(|mut handle| {
+            store::samples::scan_cell_seed_samples(&mut handle, cell_row, pool, |row| {
+                if let Some(x) = columns::metric(&row.sample, metric) {
+                    values.push(row.seed, row.sample.t_s, x);
+                }
+            })
+        });
+        (conn, scanned.map(|()| values))
+    })
+    .await
+    .map_err(|e| ApiError::Internal(anyhow::Error::new(e).context("score scan")))?;
+    drop(conn);
+    Ok(values?)
 }

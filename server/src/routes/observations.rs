@@ -26,7 +26,7 @@ use axum::routing::get;
 use raftsweep_api::Problem;
 use raftsweep_api::columns;
 use raftsweep_api::types::{
-    Envelope, NewObservation, Observation, ObservationList, ObservationsChanged,
+    Envelope, NewObservation, Observation, ObservationList, ObservationsChanged, Scores,
 };
 use serde::Deserialize;
 use std::collections::HashMap;
@@ -44,6 +44,7 @@ pub fn router() -> Router<AppState> {
                 .layer(DefaultBodyLimit::max(OBSERVATIONS_BODY_LIMIT)),
         )
         .route("/sweeps/{id}/envelope", get(get_envelope))
+        .route("/sweeps/{id}/scores", get(get_scores))
         .route("/sweeps/{id}/envelope.csv", get(envelope_csv))
 }
 
@@ -289,6 +290,41 @@ pub async fn get_envelope(
     AppQuery(q): AppQuery<EnvelopeQuery>,
 ) -> Result<axum::Json<Envelope>, ApiError> {
     Ok(axum::Json(compute_envelope(&state, id, &q).await?))
+}
+
+/// `?metric=&pool=` of the scores.
+#[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+#[serde(deny_unknown_fields)]
+pub struct ScoresQuery {
+    /// The metric scored (default `domain_count`).
+    pub metric: Option<String>,
+    /// `sweep` (default) or `identity` (each cell pooled across sweeps).
+    pub pool: Option<String>,
+}
+
+/// The cells ranked by the mean fair CRPS of their seeds against the observations of a
+/// metric, with its jackknife standard error and the fraction inside beside it
+/// (docs/service.md, "Scores").
+#[utoipa::path(
+    get, path = "/api/v1/sweeps/{id}/scores", tag = "observations",
+    params(("id" = i64, Path, description = "Sweep id"), ScoresQuery),
+    responses(
+        (status = 200, body = Scores),
+        (status = 404, body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Unknown metric or pool", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn get_scores(
+    State(state): State<AppState>,
+    AppPath(id): AppPath<i64>,
+    AppQuery(q): AppQuery<ScoresQuery>,
+) -> Result<axum::Json<Scores>, ApiError> {
+    let metric = known_metric(q.metric.as_deref().unwrap_or("domain_count"))?;
+    let pool = pool_param(q.pool.as_deref())?;
+    Ok(axum::Json(
+        crate::queries::envelope::scores(&state, id, metric, pool).await?,
+    ))
 }
 
 /// [`get_envelope`] as CSV: one row per observation and cell compared.

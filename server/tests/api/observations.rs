@@ -311,3 +311,71 @@ async fn the_dashboard_pages_and_assets_are_served_from_the_binary() {
         "application/problem+json"
     );
 }
+
+/// The fair CRPS of an ensemble against y (the formula of docs/service.md, "Scores").
+fn fair_crps(x: &[f64], y: f64) -> f64 {
+    let m = x.len() as f64;
+    let skill = x.iter().map(|a| (a - y).abs()).sum::<f64>() / m;
+    let pairs: f64 = x
+        .iter()
+        .flat_map(|a| x.iter().map(move |b| (a - b).abs()))
+        .sum();
+    skill - pairs / (2.0 * m * (m - 1.0))
+}
+
+#[tokio::test]
+async fn cells_are_ranked_by_the_fair_crps_of_their_seeds_against_the_observations() {
+    let app = spawn_app().await;
+    let sweep = app.create(&spec(3)).await;
+    let worker = app.register("w").await;
+    // Cell 0's seeds count [10, 5, 2], [12, 7, 3], [14, 9, 4]; cell 1's all [20, 15, 10].
+    let mut cell0 = vec![[10, 5, 2], [12, 7, 3], [14, 9, 4]].into_iter();
+    while let Some(lease) = app.claim(worker).await {
+        let counts = if lease.config.eta_lo_pa_s_m == 1e-8 {
+            cell0.next().unwrap()
+        } else {
+            [20, 15, 10]
+        };
+        app.upload(&lease, counted_samples(&counts)).await.unwrap();
+        app.complete(&lease, 3).await;
+    }
+    let (s0, s1) = {
+        let stats = app.client.stats(sweep.id).await.unwrap();
+        (
+            stats.cells[0].cell_id.clone(),
+            stats.cells[1].cell_id.clone(),
+        )
+    };
+    // Observations at t = 0.5 (7) and 0.75 (held from 0.5: 6), tied to no cell; one at
+    // t = 5, after the last output (not compared).
+    let (status, body) = post_csv(
+        &app,
+        sweep.id,
+        "t_s,metric,value\n0.5,domain_count,7\n0.75,domain_count,6\n5,domain_count,1\n",
+        "",
+    )
+    .await;
+    assert_eq!(status, 201, "{body}");
+    let scores = app
+        .client
+        .scores(sweep.id, "domain_count", raftsweep_api::types::Pool::Sweep)
+        .await
+        .unwrap();
+    assert_eq!(scores.cells.len(), 2);
+    let (best, worst) = (&scores.cells[0], &scores.cells[1]);
+    assert_eq!((best.rank, best.cell_id.as_str()), (1, s0.as_str()));
+    assert_eq!((worst.rank, worst.cell_id.as_str()), (2, s1.as_str()));
+    let expected0 = (fair_crps(&[5.0, 7.0, 9.0], 7.0) + fair_crps(&[5.0, 7.0, 9.0], 6.0)) / 2.0;
+    assert!((best.crps - expected0).abs() < 1e-12, "{best:?}");
+    assert_eq!((best.compared, best.seeds, best.inside), (2, 3, 2));
+    // Cell 1: every seed 15, so the score is the distance, with no seed noise.
+    assert!((worst.crps - (8.0 + 9.0) / 2.0).abs() < 1e-12, "{worst:?}");
+    assert_eq!(worst.std_error, Some(0.0));
+    assert!(best.std_error.is_some_and(|e| e > 0.0));
+    assert_eq!(worst.fraction_inside, 0.0);
+    let (status, body) = app
+        .get_json(&format!("/sweeps/{}/scores?metric=speed", sweep.id))
+        .await;
+    assert_eq!(status, 422);
+    assert_eq!(body["errors"][0]["field"], "metric");
+}
