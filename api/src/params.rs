@@ -3,7 +3,7 @@
 //! legend and cell selector names them alike and shows only the ones that vary.
 
 use crate::Model;
-use crate::types::{CellStats, CellView, RunSummaryView};
+use crate::types::{CellScore, CellStats, CellView, RunSummaryView};
 
 /// A cell's parameters.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -32,7 +32,7 @@ macro_rules! from_view {
         }
     )*};
 }
-from_view!(RunSummaryView, CellStats, CellView);
+from_view!(RunSummaryView, CellStats, CellView, CellScore);
 
 /// One of the six.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -370,35 +370,24 @@
     return { data, opts, meta, observed: observations.length, groups: [...groups.keys()], x };
   }
 
-  // The cells ranked by fit to the observations, as `raftsweep envelope` ranks them:
-  // the fraction of observations inside the cell's [min, max] first, then the rms
-  // distance of the observations from the cell's mean. Elements to show (none with
-  // fewer than two cells compared).
-  function fitRanking(env, cells) {
+  // The cells ranked by fit to the observations, as `raftsweep envelope` shows them:
+  // the server's ranking by the mean fair CRPS of each cell's seeds against the
+  // observations (lower is better, ± its jackknife error across seeds), the fraction
+  // inside beside it. Elements to show (none with fewer than two cells scored).
+  function fitRanking(scores, cells) {
+    if (scores.cells.length < 2) return [];
     const vary = varying(cells);
-    const fits = cells.map((c) => {
-      const rows = env.rows.filter((r) => r.cell_id === c.cell_id && r.inside != null);
-      const sq = rows.filter((r) => r.mean != null).map((r) => (r.value - r.mean) ** 2);
-      return {
-        cell: c,
-        compared: rows.length,
-        inside: rows.filter((r) => r.inside).length,
-        rms: sq.length ? Math.sqrt(sq.reduce((a, b) => a + b, 0) / sq.length) : null,
-      };
-    }).filter((f) => f.compared > 0);
-    if (fits.length < 2) return [];
-    const share = (f) => f.inside / f.compared;
-    fits.sort((a, b) => share(b) - share(a) || (a.rms ?? Infinity) - (b.rms ?? Infinity));
-    const head = el('tr', {}, ...['rank', 'cell', 'inside', 'fraction', 'rms from mean'].map((h) => el('th', {}, h)));
-    const rows = fits.map((f, i) => el('tr', {},
-      el('td', { class: 'num' }, String(i + 1)),
-      el('td', {}, cellLabel(f.cell, vary)),
-      el('td', { class: 'num' }, `${f.inside} of ${f.compared}`),
-      el('td', { class: 'num' }, pct(share(f))),
-      el('td', { class: 'num' }, f.rms == null ? '—' : num(f.rms))));
+    const head = el('tr', {}, ...['rank', 'cell', 'CRPS', '± error', 'inside', 'fraction'].map((h) => el('th', {}, h)));
+    const rows = scores.cells.map((c) => el('tr', {},
+      el('td', { class: 'num' }, String(c.rank)),
+      el('td', {}, cellLabel(c, vary)),
+      el('td', { class: 'num' }, num(c.crps)),
+      el('td', { class: 'num' }, c.std_error == null ? '—' : num(c.std_error)),
+      el('td', { class: 'num' }, `${c.inside} of ${c.compared}`),
+      el('td', { class: 'num' }, pct(c.fraction_inside))));
     return [
       el('h3', {}, 'Cells ranked by fit to the observations'),
-      el('p', { class: 'note' }, 'The share of observations inside the cell’s cross-seed [min, max] first, then the rms distance of the observations from the cell’s mean.'),
+      el('p', { class: 'note' }, 'The mean fair CRPS of each cell’s seeds against the observations (in the metric’s unit, lower is better), with its error across seeds: two cells whose scores differ by less than about twice their combined error are not told apart by these seeds.'),
       el('table', { class: 'ranking' }, el('thead', {}, head), el('tbody', {}, ...rows)),
     ];
   }
@@ -794,7 +783,8 @@
           notCompared ? `; ${notCompared} outside the computed times, not compared` : '',
           el('span', { class: 'note', title: env.interpolation }, ' (between output times the band holds the earlier output, as drawn)'),
         );
-        ranking.replaceChildren(...fitRanking(env, stats.cells));
+        const scores = await api(`/sweeps/${id}/scores?metric=${encodeURIComponent(metric)}${poolQuery()}`);
+        ranking.replaceChildren(...fitRanking(scores, stats.cells));
       } else {
         inside.replaceChildren(wantObs ? el('span', { class: 'note' }, 'No observations of this metric. Upload a CSV below to compare measured values with the envelope.') : '');
         ranking.replaceChildren();

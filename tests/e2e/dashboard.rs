@@ -282,22 +282,33 @@ async fn the_dashboard_draws_the_envelope_with_observations_and_cancels_from_the
     let v2 = at(0.75).max;
     let expected = 2 + u64::from(second.min <= v2 && v2 <= second.max);
     assert_eq!((o.compared, o.inside), (4, expected), "{:?}", envelope.rows);
-    // The cells ranked by fit: both compared (the observation tied to no cell meets
-    // cell 1 too), the larger share inside first.
+    // The cells ranked by fit: both scored (the observation tied to no cell meets cell
+    // 1 too), as the server ranks them (lowest CRPS first).
     let ranking = js(
         &browser,
         "return [...document.querySelectorAll('#fit-ranking tbody tr')].map((r) => \
-         r.children[3].textContent)",
+         Number(r.children[2].textContent))",
     )
     .await;
-    let shares: Vec<f64> = ranking
+    let scores = c
+        .scores(done.id, "domain_count", raftsweep_api::types::Pool::Sweep)
+        .await
+        .unwrap();
+    let crps: Vec<f64> = scores.cells.iter().map(|s| s.crps).collect();
+    let shown: Vec<f64> = ranking
         .as_array()
         .expect("ranking rows")
         .iter()
-        .map(|v| v.as_str().unwrap().trim_end_matches(" %").parse().unwrap())
+        .map(|v| v.as_f64().unwrap())
         .collect();
-    assert_eq!(shares.len(), 2, "{ranking}");
-    assert!(shares[0] >= shares[1], "{ranking}");
+    assert_eq!(shown.len(), 2, "{ranking}");
+    assert!(shown[0] <= shown[1], "{ranking}");
+    for (a, b) in shown.iter().zip(&crps) {
+        assert!(
+            (a - b).abs() <= 1e-3 * b.abs().max(1.0),
+            "{ranking} against {crps:?}"
+        );
+    }
     // The download links give the server's rendering of this figure (the CLI's).
     let got = js(
         &browser,

@@ -5,7 +5,7 @@ use super::{Ctx, emit};
 use crate::error::CliError;
 use crate::format::{self, Align, Table};
 use raftsweep_api::params::{CellParams, Param};
-use raftsweep_api::types::{CellView, Envelope, Pool};
+use raftsweep_api::types::{Envelope, Pool, Scores};
 use std::io::Write;
 use std::path::Path;
 
@@ -75,82 +75,52 @@ pub async fn envelope(
     }
     let mut text = envelope_report(&env);
     if env.by_cell.len() > 1 {
-        let cells = ctx.client.cells(id).await.map_err(|e| ctx.err(&e))?;
-        text.push_str(&fit_ranking(&env, &cells.cells));
+        let scores = ctx
+            .client
+            .scores(id, metric, pool)
+            .await
+            .map_err(|e| ctx.err(&e))?;
+        text.push_str(&fit_ranking(&scores));
     }
     emit(out, &text)
 }
 
-/// The cells ranked by how well they fit the observations: the fraction inside the
-/// cross-seed [min, max] first, then the root-mean-square distance of the observations
-/// from the cell's mean (what separates cells that hold the same share). Rejected: the
-/// fraction alone, which ties every cell whose band is wide enough.
-pub fn fit_ranking(env: &Envelope, cells: &[CellView]) -> String {
-    struct Fit<'a> {
-        cell: &'a CellView,
-        compared: u64,
-        inside: u64,
-        rms: Option<f64>,
-    }
-    let mut fits: Vec<Fit> = cells
-        .iter()
-        .filter_map(|c| {
-            let rows: Vec<_> = env
-                .rows
-                .iter()
-                .filter(|r| r.cell_id == c.cell_id && r.inside.is_some())
-                .collect();
-            if rows.is_empty() {
-                return None;
-            }
-            let inside = rows.iter().filter(|r| r.inside == Some(true)).count() as u64;
-            let sq: Vec<f64> = rows
-                .iter()
-                .filter_map(|r| r.mean.map(|m| (r.value - m).powi(2)))
-                .collect();
-            let rms = (!sq.is_empty()).then(|| (sq.iter().sum::<f64>() / sq.len() as f64).sqrt());
-            Some(Fit {
-                cell: c,
-                compared: rows.len() as u64,
-                inside,
-                rms,
-            })
-        })
-        .collect();
-    if fits.len() < 2 {
+/// The cells ranked by fit to the observations: the server's ranking by the mean fair
+/// CRPS of each cell's seeds (lower is better; ± its jackknife error across seeds),
+/// with the fraction inside the band beside it. Rejected: ranking by the fraction
+/// inside, which rewards a wide band.
+pub fn fit_ranking(scores: &Scores) -> String {
+    if scores.cells.len() < 2 {
         return String::new();
     }
-    let share = |f: &Fit| f.inside as f64 / f.compared as f64;
-    fits.sort_by(|a, b| {
-        share(b).total_cmp(&share(a)).then(
-            a.rms
-                .unwrap_or(f64::INFINITY)
-                .total_cmp(&b.rms.unwrap_or(f64::INFINITY)),
-        )
-    });
-    let params: Vec<CellParams> = fits.iter().map(|f| CellParams::from(f.cell)).collect();
+    let params: Vec<CellParams> = scores.cells.iter().map(CellParams::from).collect();
     let varying = raftsweep_api::params::varying(&params);
     let mut columns = vec![("rank", Align::Right), ("cell", Align::Left)];
     columns.extend(varying.iter().map(|p| (p.header(), Align::Right)));
     columns.extend([
+        ("crps", Align::Right),
+        ("± se", Align::Right),
+        ("seeds", Align::Right),
         ("inside", Align::Right),
         ("fraction", Align::Right),
-        ("rms_from_mean", Align::Right),
     ]);
     let mut t = Table::new(&columns);
-    for (i, (f, cp)) in fits.iter().zip(&params).enumerate() {
-        let mut row = vec![(i + 1).to_string(), f.cell.cell_id.clone()];
+    for (c, cp) in scores.cells.iter().zip(&params) {
+        let mut row = vec![c.rank.to_string(), c.cell_id.clone()];
         row.extend(varying.iter().map(|p| p.value(cp)));
         row.extend([
-            format!("{} of {}", f.inside, f.compared),
-            format::percent(share(f)),
-            f.rms.map_or("-".to_string(), |x| format::number(sig3(x))),
+            format::number(sig3(c.crps)),
+            c.std_error
+                .map_or("-".to_string(), |e| format::number(sig3(e))),
+            c.seeds.to_string(),
+            format!("{} of {}", c.inside, c.compared),
+            format::percent(c.fraction_inside),
         ]);
         t.row(row);
     }
     format!(
-        "\ncells ranked by fit to the observations of {} (inside the band first, then the rms distance from the cell's mean):\n{}",
-        env.metric,
+        "\ncells ranked by fit to the observations of {} (mean fair CRPS of the seeds, lower is better; ± its error across seeds):\n{}",
+        scores.metric,
         t.render()
     )
 }

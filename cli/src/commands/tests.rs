@@ -837,216 +837,66 @@ fn cell_labels_name_the_parameters_that_vary_or_all_for_one_cell() {
 }
 
 #[test]
-fn fit_ranking_puts_the_cell_with_more_observations_inside_first_then_the_closer_mean() {
-    use raftsweep_api::types::{CellView, EnvelopeRow, InsideFraction};
-    let cell = |id: &str, eta_lo: f64| CellView {
+fn fit_ranking_lists_the_servers_ranking_with_what_varies_and_the_error() {
+    use raftsweep_api::types::{CellScore, Pool, Scores};
+    let cell = |rank: u32, id: &str, eta_lo: f64, crps: f64, se: Option<f64>| CellScore {
+        rank,
         cell_id: id.into(),
-        position: 0,
         model: raftsweep_api::Model::Nsch,
         level: 3,
         line_tension_scale: 1.0,
         eta_lo_pa_s_m: eta_lo,
         eta_ld_pa_s_m: 3e-9,
         line_tension_pn: 1.4,
-        area_fraction: 0.3,
-        runs: 3,
-        runs_succeeded: 3,
-        dimensionless: raftsweep_api::Dimensionless::of(&raftsweep_api::RunConfig::default()),
+        compared: 2,
+        seeds: 3,
+        crps,
+        std_error: se,
+        inside: 1,
+        fraction_inside: 0.5,
     };
-    // Observed 10 and 20 against three cells: `far` holds one inside, `near` and `wide`
-    // both hold two, `near`'s mean closer (rms 1 against 5).
-    let row = |cell: &str, value: f64, mean: f64, half: f64| EnvelopeRow {
-        observation_id: 1,
-        t_s: 1.0,
-        value,
-        label: None,
-        cell_id: cell.into(),
-        n_seeds: 3,
-        min: Some(mean - half),
-        mean: Some(mean),
-        max: Some(mean + half),
-        inside: Some((value - mean).abs() <= half),
-    };
-    let none = InsideFraction {
-        key: None,
-        compared: 0,
-        inside: 0,
-        fraction: None,
-    };
-    let env = Envelope {
+    let scores = Scores {
         sweep_id: 3,
         metric: "domain_count".into(),
-        interpolation: "step-wise".into(),
-        rows: vec![
-            row("far", 10.0, 12.0, 3.0),
-            row("far", 20.0, 30.0, 3.0),
-            row("wide", 10.0, 15.0, 6.0),
-            row("wide", 20.0, 15.0, 6.0),
-            row("near", 10.0, 11.0, 2.0),
-            row("near", 20.0, 19.0, 2.0),
+        pool: Pool::Sweep,
+        score: "fair CRPS".into(),
+        cells: vec![
+            cell(1, "near", 3e-8, 0.4166666, Some(0.123456)),
+            cell(2, "far", 1e-8, 3.5, None),
         ],
-        overall: none.clone(),
-        by_label: vec![],
-        by_cell: vec![none.clone(), none.clone(), none],
     };
-    let cells = [cell("far", 1e-8), cell("wide", 2e-8), cell("near", 3e-8)];
-    let text = super::analysis::fit_ranking(&env, &cells);
+    let text = super::analysis::fit_ranking(&scores);
     let lines: Vec<&str> = text.lines().collect();
     assert!(lines[1].starts_with("cells ranked by fit"), "{text}");
     assert!(
-        lines[2].starts_with("rank  cell  η_lo (Pa·s·m)  inside  fraction  rms_from_mean"),
-        "{text}"
-    );
-    let order: Vec<&str> = lines[3..]
-        .iter()
-        .map(|l| l.split_whitespace().nth(1).unwrap())
-        .collect();
-    assert_eq!(order, ["near", "wide", "far"], "{text}");
-    assert!(
-        lines[3].contains("2 of 2") && lines[3].ends_with(" 1"),
-        "{text}"
-    );
-    assert!(
-        lines[5].contains("1 of 2") && lines[5].contains("50.0 %"),
-        "{text}"
-    );
-}
-
-fn slice_request(param: &str, at: Option<f64>, inside: bool) -> SliceRequest {
-    SliceRequest {
-        param: param.into(),
-        metric: "domain_count".into(),
-        at,
-        inside,
-        title: None,
-        png_scale: 2.0,
-        pool: Pool::Sweep,
-    }
-}
-
-#[tokio::test]
-async fn slice_writes_the_outcome_against_a_parameter_and_prints_its_points() {
-    let (ctx, _) = fake().await;
-    let dir = tempfile::tempdir().unwrap();
-    let svg = dir.path().join("slice.svg");
-    let mut out = Vec::new();
-    slice(
-        &ctx,
-        3,
-        &slice_request("eta_lo", Some(5.0), false),
-        &svg,
-        &mut out,
-    )
-    .await
-    .unwrap();
-    let text = String::from_utf8(out).unwrap();
-    let lines: Vec<&str> = text.lines().collect();
-    // At or before 5 s: the output at t = 1 (means 40/2 = 20 and 21).
-    assert_eq!(lines[0], "domain_count at t = 1 s against eta_lo", "{text}");
-    assert!(
-        lines[1].split_whitespace().eq([
-            "cell",
-            "η_lo",
-            "(Pa·s·m)",
-            "t_s",
-            "n_seeds",
-            "mean",
-            "min",
-            "max"
-        ]),
-        "{text}"
-    );
-    let rows: Vec<Vec<&str>> = lines[2..4]
-        .iter()
-        .map(|l| l.split_whitespace().collect())
-        .collect();
-    assert_eq!(
-        rows,
-        [
-            ["c1", "1e-8", "1", "3", "20", "18", "22"],
-            ["c2", "5e-8", "1", "3", "21", "19", "23"]
-        ],
+        lines[2]
+            .split("  ")
+            .map(str::trim)
+            .filter(|h| !h.is_empty())
+            .eq([
+                "rank",
+                "cell",
+                "η_lo (Pa·s·m)",
+                "crps",
+                "± se",
+                "seeds",
+                "inside",
+                "fraction"
+            ]),
         "{text}"
     );
     assert!(
-        lines[4].starts_with("all cells: nsch, level 3, k = 1,"),
+        lines[3].contains("near") && lines[3].contains("0.417") && lines[3].contains("0.123"),
         "{text}"
     );
-    assert_eq!(
-        lines[5],
-        format!("wrote {} (2 points in 1 series)", svg.display())
+    assert!(
+        lines[4].contains("far") && lines[4].contains("3.5") && lines[4].contains(" - "),
+        "{text}"
     );
-    let doc = std::fs::read_to_string(&svg).unwrap();
-    assert_eq!(doc.matches("n = 3").count(), 2, "n per point");
-    assert!(doc.contains("domain_count at t = 1 s"));
-
-    // The fraction inside: the fake's envelope compares cell c1 only, 1 of 2.
-    let png = dir.path().join("inside.png");
-    let mut out = Vec::new();
-    slice(
-        &ctx,
-        3,
-        &slice_request("eta_lo", None, true),
-        &png,
-        &mut out,
-    )
-    .await
-    .unwrap();
-    let text = String::from_utf8(out).unwrap();
-    let row: Vec<&str> = text.lines().nth(2).unwrap().split_whitespace().collect();
-    assert_eq!(row, ["c1", "1e-8", "1", "2", "50.0", "%"], "{text}");
-    assert!(text.contains("(1 point in 1 series)"), "{text}");
-    let bytes = std::fs::read(&png).unwrap();
-    let be = |i: usize| u32::from_be_bytes(bytes[i..i + 4].try_into().unwrap());
-    assert_eq!(
-        (&bytes[..8], be(16), be(20)),
-        (&b"\x89PNG\r\n\x1a\n"[..], 1440, 880)
-    );
-}
-
-#[tokio::test]
-async fn slice_refuses_a_parameter_that_does_not_vary_or_is_not_numeric_in_one_line() {
-    let (ctx, _) = fake().await;
-    let dir = tempfile::tempdir().unwrap();
-    let svg = dir.path().join("slice.svg");
-    let refused = |param: &str, at: Option<f64>, path: PathBuf| {
-        let ctx = &ctx;
-        let req = slice_request(param, at, false);
-        async move {
-            slice(ctx, 3, &req, &path, &mut Vec::new())
-                .await
-                .unwrap_err()
-        }
+    // One cell: nothing to rank.
+    let one = Scores {
+        cells: scores.cells[..1].to_vec(),
+        ..scores.clone()
     };
-    let e = refused("sigma", None, svg.clone()).await;
-    assert_eq!(
-        e.lines,
-        vec![
-            "error: --param: sigma does not vary in sweep 3 (every cell has 1.4); the numeric \
-             parameters that vary: eta_lo"
-        ]
-    );
-    assert_eq!(e.code, 2);
-    let e = refused("model", None, svg.clone()).await;
-    assert_eq!(
-        e.lines,
-        vec!["error: --param: model is not numeric; the numeric parameters that vary: eta_lo"]
-    );
-    let e = refused("viscosity", None, svg.clone()).await;
-    assert_eq!(
-        e.lines,
-        vec![
-            "error: --param: unknown parameter \"viscosity\"; one of eta_lo, eta_ld, sigma, k, level"
-        ]
-    );
-    let e = refused("eta_lo", Some(-1.0), svg.clone()).await;
-    assert_eq!(e.lines, vec!["error: --at: must be a time ≥ 0 s, got -1"]);
-    assert_eq!(e.code, 2);
-    let e = refused("eta_lo", None, dir.path().join("slice.pdf")).await;
-    assert!(
-        e.lines[0].ends_with("name the figure *.svg or *.png"),
-        "{:?}",
-        e.lines
-    );
-    assert!(std::fs::read_dir(dir.path()).unwrap().next().is_none());
+    assert_eq!(super::analysis::fit_ranking(&one), "");
 }
