@@ -11,12 +11,13 @@ pub struct RunTally {
     /// Σ over cancelled runs of how far each got (the same fraction): a cancelled run
     /// counts for the work it did, so a cancelled sweep never shows 100 %.
     pub cancelled_fraction: f64,
-    /// Mean wall time of the succeeded runs, in s (`None` before the first success).
+    /// Mean wall time of the succeeded runs computed here (not reused), in s (`None`
+    /// before the first).
     pub mean_succeeded_wall_s: Option<f64>,
 }
 
 impl RunTally {
-    /// Fraction done in [0, 1]: succeeded and failed runs count 1, running and cancelled
+    /// Fraction done in [0, 1]: succeeded, reused and failed runs count 1, running and cancelled
     /// runs the fraction of their time they reached, queued and waiting runs 0.
     /// Rejected: cancelled runs counting 1, which showed a sweep cancelled at the start
     /// as 100 % done.
@@ -26,8 +27,9 @@ impl RunTally {
             return 0.0;
         }
         let c = &self.counts;
-        let done =
-            (c.succeeded + c.failed) as f64 + self.running_fraction + self.cancelled_fraction;
+        let done = (c.succeeded + c.reused + c.failed) as f64
+            + self.running_fraction
+            + self.cancelled_fraction;
         (done / total as f64).clamp(0.0, 1.0)
     }
 
@@ -85,5 +87,11 @@ mod tests {
         t.mean_succeeded_wall_s = Some(10.0);
         assert_eq!(t.progress(), 1.0);
         assert_eq!(t.eta_s(), Some(0.0));
+        // Runs served from stored results are done.
+        let mut r = RunTally::default();
+        r.counts.reused = 4;
+        r.counts.succeeded = 1;
+        r.counts.queued = 1;
+        assert!((r.progress() - 5.0 / 6.0).abs() < 1e-12);
     }
 }

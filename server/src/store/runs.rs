@@ -134,7 +134,7 @@ pub async fn mean_succeeded_wall_s(
     sqlx::query_scalar(
         "SELECT AVG(CASE WHEN wall_s > 0 THEN wall_s
                          ELSE (finished_at_ms - started_at_ms) / 1000.0 END)
-         FROM runs WHERE sweep_id = ?1 AND state = 'succeeded'",
+         FROM runs WHERE sweep_id = ?1 AND state = 'succeeded' AND reused_from IS NULL",
     )
     .bind(sweep_id)
     .fetch_one(conn)

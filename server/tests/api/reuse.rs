@@ -125,6 +125,8 @@ async fn a_sweep_repeated_with_two_more_seeds_computes_only_the_new_runs() {
     // The same sweep a third time is served whole: completed at once, nothing queued.
     let third = app.create(&spec(4)).await;
     assert_eq!(third.state, SweepState::Completed);
+    assert_eq!(third.progress, 1.0, "a sweep served whole is done");
+    assert_eq!(view.progress, 1.0);
     assert_eq!(third.counts.reused, 8);
     assert!(app.claim(app.register("idle").await).await.is_none());
 
