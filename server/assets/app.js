@@ -487,8 +487,8 @@
     const obsBox = el('input', { type: 'checkbox', id: 'show-observations', checked: true });
     // Pooled: each cell with every sweep's cells of its identity (one run per seed).
     const poolBox = el('input', { type: 'checkbox', id: 'pool' });
-    // The figure's choices live in the URL (?metric=&band=&axis=&obs=0&pool=1&a=&b=), so
-    // a link or a reload shows the same figure.
+    // The figures' choices live in the URL (?metric=&band=&axis=&obs=0&pool=1&a=&b=
+    // &slice=&slice_at=&slice_y=), so a link or a reload shows the same figures.
     const wanted = new URLSearchParams(location.search);
     for (const [sel, key] of [[bandSel, 'band'], [axisSel, 'axis']]) {
       if ([...sel.options].some((o) => o.value === wanted.get(key))) sel.value = wanted.get(key);
@@ -811,9 +811,12 @@
       if (poolBox.checked) q.set('pool', '1');
       if (cellA.value) q.set('a', cellA.value);
       if (cellB.value) q.set('b', cellB.value);
+      if (sliceParam.value) q.set('slice', sliceParam.value);
+      if (sliceAt.value !== '') q.set('slice_at', sliceAt.value);
+      if (sliceY.value !== 'metric') q.set('slice_y', sliceY.value);
       history.replaceState(null, '', `${location.pathname}?${q}`);
     }
-    for (const s of [metricSel, bandSel, axisSel, obsBox, poolBox, cellA, cellB]) s.addEventListener('change', keepInUrl);
+    for (const s of [metricSel, bandSel, axisSel, obsBox, poolBox, cellA, cellB, sliceParam, sliceAt, sliceY]) s.addEventListener('change', keepInUrl);
     for (const s of [metricSel, bandSel, axisSel, obsBox, poolBox]) s.addEventListener('change', () => drawFigure(true).catch(showError));
     for (const s of [metricSel, poolBox]) s.addEventListener('change', () => drawSlice());
     for (const s of [metricSel, axisSel, poolBox]) s.addEventListener('change', () => drawContrast().catch((e) => { contrastNote.textContent = e.message; }));
@@ -840,6 +843,10 @@
         const numeric = varying(cells.cells).filter(([k]) => SLICE_KEYS[k]);
         for (const [k, name] of numeric) sliceParam.append(el('option', { value: SLICE_KEYS[k] }, name));
         sliceSection.hidden = !numeric.length;
+        // The slice's choices from the URL too (?slice=&slice_at=&slice_y=).
+        if ([...sliceParam.options].some((o) => o.value === wanted.get('slice'))) sliceParam.value = wanted.get('slice');
+        if (wanted.get('slice_at') && Number.isFinite(Number(wanted.get('slice_at')))) sliceAt.value = wanted.get('slice_at');
+        if ([...sliceY.options].some((o) => o.value === wanted.get('slice_y'))) sliceY.value = wanted.get('slice_y');
       }
       showSweep();
       showRuns();

@@ -809,5 +809,22 @@ async fn the_dashboard_shows_the_outcome_against_a_parameter_fetched_with_the_to
     .await;
     assert_eq!(inside["points"], json!(2), "{inside}");
     assert!(browser.get_alert_text().await.is_err(), "no second prompt");
+    // The slice's choices are in the URL: a reload shows the same slice.
+    let search = js(&browser, "return location.search").await;
+    assert!(
+        search
+            .as_str()
+            .is_some_and(|q| q.contains("slice=eta_lo") && q.contains("slice_y=inside")),
+        "{search}"
+    );
+    browser.refresh().await.unwrap();
+    let reloaded = until(
+        &browser,
+        "the slice after a reload",
+        Duration::from_secs(30),
+        "const s = window.raftsweep && window.raftsweep.slice; return s && s.y === 'inside' && s",
+    )
+    .await;
+    assert_eq!(reloaded["points"], json!(2), "{reloaded}");
     let _ = browser.close().await;
 }
