@@ -120,11 +120,6 @@ impl RunState {
             RunState::Succeeded | RunState::Failed | RunState::Cancelled | RunState::Reused
         )
     }
-
-    /// Has its result: computed (succeeded) or served from a stored one (reused).
-    pub fn has_result(self) -> bool {
-        matches!(self, RunState::Succeeded | RunState::Reused)
-    }
 }
 
 /// Runs per state.

@@ -412,28 +412,43 @@ impl Layout {
                 .label(m.label.as_str())
                 .legend(move |(x, y)| Circle::new((x + mid, y), r, colour.stroke_width(w)));
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .margin(px(10))
-            .legend_area_size(px(30))
-            .background_style(WHITE.mix(0.85))
-            .border_style(RGBColor(0xcc, 0xcc, 0xcc).stroke_width(px(1)))
-            .label_font(font(13.0 * scale).color(&INK))
-            .draw()
-            .map_err(err)?;
-        if let Some(caption) = &fig.caption {
-            let (_, h) = root.dim_in_pixel();
-            root.draw_text(
-                caption,
-                &font(12.0 * scale).color(&INK),
-                (pxi(14), h as i32 - pxi(20)),
-            )
-            .map_err(err)?;
-        }
-        root.present().map_err(err)?;
-        Ok(())
+        finish(root, &mut chart, fig.caption.as_deref(), scale)
     }
+}
+
+/// Ends a figure of this crate: the legend in the upper right, the caption line under
+/// the chart, and the drawing presented (the envelope and the slice figures alike).
+pub(crate) fn finish<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+    root: &DrawingArea<DB, Shift>,
+    chart: &mut ChartContext<'a, DB, CT>,
+    caption: Option<&str>,
+    scale: f64,
+) -> Result<(), ToolError> {
+    let err =
+        |e: DrawingAreaErrorKind<DB::ErrorType>| ToolError::Io(format!("drawing the figure: {e}"));
+    let px = |n: f64| (n * scale).round().max(1.0) as u32;
+    let pxi = |n: f64| (n * scale).round() as i32;
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .margin(px(10.0))
+        .legend_area_size(px(30.0))
+        .background_style(WHITE.mix(0.85))
+        .border_style(RGBColor(0xcc, 0xcc, 0xcc).stroke_width(px(1.0)))
+        .label_font(font(13.0 * scale).color(&INK))
+        .draw()
+        .map_err(err)?;
+    if let Some(caption) = caption {
+        let (_, h) = root.dim_in_pixel();
+        root.draw_text(
+            caption,
+            &font(12.0 * scale).color(&INK),
+            (pxi(14.0), h as i32 - pxi(20.0)),
+        )
+        .map_err(err)?;
+    }
+    root.present().map_err(err)?;
+    Ok(())
 }
 
 #[cfg(test)]

@@ -636,27 +636,7 @@ impl Layout {
                     .map_err(err)?;
             }
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .margin(px(10.0))
-            .legend_area_size(px(30.0))
-            .background_style(WHITE.mix(0.85))
-            .border_style(RGBColor(0xcc, 0xcc, 0xcc).stroke_width(px(1.0)))
-            .label_font(font(13.0 * scale).color(&INK))
-            .draw()
-            .map_err(err)?;
-        if let Some(caption) = &fig.caption {
-            let (_, h) = root.dim_in_pixel();
-            root.draw_text(
-                caption,
-                &font(12.0 * scale).color(&INK),
-                (pxi(14.0), h as i32 - pxi(20.0)),
-            )
-            .map_err(err)?;
-        }
-        root.present().map_err(err)?;
-        Ok(())
+        crate::envelope::finish(root, &mut chart, fig.caption.as_deref(), scale)
     }
 }
 

@@ -29,6 +29,18 @@ enum FigureFormat {
 }
 
 impl FigureFormat {
+    /// The format of `path`, with the PNG's `scale` checked (0.5 to 8): the flags of
+    /// `plot` and `slice` alike.
+    fn checked(path: &Path, scale: f64) -> Result<Self, CliError> {
+        let format = Self::of(path)?;
+        if format == FigureFormat::Png && !(0.5..=8.0).contains(&scale) {
+            return Err(CliError::usage(format!(
+                "--scale: must lie in [0.5, 8], got {scale}"
+            )));
+        }
+        Ok(format)
+    }
+
     fn of(path: &Path) -> Result<Self, CliError> {
         match path
             .extension()
@@ -56,13 +68,7 @@ pub async fn plot(
     out: &mut dyn Write,
 ) -> Result<(), CliError> {
     use raftsweep_viz::sweep::FigureOptions;
-    let format = FigureFormat::of(path)?;
-    if format == FigureFormat::Png && !(0.5..=8.0).contains(&req.png_scale) {
-        return Err(CliError::usage(format!(
-            "--scale: must lie in [0.5, 8], got {}",
-            req.png_scale
-        )));
-    }
+    let format = FigureFormat::checked(path, req.png_scale)?;
     let stats = ctx
         .client
         .stats_pooled(id, &[req.metric.as_str()], req.pool)
@@ -106,8 +112,7 @@ pub async fn plot(
         FigureFormat::Png => raftsweep_viz::envelope::png(&fig, req.png_scale),
     }
     .map_err(CliError::failure)?;
-    std::fs::write(path, bytes)
-        .map_err(|e| CliError::failure(format!("writing {}: {e}", path.display())))?;
+    write_figure(path, &bytes)?;
     emit(
         out,
         &format!(
@@ -147,13 +152,7 @@ pub async fn slice(
 ) -> Result<(), CliError> {
     use raftsweep_api::params::Param;
     use raftsweep_viz::slice::{SliceError, SliceOptions, SliceY};
-    let format = FigureFormat::of(path)?;
-    if format == FigureFormat::Png && !(0.5..=8.0).contains(&req.png_scale) {
-        return Err(CliError::usage(format!(
-            "--scale: must lie in [0.5, 8], got {}",
-            req.png_scale
-        )));
-    }
+    let format = FigureFormat::checked(path, req.png_scale)?;
     let param = Param::from_key(&req.param).ok_or_else(|| {
         CliError::usage(format!(
             "--param: unknown parameter {:?}; one of eta_lo, eta_ld, sigma, k, level",
@@ -209,8 +208,7 @@ pub async fn slice(
         FigureFormat::Png => raftsweep_viz::slice::png(&fig, req.png_scale),
     }
     .map_err(CliError::failure)?;
-    std::fs::write(path, bytes)
-        .map_err(|e| CliError::failure(format!("writing {}: {e}", path.display())))?;
+    write_figure(path, &bytes)?;
     let points = fig.points().count();
     let mut text = slice_table(&fig);
     text.push_str(&format!(
@@ -271,4 +269,10 @@ pub fn slice_table(fig: &raftsweep_viz::slice::SliceFigure) -> String {
         text.push('\n');
     }
     text
+}
+
+/// Writes a figure's bytes to `path`, naming it when that fails.
+fn write_figure(path: &Path, bytes: &[u8]) -> Result<(), CliError> {
+    std::fs::write(path, bytes)
+        .map_err(|e| CliError::failure(format!("writing {}: {e}", path.display())))
 }

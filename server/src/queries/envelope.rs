@@ -7,11 +7,10 @@ use crate::domain::envelope::{Band, INTERPOLATION, Tally};
 use crate::domain::score::{SeedValues, score};
 use crate::error::ApiError;
 use crate::queries::from_json;
-use crate::queries::stats::compute_stats;
+use crate::queries::stats::{compute_stats, fold_cell_seeds};
 use crate::state::AppState;
 use crate::store;
 use raftsweep_api::FieldError;
-use raftsweep_api::columns;
 use raftsweep_api::spec::Cell;
 use raftsweep_api::types::{CellScore, Envelope, EnvelopeRow, Pool, Scores, SweepStats};
 
@@ -118,7 +117,14 @@ pub async fn scores(
         if obs.is_empty() {
             continue;
         }
-        let values = seed_values(state, c.id, metric, pool).await?;
+        let values = fold_cell_seeds(
+            state,
+            c.id,
+            metric,
+            pool,
+            |v: &mut SeedValues, seed, t, x| v.push(seed, t, x),
+        )
+        .await?;
         let Some(s) = score(&values, &obs) else {
             continue;
         };
@@ -151,30 +157,4 @@ pub async fn scores(
         score: SCORE_RULE.to_string(),
         cells: scored,
     })
-}
-
-/// One cell's per-seed values of `metric` (a bulk scan on a blocking thread).
-async fn seed_values(
-    state: &AppState,
-    cell_row: i64,
-    metric: &'static str,
-    pool: Pool,
-) -> Result<SeedValues, ApiError> {
-    let mut conn = state.db.reader.acquire().await?;
-    let rt = tokio::runtime::Handle::current();
-    let (conn, values) = tokio::task::spawn_blocking(move || {
-        let mut values = SeedValues::default();
-        let scanned = rt.block_on(conn.lock_handle()).and_then(|mut handle| {
-            store::samples::scan_cell_seed_samples(&mut handle, cell_row, pool, |row| {
-                if let Some(x) = columns::metric(&row.sample, metric) {
-                    values.push(row.seed, row.sample.t_s, x);
-                }
-            })
-        });
-        (conn, scanned.map(|()| values))
-    })
-    .await
-    .map_err(|e| ApiError::Internal(anyhow::Error::new(e).context("score scan")))?;
-    drop(conn);
-    Ok(values?)
 }

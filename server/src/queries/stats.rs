@@ -117,3 +117,33 @@ pub fn known_metric(name: &str) -> Result<&'static str, ApiError> {
         )
     })
 }
+
+/// Folds `metric` of every sample of cell row `cell_row`'s runs (as
+/// [`store::samples::scan_cell_seed_samples`] reads them, by output index then seed) into
+/// a `T` with `push(acc, seed, t_s, value)`: a bulk scan on a blocking thread. The
+/// contrast's per-seed series and the score's per-seed values are both built so.
+pub async fn fold_cell_seeds<T: Default + Send + 'static>(
+    state: &AppState,
+    cell_row: i64,
+    metric: &'static str,
+    pool: Pool,
+    push: fn(&mut T, u64, f64, f64),
+) -> Result<T, ApiError> {
+    let mut conn = state.db.reader.acquire().await?;
+    let rt = tokio::runtime::Handle::current();
+    let (conn, folded) = tokio::task::spawn_blocking(move || {
+        let mut acc = T::default();
+        let scanned = rt.block_on(conn.lock_handle()).and_then(|mut handle| {
+            store::samples::scan_cell_seed_samples(&mut handle, cell_row, pool, |row| {
+                if let Some(x) = columns::metric(&row.sample, metric) {
+                    push(&mut acc, row.seed, row.sample.t_s, x);
+                }
+            })
+        });
+        (conn, scanned.map(|()| acc))
+    })
+    .await
+    .map_err(|e| ApiError::Internal(anyhow::Error::new(e).context("per-seed scan")))?;
+    drop(conn);
+    Ok(folded?)
+}

@@ -9,7 +9,7 @@ use crate::domain::contrast::{self, ALIGNMENT, CONFIDENCE, SeedSeries};
 use crate::error::ApiError;
 use crate::extract::{AppPath, AppQuery};
 use crate::queries::from_json;
-use crate::queries::stats::{known_metric, pool_param, sweep_cells};
+use crate::queries::stats::{fold_cell_seeds, known_metric, pool_param, sweep_cells};
 use crate::queries::streaming::csv_response;
 use crate::state::AppState;
 use crate::store;
@@ -19,8 +19,8 @@ use axum::body::Body;
 use axum::extract::State;
 use axum::routing::get;
 use raftsweep_api::spec::Cell;
-use raftsweep_api::types::{CellList, CellView, Contrast, ContrastMethod, ContrastSide, Pool};
-use raftsweep_api::{Dimensionless, Problem, columns};
+use raftsweep_api::types::{CellList, CellView, Contrast, ContrastMethod, ContrastSide};
+use raftsweep_api::{Dimensionless, Problem};
 use serde::Deserialize;
 
 pub fn router() -> Router<AppState> {
@@ -126,32 +126,6 @@ async fn side(
     Ok((row.clone(), cell))
 }
 
-/// Reads one cell's seed values of `metric` (a bulk scan on a blocking thread).
-async fn seed_series(
-    state: &AppState,
-    cell_row: i64,
-    metric: &'static str,
-    pool: Pool,
-) -> Result<SeedSeries, ApiError> {
-    let mut conn = state.db.reader.acquire().await?;
-    let rt = tokio::runtime::Handle::current();
-    let (conn, series) = tokio::task::spawn_blocking(move || {
-        let mut series = SeedSeries::default();
-        let scanned = rt.block_on(conn.lock_handle()).and_then(|mut handle| {
-            store::samples::scan_cell_seed_samples(&mut handle, cell_row, pool, |row| {
-                if let Some(x) = columns::metric(&row.sample, metric) {
-                    series.push(row.sample.t_s, row.seed, x);
-                }
-            })
-        });
-        (conn, scanned.map(|()| series))
-    })
-    .await
-    .map_err(|e| ApiError::Internal(anyhow::Error::new(e).context("contrast scan")))?;
-    drop(conn);
-    Ok(series?)
-}
-
 async fn compute_contrast(
     state: &AppState,
     id: i64,
@@ -164,8 +138,9 @@ async fn compute_contrast(
     let (a_row, a_cell) = side(&mut conn, id, "a", q.a.as_deref()).await?;
     let (b_row, b_cell) = side(&mut conn, b_sweep, "b", q.b.as_deref()).await?;
     drop(conn);
-    let a = seed_series(state, a_row.id, metric, pool).await?;
-    let b = seed_series(state, b_row.id, metric, pool).await?;
+    let push = |s: &mut SeedSeries, seed, t, x| s.push(t, seed, x);
+    let a = fold_cell_seeds(state, a_row.id, metric, pool, push).await?;
+    let b = fold_cell_seeds(state, b_row.id, metric, pool, push).await?;
     let same_c0 = a_cell.shares_initial_condition(&b_cell);
     let (method, method_reason) = match contrast::pairing(same_c0, &a, &b) {
         contrast::Pairing::Paired { common, left_out } => (

@@ -179,14 +179,7 @@ async fn build(
         store::observations::list_observations(&mut conn, id, Some(metric))
             .await?
             .into_iter()
-            .map(|r| Observation {
-                id: r.id,
-                t_s: r.t_s,
-                metric: r.metric,
-                value: r.value,
-                cell_id: r.cell_key,
-                label: r.label,
-            })
+            .map(Observation::from)
             .collect()
     } else {
         Vec::new()

@@ -210,17 +210,7 @@ pub async fn list_observations(
     tx.commit().await?;
     Ok(axum::Json(ObservationList {
         sweep_id: id,
-        observations: rows
-            .into_iter()
-            .map(|r| Observation {
-                id: r.id,
-                t_s: r.t_s,
-                metric: r.metric,
-                value: r.value,
-                cell_id: r.cell_key,
-                label: r.label,
-            })
-            .collect(),
+        observations: rows.into_iter().map(Observation::from).collect(),
     }))
 }
 

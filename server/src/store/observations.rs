@@ -13,6 +13,19 @@ pub struct ObservationRow {
     pub value: f64,
 }
 
+impl From<ObservationRow> for raftsweep_api::types::Observation {
+    fn from(r: ObservationRow) -> Self {
+        Self {
+            id: r.id,
+            t_s: r.t_s,
+            metric: r.metric,
+            value: r.value,
+            cell_id: r.cell_key,
+            label: r.label,
+        }
+    }
+}
+
 /// An observation to insert (`cell_id` is the cells table's id).
 #[derive(Debug)]
 pub struct NewObservationRow<'a> {
