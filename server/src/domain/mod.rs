@@ -13,7 +13,6 @@ pub mod observations;
 pub mod page;
 pub mod progress;
 pub mod schedule;
-pub mod score;
 pub mod secret;
 pub mod seeds;
 pub mod states;

@@ -1,10 +1,9 @@
 //! The envelope comparison (`GET /sweeps/{id}/envelope`, `envelope.csv`, and the slice
 //! figure's fraction inside): each observation of a metric against the cross-seed
 //! [min, max] of its cell(s) at its time ([`crate::domain::envelope`]); and the proper
-//! score of each cell's seeds against them ([`crate::domain::score`]).
+//! score of each cell's seeds against them ([`raftsweep_calibrate::score`]).
 
 use crate::domain::envelope::{Band, INTERPOLATION, Tally};
-use crate::domain::score::{SeedValues, score};
 use crate::error::ApiError;
 use crate::queries::from_json;
 use crate::queries::stats::{compute_stats, fold_cell_seeds};
@@ -13,6 +12,7 @@ use crate::store;
 use raftsweep_api::FieldError;
 use raftsweep_api::spec::Cell;
 use raftsweep_api::types::{CellScore, Envelope, EnvelopeRow, Pool, Scores, SweepStats};
+use raftsweep_calibrate::score::{SeedValues, score};
 
 /// The envelope of sweep `id` and the statistics it compared with (the slice figure
 /// needs both; folding the statistics twice would double the scan).

@@ -49,9 +49,14 @@ impl SeedValues {
         self.by_seed.len()
     }
 
+    /// The seeds, in increasing order.
+    pub(crate) fn seed_ids(&self) -> impl Iterator<Item = u64> + '_ {
+        self.by_seed.keys().copied()
+    }
+
     /// Each seed's value at `t` by the envelope's rule (the last output at or before t;
     /// none before the first output or after the seed's last), by seed.
-    fn at(&self, t: f64) -> Vec<(u64, f64)> {
+    pub(crate) fn at(&self, t: f64) -> Vec<(u64, f64)> {
         self.by_seed
             .iter()
             .filter_map(|(&seed, series)| {
@@ -64,6 +69,18 @@ impl SeedValues {
             })
             .collect()
     }
+}
+
+/// The jackknife standard error from the leave-one-seed-out replicates θ₍ₖ₎:
+/// √((k−1)/k Σ (θ₍ₖ₎ − θ̄)²); `None` below two replicates.
+pub(crate) fn jackknife_se(replicates: &[f64]) -> Option<f64> {
+    if replicates.len() < 2 {
+        return None;
+    }
+    let k = replicates.len() as f64;
+    let mean = replicates.iter().sum::<f64>() / k;
+    let ss = replicates.iter().map(|x| (x - mean).powi(2)).sum::<f64>();
+    Some(((k - 1.0) / k * ss).sqrt())
 }
 
 /// A cell's score against observations.
@@ -83,7 +100,7 @@ pub struct Score {
 
 /// The mean fair CRPS of `values` against `observations` (t, y) leaving out seed
 /// `without`; `None` when no observation has a value.
-fn mean_crps(
+pub(crate) fn mean_crps(
     values: &SeedValues,
     observations: &[(f64, f64)],
     without: Option<u64>,
@@ -121,16 +138,10 @@ pub fn score(values: &SeedValues, observations: &[(f64, f64)]) -> Option<Score> 
     let std_error = (m >= 2)
         .then(|| {
             let loo: Vec<f64> = values
-                .by_seed
-                .keys()
-                .filter_map(|&k| mean_crps(values, observations, Some(k)).map(|r| r.0))
+                .seed_ids()
+                .filter_map(|k| mean_crps(values, observations, Some(k)).map(|r| r.0))
                 .collect();
-            if loo.len() < 2 {
-                return None;
-            }
-            let k = loo.len() as f64;
-            let mean = loo.iter().sum::<f64>() / k;
-            Some(((k - 1.0) / k * loo.iter().map(|x| (x - mean).powi(2)).sum::<f64>()).sqrt())
+            jackknife_se(&loo)
         })
         .flatten();
     Some(Score {

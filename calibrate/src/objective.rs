@@ -1,0 +1,270 @@
+//! The objective a calibration minimizes: how far a point's seeds are from the user's
+//! measurements, in one number with its seed noise.
+//!
+//!   J = (1/n_o) Σ_o CRPS_fair(seeds at t_o, y_o)
+//!     + w · (1/n_v) Σ_v (1/m_v) Σ_s (ln(max(v_s(t_v), 1e-12 µm/s) / v_obs))²,
+//!
+//! the first term [`crate::score`]'s mean fair CRPS of the observed metric (domain counts),
+//! 0 when no observation is compared; the second the mean squared log ratio of each seed's
+//! maximum speed to the measured one, averaged over the seeds then over the speed targets,
+//! w = `speed_weight` (1 by default). Both use the envelope's held-value rule (a seed's
+//! value at t is its last output at or before t; none before its first output or after
+//! its last), and an observation or target no seed reaches is left out of its mean. The
+//! log ratio because speeds span decades and a factor 2 too fast is as wrong as a factor 2
+//! too slow; the floor so that a seed at rest (speed 0) gives a large finite penalty (a
+//! NaN speed counts as at rest); a measured speed that is not positive and finite
+//! cannot be compared and is left out. Its standard error is the jackknife over the
+//! seeds (the union of both series' seeds): J₍ₖ₎ is J without seed k in either term, and
+//! SE² = (m−1)/m Σₖ (J₍ₖ₎ − J̄)². Rejected: a CRPS of the speeds too, whose scale in µm/s
+//! would let the fastest targets dominate; and a χ² with a user-given measurement error,
+//! which the users do not have.
+
+use serde::Serialize;
+
+use crate::score::{SeedValues, jackknife_se, mean_crps};
+
+/// The smallest speed taken for the log ratio, µm/s.
+pub const SPEED_FLOOR_UM_S: f64 = 1e-12;
+
+/// What the calibration should reproduce.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Target {
+    /// (t_s, value) of the observed metric (e.g. domain counts).
+    pub observations: Vec<(f64, f64)>,
+    /// (t_s, max speed in µm/s) pairs.
+    pub speeds: Vec<(f64, f64)>,
+    /// Weight of the speed term against the CRPS term (default 1.0).
+    pub speed_weight: f64,
+}
+
+impl Default for Target {
+    fn default() -> Self {
+        Target {
+            observations: Vec::new(),
+            speeds: Vec::new(),
+            speed_weight: 1.0,
+        }
+    }
+}
+
+/// A point's objective and its parts.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Objective {
+    /// J = mean fair CRPS over the observations (0 when there are none) + speed_weight × mean over the speed targets of the mean over seeds of (ln(v_seed(t)/v_obs))².
+    pub value: f64,
+    /// Jackknife standard error of J across seeds (None below two seeds).
+    pub std_error: Option<f64>,
+    /// The mean fair CRPS over the compared observations (None when none is compared).
+    pub crps: Option<f64>,
+    /// The speed term before its weight (None when no speed target is compared).
+    pub speed_term: Option<f64>,
+    /// Observations and speed targets compared (within the computed times of at least one seed).
+    pub compared: u64,
+    /// Observations inside the seeds' [min, max] at their time (the envelope fraction).
+    pub inside: u64,
+    /// Seeds behind it (of either series).
+    pub seeds: u64,
+}
+
+/// The mean over the compared speed targets of the mean squared log ratio, leaving out
+/// seed `without`, and how many targets were compared.
+fn speed_term(
+    speeds: &SeedValues,
+    targets: &[(f64, f64)],
+    without: Option<u64>,
+) -> Option<(f64, u64)> {
+    let (mut sum, mut n) = (0.0, 0u64);
+    for &(t, v_obs) in targets {
+        if !(v_obs > 0.0 && v_obs.is_finite()) {
+            continue;
+        }
+        let (mut s, mut m) = (0.0, 0usize);
+        for (_, v) in speeds
+            .at(t)
+            .into_iter()
+            .filter(|(k, _)| Some(*k) != without)
+        {
+            s += (v.max(SPEED_FLOOR_UM_S) / v_obs).ln().powi(2);
+            m += 1;
+        }
+        if m > 0 {
+            sum += s / m as f64;
+            n += 1;
+        }
+    }
+    (n > 0).then(|| (sum / n as f64, n))
+}
+
+/// (J, crps, speed term, compared, inside) without seed `without`; None when nothing is compared.
+type Parts = (f64, Option<f64>, Option<f64>, u64, u64);
+
+fn parts(
+    metric: &SeedValues,
+    speeds: &SeedValues,
+    target: &Target,
+    without: Option<u64>,
+) -> Option<Parts> {
+    let crps = mean_crps(metric, &target.observations, without);
+    let speed = speed_term(speeds, &target.speeds, without);
+    if crps.is_none() && speed.is_none() {
+        return None;
+    }
+    let value = crps.map_or(0.0, |c| c.0) + target.speed_weight * speed.map_or(0.0, |s| s.0);
+    let compared = crps.map_or(0, |c| c.1) + speed.map_or(0, |s| s.1);
+    Some((
+        value,
+        crps.map(|c| c.0),
+        speed.map(|s| s.0),
+        compared,
+        crps.map_or(0, |c| c.2),
+    ))
+}
+
+/// `metric` holds each seed's observed-metric series, `speeds` each seed's max_speed_um_s
+/// series (both with the held-value rule of score.rs: a seed's value at t is its last
+/// output at or before t; none before its first output or after its last). A seed's speed
+/// of 0 or below is floored at 1e-12 µm/s for the log. None when nothing at all could be
+/// compared.
+pub fn objective(metric: &SeedValues, speeds: &SeedValues, target: &Target) -> Option<Objective> {
+    let (value, crps, speed_term, compared, inside) = parts(metric, speeds, target, None)?;
+    let mut seeds: Vec<u64> = metric.seed_ids().chain(speeds.seed_ids()).collect();
+    seeds.sort_unstable();
+    seeds.dedup();
+    let std_error = if seeds.len() >= 2 {
+        let loo: Vec<f64> = seeds
+            .iter()
+            .filter_map(|&k| parts(metric, speeds, target, Some(k)).map(|p| p.0))
+            .collect();
+        jackknife_se(&loo)
+    } else {
+        None
+    };
+    Some(Objective {
+        value,
+        std_error,
+        crps,
+        speed_term,
+        compared,
+        inside,
+        seeds: seeds.len() as u64,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::score::fair_crps;
+
+    fn values(series: &[(u64, &[f64])]) -> SeedValues {
+        let mut v = SeedValues::default();
+        for (seed, vals) in series {
+            for (i, x) in vals.iter().enumerate() {
+                v.push(*seed, i as f64, *x);
+            }
+        }
+        v
+    }
+
+    #[test]
+    fn the_objective_adds_the_crps_and_the_weighted_log_speed_error_with_a_jackknife() {
+        let metric = values(&[
+            (1, &[10.0, 6.0, 4.0]),
+            (2, &[12.0, 8.0, 4.0]),
+            (3, &[14.0, 7.0, 5.0]),
+        ]);
+        // Seed 2 comes to rest at t = 2: floored at 1e-12 µm/s.
+        let speeds = values(&[
+            (1, &[0.1, 0.2, 0.4]),
+            (2, &[0.1, 0.1, 0.0]),
+            (3, &[0.2, 0.2, 0.2]),
+        ]);
+        let target = Target {
+            // t = 1.5 holds t = 1; t = 9 is after every output.
+            observations: vec![(1.5, 7.0), (2.0, 4.0), (9.0, 1.0)],
+            // The −1 µm/s target cannot be compared, nor t = 9.
+            speeds: vec![(1.0, 0.2), (2.0, 0.1), (0.5, -1.0), (9.0, 0.1)],
+            speed_weight: 0.5,
+        };
+        let o = objective(&metric, &speeds, &target).unwrap();
+        let l = |v: f64, obs: f64| (v.max(1e-12) / obs).ln().powi(2);
+        let crps = |a: [f64; 3], b: [f64; 3], keep: [bool; 3]| {
+            let pick = |x: [f64; 3]| -> Vec<f64> {
+                x.iter().zip(keep).filter(|p| p.1).map(|p| *p.0).collect()
+            };
+            (fair_crps(&pick(a), 7.0) + fair_crps(&pick(b), 4.0)) / 2.0
+        };
+        let speed = |keep: [bool; 3]| {
+            let at1 = [l(0.2, 0.2), l(0.1, 0.2), l(0.2, 0.2)];
+            let at2 = [l(0.4, 0.1), l(0.0, 0.1), l(0.2, 0.1)];
+            let mean = |x: [f64; 3]| {
+                let kept: Vec<f64> = x.iter().zip(keep).filter(|p| p.1).map(|p| *p.0).collect();
+                kept.iter().sum::<f64>() / kept.len() as f64
+            };
+            (mean(at1) + mean(at2)) / 2.0
+        };
+        let j = |keep| crps([6.0, 8.0, 7.0], [4.0, 4.0, 5.0], keep) + 0.5 * speed(keep);
+        let all = [true; 3];
+        assert!((o.crps.unwrap() - crps([6.0, 8.0, 7.0], [4.0, 4.0, 5.0], all)).abs() < 1e-12);
+        assert!((o.speed_term.unwrap() - speed(all)).abs() < 1e-12);
+        assert!((o.value - j(all)).abs() < 1e-12);
+        // ln(1e-12 / 0.1)² ≈ 530 dominates: the resting seed is heavily penalized.
+        assert!(o.speed_term.unwrap() > 80.0);
+        assert_eq!((o.compared, o.inside, o.seeds), (4, 2, 3));
+        // The jackknife by hand, each seed left out of both terms.
+        let loo = [
+            j([false, true, true]),
+            j([true, false, true]),
+            j([true, true, false]),
+        ];
+        let mean = loo.iter().sum::<f64>() / 3.0;
+        let se = (2.0 / 3.0 * loo.iter().map(|x| (x - mean).powi(2)).sum::<f64>()).sqrt();
+        assert!((o.std_error.unwrap() - se).abs() < 1e-12);
+    }
+
+    #[test]
+    fn without_observations_only_the_speeds_count() {
+        let metric = values(&[(1, &[10.0, 6.0]), (2, &[12.0, 8.0])]);
+        let speeds = values(&[(1, &[0.1, 0.2]), (2, &[0.1, 0.4])]);
+        let target = Target {
+            speeds: vec![(1.0, 0.2)],
+            ..Target::default()
+        };
+        let o = objective(&metric, &speeds, &target).unwrap();
+        let expected = ((0.2f64 / 0.2).ln().powi(2) + (0.4f64 / 0.2).ln().powi(2)) / 2.0;
+        assert_eq!(o.crps, None);
+        assert!((o.value - expected).abs() < 1e-12);
+        assert_eq!((o.compared, o.inside, o.seeds), (1, 0, 2));
+        // Two seeds: the replicates are 0 and ln(2)², SE = √(½·2·(ln(2)²/2)²) = ln(2)²/2.
+        let se = (2f64.ln().powi(2)) / 2.0;
+        assert!((o.std_error.unwrap() - se).abs() < 1e-12);
+        // Only counts: no speed term.
+        let counts = Target {
+            observations: vec![(0.0, 11.0)],
+            ..Target::default()
+        };
+        let o = objective(&metric, &SeedValues::default(), &counts).unwrap();
+        assert_eq!(o.speed_term, None);
+        assert!((o.value - fair_crps(&[10.0, 12.0], 11.0)).abs() < 1e-12);
+        // Nothing to compare at all: no objective; one seed: no error.
+        assert_eq!(objective(&metric, &speeds, &Target::default()), None);
+        let late = Target {
+            observations: vec![(5.0, 1.0)],
+            speeds: vec![(5.0, 0.1)],
+            ..Target::default()
+        };
+        assert_eq!(objective(&metric, &speeds, &late), None);
+        let one = values(&[(7, &[3.0])]);
+        let o = objective(
+            &one,
+            &one,
+            &Target {
+                observations: vec![(0.0, 5.0)],
+                ..Target::default()
+            },
+        );
+        assert_eq!(
+            o.map(|o| (o.value, o.std_error, o.seeds)),
+            Some((2.0, None, 1))
+        );
+    }
+}
