@@ -192,6 +192,50 @@ impl Client {
         Self::decode(req.send().await?).await
     }
 
+    /// `POST /calibrations` with a raw JSON document (as a file holds it).
+    pub async fn create_calibration(
+        &self,
+        spec: &serde_json::Value,
+    ) -> Result<crate::calibration::CalibrationView, ClientError> {
+        self.post("/calibrations", spec).await
+    }
+
+    /// `GET /calibrations`, newest first.
+    pub async fn calibrations(&self) -> Result<crate::calibration::CalibrationList, ClientError> {
+        self.get("/calibrations").await
+    }
+
+    /// `GET /calibrations/{id}`.
+    pub async fn calibration(
+        &self,
+        id: i64,
+    ) -> Result<crate::calibration::CalibrationView, ClientError> {
+        self.get(&format!("/calibrations/{id}")).await
+    }
+
+    /// `POST /calibrations/{id}/{action}` for `pause`, `resume`, `cancel`.
+    pub async fn calibration_action(
+        &self,
+        id: i64,
+        action: &str,
+    ) -> Result<crate::calibration::CalibrationView, ClientError> {
+        self.post(
+            &format!("/calibrations/{id}/{action}"),
+            &serde_json::json!({}),
+        )
+        .await
+    }
+
+    /// `POST /calibrations/{id}/budget`: new totals.
+    pub async fn calibration_budget(
+        &self,
+        id: i64,
+        budget: &crate::calibration::Budget,
+    ) -> Result<crate::calibration::CalibrationView, ClientError> {
+        self.post(&format!("/calibrations/{id}/budget"), budget)
+            .await
+    }
+
     /// `GET /sweeps`, newest first.
     pub async fn list_sweeps(
         &self,

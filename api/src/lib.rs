@@ -6,12 +6,15 @@
 //! - [`composition`]: the published composition presets (Tables 1–2) and temperature
 //!   interpolation.
 //! - [`types`]: every request and response body of `/api/v1`.
+//! - [`calibration`]: calibrations (a search for the parameters that reproduce
+//!   measurements): their specification, validation and views.
 //! - [`columns`]: the CSV column orders of `results.csv`, `timeseries.csv`, `stats.csv`.
 //! - [`params`]: the six parameters that tell cells apart, as tables and legends name
 //!   them (the CLI's tables, its figures and the server's).
 //! - [`problem`]: `application/problem+json` errors and [`FieldError`].
 //! - [`client`]: a typed async HTTP client (used by the worker, the CLI and tests).
 
+pub mod calibration;
 pub mod checkpoint;
 pub mod client;
 pub mod columns;

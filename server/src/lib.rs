@@ -27,6 +27,7 @@
 //! - [`state`]: [`AppState`], what handlers, the reaper and startup share.
 
 pub mod auth;
+pub mod calibrator;
 pub mod config;
 pub mod connections;
 pub mod console;

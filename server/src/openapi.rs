@@ -5,11 +5,16 @@
 //! module, so a route module serving it would make the two depend on each other.
 
 use crate::routes::{
-    contrasts, exports, figures, observations, ops, runs, slices, sweeps, workers,
+    calibrations, contrasts, exports, figures, observations, ops, runs, slices, sweeps, workers,
 };
 use crate::state::AppState;
 use axum::Router;
 use axum::routing::get;
+use raftsweep_api::calibration::{
+    Budget, Calibration, CalibrationList, CalibrationPoint, CalibrationProgress, CalibrationSpec,
+    CalibrationState, CalibrationSummary, CalibrationView, ConfidenceRegion, FreeName, FreeParam,
+    TargetSpec, TargetSpeed, TargetValue,
+};
 use raftsweep_api::problem::{FieldError, Problem};
 use raftsweep_api::spec::{
     Axis, Cell, Composition, CompositionSpec, Scale, Seeds, Sweep, SweepEstimate, SweepSpec,
@@ -150,6 +155,13 @@ impl utoipa::Modify for CommonProblems {
         workers::complete,
         workers::fail,
         workers::release,
+        calibrations::create_calibration,
+        calibrations::list_calibrations,
+        calibrations::get_calibration,
+        calibrations::pause_calibration,
+        calibrations::resume_calibration,
+        calibrations::cancel_calibration,
+        calibrations::extend_budget,
         ops::healthz,
         ops::readyz,
         ops::metrics,
@@ -165,12 +177,16 @@ impl utoipa::Modify for CommonProblems {
         ObservationList, ObservationsChanged, EnvelopeRow, InsideFraction, Envelope, CellView,
         CellList, ContrastMethod, ContrastSide, ContrastPoint, Contrast, Pool,
         SnapshotView, SnapshotList, CellScore, Scores,
+        CalibrationSpec, FreeParam, FreeName, Budget, TargetSpec, TargetValue, TargetSpeed,
+        Calibration, CalibrationState, CalibrationPoint, ConfidenceRegion, CalibrationProgress,
+        CalibrationView, CalibrationSummary, CalibrationList,
     )),
     tags(
         (name = "sweeps", description = "Submit, follow and steer sweeps"),
         (name = "runs", description = "One run and its time series"),
         (name = "exports", description = "Cells, cross-seed statistics, contrasts between cells and CSV downloads"),
         (name = "observations", description = "Measured data beside a sweep, and the fraction inside the computed envelope"),
+        (name = "calibrations", description = "Searches for the parameters that reproduce measurements, each point an ordinary sweep"),
         (name = "workers", description = "The worker protocol (lease-fenced)"),
         (name = "ops", description = "Health, readiness, metrics, this document"),
     )

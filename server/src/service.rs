@@ -1,6 +1,7 @@
 //! The server's long-lived tasks and the order they stop in.
 //!
-//! [`Service::run_until`] serves the API, runs the reaper, the in-process workers and an
+//! [`Service::run_until`] serves the API, runs the reaper, the calibrator, the in-process
+//! workers and an
 //! optional [`Job`] (the `--submit` follower) until its shutdown future resolves or one
 //! of them ends, then stops them in this order:
 //!
@@ -8,11 +9,13 @@
 //! 2. the in-process workers, given [`WORKER_GRACE`]: they checkpoint and release their
 //!    runs through the API, which is still serving;
 //! 3. the API, given [`SERVE_GRACE`] for in-flight requests (long-polls return 204);
-//! 4. the reaper, then the database pool.
+//! 4. the reaper and the calibrator (aborted: a step cut short rolls back whole), then
+//!    the database pool.
 //!
 //! Rejected: stopping everything at once, which loses the workers' releases (their runs
 //! would wait for the lease to expire and spend an attempt).
 
+use crate::calibrator;
 use crate::local_workers;
 use crate::reaper;
 use crate::startup::Application;
@@ -96,6 +99,9 @@ impl Service {
             state.clone(),
             stop_serving.clone(),
         ));
+        let mut calibrator: JoinHandle<anyhow::Result<()>> = tokio::spawn(
+            calibrator::run_until_stopped(state.clone(), stop_serving.clone()),
+        );
         let mut workers: Option<JoinHandle<anyhow::Result<()>>> = (slots > 0).then(|| {
             tokio::spawn(local_workers::run_until_stopped(
                 local_url,
@@ -118,6 +124,7 @@ impl Service {
             tokio::select! {
                 r = &mut api => { api_done = true; log_stopped("API", r); break }
                 r = &mut reaper => { log_stopped("reaper", r); break }
+                r = &mut calibrator => { log_stopped("calibrator", r); break }
                 r = pending_or(&mut workers) => {
                     workers_done = true;
                     log_stopped("in-process workers", r);
@@ -170,6 +177,7 @@ impl Service {
         }
         order.push(Part::Api);
         reaper.abort();
+        calibrator.abort();
         order.push(Part::Reaper);
         state.db.close().await;
         order.push(Part::Database);

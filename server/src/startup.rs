@@ -119,6 +119,7 @@ impl Application {
 pub fn api_router(state: AppState) -> Router {
     let api = Router::new()
         .merge(routes::sweeps::router())
+        .merge(routes::calibrations::router())
         .merge(routes::runs::router())
         .merge(routes::workers::router())
         .merge(routes::exports::router())

@@ -2,6 +2,7 @@
 //! SQLite file in a temporary directory, real HTTP on 127.0.0.1.
 
 mod auth;
+mod calibration;
 mod chaos;
 mod cli;
 mod contrasts;

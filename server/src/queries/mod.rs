@@ -5,6 +5,8 @@
 //! stored snapshot's view (the upload's reply and the run's listing). Routes
 //! call these; no route imports another.
 
+pub mod calibration;
+pub mod create;
 pub mod envelope;
 pub mod figure;
 pub mod stats;

@@ -3,6 +3,7 @@
 //! [`crate::domain`] what should happen, call [`crate::store`] inside one transaction
 //! and map the rows to [`raftsweep_api::types`].
 
+pub mod calibrations;
 pub mod contrasts;
 pub mod exports;
 pub mod figures;

@@ -5,10 +5,7 @@ use crate::auth::Caller;
 use crate::domain::page::{PageRequest, encode_cursor};
 use crate::domain::progress::RunTally;
 use crate::domain::states::{SweepAction, next_sweep_state};
-use crate::domain::sweep::{
-    IDEMPOTENCY_KEY, IdempotencyKey, MAX_SPEC_BYTES, MAX_STORED_SWEEP_BYTES, ValidSweep,
-    request_hash, validate_sweep,
-};
+use crate::domain::sweep::{IDEMPOTENCY_KEY, IdempotencyKey, MAX_SPEC_BYTES, request_hash};
 use crate::domain::time::{now_ms, rfc3339};
 use crate::error::ApiError;
 use crate::extract::{AppJson, AppPath, AppQuery};
@@ -74,26 +71,8 @@ pub async fn create_sweep(
         .map(|v| IdempotencyKey::parse(v.as_bytes()))
         .transpose()
         .map_err(|e| ApiError::Validation(vec![e]))?;
-    let ValidSweep { sweep, cells } =
-        validate_sweep(&doc, &state.config.sweep_limits()).map_err(ApiError::Validation)?;
+    let prepared = crate::queries::create::prepare(&doc, &state.config.sweep_limits())?;
     let hash = request_hash(&doc);
-
-    // Encode everything before taking the writer, so the write transaction only writes.
-    let spec_json = to_json("spec", &doc)?;
-    let normalized_json = to_json("normalized sweep", &sweep)?;
-    let mut prepared = Vec::with_capacity(cells.len());
-    for (cell_key, cell) in &cells {
-        prepared.push((cell_key, cell, to_json("cell", cell)?));
-    }
-    let stored = spec_json.len()
-        + normalized_json.len()
-        + prepared
-            .iter()
-            .map(|(_, _, json)| json.len())
-            .sum::<usize>();
-    if stored > MAX_STORED_SWEEP_BYTES {
-        return Err(too_big_to_store(&doc, stored, prepared.len()));
-    }
     let created_by = caller.as_ref().and_then(|Extension(c)| c.name());
 
     let now = now_ms();
@@ -112,152 +91,30 @@ pub async fn create_sweep(
         let view = read_sweep_view(&state, id).await?;
         return Ok(created(StatusCode::OK, view));
     }
-    let sweep_id = store::sweeps::insert_sweep(
+    let total = crate::queries::create::insert_sweep(
         &mut tx,
-        &store::sweeps::NewSweep {
-            name: &sweep.name,
-            spec_json: &spec_json,
-            normalized_json: &normalized_json,
-            idempotency_key: key.as_ref().map(|k| k.as_str()),
-            request_hash: &hash,
-            priority: sweep.priority,
-            max_attempts: sweep.max_attempts,
-            created_by,
-            now_ms: now,
-        },
+        &prepared,
+        key.as_ref().map(|k| k.as_str()),
+        &hash,
+        created_by,
+        now,
     )
     .await?;
-    let mut total = Queued::default();
-    let mut estimate = sweep.estimate;
-    for (position, (cell_key, cell, cell_json)) in prepared.iter().enumerate() {
-        let identity = cell.identity(raftsweep_api::SOLVER_VERSION);
-        let cell_id = store::cells::insert_cell(
-            &mut tx,
-            &store::cells::NewCell {
-                sweep_id,
-                cell_key,
-                position: position as i64,
-                eta_lo_pa_s_m: cell.eta_lo_pa_s_m,
-                eta_ld_pa_s_m: cell.eta_ld_pa_s_m,
-                line_tension_pn: cell.line_tension_pn,
-                cell_json,
-                identity: &identity,
-            },
-        )
-        .await?;
-        let q = queue_runs(
-            &mut tx,
-            &sweep,
-            sweep_id,
-            cell_id,
-            &identity,
-            &sweep.seeds,
-            cell,
-            now,
-        )
-        .await?;
-        if let Some(e) = &mut estimate {
-            e.add_reused(cell, q.reused);
-        }
-        total.computed += q.computed;
-        total.reused += q.reused;
-    }
-    if total.reused > 0 {
-        // The estimate says what was reused; a sweep served whole is completed at once.
-        let mut stored = sweep.clone();
-        stored.estimate = estimate;
-        let json = to_json("normalized sweep", &stored)?;
-        store::sweeps::set_normalized_json(&mut tx, sweep_id, &json, now).await?;
-        store::sweeps::complete_sweep_if_done(&mut tx, sweep_id, now).await?;
-    }
+    let sweep_id = total.sweep_id;
     tx.commit().await?;
     if total.computed > 0 {
         state.wake_claimers();
     }
     tracing::info!(
         sweep_id,
-        name = %crate::text::for_log(&sweep.name),
-        cells = cells.len(),
-        runs = sweep.run_count(),
+        name = %crate::text::for_log(&prepared.sweep.name),
+        cells = prepared.cells.len(),
+        runs = prepared.sweep.run_count(),
         reused = total.reused,
         "sweep created"
     );
     let view = read_sweep_view(&state, sweep_id).await?;
     Ok(created(StatusCode::CREATED, view))
-}
-
-/// Queues one run of `cell` (row `cell_id` of sweep `sweep_id`, identity `identity`)
-/// per seed, with the sweep's priority and attempt budget. When the sweep reuses
-/// results, a seed whose result is stored ([`store::runs::find_result`]) is inserted as
-/// succeeded from it instead. Shared by creating a sweep and adding seeds to it.
-#[allow(clippy::too_many_arguments)]
-async fn queue_runs(
-    tx: &mut SqliteConnection,
-    sweep: &Sweep,
-    sweep_id: i64,
-    cell_id: i64,
-    identity: &str,
-    seeds: &[u64],
-    cell: &Cell,
-    now_ms: i64,
-) -> Result<Queued, ApiError> {
-    let mut queued = Queued::default();
-    for &seed in seeds {
-        let run = store::runs::NewRun {
-            sweep_id,
-            cell_id,
-            seed,
-            priority: sweep.priority,
-            max_attempts: sweep.max_attempts,
-            t_final_s: cell.solver.t_final_s,
-            now_ms,
-        };
-        let source = if sweep.reuse {
-            store::runs::find_result(tx, identity, seed, raftsweep_api::SOLVER_VERSION).await?
-        } else {
-            None
-        };
-        match source {
-            Some(source) => {
-                store::runs::insert_reused_run(tx, &run, source).await?;
-                queued.reused += 1;
-            }
-            None => {
-                store::runs::insert_run(tx, &run).await?;
-                queued.computed += 1;
-            }
-        }
-    }
-    Ok(queued)
-}
-
-/// What [`queue_runs`] inserted.
-#[derive(Clone, Copy, Debug, Default)]
-struct Queued {
-    /// Runs queued for the workers.
-    computed: u64,
-    /// Runs served from stored results.
-    reused: u64,
-}
-
-/// The 422 of a sweep whose stored form (the document, the normalized sweep and one
-/// configuration per cell) would pass [`MAX_STORED_SWEEP_BYTES`]: it names the output
-/// grid when the spec lists one (what makes a cell's configuration long).
-fn too_big_to_store(doc: &Value, stored: usize, cells: usize) -> ApiError {
-    let field = if doc.pointer("/solver/output_times_s").is_some() {
-        "/solver/output_times_s"
-    } else {
-        ""
-    };
-    let mb = |b: usize| b as f64 / 1e6;
-    ApiError::field(
-        field,
-        format!(
-            "the sweep would store {:.1} MB ({cells} cells, each with its solver configuration); at most {:.1} MB: use fewer cells or a shorter output grid",
-            mb(stored),
-            mb(MAX_STORED_SWEEP_BYTES)
-        ),
-    )
 }
 
 fn created(status: StatusCode, view: SweepView) -> Response {
@@ -549,12 +406,12 @@ pub async fn add_seeds(
             ),
         ));
     }
-    let mut added = Queued::default();
+    let mut added = crate::queries::create::Queued::default();
     if !new_seeds.is_empty() {
         let mut parsed: Vec<(Cell, u64)> = Vec::with_capacity(cells.len());
         for cell in &cells {
             let c: Cell = from_json("cell", &cell.cell_json)?;
-            let q = queue_runs(
+            let q = crate::queries::create::queue_runs(
                 &mut tx,
                 &sweep,
                 id,

@@ -10,6 +10,7 @@
 //! reinterpretation ([`to_db`], [`from_db`]), so every u64 round-trips.
 
 pub mod attempts;
+pub mod calibrations;
 pub mod cells;
 pub mod checkpoint_files;
 pub mod checkpoints;

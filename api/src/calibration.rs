@@ -1,0 +1,610 @@
+//! Calibrations: a search for the parameters that make the model reproduce measurements.
+//!
+//! A calibration holds a base sweep specification (one cell once its free parameters
+//! are set), the free parameters with bounds and scale, the seeds per evaluated point,
+//! a budget and the target (observed values by time, optionally maximum speeds). The
+//! server proposes points; each point is an ordinary sweep of one cell × the seeds,
+//! run by the ordinary workers, and scored against the target when it is done
+//! (docs/calibration.md). This module is the wire contract: the specification as a user
+//! writes it, its validation with field-level errors, and the views the server returns.
+
+use crate::FieldError;
+pub use crate::spec::Scale;
+use serde::{Deserialize, Serialize};
+use serde_json::{Value, json};
+
+/// Most free parameters of one calibration.
+pub const MAX_FREE: usize = 5;
+/// Most points one calibration may evaluate (its budget, extensions included).
+pub const MAX_POINTS: u32 = 500;
+/// Fewest seeds per point: with two, the fair CRPS of any observation between the two
+/// values is exactly 0, so points tie at J = 0 whatever their spread.
+pub const MIN_SEEDS_PER_POINT: u32 = 3;
+/// Most seeds per point.
+pub const MAX_SEEDS_PER_POINT: u32 = 50;
+/// Most points in flight at once.
+pub const MAX_BATCH: u32 = 32;
+/// Most target observations and target speeds.
+pub const MAX_TARGETS: usize = 10_000;
+/// Longest name.
+pub const MAX_NAME: usize = 200;
+
+/// A parameter a calibration may vary, by the name sweeps and cells use for it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum FreeName {
+    /// The line-tension scale k (Σ = k·σ_γ/R).
+    LineTensionScale,
+    /// The lateral diffusivity D in cm²/s (the solver's `diffusivity_cm2_s`).
+    DiffusivityCm2S,
+    EtaLoPaSM,
+    EtaLdPaSM,
+    LineTensionPn,
+}
+
+impl FreeName {
+    pub const ALL: [FreeName; 5] = [
+        FreeName::LineTensionScale,
+        FreeName::DiffusivityCm2S,
+        FreeName::EtaLoPaSM,
+        FreeName::EtaLdPaSM,
+        FreeName::LineTensionPn,
+    ];
+
+    /// The field name (as in sweeps, cells and CSV columns).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            FreeName::LineTensionScale => "line_tension_scale",
+            FreeName::DiffusivityCm2S => "diffusivity_cm2_s",
+            FreeName::EtaLoPaSM => "eta_lo_pa_s_m",
+            FreeName::EtaLdPaSM => "eta_ld_pa_s_m",
+            FreeName::LineTensionPn => "line_tension_pn",
+        }
+    }
+
+    /// Sets this parameter to `value` in a sweep specification: an axis of one value,
+    /// or the solver's key for D.
+    fn set(self, spec: &mut serde_json::Map<String, Value>, value: f64) {
+        match self {
+            FreeName::DiffusivityCm2S => {
+                let solver = spec
+                    .entry("solver")
+                    .or_insert_with(|| Value::Object(Default::default()));
+                if !solver.is_object() {
+                    *solver = Value::Object(Default::default());
+                }
+                if let Some(s) = solver.as_object_mut() {
+                    s.insert(self.as_str().into(), json!(value));
+                }
+            }
+            FreeName::LineTensionScale => {
+                spec.remove("line_tension_convention");
+                spec.insert(self.as_str().into(), json!([value]));
+            }
+            _ => {
+                spec.insert(self.as_str().into(), json!([value]));
+            }
+        }
+    }
+}
+
+/// One free parameter.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct FreeParam {
+    pub param: FreeName,
+    pub min: f64,
+    pub max: f64,
+    /// `log` (the default: these parameters span decades) or `linear`.
+    #[serde(default = "log_scale")]
+    pub scale: Scale,
+}
+
+fn log_scale() -> Scale {
+    Scale::Log
+}
+
+/// What a calibration may spend: points, estimated core-hours, or both (whichever is
+/// reached first).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Budget {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub points: Option<u32>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub core_hours: Option<f64>,
+}
+
+/// A measured value at a time.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct TargetValue {
+    pub t_s: f64,
+    pub value: f64,
+}
+
+/// A measured maximum speed at a time.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct TargetSpeed {
+    pub t_s: f64,
+    pub max_speed_um_s: f64,
+}
+
+/// What the points are scored against: a sweep's stored observations of `metric`
+/// (optionally one cell's), values given here, or both; and optionally target speeds.
+/// The values are copied into the calibration when it is created, so later edits of the
+/// sweep's observations do not change its objective half-way.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct TargetSpec {
+    /// The observed metric (default `domain_count`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub metric: Option<String>,
+    /// Take the observations of this sweep.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sweep_id: Option<i64>,
+    /// Only the observations of this cell of that sweep (and those of no cell).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cell_id: Option<String>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub observations: Vec<TargetValue>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub speeds: Vec<TargetSpeed>,
+    /// Weight of the speed term against the counts' CRPS (default 1: a factor e in
+    /// every speed costs as much as one domain of CRPS).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub speed_weight: Option<f64>,
+}
+
+/// `POST /calibrations`: a calibration as a user writes it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct CalibrationSpec {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    /// A sweep specification of one cell once the free parameters are set (its own
+    /// axes for them, and its seeds, are replaced).
+    #[schema(value_type = Object)]
+    pub base: Value,
+    pub free: Vec<FreeParam>,
+    /// Seeds per evaluated point (3 to 50, default 5): the seed noise of the objective
+    /// is estimated from them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seeds_per_point: Option<u32>,
+    /// The first seed of every point (default 1): points share seeds, so their
+    /// differences are paired.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub first_seed: Option<u64>,
+    pub budget: Budget,
+    /// Points evaluated at once (1 to 32, default 4): enough to keep the workers busy.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub batch: Option<u32>,
+    pub target: TargetSpec,
+    /// The optimizer's random seed (default 1): equal specs propose equal points.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
+}
+
+/// A validated calibration: every default filled in, the target resolved to values.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct Calibration {
+    pub name: String,
+    #[schema(value_type = Object)]
+    pub base: Value,
+    pub free: Vec<FreeParam>,
+    pub seeds_per_point: u32,
+    pub first_seed: u64,
+    pub budget: Budget,
+    pub batch: u32,
+    pub metric: String,
+    /// The target values (from the sweep named, then those given).
+    pub observations: Vec<TargetValue>,
+    pub speeds: Vec<TargetSpeed>,
+    pub speed_weight: f64,
+    /// Where the observations came from, if a sweep.
+    pub target_sweep_id: Option<i64>,
+    pub seed: u64,
+}
+
+impl Calibration {
+    /// The sweep specification of the point `x` (one value per free parameter, in the
+    /// order of `free`): the base with each free parameter set and the seeds replaced.
+    pub fn point_spec(&self, index: u32, x: &[f64]) -> Value {
+        let mut spec = self.base.as_object().cloned().unwrap_or_default();
+        for (p, &v) in self.free.iter().zip(x) {
+            p.param.set(&mut spec, v);
+        }
+        spec.insert(
+            "seeds".into(),
+            json!({"count": self.seeds_per_point, "start": self.first_seed}),
+        );
+        spec.insert(
+            "name".into(),
+            json!(format!("{} · point {}", self.name, index + 1)),
+        );
+        Value::Object(spec)
+    }
+
+    /// The point at the middle of the box (log-middle on log scales), to check the base.
+    pub fn centre(&self) -> Vec<f64> {
+        self.free
+            .iter()
+            .map(|p| match p.scale {
+                Scale::Log => (p.min * p.max).sqrt(),
+                Scale::Linear => 0.5 * (p.min + p.max),
+            })
+            .collect()
+    }
+}
+
+impl CalibrationSpec {
+    /// Checks every field but the base's sweep validity (the server checks that with
+    /// its sweep limits on [`Calibration::point_spec`]) and the target sweep's existence;
+    /// `from_sweep` holds that sweep's observations of the metric when one was named.
+    pub fn validate(self, from_sweep: Vec<TargetValue>) -> Result<Calibration, Vec<FieldError>> {
+        let mut e = Vec::new();
+        let name = self.name.clone().unwrap_or_else(|| "calibration".into());
+        if name.is_empty() || name.chars().count() > MAX_NAME || name.chars().any(char::is_control)
+        {
+            e.push(FieldError::new(
+                "/name",
+                "must be 1 to 200 characters without control characters",
+            ));
+        }
+        if !self.base.is_object() {
+            e.push(FieldError::new(
+                "/base",
+                "must be a sweep specification (an object)",
+            ));
+        } else if self.base.get("seeds").is_some() {
+            e.push(FieldError::new(
+                "/base/seeds",
+                "is set by the calibration (seeds_per_point, first_seed); remove it",
+            ));
+        }
+        if self.free.is_empty() || self.free.len() > MAX_FREE {
+            e.push(FieldError::new(
+                "/free",
+                format!(
+                    "must list 1 to {MAX_FREE} parameters, got {}",
+                    self.free.len()
+                ),
+            ));
+        }
+        for (i, p) in self.free.iter().enumerate() {
+            let at = format!("/free/{i}");
+            if self.free[..i].iter().any(|q| q.param == p.param) {
+                e.push(FieldError::new(
+                    format!("{at}/param"),
+                    format!("{} is listed twice", p.param.as_str()),
+                ));
+            }
+            if !(p.min.is_finite() && p.max.is_finite() && p.min < p.max) {
+                e.push(FieldError::new(
+                    format!("{at}/max"),
+                    format!("must be finite with min < max, got [{}, {}]", p.min, p.max),
+                ));
+            } else if p.scale == Scale::Log && !(p.min > 0.0) {
+                e.push(FieldError::new(
+                    format!("{at}/min"),
+                    format!("must be positive on a log scale, got {}", p.min),
+                ));
+            }
+        }
+        let seeds = self.seeds_per_point.unwrap_or(5);
+        if !(MIN_SEEDS_PER_POINT..=MAX_SEEDS_PER_POINT).contains(&seeds) {
+            e.push(FieldError::new(
+                "/seeds_per_point",
+                format!(
+                    "must be {MIN_SEEDS_PER_POINT} to {MAX_SEEDS_PER_POINT} (with two seeds the fair CRPS is 0 for every observation between them), got {seeds}"
+                ),
+            ));
+        }
+        let first_seed = self.first_seed.unwrap_or(1);
+        if first_seed == 0 || first_seed > u64::from(u32::MAX) {
+            e.push(FieldError::new("/first_seed", "must be 1 to 4294967295"));
+        }
+        let batch = self.batch.unwrap_or(4);
+        if !(1..=MAX_BATCH).contains(&batch) {
+            e.push(FieldError::new(
+                "/batch",
+                format!("must be 1 to {MAX_BATCH}, got {batch}"),
+            ));
+        }
+        check_budget(&self.budget, "/budget", &mut e);
+        let t = &self.target;
+        let metric = t.metric.clone().unwrap_or_else(|| "domain_count".into());
+        if !crate::columns::metrics().contains(&metric.as_str()) {
+            e.push(FieldError::new(
+                "/target/metric",
+                format!(
+                    "unknown metric {metric:?}; one of {}",
+                    crate::columns::metrics().join(", ")
+                ),
+            ));
+        }
+        if t.cell_id.is_some() && t.sweep_id.is_none() {
+            e.push(FieldError::new("/target/cell_id", "needs /target/sweep_id"));
+        }
+        for (i, o) in t.observations.iter().enumerate() {
+            if !(o.t_s.is_finite() && o.t_s >= 0.0 && o.value.is_finite()) {
+                e.push(FieldError::new(
+                    format!("/target/observations/{i}"),
+                    "needs a finite t_s ≥ 0 and a finite value",
+                ));
+            }
+        }
+        for (i, s) in t.speeds.iter().enumerate() {
+            let positive = s.max_speed_um_s.is_finite() && s.max_speed_um_s > 0.0;
+            if !(s.t_s.is_finite() && s.t_s >= 0.0 && positive) {
+                e.push(FieldError::new(
+                    format!("/target/speeds/{i}"),
+                    "needs a finite t_s ≥ 0 and a positive max_speed_um_s",
+                ));
+            }
+        }
+        let speed_weight = t.speed_weight.unwrap_or(1.0);
+        if !(speed_weight.is_finite() && speed_weight >= 0.0) {
+            e.push(FieldError::new(
+                "/target/speed_weight",
+                format!("must be finite and ≥ 0, got {speed_weight}"),
+            ));
+        }
+        let mut observations = from_sweep;
+        observations.extend(t.observations.iter().copied());
+        if observations.len() + t.speeds.len() > MAX_TARGETS {
+            e.push(FieldError::new(
+                "/target",
+                format!("at most {MAX_TARGETS} observations and speeds"),
+            ));
+        }
+        if observations.is_empty() && t.speeds.is_empty() {
+            e.push(FieldError::new(
+                "/target",
+                "has nothing to compare with: give observations (here or through sweep_id) or speeds",
+            ));
+        }
+        if !e.is_empty() {
+            return Err(e);
+        }
+        Ok(Calibration {
+            name,
+            base: self.base,
+            free: self.free,
+            seeds_per_point: seeds,
+            first_seed,
+            budget: self.budget,
+            batch,
+            metric,
+            observations,
+            speeds: t.speeds.clone(),
+            speed_weight,
+            target_sweep_id: t.sweep_id,
+            seed: self.seed.unwrap_or(1),
+        })
+    }
+}
+
+/// Checks a budget (a calibration's, or a new one for an extension).
+pub fn check_budget(b: &Budget, at: &str, e: &mut Vec<FieldError>) {
+    if b.points.is_none() && b.core_hours.is_none() {
+        let whole = if at.is_empty() { "/" } else { at };
+        e.push(FieldError::new(whole, "needs points, core_hours or both"));
+    }
+    if let Some(p) = b.points
+        && !(1..=MAX_POINTS).contains(&p)
+    {
+        e.push(FieldError::new(
+            format!("{at}/points"),
+            format!("must be 1 to {MAX_POINTS}, got {p}"),
+        ));
+    }
+    if let Some(h) = b.core_hours
+        && !(h.is_finite() && h > 0.0 && h <= 1e6)
+    {
+        e.push(FieldError::new(
+            format!("{at}/core_hours"),
+            format!("must be positive and at most 1e6, got {h}"),
+        ));
+    }
+}
+
+/// The state of a calibration.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum CalibrationState {
+    /// Proposing and evaluating points.
+    Running,
+    /// No new points; the points' sweeps are paused.
+    Paused,
+    /// Stopped for good; the points' unfinished sweeps are cancelled.
+    Cancelled,
+    /// The budget is spent and every point evaluated.
+    Completed,
+}
+
+impl CalibrationState {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            CalibrationState::Running => "running",
+            CalibrationState::Paused => "paused",
+            CalibrationState::Cancelled => "cancelled",
+            CalibrationState::Completed => "completed",
+        }
+    }
+}
+
+impl TryFrom<String> for CalibrationState {
+    type Error = String;
+    fn try_from(s: String) -> Result<Self, String> {
+        Ok(match s.as_str() {
+            "running" => CalibrationState::Running,
+            "paused" => CalibrationState::Paused,
+            "cancelled" => CalibrationState::Cancelled,
+            "completed" => CalibrationState::Completed,
+            _ => return Err(format!("unknown calibration state {s:?}")),
+        })
+    }
+}
+
+/// One evaluated (or pending) point.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct CalibrationPoint {
+    /// 1-based, in the order proposed.
+    pub index: u32,
+    pub sweep_id: i64,
+    /// The free parameters' values, in the order of `free`.
+    pub x: Vec<f64>,
+    /// `pending` (its sweep runs), `evaluated`, `failed` (nothing could be compared: no
+    /// seed reached an observation's time), or `cancelled` (its sweep was cancelled
+    /// before any seed was scored).
+    pub state: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub objective: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub std_error: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub crps: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub speed_term: Option<f64>,
+    /// Observations inside the seeds' [min, max] over those compared.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fraction_inside: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seeds: Option<u64>,
+    /// Whether the point is in the confidence region.
+    pub in_region: bool,
+}
+
+/// The points the seed noise cannot tell from the best, and their parameter ranges.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct ConfidenceRegion {
+    /// The rule, in words.
+    pub rule: String,
+    /// Indices of the member points.
+    pub members: Vec<u32>,
+    /// Per free parameter, the members' smallest and largest value.
+    pub lower: Vec<f64>,
+    pub upper: Vec<f64>,
+}
+
+/// Points issued, evaluated, in flight; budget spent.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct CalibrationProgress {
+    pub issued: u32,
+    pub evaluated: u32,
+    pub failed: u32,
+    pub pending: u32,
+    /// Estimated core-hours of the points issued.
+    pub core_hours_issued: f64,
+}
+
+/// `GET /calibrations/{id}`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct CalibrationView {
+    pub id: i64,
+    pub name: String,
+    pub state: CalibrationState,
+    pub created_at: String,
+    pub updated_at: String,
+    pub calibration: Calibration,
+    pub progress: CalibrationProgress,
+    /// The objective, in words.
+    pub objective: String,
+    pub points: Vec<CalibrationPoint>,
+    /// The index of the point with the lowest objective.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub best: Option<u32>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub region: Option<ConfidenceRegion>,
+    /// Why the calibration is not proposing, when it is running and cannot.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub note: Option<String>,
+}
+
+/// One row of `GET /calibrations`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct CalibrationSummary {
+    pub id: i64,
+    pub name: String,
+    pub state: CalibrationState,
+    pub created_at: String,
+    pub free: Vec<FreeName>,
+    pub budget: Budget,
+    pub progress: CalibrationProgress,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub best_x: Option<Vec<f64>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub best_objective: Option<f64>,
+}
+
+/// `GET /calibrations`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct CalibrationList {
+    pub calibrations: Vec<CalibrationSummary>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec() -> CalibrationSpec {
+        serde_json::from_value(json!({
+            "base": {"composition": "1:1:15", "solver": {"level": 2, "t_final_s": 10}},
+            "free": [
+                {"param": "line_tension_scale", "min": 1, "max": 424},
+                {"param": "diffusivity_cm2_s", "min": 1e-6, "max": 1e-4, "scale": "log"}
+            ],
+            "budget": {"points": 40},
+            "target": {"observations": [{"t_s": 5, "value": 12}]}
+        }))
+        .unwrap()
+    }
+
+    #[test]
+    fn a_point_sets_its_parameters_and_the_seeds_in_the_base() {
+        let c = spec().validate(vec![]).unwrap();
+        assert_eq!(
+            (c.seeds_per_point, c.batch, c.metric.as_str()),
+            (5, 4, "domain_count")
+        );
+        let p = c.point_spec(2, &[10.0, 2e-5]);
+        assert_eq!(p["line_tension_scale"], json!([10.0]));
+        assert_eq!(p["solver"]["diffusivity_cm2_s"], json!(2e-5));
+        assert_eq!(p["solver"]["level"], json!(2));
+        assert_eq!(p["seeds"], json!({"count": 5, "start": 1}));
+        assert_eq!(p["name"], json!("calibration · point 3"));
+        let centre = c.centre();
+        assert!((centre[0] - 424f64.sqrt()).abs() < 1e-12 && (centre[1] - 1e-5).abs() < 1e-18);
+    }
+
+    #[test]
+    fn bad_fields_are_named() {
+        let mut s = spec();
+        s.free[1].min = 0.0;
+        s.free.push(s.free[0].clone());
+        s.seeds_per_point = Some(1);
+        s.budget = Budget::default();
+        s.target = TargetSpec::default();
+        let fields: Vec<String> = s
+            .validate(vec![])
+            .unwrap_err()
+            .into_iter()
+            .map(|e| e.field)
+            .collect();
+        for f in [
+            "/free/1/min",
+            "/free/2/param",
+            "/seeds_per_point",
+            "/budget",
+            "/target",
+        ] {
+            assert!(fields.iter().any(|x| x == f), "{f} missing from {fields:?}");
+        }
+        let unknown: Result<CalibrationSpec, _> = serde_json::from_value(
+            json!({"base": {}, "free": [{"param": "viscosity", "min": 1, "max": 2}], "budget": {"points": 1}, "target": {}}),
+        );
+        assert!(unknown.unwrap_err().to_string().contains("unknown variant"));
+    }
+}
