@@ -8,7 +8,7 @@ mod selector;
 mod slurm;
 
 use clap::{Parser, Subcommand, ValueEnum};
-use commands::{Action, Ctx};
+use commands::{Action, CalibrationAction, Ctx};
 use error::CliError;
 use raftsweep_api::client::Download;
 use raftsweep_api::types::RunState;
@@ -226,6 +226,46 @@ enum Command {
         #[arg(long)]
         pool: bool,
     },
+    /// Start a calibration (a JSON file, sent as written): the server searches the free
+    /// parameters for the values that reproduce the target, each point a sweep of one
+    /// cell × the seeds per point, until the budget is spent.
+    Calibrate {
+        /// The calibration specification.
+        file: PathBuf,
+        /// Follow with a progress bar over the points evaluated (polling every 2 s)
+        /// until the calibration is completed or cancelled, then print its points.
+        #[arg(long)]
+        watch: bool,
+    },
+    /// Show a calibration: its points (J ± SE across seeds), the best point and the
+    /// confidence region; or pause, resume, cancel it or set its budget.
+    Calibration {
+        id: i64,
+        /// Print the server's view as JSON.
+        #[arg(long)]
+        json: bool,
+        /// Follow with a progress bar until it is completed or cancelled.
+        #[arg(long, conflicts_with_all = ["pause", "resume", "cancel", "budget", "core_hours"])]
+        watch: bool,
+        /// Propose no new points and pause the points' sweeps.
+        #[arg(long, conflicts_with_all = ["resume", "cancel", "budget", "core_hours"])]
+        pause: bool,
+        /// Resume a paused calibration and its points' sweeps.
+        #[arg(long, conflicts_with_all = ["cancel", "budget", "core_hours"])]
+        resume: bool,
+        /// Stop for good; the points' unfinished sweeps are cancelled.
+        #[arg(long, conflicts_with_all = ["budget", "core_hours"])]
+        cancel: bool,
+        /// Set the total points budget (not below the points issued); a completed
+        /// calibration runs again. The core-hour limit is kept unless given too.
+        #[arg(long, value_name = "N")]
+        budget: Option<u32>,
+        /// Set the total core-hours budget (the points limit is kept unless given too).
+        #[arg(long, value_name = "H", allow_negative_numbers = true)]
+        core_hours: Option<f64>,
+    },
+    /// List calibrations, newest first: progress and best point.
+    Calibrations,
     /// Print each observation against the cross-seed [min, max] of its cell at its
     /// time, the fraction inside, and the cells ranked by how well they fit.
     Envelope {
@@ -552,6 +592,39 @@ async fn dispatch(cli: Cli) -> Result<(), CliError> {
             cell,
             pool,
         } => commands::envelope(&ctx, id, &metric, cell.as_deref(), pool_of(pool), &mut out).await,
+        Command::Calibrate { file, watch } => {
+            commands::calibrate(&ctx, &file, watch, &mut out).await
+        }
+        Command::Calibration {
+            id,
+            json,
+            watch,
+            pause,
+            resume,
+            cancel,
+            budget,
+            core_hours,
+        } => {
+            let action = if pause {
+                Some(CalibrationAction::Pause)
+            } else if resume {
+                Some(CalibrationAction::Resume)
+            } else if cancel {
+                Some(CalibrationAction::Cancel)
+            } else if budget.is_some() || core_hours.is_some() {
+                Some(CalibrationAction::Budget {
+                    points: budget,
+                    core_hours,
+                })
+            } else {
+                None
+            };
+            match action {
+                Some(a) => commands::calibration_action(&ctx, id, a, json, &mut out).await,
+                None => commands::show_calibration(&ctx, id, json, watch, &mut out).await,
+            }
+        }
+        Command::Calibrations => commands::list_calibrations(&ctx, &mut out).await,
         Command::Slurm { .. } => Ok(()),
     }
 }
@@ -562,5 +635,32 @@ fn pool_of(pool: bool) -> raftsweep_api::types::Pool {
         raftsweep_api::types::Pool::Identity
     } else {
         raftsweep_api::types::Pool::Sweep
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn calibration_actions_exclude_each_other_but_budget_takes_core_hours() {
+        let parse = |args: &[&str]| {
+            Cli::try_parse_from(["raftsweep", "calibration", "3"].iter().chain(args))
+        };
+        for bad in [
+            &["--pause", "--cancel"][..],
+            &["--resume", "--budget", "5"],
+            &["--cancel", "--core-hours", "2"],
+            &["--watch", "--pause"],
+        ] {
+            assert!(parse(bad).is_err(), "{bad:?} was accepted");
+        }
+        let ok = parse(&["--budget", "8", "--core-hours", "2.5"]).unwrap();
+        match ok.command {
+            Command::Calibration {
+                budget, core_hours, ..
+            } => assert_eq!((budget, core_hours), (Some(8), Some(2.5))),
+            other => panic!("{other:?}"),
+        }
     }
 }

@@ -1,8 +1,9 @@
 """The HTTP client of a raftsweep server (``/api/v1``), returning dicts and DataFrames.
 
 Everything goes through :class:`Client`. Replies the server sends as JSON objects
-(a sweep, the reply to an action) come back as ``dict``; tables (runs, cells,
-statistics, envelopes, contrasts, CSV exports) as ``pandas.DataFrame``.
+(a sweep, a calibration, the reply to an action) come back as ``dict``; tables (runs,
+cells, statistics, envelopes, contrasts, CSV exports, calibration points) as
+``pandas.DataFrame``.
 """
 
 from __future__ import annotations
@@ -27,6 +28,12 @@ API_PREFIX = "/api/v1"
 
 #: Sweep states after which nothing more runs.
 FINAL_STATES = ("completed", "cancelled")
+
+#: Calibration states after which no point is proposed (until a budget grows).
+CALIBRATION_FINAL_STATES = ("completed", "cancelled")
+
+#: What :meth:`Client.calibration_action` may ask.
+CALIBRATION_ACTIONS = ("pause", "resume", "cancel")
 
 # Columns of timeseries.csv and results.csv read as text whatever they look like: a
 # cell id is 16 hex digits, which pandas would read as a number when it has no letter.
@@ -87,6 +94,16 @@ class SweepError(RaftsweepError):
     def __init__(self, message: str, sweep: Dict[str, Any]):
         super().__init__(message)
         self.sweep = sweep
+
+
+class CalibrationError(RaftsweepError):
+    """A calibration :meth:`Client.wait_calibration` waited for was cancelled or ended
+    with no point evaluated; ``calibration`` is its final view (``status`` is
+    ``None``)."""
+
+    def __init__(self, message: str, calibration: Dict[str, Any]):
+        super().__init__(message)
+        self.calibration = calibration
 
 
 def resolve_token(
@@ -240,13 +257,7 @@ class Client:
         fresh UUID unless given), so one call never creates two sweeps; a key used
         before for the same document returns the sweep it created.
         """
-        if isinstance(spec, Mapping):
-            doc: Any = dict(spec)
-        elif isinstance(spec, str) and spec.lstrip().startswith("{"):
-            doc = json.loads(spec)
-        else:
-            with open(spec, encoding="utf-8") as f:
-                doc = json.load(f)
+        doc = _document(spec)
         key = idempotency_key or str(uuid.uuid4())
         raw = self._request(
             "POST", "/sweeps", body=doc, headers={"Idempotency-Key": key}, tries=4
@@ -349,6 +360,145 @@ class Client:
         if seeds is not None:
             body["seeds"] = [int(s) for s in seeds]
         return self._post(f"/sweeps/{int(id)}/seeds", body)
+
+    # ---- calibrations ----
+
+    def calibrate(self, spec: Spec) -> Dict[str, Any]:
+        """Starts a calibration and returns its view (a dict: ``id``, ``state``,
+        ``calibration`` with every default filled in, ``progress``, ``points`` with the
+        first batch queued, ...). ``spec`` is a dict, a JSON text or the path of a JSON
+        file, sent as written. Sent once: the endpoint takes no
+        idempotency key, so a retry after a lost reply could start a second one."""
+        return self._post("/calibrations", _document(spec))
+
+    def calibration(self, id: int) -> Dict[str, Any]:
+        """The calibration ``id``: its points with objective and seed noise, ``best``
+        (a point index), ``region`` and ``progress`` (a dict)."""
+        return self._get(f"/calibrations/{int(id)}")
+
+    def calibration_points(self, id: int) -> pd.DataFrame:
+        """The calibration's points, one row each in the order proposed: ``index``,
+        ``sweep_id``, a column per free parameter by name (``diffusivity_cm2_s``, ...),
+        ``state``, ``objective``, ``std_error``, ``crps``, ``speed_term``,
+        ``fraction_inside``, ``seeds``, ``in_region`` and ``best``. ``df.attrs`` holds
+        ``best`` (an index or ``None``), ``region``, ``objective`` (the rule), ``state``
+        and ``free`` (the parameters with their bounds)."""
+        view = self.calibration(id)
+        names = [f["param"] for f in view["calibration"]["free"]]
+        numeric = ["objective", "std_error", "crps", "speed_term", "fraction_inside"]
+        rows = []
+        for p in view["points"]:
+            row: Dict[str, Any] = {"index": p["index"], "sweep_id": p["sweep_id"]}
+            row.update(zip(names, p["x"]))
+            row["state"] = p["state"]
+            for k in numeric + ["seeds"]:
+                row[k] = p.get(k)
+            row["in_region"] = bool(p["in_region"])
+            row["best"] = p["index"] == view.get("best")
+            rows.append(row)
+        columns = ["index", "sweep_id", *names, "state", *numeric, "seeds", "in_region", "best"]
+        df = pd.DataFrame(rows, columns=columns)
+        for c in numeric:
+            df[c] = df[c].astype(float)
+        for k in ("best", "region", "objective", "state"):
+            df.attrs[k] = view.get(k)
+        df.attrs["free"] = view["calibration"]["free"]
+        return df
+
+    def calibrations(self) -> pd.DataFrame:
+        """The newest 200 calibrations, one row each: ``id``, ``name``, ``state``,
+        ``created_at``, ``free`` (the parameter names), ``best_objective``, ``best_x``
+        (values in the order of ``free``) and the progress as ``progress_issued``,
+        ``progress_evaluated``, ``progress_failed``, ``progress_pending``,
+        ``progress_core_hours_issued``."""
+        items = self._get("/calibrations")["calibrations"]
+        df = _frame(items, ["id", "name", "state", "created_at", "free", "best_objective", "best_x"])
+        for c in ("best_objective", "best_x"):
+            if c not in df.columns:
+                df[c] = None
+        return df
+
+    def calibration_action(self, id: int, action: str) -> Dict[str, Any]:
+        """``pause`` (no new points, the points' sweeps paused), ``resume`` or
+        ``cancel`` (for good: the points' unfinished sweeps cancelled); returns the new
+        view. A state that does not allow it raises with status 409."""
+        if action not in CALIBRATION_ACTIONS:
+            raise ValueError(f"action must be one of {', '.join(CALIBRATION_ACTIONS)}, got {action!r}")
+        return self._post(f"/calibrations/{int(id)}/{action}", {})
+
+    def calibration_budget(
+        self, id: int, points: Optional[int] = None, core_hours: Optional[float] = None
+    ) -> Dict[str, Any]:
+        """Sets the calibration's budget to these totals (not increments; points not
+        below those issued); a completed calibration runs again. The server replaces
+        the whole budget, so a limit left ``None`` keeps its current value (read
+        first). Returns the new view."""
+        if points is None and core_hours is None:
+            raise ValueError("give points, core_hours or both")
+        budget = dict(self.calibration(id)["calibration"]["budget"])
+        if points is not None:
+            budget["points"] = int(points)
+        if core_hours is not None:
+            budget["core_hours"] = float(core_hours)
+        return self._post(f"/calibrations/{int(id)}/budget", budget)
+
+    def wait_calibration(
+        self,
+        id: int,
+        progress: bool = True,
+        poll_s: float = 2.0,
+        timeout_s: Optional[float] = None,
+        check: bool = True,
+    ) -> Dict[str, Any]:
+        """Polls calibration ``id`` every ``poll_s`` seconds until it is completed or
+        cancelled and returns its final view (a dict), as :meth:`wait` does for a
+        sweep.
+
+        With ``progress``, shows the points scored (evaluated or failed) of the
+        budget's points on a tqdm bar (a status line on stderr without tqdm), with the
+        best objective so far. With ``check``, raises :class:`CalibrationError` if it
+        was cancelled or no point was evaluated. Raises ``TimeoutError`` after
+        ``timeout_s`` seconds; a paused calibration is waited for like any other.
+        After the first poll, a server that cannot be reached or answers 5xx is polled
+        on."""
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        bar = _ProgressBar(f"calibration {id}", unit="point") if progress else None
+        view = None
+        try:
+            while True:
+                try:
+                    view = self.calibration(id)
+                except RaftsweepError as e:
+                    if view is None or (e.status is not None and e.status < 500):
+                        raise
+                    if bar:
+                        bar.note(str(e))
+                else:
+                    if bar:
+                        done, total = _points_scored(view)
+                        bar.update(done, total, _calibration_line(view), "points scored")
+                    if view["state"] in CALIBRATION_FINAL_STATES:
+                        break
+                if deadline is not None and time.monotonic() > deadline:
+                    raise TimeoutError(
+                        f"calibration {id} is still {view['state']} after {timeout_s} s: "
+                        f"{_calibration_line(view)}"
+                    )
+                time.sleep(poll_s)
+        finally:
+            if bar:
+                bar.close()
+        if check and view["state"] == "cancelled":
+            raise CalibrationError(
+                f"calibration {id} was cancelled: {_calibration_line(view)}", view
+            )
+        if check and view["progress"]["evaluated"] == 0:
+            raise CalibrationError(
+                f"calibration {id} completed with no point evaluated: "
+                f"{_calibration_line(view)}; see Client.calibration_points({id})",
+                view,
+            )
+        return view
 
     # ---- tables ----
 
@@ -540,6 +690,41 @@ class Client:
 # ---- helpers ----
 
 
+def _document(spec: Spec) -> Any:
+    """A specification given as a dict, a JSON text or the path of a JSON file."""
+    if isinstance(spec, Mapping):
+        return dict(spec)
+    if isinstance(spec, str) and spec.lstrip().startswith("{"):
+        return json.loads(spec)
+    with open(spec, encoding="utf-8") as f:
+        return json.load(f)
+
+
+def _points_scored(view: Mapping[str, Any]) -> "tuple[int, int]":
+    """Points scored (evaluated or failed) and what the budget allows (the points
+    issued when only core-hours bound it)."""
+    p = view["progress"]
+    budget = view["calibration"]["budget"].get("points")
+    total = max(budget if budget is not None else p["issued"], p["issued"])
+    return p["evaluated"] + p["failed"], total
+
+
+def _calibration_line(view: Mapping[str, Any]) -> str:
+    """``running (3 evaluated, 2 pending, best J 0.1234 ± 0.01)``."""
+    p = view["progress"]
+    parts = [f"{p['evaluated']} evaluated"]
+    if p["failed"]:
+        parts.append(f"{p['failed']} failed")
+    parts.append(f"{p['pending']} pending")
+    best = next((q for q in view["points"] if q["index"] == view.get("best")), None)
+    if best is not None and best.get("objective") is not None:
+        j = f"best J {best['objective']:.4g}"
+        if best.get("std_error") is not None:
+            j += f" ± {best['std_error']:.2g}"
+        parts.append(j)
+    return f"{view['state']} ({', '.join(parts)})"
+
+
 def _frame(items: List[Dict[str, Any]], columns: List[str]) -> pd.DataFrame:
     """Items as a DataFrame, nested objects flattened with ``_`` (``progress_t_s``);
     ``columns`` first, and present even when there are no items."""
@@ -591,8 +776,9 @@ class _ProgressBar:
     stderr rewritten in place (a new line each time when stderr is not a terminal,
     printed only when it changes)."""
 
-    def __init__(self, desc: str):
+    def __init__(self, desc: str, unit: str = "run"):
         self.desc = desc
+        self.unit = unit
         self.last: Optional[str] = None
         self.bar: Any = None
         try:
@@ -606,14 +792,21 @@ class _ProgressBar:
         counts = view["counts"]
         done, total = _finished(view), view["runs"]
         state = f"{view['state']} ({_counts_line(counts)})"
-        line = f"{self.desc}: {done}/{total} runs finished, {state}"
+        self.update(done, total, state, "runs finished",
+                    postfix=f"{view['state']}: {_counts_line(counts)}")
+
+    def update(
+        self, done: int, total: int, state: str, what: str, postfix: Optional[str] = None
+    ) -> None:
+        """``done`` of ``total`` (``what``: "runs finished"), then ``state``."""
+        line = f"{self.desc}: {done}/{total} {what}, {state}"
         if self.tqdm is not None:
             if self.bar is None:
-                self.bar = self.tqdm(total=total, desc=self.desc, unit="run")
-            if self.bar.total != total:  # seeds were added
+                self.bar = self.tqdm(total=total, desc=self.desc, unit=self.unit)
+            if self.bar.total != total:  # seeds were added, or a budget grew
                 self.bar.total = total
             self.bar.n = done
-            self.bar.set_postfix_str(f"{view['state']}: {_counts_line(counts)}", refresh=False)
+            self.bar.set_postfix_str(postfix or state, refresh=False)
             self.bar.refresh()
         elif line != self.last:
             tty = sys.stderr.isatty()

@@ -17,7 +17,7 @@ import pandas as pd
 import pytest
 
 import raftsweep
-from raftsweep import Client, RaftsweepError, SweepError
+from raftsweep import CalibrationError, Client, RaftsweepError, SweepError
 
 REPO = Path(__file__).resolve().parents[2]
 SERVER_BIN = Path(os.environ.get("RAFTSWEEP_SERVER_BIN", "target/debug/raftsweep-server"))
@@ -378,6 +378,140 @@ def test_an_unreachable_server_raises(monkeypatch):
         port = s.getsockname()[1]
     with pytest.raises(RaftsweepError, match="cannot reach"):
         Client(f"http://127.0.0.1:{port}").sweep(1)
+
+
+def calibration_spec(observations, points=3, t_final_s=T_FINAL_S, every_s=EVERY_S,
+                     name="python calibration"):
+    """A calibration over D of one level-1 `ch` cell, 2 seeds per point."""
+    base = small_sweep(cells=1, t_final_s=t_final_s, every_s=every_s)
+    del base["seeds"], base["name"]
+    return {
+        "name": name,
+        "base": base,
+        "free": [{"param": "diffusivity_cm2_s", "min": 1e-6, "max": 1e-4}],
+        "seeds_per_point": 3,
+        "budget": {"points": points},
+        "batch": 2,
+        "target": {"metric": "energy_ch", "observations": observations},
+    }
+
+
+@pytest.fixture(scope="session")
+def observed(server, done):
+    """The mean energy of `done`'s first cell at each output after t = 0: a target a
+    calibration over D can meet."""
+    c = Client(server.url, token=server.submit_token)
+    stats = c.stats(done["id"], metric="energy_ch")
+    first = stats[(stats.cell_id == stats.cell_id.iloc[0]) & (stats.t_s > 0)]
+    return [{"t_s": float(t), "value": float(v)}
+            for t, v in zip(first.t_s, first.energy_ch_mean)]
+
+
+def test_a_calibration_runs_to_its_budget_with_its_points_best_and_region(
+        client, server, observed, capsys, monkeypatch):
+    cal = client.calibrate(calibration_spec(observed))
+    assert cal["state"] == "running" and cal["calibration"]["seeds_per_point"] == 3
+    assert cal["progress"]["issued"] == 2  # the first batch, queued at once
+    first = client.sweep(cal["points"][0]["sweep_id"])
+    assert (first["cells"], first["runs"]) == (1, 3)
+
+    view = client.wait_calibration(cal["id"], progress=False, poll_s=0.2, timeout_s=120)
+    assert view["state"] == "completed", server.logs()
+    assert view["progress"]["issued"] == view["progress"]["evaluated"] == 3
+
+    df = client.calibration_points(cal["id"])
+    assert list(df.columns) == ["index", "sweep_id", "diffusivity_cm2_s", "state", "objective",
+                                "std_error", "crps", "speed_term", "fraction_inside", "seeds",
+                                "in_region", "best"]
+    assert df["index"].tolist() == [1, 2, 3] and (df.state == "evaluated").all()
+    assert df.diffusivity_cm2_s.between(1e-6, 1e-4).all() and df.diffusivity_cm2_s.is_unique
+    assert (df.objective >= 0).all() and df.std_error.notna().all() and (df.seeds == 3).all()
+    best = df[df.best]
+    assert len(best) == 1 and best.objective.iloc[0] == df.objective.min()
+    assert best["index"].iloc[0] == df.attrs["best"] == view["best"]
+    assert bool(best.in_region.iloc[0])
+    assert set(df[df.in_region]["index"]) == set(df.attrs["region"]["members"])
+    assert "CRPS" in df.attrs["objective"]
+
+    listed = client.calibrations()
+    row = listed[listed.id == cal["id"]].iloc[0]
+    assert row.state == "completed" and row.free == ["diffusivity_cm2_s"]
+    assert row.best_objective == df.objective.min() and row.progress_evaluated == 3
+    assert row.best_x == [best.diffusivity_cm2_s.iloc[0]]
+
+    # The progress line without tqdm: points scored of the budget, and the best.
+    monkeypatch.setitem(sys.modules, "tqdm", None)
+    monkeypatch.setitem(sys.modules, "tqdm.auto", None)
+    client.wait_calibration(cal["id"], progress=True, poll_s=0.1)
+    err = capsys.readouterr().err
+    assert f"calibration {cal['id']}: 3/3 points scored, completed (3 evaluated, 0 pending, best J " in err
+
+    # A completed calibration grows with its budget (a total, not below what was
+    # issued); cancelled, waiting for it raises.
+    with pytest.raises(RaftsweepError) as e:
+        client.calibration_budget(cal["id"], points=2)
+    assert e.value.status == 422 and e.value.errors[0][0] == "/points"
+    assert "below the 3 points" in str(e.value)
+    grown = client.calibration_budget(cal["id"], points=4)
+    assert grown["state"] == "running" and grown["calibration"]["budget"] == {"points": 4}
+    assert client.calibration_action(cal["id"], "cancel")["state"] == "cancelled"
+    with pytest.raises(CalibrationError) as e:
+        client.wait_calibration(cal["id"], progress=False, poll_s=0.1, timeout_s=30)
+    assert e.value.calibration["state"] == "cancelled" and "cancelled" in str(e.value)
+
+
+def test_calibration_actions_budget_and_validation_errors(client, observed):
+    # Points long enough to be running throughout (level 1 to 4000 s takes a second).
+    spec = calibration_spec(observed, points=6, t_final_s=1000, every_s=100, name="actions")
+    spec["base"]["solver"]["level"] = 3
+    cal = client.calibrate(spec)
+    id = cal["id"]
+    assert client.calibration(id)["name"] == "actions"
+    paused = client.calibration_action(id, "pause")
+    assert paused["state"] == "paused"
+    assert client.sweep(paused["points"][0]["sweep_id"])["state"] == "paused"
+    with pytest.raises(RaftsweepError) as e:
+        client.calibration_action(id, "pause")
+    assert e.value.status == 409 and "cannot pause" in str(e.value)
+    assert client.calibration_action(id, "resume")["state"] == "running"
+    # One limit given: the other is kept.
+    both = client.calibration_budget(id, core_hours=50)
+    assert both["calibration"]["budget"] == {"points": 6, "core_hours": 50.0}
+    assert client.calibration_budget(id, points=8)["calibration"]["budget"] == \
+        {"points": 8, "core_hours": 50.0}
+    with pytest.raises(ValueError):
+        client.calibration_budget(id)
+    with pytest.raises(RaftsweepError) as e:
+        client.calibration_budget(id, points=10, core_hours=-1)
+    assert e.value.status == 422 and "/core_hours" in [f for f, _ in e.value.errors]
+    cancelled = client.calibration_action(id, "cancel")
+    assert cancelled["state"] == "cancelled"
+    assert all(p["state"] == "cancelled" for p in cancelled["points"]), cancelled["points"]
+    with pytest.raises(RaftsweepError) as e:
+        client.calibration_action(id, "resume")
+    assert e.value.status == 409
+    with pytest.raises(RaftsweepError) as e:
+        client.calibration_budget(id, points=9)
+    assert e.value.status == 409 and "cancelled" in str(e.value)
+    with pytest.raises(ValueError, match="pause, resume, cancel"):
+        client.calibration_action(id, "stop")
+
+    bad = calibration_spec(observed)
+    bad["free"][0]["min"] = 0
+    bad["seeds_per_point"] = 1
+    bad["base"]["seeds"] = {"count": 2, "start": 1}
+    with pytest.raises(RaftsweepError) as e:
+        client.calibrate(bad)
+    fields = [f for f, _ in e.value.errors]
+    assert e.value.status == 422
+    assert {"/free/0/min", "/seeds_per_point", "/base/seeds"} <= set(fields), fields
+    empty = calibration_spec([])
+    with pytest.raises(RaftsweepError) as e:
+        client.calibrate(empty)
+    assert e.value.status == 422 and e.value.errors[0][0] == "/target"
+    with pytest.raises(RaftsweepError) as e:
+        client.calibration(999999)
+    assert e.value.status == 404 and "no calibration 999999" in str(e.value)
 
 
 @pytest.fixture

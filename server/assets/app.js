@@ -1,5 +1,6 @@
-// raftsweep dashboard: the pages at /, /sweeps/{id} and /runs/{id}, drawn from the JSON
-// API under /api/v1. No build step and no dependencies but the vendored uPlot.
+// raftsweep dashboard: the pages at / (sweeps and calibrations), /sweeps/{id}, /runs/{id}
+// and /calibrations/{id}, drawn from the JSON API under /api/v1. No build step and no
+// dependencies but the vendored uPlot.
 //
 // window.raftsweep holds what the page shows (the figure's series, the runs table),
 // so a browser test or a user at the console can read the plotted numbers.
@@ -440,16 +441,373 @@
       { key: 'created_at', label: 'created', render: (s) => when(s.created_at) },
     ], 'sweeps');
     const empty = el('p', { class: 'muted' });
-    app.replaceChildren(el('h1', {}, 'Sweeps'), table.table, empty);
+    const calibrations = calibrationsTable();
+    const noCalibrations = el('p', { class: 'muted' });
+    app.replaceChildren(el('h1', {}, 'Sweeps'), table.table, empty,
+      el('h2', {}, 'Calibrations'),
+      el('p', { class: 'note' }, 'Searches for the parameters that reproduce measurements; each point is a sweep of one cell across seeds.'),
+      calibrations.table, noCalibrations);
     const refresh = async () => {
-      const listing = await api('/sweeps?limit=200');
+      const [listing, cals] = await Promise.all([api('/sweeps?limit=200'), api('/calibrations')]);
       page.sweeps = listing.items;
       table.set(listing.items);
       empty.textContent = listing.items.length ? ''
         : 'No sweeps yet. Submit one with `raftsweep submit examples/quick.json` or POST /api/v1/sweeps.';
-      if (listing.items.some((s) => s.state === 'active')) later(refresh);
+      page.calibrations = cals.calibrations;
+      calibrations.set(cals.calibrations);
+      noCalibrations.textContent = cals.calibrations.length ? ''
+        : 'No calibrations yet. Start one with `raftsweep calibrate FILE` or POST /api/v1/calibrations.';
+      if (listing.items.some((s) => s.state === 'active')
+        || cals.calibrations.some((c) => c.state === 'running')) later(refresh);
     };
     await refresh();
+  }
+
+  // ---- calibrations ----
+
+  // The free parameters as table titles and as `name = value` labels.
+  const FREE = {
+    line_tension_scale: ['k', ''],
+    diffusivity_cm2_s: ['D', 'cm²/s'],
+    eta_lo_pa_s_m: ['η_lo', 'Pa·s·m'],
+    eta_ld_pa_s_m: ['η_ld', 'Pa·s·m'],
+    line_tension_pn: ['σ_γ', 'pN'],
+  };
+  const freeName = (p) => (FREE[p] ? FREE[p][0] : p);
+  const freeTitle = (p) => (FREE[p] && FREE[p][1] ? `${FREE[p][0]} (${FREE[p][1]})` : freeName(p));
+  // 4 significant digits, scientific below 1e-3 and from 1e5 (D and J span decades:
+  // 9.932e-5 reads where 0.00009932 does not).
+  function sig(v) {
+    if (v == null) return '—';
+    const a = Math.abs(v);
+    if (v === 0 || (a >= 1e-3 && a < 1e5)) return String(+v.toPrecision(4));
+    return v.toExponential(3).replace(/\.?0+e/, 'e').replace('e+', 'e');
+  }
+  const freeValues = (names, x) => names.map((p, i) => `${freeName(p)} = ${sig(x[i])}`).join(', ');
+  const jText = (j, se) => (j == null ? '—' : se == null ? sig(j) : `${sig(j)} ± ${sig(se)}`);
+  function budgetText(b) {
+    const h = b.core_hours != null ? `${num(b.core_hours)} core-hours` : null;
+    const p = b.points != null ? `${b.points} point${b.points === 1 ? '' : 's'}` : null;
+    return p && h ? `${p} or ${h}, whichever first` : p || h || 'none';
+  }
+  // Points scored (evaluated or failed) and what the budget allows (the points issued
+  // when only core-hours bound it): the progress bar's fraction.
+  function scoredOf(v) {
+    const p = v.progress;
+    const total = Math.max(v.calibration.budget.points ?? p.issued, p.issued);
+    return [p.evaluated + p.failed, total];
+  }
+
+  // The home page's list of calibrations.
+  function calibrationsTable() {
+    return sortableTable([
+      { key: 'id', label: 'id', num: true, render: (c) => el('a', { href: `/calibrations/${c.id}` }, c.id) },
+      { key: 'name', label: 'name', render: (c) => el('a', { href: `/calibrations/${c.id}` }, c.name) },
+      { key: 'state', label: 'state', render: (c) => badge(c.state) },
+      { key: 'free', label: 'varies', render: (c) => c.free.map(freeName).join(', '), sortValue: (c) => c.free.join() },
+      { key: 'points', label: 'evaluated / issued', num: true, render: (c) => `${c.progress.evaluated} / ${c.progress.issued}`, sortValue: (c) => c.progress.evaluated },
+      { key: 'best_objective', label: 'best J', num: true, render: (c) => (c.best_objective == null ? '—' : sig(c.best_objective)) },
+      { key: 'best_x', label: 'best point', render: (c) => (c.best_x ? freeValues(c.free, c.best_x) : ''), sortValue: (c) => c.best_objective },
+      { key: 'created_at', label: 'created', render: (c) => when(c.created_at) },
+    ], 'calibrations');
+  }
+
+  // uPlot data and options for the objective by evaluation: J of each evaluated point
+  // with ±SE bars (drawn by a hook: uPlot has no error bars), the region's members and
+  // the best marked over it, and the running best (the lowest J of the points up to
+  // each index) as a stepped line.
+  function objectiveFigure(v, logY, width) {
+    const x = v.points.map((p) => p.index);
+    const j = v.points.map((p) => (p.objective == null ? null : p.objective));
+    const se = v.points.map((p) => (p.std_error == null ? null : p.std_error));
+    const region = v.points.map((p) => (p.in_region && p.objective != null ? p.objective : null));
+    const best = v.points.map((p) => (p.index === v.best ? p.objective : null));
+    let low = Infinity;
+    const running = j.map((y) => {
+      if (y != null && y < low) low = y;
+      return low === Infinity ? null : low;
+    });
+    const positive = j.filter((y) => y != null && y > 0);
+    const floor = positive.length ? Math.min(...positive) / 10 : 1e-12;
+    // The y range holds every bar's top, not only the points (uPlot ranges the series).
+    const tops = j.map((y, i) => (y == null ? null : y + (se[i] || 0))).filter((y) => y != null);
+    const top = tops.length ? Math.max(...tops) : 1;
+    const bars = (u) => {
+      const ctx = u.ctx;
+      ctx.save();
+      ctx.beginPath();
+      ctx.rect(u.bbox.left, u.bbox.top, u.bbox.width, u.bbox.height);
+      ctx.clip();
+      ctx.setLineDash([]);
+      ctx.strokeStyle = `${PALETTE[0]}aa`;
+      ctx.lineWidth = 1.5 * devicePixelRatio;
+      const cap = 4 * devicePixelRatio;
+      for (let i = 0; i < x.length; i++) {
+        if (j[i] == null || se[i] == null) continue;
+        const cx = u.valToPos(x[i], 'x', true);
+        const lo = logY ? Math.max(j[i] - se[i], floor) : j[i] - se[i];
+        const y0 = u.valToPos(lo, 'y', true);
+        const y1 = u.valToPos(j[i] + se[i], 'y', true);
+        ctx.beginPath();
+        ctx.moveTo(cx, y0); ctx.lineTo(cx, y1);
+        ctx.moveTo(cx - cap, y0); ctx.lineTo(cx + cap, y0);
+        ctx.moveTo(cx - cap, y1); ctx.lineTo(cx + cap, y1);
+        ctx.stroke();
+      }
+      ctx.restore();
+    };
+    const dots = (color, size, fill) => ({
+      stroke: color, width: 0, paths: () => null,
+      points: { show: true, size, width: 2, stroke: color, fill },
+    });
+    const opts = {
+      width, height: 320,
+      scales: {
+        x: { time: false, range: (u, lo, hi) => [Math.min(lo, 1) - 0.5, Math.max(hi, 1) + 0.5] },
+        y: logY ? { distr: 3, range: () => [floor, top * 1.5] }
+          : { range: () => [0, top > 0 ? top * 1.08 : 1] },
+      },
+      axes: [
+        { label: 'point (order proposed)', incrs: INT_INCRS, values: (u, splits) => splits.map((s) => (Number.isInteger(s) ? String(s) : '')) },
+        { label: 'objective J (lower is better)', size: 64, values: (u, splits) => splits.map(tick) },
+      ],
+      series: [
+        { label: 'point', value: (u, i) => (i == null ? '' : String(i)) },
+        { label: 'J ± SE', ...dots(PALETTE[0], 7, '#ffffff') },
+        { label: 'in the confidence region', ...dots(PALETTE[2], 9, `${PALETTE[2]}55`) },
+        { label: 'best', ...dots(PALETTE[1], 13, `${PALETTE[1]}88`) },
+        { label: 'running best', stroke: PALETTE[1], width: 1.5, dash: [5, 3], spanGaps: true, paths: uPlot.paths.stepped({ align: 1 }), points: { show: false } },
+      ],
+      hooks: { draw: [bars] },
+      legend: { live: true },
+    };
+    const lift = (a) => (logY ? a.map((y) => (y == null ? null : Math.max(y, floor))) : a);
+    return { data: [x, lift(j), lift(region), lift(best), lift(running)], opts, x, j, se, running };
+  }
+
+  async function calibrationPage(app, id) {
+    let view = await api(`/calibrations/${id}`);
+    const heading = el('h1');
+    const facts = el('dl', { class: 'facts', id: 'calibration-facts' });
+    const message = el('p', { class: 'error', id: 'action-error' });
+    const actions = ['pause', 'resume', 'cancel'].map((a) => el('button', {
+      id: `action-${a}`,
+      onclick: async () => {
+        if (a === 'cancel' && !window.confirm(`Cancel calibration ${id}? No more points are proposed and its points' unfinished sweeps are cancelled.`)) return;
+        message.textContent = '';
+        try {
+          view = await api(`/calibrations/${id}/${a}`, { method: 'POST' });
+          await show();
+          followWhileRunning();
+        } catch (e) {
+          message.textContent = e.message;
+        }
+      },
+    }, a));
+    const logBox = el('input', { type: 'checkbox', id: 'objective-log' });
+    const chart = el('div', { class: 'figure', id: 'objective' });
+    const chartNote = el('p', { class: 'note', id: 'objective-note' });
+    let points = null;
+    const pointsBox = el('div');
+    const pointsNote = el('p', { class: 'muted' });
+    const bestBox = el('div', { id: 'best' });
+    const regionBox = el('div', { id: 'region' });
+    const axisSel = el('select', { id: 'envelope-axis' },
+      el('option', { value: 'symlog' }, 'log time (t = 0 shown)'),
+      el('option', { value: 'linear' }, 'linear time'));
+    const envelope = el('div', { class: 'figure', id: 'best-envelope' });
+    const envelopeNote = el('p', { class: 'note', id: 'best-envelope-note' });
+    const spec = el('pre', { id: 'calibration-spec' });
+    app.replaceChildren(
+      heading,
+      el('div', { class: 'toolbar' }, actions),
+      message, facts,
+      el('h2', {}, 'Objective by point'),
+      el('div', { class: 'toolbar' }, el('label', {}, logBox, ' logarithmic J axis')),
+      chart, chartNote,
+      el('h2', {}, 'Points'),
+      el('p', { class: 'note' }, 'Each point is a sweep of one cell across the calibration’s seeds (the same seeds at every point, so differences are paired). J ± SE: the objective and its jackknife error across seeds.'),
+      pointsBox,
+      el('h2', {}, 'Best point and confidence region'),
+      bestBox, regionBox,
+      el('h2', {}, 'Best point against the target'),
+      el('div', { class: 'toolbar' }, el('label', { for: 'envelope-axis' }, 'axis'), axisSel),
+      envelope, envelopeNote,
+      el('h2', {}, 'Specification'),
+      el('details', {}, el('summary', {}, 'normalized (defaults filled in, target resolved)'), spec),
+    );
+
+    let plot = null;
+    let envelopePlot = null;
+    let envelopeKey = '';
+    let shape = '';
+
+    function showFacts() {
+      const v = view;
+      const c = v.calibration;
+      const p = v.progress;
+      document.title = `raftsweep: ${v.name}`;
+      heading.replaceChildren(`Calibration ${v.id}: ${v.name} `, badge(v.state));
+      const [done, total] = scoredOf(v);
+      const last = c.first_seed + c.seeds_per_point - 1;
+      facts.replaceChildren(...[
+        ['varies', c.free.map((f) => `${freeTitle(f.param)} from ${sig(f.min)} to ${sig(f.max)} (${f.scale})`).join('; ')],
+        ['seeds', `${c.seeds_per_point} per point (seeds ${c.first_seed}–${last})`],
+        ['budget', `${budgetText(c.budget)}; ${c.batch} points at a time`],
+        ['progress', [bar(total ? done / total : 0), ' ', el('span', { id: 'calibration-progress' },
+          `${p.evaluated} evaluated, ${p.failed} failed, ${p.pending} pending of ${p.issued} issued (budget ${budgetText(c.budget)}); ${sig(p.core_hours_issued)} core-hours issued`)]],
+        ['target', [`${c.metric}: ${c.observations.length} observation${c.observations.length === 1 ? '' : 's'}`,
+          c.target_sweep_id != null ? [' (including those of ', el('a', { href: `/sweeps/${c.target_sweep_id}` }, `sweep ${c.target_sweep_id}`), ')'] : '',
+          c.speeds.length ? `; ${c.speeds.length} target speeds (weight ${num(c.speed_weight)})` : '']],
+        ['objective', el('span', { class: 'note' }, v.objective)],
+        ...(v.note ? [['note', el('span', { class: 'warn', id: 'calibration-note' }, v.note)]] : []),
+        ['created', when(v.created_at)],
+        ['updated', when(v.updated_at)],
+      ].flatMap(([k, val]) => [el('dt', {}, k), el('dd', {}, val)]));
+      const s = v.state;
+      const enabled = { pause: s === 'running', resume: s === 'paused', cancel: s === 'running' || s === 'paused' };
+      for (const b of actions) b.disabled = !enabled[b.textContent];
+      spec.textContent = JSON.stringify(c, null, 2);
+    }
+
+    function showPoints() {
+      const v = view;
+      const names = v.calibration.free.map((f) => f.param);
+      const key = names.join();
+      if (key !== shape) {
+        shape = key;
+        points = sortableTable([
+          { key: 'index', label: 'point', num: true, render: (p) => el('a', { href: `/sweeps/${p.sweep_id}`, title: `sweep ${p.sweep_id}` }, p.index) },
+          { key: 'sweep_id', label: 'sweep', num: true, render: (p) => el('a', { href: `/sweeps/${p.sweep_id}` }, p.sweep_id) },
+          ...names.map((n, i) => ({ key: `x${i}`, label: freeTitle(n), num: true, render: (p) => sig(p.x[i]), sortValue: (p) => p.x[i] })),
+          { key: 'state', label: 'state', render: (p) => badge(p.state) },
+          { key: 'objective', label: 'J ± SE', num: true, render: (p) => jText(p.objective, p.std_error) },
+          { key: 'crps', label: 'CRPS', num: true, render: (p) => sig(p.crps) },
+          { key: 'speed_term', label: 'speed term', num: true, render: (p) => sig(p.speed_term) },
+          { key: 'fraction_inside', label: 'inside', num: true, render: (p) => (p.fraction_inside == null ? '—' : pct(p.fraction_inside)) },
+          { key: 'seeds', label: 'seeds', num: true, render: (p) => (p.seeds == null ? '—' : p.seeds) },
+          { key: 'in_region', label: 'region', render: (p) => (p.index === v.best ? el('span', { class: 'mark best' }, '★ best')
+            : p.in_region ? el('span', { class: 'mark region' }, '● in region') : ''), sortValue: (p) => (p.index === v.best ? 0 : p.in_region ? 1 : 2) },
+        ], 'points');
+        pointsBox.replaceChildren(points.table, pointsNote);
+      }
+      points.set(v.points.map((p) => ({ ...p, id: p.index })));
+      pointsNote.textContent = v.points.length ? '' : v.note || 'No points yet.';
+    }
+
+    function showBest() {
+      const v = view;
+      const names = v.calibration.free.map((f) => f.param);
+      const b = v.points.find((p) => p.index === v.best);
+      if (!b) {
+        bestBox.replaceChildren(el('p', { class: 'muted' }, 'No point evaluated yet.'));
+        regionBox.replaceChildren();
+        return;
+      }
+      bestBox.replaceChildren(el('dl', { class: 'facts' }, ...[
+        ['best point', [el('a', { href: `/sweeps/${b.sweep_id}`, id: 'best-link' }, `point ${b.index}`), ` (sweep ${b.sweep_id})`]],
+        ...names.map((n, i) => [freeTitle(n), sig(b.x[i])]),
+        ['J', jText(b.objective, b.std_error)],
+        ['inside', b.fraction_inside == null ? '—' : `${pct(b.fraction_inside)} of the observations inside the seeds’ [min, max]`],
+      ].flatMap(([k, val]) => [el('dt', {}, k), el('dd', {}, val)])));
+      const r = v.region;
+      if (!r) {
+        regionBox.replaceChildren();
+        return;
+      }
+      const head = el('tr', {}, ...['parameter', 'best', 'region from', 'region to', 'searched from', 'searched to'].map((h) => el('th', {}, h)));
+      const rows = v.calibration.free.map((f, i) => el('tr', {},
+        el('td', {}, freeTitle(f.param)),
+        el('td', { class: 'num' }, sig(b.x[i])),
+        el('td', { class: 'num' }, sig(r.lower[i])),
+        el('td', { class: 'num' }, sig(r.upper[i])),
+        el('td', { class: 'num' }, sig(f.min)),
+        el('td', { class: 'num' }, sig(f.max))));
+      regionBox.replaceChildren(
+        el('p', {}, `Confidence region: ${r.members.length} of ${v.progress.evaluated} evaluated points (${r.members.join(', ')}).`),
+        el('table', { class: 'ranking', id: 'region-bounds' }, el('thead', {}, head), el('tbody', {}, ...rows)),
+        el('p', { class: 'note' }, `The region: ${r.rule}.`));
+    }
+
+    function drawObjective() {
+      const v = view;
+      const evaluated = v.points.filter((p) => p.objective != null);
+      if (plot) plot.destroy();
+      plot = null;
+      chart.replaceChildren();
+      const width = Math.max(480, Math.min(1360, app.clientWidth - 8));
+      const fig = objectiveFigure(v, logBox.checked, width);
+      if (evaluated.length) plot = new uPlot(fig.opts, fig.data, chart);
+      else chart.append(el('p', { class: 'muted' }, 'No point evaluated yet.'));
+      chartNote.textContent = evaluated.length
+        ? 'Bars: ± one standard error across seeds. The region’s members are the points the seed noise cannot tell from the best.'
+        : '';
+      page.objective = {
+        points: fig.x.length, evaluated: evaluated.length, x: fig.x, j: fig.j, se: fig.se,
+        runningBest: fig.running, best: v.best ?? null,
+        region: v.region ? v.region.members : [], drawn: !!plot, series: fig.opts.series.length - 1,
+      };
+    }
+
+    async function drawEnvelope() {
+      const v = view;
+      const b = v.points.find((p) => p.index === v.best);
+      const metric = v.calibration.metric;
+      if (!b) {
+        if (envelopePlot) envelopePlot.destroy();
+        envelopePlot = null;
+        envelope.replaceChildren(el('p', { class: 'muted' }, 'Drawn once a point is evaluated.'));
+        envelopeNote.textContent = '';
+        page.bestEnvelope = null;
+        return;
+      }
+      const key = JSON.stringify([b.sweep_id, axisSel.value]);
+      if (key === envelopeKey && envelopePlot) return;
+      const stats = await api(`/sweeps/${b.sweep_id}/stats?metric=${encodeURIComponent(metric)}`);
+      const observed = v.calibration.observations.map((o) => ({ t_s: o.t_s, value: o.value, label: 'target' }));
+      const width = Math.max(480, Math.min(1360, app.clientWidth - 8));
+      const fig = envelopeFigure(stats, metric, 'minmax', axisSel.value, observed, width);
+      if (envelopePlot) envelopePlot.destroy();
+      envelope.replaceChildren();
+      envelopePlot = new uPlot(fig.opts, fig.data, envelope);
+      envelopeKey = key;
+      envelopeNote.replaceChildren(
+        `The best point’s sweep (`, el('a', { href: `/sweeps/${b.sweep_id}` }, `sweep ${b.sweep_id}`),
+        `): the mean of ${metric} across its seeds with their min–max band, and the calibration’s ${observed.length} target observation${observed.length === 1 ? '' : 's'} as markers.`,
+        axisSel.value === 'linear' ? '' : ` Time axis: linear below ${tick(fig.opts.scales.x.asinh)} s and logarithmic above.`);
+      page.bestEnvelope = {
+        sweep_id: b.sweep_id, metric, x: Array.from(fig.x),
+        cells: fig.meta.map((m) => ({ cell_id: m.cell_id, mean: m.mean, low: m.lo, high: m.hi })),
+        observations: fig.observed, series: fig.opts.series.length - 1,
+      };
+    }
+
+    async function show() {
+      page.calibration = view;
+      showFacts();
+      showPoints();
+      showBest();
+      drawObjective();
+      await drawEnvelope();
+      document.body.dataset.calibration = String((Number(document.body.dataset.calibration) || 0) + 1);
+    }
+    function showError(e) {
+      message.textContent = e.message;
+    }
+    logBox.addEventListener('change', () => drawObjective());
+    axisSel.addEventListener('change', () => drawEnvelope().catch(showError));
+    // Polled while running, as the sweep page polls an active sweep.
+    function followWhileRunning() {
+      if (view.state === 'running') later(() => refresh().catch(showError));
+      else stopRefresh();
+    }
+    async function refresh() {
+      view = await api(`/calibrations/${id}`);
+      await show();
+      followWhileRunning();
+    }
+    await show();
+    followWhileRunning();
   }
 
   async function sweepPage(app, id) {
@@ -984,6 +1342,7 @@
       if (path === '/') await sweepsPage(app);
       else if ((m = path.match(/^\/sweeps\/(\d+)$/))) await sweepPage(app, Number(m[1]));
       else if ((m = path.match(/^\/runs\/(\d+)$/))) await runPage(app, Number(m[1]));
+      else if ((m = path.match(/^\/calibrations\/(\d+)$/))) await calibrationPage(app, Number(m[1]));
       else app.replaceChildren(el('p', { class: 'error' }, `No page at ${path}.`));
     } catch (e) {
       app.replaceChildren(el('p', { class: 'error', id: 'page-error' }, e.message || String(e)));

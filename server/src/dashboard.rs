@@ -1,5 +1,7 @@
-//! The web dashboard: `/` (sweeps), `/sweeps/{id}` (a sweep: figure, observations,
-//! runs, spec) and `/runs/{id}` (a run), drawn in the browser from the JSON API.
+//! The web dashboard: `/` (sweeps and calibrations), `/sweeps/{id}` (a sweep: figure,
+//! observations, runs, spec), `/runs/{id}` (a run) and `/calibrations/{id}` (a
+//! calibration: its points, best point and region), drawn in the browser from the JSON
+//! API.
 //!
 //! Every asset is compiled into the binary (`include_str!`), so the dashboard works on
 //! an air-gapped cluster: no CDN, no network at runtime. The charts are uPlot (vendored
@@ -64,6 +66,7 @@ pub fn router() -> Router<AppState> {
         .route("/", get(page))
         .route("/sweeps/{id}", get(page))
         .route("/runs/{id}", get(page))
+        .route("/calibrations/{id}", get(page))
         .route("/ui/{file}", get(asset))
 }
 

@@ -3,6 +3,7 @@
 
 mod auth;
 mod calibration;
+mod calibration_ui;
 mod chaos;
 mod cli;
 mod contrasts;

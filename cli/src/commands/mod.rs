@@ -1,9 +1,10 @@
 //! The subcommands, one module per resource: [`sweeps`], [`downloads`], [`analysis`]
-//! (observations, envelope, cells, contrasts) and [`plot`] (the envelope figure and the
-//! slice). Each writes its normal output to `out` (stdout) and returns a [`CliError`]
-//! for `main` to print; progress bars draw on stderr.
+//! (observations, envelope, cells, contrasts), [`plot`] (the envelope figure and the
+//! slice) and [`calibrations`]. Each writes its normal output to `out` (stdout) and
+//! returns a [`CliError`] for `main` to print; progress bars draw on stderr.
 
 pub mod analysis;
+pub mod calibrations;
 pub mod downloads;
 pub mod plot;
 pub mod sweeps;
@@ -11,6 +12,7 @@ pub mod sweeps;
 mod tests;
 
 pub use analysis::*;
+pub use calibrations::*;
 pub use downloads::*;
 pub use plot::*;
 pub use sweeps::*;

@@ -6,6 +6,10 @@ use axum::extract::{Path as UrlPath, Query, State};
 use axum::http::{HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
+use raftsweep_api::calibration::{
+    CalibrationList, CalibrationPoint, CalibrationProgress, CalibrationSpec, CalibrationState,
+    CalibrationSummary, CalibrationView, ConfidenceRegion,
+};
 use raftsweep_api::client::Download;
 use raftsweep_api::spec::{Limits, Sweep};
 use raftsweep_api::types::{
@@ -899,4 +903,439 @@ fn fit_ranking_lists_the_servers_ranking_with_what_varies_and_the_error() {
         ..scores.clone()
     };
     assert_eq!(super::analysis::fit_ranking(&one), "");
+}
+
+// ---- calibrations ----
+
+/// What the calibrations fake saw: polls of `GET /calibrations/3`, budget bodies.
+#[derive(Default)]
+struct CalSeen {
+    polls: u32,
+    budgets: Vec<Value>,
+}
+type CalShared = Arc<Mutex<CalSeen>>;
+
+fn calibration_spec() -> Value {
+    json!({
+        "name": "D from energies",
+        "base": {"composition": "1:1:15", "solver": {"model": "ch", "level": 1, "t_final_s": 2}},
+        "free": [
+            {"param": "diffusivity_cm2_s", "min": 1e-6, "max": 1e-4},
+            {"param": "line_tension_scale", "min": 1, "max": 424, "scale": "linear"}
+        ],
+        "seeds_per_point": 3,
+        "budget": {"points": 4, "core_hours": 2},
+        "batch": 2,
+        "target": {"metric": "energy_ch", "observations": [{"t_s": 1, "value": 0.5}, {"t_s": 2, "value": 0.4}]}
+    })
+}
+
+fn point(index: u32, x: [f64; 2], state: &str, j: Option<(f64, f64)>) -> CalibrationPoint {
+    CalibrationPoint {
+        index,
+        sweep_id: 10 + i64::from(index),
+        x: x.to_vec(),
+        state: state.into(),
+        objective: j.map(|j| j.0),
+        std_error: j.map(|j| j.1),
+        crps: j.map(|j| j.0),
+        speed_term: None,
+        fraction_inside: j.map(|_| 0.5),
+        seeds: j.map(|_| 2),
+        in_region: false,
+    }
+}
+
+/// Calibration 3: two points queued (`running`), or four with point 2 best and
+/// points 2 and 4 in the region (`completed`).
+fn calibration_view(state: CalibrationState) -> CalibrationView {
+    let spec: CalibrationSpec = serde_json::from_value(calibration_spec()).unwrap();
+    let calibration = spec.validate(vec![]).unwrap();
+    let mut v = CalibrationView {
+        id: 3,
+        name: "D from energies".into(),
+        state,
+        created_at: "2026-12-01T10:00:00Z".into(),
+        updated_at: "2026-12-01T10:05:00Z".into(),
+        calibration,
+        progress: CalibrationProgress {
+            issued: 2,
+            evaluated: 0,
+            failed: 0,
+            pending: 2,
+            core_hours_issued: 0.0123456,
+        },
+        objective: "J = mean fair CRPS; lower is better".into(),
+        points: vec![
+            point(1, [1.2345678e-5, 212.5], "pending", None),
+            point(2, [3.0e-6, 17.04], "pending", None),
+        ],
+        best: None,
+        region: None,
+        note: None,
+    };
+    if state == CalibrationState::Completed {
+        v.points = vec![
+            point(
+                1,
+                [1.2345678e-5, 212.5],
+                "evaluated",
+                Some((0.08123, 0.004)),
+            ),
+            point(2, [3.0e-6, 17.04], "evaluated", Some((0.012345, 0.00201))),
+            point(3, [9.87e-5, 400.0], "failed", None),
+            point(4, [2.5e-6, 33.3333], "evaluated", Some((0.0141, 0.0032))),
+        ];
+        v.points[1].in_region = true;
+        v.points[3].in_region = true;
+        v.progress = CalibrationProgress {
+            issued: 4,
+            evaluated: 3,
+            failed: 1,
+            pending: 0,
+            core_hours_issued: 0.0246912,
+        };
+        v.best = Some(2);
+        v.region = Some(ConfidenceRegion {
+            rule: "within 2·√(SE² + SE_best²) of the best".into(),
+            members: vec![2, 4],
+            lower: vec![2.5e-6, 17.04],
+            upper: vec![3.0e-6, 33.3333],
+        });
+    }
+    v
+}
+
+async fn create_calibration(Json(body): Json<Value>) -> Response {
+    if body["free"][0]["min"] == json!(0) {
+        let p = Problem {
+            kind: "/problems/validation".into(),
+            title: "Validation failed".into(),
+            status: 422,
+            detail: None,
+            errors: vec![FieldError::new(
+                "/free/0/min",
+                "must be positive on a log scale, got 0",
+            )],
+        };
+        return (StatusCode::UNPROCESSABLE_ENTITY, Json(p)).into_response();
+    }
+    (
+        StatusCode::CREATED,
+        Json(calibration_view(CalibrationState::Running)),
+    )
+        .into_response()
+}
+
+/// Running at the first poll, completed from the second.
+async fn get_calibration(State(s): State<CalShared>, UrlPath(id): UrlPath<i64>) -> Response {
+    if id != 3 {
+        let p = Problem {
+            kind: "/problems/not-found".into(),
+            title: "Not Found".into(),
+            status: 404,
+            detail: Some(format!("no calibration {id}")),
+            errors: vec![],
+        };
+        return (StatusCode::NOT_FOUND, Json(p)).into_response();
+    }
+    let polls = {
+        let mut seen = s.lock().unwrap();
+        seen.polls += 1;
+        seen.polls
+    };
+    let state = if polls == 1 {
+        CalibrationState::Running
+    } else {
+        CalibrationState::Completed
+    };
+    Json(calibration_view(state)).into_response()
+}
+
+async fn pause_calibration() -> Response {
+    let mut v = calibration_view(CalibrationState::Running);
+    v.state = CalibrationState::Paused;
+    Json(v).into_response()
+}
+
+async fn cancel_calibration() -> Response {
+    let p = Problem {
+        kind: "/problems/conflict".into(),
+        title: "Conflict".into(),
+        status: 409,
+        detail: Some("calibration 3 is completed; cannot cancel".into()),
+        errors: vec![],
+    };
+    (StatusCode::CONFLICT, Json(p)).into_response()
+}
+
+async fn calibration_budget(State(s): State<CalShared>, Json(body): Json<Value>) -> Response {
+    s.lock().unwrap().budgets.push(body.clone());
+    let mut v = calibration_view(CalibrationState::Completed);
+    v.state = CalibrationState::Running;
+    v.calibration.budget = serde_json::from_value(body).unwrap();
+    Json(v).into_response()
+}
+
+async fn calibration_list() -> Json<CalibrationList> {
+    let done = calibration_view(CalibrationState::Completed);
+    let fresh = calibration_view(CalibrationState::Running);
+    let summary = |v: &CalibrationView, id: i64, best: Option<usize>| CalibrationSummary {
+        id,
+        name: v.name.clone(),
+        state: v.state,
+        created_at: v.created_at.clone(),
+        free: v.calibration.free.iter().map(|f| f.param).collect(),
+        budget: v.calibration.budget.clone(),
+        progress: v.progress.clone(),
+        best_x: best.map(|i| v.points[i].x.clone()),
+        best_objective: best.and_then(|i| v.points[i].objective),
+    };
+    Json(CalibrationList {
+        calibrations: vec![summary(&fresh, 4, None), summary(&done, 3, Some(1))],
+    })
+}
+
+async fn calibration_fake() -> (Ctx, CalShared) {
+    let seen: CalShared = Arc::default();
+    let app = axum::Router::new()
+        .route(
+            "/api/v1/calibrations",
+            post(create_calibration).get(calibration_list),
+        )
+        .route("/api/v1/calibrations/{id}", get(get_calibration))
+        .route("/api/v1/calibrations/{id}/pause", post(pause_calibration))
+        .route("/api/v1/calibrations/{id}/cancel", post(cancel_calibration))
+        .route("/api/v1/calibrations/{id}/budget", post(calibration_budget))
+        .with_state(seen.clone());
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    tokio::spawn(async move { axum::serve(listener, app).await.unwrap() });
+    (Ctx::new(&format!("http://{addr}"), None).unwrap(), seen)
+}
+
+#[test]
+fn calibration_numbers_keep_four_significant_digits() {
+    assert_eq!(sig4(1.2345678e-5), "1.235e-5");
+    assert_eq!(sig4(0.012344), "0.01234");
+    assert_eq!(sig4(0.0123456), "0.01235");
+    assert_eq!(sig4(212.5), "212.5");
+    assert_eq!(sig4(33.3333), "33.33");
+    assert_eq!(sig4(424.0), "424");
+    assert_eq!(sig4(123456.0), "123500");
+    assert_eq!(sig4(3e-6), "3e-6");
+    assert_eq!(sig4(0.0), "0");
+    assert_eq!(sig4(f64::NAN), "-");
+}
+
+#[tokio::test]
+async fn calibrate_prints_what_varies_the_seeds_the_budget_and_the_points_queued() {
+    let (ctx, _) = calibration_fake().await;
+    let dir = tempfile::tempdir().unwrap();
+    let file = write_spec(&dir, &calibration_spec().to_string());
+    let mut out = Vec::new();
+    calibrate(&ctx, &file, false, &mut out).await.unwrap();
+    let text = String::from_utf8(out).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(
+        lines[..7],
+        [
+            "calibration 3 created: D from energies",
+            "varies:    D (cm²/s) from 1e-6 to 1e-4 (log)",
+            "           k from 1 to 424 (linear)",
+            "seeds:     3 per point (seeds 1–3)",
+            "budget:    4 points or 2 core-hours, whichever first, 2 at a time",
+            "target:    energy_ch, 2 observations",
+            "queued:    point 1 → sweep 11, point 2 → sweep 12",
+        ],
+        "{text}"
+    );
+    assert!(
+        lines[7].starts_with("watch it:  raftsweep --server http://127.0.0.1:")
+            && lines[7].ends_with(" calibration 3 --watch"),
+        "{text}"
+    );
+}
+
+#[tokio::test]
+async fn a_rejected_calibration_names_the_field_and_exits_2() {
+    let (ctx, _) = calibration_fake().await;
+    let dir = tempfile::tempdir().unwrap();
+    let mut doc = calibration_spec();
+    doc["free"][0]["min"] = json!(0);
+    let file = write_spec(&dir, &doc.to_string());
+    let e = calibrate(&ctx, &file, false, &mut Vec::new())
+        .await
+        .unwrap_err();
+    assert_eq!(
+        e.lines,
+        vec!["error: /free/0/min: must be positive on a log scale, got 0"]
+    );
+    assert_eq!(e.code, 2);
+    let bad = write_spec(&dir, "{\"base\": ");
+    let e = calibrate(&ctx, &bad, false, &mut Vec::new())
+        .await
+        .unwrap_err();
+    assert_eq!((e.code, e.lines.len()), (2, 1));
+    assert!(e.lines[0].contains("invalid JSON"), "{:?}", e.lines);
+}
+
+#[test]
+fn the_points_table_marks_the_best_and_the_region() {
+    let text = points_table(&calibration_view(CalibrationState::Completed)).render();
+    assert_eq!(
+        text,
+        "point  sweep  D (cm²/s)      k  state                 J ± SE     CRPS  speed  inside  seeds  region\n\
+         \x20   1     11   1.235e-5  212.5  evaluated    0.08123 ± 0.004  0.08123      -  50.0 %      2\n\
+         \x20   2     12       3e-6  17.04  evaluated  0.01235 ± 0.00201  0.01235      -  50.0 %      2  * best\n\
+         \x20   3     13    9.87e-5    400  failed                     -        -      -       -      -\n\
+         \x20   4     14     2.5e-6  33.33  evaluated    0.0141 ± 0.0032   0.0141      -  50.0 %      2  *\n"
+    );
+}
+
+#[tokio::test]
+async fn calibration_prints_the_points_the_best_point_the_region_and_the_rule() {
+    let (ctx, seen) = calibration_fake().await;
+    seen.lock().unwrap().polls = 1; // answered completed
+    let mut out = Vec::new();
+    show_calibration(&ctx, 3, false, false, &mut out)
+        .await
+        .unwrap();
+    let text = String::from_utf8(out).unwrap();
+    assert!(
+        text.starts_with(
+            "calibration 3 (D from energies): completed\n\
+             varies:    D (cm²/s) from 1e-6 to 1e-4 (log)\n\
+             \x20          k from 1 to 424 (linear)\n\
+             points:    3 evaluated, 1 failed, 0 pending of 4 issued; budget 4 points or 2 core-hours, whichever first; 0.02469 core-hours issued\n"
+        ),
+        "{text}"
+    );
+    assert_eq!(
+        text.lines().filter(|l| l.contains(" evaluated  ")).count(),
+        3
+    );
+    assert!(
+        text.contains(
+            "best:      point 2 (sweep 12): D = 3e-6, k = 17.04; J = 0.01235 ± 0.00201\n\
+             region:    2 of 3 evaluated points (2, 4)\n\
+             \x20          D (cm²/s) from 2.5e-6 to 3e-6\n\
+             \x20          k from 17.04 to 33.33\n\
+             \x20          rule: within 2·√(SE² + SE_best²) of the best\n"
+        ),
+        "{text}"
+    );
+    assert!(
+        text.ends_with("objective: J = mean fair CRPS; lower is better\n"),
+        "{text}"
+    );
+    assert!(!text.contains("note:"), "{text}");
+
+    // --json: the view itself.
+    let mut out = Vec::new();
+    show_calibration(&ctx, 3, true, false, &mut out)
+        .await
+        .unwrap();
+    let back: CalibrationView = serde_json::from_slice(&out).unwrap();
+    assert_eq!(back, calibration_view(CalibrationState::Completed));
+
+    let e = show_calibration(&ctx, 9, false, false, &mut Vec::new())
+        .await
+        .unwrap_err();
+    assert_eq!(
+        (e.lines, e.code),
+        (
+            vec!["error: 404 Not Found: no calibration 9".to_string()],
+            1
+        )
+    );
+}
+
+#[tokio::test]
+async fn calibrate_watch_polls_until_completed_then_prints_the_points() {
+    let (ctx, seen) = calibration_fake().await;
+    let dir = tempfile::tempdir().unwrap();
+    let file = write_spec(&dir, &calibration_spec().to_string());
+    let mut out = Vec::new();
+    calibrate(&ctx, &file, true, &mut out).await.unwrap();
+    let text = String::from_utf8(out).unwrap();
+    assert_eq!(seen.lock().unwrap().polls, 2);
+    // Without a terminal the bar is hidden and each new line is printed.
+    assert!(
+        text.contains("running: 0/4 points evaluated · 2 pending\n"),
+        "{text}"
+    );
+    assert!(
+        text.contains(
+            "completed: 4/4 points evaluated (1 failed) · 0 pending · best J 0.01235 ± 0.00201\n"
+        ),
+        "{text}"
+    );
+    assert!(!text.contains("watch it:"), "{text}");
+    assert!(
+        text.contains("calibration 3 (D from energies): completed\n"),
+        "{text}"
+    );
+}
+
+#[tokio::test]
+async fn calibration_actions_print_the_new_state_and_a_budget_keeps_the_other_limit() {
+    let (ctx, seen) = calibration_fake().await;
+    let mut out = Vec::new();
+    calibration_action(&ctx, 3, CalibrationAction::Pause, false, &mut out)
+        .await
+        .unwrap();
+    assert_eq!(
+        String::from_utf8(out).unwrap(),
+        "calibration 3 is now paused (0 of 2 issued points evaluated, 2 pending)\n"
+    );
+    let e = calibration_action(&ctx, 3, CalibrationAction::Cancel, false, &mut Vec::new())
+        .await
+        .unwrap_err();
+    assert_eq!(
+        (e.lines, e.code),
+        (
+            vec!["error: 409 Conflict: calibration 3 is completed; cannot cancel".to_string()],
+            1
+        )
+    );
+    let mut out = Vec::new();
+    let more = CalibrationAction::Budget {
+        points: Some(8),
+        core_hours: None,
+    };
+    calibration_action(&ctx, 3, more, false, &mut out)
+        .await
+        .unwrap();
+    assert_eq!(
+        String::from_utf8(out).unwrap(),
+        "calibration 3: budget now 8 points or 2 core-hours, whichever first; running (3 of 4 issued points evaluated, 0 pending)\n"
+    );
+    let hours = CalibrationAction::Budget {
+        points: None,
+        core_hours: Some(5.5),
+    };
+    calibration_action(&ctx, 3, hours, false, &mut Vec::new())
+        .await
+        .unwrap();
+    assert_eq!(
+        seen.lock().unwrap().budgets,
+        vec![
+            json!({"points": 8, "core_hours": 2.0}),
+            json!({"points": 4, "core_hours": 5.5})
+        ]
+    );
+}
+
+#[tokio::test]
+async fn calibrations_lists_progress_and_the_best_point() {
+    let (ctx, _) = calibration_fake().await;
+    let mut out = Vec::new();
+    list_calibrations(&ctx, &mut out).await.unwrap();
+    assert_eq!(
+        String::from_utf8(out).unwrap(),
+        "id  state      evaluated/issued   best J  best x           free                                   name\n \
+         4  running                 0/2        -                   diffusivity_cm2_s, line_tension_scale  D from energies\n \
+         3  completed               3/4  0.01235  D=3e-6, k=17.04  diffusivity_cm2_s, line_tension_scale  D from energies\n"
+    );
 }
