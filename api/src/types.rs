@@ -229,6 +229,17 @@ pub struct SweepView {
     /// number of runs in flight; `null` until a run has finished.
     pub eta_s: Option<f64>,
     pub warnings: Vec<String>,
+    /// The calibration this sweep evaluates a point of, if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub calibration: Option<PointOf>,
+}
+
+/// The calibration point a sweep evaluates.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct PointOf {
+    pub calibration_id: i64,
+    /// 1-based, as the calibration lists it.
+    pub point: u32,
 }
 
 /// One row of `GET /sweeps`.

@@ -1080,6 +1080,8 @@
         ['progress', [bar(sweep.progress), ' ', pct(sweep.progress),
           sweep.state === 'active' && sweep.eta_s != null ? ` · ETA ${duration(sweep.eta_s)}` : '']],
         ['created', when(sweep.created_at)],
+        ...(sweep.calibration ? [['calibration', el('a', { href: `/calibrations/${sweep.calibration.calibration_id}` },
+          `point ${sweep.calibration.point} of calibration ${sweep.calibration.calibration_id}`)]] : []),
         ...(sweep.warnings.length ? [['warnings', el('span', { class: 'warn' }, sweep.warnings.join(' '))]] : []),
       ].flatMap(([k, v]) => [el('dt', {}, k), el('dd', {}, v)]));
       const s = sweep.state;

@@ -169,7 +169,7 @@ impl utoipa::Modify for CommonProblems {
     ),
     components(schemas(
         Problem, FieldError, SweepSpec, Axis, Seeds, Scale, CompositionSpec, Composition, Sweep, SweepEstimate,
-        Cell, SweepState, RunState, StateCounts, SweepView, SweepSummary, ActionReply, AddSeeds, Progress,
+        Cell, SweepState, RunState, StateCounts, SweepView, PointOf, SweepSummary, ActionReply, AddSeeds, Progress,
         FailureClass, AttemptOutcome, AttemptView, RunView, RunSummaryView, SampleRecord,
         TimeSeries, Summary, StatsPoint, CellStats, SweepStats, RegisterWorker, WorkerRegistered,
         ClaimRequest, Lease, CheckpointInfo, Heartbeat, Command, HeartbeatReply, SampleBatch, SamplesAccepted,

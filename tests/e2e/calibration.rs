@@ -95,6 +95,10 @@ async fn a_calibration_queues_scores_and_proposes_points_until_its_budget_across
     let first = c.sweep(cal.points[0].sweep_id).await.unwrap();
     assert_eq!(first.name, "D from energies · point 1");
     assert_eq!((first.cells, first.runs), (1, 3));
+    let back = first
+        .calibration
+        .expect("a point's sweep names its calibration");
+    assert_eq!((back.calibration_id, back.point), (cal.id, 1));
 
     // Pause stops the proposals and pauses the points' sweeps; resume undoes it.
     let paused = c.calibration_action(cal.id, "pause").await.unwrap();

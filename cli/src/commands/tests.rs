@@ -59,6 +59,7 @@ fn view(state: SweepState, counts: StateCounts) -> SweepView {
         progress: 0.5,
         eta_s: Some(200.0),
         warnings: vec!["η_lo 1e-8 is below the published range".into()],
+        calibration: None,
     }
 }
 

@@ -583,7 +583,8 @@ pub async fn advance(state: &AppState, id: i64) -> Result<u32, ApiError> {
     }
     let mut computed = 0;
     for (index, x_json, hours, hash, p) in &prepared {
-        let q = insert_sweep(&mut tx, p, None, hash, None, now).await?;
+        // The points are the calibration's creator's sweeps.
+        let q = insert_sweep(&mut tx, p, None, hash, row.created_by.as_deref(), now).await?;
         store::calibrations::insert_point(&mut tx, id, *index, q.sweep_id, x_json, *hours).await?;
         computed += q.computed;
     }

@@ -266,6 +266,13 @@ pub(crate) async fn load_sweep_view(
     let normalized: Sweep = from_json("normalized sweep", &row.normalized_json)?;
     let cells = store::cells::count_cells(conn, id).await?;
     let tally = read_tally(conn, id, true).await?;
+    let calibration =
+        store::calibrations::point_of_sweep(conn, id)
+            .await?
+            .map(|(calibration_id, index)| raftsweep_api::types::PointOf {
+                calibration_id,
+                point: u32::try_from(index + 1).unwrap_or(0),
+            });
     Ok(Some(SweepView {
         id: row.id,
         name: row.name,
@@ -281,6 +288,7 @@ pub(crate) async fn load_sweep_view(
         progress: tally.progress(),
         eta_s: tally.eta_s(),
         counts: tally.counts,
+        calibration,
     }))
 }
 

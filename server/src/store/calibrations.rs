@@ -13,6 +13,7 @@ pub struct CalibrationRow {
     pub state: CalibrationState,
     pub normalized_json: String,
     pub note: Option<String>,
+    pub created_by: Option<String>,
     pub created_at_ms: i64,
     pub updated_at_ms: i64,
 }
@@ -70,7 +71,8 @@ pub async fn insert_calibration(
     .await
 }
 
-const COLUMNS: &str = "id, name, state, normalized_json, note, created_at_ms, updated_at_ms";
+const COLUMNS: &str =
+    "id, name, state, normalized_json, note, created_by, created_at_ms, updated_at_ms";
 
 pub async fn get_calibration(
     conn: &mut SqliteConnection,
@@ -181,6 +183,17 @@ pub async fn set_normalized_json(
         .execute(conn)
         .await?;
     Ok(())
+}
+
+/// The calibration and 0-based point index sweep `sweep_id` evaluates, if any.
+pub async fn point_of_sweep(
+    conn: &mut SqliteConnection,
+    sweep_id: i64,
+) -> sqlx::Result<Option<(i64, i64)>> {
+    sqlx::query_as("SELECT calibration_id, point_index FROM calibration_points WHERE sweep_id = ?1")
+        .bind(sweep_id)
+        .fetch_optional(conn)
+        .await
 }
 
 pub async fn insert_point(

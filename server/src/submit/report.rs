@@ -227,6 +227,7 @@ mod tests {
             progress: 0.5,
             eta_s: Some(40.2),
             warnings: vec![],
+            calibration: None,
         }
     }
 
