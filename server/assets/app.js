@@ -657,7 +657,7 @@
         ['progress', [bar(total ? done / total : 0), ' ', el('span', { id: 'calibration-progress' },
           `${p.evaluated} evaluated, ${p.failed} failed, ${p.pending} pending of ${p.issued} issued (budget ${budgetText(c.budget)}); ${sig(p.core_hours_issued)} core-hours issued`)]],
         ['target', [`${c.metric}: ${c.observations.length} observation${c.observations.length === 1 ? '' : 's'}`,
-          c.target_sweep_id != null ? [' (including those of ', el('a', { href: `/sweeps/${c.target_sweep_id}` }, `sweep ${c.target_sweep_id}`), ')'] : '',
+          ...(c.target_sweep_id != null ? [' (including those of ', el('a', { href: `/sweeps/${c.target_sweep_id}` }, `sweep ${c.target_sweep_id}`), ')'] : []),
           c.speeds.length ? `; ${c.speeds.length} target speeds (weight ${num(c.speed_weight)})` : '']],
         ['objective', el('span', { class: 'note' }, v.objective)],
         ...(v.note ? [['note', el('span', { class: 'warn', id: 'calibration-note' }, v.note)]] : []),
