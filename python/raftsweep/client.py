@@ -293,32 +293,16 @@ class Client:
         first poll, a server that cannot be reached or answers 5xx (restarting, busy)
         is polled on, as the CLI does, and the bar says so.
         """
-        deadline = None if timeout_s is None else time.monotonic() + timeout_s
-        bar = _ProgressBar(f"sweep {id}") if progress else None
-        view = None
-        try:
-            while True:
-                try:
-                    view = self.sweep(id)
-                except RaftsweepError as e:
-                    if view is None or (e.status is not None and e.status < 500):
-                        raise
-                    if bar:
-                        bar.note(str(e))
-                else:
-                    if bar:
-                        bar.show(view)
-                    if view["state"] in FINAL_STATES:
-                        break
-                if deadline is not None and time.monotonic() > deadline:
-                    raise TimeoutError(
-                        f"sweep {id} is still {view['state']} after {timeout_s} s "
-                        f"({_counts_line(view['counts'])})"
-                    )
-                time.sleep(poll_s)
-        finally:
-            if bar:
-                bar.close()
+        view = _poll(
+            lambda: self.sweep(id),
+            FINAL_STATES,
+            _ProgressBar(f"sweep {id}") if progress else None,
+            lambda bar, v: bar.show(v),
+            lambda v: f"sweep {id} is still {v['state']} after {timeout_s} s "
+            f"({_counts_line(v['counts'])})",
+            poll_s,
+            timeout_s,
+        )
         counts = view["counts"]
         if check and view["state"] == "cancelled":
             raise SweepError(f"sweep {id} was cancelled ({_counts_line(counts)})", view)
@@ -461,33 +445,18 @@ class Client:
         ``timeout_s`` seconds; a paused calibration is waited for like any other.
         After the first poll, a server that cannot be reached or answers 5xx is polled
         on."""
-        deadline = None if timeout_s is None else time.monotonic() + timeout_s
-        bar = _ProgressBar(f"calibration {id}", unit="point") if progress else None
-        view = None
-        try:
-            while True:
-                try:
-                    view = self.calibration(id)
-                except RaftsweepError as e:
-                    if view is None or (e.status is not None and e.status < 500):
-                        raise
-                    if bar:
-                        bar.note(str(e))
-                else:
-                    if bar:
-                        done, total = _points_scored(view)
-                        bar.update(done, total, _calibration_line(view), "points scored")
-                    if view["state"] in CALIBRATION_FINAL_STATES:
-                        break
-                if deadline is not None and time.monotonic() > deadline:
-                    raise TimeoutError(
-                        f"calibration {id} is still {view['state']} after {timeout_s} s: "
-                        f"{_calibration_line(view)}"
-                    )
-                time.sleep(poll_s)
-        finally:
-            if bar:
-                bar.close()
+        view = _poll(
+            lambda: self.calibration(id),
+            CALIBRATION_FINAL_STATES,
+            _ProgressBar(f"calibration {id}", unit="point") if progress else None,
+            lambda bar, v: bar.update(
+                *_points_scored(v), _calibration_line(v), "points scored"
+            ),
+            lambda v: f"calibration {id} is still {v['state']} after {timeout_s} s: "
+            f"{_calibration_line(v)}",
+            poll_s,
+            timeout_s,
+        )
         if check and view["state"] == "cancelled":
             raise CalibrationError(
                 f"calibration {id} was cancelled: {_calibration_line(view)}", view
@@ -770,6 +739,37 @@ def _counts_line(counts: Mapping[str, int]) -> str:
     parts = [f"{counts[s]} {s}" for s in order if counts.get(s)]
     return ", ".join(parts) or "no runs"
 
+
+
+def _poll(fetch, final_states, bar, show, timed_out, poll_s, timeout_s):
+    """Calls ``fetch`` every ``poll_s`` seconds until the view's ``state`` is one of
+    ``final_states`` and returns that view; ``show(bar, view)`` draws each view on
+    ``bar`` (if any). After the first poll, a server that cannot be reached or answers
+    5xx is polled on (the bar says so); ``TimeoutError(timed_out(view))`` after
+    ``timeout_s`` seconds. Shared by :meth:`Client.wait` and
+    :meth:`Client.wait_calibration`."""
+    deadline = None if timeout_s is None else time.monotonic() + timeout_s
+    view = None
+    try:
+        while True:
+            try:
+                view = fetch()
+            except RaftsweepError as e:
+                if view is None or (e.status is not None and e.status < 500):
+                    raise
+                if bar:
+                    bar.note(str(e))
+            else:
+                if bar:
+                    show(bar, view)
+                if view["state"] in final_states:
+                    return view
+            if deadline is not None and time.monotonic() > deadline:
+                raise TimeoutError(timed_out(view))
+            time.sleep(poll_s)
+    finally:
+        if bar:
+            bar.close()
 
 class _ProgressBar:
     """Runs finished of runs in total: tqdm when installed, else one status line on

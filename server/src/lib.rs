@@ -40,6 +40,7 @@ pub mod ledger;
 pub mod local_workers;
 pub mod metrics;
 pub mod openapi;
+pub mod periodic;
 pub mod queries;
 pub mod reaper;
 pub mod routes;

@@ -13,18 +13,11 @@ use crate::store;
 use crate::store::runs::LeaseEnd;
 use anyhow::Context;
 use raftsweep_api::types::{AttemptOutcome, RunState};
-use tokio::time::MissedTickBehavior;
 use tokio_util::sync::CancellationToken;
 
 /// Runs a reaper pass every `reaper_every_s` until `shutdown` is cancelled.
 pub async fn run_until_stopped(state: AppState, shutdown: CancellationToken) -> anyhow::Result<()> {
-    let mut tick = tokio::time::interval(state.config.reaper_every());
-    tick.set_missed_tick_behavior(MissedTickBehavior::Delay);
-    loop {
-        tokio::select! {
-            _ = shutdown.cancelled() => return Ok(()),
-            _ = tick.tick() => {}
-        }
+    crate::periodic::every(state.config.reaper_every(), shutdown, || async {
         if let Err(e) = reap_expired_leases(&state).await {
             tracing::error!(error = ?e, "reaper pass failed");
         }
@@ -34,7 +27,9 @@ pub async fn run_until_stopped(state: AppState, shutdown: CancellationToken) -> 
         if let Err(e) = collect_snapshot_files(&state).await {
             tracing::error!(error = ?e, "snapshot file collection failed");
         }
-    }
+    })
+    .await;
+    Ok(())
 }
 
 /// Drops the checkpoints of runs that were cancelled (or succeeded, should `complete`

@@ -3,7 +3,7 @@
 //! calibration page (the objective chart, the points table, the best point's envelope
 //! against the target), each against a real server with two in-process workers.
 
-use crate::dashboard::{js, open_browser, until};
+use crate::dashboard::{click_confirmed, js, open_browser, until};
 use crate::helpers::*;
 use fantoccini::Locator;
 use raftsweep_api::calibration::{CalibrationState, CalibrationView};
@@ -36,23 +36,6 @@ fn spec(name: &str) -> Value {
             ]
         }
     })
-}
-
-fn raftsweep(server: &TestServer, args: &[&str]) -> Output {
-    Command::new(bin("raftsweep"))
-        .args(["--server", &server.address])
-        .args(args)
-        .output()
-        .expect("run raftsweep")
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "status {:?}\nstdout:\n{}\nstderr:\n{}",
-        o.status.code(),
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
 }
 
 fn stdout(o: &Output) -> String {
@@ -441,21 +424,7 @@ async fn the_dashboard_shows_a_calibrations_objective_points_and_best_envelope()
     .await
     .unwrap();
     browser.refresh().await.unwrap();
-    until(
-        &browser,
-        "an enabled cancel button",
-        Duration::from_secs(30),
-        "const b = document.getElementById('action-cancel'); return b && !b.disabled",
-    )
-    .await;
-    browser
-        .find(Locator::Id("action-cancel"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
-    browser.accept_alert().await.expect("the confirmation");
+    click_confirmed(&browser, "action-cancel").await;
     until(
         &browser,
         "the cancelled badge",

@@ -1,24 +1,6 @@
 //! The embedded default and the `raftsweep` CLI, as a user would type them.
 
 use crate::helpers::*;
-use std::process::{Command, Output};
-
-fn raftsweep(server: &TestServer, args: &[&str]) -> Output {
-    Command::new(bin("raftsweep"))
-        .args(["--server", &server.address])
-        .args(args)
-        .output()
-        .expect("run raftsweep")
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "status {:?}\nstdout:\n{}\nstderr:\n{}",
-        o.status.code(),
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
 
 #[test]
 fn the_quick_example_runs_on_in_process_workers_and_downloads_through_the_cli() {

@@ -94,6 +94,26 @@ pub(crate) async fn open_browser(profile: &Path) -> Option<(Driver, Browser)> {
     Some((driver, browser))
 }
 
+/// Waits for the button `id` to be enabled, clicks it and accepts its confirmation (the
+/// dashboard asks before cancelling).
+pub(crate) async fn click_confirmed(browser: &Browser, id: &str) {
+    until(
+        browser,
+        &format!("an enabled {id} button"),
+        Duration::from_secs(30),
+        &format!("const b = document.getElementById('{id}'); return b && !b.disabled"),
+    )
+    .await;
+    browser
+        .find(Locator::Id(id))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    browser.accept_alert().await.expect("the confirmation");
+}
+
 /// Runs `script` (a function body) in the page and returns its value.
 pub(crate) async fn js(b: &Browser, script: &str) -> Value {
     b.execute(script, vec![]).await.expect("script")
@@ -465,21 +485,7 @@ async fn the_dashboard_draws_the_envelope_with_observations_and_cancels_from_the
         .goto(&format!("{}/sweeps/{}", server.address, long.id))
         .await
         .unwrap();
-    until(
-        &browser,
-        "an enabled cancel button",
-        Duration::from_secs(30),
-        "const b = document.getElementById('action-cancel'); return b && !b.disabled",
-    )
-    .await;
-    browser
-        .find(Locator::Id("action-cancel"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
-    browser.accept_alert().await.expect("the confirmation");
+    click_confirmed(&browser, "action-cancel").await;
     wait_for(
         "the cancelled state",
         Duration::from_secs(30),

@@ -11,7 +11,7 @@ use std::future::Future;
 use std::io::{BufRead, BufReader};
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Command, Output, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
@@ -426,4 +426,23 @@ pub fn token_command(db: &std::path::Path, args: &[&str]) -> String {
 pub fn create_token(db: &std::path::Path, role: &str, name: &str) -> String {
     let text = token_command(db, &["create", "--role", role, "--name", name]);
     text.lines().last().unwrap().to_string()
+}
+
+/// Runs the `raftsweep` CLI against `server`, as a user would type it.
+pub fn raftsweep(server: &TestServer, args: &[&str]) -> Output {
+    Command::new(bin("raftsweep"))
+        .args(["--server", &server.address])
+        .args(args)
+        .output()
+        .expect("run raftsweep")
+}
+
+/// A CLI run's exit status and both streams, for assertion messages.
+pub fn text(o: &Output) -> String {
+    format!(
+        "status {:?}\nstdout:\n{}\nstderr:\n{}",
+        o.status.code(),
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
 }

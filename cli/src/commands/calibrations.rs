@@ -5,13 +5,11 @@
 use super::{Ctx, emit};
 use crate::error::CliError;
 use crate::format::{self, Align, Table};
-use indicatif::{ProgressBar, ProgressStyle};
 use raftsweep_api::calibration::{
     Budget, CalibrationList, CalibrationState, CalibrationView, FreeName, FreeParam, Scale,
 };
 use std::io::Write;
 use std::path::Path;
-use std::time::Duration;
 
 /// What `calibration ID` does besides showing the calibration.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -128,44 +126,23 @@ async fn watch_calibration(
     id: i64,
     out: &mut dyn Write,
 ) -> Result<CalibrationView, CliError> {
-    let bar = ProgressBar::new(1);
-    bar.set_style(
-        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {wide_bar} {msg}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
-    bar.enable_steady_tick(Duration::from_millis(200));
-    let mut last_line = String::new();
-    loop {
-        match ctx.client.calibration(id).await {
-            Ok(view) => {
-                let (done, total) = scored_of(&view);
-                bar.set_length(u64::from(total.max(1)));
-                bar.set_position(u64::from(done.min(total)));
-                let line = calibration_watch_line(&view);
-                if bar.is_hidden() && line != last_line {
-                    emit(out, &format!("{line}\n"))?;
-                }
-                bar.set_message(line.clone());
-                last_line = line;
-                if matches!(
-                    view.state,
-                    CalibrationState::Completed | CalibrationState::Cancelled
-                ) {
-                    bar.finish_and_clear();
-                    return Ok(view);
-                }
-            }
-            Err(e) if e.is_transient() => {
-                let why = ctx.err(&e).lines.join("; ");
-                bar.set_message(format!("{} (retrying)", why.trim_start_matches("error: ")));
-            }
-            Err(e) => {
-                bar.abandon();
-                return Err(ctx.err(&e));
-            }
-        }
-        tokio::time::sleep(Duration::from_secs(2)).await;
-    }
+    super::watch(
+        ctx,
+        out,
+        "{spinner} [{elapsed_precise}] {wide_bar} {msg}",
+        || ctx.client.calibration(id),
+        |view: &CalibrationView, bar| {
+            let (done, total) = scored_of(view);
+            bar.set_length(u64::from(total.max(1)));
+            bar.set_position(u64::from(done.min(total)));
+            let ended = matches!(
+                view.state,
+                CalibrationState::Completed | CalibrationState::Cancelled
+            );
+            (calibration_watch_line(view), ended)
+        },
+    )
+    .await
 }
 
 /// Points scored (evaluated or failed) and the points the budget allows (the points

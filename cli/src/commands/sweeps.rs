@@ -4,7 +4,6 @@
 use super::{Ctx, emit};
 use crate::error::CliError;
 use crate::format::{self, Align, Table};
-use indicatif::{ProgressBar, ProgressStyle};
 use raftsweep_api::ClientError;
 use raftsweep_api::params::CellParams;
 use raftsweep_api::types::{
@@ -107,45 +106,21 @@ pub async fn status(ctx: &Ctx, id: i64, watch: bool, out: &mut dyn Write) -> Res
 /// server is unreachable the bar says so and polling goes on.
 async fn watch_sweep(ctx: &Ctx, id: i64, out: &mut dyn Write) -> Result<SweepView, CliError> {
     const SCALE: u64 = 1000;
-    let bar = ProgressBar::new(SCALE);
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{spinner} [{elapsed_precise}] {wide_bar} {percent:>3}% {msg}",
-        )
-        .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
-    bar.enable_steady_tick(Duration::from_millis(200));
-    let mut last_line = String::new();
-    loop {
-        let polled = ctx.client.sweep(id).await;
-        match polled {
-            Ok(sweep) => {
-                let len = sweep.runs.max(1) * SCALE;
-                let done = sweep.progress * sweep.runs as f64;
-                bar.set_length(len);
-                bar.set_position(((done * SCALE as f64).round() as u64).min(len));
-                let line = watch_line(&sweep, done);
-                if bar.is_hidden() && line != last_line {
-                    emit(out, &format!("{line}\n"))?;
-                }
-                bar.set_message(line.clone());
-                last_line = line;
-                if matches!(sweep.state, SweepState::Completed | SweepState::Cancelled) {
-                    bar.finish_and_clear();
-                    return Ok(sweep);
-                }
-            }
-            Err(e) if e.is_transient() => {
-                let why = ctx.err(&e).lines.join("; ");
-                bar.set_message(format!("{} (retrying)", why.trim_start_matches("error: ")));
-            }
-            Err(e) => {
-                bar.abandon();
-                return Err(ctx.err(&e));
-            }
-        }
-        tokio::time::sleep(Duration::from_secs(2)).await;
-    }
+    super::watch(
+        ctx,
+        out,
+        "{spinner} [{elapsed_precise}] {wide_bar} {percent:>3}% {msg}",
+        || ctx.client.sweep(id),
+        |sweep: &SweepView, bar| {
+            let len = sweep.runs.max(1) * SCALE;
+            let done = sweep.progress * sweep.runs as f64;
+            bar.set_length(len);
+            bar.set_position(((done * SCALE as f64).round() as u64).min(len));
+            let ended = matches!(sweep.state, SweepState::Completed | SweepState::Cancelled);
+            (watch_line(sweep, done), ended)
+        },
+    )
+    .await
 }
 
 /// One line of `--watch`: `12.4/40 runs · 12 succeeded, 2 running, 26 queued · eta 3m 20s`.

@@ -90,16 +90,21 @@ async fn create(State(s): State<Shared>, headers: HeaderMap, Json(body): Json<Va
     (StatusCode::CREATED, Json(v)).into_response()
 }
 
+/// The fake servers' 404 problem.
+fn not_found(detail: String) -> Response {
+    let p = Problem {
+        kind: "/problems/not-found".into(),
+        title: "Not Found".into(),
+        status: 404,
+        detail: Some(detail),
+        errors: vec![],
+    };
+    (StatusCode::NOT_FOUND, Json(p)).into_response()
+}
+
 async fn sweep(State(s): State<Shared>, UrlPath(id): UrlPath<i64>) -> Response {
     if id != 3 {
-        let p = Problem {
-            kind: "/problems/not-found".into(),
-            title: "Not Found".into(),
-            status: 404,
-            detail: Some(format!("no sweep {id}")),
-            errors: vec![],
-        };
-        return (StatusCode::NOT_FOUND, Json(p)).into_response();
+        return not_found(format!("no sweep {id}"));
     }
     let polls = {
         let mut seen = s.lock().unwrap();
@@ -1031,14 +1036,7 @@ async fn create_calibration(Json(body): Json<Value>) -> Response {
 /// Running at the first poll, completed from the second.
 async fn get_calibration(State(s): State<CalShared>, UrlPath(id): UrlPath<i64>) -> Response {
     if id != 3 {
-        let p = Problem {
-            kind: "/problems/not-found".into(),
-            title: "Not Found".into(),
-            status: 404,
-            detail: Some(format!("no calibration {id}")),
-            errors: vec![],
-        };
-        return (StatusCode::NOT_FOUND, Json(p)).into_response();
+        return not_found(format!("no calibration {id}"));
     }
     let polls = {
         let mut seen = s.lock().unwrap();

@@ -93,7 +93,7 @@ pub async fn create(
         cal.free.iter().map(|p| p.max).collect(),
     ];
     for x in &corners {
-        let p = prepare_point(&cal, 0, x, &limits)?;
+        let (p, _) = prepare_point(&cal, 0, x, &limits)?;
         if p.cells.len() != 1 {
             return Err(ApiError::field(
                 "/base",
@@ -121,16 +121,18 @@ pub async fn create(
     Ok(id)
 }
 
-/// Point `index`'s sweep, checked as `POST /sweeps` checks one; errors point into
-/// `/base` (a free parameter's bound when it is the one refused).
+/// Point `index`'s sweep, checked as `POST /sweeps` checks one, and its document's
+/// request hash; errors point into `/base` (a free parameter's bound when it is the one
+/// refused).
 fn prepare_point(
     cal: &Calibration,
     index: u32,
     x: &[f64],
     limits: &raftsweep_api::spec::Limits,
-) -> Result<Prepared, ApiError> {
+) -> Result<(Prepared, String), ApiError> {
     let doc = cal.point_spec(index, x);
-    prepare(&doc, limits).map_err(|e| match e {
+    let hash = crate::domain::sweep::request_hash(&doc);
+    let prepared = prepare(&doc, limits).map_err(|e| match e {
         ApiError::Validation(errors) => ApiError::Validation(
             errors
                 .into_iter()
@@ -151,7 +153,8 @@ fn prepare_point(
                 .collect(),
         ),
         other => other,
-    })
+    })?;
+    Ok((prepared, hash))
 }
 
 fn space(cal: &Calibration) -> Space {
@@ -189,19 +192,20 @@ fn point_x(p: &PointRow) -> Result<Vec<f64>, ApiError> {
     from_json("point", &p.x_json)
 }
 
+/// The scored points by index. A failed point has a NaN objective: it counts as issued
+/// for the optimizer (the start's next row) and is never proposed again, but takes no
+/// part in the fit or the region.
 fn evaluated(points: &[PointRow]) -> Result<Vec<(u32, Evaluated)>, ApiError> {
     let mut out = Vec::new();
-    for p in points {
-        if let Some(objective) = p.objective {
-            out.push((
-                p.point_index as u32,
-                Evaluated {
-                    x: point_x(p)?,
-                    objective,
-                    std_error: p.std_error,
-                },
-            ));
-        }
+    for p in points.iter().filter(|p| p.outcome.is_some()) {
+        out.push((
+            p.point_index as u32,
+            Evaluated {
+                x: point_x(p)?,
+                objective: p.objective.unwrap_or(f64::NAN),
+                std_error: p.std_error,
+            },
+        ));
     }
     Ok(out)
 }
@@ -483,7 +487,8 @@ async fn score_point(
 /// and queue new points up to the batch and the budget, and complete it when the budget
 /// is spent and every point scored. Returns how many points it queued.
 pub async fn advance(state: &AppState, id: i64) -> Result<u32, ApiError> {
-    let (row, cal, points) = read(state, id).await?;
+    let (row, cal, mut points) = read(state, id).await?;
+    let mut scored_any = false;
     let done = |s: &str| s == SweepState::Completed.as_str() || s == SweepState::Cancelled.as_str();
     for p in points
         .iter()
@@ -493,19 +498,22 @@ pub async fn advance(state: &AppState, id: i64) -> Result<u32, ApiError> {
         let mut conn = state.db.writer.acquire().await?;
         store::calibrations::set_outcome(&mut conn, id, p.point_index, &outcome, now_ms()).await?;
         tracing::info!(calibration_id = id, point = p.point_index + 1, objective = ?outcome.objective, "calibration point scored");
+        scored_any = true;
     }
     // Only a running calibration proposes; a paused or cancelled one is only scored.
     if row.state != CalibrationState::Running {
         return Ok(0);
     }
-    let (_, _, points) = read(state, id).await?;
+    if scored_any {
+        points = read(state, id).await?.2;
+    }
     let prog = progress(&points);
     let room = cal.batch.saturating_sub(prog.pending);
     let left = cal
         .budget
         .points
         .map_or(u32::MAX, |n| n.saturating_sub(prog.issued));
-    if left == 0 || !budget_allows(&cal, &prog, 0.0) {
+    if !budget_allows(&cal, &prog, 0.0) {
         if prog.pending == 0 {
             complete(state, id, prog.issued).await?;
         }
@@ -515,19 +523,7 @@ pub async fn advance(state: &AppState, id: i64) -> Result<u32, ApiError> {
     if n == 0 {
         return Ok(0);
     }
-    // Failed points go to the optimizer with a NaN objective: they count as issued (the
-    // start's next row) and are never proposed again, but take no part in the fit.
-    let mut scored: Vec<Evaluated> = evaluated(&points)?.into_iter().map(|(_, e)| e).collect();
-    for p in points
-        .iter()
-        .filter(|p| p.outcome.as_deref() == Some("failed"))
-    {
-        scored.push(Evaluated {
-            x: point_x(p)?,
-            objective: f64::NAN,
-            std_error: None,
-        });
-    }
+    let scored: Vec<Evaluated> = evaluated(&points)?.into_iter().map(|(_, e)| e).collect();
     let pending: Vec<Vec<f64>> = points
         .iter()
         .filter(|p| p.outcome.is_none())
@@ -556,9 +552,7 @@ pub async fn advance(state: &AppState, id: i64) -> Result<u32, ApiError> {
     let mut spent = prog.clone();
     for (i, x) in proposed.iter().enumerate() {
         let index = prog.issued + i as u32;
-        let doc = cal.point_spec(index, x);
-        let hash = crate::domain::sweep::request_hash(&doc);
-        let p = prepare_point(&cal, index, x, &limits)?;
+        let (p, hash) = prepare_point(&cal, index, x, &limits)?;
         let hours = p.sweep.estimate.map_or(0.0, |e| e.core_hours);
         if !budget_allows(&cal, &spent, hours) {
             break;
@@ -584,8 +578,9 @@ pub async fn advance(state: &AppState, id: i64) -> Result<u32, ApiError> {
     let mut computed = 0;
     for (index, x_json, hours, hash, p) in &prepared {
         // The points are the calibration's creator's sweeps.
-        let q = insert_sweep(&mut tx, p, None, hash, row.created_by.as_deref(), now).await?;
-        store::calibrations::insert_point(&mut tx, id, *index, q.sweep_id, x_json, *hours).await?;
+        let (sweep_id, q) =
+            insert_sweep(&mut tx, p, None, hash, row.created_by.as_deref(), now).await?;
+        store::calibrations::insert_point(&mut tx, id, *index, sweep_id, x_json, *hours).await?;
         computed += q.computed;
     }
     store::calibrations::set_note(&mut tx, id, None, now).await?;

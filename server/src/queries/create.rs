@@ -49,7 +49,8 @@ pub fn prepare(doc: &Value, limits: &Limits) -> Result<Prepared, ApiError> {
 }
 
 /// Inserts the sweep `p`, its cells and their runs (served from stored results where
-/// the sweep reuses them), in the caller's transaction; what it queued.
+/// the sweep reuses them), in the caller's transaction; the sweep's id and what it
+/// queued.
 pub async fn insert_sweep(
     tx: &mut SqliteConnection,
     p: &Prepared,
@@ -57,7 +58,7 @@ pub async fn insert_sweep(
     request_hash: &str,
     created_by: Option<&str>,
     now: i64,
-) -> Result<Queued, ApiError> {
+) -> Result<(i64, Queued), ApiError> {
     let sweep_id = store::sweeps::insert_sweep(
         &mut *tx,
         &store::sweeps::NewSweep {
@@ -116,8 +117,7 @@ pub async fn insert_sweep(
         store::sweeps::set_normalized_json(&mut *tx, sweep_id, &json, now).await?;
         store::sweeps::complete_sweep_if_done(&mut *tx, sweep_id, now).await?;
     }
-    total.sweep_id = sweep_id;
-    Ok(total)
+    Ok((sweep_id, total))
 }
 
 /// Queues one run of `cell` (row `cell_id` of sweep `sweep_id`, identity `identity`)
@@ -168,8 +168,6 @@ pub async fn queue_runs(
 /// What [`queue_runs`] inserted.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Queued {
-    /// The sweep inserted (by [`insert_sweep`]; 0 from [`queue_runs`]).
-    pub sweep_id: i64,
     /// Runs queued for the workers.
     pub computed: u64,
     /// Runs served from stored results.

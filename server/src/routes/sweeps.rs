@@ -91,7 +91,7 @@ pub async fn create_sweep(
         let view = read_sweep_view(&state, id).await?;
         return Ok(created(StatusCode::OK, view));
     }
-    let total = crate::queries::create::insert_sweep(
+    let (sweep_id, total) = crate::queries::create::insert_sweep(
         &mut tx,
         &prepared,
         key.as_ref().map(|k| k.as_str()),
@@ -100,7 +100,6 @@ pub async fn create_sweep(
         now,
     )
     .await?;
-    let sweep_id = total.sweep_id;
     tx.commit().await?;
     if total.computed > 0 {
         state.wake_claimers();
