@@ -42,8 +42,42 @@ impl Model {
 }
 
 /// Line energy per length of a flat interface of f0 in units of Σ·R:
-/// ∫ ε̂²|c'|² dζ = ε̂·√2/12.
+/// ∫ ε̂²|c'|² dζ = ε̂·√2/12. That of the symmetric well (`potential_root` ½), kept as the
+/// definition of the `physical` scale and of σ_eff for every root: with another root the
+/// wells differ in depth and a flat interface between c = 0 and c = 1 is not stationary.
 pub(crate) const LINE_ENERGY_PER_EPS: f64 = std::f64::consts::SQRT_2 / 12.0;
+
+/// The middle root a of the bulk potential's derivative f0'(c) = c(c − 1)(c − a) by
+/// default: ½, the symmetric double well f0 = c²(1−c)²/4 (docs/numerics.md, “The bulk
+/// potential”).
+pub const SYMMETRIC_POTENTIAL_ROOT: f64 = 0.5;
+
+/// Smallest and largest `potential_root`. a and 1 − a are the wells' curvatures
+/// f0''(0) and f0''(1), and the curvatures of the convex quadratic extension outside
+/// [0, 1]; the bounds keep both at least 0.05, a tenth of the default's ½, so the profile's
+/// tail on the shallow side decays over at most √10 times the default's length ε̂/√½. As a
+/// tends to 0 or 1 the well at that end merges with the middle root and the extension
+/// there stops being strictly convex.
+pub const POTENTIAL_ROOT_RANGE: (f64, f64) = (0.05, 0.95);
+
+/// max |f0''| over ℝ of the potential with middle root `root` = a: f0'' = 3c² − 2(1+a)c + a
+/// is a parabola, largest on [0, 1] at its ends (a and 1 − a, also its constant values on
+/// the quadratic extensions), and its vertex value −(1 − a + a²)/3 is at most ⅓ in size,
+/// so the bound is max(a, 1 − a) ≥ ½ (½ for the symmetric well).
+pub fn potential_max_curvature(root: f64) -> f64 {
+    root.max(1.0 - root)
+}
+
+/// The smallest linear stabilization β of the Cahn–Hilliard step the configuration
+/// accepts for the potential with middle root `root`: ¼ max|f0''| = ¼·max(a, 1 − a)
+/// (1/8 for the symmetric well; docs/numerics.md, “Cahn-Hilliard step”).
+pub fn min_stabilization(root: f64) -> f64 {
+    0.25 * potential_max_curvature(root)
+}
+
+fn is_symmetric_potential(root: &f64) -> bool {
+    *root == SYMMETRIC_POTENTIAL_ROOT
+}
 
 impl LineTension {
     pub const ALL: [LineTension; 2] = [LineTension::Paper, LineTension::Physical];
@@ -128,6 +162,15 @@ pub struct RunConfig {
     /// turns it into `line_tension_scale`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub line_tension_convention: Option<LineTension>,
+    /// The middle root a of the bulk potential's derivative f0'(c) = c(c − 1)(c − a)
+    /// (0.5: the symmetric double well c²(1−c)²/4; 0.125 = c₀/4 with c₀ = ½: the biased
+    /// potential the public DROPS code used for a time, whose l_o well at c = 1 is
+    /// deeper by (1 − 2a)/12), within [`POTENTIAL_ROOT_RANGE`] (docs/numerics.md, “The
+    /// bulk potential”). Left out of the serialized configuration at the default, so a
+    /// configuration that does not set it keeps the identity (and the stored results)
+    /// it had before the key existed; any other value is part of it.
+    #[serde(skip_serializing_if = "is_symmetric_potential")]
+    pub potential_root: f64,
     /// Inertia in the momentum equation (BDF1 mass ρ'(c)/Δt and lagged convection);
     /// off by default: ρ' ≈ 1e-8 makes it negligible for lipid data.
     pub inertia: bool,
@@ -173,6 +216,7 @@ impl Default for RunConfig {
             rho_ld_g_mol_a2: 11.84,
             line_tension_scale: 1.0,
             line_tension_convention: None,
+            potential_root: SYMMETRIC_POTENTIAL_ROOT,
             inertia: false,
             seed: 1,
             initial_condition: InitialCondition::Random,
@@ -348,6 +392,19 @@ impl RunConfig {
             e.push(err(
                 "area_fraction",
                 format!("must be in (0, 1), got {}", self.area_fraction),
+            ));
+        }
+        let (root_lo, root_hi) = POTENTIAL_ROOT_RANGE;
+        let root_ok = (root_lo..=root_hi).contains(&self.potential_root);
+        if !root_ok {
+            e.push(err(
+                "potential_root",
+                format!(
+                    "must be in [{root_lo}, {root_hi}] (the middle root a of f0' = c(c − 1)(c − a); \
+                     nearer 0 or 1 a well's curvature, a or 1 − a, falls below a tenth of the \
+                     default's), got {}",
+                    self.potential_root
+                ),
             ));
         }
         if !(self.tol > 0.0 && self.tol < 1.0) {
@@ -526,10 +583,22 @@ impl RunConfig {
         if !(self.discretization.stab_p1 > 0.0) {
             e.push(err("discretization.stab_p1", "must be positive"));
         }
-        if !(self.discretization.beta >= 0.125) {
+        // The bound follows the potential's curvature; with a root out of range (refused
+        // above) it is checked against the default's, so β is not reported for a's fault.
+        let root = if root_ok {
+            self.potential_root
+        } else {
+            SYMMETRIC_POTENTIAL_ROOT
+        };
+        let beta_min = min_stabilization(root);
+        if !(self.discretization.beta >= beta_min) {
             e.push(err(
                 "discretization.beta",
-                "must be at least 1/8 for energy stability",
+                format!(
+                    "must be at least ¼·max(a, 1 − a) = {beta_min} for energy stability \
+                     (a = potential_root = {root}), got {}",
+                    self.discretization.beta
+                ),
             ));
         }
         if e.is_empty() { Ok(()) } else { Err(e) }
@@ -726,6 +795,83 @@ mod tests {
             ..base()
         };
         assert_eq!(n.output_count() as usize, n.output_times().len());
+    }
+
+    #[test]
+    fn a_potential_root_out_of_range_is_refused_by_name() {
+        for a in [0.0, 0.04, 0.96, 1.0, -0.5, f64::NAN, f64::INFINITY] {
+            let c = RunConfig {
+                potential_root: a,
+                ..RunConfig::default()
+            };
+            let errors = c.validate().unwrap_err();
+            assert_eq!(errors.len(), 1, "{a}: {errors:?}");
+            assert_eq!(errors[0].field, "potential_root", "{a}");
+            assert!(errors[0].reason.contains("[0.05, 0.95]"), "{errors:?}");
+            assert!(errors[0].to_string().starts_with("potential_root: "));
+        }
+        for a in [0.05, 0.125, 0.5, 0.71, 0.95] {
+            let c = RunConfig {
+                potential_root: a,
+                ..RunConfig::default()
+            };
+            assert!(c.validate().is_ok(), "{a}");
+        }
+        let c = RunConfig::from_json(r#"{"potential_root": 0.125}"#).unwrap();
+        assert_eq!(c.potential_root, 0.125);
+        assert!(RunConfig::from_json(r#"{"potential_root": "0.125"}"#).is_err());
+    }
+
+    #[test]
+    fn the_stabilization_bound_follows_the_potentials_curvature() {
+        // ¼·max|f0''| = ¼·max(a, 1 − a): 1/8 for the symmetric well, as before the key.
+        assert_eq!(min_stabilization(SYMMETRIC_POTENTIAL_ROOT), 0.125);
+        assert_eq!(min_stabilization(0.125), 0.21875);
+        assert_eq!(min_stabilization(0.875), 0.21875);
+        let beta = |potential_root, beta| {
+            let mut c = RunConfig {
+                potential_root,
+                ..RunConfig::default()
+            };
+            c.discretization.beta = beta;
+            c.validate()
+                .map_err(|e| e.into_iter().map(|e| e.field).collect::<Vec<_>>())
+        };
+        assert!(beta(0.5, 0.125).is_ok());
+        assert_eq!(
+            beta(0.5, 0.12),
+            Err(vec!["discretization.beta".to_string()])
+        );
+        assert!(beta(0.125, 0.21875).is_ok());
+        assert_eq!(
+            beta(0.125, 0.2),
+            Err(vec!["discretization.beta".to_string()])
+        );
+        // A root out of range is the root's problem, not β's.
+        assert_eq!(beta(0.01, 0.2), Err(vec!["potential_root".to_string()]));
+        // The default β = 1 is above max|f0''| itself for every accepted root.
+        let (lo, hi) = POTENTIAL_ROOT_RANGE;
+        assert!(potential_max_curvature(lo) < 1.0 && potential_max_curvature(hi) < 1.0);
+    }
+
+    /// The service identifies a cell (and reuses stored results) by the serialized
+    /// configuration: the default root leaves it as it was before the key existed, any
+    /// other root changes it.
+    #[test]
+    fn the_potential_root_is_serialized_unless_it_is_the_default() {
+        let default = serde_json::to_value(RunConfig::default()).unwrap();
+        assert!(default.get("potential_root").is_none(), "{default}");
+        let explicit = RunConfig::from_json(r#"{"potential_root": 0.5}"#).unwrap();
+        assert_eq!(serde_json::to_value(&explicit).unwrap(), default);
+        let biased = RunConfig {
+            potential_root: 0.125,
+            ..RunConfig::default()
+        };
+        let v = serde_json::to_value(&biased).unwrap();
+        assert_eq!(v["potential_root"], 0.125);
+        assert_ne!(v, default);
+        let back: RunConfig = serde_json::from_value(v).unwrap();
+        assert_eq!(back, biased);
     }
 
     #[test]

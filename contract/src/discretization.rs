@@ -36,7 +36,10 @@ pub struct Discretization {
     /// ~h keeps the stabilized mass within O(h²) of the surface mass.
     pub stab_p1: f64,
     /// Linear stabilization β of the Cahn–Hilliard step, μ = f0'(c*) + β(c − c*) − ε²Δc.
-    /// Energy stability needs β ≥ ¼ max|f0''| = 1/8 (docs/numerics.md, “Cahn-Hilliard step”); 1 is the spec value.
+    /// Energy stability needs β ≥ ¼ max|f0''| = ¼·max(a, 1 − a), a the `potential_root`
+    /// (1/8 for the default a = ½; `config::min_stabilization`, docs/numerics.md,
+    /// “Cahn-Hilliard step”); 1 is the spec value, above max|f0''| itself for every
+    /// accepted a.
     pub beta: f64,
     /// Relative residual to which Krylov solves are converged.
     pub krylov_rtol: f64,

@@ -110,8 +110,18 @@ fn the_documented_defaults_are_the_defaults() {
     let doc = std::fs::read_to_string(&path).expect("docs/configuration.md");
     let run = documented(&table(&doc, "## Run configuration"));
     let disc = documented(&table(&doc, "`discretization` (every key optional"));
-    let value = serde_json::to_value(RunConfig::default()).expect("serializable");
-    let object = value.as_object().expect("an object");
+    let defaults = RunConfig::default();
+    let mut value = serde_json::to_value(&defaults).expect("serializable");
+    let object = value.as_object_mut().expect("an object");
+    // `potential_root` is left out of the serialized configuration at its default (so
+    // that a configuration keeps the identity it had before the key existed): its
+    // default from the type.
+    assert!(
+        !object.contains_key("potential_root"),
+        "`potential_root` is serialized at its default"
+    );
+    object.insert("potential_root".into(), defaults.potential_root.into());
+    let object = &*object;
     let mut problems = check(&run, object);
     let inner = object["discretization"]
         .as_object()

@@ -164,5 +164,13 @@ mod tests {
             ..RunConfig::default()
         };
         assert_ne!(fingerprint(&base), fingerprint(&other_seed));
+        // A run of another bulk potential is another run; the default's fingerprint is
+        // the one it had before the key existed (the key is left out).
+        let biased = RunConfig {
+            potential_root: 0.125,
+            ..RunConfig::default()
+        };
+        assert_ne!(fingerprint(&base), fingerprint(&biased));
+        assert!(!fingerprint(&base).contains("potential_root"));
     }
 }

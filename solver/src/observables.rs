@@ -8,11 +8,12 @@
 //!   facets of Γ_h, a facet's phase taken from c at its centroid and facets adjacent
 //!   through a shared edge (union–find); components smaller than a minimum area can be
 //!   ignored; the minority phase's count is `domain_count`;
-//! - Cahn–Hilliard energy E = ∫ f0(c) + ε̂²/2 |∇_Γ c|².
+//! - Cahn–Hilliard energy E = ∫ f0(c) + ε̂²/2 |∇_Γ c|², f0 the run's bulk potential
+//!   (`model::constitutive::Potential`).
 
 use crate::assembly::local;
 use crate::discretization::SurfaceP1;
-use crate::model::constitutive::f0;
+use crate::model::constitutive::Potential;
 use std::collections::HashMap;
 
 pub use raftsweep_contract::sample::Sample;
@@ -129,15 +130,22 @@ impl Observer {
     }
 }
 
-/// E_CH = ∫ f0(c) + ε̂²/2 |∇_Γ c|² with f0 extended convexly outside [0, 1].
+/// E_CH = ∫ f0(c) + ε̂²/2 |∇_Γ c|² of the symmetric well f0 = c²(1−c)²/4, extended
+/// convexly outside [0, 1] ([`energy_with_potential`] with [`Potential::SYMMETRIC`]).
 pub fn energy(fe: &SurfaceP1, c: &[f64], eps: f64) -> f64 {
+    energy_with_potential(fe, c, eps, Potential::SYMMETRIC)
+}
+
+/// E_CH = ∫ f0(c) + ε̂²/2 |∇_Γ c|² of the bulk potential `potential` (extended convexly
+/// outside [0, 1]): the energy the Cahn–Hilliard step with that potential dissipates.
+pub fn energy_with_potential(fe: &SurfaceP1, c: &[f64], eps: f64, potential: Potential) -> f64 {
     let a = &fe.assembler;
     let bulk = a.integrate(|t| {
         let d = a.tet_dofs(t);
         fe.cut
             .quad
             .range(t)
-            .map(|q| fe.cut.quad.weight[q] * f0(local::interpolate(&fe.cut, &d, q, c)))
+            .map(|q| fe.cut.quad.weight[q] * potential.f0(local::interpolate(&fe.cut, &d, q, c)))
             .sum()
     });
     bulk + 0.5 * eps * eps * fe.stiffness.quadratic_form(c)

@@ -6,8 +6,9 @@
 //!
 //!   ∂t c + div_Γ(c u) − div_Γ(D̂ m(c) ∇_Γ μ) = f,   μ = f0'(c) − ε̂² Δ_Γ c,
 //!
-//! with m(c) = max(c(1−c), 0) and f0(c) = c²(1−c)²/4 (`model::constitutive`; u = 0 and
-//! f = 0 in the `ch` model; a given u and f serve the advected verification case).
+//! with m(c) = max(c(1−c), 0) and the bulk potential f0 of `model::constitutive::Potential`,
+//! f0'(c) = c(c − 1)(c − a) (a = ½ by default: f0(c) = c²(1−c)²/4); u = 0 and f = 0 in
+//! the `ch` model; a given u and f serve the advected verification case.
 //!
 //! Discrete step t_n → t_{n+1} = t_n + τ, P1 trace FE for (c, μ), stabilized mass
 //! M_s = M + ρS (S the normal-gradient form, ρ = `stab_p1`·h), L = βM_s + ε̂²K:
@@ -20,6 +21,13 @@
 //! c_hist = [(1+r)cⁿ − r²/(1+r) c^{n−1}]/α, τ_e = τ/α. K_m(c*) is the degenerate
 //! stiffness (D̂ m(c*)∇_Γμ, ∇_Γv). The error of the step is estimated from an explicit
 //! predictor (`timestep`), so each step is one solve.
+//!
+//! The linear stabilization β M_s(c − c*) bounds the explicit f0'(c*) by the Lipschitz
+//! constant of f0', max|f0''| = max(a, 1 − a) on ℝ (the quadratic extension keeps f0''
+//! at a and 1 − a outside [0, 1]): the configuration requires β ≥ ¼·max(a, 1 − a)
+//! (`config::min_stabilization`, 1/8 at a = ½), and the default β = 1 exceeds max|f0''|
+//! itself for every accepted a (at most 0.95), so the step stays as stable for a biased
+//! potential as for the symmetric one (docs/numerics.md, “The bulk potential”).
 //!
 //! The transport term (c* u, ∇v) takes one of two forms ([`Transport`]):
 //! - **explicit**, with a given velocity (the `ch` model has none; a lagged flow velocity
@@ -68,7 +76,7 @@ use crate::discretization::{Discretization, SurfaceP1};
 use crate::linalg::{
     BlockPattern, Gmres, Pattern, SolveScratch, SolveStats, SparseMatrix, SymmetricFactor,
 };
-use crate::model::constitutive;
+use crate::model::constitutive::{self, Potential};
 use crate::timestep::{LocalError, Predictor};
 use faer::Par;
 use nalgebra::Vector3;
@@ -210,6 +218,8 @@ type SourceFn = dyn Fn(&Vector3<f64>, f64) -> f64 + Send + Sync;
 struct ChProblem<'a> {
     fe: &'a SurfaceP1,
     params: ChParams,
+    /// The bulk potential whose f0' the step evaluates at c*.
+    potential: Potential,
     disc: Discretization,
     /// M_s = M + ρS.
     ms: SparseMatrix,
@@ -348,10 +358,11 @@ impl ChProblem<'_> {
     fn assemble_matrix(&self, system: &mut StepSystem, gamma: f64, tau_e: f64) {
         let cut = &self.fe.cut;
         let asm = &self.fe.assembler;
+        let potential = self.potential;
         let coefficients = ChCoefficients {
             diffusivity: self.params.diffusivity,
             mobility: constitutive::mobility,
-            f0_prime: constitutive::f0_prime,
+            f0_prime: move |c| potential.f0_prime(c),
         };
         let c_star = &system.c_star;
         let weight = &system.weight;
@@ -595,6 +606,7 @@ impl<'a> ChModel<'a> {
             problem: ChProblem {
                 fe,
                 params,
+                potential: Potential::SYMMETRIC,
                 disc,
                 ms,
                 area: lumped.iter().sum(),
@@ -611,6 +623,20 @@ impl<'a> ChModel<'a> {
             mu_new: vec![0.0; n],
             step_s: 0.0,
         }
+    }
+
+    /// The bulk potential of the step (the symmetric well a = ½ unless set). Energy
+    /// stability of the linear scheme needs β ≥ ¼ max|f0''| = ¼·max(a, 1 − a) (module
+    /// docs); the run configuration checks it, and the default β = 1 satisfies it, with
+    /// room, for every root the configuration accepts.
+    pub fn with_potential(mut self, potential: Potential) -> Self {
+        self.problem.potential = potential;
+        self
+    }
+
+    /// The bulk potential of the step.
+    pub fn potential(&self) -> Potential {
+        self.problem.potential
     }
 
     /// A prescribed velocity u(x) (evaluated once at the surface quadrature points).

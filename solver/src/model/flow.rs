@@ -8,7 +8,8 @@
 //! so the discrete work of the force on u is exactly the transport term's contribution
 //! to dE_CH/dt: Σ'·E_CH + KE is non-increasing up to time-discretization errors.
 //!
-//! The chemical potential in the force is μ(c) = f0'(c) − ε̂²Δ_Γc of the accepted c,
+//! The chemical potential in the force is μ(c) = f0'(c) − ε̂²Δ_Γc of the accepted c (f0
+//! the run's bulk potential, `model::constitutive::Potential`, the Cahn–Hilliard step's),
 //! recomputed by an L2 projection (M_s μ = (f0'(c), v) + ε̂²(∇_Γc, ∇_Γv), one Cholesky
 //! factorization per run), so that the quasi-static velocity is a function of c alone.
 //! Rejected: the μ of the stabilized step, whose O(Δt) term β(c − c*) drives a flow that
@@ -37,7 +38,7 @@
 //! which re-solves far more often for the same results.
 
 use super::ch::{ChModel, FlowCoupling};
-use super::constitutive::f0_prime;
+use super::constitutive::Potential;
 use super::coupled::{CoupledCheckpoint, CoupledCounters, CoupledSystem};
 use super::stokes::{StokesConstants, StokesCounters, StokesSystem};
 use crate::assembly::{local, p2::evaluate_vector};
@@ -188,9 +189,11 @@ pub struct Flow<'a> {
     mass_q: Vec<f64>,
     force_q: Vec<Vector3<f64>>,
     work: Vec<f64>,
-    /// LLᵀ of the stabilized P1 mass M_s and ε̂², for the projection of μ(c).
+    /// LLᵀ of the stabilized P1 mass M_s, ε̂² and the bulk potential, for the projection
+    /// of μ(c).
     mass_factor: SymmetricFactor,
     eps2: f64,
+    potential: Potential,
     mu_c: Vec<f64>,
     pub diagnostics: FlowDiagnostics,
 }
@@ -272,9 +275,17 @@ impl<'a> Flow<'a> {
             work: vec![0.0; fe.n_dofs()],
             mass_factor,
             eps2: eps * eps,
+            potential: Potential::SYMMETRIC,
             mu_c: vec![0.0; fe.n_dofs()],
             diagnostics: FlowDiagnostics::default(),
         }
+    }
+
+    /// The bulk potential of μ(c) in the force (the symmetric well unless set): the
+    /// Cahn–Hilliard step's, so that the force is the variation of the E_CH it dissipates.
+    pub fn with_potential(mut self, potential: Potential) -> Self {
+        self.potential = potential;
+        self
     }
 
     /// The state a resumed run needs to continue bitwise as if never stopped.
@@ -428,11 +439,17 @@ impl<'a> Flow<'a> {
     /// μ(c) = f0'(c) − ε̂²Δc by L2 projection onto P1 (with the stabilized mass).
     fn project_mu(&mut self, c: &[f64]) {
         let fe = self.fe;
+        let potential = self.potential;
         let cut = &fe.cut;
         let asm = &fe.assembler;
         asm.assemble_vector(&mut self.mu_c, |t, l| {
             let d = asm.tet_dofs(t);
-            local::load(cut, t, |q| f0_prime(local::interpolate(cut, &d, q, c)), l)
+            local::load(
+                cut,
+                t,
+                |q| potential.f0_prime(local::interpolate(cut, &d, q, c)),
+                l,
+            )
         });
         fe.stiffness.mul_symmetric(c, &mut self.work);
         for (m, k) in self.mu_c.iter_mut().zip(&self.work) {
@@ -749,5 +766,56 @@ mod tests {
         assert!(!flow.needs_update(0.5 * limit, 0.5 * limit, &c));
         assert!(!flow.needs_update(3.0 * limit, 0.99 * limit, &c));
         assert!(flow.needs_update(limit, limit, &c));
+    }
+
+    /// μ(c) of the force is projected with the flow's potential: the default is the
+    /// symmetric well, and a biased one changes μ by the projection of the change in f0',
+    /// whose integral (M_s's row sums are those of M) is ∫ (f0'_a − f0'_½)(c).
+    #[test]
+    fn the_projected_chemical_potential_uses_the_flows_potential() {
+        let cfg = RunConfig {
+            model: Model::Nsch,
+            level: 2,
+            ..RunConfig::default()
+        };
+        let scaled = cfg.scaled();
+        let fe = SurfaceP1::new(cfg.level, Sphere::unit());
+        let c: Vec<f64> = (0..fe.n_dofs())
+            .map(|i| ((i * 7919) % 13) as f64 / 12.0 - 0.05)
+            .collect();
+        let params = FlowParams::from_scaled(&scaled, false);
+        let new = || Flow::new(&fe, params, &cfg.discretization, scaled.eps);
+        let (mut default, mut symmetric) = (new(), new().with_potential(Potential::SYMMETRIC));
+        let biased = Potential::new(0.125);
+        let mut flow = new().with_potential(biased);
+        for f in [&mut default, &mut symmetric, &mut flow] {
+            f.project_mu(&c);
+        }
+        assert_eq!(default.mu_c, symmetric.mu_c);
+        let change: Vec<f64> = flow
+            .mu_c
+            .iter()
+            .zip(&default.mu_c)
+            .map(|(b, s)| b - s)
+            .collect();
+        let asm = &fe.assembler;
+        let expected = asm.integrate(|t| {
+            let d = asm.tet_dofs(t);
+            fe.cut
+                .quad
+                .range(t)
+                .map(|q| {
+                    let cq = local::interpolate(&fe.cut, &d, q, &c);
+                    fe.cut.quad.weight[q]
+                        * (biased.f0_prime(cq) - Potential::SYMMETRIC.f0_prime(cq))
+                })
+                .sum()
+        });
+        let got = fe.integral(&change);
+        assert!(expected.abs() > 1e-3, "{expected}");
+        assert!(
+            (got - expected).abs() < 1e-10 * expected.abs(),
+            "{got} vs {expected}"
+        );
     }
 }

@@ -8,6 +8,7 @@ use crate::config::{Derived, FieldError, InitialCondition, Model, RunConfig};
 use crate::discretization::SurfaceP1;
 use crate::linalg::SolveStats;
 use crate::model::ch::{ChModel, ChParams, ChState, ErrorEstimate, SolveFailed, Transport};
+use crate::model::constitutive::Potential;
 use crate::model::flow::{Flow, FlowParams};
 use crate::observables::{Observer, Sample};
 use crate::progress::{FlowChecks, Progress, StepCounts};
@@ -109,7 +110,8 @@ impl<'a> Simulation<'a> {
             diffusivity: scaled.diffusivity,
         };
         let disc = solver_discretization(config);
-        let mut model = ChModel::new(fe, params, disc);
+        let potential = Potential::new(config.potential_root);
+        let mut model = ChModel::new(fe, params, disc).with_potential(potential);
         let flow = (config.model == Model::Nsch).then(|| {
             Flow::new(
                 fe,
@@ -117,6 +119,7 @@ impl<'a> Simulation<'a> {
                 &disc,
                 scaled.eps,
             )
+            .with_potential(potential)
         });
         if let Some(flow) = &flow {
             model.set_flow_coupling(flow.coupling());
@@ -177,8 +180,7 @@ impl<'a> Simulation<'a> {
         self.progress.initial_area_fraction = self
             .observables
             .area_fraction(self.fe, &self.progress.state.c);
-        self.progress.energy_ch =
-            crate::observables::energy(self.fe, &self.progress.state.c, self.scaled.eps);
+        self.progress.energy_ch = self.energy(&self.progress.state.c);
         self.setup_s = self.start.elapsed().as_secs_f64();
         if let Some(flow) = &mut self.flow {
             let stats = flow.solve_initial(&mut self.model, &self.progress.state.c);
@@ -256,6 +258,16 @@ impl<'a> Simulation<'a> {
         Ok(())
     }
 
+    /// E_CH of the phase field `c` with the run's bulk potential.
+    fn energy(&self, c: &[f64]) -> f64 {
+        crate::observables::energy_with_potential(
+            self.fe,
+            c,
+            self.scaled.eps,
+            self.model.potential(),
+        )
+    }
+
     /// Whether the run has reached its final time.
     pub(super) fn finished(&self) -> bool {
         self.progress.state.t >= self.config.t_final_s
@@ -327,8 +339,7 @@ impl<'a> Simulation<'a> {
         match estimate {
             // The first step has no estimate: keep Δt₀ for the next.
             Ok(ErrorEstimate::FirstStep) => {
-                self.progress.energy_ch =
-                    crate::observables::energy(self.fe, self.model.attempted_c(), self.scaled.eps);
+                self.progress.energy_ch = self.energy(self.model.attempted_c());
                 self.accept(tau, lands, tau, kind, observer)
             }
             Ok(ErrorEstimate::Local(err)) if err.relative.is_finite() => {
@@ -344,11 +355,7 @@ impl<'a> Simulation<'a> {
                     Decision::Accept { dt_next } => {
                         // The energy test: E_CH never rises in the model, so a step that
                         // raises it (BDF2 at long steps) is redone at half the length.
-                        let energy = crate::observables::energy(
-                            self.fe,
-                            self.model.attempted_c(),
-                            self.scaled.eps,
-                        );
+                        let energy = self.energy(self.model.attempted_c());
                         let before = self.progress.energy_ch;
                         if energy > before + ENERGY_ROUNDOFF * before.abs()
                             && self.controller.after_failure(tau).is_some()
@@ -537,7 +544,7 @@ impl<'a> Simulation<'a> {
         let obs = &self.observables;
         let area_fraction = obs.area_fraction(fe, c);
         let counts = obs.domains(fe, c);
-        let energy_ch = crate::observables::energy(fe, c, eps);
+        let energy_ch = self.energy(c);
         let (fd, (solves, iterations)) = match &self.flow {
             Some(f) => (f.diagnostics, f.solves_and_iterations()),
             None => Default::default(),

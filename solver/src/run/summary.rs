@@ -5,6 +5,7 @@ use super::SOLVER_VERSION;
 use super::simulation::Simulation;
 use crate::config::RunConfig;
 use crate::model::ch::{LinearStats, Timers};
+use crate::model::constitutive::Potential;
 use crate::model::coupled::CoupledCounters;
 use crate::model::flow::FlowParams;
 use crate::model::stokes::StokesCounters;
@@ -60,6 +61,11 @@ pub struct RunSummary {
     /// The configuration as run, a named line-tension convention given as its scale.
     pub config: RunConfig,
     pub scaled: Scaled,
+    /// The bulk potential solved with, `{"root": a}` of f0' = c(c − 1)(c − a): the
+    /// configuration's `potential_root`, recorded here also at the default ½, which
+    /// `config` leaves out (so that a configuration keeps the identity it had before the
+    /// key existed).
+    pub potential: Potential,
     /// Whether the flow can matter: Pe, viscosity ratio, Cahn number, ε/h.
     pub dimensionless: Dimensionless,
     pub mesh: MeshInfo,
@@ -117,6 +123,7 @@ impl Simulation<'_> {
             solver_version: SOLVER_VERSION,
             config: config.normalized(),
             scaled: self.scaled,
+            potential: self.model.potential(),
             dimensionless: Dimensionless::of(config),
             mesh: MeshInfo {
                 level: config.level,

@@ -51,6 +51,47 @@ fn a_random_run_conserves_area_fraction_and_dissipates_energy() {
     assert!(out.samples.last().unwrap().domain_count <= out.samples[1].domain_count);
 }
 
+/// The biased potential of the DROPS variant, a = c₀/4 = 0.125, reaches the step and the
+/// reported energy: ∫c stays put, E_CH of that potential never rises, and the energy at
+/// t = 0 is that potential's energy of c⁰ (the symmetric one's differs).
+#[test]
+fn a_run_with_the_biased_potential_conserves_the_mean_and_dissipates_its_energy() {
+    use crate::model::constitutive::Potential;
+    let cfg = RunConfig {
+        potential_root: 0.125,
+        t_final_s: 0.05,
+        output_every_s: 0.005,
+        ..small()
+    };
+    let mut out = Collect::default();
+    let s = run(&cfg, &mut out).unwrap();
+    assert_eq!(s.potential, Potential::new(0.125));
+    assert_eq!(s.config.potential_root, 0.125);
+    assert_eq!(out.samples.len(), 11);
+    assert!(s.steps > 5, "{}", s.steps);
+    let a0 = out.samples[0].area_fraction;
+    for w in out.samples.windows(2) {
+        assert!(
+            (w[1].area_fraction - a0).abs() < 1e-12,
+            "drift {}",
+            w[1].area_fraction - a0
+        );
+        assert!(
+            w[1].energy_ch <= w[0].energy_ch + 1e-12 * w[0].energy_ch.abs(),
+            "energy rose: {} -> {}",
+            w[0].energy_ch,
+            w[1].energy_ch
+        );
+    }
+    assert!(s.area_fraction_drift < 1e-12, "{}", s.area_fraction_drift);
+    let fe = SurfaceP1::new(cfg.level, Sphere::unit());
+    let (c0, _) = crate::ic::random(&fe, cfg.area_fraction, cfg.seed, 1e-3).unwrap();
+    let eps = cfg.scaled().eps;
+    let e0 = crate::observables::energy_with_potential(&fe, &c0, eps, Potential::new(0.125));
+    assert_eq!(out.samples[0].energy_ch, e0);
+    assert_ne!(e0, crate::observables::energy(&fe, &c0, eps));
+}
+
 #[test]
 fn the_same_seed_gives_identical_output_with_one_and_two_threads() {
     let run_with = |threads| {
@@ -193,6 +234,31 @@ fn an_nsch_run_conserves_area_and_its_total_energy_never_rises() {
         last.kinetic_energy > 0.0 && last.kinetic_energy < 1e-6 * last.energy_total,
         "inertia is negligible for lipid data"
     );
+}
+
+/// With flow, the force uses μ of the same biased potential as the step: the total
+/// energy Σ'·E_CH + KE of that potential never rises, and ∫c stays put.
+#[test]
+fn an_nsch_run_with_the_biased_potential_never_raises_its_total_energy() {
+    let cfg = RunConfig {
+        potential_root: 0.125,
+        ..small_nsch(0.05)
+    };
+    let mut out = Collect::default();
+    let s = run(&cfg, &mut out).unwrap();
+    assert_eq!(s.potential.root, 0.125);
+    assert!(s.coupled_steps > 0);
+    let a0 = out.samples[0].area_fraction;
+    for w in out.samples.windows(2) {
+        assert!((w[1].area_fraction - a0).abs() < 1e-12);
+        assert!(
+            w[1].energy_total <= w[0].energy_total + 1e-12 * w[0].energy_total.abs(),
+            "total energy rose: {} -> {}",
+            w[0].energy_total,
+            w[1].energy_total
+        );
+    }
+    assert!(out.samples.last().unwrap().max_speed_um_s > 0.0);
 }
 
 #[test]
