@@ -467,6 +467,43 @@ impl Client {
         Self::decode(resp).await
     }
 
+    /// [`Client::contrast_pooled`] with the summary contrast over `window`: each seed's
+    /// time average over [from_s, to_s], their difference with a permutation test and a
+    /// t interval, and with a margin the equivalence test (`Contrast::summary`).
+    #[allow(clippy::too_many_arguments)]
+    pub async fn contrast_summary(
+        &self,
+        id: i64,
+        metric: &str,
+        a: &str,
+        b: &str,
+        b_sweep: Option<i64>,
+        pool: Pool,
+        window: SummaryWindow,
+    ) -> Result<Contrast, ClientError> {
+        let mut q = vec![
+            ("metric", metric.to_string()),
+            ("a", a.to_string()),
+            ("b", b.to_string()),
+            ("pool", pool.to_string()),
+            ("from_s", window.from_s.to_string()),
+            ("to_s", window.to_s.to_string()),
+        ];
+        if let Some(s) = b_sweep {
+            q.push(("b_sweep", s.to_string()));
+        }
+        if let Some(m) = window.margin {
+            q.push(("margin", m.to_string()));
+        }
+        let resp = self
+            .http
+            .get(self.url(&format!("/sweeps/{id}/contrasts")))
+            .query(&q)
+            .send()
+            .await?;
+        Self::decode(resp).await
+    }
+
     /// A CSV download as a streaming response (read it with `chunk()`).
     pub async fn download(
         &self,

@@ -659,6 +659,95 @@ pub struct Contrast {
     /// Output times of either cell without a match in the other (left out).
     pub unmatched_times: u64,
     pub points: Vec<ContrastPoint>,
+    /// The summary contrast over the window `from_s`–`to_s` of the query; absent
+    /// without one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub summary: Option<ContrastSummary>,
+}
+
+/// The window of a summary contrast and its equivalence margin, as
+/// `GET /sweeps/{id}/contrasts` takes them (`from_s`, `to_s`, `margin`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SummaryWindow {
+    pub from_s: f64,
+    pub to_s: f64,
+    /// δ, in the metric's units: test equivalence within ±δ.
+    pub margin: Option<f64>,
+}
+
+/// The summary contrast: one pre-declared number per question instead of one interval
+/// per output time (`GET /sweeps/{id}/contrasts?…&from_s=&to_s=[&margin=]`).
+///
+/// **The number per seed** is the time average of the seed's value over the window
+/// [`from_s`, `to_s`], (1/(to − from)) ∫ held(t) dt, where held(t) is the value of the
+/// seed's last output at or before t: a value holds from its output time until the
+/// next output (piecewise constant, as observations are compared with the envelope).
+/// It is computed from the output times the seed has. A seed enters only if it has an
+/// output at or before `from_s` and one at or after `to_s` (times equal to 1e-9
+/// relative); otherwise (a run that started late or has not yet reached `to_s`) it is
+/// left out and counted in `left_out`.
+///
+/// **The tests** compare these per-seed numbers of cell a and cell b, paired seed by
+/// seed or as independent samples by the contrast's rule (`method` of the contrast):
+///
+/// - paired: the exact sign-flip permutation test of the mean difference, all 2ⁿ sign
+///   assignments for n ≤ 16 (a seeded Monte Carlo of 100,000 above), and the t interval
+///   d̄ ± t₀.₉₇₅,ₙ₋₁ · s_d/√n;
+/// - independent: the exact two-sample permutation test of the difference of the means,
+///   all C(n_a + n_b, n_a) splits when there are at most 200,000 (a seeded Monte Carlo
+///   of 100,000 above), and Welch's interval.
+///
+/// Permutation p-values are two-sided and count the observed statistic: exact,
+/// p = #{|T*| ≥ |T|} / (all assignments); Monte Carlo, p = (1 + #{|T*| ≥ |T|}) /
+/// (1 + 100,000). Ties are judged to 1e-12 relative. When the seeds leave no spread
+/// (every paired difference the same, or each cell's seeds all equal), `all_equal` is
+/// true, `difference` is that common difference and there is no interval.
+///
+/// With `margin` δ, equivalence is tested by two one-sided t tests (TOST) at 5 % of
+/// H₀: Δ ≤ −δ and H₀: Δ ≥ δ on the interval's degrees of freedom: `p_tost` is the
+/// larger of the two p-values and `equivalent` is `p_tost < 0.05` (the 90 % interval
+/// lies inside (−δ, δ)). Without spread, `equivalent` is |d| < δ and `p_tost` is null.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct ContrastSummary {
+    /// The window, in s.
+    pub from_s: f64,
+    pub to_s: f64,
+    /// Seeds used: the pairs for `paired`, n_a + n_b for `welch`.
+    pub n: u64,
+    pub n_a: u64,
+    pub n_b: u64,
+    /// Seeds of either cell not used: without outputs over the whole window, or (paired)
+    /// without a partner in the other cell.
+    pub left_out: u64,
+    /// The means of the per-seed time averages.
+    pub mean_a: f64,
+    pub mean_b: f64,
+    /// mean_a − mean_b.
+    pub difference: f64,
+    /// The 95 % t interval of the difference; `null` when `all_equal` or with fewer
+    /// than two seeds (pairs, or per cell).
+    pub ci_low: Option<f64>,
+    pub ci_high: Option<f64>,
+    /// Degrees of freedom of the interval and of the TOST (n − 1, or Welch's).
+    pub df: Option<f64>,
+    /// No spread: every seed gives the same difference (`difference`).
+    pub all_equal: bool,
+    /// Two-sided permutation p-value of the difference.
+    pub p_permutation: f64,
+    /// Assignments enumerated (exact) or sampled (Monte Carlo).
+    pub permutations: u64,
+    /// Whether every assignment was enumerated.
+    pub exact: bool,
+    /// The equivalence margin δ, in the metric's units; `null` without one.
+    pub margin: Option<f64>,
+    /// max(p_lower, p_upper) of the two one-sided tests; `null` without a margin, with
+    /// fewer than two seeds, or without spread.
+    pub p_tost: Option<f64>,
+    /// Whether the difference lies within ±margin at 5 % (`null` without a margin or
+    /// when it cannot be tested).
+    pub equivalent: Option<bool>,
+    /// The rule and the tests in a sentence.
+    pub method: String,
 }
 
 // ---- observations and the envelope ----

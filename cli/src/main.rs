@@ -189,7 +189,8 @@ enum Command {
     Cells { id: i64 },
     /// Compare two cells: a − b of a metric per output time with its 95 % confidence
     /// interval (paired by seed when the cells share initial conditions and seeds,
-    /// Welch otherwise).
+    /// Welch otherwise), or with --window one summary: the seeds' time averages over the
+    /// window, tested by permutation, and with --margin for equivalence.
     Contrast {
         /// The sweep of cell a.
         id: i64,
@@ -210,6 +211,15 @@ enum Command {
         /// solver version) in every sweep: one run per seed.
         #[arg(long)]
         pool: bool,
+        /// One summary instead of the table: each seed's time average over FROM to TO
+        /// seconds (the value held from each output to the next), the difference with a
+        /// permutation test and a 95 % interval.
+        #[arg(long, value_name = "FROM:TO", value_parser = commands::parse_window)]
+        window: Option<(f64, f64)>,
+        /// With --window: test equivalence within ±D, in the metric's units (two
+        /// one-sided t tests at 5 %).
+        #[arg(long, value_name = "D", requires = "window")]
+        margin: Option<f64>,
     },
     /// Print the cross-seed statistics of a metric per cell at one output time (the
     /// last, or the last at or before `--at`), with the parameters that vary.
@@ -576,6 +586,8 @@ async fn dispatch(cli: Cli) -> Result<(), CliError> {
             b_sweep,
             metric,
             pool,
+            window,
+            margin,
         } => {
             let req = commands::ContrastRequest {
                 metric: &metric,
@@ -583,6 +595,11 @@ async fn dispatch(cli: Cli) -> Result<(), CliError> {
                 b: &b,
                 b_sweep,
                 pool: pool_of(pool),
+                window: window.map(|(from_s, to_s)| raftsweep_api::types::SummaryWindow {
+                    from_s,
+                    to_s,
+                    margin,
+                }),
             };
             commands::contrast(&ctx, id, &req, &mut out).await
         }

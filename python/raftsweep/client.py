@@ -628,6 +628,8 @@ class Client:
         metric: str = "domain_count",
         b_sweep: Optional[int] = None,
         pool: bool = False,
+        window: Optional[Sequence[float]] = None,
+        margin: Optional[float] = None,
     ) -> pd.DataFrame:
         """Cell ``a`` minus cell ``b`` (cell ids, see :meth:`cells`; ``b`` of sweep
         ``b_sweep`` if given) of ``metric`` at every output time both have: ``t_s``,
@@ -635,7 +637,16 @@ class Client:
         ``ci_high``, ``df`` (the 95 % interval; NaN with fewer than two seeds).
         ``df.attrs`` holds ``method`` (``paired`` or ``welch``), ``method_reason``,
         ``confidence``, ``a`` and ``b`` (sweep, cell and label), ``alignment`` and
-        ``unmatched_times``. ``pool`` as in :meth:`stats`."""
+        ``unmatched_times``. ``pool`` as in :meth:`stats`.
+
+        ``window=(from_s, to_s)`` adds ``df.attrs["summary"]``, the summary contrast:
+        each seed's time average over the window (the value held from each output to
+        the next), their difference with a permutation p-value and a 95 % interval,
+        and with ``margin`` (the metric's units) an equivalence test (``p_tost``,
+        ``equivalent``); docs/service.md, "Cells and contrasts"."""
+        from_s = to_s = None
+        if window is not None:
+            from_s, to_s = (float(t) for t in window)
         doc = self._get(
             f"/sweeps/{int(id)}/contrasts",
             metric=metric,
@@ -643,6 +654,9 @@ class Client:
             b=b,
             b_sweep=b_sweep,
             pool=_pool(pool),
+            from_s=from_s,
+            to_s=to_s,
+            margin=margin,
         )
         df = _frame(
             doc["points"],

@@ -307,6 +307,13 @@ def test_contrasts_of_two_cells(client, done):
     with pytest.raises(RaftsweepError) as e:
         client.contrasts(done["id"], a=a, b="nope")
     assert e.value.status == 422 and e.value.errors[0][0] == "b"
+    assert "summary" not in df.attrs
+    s = client.contrasts(done["id"], a=a, b=b, window=(0, T_FINAL_S), margin=1e6).attrs["summary"]
+    assert (s["from_s"], s["to_s"], s["n"], s["margin"]) == (0, T_FINAL_S, 2, 1e6)
+    assert s["permutations"] == 4 and s["exact"]
+    with pytest.raises(RaftsweepError) as e:
+        client.contrasts(done["id"], a=a, b=b, window=(0, T_FINAL_S), margin=0)
+    assert e.value.status == 422 and e.value.errors[0][0] == "margin"
 
 
 def test_wait_shows_progress_with_and_without_tqdm(client, done, capsys, monkeypatch):

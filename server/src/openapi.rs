@@ -175,7 +175,7 @@ impl utoipa::Modify for CommonProblems {
         ClaimRequest, Lease, CheckpointInfo, Heartbeat, Command, HeartbeatReply, SampleBatch, SamplesAccepted,
         CompleteRun, FailRun, ReleaseRun, RunStateReply, Health, NewObservation, Observation,
         ObservationList, ObservationsChanged, EnvelopeRow, InsideFraction, Envelope, CellView,
-        CellList, ContrastMethod, ContrastSide, ContrastPoint, Contrast, Pool,
+        CellList, ContrastMethod, ContrastSide, ContrastPoint, Contrast, ContrastSummary, Pool,
         SnapshotView, SnapshotList, CellScore, Scores,
         CalibrationSpec, FreeParam, FreeName, Budget, TargetSpec, TargetValue, TargetSpeed,
         Calibration, CalibrationState, CalibrationPoint, ConfidenceRegion, CalibrationProgress,

@@ -5,7 +5,9 @@ use super::{Ctx, emit};
 use crate::error::CliError;
 use crate::format::{self, Align, Table};
 use raftsweep_api::params::{CellParams, Param};
-use raftsweep_api::types::{Envelope, Pool, Scores};
+use raftsweep_api::types::{
+    Contrast, ContrastMethod, ContrastSummary, Envelope, Pool, Scores, SummaryWindow,
+};
 use std::io::Write;
 use std::path::Path;
 
@@ -244,10 +246,28 @@ pub struct ContrastRequest<'a> {
     pub b: &'a str,
     pub b_sweep: Option<i64>,
     pub pool: Pool,
+    /// `--window FROM:TO [--margin D]`: the summary contrast instead of the table.
+    pub window: Option<SummaryWindow>,
+}
+
+/// `--window FROM:TO`: two times in s, the second after the first.
+pub fn parse_window(text: &str) -> Result<(f64, f64), String> {
+    let bad = || format!("expected FROM:TO in seconds, e.g. 40:135, got {text:?}");
+    let (from, to) = text.split_once(':').ok_or_else(bad)?;
+    let number = |t: &str| t.trim().parse::<f64>().ok().filter(|x| x.is_finite());
+    let (Some(from), Some(to)) = (number(from), number(to)) else {
+        return Err(bad());
+    };
+    if !(to > from) {
+        return Err(format!("the end {to} must be after the start {from}"));
+    }
+    Ok((from, to))
 }
 
 /// `contrast ID --a CELL --b CELL [--b-sweep ID] [--metric M]`: a − b per output time
-/// with its 95 % interval, and whether it excludes zero.
+/// with its 95 % interval, and whether it excludes zero; with `--window FROM:TO
+/// [--margin D]` the summary contrast of the seeds' time averages over the window
+/// instead.
 pub async fn contrast(
     ctx: &Ctx,
     id: i64,
@@ -256,6 +276,14 @@ pub async fn contrast(
 ) -> Result<(), CliError> {
     let a = cell_id(ctx, id, "--a", req.a).await?;
     let b = cell_id(ctx, req.b_sweep.unwrap_or(id), "--b", req.b).await?;
+    if let Some(window) = req.window {
+        let c = ctx
+            .client
+            .contrast_summary(id, req.metric, &a, &b, req.b_sweep, req.pool, window)
+            .await
+            .map_err(|e| ctx.err(&e))?;
+        return emit(out, &summary_report(&c));
+    }
     let c = ctx
         .client
         .contrast_pooled(id, req.metric, &a, &b, req.b_sweep, req.pool)
@@ -355,9 +383,9 @@ pub fn stats_report(
     text
 }
 
-/// The text of `contrast`.
-pub fn contrast_report(c: &raftsweep_api::types::Contrast) -> String {
-    let mut text = format!(
+/// The first lines of `contrast`: what is compared, and how.
+fn contrast_heading(c: &Contrast) -> String {
+    format!(
         "{} of a − b\n  a: sweep {} cell {} ({})\n  b: sweep {} cell {} ({})\n{}: {}\n",
         c.metric,
         c.a.sweep_id,
@@ -368,7 +396,107 @@ pub fn contrast_report(c: &raftsweep_api::types::Contrast) -> String {
         c.b.label,
         c.method.as_str(),
         c.method_reason
+    )
+}
+
+/// `x` rounded to two significant digits, as text (p-values).
+fn p_value(p: f64) -> String {
+    if p == 0.0 || !p.is_finite() {
+        return format::number(p);
+    }
+    let scale = 10f64.powi(1 - p.abs().log10().floor() as i32);
+    format::number((p * scale).round() / scale)
+}
+
+/// The summary block of `contrast --window`: one line with the difference, its
+/// interval, the permutation test and the equivalence test, then the rule.
+pub fn summary_line(metric: &str, method: ContrastMethod, s: &ContrastSummary) -> String {
+    let num = |x: f64| format::number(sig3(x));
+    let who = match method {
+        ContrastMethod::Paired => format!("paired, n = {}", s.n),
+        ContrastMethod::Welch => format!("welch, n_a = {}, n_b = {}", s.n_a, s.n_b),
+    };
+    let mut line = format!(
+        "time-averaged {metric} over [{}, {}] s: ",
+        format::time_s(s.from_s),
+        format::time_s(s.to_s)
     );
+    if s.all_equal {
+        line.push_str(&match method {
+            ContrastMethod::Paired => format!(
+                "all {} seeds differ by exactly {} ({})",
+                s.n,
+                num(s.difference),
+                method.as_str()
+            ),
+            ContrastMethod::Welch => format!(
+                "all {} seeds of a and {} of b differ by exactly {} ({})",
+                s.n_a,
+                s.n_b,
+                num(s.difference),
+                method.as_str()
+            ),
+        });
+    } else {
+        let ci = match (s.ci_low, s.ci_high) {
+            (Some(lo), Some(hi)) => format!(" [{}, {}]", num(lo), num(hi)),
+            _ => String::new(),
+        };
+        let no_ci = if ci.is_empty() { "; no interval" } else { "" };
+        line.push_str(&format!("a − b = {}{ci} ({who}{no_ci})", num(s.difference)));
+    }
+    let kind = match method {
+        ContrastMethod::Paired => "sign-flip",
+        ContrastMethod::Welch => "two-sample",
+    };
+    let how = if s.exact {
+        format!("exact, {} of {}", s.permutations, s.permutations)
+    } else {
+        let what = match method {
+            ContrastMethod::Paired => "random sign flips",
+            ContrastMethod::Welch => "random splits",
+        };
+        format!("Monte Carlo, {} {what}", s.permutations)
+    };
+    line.push_str(&format!(
+        "; {kind} permutation p = {} ({how})",
+        p_value(s.p_permutation)
+    ));
+    if let Some(delta) = s.margin {
+        let verdict = |eq: bool| if eq { "equivalent" } else { "not equivalent" };
+        let d = format::number(delta);
+        line.push_str(&match (s.p_tost, s.equivalent) {
+            (Some(p), Some(eq)) => {
+                format!("; TOST at ±{d}: p = {}, {}", p_value(p), verdict(eq))
+            }
+            (None, Some(eq)) => format!(
+                "; TOST at ±{d}: {} (no spread: |a − b| {} {d})",
+                verdict(eq),
+                if eq { "<" } else { "≥" }
+            ),
+            _ => format!("; TOST at ±{d}: not tested (fewer than two seeds)"),
+        });
+    }
+    line.push('\n');
+    line
+}
+
+/// The text of `contrast --window`: what is compared, then the summary block.
+pub fn summary_report(c: &Contrast) -> String {
+    let mut text = contrast_heading(c);
+    match &c.summary {
+        Some(s) => {
+            text.push_str(&summary_line(&c.metric, c.method, s));
+            text.push_str(&format!("  {}\n", s.method));
+        }
+        None => text.push_str("the server sent no summary (an older server?)\n"),
+    }
+    text
+}
+
+/// The text of `contrast`.
+pub fn contrast_report(c: &Contrast) -> String {
+    let mut text = contrast_heading(c);
     let mut t = Table::new(&[
         ("t_s", Align::Right),
         ("n_a", Align::Right),

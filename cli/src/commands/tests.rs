@@ -16,6 +16,9 @@ use raftsweep_api::types::{
     ActionReply, CellStats, Envelope, EnvelopeRow, InsideFraction, Observation, ObservationList,
     ObservationsChanged, Page, Progress, StateCounts, StatsPoint, Summary, SweepStats,
 };
+use raftsweep_api::types::{
+    Contrast, ContrastMethod, ContrastPoint, ContrastSide, ContrastSummary, SummaryWindow,
+};
 use raftsweep_api::types::{Pool, RunState, RunSummaryView, SweepState, SweepSummary, SweepView};
 use raftsweep_api::{FieldError, Problem};
 use serde_json::{Value, json};
@@ -1336,5 +1339,216 @@ async fn calibrations_lists_progress_and_the_best_point() {
         "id  state      evaluated/issued   best J  best x           free                                   name\n \
          4  running                 0/2        -                   diffusivity_cm2_s, line_tension_scale  D from energies\n \
          3  completed               3/4  0.01235  D=3e-6, k=17.04  diffusivity_cm2_s, line_tension_scale  D from energies\n"
+    );
+}
+
+// ---- contrast --window ----
+
+type ContrastQueries = Arc<Mutex<Vec<std::collections::HashMap<String, String>>>>;
+
+const CELL_A: &str = "00000000000000aa";
+const CELL_B: &str = "00000000000000bb";
+
+fn contrast_summary_of(q: &std::collections::HashMap<String, String>) -> Option<ContrastSummary> {
+    let (from_s, to_s) = (q.get("from_s")?.parse().ok()?, q.get("to_s")?.parse().ok()?);
+    let margin: Option<f64> = q.get("margin").and_then(|m| m.parse().ok());
+    Some(ContrastSummary {
+        from_s,
+        to_s,
+        n: 10,
+        n_a: 10,
+        n_b: 10,
+        left_out: 0,
+        mean_a: 7.2,
+        mean_b: 7.6,
+        difference: -0.4,
+        ci_low: Some(-0.912),
+        ci_high: Some(0.1124),
+        df: Some(9.0),
+        all_equal: false,
+        p_permutation: 0.1875,
+        permutations: 1024,
+        exact: true,
+        margin,
+        p_tost: margin.map(|_| 0.0312),
+        equivalent: margin.map(|_| true),
+        method: "paired: the difference a − b of each seed's time average (n = 10)".into(),
+    })
+}
+
+async fn contrasts_reply(
+    State(seen): State<ContrastQueries>,
+    Query(q): Query<std::collections::HashMap<String, String>>,
+) -> Response {
+    seen.lock().unwrap().push(q.clone());
+    if q.get("margin").is_some_and(|m| m.starts_with('-')) {
+        let p = Problem {
+            kind: "/problems/validation".into(),
+            title: "Validation failed".into(),
+            status: 422,
+            detail: None,
+            errors: vec![FieldError::new(
+                "margin",
+                "must be a positive number, at most 1e12: the equivalence margin δ in the metric's units, got \"-1\"",
+            )],
+        };
+        return (StatusCode::UNPROCESSABLE_ENTITY, Json(p)).into_response();
+    }
+    let side = |cell: &str| ContrastSide {
+        sweep_id: 3,
+        cell_id: cell.into(),
+        label: format!("cell {cell}"),
+    };
+    Json(Contrast {
+        metric: "domain_count".into(),
+        a: side(CELL_A),
+        b: side(CELL_B),
+        method: ContrastMethod::Paired,
+        pool: Pool::Sweep,
+        method_reason: "the cells share initial conditions and 10 seeds".into(),
+        confidence: 0.95,
+        alignment: "output times present in both cells".into(),
+        unmatched_times: 0,
+        points: vec![ContrastPoint {
+            t_s: 40.0,
+            n_a: 10,
+            n_b: 10,
+            mean_a: 7.0,
+            mean_b: 7.5,
+            difference: -0.5,
+            ci_low: Some(-1.0),
+            ci_high: Some(0.0),
+            df: Some(9.0),
+        }],
+        summary: contrast_summary_of(&q),
+    })
+    .into_response()
+}
+
+async fn contrast_fake() -> (Ctx, ContrastQueries) {
+    let seen: ContrastQueries = Arc::default();
+    let app = axum::Router::new()
+        .route("/api/v1/sweeps/{id}/contrasts", get(contrasts_reply))
+        .with_state(seen.clone());
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    tokio::spawn(async move { axum::serve(listener, app).await.unwrap() });
+    (Ctx::new(&format!("http://{addr}"), None).unwrap(), seen)
+}
+
+fn contrast_request(window: Option<SummaryWindow>) -> ContrastRequest<'static> {
+    ContrastRequest {
+        metric: "domain_count",
+        a: CELL_A,
+        b: CELL_B,
+        b_sweep: None,
+        pool: Pool::Sweep,
+        window,
+    }
+}
+
+#[test]
+fn a_window_is_two_times_the_second_after_the_first() {
+    assert_eq!(parse_window("40:135"), Ok((40.0, 135.0)));
+    assert_eq!(parse_window(" 0.5 : 1e2 "), Ok((0.5, 100.0)));
+    for bad in ["40", "40:", "a:b", "40:inf", "40-135"] {
+        let e = parse_window(bad).unwrap_err();
+        assert!(e.contains("expected FROM:TO"), "{bad}: {e}");
+    }
+    assert!(
+        parse_window("135:40")
+            .unwrap_err()
+            .contains("must be after")
+    );
+}
+
+#[tokio::test]
+async fn contrast_with_a_window_prints_one_summary_line() {
+    let (ctx, seen) = contrast_fake().await;
+    let w = SummaryWindow {
+        from_s: 40.0,
+        to_s: 135.0,
+        margin: Some(0.5),
+    };
+    let mut out = Vec::new();
+    contrast(&ctx, 3, &contrast_request(Some(w)), &mut out)
+        .await
+        .unwrap();
+    let text = String::from_utf8(out).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines[0], "domain_count of a − b", "{text}");
+    assert_eq!(
+        lines[4],
+        "time-averaged domain_count over [40, 135] s: a − b = -0.4 [-0.912, 0.112] (paired, n = 10); \
+         sign-flip permutation p = 0.19 (exact, 1024 of 1024); TOST at ±0.5: p = 0.031, equivalent",
+        "{text}"
+    );
+    assert!(lines[5].starts_with("  paired: the difference"), "{text}");
+    assert!(
+        !text.contains("output times have a 95 % interval"),
+        "no table: {text}"
+    );
+    let q = seen.lock().unwrap()[0].clone();
+    assert_eq!(
+        (
+            q["from_s"].as_str(),
+            q["to_s"].as_str(),
+            q["margin"].as_str()
+        ),
+        ("40", "135", "0.5")
+    );
+    // Without a window: the table, and no window asked for.
+    let mut out = Vec::new();
+    contrast(&ctx, 3, &contrast_request(None), &mut out)
+        .await
+        .unwrap();
+    let text = String::from_utf8(out).unwrap();
+    assert!(
+        text.contains("0 of 1 output times have a 95 % interval"),
+        "{text}"
+    );
+    assert!(!seen.lock().unwrap()[1].contains_key("from_s"));
+    // A bad margin: the server's reason, naming the field.
+    let bad = SummaryWindow {
+        margin: Some(-1.0),
+        ..w
+    };
+    let e = contrast(&ctx, 3, &contrast_request(Some(bad)), &mut Vec::new())
+        .await
+        .unwrap_err();
+    assert_eq!(e.code, 2);
+    assert!(
+        e.lines[0].starts_with("error: margin: must be a positive number"),
+        "{:?}",
+        e.lines
+    );
+}
+
+#[test]
+fn the_summary_line_says_when_all_seeds_agree_and_when_it_sampled() {
+    let mut s = contrast_summary_of(&std::collections::HashMap::from([
+        ("from_s".to_string(), "0".to_string()),
+        ("to_s".to_string(), "10".to_string()),
+        ("margin".to_string(), "0.5".to_string()),
+    ]))
+    .unwrap();
+    s.all_equal = true;
+    s.difference = -1.0;
+    (s.ci_low, s.ci_high, s.df, s.p_tost, s.equivalent) = (None, None, None, None, Some(false));
+    s.p_permutation = 2.0 / 1024.0;
+    assert_eq!(
+        summary_line("domain_count", ContrastMethod::Paired, &s),
+        "time-averaged domain_count over [0, 10] s: all 10 seeds differ by exactly -1 (paired); \
+         sign-flip permutation p = 0.002 (exact, 1024 of 1024); TOST at ±0.5: not equivalent \
+         (no spread: |a − b| ≥ 0.5)\n"
+    );
+    s.all_equal = false;
+    (s.n, s.n_a, s.n_b, s.margin) = (25, 12, 13, None);
+    (s.ci_low, s.ci_high) = (Some(-2.0), Some(0.5));
+    (s.exact, s.permutations, s.p_permutation) = (false, 100_000, 0.2345);
+    assert_eq!(
+        summary_line("domain_count", ContrastMethod::Welch, &s),
+        "time-averaged domain_count over [0, 10] s: a − b = -1 [-2, 0.5] (welch, n_a = 12, n_b = 13); \
+         two-sample permutation p = 0.23 (Monte Carlo, 100000 random splits)\n"
     );
 }

@@ -14,6 +14,10 @@
 //!
 //! Output times are matched exactly (to 1e-9 relative); times of either cell without a
 //! match are left out and counted. Cells of one sweep share their output schedule.
+//!
+//! One pre-declared number per question instead of one interval per time, the seeds'
+//! time averages over a window with permutation and equivalence tests, is
+//! [`crate::domain::summary`].
 
 use raftsweep_api::types::{ContrastMethod, ContrastPoint};
 use statrs::distribution::{ContinuousCDF, StudentsT};
@@ -54,12 +58,13 @@ impl SeedSeries {
     }
 }
 
-fn same_time(a: f64, b: f64) -> bool {
+/// Two output times are the same time (to 1e-9 relative, 1e-9 s absolute near 0).
+pub(crate) fn same_time(a: f64, b: f64) -> bool {
     (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1.0)
 }
 
 /// The two-sided t quantile of [`CONFIDENCE`] with `df` degrees of freedom.
-fn t_quantile(df: f64) -> Option<f64> {
+pub(crate) fn t_quantile(df: f64) -> Option<f64> {
     StudentsT::new(0.0, 1.0, df)
         .ok()
         .map(|t| t.inverse_cdf(0.5 + CONFIDENCE / 2.0))
@@ -67,7 +72,7 @@ fn t_quantile(df: f64) -> Option<f64> {
 }
 
 /// Mean and sample variance (n − 1), by Welford's update.
-fn mean_var(xs: impl Iterator<Item = f64>) -> (u64, f64, f64) {
+pub(crate) fn mean_var(xs: impl Iterator<Item = f64>) -> (u64, f64, f64) {
     let (mut n, mut mean, mut m2) = (0u64, 0.0, 0.0);
     for x in xs {
         n += 1;

@@ -17,5 +17,6 @@ pub mod secret;
 pub mod seeds;
 pub mod states;
 pub mod stats;
+pub mod summary;
 pub mod sweep;
 pub mod time;

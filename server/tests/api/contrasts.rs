@@ -1,9 +1,10 @@
 //! The model axis, the cells listing and contrasts between cells (paired within a
-//! composition, Welch across compositions), JSON and CSV, and their bad inputs.
+//! composition, Welch across compositions), JSON and CSV, the summary contrast over a
+//! window, and their bad inputs.
 
 use crate::helpers::*;
 use raftsweep_api::Model;
-use raftsweep_api::types::ContrastMethod;
+use raftsweep_api::types::{ContrastMethod, Pool, SummaryWindow};
 use serde_json::{Value, json};
 
 /// `nsch` and `ch` cells of one composition, three seeds, outputs at t = 0, 0.5, 1 s.
@@ -246,4 +247,193 @@ async fn the_same_cell_in_two_sweeps_pairs_the_seeds_they_share_and_welch_compar
     );
     let q = &paired.points[1];
     assert_eq!((q.n_a, q.n_b, q.difference), (2, 2, 0.0));
+}
+
+#[tokio::test]
+async fn a_window_adds_the_summary_contrast_of_the_seeds_time_averages() {
+    let app = spawn_app().await;
+    let one = app
+        .create(&model_spec("1:1:15", json!(["nsch", "ch"])))
+        .await;
+    feed(&app, None).await;
+    let cells = app.client.cells(one.id).await.unwrap().cells;
+    let (nsch, ch) = (&cells[0].cell_id, &cells[1].cell_id);
+    let window = |from_s, to_s, margin| SummaryWindow {
+        from_s,
+        to_s,
+        margin,
+    };
+    let summary = |w| {
+        let app = &app;
+        async move {
+            app.client
+                .contrast_summary(one.id, "domain_count", nsch, ch, None, Pool::Sweep, w)
+                .await
+        }
+    };
+
+    // Over [0.25, 1]: 20 held on [0.25, 0.5), the t = 0.5 count on [0.5, 1); the seeds'
+    // differences are (0.5/0.75)·(1, 2, 3) = 2/3, 4/3, 2.
+    let c = summary(window(0.25, 1.0, Some(5.0))).await.unwrap();
+    assert_eq!(c.points.len(), 3, "the per-time contrast is unchanged");
+    let s = c.summary.expect("a summary");
+    assert_eq!((s.from_s, s.to_s, s.n, s.left_out), (0.25, 1.0, 3, 0));
+    assert!((s.difference - 4.0 / 3.0).abs() < 1e-12, "{s:?}");
+    assert!(!s.all_equal);
+    // All three positive: 2 of the 8 sign assignments.
+    assert_eq!((s.p_permutation, s.permutations, s.exact), (0.25, 8, true));
+    // s_d = 2/3, se = (2/3)/√3 on 2 df, t₀.₉₇₅,₂ = 4.302653.
+    let se = (2.0 / 3.0) / 3f64.sqrt();
+    assert!((s.ci_low.unwrap() - (4.0 / 3.0 - 4.302_653 * se)).abs() < 1e-5);
+    assert!((s.ci_high.unwrap() - (4.0 / 3.0 + 4.302_653 * se)).abs() < 1e-5);
+    assert_eq!(s.df, Some(2.0));
+    // TOST at ±5 on 2 df, whose distribution function is ½ + t/(2√(2 + t²)).
+    let cdf = |t: f64| 0.5 + t / (2.0 * (2.0 + t * t).sqrt());
+    let d = 4.0 / 3.0;
+    let p_tost = (1.0 - cdf((d + 5.0) / se)).max(cdf((d - 5.0) / se));
+    assert!((s.p_tost.unwrap() - p_tost).abs() < 1e-9, "{s:?} {p_tost}");
+    assert_eq!((s.margin, s.equivalent), (Some(5.0), Some(p_tost < 0.05)));
+    assert!(s.method.starts_with("paired"), "{}", s.method);
+
+    // Over [0, 0.25] every seed holds its initial 20 in both cells: no spread, no
+    // interval, and equivalent within any margin.
+    let s = summary(window(0.0, 0.25, Some(0.5)))
+        .await
+        .unwrap()
+        .summary
+        .unwrap();
+    assert!(s.all_equal, "{s:?}");
+    assert_eq!((s.difference, s.ci_low, s.ci_high), (0.0, None, None));
+    assert_eq!(
+        (s.p_permutation, s.p_tost, s.equivalent),
+        (1.0, None, Some(true))
+    );
+
+    // Without a window there is no summary field at all.
+    let (status, body) = app
+        .get_json(&format!("/sweeps/{}/contrasts?a={nsch}&b={ch}", one.id))
+        .await;
+    assert_eq!(status, 200);
+    assert!(body.get("summary").is_none(), "{body}");
+
+    // The CSV with a window is the summary's one row.
+    let text = app
+        .http
+        .get(app.url(&format!(
+            "/sweeps/{}/contrasts.csv?a={nsch}&b={ch}&from_s=0.25&to_s=1",
+            one.id
+        )))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len(), 2, "{text}");
+    assert!(
+        lines[0]
+            .starts_with("metric,a_sweep_id,a_cell_id,b_sweep_id,b_cell_id,method,from_s,to_s,n,"),
+        "{}",
+        lines[0]
+    );
+    assert!(lines[1].contains(",paired,0.25,1,3,3,3,0,"), "{}", lines[1]);
+
+    // The OpenAPI document shows the summary.
+    let (_, doc) = app.get_json("/openapi.json").await;
+    assert!(doc["components"]["schemas"]["ContrastSummary"].is_object());
+    let props = &doc["components"]["schemas"]["Contrast"]["properties"];
+    assert!(props["summary"].is_object(), "{props}");
+}
+
+#[tokio::test]
+async fn a_bad_window_or_margin_names_the_field() {
+    let app = spawn_app().await;
+    let one = app
+        .create(&model_spec("1:1:15", json!(["nsch", "ch"])))
+        .await;
+    feed(&app, None).await;
+    let cells = app.client.cells(one.id).await.unwrap().cells;
+    let (a, b) = (&cells[0].cell_id, &cells[1].cell_id);
+    for (query, field, says) in [
+        ("from_s=abc&to_s=1", "from_s", "must be a number"),
+        ("from_s=0", "to_s", "is required with from_s"),
+        ("to_s=1", "from_s", "is required with to_s"),
+        ("from_s=-1&to_s=1", "from_s", "must be a number in [0,"),
+        ("from_s=0&to_s=inf", "to_s", "must be a number"),
+        ("from_s=0.5&to_s=0.5", "to_s", "must be after from_s"),
+        ("from_s=0.5&to_s=0.25", "to_s", "must be after from_s"),
+        ("from_s=0&to_s=2", "to_s", "after the last output of cell a"),
+        (
+            "from_s=0&to_s=1&margin=0",
+            "margin",
+            "must be a positive number",
+        ),
+        (
+            "from_s=0&to_s=1&margin=-1",
+            "margin",
+            "must be a positive number",
+        ),
+        (
+            "from_s=0&to_s=1&margin=NaN",
+            "margin",
+            "must be a positive number",
+        ),
+        ("from_s=0&to_s=1&margin=1e13", "margin", "at most 1e12"),
+        ("margin=1", "margin", "needs a window"),
+    ] {
+        for file in ["contrasts", "contrasts.csv"] {
+            let (status, body) = app
+                .get_json(&format!("/sweeps/{}/{file}?a={a}&b={b}&{query}", one.id))
+                .await;
+            assert_eq!(status, 422, "{query}: {body}");
+            assert_eq!(body["errors"][0]["field"], field, "{query}: {body}");
+            let reason = body["errors"][0]["reason"].as_str().unwrap_or_default();
+            assert!(reason.contains(says), "{query}: {reason}");
+        }
+    }
+}
+
+#[tokio::test]
+async fn seeds_that_have_not_reached_the_window_end_are_left_out() {
+    let app = spawn_app().await;
+    let one = app
+        .create(&model_spec("1:1:15", json!(["nsch", "ch"])))
+        .await;
+    let worker = app.register("w").await;
+    // Every run but nsch seed 3 completes; that one has uploaded t = 0 and 0.5 only.
+    while let Some(lease) = app.claim(worker).await {
+        let seed = lease.config.seed as u32;
+        let c = counts(lease.config.model, seed);
+        if lease.config.model == Model::Nsch && seed == 3 {
+            app.upload(&lease, counted_samples(&c[..2])).await.unwrap();
+            continue;
+        }
+        app.upload(&lease, counted_samples(&c)).await.unwrap();
+        app.complete(&lease, 3).await;
+    }
+    let cells = app.client.cells(one.id).await.unwrap().cells;
+    let (nsch, ch) = (&cells[0].cell_id, &cells[1].cell_id);
+    let w = SummaryWindow {
+        from_s: 0.25,
+        to_s: 1.0,
+        margin: None,
+    };
+    let s = app
+        .client
+        .contrast_summary(one.id, "domain_count", nsch, ch, None, Pool::Sweep, w)
+        .await
+        .unwrap()
+        .summary
+        .unwrap();
+    // Paired over seeds 1 and 2; seed 3 of nsch not at t = 1, so ch's seed 3 is
+    // unpaired: two left out.
+    assert_eq!((s.n, s.left_out), (2, 2), "{s:?}");
+    assert!((s.difference - 1.0).abs() < 1e-12, "(2/3 + 4/3)/2: {s:?}");
+    assert!(
+        s.method.contains("1 without outputs over the whole window")
+            && s.method.contains("1 without a partner"),
+        "{}",
+        s.method
+    );
 }
