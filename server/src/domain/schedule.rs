@@ -47,11 +47,9 @@ pub fn check_sample(schedule: &[f64], rec: &SampleRecord, k: usize) -> Option<Fi
         ("area_fraction", s.area_fraction),
         ("perimeter_R", s.perimeter_r),
         ("isoline_length_R", s.isoline_length_r),
-        ("energy_ch", s.energy_ch),
         ("wall_s", s.wall_s),
         ("max_speed_um_s", s.max_speed_um_s),
         ("kinetic_energy", s.kinetic_energy),
-        ("energy_total", s.energy_total),
         ("normal_velocity_l2", s.normal_velocity_l2),
         ("divergence_l2", s.divergence_l2),
     ];
@@ -60,6 +58,16 @@ pub fn check_sample(schedule: &[f64], rec: &SampleRecord, k: usize) -> Option<Fi
             return Some(FieldError::new(
                 format!("{}/{name}", pointer()),
                 format!("must be a number in [0, {MAX_VALUE:e}], got {x}"),
+            ));
+        }
+    }
+    // The bulk energy may be negative: a potential whose wells differ in depth
+    // (`potential_root` ≠ ½) has f0(1) = (2a − 1)/12.
+    for (name, x) in [("energy_ch", s.energy_ch), ("energy_total", s.energy_total)] {
+        if !(-MAX_VALUE..=MAX_VALUE).contains(&x) {
+            return Some(FieldError::new(
+                format!("{}/{name}", pointer()),
+                format!("must be a number in [-{MAX_VALUE:e}, {MAX_VALUE:e}], got {x}"),
             ));
         }
     }
@@ -171,6 +179,15 @@ mod tests {
         r.sample.energy_ch = -1e308;
         let e = check_sample(&schedule, &r, 0).unwrap();
         assert_eq!(e.field, "/samples/0/energy_ch");
+        let mut r = rec(1, 1.0);
+        r.sample.kinetic_energy = -1e-3;
+        let e = check_sample(&schedule, &r, 0).unwrap();
+        assert_eq!(e.field, "/samples/0/kinetic_energy");
+        // A biased potential's energy is negative, and plausible.
+        let mut r = rec(1, 1.0);
+        r.sample.energy_ch = -0.2;
+        r.sample.energy_total = -0.2;
+        assert!(check_sample(&schedule, &r, 0).is_none());
         let mut r = rec(1, 1.0);
         r.sample.area_fraction = 1.5;
         let e = check_sample(&schedule, &r, 0).unwrap();
