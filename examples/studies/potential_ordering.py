@@ -18,6 +18,11 @@ and computes here, from the runs' time series, the potential's effect on the ord
 (the per-seed effects of one composition against the other's, exact two-sample
 permutation test, as window_tests.py does).
 
+`--level5` reads the level-5 check instead: `ch`, a = 0.125 only, seeds 1-4 per
+composition, to 135 s (two sweeps submitted with seeds 1-2 and grown by seeds 3-4 with
+`raftsweep extend ID --add 3,4`, hence their names), and asks for the same ordering
+summary.
+
 A server with workers must be running; the script resumes by sweep name. Exports to
 examples/studies/data/potential-ordering/. Standard library only.
 """
@@ -92,12 +97,43 @@ def report(r):
         print(f"{key}: mean {v[0]:.2f} (min {v[1]:.2f}, max {v[2]:.2f})")
 
 
+LEVEL5 = {c: f"potential ordering, {c}, a=0.125, level 5, seeds 1-2" for c in COMPOSITIONS}
+
+
+def level5(server):
+    sids = {c: find(call(server, "GET", "/sweeps?limit=200")["items"], n)["id"] for c, n in LEVEL5.items()}
+    for sid in sids.values():
+        wait(f"sweep {sid}", lambda sid=sid: sid if call(server, "GET", f"/sweeps/{sid}")["state"] == "completed" else None)
+    avg = {c: averages(server, sid) for c, sid in sids.items()}
+    return {"level": 5, "sweeps": sids, "averages": avg,
+            "summary": summary(server, sids["1:1:15"], sids["1:2:25"])}
+
+
+def level5_report(r):
+    s = r["summary"]
+    print(f"level 5, ch, a = 0.125, seeds {sorted(int(k) for k in r['averages']['1:1:15'])}: "
+          f"1:1:15 − 1:2:25 over [{WINDOW[0]:g}, {WINDOW[1]:g}] s\n")
+    print("| question | n | difference | 95 % CI | permutation p (patterns) | p TOST | equivalent |")
+    print("|---|---|---|---|---|---|---|")
+    print(line("a = 0.125: 1:1:15 − 1:2:25", as_row(s)))
+    for c, v in r["averages"].items():
+        print(f"{c}: " + ", ".join(f"seed {k}: {x:.2f}" for k, x in sorted(v.items(), key=lambda kv: int(kv[0]))))
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--server", default="http://127.0.0.1:8080")
     ap.add_argument("--level", type=int, default=3)
     ap.add_argument("--offline", action="store_true")
+    ap.add_argument("--level5", action="store_true", help="the level-5 check of a = 0.125")
     a = ap.parse_args()
+    if a.level5:
+        path = OUT / "potential-ordering-level5.json"
+        if not a.offline:
+            OUT.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps(level5(a.server), indent=1) + "\n")
+        level5_report(json.loads(path.read_text()))
+        return
     path = OUT / f"potential-ordering-level{a.level}.json"
     if a.offline:
         report(json.loads(path.read_text()))
