@@ -449,22 +449,8 @@ impl Client {
         b_sweep: Option<i64>,
         pool: Pool,
     ) -> Result<Contrast, ClientError> {
-        let mut q = vec![
-            ("metric", metric.to_string()),
-            ("a", a.to_string()),
-            ("b", b.to_string()),
-            ("pool", pool.to_string()),
-        ];
-        if let Some(s) = b_sweep {
-            q.push(("b_sweep", s.to_string()));
-        }
-        let resp = self
-            .http
-            .get(self.url(&format!("/sweeps/{id}/contrasts")))
-            .query(&q)
-            .send()
-            .await?;
-        Self::decode(resp).await
+        self.contrast_query(id, metric, a, b, b_sweep, pool, None)
+            .await
     }
 
     /// [`Client::contrast_pooled`] with the summary contrast over `window`: each seed's
@@ -481,19 +467,37 @@ impl Client {
         pool: Pool,
         window: SummaryWindow,
     ) -> Result<Contrast, ClientError> {
+        self.contrast_query(id, metric, a, b, b_sweep, pool, Some(window))
+            .await
+    }
+
+    /// `GET /sweeps/{id}/contrasts` with every query parameter it takes.
+    #[allow(clippy::too_many_arguments)]
+    async fn contrast_query(
+        &self,
+        id: i64,
+        metric: &str,
+        a: &str,
+        b: &str,
+        b_sweep: Option<i64>,
+        pool: Pool,
+        window: Option<SummaryWindow>,
+    ) -> Result<Contrast, ClientError> {
         let mut q = vec![
             ("metric", metric.to_string()),
             ("a", a.to_string()),
             ("b", b.to_string()),
             ("pool", pool.to_string()),
-            ("from_s", window.from_s.to_string()),
-            ("to_s", window.to_s.to_string()),
         ];
         if let Some(s) = b_sweep {
             q.push(("b_sweep", s.to_string()));
         }
-        if let Some(m) = window.margin {
-            q.push(("margin", m.to_string()));
+        if let Some(w) = window {
+            q.push(("from_s", w.from_s.to_string()));
+            q.push(("to_s", w.to_s.to_string()));
+            if let Some(m) = w.margin {
+                q.push(("margin", m.to_string()));
+            }
         }
         let resp = self
             .http

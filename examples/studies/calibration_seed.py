@@ -34,6 +34,7 @@ import sys
 from pathlib import Path
 
 from calibration_synthetic import call, find, wait
+from window_tests import MARGIN, WINDOW, line, service_row, summary_contrast
 
 OUT = Path(__file__).parent / "data" / "calibration-seed"
 # The paper's maximum speeds (µm/s) at its figure times, one run per composition.
@@ -130,10 +131,6 @@ def report(views):
         print()
 
 
-WINDOW = (40, 135)
-MARGIN = 0.5
-
-
 def check_sweep(server, composition, k, d):
     name = f"seed paper check, {composition}, k={k:.4g}, D={d:.3g}"
     s = find(call(server, "GET", "/sweeps?limit=200")["items"], name)
@@ -154,13 +151,6 @@ def cells_by_model(server, sid):
     return {c["model"]: c["cell_id"] for c in call(server, "GET", f"/sweeps/{sid}/cells")["cells"]}
 
 
-def summary(server, sid, a, b, b_sweep=None):
-    q = f"/sweeps/{sid}/contrasts?a={a}&b={b}&from_s={WINDOW[0]}&to_s={WINDOW[1]}&margin={MARGIN}"
-    if b_sweep is not None:
-        q += f"&b_sweep={b_sweep}"
-    return call(server, "GET", q)["summary"]
-
-
 def series(server, sid, metric):
     out = {}
     for r in call(server, "GET", f"/sweeps/{sid}/runs?limit=100")["items"]:
@@ -174,9 +164,9 @@ def check(server, k, d):
     cells = {c: cells_by_model(server, sid) for c, sid in sids.items()}
     out = {"k": k, "d": d, "sweeps": sids, "window_s": WINDOW, "margin": MARGIN, "summaries": {}}
     for c, sid in sids.items():
-        out["summaries"][f"{c}: nsch - ch"] = summary(server, sid, cells[c]["nsch"], cells[c]["ch"])
+        out["summaries"][f"{c}: nsch - ch"] = summary_contrast(server, sid, cells[c]["nsch"], cells[c]["ch"])
     for m in ["nsch", "ch"]:
-        out["summaries"][f"{m}: 1:1:15 - 1:2:25"] = summary(
+        out["summaries"][f"{m}: 1:1:15 - 1:2:25"] = summary_contrast(
             server, sids["1:1:15"], cells["1:1:15"][m], cells["1:2:25"][m], b_sweep=sids["1:2:25"])
     out["early_counts"], out["speeds"] = {}, {}
     for c, sid in sids.items():
@@ -193,15 +183,10 @@ def check(server, k, d):
 def check_report(c):
     print(f"\nAt k = {c['k']:.4g}, D = {c['d']:.3g} cm^2/s (level 3, 10 seeds per cell), each seed's "
           f"domain count averaged over [{c['window_s'][0]}, {c['window_s'][1]}] s, margin +-{c['margin']}:\n")
-    print("| question | n | difference | 95 % CI | permutation p | p TOST | equivalent |")
+    print("| question | n | difference | 95 % CI | permutation p (patterns) | p TOST | equivalent |")
     print("|---|---|---|---|---|---|---|")
     for q, s in c["summaries"].items():
-        ci = ("all seeds differ by exactly this" if s.get("all_equal")
-              else f"[{s['ci_low']:.2f}, {s['ci_high']:.2f}]")
-        tost = "–" if s.get("p_tost") is None else f"{s['p_tost']:.3g}"
-        n = s["n"] if s["method"].startswith("paired") else f"{s['n_a']} / {s['n_b']}"
-        print(f"| {q} | {n} | {s['difference']:+.2f} | {ci} | {s['p_permutation']:.3g} | {tost} | "
-              f"{'yes' if s.get('equivalent') else 'no'} |")
+        print(line(q, service_row(s)))
     print()
     for comp, e in c["early_counts"].items():
         print(f"{comp} domain counts before 40 s (nsch, per seed): " +

@@ -33,7 +33,7 @@ import sys
 from pathlib import Path
 
 from calibration_synthetic import call, find, wait
-from window_tests import MARGIN, WINDOW, held_average, line, two_sample
+from window_tests import MARGIN, WINDOW, held_average, line, service_row, summary_contrast, two_sample
 
 OUT = Path(__file__).parent / "data" / "potential-ordering"
 TIMES = [1, 5, 10, 15, 20, 30, 40, 50, 60, 70, 80, 90, 100, 110, 120, 135, 150]
@@ -63,9 +63,7 @@ def cell(server, sid):
 
 
 def summary(server, sid, b_sid):
-    q = (f"/sweeps/{sid}/contrasts?a={cell(server, sid)}&b={cell(server, b_sid)}&b_sweep={b_sid}"
-         f"&from_s={WINDOW[0]:g}&to_s={WINDOW[1]:g}&margin={MARGIN}")
-    return call(server, "GET", q)["summary"]
+    return summary_contrast(server, sid, cell(server, sid), cell(server, b_sid), b_sweep=b_sid)
 
 
 def averages(server, sid):
@@ -76,20 +74,13 @@ def averages(server, sid):
     return out
 
 
-def as_row(s):
-    return dict(n=str(s["n"]) if s["method"].startswith("paired") else f"{s['n_a']} / {s['n_b']}",
-                diff=s["difference"], ci=None if s["all_equal"] else (s["ci_low"], s["ci_high"]),
-                p=s["p_permutation"], perms=s["permutations"],
-                tost=s["p_tost"] if s["p_tost"] is not None else 1.0, all_equal=s["all_equal"])
-
-
 def report(r):
     print(f"`ch`, level {r['level']}, 10 seeds per cell; each seed's domain count averaged over "
           f"[{WINDOW[0]:g}, {WINDOW[1]:g}] s; margin ±{MARGIN} domains.\n")
     print("| question | n | difference | 95 % CI | permutation p (patterns) | p TOST | equivalent |")
     print("|---|---|---|---|---|---|---|")
     for q, s in r["summaries"].items():
-        print(line(q, as_row(s)))
+        print(line(q, service_row(s)))
     for q, row in r["interaction"].items():
         print(line(q, row))
     print()
@@ -115,7 +106,7 @@ def level5_report(r):
           f"1:1:15 − 1:2:25 over [{WINDOW[0]:g}, {WINDOW[1]:g}] s\n")
     print("| question | n | difference | 95 % CI | permutation p (patterns) | p TOST | equivalent |")
     print("|---|---|---|---|---|---|---|")
-    print(line("a = 0.125: 1:1:15 − 1:2:25", as_row(s)))
+    print(line("a = 0.125: 1:1:15 − 1:2:25", service_row(s)))
     for c, v in r["averages"].items():
         print(f"{c}: " + ", ".join(f"seed {k}: {x:.2f}" for k, x in sorted(v.items(), key=lambda kv: int(kv[0]))))
 

@@ -67,9 +67,7 @@ def summaries(paths, metric="domain_count"):
 
 
 def tost(diff, se, df):
-    """p of TOST at +-MARGIN: max of the two one-sided t tests."""
-    if se == 0:
-        return 0.0 if abs(diff) < MARGIN else 1.0
+    """p of TOST at +-MARGIN: max of the two one-sided t tests (se > 0)."""
     p_low = 1.0 - t_cdf((diff + MARGIN) / se, df)
     p_high = t_cdf((diff - MARGIN) / se, df)
     return max(p_low, p_high)
@@ -84,7 +82,7 @@ def paired(ds):
     p = hits / 2 ** n
     sd = statistics.stdev(ds) if n > 1 else 0.0
     if sd == 0:
-        return dict(n=str(n), diff=d, ci=None, p=p, perms=2 ** n, tost=tost(d, 0, 1), all_equal=True)
+        return dict(n=str(n), diff=d, ci=None, p=p, perms=2 ** n, tost=None, all_equal=True)
     se = sd / math.sqrt(n)
     half = t_quantile(0.975, n - 1) * se
     return dict(n=str(n), diff=d, ci=(d - half, d + half), p=p, perms=2 ** n,
@@ -104,7 +102,7 @@ def two_sample(xs, ys):
     vx, vy = statistics.variance(xs) / len(xs), statistics.variance(ys) / len(ys)
     if vx + vy == 0:
         return dict(n=f"{len(xs)} / {len(ys)}", diff=d, ci=None, p=hits / count, perms=count,
-                    tost=tost(d, 0, 1), all_equal=True)
+                    tost=None, all_equal=True)
     df = (vx + vy) ** 2 / (vx * vx / (len(xs) - 1) + vy * vy / (len(ys) - 1))
     se = math.sqrt(vx + vy)
     half = t_quantile(0.975, df) * se
@@ -118,11 +116,33 @@ def line(question, r):
     if r["all_equal"]:
         tost_p = "– (no spread)"
         eq = "yes" if abs(r["diff"]) < MARGIN else "no"
+    elif r["tost"] is None:
+        tost_p, eq = "–", "–"
     else:
         tost_p = f"{r['tost']:.3g}"
         eq = "yes" if r["tost"] < 0.05 else "no"
     return (f"| {question} | {r['n']} | {r['diff']:+.2f} | {ci} | {r['p']:.3g} ({r['perms']}) | "
             f"{tost_p} | {eq} |")
+
+
+def service_row(s):
+    """A row for `line` from the service's summary contrast (`summary` of
+    GET /sweeps/{id}/contrasts with a window)."""
+    paired = s["method"].startswith("paired")
+    return dict(n=str(s["n"]) if paired else f"{s['n_a']} / {s['n_b']}",
+                diff=s["difference"], ci=None if s["all_equal"] else (s["ci_low"], s["ci_high"]),
+                p=s["p_permutation"], perms=s["permutations"], tost=s["p_tost"],
+                all_equal=s["all_equal"])
+
+
+def summary_contrast(server, sid, a, b, b_sweep=None):
+    """The service's summary contrast of cell a of sweep `sid` against cell b (of
+    `b_sweep` if given) over WINDOW with MARGIN."""
+    from calibration_synthetic import call
+    q = f"/sweeps/{sid}/contrasts?a={a}&b={b}&from_s={WINDOW[0]:g}&to_s={WINDOW[1]:g}&margin={MARGIN}"
+    if b_sweep is not None:
+        q += f"&b_sweep={b_sweep}"
+    return call(server, "GET", q)["summary"]
 
 
 def main():

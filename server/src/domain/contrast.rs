@@ -131,12 +131,24 @@ fn welch_point(t_s: f64, a: &BTreeMap<u64, f64>, b: &BTreeMap<u64, f64>) -> Opti
     if na == 0 || nb == 0 {
         return None;
     }
-    let d = mean_a - mean_b;
+    let (se, df) = welch_se_df((na, va), (nb, vb));
+    Some(point(
+        t_s,
+        (na, nb),
+        (mean_a, mean_b),
+        mean_a - mean_b,
+        se,
+        df,
+    ))
+}
+
+/// The standard error √(s_a²/n_a + s_b²/n_b) of a difference of two independent means,
+/// from each side's (n, sample variance), and its Welch–Satterthwaite degrees of freedom
+/// ν = (q_a + q_b)² / (q_a²/(n_a − 1) + q_b²/(n_b − 1)), q = s²/n.
+pub(crate) fn welch_se_df((na, va): (u64, f64), (nb, vb): (u64, f64)) -> (f64, f64) {
     let (qa, qb) = (va / na as f64, vb / nb as f64);
-    let se = (qa + qb).sqrt();
-    // Welch–Satterthwaite: ν = (q_a + q_b)² / (q_a²/(n_a − 1) + q_b²/(n_b − 1)).
     let df = (qa + qb).powi(2) / (qa * qa / (na as f64 - 1.0) + qb * qb / (nb as f64 - 1.0));
-    Some(point(t_s, (na, nb), (mean_a, mean_b), d, se, df))
+    ((qa + qb).sqrt(), df)
 }
 
 /// How two cells' seeds are compared.

@@ -23,7 +23,7 @@
 //! resampling seed to every answer; the t interval is kept beside the permutation test
 //! because it is what the per-time contrast shows.)
 
-use crate::domain::contrast::{SeedSeries, mean_var, same_time, t_quantile};
+use crate::domain::contrast::{SeedSeries, mean_var, same_time, t_quantile, welch_se_df};
 use raftsweep_api::types::{ContrastMethod, ContrastSummary};
 use statrs::distribution::{ContinuousCDF, StudentsT};
 use std::collections::BTreeMap;
@@ -517,10 +517,7 @@ fn welch(a: &SeedAverages, b: &SeedAverages) -> Tested {
         (mean_a - mean_b, None, None, None)
     } else {
         let d = mean_a - mean_b;
-        let (qa, qb) = (va / na as f64, vb / nb as f64);
-        let se = (qa + qb).sqrt();
-        // Welch–Satterthwaite, as in the per-time contrast.
-        let df = (qa + qb).powi(2) / (qa * qa / (na as f64 - 1.0) + qb * qb / (nb as f64 - 1.0));
+        let (se, df) = welch_se_df((na, va), (nb, vb));
         let ok = se.is_finite() && se > 0.0 && df.is_finite();
         (d, ok.then_some(se), ok.then_some(df), t_interval(d, se, df))
     };
