@@ -14,15 +14,16 @@ pub enum Ordering {
     NestedDissection,
 }
 
-/// Storage precision of a preconditioner's factor. The numeric factorization always runs
-/// in f64; `Single` keeps an f32 copy of the factor for the triangular solves, which
-/// stream the whole factor from memory, so fewer bytes is less time; the outer Krylov
-/// method restores full accuracy. (Rejected: factorizing in f32, slower with faer's
-/// sparse kernels; docs/numerics.md, “Preconditioning and solves”.)
+/// Precision of a preconditioner's factor. `Single` factors and solves in f32: the
+/// triangular solves stream the whole factor from memory, so fewer bytes is less time,
+/// the factor takes a third of the memory of an f64 factor with an f32 copy, and the
+/// supernodal updates run at twice the SIMD width; the outer Krylov method restores full
+/// accuracy. (Rejected: factoring in f64 and keeping an f32 copy for the solves, which
+/// holds both; docs/numerics.md, “Preconditioning and solves”.)
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Precision {
-    /// An f32 copy of the factor for the triangular solves: half the memory traffic.
+    /// The factor computed and applied in f32.
     Single,
     Double,
 }
@@ -48,8 +49,8 @@ pub struct Discretization {
     /// Fill-reducing ordering of the factorizations (nested dissection: less fill on
     /// band matrices than AMD; docs/numerics.md, “Preconditioning and solves”).
     pub ordering: Ordering,
-    /// Storage precision of the preconditioner factorization (single: half the memory
-    /// traffic per triangular solve; GMRES keeps the solution in double precision).
+    /// Precision of the preconditioner factorizations (single: factored and applied in
+    /// f32; GMRES keeps the solution in double precision).
     pub preconditioner: Precision,
     /// Tangential penalty τ = c_τ h⁻² of the surface Stokes problem (results flat in
     /// c_τ from ~100 on; docs/verification.md).

@@ -7,11 +7,11 @@ use super::sparse::SparseMatrix;
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::linalg::cholesky::ldlt::factor::LdltRegularization;
 use faer::linalg::cholesky::llt::factor::LltRegularization;
-use faer::sparse::SymbolicSparseColMatRef;
 use faer::sparse::linalg::cholesky::{
     CholeskySymbolicParams, LdltRef, LltRef, SymbolicCholesky, SymbolicCholeskyRaw,
     SymmetricOrdering, factorize_symbolic_cholesky,
 };
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Conj, MatMut, Par, Side};
 
 /// Why a factorization failed, and where.
@@ -38,9 +38,12 @@ pub use raftsweep_contract::discretization::Precision;
 /// factorization.
 pub struct SymmetricFactor {
     symbolic: SymbolicCholesky<u32>,
+    /// The factor in f64 (empty in single precision).
     values: Vec<f64>,
-    /// f32 copy of `values` when solving in single precision.
+    /// The factor in f32 (empty in double precision).
     values32: Vec<f32>,
+    /// The matrix's values in f32, for factoring in f32.
+    matrix32: Vec<f32>,
     precision: Precision,
     kind: Kind,
     /// Expected pivot signs, in the permuted order, for LDLᵀ of quasi-definite
@@ -63,13 +66,18 @@ impl SymmetricFactor {
         Self::with_precision(pattern, perm, par, Precision::Double)
     }
 
-    /// As [`Self::new`], solving in the given precision.
+    /// As [`Self::new`], factoring and solving in the given precision. In single
+    /// precision the factor is computed in f32: a third of the memory of an f64 factor
+    /// with an f32 copy for the solves, and a third to a half less factorization time
+    /// (the supernodal updates at twice the SIMD width). Rejected: that rounded copy, which
+    /// holds both factors (docs/numerics.md, “Preconditioning and solves”).
     pub fn with_precision(
         pattern: SymbolicSparseColMatRef<'_, u32>,
         perm: Option<&[u32]>,
         par: Par,
         precision: Precision,
     ) -> Result<Self, FactorError> {
+        let single = precision == Precision::Single;
         let n = pattern.nrows();
         let inv: Vec<u32>;
         let ordering = match perm {
@@ -90,19 +98,23 @@ impl SymmetricFactor {
             CholeskySymbolicParams::default(),
         )
         .map_err(|e| FactorError::Symbolic(format!("{e:?}")))?;
-        let req = StackReq::any_of(&[
-            symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()),
-            symbolic.factorize_numeric_ldlt_scratch::<f64>(par, Default::default()),
-        ]);
+        let req = if single {
+            StackReq::any_of(&[
+                symbolic.factorize_numeric_llt_scratch::<f32>(par, Default::default()),
+                symbolic.factorize_numeric_ldlt_scratch::<f32>(par, Default::default()),
+            ])
+        } else {
+            StackReq::any_of(&[
+                symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()),
+                symbolic.factorize_numeric_ldlt_scratch::<f64>(par, Default::default()),
+            ])
+        };
         let len = symbolic.len_val();
         let mut this = Self {
             symbolic,
-            values: vec![0.0; len],
-            values32: if precision == Precision::Single {
-                vec![0.0; len]
-            } else {
-                vec![]
-            },
+            values: if single { vec![] } else { vec![0.0; len] },
+            values32: if single { vec![0.0; len] } else { vec![] },
+            matrix32: vec![],
             precision,
             kind: Kind::None,
             signs: None,
@@ -121,7 +133,7 @@ impl SymmetricFactor {
 
     /// Nonzeros of the factor L.
     pub fn factor_nnz(&self) -> usize {
-        self.values.len()
+        self.symbolic.len_val()
     }
 
     /// Floating-point operations of one numeric factorization and of one solve, from
@@ -158,12 +170,17 @@ impl SymmetricFactor {
         (factor, solve)
     }
 
+    /// The matrix in f32 for an f32 factorization (its pattern is the symbolic one's).
+    fn matrix_f32<'m>(
+        matrix32: &'m mut Vec<f32>,
+        a: &'m SparseMatrix,
+    ) -> SparseColMatRef<'m, u32, f32> {
+        matrix32.clear();
+        matrix32.extend(a.values.iter().map(|&v| v as f32));
+        SparseColMatRef::new(a.pattern.symbolic(), matrix32)
+    }
+
     fn finish(&mut self, kind: Kind) {
-        if self.precision == Precision::Single {
-            for (d, s) in self.values32.iter_mut().zip(&self.values) {
-                *d = *s as f32;
-            }
-        }
         self.kind = kind;
         self.n_factorizations += 1;
     }
@@ -171,24 +188,46 @@ impl SymmetricFactor {
     /// Numeric $A = LL^\top$ (A symmetric positive definite; lower triangle read).
     pub fn refactor_llt(&mut self, a: &SparseMatrix) -> Result<(), FactorError> {
         self.kind = Kind::None;
-        self.symbolic
-            .factorize_numeric_llt::<f64>(
-                &mut self.values,
-                a.as_faer(),
-                Side::Lower,
-                LltRegularization {
-                    dynamic_regularization_delta: 0.0,
-                    dynamic_regularization_epsilon: 0.0,
-                },
-                self.par,
-                MemStack::new(&mut self.buffer),
-                Default::default(),
-            )
-            .map_err(|e| match e {
-                faer::linalg::cholesky::llt::factor::LltError::NonPositivePivot { index } => {
-                    FactorError::NotPositive { index }
-                }
-            })?;
+        let stack = MemStack::new(&mut self.buffer);
+        let result = if self.precision == Precision::Single {
+            let a32 = Self::matrix_f32(&mut self.matrix32, a);
+            let regularization = LltRegularization {
+                dynamic_regularization_delta: 0.0f32,
+                dynamic_regularization_epsilon: 0.0f32,
+            };
+            (self.symbolic)
+                .factorize_numeric_llt::<f32>(
+                    &mut self.values32,
+                    a32,
+                    Side::Lower,
+                    regularization,
+                    self.par,
+                    stack,
+                    Default::default(),
+                )
+                .map(|_| ())
+        } else {
+            let regularization = LltRegularization {
+                dynamic_regularization_delta: 0.0,
+                dynamic_regularization_epsilon: 0.0,
+            };
+            (self.symbolic)
+                .factorize_numeric_llt::<f64>(
+                    &mut self.values,
+                    a.as_faer(),
+                    Side::Lower,
+                    regularization,
+                    self.par,
+                    stack,
+                    Default::default(),
+                )
+                .map(|_| ())
+        };
+        result.map_err(|e| match e {
+            faer::linalg::cholesky::llt::factor::LltError::NonPositivePivot { index } => {
+                FactorError::NotPositive { index }
+            }
+        })?;
         self.finish(Kind::Llt);
         Ok(())
     }
@@ -208,25 +247,49 @@ impl SymmetricFactor {
             Some(p) => p.arrays().0.iter().map(|&old| s[old as usize]).collect(),
             None => s.to_vec(),
         });
-        self.symbolic
-            .factorize_numeric_ldlt::<f64>(
-                &mut self.values,
-                a.as_faer(),
-                Side::Lower,
-                LdltRegularization {
-                    dynamic_regularization_signs: self.signs.as_deref(),
-                    dynamic_regularization_delta: delta,
-                    dynamic_regularization_epsilon: epsilon,
-                },
-                self.par,
-                MemStack::new(&mut self.buffer),
-                Default::default(),
-            )
-            .map_err(|e| match e {
-                faer::linalg::cholesky::ldlt::factor::LdltError::ZeroPivot { index } => {
-                    FactorError::ZeroPivot { index }
-                }
-            })?;
+        let stack = MemStack::new(&mut self.buffer);
+        let signs = self.signs.as_deref();
+        let result = if self.precision == Precision::Single {
+            let a32 = Self::matrix_f32(&mut self.matrix32, a);
+            let regularization = LdltRegularization {
+                dynamic_regularization_signs: signs,
+                dynamic_regularization_delta: delta as f32,
+                dynamic_regularization_epsilon: epsilon as f32,
+            };
+            (self.symbolic)
+                .factorize_numeric_ldlt::<f32>(
+                    &mut self.values32,
+                    a32,
+                    Side::Lower,
+                    regularization,
+                    self.par,
+                    stack,
+                    Default::default(),
+                )
+                .map(|_| ())
+        } else {
+            let regularization = LdltRegularization {
+                dynamic_regularization_signs: signs,
+                dynamic_regularization_delta: delta,
+                dynamic_regularization_epsilon: epsilon,
+            };
+            (self.symbolic)
+                .factorize_numeric_ldlt::<f64>(
+                    &mut self.values,
+                    a.as_faer(),
+                    Side::Lower,
+                    regularization,
+                    self.par,
+                    stack,
+                    Default::default(),
+                )
+                .map(|_| ())
+        };
+        result.map_err(|e| match e {
+            faer::linalg::cholesky::ldlt::factor::LdltError::ZeroPivot { index } => {
+                FactorError::ZeroPivot { index }
+            }
+        })?;
         self.finish(Kind::Ldlt);
         Ok(())
     }
@@ -235,13 +298,12 @@ impl SymmetricFactor {
     /// factorization at the same time.
     pub fn new_scratch(&self) -> SolveScratch {
         let buffer = match self.precision {
-            Precision::Single => self.symbolic.solve_in_place_scratch::<f32>(1, self.par),
             Precision::Double => self.symbolic.solve_in_place_scratch::<f64>(1, self.par),
+            Precision::Single => self.symbolic.solve_in_place_scratch::<f32>(1, self.par),
         };
-        let x32 = if self.precision == Precision::Single {
-            vec![0.0; self.n()]
-        } else {
-            vec![]
+        let x32 = match self.precision {
+            Precision::Double => vec![],
+            Precision::Single => vec![0.0; self.n()],
         };
         SolveScratch {
             buffer: MemBuffer::new(buffer),
@@ -352,6 +414,44 @@ mod tests {
             assert!(err < 1e-12, "{err}");
         }
         assert_eq!(f.n_factorizations, 2);
+    }
+
+    /// In single precision the factor is computed in f32 (no f64 copy is kept) and
+    /// solves to f32 accuracy; a wrong-sign pivot is still reported.
+    #[test]
+    fn a_single_precision_factor_is_computed_in_f32() {
+        let n = 200;
+        let a = path_matrix(n, 3.0);
+        let mut f = SymmetricFactor::with_precision(
+            a.pattern.symbolic(),
+            None,
+            Par::Seq,
+            Precision::Single,
+        )
+        .unwrap();
+        assert!(f.values.is_empty() && f.values32.len() == f.factor_nnz());
+        f.refactor_llt(&a).unwrap();
+        let x_true: Vec<f64> = (0..n).map(|i| (0.1 * i as f64).cos()).collect();
+        let mut b = vec![0.0; n];
+        a.mul_symmetric(&x_true, &mut b);
+        f.solve_in_place(&mut b);
+        let err = b
+            .iter()
+            .zip(&x_true)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(err < 1e-5 && err > 1e-12, "{err}");
+        let mut bad = SymmetricFactor::with_precision(
+            a.pattern.symbolic(),
+            None,
+            Par::Seq,
+            Precision::Single,
+        )
+        .unwrap();
+        assert!(matches!(
+            bad.refactor_llt(&path_matrix(n, 1.0)),
+            Err(FactorError::NotPositive { .. })
+        ));
     }
 
     #[test]
