@@ -95,8 +95,29 @@ impl<const N: usize> Assembler<N> {
     }
 
     /// `scatter()[N² t + N i + j]`: position in the values of local entry (i, j) of tet t.
+    ///
+    /// # Panics
+    /// After [`Self::release_scatter`] until [`Self::rebuild_scatter`].
     pub fn scatter(&self) -> &[u32] {
+        assert!(
+            !self.scatter.is_empty() || self.dofs.is_empty(),
+            "the scatter map was released"
+        );
         &self.scatter
+    }
+
+    /// Frees the scatter map (N² indices per tet; for the Stokes system the largest map
+    /// of the set-up) for a caller that assembles through maps of its own from then on.
+    pub fn release_scatter(&mut self) {
+        self.scatter = Vec::new();
+    }
+
+    /// Makes the scatter map again after [`Self::release_scatter`] (`space` the one
+    /// this assembler was made for).
+    pub fn rebuild_scatter<D: DofMap<N>>(&mut self, space: &D) {
+        if self.scatter.is_empty() && !self.dofs.is_empty() {
+            self.scatter = element_pattern(space, self.dofs.len()).1;
+        }
     }
 
     pub fn new_matrix(&self) -> SparseMatrix {
@@ -129,7 +150,7 @@ impl<const N: usize> Assembler<N> {
         );
         a.values.par_iter_mut().for_each(|v| *v = 0.0);
         let ptr = SharedMut(a.values.as_mut_ptr());
-        let scatter = &self.scatter;
+        let scatter = self.scatter();
         self.for_each_tet_coloured(|t| {
             let mut local = [[0.0; N]; N];
             kernel(t, &mut local);
@@ -160,7 +181,7 @@ impl<const N: usize> Assembler<N> {
         a.values.par_iter_mut().for_each(|v| *v = 0.0);
         b.par_iter_mut().for_each(|v| *v = 0.0);
         // SAFETY: the pattern's scatter indexes its own values, one entry per DOF pair.
-        unsafe { self.add_matrix_and_vector(&mut a.values, &self.scatter, b, kernel) };
+        unsafe { self.add_matrix_and_vector(&mut a.values, self.scatter(), b, kernel) };
     }
 
     /// values += Σ_T kernel(T) and b += Σ_T, entry (i, j) of tet t going to

@@ -357,9 +357,14 @@ impl<'a> Flow<'a> {
 
     /// The coupled system, made on first use.
     fn coupled_system(&mut self, model: &ChModel) -> &mut CoupledSystem {
-        let (stokes, precision) = (&self.stokes, self.precision);
-        self.coupled
-            .get_or_insert_with(|| CoupledSystem::new(stokes, model.block_pattern(), precision))
+        if self.coupled.is_none() {
+            let system = CoupledSystem::new(&self.stokes, model.block_pattern(), self.precision);
+            self.coupled = Some(system);
+            // It has taken its maps from the element ones; the first factorization,
+            // which follows, is the run's peak of memory.
+            self.stokes.release_element_maps();
+        }
+        self.coupled.as_mut().expect("made above")
     }
 
     /// Velocity + pressure unknowns.
@@ -642,6 +647,10 @@ impl<'a> Flow<'a> {
             let nodal = |t: usize| Some(asm.tet_dofs(t).map(|i| p.viscosity(c[i as usize])));
             let load = korteweg.then_some((|q: usize| force_q[q], |_: usize| 0.0));
             self.stokes.assemble_nodal_with(nodal, |q| nu_q[q], load);
+            if self.coupled.is_some() {
+                // The coupled system has taken its maps from the element ones.
+                self.stokes.release_element_maps();
+            }
         }
     }
 

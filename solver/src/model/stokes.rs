@@ -242,6 +242,25 @@ impl<'a> StokesSystem<'a> {
         });
     }
 
+    /// Frees the maps of the element-by-element assembly (the assembler's scatter and
+    /// the element-to-extended positions), which the time loop no longer needs once the
+    /// cached forms and the coupled system's maps are made; [`Self::assemble`] and the
+    /// first [`Self::assemble_nodal`] make them again (docs/numerics.md, “Flow step”).
+    pub fn release_element_maps(&mut self) {
+        self.asm.release_scatter();
+        self.element_to_matrix = Vec::new();
+        self.element = None;
+    }
+
+    fn ensure_element_maps(&mut self) {
+        if self.element_to_matrix.is_empty() {
+            self.asm.rebuild_scatter(&self.space);
+            let (n_vel, n_fe) = (self.space.n_velocity(), self.space.n_dofs());
+            let borders = [0..n_vel, 0..n_vel, 0..n_vel, n_vel..n_fe];
+            self.element_to_matrix = BlockPattern::new(&self.asm.pattern, 1, &borders).block_entry;
+        }
+    }
+
     pub fn n_velocity(&self) -> usize {
         self.space.n_velocity()
     }
@@ -273,6 +292,7 @@ impl<'a> StokesSystem<'a> {
         divergence: impl Fn(usize) -> f64 + Sync,
     ) {
         let t0 = Instant::now();
+        self.ensure_element_maps();
         let forms = self.forms();
         let n_fe = self.space.n_dofs();
         let element = self.element.get_or_insert_with(|| self.asm.new_matrix());
@@ -332,6 +352,9 @@ impl<'a> StokesSystem<'a> {
         let force = |q: usize| force.as_ref().map_or_else(Vector3::zeros, |f| f(q));
         let divergence = |q: usize| divergence.as_ref().map_or(0.0, |g| g(q));
         let t0 = Instant::now();
+        if self.cache.is_none() {
+            self.ensure_element_maps();
+        }
         let forms = self.forms();
         if self.cache.is_none() {
             let mut element = self.asm.new_matrix();
@@ -836,5 +859,20 @@ mod tests {
         );
         let changed = max_diff(&reference.matrix.values, &cached.matrix.values);
         assert!(changed > 1e-3 * scale, "{changed:e}");
+        // With the element maps released, both assemblies make them again and give the
+        // same matrices bit for bit.
+        let before = reference.matrix.values.clone();
+        reference.release_element_maps();
+        reference.assemble(|q| nu_q[q], |_| 0.0, force, |q| cut.quad.x[q].x);
+        assert_eq!(reference.matrix.values, before);
+        let mut released = StokesSystem::new(&mesh, &cut, StokesConstants::default());
+        released.release_element_maps();
+        released.assemble_nodal(
+            |t| Some(mesh.tets[t].map(|v| 2.0 * vertex_nu(v))),
+            |q| 2.0 * nu_q[q],
+            force,
+            |q| cut.quad.x[q].x,
+        );
+        assert_eq!(released.matrix.values, cached.matrix.values);
     }
 }
