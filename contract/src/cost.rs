@@ -76,7 +76,7 @@ const STEPS_CH: [(f64, f64); 18] = [
 /// thread of `nsch` at k = 1 and of `ch`, and the setup seconds.
 const PER_LEVEL: [(u32, f64, f64, f64, f64); 3] = [
     (3, 0.46, 0.040, 0.002, 0.3),
-    (4, 1.0, 0.146, 0.0113, 1.0),
+    (4, 1.0, 0.073, 0.0113, 1.0),
     (5, 1.55, 1.19, 0.13, 5.0),
 ];
 
@@ -88,9 +88,9 @@ const COST_PER_LEVEL: f64 = 8.0;
 /// below holds beyond it only at level 3; docs/performance.md, “What a run costs”).
 pub const K_MEASURED: f64 = 50.0;
 
-/// The wall time of an `nsch` run at scale k relative to k = 1: the measured ratio at
-/// k = 50 (docs/performance.md, “What a run costs”), taken as linear in log k and held
-/// beyond 1 ≤ k ≤ 424.
+/// The wall time of an `nsch` run at scale k relative to k = 1: between the growths
+/// measured at levels 3 and 4 (docs/performance.md, “What a run costs”), linear in
+/// log k and held beyond 1 ≤ k ≤ 424.
 fn scale_factor(k: f64) -> f64 {
     let k = k.clamp(1.0, 424.0);
     1.0 + 1.28 * k.log10() / 50f64.log10()
