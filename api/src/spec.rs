@@ -1324,11 +1324,19 @@ impl Cell {
     }
 
     /// The cell's parameters in words: `1:1:15, nsch, level 4, k = 1, η_lo = 3e-8 Pa·s·m,
-    /// η_ld = 3e-9 Pa·s·m, σ_γ = 1.4 pN`.
+    /// η_ld = 3e-9 Pa·s·m, σ_γ = 1.4 pN`, and `, potential root a = 0.125` when the bulk
+    /// potential is not the symmetric well (two cells that differ only in it would
+    /// otherwise read alike).
     pub fn label(&self) -> String {
         let n = crate::columns::number;
+        let root = self.solver.potential_root;
+        let potential = if root == raftsweep_contract::config::SYMMETRIC_POTENTIAL_ROOT {
+            String::new()
+        } else {
+            format!(", potential root a = {}", n(root))
+        };
         format!(
-            "{}, {}, level {}, k = {}, η_lo = {} Pa·s·m, η_ld = {} Pa·s·m, σ_γ = {} pN",
+            "{}, {}, level {}, k = {}, η_lo = {} Pa·s·m, η_ld = {} Pa·s·m, σ_γ = {} pN{potential}",
             self.composition.name,
             self.solver.model.as_str(),
             self.solver.level,
@@ -1409,6 +1417,26 @@ mod tests {
         bad["reuse"] = json!("yes");
         let e = Sweep::parse(&bad, &Limits::default()).unwrap_err();
         assert_eq!(e[0].field, "/reuse");
+    }
+
+    #[test]
+    fn a_cells_label_names_a_biased_potential_and_not_the_symmetric_one() {
+        let symmetric = Sweep::parse(&quick(), &Limits::default()).unwrap().cells();
+        assert!(
+            !symmetric[0].label().contains("potential"),
+            "{}",
+            symmetric[0].label()
+        );
+        let mut biased = quick();
+        biased["solver"]["potential_root"] = json!(0.125);
+        let cells = Sweep::parse(&biased, &Limits::default()).unwrap().cells();
+        assert!(
+            cells[0]
+                .label()
+                .ends_with("σ_γ = 1.4 pN, potential root a = 0.125"),
+            "{}",
+            cells[0].label()
+        );
     }
 
     #[test]
