@@ -77,7 +77,7 @@ const STEPS_CH: [(f64, f64); 18] = [
 const PER_LEVEL: [(u32, f64, f64, f64, f64); 3] = [
     (3, 0.46, 0.040, 0.002, 0.3),
     (4, 1.0, 0.073, 0.0113, 1.0),
-    (5, 1.55, 1.19, 0.13, 5.0),
+    (5, 1.55, 0.64, 0.13, 5.0),
 ];
 
 /// Growth per level beyond the measured ones: of the steps, and of the cost per step.
