@@ -12,6 +12,7 @@ use faer::sparse::linalg::cholesky::{
     SymmetricOrdering, factorize_symbolic_cholesky,
 };
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
+use faer::traits::RealField;
 use faer::{Conj, MatMut, Par, Side};
 
 /// Why a factorization failed, and where.
@@ -99,15 +100,9 @@ impl SymmetricFactor {
         )
         .map_err(|e| FactorError::Symbolic(format!("{e:?}")))?;
         let req = if single {
-            StackReq::any_of(&[
-                symbolic.factorize_numeric_llt_scratch::<f32>(par, Default::default()),
-                symbolic.factorize_numeric_ldlt_scratch::<f32>(par, Default::default()),
-            ])
+            numeric_scratch::<f32>(&symbolic, par)
         } else {
-            StackReq::any_of(&[
-                symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()),
-                symbolic.factorize_numeric_ldlt_scratch::<f64>(par, Default::default()),
-            ])
+            numeric_scratch::<f64>(&symbolic, par)
         };
         let len = symbolic.len_val();
         let mut this = Self {
@@ -180,56 +175,9 @@ impl SymmetricFactor {
         SparseColMatRef::new(a.pattern.symbolic(), matrix32)
     }
 
-    fn finish(&mut self, kind: Kind) {
-        self.kind = kind;
-        self.n_factorizations += 1;
-    }
-
     /// Numeric $A = LL^\top$ (A symmetric positive definite; lower triangle read).
     pub fn refactor_llt(&mut self, a: &SparseMatrix) -> Result<(), FactorError> {
-        self.kind = Kind::None;
-        let stack = MemStack::new(&mut self.buffer);
-        let result = if self.precision == Precision::Single {
-            let a32 = Self::matrix_f32(&mut self.matrix32, a);
-            let regularization = LltRegularization {
-                dynamic_regularization_delta: 0.0f32,
-                dynamic_regularization_epsilon: 0.0f32,
-            };
-            (self.symbolic)
-                .factorize_numeric_llt::<f32>(
-                    &mut self.values32,
-                    a32,
-                    Side::Lower,
-                    regularization,
-                    self.par,
-                    stack,
-                    Default::default(),
-                )
-                .map(|_| ())
-        } else {
-            let regularization = LltRegularization {
-                dynamic_regularization_delta: 0.0,
-                dynamic_regularization_epsilon: 0.0,
-            };
-            (self.symbolic)
-                .factorize_numeric_llt::<f64>(
-                    &mut self.values,
-                    a.as_faer(),
-                    Side::Lower,
-                    regularization,
-                    self.par,
-                    stack,
-                    Default::default(),
-                )
-                .map(|_| ())
-        };
-        result.map_err(|e| match e {
-            faer::linalg::cholesky::llt::factor::LltError::NonPositivePivot { index } => {
-                FactorError::NotPositive { index }
-            }
-        })?;
-        self.finish(Kind::Llt);
-        Ok(())
+        self.refactor(a, Numeric::Llt)
     }
 
     /// Numeric $A = LDL^\top$ without pivoting. `signs[i]` (in the original numbering)
@@ -242,55 +190,53 @@ impl SymmetricFactor {
         epsilon: f64,
         delta: f64,
     ) -> Result<(), FactorError> {
-        self.kind = Kind::None;
         self.signs = signs.map(|s| match self.symbolic.perm() {
             Some(p) => p.arrays().0.iter().map(|&old| s[old as usize]).collect(),
             None => s.to_vec(),
         });
+        self.refactor(a, Numeric::Ldlt { epsilon, delta })
+    }
+
+    /// The numeric factorization in the factor's precision (from an f32 copy of A in
+    /// single precision).
+    fn refactor(&mut self, a: &SparseMatrix, how: Numeric) -> Result<(), FactorError> {
+        self.kind = Kind::None;
         let stack = MemStack::new(&mut self.buffer);
         let signs = self.signs.as_deref();
-        let result = if self.precision == Precision::Single {
-            let a32 = Self::matrix_f32(&mut self.matrix32, a);
-            let regularization = LdltRegularization {
-                dynamic_regularization_signs: signs,
-                dynamic_regularization_delta: delta as f32,
-                dynamic_regularization_epsilon: epsilon as f32,
-            };
-            (self.symbolic)
-                .factorize_numeric_ldlt::<f32>(
-                    &mut self.values32,
+        match self.precision {
+            Precision::Single => {
+                let a32 = Self::matrix_f32(&mut self.matrix32, a);
+                let l = &mut self.values32;
+                factor_numeric(
+                    &self.symbolic,
+                    l,
                     a32,
-                    Side::Lower,
-                    regularization,
+                    how,
+                    signs,
+                    |v| v as f32,
                     self.par,
                     stack,
-                    Default::default(),
                 )
-                .map(|_| ())
-        } else {
-            let regularization = LdltRegularization {
-                dynamic_regularization_signs: signs,
-                dynamic_regularization_delta: delta,
-                dynamic_regularization_epsilon: epsilon,
-            };
-            (self.symbolic)
-                .factorize_numeric_ldlt::<f64>(
-                    &mut self.values,
-                    a.as_faer(),
-                    Side::Lower,
-                    regularization,
-                    self.par,
-                    stack,
-                    Default::default(),
-                )
-                .map(|_| ())
-        };
-        result.map_err(|e| match e {
-            faer::linalg::cholesky::ldlt::factor::LdltError::ZeroPivot { index } => {
-                FactorError::ZeroPivot { index }
             }
-        })?;
-        self.finish(Kind::Ldlt);
+            Precision::Double => {
+                let l = &mut self.values;
+                factor_numeric(
+                    &self.symbolic,
+                    l,
+                    a.as_faer(),
+                    how,
+                    signs,
+                    |v| v,
+                    self.par,
+                    stack,
+                )
+            }
+        }?;
+        self.kind = match how {
+            Numeric::Llt => Kind::Llt,
+            Numeric::Ldlt { .. } => Kind::Ldlt,
+        };
+        self.n_factorizations += 1;
         Ok(())
     }
 
@@ -354,6 +300,75 @@ impl SymmetricFactor {
         let mut scratch = self.own_scratch.take().expect("own scratch present");
         self.solve_with(x, &mut scratch);
         self.own_scratch = Some(scratch);
+    }
+}
+
+/// What a numeric factorization computes: LLᵀ, or LDLᵀ with faer's dynamic
+/// regularization (pivots below `epsilon` or of the wrong expected sign become ±`delta`).
+#[derive(Clone, Copy)]
+enum Numeric {
+    Llt,
+    Ldlt { epsilon: f64, delta: f64 },
+}
+
+/// The workspace of either numeric factorization in arithmetic T.
+fn numeric_scratch<T: RealField>(symbolic: &SymbolicCholesky<u32>, par: Par) -> StackReq {
+    StackReq::any_of(&[
+        symbolic.factorize_numeric_llt_scratch::<T>(par, Default::default()),
+        symbolic.factorize_numeric_ldlt_scratch::<T>(par, Default::default()),
+    ])
+}
+
+/// The numeric factorization `how` of A into `l`, in the arithmetic T of A's values
+/// (`cast` brings the f64 regularization constants to T).
+#[allow(clippy::too_many_arguments)]
+fn factor_numeric<T: RealField>(
+    symbolic: &SymbolicCholesky<u32>,
+    l: &mut [T],
+    a: SparseColMatRef<'_, u32, T>,
+    how: Numeric,
+    signs: Option<&[i8]>,
+    cast: impl Fn(f64) -> T,
+    par: Par,
+    stack: &mut MemStack,
+) -> Result<(), FactorError> {
+    match how {
+        Numeric::Llt => symbolic
+            .factorize_numeric_llt::<T>(
+                l,
+                a,
+                Side::Lower,
+                LltRegularization::default(),
+                par,
+                stack,
+                Default::default(),
+            )
+            .map(|_| ())
+            .map_err(|e| match e {
+                faer::linalg::cholesky::llt::factor::LltError::NonPositivePivot { index } => {
+                    FactorError::NotPositive { index }
+                }
+            }),
+        Numeric::Ldlt { epsilon, delta } => symbolic
+            .factorize_numeric_ldlt::<T>(
+                l,
+                a,
+                Side::Lower,
+                LdltRegularization {
+                    dynamic_regularization_signs: signs,
+                    dynamic_regularization_delta: cast(delta),
+                    dynamic_regularization_epsilon: cast(epsilon),
+                },
+                par,
+                stack,
+                Default::default(),
+            )
+            .map(|_| ())
+            .map_err(|e| match e {
+                faer::linalg::cholesky::ldlt::factor::LdltError::ZeroPivot { index } => {
+                    FactorError::ZeroPivot { index }
+                }
+            }),
     }
 }
 

@@ -647,10 +647,6 @@ impl<'a> Flow<'a> {
             let nodal = |t: usize| Some(asm.tet_dofs(t).map(|i| p.viscosity(c[i as usize])));
             let load = korteweg.then_some((|q: usize| force_q[q], |_: usize| 0.0));
             self.stokes.assemble_nodal_with(nodal, |q| nu_q[q], load);
-            if self.coupled.is_some() {
-                // The coupled system has taken its maps from the element ones.
-                self.stokes.release_element_maps();
-            }
         }
     }
 

@@ -244,8 +244,9 @@ impl<'a> StokesSystem<'a> {
 
     /// Frees the maps of the element-by-element assembly (the assembler's scatter and
     /// the element-to-extended positions), which the time loop no longer needs once the
-    /// cached forms and the coupled system's maps are made; [`Self::assemble`] and the
-    /// first [`Self::assemble_nodal`] make them again (docs/numerics.md, “Flow step”).
+    /// cached forms and the coupled system's maps are made (docs/numerics.md, “Flow
+    /// step”). [`Self::assemble`] makes them again and keeps them; the first
+    /// [`Self::assemble_nodal`] makes them for its cache and frees them again.
     pub fn release_element_maps(&mut self) {
         self.asm.release_scatter();
         self.element_to_matrix = Vec::new();
@@ -352,6 +353,9 @@ impl<'a> StokesSystem<'a> {
         let force = |q: usize| force.as_ref().map_or_else(Vector3::zeros, |f| f(q));
         let divergence = |q: usize| divergence.as_ref().map_or(0.0, |g| g(q));
         let t0 = Instant::now();
+        // Maps released before the cache exists (a resumed run's coupled system is made
+        // first) are made for the cache build and released again after it.
+        let released = self.cache.is_none() && self.element_to_matrix.is_empty();
         if self.cache.is_none() {
             self.ensure_element_maps();
         }
@@ -446,6 +450,9 @@ impl<'a> StokesSystem<'a> {
             }
         });
         self.shift_pressure_and_set_targets();
+        if released {
+            self.release_element_maps();
+        }
         self.counters.assemblies += 1;
         self.counters.assemble_s += t0.elapsed().as_secs_f64();
     }
@@ -874,5 +881,9 @@ mod tests {
             |q| cut.quad.x[q].x,
         );
         assert_eq!(released.matrix.values, cached.matrix.values);
+        assert!(
+            released.element_to_matrix.is_empty(),
+            "released maps stay released through the cache build"
+        );
     }
 }
