@@ -2,6 +2,13 @@
 //! (ordering, elimination tree, supernodes) once per pattern, numeric refactorization
 //! ($LL^\top$ or $LDL^\top$) whenever the values change, solves with workspace sized at
 //! construction, so that neither solves nor refactorizations allocate.
+//!
+//! The numeric factorization reads A's triangle in the factor's ordering. That permuted
+//! triangle's pattern is made once, with the position in A of each of its entries, and
+//! each refactorization only gathers the values into it (in the factor's precision).
+//! Rejected: faer's one-call numeric factorization, which permutes the whole of A into
+//! its workspace at every call, values and indices, and so holds a second copy of A
+//! beside the factor at the run's peak of memory (docs/performance.md, “Memory”).
 
 use super::sparse::SparseMatrix;
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
@@ -9,8 +16,9 @@ use faer::linalg::cholesky::ldlt::factor::LdltRegularization;
 use faer::linalg::cholesky::llt::factor::LltRegularization;
 use faer::sparse::linalg::cholesky::{
     CholeskySymbolicParams, LdltRef, LltRef, SymbolicCholesky, SymbolicCholeskyRaw,
-    SymmetricOrdering, factorize_symbolic_cholesky,
+    SymmetricOrdering, factorize_symbolic_cholesky, simplicial, supernodal,
 };
+use faer::sparse::utils::{permute_self_adjoint_scratch, permute_self_adjoint_to_unsorted};
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::traits::RealField;
 use faer::{Conj, MatMut, Par, Side};
@@ -43,7 +51,10 @@ pub struct SymmetricFactor {
     values: Vec<f64>,
     /// The factor in f32 (empty in double precision).
     values32: Vec<f32>,
-    /// The matrix's values in f32, for factoring in f32.
+    /// A's triangle in the factor's ordering, as the numeric factorization reads it.
+    permuted: Permuted,
+    /// Its values in the factor's precision, gathered from A at each refactorization.
+    matrix64: Vec<f64>,
     matrix32: Vec<f32>,
     precision: Precision,
     kind: Kind,
@@ -104,12 +115,23 @@ impl SymmetricFactor {
         } else {
             numeric_scratch::<f64>(&symbolic, par)
         };
+        let permuted = Permuted::new(pattern, &symbolic);
         let len = symbolic.len_val();
         let mut this = Self {
             symbolic,
             values: if single { vec![] } else { vec![0.0; len] },
             values32: if single { vec![0.0; len] } else { vec![] },
-            matrix32: vec![],
+            matrix64: if single {
+                vec![]
+            } else {
+                vec![0.0; permuted.from.len()]
+            },
+            matrix32: if single {
+                vec![0.0; permuted.from.len()]
+            } else {
+                vec![]
+            },
+            permuted,
             precision,
             kind: Kind::None,
             signs: None,
@@ -165,16 +187,6 @@ impl SymmetricFactor {
         (factor, solve)
     }
 
-    /// The matrix in f32 for an f32 factorization (its pattern is the symbolic one's).
-    fn matrix_f32<'m>(
-        matrix32: &'m mut Vec<f32>,
-        a: &'m SparseMatrix,
-    ) -> SparseColMatRef<'m, u32, f32> {
-        matrix32.clear();
-        matrix32.extend(a.values.iter().map(|&v| v as f32));
-        SparseColMatRef::new(a.pattern.symbolic(), matrix32)
-    }
-
     /// Numeric $A = LL^\top$ (A symmetric positive definite; lower triangle read).
     pub fn refactor_llt(&mut self, a: &SparseMatrix) -> Result<(), FactorError> {
         self.refactor(a, Numeric::Llt)
@@ -197,20 +209,25 @@ impl SymmetricFactor {
         self.refactor(a, Numeric::Ldlt { epsilon, delta })
     }
 
-    /// The numeric factorization in the factor's precision (from an f32 copy of A in
-    /// single precision).
+    /// The numeric factorization in the factor's precision, of A's values gathered into
+    /// the permuted triangle.
     fn refactor(&mut self, a: &SparseMatrix, how: Numeric) -> Result<(), FactorError> {
+        assert_eq!(
+            a.values.len(),
+            self.permuted.a_nnz,
+            "matrix of another pattern"
+        );
         self.kind = Kind::None;
         let stack = MemStack::new(&mut self.buffer);
         let signs = self.signs.as_deref();
+        let p = &self.permuted;
         match self.precision {
             Precision::Single => {
-                let a32 = Self::matrix_f32(&mut self.matrix32, a);
-                let l = &mut self.values32;
+                p.gather(&a.values, &mut self.matrix32, |v| v as f32);
                 factor_numeric(
                     &self.symbolic,
-                    l,
-                    a32,
+                    &mut self.values32,
+                    p.matrix(&self.matrix32),
                     how,
                     signs,
                     |v| v as f32,
@@ -219,11 +236,11 @@ impl SymmetricFactor {
                 )
             }
             Precision::Double => {
-                let l = &mut self.values;
+                p.gather(&a.values, &mut self.matrix64, |v| v);
                 factor_numeric(
                     &self.symbolic,
-                    l,
-                    a.as_faer(),
+                    &mut self.values,
+                    p.matrix(&self.matrix64),
                     how,
                     signs,
                     |v| v,
@@ -311,16 +328,111 @@ enum Numeric {
     Ldlt { epsilon: f64, delta: f64 },
 }
 
-/// The workspace of either numeric factorization in arithmetic T.
-fn numeric_scratch<T: RealField>(symbolic: &SymbolicCholesky<u32>, par: Par) -> StackReq {
-    StackReq::any_of(&[
-        symbolic.factorize_numeric_llt_scratch::<T>(par, Default::default()),
-        symbolic.factorize_numeric_ldlt_scratch::<T>(par, Default::default()),
-    ])
+/// A's triangle in the factor's ordering (lower for a supernodal factor, upper for a
+/// simplicial one, as faer's numeric factorizations read them), with the position in A's
+/// values of each entry.
+struct Permuted {
+    n: usize,
+    a_nnz: usize,
+    col_ptr: Vec<u32>,
+    row_idx: Vec<u32>,
+    from: Vec<u32>,
 }
 
-/// The numeric factorization `how` of A into `l`, in the arithmetic T of A's values
-/// (`cast` brings the f64 regularization constants to T).
+impl Permuted {
+    /// Permutes A's lower triangle once with the positions as values: what lands at
+    /// entry k is the position it came from (exact in f64 for any pattern below 2⁵³).
+    fn new(pattern: SymbolicSparseColMatRef<'_, u32>, symbolic: &SymbolicCholesky<u32>) -> Self {
+        let n = pattern.nrows();
+        let a_nnz = pattern.row_idx().len();
+        let positions: Vec<f64> = (0..a_nnz).map(|k| k as f64).collect();
+        let a = SparseColMatRef::new(pattern, &positions);
+        let identity: Vec<u32> = (0..n as u32).collect();
+        let perm = symbolic
+            .perm()
+            .unwrap_or(faer::perm::PermRef::new_checked(&identity, &identity, n));
+        let out_side = match symbolic.raw() {
+            SymbolicCholeskyRaw::Supernodal(_) => Side::Lower,
+            SymbolicCholeskyRaw::Simplicial(_) => Side::Upper,
+        };
+        let mut values = vec![0.0; a_nnz];
+        let mut col_ptr = vec![0u32; n + 1];
+        let mut row_idx = vec![0u32; a_nnz];
+        let mut buffer = MemBuffer::new(permute_self_adjoint_scratch::<u32>(n));
+        let nnz = {
+            let t = permute_self_adjoint_to_unsorted(
+                &mut values,
+                &mut col_ptr,
+                &mut row_idx,
+                a,
+                perm,
+                Side::Lower,
+                out_side,
+                MemStack::new(&mut buffer),
+            );
+            t.compute_nnz()
+        };
+        row_idx.truncate(nnz);
+        row_idx.shrink_to_fit();
+        let from = values[..nnz].iter().map(|&v| v as u32).collect();
+        Self {
+            n,
+            a_nnz,
+            col_ptr,
+            row_idx,
+            from,
+        }
+    }
+
+    /// `out[k] ← cast(a[from[k]])`.
+    fn gather<T>(&self, a: &[f64], out: &mut [T], cast: impl Fn(f64) -> T) {
+        for (o, &k) in out.iter_mut().zip(&self.from) {
+            *o = cast(a[k as usize]);
+        }
+    }
+
+    fn matrix<'m, T>(&'m self, values: &'m [T]) -> SparseColMatRef<'m, u32, T> {
+        // SAFETY: the pattern came out of faer's permutation of a valid pattern: column
+        // pointers non-decreasing and ending at the entries' count, row indices < n
+        // (unsorted within a column, as faer's own factorizations take them).
+        let symbolic = unsafe {
+            SymbolicSparseColMatRef::new_unchecked(
+                self.n,
+                self.n,
+                &self.col_ptr,
+                None,
+                &self.row_idx,
+            )
+        };
+        SparseColMatRef::new(symbolic, values)
+    }
+}
+
+/// The workspace of either numeric factorization in arithmetic T, for a matrix already
+/// in the factor's ordering.
+fn numeric_scratch<T: RealField>(symbolic: &SymbolicCholesky<u32>, par: Par) -> StackReq {
+    match symbolic.raw() {
+        SymbolicCholeskyRaw::Supernodal(sn) => StackReq::any_of(&[
+            supernodal::factorize_supernodal_numeric_llt_scratch::<u32, T>(
+                sn,
+                par,
+                Default::default(),
+            ),
+            supernodal::factorize_supernodal_numeric_ldlt_scratch::<u32, T>(
+                sn,
+                par,
+                Default::default(),
+            ),
+        ]),
+        SymbolicCholeskyRaw::Simplicial(_) => {
+            simplicial::factorize_simplicial_numeric_ldlt_scratch::<u32, T>(symbolic.nrows())
+        }
+    }
+}
+
+/// The numeric factorization `how` into `l` of `a`, A's triangle in the factor's
+/// ordering, in the arithmetic T of its values (`cast` brings the f64 regularization
+/// constants to T; `signs` are in the factor's ordering).
 #[allow(clippy::too_many_arguments)]
 fn factor_numeric<T: RealField>(
     symbolic: &SymbolicCholesky<u32>,
@@ -332,43 +444,67 @@ fn factor_numeric<T: RealField>(
     par: Par,
     stack: &mut MemStack,
 ) -> Result<(), FactorError> {
-    match how {
-        Numeric::Llt => symbolic
-            .factorize_numeric_llt::<T>(
+    let not_positive = |e: faer::linalg::cholesky::llt::factor::LltError| match e {
+        faer::linalg::cholesky::llt::factor::LltError::NonPositivePivot { index } => {
+            FactorError::NotPositive { index }
+        }
+    };
+    let zero_pivot = |e: faer::linalg::cholesky::ldlt::factor::LdltError| match e {
+        faer::linalg::cholesky::ldlt::factor::LdltError::ZeroPivot { index } => {
+            FactorError::ZeroPivot { index }
+        }
+    };
+    match (how, symbolic.raw()) {
+        (Numeric::Llt, SymbolicCholeskyRaw::Supernodal(sn)) => {
+            supernodal::factorize_supernodal_numeric_llt(
                 l,
                 a,
-                Side::Lower,
                 LltRegularization::default(),
+                sn,
                 par,
                 stack,
                 Default::default(),
             )
             .map(|_| ())
-            .map_err(|e| match e {
-                faer::linalg::cholesky::llt::factor::LltError::NonPositivePivot { index } => {
-                    FactorError::NotPositive { index }
-                }
-            }),
-        Numeric::Ldlt { epsilon, delta } => symbolic
-            .factorize_numeric_ldlt::<T>(
+            .map_err(not_positive)
+        }
+        (Numeric::Llt, SymbolicCholeskyRaw::Simplicial(sp)) => {
+            simplicial::factorize_simplicial_numeric_llt(
                 l,
                 a,
-                Side::Lower,
-                LdltRegularization {
-                    dynamic_regularization_signs: signs,
-                    dynamic_regularization_delta: cast(delta),
-                    dynamic_regularization_epsilon: cast(epsilon),
-                },
-                par,
+                LltRegularization::default(),
+                sp,
                 stack,
-                Default::default(),
             )
             .map(|_| ())
-            .map_err(|e| match e {
-                faer::linalg::cholesky::ldlt::factor::LdltError::ZeroPivot { index } => {
-                    FactorError::ZeroPivot { index }
+            .map_err(not_positive)
+        }
+        (Numeric::Ldlt { epsilon, delta }, raw) => {
+            let regularization = LdltRegularization {
+                dynamic_regularization_signs: signs,
+                dynamic_regularization_delta: cast(delta),
+                dynamic_regularization_epsilon: cast(epsilon),
+            };
+            match raw {
+                SymbolicCholeskyRaw::Supernodal(sn) => {
+                    supernodal::factorize_supernodal_numeric_ldlt(
+                        l,
+                        a,
+                        regularization,
+                        sn,
+                        par,
+                        stack,
+                        Default::default(),
+                    )
+                    .map(|_| ())
                 }
-            }),
+                SymbolicCholeskyRaw::Simplicial(sp) => {
+                    simplicial::factorize_simplicial_numeric_ldlt(l, a, regularization, sp, stack)
+                        .map(|_| ())
+                }
+            }
+            .map_err(zero_pivot)
+        }
     }
 }
 
@@ -383,6 +519,7 @@ mod tests {
     use super::*;
     use crate::linalg::sparse::Pattern;
     use crate::linalg::tests::path_matrix;
+    use std::sync::Arc;
 
     /// A dense pattern costs n³/3 flops to factor and 2n² to solve; a path, O(n).
     #[test]
@@ -467,6 +604,87 @@ mod tests {
             bad.refactor_llt(&path_matrix(n, 1.0)),
             Err(FactorError::NotPositive { .. })
         ));
+    }
+
+    /// A quasi-definite saddle matrix [[L + I, I], [I, −I]] of a 3D grid Laplacian L on
+    /// m³ nodes, node-interleaved (x_i, y_i), in CSC with both triangles.
+    fn grid_saddle(m: usize) -> SparseMatrix {
+        let n = m * m * m;
+        let mut columns: Vec<Vec<(u32, f64)>> = vec![Vec::new(); 2 * n];
+        for j in 0..n {
+            let c = [j % m, (j / m) % m, j / (m * m)];
+            let mut nb = vec![];
+            for (axis, stride) in [1, m, m * m].into_iter().enumerate() {
+                if c[axis] > 0 {
+                    nb.push(j - stride);
+                }
+                if c[axis] + 1 < m {
+                    nb.push(j + stride);
+                }
+            }
+            let deg = nb.len() as f64;
+            columns[2 * j].push((2 * j as u32, deg + 1.0));
+            for &i in &nb {
+                columns[2 * j].push((2 * i as u32, -1.0));
+            }
+            columns[2 * j].push((2 * j as u32 + 1, 1.0));
+            columns[2 * j + 1].push((2 * j as u32, 1.0));
+            columns[2 * j + 1].push((2 * j as u32 + 1, -1.0));
+        }
+        let (mut col_ptr, mut row_idx, mut values) = (vec![0u32], vec![], vec![]);
+        for mut col in columns {
+            col.sort_by_key(|e| e.0);
+            for (i, v) in col {
+                row_idx.push(i);
+                values.push(v);
+            }
+            col_ptr.push(row_idx.len() as u32);
+        }
+        let pattern = Arc::new(Pattern::from_csc(2 * n, col_ptr, row_idx));
+        SparseMatrix { pattern, values }
+    }
+
+    /// The numeric factorization of the gathered, permuted triangle solves a
+    /// quasi-definite system, in both precisions, for a simplicial and a supernodal
+    /// symbolic analysis, with the AMD ordering and the expected pivot signs.
+    #[test]
+    fn an_ldlt_of_the_permuted_triangle_solves() {
+        let mut kinds = vec![];
+        for m in [3, 16] {
+            let a = grid_saddle(m);
+            let n = a.pattern.n;
+            let signs: Vec<i8> = (0..n).map(|i| if i % 2 == 0 { 1 } else { -1 }).collect();
+            let x_true: Vec<f64> = (0..n).map(|i| (0.01 * i as f64).sin()).collect();
+            let mut b = vec![0.0; n];
+            a.mul_symmetric(&x_true, &mut b);
+            for (precision, tol) in [(Precision::Double, 1e-10), (Precision::Single, 1e-3)] {
+                let mut f = SymmetricFactor::with_precision(
+                    a.pattern.symbolic(),
+                    None,
+                    Par::Seq,
+                    precision,
+                )
+                .unwrap();
+                kinds.push(matches!(
+                    f.symbolic.raw(),
+                    SymbolicCholeskyRaw::Supernodal(_)
+                ));
+                f.refactor_ldlt(&a, Some(&signs), 0.0, 1e-8).unwrap();
+                let mut x = b.clone();
+                f.solve_in_place(&mut x);
+                let err = x
+                    .iter()
+                    .zip(&x_true)
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0, f64::max);
+                assert!(err < tol, "m = {m}, {precision:?}: {err}");
+            }
+        }
+        assert_eq!(
+            kinds,
+            [false, false, true, true],
+            "both symbolic kinds tested"
+        );
     }
 
     #[test]

@@ -1,5 +1,6 @@
-//! Restarted GMRES(m), right preconditioned, with the Krylov basis allocated once; used
-//! with a stale factorization as the preconditioner (docs/numerics.md, “Preconditioning and solves”).
+//! Restarted GMRES(m), right preconditioned, with the Krylov basis grown on demand and
+//! kept; used with a stale factorization as the preconditioner (docs/numerics.md,
+//! “Preconditioning and solves”).
 
 use super::reduce::{axpy, dot, norm};
 use rayon::prelude::*;
@@ -13,9 +14,13 @@ pub struct SolveStats {
 }
 
 /// Restarted GMRES(m), right preconditioned: solves A x = b via A P⁻¹ y = b, x = P⁻¹ y,
-/// so the residual it minimises is the true one. Storage for the Krylov basis is
-/// allocated once.
+/// so the residual it minimises is the true one. The Krylov vectors are allocated when a
+/// cycle first reaches them and kept for later solves: solves that converge in a few
+/// iterations (the usual case with a fresh factor) hold a few vectors, not 2m + 1 (at
+/// level 5, 30 vectors of the coupled system are 100 MB). Rejected: the whole basis up
+/// front, which made it a tenth of the run's peak memory.
 pub struct Gmres {
+    n: usize,
     restart: usize,
     basis: Vec<Vec<f64>>,
     z: Vec<Vec<f64>>,
@@ -30,9 +35,10 @@ pub struct Gmres {
 impl Gmres {
     pub fn new(n: usize, restart: usize) -> Self {
         Self {
+            n,
             restart,
-            basis: vec![vec![0.0; n]; restart + 1],
-            z: vec![vec![0.0; n]; restart],
+            basis: vec![vec![0.0; n]],
+            z: Vec::new(),
             h: vec![vec![0.0; restart]; restart + 1],
             cs: vec![0.0; restart],
             sn: vec![0.0; restart],
@@ -100,6 +106,10 @@ impl Gmres {
                     break;
                 }
                 total += 1;
+                if self.z.len() == k {
+                    self.z.push(vec![0.0; self.n]);
+                    self.basis.push(vec![0.0; self.n]);
+                }
                 // z_k = P⁻¹ v_k ; w = A z_k
                 let (head, tail) = self.basis.split_at_mut(k + 1);
                 self.z[k].copy_from_slice(&head[k]);
@@ -180,6 +190,9 @@ mod tests {
             100,
         );
         assert!(stats.converged && stats.iterations < 20, "{stats:?}");
+        // The basis grew to the iterations used, not to the restart length.
+        assert_eq!(g.z.len(), stats.iterations);
+        assert_eq!(g.basis.len(), stats.iterations + 1);
         let err = x
             .iter()
             .zip(&x_true)
