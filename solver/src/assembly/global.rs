@@ -99,25 +99,35 @@ impl<const N: usize> Assembler<N> {
     /// # Panics
     /// After [`Self::release_scatter`] until [`Self::rebuild_scatter`].
     pub fn scatter(&self) -> &[u32] {
-        assert!(
-            !self.scatter.is_empty() || self.dofs.is_empty(),
-            "the scatter map was released"
-        );
+        assert!(self.has_maps(), "the scatter map was released");
         &self.scatter
     }
 
     /// Frees the scatter map (N² indices per tet; for the Stokes system the largest map
-    /// of the set-up) for a caller that assembles through maps of its own from then on.
+    /// of the set-up) and the element pattern (kept as an empty pattern of as many
+    /// columns) for a caller that assembles through maps of its own from then on.
     pub fn release_scatter(&mut self) {
+        if self.scatter.is_empty() {
+            return;
+        }
         self.scatter = Vec::new();
+        let n = self.pattern.n;
+        self.pattern = Arc::new(Pattern::from_csc(n, vec![0; n + 1], Vec::new()));
     }
 
-    /// Makes the scatter map again after [`Self::release_scatter`] (`space` the one
-    /// this assembler was made for).
+    /// Makes the element pattern and the scatter map again after
+    /// [`Self::release_scatter`] (`space` the one this assembler was made for).
     pub fn rebuild_scatter<D: DofMap<N>>(&mut self, space: &D) {
         if self.scatter.is_empty() && !self.dofs.is_empty() {
-            self.scatter = element_pattern(space, self.dofs.len()).1;
+            let (pattern, scatter) = element_pattern(space, self.dofs.len());
+            self.pattern = Arc::new(pattern);
+            self.scatter = scatter;
         }
+    }
+
+    /// Whether the pattern and scatter map are present (not released).
+    pub fn has_maps(&self) -> bool {
+        !self.scatter.is_empty() || self.dofs.is_empty()
     }
 
     pub fn new_matrix(&self) -> SparseMatrix {

@@ -38,7 +38,7 @@
 //! `linalg::renewal`.
 
 use super::ch::StepSystem;
-use super::stokes::StokesSystem;
+use super::stokes::{StokesSystem, StokesTarget};
 use crate::linalg::{
     FactorRenewal, Gmres, Pattern, Precision, SolveScratch, SolveStats, SparseMatrix,
     SymmetricFactor, factorization_price,
@@ -120,6 +120,9 @@ pub struct CoupledSystem {
     /// Position of every Cahn–Hilliard block entry and every Stokes entry.
     ch_to: Vec<u32>,
     stokes_to: Vec<u32>,
+    /// `StokesSystem::tet_scatter` composed with `stokes_to` (a velocity column's rows
+    /// keep their order and adjacency in the coupled pattern).
+    stokes_scatter: Vec<u32>,
     /// Per velocity–P1-node pair b (the velocity rows of pressure column i of the Stokes
     /// matrix, in order): the positions of (μ_i, u) and (u, μ_i).
     g_to: Vec<[u32; 2]>,
@@ -197,6 +200,18 @@ impl CoupledSystem {
                 stokes_to[k] = find(layout.stokes(sp.row_idx[k] as usize), layout.stokes(j));
             }
         }
+        let stokes_scatter: Vec<u32> = stokes
+            .tet_scatter()
+            .iter()
+            .map(|&p| {
+                let to = stokes_to[p as usize];
+                assert!(
+                    (1..3).all(|r| stokes_to[p as usize + r] == to + r as u32),
+                    "a node pair's three rows are adjacent in the coupled pattern"
+                );
+                to
+            })
+            .collect();
         let mut ch_to = vec![0u32; ch.nnz()];
         for j in 0..ch.n {
             for k in ch.col_ptr[j] as usize..ch.col_ptr[j + 1] as usize {
@@ -259,6 +274,7 @@ impl CoupledSystem {
             layout,
             ch_to,
             stokes_to,
+            stokes_scatter,
             g_values: vec![0.0; g_to.len()],
             g_to,
             g_pairs,
@@ -277,6 +293,29 @@ impl CoupledSystem {
         }
     }
 
+    /// Where the Stokes assembly writes its block, −S, straight into the coupled matrix
+    /// (`StokesSystem::assemble_nodal_into`). Rejected: assembling S in a matrix of its
+    /// own and copying it here at every coupled step, which kept a second copy of the
+    /// Stokes values and pattern (a tenth of the level-5 peak).
+    pub fn stokes_target(&mut self) -> StokesTarget<'_> {
+        StokesTarget {
+            values: &mut self.matrix.values,
+            map: &self.stokes_to,
+            scatter: &self.stokes_scatter,
+            sign: -1.0,
+        }
+    }
+
+    /// Copies −S from a Stokes system assembled in its own matrix (the element path of a
+    /// flow with inertia).
+    pub fn copy_stokes(&mut self, stokes: &StokesSystem) {
+        let (s, _) = stokes.system();
+        let values = &mut self.matrix.values;
+        for (k, &p) in self.stokes_to.iter().enumerate() {
+            values[p as usize] = -s.values[k];
+        }
+    }
+
     /// Nonzeros of the coupled matrix and of its factor.
     pub fn sizes(&self) -> (usize, usize) {
         (self.matrix.values.len(), self.factor.factor_nnz())
@@ -287,9 +326,10 @@ impl CoupledSystem {
         self.renewal.price()
     }
 
-    /// Fills the coupled matrix from the prepared Cahn–Hilliard block `ch`, the assembled
-    /// Stokes system and the transport coupling of c* (given at the quadrature points by
-    /// `c_star_q`), for the coupling strength (τ_e Σ')^½.
+    /// Fills the coupled matrix from the prepared Cahn–Hilliard block `ch` and the
+    /// transport coupling of c* (given at the quadrature points by `c_star_q`), for the
+    /// coupling strength (τ_e Σ')^½; the Stokes block is already in place (written by
+    /// the Stokes assembly through [`Self::stokes_target`] or [`Self::copy_stokes`]).
     fn assemble(
         &mut self,
         ch: &SparseMatrix,
@@ -301,10 +341,6 @@ impl CoupledSystem {
         let values = &mut self.matrix.values;
         for (k, &p) in self.ch_to.iter().enumerate() {
             values[p as usize] = ch.values[k];
-        }
-        let (s, _) = stokes.system();
-        for (k, &p) in self.stokes_to.iter().enumerate() {
-            values[p as usize] = -s.values[k];
         }
         self.g_values.iter_mut().for_each(|g| *g = 0.0);
         if coupling > 0.0 {

@@ -214,6 +214,14 @@ pub struct FlowCheckpoint {
     coupled: Option<CoupledCheckpoint>,
 }
 
+/// Which matrix a flow assembly fills: the Stokes system's own (a Stokes solve) or the
+/// Stokes block of the coupled system (a coupled step).
+#[derive(Clone, Copy)]
+enum FlowMatrix {
+    Stokes,
+    Coupled,
+}
+
 impl<'a> Flow<'a> {
     /// Sets up the Taylor–Hood system (patterns, forms) on `fe`'s mesh. `eps` is ε̂, the
     /// unit of the displacement bound.
@@ -324,7 +332,7 @@ impl<'a> Flow<'a> {
                 if input.c_star.len() != n || input.mumu.len() != model.mumu_positions().len() {
                     return Err("the coupled factorization's input does not fit this mesh".into());
                 }
-                self.assemble(&input.c_star, input.inertia_dt, false);
+                self.assemble(&input.c_star, input.inertia_dt, false, FlowMatrix::Coupled);
                 model.set_mumu(&input.mumu);
                 let (fe, quad_tet, korteweg) = (self.fe, &self.quad_tet, self.params.korteweg);
                 let c_star = &input.c_star;
@@ -355,14 +363,12 @@ impl<'a> Flow<'a> {
         Ok(())
     }
 
-    /// The coupled system, made on first use.
+    /// The coupled system, made on first use (from the Stokes system's pattern and
+    /// element maps, which the first assembly into it then releases).
     fn coupled_system(&mut self, model: &ChModel) -> &mut CoupledSystem {
         if self.coupled.is_none() {
             let system = CoupledSystem::new(&self.stokes, model.block_pattern(), self.precision);
             self.coupled = Some(system);
-            // It has taken its maps from the element ones; the first factorization,
-            // which follows, is the run's peak of memory.
-            self.stokes.release_element_maps();
         }
         self.coupled.as_mut().expect("made above")
     }
@@ -470,7 +476,7 @@ impl<'a> Flow<'a> {
         let dt = t - self.t_flow;
         let inertia = self.params.inertia && self.solved && dt > 0.0;
         self.project_mu(c);
-        self.assemble(c, inertia.then_some(dt), true);
+        self.assemble(c, inertia.then_some(dt), true, FlowMatrix::Stokes);
         let extrapolate = if self.lag_prev > 0.0 && dt > 0.0 {
             (dt / self.lag_prev).min(4.0)
         } else {
@@ -495,9 +501,9 @@ impl<'a> Flow<'a> {
     /// the first steps. The flow in use becomes u⁰.
     pub fn solve_initial(&mut self, model: &mut ChModel, c0: &[f64]) -> SolveStats {
         self.project_mu(c0);
-        self.assemble(c0, None, true);
-        let (rtol, refactor_after) = (self.krylov_rtol, self.refactor_after);
         self.coupled_system(model);
+        self.assemble(c0, None, true, FlowMatrix::Coupled);
+        let (rtol, refactor_after) = (self.krylov_rtol, self.refactor_after);
         let system = self.coupled.as_mut().expect("made above");
         let (ch, mumu) = model.prepared_parts();
         let stats = system.solve_flow_alone(
@@ -524,7 +530,8 @@ impl<'a> Flow<'a> {
         let dt = t + tau - self.t_flow;
         let inertia = self.params.inertia && self.solved && dt > 0.0;
         let c_star = model.prepared_parts().0.c_star.clone();
-        self.assemble(&c_star, inertia.then_some(dt), false);
+        self.coupled_system(model);
+        self.assemble(&c_star, inertia.then_some(dt), false, FlowMatrix::Coupled);
         // Guess: the flow in use, extrapolated when the last two solves were steps apart.
         let extrapolate = if self.lag_prev > 0.0 {
             (dt / self.lag_prev).min(4.0)
@@ -606,7 +613,7 @@ impl<'a> Flow<'a> {
     /// the previous solve), the mass ρ/dt and the old velocity's terms; `korteweg` adds
     /// the force −Σ'c P∇μ with the μ of [`Self::project_mu`] (the coupled step leaves it
     /// out: its force is the implicit coupling).
-    fn assemble(&mut self, c: &[f64], inertia_dt: Option<f64>, korteweg: bool) {
+    fn assemble(&mut self, c: &[f64], inertia_dt: Option<f64>, korteweg: bool, into: FlowMatrix) {
         let mu = &self.mu_c;
         let fe = self.fe;
         let cut = &fe.cut;
@@ -635,9 +642,16 @@ impl<'a> Flow<'a> {
                 }
             });
         let (nu_q, mass_q, force_q) = (&self.nu_q, &self.mass_q, &self.force_q);
+        let coupled = match into {
+            FlowMatrix::Coupled => Some(self.coupled.as_mut().expect("coupled system made first")),
+            FlowMatrix::Stokes => None,
+        };
         if inertia_dt.is_some() {
             self.stokes
                 .assemble(|q| nu_q[q], |q| mass_q[q], |q| force_q[q], |_| 0.0);
+            if let Some(system) = coupled {
+                system.copy_stokes(&self.stokes);
+            }
         } else {
             // ν is the P1 interpolant of ν(c_i) at the vertices (c clipped to [0, 1]
             // there), so every tet takes the cached-moment path. It differs from ν(c_h)
@@ -646,7 +660,19 @@ impl<'a> Flow<'a> {
             // or above 1 in the bulk, was most of them and doubled the assembly time.
             let nodal = |t: usize| Some(asm.tet_dofs(t).map(|i| p.viscosity(c[i as usize])));
             let load = korteweg.then_some((|q: usize| force_q[q], |_: usize| 0.0));
-            self.stokes.assemble_nodal_with(nodal, |q| nu_q[q], load);
+            match coupled {
+                Some(system) => {
+                    let target = system.stokes_target();
+                    self.stokes
+                        .assemble_nodal_into(target, nodal, |q| nu_q[q], load);
+                    // The coupled matrix holds the Stokes values from now on; the Stokes
+                    // matrix and the element maps are made again only by an element
+                    // assembly (inertia) or a Stokes solve's assembly.
+                    self.stokes.release_element_maps();
+                    self.stokes.release_matrix();
+                }
+                None => self.stokes.assemble_nodal_with(nodal, |q| nu_q[q], load),
+            }
         }
     }
 

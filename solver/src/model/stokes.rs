@@ -38,7 +38,7 @@ use crate::assembly::stokes::{StokesForms, VISCOUS_DATA, constraint_rows, viscou
 use crate::cut::CutMesh;
 use crate::cut::tangential_projector;
 use crate::linalg::{
-    BlockPattern, FactorRenewal, Gmres, Precision, SolveScratch, SolveStats, SparseMatrix,
+    BlockPattern, FactorRenewal, Gmres, Pattern, Precision, SolveScratch, SolveStats, SparseMatrix,
     SymmetricFactor, factorization_price,
 };
 use crate::mesh::BandMesh;
@@ -92,6 +92,18 @@ struct FormCache {
     scatter: Vec<u32>,
     /// Per tet, the compact viscous data (`assembly::stokes::viscous_data`).
     viscous: Vec<f64>,
+}
+
+/// Where [`StokesSystem::assemble_nodal_into`] writes the extended matrix: entry k of
+/// the Stokes pattern to `values[map[k]]`, times `sign` (the coupled system, which holds
+/// −S, so that the Stokes values need no matrix of their own). `scatter` is the viscous
+/// assembly's map composed with `map` (the layout of [`StokesSystem::tet_scatter`]), so
+/// that each write is one lookup, not two.
+pub struct StokesTarget<'t> {
+    pub values: &'t mut [f64],
+    pub map: &'t [u32],
+    pub scatter: &'t [u32],
+    pub sign: f64,
 }
 
 /// The assembled Stokes system with its null-mode multipliers and factorization.
@@ -242,8 +254,8 @@ impl<'a> StokesSystem<'a> {
         });
     }
 
-    /// Frees the maps of the element-by-element assembly (the assembler's scatter and
-    /// the element-to-extended positions), which the time loop no longer needs once the
+    /// Frees the maps of the element-by-element assembly (the assembler's element pattern
+    /// and scatter, the element-to-extended positions), which the time loop no longer needs once the
     /// cached forms and the coupled system's maps are made (docs/numerics.md, “Flow
     /// step”). [`Self::assemble`] makes them again and keeps them; the first
     /// [`Self::assemble_nodal`] makes them for its cache and frees them again.
@@ -254,12 +266,35 @@ impl<'a> StokesSystem<'a> {
     }
 
     fn ensure_element_maps(&mut self) {
-        if self.element_to_matrix.is_empty() {
+        if self.element_to_matrix.is_empty() || self.matrix.values.is_empty() {
             self.asm.rebuild_scatter(&self.space);
             let (n_vel, n_fe) = (self.space.n_velocity(), self.space.n_dofs());
             let borders = [0..n_vel, 0..n_vel, 0..n_vel, n_vel..n_fe];
-            self.element_to_matrix = BlockPattern::new(&self.asm.pattern, 1, &borders).block_entry;
+            let block = BlockPattern::new(&self.asm.pattern, 1, &borders);
+            self.element_to_matrix = block.block_entry;
+            if self.matrix.values.is_empty() {
+                self.matrix = SparseMatrix::zeros(Arc::new(block.pattern));
+            }
         }
+    }
+
+    /// Frees the extended matrix (values and pattern) for a caller that assembles into
+    /// a matrix of its own ([`Self::assemble_nodal_into`]); the next assembly into this
+    /// system makes it again, with the same pattern.
+    pub fn release_matrix(&mut self) {
+        if !self.matrix.values.is_empty() {
+            let n = self.matrix.n();
+            self.matrix =
+                SparseMatrix::zeros(Arc::new(Pattern::from_csc(n, vec![0; n + 1], Vec::new())));
+        }
+    }
+
+    /// Panics when the matrix was released and not assembled again.
+    fn assert_assembled(&self) {
+        assert!(
+            !self.matrix.values.is_empty(),
+            "Stokes solve after its matrix was released"
+        );
     }
 
     pub fn n_velocity(&self) -> usize {
@@ -345,6 +380,34 @@ impl<'a> StokesSystem<'a> {
         F: Fn(usize) -> Vector3<f64> + Sync,
         G: Fn(usize) -> f64 + Sync,
     {
+        self.assemble_nodal_to(None, nodal_viscosity, viscosity, load);
+    }
+
+    /// As [`Self::assemble_nodal_with`], into `target` instead of this system's matrix
+    /// (the right-hand side stays here). The same values bit for bit: negation is exact.
+    pub fn assemble_nodal_into<F, G>(
+        &mut self,
+        target: StokesTarget<'_>,
+        nodal_viscosity: impl Fn(usize) -> Option<[f64; 4]> + Sync,
+        viscosity: impl Fn(usize) -> f64 + Sync,
+        load: Option<(F, G)>,
+    ) where
+        F: Fn(usize) -> Vector3<f64> + Sync,
+        G: Fn(usize) -> f64 + Sync,
+    {
+        self.assemble_nodal_to(Some(target), nodal_viscosity, viscosity, load);
+    }
+
+    fn assemble_nodal_to<F, G>(
+        &mut self,
+        target: Option<StokesTarget<'_>>,
+        nodal_viscosity: impl Fn(usize) -> Option<[f64; 4]> + Sync,
+        viscosity: impl Fn(usize) -> f64 + Sync,
+        load: Option<(F, G)>,
+    ) where
+        F: Fn(usize) -> Vector3<f64> + Sync,
+        G: Fn(usize) -> f64 + Sync,
+    {
         let with_load = load.is_some();
         let (force, divergence) = match load {
             Some((f, g)) => (Some(f), Some(g)),
@@ -353,10 +416,12 @@ impl<'a> StokesSystem<'a> {
         let force = |q: usize| force.as_ref().map_or_else(Vector3::zeros, |f| f(q));
         let divergence = |q: usize| divergence.as_ref().map_or(0.0, |g| g(q));
         let t0 = Instant::now();
-        // Maps released before the cache exists (a resumed run's coupled system is made
-        // first) are made for the cache build and released again after it.
-        let released = self.cache.is_none() && self.element_to_matrix.is_empty();
-        if self.cache.is_none() {
+        // The cache build needs the element maps and the extended pattern, an assembly
+        // into this system its matrix; what was released for them (a resumed run's
+        // coupled system is made first) is made and released again after it.
+        let maps_released = self.element_to_matrix.is_empty();
+        let matrix_released = self.matrix.values.is_empty();
+        if self.cache.is_none() || (target.is_none() && matrix_released) {
             self.ensure_element_maps();
         }
         let forms = self.forms();
@@ -372,23 +437,11 @@ impl<'a> StokesSystem<'a> {
             }
             drop(element);
             self.fill_constraints(&mut extended);
-            // Per tet and node pair (a, b) and trial component m, the position of the
-            // entry (3a, 3b + m): the rows 3a + 1, 3a + 2 of that column follow it (the
-            // element pattern holds all three components of a node pair).
-            let n_tets = self.mesh.n_tets();
-            let mut scatter = vec![0u32; 300 * n_tets];
-            scatter
-                .par_chunks_mut(300)
-                .enumerate()
-                .for_each(|(t, out)| {
-                    for a in 0..10 {
-                        for b in 0..10 {
-                            for m in 0..3 {
-                                out[30 * a + 3 * b + m] = self.local_position(t, 3 * a, 3 * b + m);
-                            }
-                        }
-                    }
-                });
+            let scatter = if target.is_none() {
+                self.tet_scatter()
+            } else {
+                Vec::new()
+            };
             let mut viscous = vec![0.0; self.mesh.n_tets() * VISCOUS_DATA];
             viscous
                 .par_chunks_mut(VISCOUS_DATA)
@@ -401,18 +454,58 @@ impl<'a> StokesSystem<'a> {
             });
             self.counters.assemble_setup_s = t0.elapsed().as_secs_f64();
         }
+        if target.is_none() && self.cache.as_ref().is_some_and(|c| c.scatter.is_empty()) {
+            let released = !self.asm.has_maps();
+            self.ensure_element_maps();
+            let scatter = self.tet_scatter();
+            self.cache.as_mut().expect("cache built above").scatter = scatter;
+            if released {
+                self.release_element_maps();
+            }
+        }
         let cache = self.cache.as_ref().expect("cache built above");
-        (self.matrix.values.par_iter_mut())
-            .zip(&cache.data_independent)
-            .for_each(|(v, f)| *v = *f);
+        let (values, to, sign, scatter) = match target {
+            None => {
+                (self.matrix.values.par_iter_mut())
+                    .zip(&cache.data_independent)
+                    .for_each(|(v, f)| *v = *f);
+                (
+                    SharedMut(self.matrix.values.as_mut_ptr()),
+                    None,
+                    1.0,
+                    &cache.scatter[..],
+                )
+            }
+            Some(StokesTarget {
+                values,
+                map,
+                scatter,
+                sign,
+            }) => {
+                assert_eq!(scatter.len(), 300 * self.mesh.n_tets());
+                assert_eq!(map.len(), cache.data_independent.len());
+                assert!(map.iter().all(|&k| (k as usize) < values.len()));
+                let out = SharedMut(values.as_mut_ptr());
+                (map.par_chunks(1 << 14))
+                    .zip(cache.data_independent.par_chunks(1 << 14))
+                    .for_each(|(m, f)| {
+                        let dst = out;
+                        for (&k, f) in m.iter().zip(f) {
+                            // SAFETY: the map is injective (one coupled entry per Stokes
+                            // entry) and inside `values` (checked above).
+                            unsafe { *dst.0.add(k as usize) = sign * f };
+                        }
+                    });
+                (out, Some(map), sign, scatter)
+            }
+        };
         let n_fe = self.space.n_dofs();
         self.rhs[..n_fe].iter_mut().for_each(|v| *v = 0.0);
         let zero = |_: usize| 0.0;
-        let values = SharedMut(self.matrix.values.as_mut_ptr());
         let rhs = SharedMut(self.rhs.as_mut_ptr());
         let asm = &self.asm;
         asm.for_each_tet_coloured(|t| {
-            let map = &cache.scatter[300 * t..300 * (t + 1)];
+            let map = &scatter[300 * t..300 * (t + 1)];
             let at = |r: usize, s: usize| (map[30 * (r / 3) + s] + (r % 3) as u32) as usize;
             let (values, rhs) = (values, rhs);
             // Only the velocity block depends on the data. SAFETY (both branches): within
@@ -423,9 +516,9 @@ impl<'a> StokesSystem<'a> {
                     let data = &cache.viscous[t * VISCOUS_DATA..(t + 1) * VISCOUS_DATA];
                     let ph = tangential_projector(&forms.cut.normal_h[t]);
                     viscous_from_data(data, &nu, &ph, |r, s, v| {
-                        unsafe { *values.0.add(at(r, s)) += v };
+                        unsafe { *values.0.add(at(r, s)) += sign * v };
                         if s != r {
-                            unsafe { *values.0.add(at(s, r)) += v };
+                            unsafe { *values.0.add(at(s, r)) += sign * v };
                         }
                     });
                 }
@@ -434,7 +527,7 @@ impl<'a> StokesSystem<'a> {
                     forms.viscous(t, &viscosity, &zero, &mut l);
                     for (r, row) in l.iter().enumerate().take(30) {
                         for (s, &v) in row.iter().enumerate().take(30) {
-                            unsafe { *values.0.add(at(r, s)) += v };
+                            unsafe { *values.0.add(at(r, s)) += sign * v };
                         }
                     }
                 }
@@ -449,9 +542,23 @@ impl<'a> StokesSystem<'a> {
                 }
             }
         });
-        self.shift_pressure_and_set_targets();
-        if released {
+        match (to, values) {
+            (None, _) => self.shift_pressure_and_set_targets(),
+            (Some(to), values) => {
+                let shifts = self.pressure_shifts();
+                for (k, d) in shifts {
+                    // SAFETY: `to` maps into the target's values (checked by the caller's
+                    // construction of the map); no other reference to them is live.
+                    unsafe { *values.0.add(to[k] as usize) -= sign * d };
+                }
+                self.set_targets();
+            }
+        }
+        if maps_released {
             self.release_element_maps();
+        }
+        if matrix_released && to.is_some() {
+            self.release_matrix();
         }
         self.counters.assemblies += 1;
         self.counters.assemble_s += t0.elapsed().as_secs_f64();
@@ -496,6 +603,14 @@ impl<'a> StokesSystem<'a> {
     /// diagonal keeps every pivot of the elimination away from zero. Then the
     /// multiplier rows of the right-hand side (the FE rows hold the element load).
     fn shift_pressure_and_set_targets(&mut self) {
+        for (k, d) in self.pressure_shifts() {
+            self.matrix.values[k] -= d;
+        }
+        self.set_targets();
+    }
+
+    /// The positions of the pressure diagonal and the shift to subtract at each.
+    fn pressure_shifts(&mut self) -> Vec<(usize, f64)> {
         let n_fe = self.space.n_dofs();
         let n_vel = self.n_velocity();
         let scale = match self.shift_scale {
@@ -517,10 +632,15 @@ impl<'a> StokesSystem<'a> {
             }
         };
         let area: f64 = self.constraints[3].iter().sum();
-        let values = &mut self.matrix.values;
-        for (i, &k) in (n_vel..n_fe).zip(&self.pressure_diagonal) {
-            values[k as usize] -= 1e-10 * scale * self.constraints[3][i] / area;
-        }
+        (n_vel..n_fe)
+            .zip(&self.pressure_diagonal)
+            .map(|(i, &k)| (k as usize, 1e-10 * scale * self.constraints[3][i] / area))
+            .collect()
+    }
+
+    /// The multiplier rows of the right-hand side (the FE rows hold the element load).
+    fn set_targets(&mut self) {
+        let n_fe = self.space.n_dofs();
         self.rhs[n_fe..n_fe + 3].copy_from_slice(&self.rotation_target);
         self.rhs[n_fe + 3] = 0.0;
     }
@@ -528,6 +648,10 @@ impl<'a> StokesSystem<'a> {
     /// The fill-reducing ordering of the extended system: nested dissection of the FE
     /// unknowns, the four multipliers last.
     pub(crate) fn ordering(&self) -> Vec<u32> {
+        assert!(
+            self.asm.has_maps(),
+            "ordering after the element maps were released"
+        );
         let n_fe = self.space.n_dofs();
         let mut perm = crate::ordering::nested_dissection(&self.asm.pattern);
         perm.extend((n_fe..n_fe + 4).map(|i| i as u32));
@@ -537,7 +661,12 @@ impl<'a> StokesSystem<'a> {
     /// The symbolic analysis and workspace of the factorization, made once.
     fn factor_slot(&mut self) -> &mut (SymmetricFactor, SolveScratch) {
         if self.factor.is_none() {
+            let released = !self.asm.has_maps();
+            self.ensure_element_maps();
             let perm = self.ordering();
+            if released {
+                self.release_element_maps();
+            }
             let factor = SymmetricFactor::with_precision(
                 self.matrix.pattern.symbolic(),
                 Some(&perm),
@@ -593,6 +722,7 @@ impl<'a> StokesSystem<'a> {
         refactor_after: usize,
         extrapolate: f64,
     ) -> SolveStats {
+        self.assert_assembled();
         let t0 = Instant::now();
         let factor_before = self.counters.factor_s;
         if !self.factor_ready || self.factor_stale {
@@ -746,6 +876,7 @@ impl<'a> StokesSystem<'a> {
     /// Factorizes (LDLᵀ, quasi-definite, multipliers last) and solves, with three steps
     /// of iterative refinement against the exact matrix.
     pub fn solve(&mut self) -> StokesSolution {
+        self.assert_assembled();
         let t0 = Instant::now();
         self.refactor();
         let mut x = self.rhs.clone();
@@ -797,6 +928,27 @@ impl<'a> StokesSystem<'a> {
     }
 
     /// Position in the extended matrix of local entry (i, j) of tet t.
+    /// Per tet, node pair (a, b) and trial component m, the position in the extended
+    /// matrix of the entry (3a, 3b + m), at 30a + 3b + m: the rows 3a + 1, 3a + 2 of
+    /// that column follow it (the element pattern holds all three components of a node
+    /// pair). Needs the element maps.
+    pub(crate) fn tet_scatter(&self) -> Vec<u32> {
+        let mut scatter = vec![0u32; 300 * self.mesh.n_tets()];
+        scatter
+            .par_chunks_mut(300)
+            .enumerate()
+            .for_each(|(t, out)| {
+                for a in 0..10 {
+                    for b in 0..10 {
+                        for m in 0..3 {
+                            out[30 * a + 3 * b + m] = self.local_position(t, 3 * a, 3 * b + m);
+                        }
+                    }
+                }
+            });
+        scatter
+    }
+
     pub(crate) fn local_position(&self, t: usize, i: usize, j: usize) -> u32 {
         self.element_to_matrix[self.asm.scatter()[34 * 34 * t + 34 * i + j] as usize]
     }
