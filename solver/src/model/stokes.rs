@@ -1037,5 +1037,54 @@ mod tests {
             released.element_to_matrix.is_empty(),
             "released maps stay released through the cache build"
         );
+        // Into a target (here −S in a larger matrix, entries shifted by 5) through the
+        // composed scatter, with the matrix and maps released, the values are −S bit for
+        // bit, and an assembly into the system's own matrix makes it again.
+        let mut into = StokesSystem::new(&mesh, &cut, StokesConstants::default());
+        let nnz = into.matrix.values.len();
+        let map: Vec<u32> = (5..nnz as u32 + 5).collect();
+        let scatter: Vec<u32> = into
+            .tet_scatter()
+            .iter()
+            .map(|&p| map[p as usize])
+            .collect();
+        into.release_element_maps();
+        into.release_matrix();
+        let mut values = vec![f64::NAN; nnz + 5];
+        into.assemble_nodal_into(
+            StokesTarget {
+                values: &mut values,
+                map: &map,
+                scatter: &scatter,
+                sign: -1.0,
+            },
+            |t| Some(mesh.tets[t].map(|v| 2.0 * vertex_nu(v))),
+            |q| 2.0 * nu_q[q],
+            Some((force, |q: usize| cut.quad.x[q].x)),
+        );
+        let negated: Vec<f64> = map.iter().map(|&k| -values[k as usize]).collect();
+        assert!(
+            negated == cached.matrix.values,
+            "−S bit for bit in the target"
+        );
+        assert!(
+            values[..5].iter().all(|v| v.is_nan()),
+            "nothing outside the map"
+        );
+        assert_eq!(into.rhs, cached.rhs);
+        assert!(
+            into.matrix.values.is_empty(),
+            "the released matrix stays released"
+        );
+        into.assemble_nodal(
+            |t| Some(mesh.tets[t].map(|v| 2.0 * vertex_nu(v))),
+            |q| 2.0 * nu_q[q],
+            force,
+            |q| cut.quad.x[q].x,
+        );
+        assert!(
+            into.matrix.values == cached.matrix.values,
+            "made again, bit for bit"
+        );
     }
 }
