@@ -1649,9 +1649,9 @@ mod tests {
                 .iter()
                 .any(|w| w.starts_with("the cost estimate is measured up to"))
         };
-        assert!(warns(4, 424.0));
-        assert!(!warns(4, 50.0));
-        assert!(!warns(3, 424.0));
+        assert!(warns(4, 1000.0));
+        assert!(!warns(4, 424.0));
+        assert!(!warns(3, 1000.0));
     }
 
     #[test]

@@ -84,16 +84,24 @@ const PER_LEVEL: [(u32, f64, f64, f64, f64); 3] = [
 const STEPS_PER_LEVEL: f64 = 1.55;
 const COST_PER_LEVEL: f64 = 8.0;
 
-/// The largest line-tension scale whose cost was measured at level 4 (the k factor
-/// below holds beyond it only at level 3; docs/performance.md, “What a run costs”).
-pub const K_MEASURED: f64 = 50.0;
+/// The largest line-tension scale whose cost was measured at level 4 (beyond it the k
+/// factor below is held; docs/performance.md, “What a run costs”).
+pub const K_MEASURED: f64 = 424.0;
 
-/// The wall time of an `nsch` run at scale k relative to k = 1: between the growths
-/// measured at levels 3 and 4 (docs/performance.md, “What a run costs”), linear in
-/// log k and held beyond 1 ≤ k ≤ 424.
+/// The wall time of an `nsch` run at scale k relative to k = 1, linear in log k: up to
+/// k = 50 between the growths measured at levels 3 and 4 (2.5× and 1.83×), from 50 to
+/// 424 up to the level-4 run's 4.9× (level 3: 3.2×; the larger is kept, since level 4
+/// and up is where a run is long), held beyond. Rejected: one slope in log k through
+/// k = 424, which at level 4 underestimated the k = 424 run by 1.6×: its steps grow
+/// with k (16,330 against 6,272 at k = 1), not only their cost.
 fn scale_factor(k: f64) -> f64 {
-    let k = k.clamp(1.0, 424.0);
-    1.0 + 1.28 * k.log10() / 50f64.log10()
+    let k = k.clamp(1.0, K_MEASURED);
+    let at_50 = 1.0 + 1.28;
+    if k <= 50.0 {
+        1.0 + 1.28 * k.log10() / 50f64.log10()
+    } else {
+        at_50 + (4.9 - at_50) * (k / 50.0).log10() / (K_MEASURED / 50.0).log10()
+    }
 }
 
 /// Piecewise log–log interpolation of a step-count table at t.
@@ -177,6 +185,10 @@ mod tests {
                 ..run(Model::Nsch, 4, 1000.0)
             },
             RunConfig {
+                line_tension_scale: 424.0,
+                ..run(Model::Nsch, 4, 1000.0)
+            },
+            RunConfig {
                 tol: 1e-6,
                 ..run(Model::Nsch, 4, 1000.0)
             },
@@ -184,6 +196,10 @@ mod tests {
             assert!(estimate(&bigger).wall_s > base.wall_s, "{bigger:?}");
         }
         assert!(estimate(&run(Model::Ch, 4, 1000.0)).wall_s < base.wall_s);
+        // The k factor: continuous at 50, the level-4 run's growth at 424, held beyond.
+        assert!((scale_factor(50.0 - 1e-9) - scale_factor(50.0 + 1e-9)).abs() < 1e-6);
+        assert!((scale_factor(424.0) - 4.9).abs() < 1e-12);
+        assert_eq!(scale_factor(424.0), scale_factor(2000.0));
         assert!(estimate(&run(Model::Nsch, 1, 1000.0)).wall_s > 0.0);
         // Past the table: the late phase at Δt_max.
         let long = estimate(&run(Model::Nsch, 4, 1e6));
