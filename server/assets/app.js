@@ -846,7 +846,8 @@
     // Pooled: each cell with every sweep's cells of its identity (one run per seed).
     const poolBox = el('input', { type: 'checkbox', id: 'pool' });
     // The figures' choices live in the URL (?metric=&band=&axis=&obs=0&pool=1&a=&b=
-    // &slice=&slice_at=&slice_y=), so a link or a reload shows the same figures.
+    // &from=&to=&margin=&slice=&slice_at=&slice_y=), so a link or a reload shows the
+    // same figures.
     const wanted = new URLSearchParams(location.search);
     for (const [sel, key] of [[bandSel, 'band'], [axisSel, 'axis']]) {
       if ([...sel.options].some((o) => o.value === wanted.get(key))) sel.value = wanted.get(key);
@@ -1006,11 +1007,41 @@
     const cellB = el('select', { id: 'contrast-b' });
     const contrastBox = el('div', { class: 'figure', id: 'contrast' });
     const contrastNote = el('p', { id: 'contrast-note' });
+    // The summary contrast: one pre-declared number per question (each seed's time
+    // average over a window, then a permutation test and, with a margin, TOST) instead
+    // of reading one interval per output time.
+    const numberInput = (id, placeholder, title) => el('input', { type: 'number', id, step: 'any', min: '0', placeholder, title, class: 'narrow' });
+    const summaryFrom = numberInput('summary-from', 'from s', 'start of the window, s');
+    const summaryTo = numberInput('summary-to', 'to s', 'end of the window, s');
+    const summaryMargin = numberInput('summary-margin', '± margin', 'equivalence margin, in the metric\'s units (optional)');
+    for (const [input, key] of [[summaryFrom, 'from'], [summaryTo, 'to'], [summaryMargin, 'margin']]) {
+      if (wanted.get(key) && Number.isFinite(Number(wanted.get(key)))) input.value = wanted.get(key);
+    }
+    const contrastWindow = el('p', { id: 'contrast-window' });
+    function summaryQuery() {
+      if (summaryFrom.value === '' || summaryTo.value === '') return '';
+      const margin = summaryMargin.value !== '' ? `&margin=${encodeURIComponent(summaryMargin.value)}` : '';
+      return `&from_s=${encodeURIComponent(summaryFrom.value)}&to_s=${encodeURIComponent(summaryTo.value)}${margin}`;
+    }
+    function summaryText(s, metric, method) {
+      const interval = s.ci_low != null
+        ? ` [${num(s.ci_low)}, ${num(s.ci_high)}] (95 %)`
+        : s.all_equal ? ' (every seed gives this difference, so there is no interval)' : ' (no interval: fewer than two seeds)';
+      const seeds = `${s.n} ${method === 'paired' ? 'pairs of seeds' : 'seeds'}${s.left_out ? `, ${s.left_out} left out` : ''}`;
+      let equivalence = '';
+      if (s.margin != null) {
+        equivalence = s.equivalent == null
+          ? `; equivalence within ±${num(s.margin)} cannot be tested`
+          : `; ${s.equivalent ? 'equivalent' : 'not shown equivalent'} within ±${num(s.margin)}${s.p_tost != null ? ` (TOST p = ${num(s.p_tost)})` : ''}`;
+      }
+      return `Time average of ${metric} over ${num(s.from_s)}–${num(s.to_s)} s: a − b = ${num(s.difference)}${interval}, `
+        + `permutation p = ${num(s.p_permutation)} (${s.exact ? 'exact over' : 'Monte Carlo,'} ${s.permutations} assignments), ${seeds}${equivalence}.`;
+    }
     let contrastPlot = null;
     async function drawContrast() {
       if (!cellA.value || !cellB.value) return;
       const metric = metricSel.value || 'domain_count';
-      const q = `metric=${encodeURIComponent(metric)}&a=${encodeURIComponent(cellA.value)}&b=${encodeURIComponent(cellB.value)}${poolQuery()}`;
+      const q = `metric=${encodeURIComponent(metric)}&a=${encodeURIComponent(cellA.value)}&b=${encodeURIComponent(cellB.value)}${poolQuery()}${summaryQuery()}`;
       const c = await api(`/sweeps/${id}/contrasts?${q}`);
       const width = Math.max(480, Math.min(1360, app.clientWidth - 8));
       if (contrastPlot) contrastPlot.destroy();
@@ -1026,9 +1057,12 @@
         el('span', { class: 'note' }, ` ${c.method_reason}.`),
         el('a', { href: `${API}/sweeps/${id}/contrasts.csv?${q}`, download: `sweep-${id}-contrast.csv` }, ' contrast.csv'),
       );
-      page.contrast = { method: c.method, points: c.points.length, excluding, a: c.a.cell_id, b: c.b.cell_id };
+      contrastWindow.replaceChildren(c.summary
+        ? el('span', { id: 'summary-text' }, summaryText(c.summary, metric, c.method))
+        : el('span', { class: 'note' }, 'Give a window (and optionally a margin) for one pre-declared number instead of one interval per output time.'));
+      page.contrast = { method: c.method, points: c.points.length, excluding, a: c.a.cell_id, b: c.b.cell_id, summary: c.summary || null };
     }
-    for (const s of [cellA, cellB]) s.addEventListener('change', () => drawContrast().catch((e) => { contrastNote.textContent = e.message; }));
+    for (const s of [cellA, cellB, summaryFrom, summaryTo, summaryMargin]) s.addEventListener('change', () => drawContrast().catch((e) => { contrastNote.textContent = e.message; }));
 
     const specGiven = el('pre', { id: 'spec' });
     const specNormalized = el('pre', { id: 'normalized' });
@@ -1053,8 +1087,11 @@
       el('h2', {}, 'Contrast of two cells'),
       el('div', { class: 'toolbar' },
         el('label', { for: 'contrast-a' }, 'a'), cellA,
-        el('label', { for: 'contrast-b' }, 'minus b'), cellB),
-      contrastBox, contrastNote,
+        el('label', { for: 'contrast-b' }, 'minus b'), cellB,
+        el('label', { for: 'summary-from' }, 'summary over'), summaryFrom,
+        el('label', { for: 'summary-to' }, '–'), summaryTo,
+        el('label', { for: 'summary-margin' }, 's, margin'), summaryMargin),
+      contrastWindow, contrastBox, contrastNote,
       el('h2', {}, 'Observations'),
       el('p', { class: 'note' }, 'Measured values to compare with the envelope: CSV with columns t_s, metric, value and optionally cell_id, label (e.g. one label per vesicle).'),
       el('div', { class: 'toolbar' }, file, el('label', {}, replace, ' replace existing'), upload, clear),
@@ -1082,7 +1119,7 @@
         ['created', when(sweep.created_at)],
         ...(sweep.calibration ? [['calibration', el('a', { href: `/calibrations/${sweep.calibration.calibration_id}` },
           `point ${sweep.calibration.point} of calibration ${sweep.calibration.calibration_id}`)]] : []),
-        ...(sweep.warnings.length ? [['warnings', el('span', { class: 'warn' }, sweep.warnings.join(' '))]] : []),
+        ...(sweep.warnings.length ? [['warnings', el('ul', { class: 'warn', id: 'warnings' }, ...sweep.warnings.map((w) => el('li', {}, w)))]] : []),
       ].flatMap(([k, v]) => [el('dt', {}, k), el('dd', {}, v)]));
       const s = sweep.state;
       const enabled = {
@@ -1171,12 +1208,15 @@
       if (poolBox.checked) q.set('pool', '1');
       if (cellA.value) q.set('a', cellA.value);
       if (cellB.value) q.set('b', cellB.value);
+      for (const [input, key] of [[summaryFrom, 'from'], [summaryTo, 'to'], [summaryMargin, 'margin']]) {
+        if (input.value !== '') q.set(key, input.value);
+      }
       if (sliceParam.value) q.set('slice', sliceParam.value);
       if (sliceAt.value !== '') q.set('slice_at', sliceAt.value);
       if (sliceY.value !== 'metric') q.set('slice_y', sliceY.value);
       history.replaceState(null, '', `${location.pathname}?${q}`);
     }
-    for (const s of [metricSel, bandSel, axisSel, obsBox, poolBox, cellA, cellB, sliceParam, sliceAt, sliceY]) s.addEventListener('change', keepInUrl);
+    for (const s of [metricSel, bandSel, axisSel, obsBox, poolBox, cellA, cellB, summaryFrom, summaryTo, summaryMargin, sliceParam, sliceAt, sliceY]) s.addEventListener('change', keepInUrl);
     for (const s of [metricSel, bandSel, axisSel, obsBox, poolBox]) s.addEventListener('change', () => drawFigure(true).catch(showError));
     for (const s of [metricSel, poolBox]) s.addEventListener('change', () => drawSlice());
     for (const s of [metricSel, axisSel, poolBox]) s.addEventListener('change', () => drawContrast().catch((e) => { contrastNote.textContent = e.message; }));

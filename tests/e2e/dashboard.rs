@@ -374,6 +374,49 @@ async fn the_dashboard_draws_the_envelope_with_observations_and_cancels_from_the
     let contrast = js(&browser, "return window.raftsweep.contrast").await;
     assert_eq!(contrast["method"], "paired", "{contrast}");
     assert_eq!(contrast["excluding"], json!(0), "{contrast}");
+    assert_eq!(contrast["summary"], Value::Null, "no window, no summary");
+    // A window and a margin give the summary contrast: every seed's difference is 0,
+    // so there is no interval, and 0 lies within ±0.5.
+    js(
+        &browser,
+        "for (const [id, v] of [['summary-from', '0.25'], ['summary-to', '1'], ['summary-margin', '0.5']]) { \
+           const i = document.getElementById(id); i.value = v; i.dispatchEvent(new Event('change')); } \
+         return true",
+    )
+    .await;
+    let summary = until(
+        &browser,
+        "the summary contrast",
+        Duration::from_secs(30),
+        "const c = window.raftsweep.contrast; \
+         return c && c.summary && c.summary.margin === 0.5 ? c.summary : null",
+    )
+    .await;
+    assert_eq!(summary["all_equal"], json!(true), "{summary}");
+    assert_eq!(summary["difference"].as_f64(), Some(0.0), "{summary}");
+    assert_eq!(summary["equivalent"], json!(true), "{summary}");
+    assert_eq!(summary["n"], json!(2), "{summary}");
+    let text = js(
+        &browser,
+        "return document.getElementById('summary-text').textContent",
+    )
+    .await;
+    assert!(
+        text.as_str()
+            .is_some_and(|t| t.contains("over 0.25–1 s: a − b = 0")
+                && t.contains("no interval")
+                && t.contains("equivalent within ±0.5")),
+        "{text}"
+    );
+    assert!(
+        js(&browser, "return location.search")
+            .await
+            .as_str()
+            .is_some_and(|q| q.contains("from=0.25")
+                && q.contains("to=1")
+                && q.contains("margin=0.5")),
+        "the window is kept in the URL"
+    );
     assert_eq!(
         js(
             &browser,
@@ -386,6 +429,15 @@ async fn the_dashboard_draws_the_envelope_with_observations_and_cancels_from_the
         js(
             &browser,
             "return document.querySelectorAll('#cells tbody tr').length"
+        )
+        .await,
+        json!(2)
+    );
+    // The sweep's warnings (no flow in `ch`; temperature without inertia), one per line.
+    assert_eq!(
+        js(
+            &browser,
+            "return document.querySelectorAll('#warnings li').length"
         )
         .await,
         json!(2)
