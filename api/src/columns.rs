@@ -38,8 +38,10 @@ pub const CELL_PARAMS: [&str; 11] = [
     "model",
 ];
 
-/// The mesh level and the line-tension scale k follow the parameters in every file.
-pub const LEVEL: [&str; 2] = ["level", "line_tension_scale"];
+/// The mesh level, the line-tension scale k and the bulk potential's middle root a
+/// (0.5: the symmetric well) follow the parameters in every file, so that runs that
+/// differ only in the solver's model options are told apart in a download.
+pub const LEVEL: [&str; 3] = ["level", "line_tension_scale", "potential_root"];
 
 /// Outcome columns of `results.csv`, after the parameters and `level`; the final
 /// sample's metrics follow them (prefixed `final_`).

@@ -1736,8 +1736,8 @@ mod tests {
             }
         }
         assert_eq!(
-            n, 19,
-            "quick, the two CH studies, the two NSCH studies, the flow-effect studies (two, their ch cells run first, the level-5 subsets and three more 1:2:25 seeds, three level-3 scans), the line-tension scans (two at level 3, two at level 4)"
+            n, 20,
+            "quick, the two CH studies, the two NSCH studies, the flow-effect studies (two, their ch cells run first, the level-5 subsets and three more 1:2:25 seeds, three level-3 scans), the line-tension scans (two at level 3, two at level 4, and the level-4 1:1:15 one with seed 1 only)"
         );
     }
 }

@@ -169,8 +169,8 @@ pub struct CellColumns {
     /// The cell id on the wire (its key).
     pub key: String,
     /// `composition,temperature_c,initial_area_fraction,rho_lo_g_mol_a2,rho_ld_g_mol_a2,
-    /// eta_lo_pa_s_m,eta_ld_pa_s_m,line_tension_pn,model,level,line_tension_scale`
-    /// with a trailing comma.
+    /// eta_lo_pa_s_m,eta_ld_pa_s_m,line_tension_pn,model,level,line_tension_scale,
+    /// potential_root` with a trailing comma.
     pub tail: Vec<u8>,
 }
 
@@ -201,10 +201,12 @@ impl CellColumns {
         t.push(b',');
         push_number(&mut t, cell.solver.line_tension_k());
         t.push(b',');
+        push_number(&mut t, cell.solver.potential_root);
+        t.push(b',');
         Self { key, tail: t }
     }
 
-    /// `sweep_id,run_id,cell_id,seed,…,line_tension_scale,` (RUN_PARAMS then LEVEL)
+    /// `sweep_id,run_id,cell_id,seed,…,potential_root,` (RUN_PARAMS then LEVEL)
     /// of one run.
     pub fn run_prefix(&self, sweep_id: i64, run_id: i64, seed: u64) -> Vec<u8> {
         let mut p = Vec::with_capacity(self.tail.len() + 48);
@@ -220,7 +222,7 @@ impl CellColumns {
         p
     }
 
-    /// `sweep_id,cell_id,…,line_tension_scale,` (CELL_PARAMS then LEVEL).
+    /// `sweep_id,cell_id,…,potential_root,` (CELL_PARAMS then LEVEL).
     pub fn cell_prefix(&self, sweep_id: i64) -> Vec<u8> {
         let mut p = Vec::with_capacity(self.tail.len() + 32);
         push_int(&mut p, sweep_id);

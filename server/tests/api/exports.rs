@@ -166,6 +166,37 @@ async fn results_csv_has_one_row_per_run_with_the_final_sample() {
     assert_eq!(&rows[5][col("state")], "queued");
     assert_eq!(&rows[5][col("final_energy_ch")], "");
     assert_eq!(&rows[5][col("outputs")], "0");
+    // The bulk potential's middle root: the symmetric well's.
+    assert!(rows.iter().all(|r| &r[col("potential_root")] == "0.5"));
+}
+
+/// A sweep with the biased potential says so in every CSV file (runs that differ only
+/// in it are told apart in a download).
+#[tokio::test]
+async fn every_csv_names_the_potential_root() {
+    let app = spawn_app().await;
+    let mut biased = spec(1);
+    biased["solver"]["potential_root"] = json!(0.125);
+    let sweep = app.create(&biased).await;
+    let worker = app.register("w").await;
+    let lease = app.claim(worker).await.unwrap();
+    app.upload(&lease, three_samples([3.0, 2.0, 1.0]))
+        .await
+        .unwrap();
+    for what in [Download::Results, Download::Timeseries, Download::Stats] {
+        let text = app.client.download_text(sweep.id, what).await.unwrap();
+        let mut r = csv::Reader::from_reader(text.as_bytes());
+        let header: Vec<String> = r.headers().unwrap().iter().map(String::from).collect();
+        let at = header.iter().position(|h| h == "potential_root").unwrap();
+        let values: Vec<String> = r
+            .records()
+            .map(|row| row.unwrap()[at].to_string())
+            .collect();
+        assert!(
+            !values.is_empty() && values.iter().all(|v| v == "0.125"),
+            "{what:?}: {values:?}"
+        );
+    }
 }
 
 /// The flow observables of `Sample`, in `Sample::COLUMNS` order.
