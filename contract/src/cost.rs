@@ -95,12 +95,13 @@ pub const K_MEASURED: f64 = 424.0;
 /// k = 424, which at level 4 underestimated the k = 424 run by 1.6×: its steps grow
 /// with k (16,330 against 6,272 at k = 1), not only their cost.
 fn scale_factor(k: f64) -> f64 {
+    const AT_50: f64 = 2.28;
+    const AT_424: f64 = 4.9;
     let k = k.clamp(1.0, K_MEASURED);
-    let at_50 = 1.0 + 1.28;
     if k <= 50.0 {
-        1.0 + 1.28 * k.log10() / 50f64.log10()
+        1.0 + (AT_50 - 1.0) * k.log10() / 50f64.log10()
     } else {
-        at_50 + (4.9 - at_50) * (k / 50.0).log10() / (K_MEASURED / 50.0).log10()
+        AT_50 + (AT_424 - AT_50) * (k / 50.0).log10() / (K_MEASURED / 50.0).log10()
     }
 }
 

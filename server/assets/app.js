@@ -1014,7 +1014,9 @@
     const summaryFrom = numberInput('summary-from', 'from s', 'start of the window, s');
     const summaryTo = numberInput('summary-to', 'to s', 'end of the window, s');
     const summaryMargin = numberInput('summary-margin', '± margin', 'equivalence margin, in the metric\'s units (optional)');
-    for (const [input, key] of [[summaryFrom, 'from'], [summaryTo, 'to'], [summaryMargin, 'margin']]) {
+    // Kept in the URL as ?from=&to=&margin=.
+    const summaryInputs = [[summaryFrom, 'from'], [summaryTo, 'to'], [summaryMargin, 'margin']];
+    for (const [input, key] of summaryInputs) {
       if (wanted.get(key) && Number.isFinite(Number(wanted.get(key)))) input.value = wanted.get(key);
     }
     const contrastWindow = el('p', { id: 'contrast-window' });
@@ -1062,7 +1064,7 @@
         : el('span', { class: 'note' }, 'Give a window (and optionally a margin) for one pre-declared number instead of one interval per output time.'));
       page.contrast = { method: c.method, points: c.points.length, excluding, a: c.a.cell_id, b: c.b.cell_id, summary: c.summary || null };
     }
-    for (const s of [cellA, cellB, summaryFrom, summaryTo, summaryMargin]) s.addEventListener('change', () => drawContrast().catch((e) => { contrastNote.textContent = e.message; }));
+    for (const s of [cellA, cellB, ...summaryInputs.map(([input]) => input)]) s.addEventListener('change', () => drawContrast().catch((e) => { contrastNote.textContent = e.message; }));
 
     const specGiven = el('pre', { id: 'spec' });
     const specNormalized = el('pre', { id: 'normalized' });
@@ -1208,7 +1210,7 @@
       if (poolBox.checked) q.set('pool', '1');
       if (cellA.value) q.set('a', cellA.value);
       if (cellB.value) q.set('b', cellB.value);
-      for (const [input, key] of [[summaryFrom, 'from'], [summaryTo, 'to'], [summaryMargin, 'margin']]) {
+      for (const [input, key] of summaryInputs) {
         if (input.value !== '') q.set(key, input.value);
       }
       if (sliceParam.value) q.set('slice', sliceParam.value);
@@ -1216,7 +1218,7 @@
       if (sliceY.value !== 'metric') q.set('slice_y', sliceY.value);
       history.replaceState(null, '', `${location.pathname}?${q}`);
     }
-    for (const s of [metricSel, bandSel, axisSel, obsBox, poolBox, cellA, cellB, summaryFrom, summaryTo, summaryMargin, sliceParam, sliceAt, sliceY]) s.addEventListener('change', keepInUrl);
+    for (const s of [metricSel, bandSel, axisSel, obsBox, poolBox, cellA, cellB, ...summaryInputs.map(([input]) => input), sliceParam, sliceAt, sliceY]) s.addEventListener('change', keepInUrl);
     for (const s of [metricSel, bandSel, axisSel, obsBox, poolBox]) s.addEventListener('change', () => drawFigure(true).catch(showError));
     for (const s of [metricSel, poolBox]) s.addEventListener('change', () => drawSlice());
     for (const s of [metricSel, axisSel, poolBox]) s.addEventListener('change', () => drawContrast().catch((e) => { contrastNote.textContent = e.message; }));

@@ -112,7 +112,7 @@ impl<const N: usize> Assembler<N> {
         }
         self.scatter = Vec::new();
         let n = self.pattern.n;
-        self.pattern = Arc::new(Pattern::from_csc(n, vec![0; n + 1], Vec::new()));
+        self.pattern = Arc::new(Pattern::empty(n));
     }
 
     /// Makes the element pattern and the scatter map again after

@@ -518,7 +518,7 @@ pub struct SolveScratch {
 mod tests {
     use super::*;
     use crate::linalg::sparse::Pattern;
-    use crate::linalg::tests::path_matrix;
+    use crate::linalg::tests::{max_abs_diff, path_matrix};
     use std::sync::Arc;
 
     /// A dense pattern costs n³/3 flops to factor and 2n² to solve; a path, O(n).
@@ -558,11 +558,7 @@ mod tests {
             let mut b = vec![0.0; n];
             a.mul_symmetric(&x_true, &mut b);
             f.solve_in_place(&mut b);
-            let err = b
-                .iter()
-                .zip(&x_true)
-                .map(|(a, b)| (a - b).abs())
-                .fold(0.0, f64::max);
+            let err = max_abs_diff(&b, &x_true);
             assert!(err < 1e-12, "{err}");
         }
         assert_eq!(f.n_factorizations, 2);
@@ -587,11 +583,7 @@ mod tests {
         let mut b = vec![0.0; n];
         a.mul_symmetric(&x_true, &mut b);
         f.solve_in_place(&mut b);
-        let err = b
-            .iter()
-            .zip(&x_true)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max);
+        let err = max_abs_diff(&b, &x_true);
         assert!(err < 1e-5 && err > 1e-12, "{err}");
         let mut bad = SymmetricFactor::with_precision(
             a.pattern.symbolic(),
@@ -672,11 +664,7 @@ mod tests {
                 f.refactor_ldlt(&a, Some(&signs), 0.0, 1e-8).unwrap();
                 let mut x = b.clone();
                 f.solve_in_place(&mut x);
-                let err = x
-                    .iter()
-                    .zip(&x_true)
-                    .map(|(a, b)| (a - b).abs())
-                    .fold(0.0, f64::max);
+                let err = max_abs_diff(&x, &x_true);
                 assert!(err < tol, "m = {m}, {precision:?}: {err}");
             }
         }

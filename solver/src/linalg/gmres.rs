@@ -167,7 +167,7 @@ impl Gmres {
 mod tests {
     use super::*;
     use crate::linalg::SymmetricFactor;
-    use crate::linalg::tests::path_matrix;
+    use crate::linalg::tests::{max_abs_diff, path_matrix};
     use faer::Par;
 
     #[test]
@@ -193,11 +193,7 @@ mod tests {
         // The basis grew to the iterations used, not to the restart length.
         assert_eq!(g.z.len(), stats.iterations);
         assert_eq!(g.basis.len(), stats.iterations + 1);
-        let err = x
-            .iter()
-            .zip(&x_true)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max);
+        let err = max_abs_diff(&x, &x_true);
         assert!(err < 1e-9, "{err}");
     }
 

@@ -44,4 +44,12 @@ pub(crate) mod tests {
         let pattern = Arc::new(Pattern::from_csc(n, col_ptr, row_idx));
         SparseMatrix { pattern, values }
     }
+
+    /// max_i |a_i − b_i|.
+    pub(crate) fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
+        a.iter()
+            .zip(b)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max)
+    }
 }

@@ -39,6 +39,11 @@ impl Pattern {
         }
     }
 
+    /// n columns and no entries (a released pattern that keeps its size).
+    pub fn empty(n: usize) -> Self {
+        Self::from_csc(n, vec![0; n + 1], Vec::new())
+    }
+
     pub fn nnz(&self) -> usize {
         self.row_idx.len()
     }

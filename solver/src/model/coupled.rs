@@ -298,11 +298,17 @@ impl CoupledSystem {
     /// own and copying it here at every coupled step, which kept a second copy of the
     /// Stokes values and pattern (a tenth of the level-5 peak).
     pub fn stokes_target(&mut self) -> StokesTarget<'_> {
-        StokesTarget {
-            values: &mut self.matrix.values,
-            map: &self.stokes_to,
-            scatter: &self.stokes_scatter,
-            sign: -1.0,
+        // SAFETY: `stokes_to` holds positions found in the coupled pattern for distinct
+        // (row, column) pairs (the layout is injective), and `stokes_scatter` is
+        // `tet_scatter` composed with it, each node pair's three rows adjacent (asserted
+        // in `new`).
+        unsafe {
+            StokesTarget::new(
+                &mut self.matrix.values,
+                &self.stokes_to,
+                &self.stokes_scatter,
+                -1.0,
+            )
         }
     }
 

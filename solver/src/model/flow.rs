@@ -660,19 +660,11 @@ impl<'a> Flow<'a> {
             // or above 1 in the bulk, was most of them and doubled the assembly time.
             let nodal = |t: usize| Some(asm.tet_dofs(t).map(|i| p.viscosity(c[i as usize])));
             let load = korteweg.then_some((|q: usize| force_q[q], |_: usize| 0.0));
-            match coupled {
-                Some(system) => {
-                    let target = system.stokes_target();
-                    self.stokes
-                        .assemble_nodal_into(target, nodal, |q| nu_q[q], load);
-                    // The coupled matrix holds the Stokes values from now on; the Stokes
-                    // matrix and the element maps are made again only by an element
-                    // assembly (inertia) or a Stokes solve's assembly.
-                    self.stokes.release_element_maps();
-                    self.stokes.release_matrix();
-                }
-                None => self.stokes.assemble_nodal_with(nodal, |q| nu_q[q], load),
-            }
+            // Into the coupled system, the Stokes matrix and element maps are freed
+            // (made again only by an element assembly, with inertia, or a Stokes solve's).
+            let target = coupled.map(CoupledSystem::stokes_target);
+            self.stokes
+                .assemble_nodal_into(target, nodal, |q| nu_q[q], load);
         }
     }
 

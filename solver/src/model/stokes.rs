@@ -100,10 +100,30 @@ struct FormCache {
 /// assembly's map composed with `map` (the layout of [`StokesSystem::tet_scatter`]), so
 /// that each write is one lookup, not two.
 pub struct StokesTarget<'t> {
-    pub values: &'t mut [f64],
-    pub map: &'t [u32],
-    pub scatter: &'t [u32],
-    pub sign: f64,
+    values: &'t mut [f64],
+    map: &'t [u32],
+    scatter: &'t [u32],
+    sign: f64,
+}
+
+impl<'t> StokesTarget<'t> {
+    /// # Safety
+    /// `map` is injective into `values`, and every `scatter[i] + r` (r = 0, 1, 2) is
+    /// `map[tet_scatter()[i] + r]`: the assembly writes through both without bounds
+    /// checks (the maps are made once and checked there, not at every assembly).
+    pub unsafe fn new(
+        values: &'t mut [f64],
+        map: &'t [u32],
+        scatter: &'t [u32],
+        sign: f64,
+    ) -> Self {
+        Self {
+            values,
+            map,
+            scatter,
+            sign,
+        }
+    }
 }
 
 /// The assembled Stokes system with its null-mode multipliers and factorization.
@@ -284,8 +304,7 @@ impl<'a> StokesSystem<'a> {
     pub fn release_matrix(&mut self) {
         if !self.matrix.values.is_empty() {
             let n = self.matrix.n();
-            self.matrix =
-                SparseMatrix::zeros(Arc::new(Pattern::from_csc(n, vec![0; n + 1], Vec::new())));
+            self.matrix = SparseMatrix::zeros(Arc::new(Pattern::empty(n)));
         }
     }
 
@@ -366,39 +385,16 @@ impl<'a> StokesSystem<'a> {
         force: impl Fn(usize) -> Vector3<f64> + Sync,
         divergence: impl Fn(usize) -> f64 + Sync,
     ) {
-        self.assemble_nodal_with(nodal_viscosity, viscosity, Some((force, divergence)));
+        self.assemble_nodal_into(None, nodal_viscosity, viscosity, Some((force, divergence)));
     }
 
-    /// As [`Self::assemble_nodal`]; without a load (`None`) the right-hand side of the FE
-    /// rows is zero (the coupled step, whose force is the implicit coupling).
-    pub fn assemble_nodal_with<F, G>(
-        &mut self,
-        nodal_viscosity: impl Fn(usize) -> Option<[f64; 4]> + Sync,
-        viscosity: impl Fn(usize) -> f64 + Sync,
-        load: Option<(F, G)>,
-    ) where
-        F: Fn(usize) -> Vector3<f64> + Sync,
-        G: Fn(usize) -> f64 + Sync,
-    {
-        self.assemble_nodal_to(None, nodal_viscosity, viscosity, load);
-    }
-
-    /// As [`Self::assemble_nodal_with`], into `target` instead of this system's matrix
-    /// (the right-hand side stays here). The same values bit for bit: negation is exact.
+    /// As [`Self::assemble_nodal`], into this system's matrix (`target` `None`) or into
+    /// `target` (the right-hand side stays here; the same values bit for bit, negation
+    /// being exact), after which this system's matrix and element maps are freed: the
+    /// target holds the Stokes values from then on, and an assembly into this system
+    /// makes them again. Without a load (`None`) the right-hand side of the FE rows is
+    /// zero (the coupled step, whose force is the implicit coupling).
     pub fn assemble_nodal_into<F, G>(
-        &mut self,
-        target: StokesTarget<'_>,
-        nodal_viscosity: impl Fn(usize) -> Option<[f64; 4]> + Sync,
-        viscosity: impl Fn(usize) -> f64 + Sync,
-        load: Option<(F, G)>,
-    ) where
-        F: Fn(usize) -> Vector3<f64> + Sync,
-        G: Fn(usize) -> f64 + Sync,
-    {
-        self.assemble_nodal_to(Some(target), nodal_viscosity, viscosity, load);
-    }
-
-    fn assemble_nodal_to<F, G>(
         &mut self,
         target: Option<StokesTarget<'_>>,
         nodal_viscosity: impl Fn(usize) -> Option<[f64; 4]> + Sync,
@@ -417,11 +413,13 @@ impl<'a> StokesSystem<'a> {
         let divergence = |q: usize| divergence.as_ref().map_or(0.0, |g| g(q));
         let t0 = Instant::now();
         // The cache build needs the element maps and the extended pattern, an assembly
-        // into this system its matrix; what was released for them (a resumed run's
-        // coupled system is made first) is made and released again after it.
+        // into this system its matrix (and the cache's own scatter); maps released before
+        // are released again after it.
         let maps_released = self.element_to_matrix.is_empty();
-        let matrix_released = self.matrix.values.is_empty();
-        if self.cache.is_none() || (target.is_none() && matrix_released) {
+        let own_scatter_missing = self.cache.as_ref().is_some_and(|c| c.scatter.is_empty());
+        if self.cache.is_none()
+            || (target.is_none() && (self.matrix.values.is_empty() || own_scatter_missing))
+        {
             self.ensure_element_maps();
         }
         let forms = self.forms();
@@ -454,14 +452,9 @@ impl<'a> StokesSystem<'a> {
             });
             self.counters.assemble_setup_s = t0.elapsed().as_secs_f64();
         }
-        if target.is_none() && self.cache.as_ref().is_some_and(|c| c.scatter.is_empty()) {
-            let released = !self.asm.has_maps();
-            self.ensure_element_maps();
+        if target.is_none() && own_scatter_missing {
             let scatter = self.tet_scatter();
             self.cache.as_mut().expect("cache built above").scatter = scatter;
-            if released {
-                self.release_element_maps();
-            }
         }
         let cache = self.cache.as_ref().expect("cache built above");
         let (values, to, sign, scatter) = match target {
@@ -484,15 +477,15 @@ impl<'a> StokesSystem<'a> {
             }) => {
                 assert_eq!(scatter.len(), 300 * self.mesh.n_tets());
                 assert_eq!(map.len(), cache.data_independent.len());
-                assert!(map.iter().all(|&k| (k as usize) < values.len()));
+                debug_assert!(map.iter().all(|&k| (k as usize) < values.len()));
                 let out = SharedMut(values.as_mut_ptr());
                 (map.par_chunks(1 << 14))
                     .zip(cache.data_independent.par_chunks(1 << 14))
                     .for_each(|(m, f)| {
                         let dst = out;
                         for (&k, f) in m.iter().zip(f) {
-                            // SAFETY: the map is injective (one coupled entry per Stokes
-                            // entry) and inside `values` (checked above).
+                            // SAFETY: the map is injective and inside `values`
+                            // (`StokesTarget::new`).
                             unsafe { *dst.0.add(k as usize) = sign * f };
                         }
                     });
@@ -542,23 +535,22 @@ impl<'a> StokesSystem<'a> {
                 }
             }
         });
-        match (to, values) {
-            (None, _) => self.shift_pressure_and_set_targets(),
-            (Some(to), values) => {
-                let shifts = self.pressure_shifts();
-                for (k, d) in shifts {
-                    // SAFETY: `to` maps into the target's values (checked by the caller's
-                    // construction of the map); no other reference to them is live.
+        match to {
+            None => self.shift_pressure_and_set_targets(),
+            Some(to) => {
+                self.pressure_shifts(|k, d| {
+                    // SAFETY: `to` maps inside the target's values (`StokesTarget::new`);
+                    // no other reference to them is live.
                     unsafe { *values.0.add(to[k] as usize) -= sign * d };
-                }
+                });
                 self.set_targets();
             }
         }
-        if maps_released {
+        if to.is_some() {
             self.release_element_maps();
-        }
-        if matrix_released && to.is_some() {
             self.release_matrix();
+        } else if maps_released {
+            self.release_element_maps();
         }
         self.counters.assemblies += 1;
         self.counters.assemble_s += t0.elapsed().as_secs_f64();
@@ -603,14 +595,15 @@ impl<'a> StokesSystem<'a> {
     /// diagonal keeps every pivot of the elimination away from zero. Then the
     /// multiplier rows of the right-hand side (the FE rows hold the element load).
     fn shift_pressure_and_set_targets(&mut self) {
-        for (k, d) in self.pressure_shifts() {
-            self.matrix.values[k] -= d;
-        }
+        let mut values = std::mem::take(&mut self.matrix.values);
+        self.pressure_shifts(|k, d| values[k] -= d);
+        self.matrix.values = values;
         self.set_targets();
     }
 
-    /// The positions of the pressure diagonal and the shift to subtract at each.
-    fn pressure_shifts(&mut self) -> Vec<(usize, f64)> {
+    /// `shift(k, d)` for each position k of the pressure diagonal and the shift d to
+    /// subtract there.
+    fn pressure_shifts(&mut self, mut shift: impl FnMut(usize, f64)) {
         let n_fe = self.space.n_dofs();
         let n_vel = self.n_velocity();
         let scale = match self.shift_scale {
@@ -632,10 +625,9 @@ impl<'a> StokesSystem<'a> {
             }
         };
         let area: f64 = self.constraints[3].iter().sum();
-        (n_vel..n_fe)
-            .zip(&self.pressure_diagonal)
-            .map(|(i, &k)| (k as usize, 1e-10 * scale * self.constraints[3][i] / area))
-            .collect()
+        for (i, &k) in (n_vel..n_fe).zip(&self.pressure_diagonal) {
+            shift(k as usize, 1e-10 * scale * self.constraints[3][i] / area);
+        }
     }
 
     /// The multiplier rows of the right-hand side (the FE rows hold the element load).
@@ -927,7 +919,6 @@ impl<'a> StokesSystem<'a> {
         (&self.matrix, &self.rhs)
     }
 
-    /// Position in the extended matrix of local entry (i, j) of tet t.
     /// Per tet, node pair (a, b) and trial component m, the position in the extended
     /// matrix of the entry (3a, 3b + m), at 30a + 3b + m: the rows 3a + 1, 3a + 2 of
     /// that column follow it (the element pattern holds all three components of a node
@@ -949,6 +940,7 @@ impl<'a> StokesSystem<'a> {
         scatter
     }
 
+    /// Position in the extended matrix of local entry (i, j) of tet t.
     pub(crate) fn local_position(&self, t: usize, i: usize, j: usize) -> u32 {
         self.element_to_matrix[self.asm.scatter()[34 * 34 * t + 34 * i + j] as usize]
     }
@@ -1051,13 +1043,11 @@ mod tests {
         into.release_element_maps();
         into.release_matrix();
         let mut values = vec![f64::NAN; nnz + 5];
+        // SAFETY: `map` is a shift by 5 into `values` (injective, inside it) and
+        // `scatter` is `tet_scatter` shifted the same way.
+        let target = unsafe { StokesTarget::new(&mut values, &map, &scatter, -1.0) };
         into.assemble_nodal_into(
-            StokesTarget {
-                values: &mut values,
-                map: &map,
-                scatter: &scatter,
-                sign: -1.0,
-            },
+            Some(target),
             |t| Some(mesh.tets[t].map(|v| 2.0 * vertex_nu(v))),
             |q| 2.0 * nu_q[q],
             Some((force, |q: usize| cut.quad.x[q].x)),
