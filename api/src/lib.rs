@@ -29,7 +29,7 @@ pub use client::{Client, ClientError};
 pub use problem::{FieldError, Problem};
 pub use raftsweep_contract::SOLVER_VERSION;
 pub use raftsweep_contract::Sample;
-pub use raftsweep_contract::config::{LineTension, Model, RunConfig};
+pub use raftsweep_contract::config::{LineTension, Model, RunConfig, SYMMETRIC_POTENTIAL_ROOT};
 pub use raftsweep_contract::dimensionless::Dimensionless;
 
 /// The path prefix of every endpoint.

@@ -1,5 +1,5 @@
-//! The six parameters that tell a sweep's cells apart (model, level, k, η_lo, η_ld,
-//! σ_γ), read the same way from runs, cell statistics and cell listings, so every table,
+//! The seven parameters that tell a sweep's cells apart (model, level, k, the
+//! potential's middle root a, η_lo, η_ld, σ_γ), read the same way from runs, cell statistics and cell listings, so every table,
 //! legend and cell selector names them alike and shows only the ones that vary.
 
 use crate::Model;
@@ -11,6 +11,7 @@ pub struct CellParams {
     pub model: Model,
     pub level: u32,
     pub k: f64,
+    pub root: f64,
     pub eta_lo: f64,
     pub eta_ld: f64,
     pub sigma: f64,
@@ -24,6 +25,7 @@ macro_rules! from_view {
                     model: c.model,
                     level: c.level,
                     k: c.line_tension_scale,
+                    root: c.potential_root,
                     eta_lo: c.eta_lo_pa_s_m,
                     eta_ld: c.eta_ld_pa_s_m,
                     sigma: c.line_tension_pn,
@@ -34,22 +36,24 @@ macro_rules! from_view {
 }
 from_view!(RunSummaryView, CellStats, CellView, CellScore);
 
-/// One of the six.
+/// One of the seven.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Param {
     Model,
     Level,
     K,
+    Root,
     EtaLo,
     EtaLd,
     Sigma,
 }
 
 impl Param {
-    pub const ALL: [Param; 6] = [
+    pub const ALL: [Param; 7] = [
         Param::Model,
         Param::Level,
         Param::K,
+        Param::Root,
         Param::EtaLo,
         Param::EtaLd,
         Param::Sigma,
@@ -63,6 +67,7 @@ impl Param {
             Param::Model => "model",
             Param::Level => "level",
             Param::K => "k",
+            Param::Root => "a",
             Param::EtaLo => "η_lo (Pa·s·m)",
             Param::EtaLd => "η_ld (Pa·s·m)",
             Param::Sigma => "σ_γ (pN)",
@@ -78,12 +83,14 @@ impl Param {
         }
     }
 
-    /// The value as a legend shows it: `nsch`, `level 3`, `k = 50`, `η_lo = 1e-8 Pa·s·m`.
+    /// The value as a legend shows it: `nsch`, `level 3`, `k = 50`, `a = 0.125`,
+    /// `η_lo = 1e-8 Pa·s·m`.
     pub fn label(self, c: &CellParams) -> String {
         match self {
             Param::Model => c.model.as_str().to_string(),
             Param::Level => format!("level {}", c.level),
             Param::K => format!("k = {}", self.value(c)),
+            Param::Root => format!("a = {}", self.value(c)),
             Param::EtaLo => format!("η_lo = {} Pa·s·m", self.value(c)),
             Param::EtaLd => format!("η_ld = {} Pa·s·m", self.value(c)),
             Param::Sigma => format!("σ_γ = {} pN", self.value(c)),
@@ -96,6 +103,7 @@ impl Param {
             Param::Model => None,
             Param::Level => Some(f64::from(c.level)),
             Param::K => Some(c.k),
+            Param::Root => Some(c.root),
             Param::EtaLo => Some(c.eta_lo),
             Param::EtaLd => Some(c.eta_ld),
             Param::Sigma => Some(c.sigma),
@@ -103,12 +111,13 @@ impl Param {
     }
 
     /// The short key a selector, `--param` or `?param=` takes (`model`, `level`, `k`,
-    /// `eta_lo`, `eta_ld`, `sigma`); [`Param::from_key`] reads it back.
+    /// `a`, `eta_lo`, `eta_ld`, `sigma`); [`Param::from_key`] reads it back.
     pub fn key(self) -> &'static str {
         match self {
             Param::Model => "model",
             Param::Level => "level",
             Param::K => "k",
+            Param::Root => "a",
             Param::EtaLo => "eta_lo",
             Param::EtaLd => "eta_ld",
             Param::Sigma => "sigma",
@@ -121,6 +130,7 @@ impl Param {
             "model" => Param::Model,
             "level" => Param::Level,
             "k" | "line_tension_scale" => Param::K,
+            "a" | "potential_root" => Param::Root,
             "eta_lo" | "eta_lo_pa_s_m" => Param::EtaLo,
             "eta_ld" | "eta_ld_pa_s_m" => Param::EtaLd,
             "sigma" | "line_tension_pn" => Param::Sigma,
@@ -134,6 +144,22 @@ pub fn varying(cells: &[CellParams]) -> Vec<Param> {
     Param::ALL
         .into_iter()
         .filter(|p| cells.iter().any(|c| p.value(c) != p.value(&cells[0])))
+        .collect()
+}
+
+/// The parameters all `cells` share, for an "all cells: …" caption: those not in
+/// `varying`, without the potential's root when it is the symmetric well's (every cell
+/// but a biased one has it, so naming it says nothing).
+pub fn fixed(cells: &[CellParams], varying: &[Param]) -> Vec<Param> {
+    Param::ALL
+        .into_iter()
+        .filter(|p| !varying.contains(p))
+        .filter(|p| {
+            *p != Param::Root
+                || cells
+                    .first()
+                    .is_some_and(|c| c.root != raftsweep_contract::config::SYMMETRIC_POTENTIAL_ROOT)
+        })
         .collect()
 }
 
@@ -168,7 +194,7 @@ pub fn number(x: f64) -> String {
 }
 
 /// The legend labels of cells with statistics: the parameters that differ between them
-/// (model, level, k, η_lo, η_ld, σ_γ; `η_lo = 1e-8 Pa·s·m`), or η and σ_γ when none
+/// (model, level, k, a, η_lo, η_ld, σ_γ; `η_lo = 1e-8 Pa·s·m`), or η and σ_γ when none
 /// does, then the seeds behind the statistics (`n = 10`).
 pub fn cell_labels(cells: &[&CellStats]) -> Vec<String> {
     let params: Vec<CellParams> = cells.iter().map(|c| CellParams::from(*c)).collect();
@@ -187,6 +213,29 @@ pub fn cell_labels(cells: &[&CellStats]) -> Vec<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_shared_root_is_named_only_when_biased() {
+        let c = |root: f64, eta_lo: f64| CellParams {
+            model: Model::Ch,
+            level: 3,
+            k: 1.0,
+            root,
+            eta_lo,
+            eta_ld: 3e-9,
+            sigma: 1.4,
+        };
+        let symmetric = [c(0.5, 1e-8), c(0.5, 2e-8)];
+        let v = varying(&symmetric);
+        assert_eq!(v, vec![Param::EtaLo]);
+        assert!(!fixed(&symmetric, &v).contains(&Param::Root));
+        let biased = [c(0.125, 1e-8), c(0.125, 2e-8)];
+        assert!(fixed(&biased, &v).contains(&Param::Root));
+        let roots = [c(0.5, 1e-8), c(0.125, 1e-8)];
+        assert_eq!(varying(&roots), vec![Param::Root]);
+        assert_eq!(Param::Root.label(&roots[1]), "a = 0.125");
+        assert_eq!(Param::from_key("potential_root"), Some(Param::Root));
+    }
 
     #[test]
     fn every_key_names_its_parameter() {

@@ -120,6 +120,12 @@ pub struct SweepSpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Object)]
     pub line_tension_convention: Option<Value>,
+    /// Middle roots a of the bulk potential (½: the symmetric well; see the solver's
+    /// `potential_root`): a list of numbers in [0.05, 0.95] or a range. Without it, the
+    /// solver's `potential_root` (default ½).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Axis)]
+    pub potential_root: Option<Axis>,
     /// The solver's own configuration (the keys of `raftsweep-sim run`), minus the keys
     /// the sweep sets itself (`seed`, `area_fraction`, viscosities, line tension,
     /// densities).
@@ -176,6 +182,10 @@ pub struct Sweep {
     pub level: Vec<u32>,
     #[serde(default)]
     pub line_tension_scale: Vec<f64>,
+    /// The potential-root axis (empty in sweeps stored before it existed: the solver's
+    /// value).
+    #[serde(default)]
+    pub potential_root: Vec<f64>,
     /// The scale axis of sweeps stored before it was a number (read, never written).
     #[serde(default, skip_serializing)]
     #[schema(ignore)]
@@ -279,14 +289,15 @@ pub const SWEEP_SET_SOLVER_KEYS: [(&str, &str); 7] = [
 ];
 
 /// Solver keys a sweep may vary as axes (top-level keys of the same name).
-pub const SOLVER_AXES: [&str; 4] = [
+pub const SOLVER_AXES: [&str; 5] = [
     "model",
     "level",
     "line_tension_scale",
     "line_tension_convention",
+    "potential_root",
 ];
 
-const TOP_LEVEL_KEYS: [&str; 16] = [
+const TOP_LEVEL_KEYS: [&str; 17] = [
     "name",
     "composition",
     "temperature_c",
@@ -297,6 +308,7 @@ const TOP_LEVEL_KEYS: [&str; 16] = [
     "level",
     "line_tension_scale",
     "line_tension_convention",
+    "potential_root",
     "seeds",
     "solver",
     "max_attempts",
@@ -686,28 +698,33 @@ fn check_axis_combinations(
     models: &SolverAxis<Model>,
     levels: &SolverAxis<u32>,
     scales: &SolverAxis<f64>,
+    roots: &SolverAxis<f64>,
 ) {
     let mut seen = std::collections::BTreeSet::new();
     for (mi, &model) in models.values.iter().enumerate() {
         for (li, &level) in levels.values.iter().enumerate() {
             for (ci, &scale) in scales.values.iter().enumerate() {
-                let c = RunConfig {
-                    model,
-                    level,
-                    line_tension_scale: scale,
-                    line_tension_convention: None,
-                    ..base.clone()
-                };
-                let Err(errs) = c.validate() else { continue };
-                for fe in errs {
-                    let field = match fe.field.as_str() {
-                        "model" => models.pointers[mi].clone(),
-                        "level" => levels.pointers[li].clone(),
-                        "line_tension_scale" => scales.pointers[ci].clone(),
-                        other => format!("/solver/{other}"),
+                for (ri, &root) in roots.values.iter().enumerate() {
+                    let c = RunConfig {
+                        model,
+                        level,
+                        line_tension_scale: scale,
+                        line_tension_convention: None,
+                        potential_root: root,
+                        ..base.clone()
                     };
-                    if seen.insert((field.clone(), fe.reason.clone())) {
-                        e.push(field, fe.reason);
+                    let Err(errs) = c.validate() else { continue };
+                    for fe in errs {
+                        let field = match fe.field.as_str() {
+                            "model" => models.pointers[mi].clone(),
+                            "level" => levels.pointers[li].clone(),
+                            "line_tension_scale" => scales.pointers[ci].clone(),
+                            "potential_root" => roots.pointers[ri].clone(),
+                            other => format!("/solver/{other}"),
+                        };
+                        if seen.insert((field.clone(), fe.reason.clone())) {
+                            e.push(field, fe.reason);
+                        }
                     }
                 }
             }
@@ -772,6 +789,7 @@ impl Sweep {
             models,
             levels,
             scales,
+            roots,
         } = solver;
         let Scheduling {
             max_attempts,
@@ -783,6 +801,7 @@ impl Sweep {
             (models.len(), "models", true),
             (levels.len(), "levels", true),
             (scales.len(), "line-tension scales", true),
+            (roots.len(), "potential roots", true),
             (eta_lo.len(), "η_lo", false),
             (eta_ld.len(), "η_ld", false),
             (sigma.len(), "σ_γ", false),
@@ -826,6 +845,7 @@ impl Sweep {
             model: models,
             level: levels,
             line_tension_scale: scales,
+            potential_root: roots,
             line_tension_convention: Vec::new(),
             seeds,
             solver,
@@ -871,10 +891,10 @@ impl Sweep {
         Ok(self)
     }
 
-    /// The model, level and line-tension-scale axes (the solver's value for an axis a
-    /// sweep stored before it existed does not have; a stored convention axis read as
-    /// its scales).
-    pub fn solver_axes(&self) -> (Vec<Model>, Vec<u32>, Vec<f64>) {
+    /// The model, level, line-tension-scale and potential-root axes (the solver's value
+    /// for an axis a sweep stored before it existed does not have; a stored convention
+    /// axis read as its scales).
+    pub fn solver_axes(&self) -> SolverAxisValues {
         fn or<T: Clone>(axis: &[T], solver: T) -> Vec<T> {
             if axis.is_empty() {
                 vec![solver]
@@ -893,36 +913,45 @@ impl Sweep {
         } else {
             vec![self.solver.line_tension_k()]
         };
-        (
-            or(&self.model, self.solver.model),
-            or(&self.level, self.solver.level),
-            scales,
-        )
+        SolverAxisValues {
+            model: or(&self.model, self.solver.model),
+            level: or(&self.level, self.solver.level),
+            line_tension_scale: scales,
+            potential_root: or(&self.potential_root, self.solver.potential_root),
+        }
     }
 
-    /// The cells: model outermost, then level, convention, η_lo, η_ld and σ_γ.
+    /// The cells: model outermost, then level, line-tension scale, potential root,
+    /// η_lo, η_ld and σ_γ.
     pub fn cells(&self) -> Vec<Cell> {
-        let (models, levels, scales) = self.solver_axes();
+        let axes = self.solver_axes();
         let mut out = Vec::new();
-        for &model in &models {
-            for &level in &levels {
-                for &scale in &scales {
-                    self.push_flow_cells(&mut out, model, level, scale);
+        for &model in &axes.model {
+            for &level in &axes.level {
+                for &scale in &axes.line_tension_scale {
+                    for &root in &axes.potential_root {
+                        let solver = RunConfig {
+                            model,
+                            level,
+                            line_tension_scale: scale,
+                            line_tension_convention: None,
+                            potential_root: root,
+                            ..self.solver.clone()
+                        };
+                        self.push_flow_cells(&mut out, &solver);
+                    }
                 }
             }
         }
         out
     }
 
-    fn push_flow_cells(&self, out: &mut Vec<Cell>, model: Model, level: u32, scale: f64) {
+    /// The cells of one solver-axes combination (`base`), over η_lo, η_ld and σ_γ.
+    fn push_flow_cells(&self, out: &mut Vec<Cell>, base: &RunConfig) {
         for &eta_lo in &self.eta_lo_pa_s_m {
             for &eta_ld in &self.eta_ld_pa_s_m {
                 for &sigma in &self.line_tension_pn {
-                    let mut solver = self.solver.clone();
-                    solver.model = model;
-                    solver.level = level;
-                    solver.line_tension_scale = scale;
-                    solver.line_tension_convention = None;
+                    let mut solver = base.clone();
                     solver.area_fraction = self.composition.area_fraction;
                     solver.rho_lo_g_mol_a2 = self.composition.rho_lo_g_mol_a2;
                     solver.rho_ld_g_mol_a2 = self.composition.rho_ld_g_mol_a2;
@@ -944,10 +973,11 @@ impl Sweep {
 
     /// Number of runs the sweep expands to.
     pub fn run_count(&self) -> usize {
-        let (models, levels, scales) = self.solver_axes();
-        models.len()
-            * levels.len()
-            * scales.len()
+        let axes = self.solver_axes();
+        axes.model.len()
+            * axes.level.len()
+            * axes.line_tension_scale.len()
+            * axes.potential_root.len()
             * self.eta_lo_pa_s_m.len()
             * self.eta_ld_pa_s_m.len()
             * self.line_tension_pn.len()
@@ -1040,14 +1070,40 @@ impl PhysicalAxes {
     }
 }
 
-/// The solver axes (`model`, `level`, `line_tension_scale` or its convention's names)
-/// with the `solver` object they vary: the first cell's configuration and each axis's
-/// values.
+/// The values of a sweep's solver axes, each the solver's own value when not varied.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SolverAxisValues {
+    pub model: Vec<Model>,
+    pub level: Vec<u32>,
+    pub line_tension_scale: Vec<f64>,
+    pub potential_root: Vec<f64>,
+}
+
+/// The solver axes (`model`, `level`, `line_tension_scale` or its convention's names,
+/// `potential_root`) with the `solver` object they vary: the first cell's
+/// configuration and each axis's values.
 struct SolverAxes {
     first: RunConfig,
     models: Vec<Model>,
     levels: Vec<u32>,
     scales: Vec<f64>,
+    roots: Vec<f64>,
+}
+
+/// A numeric solver axis (`line_tension_scale`, `potential_root`): a list or range of
+/// positive numbers, each at most once (two equal values would be one cell twice).
+fn numeric_solver_axis(e: &mut Errors, key: &str, v: &Value) -> Option<SolverAxis<f64>> {
+    let values = axis(e, key, v)?;
+    let n = e.0.len();
+    for (i, x) in values.iter().enumerate() {
+        if values[..i].contains(x) {
+            e.push(format!("/{key}/{i}"), format!("{x} is listed twice"));
+        }
+    }
+    (e.0.len() == n).then(|| SolverAxis {
+        pointers: (0..values.len()).map(|i| format!("/{key}/{i}")).collect(),
+        values,
+    })
 }
 
 impl SolverAxes {
@@ -1066,14 +1122,12 @@ impl SolverAxes {
         let conventions = map.get("line_tension_convention").map(|v| {
             solver_axis::<LineTension>(e, "line_tension_convention", v, "\"paper\" or \"physical\"")
         });
-        let scales = map.get("line_tension_scale").map(|v| {
-            axis(e, "line_tension_scale", v).map(|values| SolverAxis {
-                pointers: (0..values.len())
-                    .map(|i| format!("/line_tension_scale/{i}"))
-                    .collect(),
-                values,
-            })
-        });
+        let scales = map
+            .get("line_tension_scale")
+            .map(|v| numeric_solver_axis(e, "line_tension_scale", v));
+        let roots = map
+            .get("potential_root")
+            .map(|v| numeric_solver_axis(e, "potential_root", v));
         if scales.is_some() && conventions.is_some() {
             e.push(
                 "/line_tension_convention",
@@ -1096,12 +1150,16 @@ impl SolverAxes {
             },
             (None, None) => SolverAxis::solver("line_tension_scale", base.line_tension_k()),
         };
+        let roots = roots
+            .flatten()
+            .unwrap_or_else(|| SolverAxis::solver("potential_root", base.potential_root));
         let base = base.normalized();
-        check_axis_combinations(e, &base, &models, &levels, &scales);
+        check_axis_combinations(e, &base, &models, &levels, &scales, &roots);
         let first = RunConfig {
             model: models.values[0],
             level: levels.values[0],
             line_tension_scale: scales.values[0],
+            potential_root: roots.values[0],
             ..base
         };
         Some(Self {
@@ -1109,6 +1167,7 @@ impl SolverAxes {
             models: models.values,
             levels: levels.values,
             scales: scales.values,
+            roots: roots.values,
         })
     }
 }
@@ -1440,6 +1499,47 @@ mod tests {
     }
 
     #[test]
+    fn a_potential_root_axis_gives_one_cell_per_root_alike_with_the_solver_key() {
+        let mut doc = quick();
+        doc["potential_root"] = json!([0.5, 0.125, 0.875]);
+        let s = Sweep::parse(&doc, &Limits::default()).unwrap();
+        assert_eq!(s.potential_root, vec![0.5, 0.125, 0.875]);
+        assert_eq!(s.run_count(), 2 * 3 * 3);
+        let cells = s.cells();
+        let roots: Vec<f64> = cells.iter().map(|c| c.solver.potential_root).collect();
+        // The root varies inside the line-tension scale and outside the viscosities.
+        assert_eq!(roots, vec![0.5, 0.5, 0.125, 0.125, 0.875, 0.875]);
+        // A cell of the axis is the cell the solver key gives: same identity, so
+        // results computed either way are reused by the other.
+        let mut one = quick();
+        one["solver"]["potential_root"] = json!(0.125);
+        let by_key = Sweep::parse(&one, &Limits::default()).unwrap().cells();
+        assert_eq!(by_key[0].identity("v"), cells[2].identity("v"));
+        assert_ne!(cells[0].identity("v"), cells[2].identity("v"));
+
+        let refused = |root: Value, solver_root: Option<f64>| {
+            let mut d = quick();
+            d["potential_root"] = root;
+            if let Some(a) = solver_root {
+                d["solver"]["potential_root"] = json!(a);
+            }
+            Sweep::parse(&d, &Limits::default()).unwrap_err()
+        };
+        let e = refused(json!([0.5, 0.99]), None);
+        assert_eq!(e[0].field, "/potential_root/1", "{e:?}");
+        assert!(e[0].reason.contains("middle root"), "{e:?}");
+        let e = refused(json!([0.25, 0.25]), None);
+        assert_eq!(
+            (e[0].field.as_str(), e[0].reason.as_str()),
+            ("/potential_root/1", "0.25 is listed twice")
+        );
+        let e = refused(json!([0.25]), Some(0.25));
+        assert_eq!(e[0].field, "/solver/potential_root", "{e:?}");
+        let e = refused(json!([-0.25]), None);
+        assert_eq!(e[0].field, "/potential_root/0", "{e:?}");
+    }
+
+    #[test]
     fn defaults_are_the_preset_midpoints_and_ten_seeds() {
         let s = Sweep::parse(&json!({"composition": "1:2:25"}), &Limits::default()).unwrap();
         assert_eq!(s.composition.temperature_c, Some(15.0));
@@ -1543,7 +1643,10 @@ mod tests {
             .unwrap()
             .insert("line_tension_convention".into(), json!("physical"));
         let named: Sweep = serde_json::from_value(stored_names).unwrap();
-        assert_eq!(named.solver_axes().2, vec![s.solver.line_tension_scale]);
+        assert_eq!(
+            named.solver_axes().line_tension_scale,
+            vec![s.solver.line_tension_scale]
+        );
         // A scale axis multiplies the cells like the others.
         let mut doc = quick();
         doc["line_tension_scale"] = json!({"min": 1, "max": 100, "steps": 3, "scale": "log"});
@@ -1704,6 +1807,7 @@ mod tests {
             model: None,
             level: None,
             line_tension_convention: None,
+            potential_root: Some(Axis::Values(vec![0.5, 0.125])),
             solver: Some(json!({"level": 2})),
             max_attempts: Some(2),
             priority: None,
@@ -1713,7 +1817,7 @@ mod tests {
         let s = Sweep::parse(&serde_json::to_value(&spec).unwrap(), &Limits::default()).unwrap();
         assert_eq!(
             (s.run_count(), s.seeds.clone(), s.max_attempts),
-            (4, vec![5, 6], 2)
+            (8, vec![5, 6], 2)
         );
     }
 
@@ -1736,8 +1840,8 @@ mod tests {
             }
         }
         assert_eq!(
-            n, 20,
-            "quick, the two CH studies, the two NSCH studies, the flow-effect studies (two, their ch cells run first, the level-5 subsets and three more 1:2:25 seeds, three level-3 scans), the line-tension scans (two at level 3, two at level 4, and the level-4 1:1:15 one with seed 1 only)"
+            n, 22,
+            "quick, the two CH studies, the two NSCH studies, the flow-effect studies (two, their ch cells run first, the level-5 subsets and three more 1:2:25 seeds, three level-3 scans), the line-tension scans (two at level 3, two at level 4, and the level-4 ones with seed 1 only of both compositions), the potential roots of 1:2:25"
         );
     }
 }

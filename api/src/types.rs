@@ -459,6 +459,10 @@ pub struct RunSummaryView {
     pub level: u32,
     /// k of Σ = k·σ_γ/R.
     pub line_tension_scale: f64,
+    /// Middle root a of the bulk potential (½: the symmetric well; ½ for records from
+    /// before it was reported).
+    #[serde(default = "symmetric_root")]
+    pub potential_root: f64,
     pub eta_lo_pa_s_m: f64,
     pub eta_ld_pa_s_m: f64,
     pub line_tension_pn: f64,
@@ -524,6 +528,10 @@ pub struct CellStats {
     pub level: u32,
     /// k of Σ = k·σ_γ/R.
     pub line_tension_scale: f64,
+    /// Middle root a of the bulk potential (½: the symmetric well; ½ for records from
+    /// before it was reported).
+    #[serde(default = "symmetric_root")]
+    pub potential_root: f64,
     pub eta_lo_pa_s_m: f64,
     pub eta_ld_pa_s_m: f64,
     pub line_tension_pn: f64,
@@ -576,6 +584,10 @@ pub struct CellView {
     pub level: u32,
     /// k of Σ = k·σ_γ/R.
     pub line_tension_scale: f64,
+    /// Middle root a of the bulk potential (½: the symmetric well; ½ for records from
+    /// before it was reported).
+    #[serde(default = "symmetric_root")]
+    pub potential_root: f64,
     pub eta_lo_pa_s_m: f64,
     pub eta_ld_pa_s_m: f64,
     pub line_tension_pn: f64,
@@ -1001,6 +1013,10 @@ pub struct CellScore {
     pub model: Model,
     pub level: u32,
     pub line_tension_scale: f64,
+    /// Middle root a of the bulk potential (½: the symmetric well; ½ for records from
+    /// before it was reported).
+    #[serde(default = "symmetric_root")]
+    pub potential_root: f64,
     pub eta_lo_pa_s_m: f64,
     pub eta_ld_pa_s_m: f64,
     pub line_tension_pn: f64,
@@ -1055,6 +1071,11 @@ pub struct SnapshotList {
     pub run_id: i64,
     pub snapshot_times_s: Vec<f64>,
     pub snapshots: Vec<SnapshotView>,
+}
+
+/// The symmetric well's middle root, for records stored before the root was reported.
+fn symmetric_root() -> f64 {
+    raftsweep_contract::config::SYMMETRIC_POTENTIAL_ROOT
 }
 
 #[cfg(test)]

@@ -155,7 +155,7 @@ enum Command {
     /// combination of the other parameters that vary; prints the points.
     Slice {
         id: i64,
-        /// The x axis: eta_lo, eta_ld, sigma, k or level (it must vary between the
+        /// The x axis: eta_lo, eta_ld, sigma, k, a (the potential root) or level (it must vary between the
         /// cells).
         #[arg(long)]
         param: String,
@@ -195,7 +195,7 @@ enum Command {
         /// The sweep of cell a.
         id: i64,
         /// Cell a: its id from `raftsweep cells`, or what varies (`nsch`, `k=50`,
-        /// `model=ch,eta_lo=2e-8`; keys model, level, k, eta_lo, eta_ld, sigma).
+        /// `model=ch,eta_lo=2e-8`; keys model, level, k, a, eta_lo, eta_ld, sigma).
         #[arg(long)]
         a: String,
         /// Cell b, named the same ways (in `--b-sweep`'s cells).

@@ -5,7 +5,7 @@ use raftsweep_api::params::{CellParams, Param};
 use raftsweep_api::types::CellView;
 
 /// The parameters of a cell a selector can name, with the names it accepts.
-const KEYS: &str = "model, level, k, eta_lo, eta_ld, sigma";
+const KEYS: &str = "model, level, k, a, eta_lo, eta_ld, sigma";
 
 /// The id of the one cell of `cells` that `selector` names: a cell id as it is, or
 /// comma-separated terms (`key=value`, or a bare model name) that must all hold.
@@ -45,11 +45,12 @@ pub fn resolve(cells: &[CellView], selector: &str) -> Result<String, String> {
 /// A cell's id and parameters, as a selector would name them.
 pub fn describe(c: &CellView) -> String {
     format!(
-        "{} (model={}, level={}, k={}, eta_lo={:e}, eta_ld={:e}, sigma={})",
+        "{} (model={}, level={}, k={}, a={}, eta_lo={:e}, eta_ld={:e}, sigma={})",
         c.cell_id,
         c.model.as_str(),
         c.level,
         c.line_tension_scale,
+        c.potential_root,
         c.eta_lo_pa_s_m,
         c.eta_ld_pa_s_m,
         c.line_tension_pn
@@ -106,6 +107,7 @@ mod tests {
             model,
             level: 3,
             line_tension_scale: k,
+            potential_root: 0.5,
             eta_lo_pa_s_m: eta_lo,
             eta_ld_pa_s_m: 3e-9,
             line_tension_pn: 1.4,

@@ -227,6 +227,7 @@
     ['model', '', ''],
     ['level', 'level', ''],
     ['line_tension_scale', 'k', ''],
+    ['potential_root', 'a', ''],
     ['eta_lo_pa_s_m', 'η_lo', 'Pa·s·m'],
     ['eta_ld_pa_s_m', 'η_ld', 'Pa·s·m'],
     ['line_tension_pn', 'σ_γ', 'pN'],
@@ -235,10 +236,16 @@
     return PARAMS.filter(([k]) => new Set(cells.map((c) => c[k])).size > 1);
   }
   function cellLabel(cell, vary) {
-    const ps = vary.length ? vary : PARAMS.slice(3);
+    const ps = vary.length ? vary : PARAMS.filter(([, , unit]) => unit);
     return ps.map(([k, name, unit]) => (unit ? `${name} = ${num(cell[k])} ${unit}`
-      : name === 'k' ? `k = ${num(cell[k])}`
+      : name === 'k' || name === 'a' ? `${name} = ${num(cell[k])}`
         : name ? `${name} ${cell[k]}` : String(cell[k]))).join(', ');
+  }
+
+  // The bulk potential's middle roots of a sweep, when not only the symmetric well.
+  function rootsText(n) {
+    const roots = (n.potential_root || []).length ? n.potential_root : [n.solver.potential_root ?? 0.5];
+    return roots.length === 1 && roots[0] === 0.5 ? '' : `, potential root a = ${roots.map(num).join(' and ')}`;
   }
 
   // The dimensionless numbers that say whether the flow can matter (docs/numerics.md).
@@ -874,7 +881,7 @@
     // fetched with the token and shown from memory as an <img>, in which no script of
     // the SVG runs. Shown when a numeric parameter varies.
     const SLICE_KEYS = {
-      level: 'level', line_tension_scale: 'k', eta_lo_pa_s_m: 'eta_lo',
+      level: 'level', line_tension_scale: 'k', potential_root: 'a', eta_lo_pa_s_m: 'eta_lo',
       eta_ld_pa_s_m: 'eta_ld', line_tension_pn: 'sigma',
     };
     const sliceParam = el('select', { id: 'slice-param' });
@@ -995,7 +1002,7 @@
     const cellsTable = sortableTable([
       { key: 'cell_id', label: 'cell', render: (c) => c.cell_id },
       { key: 'params', label: 'parameters', render: (c) => cellLabel(c, []), sortValue: (c) => c.position },
-      { key: 'model', label: 'model', render: (c) => `${c.model}, level ${c.level}, k = ${num(c.line_tension_scale)}` },
+      { key: 'model', label: 'model', render: (c) => `${c.model}, level ${c.level}, k = ${num(c.line_tension_scale)}${c.potential_root !== 0.5 ? `, a = ${num(c.potential_root)}` : ''}` },
       { key: 'runs', label: 'runs', num: true, render: (c) => `${c.runs_succeeded} / ${c.runs}` },
       { key: 'pe', label: 'Pe', num: true, render: (c) => num(c.dimensionless.peclet), sortValue: (c) => c.dimensionless.peclet },
       { key: 'v', label: 'V (µm/s)', num: true, render: (c) => num(c.dimensionless.velocity_scale_um_s), sortValue: (c) => c.dimensionless.velocity_scale_um_s },
@@ -1112,8 +1119,8 @@
       const solver = n.solver;
       const c = sweep.counts;
       facts.replaceChildren(...[
-        ['composition', `${n.composition.name} (a = ${num(n.composition.area_fraction)})`],
-        ['model', `${(n.model.length ? n.model : [solver.model]).join(' and ')}, level ${(n.level.length ? n.level : [solver.level]).join(' and ')}, line-tension scale k = ${((n.line_tension_scale || []).length ? n.line_tension_scale : [solver.line_tension_scale ?? 1]).map(num).join(' and ')}, to t = ${num(solver.t_final_s)} s`],
+        ['composition', `${n.composition.name} (area fraction ${num(n.composition.area_fraction)})`],
+        ['model', `${(n.model.length ? n.model : [solver.model]).join(' and ')}, level ${(n.level.length ? n.level : [solver.level]).join(' and ')}, line-tension scale k = ${((n.line_tension_scale || []).length ? n.line_tension_scale : [solver.line_tension_scale ?? 1]).map(num).join(' and ')}${rootsText(n)}, to t = ${num(solver.t_final_s)} s`],
         ['cells × seeds', `${sweep.cells} × ${n.seeds.length} = ${sweep.runs} runs`],
         ['runs', countsText(c)],
         ['progress', [bar(sweep.progress), ' ', pct(sweep.progress),
@@ -1351,7 +1358,7 @@
       facts.replaceChildren(...[
         ['sweep', el('a', { href: `/sweeps/${run.sweep_id}` }, `sweep ${run.sweep_id}`)],
         ['cell', `${cellLabel(c, [])} (${run.cell_id})`],
-        ['composition', `${c.composition.name}, ${c.solver.model}, level ${c.solver.level}, k = ${num(c.solver.line_tension_scale ?? 1)}`],
+        ['composition', `${c.composition.name}, ${c.solver.model}, level ${c.solver.level}, k = ${num(c.solver.line_tension_scale ?? 1)}${(c.solver.potential_root ?? 0.5) !== 0.5 ? `, potential root a = ${num(c.solver.potential_root)}` : ''}`],
         ['flow numbers', flowNumbers(run.dimensionless)],
         ['seed', run.seed],
         ...(run.reused_from != null ? [['result', ['reused from ', el('a', { href: `/runs/${run.reused_from}`, id: 'reused-from' }, `run ${run.reused_from}`), ' (same cell identity and seed, computed there)']]] : []),

@@ -655,6 +655,7 @@ mod tests {
             model: Model::Nsch,
             level: 3,
             line_tension_scale: 1.0,
+            potential_root: 0.5,
             eta_lo_pa_s_m: eta_lo,
             eta_ld_pa_s_m: 3e-9,
             line_tension_pn: sigma,

@@ -9,7 +9,7 @@
 //! one parameter that varies is lost among the five that do not.
 
 use crate::envelope::{CellBand, Figure, Markers, PointStats};
-use raftsweep_api::params::{self, CellParams, Param};
+use raftsweep_api::params::{self, CellParams};
 use raftsweep_api::types::{CellStats, Observation, SweepStats};
 
 /// What the figure shows: the `raftsweep plot` flags, the `figure.svg` query.
@@ -115,9 +115,8 @@ pub(crate) fn caption(cells: &[&CellStats]) -> Option<String> {
     if varying.is_empty() {
         return None;
     }
-    let fixed: Vec<String> = Param::ALL
+    let fixed: Vec<String> = params::fixed(&params, &varying)
         .into_iter()
-        .filter(|p| !varying.contains(p))
         .map(|p| p.label(first))
         .collect();
     (!fixed.is_empty()).then(|| format!("all cells: {}", fixed.join(", ")))
@@ -142,6 +141,7 @@ mod tests {
             model: Model::Nsch,
             level: 3,
             line_tension_scale: 1.0,
+            potential_root: 0.5,
             eta_lo_pa_s_m: eta_lo,
             eta_ld_pa_s_m: 3e-9,
             line_tension_pn: 1.4,

@@ -4,7 +4,7 @@
 use super::{Ctx, emit};
 use crate::error::CliError;
 use crate::format::{self, Align, Table};
-use raftsweep_api::params::{CellParams, Param};
+use raftsweep_api::params::{self, CellParams};
 use raftsweep_api::types::{
     Contrast, ContrastMethod, ContrastSummary, Envelope, Pool, Scores, SummaryWindow,
 };
@@ -189,11 +189,21 @@ pub fn envelope_report(env: &Envelope) -> String {
 /// whether the flow can matter.
 pub async fn cells(ctx: &Ctx, id: i64, out: &mut dyn Write) -> Result<(), CliError> {
     let list = ctx.client.cells(id).await.map_err(|e| ctx.err(&e))?;
-    let mut t = Table::new(&[
+    // The potential's root only when some cell's well is not the symmetric one.
+    let biased = list
+        .cells
+        .iter()
+        .any(|c| c.potential_root != raftsweep_api::SYMMETRIC_POTENTIAL_ROOT);
+    let mut columns = vec![
         ("cell", Align::Left),
         ("model", Align::Left),
         ("level", Align::Right),
         ("k", Align::Right),
+    ];
+    if biased {
+        columns.push(("a", Align::Right));
+    }
+    columns.extend([
         ("η_lo (Pa·s·m)", Align::Right),
         ("η_ld (Pa·s·m)", Align::Right),
         ("σ_γ (pN)", Align::Right),
@@ -204,14 +214,20 @@ pub async fn cells(ctx: &Ctx, id: i64, out: &mut dyn Write) -> Result<(), CliErr
         ("ε/R", Align::Right),
         ("ε/h", Align::Right),
     ]);
+    let mut t = Table::new(&columns);
     let sig = |x: f64| format::number(sig3(x));
     for c in &list.cells {
         let d = &c.dimensionless;
-        t.row(vec![
+        let mut row = vec![
             c.cell_id.clone(),
             c.model.as_str().to_string(),
             c.level.to_string(),
             sig(c.line_tension_scale),
+        ];
+        if biased {
+            row.push(format::number(c.potential_root));
+        }
+        row.extend([
             format::number(c.eta_lo_pa_s_m),
             format::number(c.eta_ld_pa_s_m),
             format::number(c.line_tension_pn),
@@ -222,6 +238,7 @@ pub async fn cells(ctx: &Ctx, id: i64, out: &mut dyn Write) -> Result<(), CliErr
             sig(d.cahn),
             sig(d.epsilon_over_h),
         ]);
+        t.row(row);
     }
     let mut text = t.render();
     text.push_str(
@@ -371,9 +388,8 @@ pub fn stats_report(
     if let Some(c) = params.first()
         && !varying.is_empty()
     {
-        let fixed: Vec<String> = Param::ALL
+        let fixed: Vec<String> = params::fixed(&params, &varying)
             .into_iter()
-            .filter(|p| !varying.contains(p))
             .map(|p| format!("{} {}", p.header(), p.value(c)))
             .collect();
         if !fixed.is_empty() {

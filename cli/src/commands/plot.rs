@@ -155,7 +155,7 @@ pub async fn slice(
     let format = FigureFormat::checked(path, req.png_scale)?;
     let param = Param::from_key(&req.param).ok_or_else(|| {
         CliError::usage(format!(
-            "--param: unknown parameter {:?}; one of eta_lo, eta_ld, sigma, k, level",
+            "--param: unknown parameter {:?}; one of eta_lo, eta_ld, sigma, k, a, level",
             req.param
         ))
     })?;

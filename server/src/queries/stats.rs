@@ -84,6 +84,7 @@ pub async fn compute_stats(
                     model: cell.solver.model,
                     level: cell.solver.level,
                     line_tension_scale: cell.solver.line_tension_k(),
+                    potential_root: cell.solver.potential_root,
                     eta_lo_pa_s_m: c.eta_lo_pa_s_m,
                     eta_ld_pa_s_m: c.eta_ld_pa_s_m,
                     line_tension_pn: c.line_tension_pn,

@@ -70,6 +70,7 @@ pub async fn list_cells(
                 model: cell.solver.model,
                 level: cell.solver.level,
                 line_tension_scale: cell.solver.line_tension_k(),
+                potential_root: cell.solver.potential_root,
                 eta_lo_pa_s_m: cell.eta_lo_pa_s_m,
                 eta_ld_pa_s_m: cell.eta_ld_pa_s_m,
                 line_tension_pn: cell.line_tension_pn,

@@ -35,9 +35,9 @@ const MAX_AT_S: f64 = 1e12;
 #[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
 pub struct SliceQuery {
-    /// Required: the x axis, `eta_lo`, `eta_ld`, `sigma`, `k` or `level` (or the
+    /// Required: the x axis, `eta_lo`, `eta_ld`, `sigma`, `k`, `a` or `level` (or the
     /// field names `eta_lo_pa_s_m`, `eta_ld_pa_s_m`, `line_tension_pn`,
-    /// `line_tension_scale`); it must vary between the cells.
+    /// `line_tension_scale`, `potential_root`); it must vary between the cells.
     pub param: Option<String>,
     /// The metric (default `domain_count`).
     pub metric: Option<String>,
@@ -67,7 +67,7 @@ struct Checked {
 impl SliceQuery {
     /// The slice's options, each parameter checked and named when wrong.
     fn checked(&self) -> Result<Checked, ApiError> {
-        const NUMERIC: &str = "eta_lo, eta_ld, sigma, k or level";
+        const NUMERIC: &str = "eta_lo, eta_ld, sigma, k, a or level";
         let param = match bounded("param", self.param.as_deref())? {
             None => {
                 return Err(ApiError::field(

@@ -181,15 +181,15 @@ pub async fn list_sweeps(
     for h in heads {
         let tally = read_tally(&mut tx, h.id, true).await?;
         let normalized: Sweep = from_json("normalized sweep", &h.normalized_json)?;
-        let (model, level, _) = normalized.solver_axes();
+        let axes = normalized.solver_axes();
         items.push(SweepSummary {
             id: h.id,
             name: h.name,
             state: h.state,
             created_at: rfc3339(h.created_at_ms),
             composition: normalized.composition.name,
-            model,
-            level,
+            model: axes.model,
+            level: axes.level,
             runs: tally.counts.total(),
             progress: tally.progress(),
             eta_s: tally.eta_s(),
@@ -592,6 +592,7 @@ pub async fn list_sweep_runs(
                 model: wire_name("model", &r.model)?,
                 level: u32::try_from(r.level).unwrap_or(0),
                 line_tension_scale: r.line_tension_scale,
+                potential_root: r.potential_root,
                 eta_lo_pa_s_m: r.eta_lo_pa_s_m,
                 eta_ld_pa_s_m: r.eta_ld_pa_s_m,
                 line_tension_pn: r.line_tension_pn,

@@ -480,10 +480,12 @@ pub struct RunListRow {
     pub state: RunState,
     /// The run whose result this one is (state `reused`).
     pub reused_from: Option<i64>,
-    /// The cell's solver model, level and line-tension scale (from its stored JSON).
+    /// The cell's solver model, level, line-tension scale and potential root (from its
+    /// stored JSON; the symmetric ½ for cells stored before the root existed).
     pub model: String,
     pub level: i64,
     pub line_tension_scale: f64,
+    pub potential_root: f64,
     pub eta_lo_pa_s_m: f64,
     pub eta_ld_pa_s_m: f64,
     pub line_tension_pn: f64,
@@ -513,6 +515,8 @@ pub async fn list_runs(
                 json_extract(c.cell_json, '$.solver.level') AS level,
                 json_extract(c.cell_json, '$.solver.line_tension_scale')
                     AS line_tension_scale,
+                COALESCE(json_extract(c.cell_json, '$.solver.potential_root'), 0.5)
+                    AS potential_root,
                 c.eta_lo_pa_s_m, c.eta_ld_pa_s_m, c.line_tension_pn, r.t_s, r.t_final_s, r.steps, r.wall_s, r.attempts_used,
                 (SELECT s.domain_count FROM samples s
                  WHERE s.run_id = COALESCE(r.reused_from, r.id) AND s.attempt = r.current_attempt

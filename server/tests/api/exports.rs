@@ -199,6 +199,43 @@ async fn every_csv_names_the_potential_root() {
     }
 }
 
+/// A potential-root axis makes a cell per root, and every view of the sweep (runs,
+/// cells, statistics, results.csv) names each cell's root.
+#[tokio::test]
+async fn a_potential_root_axis_is_named_in_every_view() {
+    let app = spawn_app().await;
+    let mut doc = spec(1);
+    doc["eta_lo_pa_s_m"] = json!([1e-8]);
+    doc["potential_root"] = json!([0.5, 0.125]);
+    let sweep = app.create(&doc).await;
+    let runs = app.client.all_runs(sweep.id, None).await.unwrap();
+    let mut roots: Vec<f64> = runs.iter().map(|r| r.potential_root).collect();
+    assert_eq!(roots, vec![0.5, 0.125]);
+    let cells = app.client.cells(sweep.id).await.unwrap().cells;
+    roots = cells.iter().map(|c| c.potential_root).collect();
+    assert_eq!(roots, vec![0.5, 0.125]);
+    let stats = app.client.stats(sweep.id).await.unwrap();
+    roots = stats.cells.iter().map(|c| c.potential_root).collect();
+    assert_eq!(roots, vec![0.5, 0.125]);
+    let text = app
+        .client
+        .download_text(sweep.id, Download::Results)
+        .await
+        .unwrap();
+    let mut r = csv::Reader::from_reader(text.as_bytes());
+    let at = r
+        .headers()
+        .unwrap()
+        .iter()
+        .position(|h| h == "potential_root")
+        .unwrap();
+    let column: Vec<String> = r
+        .records()
+        .map(|row| row.unwrap()[at].to_string())
+        .collect();
+    assert_eq!(column, ["0.5", "0.125"]);
+}
+
 /// The flow observables of `Sample`, in `Sample::COLUMNS` order.
 const FLOW_COLUMNS: [&str; 7] = [
     "max_speed_um_s",
