@@ -117,9 +117,13 @@ pub struct CoupledCheckpoint {
 pub struct CoupledSystem {
     layout: Layout,
     matrix: SparseMatrix,
-    /// Position of every Cahn–Hilliard block entry and every Stokes entry.
+    /// Position of every Cahn–Hilliard block entry and every Stokes entry (the latter
+    /// freed by [`Self::release_stokes_map`] once `stokes_fixed` is made).
     ch_to: Vec<u32>,
     stokes_to: Vec<u32>,
+    /// The data-independent part of −S in the coupled order (`StokesTarget`), made by
+    /// the first Stokes assembly into this system.
+    stokes_fixed: Vec<f64>,
     /// `StokesSystem::tet_scatter` composed with `stokes_to` (a velocity column's rows
     /// keep their order and adjacency in the coupled pattern).
     stokes_scatter: Vec<u32>,
@@ -274,6 +278,7 @@ impl CoupledSystem {
             layout,
             ch_to,
             stokes_to,
+            stokes_fixed: Vec::new(),
             stokes_scatter,
             g_values: vec![0.0; g_to.len()],
             g_to,
@@ -299,22 +304,36 @@ impl CoupledSystem {
     /// Stokes values and pattern (a tenth of the level-5 peak).
     pub fn stokes_target(&mut self) -> StokesTarget<'_> {
         // SAFETY: `stokes_to` holds positions found in the coupled pattern for distinct
-        // (row, column) pairs (the layout is injective), and `stokes_scatter` is
-        // `tet_scatter` composed with it, each node pair's three rows adjacent (asserted
-        // in `new`).
+        // (row, column) pairs (the layout is injective), or is empty once `stokes_fixed`
+        // (as long as the matrix) is made; `stokes_scatter` is `tet_scatter` composed
+        // with it, each node pair's three rows adjacent (asserted in `new`).
         unsafe {
             StokesTarget::new(
                 &mut self.matrix.values,
                 &self.stokes_to,
                 &self.stokes_scatter,
                 -1.0,
+                &mut self.stokes_fixed,
             )
+        }
+    }
+
+    /// Frees the map of the Stokes entries once the first assembly through
+    /// [`Self::stokes_target`] has made the fixed part (a flow without inertia never
+    /// needs it again; [`Self::copy_stokes`] does).
+    pub fn release_stokes_map(&mut self) {
+        if !self.stokes_fixed.is_empty() {
+            self.stokes_to = Vec::new();
         }
     }
 
     /// Copies −S from a Stokes system assembled in its own matrix (the element path of a
     /// flow with inertia).
     pub fn copy_stokes(&mut self, stokes: &StokesSystem) {
+        assert!(
+            !self.stokes_to.is_empty(),
+            "copy_stokes after the Stokes map was released"
+        );
         let (s, _) = stokes.system();
         let values = &mut self.matrix.values;
         for (k, &p) in self.stokes_to.iter().enumerate() {

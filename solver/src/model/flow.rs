@@ -662,9 +662,17 @@ impl<'a> Flow<'a> {
             let load = korteweg.then_some((|q: usize| force_q[q], |_: usize| 0.0));
             // Into the coupled system, the Stokes matrix and element maps are freed
             // (made again only by an element assembly, with inertia, or a Stokes solve's).
+            let into_coupled = coupled.is_some();
             let target = coupled.map(CoupledSystem::stokes_target);
             self.stokes
                 .assemble_nodal_into(target, nodal, |q| nu_q[q], load);
+            // Without inertia the Stokes block is never copied, so its map can go.
+            if into_coupled && !p.inertia {
+                self.coupled
+                    .as_mut()
+                    .expect("made first")
+                    .release_stokes_map();
+            }
         }
     }
 

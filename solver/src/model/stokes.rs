@@ -98,30 +98,39 @@ struct FormCache {
 /// the Stokes pattern to `values[map[k]]`, times `sign` (the coupled system, which holds
 /// −S, so that the Stokes values need no matrix of their own). `scatter` is the viscous
 /// assembly's map composed with `map` (the layout of [`StokesSystem::tet_scatter`]), so
-/// that each write is one lookup, not two.
+/// that each write is one lookup, not two. `fixed` keeps, in the target's order and
+/// length, what does not depend on the data (the data-independent forms, the multiplier
+/// rows and the pressure shifts, times `sign`; zero at the target's other entries): made
+/// from `map` at the first assembly, then copied whole at each one, so that `map` and
+/// the Stokes-ordered copy of those values can be freed. Rejected: keeping both and
+/// scattering the copy through `map` at each assembly (about 40 MB more at level 5).
 pub struct StokesTarget<'t> {
     values: &'t mut [f64],
     map: &'t [u32],
     scatter: &'t [u32],
     sign: f64,
+    fixed: &'t mut Vec<f64>,
 }
 
 impl<'t> StokesTarget<'t> {
     /// # Safety
-    /// `map` is injective into `values`, and every `scatter[i] + r` (r = 0, 1, 2) is
-    /// `map[tet_scatter()[i] + r]`: the assembly writes through both without bounds
-    /// checks (the maps are made once and checked there, not at every assembly).
+    /// `map` is injective into `values` (or empty once `fixed` is made), `fixed` is
+    /// empty or as long as `values`, and every `scatter[i] + r` (r = 0, 1, 2) is
+    /// `map[tet_scatter()[i] + r]`: the assembly writes through `scatter` without
+    /// bounds checks (the maps are made once and checked there, not at every assembly).
     pub unsafe fn new(
         values: &'t mut [f64],
         map: &'t [u32],
         scatter: &'t [u32],
         sign: f64,
+        fixed: &'t mut Vec<f64>,
     ) -> Self {
         Self {
             values,
             map,
             scatter,
             sign,
+            fixed,
         }
     }
 }
@@ -413,28 +422,32 @@ impl<'a> StokesSystem<'a> {
         let divergence = |q: usize| divergence.as_ref().map_or(0.0, |g| g(q));
         let t0 = Instant::now();
         // The cache build needs the element maps and the extended pattern, an assembly
-        // into this system its matrix (and the cache's own scatter); maps released before
-        // are released again after it.
+        // into this system its matrix (and the cache's own scatter), a target without
+        // its fixed part the data-independent values; maps released before are released
+        // again after it.
         let maps_released = self.element_to_matrix.is_empty();
         let own_scatter_missing = self.cache.as_ref().is_some_and(|c| c.scatter.is_empty());
+        let needs_values = target.as_ref().is_none_or(|t| t.fixed.is_empty());
+        let values_missing = self
+            .cache
+            .as_ref()
+            .is_some_and(|c| c.data_independent.is_empty());
         if self.cache.is_none()
+            || (needs_values && values_missing)
             || (target.is_none() && (self.matrix.values.is_empty() || own_scatter_missing))
         {
             self.ensure_element_maps();
         }
         let forms = self.forms();
+        if needs_values && values_missing {
+            let values = self.data_independent_values();
+            self.cache
+                .as_mut()
+                .expect("values missing from a cache")
+                .data_independent = values;
+        }
         if self.cache.is_none() {
-            let mut element = self.asm.new_matrix();
-            self.asm.assemble_matrix(&mut element, |t, l| {
-                *l = [[0.0; 34]; 34];
-                forms.data_independent(t, l);
-            });
-            let mut extended = vec![0.0; self.matrix.values.len()];
-            for (k, &e) in self.element_to_matrix.iter().enumerate() {
-                extended[e as usize] = element.values[k];
-            }
-            drop(element);
-            self.fill_constraints(&mut extended);
+            let extended = self.data_independent_values();
             let scatter = if target.is_none() {
                 self.tet_scatter()
             } else {
@@ -456,40 +469,59 @@ impl<'a> StokesSystem<'a> {
             let scatter = self.tet_scatter();
             self.cache.as_mut().expect("cache built above").scatter = scatter;
         }
+        let mut target = target;
+        if let Some(t) = target.as_mut().filter(|t| t.fixed.is_empty()) {
+            // The shifts first (their first call finds the pressure diagonal in this
+            // system's pattern), then this system's matrix and maps are freed before
+            // the fixed part is made, so that the two are never held at once.
+            let mut shifts = Vec::new();
+            self.pressure_shifts(|k, d| shifts.push((k, d)));
+            self.release_element_maps();
+            self.release_matrix();
+            let cache = self.cache.as_mut().expect("cache built above");
+            let data_independent = std::mem::take(&mut cache.data_independent);
+            assert_eq!(
+                t.map.len(),
+                data_independent.len(),
+                "a target without its fixed part needs the map of every Stokes entry"
+            );
+            let mut fixed = vec![0.0; t.values.len()];
+            for (&k, &f) in t.map.iter().zip(&data_independent) {
+                fixed[k as usize] = t.sign * f;
+            }
+            for (k, d) in shifts {
+                fixed[t.map[k] as usize] -= t.sign * d;
+            }
+            // The target keeps them now; an assembly into this system makes them again.
+            *t.fixed = fixed;
+        }
         let cache = self.cache.as_ref().expect("cache built above");
-        let (values, to, sign, scatter) = match target {
+        let (values, into_target, sign, scatter) = match target {
             None => {
                 (self.matrix.values.par_iter_mut())
                     .zip(&cache.data_independent)
                     .for_each(|(v, f)| *v = *f);
                 (
                     SharedMut(self.matrix.values.as_mut_ptr()),
-                    None,
+                    false,
                     1.0,
                     &cache.scatter[..],
                 )
             }
             Some(StokesTarget {
                 values,
-                map,
                 scatter,
                 sign,
+                fixed,
+                ..
             }) => {
                 assert_eq!(scatter.len(), 300 * self.mesh.n_tets());
-                assert_eq!(map.len(), cache.data_independent.len());
-                debug_assert!(map.iter().all(|&k| (k as usize) < values.len()));
-                let out = SharedMut(values.as_mut_ptr());
-                (map.par_chunks(1 << 14))
-                    .zip(cache.data_independent.par_chunks(1 << 14))
-                    .for_each(|(m, f)| {
-                        let dst = out;
-                        for (&k, f) in m.iter().zip(f) {
-                            // SAFETY: the map is injective and inside `values`
-                            // (`StokesTarget::new`).
-                            unsafe { *dst.0.add(k as usize) = sign * f };
-                        }
-                    });
-                (out, Some(map), sign, scatter)
+                // The target's other entries (those of other blocks) are overwritten
+                // with zeros here; its owner fills them after the Stokes assembly.
+                (values.par_chunks_mut(1 << 16))
+                    .zip(fixed.par_chunks(1 << 16))
+                    .for_each(|(v, f)| v.copy_from_slice(f));
+                (SharedMut(values.as_mut_ptr()), true, sign, scatter)
             }
         };
         let n_fe = self.space.n_dofs();
@@ -535,18 +567,13 @@ impl<'a> StokesSystem<'a> {
                 }
             }
         });
-        match to {
-            None => self.shift_pressure_and_set_targets(),
-            Some(to) => {
-                self.pressure_shifts(|k, d| {
-                    // SAFETY: `to` maps inside the target's values (`StokesTarget::new`);
-                    // no other reference to them is live.
-                    unsafe { *values.0.add(to[k] as usize) -= sign * d };
-                });
-                self.set_targets();
-            }
+        if into_target {
+            // The pressure shifts are in the target's fixed part.
+            self.set_targets();
+        } else {
+            self.shift_pressure_and_set_targets();
         }
-        if to.is_some() {
+        if into_target {
             self.release_element_maps();
             self.release_matrix();
         } else if maps_released {
@@ -554,6 +581,24 @@ impl<'a> StokesSystem<'a> {
         }
         self.counters.assemblies += 1;
         self.counters.assemble_s += t0.elapsed().as_secs_f64();
+    }
+
+    /// The extended-matrix values of the data-independent forms and the multiplier rows
+    /// (needs the element maps).
+    fn data_independent_values(&mut self) -> Vec<f64> {
+        let forms = self.forms();
+        let mut element = self.asm.new_matrix();
+        self.asm.assemble_matrix(&mut element, |t, l| {
+            *l = [[0.0; 34]; 34];
+            forms.data_independent(t, l);
+        });
+        let mut extended = vec![0.0; self.matrix.values.len()];
+        for (k, &e) in self.element_to_matrix.iter().enumerate() {
+            extended[e as usize] = element.values[k];
+        }
+        drop(element);
+        self.fill_constraints(&mut extended);
+        extended
     }
 
     /// The multiplier rows and columns of the extended matrix: the constraint values
@@ -1043,9 +1088,10 @@ mod tests {
         into.release_element_maps();
         into.release_matrix();
         let mut values = vec![f64::NAN; nnz + 5];
-        // SAFETY: `map` is a shift by 5 into `values` (injective, inside it) and
-        // `scatter` is `tet_scatter` shifted the same way.
-        let target = unsafe { StokesTarget::new(&mut values, &map, &scatter, -1.0) };
+        let mut fixed = Vec::new();
+        // SAFETY: `map` is a shift by 5 into `values` (injective, inside it), `fixed`
+        // empty, and `scatter` is `tet_scatter` shifted the same way.
+        let target = unsafe { StokesTarget::new(&mut values, &map, &scatter, -1.0, &mut fixed) };
         into.assemble_nodal_into(
             Some(target),
             |t| Some(mesh.tets[t].map(|v| 2.0 * vertex_nu(v))),
@@ -1058,10 +1104,26 @@ mod tests {
             "−S bit for bit in the target"
         );
         assert!(
-            values[..5].iter().all(|v| v.is_nan()),
-            "nothing outside the map"
+            values[..5].iter().all(|&v| v == 0.0),
+            "the target's other entries zeroed, for its owner to fill"
         );
         assert_eq!(into.rhs, cached.rhs);
+        // Again from the fixed part alone, without the map: the same values.
+        assert_eq!(fixed.len(), values.len());
+        let first = values.clone();
+        values.iter_mut().for_each(|v| *v = f64::NAN);
+        // SAFETY: `fixed` is as long as `values`, the map no longer needed.
+        let target = unsafe { StokesTarget::new(&mut values, &[], &scatter, -1.0, &mut fixed) };
+        into.assemble_nodal_into(
+            Some(target),
+            |t| Some(mesh.tets[t].map(|v| 2.0 * vertex_nu(v))),
+            |q| 2.0 * nu_q[q],
+            Some((force, |q: usize| cut.quad.x[q].x)),
+        );
+        assert!(
+            values == first,
+            "the fixed part gives the same target values"
+        );
         assert!(
             into.matrix.values.is_empty(),
             "the released matrix stays released"
