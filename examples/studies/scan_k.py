@@ -136,6 +136,9 @@ def paired(out, comp, k, t):
         if abs(float(r["t_s"]) - t) < 1e-9:
             d = float(r["difference"])
             n = int(r["n_a"])
+            if n < 2:
+                # One seed: a difference without a deviation (no interval).
+                return d, None, n
             half = d - float(r["ci_low"]) if r["ci_low"] else 0.0
             return d, half * math.sqrt(n) / T95[n - 1], n
     return None
@@ -155,6 +158,9 @@ def between(out, comps, ks):
                 cols.append("–")
                 continue
             (d1, s1, n1), (d2, s2, n2) = pa, pb
+            if s1 is None or s2 is None:
+                cols.append(f"{d1 - d2:+.2f} (one seed)")
+                continue
             v1, v2 = s1 * s1 / n1, s2 * s2 / n2
             if v1 + v2 == 0:
                 cols.append(f"{d1 - d2:+.2f}")
