@@ -822,17 +822,6 @@ impl Sweep {
         {
             warnings.push("model `ch` has no flow: η_lo, η_ld, σ_γ and the line-tension scale do not change its results, so its cells that differ only in them give identical time series per seed".into());
         }
-        if models.contains(&Model::Nsch)
-            && levels.iter().any(|&l| l >= 4)
-            && scales
-                .iter()
-                .any(|&k| k > raftsweep_contract::cost::K_MEASURED)
-        {
-            warnings.push(format!(
-                "the cost estimate is measured up to line_tension_scale {} at levels 4 and up; beyond it nsch runs can take far longer than estimated (docs/performance.md, “What a run costs”)",
-                raftsweep_contract::cost::K_MEASURED
-            ));
-        }
         if map.contains_key("temperature_c") && !solver.inertia {
             warnings.push("temperature_c sets only the densities, which act only through inertia (off): the results do not depend on it".into());
         }
@@ -862,6 +851,15 @@ impl Sweep {
     /// its `max_wall_s` allows even with perfect scaling over its threads.
     fn with_estimate(mut self) -> Result<Sweep, Vec<FieldError>> {
         let cells = self.cells();
+        if cells
+            .iter()
+            .any(|c| raftsweep_contract::cost::beyond_measured(&c.solver))
+        {
+            self.warnings.push(format!(
+                "the cost estimate is measured at levels 4 and up for flows up to the Péclet number of line_tension_scale {} on the published 1:1:15 problem (Pe ≈ 0.65); some nsch cells have a stronger flow and can take far longer than estimated (docs/performance.md, “What a run costs”)",
+                raftsweep_contract::cost::K_MEASURED
+            ));
+        }
         let mut errors = Vec::new();
         for cell in &cells {
             let s = &cell.solver;
@@ -1740,21 +1738,24 @@ mod tests {
 
     #[test]
     fn a_line_tension_scale_beyond_the_measured_costs_warns_at_level_4() {
-        let spec = |level: u32, k: f64| {
-            json!({"composition": "1:1:15", "model": ["nsch"], "level": level,
+        let spec = |composition: &str, level: u32, k: f64| {
+            json!({"composition": composition, "model": ["nsch"], "level": level,
                    "line_tension_scale": [1, k], "seeds": {"count": 1},
                    "solver": {"t_final_s": 10}})
         };
-        let warns = |level, k| {
-            Sweep::parse(&spec(level, k), &Limits::default())
+        let warns = |composition, level, k| {
+            Sweep::parse(&spec(composition, level, k), &Limits::default())
                 .unwrap()
                 .warnings
                 .iter()
-                .any(|w| w.starts_with("the cost estimate is measured up to"))
+                .any(|w| w.starts_with("the cost estimate is measured at levels 4 and up"))
         };
-        assert!(warns(4, 1000.0));
-        assert!(!warns(4, 424.0));
-        assert!(!warns(3, 1000.0));
+        assert!(warns("1:1:15", 4, 1000.0));
+        assert!(!warns("1:1:15", 4, 424.0));
+        assert!(!warns("1:1:15", 3, 1000.0));
+        // 1:2:25's more viscous l_o phase: Pe at k = 1000 is below the measured one.
+        assert!(!warns("1:2:25", 4, 1000.0));
+        assert!(warns("1:2:25", 4, 3000.0));
     }
 
     #[test]

@@ -6,14 +6,15 @@
 //! level-4 run (`ch`, or `nsch` at k = 1) at the default tolerance, times a measured
 //! factor per level and (tol₀/tol)^⅓ (the controller's exponent for a third-order
 //! estimate); the wall time is those steps times the measured seconds per step of the
-//! level and model, times a factor for the line-tension scale (a larger k makes more
-//! steps solve the flow), plus the setup. Levels beyond the measured ones grow by the
+//! level and model, times a factor for the strength of the flow (a larger Péclet
+//! number makes more steps solve the flow, and more steps), plus the setup. Levels beyond the measured ones grow by the
 //! measured ratio from level 4 to 5. It is an estimate to plan with and to refuse runs
 //! that cannot finish, not a promise: the rates are whole-run averages of single runs.
 //! Rejected: a fixed cost per run and output time, which misses that the spinodal phase
 //! takes most of the steps and the late phase most of the simulated time.
 
 use crate::config::{Model, RunConfig};
+use crate::dimensionless::Dimensionless;
 
 /// The estimated cost of one run on one thread.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -84,11 +85,41 @@ const PER_LEVEL: [(u32, f64, f64, f64, f64); 3] = [
 const STEPS_PER_LEVEL: f64 = 1.55;
 const COST_PER_LEVEL: f64 = 8.0;
 
-/// The largest line-tension scale whose cost was measured at level 4 (beyond it the k
-/// factor below is held; docs/performance.md, “What a run costs”).
+/// The largest line-tension scale whose cost was measured at level 4, on the published
+/// 1:1:15 problem (beyond its Péclet number the factor below is held;
+/// docs/performance.md, “What a run costs”).
 pub const K_MEASURED: f64 = 424.0;
 
-/// The wall time of an `nsch` run at scale k relative to k = 1, linear in log k: up to
+/// The line-tension scale that gives the published 1:1:15 problem (the runs the flow
+/// factor was measured on) the Péclet number of `config`: Pe is linear in k, and the
+/// steps follow Pe, not k (1:2:25, whose larger η_lo makes Pe 4.3 times smaller at the
+/// same k, took 3,788 steps at k = 424 where 1:1:15 took 15,580). Rejected: k itself,
+/// which overstated 1:2:25's level-4 scan by 1.7×.
+pub fn equivalent_scale(config: &RunConfig) -> f64 {
+    let measured = measured_problem();
+    let per_k = Dimensionless::of(&measured).peclet / measured.line_tension_k();
+    Dimensionless::of(config).peclet / per_k
+}
+
+/// The problem the rates were measured on: the published 1:1:15 defaults with the
+/// studies' η_lo = 3e-8 Pa·s·m.
+fn measured_problem() -> RunConfig {
+    RunConfig {
+        eta_lo_pa_s_m: 3e-8,
+        ..RunConfig::default()
+    }
+}
+
+/// Whether an `nsch` run's flow is stronger than any whose cost was measured at level
+/// 4 and up (its estimate may then be far too low).
+pub fn beyond_measured(config: &RunConfig) -> bool {
+    config.model == Model::Nsch
+        && config.level >= 4
+        && equivalent_scale(config) > K_MEASURED * (1.0 + 1e-9)
+}
+
+/// The wall time of an `nsch` run at (equivalent) scale k relative to k = 1, linear in
+/// log k: up to
 /// k = 50 between the growths measured at levels 3 and 4 (2.5× and 1.83×), from 50 to
 /// 424 up to the level-4 run's 4.9× (level 3: 3.2×; the larger is kept, since level 4
 /// and up is where a run is long), held beyond. Rejected: one slope in log k through
@@ -150,7 +181,7 @@ pub fn estimate(config: &RunConfig) -> RunCost {
     let steps = (steps_at(table, config.t_final_s) * tol_factor * level_factor)
         .max(config.t_final_s / config.dt_max_s);
     let k = match config.model {
-        Model::Nsch => scale_factor(config.line_tension_k()),
+        Model::Nsch => scale_factor(equivalent_scale(config)),
         Model::Ch => 1.0,
     };
     RunCost {
@@ -205,6 +236,35 @@ mod tests {
         // Past the table: the late phase at Δt_max.
         let long = estimate(&run(Model::Nsch, 4, 1e6));
         assert!(long.steps >= 1e6 / 4.0);
+    }
+
+    #[test]
+    fn the_flow_factor_follows_the_peclet_number() {
+        let at = |k: f64, eta_lo: f64, d: f64| RunConfig {
+            line_tension_scale: k,
+            eta_lo_pa_s_m: eta_lo,
+            diffusivity_cm2_s: d,
+            ..run(Model::Nsch, 4, 1000.0)
+        };
+        let published = measured_problem();
+        // The measured problem: the equivalent scale is k.
+        let e = equivalent_scale(&at(50.0, published.eta_lo_pa_s_m, 1e-5));
+        assert!((e - 50.0).abs() < 1e-9, "{e}");
+        // A ten times larger D makes Pe ten times smaller: the cost of k/10.
+        let a = estimate(&at(424.0, published.eta_lo_pa_s_m, 1e-4)).wall_s;
+        let b = estimate(&at(42.4, published.eta_lo_pa_s_m, 1e-5)).wall_s;
+        assert!((a / b - 1.0).abs() < 1e-9, "{a} {b}");
+        // A more viscous l_o phase: a cheaper run at the same k, and no warning at 424.
+        let viscous = at(424.0, 6.5e-8, 1e-5);
+        assert!(
+            estimate(&viscous).wall_s < estimate(&at(424.0, published.eta_lo_pa_s_m, 1e-5)).wall_s
+        );
+        assert!(!beyond_measured(&viscous));
+        assert!(beyond_measured(&at(500.0, published.eta_lo_pa_s_m, 1e-5)));
+        assert!(!beyond_measured(&RunConfig {
+            level: 3,
+            ..at(5000.0, published.eta_lo_pa_s_m, 1e-5)
+        }));
     }
 
     #[test]
