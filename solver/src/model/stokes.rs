@@ -516,6 +516,11 @@ impl<'a> StokesSystem<'a> {
                 ..
             }) => {
                 assert_eq!(scatter.len(), 300 * self.mesh.n_tets());
+                assert_eq!(
+                    fixed.len(),
+                    values.len(),
+                    "the fixed part is the target's size"
+                );
                 // The target's other entries (those of other blocks) are overwritten
                 // with zeros here; its owner fills them after the Stokes assembly.
                 (values.par_chunks_mut(1 << 16))
@@ -570,14 +575,13 @@ impl<'a> StokesSystem<'a> {
         if into_target {
             // The pressure shifts are in the target's fixed part.
             self.set_targets();
-        } else {
-            self.shift_pressure_and_set_targets();
-        }
-        if into_target {
             self.release_element_maps();
             self.release_matrix();
-        } else if maps_released {
-            self.release_element_maps();
+        } else {
+            self.shift_pressure_and_set_targets();
+            if maps_released {
+                self.release_element_maps();
+            }
         }
         self.counters.assemblies += 1;
         self.counters.assemble_s += t0.elapsed().as_secs_f64();
