@@ -268,12 +268,12 @@ pub const MAX_WALL_S: f64 = 30.0 * 86_400.0;
 /// process instead of failing the run.
 pub const MAX_RUN_MEMORY_BYTES: f64 = 16.0 * 1024.0 * 1024.0 * 1024.0;
 
-/// Estimated peak memory of a run in bytes: the measured level-5 peaks (1.50 GB with
+/// Estimated peak memory of a run in bytes: the measured level-5 peaks (1.55 GB with
 /// flow, 0.18 GB without, the larger of the measured ones) times 4.4 per level, the largest
 /// growth measured from level 4 to 5 (docs/performance.md, "Memory").
 pub fn estimated_peak_memory_bytes(model: Model, level: u32) -> f64 {
     let level5 = match model {
-        Model::Nsch => 1.50e9,
+        Model::Nsch => 1.55e9,
         Model::Ch => 0.18e9,
     };
     level5 * 4.4f64.powi(level as i32 - 5)
