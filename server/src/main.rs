@@ -20,6 +20,9 @@ use tracing_subscriber::EnvFilter;
 /// stops the server from starting (or the submission) exits 1; each problem is one
 /// line on stderr (`error: --listen must be HOST:PORT`).
 fn main() -> ExitCode {
+    // Before any thread starts: the in-process workers' large blocks mapped and returned
+    // whole (`raftsweep_solver::allocator`).
+    raftsweep_worker::hold_mmap_threshold();
     tracing_subscriber::fmt()
         .with_env_filter(
             EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")),

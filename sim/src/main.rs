@@ -167,6 +167,9 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    // Before anything allocates much: large blocks mapped and returned whole
+    // (`raftsweep_solver::allocator`).
+    raftsweep_solver::allocator::hold_mmap_threshold();
     // First, before the rayon pool starts: a SIGTERM during a METIS call would otherwise
     // reach METIS's handler and crash the run (`raftsweep_solver::signals`). Both signals
     // still end the process by their default action.

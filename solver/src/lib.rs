@@ -3,6 +3,7 @@
 //! The method, with the reasons for each choice, is in docs/numerics.md; module names
 //! follow its sections.
 
+pub mod allocator;
 pub mod assembly;
 pub mod checkpoint;
 pub mod config;

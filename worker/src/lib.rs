@@ -27,6 +27,7 @@ pub mod signals;
 pub mod supervisor;
 
 pub use execute::try_execute_run;
+pub use raftsweep_solver::allocator::hold_mmap_threshold;
 
 use anyhow::Context;
 use backoff::Backoff;

@@ -68,6 +68,9 @@ fn parse_wait_s(s: &str) -> Result<f64, String> {
 }
 
 fn main() -> ExitCode {
+    // Before any thread starts: the runs' large blocks mapped and returned whole
+    // (`raftsweep_solver::allocator`).
+    raftsweep_solver::allocator::hold_mmap_threshold();
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
