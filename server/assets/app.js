@@ -242,10 +242,12 @@
         : name ? `${name} ${cell[k]}` : String(cell[k]))).join(', ');
   }
 
+  // The symmetric well's middle root: absent from a cell's stored solver when it is this.
+  const SYMMETRIC_ROOT = 0.5;
   // The bulk potential's middle roots of a sweep, when not only the symmetric well.
   function rootsText(n) {
-    const roots = (n.potential_root || []).length ? n.potential_root : [n.solver.potential_root ?? 0.5];
-    return roots.length === 1 && roots[0] === 0.5 ? '' : `, potential root a = ${roots.map(num).join(' and ')}`;
+    const roots = (n.potential_root || []).length ? n.potential_root : [n.solver.potential_root ?? SYMMETRIC_ROOT];
+    return roots.length === 1 && roots[0] === SYMMETRIC_ROOT ? '' : `, potential root a = ${roots.map(num).join(' and ')}`;
   }
 
   // The dimensionless numbers that say whether the flow can matter (docs/numerics.md).
@@ -1002,7 +1004,7 @@
     const cellsTable = sortableTable([
       { key: 'cell_id', label: 'cell', render: (c) => c.cell_id },
       { key: 'params', label: 'parameters', render: (c) => cellLabel(c, []), sortValue: (c) => c.position },
-      { key: 'model', label: 'model', render: (c) => `${c.model}, level ${c.level}, k = ${num(c.line_tension_scale)}${c.potential_root !== 0.5 ? `, a = ${num(c.potential_root)}` : ''}` },
+      { key: 'model', label: 'model', render: (c) => `${c.model}, level ${c.level}, k = ${num(c.line_tension_scale)}${c.potential_root !== SYMMETRIC_ROOT ? `, a = ${num(c.potential_root)}` : ''}` },
       { key: 'runs', label: 'runs', num: true, render: (c) => `${c.runs_succeeded} / ${c.runs}` },
       { key: 'pe', label: 'Pe', num: true, render: (c) => num(c.dimensionless.peclet), sortValue: (c) => c.dimensionless.peclet },
       { key: 'v', label: 'V (µm/s)', num: true, render: (c) => num(c.dimensionless.velocity_scale_um_s), sortValue: (c) => c.dimensionless.velocity_scale_um_s },
@@ -1047,11 +1049,16 @@
         + `permutation p = ${num(s.p_permutation)} (${s.exact ? 'exact over' : 'Monte Carlo,'} ${s.permutations} assignments), ${seeds}${equivalence}.`;
     }
     let contrastPlot = null;
+    // Each input's change asks again; a reply that arrives after a later request's is
+    // dropped, so the page shows the contrast of the inputs as they are now.
+    let contrastRequest = 0;
     async function drawContrast() {
       if (!cellA.value || !cellB.value) return;
       const metric = metricSel.value || 'domain_count';
       const q = `metric=${encodeURIComponent(metric)}&a=${encodeURIComponent(cellA.value)}&b=${encodeURIComponent(cellB.value)}${poolQuery()}${summaryQuery()}`;
+      const request = ++contrastRequest;
       const c = await api(`/sweeps/${id}/contrasts?${q}`);
+      if (request !== contrastRequest) return;
       const width = Math.max(480, Math.min(1360, app.clientWidth - 8));
       if (contrastPlot) contrastPlot.destroy();
       contrastBox.replaceChildren();
@@ -1358,7 +1365,7 @@
       facts.replaceChildren(...[
         ['sweep', el('a', { href: `/sweeps/${run.sweep_id}` }, `sweep ${run.sweep_id}`)],
         ['cell', `${cellLabel(c, [])} (${run.cell_id})`],
-        ['composition', `${c.composition.name}, ${c.solver.model}, level ${c.solver.level}, k = ${num(c.solver.line_tension_scale ?? 1)}${(c.solver.potential_root ?? 0.5) !== 0.5 ? `, potential root a = ${num(c.solver.potential_root)}` : ''}`],
+        ['composition', `${c.composition.name}, ${c.solver.model}, level ${c.solver.level}, k = ${num(c.solver.line_tension_scale ?? 1)}${(c.solver.potential_root ?? SYMMETRIC_ROOT) !== SYMMETRIC_ROOT ? `, potential root a = ${num(c.solver.potential_root)}` : ''}`],
         ['flow numbers', flowNumbers(run.dimensionless)],
         ['seed', run.seed],
         ...(run.reused_from != null ? [['result', ['reused from ', el('a', { href: `/runs/${run.reused_from}`, id: 'reused-from' }, `run ${run.reused_from}`), ' (same cell identity and seed, computed there)']]] : []),

@@ -515,7 +515,7 @@ pub async fn list_runs(
                 json_extract(c.cell_json, '$.solver.level') AS level,
                 json_extract(c.cell_json, '$.solver.line_tension_scale')
                     AS line_tension_scale,
-                COALESCE(json_extract(c.cell_json, '$.solver.potential_root'), 0.5)
+                COALESCE(json_extract(c.cell_json, '$.solver.potential_root'), ?5)
                     AS potential_root,
                 c.eta_lo_pa_s_m, c.eta_ld_pa_s_m, c.line_tension_pn, r.t_s, r.t_final_s, r.steps, r.wall_s, r.attempts_used,
                 (SELECT s.domain_count FROM samples s
@@ -531,6 +531,7 @@ pub async fn list_runs(
     .bind(state.map(RunState::as_str))
     .bind(after.unwrap_or(0))
     .bind(limit as i64)
+    .bind(raftsweep_api::SYMMETRIC_POTENTIAL_ROOT)
     .fetch_all(conn)
     .await
 }

@@ -170,6 +170,20 @@ async fn results_csv_has_one_row_per_run_with_the_final_sample() {
     assert!(rows.iter().all(|r| &r[col("potential_root")] == "0.5"));
 }
 
+/// The values of the column `name` of a CSV download, row by row.
+fn csv_column(text: &str, name: &str) -> Vec<String> {
+    let mut r = csv::Reader::from_reader(text.as_bytes());
+    let at = r
+        .headers()
+        .unwrap()
+        .iter()
+        .position(|h| h == name)
+        .unwrap_or_else(|| panic!("no column {name}"));
+    r.records()
+        .map(|row| row.unwrap()[at].to_string())
+        .collect()
+}
+
 /// A sweep with the biased potential says so in every CSV file (runs that differ only
 /// in it are told apart in a download).
 #[tokio::test]
@@ -185,13 +199,7 @@ async fn every_csv_names_the_potential_root() {
         .unwrap();
     for what in [Download::Results, Download::Timeseries, Download::Stats] {
         let text = app.client.download_text(sweep.id, what).await.unwrap();
-        let mut r = csv::Reader::from_reader(text.as_bytes());
-        let header: Vec<String> = r.headers().unwrap().iter().map(String::from).collect();
-        let at = header.iter().position(|h| h == "potential_root").unwrap();
-        let values: Vec<String> = r
-            .records()
-            .map(|row| row.unwrap()[at].to_string())
-            .collect();
+        let values = csv_column(&text, "potential_root");
         assert!(
             !values.is_empty() && values.iter().all(|v| v == "0.125"),
             "{what:?}: {values:?}"
@@ -222,17 +230,7 @@ async fn a_potential_root_axis_is_named_in_every_view() {
         .download_text(sweep.id, Download::Results)
         .await
         .unwrap();
-    let mut r = csv::Reader::from_reader(text.as_bytes());
-    let at = r
-        .headers()
-        .unwrap()
-        .iter()
-        .position(|h| h == "potential_root")
-        .unwrap();
-    let column: Vec<String> = r
-        .records()
-        .map(|row| row.unwrap()[at].to_string())
-        .collect();
+    let column = csv_column(&text, "potential_root");
     assert_eq!(column, ["0.5", "0.125"]);
 }
 

@@ -103,7 +103,7 @@ struct FormCache {
 /// rows and the pressure shifts, times `sign`; zero at the target's other entries): made
 /// from `map` at the first assembly, then copied whole at each one, so that `map` and
 /// the Stokes-ordered copy of those values can be freed. Rejected: keeping both and
-/// scattering the copy through `map` at each assembly (about 40 MB more at level 5).
+/// scattering the copy through `map` at each assembly (56 MB more at level 5).
 pub struct StokesTarget<'t> {
     values: &'t mut [f64],
     map: &'t [u32],
