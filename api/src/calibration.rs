@@ -3,13 +3,13 @@
 //! A calibration holds a base sweep specification (one cell once its free parameters
 //! are set), the free parameters with bounds and scale, the seeds per evaluated point,
 //! a budget and the target (observed values by time, optionally maximum speeds). The
-//! server proposes points; each point is an ordinary sweep of one cell × the seeds,
-//! run by the ordinary workers, and scored against the target when it is done
-//! (docs/calibration.md). This module is the wire contract: the specification as a user
+//! server proposes points; each point is an ordinary sweep of one cell × the seeds (one
+//! per composition when `compositions` lists several), run by the ordinary workers,
+//! and scored against the target when it is done (docs/calibration.md). This module is the wire contract: the specification as a user
 //! writes it, its validation with field-level errors, and the views the server returns.
 
 use crate::FieldError;
-pub use crate::spec::Scale;
+pub use crate::spec::{CompositionSpec, Scale};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
@@ -28,6 +28,10 @@ pub const MAX_BATCH: u32 = 32;
 pub const MAX_TARGETS: usize = 10_000;
 /// Longest name.
 pub const MAX_NAME: usize = 200;
+/// Most compositions one calibration evaluates each point on.
+pub const MAX_COMPOSITIONS: usize = 4;
+/// Most sweeps whose observations make the target.
+pub const MAX_TARGET_SWEEPS: usize = 16;
 
 /// A parameter a calibration may vary, by the name sweeps and cells use for it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, utoipa::ToSchema)]
@@ -116,19 +120,27 @@ pub struct Budget {
 }
 
 /// A measured value at a time.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TargetValue {
     pub t_s: f64,
     pub value: f64,
+    /// The composition it was measured on (a preset name, as in `compositions`):
+    /// required when the calibration has several; an observation taken from a sweep
+    /// carries that sweep's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub composition: Option<String>,
 }
 
 /// A measured maximum speed at a time.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TargetSpeed {
     pub t_s: f64,
     pub max_speed_um_s: f64,
+    /// The composition it was measured on, as for [`TargetValue::composition`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub composition: Option<String>,
 }
 
 /// What the points are scored against: a sweep's stored observations of `metric`
@@ -144,6 +156,10 @@ pub struct TargetSpec {
     /// Take the observations of this sweep.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sweep_id: Option<i64>,
+    /// Take the observations of these sweeps too (one per composition, say); each
+    /// observation is tagged with its sweep's composition.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub sweep_ids: Vec<i64>,
     /// Only the observations of this cell of that sweep (and those of no cell).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cell_id: Option<String>,
@@ -167,6 +183,11 @@ pub struct CalibrationSpec {
     /// axes for them, and its seeds, are replaced).
     #[schema(value_type = Object)]
     pub base: Value,
+    /// Evaluate every point on each of these compositions (one sweep each, the base with
+    /// its `composition` set; presets keep their own viscosity defaults), scoring each
+    /// composition's observations against its own cell. Omitted: the base's composition.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub compositions: Vec<CompositionSpec>,
     pub free: Vec<FreeParam>,
     /// Seeds per evaluated point (3 to 50, default 5): the seed noise of the objective
     /// is estimated from them.
@@ -192,6 +213,9 @@ pub struct Calibration {
     pub name: String,
     #[schema(value_type = Object)]
     pub base: Value,
+    /// The compositions each point is evaluated on (empty: the base's one).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub compositions: Vec<CompositionSpec>,
     pub free: Vec<FreeParam>,
     pub seeds_per_point: u32,
     pub first_seed: u64,
@@ -202,15 +226,31 @@ pub struct Calibration {
     pub observations: Vec<TargetValue>,
     pub speeds: Vec<TargetSpeed>,
     pub speed_weight: f64,
-    /// Where the observations came from, if a sweep.
+    /// Where the observations came from, if a sweep (the first of `target_sweep_ids`).
     pub target_sweep_id: Option<i64>,
+    /// Every sweep the observations came from.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub target_sweep_ids: Vec<i64>,
     pub seed: u64,
 }
 
+/// A (t_s, value) pair of a target.
+pub type TimeValue = (f64, f64);
+
+/// The name a composition is known by in targets and sweep names: the preset's, or
+/// `explicit`.
+pub fn composition_label(c: &CompositionSpec) -> String {
+    match c {
+        CompositionSpec::Preset(name) => name.clone(),
+        CompositionSpec::Explicit { .. } => "explicit".into(),
+    }
+}
+
 impl Calibration {
-    /// The sweep specification of the point `x` (one value per free parameter, in the
-    /// order of `free`): the base with each free parameter set and the seeds replaced.
-    pub fn point_spec(&self, index: u32, x: &[f64]) -> Value {
+    /// The sweep specifications of the point `x` (one value per free parameter, in the
+    /// order of `free`), one per composition: the base with each free parameter set, the
+    /// seeds replaced and, with `compositions`, its composition set.
+    pub fn point_specs(&self, index: u32, x: &[f64]) -> Vec<Value> {
         let mut spec = self.base.as_object().cloned().unwrap_or_default();
         for (p, &v) in self.free.iter().zip(x) {
             p.param.set(&mut spec, v);
@@ -219,11 +259,55 @@ impl Calibration {
             "seeds".into(),
             json!({"count": self.seeds_per_point, "start": self.first_seed}),
         );
-        spec.insert(
-            "name".into(),
-            json!(format!("{} · point {}", self.name, index + 1)),
-        );
-        Value::Object(spec)
+        let name = format!("{} · point {}", self.name, index + 1);
+        if self.compositions.is_empty() {
+            spec.insert("name".into(), json!(name));
+            return vec![Value::Object(spec)];
+        }
+        self.compositions
+            .iter()
+            .map(|c| {
+                let mut s = spec.clone();
+                s.insert("composition".into(), json!(c));
+                s.insert(
+                    "name".into(),
+                    json!(format!("{name} · {}", composition_label(c))),
+                );
+                Value::Object(s)
+            })
+            .collect()
+    }
+
+    /// The composition of each of a point's sweeps, by the name targets use; `None` for
+    /// a calibration on its base's composition, whose every target belongs to it.
+    pub fn composition_labels(&self) -> Vec<Option<String>> {
+        if self.compositions.is_empty() {
+            return vec![None];
+        }
+        self.compositions
+            .iter()
+            .map(|c| Some(composition_label(c)))
+            .collect()
+    }
+
+    /// The target of the point's sweep `part` (in the order of
+    /// [`Calibration::composition_labels`]): its composition's observations and speeds.
+    pub fn target_of(&self, part: usize) -> (Vec<TimeValue>, Vec<TimeValue>) {
+        let labels = self.composition_labels();
+        let want = labels.get(part).cloned().flatten();
+        let mine = |c: &Option<String>| want.is_none() || c == &want;
+        (
+            self.observations
+                .iter()
+                .filter(|o| mine(&o.composition))
+                .map(|o| (o.t_s, o.value))
+                .collect(),
+            self.speeds
+                .iter()
+                .filter(|s| mine(&s.composition))
+                .map(|s| (s.t_s, s.max_speed_um_s))
+                .collect(),
+        )
     }
 
     /// The point at the middle of the box (log-middle on log scales), to check the base.
@@ -239,9 +323,28 @@ impl Calibration {
 }
 
 impl CalibrationSpec {
+    /// The sweeps the target's observations come from: `sweep_id`, then `sweep_ids`,
+    /// each once.
+    pub fn target_sweeps(&self) -> Vec<i64> {
+        let mut out: Vec<i64> = Vec::new();
+        for id in self.target.sweep_id.iter().chain(&self.target.sweep_ids) {
+            if !out.contains(id) {
+                out.push(*id);
+            }
+        }
+        out
+    }
+
+    /// The names targets give the compositions (`compositions`' labels; empty for the
+    /// base's one).
+    pub fn composition_labels(&self) -> Vec<String> {
+        self.compositions.iter().map(composition_label).collect()
+    }
+
     /// Checks every field but the base's sweep validity (the server checks that with
-    /// its sweep limits on [`Calibration::point_spec`]) and the target sweep's existence;
-    /// `from_sweep` holds that sweep's observations of the metric when one was named.
+    /// its sweep limits on [`Calibration::point_specs`]) and the target sweep's existence;
+    /// `from_sweep` holds the target sweeps' observations of the metric (tagged with
+    /// their sweep's composition when the calibration lists compositions).
     pub fn validate(self, from_sweep: Vec<TargetValue>) -> Result<Calibration, Vec<FieldError>> {
         let mut e = Vec::new();
         let name = self.name.clone().unwrap_or_else(|| "calibration".into());
@@ -261,6 +364,78 @@ impl CalibrationSpec {
             e.push(FieldError::new(
                 "/base/seeds",
                 "is set by the calibration (seeds_per_point, first_seed); remove it",
+            ));
+        }
+        let labels: Vec<String> = self.compositions.iter().map(composition_label).collect();
+        if !self.compositions.is_empty() {
+            if self.base.get("composition").is_some() {
+                e.push(FieldError::new(
+                    "/base/composition",
+                    "is set by /compositions: give the compositions in one place",
+                ));
+            }
+            if self.compositions.len() > MAX_COMPOSITIONS {
+                e.push(FieldError::new(
+                    "/compositions",
+                    format!(
+                        "at most {MAX_COMPOSITIONS} compositions, got {}",
+                        self.compositions.len()
+                    ),
+                ));
+            }
+            for (i, c) in self.compositions.iter().enumerate() {
+                if self.compositions.len() > 1 && matches!(c, CompositionSpec::Explicit { .. }) {
+                    e.push(FieldError::new(
+                        format!("/compositions/{i}"),
+                        "must be a preset name when there are several compositions, so that each target can name its own",
+                    ));
+                } else if labels[..i].contains(&labels[i]) {
+                    e.push(FieldError::new(
+                        format!("/compositions/{i}"),
+                        format!("{} is listed twice", labels[i]),
+                    ));
+                }
+            }
+        }
+        let tagged = |at: String, c: &Option<String>, e: &mut Vec<FieldError>| {
+            match c {
+            None if labels.len() > 1 => e.push(FieldError::new(
+                format!("{at}/composition"),
+                format!(
+                    "is required with several compositions: one of {}",
+                    labels.join(", ")
+                ),
+            )),
+            Some(c) if !labels.is_empty() && !labels.contains(c) => {
+                e.push(FieldError::new(
+                    format!("{at}/composition"),
+                    format!("{c:?} is not one of the compositions {}", labels.join(", ")),
+                ))
+            }
+            Some(_) if labels.is_empty() => e.push(FieldError::new(
+                format!("{at}/composition"),
+                "names a composition, but the calibration has no /compositions list: every target is the base's",
+            )),
+            _ => {}
+        }
+        };
+        for (i, o) in self.target.observations.iter().enumerate() {
+            tagged(format!("/target/observations/{i}"), &o.composition, &mut e);
+        }
+        for (i, s) in self.target.speeds.iter().enumerate() {
+            tagged(format!("/target/speeds/{i}"), &s.composition, &mut e);
+        }
+        let sweeps = self.target_sweeps();
+        if sweeps.len() > MAX_TARGET_SWEEPS {
+            e.push(FieldError::new(
+                "/target/sweep_ids",
+                format!("at most {MAX_TARGET_SWEEPS} sweeps"),
+            ));
+        }
+        if self.target.cell_id.is_some() && sweeps.len() > 1 {
+            e.push(FieldError::new(
+                "/target/cell_id",
+                "needs exactly one target sweep",
             ));
         }
         if self.free.is_empty() || self.free.len() > MAX_FREE {
@@ -324,7 +499,7 @@ impl CalibrationSpec {
                 ),
             ));
         }
-        if t.cell_id.is_some() && t.sweep_id.is_none() {
+        if t.cell_id.is_some() && sweeps.is_empty() {
             e.push(FieldError::new("/target/cell_id", "needs /target/sweep_id"));
         }
         for (i, o) in t.observations.iter().enumerate() {
@@ -352,7 +527,7 @@ impl CalibrationSpec {
             ));
         }
         let mut observations = from_sweep;
-        observations.extend(t.observations.iter().copied());
+        observations.extend(t.observations.iter().cloned());
         if observations.len() + t.speeds.len() > MAX_TARGETS {
             e.push(FieldError::new(
                 "/target",
@@ -371,6 +546,7 @@ impl CalibrationSpec {
         Ok(Calibration {
             name,
             base: self.base,
+            compositions: self.compositions,
             free: self.free,
             seeds_per_point: seeds,
             first_seed,
@@ -380,7 +556,8 @@ impl CalibrationSpec {
             observations,
             speeds: t.speeds.clone(),
             speed_weight,
-            target_sweep_id: t.sweep_id,
+            target_sweep_id: sweeps.first().copied(),
+            target_sweep_ids: sweeps,
             seed: self.seed.unwrap_or(1),
         })
     }
@@ -453,7 +630,12 @@ impl TryFrom<String> for CalibrationState {
 pub struct CalibrationPoint {
     /// 1-based, in the order proposed.
     pub index: u32,
+    /// The first composition's sweep.
     pub sweep_id: i64,
+    /// Every sweep of the point, one per composition in the order of `compositions`
+    /// (just `sweep_id` for a calibration on one composition).
+    #[serde(default)]
+    pub sweep_ids: Vec<i64>,
     /// The free parameters' values, in the order of `free`.
     pub x: Vec<f64>,
     /// `pending` (its sweep runs), `evaluated`, `failed` (nothing could be compared: no
@@ -569,7 +751,9 @@ mod tests {
             (c.seeds_per_point, c.batch, c.metric.as_str()),
             (5, 4, "domain_count")
         );
-        let p = c.point_spec(2, &[10.0, 2e-5]);
+        let specs = c.point_specs(2, &[10.0, 2e-5]);
+        assert_eq!(specs.len(), 1);
+        let p = &specs[0];
         assert_eq!(p["line_tension_scale"], json!([10.0]));
         assert_eq!(p["solver"]["diffusivity_cm2_s"], json!(2e-5));
         assert_eq!(p["solver"]["level"], json!(2));
@@ -606,5 +790,117 @@ mod tests {
             json!({"base": {}, "free": [{"param": "viscosity", "min": 1, "max": 2}], "budget": {"points": 1}, "target": {}}),
         );
         assert!(unknown.unwrap_err().to_string().contains("unknown variant"));
+    }
+
+    #[test]
+    fn several_compositions_give_one_sweep_each_and_every_target_names_its_own() {
+        let mut s = spec();
+        s.base.as_object_mut().unwrap().remove("composition");
+        s.compositions = vec![
+            CompositionSpec::Preset("1:1:15".into()),
+            CompositionSpec::Preset("1:2:25".into()),
+        ];
+        s.target.observations = vec![
+            TargetValue {
+                t_s: 5.0,
+                value: 12.0,
+                composition: Some("1:1:15".into()),
+            },
+            TargetValue {
+                t_s: 5.0,
+                value: 9.0,
+                composition: Some("1:2:25".into()),
+            },
+        ];
+        s.target.speeds = vec![TargetSpeed {
+            t_s: 15.0,
+            max_speed_um_s: 0.02,
+            composition: Some("1:2:25".into()),
+        }];
+        let c = s.clone().validate(vec![]).unwrap();
+        let specs = c.point_specs(0, &[10.0, 2e-5]);
+        assert_eq!(specs.len(), 2);
+        assert_eq!(
+            (&specs[0]["composition"], &specs[1]["composition"]),
+            (&json!("1:1:15"), &json!("1:2:25"))
+        );
+        assert_eq!(specs[1]["name"], json!("calibration · point 1 · 1:2:25"));
+        assert_eq!(specs[1]["line_tension_scale"], json!([10.0]));
+        assert_eq!(c.target_of(0), (vec![(5.0, 12.0)], vec![]));
+        assert_eq!(c.target_of(1), (vec![(5.0, 9.0)], vec![(15.0, 0.02)]));
+
+        // Refusals, each naming its field.
+        let fields = |s: CalibrationSpec| -> Vec<String> {
+            s.validate(vec![])
+                .unwrap_err()
+                .into_iter()
+                .map(|e| e.field)
+                .collect()
+        };
+        let mut bad = s.clone();
+        bad.target.observations[0].composition = None;
+        bad.target.speeds[0].composition = Some("1:3:30".into());
+        bad.base["composition"] = json!("1:1:15");
+        bad.compositions
+            .push(CompositionSpec::Preset("1:2:25".into()));
+        bad.compositions.push(CompositionSpec::Explicit {
+            area_fraction: 0.5,
+            rho_lo_g_mol_a2: 1.0,
+            rho_ld_g_mol_a2: 1.0,
+        });
+        let f = fields(bad);
+        for want in [
+            "/target/observations/0/composition",
+            "/target/speeds/0/composition",
+            "/base/composition",
+            "/compositions/2",
+            "/compositions/3",
+        ] {
+            assert!(f.iter().any(|x| x == want), "{want} missing from {f:?}");
+        }
+        // Without a compositions list a target may not name one.
+        let mut plain = spec();
+        plain.target.observations[0].composition = Some("1:1:15".into());
+        assert_eq!(
+            fields(plain),
+            vec!["/target/observations/0/composition".to_string()]
+        );
+        // One target sweep per composition is fine; a cell filter then is not.
+        let mut two = s;
+        two.target.sweep_id = Some(3);
+        two.target.sweep_ids = vec![3, 4];
+        assert_eq!(two.target_sweeps(), vec![3, 4]);
+        two.target.cell_id = Some("abc".into());
+        assert_eq!(fields(two), vec!["/target/cell_id".to_string()]);
+    }
+
+    #[test]
+    fn every_example_calibration_is_valid_and_its_points_are_sweeps() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/calibrations");
+        let mut n = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_none_or(|e| e != "json") {
+                continue;
+            }
+            let text = std::fs::read_to_string(&path).unwrap();
+            let spec: CalibrationSpec =
+                serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            let c = spec
+                .validate(vec![])
+                .unwrap_or_else(|e| panic!("{}: {e:?}", path.display()));
+            for doc in c.point_specs(0, &c.centre()) {
+                let s = crate::spec::Sweep::parse(&doc, &crate::spec::Limits::default())
+                    .unwrap_or_else(|e| panic!("{}: {e:?}", path.display()));
+                assert_eq!(
+                    s.run_count() as u32,
+                    c.seeds_per_point,
+                    "{}",
+                    path.display()
+                );
+            }
+            n += 1;
+        }
+        assert_eq!(n, 1, "the seed paper's speeds on both compositions");
     }
 }

@@ -21,7 +21,7 @@
 
 use serde::Serialize;
 
-use crate::score::{SeedValues, jackknife_se, mean_crps};
+use crate::score::{SeedValues, crps_sum, jackknife_se};
 
 /// The smallest speed taken for the log ratio, µm/s.
 pub const SPEED_FLOOR_UM_S: f64 = 1e-12;
@@ -66,13 +66,9 @@ pub struct Objective {
     pub seeds: u64,
 }
 
-/// The mean over the compared speed targets of the mean squared log ratio, leaving out
-/// seed `without`, and how many targets were compared.
-fn speed_term(
-    speeds: &SeedValues,
-    targets: &[(f64, f64)],
-    without: Option<u64>,
-) -> Option<(f64, u64)> {
+/// The sum over the compared speed targets of the mean over the seeds (leaving out seed
+/// `without`) of the squared log ratio, and how many targets were compared.
+fn speed_sum(speeds: &SeedValues, targets: &[(f64, f64)], without: Option<u64>) -> (f64, u64) {
     let (mut sum, mut n) = (0.0, 0u64);
     for &(t, v_obs) in targets {
         if !(v_obs > 0.0 && v_obs.is_finite()) {
@@ -92,32 +88,46 @@ fn speed_term(
             n += 1;
         }
     }
-    (n > 0).then(|| (sum / n as f64, n))
+    (sum, n)
+}
+
+/// One composition's share of a point: its cell's per-seed series and the targets
+/// measured on that composition. A calibration over several compositions scores each
+/// composition's observations against its own cell and pools them into one J
+/// ([`objective_of_groups`]).
+#[derive(Clone, Copy, Debug)]
+pub struct Group<'a> {
+    /// The observed metric's series, by seed.
+    pub metric: &'a SeedValues,
+    /// The max_speed_um_s series, by seed.
+    pub speeds: &'a SeedValues,
+    /// (t_s, value) of the observed metric on this composition.
+    pub observations: &'a [(f64, f64)],
+    /// (t_s, max speed in µm/s) measured on this composition.
+    pub target_speeds: &'a [(f64, f64)],
 }
 
 /// (J, crps, speed term, compared, inside) without seed `without`; None when nothing is compared.
 type Parts = (f64, Option<f64>, Option<f64>, u64, u64);
 
-fn parts(
-    metric: &SeedValues,
-    speeds: &SeedValues,
-    target: &Target,
-    without: Option<u64>,
-) -> Option<Parts> {
-    let crps = mean_crps(metric, &target.observations, without);
-    let speed = speed_term(speeds, &target.speeds, without);
-    if crps.is_none() && speed.is_none() {
+fn parts(groups: &[Group], speed_weight: f64, without: Option<u64>) -> Option<Parts> {
+    let (mut crps, mut n_o, mut inside, mut speed, mut n_v) = (0.0, 0u64, 0u64, 0.0, 0u64);
+    for g in groups {
+        let (s, n, i) = crps_sum(g.metric, g.observations, without);
+        crps += s;
+        n_o += n;
+        inside += i;
+        let (s, n) = speed_sum(g.speeds, g.target_speeds, without);
+        speed += s;
+        n_v += n;
+    }
+    if n_o == 0 && n_v == 0 {
         return None;
     }
-    let value = crps.map_or(0.0, |c| c.0) + target.speed_weight * speed.map_or(0.0, |s| s.0);
-    let compared = crps.map_or(0, |c| c.1) + speed.map_or(0, |s| s.1);
-    Some((
-        value,
-        crps.map(|c| c.0),
-        speed.map(|s| s.0),
-        compared,
-        crps.map_or(0, |c| c.2),
-    ))
+    let crps = (n_o > 0).then(|| crps / n_o as f64);
+    let speed = (n_v > 0).then(|| speed / n_v as f64);
+    let value = crps.unwrap_or(0.0) + speed_weight * speed.unwrap_or(0.0);
+    Some((value, crps, speed, n_o + n_v, inside))
 }
 
 /// `metric` holds each seed's observed-metric series, `speeds` each seed's max_speed_um_s
@@ -126,14 +136,35 @@ fn parts(
 /// of 0 or below is floored at 1e-12 µm/s for the log. None when nothing at all could be
 /// compared.
 pub fn objective(metric: &SeedValues, speeds: &SeedValues, target: &Target) -> Option<Objective> {
-    let (value, crps, speed_term, compared, inside) = parts(metric, speeds, target, None)?;
-    let mut seeds: Vec<u64> = metric.seed_ids().chain(speeds.seed_ids()).collect();
+    let group = Group {
+        metric,
+        speeds,
+        observations: &target.observations,
+        target_speeds: &target.speeds,
+    };
+    objective_of_groups(&[group], target.speed_weight)
+}
+
+/// The objective of a point evaluated on several compositions: each group's
+/// observations and speeds are compared with its own seeds, and the means run over all
+/// of them together (so J of one group is [`objective`]'s, and a composition with more
+/// observations weighs more, as each observation is a vesicle). The seeds are the same
+/// numbers in every group, so the jackknife leaves seed k out of all groups at once: the
+/// groups' seed noise is paired, as the points' is. Rejected: averaging the groups' own
+/// J, which would let one observation of a sparsely measured composition count as much
+/// as all of another's.
+pub fn objective_of_groups(groups: &[Group], speed_weight: f64) -> Option<Objective> {
+    let (value, crps, speed_term, compared, inside) = parts(groups, speed_weight, None)?;
+    let mut seeds: Vec<u64> = groups
+        .iter()
+        .flat_map(|g| g.metric.seed_ids().chain(g.speeds.seed_ids()))
+        .collect();
     seeds.sort_unstable();
     seeds.dedup();
     let std_error = if seeds.len() >= 2 {
         let loo: Vec<f64> = seeds
             .iter()
-            .filter_map(|&k| parts(metric, speeds, target, Some(k)).map(|p| p.0))
+            .filter_map(|&k| parts(groups, speed_weight, Some(k)).map(|p| p.0))
             .collect();
         jackknife_se(&loo)
     } else {
@@ -266,5 +297,79 @@ mod tests {
             o.map(|o| (o.value, o.std_error, o.seeds)),
             Some((2.0, None, 1))
         );
+    }
+
+    #[test]
+    fn groups_pool_their_observations_and_leave_each_seed_out_of_all_at_once() {
+        // Two compositions, the same seeds 1–3; 1:1:15 has two observations, 1:2:25 one
+        // and a speed.
+        let a = values(&[(1, &[6.0, 4.0]), (2, &[8.0, 4.0]), (3, &[7.0, 5.0])]);
+        let b = values(&[(1, &[3.0, 2.0]), (2, &[2.0, 2.0]), (3, &[5.0, 1.0])]);
+        let b_speed = values(&[(1, &[0.1, 0.05]), (2, &[0.2, 0.1]), (3, &[0.1, 0.1])]);
+        let none = SeedValues::default();
+        let obs_a = [(0.0, 7.0), (1.0, 4.0)];
+        let obs_b = [(1.0, 1.0)];
+        let v_b = [(1.0, 0.1)];
+        let groups = [
+            Group {
+                metric: &a,
+                speeds: &none,
+                observations: &obs_a,
+                target_speeds: &[],
+            },
+            Group {
+                metric: &b,
+                speeds: &b_speed,
+                observations: &obs_b,
+                target_speeds: &v_b,
+            },
+        ];
+        let o = objective_of_groups(&groups, 2.0).unwrap();
+        let pick = |x: [f64; 3], keep: [bool; 3]| -> Vec<f64> {
+            x.iter().zip(keep).filter(|p| p.1).map(|p| *p.0).collect()
+        };
+        let l = |v: f64| (v / 0.1f64).ln().powi(2);
+        let j = |keep: [bool; 3]| {
+            // Each observation against its own composition's seeds; one mean over all three.
+            let crps = (fair_crps(&pick([6.0, 8.0, 7.0], keep), 7.0)
+                + fair_crps(&pick([4.0, 4.0, 5.0], keep), 4.0)
+                + fair_crps(&pick([2.0, 2.0, 1.0], keep), 1.0))
+                / 3.0;
+            let s = pick([l(0.05), l(0.1), l(0.1)], keep);
+            crps + 2.0 * s.iter().sum::<f64>() / s.len() as f64
+        };
+        assert!((o.value - j([true; 3])).abs() < 1e-12, "{o:?}");
+        assert_eq!((o.compared, o.inside, o.seeds), (4, 3, 3));
+        let loo = [
+            j([false, true, true]),
+            j([true, false, true]),
+            j([true, true, false]),
+        ];
+        let mean = loo.iter().sum::<f64>() / 3.0;
+        let se = (2.0 / 3.0 * loo.iter().map(|x| (x - mean).powi(2)).sum::<f64>()).sqrt();
+        assert!((o.std_error.unwrap() - se).abs() < 1e-12);
+        // One group is the single-composition objective, bit for bit.
+        let single = Target {
+            observations: obs_a.to_vec(),
+            speeds: vec![],
+            speed_weight: 2.0,
+        };
+        assert_eq!(
+            objective_of_groups(&groups[..1], 2.0),
+            objective(&a, &none, &single)
+        );
+        // Observations of the other composition would score differently: the groups are
+        // not pooled into one ensemble.
+        let swapped = [
+            Group {
+                observations: &obs_b,
+                ..groups[0]
+            },
+            Group {
+                observations: &obs_a,
+                ..groups[1]
+            },
+        ];
+        assert!(objective_of_groups(&swapped, 2.0).unwrap().crps > o.crps);
     }
 }

@@ -105,6 +105,17 @@ pub(crate) fn mean_crps(
     observations: &[(f64, f64)],
     without: Option<u64>,
 ) -> Option<(f64, u64, u64)> {
+    let (sum, n, inside) = crps_sum(values, observations, without);
+    (n > 0).then(|| (sum / n as f64, n, inside))
+}
+
+/// The sum of the fair CRPS over the observations some seed reaches (leaving out seed
+/// `without`), how many those are, and how many lie inside the seeds' [min, max].
+pub(crate) fn crps_sum(
+    values: &SeedValues,
+    observations: &[(f64, f64)],
+    without: Option<u64>,
+) -> (f64, u64, u64) {
     let (mut sum, mut n, mut inside) = (0.0, 0u64, 0u64);
     for &(t, y) in observations {
         let ens: Vec<f64> = values
@@ -127,7 +138,7 @@ pub(crate) fn mean_crps(
             inside += 1;
         }
     }
-    (n > 0).then(|| (sum / n as f64, n, inside))
+    (sum, n, inside)
 }
 
 /// The score of a cell's seeds against observations (t, y); `None` when none is within

@@ -494,6 +494,27 @@
   }
   const freeValues = (names, x) => names.map((p, i) => `${freeName(p)} = ${sig(x[i])}`).join(', ');
   const jText = (j, se) => (j == null ? '—' : se == null ? sig(j) : `${sig(j)} ± ${sig(se)}`);
+  // The compositions of a calibration's points by the names targets use (one entry,
+  // the base's, when it lists none).
+  function calibrationLabels(c) {
+    const list = c.compositions || [];
+    if (!list.length) return [typeof c.base.composition === 'string' ? c.base.composition : 'explicit'];
+    return list.map((x) => (typeof x === 'string' ? x : 'explicit'));
+  }
+  const pointSweeps = (p) => (p.sweep_ids && p.sweep_ids.length ? p.sweep_ids : [p.sweep_id]);
+  function targetSweeps(c) {
+    if (c.target_sweep_ids && c.target_sweep_ids.length) return c.target_sweep_ids;
+    return c.target_sweep_id != null ? [c.target_sweep_id] : [];
+  }
+  // Links to sweeps, `sweep 3` or `sweeps 3, 4` (just the numbers with `named` false).
+  function sweepLinks(ids, named = true) {
+    const out = named ? [ids.length > 1 ? 'sweeps ' : 'sweep '] : [];
+    ids.forEach((id, i) => {
+      if (i) out.push(', ');
+      out.push(el('a', { href: `/sweeps/${id}` }, String(id)));
+    });
+    return out;
+  }
   function budgetText(b) {
     const h = b.core_hours != null ? `${num(b.core_hours)} core-hours` : null;
     const p = b.points != null ? `${b.points} point${b.points === 1 ? '' : 's'}` : null;
@@ -624,6 +645,12 @@
     const axisSel = el('select', { id: 'envelope-axis' },
       el('option', { value: 'symlog' }, 'log time (t = 0 shown)'),
       el('option', { value: 'linear' }, 'linear time'));
+    // A point on several compositions has one sweep each: the envelope shows one at a time.
+    const labels = calibrationLabels(view.calibration);
+    const compSel = el('select', { id: 'envelope-composition' },
+      ...labels.map((l, i) => el('option', { value: String(i) }, l)));
+    const compPick = labels.length > 1
+      ? [el('label', { for: 'envelope-composition' }, 'composition'), compSel] : [];
     const envelope = el('div', { class: 'figure', id: 'best-envelope' });
     const envelopeNote = el('p', { class: 'note', id: 'best-envelope-note' });
     const spec = el('pre', { id: 'calibration-spec' });
@@ -635,12 +662,14 @@
       el('div', { class: 'toolbar' }, el('label', {}, logBox, ' logarithmic J axis')),
       chart, chartNote,
       el('h2', {}, 'Points'),
-      el('p', { class: 'note' }, 'Each point is a sweep of one cell across the calibration’s seeds (the same seeds at every point, so differences are paired). J ± SE: the objective and its jackknife error across seeds.'),
+      el('p', { class: 'note' }, labels.length > 1
+        ? `Each point is one sweep per composition (${labels.join(', ')}), each of one cell across the calibration’s seeds (the same seeds at every point and composition, so differences are paired); each composition’s observations are scored against its own cell. J ± SE: the objective and its jackknife error across seeds.`
+        : 'Each point is a sweep of one cell across the calibration’s seeds (the same seeds at every point, so differences are paired). J ± SE: the objective and its jackknife error across seeds.'),
       pointsBox,
       el('h2', {}, 'Best point and confidence region'),
       bestBox, regionBox,
       el('h2', {}, 'Best point against the target'),
-      el('div', { class: 'toolbar' }, el('label', { for: 'envelope-axis' }, 'axis'), axisSel),
+      el('div', { class: 'toolbar' }, ...compPick, el('label', { for: 'envelope-axis' }, 'axis'), axisSel),
       envelope, envelopeNote,
       el('h2', {}, 'Specification'),
       el('details', {}, el('summary', {}, 'normalized (defaults filled in, target resolved)'), spec),
@@ -661,12 +690,14 @@
       const last = c.first_seed + c.seeds_per_point - 1;
       facts.replaceChildren(...[
         ['varies', c.free.map((f) => `${freeTitle(f.param)} from ${sig(f.min)} to ${sig(f.max)} (${f.scale})`).join('; ')],
+        ...(labels.length > 1 ? [['compositions', `${labels.join(', ')} (one sweep each per point)`]] : []),
         ['seeds', `${c.seeds_per_point} per point (seeds ${c.first_seed}–${last})`],
         ['budget', `${budgetText(c.budget)}; ${c.batch} points at a time`],
         ['progress', [bar(total ? done / total : 0), ' ', el('span', { id: 'calibration-progress' },
           `${p.evaluated} evaluated, ${p.failed} failed, ${p.pending} pending of ${p.issued} issued (budget ${budgetText(c.budget)}); ${sig(p.core_hours_issued)} core-hours issued`)]],
         ['target', [`${c.metric}: ${c.observations.length} observation${c.observations.length === 1 ? '' : 's'}`,
-          ...(c.target_sweep_id != null ? [' (including those of ', el('a', { href: `/sweeps/${c.target_sweep_id}` }, `sweep ${c.target_sweep_id}`), ')'] : []),
+          ...(targetSweeps(c).length ? [' (including those of ', ...sweepLinks(targetSweeps(c)), ')'] : []),
+          ...(labels.length > 1 ? [` (${labels.map((l) => `${l}: ${c.observations.filter((o) => o.composition === l).length}`).join(', ')})`] : []),
           c.speeds.length ? `; ${c.speeds.length} target speeds (weight ${num(c.speed_weight)})` : '']],
         ['objective', el('span', { class: 'note' }, v.objective)],
         ...(v.note ? [['note', el('span', { class: 'warn', id: 'calibration-note' }, v.note)]] : []),
@@ -687,7 +718,7 @@
         shape = key;
         points = sortableTable([
           { key: 'index', label: 'point', num: true, render: (p) => el('a', { href: `/sweeps/${p.sweep_id}`, title: `sweep ${p.sweep_id}` }, p.index) },
-          { key: 'sweep_id', label: 'sweep', num: true, render: (p) => el('a', { href: `/sweeps/${p.sweep_id}` }, p.sweep_id) },
+          { key: 'sweep_id', label: labels.length > 1 ? 'sweeps' : 'sweep', num: true, render: (p) => el('span', {}, ...sweepLinks(pointSweeps(p), false)) },
           ...names.map((n, i) => ({ key: `x${i}`, label: freeTitle(n), num: true, render: (p) => sig(p.x[i]), sortValue: (p) => p.x[i] })),
           { key: 'state', label: 'state', render: (p) => badge(p.state) },
           { key: 'objective', label: 'J ± SE', num: true, render: (p) => jText(p.objective, p.std_error) },
@@ -714,7 +745,7 @@
         return;
       }
       bestBox.replaceChildren(el('dl', { class: 'facts' }, ...[
-        ['best point', [el('a', { href: `/sweeps/${b.sweep_id}`, id: 'best-link' }, `point ${b.index}`), ` (sweep ${b.sweep_id})`]],
+        ['best point', [el('a', { href: `/sweeps/${b.sweep_id}`, id: 'best-link' }, `point ${b.index}`), ' (', ...sweepLinks(pointSweeps(b)), ')']],
         ...names.map((n, i) => [freeTitle(n), sig(b.x[i])]),
         ['J', jText(b.objective, b.std_error)],
         ['inside', b.fraction_inside == null ? '—' : `${pct(b.fraction_inside)} of the observations inside the seeds’ [min, max]`],
@@ -770,10 +801,15 @@
         page.bestEnvelope = null;
         return;
       }
-      const key = JSON.stringify([b.sweep_id, axisSel.value]);
+      const part = Math.min(Number(compSel.value) || 0, pointSweeps(b).length - 1);
+      const sweepId = pointSweeps(b)[part];
+      const composition = labels.length > 1 ? labels[part] : null;
+      const key = JSON.stringify([sweepId, axisSel.value]);
       if (key === envelopeKey && envelopePlot) return;
-      const stats = await api(`/sweeps/${b.sweep_id}/stats?metric=${encodeURIComponent(metric)}`);
-      const observed = v.calibration.observations.map((o) => ({ t_s: o.t_s, value: o.value, label: 'target' }));
+      const stats = await api(`/sweeps/${sweepId}/stats?metric=${encodeURIComponent(metric)}`);
+      const observed = v.calibration.observations
+        .filter((o) => composition == null || o.composition === composition)
+        .map((o) => ({ t_s: o.t_s, value: o.value, label: 'target' }));
       const width = Math.max(480, Math.min(1360, app.clientWidth - 8));
       const fig = envelopeFigure(stats, metric, 'minmax', axisSel.value, observed, width);
       if (envelopePlot) envelopePlot.destroy();
@@ -781,11 +817,11 @@
       envelopePlot = new uPlot(fig.opts, fig.data, envelope);
       envelopeKey = key;
       envelopeNote.replaceChildren(
-        `The best point’s sweep (`, el('a', { href: `/sweeps/${b.sweep_id}` }, `sweep ${b.sweep_id}`),
-        `): the mean of ${metric} across its seeds with their min–max band, and the calibration’s ${observed.length} target observation${observed.length === 1 ? '' : 's'} as markers.`,
+        `The best point’s sweep${composition ? ` on ${composition}` : ''} (`, el('a', { href: `/sweeps/${sweepId}` }, `sweep ${sweepId}`),
+        `): the mean of ${metric} across its seeds with their min–max band, and the calibration’s ${observed.length} target observation${observed.length === 1 ? '' : 's'}${composition ? ` of ${composition}` : ''} as markers.`,
         axisSel.value === 'linear' ? '' : ` Time axis: linear below ${tick(fig.opts.scales.x.asinh)} s and logarithmic above.`);
       page.bestEnvelope = {
-        sweep_id: b.sweep_id, metric, x: Array.from(fig.x),
+        sweep_id: sweepId, composition, metric, x: Array.from(fig.x),
         cells: fig.meta.map((m) => ({ cell_id: m.cell_id, mean: m.mean, low: m.lo, high: m.hi })),
         observations: fig.observed, series: fig.opts.series.length - 1,
       };
@@ -805,6 +841,7 @@
     }
     logBox.addEventListener('change', () => drawObjective());
     axisSel.addEventListener('change', () => drawEnvelope().catch(showError));
+    compSel.addEventListener('change', () => drawEnvelope().catch(showError));
     // Polled while running, as the sweep page polls an active sweep.
     function followWhileRunning() {
       if (view.state === 'running') later(() => refresh().catch(showError));

@@ -438,3 +438,101 @@ async fn the_dashboard_shows_a_calibrations_objective_points_and_best_envelope()
     );
     let _ = browser.close().await;
 }
+
+#[tokio::test]
+async fn the_dashboard_shows_each_compositions_envelope_of_a_calibration_on_two() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some((_driver, browser)) = open_browser(&dir.path().join("profile")).await else {
+        return;
+    };
+    let server = spawn_server(
+        dir.path(),
+        ServerOptions {
+            local_workers: 2,
+            ..Default::default()
+        },
+    );
+    let c = &server.client;
+    let mut doc = spec("two compositions");
+    doc["base"].as_object_mut().unwrap().remove("composition");
+    doc["compositions"] = json!(["1:1:15", "1:2:25"]);
+    doc["budget"] = json!({"points": 2});
+    doc["target"]["observations"] = json!([
+        {"t_s": 0.1, "value": 0.0585, "composition": "1:1:15"},
+        {"t_s": 0.5, "value": 0.0548, "composition": "1:1:15"},
+        {"t_s": 1, "value": 0.0528, "composition": "1:1:15"},
+        {"t_s": 1, "value": 0.04, "composition": "1:2:25"}
+    ]);
+    let cal = c.create_calibration(&doc).await.unwrap();
+    let view = wait_for(
+        "the calibration to complete",
+        Duration::from_secs(600),
+        || async {
+            let v = c.calibration(cal.id).await.ok()?;
+            (v.state == CalibrationState::Completed).then_some(v)
+        },
+        || server.logs(),
+    )
+    .await;
+    let best = view.points[view.best.expect("a best point") as usize - 1].clone();
+    assert_eq!(best.sweep_ids.len(), 2, "{best:?}");
+
+    browser
+        .goto(&format!("{}/calibrations/{}", server.address, cal.id))
+        .await
+        .unwrap();
+    until(
+        &browser,
+        "the calibration page",
+        Duration::from_secs(30),
+        "return document.body.dataset.calibration && window.raftsweep.bestEnvelope",
+    )
+    .await;
+    // Every point's row links to both of its sweeps.
+    let links = js(
+        &browser,
+        "return [...document.querySelectorAll('#points tbody tr')].map((r) => \
+         [...r.querySelectorAll('td:nth-child(2) a')].map((a) => a.getAttribute('href')))",
+    )
+    .await;
+    let expected: Vec<Vec<String>> = view
+        .points
+        .iter()
+        .map(|p| p.sweep_ids.iter().map(|s| format!("/sweeps/{s}")).collect())
+        .collect();
+    assert_eq!(links, json!(expected));
+    // The envelope shows the first composition's sweep with its own three observations,
+    // and the second's with its one after the selector changes.
+    let env = js(&browser, "return window.raftsweep.bestEnvelope").await;
+    assert_eq!(
+        (&env["sweep_id"], &env["composition"], &env["observations"]),
+        (&json!(best.sweep_ids[0]), &json!("1:1:15"), &json!(3)),
+        "{env}"
+    );
+    js(
+        &browser,
+        "const s = document.getElementById('envelope-composition'); s.value = '1'; \
+         s.dispatchEvent(new Event('change')); return s.options.length",
+    )
+    .await;
+    until(
+        &browser,
+        "the second composition's envelope",
+        Duration::from_secs(30),
+        "return window.raftsweep.bestEnvelope.composition === '1:2:25'",
+    )
+    .await;
+    let env = js(&browser, "return window.raftsweep.bestEnvelope").await;
+    assert_eq!(
+        (&env["sweep_id"], &env["observations"]),
+        (&json!(best.sweep_ids[1]), &json!(1)),
+        "{env}"
+    );
+    let note = js(
+        &browser,
+        "return document.getElementById('best-envelope-note').textContent",
+    )
+    .await;
+    assert!(note.as_str().unwrap_or("").contains("on 1:2:25"), "{note}");
+    let _ = browser.close().await;
+}

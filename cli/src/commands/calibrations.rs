@@ -181,6 +181,7 @@ pub fn created_text(view: &CalibrationView, server_flag: &str, watching: bool) -
     let c = &view.calibration;
     let mut text = format!("calibration {} created: {}\n", view.id, view.name);
     text += &varies_text(&c.free);
+    text += &compositions_text(c);
     text += &format!(
         "seeds:     {} per point ({})\n",
         c.seeds_per_point,
@@ -202,7 +203,7 @@ pub fn created_text(view: &CalibrationView, server_flag: &str, watching: bool) -
         let queued: Vec<String> = view
             .points
             .iter()
-            .map(|p| format!("point {} → sweep {}", p.index, p.sweep_id))
+            .map(|p| format!("point {} → {}", p.index, sweeps_of(p)))
             .collect();
         text += &format!("queued:    {}\n", queued.join(", "));
     }
@@ -227,6 +228,7 @@ pub fn calibration_text(view: &CalibrationView) -> String {
         view.state.as_str()
     );
     text += &varies_text(&c.free);
+    text += &compositions_text(c);
     text += &format!(
         "points:    {} evaluated, {} failed, {} pending of {} issued; budget {}; {} core-hours issued\n",
         p.evaluated,
@@ -260,9 +262,9 @@ pub fn calibration_text(view: &CalibrationView) -> String {
             .map(|(f, &x)| format!("{} = {}", short_name(f.param), sig4(x)))
             .collect();
         text += &format!(
-            "best:      point {} (sweep {}): {}; J = {}\n",
+            "best:      point {} ({}): {}; J = {}\n",
             b.index,
-            b.sweep_id,
+            sweeps_of(b),
             values.join(", "),
             b.objective.map_or("-".into(), |j| j_text(j, b.std_error))
         );
@@ -310,7 +312,7 @@ pub fn points_table(view: &CalibrationView) -> Table {
     let mut t = Table::new(&columns);
     let opt = |v: Option<f64>| v.map_or("-".to_string(), sig4);
     for p in &view.points {
-        let mut row = vec![p.index.to_string(), p.sweep_id.to_string()];
+        let mut row = vec![p.index.to_string(), sweep_numbers(p)];
         row.extend(p.x.iter().map(|&x| sig4(x)));
         row.extend([
             p.state.clone(),
@@ -416,6 +418,40 @@ fn varies_text(free: &[FreeParam]) -> String {
     text
 }
 
+/// `on:        1:1:15, 1:2:25 (one sweep each per point)`, or nothing for a calibration
+/// on its base's composition.
+fn compositions_text(c: &raftsweep_api::calibration::Calibration) -> String {
+    let labels: Vec<String> = c.composition_labels().into_iter().flatten().collect();
+    match labels.len() {
+        0 => String::new(),
+        1 => format!("on:        {}\n", labels[0]),
+        _ => format!(
+            "on:        {} (one sweep each per point)\n",
+            labels.join(", ")
+        ),
+    }
+}
+
+/// A point's sweep numbers, comma-separated (one per composition).
+fn sweep_numbers(p: &raftsweep_api::calibration::CalibrationPoint) -> String {
+    if p.sweep_ids.len() > 1 {
+        let ids: Vec<String> = p.sweep_ids.iter().map(i64::to_string).collect();
+        ids.join(",")
+    } else {
+        p.sweep_id.to_string()
+    }
+}
+
+/// `sweep 12`, or `sweeps 12, 13` for a point on two compositions.
+fn sweeps_of(p: &raftsweep_api::calibration::CalibrationPoint) -> String {
+    if p.sweep_ids.len() > 1 {
+        let ids: Vec<String> = p.sweep_ids.iter().map(i64::to_string).collect();
+        format!("sweeps {}", ids.join(", "))
+    } else {
+        format!("sweep {}", p.sweep_id)
+    }
+}
+
 /// `target:    energy_ch, 5 observations (from sweep 3), 2 speeds (weight 1)`.
 fn target_text(view: &CalibrationView) -> String {
     let c = &view.calibration;
@@ -425,8 +461,32 @@ fn target_text(view: &CalibrationView) -> String {
         c.observations.len(),
         if c.observations.len() == 1 { "" } else { "s" }
     );
-    if let Some(s) = c.target_sweep_id {
-        text += &format!(" (including sweep {s}'s)");
+    match c.target_sweep_ids.as_slice() {
+        [] => {
+            if let Some(s) = c.target_sweep_id {
+                text += &format!(" (including sweep {s}'s)");
+            }
+        }
+        [s] => text += &format!(" (including sweep {s}'s)"),
+        many => {
+            let ids: Vec<String> = many.iter().map(i64::to_string).collect();
+            text += &format!(" (including those of sweeps {})", ids.join(", "));
+        }
+    }
+    let labels: Vec<String> = c.composition_labels().into_iter().flatten().collect();
+    if labels.len() > 1 {
+        let per: Vec<String> = labels
+            .iter()
+            .map(|l| {
+                let n = c
+                    .observations
+                    .iter()
+                    .filter(|o| o.composition.as_ref() == Some(l))
+                    .count();
+                format!("{l}: {n}")
+            })
+            .collect();
+        text += &format!(" ({})", per.join(", "));
     }
     if !c.speeds.is_empty() {
         text += &format!(

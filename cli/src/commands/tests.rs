@@ -947,6 +947,7 @@ fn point(index: u32, x: [f64; 2], state: &str, j: Option<(f64, f64)>) -> Calibra
     CalibrationPoint {
         index,
         sweep_id: 10 + i64::from(index),
+        sweep_ids: vec![10 + i64::from(index)],
         x: x.to_vec(),
         state: state.into(),
         objective: j.map(|j| j.0),
@@ -1554,5 +1555,36 @@ fn the_summary_line_says_when_all_seeds_agree_and_when_it_sampled() {
         summary_line("domain_count", ContrastMethod::Welch, &s),
         "time-averaged domain_count over [0, 10] s: a − b = -1 [-2, 0.5] (welch, n_a = 12, n_b = 13); \
          two-sample permutation p = 0.23 (Monte Carlo, 100000 random splits)\n"
+    );
+}
+
+#[test]
+fn a_calibration_on_two_compositions_names_them_and_every_sweep_of_a_point() {
+    let mut doc = calibration_spec();
+    doc["base"].as_object_mut().unwrap().remove("composition");
+    doc["compositions"] = json!(["1:1:15", "1:2:25"]);
+    doc["target"]["observations"] = json!([
+        {"t_s": 1, "value": 0.5, "composition": "1:1:15"},
+        {"t_s": 2, "value": 0.4, "composition": "1:1:15"},
+        {"t_s": 2, "value": 0.3, "composition": "1:2:25"}
+    ]);
+    let spec: CalibrationSpec = serde_json::from_value(doc).unwrap();
+    let mut v = calibration_view(CalibrationState::Completed);
+    v.calibration = spec.validate(vec![]).unwrap();
+    for p in &mut v.points {
+        p.sweep_ids = vec![p.sweep_id, p.sweep_id + 100];
+    }
+    let text = calibration_text(&v);
+    for want in [
+        "on:        1:1:15, 1:2:25 (one sweep each per point)\n",
+        "target:    energy_ch, 3 observations (1:1:15: 2, 1:2:25: 1)\n",
+        "best:      point 2 (sweeps 12, 112): ",
+    ] {
+        assert!(text.contains(want), "{want:?} not in\n{text}");
+    }
+    let table = points_table(&v).render();
+    assert!(
+        table.lines().nth(2).unwrap().contains(" 12,112 "),
+        "{table}"
     );
 }

@@ -2,13 +2,14 @@
 //! points whose sweeps finished and proposes the next ones (run by [`crate::calibrator`]
 //! and right after creation).
 //!
-//! A point is an ordinary sweep of one cell × the calibration's seeds; its objective is
-//! `raftsweep_calibrate::objective` over the cell's per-seed series once the sweep is
-//! done. Proposals come from `raftsweep_calibrate::propose` (a seeded Latin hypercube,
+//! A point is an ordinary sweep of one cell × the calibration's seeds, one per
+//! composition when the calibration lists several; its objective is
+//! `raftsweep_calibrate::objective` over the cells' per-seed series once every sweep is
+//! done, each composition's targets against its own cell. Proposals come from `raftsweep_calibrate::propose` (a seeded Latin hypercube,
 //! then Gaussian-process Bayesian optimization with the points in flight held at the
 //! best value so far), a function of the stored points and the calibration's seed: a
 //! restarted server proposes what the stopped one would have. The point row and its
-//! sweep are inserted in one transaction.
+//! sweeps are inserted in one transaction.
 
 use crate::domain::time::{now_ms, rfc3339};
 use crate::error::ApiError;
@@ -25,14 +26,14 @@ use raftsweep_api::calibration::{
 };
 use raftsweep_api::columns;
 use raftsweep_api::types::{Pool, SweepState};
-use raftsweep_calibrate::objective::{Target, objective};
+use raftsweep_calibrate::objective::{Group, objective_of_groups};
 use raftsweep_calibrate::propose::{Evaluated, propose};
 use raftsweep_calibrate::region::region;
 use raftsweep_calibrate::score::SeedValues;
 use raftsweep_calibrate::space::{Bound, Space};
 
 /// The objective, in words (the views carry it).
-pub const OBJECTIVE_RULE: &str = "J = mean fair CRPS of the seeds' values against the observations (each seed's value held from its last output) + speed_weight × mean over target speeds of the seeds' mean (ln v/v_obs)²; lower is better; its standard error is the jackknife across seeds";
+pub const OBJECTIVE_RULE: &str = "J = mean fair CRPS of the seeds' values against the observations (each seed's value held from its last output; each observation against its own composition's cell) + speed_weight × mean over target speeds of the seeds' mean (ln v/v_obs)²; lower is better; its standard error is the jackknife across seeds";
 
 /// The confidence region's z: members are within z·√(SE_i² + SE_best²) of the best.
 pub const REGION_Z: f64 = 2.0;
@@ -53,34 +54,57 @@ pub async fn create(
 ) -> Result<i64, ApiError> {
     let spec_json = to_json("calibration spec", &spec)?;
     let mut from_sweep = Vec::new();
-    if let Some(sweep_id) = spec.target.sweep_id {
-        let metric = spec.target.metric.as_deref().unwrap_or("domain_count");
+    let sweeps = spec.target_sweeps();
+    let labels = spec.composition_labels();
+    let metric = spec.target.metric.as_deref().unwrap_or("domain_count");
+    let cell = spec.target.cell_id.as_deref();
+    // Bounded before any read: validation refuses more, with the field named.
+    for (i, &sweep_id) in sweeps
+        .iter()
+        .enumerate()
+        .take(raftsweep_api::calibration::MAX_TARGET_SWEEPS)
+    {
+        let at = if spec.target.sweep_id == Some(sweep_id) {
+            "/target/sweep_id".to_string()
+        } else {
+            let j = spec.target.sweep_ids.iter().position(|&s| s == sweep_id);
+            format!("/target/sweep_ids/{}", j.unwrap_or(i))
+        };
         let mut conn = state.db.reader.acquire().await?;
-        if store::sweeps::get_sweep_state(&mut conn, sweep_id)
-            .await?
-            .is_none()
-        {
+        let Some(composition) = store::sweeps::composition_name(&mut conn, sweep_id).await? else {
+            return Err(ApiError::field(&at, format!("no sweep {sweep_id}")));
+        };
+        let tag = if labels.is_empty() {
+            None
+        } else if labels.contains(&composition) {
+            Some(composition)
+        } else {
             return Err(ApiError::field(
-                "/target/sweep_id",
-                format!("no sweep {sweep_id}"),
+                &at,
+                format!(
+                    "sweep {sweep_id} is of composition {composition}, not one of the calibration's compositions {}",
+                    labels.join(", ")
+                ),
             ));
-        }
-        let cell = spec.target.cell_id.as_deref();
-        from_sweep = store::observations::list_observations(&mut conn, sweep_id, Some(metric))
-            .await?
-            .into_iter()
-            .filter(|o| match (cell, o.cell_key.as_deref()) {
-                (Some(want), Some(k)) => want == k,
-                _ => true,
-            })
-            .map(|o| TargetValue {
-                t_s: o.t_s,
-                value: o.value,
-            })
-            .collect();
-        if from_sweep.is_empty() && spec.target.observations.is_empty() {
+        };
+        let before = from_sweep.len();
+        from_sweep.extend(
+            store::observations::list_observations(&mut conn, sweep_id, Some(metric))
+                .await?
+                .into_iter()
+                .filter(|o| match (cell, o.cell_key.as_deref()) {
+                    (Some(want), Some(k)) => want == k,
+                    _ => true,
+                })
+                .map(|o| TargetValue {
+                    t_s: o.t_s,
+                    value: o.value,
+                    composition: tag.clone(),
+                }),
+        );
+        if from_sweep.len() == before && spec.target.observations.is_empty() {
             return Err(ApiError::field(
-                "/target/sweep_id",
+                &at,
                 format!("sweep {sweep_id} has no observations of {metric}"),
             ));
         }
@@ -93,15 +117,16 @@ pub async fn create(
         cal.free.iter().map(|p| p.max).collect(),
     ];
     for x in &corners {
-        let (p, _) = prepare_point(&cal, 0, x, &limits)?;
-        if p.cells.len() != 1 {
-            return Err(ApiError::field(
-                "/base",
-                format!(
-                    "expands to {} cells; a calibration's point is one cell: give one value for each axis (model, level, viscosities, line tension, scale)",
-                    p.cells.len()
-                ),
-            ));
+        for (p, _) in prepare_point(&cal, 0, x, &limits)? {
+            if p.cells.len() != 1 {
+                return Err(ApiError::field(
+                    "/base",
+                    format!(
+                        "expands to {} cells; a calibration's point is one cell per composition: give one value for each axis (model, level, viscosities, line tension, scale)",
+                        p.cells.len()
+                    ),
+                ));
+            }
         }
     }
     let normalized = to_json("calibration", &cal)?;
@@ -121,40 +146,65 @@ pub async fn create(
     Ok(id)
 }
 
-/// Point `index`'s sweep, checked as `POST /sweeps` checks one, and its document's
-/// request hash; errors point into `/base` (a free parameter's bound when it is the one
-/// refused).
+/// Point `index`'s sweeps (one per composition), each checked as `POST /sweeps` checks
+/// one, with its document's request hash; errors point into `/base` (a free
+/// parameter's bound when it is the one refused, `/compositions/i` when only that
+/// composition's sweep is).
 fn prepare_point(
     cal: &Calibration,
     index: u32,
     x: &[f64],
     limits: &raftsweep_api::spec::Limits,
-) -> Result<(Prepared, String), ApiError> {
-    let doc = cal.point_spec(index, x);
-    let hash = crate::domain::sweep::request_hash(&doc);
-    let prepared = prepare(&doc, limits).map_err(|e| match e {
-        ApiError::Validation(errors) => ApiError::Validation(
-            errors
-                .into_iter()
-                .map(|f| {
-                    let free = cal.free.iter().position(|p| {
-                        let name = p.param.as_str();
-                        f.field.starts_with(&format!("/{name}"))
-                            || f.field == format!("/solver/{name}")
-                    });
-                    match free {
-                        Some(i) => FieldError::new(
-                            format!("/free/{i}"),
-                            format!("at {}: {}", x[i], f.reason),
-                        ),
-                        None => FieldError::new(format!("/base{}", f.field), f.reason),
-                    }
-                })
-                .collect(),
-        ),
-        other => other,
-    })?;
-    Ok((prepared, hash))
+) -> Result<Vec<(Prepared, String)>, ApiError> {
+    let docs = cal.point_specs(index, x);
+    let several = docs.len() > 1;
+    let mut out = Vec::with_capacity(docs.len());
+    for (part, doc) in docs.iter().enumerate() {
+        let hash = crate::domain::sweep::request_hash(doc);
+        let prepared = prepare(doc, limits).map_err(|e| match e {
+            ApiError::Validation(errors) => ApiError::Validation(
+                errors
+                    .into_iter()
+                    .map(|f| {
+                        let free = cal.free.iter().position(|p| {
+                            let name = p.param.as_str();
+                            f.field.starts_with(&format!("/{name}"))
+                                || f.field == format!("/solver/{name}")
+                        });
+                        let of = if several {
+                            format!(
+                                " (composition {})",
+                                cal.composition_labels()[part].as_deref().unwrap_or("?")
+                            )
+                        } else {
+                            String::new()
+                        };
+                        match free {
+                            Some(i) => FieldError::new(
+                                format!("/free/{i}"),
+                                format!("at {}{of}: {}", x[i], f.reason),
+                            ),
+                            None if f.field.starts_with("/composition")
+                                || f.field == "/temperature_c" =>
+                            {
+                                FieldError::new(
+                                    format!("/compositions/{part}"),
+                                    format!("{}: {}", f.field, f.reason),
+                                )
+                            }
+                            None => FieldError::new(
+                                format!("/base{}", f.field),
+                                format!("{}{of}", f.reason),
+                            ),
+                        }
+                    })
+                    .collect(),
+            ),
+            other => other,
+        })?;
+        out.push((prepared, hash));
+    }
+    Ok(out)
 }
 
 fn space(cal: &Calibration) -> Space {
@@ -190,6 +240,10 @@ async fn read(
 
 fn point_x(p: &PointRow) -> Result<Vec<f64>, ApiError> {
     from_json("point", &p.x_json)
+}
+
+fn point_sweeps(p: &PointRow) -> Result<Vec<i64>, ApiError> {
+    from_json("point sweeps", &p.sweep_ids_json)
 }
 
 /// The scored points by index. A failed point has a NaN objective: it counts as issued
@@ -239,12 +293,13 @@ pub async fn view(
         let index = p.point_index as u32;
         let state = match p.outcome.as_deref() {
             Some(o) => o.to_string(),
-            None if p.sweep_state == SweepState::Cancelled.as_str() => "cancelled".into(),
+            None if p.cancelled > 0 => "cancelled".into(),
             None => "pending".into(),
         };
         out.push(CalibrationPoint {
             index: index + 1,
             sweep_id: p.sweep_id,
+            sweep_ids: point_sweeps(p)?,
             x: point_x(p)?,
             state,
             objective: p.objective,
@@ -351,23 +406,25 @@ pub async fn act(state: &AppState, id: i64, action: Action) -> Result<(), ApiErr
         if p.outcome.is_some() {
             continue;
         }
-        let from = store::sweeps::get_sweep_state(&mut tx, p.sweep_id).await?;
-        match (action, from) {
-            (Action::Pause, Some(SweepState::Active)) => {
-                store::sweeps::set_sweep_state(&mut tx, p.sweep_id, SweepState::Paused, now)
-                    .await?;
+        for sweep_id in point_sweeps(&p)? {
+            let from = store::sweeps::get_sweep_state(&mut tx, sweep_id).await?;
+            match (action, from) {
+                (Action::Pause, Some(SweepState::Active)) => {
+                    store::sweeps::set_sweep_state(&mut tx, sweep_id, SweepState::Paused, now)
+                        .await?;
+                }
+                (Action::Resume, Some(SweepState::Paused)) => {
+                    store::sweeps::set_sweep_state(&mut tx, sweep_id, SweepState::Active, now)
+                        .await?;
+                    wake = true;
+                }
+                (Action::Cancel, Some(SweepState::Active | SweepState::Paused)) => {
+                    store::sweeps::set_sweep_state(&mut tx, sweep_id, SweepState::Cancelled, now)
+                        .await?;
+                    store::runs::cancel_pending_runs(&mut tx, sweep_id, now).await?;
+                }
+                _ => {}
             }
-            (Action::Resume, Some(SweepState::Paused)) => {
-                store::sweeps::set_sweep_state(&mut tx, p.sweep_id, SweepState::Active, now)
-                    .await?;
-                wake = true;
-            }
-            (Action::Cancel, Some(SweepState::Active | SweepState::Paused)) => {
-                store::sweeps::set_sweep_state(&mut tx, p.sweep_id, SweepState::Cancelled, now)
-                    .await?;
-                store::runs::cancel_pending_runs(&mut tx, p.sweep_id, now).await?;
-            }
-            _ => {}
         }
     }
     tx.commit().await?;
@@ -431,19 +488,13 @@ fn budget_allows(cal: &Calibration, p: &CalibrationProgress, next_core_hours: f6
             .is_none_or(|h| p.core_hours_issued + next_core_hours <= h)
 }
 
-/// A point's objective from its sweep's one cell.
+/// A point's objective from its sweeps' cells (one per composition), each
+/// composition's targets against its own cell's seeds.
 async fn score_point(
     state: &AppState,
     cal: &Calibration,
-    sweep_id: i64,
+    sweep_ids: &[i64],
 ) -> Result<Outcome, ApiError> {
-    let cell_row = {
-        let mut conn = state.db.reader.acquire().await?;
-        store::cells::list_cells(&mut conn, sweep_id).await?
-    };
-    let Some(cell) = cell_row.first() else {
-        return Ok(Outcome::default());
-    };
     let metric: &'static str = columns::metrics()
         .into_iter()
         .find(|m| *m == cal.metric)
@@ -451,22 +502,37 @@ async fn score_point(
             ApiError::Internal(anyhow::anyhow!("unknown stored metric {}", cal.metric))
         })?;
     let push = |v: &mut SeedValues, seed, t, x| v.push(seed, t, x);
-    let values = fold_cell_seeds(state, cell.id, metric, Pool::Sweep, push).await?;
-    let speeds = if cal.speeds.is_empty() {
-        SeedValues::default()
-    } else {
-        fold_cell_seeds(state, cell.id, "max_speed_um_s", Pool::Sweep, push).await?
-    };
-    let target = Target {
-        observations: cal.observations.iter().map(|o| (o.t_s, o.value)).collect(),
-        speeds: cal
-            .speeds
-            .iter()
-            .map(|s| (s.t_s, s.max_speed_um_s))
-            .collect(),
-        speed_weight: cal.speed_weight,
-    };
-    Ok(match objective(&values, &speeds, &target) {
+    // Per part: (metric series, speed series, observations, target speeds).
+    let mut parts = Vec::with_capacity(sweep_ids.len());
+    let mut seeds = 0;
+    for (part, &sweep_id) in sweep_ids.iter().enumerate() {
+        let cell_row = {
+            let mut conn = state.db.reader.acquire().await?;
+            store::cells::list_cells(&mut conn, sweep_id).await?
+        };
+        let Some(cell) = cell_row.first() else {
+            continue;
+        };
+        let (observations, speeds_target) = cal.target_of(part);
+        let values = fold_cell_seeds(state, cell.id, metric, Pool::Sweep, push).await?;
+        let speeds = if speeds_target.is_empty() {
+            SeedValues::default()
+        } else {
+            fold_cell_seeds(state, cell.id, "max_speed_um_s", Pool::Sweep, push).await?
+        };
+        seeds = seeds.max(values.seeds());
+        parts.push((values, speeds, observations, speeds_target));
+    }
+    let groups: Vec<Group> = parts
+        .iter()
+        .map(|(metric, speeds, observations, target_speeds)| Group {
+            metric,
+            speeds,
+            observations,
+            target_speeds,
+        })
+        .collect();
+    Ok(match objective_of_groups(&groups, cal.speed_weight) {
         Some(o) => Outcome {
             objective: Some(o.value),
             std_error: o.std_error,
@@ -477,7 +543,7 @@ async fn score_point(
             seeds: Some(o.seeds),
         },
         None => Outcome {
-            seeds: Some(values.seeds() as u64),
+            seeds: Some(seeds as u64),
             ..Outcome::default()
         },
     })
@@ -489,12 +555,11 @@ async fn score_point(
 pub async fn advance(state: &AppState, id: i64) -> Result<u32, ApiError> {
     let (row, cal, mut points) = read(state, id).await?;
     let mut scored_any = false;
-    let done = |s: &str| s == SweepState::Completed.as_str() || s == SweepState::Cancelled.as_str();
     for p in points
         .iter()
-        .filter(|p| p.outcome.is_none() && done(&p.sweep_state))
+        .filter(|p| p.outcome.is_none() && p.unfinished == 0)
     {
-        let outcome = score_point(state, &cal, p.sweep_id).await?;
+        let outcome = score_point(state, &cal, &point_sweeps(p)?).await?;
         let mut conn = state.db.writer.acquire().await?;
         store::calibrations::set_outcome(&mut conn, id, p.point_index, &outcome, now_ms()).await?;
         tracing::info!(calibration_id = id, point = p.point_index + 1, objective = ?outcome.objective, "calibration point scored");
@@ -552,14 +617,17 @@ pub async fn advance(state: &AppState, id: i64) -> Result<u32, ApiError> {
     let mut spent = prog.clone();
     for (i, x) in proposed.iter().enumerate() {
         let index = prog.issued + i as u32;
-        let (p, hash) = prepare_point(&cal, index, x, &limits)?;
-        let hours = p.sweep.estimate.map_or(0.0, |e| e.core_hours);
+        let sweeps = prepare_point(&cal, index, x, &limits)?;
+        let hours: f64 = sweeps
+            .iter()
+            .map(|(p, _)| p.sweep.estimate.map_or(0.0, |e| e.core_hours))
+            .sum();
         if !budget_allows(&cal, &spent, hours) {
             break;
         }
         spent.issued += 1;
         spent.core_hours_issued += hours;
-        prepared.push((index, to_json("point", x)?, hours, hash, p));
+        prepared.push((index, to_json("point", x)?, hours, sweeps));
     }
     if prepared.is_empty() {
         // The core-hours left do not buy another point.
@@ -576,12 +644,16 @@ pub async fn advance(state: &AppState, id: i64) -> Result<u32, ApiError> {
         return Ok(0);
     }
     let mut computed = 0;
-    for (index, x_json, hours, hash, p) in &prepared {
-        // The points are the calibration's creator's sweeps.
-        let (sweep_id, q) =
-            insert_sweep(&mut tx, p, None, hash, row.created_by.as_deref(), now).await?;
-        store::calibrations::insert_point(&mut tx, id, *index, sweep_id, x_json, *hours).await?;
-        computed += q.computed;
+    for (index, x_json, hours, sweeps) in &prepared {
+        let mut sweep_ids = Vec::with_capacity(sweeps.len());
+        for (p, hash) in sweeps {
+            // The points are the calibration's creator's sweeps.
+            let (sweep_id, q) =
+                insert_sweep(&mut tx, p, None, hash, row.created_by.as_deref(), now).await?;
+            sweep_ids.push(sweep_id);
+            computed += q.computed;
+        }
+        store::calibrations::insert_point(&mut tx, id, *index, &sweep_ids, x_json, *hours).await?;
     }
     store::calibrations::set_note(&mut tx, id, None, now).await?;
     tx.commit().await?;

@@ -1,5 +1,6 @@
-//! `calibrations` and `calibration_points`: a calibration and the points it proposed,
-//! each point naming the ordinary sweep that evaluates it.
+//! `calibrations`, `calibration_points` and `calibration_point_sweeps`: a calibration,
+//! the points it proposed, and the ordinary sweeps that evaluate each point (one per
+//! composition).
 
 use raftsweep_api::calibration::CalibrationState;
 use sqlx::SqliteConnection;
@@ -18,12 +19,18 @@ pub struct CalibrationRow {
     pub updated_at_ms: i64,
 }
 
-/// A stored point, with its sweep's state.
+/// A stored point, with its sweeps and how many of them are still running.
 #[derive(Clone, Debug, sqlx::FromRow)]
 pub struct PointRow {
     pub point_index: i64,
+    /// Its first composition's sweep.
     pub sweep_id: i64,
-    pub sweep_state: String,
+    /// Every sweep of the point, in the order of the compositions (a JSON array).
+    pub sweep_ids_json: String,
+    /// Its sweeps neither completed nor cancelled.
+    pub unfinished: i64,
+    /// Its cancelled sweeps.
+    pub cancelled: i64,
     pub x_json: String,
     pub core_hours: f64,
     pub outcome: Option<String>,
@@ -106,9 +113,14 @@ pub async fn to_step(conn: &mut SqliteConnection) -> sqlx::Result<Vec<i64>> {
     sqlx::query_scalar(
         "SELECT c.id FROM calibrations c
          WHERE c.state = 'running'
-            OR EXISTS (SELECT 1 FROM calibration_points p JOIN sweeps s ON s.id = p.sweep_id
+            OR EXISTS (SELECT 1 FROM calibration_points p
                        WHERE p.calibration_id = c.id AND p.outcome IS NULL
-                         AND s.state IN ('completed', 'cancelled'))
+                         AND NOT EXISTS (
+                             SELECT 1 FROM calibration_point_sweeps ps
+                             JOIN sweeps s ON s.id = ps.sweep_id
+                             WHERE ps.calibration_id = p.calibration_id
+                               AND ps.point_index = p.point_index
+                               AND s.state NOT IN ('completed', 'cancelled')))
          ORDER BY c.id",
     )
     .fetch_all(conn)
@@ -190,20 +202,27 @@ pub async fn point_of_sweep(
     conn: &mut SqliteConnection,
     sweep_id: i64,
 ) -> sqlx::Result<Option<(i64, i64)>> {
-    sqlx::query_as("SELECT calibration_id, point_index FROM calibration_points WHERE sweep_id = ?1")
-        .bind(sweep_id)
-        .fetch_optional(conn)
-        .await
+    sqlx::query_as(
+        "SELECT calibration_id, point_index FROM calibration_point_sweeps WHERE sweep_id = ?1",
+    )
+    .bind(sweep_id)
+    .fetch_optional(conn)
+    .await
 }
 
+/// Inserts a point with its sweeps (`sweep_ids`, at least one, in the order of the
+/// compositions; the first is also the point row's `sweep_id`).
 pub async fn insert_point(
     conn: &mut SqliteConnection,
     calibration_id: i64,
     point_index: u32,
-    sweep_id: i64,
+    sweep_ids: &[i64],
     x_json: &str,
     core_hours: f64,
 ) -> sqlx::Result<()> {
+    let Some(&first) = sweep_ids.first() else {
+        return Err(sqlx::Error::Protocol("a point needs a sweep".into()));
+    };
     sqlx::query(
         "INSERT INTO calibration_points (calibration_id, point_index, sweep_id, x_json,
                                          core_hours)
@@ -211,24 +230,51 @@ pub async fn insert_point(
     )
     .bind(calibration_id)
     .bind(point_index as i64)
-    .bind(sweep_id)
+    .bind(first)
     .bind(x_json)
     .bind(core_hours)
-    .execute(conn)
+    .execute(&mut *conn)
     .await?;
+    for (part, sweep_id) in sweep_ids.iter().enumerate() {
+        sqlx::query(
+            "INSERT INTO calibration_point_sweeps (calibration_id, point_index, part, sweep_id)
+             VALUES (?1, ?2, ?3, ?4)",
+        )
+        .bind(calibration_id)
+        .bind(point_index as i64)
+        .bind(part as i64)
+        .bind(sweep_id)
+        .execute(&mut *conn)
+        .await?;
+    }
     Ok(())
 }
 
-/// The points of a calibration in the order proposed, with their sweeps' states.
+/// The points of a calibration in the order proposed, with their sweeps and how many
+/// of those are unfinished or cancelled.
 pub async fn list_points(
     conn: &mut SqliteConnection,
     calibration_id: i64,
 ) -> sqlx::Result<Vec<PointRow>> {
     sqlx::query_as(
-        "SELECT p.point_index, p.sweep_id, s.state AS sweep_state, p.x_json, p.core_hours,
+        "SELECT p.point_index, p.sweep_id,
+                (SELECT json_group_array(sweep_id) FROM
+                    (SELECT ps.sweep_id FROM calibration_point_sweeps ps
+                     WHERE ps.calibration_id = p.calibration_id
+                       AND ps.point_index = p.point_index
+                     ORDER BY ps.part)) AS sweep_ids_json,
+                (SELECT COUNT(*) FROM calibration_point_sweeps ps
+                 JOIN sweeps s ON s.id = ps.sweep_id
+                 WHERE ps.calibration_id = p.calibration_id AND ps.point_index = p.point_index
+                   AND s.state NOT IN ('completed', 'cancelled')) AS unfinished,
+                (SELECT COUNT(*) FROM calibration_point_sweeps ps
+                 JOIN sweeps s ON s.id = ps.sweep_id
+                 WHERE ps.calibration_id = p.calibration_id AND ps.point_index = p.point_index
+                   AND s.state = 'cancelled') AS cancelled,
+                p.x_json, p.core_hours,
                 p.outcome, p.objective, p.std_error, p.crps, p.speed_term, p.compared,
                 p.inside, p.seeds
-         FROM calibration_points p JOIN sweeps s ON s.id = p.sweep_id
+         FROM calibration_points p
          WHERE p.calibration_id = ?1 ORDER BY p.point_index",
     )
     .bind(calibration_id)

@@ -99,7 +99,21 @@ pub async fn get_sweep_state(
     state.as_deref().map(super::decode_name).transpose()
 }
 
-/// Sweeps newest first, starting below id `before`.
+/// The name of sweep `id`'s composition (a preset's, or `explicit`); `None` when there
+/// is no such sweep.
+pub async fn composition_name(
+    conn: &mut SqliteConnection,
+    id: i64,
+) -> sqlx::Result<Option<String>> {
+    let row: Option<Option<String>> = sqlx::query_scalar(
+        "SELECT json_extract(normalized_json, '$.composition.name') FROM sweeps WHERE id = ?1",
+    )
+    .bind(id)
+    .fetch_optional(conn)
+    .await?;
+    Ok(row.map(|name| name.unwrap_or_else(|| "explicit".into())))
+}
+
 /// Which sweeps a listing shows.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct SweepFilter<'a> {

@@ -5,6 +5,7 @@
 mod auth;
 mod binary;
 mod bounds;
+mod calibrations;
 mod checkpoints;
 mod contrasts;
 mod exports;

@@ -407,3 +407,66 @@ async fn a_checkpoint_stored_in_the_database_before_0011_is_still_served_and_rep
     let on_disk = std::fs::read(app.state.db.checkpoints.dir().join(file)).unwrap();
     assert_eq!(on_disk, new_bytes);
 }
+
+#[tokio::test]
+async fn a_calibration_stored_before_0015_keeps_its_points_sweeps_and_is_scored_after_the_upgrade()
+{
+    // A one-composition calibration with one point queued, as a server at 0014 stored it.
+    let app = spawn_app().await;
+    let spec = serde_json::json!({
+        "base": {"composition": "1:1:15", "eta_lo_pa_s_m": [1e-8],
+                 "solver": {"model": "ch", "level": 2, "t_final_s": 1, "output_every_s": 0.5}},
+        "free": [{"param": "diffusivity_cm2_s", "min": 1e-6, "max": 1e-4}],
+        "seeds_per_point": 3,
+        "budget": {"points": 1},
+        "batch": 1,
+        "target": {"observations": [{"t_s": 1, "value": 4}]}
+    });
+    let cal = app.client.create_calibration(&spec).await.unwrap();
+    let sweep = cal.points[0].sweep_id;
+    let current_db = app.state.config.db.clone();
+    let dir = app.stop().await;
+    let old_db = dir.path().join("old.db");
+    let pool = old_database(&old_db, 14).await;
+    let mut conn = attach_src(&pool, &current_db).await;
+    for table in [
+        "tokens",
+        "workers",
+        "sweeps",
+        "cells",
+        "runs",
+        "attempts",
+        "samples",
+        "calibrations",
+        "calibration_points",
+    ] {
+        copy_table(&mut conn, table).await;
+    }
+    detach_and_close(conn, pool).await;
+
+    let app = spawn_on(ServerConfig::for_tests(&old_db), dir).await;
+    let v = app.client.calibration(cal.id).await.unwrap();
+    assert_eq!(
+        (v.points[0].sweep_id, v.points[0].sweep_ids.clone()),
+        (sweep, vec![sweep])
+    );
+    let back = app.client.sweep(sweep).await.unwrap().calibration.unwrap();
+    assert_eq!((back.calibration_id, back.point), (cal.id, 1));
+    // Its runs done, the point is scored as before: every seed at 4 domains, J = 0.
+    let worker = app.register("w").await;
+    for _ in 0..3 {
+        let lease = app.claim(worker).await.unwrap();
+        app.upload(&lease, counted_samples(&[9, 6, 4]))
+            .await
+            .unwrap();
+        app.complete(&lease, 3).await;
+    }
+    raftsweep_server::queries::calibration::advance(&app.state, cal.id)
+        .await
+        .unwrap();
+    let v = app.client.calibration(cal.id).await.unwrap();
+    assert_eq!(
+        (v.points[0].state.as_str(), v.points[0].objective),
+        ("evaluated", Some(0.0))
+    );
+}

@@ -1,0 +1,170 @@
+//! A calibration over two compositions: each point is one sweep per composition, each
+//! composition's observations are scored against its own cell, and the point is scored
+//! only once both sweeps are done (the test acts as the worker; the calibration step is
+//! called directly, as the calibrator calls it each second).
+
+use crate::helpers::*;
+use raftsweep_server::queries::calibration::advance;
+use serde_json::{Value, json};
+
+/// The 1:1:15 area fraction (its runs report 4 domains at t = 1 s; 1:2:25's report 2).
+fn counts_of(area_fraction: f64) -> [u32; 3] {
+    if area_fraction < 0.5 {
+        [9, 6, 4]
+    } else {
+        [9, 4, 2]
+    }
+}
+
+/// A one-run `ch` sweep of `composition` holding the observation `domains` at t = 1 s.
+async fn observed(app: &TestApp, composition: &str, domains: u32) -> i64 {
+    let s = app
+        .create(&json!({
+            "name": format!("microscopy of {composition}"),
+            "composition": composition,
+            "eta_lo_pa_s_m": [1e-8],
+            "eta_ld_pa_s_m": [3e-9],
+            "seeds": [1],
+            "solver": {"model": "ch", "level": 2, "t_final_s": 1, "output_every_s": 0.5}
+        }))
+        .await;
+    let body = json!([{"t_s": 1.0, "metric": "domain_count", "value": domains}]).to_string();
+    app.client
+        .post_observations(s.id, body, false, false)
+        .await
+        .unwrap();
+    s.id
+}
+
+fn spec(targets: &[i64], points: u32) -> Value {
+    json!({
+        "name": "two compositions",
+        "base": {
+            "eta_lo_pa_s_m": [1e-8],
+            "eta_ld_pa_s_m": [3e-9],
+            "solver": {"model": "ch", "level": 2, "t_final_s": 1, "output_every_s": 0.5}
+        },
+        "compositions": ["1:1:15", "1:2:25"],
+        "free": [{"param": "diffusivity_cm2_s", "min": 1e-6, "max": 1e-4}],
+        "seeds_per_point": 3,
+        "budget": {"points": points},
+        "batch": 1,
+        "target": {"sweep_ids": targets}
+    })
+}
+
+/// Runs every queued run of `sweep` as a worker would, with [`counts_of`] its domains.
+async fn run_sweep(app: &TestApp, worker: i64, sweep: i64) {
+    let mut done = 0;
+    while let Some(lease) = app.claim(worker).await {
+        assert_eq!(lease.sweep_id, sweep, "runs are claimed sweep by sweep");
+        app.upload(
+            &lease,
+            counted_samples(&counts_of(lease.config.area_fraction)),
+        )
+        .await
+        .unwrap();
+        app.complete(&lease, 3).await;
+        done += 1;
+        if done == 3 {
+            break;
+        }
+    }
+    assert_eq!(done, 3);
+}
+
+#[tokio::test]
+async fn a_point_on_two_compositions_is_two_sweeps_scored_together_against_each_ones_observations()
+{
+    let app = spawn_app().await;
+    let a = observed(&app, "1:1:15", 4).await;
+    let b = observed(&app, "1:2:25", 2).await;
+    // The observation sweeps' own runs are out of the way first.
+    let worker = app.register("w").await;
+    for _ in 0..2 {
+        let lease = app.claim(worker).await.unwrap();
+        app.upload(&lease, counted_samples(&[1, 1, 1]))
+            .await
+            .unwrap();
+        app.complete(&lease, 3).await;
+    }
+
+    // Refusals name their field.
+    let mut bad = spec(&[a, b], 1);
+    bad["base"]["composition"] = json!("1:1:15");
+    bad["target"]["observations"] = json!([{"t_s": 1, "value": 3}]);
+    let e = app.client.create_calibration(&bad).await.unwrap_err();
+    let fields = problem_fields(&e);
+    for want in ["/base/composition", "/target/observations/0/composition"] {
+        assert!(fields.iter().any(|f| f == want), "{want} not in {fields:?}");
+    }
+    let mut only_one = spec(&[a, b], 1);
+    only_one["compositions"] = json!(["1:1:15"]);
+    let e = app.client.create_calibration(&only_one).await.unwrap_err();
+    assert_eq!(problem_fields(&e), vec!["/target/sweep_ids/1".to_string()]);
+    assert!(e.to_string().contains("1:2:25"), "{e}");
+
+    let cal = app
+        .client
+        .create_calibration(&spec(&[a, b], 1))
+        .await
+        .unwrap();
+    assert_eq!(cal.calibration.target_sweep_ids, vec![a, b]);
+    let tags: Vec<Option<&str>> = cal
+        .calibration
+        .observations
+        .iter()
+        .map(|o| o.composition.as_deref())
+        .collect();
+    assert_eq!(tags, vec![Some("1:1:15"), Some("1:2:25")]);
+    assert_eq!(cal.points.len(), 1);
+    let point = &cal.points[0];
+    assert_eq!(point.sweep_ids.len(), 2, "{point:?}");
+    assert_eq!(point.sweep_id, point.sweep_ids[0]);
+    for (sweep, composition) in point.sweep_ids.iter().zip(["1:1:15", "1:2:25"]) {
+        let s = app.client.sweep(*sweep).await.unwrap();
+        assert_eq!(s.normalized.composition.name, composition);
+        assert_eq!(
+            s.name,
+            format!("two compositions · point 1 · {composition}")
+        );
+        assert_eq!((s.cells, s.runs), (1, 3));
+        let back = s.calibration.expect("each sweep names its point");
+        assert_eq!((back.calibration_id, back.point), (cal.id, 1));
+    }
+
+    // One sweep done: the point waits for the other.
+    run_sweep(&app, worker, point.sweep_ids[0]).await;
+    advance(&app.state, cal.id).await.unwrap();
+    let v = app.client.calibration(cal.id).await.unwrap();
+    assert_eq!(v.points[0].state, "pending");
+
+    // Both done: each composition's seeds hit its own observation, so J = 0 exactly
+    // (all of them against either observation would not).
+    run_sweep(&app, worker, point.sweep_ids[1]).await;
+    advance(&app.state, cal.id).await.unwrap();
+    let v = app.client.calibration(cal.id).await.unwrap();
+    let p = &v.points[0];
+    assert_eq!(p.state, "evaluated", "{p:?}");
+    assert_eq!(p.objective, Some(0.0), "{p:?}");
+    assert_eq!((p.fraction_inside, p.seeds), (Some(1.0), Some(3)));
+
+    // Cancelling a calibration cancels every sweep of its pending point (computed
+    // again: the same point's results would otherwise be reused at once).
+    let mut again = spec(&[a, b], 1);
+    again["base"]["reuse"] = json!(false);
+    let other = app.client.create_calibration(&again).await.unwrap();
+    let sweeps = other.points[0].sweep_ids.clone();
+    assert_eq!(sweeps.len(), 2);
+    app.client
+        .calibration_action(other.id, "cancel")
+        .await
+        .unwrap();
+    for s in sweeps {
+        let view = app.client.sweep(s).await.unwrap();
+        assert_eq!(view.state, raftsweep_api::types::SweepState::Cancelled);
+    }
+    advance(&app.state, other.id).await.unwrap();
+    let v = app.client.calibration(other.id).await.unwrap();
+    assert_eq!(v.points[0].state, "failed", "{:?}", v.points[0]);
+}
