@@ -157,10 +157,16 @@ fn prepare_point(
     limits: &raftsweep_api::spec::Limits,
 ) -> Result<Vec<(Prepared, String)>, ApiError> {
     let docs = cal.point_specs(index, x);
-    let several = docs.len() > 1;
+    let labels = cal.composition_labels();
+    let listed = !cal.compositions.is_empty();
     let mut out = Vec::with_capacity(docs.len());
     for (part, doc) in docs.iter().enumerate() {
         let hash = crate::domain::sweep::request_hash(doc);
+        // With several compositions, say which one's sweep was refused.
+        let of = match labels.get(part) {
+            Some(Some(label)) if docs.len() > 1 => format!(" (composition {label})"),
+            _ => String::new(),
+        };
         let prepared = prepare(doc, limits).map_err(|e| match e {
             ApiError::Validation(errors) => ApiError::Validation(
                 errors
@@ -171,26 +177,14 @@ fn prepare_point(
                             f.field.starts_with(&format!("/{name}"))
                                 || f.field == format!("/solver/{name}")
                         });
-                        let of = if several {
-                            format!(
-                                " (composition {})",
-                                cal.composition_labels()[part].as_deref().unwrap_or("?")
-                            )
-                        } else {
-                            String::new()
-                        };
                         match free {
                             Some(i) => FieldError::new(
                                 format!("/free/{i}"),
                                 format!("at {}{of}: {}", x[i], f.reason),
                             ),
-                            None if f.field.starts_with("/composition")
-                                || f.field == "/temperature_c" =>
-                            {
-                                FieldError::new(
-                                    format!("/compositions/{part}"),
-                                    format!("{}: {}", f.field, f.reason),
-                                )
+                            None if listed && f.field.starts_with("/composition") => {
+                                let rest = &f.field["/composition".len()..];
+                                FieldError::new(format!("/compositions/{part}{rest}"), f.reason)
                             }
                             None => FieldError::new(
                                 format!("/base{}", f.field),

@@ -104,6 +104,18 @@ async fn a_point_on_two_compositions_is_two_sweeps_scored_together_against_each_
     assert_eq!(problem_fields(&e), vec!["/target/sweep_ids/1".to_string()]);
     assert!(e.to_string().contains("1:2:25"), "{e}");
 
+    let mut explicit = spec(&[], 1);
+    explicit["compositions"] =
+        json!([{"area_fraction": 2, "rho_lo_g_mol_a2": 1, "rho_ld_g_mol_a2": 1}]);
+    explicit["target"] = json!({"observations": [{"t_s": 1, "value": 3}]});
+    // An explicit composition has no published line tension to default to.
+    explicit["base"]["line_tension_pn"] = json!([1.4]);
+    let e = app.client.create_calibration(&explicit).await.unwrap_err();
+    assert_eq!(
+        problem_fields(&e),
+        vec!["/compositions/0/area_fraction".to_string()]
+    );
+
     let cal = app
         .client
         .create_calibration(&spec(&[a, b], 1))
