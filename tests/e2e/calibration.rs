@@ -133,16 +133,7 @@ async fn a_calibration_queues_scores_and_proposes_points_until_its_budget_across
         assert_eq!((a.index, a.sweep_id, &a.x), (b.index, b.sweep_id, &b.x));
     }
 
-    let done = wait_for(
-        "the calibration to complete",
-        Duration::from_secs(600),
-        || async {
-            let v = c.calibration(cal.id).await.ok()?;
-            (v.state == CalibrationState::Completed).then_some(v)
-        },
-        || server.logs(),
-    )
-    .await;
+    let done = wait_for_calibration(&c, cal.id, Duration::from_secs(600), || server.logs()).await;
     assert_eq!(done.progress.issued, 7, "{done:?}");
     assert_eq!(done.points.len(), 7);
     let mut xs: Vec<f64> = done.points.iter().map(|p| p.x[0]).collect();

@@ -263,16 +263,7 @@ async fn the_dashboard_shows_a_calibrations_objective_points_and_best_envelope()
         .create_calibration(&spec("page calibration"))
         .await
         .unwrap();
-    let view = wait_for(
-        "the calibration to complete",
-        Duration::from_secs(600),
-        || async {
-            let v = c.calibration(cal.id).await.ok()?;
-            (v.state == CalibrationState::Completed).then_some(v)
-        },
-        || server.logs(),
-    )
-    .await;
+    let view = wait_for_calibration(c, cal.id, Duration::from_secs(600), || server.logs()).await;
     let best = view.best.expect("a best point");
     let region = view.region.clone().expect("a region");
 
@@ -464,16 +455,7 @@ async fn the_dashboard_shows_each_compositions_envelope_of_a_calibration_on_two(
         {"t_s": 1, "value": 0.04, "composition": "1:2:25"}
     ]);
     let cal = c.create_calibration(&doc).await.unwrap();
-    let view = wait_for(
-        "the calibration to complete",
-        Duration::from_secs(600),
-        || async {
-            let v = c.calibration(cal.id).await.ok()?;
-            (v.state == CalibrationState::Completed).then_some(v)
-        },
-        || server.logs(),
-    )
-    .await;
+    let view = wait_for_calibration(c, cal.id, Duration::from_secs(600), || server.logs()).await;
     let best = view.points[view.best.expect("a best point") as usize - 1].clone();
     assert_eq!(best.sweep_ids.len(), 2, "{best:?}");
 

@@ -282,6 +282,25 @@ pub async fn wait_for_completion(
     .await
 }
 
+/// Waits until calibration `id` is completed (its budget spent and every point scored).
+pub async fn wait_for_calibration(
+    client: &Client,
+    id: i64,
+    timeout: Duration,
+    context: impl Fn() -> String,
+) -> raftsweep_api::calibration::CalibrationView {
+    wait_for(
+        "the calibration to complete",
+        timeout,
+        || async {
+            let v = client.calibration(id).await.ok()?;
+            (v.state == raftsweep_api::calibration::CalibrationState::Completed).then_some(v)
+        },
+        context,
+    )
+    .await
+}
+
 /// A sweep document on the smallest mesh with a short final time.
 pub fn small_sweep(
     cells: u32,
