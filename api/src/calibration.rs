@@ -278,6 +278,16 @@ impl Calibration {
             .collect()
     }
 
+    /// The sweeps the target's observations came from (a calibration stored before
+    /// `target_sweep_ids` existed has only `target_sweep_id`).
+    pub fn target_sweeps(&self) -> Vec<i64> {
+        if self.target_sweep_ids.is_empty() {
+            self.target_sweep_id.into_iter().collect()
+        } else {
+            self.target_sweep_ids.clone()
+        }
+    }
+
     /// The composition of each of a point's sweeps, by the name targets use; `None` for
     /// a calibration on its base's composition, whose every target belongs to it.
     pub fn composition_labels(&self) -> Vec<Option<String>> {
@@ -366,7 +376,7 @@ impl CalibrationSpec {
                 "is set by the calibration (seeds_per_point, first_seed); remove it",
             ));
         }
-        let labels: Vec<String> = self.compositions.iter().map(composition_label).collect();
+        let labels = self.composition_labels();
         if !self.compositions.is_empty() {
             if self.base.get("composition").is_some() {
                 e.push(FieldError::new(

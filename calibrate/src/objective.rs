@@ -186,6 +186,13 @@ mod tests {
     use super::*;
     use crate::score::fair_crps;
 
+    /// √((m−1)/m Σ (θ₍ₖ₎ − θ̄)²), written out for the tests.
+    fn jackknife_by_hand(loo: &[f64]) -> f64 {
+        let m = loo.len() as f64;
+        let mean = loo.iter().sum::<f64>() / m;
+        ((m - 1.0) / m * loo.iter().map(|x| (x - mean).powi(2)).sum::<f64>()).sqrt()
+    }
+
     fn values(series: &[(u64, &[f64])]) -> SeedValues {
         let mut v = SeedValues::default();
         for (seed, vals) in series {
@@ -247,9 +254,7 @@ mod tests {
             j([true, false, true]),
             j([true, true, false]),
         ];
-        let mean = loo.iter().sum::<f64>() / 3.0;
-        let se = (2.0 / 3.0 * loo.iter().map(|x| (x - mean).powi(2)).sum::<f64>()).sqrt();
-        assert!((o.std_error.unwrap() - se).abs() < 1e-12);
+        assert!((o.std_error.unwrap() - jackknife_by_hand(&loo)).abs() < 1e-12);
     }
 
     #[test]
@@ -345,9 +350,7 @@ mod tests {
             j([true, false, true]),
             j([true, true, false]),
         ];
-        let mean = loo.iter().sum::<f64>() / 3.0;
-        let se = (2.0 / 3.0 * loo.iter().map(|x| (x - mean).powi(2)).sum::<f64>()).sqrt();
-        assert!((o.std_error.unwrap() - se).abs() < 1e-12);
+        assert!((o.std_error.unwrap() - jackknife_by_hand(&loo)).abs() < 1e-12);
         // One group is the single-composition objective, bit for bit.
         let single = Target {
             observations: obs_a.to_vec(),

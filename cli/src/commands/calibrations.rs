@@ -434,22 +434,32 @@ fn compositions_text(c: &raftsweep_api::calibration::Calibration) -> String {
 
 /// A point's sweep numbers, comma-separated (one per composition).
 fn sweep_numbers(p: &raftsweep_api::calibration::CalibrationPoint) -> String {
-    if p.sweep_ids.len() > 1 {
-        let ids: Vec<String> = p.sweep_ids.iter().map(i64::to_string).collect();
-        ids.join(",")
-    } else {
-        p.sweep_id.to_string()
-    }
+    ids_joined(&point_sweeps(p), ",")
 }
 
 /// `sweep 12`, or `sweeps 12, 13` for a point on two compositions.
 fn sweeps_of(p: &raftsweep_api::calibration::CalibrationPoint) -> String {
-    if p.sweep_ids.len() > 1 {
-        let ids: Vec<String> = p.sweep_ids.iter().map(i64::to_string).collect();
-        format!("sweeps {}", ids.join(", "))
+    sweeps_named(&point_sweeps(p))
+}
+
+/// A point's sweeps (a view from a server before `sweep_ids` names only `sweep_id`).
+fn point_sweeps(p: &raftsweep_api::calibration::CalibrationPoint) -> Vec<i64> {
+    if p.sweep_ids.is_empty() {
+        vec![p.sweep_id]
     } else {
-        format!("sweep {}", p.sweep_id)
+        p.sweep_ids.clone()
     }
+}
+
+fn ids_joined(ids: &[i64], separator: &str) -> String {
+    let ids: Vec<String> = ids.iter().map(i64::to_string).collect();
+    ids.join(separator)
+}
+
+/// `sweep 3` or `sweeps 3, 4`.
+fn sweeps_named(ids: &[i64]) -> String {
+    let s = if ids.len() == 1 { "" } else { "s" };
+    format!("sweep{s} {}", ids_joined(ids, ", "))
 }
 
 /// `target:    energy_ch, 5 observations (from sweep 3), 2 speeds (weight 1)`.
@@ -461,17 +471,10 @@ fn target_text(view: &CalibrationView) -> String {
         c.observations.len(),
         if c.observations.len() == 1 { "" } else { "s" }
     );
-    match c.target_sweep_ids.as_slice() {
-        [] => {
-            if let Some(s) = c.target_sweep_id {
-                text += &format!(" (including sweep {s}'s)");
-            }
-        }
+    match c.target_sweeps().as_slice() {
+        [] => {}
         [s] => text += &format!(" (including sweep {s}'s)"),
-        many => {
-            let ids: Vec<String> = many.iter().map(i64::to_string).collect();
-            text += &format!(" (including those of sweeps {})", ids.join(", "));
-        }
+        many => text += &format!(" (including those of {})", sweeps_named(many)),
     }
     let labels: Vec<String> = c.composition_labels().into_iter().flatten().collect();
     if labels.len() > 1 {
