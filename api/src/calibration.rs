@@ -33,6 +33,9 @@ pub const MAX_COMPOSITIONS: usize = 4;
 /// Most sweeps whose observations make the target.
 pub const MAX_TARGET_SWEEPS: usize = 16;
 
+/// Most target orderings of a calibration.
+pub const MAX_ORDERINGS: usize = 6;
+
 /// A parameter a calibration may vary, by the name sweeps and cells use for it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
@@ -143,6 +146,22 @@ pub struct TargetSpeed {
     pub composition: Option<String>,
 }
 
+/// A measured ordering of two compositions: `lower`'s seeds should have the smaller
+/// time average of the observed metric over [from_s, to_s] (e.g. fewer domains over the
+/// microscopy window). Scored by the discordance of the two compositions' seeds (0 when
+/// every seed of `lower` is below every seed of `higher`, ½ when they cannot be told
+/// apart, 1 when reversed).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct TargetOrdering {
+    /// The composition expected lower (a name from `compositions`).
+    pub lower: String,
+    /// The composition expected higher.
+    pub higher: String,
+    pub from_s: f64,
+    pub to_s: f64,
+}
+
 /// What the points are scored against: a sweep's stored observations of `metric`
 /// (optionally one cell's), values given here, or both; and optionally target speeds.
 /// The values are copied into the calibration when it is created, so later edits of the
@@ -171,6 +190,13 @@ pub struct TargetSpec {
     /// every speed costs as much as one domain of CRPS).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub speed_weight: Option<f64>,
+    /// Orderings of two compositions (needs `compositions`, at most 6).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub orderings: Vec<TargetOrdering>,
+    /// Weight of the orderings' mean discordance (default 1: a reversed ordering costs
+    /// as much as one domain of CRPS).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ordering_weight: Option<f64>,
 }
 
 /// `POST /calibrations`: a calibration as a user writes it.
@@ -226,12 +252,23 @@ pub struct Calibration {
     pub observations: Vec<TargetValue>,
     pub speeds: Vec<TargetSpeed>,
     pub speed_weight: f64,
+    /// The target orderings of two compositions.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub orderings: Vec<TargetOrdering>,
+    /// Weight of the orderings' term (1 when not given; stored calibrations before
+    /// orderings existed read as 1 and have none).
+    #[serde(default = "one")]
+    pub ordering_weight: f64,
     /// Where the observations came from, if a sweep (the first of `target_sweep_ids`).
     pub target_sweep_id: Option<i64>,
     /// Every sweep the observations came from.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub target_sweep_ids: Vec<i64>,
     pub seed: u64,
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 /// A (t_s, value) pair of a target.
@@ -318,6 +355,18 @@ impl Calibration {
                 .map(|s| (s.t_s, s.max_speed_um_s))
                 .collect(),
         )
+    }
+
+    /// The target orderings as (lower part, higher part, from_s, to_s), the parts in the
+    /// order of [`Calibration::composition_labels`]; an ordering naming a composition
+    /// that is not listed (refused at creation) is left out.
+    pub fn ordering_parts(&self) -> Vec<(usize, usize, f64, f64)> {
+        let labels = self.composition_labels();
+        let part = |name: &str| labels.iter().position(|l| l.as_deref() == Some(name));
+        self.orderings
+            .iter()
+            .filter_map(|o| Some((part(&o.lower)?, part(&o.higher)?, o.from_s, o.to_s)))
+            .collect()
     }
 
     /// The point at the middle of the box (log-middle on log scales), to check the base.
@@ -536,6 +585,73 @@ impl CalibrationSpec {
                 format!("must be finite and ≥ 0, got {speed_weight}"),
             ));
         }
+        let ordering_weight = t.ordering_weight.unwrap_or(1.0);
+        if !(ordering_weight.is_finite() && ordering_weight >= 0.0) {
+            e.push(FieldError::new(
+                "/target/ordering_weight",
+                format!("must be finite and ≥ 0, got {ordering_weight}"),
+            ));
+        }
+        if t.orderings.len() > MAX_ORDERINGS {
+            e.push(FieldError::new(
+                "/target/orderings",
+                format!(
+                    "at most {MAX_ORDERINGS} orderings, got {}",
+                    t.orderings.len()
+                ),
+            ));
+        }
+        let t_final = self
+            .base
+            .pointer("/solver/t_final_s")
+            .and_then(Value::as_f64);
+        for (i, o) in t.orderings.iter().enumerate() {
+            let at = format!("/target/orderings/{i}");
+            if labels.len() < 2 {
+                e.push(FieldError::new(
+                    at,
+                    "compares two compositions: list them in /compositions",
+                ));
+                continue;
+            }
+            for (field, name) in [("lower", &o.lower), ("higher", &o.higher)] {
+                if !labels.contains(name) {
+                    e.push(FieldError::new(
+                        format!("{at}/{field}"),
+                        format!(
+                            "{name:?} is not one of the compositions {}",
+                            labels.join(", ")
+                        ),
+                    ));
+                }
+            }
+            if o.lower == o.higher {
+                e.push(FieldError::new(
+                    format!("{at}/higher"),
+                    "must differ from lower",
+                ));
+            }
+            if !(o.from_s.is_finite() && o.to_s.is_finite() && o.from_s >= 0.0 && o.from_s < o.to_s)
+            {
+                e.push(FieldError::new(
+                    format!("{at}/to_s"),
+                    format!(
+                        "needs finite 0 ≤ from_s < to_s, got [{}, {}]",
+                        o.from_s, o.to_s
+                    ),
+                ));
+            } else if let Some(tf) = t_final
+                && o.to_s > tf
+            {
+                e.push(FieldError::new(
+                    format!("{at}/to_s"),
+                    format!(
+                        "{} is after the runs' end, /base/solver/t_final_s = {tf}",
+                        o.to_s
+                    ),
+                ));
+            }
+        }
         let mut observations = from_sweep;
         observations.extend(t.observations.iter().cloned());
         if observations.len() + t.speeds.len() > MAX_TARGETS {
@@ -544,10 +660,10 @@ impl CalibrationSpec {
                 format!("at most {MAX_TARGETS} observations and speeds"),
             ));
         }
-        if observations.is_empty() && t.speeds.is_empty() {
+        if observations.is_empty() && t.speeds.is_empty() && t.orderings.is_empty() {
             e.push(FieldError::new(
                 "/target",
-                "has nothing to compare with: give observations (here or through sweep_id) or speeds",
+                "has nothing to compare with: give observations (here or through sweep_id), speeds or orderings",
             ));
         }
         if !e.is_empty() {
@@ -566,6 +682,8 @@ impl CalibrationSpec {
             observations,
             speeds: t.speeds.clone(),
             speed_weight,
+            orderings: t.orderings.clone(),
+            ordering_weight,
             target_sweep_id: sweeps.first().copied(),
             target_sweep_ids: sweeps,
             seed: self.seed.unwrap_or(1),
@@ -660,7 +778,10 @@ pub struct CalibrationPoint {
     pub crps: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub speed_term: Option<f64>,
-    /// Observations inside the seeds' [min, max] over those compared.
+    /// The mean discordance of the target orderings, before its weight.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ordering_term: Option<f64>,
+    /// Observations inside the seeds' [min, max] over the observations compared.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fraction_inside: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -885,6 +1006,68 @@ mod tests {
     }
 
     #[test]
+    fn an_ordering_names_two_listed_compositions_and_a_window_inside_the_runs() {
+        let mut s = spec();
+        s.base.as_object_mut().unwrap().remove("composition");
+        s.compositions = vec![
+            CompositionSpec::Preset("1:2:25".into()),
+            CompositionSpec::Preset("1:1:15".into()),
+        ];
+        s.target.observations.clear();
+        s.target.orderings = vec![TargetOrdering {
+            lower: "1:1:15".into(),
+            higher: "1:2:25".into(),
+            from_s: 4.0,
+            to_s: 10.0,
+        }];
+        // An ordering alone is a target; its parts follow the compositions' order.
+        let c = s.clone().validate(vec![]).unwrap();
+        assert_eq!(c.ordering_parts(), vec![(1, 0, 4.0, 10.0)]);
+        assert_eq!(c.ordering_weight, 1.0);
+        let fields = |s: CalibrationSpec| -> Vec<String> {
+            s.validate(vec![])
+                .unwrap_err()
+                .into_iter()
+                .map(|e| e.field)
+                .collect()
+        };
+        let mut bad = s.clone();
+        bad.target.orderings.push(TargetOrdering {
+            lower: "1:3:30".into(),
+            higher: "1:3:30".into(),
+            from_s: 5.0,
+            to_s: 11.0,
+        });
+        bad.target.orderings.push(TargetOrdering {
+            from_s: 6.0,
+            to_s: 6.0,
+            ..s.target.orderings[0].clone()
+        });
+        bad.target.ordering_weight = Some(-1.0);
+        let f = fields(bad);
+        for want in [
+            "/target/orderings/1/lower",
+            "/target/orderings/1/higher",
+            "/target/orderings/1/to_s",
+            "/target/orderings/2/to_s",
+            "/target/ordering_weight",
+        ] {
+            assert!(f.iter().any(|x| x == want), "{want} missing from {f:?}");
+        }
+        // One composition has nothing to order.
+        let mut one = spec();
+        one.target.orderings = s.target.orderings.clone();
+        assert_eq!(fields(one), vec!["/target/orderings/0".to_string()]);
+        // A stored calibration from before orderings reads with none, weight 1.
+        let mut stored = serde_json::to_value(&c).unwrap();
+        let o = stored.as_object_mut().unwrap();
+        o.remove("orderings");
+        o.remove("ordering_weight");
+        let old: Calibration = serde_json::from_value(stored).unwrap();
+        assert_eq!((old.orderings.len(), old.ordering_weight), (0, 1.0));
+    }
+
+    #[test]
     fn every_example_calibration_is_valid_and_its_points_are_sweeps() {
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/calibrations");
         let mut n = 0;
@@ -911,6 +1094,9 @@ mod tests {
             }
             n += 1;
         }
-        assert_eq!(n, 1, "the seed paper's speeds on both compositions");
+        assert_eq!(
+            n, 2,
+            "the seed paper's speeds on both compositions, with and without its ordering"
+        );
     }
 }

@@ -2,25 +2,31 @@
 //! measurements, in one number with its seed noise.
 //!
 //!   J = (1/n_o) Σ_o CRPS_fair(seeds at t_o, y_o)
-//!     + w · (1/n_v) Σ_v (1/m_v) Σ_s (ln(max(v_s(t_v), 1e-12 µm/s) / v_obs))²,
+//!     + w · (1/n_v) Σ_v (1/m_v) Σ_s (ln(max(v_s(t_v), 1e-12 µm/s) / v_obs))²
+//!     + w_ord · (1/n_r) Σ_r D_r,
 //!
 //! the first term [`crate::score`]'s mean fair CRPS of the observed metric (domain counts),
 //! 0 when no observation is compared; the second the mean squared log ratio of each seed's
 //! maximum speed to the measured one, averaged over the seeds then over the speed targets,
-//! w = `speed_weight` (1 by default). Both use the envelope's held-value rule (a seed's
-//! value at t is its last output at or before t; none before its first output or after
-//! its last), and an observation or target no seed reaches is left out of its mean. The
+//! w = `speed_weight` (1 by default); the third the mean discordance of the target
+//! orderings of two compositions ([`crate::ordering`]: 0 when every seed of the lower one
+//! lies below every seed of the higher one over the window, ½ when they cannot be told
+//! apart), w_ord = `ordering_weight` (1 by default). The first two use the envelope's
+//! held-value rule (a seed's value at t is its last output at or before t; none before
+//! its first output or after its last), and an observation or target no seed reaches is
+//! left out of its mean. The
 //! log ratio because speeds span decades and a factor 2 too fast is as wrong as a factor 2
 //! too slow; the floor so that a seed at rest (speed 0) gives a large finite penalty (a
 //! NaN speed counts as at rest); a measured speed that is not positive and finite
 //! cannot be compared and is left out. Its standard error is the jackknife over the
-//! seeds (the union of both series' seeds): J₍ₖ₎ is J without seed k in either term, and
+//! seeds (the union of both series' seeds): J₍ₖ₎ is J without seed k in every term, and
 //! SE² = (m−1)/m Σₖ (J₍ₖ₎ − J̄)². Rejected: a CRPS of the speeds too, whose scale in µm/s
 //! would let the fastest targets dominate; and a χ² with a user-given measurement error,
 //! which the users do not have.
 
 use serde::Serialize;
 
+use crate::ordering::{Ordering, ordering_sum};
 use crate::score::{SeedValues, crps_sum, jackknife_se};
 
 /// The smallest speed taken for the log ratio, µm/s.
@@ -50,7 +56,7 @@ impl Default for Target {
 /// A point's objective and its parts.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Objective {
-    /// J = mean fair CRPS over the observations (0 when there are none) + speed_weight × mean over the speed targets of the mean over seeds of (ln(v_seed(t)/v_obs))².
+    /// J = mean fair CRPS over the observations (0 when there are none) + speed_weight × mean over the speed targets of the mean over seeds of (ln(v_seed(t)/v_obs))² + ordering_weight × mean discordance of the orderings.
     pub value: f64,
     /// Jackknife standard error of J across seeds (None below two seeds).
     pub std_error: Option<f64>,
@@ -58,8 +64,13 @@ pub struct Objective {
     pub crps: Option<f64>,
     /// The speed term before its weight (None when no speed target is compared).
     pub speed_term: Option<f64>,
-    /// Observations and speed targets compared (within the computed times of at least one seed).
+    /// The mean discordance of the target orderings before its weight (None when no
+    /// ordering is compared).
+    pub ordering_term: Option<f64>,
+    /// Observations, speed targets and orderings compared (within the computed times of at least one seed).
     pub compared: u64,
+    /// Of them, the observations (the envelope fraction is `inside` over these).
+    pub observations_compared: u64,
     /// Observations inside the seeds' [min, max] at their time (the envelope fraction).
     pub inside: u64,
     /// Seeds behind it (of either series).
@@ -107,10 +118,38 @@ pub struct Group<'a> {
     pub target_speeds: &'a [(f64, f64)],
 }
 
-/// (J, crps, speed term, compared, inside) without seed `without`; None when nothing is compared.
-type Parts = (f64, Option<f64>, Option<f64>, u64, u64);
+/// The weights of J's terms after the CRPS, and the orderings of the groups.
+#[derive(Clone, Copy, Debug)]
+pub struct Terms<'a> {
+    pub speed_weight: f64,
+    pub orderings: &'a [Ordering],
+    pub ordering_weight: f64,
+}
 
-fn parts(groups: &[Group], speed_weight: f64, without: Option<u64>) -> Option<Parts> {
+impl Terms<'_> {
+    /// Speeds weighted by `speed_weight`, no ordering.
+    pub fn speeds(speed_weight: f64) -> Terms<'static> {
+        Terms {
+            speed_weight,
+            orderings: &[],
+            ordering_weight: 1.0,
+        }
+    }
+}
+
+/// J and its parts without seed `without`.
+struct Parts {
+    value: f64,
+    crps: Option<f64>,
+    speed: Option<f64>,
+    ordering: Option<f64>,
+    compared: u64,
+    observations: u64,
+    inside: u64,
+}
+
+/// J without seed `without`; None when nothing is compared.
+fn parts(groups: &[Group], terms: &Terms, without: Option<u64>) -> Option<Parts> {
     let (mut crps, mut n_o, mut inside, mut speed, mut n_v) = (0.0, 0u64, 0u64, 0.0, 0u64);
     for g in groups {
         let (s, n, i) = crps_sum(g.metric, g.observations, without);
@@ -121,13 +160,26 @@ fn parts(groups: &[Group], speed_weight: f64, without: Option<u64>) -> Option<Pa
         speed += s;
         n_v += n;
     }
-    if n_o == 0 && n_v == 0 {
+    let metric: Vec<&SeedValues> = groups.iter().map(|g| g.metric).collect();
+    let (ordering, n_r) = ordering_sum(&metric, terms.orderings, without);
+    if n_o == 0 && n_v == 0 && n_r == 0 {
         return None;
     }
     let crps = (n_o > 0).then(|| crps / n_o as f64);
     let speed = (n_v > 0).then(|| speed / n_v as f64);
-    let value = crps.unwrap_or(0.0) + speed_weight * speed.unwrap_or(0.0);
-    Some((value, crps, speed, n_o + n_v, inside))
+    let ordering = (n_r > 0).then(|| ordering / n_r as f64);
+    let value = crps.unwrap_or(0.0)
+        + terms.speed_weight * speed.unwrap_or(0.0)
+        + terms.ordering_weight * ordering.unwrap_or(0.0);
+    Some(Parts {
+        value,
+        crps,
+        speed,
+        ordering,
+        compared: n_o + n_v + n_r,
+        observations: n_o,
+        inside,
+    })
 }
 
 /// `metric` holds each seed's observed-metric series, `speeds` each seed's max_speed_um_s
@@ -142,7 +194,7 @@ pub fn objective(metric: &SeedValues, speeds: &SeedValues, target: &Target) -> O
         observations: &target.observations,
         target_speeds: &target.speeds,
     };
-    objective_of_groups(&[group], target.speed_weight)
+    objective_of_groups(&[group], &Terms::speeds(target.speed_weight))
 }
 
 /// The objective of a point evaluated on several compositions: each group's
@@ -152,9 +204,9 @@ pub fn objective(metric: &SeedValues, speeds: &SeedValues, target: &Target) -> O
 /// numbers in every group, so the jackknife leaves seed k out of all groups at once: the
 /// groups' seed noise is paired, as the points' is. Rejected: averaging the groups' own
 /// J, which would let one observation of a sparsely measured composition count as much
-/// as all of another's.
-pub fn objective_of_groups(groups: &[Group], speed_weight: f64) -> Option<Objective> {
-    let (value, crps, speed_term, compared, inside) = parts(groups, speed_weight, None)?;
+/// as all of another's. `terms.orderings` index `groups`.
+pub fn objective_of_groups(groups: &[Group], terms: &Terms) -> Option<Objective> {
+    let all = parts(groups, terms, None)?;
     let mut seeds: Vec<u64> = groups
         .iter()
         .flat_map(|g| g.metric.seed_ids().chain(g.speeds.seed_ids()))
@@ -164,19 +216,21 @@ pub fn objective_of_groups(groups: &[Group], speed_weight: f64) -> Option<Object
     let std_error = if seeds.len() >= 2 {
         let loo: Vec<f64> = seeds
             .iter()
-            .filter_map(|&k| parts(groups, speed_weight, Some(k)).map(|p| p.0))
+            .filter_map(|&k| parts(groups, terms, Some(k)).map(|p| p.value))
             .collect();
         jackknife_se(&loo)
     } else {
         None
     };
     Some(Objective {
-        value,
+        value: all.value,
         std_error,
-        crps,
-        speed_term,
-        compared,
-        inside,
+        crps: all.crps,
+        speed_term: all.speed,
+        ordering_term: all.ordering,
+        compared: all.compared,
+        observations_compared: all.observations,
+        inside: all.inside,
         seeds: seeds.len() as u64,
     })
 }
@@ -329,7 +383,7 @@ mod tests {
                 target_speeds: &v_b,
             },
         ];
-        let o = objective_of_groups(&groups, 2.0).unwrap();
+        let o = objective_of_groups(&groups, &Terms::speeds(2.0)).unwrap();
         let pick = |x: [f64; 3], keep: [bool; 3]| -> Vec<f64> {
             x.iter().zip(keep).filter(|p| p.1).map(|p| *p.0).collect()
         };
@@ -358,7 +412,7 @@ mod tests {
             speed_weight: 2.0,
         };
         assert_eq!(
-            objective_of_groups(&groups[..1], 2.0),
+            objective_of_groups(&groups[..1], &Terms::speeds(2.0)),
             objective(&a, &none, &single)
         );
         // Observations of the other composition would score differently: the groups are
@@ -373,6 +427,80 @@ mod tests {
                 ..groups[1]
             },
         ];
-        assert!(objective_of_groups(&swapped, 2.0).unwrap().crps > o.crps);
+        assert!(
+            objective_of_groups(&swapped, &Terms::speeds(2.0))
+                .unwrap()
+                .crps
+                > o.crps
+        );
+    }
+
+    #[test]
+    fn an_ordering_adds_its_weighted_discordance_and_joins_the_jackknife() {
+        // Window [0, 1] covers outputs 0 and 1 (averages = the value at 0 held to 1).
+        let a = values(&[(1, &[2.0, 0.0]), (2, &[3.0, 0.0]), (3, &[6.0, 0.0])]);
+        let b = values(&[(1, &[4.0, 0.0]), (2, &[5.0, 0.0]), (3, &[1.0, 0.0])]);
+        let obs = [(0.0, 3.0)];
+        let groups = [
+            Group {
+                metric: &a,
+                speeds: &SeedValues::default(),
+                observations: &obs,
+                target_speeds: &[],
+            },
+            Group {
+                metric: &b,
+                speeds: &SeedValues::default(),
+                observations: &[],
+                target_speeds: &[],
+            },
+        ];
+        let order = [Ordering {
+            lower: 0,
+            higher: 1,
+            from_s: 0.0,
+            to_s: 1.0,
+        }];
+        let terms = Terms {
+            speed_weight: 1.0,
+            orderings: &order,
+            ordering_weight: 3.0,
+        };
+        let o = objective_of_groups(&groups, &terms).unwrap();
+        let pick = |x: [f64; 3], keep: [bool; 3]| -> Vec<f64> {
+            x.iter().zip(keep).filter(|p| p.1).map(|p| *p.0).collect()
+        };
+        let j = |keep: [bool; 3]| {
+            let d = crate::ordering::discordance(
+                &pick([2.0, 3.0, 6.0], keep),
+                &pick([4.0, 5.0, 1.0], keep),
+            )
+            .unwrap();
+            fair_crps(&pick([2.0, 3.0, 6.0], keep), 3.0) + 3.0 * d
+        };
+        // {2, 3, 6} × {4, 5, 1}: a > b in (2,1), (3,1), (6,4), (6,5), (6,1): 5/9.
+        assert!((o.ordering_term.unwrap() - 5.0 / 9.0).abs() < 1e-15);
+        assert!((o.value - j([true; 3])).abs() < 1e-12);
+        assert_eq!(o.compared, 2);
+        let loo = [
+            j([false, true, true]),
+            j([true, false, true]),
+            j([true, true, false]),
+        ];
+        assert!((o.std_error.unwrap() - jackknife_by_hand(&loo)).abs() < 1e-12);
+        // An ordering alone is something to compare; without it J is the CRPS alone.
+        let only = [
+            Group {
+                observations: &[],
+                ..groups[0]
+            },
+            groups[1],
+        ];
+        let o = objective_of_groups(&only, &terms).unwrap();
+        assert!((o.value - 3.0 * 5.0 / 9.0).abs() < 1e-12);
+        assert_eq!(o.crps, None);
+        let plain = objective_of_groups(&groups, &Terms::speeds(1.0)).unwrap();
+        assert_eq!(plain.ordering_term, None);
+        assert!((plain.value - fair_crps(&[2.0, 3.0, 6.0], 3.0)).abs() < 1e-12);
     }
 }

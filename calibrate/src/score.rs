@@ -54,6 +54,11 @@ impl SeedValues {
         self.by_seed.keys().copied()
     }
 
+    /// Each seed's outputs (time, value), by seed.
+    pub(crate) fn series(&self) -> impl Iterator<Item = (u64, &[(f64, f64)])> + '_ {
+        self.by_seed.iter().map(|(&seed, s)| (seed, s.as_slice()))
+    }
+
     /// Each seed's value at `t` by the envelope's rule (the last output at or before t;
     /// none before the first output or after the seed's last), by seed.
     pub(crate) fn at(&self, t: f64) -> Vec<(u64, f64)> {

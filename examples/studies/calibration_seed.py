@@ -21,6 +21,11 @@ and diffusivity D make this model's maximum speeds the published ones?
    with a margin of 0.5 domains: the flow's effect in each composition (paired) and the
    ordering of the compositions under each model; the counts before 40 s; the speeds at
    the published times against the published ones.
+4. With --joint: the same question as one search, examples/calibrations/
+   seed-speeds-both-compositions-level3.json (every point one sweep per composition, all
+   ten speeds in one objective), exported to calibration-both.json, with its best point's
+   median speeds per composition and where the per-composition optima of step 1 fall in
+   its region.
 
 A server with workers must be running (e.g. `raftsweep-server --db seed.db
 --local-workers 2`). The script resumes: it finds its calibrations by name. Standard
@@ -29,6 +34,7 @@ library only.
 
 import argparse
 import json
+import math
 import statistics
 import sys
 from pathlib import Path
@@ -197,6 +203,57 @@ def check_report(c):
             for x in sp if x["seeds"]))
 
 
+JOINT_SPEC = Path(__file__).parent.parent / "calibrations" / "seed-speeds-both-compositions-level3.json"
+
+
+def joint(server):
+    spec = json.loads(JOINT_SPEC.read_text())
+    c = find(call(server, "GET", "/calibrations")["calibrations"], spec["name"])
+    if c is None:
+        c = call(server, "POST", "/calibrations", spec)
+        print(f"calibration {c['id']} (both compositions) created", file=sys.stderr)
+    v = wait("the joint calibration", lambda: finished(server, c["id"]), every=60)
+    best = next(p for p in v["points"] if p["index"] == v["best"])
+    comps = v["calibration"]["compositions"]
+    v["best_speeds"] = {}
+    for comp, sid in zip(comps, best["sweep_ids"]):
+        speeds = series(server, sid, "max_speed_um_s")["nsch"]
+        v["best_speeds"][comp] = [{"t_s": t, "published": x,
+                                   "seeds": sorted(y for s in speeds.values() for (tt, y) in s if tt == t)}
+                                  for t, x in SPEEDS[comp]]
+    return v
+
+
+def joint_report(v, views):
+    pts = {p["index"]: p for p in v["points"]}
+    best = pts[v["best"]]
+    r = v["region"]
+    cal = v["calibration"]
+    print(f"\nBoth compositions in one search: {len(pts)} points x {cal['seeds_per_point']} seeds "
+          f"x {len(cal['compositions'])} compositions; best point {best['index']}: "
+          f"k = {best['x'][0]:.4g}, D = {best['x'][1]:.3g} cm^2/s, "
+          f"J = {best['objective']:.3f} +- {best['std_error']:.2g} (typical speed factor "
+          f"{math.exp(math.sqrt(best['objective'])):.2g})")
+    print(f"  region ({len(r['members'])} points): k in [{r['lower'][0]:.4g}, {r['upper'][0]:.4g}], "
+          f"D in [{r['lower'][1]:.3g}, {r['upper'][1]:.3g}]")
+    for comp, pv in views.items():
+        b = next(p for p in pv["points"] if p["index"] == pv["best"])
+        print(f"  the {comp} calibration's best, k = {b['x'][0]:.4g}, D = {b['x'][1]:.3g}: "
+              f"{'inside' if inside(b['x'], r) else 'outside'} the joint region's box")
+    for comp, sp in v.get("best_speeds", {}).items():
+        print(f"  {comp} max speed at the best point (median of seeds, um/s): " + "; ".join(
+            f"{x['t_s']} s: {statistics.median(x['seeds']):.2g} (published {x['published']:g})"
+            for x in sp if x["seeds"]))
+    print("\n| point | k | D (cm²/s) | J | SE | in region |")
+    print("|---|---|---|---|---|---|")
+    for p in v["points"]:
+        if p.get("objective") is None:
+            print(f"| {p['index']} | {p['x'][0]:.4g} | {p['x'][1]:.3g} | {p['state']} | | |")
+        else:
+            print(f"| {p['index']} | {p['x'][0]:.4g} | {p['x'][1]:.3g} | {p['objective']:.3f} | "
+                  f"{p['std_error']:.3f} | {'yes' if p['in_region'] else ''} |")
+
+
 def chosen(views):
     """The point evaluated for both compositions (the calibrations share their seeded
     start) inside both regions, with the lowest summed rank of its J in each."""
@@ -217,13 +274,25 @@ def main():
     ap.add_argument("--offline", action="store_true")
     ap.add_argument("--k", type=float, help="the check's k (default: chosen from the regions)")
     ap.add_argument("--d", type=float, help="the check's D in cm^2/s")
+    ap.add_argument("--joint", action="store_true",
+                    help="only step 4: both compositions in one calibration")
     a = ap.parse_args()
     files = {c: OUT / f"calibration-{c.replace(':', '-')}.json" for c in SPEEDS}
     check_file = OUT / "check.json"
+    joint_file = OUT / "calibration-both.json"
     if a.offline:
-        report({c: json.loads(f.read_text()) for c, f in files.items()})
+        views = {c: json.loads(f.read_text()) for c, f in files.items()}
+        report(views)
         if check_file.exists():
             check_report(json.loads(check_file.read_text()))
+        if joint_file.exists():
+            joint_report(json.loads(joint_file.read_text()), views)
+        return
+    if a.joint:
+        v = joint(a.server)
+        OUT.mkdir(parents=True, exist_ok=True)
+        joint_file.write_text(json.dumps(v, indent=1) + "\n")
+        joint_report(v, {c: json.loads(f.read_text()) for c, f in files.items()})
         return
     ids = {c: calibrate(a.server, c, a.points, a.seeds) for c in SPEEDS}
     views = {c: wait(f"the {c} calibration", lambda cid=cid: finished(a.server, cid), every=60)

@@ -364,12 +364,13 @@ class Client:
         """The calibration's points, one row each in the order proposed: ``index``,
         ``sweep_id``, a column per free parameter by name (``diffusivity_cm2_s``, ...),
         ``state``, ``objective``, ``std_error``, ``crps``, ``speed_term``,
-        ``fraction_inside``, ``seeds``, ``in_region`` and ``best``. ``df.attrs`` holds
+        ``ordering_term``, ``fraction_inside``, ``seeds``, ``in_region`` and ``best``. ``df.attrs`` holds
         ``best`` (an index or ``None``), ``region``, ``objective`` (the rule), ``state``
         and ``free`` (the parameters with their bounds)."""
         view = self.calibration(id)
         names = [f["param"] for f in view["calibration"]["free"]]
-        numeric = ["objective", "std_error", "crps", "speed_term", "fraction_inside"]
+        numeric = ["objective", "std_error", "crps", "speed_term", "ordering_term",
+                   "fraction_inside"]
         rows = []
         for p in view["points"]:
             row: Dict[str, Any] = {"index": p["index"], "sweep_id": p["sweep_id"]}

@@ -428,7 +428,8 @@ def test_a_calibration_runs_to_its_budget_with_its_points_best_and_region(
 
     df = client.calibration_points(cal["id"])
     assert list(df.columns) == ["index", "sweep_id", "diffusivity_cm2_s", "state", "objective",
-                                "std_error", "crps", "speed_term", "fraction_inside", "seeds",
+                                "std_error", "crps", "speed_term", "ordering_term",
+                                "fraction_inside", "seeds",
                                 "in_region", "best"]
     assert df["index"].tolist() == [1, 2, 3] and (df.state == "evaluated").all()
     assert df.diffusivity_cm2_s.between(1e-6, 1e-4).all() and df.diffusivity_cm2_s.is_unique

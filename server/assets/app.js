@@ -713,7 +713,8 @@
     function showPoints() {
       const v = view;
       const names = v.calibration.free.map((f) => f.param);
-      const key = names.join();
+      const ordered = (v.calibration.orderings || []).length > 0;
+      const key = `${names.join()}|${ordered}`;
       if (key !== shape) {
         shape = key;
         points = sortableTable([
@@ -724,6 +725,7 @@
           { key: 'objective', label: 'J ± SE', num: true, render: (p) => jText(p.objective, p.std_error) },
           { key: 'crps', label: 'CRPS', num: true, render: (p) => sig(p.crps) },
           { key: 'speed_term', label: 'speed term', num: true, render: (p) => sig(p.speed_term) },
+          ...(ordered ? [{ key: 'ordering_term', label: 'ordering term', num: true, render: (p) => sig(p.ordering_term) }] : []),
           { key: 'fraction_inside', label: 'inside', num: true, render: (p) => (p.fraction_inside == null ? '—' : pct(p.fraction_inside)) },
           { key: 'seeds', label: 'seeds', num: true, render: (p) => (p.seeds == null ? '—' : p.seeds) },
           { key: 'in_region', label: 'region', render: (p) => (p.index === v.best ? el('span', { class: 'mark best' }, '★ best')

@@ -13,7 +13,7 @@ use axum::routing::get;
 use raftsweep_api::calibration::{
     Budget, Calibration, CalibrationList, CalibrationPoint, CalibrationProgress, CalibrationSpec,
     CalibrationState, CalibrationSummary, CalibrationView, ConfidenceRegion, FreeName, FreeParam,
-    TargetSpec, TargetSpeed, TargetValue,
+    TargetOrdering, TargetSpec, TargetSpeed, TargetValue,
 };
 use raftsweep_api::problem::{FieldError, Problem};
 use raftsweep_api::spec::{
@@ -177,7 +177,7 @@ impl utoipa::Modify for CommonProblems {
         ObservationList, ObservationsChanged, EnvelopeRow, InsideFraction, Envelope, CellView,
         CellList, ContrastMethod, ContrastSide, ContrastPoint, Contrast, ContrastSummary, Pool,
         SnapshotView, SnapshotList, CellScore, Scores,
-        CalibrationSpec, FreeParam, FreeName, Budget, TargetSpec, TargetValue, TargetSpeed,
+        CalibrationSpec, FreeParam, FreeName, Budget, TargetSpec, TargetValue, TargetSpeed, TargetOrdering,
         Calibration, CalibrationState, CalibrationPoint, ConfidenceRegion, CalibrationProgress,
         CalibrationView, CalibrationSummary, CalibrationList,
     )),

@@ -294,10 +294,12 @@ pub fn calibration_text(view: &CalibrationView) -> String {
     text
 }
 
-/// The points: index, each free parameter, state, J ± SE, CRPS, speed term, fraction
-/// inside, seeds, and `* best` / `*` for the best point and the region's members.
+/// The points: index, each free parameter, state, J ± SE, CRPS, speed term, the
+/// ordering term (with target orderings), fraction inside, seeds, and `* best` / `*` for
+/// the best point and the region's members.
 pub fn points_table(view: &CalibrationView) -> Table {
     let free = &view.calibration.free;
+    let ordered = !view.calibration.orderings.is_empty();
     let mut columns = vec![("point", Align::Right), ("sweep", Align::Right)];
     columns.extend(free.iter().map(|f| (param_label(f.param), Align::Right)));
     columns.extend([
@@ -305,6 +307,11 @@ pub fn points_table(view: &CalibrationView) -> Table {
         ("J ± SE", Align::Right),
         ("CRPS", Align::Right),
         ("speed", Align::Right),
+    ]);
+    if ordered {
+        columns.push(("order", Align::Right));
+    }
+    columns.extend([
         ("inside", Align::Right),
         ("seeds", Align::Right),
         ("region", Align::Left),
@@ -319,6 +326,11 @@ pub fn points_table(view: &CalibrationView) -> Table {
             p.objective.map_or("-".into(), |j| j_text(j, p.std_error)),
             opt(p.crps),
             opt(p.speed_term),
+        ]);
+        if ordered {
+            row.push(opt(p.ordering_term));
+        }
+        row.extend([
             p.fraction_inside.map_or("-".into(), format::percent),
             p.seeds.map_or("-".into(), |s| s.to_string()),
             if view.best == Some(p.index) {
@@ -497,6 +509,16 @@ fn target_text(view: &CalibrationView) -> String {
             c.speeds.len(),
             if c.speeds.len() == 1 { "" } else { "s" },
             sig4(c.speed_weight)
+        );
+    }
+    for o in &c.orderings {
+        text += &format!(
+            "\n           ordering: {} below {} over [{}, {}] s (weight {})",
+            o.lower,
+            o.higher,
+            sig4(o.from_s),
+            sig4(o.to_s),
+            sig4(c.ordering_weight)
         );
     }
     text + "\n"

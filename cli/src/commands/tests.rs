@@ -954,6 +954,7 @@ fn point(index: u32, x: [f64; 2], state: &str, j: Option<(f64, f64)>) -> Calibra
         std_error: j.map(|j| j.1),
         crps: j.map(|j| j.0),
         speed_term: None,
+        ordering_term: None,
         fraction_inside: j.map(|_| 0.5),
         seeds: j.map(|_| 2),
         in_region: false,
@@ -1586,5 +1587,38 @@ fn a_calibration_on_two_compositions_names_them_and_every_sweep_of_a_point() {
     assert!(
         table.lines().nth(2).unwrap().contains(" 12,112 "),
         "{table}"
+    );
+}
+
+#[test]
+fn a_calibration_with_an_ordering_says_it_and_shows_the_ordering_term() {
+    let mut doc = calibration_spec();
+    doc["base"].as_object_mut().unwrap().remove("composition");
+    doc["compositions"] = json!(["1:1:15", "1:2:25"]);
+    doc["target"] = json!({
+        "metric": "domain_count",
+        "orderings": [{"lower": "1:1:15", "higher": "1:2:25", "from_s": 40, "to_s": 135}],
+        "ordering_weight": 0.5
+    });
+    doc["base"]["solver"]["t_final_s"] = json!(150);
+    let spec: CalibrationSpec = serde_json::from_value(doc).unwrap();
+    let mut v = calibration_view(CalibrationState::Completed);
+    v.calibration = spec.validate(vec![]).unwrap();
+    v.points[1].ordering_term = Some(0.3125);
+    let text = calibration_text(&v);
+    let want = "\n           ordering: 1:1:15 below 1:2:25 over [40, 135] s (weight 0.5)\n";
+    assert!(text.contains(want), "{want:?} not in\n{text}");
+    let table = points_table(&v).render();
+    let head = table.lines().next().unwrap();
+    assert!(head.contains(" order "), "{table}");
+    assert!(
+        table.lines().nth(2).unwrap().contains(" 0.3125 "),
+        "{table}"
+    );
+    // Without orderings there is no such column.
+    let plain = points_table(&calibration_view(CalibrationState::Completed)).render();
+    assert!(
+        !plain.lines().next().unwrap().contains(" order "),
+        "{plain}"
     );
 }

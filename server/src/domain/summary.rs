@@ -23,7 +23,7 @@
 //! resampling seed to every answer; the t interval is kept beside the permutation test
 //! because it is what the per-time contrast shows.)
 
-use crate::domain::contrast::{SeedSeries, mean_var, same_time, t_quantile, welch_se_df};
+use crate::domain::contrast::{SeedSeries, mean_var, t_quantile, welch_se_df};
 use raftsweep_api::types::{ContrastMethod, ContrastSummary};
 use statrs::distribution::{ContinuousCDF, StudentsT};
 use std::collections::BTreeMap;
@@ -55,26 +55,10 @@ pub struct Window {
 
 /// (1/(to − from)) ∫ held(t) dt over the window, held(t) the value of the last output at
 /// or before t, from one seed's `outputs` (time, value) in time order; `None` unless an
-/// output lies at or before `from_s` and one at or after `to_s`.
+/// output lies at or before `from_s` and one at or after `to_s`. The calibrations' target
+/// orderings average the same way: one implementation, in `raftsweep_calibrate`.
 pub fn held_average(outputs: &[(f64, f64)], w: Window) -> Option<f64> {
-    let at_or_before = |t: f64, x: f64| t <= x || same_time(t, x);
-    let start = outputs
-        .iter()
-        .rposition(|&(t, _)| at_or_before(t, w.from_s))?;
-    if !outputs.iter().any(|&(t, _)| at_or_before(w.to_s, t)) {
-        return None;
-    }
-    let mut integral = 0.0;
-    for (k, &(t, x)) in outputs.iter().enumerate().skip(start) {
-        // The first value holds from the window's start (its output at or before it).
-        let lo = if k == start { w.from_s } else { t };
-        if lo >= w.to_s {
-            break;
-        }
-        let hi = outputs.get(k + 1).map_or(w.to_s, |next| next.0.min(w.to_s));
-        integral += x * (hi - lo).max(0.0);
-    }
-    Some(integral / (w.to_s - w.from_s))
+    raftsweep_calibrate::ordering::held_average(outputs, w.from_s, w.to_s)
 }
 
 /// One cell's per-seed time averages, and how many of its seeds were left out.

@@ -26,14 +26,15 @@ use raftsweep_api::calibration::{
 };
 use raftsweep_api::columns;
 use raftsweep_api::types::{Pool, SweepState};
-use raftsweep_calibrate::objective::{Group, objective_of_groups};
+use raftsweep_calibrate::objective::{Group, Terms, objective_of_groups};
+use raftsweep_calibrate::ordering::Ordering;
 use raftsweep_calibrate::propose::{Evaluated, propose};
 use raftsweep_calibrate::region::region;
 use raftsweep_calibrate::score::SeedValues;
 use raftsweep_calibrate::space::{Bound, Space};
 
 /// The objective, in words (the views carry it).
-pub const OBJECTIVE_RULE: &str = "J = mean fair CRPS of the seeds' values against the observations (each seed's value held from its last output; each observation against its own composition's cell) + speed_weight × mean over target speeds of the seeds' mean (ln v/v_obs)²; lower is better; its standard error is the jackknife across seeds";
+pub const OBJECTIVE_RULE: &str = "J = mean fair CRPS of the seeds' values against the observations (each seed's value held from its last output; each observation against its own composition's cell) + speed_weight × mean over target speeds of the seeds' mean (ln v/v_obs)² + ordering_weight × mean over target orderings of the discordance of the two compositions' window-averaged seeds (1 − AUC: 0 in order, ½ indistinguishable, 1 reversed); lower is better; its standard error is the jackknife across seeds";
 
 /// The confidence region's z: members are within z·√(SE_i² + SE_best²) of the best.
 pub const REGION_Z: f64 = 2.0;
@@ -300,7 +301,8 @@ pub async fn view(
             std_error: p.std_error,
             crps: p.crps,
             speed_term: p.speed_term,
-            fraction_inside: match (p.inside, p.compared) {
+            ordering_term: p.ordering_term,
+            fraction_inside: match (p.inside, p.observations_compared.or(p.compared)) {
                 (Some(i), Some(c)) if c > 0 => Some(i as f64 / c as f64),
                 _ => None,
             },
@@ -504,10 +506,18 @@ async fn score_point(
             let mut conn = state.db.reader.acquire().await?;
             store::cells::list_cells(&mut conn, sweep_id).await?
         };
+        let (observations, speeds_target) = cal.target_of(part);
         let Some(cell) = cell_row.first() else {
+            // Kept as an empty part, so that the parts stay in the compositions' order
+            // the orderings index.
+            parts.push((
+                SeedValues::default(),
+                SeedValues::default(),
+                observations,
+                speeds_target,
+            ));
             continue;
         };
-        let (observations, speeds_target) = cal.target_of(part);
         let values = fold_cell_seeds(state, cell.id, metric, Pool::Sweep, push).await?;
         let speeds = if speeds_target.is_empty() {
             SeedValues::default()
@@ -526,13 +536,30 @@ async fn score_point(
             target_speeds,
         })
         .collect();
-    Ok(match objective_of_groups(&groups, cal.speed_weight) {
+    let orderings: Vec<Ordering> = cal
+        .ordering_parts()
+        .into_iter()
+        .map(|(lower, higher, from_s, to_s)| Ordering {
+            lower,
+            higher,
+            from_s,
+            to_s,
+        })
+        .collect();
+    let terms = Terms {
+        speed_weight: cal.speed_weight,
+        orderings: &orderings,
+        ordering_weight: cal.ordering_weight,
+    };
+    Ok(match objective_of_groups(&groups, &terms) {
         Some(o) => Outcome {
             objective: Some(o.value),
             std_error: o.std_error,
             crps: o.crps,
             speed_term: o.speed_term,
+            ordering_term: o.ordering_term,
             compared: Some(o.compared),
+            observations_compared: Some(o.observations_compared),
             inside: Some(o.inside),
             seeds: Some(o.seeds),
         },

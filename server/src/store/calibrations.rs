@@ -38,7 +38,9 @@ pub struct PointRow {
     pub std_error: Option<f64>,
     pub crps: Option<f64>,
     pub speed_term: Option<f64>,
+    pub ordering_term: Option<f64>,
     pub compared: Option<i64>,
+    pub observations_compared: Option<i64>,
     pub inside: Option<i64>,
     pub seeds: Option<i64>,
 }
@@ -50,7 +52,9 @@ pub struct Outcome {
     pub std_error: Option<f64>,
     pub crps: Option<f64>,
     pub speed_term: Option<f64>,
+    pub ordering_term: Option<f64>,
     pub compared: Option<u64>,
+    pub observations_compared: Option<u64>,
     pub inside: Option<u64>,
     pub seeds: Option<u64>,
 }
@@ -272,8 +276,8 @@ pub async fn list_points(
                  WHERE ps.calibration_id = p.calibration_id AND ps.point_index = p.point_index
                    AND s.state = 'cancelled') AS cancelled,
                 p.x_json, p.core_hours,
-                p.outcome, p.objective, p.std_error, p.crps, p.speed_term, p.compared,
-                p.inside, p.seeds
+                p.outcome, p.objective, p.std_error, p.crps, p.speed_term, p.ordering_term,
+                p.compared, p.observations_compared, p.inside, p.seeds
          FROM calibration_points p
          WHERE p.calibration_id = ?1 ORDER BY p.point_index",
     )
@@ -298,7 +302,8 @@ pub async fn set_outcome(
     sqlx::query(
         "UPDATE calibration_points
          SET outcome = ?3, objective = ?4, std_error = ?5, crps = ?6, speed_term = ?7,
-             compared = ?8, inside = ?9, seeds = ?10, evaluated_at_ms = ?11
+             compared = ?8, inside = ?9, seeds = ?10, evaluated_at_ms = ?11,
+             ordering_term = ?12, observations_compared = ?13
          WHERE calibration_id = ?1 AND point_index = ?2 AND outcome IS NULL",
     )
     .bind(calibration_id)
@@ -312,6 +317,8 @@ pub async fn set_outcome(
     .bind(o.inside.map(|v| v as i64))
     .bind(o.seeds.map(|v| v as i64))
     .bind(now_ms)
+    .bind(o.ordering_term)
+    .bind(o.observations_compared.map(|v| v as i64))
     .execute(conn)
     .await?;
     Ok(())

@@ -180,3 +180,45 @@ async fn a_point_on_two_compositions_is_two_sweeps_scored_together_against_each_
     let v = app.client.calibration(other.id).await.unwrap();
     assert_eq!(v.points[0].state, "failed", "{:?}", v.points[0]);
 }
+
+#[tokio::test]
+async fn an_ordering_of_the_two_compositions_is_scored_by_the_discordance_of_their_seeds() {
+    let app = spawn_app().await;
+    let ordering = |lower: &str, higher: &str, from_s: f64, to_s: f64| json!({"lower": lower, "higher": higher, "from_s": from_s, "to_s": to_s});
+    let mut s = spec(&[], 1);
+    s["target"] = json!({
+        // 1:2:25 holds 4 domains over [0.5, 1) s and 1:1:15 6; both 9 over [0, 0.5).
+        "orderings": [
+            ordering("1:2:25", "1:1:15", 0.5, 1.0),
+            ordering("1:1:15", "1:2:25", 0.5, 1.0),
+            ordering("1:1:15", "1:2:25", 0.0, 0.5)
+        ],
+        "ordering_weight": 2
+    });
+    // A window past the runs' end is refused, naming it.
+    let mut late = s.clone();
+    late["target"]["orderings"][0]["to_s"] = json!(5);
+    let e = app.client.create_calibration(&late).await.unwrap_err();
+    assert_eq!(
+        problem_fields(&e),
+        vec!["/target/orderings/0/to_s".to_string()]
+    );
+
+    let cal = app.client.create_calibration(&s).await.unwrap();
+    assert_eq!(cal.calibration.orderings.len(), 3);
+    let worker = app.register("w").await;
+    for sweep in cal.points[0].sweep_ids.clone() {
+        run_sweep(&app, worker, sweep).await;
+    }
+    advance(&app.state, cal.id).await.unwrap();
+    let v = app.client.calibration(cal.id).await.unwrap();
+    let p = &v.points[0];
+    assert_eq!(p.state, "evaluated", "{p:?}");
+    // In order: 0; reversed: 1; tied: ½. Their mean ½, weighted by 2.
+    assert_eq!(p.ordering_term, Some(0.5), "{p:?}");
+    assert_eq!(p.objective, Some(1.0), "{p:?}");
+    assert_eq!((p.crps, p.speed_term), (None, None));
+    // No observation was compared: no envelope fraction to report.
+    assert_eq!(p.fraction_inside, None, "{p:?}");
+    assert!(v.objective.contains("ordering_weight"), "{}", v.objective);
+}
