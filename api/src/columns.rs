@@ -44,8 +44,17 @@ pub const CELL_PARAMS: [&str; 11] = [
 pub const LEVEL: [&str; 3] = ["level", "line_tension_scale", "potential_root"];
 
 /// Outcome columns of `results.csv`, after the parameters and `level`; the final
-/// sample's metrics follow them (prefixed `final_`).
-pub const RESULT_OUTCOME: [&str; 5] = ["state", "attempts_used", "outputs", "wall_s", "error"];
+/// sample's metrics follow them (prefixed `final_`). `wall_s` is what this run spent:
+/// 0 for a reused run, whose `reused_from` names the run that computed its result (and
+/// whose `final_wall_s` is that run's).
+pub const RESULT_OUTCOME: [&str; 6] = [
+    "state",
+    "attempts_used",
+    "outputs",
+    "wall_s",
+    "error",
+    "reused_from",
+];
 
 /// Metrics summarized across seeds: every time-series column except `t_s`.
 pub fn metrics() -> Vec<&'static str> {

@@ -497,7 +497,8 @@ class Client:
 
     def results(self, id: int) -> pd.DataFrame:
         """``results.csv``: one row per run: parameters, ``state``, ``attempts_used``,
-        ``outputs``, ``wall_s``, ``error`` and the last output's metrics (``final_*``)."""
+        ``outputs``, ``wall_s`` (0 for a reused run), ``error``, ``reused_from`` (the run that
+        computed a reused run's result) and the last output's metrics (``final_*``)."""
         return self._csv(f"/sweeps/{int(id)}/results.csv")
 
     def stats(

@@ -156,7 +156,7 @@ fn write_timeseries(
 }
 
 /// One row per run by id: parameters, level, outcome (state, attempts_used, outputs,
-/// wall_s, error) and the last sample's metrics (`final_*`).
+/// wall_s, error, reused_from) and the last sample's metrics (`final_*`).
 #[utoipa::path(
     get, path = "/api/v1/sweeps/{id}/results.csv", tag = "exports",
     params(("id" = i64, Path, description = "Sweep id")),
@@ -209,6 +209,10 @@ async fn write_results(
         csv_out::push_number(b, row.wall_s);
         b.push(b',');
         csv_out::push_text(b, row.error.as_deref().unwrap_or(""));
+        b.push(b',');
+        if let Some(source) = row.reused_from {
+            csv_out::push_int(b, source);
+        }
         for m in &metrics {
             b.push(b',');
             if let Some(x) = row.last.as_ref().and_then(|s| columns::metric(s, m)) {

@@ -381,6 +381,8 @@ pub struct ResultRow {
     pub attempts_used: i64,
     pub wall_s: f64,
     pub error: Option<String>,
+    /// The run that computed this one's result (state `reused`).
+    pub reused_from: Option<i64>,
     /// Samples of the current attempt.
     pub outputs: i64,
     /// The last of them.
@@ -389,7 +391,7 @@ pub struct ResultRow {
 
 impl<'r> FromRow<'r, SqliteRow> for ResultRow {
     fn from_row(row: &'r SqliteRow) -> sqlx::Result<Self> {
-        let has_last: bool = row.try_get(8)?;
+        let has_last: bool = row.try_get(9)?;
         Ok(Self {
             run_id: row.try_get(0)?,
             cell_id: row.try_get(1)?,
@@ -398,9 +400,10 @@ impl<'r> FromRow<'r, SqliteRow> for ResultRow {
             attempts_used: row.try_get(4)?,
             wall_s: row.try_get(5)?,
             error: row.try_get(6)?,
-            outputs: row.try_get(7)?,
+            reused_from: row.try_get(7)?,
+            outputs: row.try_get(8)?,
             last: if has_last {
-                Some(sample_at(row, 9)?)
+                Some(sample_at(row, 10)?)
             } else {
                 None
             },
@@ -415,6 +418,7 @@ pub fn stream_sweep_results(
 ) -> BoxStream<'_, sqlx::Result<ResultRow>> {
     sqlx::query_as(concat!(
         "SELECT r.id, r.cell_id, r.seed, CASE WHEN r.reused_from IS NULL THEN r.state ELSE 'reused' END, r.attempts_used, r.wall_s, r.error,
+                r.reused_from,
                 (SELECT COUNT(*) FROM samples x
                  WHERE x.run_id = COALESCE(r.reused_from, r.id) AND x.attempt = r.current_attempt),
                 s.output_index IS NOT NULL, ",

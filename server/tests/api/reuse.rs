@@ -115,6 +115,24 @@ async fn a_sweep_repeated_with_two_more_seeds_computes_only_the_new_runs() {
         .await
         .unwrap();
     assert_eq!(results.matches(",reused,").count(), 4, "{results}");
+    // Each reused row spent nothing itself and names the run that computed it.
+    let header: Vec<&str> = results.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (run_id, wall, from) = (col("run_id"), col("wall_s"), col("reused_from"));
+    for line in results.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let id: i64 = f[run_id].parse().unwrap();
+        match runs.iter().find(|r| r.id == id).unwrap().reused_from {
+            Some(source) => {
+                assert_eq!(
+                    (f[wall], f[from]),
+                    ("0", source.to_string().as_str()),
+                    "{line}"
+                )
+            }
+            None => assert_eq!(f[from], "", "{line}"),
+        }
+    }
     let timeseries = app
         .client
         .download_text(again.id, Download::Timeseries)
