@@ -26,6 +26,11 @@ and diffusivity D make this model's maximum speeds the published ones?
    ten speeds in one objective), exported to calibration-both.json, with its best point's
    median speeds per composition and where the per-composition optima of step 1 fall in
    its region.
+5. With --ordering: the same search with the paper's ordering added to the target,
+   examples/calibrations/seed-speeds-and-ordering-level3.json (1:1:15 below 1:2:25 in
+   the window-averaged count over [40, 135] s, scored by the discordance of the two
+   compositions' seeds), exported to calibration-ordering.json, reported the same way
+   with each point's speed and ordering terms.
 
 A server with workers must be running (e.g. `raftsweep-server --db seed.db
 --local-workers 2`). The script resumes: it finds its calibrations by name. Standard
@@ -203,16 +208,19 @@ def check_report(c):
             for x in sp if x["seeds"]))
 
 
-JOINT_SPEC = Path(__file__).parent.parent / "calibrations" / "seed-speeds-both-compositions-level3.json"
+SPECS = Path(__file__).parent.parent / "calibrations"
+# Step 4 and step 5: the spec and the exported file.
+JOINT = {"joint": ("seed-speeds-both-compositions-level3.json", "calibration-both.json"),
+         "ordering": ("seed-speeds-and-ordering-level3.json", "calibration-ordering.json")}
 
 
-def joint(server):
-    spec = json.loads(JOINT_SPEC.read_text())
+def joint(server, which):
+    spec = json.loads((SPECS / JOINT[which][0]).read_text())
     c = find(call(server, "GET", "/calibrations")["calibrations"], spec["name"])
     if c is None:
         c = call(server, "POST", "/calibrations", spec)
-        print(f"calibration {c['id']} (both compositions) created", file=sys.stderr)
-    v = wait("the joint calibration", lambda: finished(server, c["id"]), every=60)
+        print(f"calibration {c['id']} ({spec['name']}) created", file=sys.stderr)
+    v = wait(f"the {which} calibration", lambda: finished(server, c["id"]), every=60)
     best = next(p for p in v["points"] if p["index"] == v["best"])
     comps = v["calibration"]["compositions"]
     v["best_speeds"] = {}
@@ -229,7 +237,7 @@ def joint_report(v, views):
     best = pts[v["best"]]
     r = v["region"]
     cal = v["calibration"]
-    print(f"\nBoth compositions in one search: {len(pts)} points x {cal['seeds_per_point']} seeds "
+    print(f"\n{cal['name']}: one search, {len(pts)} points x {cal['seeds_per_point']} seeds "
           f"x {len(cal['compositions'])} compositions; best point {best['index']}: "
           f"k = {best['x'][0]:.4g}, D = {best['x'][1]:.3g} cm^2/s, "
           f"J = {best['objective']:.3f} +- {best['std_error']:.2g} (typical speed factor "
@@ -244,14 +252,18 @@ def joint_report(v, views):
         print(f"  {comp} max speed at the best point (median of seeds, um/s): " + "; ".join(
             f"{x['t_s']} s: {statistics.median(x['seeds']):.2g} (published {x['published']:g})"
             for x in sp if x["seeds"]))
-    print("\n| point | k | D (cm²/s) | J | SE | in region |")
-    print("|---|---|---|---|---|---|")
+    order = any(p.get("ordering_term") is not None for p in v["points"])
+    extra = " speed term | ordering term |" if order else ""
+    print(f"\n| point | k | D (cm²/s) | J | SE |{extra} in region |")
+    print("|---|---|---|---|---|" + ("---|---|" if order else "") + "---|")
     for p in v["points"]:
+        terms = (f" {p['speed_term']:.3f} | {p['ordering_term']:.3f} |"
+                 if order and p.get("ordering_term") is not None else " | |" if order else "")
         if p.get("objective") is None:
-            print(f"| {p['index']} | {p['x'][0]:.4g} | {p['x'][1]:.3g} | {p['state']} | | |")
+            print(f"| {p['index']} | {p['x'][0]:.4g} | {p['x'][1]:.3g} | {p['state']} | |{terms} |")
         else:
             print(f"| {p['index']} | {p['x'][0]:.4g} | {p['x'][1]:.3g} | {p['objective']:.3f} | "
-                  f"{p['std_error']:.3f} | {'yes' if p['in_region'] else ''} |")
+                  f"{p['std_error']:.3f} |{terms} {'yes' if p['in_region'] else ''} |")
 
 
 def chosen(views):
@@ -276,23 +288,27 @@ def main():
     ap.add_argument("--d", type=float, help="the check's D in cm^2/s")
     ap.add_argument("--joint", action="store_true",
                     help="only step 4: both compositions in one calibration")
+    ap.add_argument("--ordering", action="store_true",
+                    help="only step 5: both compositions, speeds and the ordering")
     a = ap.parse_args()
     files = {c: OUT / f"calibration-{c.replace(':', '-')}.json" for c in SPEEDS}
     check_file = OUT / "check.json"
-    joint_file = OUT / "calibration-both.json"
+    joint_files = {w: OUT / f for w, (_, f) in JOINT.items()}
     if a.offline:
         views = {c: json.loads(f.read_text()) for c, f in files.items()}
         report(views)
         if check_file.exists():
             check_report(json.loads(check_file.read_text()))
-        if joint_file.exists():
-            joint_report(json.loads(joint_file.read_text()), views)
+        for f in joint_files.values():
+            if f.exists():
+                joint_report(json.loads(f.read_text()), views)
         return
-    if a.joint:
-        v = joint(a.server)
+    for which in [w for w in JOINT if getattr(a, w)]:
+        v = joint(a.server, which)
         OUT.mkdir(parents=True, exist_ok=True)
-        joint_file.write_text(json.dumps(v, indent=1) + "\n")
+        joint_files[which].write_text(json.dumps(v, indent=1) + "\n")
         joint_report(v, {c: json.loads(f.read_text()) for c, f in files.items()})
+    if a.joint or a.ordering:
         return
     ids = {c: calibrate(a.server, c, a.points, a.seeds) for c in SPEEDS}
     views = {c: wait(f"the {c} calibration", lambda cid=cid: finished(a.server, cid), every=60)
