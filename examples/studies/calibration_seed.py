@@ -45,7 +45,7 @@ import sys
 from pathlib import Path
 
 from calibration_synthetic import call, find, wait
-from window_tests import MARGIN, WINDOW, line, service_row, summary_contrast
+from window_tests import MARGIN, WINDOW, held_average, line, service_row, summary_contrast, two_sample
 
 OUT = Path(__file__).parent / "data" / "calibration-seed"
 # The paper's maximum speeds (µm/s) at its figure times, one run per composition.
@@ -214,13 +214,19 @@ JOINT = {"joint": ("seed-speeds-both-compositions-level3.json", "calibration-bot
          "ordering": ("seed-speeds-and-ordering-level3.json", "calibration-ordering.json")}
 
 
-def joint(server, which):
+def joint(server, which, now=False):
+    """Step 4 or 5: creates or finds the calibration, waits for it (with `now`, takes it
+    as it stands: its pending points stay pending in the export), and adds the best
+    point's speeds and every evaluated point's window averages."""
     spec = json.loads((SPECS / JOINT[which][0]).read_text())
     c = find(call(server, "GET", "/calibrations")["calibrations"], spec["name"])
     if c is None:
         c = call(server, "POST", "/calibrations", spec)
         print(f"calibration {c['id']} ({spec['name']}) created", file=sys.stderr)
-    v = wait(f"the {which} calibration", lambda: finished(server, c["id"]), every=60)
+    if now:
+        v = call(server, "GET", f"/calibrations/{c['id']}")
+    else:
+        v = wait(f"the {which} calibration", lambda: finished(server, c["id"]), every=60)
     best = next(p for p in v["points"] if p["index"] == v["best"])
     comps = v["calibration"]["compositions"]
     v["best_speeds"] = {}
@@ -229,7 +235,42 @@ def joint(server, which):
         v["best_speeds"][comp] = [{"t_s": t, "published": x,
                                    "seeds": sorted(y for s in speeds.values() for (tt, y) in s if tt == t)}
                                   for t, x in SPEEDS[comp]]
+    # Each evaluated point's window-averaged domain count per composition and seed (the
+    # summary an ordering compares), for the report's contrasts.
+    v["window_averages"] = {}
+    for p in v["points"]:
+        if p.get("objective") is None:
+            continue
+        v["window_averages"][str(p["index"])] = {
+            comp: [held_average(s, *WINDOW)
+                   for _, s in sorted(series(server, sid, "domain_count")["nsch"].items())]
+            for comp, sid in zip(comps, p["sweep_ids"])}
     return v
+
+
+def ordering_report(v):
+    """The compositions' window-averaged counts at every point, and the exact two-sample
+    test at the best point and at the point whose ordering term is lowest."""
+    w = v.get("window_averages")
+    if not w:
+        return
+    lo, hi = "1:1:15", "1:2:25"
+    diffs = {int(i): statistics.fmean(a[lo]) - statistics.fmean(a[hi]) for i, a in w.items()}
+    below = sum(d < 0 for d in diffs.values())
+    print(f"\n{lo} - {hi}, window-averaged domain count over [{WINDOW[0]:g}, {WINDOW[1]:g}] s "
+          f"(nsch, mean of seeds): below 0 (the published order) at {below} of {len(diffs)} "
+          f"points; range {min(diffs.values()):+.2f} to {max(diffs.values()):+.2f}")
+    pts = {p["index"]: p for p in v["points"]}
+    scored = [p for p in pts.values() if p.get("ordering_term") is not None]
+    picks = [("best point", v["best"])]
+    if scored:
+        picks.append(("lowest ordering term", min(scored, key=lambda p: p["ordering_term"])["index"]))
+    print("\n| question | n | difference | 95 % CI | permutation p (patterns) | p TOST | equivalent at ±0.5 |")
+    print("|---|---|---|---|---|---|---|")
+    for what, i in picks:
+        a = w.get(str(i))
+        if a:
+            print(line(f"{what} {i}: {lo} - {hi}", two_sample(a[lo], a[hi])))
 
 
 def joint_report(v, views):
@@ -237,11 +278,13 @@ def joint_report(v, views):
     best = pts[v["best"]]
     r = v["region"]
     cal = v["calibration"]
+    # The speed term alone gives the typical factor (J also holds the ordering term).
+    speed = best["speed_term"] if best.get("speed_term") is not None else best["objective"]
     print(f"\n{cal['name']}: one search, {len(pts)} points x {cal['seeds_per_point']} seeds "
           f"x {len(cal['compositions'])} compositions; best point {best['index']}: "
           f"k = {best['x'][0]:.4g}, D = {best['x'][1]:.3g} cm^2/s, "
           f"J = {best['objective']:.3f} +- {best['std_error']:.2g} (typical speed factor "
-          f"{math.exp(math.sqrt(best['objective'])):.2g})")
+          f"{math.exp(math.sqrt(speed)):.2g})")
     print(f"  region ({len(r['members'])} points): k in [{r['lower'][0]:.4g}, {r['upper'][0]:.4g}], "
           f"D in [{r['lower'][1]:.3g}, {r['upper'][1]:.3g}]")
     for comp, pv in views.items():
@@ -264,6 +307,7 @@ def joint_report(v, views):
         else:
             print(f"| {p['index']} | {p['x'][0]:.4g} | {p['x'][1]:.3g} | {p['objective']:.3f} | "
                   f"{p['std_error']:.3f} |{terms} {'yes' if p['in_region'] else ''} |")
+    ordering_report(v)
 
 
 def chosen(views):
@@ -290,6 +334,8 @@ def main():
                     help="only step 4: both compositions in one calibration")
     ap.add_argument("--ordering", action="store_true",
                     help="only step 5: both compositions, speeds and the ordering")
+    ap.add_argument("--now", action="store_true",
+                    help="with --joint or --ordering: export the calibration as it stands, without waiting")
     a = ap.parse_args()
     files = {c: OUT / f"calibration-{c.replace(':', '-')}.json" for c in SPEEDS}
     check_file = OUT / "check.json"
@@ -304,7 +350,7 @@ def main():
                 joint_report(json.loads(f.read_text()), views)
         return
     for which in [w for w in JOINT if getattr(a, w)]:
-        v = joint(a.server, which)
+        v = joint(a.server, which, a.now)
         OUT.mkdir(parents=True, exist_ok=True)
         joint_files[which].write_text(json.dumps(v, indent=1) + "\n")
         joint_report(v, {c: json.loads(f.read_text()) for c, f in files.items()})
