@@ -30,7 +30,8 @@ and diffusivity D make this model's maximum speeds the published ones?
    examples/calibrations/seed-speeds-and-ordering-level3.json (1:1:15 below 1:2:25 in
    the window-averaged count over [40, 135] s, scored by the discordance of the two
    compositions' seeds), exported to calibration-ordering.json, reported the same way
-   with each point's speed and ordering terms.
+   with each point's speed and ordering terms. With --check-best, step 3's check at
+   that calibration's best point (check-ordering-best.json).
 
 A server with workers must be running (e.g. `raftsweep-server --db seed.db
 --local-workers 2`). The script resumes: it finds its calibrations by name. Standard
@@ -334,6 +335,9 @@ def main():
                     help="only step 4: both compositions in one calibration")
     ap.add_argument("--ordering", action="store_true",
                     help="only step 5: both compositions, speeds and the ordering")
+    ap.add_argument("--check-best", action="store_true",
+                    help="with --joint or --ordering: step 3's check at that calibration's best point, "
+                         "exported to check-<step>-best.json")
     ap.add_argument("--now", action="store_true",
                     help="with --joint or --ordering: export the calibration as it stands, without waiting")
     a = ap.parse_args()
@@ -345,15 +349,22 @@ def main():
         report(views)
         if check_file.exists():
             check_report(json.loads(check_file.read_text()))
-        for f in joint_files.values():
+        for w, f in joint_files.items():
             if f.exists():
                 joint_report(json.loads(f.read_text()), views)
+            if (OUT / f"check-{w}-best.json").exists():
+                check_report(json.loads((OUT / f"check-{w}-best.json").read_text()))
         return
     for which in [w for w in JOINT if getattr(a, w)]:
         v = joint(a.server, which, a.now)
         OUT.mkdir(parents=True, exist_ok=True)
         joint_files[which].write_text(json.dumps(v, indent=1) + "\n")
         joint_report(v, {c: json.loads(f.read_text()) for c, f in files.items()})
+        if a.check_best and v["state"] == "completed":
+            best = next(p for p in v["points"] if p["index"] == v["best"])
+            c = check(a.server, *best["x"])
+            (OUT / f"check-{which}-best.json").write_text(json.dumps(c, indent=1) + "\n")
+            check_report(c)
     if a.joint or a.ordering:
         return
     ids = {c: calibrate(a.server, c, a.points, a.seeds) for c in SPEEDS}
