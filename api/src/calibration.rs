@@ -862,6 +862,22 @@ pub struct CalibrationList {
 mod tests {
     use super::*;
 
+    /// The fields a refused spec names.
+    fn refused_fields(s: CalibrationSpec) -> Vec<String> {
+        s.validate(vec![])
+            .unwrap_err()
+            .into_iter()
+            .map(|e| e.field)
+            .collect()
+    }
+
+    /// Asserts that every field of `want` is among the refusal's `fields`.
+    fn assert_names(fields: &[String], want: &[&str]) {
+        for w in want {
+            assert!(fields.iter().any(|x| x == w), "{w} missing from {fields:?}");
+        }
+    }
+
     fn spec() -> CalibrationSpec {
         serde_json::from_value(json!({
             "base": {"composition": "1:1:15", "solver": {"level": 2, "t_final_s": 10}},
@@ -902,21 +918,16 @@ mod tests {
         s.seeds_per_point = Some(1);
         s.budget = Budget::default();
         s.target = TargetSpec::default();
-        let fields: Vec<String> = s
-            .validate(vec![])
-            .unwrap_err()
-            .into_iter()
-            .map(|e| e.field)
-            .collect();
-        for f in [
-            "/free/1/min",
-            "/free/2/param",
-            "/seeds_per_point",
-            "/budget",
-            "/target",
-        ] {
-            assert!(fields.iter().any(|x| x == f), "{f} missing from {fields:?}");
-        }
+        assert_names(
+            &refused_fields(s),
+            &[
+                "/free/1/min",
+                "/free/2/param",
+                "/seeds_per_point",
+                "/budget",
+                "/target",
+            ],
+        );
         let unknown: Result<CalibrationSpec, _> = serde_json::from_value(
             json!({"base": {}, "free": [{"param": "viscosity", "min": 1, "max": 2}], "budget": {"points": 1}, "target": {}}),
         );
@@ -961,13 +972,7 @@ mod tests {
         assert_eq!(c.target_of(1), (vec![(5.0, 9.0)], vec![(15.0, 0.02)]));
 
         // Refusals, each naming its field.
-        let fields = |s: CalibrationSpec| -> Vec<String> {
-            s.validate(vec![])
-                .unwrap_err()
-                .into_iter()
-                .map(|e| e.field)
-                .collect()
-        };
+        let fields = refused_fields;
         let mut bad = s.clone();
         bad.target.observations[0].composition = None;
         bad.target.speeds[0].composition = Some("1:3:30".into());
@@ -979,16 +984,16 @@ mod tests {
             rho_lo_g_mol_a2: 1.0,
             rho_ld_g_mol_a2: 1.0,
         });
-        let f = fields(bad);
-        for want in [
-            "/target/observations/0/composition",
-            "/target/speeds/0/composition",
-            "/base/composition",
-            "/compositions/2",
-            "/compositions/3",
-        ] {
-            assert!(f.iter().any(|x| x == want), "{want} missing from {f:?}");
-        }
+        assert_names(
+            &fields(bad),
+            &[
+                "/target/observations/0/composition",
+                "/target/speeds/0/composition",
+                "/base/composition",
+                "/compositions/2",
+                "/compositions/3",
+            ],
+        );
         // Without a compositions list a target may not name one.
         let mut plain = spec();
         plain.target.observations[0].composition = Some("1:1:15".into());
@@ -1024,13 +1029,7 @@ mod tests {
         let c = s.clone().validate(vec![]).unwrap();
         assert_eq!(c.ordering_parts(), vec![(1, 0, 4.0, 10.0)]);
         assert_eq!(c.ordering_weight, 1.0);
-        let fields = |s: CalibrationSpec| -> Vec<String> {
-            s.validate(vec![])
-                .unwrap_err()
-                .into_iter()
-                .map(|e| e.field)
-                .collect()
-        };
+        let fields = refused_fields;
         let mut bad = s.clone();
         bad.target.orderings.push(TargetOrdering {
             lower: "1:3:30".into(),
@@ -1044,16 +1043,16 @@ mod tests {
             ..s.target.orderings[0].clone()
         });
         bad.target.ordering_weight = Some(-1.0);
-        let f = fields(bad);
-        for want in [
-            "/target/orderings/1/lower",
-            "/target/orderings/1/higher",
-            "/target/orderings/1/to_s",
-            "/target/orderings/2/to_s",
-            "/target/ordering_weight",
-        ] {
-            assert!(f.iter().any(|x| x == want), "{want} missing from {f:?}");
-        }
+        assert_names(
+            &fields(bad),
+            &[
+                "/target/orderings/1/lower",
+                "/target/orderings/1/higher",
+                "/target/orderings/1/to_s",
+                "/target/orderings/2/to_s",
+                "/target/ordering_weight",
+            ],
+        );
         // One composition has nothing to order.
         let mut one = spec();
         one.target.orderings = s.target.orderings.clone();

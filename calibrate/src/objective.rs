@@ -14,11 +14,10 @@
 //! apart), w_ord = `ordering_weight` (1 by default). The first two use the envelope's
 //! held-value rule (a seed's value at t is its last output at or before t; none before
 //! its first output or after its last), and an observation or target no seed reaches is
-//! left out of its mean. The
-//! log ratio because speeds span decades and a factor 2 too fast is as wrong as a factor 2
-//! too slow; the floor so that a seed at rest (speed 0) gives a large finite penalty (a
-//! NaN speed counts as at rest); a measured speed that is not positive and finite
-//! cannot be compared and is left out. Its standard error is the jackknife over the
+//! left out of its mean. The log ratio because speeds span decades and a factor 2 too
+//! fast is as wrong as a factor 2 too slow; the floor so that a seed at rest (speed 0)
+//! gives a large finite penalty (a NaN speed counts as at rest); a measured speed that is
+//! not positive and finite cannot be compared and is left out. Its standard error is the jackknife over the
 //! seeds (the union of both series' seeds): J₍ₖ₎ is J without seed k in every term, and
 //! SE² = (m−1)/m Σₖ (J₍ₖ₎ − J̄)². Rejected: a CRPS of the speeds too, whose scale in µm/s
 //! would let the fastest targets dominate; and a χ² with a user-given measurement error,
@@ -241,6 +240,11 @@ mod tests {
     use crate::score::fair_crps;
 
     /// √((m−1)/m Σ (θ₍ₖ₎ − θ̄)²), written out for the tests.
+    /// The values of the seeds `keep` keeps (a jackknife's leave-one-out sample).
+    fn kept(x: [f64; 3], keep: [bool; 3]) -> Vec<f64> {
+        x.iter().zip(keep).filter(|p| p.1).map(|p| *p.0).collect()
+    }
+
     fn jackknife_by_hand(loo: &[f64]) -> f64 {
         let m = loo.len() as f64;
         let mean = loo.iter().sum::<f64>() / m;
@@ -280,17 +284,14 @@ mod tests {
         let o = objective(&metric, &speeds, &target).unwrap();
         let l = |v: f64, obs: f64| (v.max(1e-12) / obs).ln().powi(2);
         let crps = |a: [f64; 3], b: [f64; 3], keep: [bool; 3]| {
-            let pick = |x: [f64; 3]| -> Vec<f64> {
-                x.iter().zip(keep).filter(|p| p.1).map(|p| *p.0).collect()
-            };
-            (fair_crps(&pick(a), 7.0) + fair_crps(&pick(b), 4.0)) / 2.0
+            (fair_crps(&kept(a, keep), 7.0) + fair_crps(&kept(b, keep), 4.0)) / 2.0
         };
         let speed = |keep: [bool; 3]| {
             let at1 = [l(0.2, 0.2), l(0.1, 0.2), l(0.2, 0.2)];
             let at2 = [l(0.4, 0.1), l(0.0, 0.1), l(0.2, 0.1)];
             let mean = |x: [f64; 3]| {
-                let kept: Vec<f64> = x.iter().zip(keep).filter(|p| p.1).map(|p| *p.0).collect();
-                kept.iter().sum::<f64>() / kept.len() as f64
+                let k = kept(x, keep);
+                k.iter().sum::<f64>() / k.len() as f64
             };
             (mean(at1) + mean(at2)) / 2.0
         };
@@ -384,17 +385,14 @@ mod tests {
             },
         ];
         let o = objective_of_groups(&groups, &Terms::speeds(2.0)).unwrap();
-        let pick = |x: [f64; 3], keep: [bool; 3]| -> Vec<f64> {
-            x.iter().zip(keep).filter(|p| p.1).map(|p| *p.0).collect()
-        };
         let l = |v: f64| (v / 0.1f64).ln().powi(2);
         let j = |keep: [bool; 3]| {
             // Each observation against its own composition's seeds; one mean over all three.
-            let crps = (fair_crps(&pick([6.0, 8.0, 7.0], keep), 7.0)
-                + fair_crps(&pick([4.0, 4.0, 5.0], keep), 4.0)
-                + fair_crps(&pick([2.0, 2.0, 1.0], keep), 1.0))
+            let crps = (fair_crps(&kept([6.0, 8.0, 7.0], keep), 7.0)
+                + fair_crps(&kept([4.0, 4.0, 5.0], keep), 4.0)
+                + fair_crps(&kept([2.0, 2.0, 1.0], keep), 1.0))
                 / 3.0;
-            let s = pick([l(0.05), l(0.1), l(0.1)], keep);
+            let s = kept([l(0.05), l(0.1), l(0.1)], keep);
             crps + 2.0 * s.iter().sum::<f64>() / s.len() as f64
         };
         assert!((o.value - j([true; 3])).abs() < 1e-12, "{o:?}");
@@ -467,16 +465,13 @@ mod tests {
             ordering_weight: 3.0,
         };
         let o = objective_of_groups(&groups, &terms).unwrap();
-        let pick = |x: [f64; 3], keep: [bool; 3]| -> Vec<f64> {
-            x.iter().zip(keep).filter(|p| p.1).map(|p| *p.0).collect()
-        };
         let j = |keep: [bool; 3]| {
             let d = crate::ordering::discordance(
-                &pick([2.0, 3.0, 6.0], keep),
-                &pick([4.0, 5.0, 1.0], keep),
+                &kept([2.0, 3.0, 6.0], keep),
+                &kept([4.0, 5.0, 1.0], keep),
             )
             .unwrap();
-            fair_crps(&pick([2.0, 3.0, 6.0], keep), 3.0) + 3.0 * d
+            fair_crps(&kept([2.0, 3.0, 6.0], keep), 3.0) + 3.0 * d
         };
         // {2, 3, 6} × {4, 5, 1}: a > b in (2,1), (3,1), (6,4), (6,5), (6,1): 5/9.
         assert!((o.ordering_term.unwrap() - 5.0 / 9.0).abs() < 1e-15);
