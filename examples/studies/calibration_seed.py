@@ -163,11 +163,14 @@ def cells_by_model(server, sid):
     return {c["model"]: c["cell_id"] for c in call(server, "GET", f"/sweeps/{sid}/cells")["cells"]}
 
 
-def series(server, sid, metric):
-    out = {}
+def series(server, sid, *metrics):
+    """{metric: {model: {seed: [(t_s, value)]}}} of a sweep's runs, each run's samples
+    fetched once for all the metrics."""
+    out = {m: {} for m in metrics}
     for r in call(server, "GET", f"/sweeps/{sid}/runs?limit=100")["items"]:
         ts = call(server, "GET", f"/runs/{r['id']}/timeseries")["samples"]
-        out.setdefault(r["model"], {})[r["seed"]] = [(x["t_s"], x[metric]) for x in ts]
+        for m in metrics:
+            out[m].setdefault(r["model"], {})[r["seed"]] = [(x["t_s"], x[m]) for x in ts]
     return out
 
 
@@ -182,8 +185,8 @@ def check(server, k, d):
             server, sids["1:1:15"], cells["1:1:15"][m], cells["1:2:25"][m], b_sweep=sids["1:2:25"])
     out["early_counts"], out["speeds"] = {}, {}
     for c, sid in sids.items():
-        counts = series(server, sid, "domain_count")["nsch"]
-        speeds = series(server, sid, "max_speed_um_s")["nsch"]
+        both = series(server, sid, "domain_count", "max_speed_um_s")
+        counts, speeds = both["domain_count"]["nsch"], both["max_speed_um_s"]["nsch"]
         out["early_counts"][c] = {str(t): sorted(v for s in counts.values() for (tt, v) in s if tt == t)
                                   for t in [5, 10, 15, 19, 22, 30, 36]}
         out["speeds"][c] = [{"t_s": t, "published": v,
@@ -228,24 +231,25 @@ def joint(server, which, now=False):
         v = call(server, "GET", f"/calibrations/{c['id']}")
     else:
         v = wait(f"the {which} calibration", lambda: finished(server, c["id"]), every=60)
-    best = next(p for p in v["points"] if p["index"] == v["best"])
     comps = v["calibration"]["compositions"]
-    v["best_speeds"] = {}
-    for comp, sid in zip(comps, best["sweep_ids"]):
-        speeds = series(server, sid, "max_speed_um_s")["nsch"]
-        v["best_speeds"][comp] = [{"t_s": t, "published": x,
-                                   "seeds": sorted(y for s in speeds.values() for (tt, y) in s if tt == t)}
-                                  for t, x in SPEEDS[comp]]
+    v["best_speeds"], v["window_averages"] = {}, {}
     # Each evaluated point's window-averaged domain count per composition and seed (the
-    # summary an ordering compares), for the report's contrasts.
-    v["window_averages"] = {}
+    # summary an ordering compares), for the report's contrasts; the best point's speeds
+    # from the same fetch.
     for p in v["points"]:
         if p.get("objective") is None:
             continue
-        v["window_averages"][str(p["index"])] = {
-            comp: [held_average(s, *WINDOW)
-                   for _, s in sorted(series(server, sid, "domain_count")["nsch"].items())]
-            for comp, sid in zip(comps, p["sweep_ids"])}
+        averages = v["window_averages"][str(p["index"])] = {}
+        for comp, sid in zip(comps, p["sweep_ids"]):
+            both = series(server, sid, "domain_count", "max_speed_um_s")
+            averages[comp] = [held_average(s, *WINDOW)
+                              for _, s in sorted(both["domain_count"]["nsch"].items())]
+            if p["index"] == v["best"]:
+                speeds = both["max_speed_um_s"]["nsch"]
+                v["best_speeds"][comp] = [
+                    {"t_s": t, "published": x,
+                     "seeds": sorted(y for s in speeds.values() for (tt, y) in s if tt == t)}
+                    for t, x in SPEEDS[comp]]
     return v
 
 

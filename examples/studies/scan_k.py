@@ -4,6 +4,13 @@
 
     python3 examples/studies/scan_k.py [--server URL] [--tag level3] 1-1-15=1 1-2-25=2
     python3 examples/studies/scan_k.py --offline [--tag level3]   # from the exported files
+    python3 examples/studies/scan_k.py --tag level4 --merge level4-seed1,level4-seeds-2-3 1-1-15
+
+`--merge` joins exports of the same cells with different seeds (sweeps of databases that
+no longer share runs): every seed's series is read back (a sweep's timeseries, or the
+stats of a one-seed export, which are that seed's values), and the cross-seed statistics
+and the paired contrasts are computed here, the way the service computes them (mean,
+sample deviation, Student t interval of the paired differences), into scan-k-TAG.
 
 For each composition: its stats.csv and results.csv, and per k the paired contrasts
 (same seeds, same initial conditions) nsch(k) − ch and nsch(k) − nsch(k = 1) of the
@@ -50,7 +57,7 @@ def export(server, comp, sid, out):
     raw = get(server, f"/sweeps/{sid}/cells")
     (out / f"cells-{comp}.json").write_bytes(raw)
     cells = json.loads(raw)["cells"]
-    for f in ["stats.csv", "results.csv"]:
+    for f in ["stats.csv", "results.csv", "timeseries.csv"]:
         (out / f"{Path(f).stem}-{comp}.csv").write_bytes(get(server, f"/sweeps/{sid}/{f}"))
     by = {(c["model"], float(c["line_tension_scale"])): c["cell_id"] for c in cells}
     ch = by.get(("ch", 1.0))
@@ -65,6 +72,103 @@ def export(server, comp, sid, out):
                 q = urllib.parse.urlencode({"metric": metric, "a": cell, "b": b})
                 (out / f"contrast-{comp}-k{k:g}-minus-{name}-{metric}.csv").write_bytes(
                     get(server, f"/sweeps/{sid}/contrasts.csv?{q}"))
+
+
+def seed_series(src, comp):
+    """{(cell_id, model, k): {seed: {t: {metric: value}}}} of one export."""
+    out = {}
+    ts = src / f"timeseries-{comp}.csv"
+    if ts.exists():
+        for r in rows(ts):
+            key = (r["cell_id"], r["model"], float(r["line_tension_scale"]))
+            out.setdefault(key, {}).setdefault(int(r["seed"]), {})[float(r["t_s"])] = {
+                m: float(r[m]) for m in METRICS}
+        return out
+    seeds = {r["cell_id"]: {int(x["seed"]) for x in rows(src / f"results-{comp}.csv")
+                            if x["cell_id"] == r["cell_id"]} for r in rows(src / f"results-{comp}.csv")}
+    for r in rows(src / f"stats-{comp}.csv"):
+        if int(r["n_seeds"]) != 1 or len(seeds[r["cell_id"]]) != 1:
+            sys.exit(f"error: {src} has neither a timeseries nor one seed per cell")
+        key = (r["cell_id"], r["model"], float(r["line_tension_scale"]))
+        (seed,) = seeds[r["cell_id"]]
+        out.setdefault(key, {}).setdefault(seed, {})[float(r["t_s"])] = {
+            m: float(r[m + "_mean"]) for m in METRICS}
+    return out
+
+
+def mean_sd(xs):
+    m = sum(xs) / len(xs)
+    sd = math.sqrt(sum((x - m) ** 2 for x in xs) / (len(xs) - 1)) if len(xs) > 1 else None
+    return m, sd
+
+
+def merge(tags, comp, out):
+    """Joins the seeds of the exports `tags` of one composition into out's stats,
+    results and contrast files (a seed in two exports is refused)."""
+    series, results, cells = {}, [], None
+    for tag in tags:
+        src = DATA / f"scan-k-{tag}"
+        for key, by_seed in seed_series(src, comp).items():
+            have = series.setdefault(key, {})
+            if set(have) & set(by_seed):
+                sys.exit(f"error: seed {sorted(set(have) & set(by_seed))} of {key} is in two exports")
+            have.update(by_seed)
+        results += rows(src / f"results-{comp}.csv")
+        if cells is None and (src / f"cells-{comp}.json").exists():
+            cells = (src / f"cells-{comp}.json").read_text()
+    if cells:
+        (out / f"cells-{comp}.json").write_text(cells)
+    fields = list(dict.fromkeys(f for r in results for f in r))
+    with open(out / f"results-{comp}.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fields)
+        w.writeheader()
+        w.writerows(sorted(results, key=lambda r: (r["model"], float(r["line_tension_scale"]), int(r["seed"]))))
+    with open(out / f"stats-{comp}.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["cell_id", "model", "line_tension_scale", "t_s", "n_seeds"]
+                   + [f"{m}_{s}" for m in METRICS for s in ["mean", "min", "max", "std"]])
+        for (cell, model, k), by_seed in sorted(series.items(), key=lambda kv: kv[0][1:]):
+            for t in sorted(set.intersection(*(set(v) for v in by_seed.values()))):
+                row = [cell, model, f"{k:g}", f"{t:g}", len(by_seed)]
+                for m in METRICS:
+                    xs = [v[t][m] for v in by_seed.values()]
+                    mean, sd = mean_sd(xs)
+                    row += [mean, min(xs), max(xs), "" if sd is None else sd]
+                w.writerow(row)
+    ch = next((key for key in series if key[1] == "ch" and key[2] == 1.0), None)
+    base = next((key for key in series if key[1] == "nsch" and key[2] == 1.0), None)
+    for a in sorted(key for key in series if key[1] == "nsch"):
+        for name, b in [("ch", ch), ("k1", base)]:
+            if b is None or (name == "k1" and a[2] == 1.0):
+                continue
+            for metric in METRICS:
+                paired_file(out / f"contrast-{comp}-k{a[2]:g}-minus-{name}-{metric}.csv",
+                            metric, a[0], series[a], b[0], series[b])
+
+
+def paired_file(path, metric, cell_a, sa, cell_b, sb):
+    """a − b paired by seed per time, with the Student t 95 % interval of the differences
+    (an interval of zero width when every seed's difference is the same)."""
+    seeds = sorted(set(sa) & set(sb))
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["metric", "a_sweep_id", "a_cell_id", "b_sweep_id", "b_cell_id", "method", "t_s",
+                    "n_a", "n_b", "mean_a", "mean_b", "difference", "ci_low", "ci_high", "df"])
+        times = set.intersection(*(set(sa[s]) & set(sb[s]) for s in seeds))
+        for t in sorted(times):
+            d = [sa[s][t][metric] - sb[s][t][metric] for s in seeds]
+            mean, sd = mean_sd(d)
+            ma = sum(sa[s][t][metric] for s in seeds) / len(seeds)
+            mb = sum(sb[s][t][metric] for s in seeds) / len(seeds)
+            if sd is None:
+                lo = hi = df = ""
+            elif sd == 0:
+                lo, hi, df = mean, mean, ""
+            else:
+                half = T95[len(d) - 1] * sd / math.sqrt(len(d))
+                lo, hi, df = mean - half, mean + half, len(d) - 1
+            w.writerow([metric, "", cell_a, "", cell_b, "paired", f"{t:g}", len(seeds), len(seeds),
+                        ma, mb, mean, lo, hi, df])
 
 
 def interval(mean, std, n):
@@ -96,9 +200,7 @@ def report(out, comp):
     head = " | ".join(f"t = {t:g} s" for t in TIMES)
     print(f"| model | k | Pe | {head} | wall s per run | steps per run |")
     print("|---|---|---|" + "---|" * (len(TIMES) + 2))
-    cells = {}
-    for r in rows(out / f"results-{comp}.csv"):
-        cells.setdefault((r["model"], float(r["line_tension_scale"])), []).append(r)
+    wall_of = {r["run_id"]: r["wall_s"] for r in results if r["state"] == "succeeded"}
     for model in ["nsch", "ch"]:
         for k in ks if model == "nsch" else [1.0]:
             sel = [r for r in stats if r["model"] == model and float(r["line_tension_scale"]) == k]
@@ -107,9 +209,13 @@ def report(out, comp):
                 p = [r for r in sel if abs(float(r["t_s"]) - t) < 1e-9]
                 cols.append(interval(float(p[0]["domain_count_mean"]), p[0]["domain_count_std"],
                                      int(p[0]["n_seeds"])) if p else "–")
-            runs = [r for r in results if r["model"] == model and r["state"] == "succeeded"
+            runs = [r for r in results if r["model"] == model and r["state"] in ("succeeded", "reused")
                     and (model == "ch" or float(r["line_tension_scale"]) == k)]
-            wall = [float(r["wall_s"]) for r in runs if r["wall_s"]]
+            # A run served from a stored one (state `reused`) cost nothing here: it counts
+            # with its source's wall time when the export names and holds the source
+            # (`reused_from`), and is left out of the wall times otherwise.
+            wall = [float(r["wall_s"]) if r["state"] == "succeeded" else float(wall_of[r["reused_from"]])
+                    for r in runs if r["state"] == "succeeded" or r.get("reused_from") in wall_of]
             steps = [float(r["final_step"]) for r in runs if r["final_step"]]
             w = f"{min(wall):.0f}–{max(wall):.0f}" if wall else "–"
             st = f"{min(steps):.0f}–{max(steps):.0f}" if steps else "–"
@@ -176,17 +282,22 @@ def main():
     ap.add_argument("--server", default=os.environ.get("RAFTSWEEP_SERVER", "http://127.0.0.1:8080"))
     ap.add_argument("--tag", default="level3")
     ap.add_argument("--offline", action="store_true", help="only report from the exported files")
-    ap.add_argument("sweeps", nargs="*", help="COMPOSITION=SWEEP_ID, e.g. 1-1-15=1")
+    ap.add_argument("--merge", metavar="TAG,TAG", help="join the seeds of these exports (scan-k-TAG) of the compositions given without a sweep id")
+    ap.add_argument("sweeps", nargs="*", help="COMPOSITION=SWEEP_ID, e.g. 1-1-15=1 (with --merge: COMPOSITION)")
     args = ap.parse_args()
     out = DATA / f"scan-k-{args.tag}"
     out.mkdir(parents=True, exist_ok=True)
     comps = []
     for arg in args.sweeps:
+        if args.merge:
+            merge(args.merge.split(","), arg, out)
+            comps.append(arg)
+            continue
         comp, sid = arg.split("=", 1)
         if not args.offline:
             export(args.server, comp, sid, out)
         comps.append(comp)
-    if not comps:
+    if not comps or args.merge:
         comps = sorted({p.stem[len("stats-"):] for p in out.glob("stats-*.csv")})
     if not comps:
         sys.exit(f"error: nothing exported in {out}")
