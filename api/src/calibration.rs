@@ -33,6 +33,9 @@ pub const MAX_COMPOSITIONS: usize = 4;
 /// Most sweeps whose observations make the target.
 pub const MAX_TARGET_SWEEPS: usize = 16;
 
+/// Most points of a calibration's given start.
+pub const MAX_START: usize = 64;
+
 /// Most target orderings of a calibration.
 pub const MAX_ORDERINGS: usize = 6;
 
@@ -190,6 +193,9 @@ pub struct TargetSpec {
     /// every speed costs as much as one domain of CRPS).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub speed_weight: Option<f64>,
+    /// How the seeds' speeds at a target time are scored (default `squared_log`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub speed_score: Option<SpeedScore>,
     /// Orderings of two compositions (needs `compositions`, at most 6).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub orderings: Vec<TargetOrdering>,
@@ -197,6 +203,19 @@ pub struct TargetSpec {
     /// as much as one domain of CRPS).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ordering_weight: Option<f64>,
+}
+
+/// How the seeds' maximum speeds at a target time are scored against the measured one.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum SpeedScore {
+    /// The seeds' mean of (ln v/v_obs)²: a seed a factor e off costs 1.
+    #[default]
+    SquaredLog,
+    /// The fair CRPS of the seeds' ln v against ln v_obs: linear in a seed's distance
+    /// and crediting the seeds' spread, so one seed caught in a merger does not decide
+    /// a point.
+    CrpsLog,
 }
 
 /// `POST /calibrations`: a calibration as a user writes it.
@@ -215,6 +234,13 @@ pub struct CalibrationSpec {
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub compositions: Vec<CompositionSpec>,
     pub free: Vec<FreeParam>,
+    /// Points to evaluate first, each the free parameters' values in the order of
+    /// `free` (at most 64, inside the bounds, counted in the budget): candidates the user
+    /// already has, or another calibration's points to score them again under another
+    /// target, their runs then served from the stored ones. The space-filling start
+    /// follows for as many of its points as remain.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub start: Vec<Vec<f64>>,
     /// Seeds per evaluated point (3 to 50, default 5): the seed noise of the objective
     /// is estimated from them.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -243,6 +269,9 @@ pub struct Calibration {
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub compositions: Vec<CompositionSpec>,
     pub free: Vec<FreeParam>,
+    /// The points evaluated first (empty: the space-filling start alone).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub start: Vec<Vec<f64>>,
     pub seeds_per_point: u32,
     pub first_seed: u64,
     pub budget: Budget,
@@ -252,6 +281,10 @@ pub struct Calibration {
     pub observations: Vec<TargetValue>,
     pub speeds: Vec<TargetSpeed>,
     pub speed_weight: f64,
+    /// How a target speed is scored (stored calibrations from before the choice read as
+    /// `squared_log`, the only score they had).
+    #[serde(default)]
+    pub speed_score: SpeedScore,
     /// The target orderings of two compositions.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub orderings: Vec<TargetOrdering>,
@@ -526,6 +559,50 @@ impl CalibrationSpec {
                 ));
             }
         }
+        if self.start.len() > MAX_START {
+            e.push(FieldError::new(
+                "/start",
+                format!("at most {MAX_START} points, got {}", self.start.len()),
+            ));
+        } else {
+            for (i, x) in self.start.iter().enumerate() {
+                if x.len() != self.free.len() {
+                    e.push(FieldError::new(
+                        format!("/start/{i}"),
+                        format!(
+                            "needs one value per free parameter ({}), got {}",
+                            self.free.len(),
+                            x.len()
+                        ),
+                    ));
+                    continue;
+                }
+                for (j, (v, p)) in x.iter().zip(&self.free).enumerate() {
+                    if !(v.is_finite() && p.min <= *v && *v <= p.max) {
+                        e.push(FieldError::new(
+                            format!("/start/{i}/{j}"),
+                            format!(
+                                "{} must lie in [{}, {}], got {v}",
+                                p.param.as_str(),
+                                p.min,
+                                p.max
+                            ),
+                        ));
+                    }
+                }
+            }
+        }
+        if let Some(points) = self.budget.points
+            && self.start.len() > points as usize
+        {
+            e.push(FieldError::new(
+                "/start",
+                format!(
+                    "{} points do not fit the budget of {points}",
+                    self.start.len()
+                ),
+            ));
+        }
         let seeds = self.seeds_per_point.unwrap_or(5);
         if !(MIN_SEEDS_PER_POINT..=MAX_SEEDS_PER_POINT).contains(&seeds) {
             e.push(FieldError::new(
@@ -674,6 +751,7 @@ impl CalibrationSpec {
             base: self.base,
             compositions: self.compositions,
             free: self.free,
+            start: self.start,
             seeds_per_point: seeds,
             first_seed,
             budget: self.budget,
@@ -682,6 +760,7 @@ impl CalibrationSpec {
             observations,
             speeds: t.speeds.clone(),
             speed_weight,
+            speed_score: t.speed_score.unwrap_or_default(),
             orderings: t.orderings.clone(),
             ordering_weight,
             target_sweep_id: sweeps.first().copied(),
@@ -892,6 +971,48 @@ mod tests {
     }
 
     #[test]
+    fn the_speed_score_defaults_to_the_squared_log_also_for_stored_calibrations() {
+        let c = spec().validate(vec![]).unwrap();
+        assert_eq!(c.speed_score, SpeedScore::SquaredLog);
+        let mut s = spec();
+        s.target.speed_score = Some(SpeedScore::CrpsLog);
+        let crps = s.validate(vec![]).unwrap();
+        assert_eq!(crps.speed_score, SpeedScore::CrpsLog);
+        assert_eq!(
+            serde_json::to_value(&crps).unwrap()["speed_score"],
+            json!("crps_log")
+        );
+        // A calibration stored before the choice existed has no field: the squared log.
+        let mut stored = serde_json::to_value(&c).unwrap();
+        stored.as_object_mut().unwrap().remove("speed_score");
+        let read: Calibration = serde_json::from_value(stored).unwrap();
+        assert_eq!(read.speed_score, SpeedScore::SquaredLog);
+        let unknown: Result<TargetSpec, _> =
+            serde_json::from_value(json!({"speed_score": "absolute"}));
+        assert!(unknown.unwrap_err().to_string().contains("unknown variant"));
+    }
+
+    #[test]
+    fn a_start_gives_one_value_per_free_parameter_inside_the_bounds_and_the_budget() {
+        let mut s = spec();
+        s.start = vec![vec![10.0, 1e-5], vec![424.0, 1e-6]];
+        assert_eq!(s.clone().validate(vec![]).unwrap().start, s.start);
+        let mut bad = s.clone();
+        bad.start = vec![vec![10.0], vec![0.5, 1e-5], vec![10.0, f64::NAN]];
+        assert_names(
+            &refused_fields(bad),
+            &["/start/0", "/start/1/0", "/start/2/1"],
+        );
+        let mut over = s.clone();
+        over.budget.points = Some(1);
+        assert_names(&refused_fields(over), &["/start"]);
+        let mut many = s;
+        many.start = vec![vec![10.0, 1e-5]; MAX_START + 1];
+        many.budget.points = Some(100);
+        assert_names(&refused_fields(many), &["/start"]);
+    }
+
+    #[test]
     fn a_point_sets_its_parameters_and_the_seeds_in_the_base() {
         let c = spec().validate(vec![]).unwrap();
         assert_eq!(
@@ -1094,8 +1215,8 @@ mod tests {
             n += 1;
         }
         assert_eq!(
-            n, 2,
-            "the seed paper's speeds on both compositions, with and without its ordering"
+            n, 3,
+            "the seed paper's speeds on both compositions, with and without its ordering, and with the ordering at the points of that search with the speeds scored by the CRPS of ln v"
         );
     }
 }

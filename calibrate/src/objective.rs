@@ -8,7 +8,11 @@
 //! the first term [`crate::score`]'s mean fair CRPS of the observed metric (domain counts),
 //! 0 when no observation is compared; the second the mean squared log ratio of each seed's
 //! maximum speed to the measured one, averaged over the seeds then over the speed targets,
-//! w = `speed_weight` (1 by default); the third the mean discordance of the target
+//! w = `speed_weight` (1 by default); or, with [`SpeedScore::CrpsLog`], the fair CRPS of
+//! the seeds' ln v against ln v_obs in its place, (1/n_v) Σ_v CRPS_fair({ln v_s(t_v)},
+//! ln v_obs), which grows with the distance of one seed linearly rather than
+//! quadratically, so one seed caught in a merger (a speed 300 times the others') does not
+//! decide a point, and which credits the seeds' spread as the counts' CRPS does; the third the mean discordance of the target
 //! orderings of two compositions ([`crate::ordering`]: 0 when every seed of the lower one
 //! lies below every seed of the higher one over the window, ½ when they cannot be told
 //! apart), w_ord = `ordering_weight` (1 by default). The first two use the envelope's
@@ -26,10 +30,20 @@
 use serde::Serialize;
 
 use crate::ordering::{Ordering, ordering_sum};
-use crate::score::{SeedValues, crps_sum, jackknife_se};
+use crate::score::{SeedValues, crps_sum, fair_crps, jackknife_se};
 
 /// The smallest speed taken for the log ratio, µm/s.
 pub const SPEED_FLOOR_UM_S: f64 = 1e-12;
+
+/// How the seeds' speeds at a target time are scored against the measured speed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum SpeedScore {
+    /// The seeds' mean of (ln v_s/v_obs)².
+    #[default]
+    SquaredLog,
+    /// The fair CRPS of the seeds' ln v_s against ln v_obs.
+    CrpsLog,
+}
 
 /// What the calibration should reproduce.
 #[derive(Clone, Debug, PartialEq)]
@@ -40,6 +54,8 @@ pub struct Target {
     pub speeds: Vec<(f64, f64)>,
     /// Weight of the speed term against the CRPS term (default 1.0).
     pub speed_weight: f64,
+    /// How a target speed is scored (default the squared log ratio).
+    pub speed_score: SpeedScore,
 }
 
 impl Default for Target {
@@ -48,6 +64,7 @@ impl Default for Target {
             observations: Vec::new(),
             speeds: Vec::new(),
             speed_weight: 1.0,
+            speed_score: SpeedScore::SquaredLog,
         }
     }
 }
@@ -76,27 +93,44 @@ pub struct Objective {
     pub seeds: u64,
 }
 
-/// The sum over the compared speed targets of the mean over the seeds (leaving out seed
-/// `without`) of the squared log ratio, and how many targets were compared.
-fn speed_sum(speeds: &SeedValues, targets: &[(f64, f64)], without: Option<u64>) -> (f64, u64) {
+/// The sum over the compared speed targets of the seeds' score (leaving out seed
+/// `without`): the mean squared log ratio, or the fair CRPS of the logs; and how many
+/// targets were compared.
+fn speed_sum(
+    speeds: &SeedValues,
+    targets: &[(f64, f64)],
+    score: SpeedScore,
+    without: Option<u64>,
+) -> (f64, u64) {
     let (mut sum, mut n) = (0.0, 0u64);
     for &(t, v_obs) in targets {
         if !(v_obs > 0.0 && v_obs.is_finite()) {
             continue;
         }
-        let (mut s, mut m) = (0.0, 0usize);
-        for (_, v) in speeds
+        // A NaN speed is a seed at rest: `max` returns the floor.
+        let floored: Vec<f64> = speeds
             .at(t)
             .into_iter()
             .filter(|(k, _)| Some(*k) != without)
-        {
-            s += (v.max(SPEED_FLOOR_UM_S) / v_obs).ln().powi(2);
-            m += 1;
+            .map(|(_, v)| v.max(SPEED_FLOOR_UM_S))
+            .collect();
+        if floored.is_empty() {
+            continue;
         }
-        if m > 0 {
-            sum += s / m as f64;
-            n += 1;
-        }
+        sum += match score {
+            SpeedScore::SquaredLog => {
+                let mut s = 0.0;
+                for v in &floored {
+                    s += (v / v_obs).ln().powi(2);
+                }
+                s / floored.len() as f64
+            }
+            SpeedScore::CrpsLog => {
+                let logs: Vec<f64> = floored.iter().map(|v| v.ln()).collect();
+                fair_crps(&logs, v_obs.ln())
+            }
+        };
+        n += 1;
     }
     (sum, n)
 }
@@ -121,15 +155,17 @@ pub struct Group<'a> {
 #[derive(Clone, Copy, Debug)]
 pub struct Terms<'a> {
     pub speed_weight: f64,
+    pub speed_score: SpeedScore,
     pub orderings: &'a [Ordering],
     pub ordering_weight: f64,
 }
 
 impl Terms<'_> {
-    /// Speeds weighted by `speed_weight`, no ordering.
-    pub fn speeds(speed_weight: f64) -> Terms<'static> {
+    /// Speeds weighted by `speed_weight` and scored by `speed_score`, no ordering.
+    pub fn speeds(speed_weight: f64, speed_score: SpeedScore) -> Terms<'static> {
         Terms {
             speed_weight,
+            speed_score,
             orderings: &[],
             ordering_weight: 1.0,
         }
@@ -155,7 +191,7 @@ fn parts(groups: &[Group], terms: &Terms, without: Option<u64>) -> Option<Parts>
         crps += s;
         n_o += n;
         inside += i;
-        let (s, n) = speed_sum(g.speeds, g.target_speeds, without);
+        let (s, n) = speed_sum(g.speeds, g.target_speeds, terms.speed_score, without);
         speed += s;
         n_v += n;
     }
@@ -193,7 +229,10 @@ pub fn objective(metric: &SeedValues, speeds: &SeedValues, target: &Target) -> O
         observations: &target.observations,
         target_speeds: &target.speeds,
     };
-    objective_of_groups(&[group], &Terms::speeds(target.speed_weight))
+    objective_of_groups(
+        &[group],
+        &Terms::speeds(target.speed_weight, target.speed_score),
+    )
 }
 
 /// The objective of a point evaluated on several compositions: each group's
@@ -239,12 +278,12 @@ mod tests {
     use super::*;
     use crate::score::fair_crps;
 
-    /// √((m−1)/m Σ (θ₍ₖ₎ − θ̄)²), written out for the tests.
     /// The values of the seeds `keep` keeps (a jackknife's leave-one-out sample).
     fn kept(x: [f64; 3], keep: [bool; 3]) -> Vec<f64> {
         x.iter().zip(keep).filter(|p| p.1).map(|p| *p.0).collect()
     }
 
+    /// √((m−1)/m Σ (θ₍ₖ₎ − θ̄)²), written out for the tests.
     fn jackknife_by_hand(loo: &[f64]) -> f64 {
         let m = loo.len() as f64;
         let mean = loo.iter().sum::<f64>() / m;
@@ -280,6 +319,7 @@ mod tests {
             // The −1 µm/s target cannot be compared, nor t = 9.
             speeds: vec![(1.0, 0.2), (2.0, 0.1), (0.5, -1.0), (9.0, 0.1)],
             speed_weight: 0.5,
+            ..Target::default()
         };
         let o = objective(&metric, &speeds, &target).unwrap();
         let l = |v: f64, obs: f64| (v.max(1e-12) / obs).ln().powi(2);
@@ -310,6 +350,38 @@ mod tests {
             j([true, true, false]),
         ];
         assert!((o.std_error.unwrap() - jackknife_by_hand(&loo)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn one_seed_in_a_merger_decides_the_squared_log_but_not_the_crps_of_the_logs() {
+        // Three seeds near 0.0055 µm/s and one caught in a merger at 0.87 µm/s, against a
+        // measured 0.003 µm/s (1:1:15 at 77 s in the seed paper's calibration).
+        let speeds = values(&[(1, &[0.0055]), (2, &[0.0055]), (3, &[0.0055]), (4, &[0.87])]);
+        let metric = SeedValues::default();
+        let score = |speed_score| {
+            let target = Target {
+                speeds: vec![(0.0, 0.003)],
+                speed_score,
+                ..Target::default()
+            };
+            objective(&metric, &speeds, &target).unwrap()
+        };
+        let a = (0.0055f64 / 0.003).ln();
+        let b = (0.87f64 / 0.003).ln();
+        let d = (0.87f64 / 0.0055).ln();
+        let squared = score(SpeedScore::SquaredLog);
+        assert!((squared.value - (3.0 * a * a + b * b) / 4.0).abs() < 1e-12);
+        // Fair CRPS: (3a + b)/4 − (Σᵢ Σⱼ |xᵢ − xⱼ| = 6d)/(2·4·3); b − d = a, so it is a,
+        // the score of the three seeds alone: the outlier lies beyond them and adds as
+        // much spread as distance.
+        let crps = score(SpeedScore::CrpsLog);
+        assert!((crps.value - ((3.0 * a + b) / 4.0 - d / 4.0)).abs() < 1e-12);
+        assert!((crps.value - a).abs() < 1e-12);
+        assert!(squared.value > 10.0 * crps.value);
+        // Its jackknife: leaving out seed 4 changes nothing, leaving out another seed
+        // gives the CRPS of {a, a, b}, (2a + b)/3 − 2d/6 = a as well.
+        assert!(crps.std_error.unwrap() < 1e-12);
+        assert!(squared.std_error.unwrap() > 1.0);
     }
 
     #[test]
@@ -384,7 +456,7 @@ mod tests {
                 target_speeds: &v_b,
             },
         ];
-        let o = objective_of_groups(&groups, &Terms::speeds(2.0)).unwrap();
+        let o = objective_of_groups(&groups, &Terms::speeds(2.0, SpeedScore::SquaredLog)).unwrap();
         let l = |v: f64| (v / 0.1f64).ln().powi(2);
         let j = |keep: [bool; 3]| {
             // Each observation against its own composition's seeds; one mean over all three.
@@ -408,9 +480,10 @@ mod tests {
             observations: obs_a.to_vec(),
             speeds: vec![],
             speed_weight: 2.0,
+            ..Target::default()
         };
         assert_eq!(
-            objective_of_groups(&groups[..1], &Terms::speeds(2.0)),
+            objective_of_groups(&groups[..1], &Terms::speeds(2.0, SpeedScore::SquaredLog)),
             objective(&a, &none, &single)
         );
         // Observations of the other composition would score differently: the groups are
@@ -426,7 +499,7 @@ mod tests {
             },
         ];
         assert!(
-            objective_of_groups(&swapped, &Terms::speeds(2.0))
+            objective_of_groups(&swapped, &Terms::speeds(2.0, SpeedScore::SquaredLog))
                 .unwrap()
                 .crps
                 > o.crps
@@ -461,6 +534,7 @@ mod tests {
         }];
         let terms = Terms {
             speed_weight: 1.0,
+            speed_score: SpeedScore::SquaredLog,
             orderings: &order,
             ordering_weight: 3.0,
         };
@@ -494,7 +568,8 @@ mod tests {
         let o = objective_of_groups(&only, &terms).unwrap();
         assert!((o.value - 3.0 * 5.0 / 9.0).abs() < 1e-12);
         assert_eq!(o.crps, None);
-        let plain = objective_of_groups(&groups, &Terms::speeds(1.0)).unwrap();
+        let plain =
+            objective_of_groups(&groups, &Terms::speeds(1.0, SpeedScore::SquaredLog)).unwrap();
         assert_eq!(plain.ordering_term, None);
         assert!((plain.value - fair_crps(&[2.0, 3.0, 6.0], 3.0)).abs() < 1e-12);
     }

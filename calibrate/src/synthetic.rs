@@ -157,7 +157,7 @@ pub fn target(truth: &StandIn, truth_seeds: &[u64]) -> Target {
     Target {
         observations,
         speeds,
-        speed_weight: 1.0,
+        ..Target::default()
     }
 }
 

@@ -32,6 +32,12 @@ and diffusivity D make this model's maximum speeds the published ones?
    compositions' seeds), exported to calibration-ordering.json, reported the same way
    with each point's speed and ordering terms. With --check-best, step 3's check at
    that calibration's best point (check-ordering-best.json).
+6. With --crps: step 5's 16 points given as the `start` of a calibration whose speeds are
+   scored by the fair CRPS of ln v (`speed_score: crps_log`),
+   examples/calibrations/seed-speeds-and-ordering-level3-crps-log.json; on the database
+   of step 5 every run is served from the stored ones, so it costs nothing to compute.
+   Exported to calibration-ordering-crps-log.json and compared point by point with
+   step 5.
 
 A server with workers must be running (e.g. `raftsweep-server --db seed.db
 --local-workers 2`). The script resumes: it finds its calibrations by name. Standard
@@ -215,7 +221,8 @@ def check_report(c):
 SPECS = Path(__file__).parent.parent / "calibrations"
 # Step 4 and step 5: the spec and the exported file.
 JOINT = {"joint": ("seed-speeds-both-compositions-level3.json", "calibration-both.json"),
-         "ordering": ("seed-speeds-and-ordering-level3.json", "calibration-ordering.json")}
+         "ordering": ("seed-speeds-and-ordering-level3.json", "calibration-ordering.json"),
+         "crps": ("seed-speeds-and-ordering-level3-crps-log.json", "calibration-ordering-crps-log.json")}
 
 
 def joint(server, which, now=False):
@@ -283,13 +290,16 @@ def joint_report(v, views):
     best = pts[v["best"]]
     r = v["region"]
     cal = v["calibration"]
-    # The speed term alone gives the typical factor (J also holds the ordering term).
+    # The speed term alone gives the typical factor (J also holds the ordering term): a
+    # mean squared log ratio s is a factor e^√s, a CRPS of ln v (linear in it) e^s.
     speed = best["speed_term"] if best.get("speed_term") is not None else best["objective"]
+    factor = (math.exp(speed) if cal.get("speed_score") == "crps_log"
+              else math.exp(math.sqrt(speed)))
     print(f"\n{cal['name']}: one search, {len(pts)} points x {cal['seeds_per_point']} seeds "
           f"x {len(cal['compositions'])} compositions; best point {best['index']}: "
           f"k = {best['x'][0]:.4g}, D = {best['x'][1]:.3g} cm^2/s, "
           f"J = {best['objective']:.3f} +- {best['std_error']:.2g} (typical speed factor "
-          f"{math.exp(math.sqrt(speed)):.2g})")
+          f"{factor:.2g})")
     print(f"  region ({len(r['members'])} points): k in [{r['lower'][0]:.4g}, {r['upper'][0]:.4g}], "
           f"D in [{r['lower'][1]:.3g}, {r['upper'][1]:.3g}]")
     for comp, pv in views.items():
@@ -313,6 +323,28 @@ def joint_report(v, views):
             print(f"| {p['index']} | {p['x'][0]:.4g} | {p['x'][1]:.3g} | {p['objective']:.3f} | "
                   f"{p['std_error']:.3f} |{terms} {'yes' if p['in_region'] else ''} |")
     ordering_report(v)
+
+
+def rescore_report(crps, squared):
+    """Step 6 against step 5: the same points and runs, the speeds scored two ways."""
+    by_x = {tuple(p["x"]): p for p in squared["points"]}
+    print("\nThe same 16 points and runs, the speeds scored by the squared log ratio (step 5) "
+          "and by the fair CRPS of ln v (step 6):\n")
+    print("| point | k | D (cm²/s) | J ± SE, squared log | speed term | J ± SE, CRPS of ln v "
+          "| speed term | ordering term | in region (squared / CRPS) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for p in sorted(crps["points"], key=lambda p: p["index"]):
+        q = by_x.get(tuple(p["x"]))
+        if q is None or p.get("objective") is None or q.get("objective") is None:
+            continue
+        print(f"| {p['index']} | {p['x'][0]:.3g} | {p['x'][1]:.2g} | {q['objective']:.2f} ± "
+              f"{q['std_error']:.2f} | {q['speed_term']:.2f} | {p['objective']:.2f} ± "
+              f"{p['std_error']:.2f} | {p['speed_term']:.2f} | {p['ordering_term']:.2f} | "
+              f"{'yes' if q['in_region'] else '–'} / {'yes' if p['in_region'] else '–'} |")
+    for name, v in [("squared log", squared), ("CRPS of ln v", crps)]:
+        r = v["region"]
+        print(f"  {name}: best point {v['best']}, region {len(r['members'])} points, "
+              f"k in [{r['lower'][0]:.3g}, {r['upper'][0]:.3g}], D in [{r['lower'][1]:.2g}, {r['upper'][1]:.2g}]")
 
 
 def chosen(views):
@@ -339,6 +371,8 @@ def main():
                     help="only step 4: both compositions in one calibration")
     ap.add_argument("--ordering", action="store_true",
                     help="only step 5: both compositions, speeds and the ordering")
+    ap.add_argument("--crps", action="store_true",
+                    help="only step 6: step 5's points again, the speeds scored by the CRPS of ln v")
     ap.add_argument("--check-best", action="store_true",
                     help="with --joint or --ordering: step 3's check at that calibration's best point, "
                          "exported to check-<step>-best.json")
@@ -358,18 +392,23 @@ def main():
                 joint_report(json.loads(f.read_text()), views)
             if (OUT / f"check-{w}-best.json").exists():
                 check_report(json.loads((OUT / f"check-{w}-best.json").read_text()))
+        if joint_files["crps"].exists() and joint_files["ordering"].exists():
+            rescore_report(json.loads(joint_files["crps"].read_text()),
+                           json.loads(joint_files["ordering"].read_text()))
         return
     for which in [w for w in JOINT if getattr(a, w)]:
         v = joint(a.server, which, a.now)
         OUT.mkdir(parents=True, exist_ok=True)
         joint_files[which].write_text(json.dumps(v, indent=1) + "\n")
         joint_report(v, {c: json.loads(f.read_text()) for c, f in files.items()})
+        if which == "crps" and joint_files["ordering"].exists():
+            rescore_report(v, json.loads(joint_files["ordering"].read_text()))
         if a.check_best and v["state"] == "completed":
             best = next(p for p in v["points"] if p["index"] == v["best"])
             c = check(a.server, *best["x"])
             (OUT / f"check-{which}-best.json").write_text(json.dumps(c, indent=1) + "\n")
             check_report(c)
-    if a.joint or a.ordering:
+    if a.joint or a.ordering or a.crps:
         return
     ids = {c: calibrate(a.server, c, a.points, a.seeds) for c in SPEEDS}
     views = {c: wait(f"the {c} calibration", lambda cid=cid: finished(a.server, cid), every=60)

@@ -13,7 +13,7 @@ use axum::routing::get;
 use raftsweep_api::calibration::{
     Budget, Calibration, CalibrationList, CalibrationPoint, CalibrationProgress, CalibrationSpec,
     CalibrationState, CalibrationSummary, CalibrationView, ConfidenceRegion, FreeName, FreeParam,
-    TargetOrdering, TargetSpec, TargetSpeed, TargetValue,
+    SpeedScore, TargetOrdering, TargetSpec, TargetSpeed, TargetValue,
 };
 use raftsweep_api::problem::{FieldError, Problem};
 use raftsweep_api::spec::{
@@ -177,7 +177,7 @@ impl utoipa::Modify for CommonProblems {
         ObservationList, ObservationsChanged, EnvelopeRow, InsideFraction, Envelope, CellView,
         CellList, ContrastMethod, ContrastSide, ContrastPoint, Contrast, ContrastSummary, Pool,
         SnapshotView, SnapshotList, CellScore, Scores,
-        CalibrationSpec, FreeParam, FreeName, Budget, TargetSpec, TargetValue, TargetSpeed, TargetOrdering,
+        CalibrationSpec, FreeParam, FreeName, Budget, TargetSpec, TargetValue, TargetSpeed, TargetOrdering, SpeedScore,
         Calibration, CalibrationState, CalibrationPoint, ConfidenceRegion, CalibrationProgress,
         CalibrationView, CalibrationSummary, CalibrationList,
     )),
@@ -233,6 +233,35 @@ mod tests {
         assert!(components.schemas.contains_key("SweepView"));
         assert!(components.security_schemes.contains_key("bearer"));
         assert_eq!(doc.security.map(|s| s.len()), Some(2));
+    }
+
+    /// A schema a type derives but the document does not list leaves its references
+    /// dangling, and validators and client generators refuse the document.
+    #[test]
+    fn every_schema_reference_resolves() {
+        fn refs<'a>(v: &'a serde_json::Value, out: &mut Vec<&'a str>) {
+            match v {
+                serde_json::Value::Object(m) => {
+                    if let Some(r) = m.get("$ref").and_then(|r| r.as_str()) {
+                        out.push(r);
+                    }
+                    m.values().for_each(|x| refs(x, out));
+                }
+                serde_json::Value::Array(a) => a.iter().for_each(|x| refs(x, out)),
+                _ => {}
+            }
+        }
+        let doc = serde_json::to_value(ApiDoc::openapi()).unwrap();
+        let mut all = Vec::new();
+        refs(&doc, &mut all);
+        assert!(all.len() > 50, "{}", all.len());
+        for r in all {
+            let name = r.strip_prefix("#/components/schemas/").unwrap_or(r);
+            assert!(
+                doc["components"]["schemas"].get(name).is_some(),
+                "{r} does not resolve"
+            );
+        }
     }
 
     /// A generated client reads `in` literally: a query parameter declared as a path

@@ -7,6 +7,7 @@ use crate::error::CliError;
 use crate::format::{self, Align, Table};
 use raftsweep_api::calibration::{
     Budget, CalibrationList, CalibrationState, CalibrationView, FreeName, FreeParam, Scale,
+    SpeedScore,
 };
 use std::io::Write;
 use std::path::Path;
@@ -192,6 +193,13 @@ pub fn created_text(view: &CalibrationView, server_flag: &str, watching: bool) -
         budget_text(&c.budget),
         c.batch
     );
+    if !c.start.is_empty() {
+        text += &format!(
+            "start:     {} given point{} first\n",
+            c.start.len(),
+            if c.start.len() == 1 { "" } else { "s" }
+        );
+    }
     text += &target_text(view);
     if view.points.is_empty() {
         text += "queued:    no points yet";
@@ -505,10 +513,14 @@ fn target_text(view: &CalibrationView) -> String {
     }
     if !c.speeds.is_empty() {
         text += &format!(
-            ", {} speed{} (weight {})",
+            ", {} speed{} (weight {}{})",
             c.speeds.len(),
             if c.speeds.len() == 1 { "" } else { "s" },
-            sig4(c.speed_weight)
+            sig4(c.speed_weight),
+            match c.speed_score {
+                SpeedScore::SquaredLog => "",
+                SpeedScore::CrpsLog => ", scored by the CRPS of ln v",
+            }
         );
     }
     for o in &c.orderings {

@@ -1622,3 +1622,34 @@ fn a_calibration_with_an_ordering_says_it_and_shows_the_ordering_term() {
         "{plain}"
     );
 }
+
+#[test]
+fn speeds_scored_by_the_crps_of_their_logs_say_so_and_a_start_is_shown() {
+    let mut doc = calibration_spec();
+    doc["target"] = json!({
+        "speeds": [{"t_s": 5, "max_speed_um_s": 0.02}, {"t_s": 9, "max_speed_um_s": 0.01}],
+        "speed_score": "crps_log"
+    });
+    let spec: CalibrationSpec = serde_json::from_value(doc.clone()).unwrap();
+    let mut v = calibration_view(CalibrationState::Completed);
+    v.calibration = spec.validate(vec![]).unwrap();
+    let text = calibration_text(&v);
+    let want = "2 speeds (weight 1, scored by the CRPS of ln v)";
+    assert!(
+        text.contains(want),
+        "{want:?} not in
+{text}"
+    );
+    assert!(!created_text(&v, "", true).contains("start:"));
+    doc["target"]["speed_score"] = json!("squared_log");
+    doc["start"] = json!([[1e-5, 10], [2e-5, 20]]);
+    let spec: CalibrationSpec = serde_json::from_value(doc).unwrap();
+    v.calibration = spec.validate(vec![]).unwrap();
+    let text = calibration_text(&v);
+    assert!(text.contains("2 speeds (weight 1)\n"), "{text}");
+    let created = created_text(&v, "", true);
+    assert!(
+        created.contains("start:     2 given points first\n"),
+        "{created}"
+    );
+}

@@ -22,19 +22,36 @@ use crate::store::calibrations::{CalibrationRow, Outcome, PointRow};
 use raftsweep_api::FieldError;
 use raftsweep_api::calibration::{
     Budget, Calibration, CalibrationList, CalibrationPoint, CalibrationProgress, CalibrationSpec,
-    CalibrationState, CalibrationSummary, ConfidenceRegion, Scale, TargetValue, check_budget,
+    CalibrationState, CalibrationSummary, ConfidenceRegion, Scale, SpeedScore, TargetValue,
+    check_budget,
 };
 use raftsweep_api::columns;
 use raftsweep_api::types::{Pool, SweepState};
-use raftsweep_calibrate::objective::{Group, Terms, objective_of_groups};
+use raftsweep_calibrate::objective::{self, Group, Terms, objective_of_groups};
 use raftsweep_calibrate::ordering::Ordering;
 use raftsweep_calibrate::propose::{Evaluated, propose};
 use raftsweep_calibrate::region::region;
 use raftsweep_calibrate::score::SeedValues;
 use raftsweep_calibrate::space::{Bound, Space};
 
-/// The objective, in words (the views carry it).
-pub const OBJECTIVE_RULE: &str = "J = mean fair CRPS of the seeds' values against the observations (each seed's value held from its last output; each observation against its own composition's cell) + speed_weight × mean over target speeds of the seeds' mean (ln v/v_obs)² + ordering_weight × mean over target orderings of the discordance of the two compositions' window-averaged seeds (1 − AUC: 0 in order, ½ indistinguishable, 1 reversed); lower is better; its standard error is the jackknife across seeds";
+/// The objective, in words (the views carry it), with the speeds' score of `score`.
+pub fn objective_rule(score: SpeedScore) -> String {
+    let speeds = match score {
+        SpeedScore::SquaredLog => "the seeds' mean (ln v/v_obs)²",
+        SpeedScore::CrpsLog => "the fair CRPS of the seeds' ln v against ln v_obs",
+    };
+    format!(
+        "J = mean fair CRPS of the seeds' values against the observations (each seed's value held from its last output; each observation against its own composition's cell) + speed_weight × mean over target speeds of {speeds} + ordering_weight × mean over target orderings of the discordance of the two compositions' window-averaged seeds (1 − AUC: 0 in order, ½ indistinguishable, 1 reversed); lower is better; its standard error is the jackknife across seeds"
+    )
+}
+
+/// The calibrate crate's score of a spec's choice.
+fn speed_score(score: SpeedScore) -> objective::SpeedScore {
+    match score {
+        SpeedScore::SquaredLog => objective::SpeedScore::SquaredLog,
+        SpeedScore::CrpsLog => objective::SpeedScore::CrpsLog,
+    }
+}
 
 /// The confidence region's z: members are within z·√(SE_i² + SE_best²) of the best.
 pub const REGION_Z: f64 = 2.0;
@@ -317,7 +334,7 @@ pub async fn view(
         created_at: rfc3339(row.created_at_ms),
         updated_at: rfc3339(row.updated_at_ms),
         progress: progress(&points),
-        objective: OBJECTIVE_RULE.into(),
+        objective: objective_rule(cal.speed_score),
         points: out,
         best: reg.as_ref().map(|r| scored[r.best].0 + 1),
         region: reg.map(|r| ConfidenceRegion {
@@ -548,6 +565,7 @@ async fn score_point(
         .collect();
     let terms = Terms {
         speed_weight: cal.speed_weight,
+        speed_score: speed_score(cal.speed_score),
         orderings: &orderings,
         ordering_weight: cal.ordering_weight,
     };
@@ -610,19 +628,33 @@ pub async fn advance(state: &AppState, id: i64) -> Result<u32, ApiError> {
         return Ok(0);
     }
     let scored: Vec<Evaluated> = evaluated(&points)?.into_iter().map(|(_, e)| e).collect();
-    let pending: Vec<Vec<f64>> = points
+    let mut pending: Vec<Vec<f64>> = points
         .iter()
         .filter(|p| p.outcome.is_none())
         .map(point_x)
         .collect::<Result<_, _>>()?;
+    // The user's start first, in its order; the optimizer proposes the rest.
+    let given: Vec<Vec<f64>> = cal
+        .start
+        .iter()
+        .skip(prog.issued as usize)
+        .take(n as usize)
+        .cloned()
+        .collect();
+    pending.extend(given.iter().cloned());
+    let rest = n as usize - given.len();
     let sp = space(&cal);
     let seed = cal.seed;
-    let proposed =
-        tokio::task::spawn_blocking(move || propose(&sp, &scored, &pending, n as usize, seed))
-            .await
-            .map_err(|e| ApiError::Internal(anyhow::Error::new(e).context("proposing points")))?;
+    let proposed = tokio::task::spawn_blocking(move || {
+        if rest == 0 {
+            return Ok(Vec::new());
+        }
+        propose(&sp, &scored, &pending, rest, seed)
+    })
+    .await
+    .map_err(|e| ApiError::Internal(anyhow::Error::new(e).context("proposing points")))?;
     let proposed = match proposed {
-        Ok(p) => p,
+        Ok(p) => given.into_iter().chain(p).collect::<Vec<_>>(),
         Err(e) => {
             let note = format!("proposing points failed (retried each second): {e}");
             let mut conn = state.db.writer.acquire().await?;

@@ -222,3 +222,77 @@ async fn an_ordering_of_the_two_compositions_is_scored_by_the_discordance_of_the
     assert_eq!(p.fraction_inside, None, "{p:?}");
     assert!(v.objective.contains("ordering_weight"), "{}", v.objective);
 }
+
+/// The speeds of seed `seed` at t = 0, 0.5, 1 s: seeds 1 and 2 at the measured
+/// 0.01 µm/s, seed 3 caught in a merger at 1 µm/s.
+fn merger_speeds(seed: u64) -> Vec<raftsweep_api::types::SampleRecord> {
+    let v = if seed == 3 { 1.0 } else { 0.01 };
+    let mut samples = counted_samples(&[9, 6, 4]);
+    for s in &mut samples {
+        s.sample.max_speed_um_s = v;
+    }
+    samples
+}
+
+#[tokio::test]
+async fn a_given_start_scores_stored_runs_again_by_the_crps_of_their_log_speeds() {
+    let app = spawn_app().await;
+    let mut squared = spec(&[], 1);
+    squared.as_object_mut().unwrap().remove("compositions");
+    squared["base"]["composition"] = json!("1:1:15");
+    squared["target"] = json!({"speeds": [{"t_s": 1.0, "max_speed_um_s": 0.01}]});
+    let mut crps = squared.clone();
+    crps["name"] = json!("the same, by the CRPS of ln v");
+    crps["target"]["speed_score"] = json!("crps_log");
+    // An unknown score is refused.
+    let mut unknown = squared.clone();
+    unknown["target"]["speed_score"] = json!("absolute");
+    let e = app.client.create_calibration(&unknown).await.unwrap_err();
+    assert_eq!(problem_status(&e), 422, "{e:?}");
+
+    let first = app.client.create_calibration(&squared).await.unwrap();
+    let worker = app.register("w").await;
+    let mut done = 0;
+    while let Some(lease) = app.claim(worker).await {
+        app.upload(&lease, merger_speeds(lease.config.seed))
+            .await
+            .unwrap();
+        app.complete(&lease, 3).await;
+        done += 1;
+    }
+    assert_eq!(done, 3);
+    advance(&app.state, first.id).await.unwrap();
+    let a = app.client.calibration(first.id).await.unwrap();
+    // (0 + 0 + ln(100)²)/3: the one seed decides the term.
+    let l = 100f64.ln();
+    let term = a.points[0].speed_term.unwrap();
+    assert!((term - l * l / 3.0).abs() < 1e-9, "{term}");
+    assert!(a.objective.contains("(ln v/v_obs)²"), "{}", a.objective);
+
+    // The same point again, given as the start of a calibration whose own start would
+    // differ (another optimizer seed), scored by the fair CRPS of ln v: its runs are
+    // served from the first calibration's, and the term is
+    // ln(100)/3 − (4 ln(100))/(2·3·2) = 0.
+    crps["seed"] = json!(9);
+    crps["start"] = json!([first.points[0].x]);
+    let mut outside = crps.clone();
+    outside["start"] = json!([[1e-3]]);
+    let e = app.client.create_calibration(&outside).await.unwrap_err();
+    assert_eq!(problem_fields(&e), vec!["/start/0/0".to_string()]);
+    let second = app.client.create_calibration(&crps).await.unwrap();
+    assert_eq!(second.points[0].x, first.points[0].x);
+    assert!(app.claim(worker).await.is_none(), "every run was reused");
+    advance(&app.state, second.id).await.unwrap();
+    let b = app.client.calibration(second.id).await.unwrap();
+    assert_eq!(b.points[0].state, "evaluated", "{:?}", b.points[0]);
+    assert!(
+        b.points[0].speed_term.unwrap().abs() < 1e-12,
+        "{:?}",
+        b.points[0]
+    );
+    assert!(
+        b.objective.contains("CRPS of the seeds' ln v"),
+        "{}",
+        b.objective
+    );
+}
