@@ -79,7 +79,12 @@ def seed_series(src, comp):
     out = {}
     ts = src / f"timeseries-{comp}.csv"
     if ts.exists():
+        # Only finished runs: a paused or running one has a partial series.
+        done = {r["run_id"] for r in rows(src / f"results-{comp}.csv")
+                if r["state"] in ("succeeded", "reused")}
         for r in rows(ts):
+            if r["run_id"] not in done:
+                continue
             key = (r["cell_id"], r["model"], float(r["line_tension_scale"]))
             out.setdefault(key, {}).setdefault(int(r["seed"]), {})[float(r["t_s"])] = {
                 m: float(r[m]) for m in METRICS}
@@ -113,7 +118,8 @@ def merge(tags, comp, out):
             if set(have) & set(by_seed):
                 sys.exit(f"error: seed {sorted(set(have) & set(by_seed))} of {key} is in two exports")
             have.update(by_seed)
-        results += rows(src / f"results-{comp}.csv")
+        results += [r for r in rows(src / f"results-{comp}.csv")
+                    if r["state"] in ("succeeded", "reused")]
         if cells is None and (src / f"cells-{comp}.json").exists():
             cells = (src / f"cells-{comp}.json").read_text()
     if cells:
