@@ -8,11 +8,12 @@
 //! the first term [`crate::score`]'s mean fair CRPS of the observed metric (domain counts),
 //! 0 when no observation is compared; the second the mean squared log ratio of each seed's
 //! maximum speed to the measured one, averaged over the seeds then over the speed targets,
-//! w = `speed_weight` (1 by default); or, with [`SpeedScore::CrpsLog`], the fair CRPS of
-//! the seeds' ln v against ln v_obs in its place, (1/n_v) Σ_v CRPS_fair({ln v_s(t_v)},
-//! ln v_obs), which grows with the distance of one seed linearly rather than
-//! quadratically, so one seed caught in a merger (a speed 300 times the others') does not
-//! decide a point, and which credits the seeds' spread as the counts' CRPS does; the third the mean discordance of the target
+//! w = `speed_weight` (1 by default); or, with [`SpeedScore::CrpsLog`], in its place the
+//! fair CRPS of the seeds' ln v against ln v_obs, (1/n_v) Σ_v CRPS_fair({ln v_s(t_v)},
+//! ln v_obs), which grows linearly rather than quadratically with one seed's distance,
+//! so one seed caught in a merger (a speed 300 times the others') does not decide a
+//! point, and which credits the seeds' spread as the counts' CRPS does; the third the
+//! mean discordance of the target
 //! orderings of two compositions ([`crate::ordering`]: 0 when every seed of the lower one
 //! lies below every seed of the higher one over the window, ½ when they cannot be told
 //! apart), w_ord = `ordering_weight` (1 by default). The first two use the envelope's
@@ -21,10 +22,11 @@
 //! left out of its mean. The log ratio because speeds span decades and a factor 2 too
 //! fast is as wrong as a factor 2 too slow; the floor so that a seed at rest (speed 0)
 //! gives a large finite penalty (a NaN speed counts as at rest); a measured speed that is
-//! not positive and finite cannot be compared and is left out. Its standard error is the jackknife over the
-//! seeds (the union of both series' seeds): J₍ₖ₎ is J without seed k in every term, and
-//! SE² = (m−1)/m Σₖ (J₍ₖ₎ − J̄)². Rejected: a CRPS of the speeds too, whose scale in µm/s
-//! would let the fastest targets dominate; and a χ² with a user-given measurement error,
+//! not positive and finite cannot be compared and is left out. Its standard error is the
+//! jackknife over the seeds (the union of both series' seeds): J₍ₖ₎ is J without seed k
+//! in every term, and SE² = (m−1)/m Σₖ (J₍ₖ₎ − J̄)². Rejected: a CRPS of the speeds
+//! themselves, whose scale in µm/s would let the fastest targets dominate (of their logs
+//! it is the option above); and a χ² with a user-given measurement error,
 //! which the users do not have.
 
 use serde::Serialize;

@@ -39,6 +39,8 @@ CONTRAST_TIMES = [0.01, 0.1, 1.0, 10.0, 100.0, 1000.0]
 # Pe of the nsch cells by k, as the service reports it (`raftsweep cells`), filled in main().
 PE = {}
 METRICS = ["domain_count", "isoline_length_R"]
+# Run states with a whole result: computed, or served from a stored run.
+FINISHED = ("succeeded", "reused")
 # Two-sided 95 % Student t quantiles by degrees of freedom.
 T95 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262}
 
@@ -80,8 +82,7 @@ def seed_series(src, comp):
     ts = src / f"timeseries-{comp}.csv"
     if ts.exists():
         # Only finished runs: a paused or running one has a partial series.
-        done = {r["run_id"] for r in rows(src / f"results-{comp}.csv")
-                if r["state"] in ("succeeded", "reused")}
+        done = {r["run_id"] for r in rows(src / f"results-{comp}.csv") if r["state"] in FINISHED}
         for r in rows(ts):
             if r["run_id"] not in done:
                 continue
@@ -89,8 +90,9 @@ def seed_series(src, comp):
             out.setdefault(key, {}).setdefault(int(r["seed"]), {})[float(r["t_s"])] = {
                 m: float(r[m]) for m in METRICS}
         return out
-    seeds = {r["cell_id"]: {int(x["seed"]) for x in rows(src / f"results-{comp}.csv")
-                            if x["cell_id"] == r["cell_id"]} for r in rows(src / f"results-{comp}.csv")}
+    seeds = {}
+    for r in rows(src / f"results-{comp}.csv"):
+        seeds.setdefault(r["cell_id"], set()).add(int(r["seed"]))
     for r in rows(src / f"stats-{comp}.csv"):
         if int(r["n_seeds"]) != 1 or len(seeds[r["cell_id"]]) != 1:
             sys.exit(f"error: {src} has neither a timeseries nor one seed per cell")
@@ -118,8 +120,7 @@ def merge(tags, comp, out):
             if set(have) & set(by_seed):
                 sys.exit(f"error: seed {sorted(set(have) & set(by_seed))} of {key} is in two exports")
             have.update(by_seed)
-        results += [r for r in rows(src / f"results-{comp}.csv")
-                    if r["state"] in ("succeeded", "reused")]
+        results += [r for r in rows(src / f"results-{comp}.csv") if r["state"] in FINISHED]
         if cells is None and (src / f"cells-{comp}.json").exists():
             cells = (src / f"cells-{comp}.json").read_text()
     if cells:
@@ -215,7 +216,7 @@ def report(out, comp):
                 p = [r for r in sel if abs(float(r["t_s"]) - t) < 1e-9]
                 cols.append(interval(float(p[0]["domain_count_mean"]), p[0]["domain_count_std"],
                                      int(p[0]["n_seeds"])) if p else "–")
-            runs = [r for r in results if r["model"] == model and r["state"] in ("succeeded", "reused")
+            runs = [r for r in results if r["model"] == model and r["state"] in FINISHED
                     and (model == "ch" or float(r["line_tension_scale"]) == k)]
             # A run served from a stored one (state `reused`) cost nothing here: it counts
             # with its source's wall time when the export names and holds the source

@@ -235,33 +235,54 @@ mod tests {
         assert_eq!(doc.security.map(|s| s.len()), Some(2));
     }
 
-    /// A schema a type derives but the document does not list leaves its references
-    /// dangling, and validators and client generators refuse the document.
+    /// Every `$ref` of a document, in document order.
+    fn schema_refs(v: &serde_json::Value) -> Vec<&str> {
+        match v {
+            serde_json::Value::Object(m) => m
+                .get("$ref")
+                .and_then(|r| r.as_str())
+                .into_iter()
+                .chain(m.values().flat_map(schema_refs))
+                .collect(),
+            serde_json::Value::Array(a) => a.iter().flat_map(schema_refs).collect(),
+            _ => Vec::new(),
+        }
+    }
+
+    /// The `$ref`s of an OpenAPI document that name no schema of its components.
+    fn dangling_refs(doc: &serde_json::Value) -> Vec<String> {
+        schema_refs(doc)
+            .into_iter()
+            .filter(|r| {
+                let name = r.strip_prefix("#/components/schemas/").unwrap_or(r);
+                doc["components"]["schemas"].get(name).is_none()
+            })
+            .map(str::to_string)
+            .collect()
+    }
+
+    /// A reference to a schema the document does not hold makes validators and client
+    /// generators refuse the document.
     #[test]
     fn every_schema_reference_resolves() {
-        fn refs<'a>(v: &'a serde_json::Value, out: &mut Vec<&'a str>) {
-            match v {
-                serde_json::Value::Object(m) => {
-                    if let Some(r) = m.get("$ref").and_then(|r| r.as_str()) {
-                        out.push(r);
-                    }
-                    m.values().for_each(|x| refs(x, out));
-                }
-                serde_json::Value::Array(a) => a.iter().for_each(|x| refs(x, out)),
-                _ => {}
-            }
-        }
         let doc = serde_json::to_value(ApiDoc::openapi()).unwrap();
-        let mut all = Vec::new();
-        refs(&doc, &mut all);
-        assert!(all.len() > 50, "{}", all.len());
-        for r in all {
-            let name = r.strip_prefix("#/components/schemas/").unwrap_or(r);
-            assert!(
-                doc["components"]["schemas"].get(name).is_some(),
-                "{r} does not resolve"
-            );
-        }
+        let mut n = 0;
+        doc.to_string()
+            .match_indices("\"$ref\"")
+            .for_each(|_| n += 1);
+        assert!(n > 50, "{n}");
+        assert_eq!(dangling_refs(&doc), Vec::<String>::new());
+        // The check finds them: the score's schema removed, both places that name it
+        // (the spec's target and the stored calibration) dangle.
+        let mut broken = doc.clone();
+        broken["components"]["schemas"]
+            .as_object_mut()
+            .unwrap()
+            .remove("SpeedScore");
+        assert_eq!(
+            dangling_refs(&broken),
+            vec!["#/components/schemas/SpeedScore".to_string(); 2]
+        );
     }
 
     /// A generated client reads `in` literally: a query parameter declared as a path

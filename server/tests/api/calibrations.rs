@@ -249,6 +249,7 @@ async fn a_given_start_scores_stored_runs_again_by_the_crps_of_their_log_speeds(
     unknown["target"]["speed_score"] = json!("absolute");
     let e = app.client.create_calibration(&unknown).await.unwrap_err();
     assert_eq!(problem_status(&e), 422, "{e:?}");
+    assert_eq!(problem_fields(&e), vec!["/target/speed_score".to_string()]);
 
     let first = app.client.create_calibration(&squared).await.unwrap();
     let worker = app.register("w").await;
