@@ -888,7 +888,8 @@ pub struct CalibrationProgress {
     pub evaluated: u32,
     pub failed: u32,
     pub pending: u32,
-    /// Estimated core-hours of the points issued.
+    /// Estimated core-hours of the runs the issued points queued (runs served from
+    /// stored results cost none): what a `core_hours` budget is spent by.
     pub core_hours_issued: f64,
 }
 

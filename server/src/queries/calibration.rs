@@ -33,6 +33,7 @@ use raftsweep_calibrate::propose::{Evaluated, propose};
 use raftsweep_calibrate::region::region;
 use raftsweep_calibrate::score::SeedValues;
 use raftsweep_calibrate::space::{Bound, Space};
+use sqlx::Acquire;
 
 /// The objective, in words (the views carry it), with the speeds' score of `score`.
 pub fn objective_rule(score: SpeedScore) -> String {
@@ -667,27 +668,13 @@ pub async fn advance(state: &AppState, id: i64) -> Result<u32, ApiError> {
     }
     let limits = state.config.sweep_limits();
     let mut prepared = Vec::with_capacity(proposed.len());
-    let mut spent = prog.clone();
     for (i, x) in proposed.iter().enumerate() {
         let index = prog.issued + i as u32;
-        let sweeps = prepare_point(&cal, index, x, &limits)?;
-        let hours: f64 = sweeps
-            .iter()
-            .map(|(p, _)| p.sweep.estimate.map_or(0.0, |e| e.core_hours))
-            .sum();
-        if !budget_allows(&cal, &spent, hours) {
-            break;
-        }
-        spent.issued += 1;
-        spent.core_hours_issued += hours;
-        prepared.push((index, to_json("point", x)?, hours, sweeps));
-    }
-    if prepared.is_empty() {
-        // The core-hours left do not buy another point.
-        if prog.pending == 0 {
-            complete(state, id, prog.issued).await?;
-        }
-        return Ok(0);
+        prepared.push((
+            index,
+            to_json("point", x)?,
+            prepare_point(&cal, index, x, &limits)?,
+        ));
     }
     let now = now_ms();
     let mut tx = state.db.writer.begin().await?;
@@ -696,29 +683,58 @@ pub async fn advance(state: &AppState, id: i64) -> Result<u32, ApiError> {
     if current.map(|c| c.state) != Some(CalibrationState::Running) {
         return Ok(0);
     }
+    let mut spent = prog.clone();
     let mut computed = 0;
-    for (index, x_json, hours, sweeps) in &prepared {
+    let mut queued = 0;
+    for (index, x_json, sweeps) in &prepared {
+        // A point is charged the estimate of the runs it queues; which of its runs are
+        // served from stored results is known only once its sweeps are inserted, so each
+        // point goes in under a savepoint that is rolled back if it overdraws the budget.
+        let mut point = tx.begin().await?;
         let mut sweep_ids = Vec::with_capacity(sweeps.len());
+        let mut hours = 0.0;
+        let mut point_computed = 0;
         for (p, hash) in sweeps {
             // The points are the calibration's creator's sweeps.
             let (sweep_id, q) =
-                insert_sweep(&mut tx, p, None, hash, row.created_by.as_deref(), now).await?;
+                insert_sweep(&mut point, p, None, hash, row.created_by.as_deref(), now).await?;
             sweep_ids.push(sweep_id);
-            computed += q.computed;
+            point_computed += q.computed;
+            hours += p.sweep.estimate.map_or(0.0, |e| e.core_hours) - q.reused_core_hours;
         }
-        store::calibrations::insert_point(&mut tx, id, *index, &sweep_ids, x_json, *hours).await?;
+        let hours = hours.max(0.0);
+        if !budget_allows(&cal, &spent, hours) {
+            point.rollback().await?;
+            break;
+        }
+        store::calibrations::insert_point(&mut point, id, *index, &sweep_ids, x_json, hours)
+            .await?;
+        point.commit().await?;
+        spent.issued += 1;
+        spent.core_hours_issued += hours;
+        computed += point_computed;
+        queued += 1;
     }
-    store::calibrations::set_note(&mut tx, id, None, now).await?;
+    if queued > 0 {
+        store::calibrations::set_note(&mut tx, id, None, now).await?;
+    }
     tx.commit().await?;
+    if queued == 0 {
+        // The core-hours left do not buy another point.
+        if prog.pending == 0 {
+            complete(state, id, prog.issued).await?;
+        }
+        return Ok(0);
+    }
     if computed > 0 {
         state.wake_claimers();
     }
     tracing::info!(
         calibration_id = id,
-        points = prepared.len(),
+        points = queued,
         "calibration points queued"
     );
-    Ok(prepared.len() as u32)
+    Ok(queued)
 }
 
 async fn complete(state: &AppState, id: i64, points: u32) -> Result<(), ApiError> {

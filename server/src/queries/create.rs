@@ -117,6 +117,7 @@ pub async fn insert_sweep(
         store::sweeps::set_normalized_json(&mut *tx, sweep_id, &json, now).await?;
         store::sweeps::complete_sweep_if_done(&mut *tx, sweep_id, now).await?;
     }
+    total.reused_core_hours = estimate.map_or(0.0, |e| e.reused_core_hours);
     Ok((sweep_id, total))
 }
 
@@ -172,6 +173,9 @@ pub struct Queued {
     pub computed: u64,
     /// Runs served from stored results.
     pub reused: u64,
+    /// The estimated core-hours of those runs (set by [`insert_sweep`], 0 from
+    /// [`queue_runs`] alone): part of the sweep's estimate that is not spent.
+    pub reused_core_hours: f64,
 }
 
 /// The 422 of a sweep whose stored form (the document, the normalized sweep and one

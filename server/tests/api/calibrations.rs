@@ -280,8 +280,15 @@ async fn a_given_start_scores_stored_runs_again_by_the_crps_of_their_log_speeds(
     outside["start"] = json!([[1e-3]]);
     let e = app.client.create_calibration(&outside).await.unwrap_err();
     assert_eq!(problem_fields(&e), vec!["/start/0/0".to_string()]);
+    // A point whose runs are all served from stored ones costs no core-hours, so a
+    // budget smaller than one computed point still buys it.
+    let cost = a.progress.core_hours_issued;
+    assert!(cost > 0.0, "{:?}", a.progress);
+    crps["budget"] = json!({"points": 1, "core_hours": cost / 2.0});
     let second = app.client.create_calibration(&crps).await.unwrap();
+    assert_eq!(second.points.len(), 1, "{:?}", second.progress);
     assert_eq!(second.points[0].x, first.points[0].x);
+    assert_eq!(second.progress.core_hours_issued, 0.0);
     assert!(app.claim(worker).await.is_none(), "every run was reused");
     advance(&app.state, second.id).await.unwrap();
     let b = app.client.calibration(second.id).await.unwrap();
