@@ -6,8 +6,9 @@
 //! level-4 run (`ch`, or `nsch` at k = 1) at the default tolerance, times a measured
 //! factor per level and (tol₀/tol)^⅓ (the controller's exponent for a third-order
 //! estimate); the wall time is those steps times the measured seconds per step of the
-//! level and model, times a factor for the strength of the flow (a larger Péclet
-//! number makes more steps solve the flow, and more steps), plus the setup. Levels beyond the measured ones grow by the
+//! level and model, times a factor for the strength of the flow (a shorter coupling
+//! time makes more steps solve the flow, and a larger Péclet number takes more steps),
+//! plus the setup. Levels beyond the measured ones grow by the
 //! measured ratio from level 4 to 5. It is an estimate to plan with and to refuse runs
 //! that cannot finish, not a promise: the rates are whole-run averages of single runs.
 //! Rejected: a fixed cost per run and output time, which misses that the spinodal phase
@@ -92,13 +93,29 @@ pub const K_MEASURED: f64 = 424.0;
 
 /// The line-tension scale that gives the published 1:1:15 problem (the runs the flow
 /// factor was measured on) the Péclet number of `config`: Pe is linear in k, and the
-/// steps follow Pe, not k (1:2:25, whose larger η_lo makes Pe 4.3 times smaller at the
-/// same k, took 3,788 steps at k = 424 where 1:1:15 took 15,580). Rejected: k itself,
-/// which overstated 1:2:25's level-4 scan by 1.7×.
+/// extra steps of a strong flow follow Pe, not k (1:2:25, whose larger η_lo makes Pe 4.3
+/// times smaller at the same k, took 1.5 times its k = 1 steps at k = 424 where 1:1:15
+/// took 2.8 times). Rejected: k itself, which overstated 1:2:25's level-4 k = 424 runs
+/// by 1.7×.
 pub fn equivalent_scale(config: &RunConfig) -> f64 {
     let measured = measured_problem();
     let per_k = Dimensionless::of(&measured).peclet / measured.line_tension_k();
     Dimensionless::of(config).peclet / per_k
+}
+
+/// The line-tension scale that gives the measured problem the ratio of `config`'s
+/// coupling time τ_B = ν_min h²/(Σ'ε̂²) to its steps' time scale ∝ 1/D, i.e. its
+/// Σ/(η_min·D): how often a step solves the flow follows it, since a step of at least
+/// ½ τ_B always does. It is Pe's equivalent scale with the smaller viscosity in place of
+/// Pe's area-weighted one, so it does not see η_lo (1:2:25's flow solves grew like
+/// 1:1:15's at the same k up to k = 50, 1.5–2.7×, while its Pe is 4.3 times smaller).
+pub fn coupling_scale(config: &RunConfig) -> f64 {
+    let weight = |c: &RunConfig| {
+        let a = c.area_fraction;
+        let mean = a * c.eta_lo_pa_s_m + (1.0 - a) * c.eta_ld_pa_s_m;
+        mean / c.eta_lo_pa_s_m.min(c.eta_ld_pa_s_m)
+    };
+    equivalent_scale(config) * weight(config) / weight(&measured_problem())
 }
 
 /// The problem the rates were measured on: the published 1:1:15 defaults with the
@@ -118,22 +135,22 @@ pub fn beyond_measured(config: &RunConfig) -> bool {
         && equivalent_scale(config) > K_MEASURED * (1.0 + 1e-9)
 }
 
-/// The wall time of an `nsch` run at (equivalent) scale k relative to k = 1, linear in
-/// log k: up to
-/// k = 50 between the growths measured at levels 3 and 4 (2.5× and 1.83×), from 50 to
-/// 424 up to the level-4 run's 4.9× (level 3: 3.2×; the larger is kept, since level 4
-/// and up is where a run is long), held beyond. Rejected: one slope in log k through
-/// k = 424, which at level 4 underestimated the k = 424 run by 1.6×: its steps grow
-/// with k (16,330 against 6,272 at k = 1), not only their cost.
-fn scale_factor(k: f64) -> f64 {
-    const AT_50: f64 = 2.28;
-    const AT_424: f64 = 4.9;
-    let k = k.clamp(1.0, K_MEASURED);
-    if k <= 50.0 {
-        1.0 + (AT_50 - 1.0) * k.log10() / 50f64.log10()
-    } else {
-        AT_50 + (AT_424 - AT_50) * (k / 50.0).log10() / (K_MEASURED / 50.0).log10()
-    }
+/// The growth of an `nsch` run's wall time over k = 1 as the product of two measured
+/// growths (level 4, 1:1:15 and 1:2:25, three seeds each, their steps and flow solves
+/// costed at the level-4 rates; docs/performance.md, “What a run costs”): the flow
+/// solves, at the coupling scale `k_flow`, linear in log k up to FLOW_AT_50 at 50 and
+/// held beyond; and the extra steps of a strong flow, at the Péclet-equivalent scale
+/// `k_pe`, 1 up to 50 and linear in log k up to STEPS_AT_424 at 424, held beyond.
+/// Rejected: one factor at the Péclet-equivalent scale, which underestimated 1:2:25's
+/// runs at k = 3 to 50 by 1.2–1.4× (their flow solves follow k, not Pe).
+fn scale_factor(k_flow: f64, k_pe: f64) -> f64 {
+    const FLOW_AT_50: f64 = 2.21;
+    const STEPS_AT_424: f64 = 1.68;
+    let flow = 1.0 + (FLOW_AT_50 - 1.0) * k_flow.clamp(1.0, 50.0).log10() / 50f64.log10();
+    let steps = 1.0
+        + (STEPS_AT_424 - 1.0) * (k_pe.clamp(50.0, K_MEASURED) / 50.0).log10()
+            / (K_MEASURED / 50.0).log10();
+    flow * steps
 }
 
 /// Piecewise log–log interpolation of a step-count table at t.
@@ -181,7 +198,7 @@ pub fn estimate(config: &RunConfig) -> RunCost {
     let steps = (steps_at(table, config.t_final_s) * tol_factor * level_factor)
         .max(config.t_final_s / config.dt_max_s);
     let k = match config.model {
-        Model::Nsch => scale_factor(equivalent_scale(config)),
+        Model::Nsch => scale_factor(coupling_scale(config), equivalent_scale(config)),
         Model::Ch => 1.0,
     };
     RunCost {
@@ -228,10 +245,13 @@ mod tests {
             assert!(estimate(&bigger).wall_s > base.wall_s, "{bigger:?}");
         }
         assert!(estimate(&run(Model::Ch, 4, 1000.0)).wall_s < base.wall_s);
-        // The k factor: continuous at 50, the level-4 run's growth at 424, held beyond.
-        assert!((scale_factor(50.0 - 1e-9) - scale_factor(50.0 + 1e-9)).abs() < 1e-6);
-        assert!((scale_factor(424.0) - 4.9).abs() < 1e-12);
-        assert_eq!(scale_factor(424.0), scale_factor(2000.0));
+        // The k factor: continuous at 50, the measured growths at 50 and 424, held beyond.
+        let f = |k: f64| scale_factor(k, k);
+        assert!((f(50.0 - 1e-9) - f(50.0 + 1e-9)).abs() < 1e-6);
+        assert!((f(50.0) - 2.21).abs() < 1e-12);
+        assert!((f(424.0) - 2.21 * 1.68).abs() < 1e-12);
+        assert_eq!(f(424.0), f(2000.0));
+        assert_eq!(f(0.1), 1.0);
         assert!(estimate(&run(Model::Nsch, 1, 1000.0)).wall_s > 0.0);
         // Past the table: the late phase at Δt_max.
         let long = estimate(&run(Model::Nsch, 4, 1e6));
@@ -239,7 +259,7 @@ mod tests {
     }
 
     #[test]
-    fn the_flow_factor_follows_the_peclet_number() {
+    fn the_flow_factor_follows_the_coupling_time_and_the_peclet_number() {
         let at = |k: f64, eta_lo: f64, d: f64| RunConfig {
             line_tension_scale: k,
             eta_lo_pa_s_m: eta_lo,
@@ -260,6 +280,12 @@ mod tests {
             estimate(&viscous).wall_s < estimate(&at(424.0, published.eta_lo_pa_s_m, 1e-5)).wall_s
         );
         assert!(!beyond_measured(&viscous));
+        // Below Pe's k = 50 only the flow solves grow, and they do not see η_lo.
+        let slow = at(10.0, 6.5e-8, 1e-5);
+        assert!((coupling_scale(&slow) - 10.0).abs() < 1e-9);
+        assert!(equivalent_scale(&slow) < 10.0);
+        let same = estimate(&at(10.0, published.eta_lo_pa_s_m, 1e-5)).wall_s;
+        assert!((estimate(&slow).wall_s / same - 1.0).abs() < 1e-12);
         assert!(beyond_measured(&at(500.0, published.eta_lo_pa_s_m, 1e-5)));
         assert!(!beyond_measured(&RunConfig {
             level: 3,

@@ -284,6 +284,52 @@ def between(out, comps, ks):
         print(f"| {k:g} | " + " | ".join(cols) + " |")
 
 
+# Seconds per accepted step and per flow-solving step on one thread at level 4, from the
+# two standalone level-4 runs to 4000 s of docs/performance.md ("Whole runs"): k = 1,
+# 460 s for 6,272 steps of which 2,883 solved the flow; k = 50, 844 s for 7,708 and 5,789.
+PER_STEP_S, PER_FLOW_SOLVE_S = 0.0163, 0.1241
+
+
+def cost_growth(outs_comps):
+    """Per composition and k, the growth over k = 1 of each seed's accepted steps and flow
+    solves, and of a one-thread wall time modelled from them (PER_STEP_S, PER_FLOW_SOLVE_S:
+    the scans' own wall times are upper bounds, the cores shared), at the equivalent k
+    (the k that gives the measured 1:1:15 problem the cell's Pe): what the cost model's
+    k factor (raftsweep_contract::cost) is fitted to."""
+    pe_per_k = None
+    table = []
+    for out, comp in outs_comps:
+        cells = json.loads((out / f"cells-{comp}.json").read_text())["cells"]
+        pe = {float(c["line_tension_scale"]): c["dimensionless"]["peclet"] for c in cells if c["model"] == "nsch"}
+        if comp == "1-1-15":
+            pe_per_k = pe[1.0]
+        runs = {}
+        for r in rows(out / f"results-{comp}.csv"):
+            if r["model"] == "nsch" and r["state"] in FINISHED and r["final_step"]:
+                runs[(float(r["line_tension_scale"]), int(r["seed"]))] = (
+                    float(r["final_step"]), float(r["final_stokes_solves"]))
+        for k in sorted(pe):
+            rs = []
+            for (kk, seed), (steps, flow) in runs.items():
+                if kk == k and (1.0, seed) in runs:
+                    s1, f1 = runs[(1.0, seed)]
+                    model = (PER_STEP_S * steps + PER_FLOW_SOLVE_S * flow) / (PER_STEP_S * s1 + PER_FLOW_SOLVE_S * f1)
+                    rs.append((steps / s1, flow / f1, model))
+            if rs:
+                table.append((comp, k, pe[k], rs))
+    if pe_per_k is None:
+        return
+    print("\nCost growth over k = 1, seed by seed (mean, min–max over seeds):\n")
+    print("| composition | k | equivalent k | seeds | steps | flow solves | modelled wall time |")
+    print("|---|---|---|---|---|---|---|")
+    for comp, k, pe, rs in table:
+        cols = []
+        for i in range(3):
+            xs = [r[i] for r in rs]
+            cols.append(f"{sum(xs) / len(xs):.2f} ({min(xs):.2f}–{max(xs):.2f})")
+        print(f"| {comp.replace('-', ':')} | {k:g} | {pe / pe_per_k:.3g} | {len(rs)} | " + " | ".join(cols) + " |")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--server", default=os.environ.get("RAFTSWEEP_SERVER", "http://127.0.0.1:8080"))
@@ -315,6 +361,7 @@ def main():
                 if c["model"] == "nsch":
                     PE[float(c["line_tension_scale"])] = f"{c['dimensionless']['peclet']:.2g}"
         report(out, comp)
+    cost_growth([(out, comp) for comp in comps])
     if len(comps) == 2:
         ks = sorted({float(r["line_tension_scale"]) for r in rows(out / f"stats-{comps[0]}.csv")
                      if r["model"] == "nsch"})
