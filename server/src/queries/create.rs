@@ -76,6 +76,7 @@ pub async fn insert_sweep(
     .await?;
     let mut total = Queued::default();
     let mut estimate = p.sweep.estimate;
+    let mut cells = Vec::with_capacity(p.cells.len());
     for (position, (cell_key, cell, cell_json)) in p.cells.iter().enumerate() {
         let identity = cell.identity(raftsweep_api::SOLVER_VERSION);
         let cell_id = store::cells::insert_cell(
@@ -92,22 +93,31 @@ pub async fn insert_sweep(
             },
         )
         .await?;
-        let q = queue_runs(
-            &mut *tx,
-            &p.sweep,
-            sweep_id,
-            cell_id,
-            &identity,
-            &p.sweep.seeds,
-            cell,
-            now,
-        )
-        .await?;
-        if let Some(e) = &mut estimate {
-            e.add_reused(cell, q.reused);
+        cells.push((cell_id, identity, cell));
+    }
+    // Seed by seed across the cells: runs are claimed in id order, so every cell's
+    // first seed runs before any cell's second, and a sweep cut short (or still
+    // running) holds whole replicates, each with its paired contrasts. Rejected: cell
+    // by cell, which left a scan's last cells (its `ch` runs, its largest k) for the end.
+    for &seed in &p.sweep.seeds {
+        for (cell_id, identity, cell) in &cells {
+            let q = queue_runs(
+                &mut *tx,
+                &p.sweep,
+                sweep_id,
+                *cell_id,
+                identity,
+                &[seed],
+                cell,
+                now,
+            )
+            .await?;
+            if let Some(e) = &mut estimate {
+                e.add_reused(cell, q.reused);
+            }
+            total.computed += q.computed;
+            total.reused += q.reused;
         }
-        total.computed += q.computed;
-        total.reused += q.reused;
     }
     if total.reused > 0 {
         // The estimate says what was reused; a sweep served whole is completed at once.

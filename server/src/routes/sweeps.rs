@@ -417,21 +417,26 @@ pub async fn add_seeds(
     if !new_seeds.is_empty() {
         let mut parsed: Vec<(Cell, u64)> = Vec::with_capacity(cells.len());
         for cell in &cells {
-            let c: Cell = from_json("cell", &cell.cell_json)?;
-            let q = crate::queries::create::queue_runs(
-                &mut tx,
-                &sweep,
-                id,
-                cell.id,
-                &cell.identity,
-                &new_seeds,
-                &c,
-                now,
-            )
-            .await?;
-            added.computed += q.computed;
-            added.reused += q.reused;
-            parsed.push((c, q.reused));
+            parsed.push((from_json("cell", &cell.cell_json)?, 0));
+        }
+        // Seed by seed across the cells, as a new sweep's runs are queued.
+        for &seed in &new_seeds {
+            for (cell, (c, reused)) in cells.iter().zip(parsed.iter_mut()) {
+                let q = crate::queries::create::queue_runs(
+                    &mut tx,
+                    &sweep,
+                    id,
+                    cell.id,
+                    &cell.identity,
+                    &[seed],
+                    c,
+                    now,
+                )
+                .await?;
+                added.computed += q.computed;
+                added.reused += q.reused;
+                *reused += q.reused;
+            }
         }
         sweep.seeds.extend(&new_seeds);
         if let Some(before) = sweep.estimate {

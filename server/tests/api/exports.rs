@@ -16,7 +16,7 @@ async fn fed_sweep(app: &TestApp) -> (i64, Vec<Lease>) {
         .iter()
         .enumerate()
     {
-        let lease = app.claim(worker).await.unwrap();
+        let lease = claim_cell(app, worker, 1e-8).await;
         app.upload(&lease, three_samples(*e)).await.unwrap();
         if k < 2 {
             app.complete(&lease, 3).await;
@@ -162,8 +162,21 @@ async fn results_csv_has_one_row_per_run_with_the_final_sample() {
     assert_eq!(&rows[0][col("outputs")], "3");
     assert_eq!(&rows[0][col("final_energy_ch")], "1");
     assert_eq!(&rows[0][col("wall_s")], "0.30000000000000004");
-    assert_eq!(&rows[2][col("state")], "running");
-    assert_eq!(&rows[5][col("state")], "queued");
+    // Runs are queued seed by seed across the cells: cell 1's seeds 1 and 2 were
+    // claimed on the way to cell 0's (running, no samples); cell 0's seed 3 runs.
+    let states: Vec<&str> = rows.iter().map(|r| &r[col("state")]).collect();
+    assert_eq!(
+        states,
+        [
+            "succeeded",
+            "running",
+            "succeeded",
+            "running",
+            "running",
+            "queued"
+        ]
+    );
+    assert_eq!(&rows[4][col("final_energy_ch")], "5");
     assert_eq!(&rows[5][col("final_energy_ch")], "");
     assert_eq!(&rows[5][col("outputs")], "0");
     // The bulk potential's middle root: the symmetric well's.

@@ -177,6 +177,21 @@ pub fn spec(seeds: u32) -> Value {
     })
 }
 
+/// The next claimable run of the cell with `eta_lo` of the sweep of [`spec`]: runs are
+/// claimed seed by seed across the cells, so the other cell's runs claimed on the way
+/// are left running without samples.
+pub async fn claim_cell(app: &TestApp, worker: i64, eta_lo: f64) -> Lease {
+    loop {
+        let lease = app
+            .claim(worker)
+            .await
+            .expect("a run of that cell is queued");
+        if lease.config.eta_lo_pa_s_m == eta_lo {
+            return lease;
+        }
+    }
+}
+
 /// A one-run sweep.
 pub fn one_run_spec() -> Value {
     json!({

@@ -10,7 +10,7 @@ async fn counted_sweep(app: &TestApp) -> (i64, String, String) {
     let sweep = app.create(&spec(3)).await;
     let worker = app.register("w").await;
     for counts in [[10, 5, 2], [12, 7, 3], [14, 9, 4]] {
-        let lease = app.claim(worker).await.unwrap();
+        let lease = claim_cell(app, worker, 1e-8).await;
         app.upload(&lease, counted_samples(&counts)).await.unwrap();
         app.complete(&lease, 3).await;
     }

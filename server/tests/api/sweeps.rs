@@ -232,6 +232,48 @@ async fn finish_all(app: &TestApp, worker: i64) -> Vec<u64> {
     seeds
 }
 
+/// Claims and completes every claimable run; (seed, η_lo) in the order claimed.
+async fn claim_order(app: &TestApp, worker: i64) -> Vec<(u64, f64)> {
+    let mut order = Vec::new();
+    while let Some(lease) = app.claim(worker).await {
+        order.push((lease.config.seed, lease.config.eta_lo_pa_s_m));
+        app.upload(&lease, counted_samples(&[5, 4, 3]))
+            .await
+            .unwrap();
+        app.complete(&lease, 3).await;
+    }
+    order
+}
+
+#[tokio::test]
+async fn runs_are_claimed_seed_by_seed_across_the_cells() {
+    use raftsweep_api::types::AddSeeds;
+    let app = spawn_app().await;
+    let sweep = app.create(&spec(2)).await;
+    let worker = app.register("w").await;
+    let mut order = claim_order(&app, worker).await;
+    // Every cell's seed 1 before any cell's seed 2, and the seeds added later the same way.
+    let grow = AddSeeds {
+        total: None,
+        seeds: Some(vec![5, 4]),
+    };
+    app.client.add_seeds(sweep.id, &grow).await.unwrap();
+    order.extend(claim_order(&app, worker).await);
+    assert_eq!(
+        order,
+        [
+            (1, 1e-8),
+            (1, 2e-8),
+            (2, 1e-8),
+            (2, 2e-8),
+            (5, 1e-8),
+            (5, 2e-8),
+            (4, 1e-8),
+            (4, 2e-8)
+        ]
+    );
+}
+
 #[tokio::test]
 async fn seeds_added_to_a_finished_sweep_run_and_join_its_statistics() {
     use raftsweep_api::types::AddSeeds;
