@@ -1,0 +1,134 @@
+#!/usr/bin/env python3
+"""The level-4 flow-effect study cells (10 seeds, k = 1, to 4000 s) run again with the
+current integrator, against the committed runs of the previous one (docs/flow-effect.md,
+"The integrator since these studies").
+
+    python3 examples/studies/integrator_check.py --server URL 1-1-15=ID 1-2-25=ID
+    python3 examples/studies/integrator_check.py --offline
+
+The sweeps are examples/studies/flow-1-1-15-level4.json and flow-1-2-25-level4.json
+submitted as they are; their stats, results and timeseries go to
+examples/studies/data/integrator-check/. Printed per composition and model (only from
+finished runs, so a sweep still running is compared on the seeds it has):
+- the new cross-seed mean domain count at every output time against the previous
+  integrator's 95 % interval (mean ± t·s/√n over its 10 seeds), and how many are inside;
+- per seed, new − old: at how many outputs the count differs, and by at most how much;
+  the largest relative difference of the rim length;
+- the pre-declared summary (each seed's count held over [40, 135] s,
+  window_tests.py): new − old paired by seed (both integrators start each seed from the
+  same field), with the exact sign-flip test and TOST at ±0.5 domains.
+Standard library only; every number is read from the exported files or computed here.
+"""
+
+import argparse
+import csv
+import math
+import os
+import statistics
+import sys
+import urllib.request
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
+from window_tests import WINDOW, held_average, line, paired  # noqa: E402
+
+DATA = Path(__file__).parent / "data"
+OUT = DATA / "integrator-check"
+# The previous integrator's study sweeps (every cell has 10 seeds).
+OLD = {"1-1-15": "sweep2", "1-2-25": "sweep1"}
+FINISHED = ("succeeded", "reused")
+# Two-sided 95 % Student t quantiles by degrees of freedom.
+T95 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262}
+
+
+def rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def export(server, comp, sid):
+    OUT.mkdir(parents=True, exist_ok=True)
+    for f in ["stats.csv", "results.csv", "timeseries.csv"]:
+        with urllib.request.urlopen(f"{server}/api/v1/sweeps/{sid}/{f}") as r:
+            (OUT / f"{Path(f).stem}-{comp}.csv").write_bytes(r.read())
+
+
+def series(ts_path, results_path=None):
+    """{(model, seed): {t: (domain_count, isoline_length_R)}} of the finished runs."""
+    done = None
+    if results_path is not None:
+        done = {r["run_id"] for r in rows(results_path) if r["state"] in FINISHED}
+    out = {}
+    for r in rows(ts_path):
+        if done is not None and r["run_id"] not in done:
+            continue
+        out.setdefault((r["model"], int(r["seed"])), {})[float(r["t_s"])] = (
+            float(r["domain_count"]), float(r["isoline_length_R"]))
+    return out
+
+
+def compare(comp):
+    old = series(DATA / f"timeseries-{comp}-{OLD[comp]}.csv")
+    new = series(OUT / f"timeseries-{comp}.csv", OUT / f"results-{comp}.csv")
+    print(f"\n### {comp.replace('-', ':')}\n")
+    for model in ["nsch", "ch"]:
+        seeds = sorted(s for (m, s) in new if m == model and (m, s) in old)
+        if not seeds:
+            print(f"{model}: no finished run yet\n")
+            continue
+        old_seeds = sorted(s for (m, s) in old if m == model)
+        times = sorted(set.intersection(*(set(new[(model, s)]) for s in seeds)))
+        inside, outside = 0, []
+        for t in times:
+            xs = [old[(model, s)][t][0] for s in old_seeds]
+            m, sd = statistics.fmean(xs), statistics.stdev(xs)
+            half = T95[len(xs) - 1] * sd / math.sqrt(len(xs))
+            nm = statistics.fmean(new[(model, s)][t][0] for s in seeds)
+            if m - half - 1e-12 <= nm <= m + half + 1e-12:
+                inside += 1
+            else:
+                outside.append(f"{t:g} s: {nm:.2f} outside [{m - half:.2f}, {m + half:.2f}]")
+        print(f"**{model}**, {len(seeds)} of {len(old_seeds)} seeds run again: new mean count inside "
+              f"the previous 95 % interval at {inside} of {len(times)} output times"
+              + (f" ({'; '.join(outside)})" if outside else "") + ".\n")
+        print("| seed | outputs with another count | largest count difference | largest rim-length difference |")
+        print("|---|---|---|---|")
+        for s in seeds:
+            a, b = new[(model, s)], old[(model, s)]
+            diffs = [a[t][0] - b[t][0] for t in times]
+            rim = max(abs(a[t][1] - b[t][1]) / b[t][1] for t in times if b[t][1] > 0)
+            big = max(diffs, key=abs)
+            print(f"| {s} | {sum(1 for d in diffs if d != 0)} of {len(times)} | {big:+.0f} | {100 * rim:.2f} % |")
+        ds = []
+        for s in seeds:
+            va = held_average([(t, v[0]) for t, v in new[(model, s)].items()], *WINDOW)
+            vb = held_average([(t, v[0]) for t, v in old[(model, s)].items()], *WINDOW)
+            ds.append(va - vb)
+        print("\n| question | n | new − old | 95 % interval | permutation p (patterns) | TOST p | equivalent at ±0.5 |")
+        print("|---|---|---|---|---|---|---|")
+        print(line(f"{model}, count held over [{WINDOW[0]:g}, {WINDOW[1]:g}] s", paired(ds)))
+        print()
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--server", default=os.environ.get("RAFTSWEEP_SERVER", "http://127.0.0.1:8080"))
+    ap.add_argument("--offline", action="store_true", help="only compare the exported files")
+    ap.add_argument("sweeps", nargs="*", help="COMPOSITION=SWEEP_ID, e.g. 1-1-15=1")
+    args = ap.parse_args()
+    comps = []
+    for arg in args.sweeps:
+        comp, sid = arg.split("=", 1)
+        if not args.offline:
+            export(args.server, comp, sid)
+        comps.append(comp)
+    if not comps:
+        comps = sorted(c for c in OLD if (OUT / f"timeseries-{c}.csv").exists())
+    if not comps:
+        sys.exit(f"error: nothing exported in {OUT}")
+    for comp in comps:
+        compare(comp)
+
+
+if __name__ == "__main__":
+    main()
