@@ -95,8 +95,8 @@ pub const K_MEASURED: f64 = 424.0;
 /// factor was measured on) the Péclet number of `config`: Pe is linear in k, and the
 /// extra steps of a strong flow follow Pe, not k (1:2:25, whose larger η_lo makes Pe 4.3
 /// times smaller at the same k, took 1.5 times its k = 1 steps at k = 424 where 1:1:15
-/// took 2.8 times). Rejected: k itself, which overstated 1:2:25's level-4 k = 424 runs
-/// by 1.7×.
+/// took 2.0 times, three-seed means at level 4). Rejected: k itself, which would put
+/// 1:2:25's k = 424 runs at 3.7 times their k = 1 cost against the 3.0 measured.
 pub fn equivalent_scale(config: &RunConfig) -> f64 {
     let measured = measured_problem();
     let per_k = Dimensionless::of(&measured).peclet / measured.line_tension_k();
