@@ -78,6 +78,10 @@ def compare(comp):
             continue
         old_seeds = sorted(s for (m, s) in old if m == model)
         times = sorted(set.intersection(*(set(new[(model, s)]) for s in seeds)))
+        if len(seeds) < len(old_seeds):
+            # A subset's mean against the whole sample's interval says nothing.
+            print(f"**{model}**, {len(seeds)} of {len(old_seeds)} seeds run again (the interval "
+                  f"check waits for all {len(old_seeds)}).\n")
         inside, outside = 0, []
         for t in times:
             xs = [old[(model, s)][t][0] for s in old_seeds]
@@ -88,17 +92,18 @@ def compare(comp):
                 inside += 1
             else:
                 outside.append(f"{t:g} s: {nm:.2f} outside [{m - half:.2f}, {m + half:.2f}]")
-        print(f"**{model}**, {len(seeds)} of {len(old_seeds)} seeds run again: new mean count inside "
-              f"the previous 95 % interval at {inside} of {len(times)} output times"
-              + (f" ({'; '.join(outside)})" if outside else "") + ".\n")
-        print("| seed | outputs with another count | largest count difference | largest rim-length difference |")
+        if len(seeds) == len(old_seeds):
+            print(f"**{model}**, all {len(seeds)} seeds run again: new mean count inside the "
+                  f"previous 95 % interval at {inside} of {len(times)} output times"
+                  + (f" ({'; '.join(outside)})" if outside else "") + ".\n")
+        print("| seed | outputs with another count | count differences (t: new − old) | largest rim-length difference |")
         print("|---|---|---|---|")
         for s in seeds:
             a, b = new[(model, s)], old[(model, s)]
-            diffs = [a[t][0] - b[t][0] for t in times]
-            rim = max(abs(a[t][1] - b[t][1]) / b[t][1] for t in times if b[t][1] > 0)
-            big = max(diffs, key=abs)
-            print(f"| {s} | {sum(1 for d in diffs if d != 0)} of {len(times)} | {big:+.0f} | {100 * rim:.2f} % |")
+            diffs = [(t, a[t][0] - b[t][0]) for t in times if a[t][0] != b[t][0]]
+            rim, at = max((abs(a[t][1] - b[t][1]) / b[t][1], t) for t in times if b[t][1] > 0)
+            listed = ", ".join(f"{t:g} s: {d:+.0f}" for t, d in diffs) or "none"
+            print(f"| {s} | {len(diffs)} of {len(times)} | {listed} | {100 * rim:.2f} % at {at:g} s |")
         ds = []
         for s in seeds:
             va = held_average([(t, v[0]) for t, v in new[(model, s)].items()], *WINDOW)
