@@ -15,7 +15,7 @@
 //! takes most of the steps and the late phase most of the simulated time.
 
 use crate::config::{Model, RunConfig};
-use crate::dimensionless::Dimensionless;
+use crate::dimensionless::{Dimensionless, korteweg_n_m};
 
 /// The estimated cost of one run on one thread.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -103,19 +103,19 @@ pub fn equivalent_scale(config: &RunConfig) -> f64 {
     Dimensionless::of(config).peclet / per_k
 }
 
-/// The line-tension scale that gives the measured problem the ratio of `config`'s
-/// coupling time τ_B = ν_min h²/(Σ'ε̂²) to its steps' time scale ∝ 1/D, i.e. its
-/// Σ/(η_min·D): how often a step solves the flow follows it, since a step of at least
-/// ½ τ_B always does. It is Pe's equivalent scale with the smaller viscosity in place of
-/// Pe's area-weighted one, so it does not see η_lo (1:2:25's flow solves grew like
-/// 1:1:15's at the same k up to k = 50, 1.5–2.7×, while its Pe is 4.3 times smaller).
+/// The line-tension scale that gives the measured problem `config`'s Σ/(η_min·D), the
+/// ratio of the steps' time scale ∝ 1/D to the coupling time τ_B = ν_min h²/(Σ'ε̂²) at a
+/// given mesh and ε̂: how often a step solves the flow follows it, since a step of at
+/// least ½ τ_B always does. It holds the smaller viscosity where Pe holds the
+/// area-weighted one, so it does not see η_lo (1:2:25's flow solves grew like 1:1:15's at
+/// the same k up to k = 50, 1.5–2.7×, while its Pe is 4.3 times smaller).
 pub fn coupling_scale(config: &RunConfig) -> f64 {
-    let weight = |c: &RunConfig| {
-        let a = c.area_fraction;
-        let mean = a * c.eta_lo_pa_s_m + (1.0 - a) * c.eta_ld_pa_s_m;
-        mean / c.eta_lo_pa_s_m.min(c.eta_ld_pa_s_m)
+    let drive = |c: &RunConfig| {
+        let sigma = korteweg_n_m(c.line_tension_k(), c.line_tension_pn, 0.5 * c.diameter_um);
+        sigma / (c.eta_lo_pa_s_m.min(c.eta_ld_pa_s_m) * c.diffusivity_cm2_s)
     };
-    equivalent_scale(config) * weight(config) / weight(&measured_problem())
+    let measured = measured_problem();
+    drive(config) / (drive(&measured) / measured.line_tension_k())
 }
 
 /// The problem the rates were measured on: the published 1:1:15 defaults with the

@@ -21,7 +21,6 @@ Standard library only; every number is read from the exported files or computed 
 """
 
 import argparse
-import csv
 import math
 import os
 import statistics
@@ -30,6 +29,7 @@ import urllib.request
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
+from report import rows, t_quantile  # noqa: E402
 from window_tests import WINDOW, held_average, line, paired  # noqa: E402
 
 DATA = Path(__file__).parent / "data"
@@ -37,13 +37,6 @@ OUT = DATA / "integrator-check"
 # The previous integrator's study sweeps (every cell has 10 seeds).
 OLD = {"1-1-15": "sweep2", "1-2-25": "sweep1"}
 FINISHED = ("succeeded", "reused")
-# Two-sided 95 % Student t quantiles by degrees of freedom.
-T95 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262}
-
-
-def rows(path):
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
 
 
 def export(server, comp, sid):
@@ -82,20 +75,18 @@ def compare(comp):
             # A subset's mean against the whole sample's interval says nothing.
             print(f"**{model}**, {len(seeds)} of {len(old_seeds)} seeds run again (the interval "
                   f"check waits for all {len(old_seeds)}).\n")
-        inside, outside = 0, []
-        for t in times:
-            xs = [old[(model, s)][t][0] for s in old_seeds]
-            m, sd = statistics.fmean(xs), statistics.stdev(xs)
-            half = T95[len(xs) - 1] * sd / math.sqrt(len(xs))
-            nm = statistics.fmean(new[(model, s)][t][0] for s in seeds)
-            if m - half - 1e-12 <= nm <= m + half + 1e-12:
-                inside += 1
-            else:
-                outside.append(f"{t:g} s: {nm:.2f} outside [{m - half:.2f}, {m + half:.2f}]")
-        if len(seeds) == len(old_seeds):
+        else:
+            outside = []
+            for t in times:
+                xs = [old[(model, s)][t][0] for s in old_seeds]
+                m = statistics.fmean(xs)
+                half = t_quantile(0.975, len(xs) - 1) * statistics.stdev(xs) / math.sqrt(len(xs))
+                nm = statistics.fmean(new[(model, s)][t][0] for s in seeds)
+                if not m - half - 1e-12 <= nm <= m + half + 1e-12:
+                    outside.append(f"{t:g} s: {nm:.2f} outside [{m - half:.2f}, {m + half:.2f}]")
             print(f"**{model}**, all {len(seeds)} seeds run again: new mean count inside the "
-                  f"previous 95 % interval at {inside} of {len(times)} output times"
-                  + (f" ({'; '.join(outside)})" if outside else "") + ".\n")
+                  f"previous 95 % interval at {len(times) - len(outside)} of {len(times)} output "
+                  f"times" + (f" ({'; '.join(outside)})" if outside else "") + ".\n")
         print("| seed | outputs with another count | count differences (t: new − old) | largest rim-length difference |")
         print("|---|---|---|---|")
         for s in seeds:

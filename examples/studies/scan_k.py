@@ -284,10 +284,13 @@ def between(out, comps, ks):
         print(f"| {k:g} | " + " | ".join(cols) + " |")
 
 
-# Seconds per accepted step and per flow-solving step on one thread at level 4, from the
-# two standalone level-4 runs to 4000 s of docs/performance.md ("Whole runs"): k = 1,
-# 460 s for 6,272 steps of which 2,883 solved the flow; k = 50, 844 s for 7,708 and 5,789.
-PER_STEP_S, PER_FLOW_SOLVE_S = 0.0163, 0.1241
+# Seconds per accepted step and per flow-solving step on one thread at level 4, solved
+# from the two standalone level-4 runs to 4000 s of docs/performance.md ("Whole runs"):
+# (wall s, accepted steps, steps that solved the flow).
+STANDALONE_RUNS = [(460.0, 6272, 2883), (844.0, 7708, 5789)]  # k = 1, k = 50
+(_w1, _s1, _f1), (_w2, _s2, _f2) = STANDALONE_RUNS
+PER_FLOW_SOLVE_S = (_w2 * _s1 - _w1 * _s2) / (_f2 * _s1 - _f1 * _s2)
+PER_STEP_S = (_w1 - PER_FLOW_SOLVE_S * _f1) / _s1
 
 
 def cost_growth(outs_comps):

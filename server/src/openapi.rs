@@ -266,10 +266,7 @@ mod tests {
     #[test]
     fn every_schema_reference_resolves() {
         let doc = serde_json::to_value(ApiDoc::openapi()).unwrap();
-        let mut n = 0;
-        doc.to_string()
-            .match_indices("\"$ref\"")
-            .for_each(|_| n += 1);
+        let n = schema_refs(&doc).len();
         assert!(n > 50, "{n}");
         assert_eq!(dangling_refs(&doc), Vec::<String>::new());
         // The check finds them: the score's schema removed, both places that name it

@@ -696,13 +696,14 @@ pub async fn advance(state: &AppState, id: i64) -> Result<u32, ApiError> {
         let mut point_computed = 0;
         for (p, hash) in sweeps {
             // The points are the calibration's creator's sweeps.
-            let (sweep_id, q) =
+            let inserted =
                 insert_sweep(&mut point, p, None, hash, row.created_by.as_deref(), now).await?;
-            sweep_ids.push(sweep_id);
-            point_computed += q.computed;
-            hours += p.sweep.estimate.map_or(0.0, |e| e.core_hours) - q.reused_core_hours;
+            sweep_ids.push(inserted.sweep_id);
+            point_computed += inserted.queued.computed;
+            hours += inserted
+                .estimate
+                .map_or(0.0, |e| (e.core_hours - e.reused_core_hours).max(0.0));
         }
-        let hours = hours.max(0.0);
         if !budget_allows(&cal, &spent, hours) {
             point.rollback().await?;
             break;

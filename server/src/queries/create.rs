@@ -5,7 +5,7 @@ use crate::domain::sweep::{MAX_STORED_SWEEP_BYTES, ValidSweep, validate_sweep};
 use crate::error::ApiError;
 use crate::queries::to_json;
 use crate::store;
-use raftsweep_api::spec::{Cell, Limits, Sweep};
+use raftsweep_api::spec::{Cell, Limits, Sweep, SweepEstimate};
 use serde_json::Value;
 use sqlx::SqliteConnection;
 
@@ -49,8 +49,7 @@ pub fn prepare(doc: &Value, limits: &Limits) -> Result<Prepared, ApiError> {
 }
 
 /// Inserts the sweep `p`, its cells and their runs (served from stored results where
-/// the sweep reuses them), in the caller's transaction; the sweep's id and what it
-/// queued.
+/// the sweep reuses them), in the caller's transaction.
 pub async fn insert_sweep(
     tx: &mut SqliteConnection,
     p: &Prepared,
@@ -58,7 +57,7 @@ pub async fn insert_sweep(
     request_hash: &str,
     created_by: Option<&str>,
     now: i64,
-) -> Result<(i64, Queued), ApiError> {
+) -> Result<Inserted, ApiError> {
     let sweep_id = store::sweeps::insert_sweep(
         &mut *tx,
         &store::sweeps::NewSweep {
@@ -74,8 +73,6 @@ pub async fn insert_sweep(
         },
     )
     .await?;
-    let mut total = Queued::default();
-    let mut estimate = p.sweep.estimate;
     let mut cells = Vec::with_capacity(p.cells.len());
     for (position, (cell_key, cell, cell_json)) in p.cells.iter().enumerate() {
         let identity = cell.identity(raftsweep_api::SOLVER_VERSION);
@@ -93,33 +90,23 @@ pub async fn insert_sweep(
             },
         )
         .await?;
-        cells.push((cell_id, identity, cell));
+        cells.push(QueuedCell {
+            id: cell_id,
+            identity,
+            cell,
+        });
     }
-    // Seed by seed across the cells: runs are claimed in id order, so every cell's
-    // first seed runs before any cell's second, and a sweep cut short (or still
-    // running) holds whole replicates, each with its paired contrasts. Rejected: cell
-    // by cell, which left a scan's last cells (its `ch` runs, its largest k) for the end.
-    for &seed in &p.sweep.seeds {
-        for (cell_id, identity, cell) in &cells {
-            let q = queue_runs(
-                &mut *tx,
-                &p.sweep,
-                sweep_id,
-                *cell_id,
-                identity,
-                &[seed],
-                cell,
-                now,
-            )
-            .await?;
-            if let Some(e) = &mut estimate {
-                e.add_reused(cell, q.reused);
-            }
-            total.computed += q.computed;
-            total.reused += q.reused;
+    let per_cell = queue_seeds(&mut *tx, &p.sweep, sweep_id, &cells, &p.sweep.seeds, now).await?;
+    let mut queued = Queued::default();
+    let mut estimate = p.sweep.estimate;
+    for (c, q) in cells.iter().zip(&per_cell) {
+        if let Some(e) = &mut estimate {
+            e.add_reused(c.cell, q.reused);
         }
+        queued.computed += q.computed;
+        queued.reused += q.reused;
     }
-    if total.reused > 0 {
+    if queued.reused > 0 {
         // The estimate says what was reused; a sweep served whole is completed at once.
         let mut stored = p.sweep.clone();
         stored.estimate = estimate;
@@ -127,65 +114,86 @@ pub async fn insert_sweep(
         store::sweeps::set_normalized_json(&mut *tx, sweep_id, &json, now).await?;
         store::sweeps::complete_sweep_if_done(&mut *tx, sweep_id, now).await?;
     }
-    total.reused_core_hours = estimate.map_or(0.0, |e| e.reused_core_hours);
-    Ok((sweep_id, total))
+    Ok(Inserted {
+        sweep_id,
+        queued,
+        estimate,
+    })
 }
 
-/// Queues one run of `cell` (row `cell_id` of sweep `sweep_id`, identity `identity`)
-/// per seed, with the sweep's priority and attempt budget. When the sweep reuses
-/// results, a seed whose result is stored ([`store::runs::find_result`]) is inserted as
-/// succeeded from it instead. Shared by creating a sweep and adding seeds to it.
-#[allow(clippy::too_many_arguments)]
-pub async fn queue_runs(
+/// What [`insert_sweep`] wrote: the sweep's id, its runs, and its estimate as stored
+/// (with the runs served from stored results counted in it).
+#[derive(Clone, Copy, Debug)]
+pub struct Inserted {
+    pub sweep_id: i64,
+    pub queued: Queued,
+    pub estimate: Option<SweepEstimate>,
+}
+
+/// A cell row of a sweep, as [`queue_seeds`] queues its runs.
+pub struct QueuedCell<'a> {
+    pub id: i64,
+    pub identity: String,
+    pub cell: &'a Cell,
+}
+
+/// Queues one run per seed of every cell of `cells` (rows of sweep `sweep_id`), with
+/// the sweep's priority and attempt budget, seed by seed across the cells: runs are
+/// claimed in id order, so every cell's first seed runs before any cell's second, and a
+/// sweep cut short (or still running) holds whole replicates, each with its paired
+/// contrasts. When the sweep reuses results, a seed whose result is stored
+/// ([`store::runs::find_result`]) is inserted as succeeded from it instead. What was
+/// queued, per cell in the order of `cells`. Shared by creating a sweep and adding seeds
+/// to it. Rejected: cell by cell, which left a scan's last cells (its `ch` runs, its
+/// largest k) for the end.
+pub async fn queue_seeds(
     tx: &mut SqliteConnection,
     sweep: &Sweep,
     sweep_id: i64,
-    cell_id: i64,
-    identity: &str,
+    cells: &[QueuedCell<'_>],
     seeds: &[u64],
-    cell: &Cell,
     now_ms: i64,
-) -> Result<Queued, ApiError> {
-    let mut queued = Queued::default();
+) -> Result<Vec<Queued>, ApiError> {
+    let mut queued = vec![Queued::default(); cells.len()];
     for &seed in seeds {
-        let run = store::runs::NewRun {
-            sweep_id,
-            cell_id,
-            seed,
-            priority: sweep.priority,
-            max_attempts: sweep.max_attempts,
-            t_final_s: cell.solver.t_final_s,
-            now_ms,
-        };
-        let source = if sweep.reuse {
-            store::runs::find_result(tx, identity, seed, raftsweep_api::SOLVER_VERSION).await?
-        } else {
-            None
-        };
-        match source {
-            Some(source) => {
-                store::runs::insert_reused_run(tx, &run, source).await?;
-                queued.reused += 1;
-            }
-            None => {
-                store::runs::insert_run(tx, &run).await?;
-                queued.computed += 1;
+        for (c, q) in cells.iter().zip(queued.iter_mut()) {
+            let run = store::runs::NewRun {
+                sweep_id,
+                cell_id: c.id,
+                seed,
+                priority: sweep.priority,
+                max_attempts: sweep.max_attempts,
+                t_final_s: c.cell.solver.t_final_s,
+                now_ms,
+            };
+            let source = if sweep.reuse {
+                store::runs::find_result(tx, &c.identity, seed, raftsweep_api::SOLVER_VERSION)
+                    .await?
+            } else {
+                None
+            };
+            match source {
+                Some(source) => {
+                    store::runs::insert_reused_run(tx, &run, source).await?;
+                    q.reused += 1;
+                }
+                None => {
+                    store::runs::insert_run(tx, &run).await?;
+                    q.computed += 1;
+                }
             }
         }
     }
     Ok(queued)
 }
 
-/// What [`queue_runs`] inserted.
+/// What [`queue_seeds`] inserted for a cell, or [`insert_sweep`] for a sweep.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Queued {
     /// Runs queued for the workers.
     pub computed: u64,
     /// Runs served from stored results.
     pub reused: u64,
-    /// The estimated core-hours of those runs (set by [`insert_sweep`], 0 from
-    /// [`queue_runs`] alone): part of the sweep's estimate that is not spent.
-    pub reused_core_hours: f64,
 }
 
 /// The 422 of a sweep whose stored form (the document, the normalized sweep and one

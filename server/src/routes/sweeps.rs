@@ -91,7 +91,7 @@ pub async fn create_sweep(
         let view = read_sweep_view(&state, id).await?;
         return Ok(created(StatusCode::OK, view));
     }
-    let (sweep_id, total) = crate::queries::create::insert_sweep(
+    let inserted = crate::queries::create::insert_sweep(
         &mut tx,
         &prepared,
         key.as_ref().map(|k| k.as_str()),
@@ -101,18 +101,18 @@ pub async fn create_sweep(
     )
     .await?;
     tx.commit().await?;
-    if total.computed > 0 {
+    if inserted.queued.computed > 0 {
         state.wake_claimers();
     }
     tracing::info!(
-        sweep_id,
+        sweep_id = inserted.sweep_id,
         name = %crate::text::for_log(&prepared.sweep.name),
         cells = prepared.cells.len(),
         runs = prepared.sweep.run_count(),
-        reused = total.reused,
+        reused = inserted.queued.reused,
         "sweep created"
     );
-    let view = read_sweep_view(&state, sweep_id).await?;
+    let view = read_sweep_view(&state, inserted.sweep_id).await?;
     Ok(created(StatusCode::CREATED, view))
 }
 
@@ -415,37 +415,39 @@ pub async fn add_seeds(
     }
     let mut added = crate::queries::create::Queued::default();
     if !new_seeds.is_empty() {
-        let mut parsed: Vec<(Cell, u64)> = Vec::with_capacity(cells.len());
+        let mut parsed: Vec<Cell> = Vec::with_capacity(cells.len());
         for cell in &cells {
-            parsed.push((from_json("cell", &cell.cell_json)?, 0));
+            parsed.push(from_json("cell", &cell.cell_json)?);
         }
-        // Seed by seed across the cells, as a new sweep's runs are queued.
-        for &seed in &new_seeds {
-            for (cell, (c, reused)) in cells.iter().zip(parsed.iter_mut()) {
-                let q = crate::queries::create::queue_runs(
-                    &mut tx,
-                    &sweep,
-                    id,
-                    cell.id,
-                    &cell.identity,
-                    &[seed],
-                    c,
-                    now,
-                )
-                .await?;
-                added.computed += q.computed;
-                added.reused += q.reused;
-                *reused += q.reused;
-            }
+        let queued_cells: Vec<_> = cells
+            .iter()
+            .zip(&parsed)
+            .map(|(row, cell)| crate::queries::create::QueuedCell {
+                id: row.id,
+                identity: row.identity.clone(),
+                cell,
+            })
+            .collect();
+        let per_cell = crate::queries::create::queue_seeds(
+            &mut tx,
+            &sweep,
+            id,
+            &queued_cells,
+            &new_seeds,
+            now,
+        )
+        .await?;
+        for q in &per_cell {
+            added.computed += q.computed;
+            added.reused += q.reused;
         }
         sweep.seeds.extend(&new_seeds);
         if let Some(before) = sweep.estimate {
-            let cells: Vec<Cell> = parsed.iter().map(|(c, _)| c.clone()).collect();
-            let mut e = SweepEstimate::of(&cells, sweep.seeds.len());
+            let mut e = SweepEstimate::of(&parsed, sweep.seeds.len());
             e.reused_runs = before.reused_runs;
             e.reused_core_hours = before.reused_core_hours;
-            for (c, reused) in &parsed {
-                e.add_reused(c, *reused);
+            for (c, q) in parsed.iter().zip(&per_cell) {
+                e.add_reused(c, q.reused);
             }
             sweep.estimate = Some(e);
         }
