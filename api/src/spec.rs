@@ -1836,13 +1836,13 @@ mod tests {
                     serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
                 let s = Sweep::parse(&doc, &Limits::default())
                     .unwrap_or_else(|e| panic!("{}: {e:?}", path.display()));
-                assert!(s.run_count() >= 6, "{}", path.display());
+                assert!(s.run_count() >= 1, "{}", path.display());
                 n += 1;
             }
         }
         assert_eq!(
-            n, 24,
-            "quick, the two CH studies, the two NSCH studies, the flow-effect studies (two, their ch cells run first, the level-5 subsets and three more 1:2:25 seeds, three level-3 scans), the line-tension scans (two at level 3, two at level 4, the level-4 ones with seed 1 only of both compositions, and 1:1:15's seeds 2-3, all cells and the ch cells alone), the potential roots of 1:2:25"
+            n, 29,
+            "quick, the two CH studies, the two NSCH studies, the flow-effect studies (two, their ch cells run first, the level-5 subsets and three more 1:2:25 seeds, three level-3 scans), the line-tension scans (two at level 3, two at level 4, the level-4 ones with seed 1 only of both compositions, and 1:1:15's seeds 2-3, all cells and the ch cells alone), the potential roots of 1:2:25, the level-5 seed-1 integrator checks of both compositions, the three lag-limit runs"
         );
     }
 }

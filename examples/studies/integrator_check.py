@@ -3,12 +3,15 @@
 current integrator, against the committed runs of the previous one (docs/flow-effect.md,
 "The integrator since these studies").
 
-    python3 examples/studies/integrator_check.py --server URL 1-1-15=ID 1-2-25=ID
+    python3 examples/studies/integrator_check.py --server URL 1-1-15=ID 1-2-25=ID \
+        level5-1-1-15=ID level5-1-2-25=ID
     python3 examples/studies/integrator_check.py --offline
 
-The sweeps are examples/studies/flow-1-1-15-level4.json and flow-1-2-25-level4.json
-submitted as they are; their stats, results and timeseries go to
-examples/studies/data/integrator-check/. Printed per composition and model (only from
+The level-4 sweeps are examples/studies/flow-1-1-15-level4.json and
+flow-1-2-25-level4.json submitted as they are; the level-5 ones are
+integrator-check-level5-1-1-15.json and -1-2-25.json (seed 1, nsch, the level-5 study's
+outputs to 200 s). Their stats, results and timeseries go to
+examples/studies/data/integrator-check/. Printed per sweep and model (only from
 finished runs, so a sweep still running is compared on the seeds it has):
 - the new cross-seed mean domain count at every output time against the previous
   integrator's 95 % interval (mean ± t·s/√n over its 10 seeds), and how many are inside;
@@ -34,8 +37,10 @@ from window_tests import WINDOW, held_average, line, paired  # noqa: E402
 
 DATA = Path(__file__).parent / "data"
 OUT = DATA / "integrator-check"
-# The previous integrator's study sweeps (every cell has 10 seeds).
-OLD = {"1-1-15": "sweep2", "1-2-25": "sweep1"}
+# The previous integrator's study sweeps (level 4: every cell has 10 seeds; level 5:
+# seeds 1-3, of which seed 1 is run again).
+OLD = {"1-1-15": "sweep2", "1-2-25": "sweep1",
+       "level5-1-1-15": "sweep4", "level5-1-2-25": "sweep5"}
 FINISHED = ("succeeded", "reused")
 
 
@@ -63,15 +68,21 @@ def series(ts_path, results_path=None):
 def compare(comp):
     old = series(DATA / f"timeseries-{comp}-{OLD[comp]}.csv")
     new = series(OUT / f"timeseries-{comp}.csv", OUT / f"results-{comp}.csv")
-    print(f"\n### {comp.replace('-', ':')}\n")
-    for model in ["nsch", "ch"]:
+    level5 = comp.startswith("level5-")
+    label = comp.removeprefix("level5-").replace("-", ":")
+    print(f"\n### {label}" + (", level 5, seed 1" if level5 else ", level 4") + "\n")
+    for model in ["nsch"] if level5 else ["nsch", "ch"]:
         seeds = sorted(s for (m, s) in new if m == model and (m, s) in old)
         if not seeds:
             print(f"{model}: no finished run yet\n")
             continue
         old_seeds = sorted(s for (m, s) in old if m == model)
         times = sorted(set.intersection(*(set(new[(model, s)]) for s in seeds)))
-        if len(seeds) < len(old_seeds):
+        if level5:
+            # One seed: the criterion is the run itself, ±1 domain and 1 % in rim length
+            # at every output time.
+            pass
+        elif len(seeds) < len(old_seeds):
             # A subset's mean against the whole sample's interval says nothing.
             print(f"**{model}**, {len(seeds)} of {len(old_seeds)} seeds run again (the interval "
                   f"check waits for all {len(old_seeds)}).\n")
@@ -95,6 +106,15 @@ def compare(comp):
             rim, at = max((abs(a[t][1] - b[t][1]) / b[t][1], t) for t in times if b[t][1] > 0)
             listed = ", ".join(f"{t:g} s: {d:+.0f}" for t, d in diffs) or "none"
             print(f"| {s} | {len(diffs)} of {len(times)} | {listed} | {100 * rim:.2f} % at {at:g} s |")
+            if level5:
+                worst = max((abs(d) for _, d in diffs), default=0)
+                rims = sum(1 for t in times if b[t][1] > 0 and abs(a[t][1] - b[t][1]) > 0.01 * b[t][1])
+                print(f"\nWithin ±1 domain at every output: {'yes' if worst <= 1 else 'no'} "
+                      f"(largest difference {worst:.0f}); rim length within 1 %: "
+                      f"{'yes' if rims == 0 else 'no'} ({rims} of {len(times)} outputs outside).")
+        if level5:
+            print()
+            continue
         ds = []
         for s in seeds:
             va = held_average([(t, v[0]) for t, v in new[(model, s)].items()], *WINDOW)
