@@ -1841,8 +1841,8 @@ mod tests {
             }
         }
         assert_eq!(
-            n, 29,
-            "quick, the two CH studies, the two NSCH studies, the flow-effect studies (two, their ch cells run first, the level-5 subsets and three more 1:2:25 seeds, three level-3 scans), the line-tension scans (two at level 3, two at level 4, the level-4 ones with seed 1 only of both compositions, and 1:1:15's seeds 2-3, all cells and the ch cells alone), the potential roots of 1:2:25, the level-5 seed-1 integrator checks of both compositions, the three lag-limit runs"
+            n, 30,
+            "quick, the two CH studies, the two NSCH studies, the flow-effect studies (two, their ch cells run first, the level-5 subsets and three more 1:2:25 seeds, three level-3 scans), the line-tension scans (two at level 3, two at level 4, the level-4 ones with seed 1 only of both compositions, and 1:1:15's seeds 2-3, all cells and the ch cells alone), the potential roots of 1:2:25, the level-5 seed-1 integrator checks of both compositions and 1:2:25's at a tenth of the tolerance, the three lag-limit runs"
         );
     }
 }

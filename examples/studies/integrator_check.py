@@ -10,7 +10,8 @@ current integrator, against the committed runs of the previous one (docs/flow-ef
 The level-4 sweeps are examples/studies/flow-1-1-15-level4.json and
 flow-1-2-25-level4.json submitted as they are; the level-5 ones are
 integrator-check-level5-1-1-15.json and -1-2-25.json (seed 1, nsch, the level-5 study's
-outputs to 200 s). Their stats, results and timeseries go to
+outputs to 200 s), and -1-2-25-tol1e-6.json (exported as level5-1-2-25-tol1e-6=ID) its
+first 0.05 s at a tenth of the step tolerance. Their stats, results and timeseries go to
 examples/studies/data/integrator-check/. Printed per sweep and model (only from
 finished runs, so a sweep still running is compared on the seeds it has):
 - the new cross-seed mean domain count at every output time against the previous
@@ -65,6 +66,25 @@ def series(ts_path, results_path=None):
     return out
 
 
+def finer(comp, model, new, old):
+    """The seed-1 run at a tenth of the step tolerance (integrator-check-level5-*-tol1e-6.json,
+    exported as timeseries-<comp>-tol1e-6.csv) beside the default and the previous
+    integrator, at its output times: which of the two is converged where they differ."""
+    path = OUT / f"timeseries-{comp}-tol1e-6.csv"
+    if not path.exists():
+        return
+    fine = series(path).get((model, 1), {})
+    a, b = new[(model, 1)], old[(model, 1)]
+    print("At a tenth of the step tolerance (tol 1e-6), seed 1:\n")
+    print("| t (s) | count, tol 1e-6 | count, default | count, previous | rim, default − tol 1e-6 |")
+    print("|---|---|---|---|---|")
+    for t in sorted(fine):
+        if t in a and t in b and t > 0:
+            rel = (a[t][1] - fine[t][1]) / fine[t][1]
+            print(f"| {t:g} | {fine[t][0]:.0f} | {a[t][0]:.0f} | {b[t][0]:.0f} | {100 * rel:+.2f} % |")
+    print()
+
+
 def compare(comp):
     old = series(DATA / f"timeseries-{comp}-{OLD[comp]}.csv")
     new = series(OUT / f"timeseries-{comp}.csv", OUT / f"results-{comp}.csv")
@@ -114,6 +134,7 @@ def compare(comp):
                       f"{'yes' if rims == 0 else 'no'} ({rims} of {len(times)} outputs outside).")
         if level5:
             print()
+            finer(comp, model, new, old)
             continue
         ds = []
         for s in seeds:
@@ -130,14 +151,16 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--server", default=os.environ.get("RAFTSWEEP_SERVER", "http://127.0.0.1:8080"))
     ap.add_argument("--offline", action="store_true", help="only compare the exported files")
-    ap.add_argument("sweeps", nargs="*", help="COMPOSITION=SWEEP_ID, e.g. 1-1-15=1")
+    ap.add_argument("sweeps", nargs="*", help="NAME=SWEEP_ID, e.g. 1-1-15=1 (with --offline: NAME)")
     args = ap.parse_args()
     comps = []
     for arg in args.sweeps:
-        comp, sid = arg.split("=", 1)
+        comp, _, sid = arg.partition("=")
         if not args.offline:
             export(args.server, comp, sid)
-        comps.append(comp)
+        base = comp.removesuffix("-tol1e-6")
+        if base not in comps:
+            comps.append(base)
     if not comps:
         comps = sorted(c for c in OLD if (OUT / f"timeseries-{c}.csv").exists())
     if not comps:
