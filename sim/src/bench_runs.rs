@@ -23,6 +23,9 @@ pub struct CaseRow {
     pub steps: u64,
     pub rejected: u64,
     pub coupled: u64,
+    /// Coupled steps that one lagging rule alone asked for: the step limit, the
+    /// displacement bound, the change of c.
+    pub coupled_alone: [u64; 3],
     pub area_drift: f64,
     /// Outputs at which Σ'E_CH + KE was above the output before (relative 1e-12).
     pub energy_rises: usize,
@@ -106,6 +109,10 @@ pub fn run_case(case: &Case) -> anyhow::Result<CaseRow> {
         .windows(2)
         .filter(|w| w[1].energy_total > w[0].energy_total * (1.0 + 1e-12))
         .count();
+    let coupled_alone = s.flow.as_ref().map_or([0; 3], |f| {
+        let a = f.coupled_by.alone;
+        [a.step_limit, a.displacement, a.change]
+    });
     let (flow_s, factorizations) = s.flow.as_ref().map_or((0.0, 0), |f| {
         let c = &f.coupled;
         (
@@ -118,6 +125,7 @@ pub fn run_case(case: &Case) -> anyhow::Result<CaseRow> {
         steps: s.steps,
         rejected: s.rejected_steps,
         coupled: s.coupled_steps,
+        coupled_alone,
         area_drift: s.area_fraction_drift,
         energy_rises,
         outputs: out.samples.len(),
@@ -145,7 +153,7 @@ pub fn cmd_bench_runs(cases: &str, one: bool) -> anyhow::Result<ExitCode> {
         "published 1:1:15 problem (η_lo 3e-8, η_ld 3e-9 Pa·s·m, σ_γ 1.4 pN), seed 1, random start, default tolerances, one thread per run, one process per run\n"
     );
     println!(
-        "| model | level | k | t_final | steps | rejected | coupled steps | area drift | Σ'E_CH + KE rises (outputs) | flow | Cahn–Hilliard | factorizations | wall | peak RSS |"
+        "| model | level | k | t_final | steps | rejected | coupled steps (one rule alone: step limit / displacement / change) | area drift | Σ'E_CH + KE rises (outputs) | flow | Cahn–Hilliard | factorizations | wall | peak RSS |"
     );
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     let exe = std::env::current_exe()?;
@@ -166,7 +174,7 @@ pub fn cmd_bench_runs(cases: &str, one: bool) -> anyhow::Result<ExitCode> {
         }
         let row: CaseRow = serde_json::from_slice(&child.stdout)?;
         println!(
-            "| {} | {} | {} | {} s | {} | {} ({:.1} %) | {} | {:.1e} | {} of {} | {:.0} s | {:.0} s | {} | {:.0} s | {:.0} MiB |",
+            "| {} | {} | {} | {} s | {} | {} ({:.1} %) | {} ({} / {} / {}) | {:.1e} | {} of {} | {:.0} s | {:.0} s | {} | {:.0} s | {:.0} MiB |",
             row.case.model.as_str(),
             row.case.level,
             row.case.k,
@@ -175,6 +183,9 @@ pub fn cmd_bench_runs(cases: &str, one: bool) -> anyhow::Result<ExitCode> {
             row.rejected,
             100.0 * row.rejected as f64 / (row.steps + row.rejected).max(1) as f64,
             row.coupled,
+            row.coupled_alone[0],
+            row.coupled_alone[1],
+            row.coupled_alone[2],
             row.area_drift,
             row.energy_rises,
             row.outputs.saturating_sub(1),

@@ -25,7 +25,7 @@ use serde::{Deserialize, Serialize};
 const MAGIC: &[u8; 4] = b"RSCP";
 /// Bumped whenever [`Checkpoint`]'s layout changes: an old checkpoint is refused, and
 /// the run starts over, rather than being misread.
-pub const FORMAT_VERSION: u32 = 2;
+pub const FORMAT_VERSION: u32 = 3;
 
 /// A run between two time steps (see the module docs).
 #[derive(Clone, Debug, Serialize, Deserialize)]

@@ -5,7 +5,7 @@
 
 use crate::linalg::SolveStats;
 use crate::model::ch::ChState;
-use crate::model::flow::FlowDiagnostics;
+use crate::model::flow::{FlowDiagnostics, SolveCause};
 use crate::timestep::ControllerMemory;
 use serde::{Deserialize, Serialize};
 
@@ -41,6 +41,8 @@ pub struct StepCounts {
     pub energy_rejected: u64,
     /// Accepted steps that solved the flow with the step (`nsch`).
     pub coupled: u64,
+    /// Which lagging rules asked those steps to.
+    pub coupled_by: CoupledBy,
     pub last_dt: f64,
     pub dt_min: f64,
     pub dt_max: f64,
@@ -54,18 +56,65 @@ impl StepCounts {
             failed: 0,
             energy_rejected: 0,
             coupled: 0,
+            coupled_by: CoupledBy::default(),
             last_dt: 0.0,
             dt_min: f64::INFINITY,
             dt_max: 0.0,
         }
     }
 
-    pub fn record_accepted(&mut self, tau: f64, coupled: bool) {
+    /// An accepted step, with the rules that made it solve the flow (`None`: it did
+    /// not).
+    pub fn record_accepted(&mut self, tau: f64, coupled: Option<SolveCause>) {
         self.accepted += 1;
-        self.coupled += u64::from(coupled);
+        if let Some(cause) = coupled {
+            self.coupled += 1;
+            self.coupled_by.record(cause);
+        }
         self.last_dt = tau;
         self.dt_min = self.dt_min.min(tau);
         self.dt_max = self.dt_max.max(tau);
+    }
+}
+
+/// The accepted coupled steps by the lagging rules that asked them to solve the flow
+/// (docs/numerics.md, “Lagging the flow”): how often each rule asked, and how often it
+/// asked alone, which is what loosening that rule alone could save.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CoupledBy {
+    /// The first flow solve of the run.
+    pub first: u64,
+    /// Steps of a run whose tolerances make every step coupled.
+    pub every_step: u64,
+    pub asked: RuleCounts,
+    pub alone: RuleCounts,
+}
+
+/// Counts per lagging rule.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RuleCounts {
+    /// The step was at least `flow_lag_step_limit`·τ_B.
+    pub step_limit: u64,
+    /// The stale velocity's estimated displacement exceeded its bound.
+    pub displacement: u64,
+    /// c had changed by more than `flow_update_tol` since the last solve.
+    pub change: u64,
+}
+
+impl CoupledBy {
+    fn record(&mut self, cause: SolveCause) {
+        self.first += u64::from(cause.first);
+        self.every_step += u64::from(cause.every_step);
+        let rules = [cause.step_limit, cause.displacement, cause.change];
+        let alone = rules.iter().filter(|&&r| r).count() == 1;
+        for (r, (asked, lone)) in rules.into_iter().zip([
+            (&mut self.asked.step_limit, &mut self.alone.step_limit),
+            (&mut self.asked.displacement, &mut self.alone.displacement),
+            (&mut self.asked.change, &mut self.alone.change),
+        ]) {
+            *asked += u64::from(r);
+            *lone += u64::from(r && alone);
+        }
     }
 }
 
@@ -94,5 +143,37 @@ impl FlowChecks {
         self.relative_residual = self.relative_residual.max(stats.relative_residual);
         self.normal_velocity_l2 = self.normal_velocity_l2.max(d.normal_l2);
         self.divergence_l2 = self.divergence_l2.max(d.divergence_l2);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A rule counts as asked whenever it asked, and as alone only when no other did.
+    #[test]
+    fn coupled_steps_are_counted_by_the_rules_that_asked() {
+        let mut steps = StepCounts::new();
+        let rule = |step_limit, displacement, change| SolveCause {
+            step_limit,
+            displacement,
+            change,
+            ..SolveCause::default()
+        };
+        let first = SolveCause {
+            first: true,
+            ..SolveCause::default()
+        };
+        steps.record_accepted(0.1, Some(first));
+        steps.record_accepted(0.1, None);
+        steps.record_accepted(0.2, Some(rule(false, true, false)));
+        steps.record_accepted(0.2, Some(rule(false, true, true)));
+        steps.record_accepted(0.3, Some(rule(true, false, false)));
+        assert_eq!((steps.accepted, steps.coupled), (5, 4));
+        let by = steps.coupled_by;
+        assert_eq!(by.first, 1);
+        let counts = |r: RuleCounts| (r.step_limit, r.displacement, r.change);
+        assert_eq!(counts(by.asked), (1, 2, 1));
+        assert_eq!(counts(by.alone), (1, 1, 0));
     }
 }

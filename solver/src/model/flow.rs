@@ -112,6 +112,27 @@ pub struct FlowDiagnostics {
     pub relative_residual: f64,
 }
 
+/// The rules of the lagging policy (module docs) that ask a step to solve the flow.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SolveCause {
+    /// No flow solved yet (or the run's first step).
+    pub first: bool,
+    /// `flow_update_tol` or `flow_displacement_tol` is 0: every step is coupled.
+    pub every_step: bool,
+    /// The step is at least `flow_lag_step_limit`·τ_B.
+    pub step_limit: bool,
+    /// The stale velocity's estimated displacement exceeds the bound.
+    pub displacement: bool,
+    /// c has changed by more than `flow_update_tol` since the last solve.
+    pub change: bool,
+}
+
+impl SolveCause {
+    pub fn any(&self) -> bool {
+        self.first || self.every_step || self.step_limit || self.displacement || self.change
+    }
+}
+
 /// τ_B = ν h²/(Σ'ε̂²) with ν the smaller phase viscosity (ν_ld in the published
 /// problems): the time in which the flow's feedback on c acts across one element. On the
 /// scale h the transport by u = S(−Σ'c∇μ) acts like a diffusion of c with coefficient
@@ -429,22 +450,37 @@ impl<'a> Flow<'a> {
     /// flow (module docs): c has changed, or the stale flow would have carried it, enough
     /// since the last solve, or the step is too long to hold the velocity over it.
     pub fn needs_update(&mut self, t: f64, tau: f64, c: &[f64]) -> bool {
-        if !self.solved || self.update_tol == 0.0 || self.displacement == 0.0 {
-            return true;
+        self.solve_cause(t, tau, c).any()
+    }
+
+    /// Every rule of the lagging policy that asks the step from `t` of length `tau` to
+    /// solve the flow, evaluated all (not only up to the first that asks), so that a run
+    /// can count which rule alone held each coupled step ([`SolveCause`]).
+    pub fn solve_cause(&mut self, t: f64, tau: f64, c: &[f64]) -> SolveCause {
+        if !self.solved {
+            return SolveCause {
+                first: true,
+                ..SolveCause::default()
+            };
         }
-        if tau >= self.step_limit {
-            return true;
+        if self.update_tol == 0.0 || self.displacement == 0.0 {
+            return SolveCause {
+                every_step: true,
+                ..SolveCause::default()
+            };
         }
         let lag = t + tau - self.t_flow;
-        // A velocity that changes at rate r carries c, over the time T since the last
-        // solve, r T²/2 away from where the current velocity would have put it.
-        if 0.5 * self.velocity_rate * lag * lag > self.displacement {
-            return true;
-        }
         for (w, (a, b)) in self.work.iter_mut().zip(c.iter().zip(&self.c_flow)) {
             *w = a - b;
         }
-        self.fe.l2_norm(&self.work) > self.update_tol * self.fe.l2_norm(c)
+        SolveCause {
+            step_limit: tau >= self.step_limit,
+            // A velocity that changes at rate r carries c, over the time T since the
+            // last solve, r T²/2 away from where the current velocity would have put it.
+            displacement: 0.5 * self.velocity_rate * lag * lag > self.displacement,
+            change: self.fe.l2_norm(&self.work) > self.update_tol * self.fe.l2_norm(c),
+            ..SolveCause::default()
+        }
     }
 
     /// μ(c) = f0'(c) − ε̂²Δc by L2 projection onto P1 (with the stabilized mass).
@@ -797,6 +833,19 @@ mod tests {
         assert!(!flow.needs_update(0.5 * limit, 0.5 * limit, &c));
         assert!(!flow.needs_update(3.0 * limit, 0.99 * limit, &c));
         assert!(flow.needs_update(limit, limit, &c));
+        let only_the_limit = SolveCause {
+            step_limit: true,
+            ..SolveCause::default()
+        };
+        assert_eq!(flow.solve_cause(limit, limit, &c), only_the_limit);
+        // A changed c asks too, and both are reported.
+        let moved: Vec<f64> = c.iter().map(|x| 1.0 - x).collect();
+        let both = SolveCause {
+            change: true,
+            ..only_the_limit
+        };
+        assert_eq!(flow.solve_cause(limit, limit, &moved), both);
+        assert!(!flow.solve_cause(0.0, 0.5 * limit, &moved).step_limit);
     }
 
     /// μ(c) of the force is projected with the flow's potential: the default is the

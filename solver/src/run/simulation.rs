@@ -9,7 +9,7 @@ use crate::discretization::SurfaceP1;
 use crate::linalg::SolveStats;
 use crate::model::ch::{ChModel, ChParams, ChState, ErrorEstimate, SolveFailed, Transport};
 use crate::model::constitutive::Potential;
-use crate::model::flow::{Flow, FlowParams};
+use crate::model::flow::{Flow, FlowParams, SolveCause};
 use crate::observables::{Observer, Sample};
 use crate::progress::{FlowChecks, Progress, StepCounts};
 use crate::timestep::{Controller, Decision, Interpolant};
@@ -45,8 +45,8 @@ pub(super) struct Simulation<'a> {
 enum StepKind {
     /// No flow, or the velocity of the last flow solve (explicit transport).
     Explicit,
-    /// The flow solved with the step (`model::coupled`).
-    Coupled,
+    /// The flow solved with the step (`model::coupled`), for these lagging rules.
+    Coupled(SolveCause),
 }
 
 /// The Krylov solves' relative residual as a fraction of the time-step tolerance: the
@@ -299,24 +299,32 @@ impl<'a> Simulation<'a> {
         let (tau, lands) = Controller::toward(state.t, self.progress.dt, self.config.t_final_s);
         let t = state.t;
         // μ⁰ = 0 is not the chemical potential of c⁰: the first step solves the flow.
-        let coupled = match &mut self.flow {
+        let cause = match &mut self.flow {
             Some(flow) if flow.params.korteweg > 0.0 => {
-                state.previous.is_none() || flow.needs_update(t, tau, &state.c)
+                if state.previous.is_none() {
+                    SolveCause {
+                        first: true,
+                        ..SolveCause::default()
+                    }
+                } else {
+                    flow.solve_cause(t, tau, &state.c)
+                }
             }
-            _ => false,
+            _ => SolveCause::default(),
         };
+        let coupled = cause.any();
         let kind = if coupled {
-            StepKind::Coupled
+            StepKind::Coupled(cause)
         } else {
             StepKind::Explicit
         };
         let transport = match kind {
-            StepKind::Coupled => Transport::Implicit,
+            StepKind::Coupled(_) => Transport::Implicit,
             StepKind::Explicit => Transport::Explicit,
         };
         self.model.prepare(state, tau, transport);
         let solved = match (kind, &mut self.flow) {
-            (StepKind::Coupled, Some(flow)) => {
+            (StepKind::Coupled(_), Some(flow)) => {
                 let stats = flow.coupled_step(&mut self.model, t, tau);
                 tracing::debug!(
                     t,
@@ -384,7 +392,7 @@ impl<'a> Simulation<'a> {
             Err(SolveFailed) => {
                 let residual = self.last_flow.map_or(f64::NAN, |s| s.relative_residual);
                 self.retry_or_diverge(tau, || match kind {
-                StepKind::Coupled => format!(
+                StepKind::Coupled(_) => format!(
                     "the coupled flow solve did not converge at Δt = {tau} s (relative residual {residual:.3e})"
                 ),
                 StepKind::Explicit => {
@@ -440,16 +448,18 @@ impl<'a> Simulation<'a> {
             self.progress.state.t = self.config.t_final_s;
         }
         let state = &self.progress.state;
-        if let (StepKind::Coupled, Some(flow)) = (kind, &mut self.flow) {
+        if let (StepKind::Coupled(_), Some(flow)) = (kind, &mut self.flow) {
             flow.commit(state.t, &state.c);
             self.model.set_velocity(flow.velocity_at_quadrature());
             if let Some(stats) = self.last_flow.take() {
                 self.progress.flow_checks.record(&flow.diagnostics, &stats);
             }
         }
-        self.progress
-            .steps
-            .record_accepted(tau, kind == StepKind::Coupled);
+        let cause = match kind {
+            StepKind::Coupled(cause) => Some(cause),
+            StepKind::Explicit => None,
+        };
+        self.progress.steps.record_accepted(tau, cause);
         self.progress.dt = dt_next;
         self.observe_step(t_old, observer)?;
         let p = &self.progress;

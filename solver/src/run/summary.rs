@@ -9,6 +9,7 @@ use crate::model::constitutive::Potential;
 use crate::model::coupled::CoupledCounters;
 use crate::model::flow::FlowParams;
 use crate::model::stokes::StokesCounters;
+use crate::progress::CoupledBy;
 use crate::units::Scaled;
 use raftsweep_contract::Dimensionless;
 use serde::Serialize;
@@ -45,6 +46,8 @@ pub struct FlowSummary {
     /// The coupling time τ_B = ν_min h²/(Σ'ε̂²) in s: steps of at least
     /// `flow_lag_step_limit`·τ_B solve the flow with the step.
     pub coupling_time_s: f64,
+    /// The coupled steps by the lagging rules that asked them to solve the flow.
+    pub coupled_by: CoupledBy,
     /// Largest |∫u·(e_i × n)| after any solve (the rotation constraint; ~round-off).
     pub max_rotation_moment: f64,
     /// Largest GMRES relative residual of a flow solve.
@@ -113,6 +116,7 @@ impl Simulation<'_> {
             coupled: f.coupled_counters(),
             renewal_price: f.renewal_price(),
             coupling_time_s: crate::model::flow::coupling_time(&f.params, fe.h(), self.scaled.eps),
+            coupled_by: p.steps.coupled_by,
             max_rotation_moment: checks.rotation_moment,
             max_relative_residual: checks.relative_residual,
             max_normal_velocity_l2: checks.normal_velocity_l2,

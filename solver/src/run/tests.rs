@@ -210,6 +210,19 @@ fn an_nsch_run_conserves_area_and_its_total_energy_never_rises() {
         last.stokes_solves > s.coupled_steps,
         "the initial solve and every coupled step"
     );
+    // Every coupled step is counted under the rules that asked for it: the first step,
+    // and after it at least one rule each, one alone at most once.
+    let by = f.coupled_by;
+    assert_eq!((by.first, by.every_step), (1, 0));
+    let alone = by.alone.step_limit + by.alone.displacement + by.alone.change;
+    let asked = by.asked.step_limit + by.asked.displacement + by.asked.change;
+    assert!(
+        alone < s.coupled_steps && s.coupled_steps - 1 <= asked,
+        "{by:?}"
+    );
+    assert!(by.alone.step_limit <= by.asked.step_limit);
+    assert!(by.alone.displacement <= by.asked.displacement);
+    assert!(by.alone.change <= by.asked.change);
     // Tangential and divergence-free up to the discretization: u·n against the
     // speed, div u against the velocity gradient.
     let speed_r = last.max_speed_um_s / s.scaled.length_to_um(1.0);
