@@ -1836,7 +1836,15 @@ mod tests {
                     serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
                 let s = Sweep::parse(&doc, &Limits::default())
                     .unwrap_or_else(|e| panic!("{}: {e:?}", path.display()));
+                // Some examples are single runs (the integrator and lag-limit checks), so
+                // the check is that the spec expands to runs, one per cell and seed.
                 assert!(s.run_count() >= 1, "{}", path.display());
+                assert_eq!(
+                    s.run_count(),
+                    s.cells().len() * s.seeds.len(),
+                    "{}",
+                    path.display()
+                );
                 n += 1;
             }
         }

@@ -66,6 +66,16 @@ def series(ts_path, results_path=None):
     return out
 
 
+def steps_at(ts_path, model, seed, t):
+    """The accepted steps of one run up to output time t (None without that output)."""
+    if not ts_path.exists():
+        return None
+    for r in rows(ts_path):
+        if r["model"] == model and int(r["seed"]) == seed and float(r["t_s"]) == t:
+            return int(r["step"])
+    return None
+
+
 def finer(comp, model, new, old):
     """The seed-1 run at a tenth of the step tolerance (integrator-check-level5-*-tol1e-6.json,
     exported as timeseries-<comp>-tol1e-6.csv) beside the default and the previous
@@ -98,15 +108,13 @@ def compare(comp):
             continue
         old_seeds = sorted(s for (m, s) in old if m == model)
         times = sorted(set.intersection(*(set(new[(model, s)]) for s in seeds)))
-        if level5:
-            # One seed: the criterion is the run itself, ±1 domain and 1 % in rim length
-            # at every output time.
-            pass
-        elif len(seeds) < len(old_seeds):
+        # Level 5 has one seed: its criterion is the run itself, ±1 domain and 1 % in
+        # rim length at every output time (below the per-seed table).
+        if not level5 and len(seeds) < len(old_seeds):
             # A subset's mean against the whole sample's interval says nothing.
             print(f"**{model}**, {len(seeds)} of {len(old_seeds)} seeds run again (the interval "
                   f"check waits for all {len(old_seeds)}).\n")
-        else:
+        elif not level5:
             outside = []
             for t in times:
                 xs = [old[(model, s)][t][0] for s in old_seeds]
@@ -134,8 +142,22 @@ def compare(comp):
                       f"{'yes' if rims == 0 else 'no'} ({rims} of {len(times)} outputs outside).")
         if level5:
             print()
+            level4 = steps_at(OUT / f"timeseries-{label.replace(':', '-')}.csv", model, 1, 200.0)
+            level5_steps = steps_at(OUT / f"timeseries-{comp}.csv", model, 1, 200.0)
+            if level4 and level5_steps:
+                print(f"Steps to 200 s: {level5_steps:,} (the recomputed level-4 cell's seed 1: "
+                      f"{level4:,}, ratio {level5_steps / level4:.2f}).\n")
             finer(comp, model, new, old)
             continue
+        # Where a seed keeps its count, how far the rim length moved, before the window and
+        # from it on (the mergers that moved are in the table above).
+        same = [(abs(new[(model, s)][t][1] - old[(model, s)][t][1]) / old[(model, s)][t][1], t)
+                for s in seeds for t in times
+                if old[(model, s)][t][1] > 0 and new[(model, s)][t][0] == old[(model, s)][t][0]]
+        early = max((r for r, t in same if t < WINDOW[0]), default=0.0)
+        late = max((r for r, t in same if t >= WINDOW[0]), default=0.0)
+        print(f"\nWhere a seed's count is the same, its rim length differs by at most "
+              f"{100 * early:.1f} % before {WINDOW[0]:g} s and {100 * late:.1f} % from then on.")
         ds = []
         for s in seeds:
             va = held_average([(t, v[0]) for t, v in new[(model, s)].items()], *WINDOW)

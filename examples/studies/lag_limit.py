@@ -9,7 +9,8 @@ The sweeps are examples/studies/lag-limit-*.json (level 4, 1:1:15, seed 1, nsch,
 4000 s): `default` holds k = 1 and 10 at the default limit, `k1-25` k = 1 with
 `flow_lag_step_limit` 25 and `k10-2.5` k = 10 with 2.5, the values ½·max(1, 50/k) of
 the linear estimate. Their results and timeseries go to
-examples/studies/data/lag-limit/. Printed per k: steps, rejected steps, flow solves,
+examples/studies/data/lag-limit/. Printed per k: steps, rejected steps, flow solves (the
+last sample's stokes_solves: the coupled steps' solves and the initial one),
 the cost at the standalone runs' per-step rates (the sweeps' wall times are upper
 bounds: the cores were shared), the area drift, outputs at which Σ'E_CH + KE rose, and
 against the default run the outputs with another domain count and the largest
